@@ -31,6 +31,9 @@ __all__ = [
     "PAPER_FOV",
     "PAPER_DETECTION_RANGE",
     "NOT_LOOKING_OFFSET",
+    "random_scenario",
+    "random_scenarios",
+    "RANDOM_NAMES",
 ]
 
 PAPER_FOV = math.radians(60.0)
@@ -329,3 +332,185 @@ def paper_scenarios(duration: float = 20.0) -> dict[str, Scenario]:
         key: Scenario(robots=r, people=people(t), name=key, description=desc, duration=duration)
         for key, (r, t, desc) in spec.items()
     }
+
+
+# ---------------------------------------------------------------------------- random
+
+
+def _bearing_from(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Directions (rad) from point ``p`` (2,) to each of the points ``q`` (n, 2)."""
+    d = q - p
+    return np.arctan2(d[:, 1], d[:, 0])
+
+
+def _segment_distance(a: NDArray[np.float64], b: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Distances of the points ``q`` (n, 2) from the segment ``a``-``b``."""
+    ab = b - a
+    t = np.clip(((q - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+    return np.hypot(*(q - (a + t[:, None] * ab)).T)
+
+
+def _int_in(value: Any, name: str, lo: int, hi: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name}: expected an integer in [{lo}, {hi}], got {type(value).__name__} {value!r}"[:160])
+    if not lo <= int(value) <= hi:
+        raise ValueError(f"{name}: expected an integer in [{lo}, {hi}], got {value!r}")
+    return int(value)
+
+
+def _unit(value: Any, name: str) -> float:
+    v = _real(value, name)
+    if not 0.0 <= v <= 1.0:
+        raise ValueError(f"{name}: expected a probability in [0, 1], got {value!r}")
+    return v
+
+
+RANDOM_NAMES = ("Ada", "Ben", "Cleo", "Dev", "Eva", "Finn", "Gus", "Hana", "Ivo", "Jun", "Kim", "Lea")
+"""The identity labels :func:`random_scenario` gives its people, in order."""
+
+
+def random_scenario(
+    seed: int,
+    n_robots: int | None = None,
+    n_people: int | None = None,
+    *,
+    fov: float = PAPER_FOV,
+    detection_range: float = PAPER_DETECTION_RANGE,
+    p_turned: float = 0.3,
+    p_not_looking: float = 0.2,
+    min_separation: float = math.radians(15.0),
+    min_single_view: int = 1,
+    path_clearance: float = 0.45,
+    duration: float = 25.0,
+    max_attempts: int = 5000,
+) -> Scenario:
+    """A random, well-posed scenario: 3-6 robots and people, some seen by one robot only.
+
+    The same ``seed`` always gives the same scenario. ``n_robots`` and ``n_people``
+    default to a random count in 3..6 each (drawn from the seed). Robots stand in a loose
+    row across ``y`` (0.4-0.7 m apart, ``x`` jittered by up to 0.3 m) and face the people
+    (+x, give or take 20 degrees); each is turned away (a random yaw at least 60 degrees off
+    +x) with probability ``p_turned``, as in the paper's d-f. People stand 1.0-1.9 m in front
+    of the row, at least 0.5 m apart and 0.6 m from every robot. Each person looks at a
+    distinct robot, or (probability ``p_not_looking``, and always once the robots are used
+    up) at no robot, facing 60-90 degrees away from the nearest robot so that their face is
+    still seen but scores below the threshold (:data:`NOT_LOOKING_OFFSET`).
+
+    A draw is kept only if the problem is well posed for *any* method: every person is in
+    the view (field of view and range, at the start) of at least one robot, at least
+    ``min_single_view`` people are in the view of exactly one robot ("unseen by every
+    robot but one"), at least one person looks at a robot, and from every gazing person
+    every other robot is at least ``min_separation`` (rad) away from the robot they look at
+    (closer robots could not be told apart even without noise), and no other person stands
+    within ``path_clearance`` (m; default a person's 0.15 m, a Create's 0.17 m and a margin)
+    of the straight line from a looked-at robot to its person (the paper's robots drive
+    straight at the person and stop at a bump; navigation is its future work). Raises ``RuntimeError``
+    if ``max_attempts`` draws all fail (constraints that cannot be met together).
+    """
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
+    rng = np.random.default_rng([int(seed), 0x6A7E5E1])
+    n_r = int(rng.integers(3, 7)) if n_robots is None else _int_in(n_robots, "n_robots", 1, 12)
+    n_p = int(rng.integers(3, 7)) if n_people is None else _int_in(n_people, "n_people", 1, len(RANDOM_NAMES))
+    fov = _real(fov, "fov")
+    if not 0.0 < fov < 2.0 * math.pi:
+        raise ValueError(f"fov: expected a field of view in (0, 2 pi) radians, got {fov!r}")
+    det = _real(detection_range, "detection_range")
+    if det <= 0.0:
+        raise ValueError(f"detection_range: expected a positive number of metres, got {detection_range!r}")
+    p_turned = _unit(p_turned, "p_turned")
+    p_not_looking = _unit(p_not_looking, "p_not_looking")
+    sep = _real(min_separation, "min_separation")
+    if not 0.0 <= sep < math.pi:
+        raise ValueError(f"min_separation: expected radians in [0, pi), got {min_separation!r}")
+    single = _int_in(min_single_view, "min_single_view", 0, n_p)
+    attempts = _int_in(max_attempts, "max_attempts", 1, 10**7)
+    clear = _real(path_clearance, "path_clearance")
+
+    for _ in range(attempts):
+        gaps = rng.uniform(0.4, 0.7, n_r - 1)
+        ys = np.concatenate([[0.0], np.cumsum(gaps)])
+        ys -= ys.mean()
+        xs = rng.uniform(-0.15, 0.15, n_r)
+        yaws = rng.uniform(-math.radians(20.0), math.radians(20.0), n_r)
+        turned = rng.random(n_r) < p_turned
+        if turned.all():
+            continue
+        for i in np.flatnonzero(turned):
+            off = rng.uniform(math.radians(60.0), math.radians(150.0))
+            yaws[i] = off if rng.random() < 0.5 else -off
+        robots = np.column_stack([xs, ys, yaws])
+        half = 0.5 * (ys.max() - ys.min()) + 0.4
+        people_xy = np.empty((n_p, 2))
+        placed = 0
+        for _try in range(200):
+            if placed == n_p:
+                break
+            p = np.array([rng.uniform(1.0, 1.9), rng.uniform(-half, half)])
+            if np.any(np.hypot(*(robots[:, :2] - p).T) < 0.6):
+                continue
+            if placed and np.any(np.hypot(*(people_xy[:placed] - p).T) < 0.5):
+                continue
+            people_xy[placed] = p
+            placed += 1
+        if placed < n_p:
+            continue
+        vis = visible(robots, people_xy, fov, det)
+        seen_by = vis.sum(axis=0)
+        if np.any(seen_by == 0) or int(np.sum(seen_by == 1)) < single:
+            continue
+        free = list(rng.permutation(n_r))
+        targets: list[int | None] = []
+        for j in range(n_p):
+            if not free or rng.random() < p_not_looking:
+                targets.append(None)
+            else:
+                targets.append(int(free.pop()))
+        if all(t is None for t in targets):
+            continue
+        ok = True
+        people: list[Person] = []
+        for j, tgt in enumerate(targets):
+            dirs = _bearing_from(people_xy[j], robots[:, :2])
+            name = RANDOM_NAMES[j]
+            xy = (float(people_xy[j, 0]), float(people_xy[j, 1]))
+            if tgt is None:
+                nearest = dirs[int(np.argmin(np.hypot(*(robots[:, :2] - people_xy[j]).T)))]
+                heading = None
+                for _h in range(50):
+                    cand = float(nearest + rng.choice([-1.0, 1.0]) * rng.uniform(NOT_LOOKING_OFFSET, math.radians(90.0)))
+                    if np.all(np.abs(wrap_angle(dirs - cand)) >= NOT_LOOKING_OFFSET - 1e-9):
+                        heading = cand
+                        break
+                if heading is None:
+                    ok = False
+                    break
+                people.append(Person(name, xy, looks_at=None, heading=heading))
+            else:
+                others = np.delete(dirs, tgt)
+                if others.size and np.min(np.abs(wrap_angle(others - dirs[tgt]))) < sep:
+                    ok = False
+                    break
+                if n_p > 1 and np.min(_segment_distance(robots[tgt, :2], people_xy[j], np.delete(people_xy, j, 0))) < clear:
+                    ok = False  # another person stands in the robot's straight path (the paper has no path planner)
+                    break
+                people.append(Person(name, xy, looks_at=tgt))
+        if not ok:
+            continue
+        looks = ", ".join(f"{p.name}->{'none' if p.looks_at is None else f'robot_{p.looks_at}'}" for p in people)
+        return Scenario(
+            robots=robots, people=people, fov=fov, detection_range=det, name=f"random-{int(seed)}",
+            description=f"{n_r} robots ({int(turned.sum())} turned away), {n_p} people: {looks}", duration=duration,
+        )
+    raise RuntimeError(
+        f"random_scenario: no well-posed scenario with {n_r} robots and {n_p} people in {attempts} draws "
+        f"(seed {seed}); relax min_separation, min_single_view or p_turned"
+    )
+
+
+def random_scenarios(count: int, seed: int = 0, **options: Any) -> list[Scenario]:
+    """``count`` scenarios of :func:`random_scenario` with seeds ``seed, seed + 1, ...``."""
+    n = _int_in(count, "count", 0, 10**6)
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
+    return [random_scenario(int(seed) + k, **options) for k in range(n)]
