@@ -243,3 +243,68 @@ def test_fleet_scale_selection_agrees_across_backends():
     assert len(sel.pairs) + len(sel.unselected_robots) == 10_000
     for t in totals.values():
         assert t == pytest.approx(sum(p.score for p in sel.pairs), rel=1e-12)
+
+
+# ---------------------------------------------------------------------------------------
+# Connected components: each backend's own, against scipy's labelling exactly.
+
+
+def scipy_labels(n, m, r, c):
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    graph = coo_matrix((np.ones(r.size, dtype=np.int8), (r, n + c)), shape=(n + m, n + m))
+    return connected_components(graph, directed=False)
+
+
+@settings(max_examples=150, deadline=None)
+@given(n=st.integers(0, 12), m=st.integers(0, 12), seed=st.integers(0, 2**32 - 1),
+       density=st.sampled_from([0.0, 0.05, 0.2, 0.6]))
+def test_bipartite_components_label_like_scipy(n, m, seed, density):
+    rng = np.random.default_rng(seed)
+    r, c = np.nonzero(rng.random((n, m)) < density)
+    r, c = r.astype(np.int64), c.astype(np.int64)
+    order = rng.permutation(r.size)  # edge order must not matter
+    r, c = r[order], c[order]
+    want_n, want = scipy_labels(n, m, r, c)
+    for name in BACKENDS:
+        got_n, got = load_backend(name).bipartite_components(n, m, r, c)
+        assert got_n == want_n
+        assert got.dtype == np.int64 and got.tolist() == want.tolist()
+
+
+def test_bipartite_components_chain_and_stars():
+    # a chain r0-h0-r1-h1-...-r49 (one component across all of it) next to 30 stars
+    n = 50
+    r = np.concatenate([np.arange(n), np.arange(1, n), n + np.arange(30)]).astype(np.int64)
+    c = np.concatenate([np.arange(n), np.arange(n - 1), n + np.arange(30)]).astype(np.int64)
+    want_n, want = scipy_labels(n + 30, n + 30, r, c)
+    assert want_n == 31
+    for name in BACKENDS:
+        got_n, got = load_backend(name).bipartite_components(n + 30, n + 30, r, c)
+        assert (got_n, got.tolist()) == (want_n, want.tolist())
+
+
+@pytest.mark.skipif("native" not in BACKENDS, reason="gazesel.assign._native is not built")
+def test_native_bipartite_components_rejects_bad_input():
+    f = load_backend("native").bipartite_components
+    with pytest.raises(ValueError, match=r"rows, cols: expected indices in \[0, 2\) x \[0, 3\), got \(2, 0\)"):
+        f(2, 3, np.array([2]), np.array([0]))
+    with pytest.raises(ValueError, match=r"got \(0, -1\)"):
+        f(2, 3, np.array([0]), np.array([-1]))
+    with pytest.raises(ValueError, match="two arrays of one length, got 2, 1"):
+        f(2, 3, np.array([0, 1]), np.array([0]))
+    with pytest.raises(ValueError, match="non-negative sizes"):
+        f(-1, 3, np.array([], dtype=np.int64), np.array([], dtype=np.int64))
+
+
+def test_max_weight_matching_without_backend_components_uses_scipy():
+    from dataclasses import replace
+
+    rng = np.random.default_rng(11)
+    r, c, w = random_graph(rng, 80, 90, 0.04, integer=True)
+    for name in BACKENDS:
+        b = load_backend(name)
+        bare = replace(b, bipartite_components=None)
+        assert max_weight_matching(80, 90, r, c, w, backend=bare).tolist() == \
+            max_weight_matching(80, 90, r, c, w, backend=b).tolist()

@@ -27,6 +27,8 @@ LSA = Callable[..., tuple[np.ndarray, np.ndarray]]
 
 SparseMatching = Callable[[int, int, Any, Any, Any], np.ndarray]
 
+Components = Callable[[int, int, Any, Any], tuple[int, np.ndarray]]
+
 
 @dataclass(frozen=True)
 class Backend:
@@ -39,12 +41,18 @@ class Backend:
     maximum-weight matching of a bipartite graph given in CSR form (int64 ``indptr`` and
     ``indices`` without repeated columns in a row, finite float64 ``weights``); rows may
     stay unmatched. It returns the column of each row (int64, -1 = unmatched).
+    ``bipartite_components(n_rows, n_cols, rows, cols)`` returns ``(n_components, labels)``
+    of the bipartite graph with edges ``(rows[e], cols[e])``: ``labels[i]`` for row ``i``,
+    ``labels[n_rows + j]`` for column ``j``, numbered in the order of each component's
+    smallest node (as ``scipy.sparse.csgraph.connected_components`` numbers them); ``None``
+    means scipy's (see :func:`scipy_bipartite_components`).
     """
 
     name: str
     linear_sum_assignment: LSA
     linear_sum_assignment_batch: LSA
     sparse_max_weight_matching: SparseMatching | None = None
+    bipartite_components: Components | None = None
 
 
 def _scipy_batch(costs: Any, maximize: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -62,6 +70,20 @@ def _scipy_batch(costs: Any, maximize: bool = False) -> tuple[np.ndarray, np.nda
         r, c = linear_sum_assignment(arr[i], maximize=maximize)
         rows[i], cols[i] = r, c
     return rows, cols
+
+
+def scipy_bipartite_components(n_rows: int, n_cols: int, rows: Any, cols: Any) -> tuple[int, np.ndarray]:
+    """``bipartite_components`` by ``scipy.sparse.csgraph.connected_components`` (rows are
+    nodes ``0..n_rows-1``, columns ``n_rows..n_rows+n_cols-1``)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rows = np.asarray(rows, dtype=np.int64)
+    cols = np.asarray(cols, dtype=np.int64)
+    n = n_rows + n_cols
+    graph = coo_matrix((np.ones(rows.size, dtype=np.int8), (rows, n_rows + cols)), shape=(n, n))
+    n_comp, label = connected_components(graph, directed=False)
+    return int(n_comp), label.astype(np.int64, copy=False)
 
 
 def _scipy_sparse_max_weight_matching(n_rows: int, n_cols: int, indptr: Any, indices: Any, weights: Any) -> np.ndarray:
@@ -105,7 +127,8 @@ def _scipy_sparse_max_weight_matching(n_rows: int, n_cols: int, indptr: Any, ind
 def _load_scipy() -> Backend:
     from scipy.optimize import linear_sum_assignment
 
-    return Backend("scipy", linear_sum_assignment, _scipy_batch, _scipy_sparse_max_weight_matching)
+    return Backend("scipy", linear_sum_assignment, _scipy_batch, _scipy_sparse_max_weight_matching,
+                   scipy_bipartite_components)
 
 
 def _load_native() -> Backend:
@@ -117,6 +140,8 @@ def _load_native() -> Backend:
         _native.linear_sum_assignment,
         _native.linear_sum_assignment_batch,
         _native.sparse_max_weight_matching,
+        # an extension built before it had the function falls back to scipy's
+        getattr(_native, "bipartite_components", None),
     )
 
 

@@ -9,7 +9,8 @@
 //   * the caller's array is never written; float32 / integer / bool input is converted
 //     to float64 by numpy's safe casting exactly as scipy does;
 //   * the GIL is released while large problems are solved.
-// A sparse max-weight matching (rows may stay unmatched) serves gazesel.assign.select.
+// A sparse max-weight matching (rows may stay unmatched) and the connected components of a
+// bipartite graph serve gazesel.assign.select (no scipy on the compiled path).
 //
 // Written for gazesel from the published algorithms (Jonker & Volgenant 1987; Crouse 2016).
 
@@ -1038,6 +1039,94 @@ done:
     return out;
 }
 
+// Connected components of an undirected bipartite graph: nodes 0..nr-1 are the rows,
+// nr..nr+nc-1 the columns, edge e joins row rows[e] and column cols[e]. Union-find with
+// path halving; components are then numbered in the order of their smallest node, which
+// is exactly the labelling of scipy.sparse.csgraph.connected_components (a search started
+// from each unlabelled node in order), so the two are interchangeable.
+int64_t bipartite_components(int64_t nr, int64_t nc, const int64_t* rows, const int64_t* cols, npy_intp ne,
+                             int64_t* label) {
+    const int64_t n = nr + nc;
+    std::vector<int64_t> parent(static_cast<size_t>(n));
+    for (int64_t v = 0; v < n; ++v) parent[v] = v;
+    auto find = [&parent](int64_t v) {
+        while (parent[v] != v) {
+            parent[v] = parent[parent[v]];
+            v = parent[v];
+        }
+        return v;
+    };
+    for (npy_intp e = 0; e < ne; ++e) {
+        int64_t a = find(rows[e]), b = find(nr + cols[e]);
+        if (a != b) {
+            if (a < b) std::swap(a, b);
+            parent[a] = b;  // the smaller node becomes the root
+        }
+    }
+    int64_t count = 0;
+    for (int64_t v = 0; v < n; ++v) {
+        const int64_t r = find(v);
+        label[v] = (r == v) ? count++ : label[r];  // a root is its component's smallest node
+    }
+    return count;
+}
+
+PyObject* py_bipartite_components(PyObject*, PyObject* args) {
+    Py_ssize_t nr, nc;
+    PyObject *o_rows, *o_cols;
+    if (!PyArg_ParseTuple(args, "nnOO:bipartite_components", &nr, &nc, &o_rows, &o_cols)) return nullptr;
+    if (nr < 0 || nc < 0 || !dims_fit(nr + nc, 0)) {
+        PyErr_Format(PyExc_ValueError, "n_rows, n_cols: expected non-negative sizes, got %zd, %zd", nr, nc);
+        return nullptr;
+    }
+    PyArrayObject* r = reinterpret_cast<PyArrayObject*>(
+        PyArray_FromAny(o_rows, PyArray_DescrFromType(NPY_INT64), 1, 1, NPY_ARRAY_CARRAY_RO, nullptr));
+    PyArrayObject* c = r ? reinterpret_cast<PyArrayObject*>(PyArray_FromAny(
+                               o_cols, PyArray_DescrFromType(NPY_INT64), 1, 1, NPY_ARRAY_CARRAY_RO, nullptr))
+                         : nullptr;
+    PyObject* out = nullptr;
+    PyObject* lab = nullptr;
+    if (!c) goto done;
+    {
+        const int64_t* rp = static_cast<const int64_t*>(PyArray_DATA(r));
+        const int64_t* cp = static_cast<const int64_t*>(PyArray_DATA(c));
+        const npy_intp ne = PyArray_DIM(r, 0);
+        if (PyArray_DIM(c, 0) != ne) {
+            PyErr_Format(PyExc_ValueError, "rows, cols: expected two arrays of one length, got %zd, %zd",
+                         (Py_ssize_t)ne, (Py_ssize_t)PyArray_DIM(c, 0));
+            goto done;
+        }
+        for (npy_intp e = 0; e < ne; ++e) {
+            if (rp[e] < 0 || rp[e] >= nr || cp[e] < 0 || cp[e] >= nc) {
+                PyErr_Format(PyExc_ValueError, "rows, cols: expected indices in [0, %zd) x [0, %zd), got (%lld, %lld)",
+                             nr, nc, (long long)rp[e], (long long)cp[e]);
+                goto done;
+            }
+        }
+        npy_intp dim = nr + nc;
+        lab = new_int64(1, &dim);
+        if (!lab) goto done;
+        int64_t* lp = static_cast<int64_t*>(PyArray_DATA(reinterpret_cast<PyArrayObject*>(lab)));
+        int64_t count = 0;
+        bool nomem = false;
+        try {
+            count = bipartite_components(nr, nc, rp, cp, ne, lp);
+        } catch (const std::bad_alloc&) {
+            nomem = true;
+        }
+        if (nomem) {
+            PyErr_NoMemory();
+            goto done;
+        }
+        out = Py_BuildValue("(LO)", (long long)count, lab);
+    }
+done:
+    Py_XDECREF(r);
+    Py_XDECREF(c);
+    Py_XDECREF(lab);
+    return out;
+}
+
 PyMethodDef methods[] = {
     {"linear_sum_assignment", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(py_linear_sum_assignment)),
      METH_FASTCALL | METH_KEYWORDS,
@@ -1055,6 +1144,11 @@ PyMethodDef methods[] = {
      "sparse_max_weight_matching(n_rows, n_cols, indptr, indices, weights) -> col_of_row\n\n"
      "Maximum-weight matching of a sparse bipartite graph in CSR form (rows may stay\n"
      "unmatched); returns the column of each row as int64, -1 for an unmatched row."},
+    {"bipartite_components", reinterpret_cast<PyCFunction>(py_bipartite_components), METH_VARARGS,
+     "bipartite_components(n_rows, n_cols, rows, cols) -> (n_components, labels)\n\n"
+     "Connected components of the bipartite graph with edges (rows[e], cols[e]): labels[i]\n"
+     "for row i, labels[n_rows + j] for column j (int64), numbered in the order of each\n"
+     "component's smallest node, as scipy.sparse.csgraph.connected_components numbers them."},
     {nullptr, nullptr, 0, nullptr}};
 
 PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_native",

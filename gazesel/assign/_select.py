@@ -231,7 +231,7 @@ def _selection(score: NDArray[np.float64], r: NDArray[np.integer], h: NDArray[np
     r, h, score = r[by_robot], h[by_robot], score[by_robot]
     rl = r.tolist() if r_default else [r_labels[a] for a in r.tolist()]
     hl = h.tolist() if h_default else [h_labels[b] for b in h.tolist()]
-    pairs = tuple(map(Pair, rl, hl, score.tolist()))
+    pairs = tuple(map(Pair._make, zip(rl, hl, score.tolist())))  # _make: no Python-level __new__ per pair
     free_r = np.ones(n_r, dtype=bool)
     free_r[r] = False
     free_h = np.ones(n_h, dtype=bool)
@@ -276,9 +276,6 @@ def max_weight_matching(
     or, on the scipy fallback, one dense assignment per small component and scipy's sparse
     LAPJVsp for large ones. Returns the chosen edge indices, sorted.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     if backend is None:
         from . import _backend as backend
     if rows.size == 0:
@@ -286,8 +283,10 @@ def max_weight_matching(
     used_r, r_i = np.unique(rows, return_inverse=True)
     used_c, c_i = np.unique(cols, return_inverse=True)
     nr, nc = used_r.size, used_c.size
-    graph = coo_matrix((np.ones(rows.size, dtype=np.int8), (r_i, nr + c_i)), shape=(nr + nc, nr + nc))
-    n_comp, label = connected_components(graph, directed=False)
+    components = getattr(backend, "bipartite_components", None)
+    if components is None:  # scipy's (a backend without its own)
+        from ._backends import scipy_bipartite_components as components
+    n_comp, label = components(nr, nc, r_i, c_i)
     comp = label[r_i]
     robots_in = np.bincount(label[:nr], minlength=n_comp)
     people_in = np.bincount(label[nr:], minlength=n_comp)
