@@ -2,8 +2,12 @@
 
 Run:  .venv/bin/python benchmarks/accuracy.py                (all tables, about 1-2 min)
       .venv/bin/python benchmarks/accuracy.py --no-identity  (skip benchmarks/accuracy_identity.py)
-      .venv/bin/python benchmarks/accuracy.py --write-model  (print the mean-face constants that
-                                                              gazesel/vision/headpose.py ships)
+      .venv/bin/python benchmarks/accuracy.py --head-pose-only (the head-pose tables only)
+      .venv/bin/python benchmarks/accuracy.py --write-model  (print the mean-face constants and the
+                                                              sfm68 pitch constant that
+                                                              gazesel/vision/headpose.py ships;
+                                                              the sfm68 shape itself comes from
+                                                              benchmarks/fit_meanface.py)
 
 Data: ``../shared/data`` relative to the repository root (see its SOURCES.md). Tables:
 
@@ -14,7 +18,8 @@ Data: ``../shared/data`` relative to the repository root (see its SOURCES.md). T
    calibration, so the focal length is a parameter of the table (f = image width, 2x, 4x).
    The "meanface" model is fitted *leave-one-out*: for each test image the mean face (and its
    pitch calibration) is rebuilt from the other images only; the shipped constants (fitted on all
-   of them) are shown separately and marked in-sample.
+   of them) are shown separately and marked in-sample. The "sfm68" shape comes from independent
+   data (benchmarks/fit_meanface.py); its one constant, a pitch tilt, is refitted leave-one-out.
 2. theta (angle between the head's forward axis and the face-to-camera ray) computed exactly
    and as the paper does (re-centre, solve again): on synthetic faces with known truth across a
    640x480 60-degree view, on the BIWI frame and on AFLW.
@@ -51,11 +56,15 @@ from gazesel.vision.headpose import (  # noqa: E402
     GAZR_MODEL,
     MEAN_FACE_INDICES,
     MEAN_FACE_MODEL,
+    SFM_FACE_INDICES,
+    SFM_FACE_MODEL,
     HeadModel,
     HeadPoseEstimator,
+    _SFM_FACE_68,
     build_mean_face,
     mean_face_model,
     rotation_from_euler,
+    tilt_head_up,
 )
 from gazesel.vision.landmarks import LandmarkDetector, normalized_mean_error, paper_points  # noqa: E402
 
@@ -186,20 +195,32 @@ def fit_mean_face(train: list[AflwFace], calibrate: int = 2, focal_factor: float
     """
     faces = [f for f in train if f.landmarks is not None and f.usual]
     mean = build_mean_face(np.array([aligned_shape(f, f.landmarks) for f in faces]))
-    for _ in range(calibrate):
+    return calibrate_tilt(mean, faces, indices, focal_factor, calibrate)[0]
+
+
+def calibrate_tilt(mean: np.ndarray, train: list[AflwFace], indices, focal_factor: float = 1.0,
+                   rounds: int = 2) -> tuple[np.ndarray, float]:
+    """``(mean face turned head-up, angle in degrees)``: the one pitch constant of a mean face.
+
+    ``rounds`` times, the face is turned about the head's left axis by the median pitch error of
+    the detected training faces with |yaw| <= 60 deg (f = ``focal_factor`` image widths, SQPnP).
+    """
+    faces = [f for f in train if f.landmarks is not None and f.usual and abs(f.yaw) <= 60]
+    total = 0.0
+    for _ in range(rounds):
         model = mean_face_model(mean, indices=indices)
         errors = []
         for f in faces:
-            if abs(f.yaw) > 60:
-                continue
             pose = HeadPoseEstimator(aflw_camera(f, focal_factor), model).estimate(f.landmarks)
             if pose:
                 errors.append(pose.pitch_deg - f.pitch)
         if not errors:
             break
-        mean = mean @ _ry(-math.radians(statistics.median(errors))).T
+        step = statistics.median(errors)
+        total += step
+        mean = tilt_head_up(mean, math.radians(step))
         mean = mean - mean[27]
-    return mean
+    return mean, total
 
 
 def headpose_tables(faces: list[AflwFace]) -> None:
@@ -217,12 +238,25 @@ def headpose_tables(faces: list[AflwFace]) -> None:
             loo_cache[key] = fit_mean_face([g for g in faces if g.name != face.name], focal_factor=focal)
         return mean_face_model(loo_cache[key], name="meanface")
 
+    sfm_cache: dict[tuple[str, float], np.ndarray] = {}
+
+    def sfm_loo_model(face: AflwFace, focal: float) -> HeadModel:
+        key = (face.name, focal)
+        if key not in sfm_cache:
+            sfm_cache[key] = calibrate_tilt(_SFM_FACE_68, [g for g in faces if g.name != face.name],
+                                            SFM_FACE_INDICES, focal)[0]
+        return mean_face_model(sfm_cache[key], name="sfm68", indices=SFM_FACE_INDICES)
+
+    sfm_untilted = mean_face_model(_SFM_FACE_68, name="sfm68", indices=SFM_FACE_INDICES)
     configs = []
     for focal in (1.0, 2.0, 4.0):
         for solver in ("sqpnp", "iterative"):
             configs.append(("gazr8", focal, solver, lambda f, focal: GAZR_MODEL))
             configs.append(("meanface (held-out)", focal, solver, loo_model))
+            configs.append(("sfm68 (held-out tilt)", focal, solver, sfm_loo_model))
     configs.append(("meanface (shipped, in-sample)", 1.0, "sqpnp", lambda f, focal: MEAN_FACE_MODEL))
+    configs.append(("sfm68 (shipped, tilt in-sample)", 1.0, "sqpnp", lambda f, focal: SFM_FACE_MODEL))
+    configs.append(("sfm68 (no tilt: nothing fitted here)", 1.0, "sqpnp", lambda f, focal: sfm_untilted))
 
     results = {}
     rows = []
@@ -249,13 +283,41 @@ def headpose_tables(faces: list[AflwFace]) -> None:
 
     print("\nBy |yaw| bin (deg), f = W, SQPnP:")
     rows = []
-    for name in ("gazr8", "meanface (held-out)"):
+    for name in ("gazr8", "meanface (held-out)", "sfm68 (held-out tilt)"):
         e, y = results[(name, 1.0, "sqpnp")]
         for lo, hi in YAW_BINS:
             m = (y >= lo) & (y < hi)
             label = f"{lo}-{hi}" if hi < 181 else f">{lo}"
             rows.append([name, label, int(m.sum()), *[_f(v) for v in (e[m].mean(axis=0) if m.any() else [math.nan] * 3)]])
     print(_table(["model", "|yaw|", "n", "yaw", "pitch", "roll"], rows))
+
+
+def hand_landmark_table(faces: list[AflwFace], data: Path = DATA) -> None:
+    """The same faces with the hand-re-annotated landmarks (3DDFA) in place of dlib's: how much of
+    the error is the landmark detector's. Diagnostic only (the shipped constants; the pitch constants
+    of meanface and sfm68 were fitted on dlib's landmarks of these faces)."""
+    rean = data / "3ddfa" / "test.configs" / "AFLW2000-3D-Reannotated.pts68.npy"
+    if not rean.is_file():
+        return
+    arr = np.load(rean).astype(np.float64)
+    with open(data / "aflw2000_subset" / "pose_labels_deg.csv", newline="") as fh:
+        rows_of = {r["image"]: int(r["row_in_3ddfa_AFLW2000-3D_arrays"]) for r in csv.DictReader(fh)}
+    detected = [f for f in faces if f.landmarks is not None and f.usual and abs(f.yaw) <= 60]
+    rows = []
+    for model in (GAZR_MODEL, MEAN_FACE_MODEL, SFM_FACE_MODEL):
+        for source in ("dlib", "hand"):
+            errs = []
+            for f in detected:
+                lm = f.landmarks if source == "dlib" else arr[rows_of[f.name]].T
+                pose = HeadPoseEstimator(aflw_camera(f), model).estimate(lm)
+                if pose:
+                    errs.append([pose.yaw_deg - f.yaw, pose.pitch_deg - f.pitch, pose.roll_deg - f.roll])
+            e = np.abs(np.array(errs))
+            y15 = np.array([15 <= abs(f.yaw) < 30 for f in detected])
+            rows.append([model.name, source, len(e), *[_f(v) for v in e.mean(axis=0)], _f(float(e[y15, 0].mean()))])
+    print("\nThe same detected faces (|yaw| <= 60, f = W, SQPnP, shipped constants) with dlib's landmarks "
+          "and with the hand re-annotation (3DDFA) of the same images:")
+    print(_table(["model", "landmarks", "n", "yaw", "pitch", "roll", "yaw 15-30"], rows))
 
 
 # --------------------------------------------------------------------------------------
@@ -370,7 +432,7 @@ def biwi_table(biwi: dict | None) -> None:
         print("\nBIWI frame: not available" + ("" if biwi is None else " (no face detected)"))
         return
     rows = []
-    for model in (GAZR_MODEL, MEAN_FACE_MODEL):
+    for model in (GAZR_MODEL, MEAN_FACE_MODEL, SFM_FACE_MODEL):
         for solver in ("sqpnp", "iterative"):
             p = HeadPoseEstimator(biwi["camera"], model, solver=solver).estimate(biwi["landmarks"])
             if not p:
@@ -513,13 +575,17 @@ def write_model(faces: list[AflwFace]) -> None:
     for i, (x, y, z) in enumerate(mean):
         print(f"    ({x:.1f}, {y:.1f}, {z:.1f}),  # {i}")
     print("])")
+    _, tilt = calibrate_tilt(_SFM_FACE_68, faces, SFM_FACE_INDICES)
+    print(f"SFM_PITCH_TILT_DEG = {tilt:.1f}  # the shape itself: benchmarks/fit_meanface.py")
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-identity", action="store_true", help="skip the identity tables")
     ap.add_argument("--no-cnn", action="store_true", help="skip dlib's CNN detector (slow on a CPU)")
-    ap.add_argument("--write-model", action="store_true", help="print the fitted mean-face constants and stop")
+    ap.add_argument("--write-model", action="store_true",
+                    help="print the fitted mean-face constants and the sfm68 pitch constant, and stop")
+    ap.add_argument("--head-pose-only", action="store_true", help="only the head-pose tables (AFLW, BIWI, theta)")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"vision accuracy: no data at {DATA} (skipped)")
@@ -532,8 +598,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     biwi = load_biwi(DATA, detector, landmarker)
     headpose_tables(faces)
+    hand_landmark_table(faces)
     theta_tables(faces, biwi)
     biwi_table(biwi)
+    if args.head_pose_only:
+        return 0
     detection_table(DATA, cnn=not args.no_cnn)
     landmark_table(DATA, faces, detector, landmarker)
     print(f"\n(vision tables took {time.perf_counter() - t0:.0f} s)")

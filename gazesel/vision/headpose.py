@@ -44,6 +44,11 @@ __all__ = [
     "HeadPoseEstimator",
     "GAZR_MODEL",
     "MEAN_FACE_MODEL",
+    "SFM_FACE_MODEL",
+    "SFM_FACE_68",
+    "SFM_FACE_INDICES",
+    "SFM_PITCH_TILT_DEG",
+    "tilt_head_up",
     "HEAD_MODELS",
     "DEFAULT_MODEL",
     "build_mean_face",
@@ -236,7 +241,116 @@ def mean_face_model(mean68: Any, name: str = "meanface", indices: Any = MEAN_FAC
 
 MEAN_FACE_MODEL = mean_face_model(_MEAN_FACE_68)
 
-HEAD_MODELS = {"gazr8": GAZR_MODEL, "meanface": MEAN_FACE_MODEL}
+# Mean 3-D face "sfm68", 68 points in mm (head frame, origin at the sellion 27), made from
+# INDEPENDENT data by benchmarks/fit_meanface.py (which prints this table): rigid structure from
+# motion (Tomasi-Kanade factorisation, metric upgrade, robust alternating least squares under weak
+# perspective) of the hand-re-annotated 2-D landmarks of AFLW2000-3D in
+# ../shared/data/3ddfa/test.configs/AFLW2000-3D-Reannotated.pts68.npy, rows 64..1999 and their
+# mirror images (rows 0..63, the images of aflw2000_subset that are scored or held back, are
+# excluded; no pose label is used). Head frame by rule: y = the symmetric pairs' direction, x = the
+# normal of the inner points' plane toward the nose, z = x cross y, the depth-reversed solution
+# rejected by handedness; exactly symmetric; 90 mm between the outer eye corners 36 and 45.
+_SFM_FACE_68 = np.array([
+    (-72.3, -73.3, -4.8),  # 0
+    (-70.5, -71.3, -24.7),  # 1
+    (-69.4, -67.3, -43.2),  # 2
+    (-68.5, -63.3, -60.3),  # 3
+    (-64.0, -57.5, -78.8),  # 4
+    (-53.8, -48.0, -93.7),  # 5
+    (-40.6, -36.6, -103.7),  # 6
+    (-26.8, -21.7, -112.4),  # 7
+    (-20.5, 0.0, -118.1),  # 8
+    (-26.8, 21.7, -112.4),  # 9
+    (-40.6, 36.6, -103.7),  # 10
+    (-53.8, 48.0, -93.7),  # 11
+    (-64.0, 57.5, -78.8),  # 12
+    (-68.5, 63.3, -60.3),  # 13
+    (-69.4, 67.3, -43.2),  # 14
+    (-70.5, 71.3, -24.7),  # 15
+    (-72.3, 73.3, -4.8),  # 16
+    (-29.0, -58.5, 16.4),  # 17
+    (-18.0, -50.0, 23.5),  # 18
+    (-10.6, -38.9, 25.7),  # 19
+    (-5.9, -28.6, 24.6),  # 20
+    (-3.5, -19.5, 21.8),  # 21
+    (-3.5, 19.5, 21.8),  # 22
+    (-5.9, 28.6, 24.6),  # 23
+    (-10.6, 38.9, 25.7),  # 24
+    (-18.0, 50.0, 23.5),  # 25
+    (-29.0, 58.5, 16.4),  # 26
+    (0.0, 0.0, 0.0),  # 27
+    (8.7, 0.0, -12.9),  # 28
+    (17.9, 0.0, -24.6),  # 29
+    (20.2, 0.0, -35.4),  # 30
+    (-0.7, -12.1, -44.9),  # 31
+    (3.4, -6.8, -45.7),  # 32
+    (5.2, 0.0, -47.1),  # 33
+    (3.4, 6.8, -45.7),  # 34
+    (-0.7, 12.1, -44.9),  # 35
+    (-22.0, -45.0, 0.9),  # 36
+    (-15.0, -38.0, 5.4),  # 37
+    (-14.7, -28.6, 5.2),  # 38
+    (-16.4, -19.8, -0.2),  # 39
+    (-14.6, -27.9, -2.2),  # 40
+    (-16.7, -37.9, -2.3),  # 41
+    (-16.4, 19.8, -0.2),  # 42
+    (-14.7, 28.6, 5.2),  # 43
+    (-15.0, 38.0, 5.4),  # 44
+    (-22.0, 45.0, 0.9),  # 45
+    (-16.7, 37.9, -2.3),  # 46
+    (-14.6, 27.9, -2.2),  # 47
+    (-14.4, -26.4, -70.3),  # 48
+    (-1.9, -17.5, -63.9),  # 49
+    (4.6, -6.0, -59.5),  # 50
+    (5.2, 0.0, -60.6),  # 51
+    (4.6, 6.0, -59.5),  # 52
+    (-1.9, 17.5, -63.9),  # 53
+    (-14.4, 26.4, -70.3),  # 54
+    (-5.2, 17.2, -77.1),  # 55
+    (-0.7, 8.9, -80.8),  # 56
+    (0.3, 0.0, -81.6),  # 57
+    (-0.7, -8.9, -80.8),  # 58
+    (-5.2, -17.2, -77.1),  # 59
+    (-13.9, -24.5, -70.0),  # 60
+    (-0.4, -8.0, -66.7),  # 61
+    (1.5, 0.0, -66.3),  # 62
+    (-0.4, 8.0, -66.7),  # 63
+    (-13.9, 24.5, -70.0),  # 64
+    (-1.7, 8.0, -72.1),  # 65
+    (-0.5, 0.0, -72.7),  # 66
+    (-1.7, -8.0, -72.1),  # 67
+])
+
+SFM_FACE_INDICES = tuple(range(17, 60)) + (8,)
+"""The landmarks the "sfm68" model uses: brows, nose, eyes, outer lips and the menton; not the jaw
+contour 0..16 (it slides over the face with yaw) nor the inner lips 60..67 (they move with speech)."""
+
+SFM_PITCH_TILT_DEG = 7.9
+"""The one calibrated constant of "sfm68": the face plane (the frame rule above) is not the frontal
+direction of the AFLW2000-3D labels; the model is turned head-up by this angle about its left axis
+(y), the median pitch error (2 rounds) of the 26 detected faces of ../shared/data/aflw2000_subset
+with |yaw| <= 60 deg at f = image width. Its accuracy is reported with this constant refitted
+leave-one-out (docs/accuracy.md, "Head pose")."""
+
+
+def tilt_head_up(points_mm: Any, angle: float) -> NDArray[np.float64]:
+    """Head-frame points ``(k, 3)`` turned head-up by ``angle`` (radians) about the left axis (y),
+    about the sellion (the origin): a pose estimated against the result has ``angle`` less pitch."""
+    p = check_finite(as_real_array(points_mm, "points_mm"), "points_mm")
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"points_mm: expected shape (k, 3), got {p.shape}")
+    c, s = math.cos(angle), math.sin(angle)
+    r = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])  # Ry(-angle)
+    return p @ r.T
+
+
+SFM_FACE_68 = tilt_head_up(_SFM_FACE_68, math.radians(SFM_PITCH_TILT_DEG))
+SFM_FACE_68.setflags(write=False)
+"""The "sfm68" 68-point face as used (the fitted shape turned by :data:`SFM_PITCH_TILT_DEG`), mm."""
+
+SFM_FACE_MODEL = mean_face_model(SFM_FACE_68, name="sfm68", indices=SFM_FACE_INDICES)
+
+HEAD_MODELS = {"gazr8": GAZR_MODEL, "meanface": MEAN_FACE_MODEL, "sfm68": SFM_FACE_MODEL}
 """Built-in head models by name."""
 
 DEFAULT_MODEL = "meanface"
@@ -396,7 +510,8 @@ class HeadPoseEstimator:
 
     ``camera``: a :class:`PinholeCamera` (required: no focal length is assumed).
     ``model``: a :class:`HeadModel` or the name of a built-in one (``"meanface"``, the
-    default, or ``"gazr8"``, the paper's 8 points). ``solver``: ``"sqpnp"`` (default) or
+    default, ``"gazr8"``, the paper's 8 points, or ``"sfm68"``, a mean face from independent
+    hand annotations). ``solver``: ``"sqpnp"`` (default) or
     ``"iterative"`` (Levenberg-Marquardt seeded with the previous pose, else a frontal
     pose at the distance the face size implies). ``theta``: which θ is :attr:`HeadPose.theta`,
     ``"exact"`` (default) or ``"paper"``. ``robot_from_camera``: 4x4 transform from the
