@@ -38,7 +38,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gazesel.assign import select  # noqa: E402
-from gazesel.messages import ScoreReport, decode_selection, encode_report  # noqa: E402
+from gazesel.messages import ScoreReport, _trusted, decode_selection, encode_report  # noqa: E402
 from gazesel.reports import JsonReport, combine_reports  # noqa: E402
 from gazesel.scoring import aggregate  # noqa: E402
 from gazesel.server import SelectionServer, ServerNode  # noqa: E402
@@ -76,6 +76,21 @@ def columns(i: int, n: int, tracked: int | None) -> list[int]:
     return list(range(n)) if tracked is None else sorted({(i + d) % n for d in range(tracked)})
 
 
+def cpu_seconds() -> tuple[float, float]:
+    """``(this thread, whole process)`` CPU time in seconds (user + system)."""
+    return time.thread_time(), time.process_time()
+
+
+def pin(cpus: set[int] | None) -> None:
+    """Run this process (and the threads it starts from now on) on ``cpus``; ``None``: leave it."""
+    if cpus is not None:
+        os.sched_setaffinity(0, cpus)
+
+
+def parse_cpus(text: str | None) -> set[int] | None:
+    return None if not text else {int(c) for c in text.split(",")}
+
+
 def pct(values, q):
     return float(np.percentile(values, q)) if len(values) else float("nan")
 
@@ -83,8 +98,10 @@ def pct(values, q):
 # ---------------------------------------------------------------------------- server process
 
 
-def role_server(port: int) -> None:
+def role_server(port: int, cpus: set[int] | None = None) -> None:
     from gazesel.transport import ZenohConfig, ZenohTransport
+
+    pin(cpus)  # before Zenoh starts its threads: they inherit it
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *a: stop.set())
@@ -106,17 +123,49 @@ def role_server(port: int) -> None:
             admit.append(time.perf_counter() - t)
 
     srv.receive = timed_receive  # type: ignore[method-assign]
+    trace = os.environ.get("GAZESEL_BENCH_TRACE")
+    events: list = []
+    if trace:
+        import gc
+
+        gc_t0 = {}
+
+        def on_gc(phase, info):
+            if phase == "start":
+                gc_t0["t"] = time.perf_counter()
+            else:
+                events.append(("gc", gc_t0.get("t", 0.0), time.perf_counter() - gc_t0.get("t", 0.0), info["generation"]))
+
+        gc.callbacks.append(on_gc)
+        recompute = srv._recompute
+
+        def timed_recompute(*a, **kw):
+            t = time.perf_counter()
+            try:
+                return recompute(*a, **kw)
+            finally:
+                events.append(("compute", t, time.perf_counter() - t, 0))
+
+        srv._recompute = timed_recompute  # type: ignore[method-assign]
     print("ready", flush=True)
+    cpu0 = cpu_seconds()
     batches = []
     while not stop.is_set():
         before = srv.counters.received
+        t = time.perf_counter()
         node.step(0.05)
         if srv.counters.received > before:
             batches.append(srv.counters.received - before)
+            if trace:
+                events.append(("step", t, time.perf_counter() - t, srv.counters.received - before))
+    if trace:
+        Path(trace).write_text(json.dumps(events))
+    cpu_main, cpu_all = cpu_seconds()
     transport.close()
     c = srv.counters
     times = np.array(c.compute_recent_s) * 1e3
     print(json.dumps({
+        "cpu_main_s": cpu_main - cpu0[0], "cpu_total_s": cpu_all - cpu0[1],
         **c.as_dict(), "compute_p99_ms": pct(times, 99), "queue_dropped": ep._inbox.dropped,
         "reports_per_computation": float(np.mean(batches)) if batches else 0.0,
         "admit_median_ms": pct(np.array(admit) * 1e3, 50), "admit_p99_ms": pct(np.array(admit) * 1e3, 99),
@@ -126,9 +175,19 @@ def role_server(port: int) -> None:
 # ---------------------------------------------------------------------------- robots over Zenoh
 
 
-def role_load(port: int, n: int, rate: float, seconds: float, tracked: int | None = None) -> None:
-    """The background robots (all but the probes) in their own process, like other machines."""
+def role_load(port: int, n: int, rate: float, seconds: float, tracked: int | None = None,
+              cpus: set[int] | None = None) -> None:
+    """The background robots (all but the probes) in their own process, like other machines.
+
+    Their matrices never change, so each robot's report is validated once and every frame
+    reuses it with a new ``seq`` and ``stamp`` (``_trusted``: no re-validation) before it
+    is encoded and sent: the load process spends its CPU on what the network sees (encoding
+    and Zenoh), not on re-checking constants. A real robot validates each report on its own
+    machine; the probes, whose reports are timed, do the full construction every time.
+    """
     from gazesel.transport import ZenohConfig, ZenohTransport
+
+    pin(cpus)
 
     probes = min(n, 10)
     robots, ids, background, _ = scenario(n, probes)
@@ -139,9 +198,11 @@ def role_load(port: int, n: int, rate: float, seconds: float, tracked: int | Non
         eps[i] = transport.robot(FLEET, robots[i])
         eps[i].open()
         cols = columns(i, n, tracked)
-        views[i] = (tuple(ids[j] for j in cols), background[:, cols])
+        views[i] = ScoreReport(FLEET, robots[i], 1, time.time(), robots, tuple(ids[j] for j in cols),
+                               background[:, cols], epoch=1)  # validated once
     print("ready", flush=True)
     t0 = float(sys.stdin.readline())  # the common start, wall clock
+    cpu0 = time.process_time()
     seqs = collections.Counter()
     sent = 0
     k = 0
@@ -157,28 +218,42 @@ def role_load(port: int, n: int, rate: float, seconds: float, tracked: int | Non
         if wait > 0:
             time.sleep(wait)
         seqs[i] += 1
-        rep = ScoreReport(FLEET, robots[i], seqs[i], time.time(), robots, views[i][0], views[i][1], epoch=1)
+        v = views[i]
+        rep = _trusted(ScoreReport, fleet=FLEET, robot=v.robot, seq=seqs[i], stamp=time.time(), robots=v.robots,
+                       identities=v.identities, scores=v.scores, pose=None, epoch=1, positions=None)
         eps[i].send_report(encode_report(rep))
         sent += 1
+    cpu = time.process_time() - cpu0
     transport.close()
-    print(json.dumps({"sent": sent}), flush=True)
+    print(json.dumps({"sent": sent, "cpu_s": cpu}), flush=True)
 
 
-def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None) -> dict:
+WARMUP_S = 1.0
+"""Samples sent in the first second (robots joining, the server indexing their first
+reports) are counted apart: the statistics are of the steady state."""
+
+
+def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None, pinned: bool = False) -> dict:
+    """One latency run. ``pinned``: the server process on CPU 0, the robots (load and probe
+    processes) on CPU 1 - as if the robots were other machines; otherwise the scheduler
+    places all three processes on both CPUs."""
     from gazesel.transport import ZenohConfig, ZenohTransport
 
     probes = min(n, 10)
     robots, ids, background, probe_mats = scenario(n, probes)
     port = free_port()
-    server = subprocess.Popen([sys.executable, __file__, "--role", "server", "--port", str(port)],
-                              stdout=subprocess.PIPE, text=True)
+    server_cpus, robot_cpus = ("0", "1") if pinned else ("", "")
+    server = subprocess.Popen([sys.executable, __file__, "--role", "server", "--port", str(port),
+                               "--cpus", server_cpus], stdout=subprocess.PIPE, text=True)
     load = None
+    own_cpus = os.sched_getaffinity(0)
+    pin(parse_cpus(robot_cpus))
     transport = ZenohTransport(ZenohConfig.for_robot(f"tcp/127.0.0.1:{port}"))
     try:
         assert server.stdout.readline().strip() == "ready"
         if n > probes:
             load = subprocess.Popen([sys.executable, __file__, "--role", "load", "--port", str(port), "--n", str(n),
-                                     "--rate", str(rate), "--seconds", str(seconds)]
+                                     "--rate", str(rate), "--seconds", str(seconds), "--cpus", robot_cpus]
                                     + ([] if tracked is None else ["--tracked", str(tracked)]),
                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
             assert load.stdout.readline().strip() == "ready"
@@ -205,6 +280,7 @@ def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None) -
         lat, superseded = [], 0
         sent_at: list[float] = []  # seconds since the start, of each sample's report
         t_start = time.perf_counter()
+        cpu0 = time.process_time()
         period = 1.0 / rate
         k = 0  # slot counter: robot i sends in slots k with k % n == i (the load process has the rest)
         sent = 0
@@ -236,10 +312,12 @@ def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None) -
             if i >= probes:
                 k += 1
                 continue
-            drain()
-            if time.time() < due:
-                time.sleep(max(0.0, min(due - time.time(), 0.0005)))
-                continue
+            wait = due - time.time()
+            if wait > 0:  # arrivals are time-stamped in the Zenoh callback: matching them can wait
+                drain()
+                wait = due - time.time()
+                if wait > 0:
+                    time.sleep(wait)
             seqs[i] += 1
             t_send = time.perf_counter()
             on = seqs[i] % 2 == 1
@@ -256,13 +334,18 @@ def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None) -
             time.sleep(0.001)
         drain()
         unanswered = sum(len(v) for v in pending.values())
+        cpu_probe = time.process_time() - cpu0
+        cpu_load = float("nan")
         if load is not None:
             out, _ = load.communicate(timeout=30)
-            sent += json.loads(out.strip().splitlines()[-1])["sent"]
+            done = json.loads(out.strip().splitlines()[-1])
+            sent += done["sent"]
+            cpu_load = done["cpu_s"]
     finally:
         if load is not None and load.poll() is None:
             load.kill()
         transport.close()
+        os.sched_setaffinity(0, own_cpus)
         server.send_signal(signal.SIGTERM)
         try:
             out, _ = server.communicate(timeout=20)
@@ -270,13 +353,22 @@ def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None) -
             server.kill()
             out = "{}"
     counters = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
-    return {"transport": "zenoh" if tracked is None else f"zenoh, {tracked} tracked ids per report",
+    warm = [b for a, b in zip(sent_at, lat) if a < WARMUP_S]
+    samples_ms = [[round(a, 4), round(b, 3)] for a, b in zip(sent_at, lat)]
+    lat = [b for a, b in zip(sent_at, lat) if a >= WARMUP_S]
+    return {"pinned": pinned, "warmup_samples": len(warm), "warmup_max_ms": max(warm) if warm else float("nan"),
+            "transport": ("zenoh" if tracked is None else f"zenoh, {tracked} tracked ids per report")
+            + (", server on its own CPU" if pinned else ""),
             "robots": n, "identities": n, "rate": rate, "sent_per_s": sent / elapsed,
             "accepted_per_s": counters.get("accepted", 0) / elapsed, "samples": len(lat), "superseded": superseded,
             "unanswered": unanswered, "median_ms": pct(lat, 50), "p90_ms": pct(lat, 90), "p99_ms": pct(lat, 99),
             "over_10ms": float(np.mean(np.array(lat) > 10.0)) if lat else float("nan"),
-            "samples_ms": [[round(a, 4), round(b, 3)] for a, b in zip(sent_at, lat)],
-            "max_ms": max(lat) if lat else float("nan"), "server": counters}
+            "samples_ms": samples_ms,
+            "max_ms": max(lat) if lat else float("nan"), "t_start": t_start,
+            "cpu_share": {"server": counters.get("cpu_total_s", float("nan")) / elapsed,
+                          "server_main_thread": counters.get("cpu_main_s", float("nan")) / elapsed,
+                          "load": cpu_load / elapsed, "probe": cpu_probe / elapsed},
+            "server": counters}
 
 
 # ---------------------------------------------------------------------------- in-process peer
@@ -379,27 +471,58 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--rate", type=float, default=30.0)
     ap.add_argument("--only", choices=("latency", "compute", "zenoh100"), help="run one part")
-    ap.add_argument("--dump", help="with --only zenoh100: write [[send time s, latency ms], ...] to this JSON file")
+    ap.add_argument("--dump", help="with --only zenoh100: write [[send time s, latency ms], ...] to this JSON file "
+                                   "(with --pin both: FILE.unpinned.json and FILE.pinned.json)")
+    ap.add_argument("--pin", choices=("off", "on", "both"), default="both",
+                    help="100-robot rows: unpinned (the scheduler places the server and the robots' processes), "
+                         "pinned (server on CPU 0, robots on CPU 1, as if the robots were other machines), or both "
+                         "side by side (default)")
+    ap.add_argument("--repeat", type=int, default=1, help="with --only zenoh100: this many runs of each configuration, "
+                                                          "interleaved")
+    ap.add_argument("--cpus", default="", help=argparse.SUPPRESS)  # roles: CPUs to run on, e.g. "0"
     args = ap.parse_args()
     if args.role == "server":
-        role_server(args.port)
+        role_server(args.port, parse_cpus(args.cpus))
         return
     if args.role == "load":
-        role_load(args.port, args.n, args.rate, args.seconds, args.tracked)
+        role_load(args.port, args.n, args.rate, args.seconds, args.tracked, parse_cpus(args.cpus))
         return
+    if args.pin != "off" and (not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2):
+        ap.error("--pin on/both needs two CPUs this process may use (os.sched_setaffinity)")
+    pins = {"off": (False,), "on": (True,), "both": (False, True)}[args.pin]
     secs_small, secs_big = (2.0, 4.0) if args.quick else (5.0, 10.0)
     print(f"# gazesel fleet benchmark - {os.cpu_count()} CPUs, {time.strftime('%Y-%m-%d %H:%M:%S')}")
     print("\n## Report -> selection latency (probe reports; ms)")
     if args.only == "zenoh100":
-        r = run_zenoh(100, args.rate, secs_big, args.tracked)
-        samples = r.pop("samples_ms")
-        if args.dump:
-            Path(args.dump).write_text(json.dumps(samples))
-        print(json.dumps(r, indent=1))
+        rows = []
+        for k in range(args.repeat):
+            for pinned in pins:
+                print(f"# run {k + 1}, {'pinned' if pinned else 'unpinned'}, load average {os.getloadavg()[0]:.2f}",
+                      flush=True)
+                r = run_zenoh(100, args.rate, secs_big, args.tracked, pinned=pinned)
+                samples = r.pop("samples_ms")
+                if args.dump:
+                    name = args.dump if len(pins) == 1 else f"{args.dump}.{'pinned' if pinned else 'unpinned'}.json"
+                    Path(name).write_text(json.dumps(samples))
+                print(json.dumps(r), flush=True)
+                rows.append((k + 1, r))
+        print("\n| run | server | median | p90 | p99 | max | samples | share > 10 ms | accepted/s | "
+              "compute median / max | admit median | reports per computation | frames shed | "
+              "CPU: server / load / probe | warm-up samples (max) |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for k, r in rows:
+            s_, c_ = r["server"], r["cpu_share"]
+            print(f"| {k} | {'own CPU' if r['pinned'] else 'unpinned'} | {fmt(r['median_ms'], 2)} | {fmt(r['p90_ms'], 1)} | "
+                  f"{fmt(r['p99_ms'], 1)} | {fmt(r['max_ms'], 1)} | {r['samples']} | {fmt(100 * r['over_10ms'], 1)} % | "
+                  f"{fmt(r['accepted_per_s'], 0)} | {fmt(s_.get('compute_median_ms', float('nan')), 2)} / "
+                  f"{fmt(s_.get('compute_max_ms', float('nan')), 1)} | {fmt(s_.get('admit_median_ms', float('nan')), 3)} | "
+                  f"{fmt(s_.get('reports_per_computation', float('nan')), 1)} | {s_.get('superseded', 0)} | "
+                  f"{fmt(c_['server'], 2)} / {fmt(c_['load'], 2)} / {fmt(c_['probe'], 2)} | "
+                  f"{r['warmup_samples']} ({fmt(r['warmup_max_ms'], 1)}) |")
         return
     results = [] if args.only == "compute" else [
         run_inprocess(3, 600), run_zenoh(3, args.rate, secs_small),
-        run_inprocess(100, 3000), run_zenoh(100, args.rate, secs_big),
+        run_inprocess(100, 3000), *[run_zenoh(100, args.rate, secs_big, pinned=p) for p in pins],
         run_zenoh(100, args.rate / 3, secs_big),  # where the knee is: a third of the load
         run_zenoh(100, args.rate, secs_big, tracked=5),  # realistic: a robot tracks a few faces
     ]
