@@ -6,11 +6,15 @@ Fig. 1), one camera frame per :meth:`RobotLoop.step`:
 1. read the world poses of every robot of the fleet from a pose source (this robot's own
    pose places the faces, Eqs 1-3; the others' poses are scored, Eqs 4-6);
 2. run a :class:`~gazesel.vision.pipeline.Perception` on the frame: tracked faces with
-   identities and this robot's score rows for **all** robots;
-3. send them as a :class:`~gazesel.messages.ScoreReport` through a
-   :class:`~gazesel.server.RobotNode`, with the world ``(x, y)`` of every confirmed
-   identity it tracks (``positions``; the server forwards the selecting person's mean
-   position to the selected robot);
+   identities and world face poses;
+3. turn its tracker update into score rows for **all** robots and the world ``(x, y)`` of
+   every confirmed identity it tracks with a :class:`~gazesel.reporting.ScoreReporter`
+   (the same code the simulation runs; by default :data:`~gazesel.reporting.GAZESEL_REPORTING`:
+   a missed track holds its last detected pose, one-frame jumps are ignored, each
+   identity's pose is averaged over about 3 s) and send them as a
+   :class:`~gazesel.messages.ScoreReport` through a :class:`~gazesel.server.RobotNode`
+   (``positions``; the server forwards the selecting person's mean position to the
+   selected robot);
 4. poll the selection messages for this robot and drive the feedback
    (:class:`~gazesel.hw.feedback.SelectionFeedback`): say the name once per new
    selection, approach with the :class:`~gazesel.hw.approach.ApproachController` (the
@@ -281,6 +285,12 @@ class RobotLoop:
     publisher: optional object with ``publish(pose, stamp)`` (a
         :class:`~gazesel.hw.pose.ZenohPosePublisher`): this robot's pose is published at
         every step for the other robots of the fleet.
+    reporting: the :class:`~gazesel.reporting.ReportingConfig` of the robot's
+        :class:`~gazesel.reporting.ScoreReporter` (default
+        :data:`~gazesel.reporting.GAZESEL_REPORTING`, what the simulation's gazesel method
+        runs; :data:`~gazesel.reporting.PAPER_REPORTING` reports each frame's track poses as
+        they are, the paper's behaviour). The reported poses also place the selecting face
+        for the approach, so a face missed for a frame is still approached.
     """
 
     def __init__(
@@ -295,7 +305,10 @@ class RobotLoop:
         sim: Any = None,
         clock: Callable[[], float] = time.monotonic,
         publisher: Any = None,
+        reporting: Any = None,
     ) -> None:
+        from .reporting import GAZESEL_REPORTING, ReportingConfig
+
         self.robot = str(getattr(node, "robot", ""))
         if not self.robot or not callable(getattr(node, "report", None)) or not callable(getattr(node, "poll", None)):
             raise TypeError(f"node: expected a RobotNode (robot, report(), poll()), got {type(node).__name__}")
@@ -323,6 +336,12 @@ class RobotLoop:
             raise TypeError(f"clock: expected a callable returning seconds, got {type(clock).__name__}")
         if publisher is not None and not callable(getattr(publisher, "publish", None)):
             raise TypeError(f"publisher: expected an object with publish(pose, stamp), got {type(publisher).__name__}")
+        if reporting is None:
+            reporting = GAZESEL_REPORTING
+        elif not isinstance(reporting, ReportingConfig):
+            raise TypeError(f"reporting: expected a gazesel.reporting.ReportingConfig, got {type(reporting).__name__}")
+        self.reporting = reporting
+        self.reporter: Any = None  # a ScoreReporter, made at the first step for the perception's identities
         self.node = node
         self.perception = perception
         self.poses = poses
@@ -371,15 +390,16 @@ class RobotLoop:
         if own is not None:
             out = self.perception.process(frame, robot_pose=own, fleet_poses=np.stack(rows), robots=known,
                                           timestamp=stamp)
-            scores = np.asarray(out.scores, dtype=np.float64)
         else:  # without our own pose no face can be placed: track only, report nothing tracked
             out = self.perception.process(frame, timestamp=stamp)
-            scores = np.full((0, len(out.identities)), -1.0)
+        if self.reporter is None or self.reporter.identities != tuple(out.identities):
+            from .reporting import ScoreReporter
+
+            self.reporter = ScoreReporter(tuple(out.identities), self.reporting)
+        rep = self.reporter.update(out.update, np.stack(rows) if rows else None, stamp, robots=known)
         identities = tuple(str(h) for h in out.identities)
-        positions: dict[str, tuple[float, float]] = {}
-        for f in out.faces:
-            if f.confirmed and f.identity is not None and f.world_pose is not None:
-                positions.setdefault(str(f.identity), (float(f.world_pose[0]), float(f.world_pose[1])))
+        scores = rep.scores
+        positions = rep.positions if own is not None else {}
         report = self.node.report(tuple(known), identities, scores, pose=own, positions=positions or None)
         if self.publisher is not None and own is not None:
             self.publisher.publish(own, now)
@@ -389,7 +409,9 @@ class RobotLoop:
         identity = None if a is None else a.identity
         position = None if a is None or identity is None else a.position
         face = None
-        if identity is not None:
+        if identity is not None and own is not None:
+            face = next((rep.face(h, own) for h in rep.poses if str(h) == identity), None)
+        if identity is not None and face is None and own is None:
             for f in out.faces:
                 if f.confirmed and str(f.identity) == identity and f.dx is not None and f.dy is not None:
                     face = (float(f.dx), float(f.dy))

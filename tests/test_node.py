@@ -23,6 +23,7 @@ from gazesel.hw.feedback import SelectionFeedback, Speaker
 from gazesel.hw.pose import PoseUnavailableError, SimPoseSource, StaticPoseSource
 from gazesel.hw.sim import SimRobot
 from gazesel.node import FleetPoseSource, RobotLoop, load_fleet_poses
+from gazesel.reporting import GAZESEL_REPORTING, PAPER_REPORTING
 from gazesel.server import RobotNode, SelectionServer, ServerNode
 from gazesel.transport import InProcessBus
 from gazesel.vision.detect import Detections
@@ -94,7 +95,8 @@ class World:
 class Fleet:
     """Robots running RobotLoop, the server on the same in-process bus, one shared clock."""
 
-    def __init__(self, world: World, starts: dict[str, tuple[float, float, float]], *, feedback: bool = True) -> None:
+    def __init__(self, world: World, starts: dict[str, tuple[float, float, float]], *, feedback: bool = True,
+                 reporting=None) -> None:
         self.t = [0.0]
         clock = lambda: self.t[0]  # noqa: E731
         self.world = world
@@ -116,7 +118,7 @@ class Fleet:
                                     roi_detector=cam, landmarks=cam, headpose=cam, embedder=cam)
             fb = SelectionFeedback(self.sims[r], speaker=Speaker("silent")) if feedback else None
             self.loops[r] = RobotLoop(node, perception, poses, robots=list(starts), feedback=fb,
-                                      sim=self.sims[r], clock=clock)
+                                      sim=self.sims[r], clock=clock, reporting=reporting)
 
     def tick(self, n: int = 1) -> None:
         for _ in range(n):
@@ -203,9 +205,13 @@ def test_a_robot_that_cannot_see_its_person_turns_to_the_forwarded_position_and_
         fleet.close()
 
 
-def test_deselection_stops_the_robot_and_a_new_selection_speaks_again():
+@pytest.mark.parametrize("reporting, back_within", [(PAPER_REPORTING, 10), (None, 45)])
+def test_deselection_stops_the_robot_and_a_new_selection_speaks_again(reporting, back_within):
+    # the default reporting (GAZESEL_REPORTING) averages each identity's pose over ~3 s: a
+    # gaze that turns back by 90 degrees is followed after about 2 s (38 frames of 50 ms), the
+    # paper's per-frame poses within 0.5 s
     world = World({"Mary": (3.0, 0.0, math.pi)})
-    fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0)})
+    fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0)}, reporting=reporting)
     try:
         fleet.run_until(lambda: fleet.steps["robot_0"] and fleet.steps["robot_0"][-1].feedback.approach.v > 0.2, 100)
         fleet.tick(5)
@@ -221,7 +227,8 @@ def test_deselection_stops_the_robot_and_a_new_selection_speaks_again():
         np.testing.assert_array_equal(fleet.sims["robot_0"].pose_array(), here)
         assert fleet.distance("robot_0", "Mary") > 1.0
         world.people["Mary"][2] = math.pi  # she looks back
-        fleet.run_until(lambda: fleet.steps["robot_0"][-1].identity == "Mary", 10)
+        took = fleet.run_until(lambda: fleet.steps["robot_0"][-1].identity == "Mary", 100)
+        assert took <= back_within
         assert fleet.spoken("robot_0") == ["Mary", "Mary"]
     finally:
         fleet.close()
@@ -366,3 +373,21 @@ def test_load_fleet_poses(tmp_path):
             load_fleet_poses(p)
     with pytest.raises(ValueError, match="no such poses file"):
         load_fleet_poses(tmp_path / "missing.json")
+
+
+def test_the_loop_reports_through_its_score_reporter():
+    # the default is gazesel's reporting (the simulation's gazesel method); a missed face
+    # keeps its last detected pose in the report, as in the simulation
+    world = World({"Mary": (2.0, 0.0, math.pi)})
+    fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0)}, feedback=False)
+    try:
+        loop = fleet.loops["robot_0"]
+        assert loop.reporting == GAZESEL_REPORTING
+        fleet.run_until(lambda: fleet.steps["robot_0"] and "Mary" in (fleet.steps["robot_0"][-1].report.positions or {}), 20)
+        st = fleet.steps["robot_0"][-1]
+        assert st.report.positions["Mary"] == pytest.approx((2.0, 0.0), abs=1e-9)
+        assert loop.reporter.identities == tuple(world.gallery.names)
+    finally:
+        fleet.close()
+    with pytest.raises(TypeError, match="reporting: expected a gazesel.reporting.ReportingConfig"):
+        RobotLoop(loop.node, loop.perception, loop.poses, reporting={"hold_missed": True})

@@ -4,14 +4,29 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gazesel.reporting import ReportingConfig, ScoreReporter
 from gazesel.sim import GAZESEL_METHOD, PAPER, Method, paper_scenarios, run
-from gazesel.sim.run import _average_poses
+
+
+def _averager(tau):
+    """The robots' pose average (gazesel.reporting), fed one identity's pose at a time."""
+    rep = ScoreReporter(["Mary", "A"], ReportingConfig(pose_average=tau))
+    ids = iter(range(10**6))
+
+    def feed(state, identities, pose, t, _tau):
+        tracks = [SimpleNamespace(id=next(ids), detected=True, confirmed=True, identity=h, pose=p)
+                  for h, p in zip(identities, pose)]
+        out = rep.update(SimpleNamespace(tracks=tuple(tracks), removed=()), None, t)
+        return np.stack([out.poses[h] for h in identities])
+
+    return feed
 
 NOISE_FREE = PAPER.with_(
     name="none", location_error=0.0, angle_error=0.0, vote_accuracy=1.0, vote_unknown=0.0, p_miss=0.0,
@@ -37,6 +52,7 @@ def _reference(samples, tau):
 )
 def test_pose_average_is_the_exponentially_weighted_mean(steps, tau):
     state: dict = {}
+    _average_poses = _averager(tau)
     t, samples = 0.0, []
     for dt, x, y, yaw in steps:
         t += dt
@@ -63,6 +79,7 @@ def _reference_vec(samples, tau):
 
 def test_pose_average_wraps_through_pi_and_restarts_after_a_gap():
     state: dict = {}
+    _average_poses = _averager(5.0)
     _average_poses(state, ["A"], np.array([[0.0, 0.0, math.pi - 0.1]]), 0.0, 5.0)
     out = _average_poses(state, ["A"], np.array([[0.0, 0.0, -math.pi + 0.1]]), 0.1, 5.0)
     assert abs(abs(out[0, 2]) - math.pi) < 0.06  # near pi, not near 0

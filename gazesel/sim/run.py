@@ -5,8 +5,10 @@ Per frame (simulated time, ``1 / fps`` seconds a frame, no sleeps):
 1. each robot's camera (:class:`~gazesel.sim.sensor.SensorModel`) sees the people;
 2. the robot turns each detection into a world face pose (Eqs 1-3,
    :func:`gazesel.geometry.face_world_pose`), feeds its real
-   :class:`~gazesel.tracking.FaceTracker`, scores its confirmed, identified tracks for every
-   robot (Eqs 4-6, :func:`gazesel.scoring.score_rows`) and sends a real
+   :class:`~gazesel.tracking.FaceTracker`, turns its confirmed, identified tracks into
+   scores for every robot and positions (Eqs 4-6, the real
+   :class:`~gazesel.reporting.ScoreReporter` that :class:`~gazesel.node.RobotLoop` also runs)
+   and sends a real
    :class:`~gazesel.messages.ScoreReport` through a real transport (in-process, or Zenoh
    on 127.0.0.1) with a :class:`~gazesel.server.RobotNode`;
 3. a real :class:`~gazesel.server.SelectionServer` behind a
@@ -44,7 +46,7 @@ from numpy.typing import NDArray
 
 from ..assign import DEFAULT_THRESHOLD
 from ..geometry import bearing, face_world_pose, relative_position, wrap_angle
-from ..scoring import score_rows
+from ..reporting import GAZESEL_REPORTING, ReportingConfig, ScoreReporter
 from .sensor import NoiseModel, SensorModel, get_noise
 from .world import Scenario
 
@@ -63,18 +65,16 @@ class Method:
     and ``identity_window`` (frames; the paper's 3, 5 and 5) go to the
     :class:`~gazesel.tracking.FaceTracker`. ``max_turn_rate`` (rad/s) caps the approach
     controller's turn rate (``None``: :class:`~gazesel.hw.approach.ApproachConfig`'s default).
-    ``hold_missed``: a track missed in a frame reports its pose at its last detection rather
-    than the filter's prediction (which coasts on its velocity, e.g. after a false positive
-    pulled it); with it, a detected track whose pose jumps more than ``max_jump`` metres in
-    one frame also reports its last pose, until the jump has held for 3 frames.
+    ``hold_missed``, ``max_jump`` (m) and ``pose_average`` (s, 0: off) are the robots'
+    :class:`~gazesel.reporting.ReportingConfig` (:attr:`reporting`; the same
+    :class:`~gazesel.reporting.ScoreReporter` real robots run in
+    :class:`gazesel.node.RobotLoop`): a missed track reports its pose at its last detection,
+    a jump of more than ``max_jump`` between detections is ignored for up to 3 detections,
+    and each identity's face pose is averaged with time constant ``pose_average``.
     ``ego_motion``: before each frame, every track's box is moved by the image shift of the
     robot's own yaw change since the last frame (the camera model is known:
     :meth:`~gazesel.sim.sensor.SensorModel.rotate_boxes`, fed to
     :meth:`~gazesel.tracking.FaceTracker.move_boxes`), so a robot turning fast keeps its tracks.
-    ``pose_average`` (s, 0: off): each robot scores and reports, per identity, an exponential
-    moving average of that identity's face pose with this time constant (position and gaze
-    direction; restarted when the identity was not reported for a second), which outlasts
-    track restarts and averages the slowly drifting head-pose error longer than the filter.
     ``commit_after`` (s, 0: off): a robot starts to act on its selection only once the
     selection has stayed the same for this long (a robot that moved toward the wrong person
     changes the geometry in favour of its mistake, so it should not move on a first guess).
@@ -109,6 +109,14 @@ class Method:
                 raise ValueError(f"{n}: expected a finite number of seconds >= 0 (0: off), got {v!r}")
         if not isinstance(self.ego_motion, bool):
             raise TypeError(f"ego_motion: expected a bool, got {type(self.ego_motion).__name__}")
+        self.reporting  # validates hold_missed, max_jump and pose_average
+
+    @property
+    def reporting(self) -> ReportingConfig:
+        """The robots' :class:`~gazesel.reporting.ReportingConfig` (``hold_missed``,
+        ``max_jump``, ``pose_average``; a jump must hold 3 detections)."""
+        return ReportingConfig(hold_missed=self.hold_missed, max_jump=self.max_jump, jump_frames=3,
+                               pose_average=self.pose_average)
 
 
 PAPER_METHOD = Method("paper", order="paper", smoothing=False)
@@ -116,8 +124,9 @@ PAPER_METHOD = Method("paper", order="paper", smoothing=False)
 
 GAZESEL_METHOD = Method(
     "gazesel", order="mask", threshold=80.0, smoothing=True, angular_acceleration_std=0.3,
-    server_hysteresis=10.0, identity_hysteresis=5.0, identity_window=15, remove_after=10, hold_missed=True,
-    max_jump=0.6, pose_average=3.0, ego_motion=True,
+    server_hysteresis=10.0, identity_hysteresis=5.0, identity_window=15, remove_after=10,
+    hold_missed=GAZESEL_REPORTING.hold_missed, max_jump=GAZESEL_REPORTING.max_jump,
+    pose_average=GAZESEL_REPORTING.pose_average, ego_motion=True,
 )
 """gazesel's settings: the threshold masked before solving (the library default) at 80
 points (chosen with this simulation: the paper's geometry puts a robot next to the one
@@ -366,31 +375,6 @@ def _robot_ok(pose: NDArray[np.float64], start: NDArray[np.float64], target: NDA
     return bool(d <= reach and abs(float(bearing(pose, target))) <= facing)
 
 
-def _average_poses(state: dict[Hashable, list[float]], identities: Sequence[Hashable], poses: NDArray[np.float64],
-                   t: float, tau: float, reset_after: float = 1.0) -> NDArray[np.float64]:
-    """Per identity, the exponential moving average (time constant ``tau`` s) of its face pose.
-
-    ``state[identity]`` is ``[x, y, cos yaw, sin yaw, last t, total weight]`` (updated in place); an
-    identity not seen for more than ``reset_after`` s starts afresh. Returns new poses.
-    """
-    out = np.array(poses, dtype=np.float64, copy=True)
-    for c, h in enumerate(identities):
-        x, y, yaw = (float(v) for v in poses[c])
-        st = state.get(h)
-        if st is None or t - st[4] > reset_after:
-            st = [x, y, math.cos(yaw), math.sin(yaw), t, 1.0]
-        else:
-            # exponentially weighted mean: every sample's weight decays with age, and the
-            # total weight normalises it (no bias toward the first sample)
-            w = st[5] * math.exp(-(t - st[4]) / tau) + 1.0
-            a = 1.0 / w
-            st = [st[0] + a * (x - st[0]), st[1] + a * (y - st[1]), st[2] + a * (math.cos(yaw) - st[2]),
-                  st[3] + a * (math.sin(yaw) - st[3]), t, w]
-        state[h] = st
-        out[c] = (st[0], st[1], math.atan2(st[3], st[2]))
-    return out
-
-
 def run(
     scenario: Scenario,
     seed: int = 0,
@@ -464,6 +448,7 @@ def run(
                     window=m.identity_window, confirm_after=m.confirm_after)
         for _ in range(n_r)
     ]
+    reporters = [ScoreReporter(ids, m.reporting) for _ in range(n_r)]
     approach = ApproachConfig() if m.max_turn_rate is None else ApproachConfig(max_omega=m.max_turn_rate)
     controllers = [ApproachController(approach) for _ in range(n_r)]
     clock = _SimClock()
@@ -487,8 +472,6 @@ def run(
     state_tr: list[tuple[str, ...]] = []
     id_index = {h: j for j, h in enumerate(ids)}
 
-    last_seen: list[dict[int, NDArray[np.float64]]] = [{} for _ in range(n_r)]
-    suspect: list[dict[int, int]] = [{} for _ in range(n_r)]
     first_correct: float | None = None
     ok_since: float | None = None
     changes = flicker = 0
@@ -498,7 +481,6 @@ def run(
     frames = 0
     final_ok: list[bool] = [False] * n_r
     prev_poses: NDArray[np.float64] | None = None
-    averages: list[dict[Hashable, list[float]]] = [{} for _ in range(n_r)]
     held_since: list[tuple[Hashable, float]] = [(None, 0.0) for _ in range(n_r)]
     for b in bots:
         b.connect()
@@ -519,37 +501,13 @@ def run(
                 obs = sensor.observe(i, poses[i], faces, t)
                 world = face_world_pose(poses[i], obs.dx, obs.dy, obs.theta) if len(obs) else np.zeros((0, 3))
                 upd = trackers[i].update(obs.boxes, votes=obs.votes, poses=world, thetas=obs.theta, timestamp=t)
-                held = [tr for tr in upd.tracks if tr.confirmed and tr.identity is not None and tr.pose is not None]
-                scores = np.full((n_r, n_p), -1.0)
-                mine: dict[str, NDArray[np.float64]] = {}
-                seen = last_seen[i]
-                for tr in upd.tracks:
-                    if tr.detected and tr.pose is not None:
-                        prev = seen.get(tr.id)
-                        jump = prev is not None and math.hypot(*(tr.pose[:2] - prev[:2])) > m.max_jump
-                        n_sus = suspect[i].get(tr.id, 0) + 1 if jump else 0
-                        suspect[i][tr.id] = n_sus
-                        if n_sus == 0 or n_sus >= 3:  # a jump that persists is a real move
-                            seen[tr.id] = tr.pose
-                            suspect[i][tr.id] = 0
-                for tr in upd.removed:
-                    seen.pop(tr.id, None)
-                    suspect[i].pop(tr.id, None)
-                if held:
-                    # a track missed in this frame reports its estimate at its last detection
-                    # (the filter's prediction would coast away on its velocity)
-                    fp = np.stack([seen.get(tr.id, tr.pose) if m.hold_missed and (not tr.detected or suspect[i].get(tr.id))
-                                   else tr.pose for tr in held])
-                    if m.pose_average > 0.0:
-                        fp = _average_poses(averages[i], [tr.identity for tr in held], fp, t, m.pose_average)
-                    rows = score_rows(fp, poses)
-                    for c, tr in enumerate(held):
-                        scores[:, id_index[tr.identity]] = rows[:, c]
-                        mine[str(tr.identity)] = fp[c]
+                rep = reporters[i].update(upd, poses, t)
+                scores = rep.scores
+                mine = {str(h): p for h, p in rep.poses.items()}
                 own.append(mine)
                 if where is not None:
                     where.report(names[i], mine, t)
-                extra = {"positions": {h: (float(p[0]), float(p[1])) for h, p in mine.items()}} if via_fleet else {}
+                extra = {"positions": rep.positions} if via_fleet else {}
                 net.nodes[i].report(names, ids, scores, pose=poses[i], stamp=t, **extra)
             net.exchange()
 

@@ -1,0 +1,224 @@
+"""What a robot reports: from its tracker's update to the score report's rows and positions.
+
+A robot of the fleet (paper III, Fig. 1) scores, every frame, each confirmed track that
+holds an identity and a world face pose for every robot of the fleet (Eqs 4-6) and sends
+the world ``(x, y)`` of those identities with them. :class:`ScoreReporter` is that step,
+shared by the simulation (:func:`gazesel.sim.run`) and real robots
+(:class:`gazesel.node.RobotLoop`, behind ``gazesel robot --camera/--video``), so both run
+the same code. Between the tracker and the scores it can apply, per robot, three
+corrections (:class:`ReportingConfig`, all off by default, which is the paper's behaviour:
+each frame's track poses as they are):
+
+* ``hold_missed`` — a confirmed track missed in this frame reports its pose at its last
+  detection, not the filter's prediction (a Kalman prediction coasts on its velocity, e.g.
+  after a false positive pulled it); a person standing still is still there.
+* ``max_jump`` (m) — with ``hold_missed``, a detected track whose pose moved more than this
+  since its last accepted detection also reports that last pose, until the jump has held
+  for ``jump_frames`` detections in a row (then it is a real move and is accepted): the
+  mark of a false positive or a neighbour's face taking over the track for a frame.
+* ``pose_average`` (s) — per identity (not per track, so it outlasts track restarts), an
+  exponentially weighted mean of the reported face pose with this time constant (position
+  and gaze direction as a unit vector), restarted when the identity was not reported for
+  ``average_reset`` seconds. A head-pose error that drifts slowly is not removed by a
+  frame-rate filter; a mean over seconds halves the selection flicker in the simulation
+  (docs/simulation.md).
+
+:data:`GAZESEL_REPORTING` holds gazesel's chosen values (the simulation's
+``GAZESEL_METHOD`` and ``RobotLoop``'s default).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Hashable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["ReportingConfig", "PAPER_REPORTING", "GAZESEL_REPORTING", "ReportFrame", "ScoreReporter"]
+
+
+def _seconds(name: str, v: Any, *, positive: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0.0 or (positive and v == 0):
+        want = "> 0" if positive else ">= 0 (0: off)"
+        raise ValueError(f"{name}: expected a finite number of seconds {want}, got {v!r}")
+    return float(v)
+
+
+@dataclass(frozen=True)
+class ReportingConfig:
+    """The options of :class:`ScoreReporter` (see the module docstring).
+
+    ``hold_missed`` (bool); ``max_jump`` metres between a track's consecutive detections
+    (``inf``: no jump check; used only with ``hold_missed``); ``jump_frames`` detections a
+    jump must hold to be accepted (>= 1); ``pose_average`` seconds (0: off);
+    ``average_reset`` seconds without a report of an identity after which its mean restarts.
+    """
+
+    hold_missed: bool = False
+    max_jump: float = math.inf
+    jump_frames: int = 3
+    pose_average: float = 0.0
+    average_reset: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.hold_missed, bool):
+            raise TypeError(f"hold_missed: expected a bool, got {type(self.hold_missed).__name__}")
+        mj = self.max_jump
+        if isinstance(mj, bool) or not isinstance(mj, (int, float)) or math.isnan(mj) or mj <= 0.0:
+            raise ValueError(f"max_jump: expected a distance in metres > 0 (inf: no check), got {mj!r}")
+        jf = self.jump_frames
+        if isinstance(jf, bool) or not isinstance(jf, (int, np.integer)) or jf < 1:
+            raise ValueError(f"jump_frames: expected an integer >= 1, got {jf!r}")
+        _seconds("pose_average", self.pose_average)
+        _seconds("average_reset", self.average_reset, positive=True)
+
+
+PAPER_REPORTING = ReportingConfig()
+"""The paper's behaviour: each frame's track poses, scored as they are."""
+
+GAZESEL_REPORTING = ReportingConfig(hold_missed=True, max_jump=0.6, jump_frames=3, pose_average=3.0)
+"""gazesel's choice: hold a missed track's last detected pose, ignore for up to 3 detections
+a jump of more than 0.6 m (a person does not move 0.6 m between two frames at 10 fps), and
+average each identity's face pose over about 3 s (on 90 simulated trials with the paper's
+noise this raised the successes from 65 to 71 and cut the trials with flicker from 68 to
+35; docs/simulation.md)."""
+
+
+@dataclass(frozen=True, eq=False)
+class ReportFrame:
+    """One frame's report content.
+
+    ``robots`` / ``identities``: the row and column labels of ``scores``
+    ``(len(robots), len(identities))`` (Eqs 4-6; ``-1`` for an identity not tracked);
+    ``poses``: the reported world face pose ``(x, y, yaw)`` of each tracked identity (after
+    the corrections), by identity; ``positions``: their ``(x, y)``, the ``ScoreReport``'s
+    ``positions`` field.
+    """
+
+    robots: tuple[Hashable, ...]
+    identities: tuple[Hashable, ...]
+    scores: NDArray[np.float64]
+    poses: dict[Hashable, NDArray[np.float64]] = field(default_factory=dict)
+
+    @property
+    def positions(self) -> dict[str, tuple[float, float]]:
+        return {str(h): (float(p[0]), float(p[1])) for h, p in self.poses.items()}
+
+    def face(self, identity: Hashable, robot_pose: Any) -> tuple[float, float] | None:
+        """The reported face of ``identity`` in the frame of a robot at ``robot_pose``
+        (``(dx, dy)`` m, REP-103: x forward, y left), or ``None`` if it is not tracked."""
+        p = self.poses.get(identity)
+        if p is None:
+            return None
+        from .geometry import relative_position
+
+        fx, fy = relative_position(np.asarray(robot_pose, dtype=np.float64), p)
+        return float(fx), float(fy)
+
+
+class ScoreReporter:
+    """One robot's reporting state: a tracker update in, a :class:`ReportFrame` out.
+
+    ``identities``: the tracker's identity labels, the report's columns in this order.
+    ``config``: a :class:`ReportingConfig` (default :data:`PAPER_REPORTING`, all off).
+    Call :meth:`update` once per tracker update, with strictly increasing times.
+    """
+
+    def __init__(self, identities: Sequence[Hashable], config: ReportingConfig | None = None) -> None:
+        if isinstance(identities, str) or not isinstance(identities, Sequence):
+            raise TypeError(f"identities: expected a sequence of identity labels, got {type(identities).__name__}")
+        ids = tuple(identities)
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"identities: expected distinct labels, got {list(ids)!r}"[:200])
+        if config is None:
+            config = PAPER_REPORTING
+        elif not isinstance(config, ReportingConfig):
+            raise TypeError(f"config: expected a ReportingConfig, got {type(config).__name__}")
+        self.identities = ids
+        self.config = config
+        self._column = {h: k for k, h in enumerate(ids)}
+        self._seen: dict[int, NDArray[np.float64]] = {}  # track id -> last accepted detected pose
+        self._suspect: dict[int, int] = {}  # track id -> detections in a row that jumped
+        self._means: dict[Hashable, list[float]] = {}  # identity -> [x, y, cos, sin, t, weight]
+        self._last_t: float | None = None
+
+    def reset(self) -> None:
+        """Forget every track and every mean (e.g. after the tracker was reset)."""
+        self._seen.clear()
+        self._suspect.clear()
+        self._means.clear()
+        self._last_t = None
+
+    def update(self, update: Any, fleet_poses: Any, t: float, robots: Sequence[Hashable] | None = None) -> ReportFrame:
+        """Turn ``update`` (a :class:`~gazesel.tracking.TrackUpdate`) into this frame's report.
+
+        ``fleet_poses`` ``(R, 3)``: the world poses of the robots to score (``(0, 3)`` or
+        ``None``: no rows; the poses and positions are still reported); ``t``: the frame's
+        time in seconds; ``robots``: the row labels (default ``0 .. R-1``).
+        """
+        tt = float(t)
+        if not math.isfinite(tt):
+            raise ValueError(f"t: expected a finite time in seconds, got {t!r}")
+        if self._last_t is not None and tt <= self._last_t:
+            raise ValueError(f"t: expected a time after the previous update's {self._last_t!r} s, got {t!r}")
+        fleet = np.zeros((0, 3)) if fleet_poses is None else np.asarray(fleet_poses, dtype=np.float64)
+        if fleet.ndim != 2 or fleet.shape[1] != 3 or not np.all(np.isfinite(fleet)):
+            raise ValueError(f"fleet_poses: expected finite (R, 3) robot poses (x, y, yaw), got shape {fleet.shape}")
+        labels = tuple(range(fleet.shape[0])) if robots is None else tuple(robots)
+        if len(labels) != fleet.shape[0]:
+            raise ValueError(f"robots: expected {fleet.shape[0]} labels (one per fleet pose), got {len(labels)}")
+        self._last_t = tt
+        cfg = self.config
+        seen, suspect = self._seen, self._suspect
+        for tr in update.tracks:
+            if tr.detected and tr.pose is not None:
+                prev = seen.get(tr.id)
+                jump = prev is not None and math.hypot(*(tr.pose[:2] - prev[:2])) > cfg.max_jump
+                n_sus = suspect.get(tr.id, 0) + 1 if jump else 0
+                suspect[tr.id] = n_sus
+                if n_sus == 0 or n_sus >= cfg.jump_frames:  # a jump that persists is a real move
+                    seen[tr.id] = tr.pose
+                    suspect[tr.id] = 0
+        for tr in update.removed:
+            seen.pop(tr.id, None)
+            suspect.pop(tr.id, None)
+        held = [tr for tr in update.tracks
+                if tr.confirmed and tr.identity is not None and tr.pose is not None and tr.identity in self._column]
+        scores = np.full((fleet.shape[0], len(self.identities)), -1.0)
+        poses: dict[Hashable, NDArray[np.float64]] = {}
+        if held:
+            fp = np.stack([seen.get(tr.id, tr.pose) if cfg.hold_missed and (not tr.detected or suspect.get(tr.id))
+                           else tr.pose for tr in held]).astype(np.float64)
+            if cfg.pose_average > 0.0:
+                fp = self._average([tr.identity for tr in held], fp, tt)
+            if fleet.shape[0]:
+                from .scoring import score_rows
+
+                rows = score_rows(fp, fleet)
+                for c, tr in enumerate(held):
+                    scores[:, self._column[tr.identity]] = rows[:, c]
+            for c, tr in enumerate(held):
+                poses[tr.identity] = fp[c]
+        return ReportFrame(labels, self.identities, scores, poses)
+
+    def _average(self, identities: Sequence[Hashable], poses: NDArray[np.float64], t: float) -> NDArray[np.float64]:
+        """Per identity, the exponentially weighted mean (time constant ``pose_average``)."""
+        tau, reset_after = self.config.pose_average, self.config.average_reset
+        out = np.array(poses, dtype=np.float64, copy=True)
+        for c, h in enumerate(identities):
+            x, y, yaw = (float(v) for v in poses[c])
+            st = self._means.get(h)
+            if st is None or t - st[4] > reset_after:
+                st = [x, y, math.cos(yaw), math.sin(yaw), t, 1.0]
+            else:
+                # every sample's weight decays with age and the total weight normalises the
+                # mean (no bias toward the first sample)
+                w = st[5] * math.exp(-(t - st[4]) / tau) + 1.0
+                a = 1.0 / w
+                st = [st[0] + a * (x - st[0]), st[1] + a * (y - st[1]), st[2] + a * (math.cos(yaw) - st[2]),
+                      st[3] + a * (math.sin(yaw) - st[3]), t, w]
+            self._means[h] = st
+            out[c] = (st[0], st[1], math.atan2(st[3], st[2]))
+        return out
