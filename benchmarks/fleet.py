@@ -147,6 +147,18 @@ def role_server(port: int, cpus: set[int] | None = None) -> None:
                 events.append(("compute", t, time.perf_counter() - t, 0))
 
         srv._recompute = timed_recompute  # type: ignore[method-assign]
+        import gazesel.transport.zenoh_transport as zt
+
+        class _CountingTime:  # the endpoint's idle polls: how often and how long it sleeps
+            monotonic = staticmethod(time.monotonic)
+
+            @staticmethod
+            def sleep(s: float) -> None:
+                t = time.perf_counter()
+                time.sleep(s)
+                events.append(("sleep", t, time.perf_counter() - t, s))
+
+        zt.time = _CountingTime  # type: ignore[assignment]
     print("ready", flush=True)
     cpu0 = cpu_seconds()
     batches = []
