@@ -63,6 +63,8 @@ from gazesel.vision.headpose import (  # noqa: E402
     _SFM_FACE_68,
     build_mean_face,
     mean_face_model,
+    euler_from_rotation,
+    line_of_sight_rotation,
     rotation_from_euler,
     tilt_head_up,
 )
@@ -184,8 +186,14 @@ def aflw_camera(face: AflwFace, focal_factor: float = 1.0) -> PinholeCamera:
     return PinholeCamera(f, f, (w - 1) / 2, (h - 1) / 2, width=w, height=h)
 
 
+def pose_angles_deg(pose, model: HeadModel, line_of_sight: bool = False) -> np.ndarray:
+    """(yaw, pitch, roll) degrees of an estimate: in the camera frame, or (``line_of_sight``) as seen
+    along the ray to the centroid of the model's points, what weak-perspective labels measure."""
+    return np.degrees(pose.sight_angles if line_of_sight else pose.camera_angles)
+
+
 def fit_mean_face(train: list[AflwFace], calibrate: int = 2, focal_factor: float = 1.0,
-                  indices=MEAN_FACE_INDICES) -> np.ndarray:
+                  indices=MEAN_FACE_INDICES, line_of_sight: bool = False) -> np.ndarray:
     """Mean face (68, 3) mm from detected training faces, pitch-calibrated on them.
 
     The mean of the aligned shapes is tilted about the head's left axis so that the median
@@ -195,11 +203,11 @@ def fit_mean_face(train: list[AflwFace], calibrate: int = 2, focal_factor: float
     """
     faces = [f for f in train if f.landmarks is not None and f.usual]
     mean = build_mean_face(np.array([aligned_shape(f, f.landmarks) for f in faces]))
-    return calibrate_tilt(mean, faces, indices, focal_factor, calibrate)[0]
+    return calibrate_tilt(mean, faces, indices, focal_factor, calibrate, line_of_sight)[0]
 
 
 def calibrate_tilt(mean: np.ndarray, train: list[AflwFace], indices, focal_factor: float = 1.0,
-                   rounds: int = 2) -> tuple[np.ndarray, float]:
+                   rounds: int = 2, line_of_sight: bool = False) -> tuple[np.ndarray, float]:
     """``(mean face turned head-up, angle in degrees)``: the one pitch constant of a mean face.
 
     ``rounds`` times, the face is turned about the head's left axis by the median pitch error of
@@ -213,7 +221,7 @@ def calibrate_tilt(mean: np.ndarray, train: list[AflwFace], indices, focal_facto
         for f in faces:
             pose = HeadPoseEstimator(aflw_camera(f, focal_factor), model).estimate(f.landmarks)
             if pose:
-                errors.append(pose.pitch_deg - f.pitch)
+                errors.append(pose_angles_deg(pose, model, line_of_sight)[1] - f.pitch)
         if not errors:
             break
         step = statistics.median(errors)
@@ -230,66 +238,83 @@ def headpose_tables(faces: list[AflwFace]) -> None:
           + ", ".join(f"{lo}-{hi if hi < 181 else 'up'}: {sum(lo <= abs(f.yaw) < hi for f in detected)}/"
                       f"{sum(lo <= abs(f.yaw) < hi for f in faces)}" for lo, hi in YAW_BINS))
 
-    loo_cache: dict[tuple[str, float], np.ndarray] = {}
+    loo_cache: dict[tuple[str, float, bool], np.ndarray] = {}
 
-    def loo_model(face: AflwFace, focal: float) -> HeadModel:
-        key = (face.name, focal)
+    def loo_model(face: AflwFace, focal: float, los: bool = False) -> HeadModel:
+        key = (face.name, focal, los)
         if key not in loo_cache:
-            loo_cache[key] = fit_mean_face([g for g in faces if g.name != face.name], focal_factor=focal)
+            loo_cache[key] = fit_mean_face([g for g in faces if g.name != face.name], focal_factor=focal,
+                                           line_of_sight=los)
         return mean_face_model(loo_cache[key], name="meanface")
 
-    sfm_cache: dict[tuple[str, float], np.ndarray] = {}
+    sfm_cache: dict[tuple[str, float, bool], np.ndarray] = {}
 
-    def sfm_loo_model(face: AflwFace, focal: float) -> HeadModel:
-        key = (face.name, focal)
+    def sfm_loo_model(face: AflwFace, focal: float, los: bool = False) -> HeadModel:
+        key = (face.name, focal, los)
         if key not in sfm_cache:
             sfm_cache[key] = calibrate_tilt(_SFM_FACE_68, [g for g in faces if g.name != face.name],
-                                            SFM_FACE_INDICES, focal)[0]
+                                            SFM_FACE_INDICES, focal, line_of_sight=los)[0]
         return mean_face_model(sfm_cache[key], name="sfm68", indices=SFM_FACE_INDICES)
 
     sfm_untilted = mean_face_model(_SFM_FACE_68, name="sfm68", indices=SFM_FACE_INDICES)
     configs = []
     for focal in (1.0, 2.0, 4.0):
         for solver in ("sqpnp", "iterative"):
-            configs.append(("gazr8", focal, solver, lambda f, focal: GAZR_MODEL))
-            configs.append(("meanface (held-out)", focal, solver, loo_model))
-            configs.append(("sfm68 (held-out tilt)", focal, solver, sfm_loo_model))
-    configs.append(("meanface (shipped, in-sample)", 1.0, "sqpnp", lambda f, focal: MEAN_FACE_MODEL))
-    configs.append(("sfm68 (shipped, tilt in-sample)", 1.0, "sqpnp", lambda f, focal: SFM_FACE_MODEL))
-    configs.append(("sfm68 (no tilt: nothing fitted here)", 1.0, "sqpnp", lambda f, focal: sfm_untilted))
+            configs.append(("gazr8", focal, solver, False, lambda f, focal, los: GAZR_MODEL))
+            configs.append(("meanface (held-out)", focal, solver, False, loo_model))
+            configs.append(("sfm68 (held-out tilt)", focal, solver, False, sfm_loo_model))
+    configs.append(("sfm68 (no tilt: nothing fitted here)", 1.0, "sqpnp", False, lambda f, focal, los: sfm_untilted))
+    # the same, angles as seen along the line of sight (what AFLW's weak-perspective labels measure);
+    # the held-out pitch constants are refitted under that convention
+    for focal in (1.0, 2.0):
+        configs.append(("gazr8", focal, "sqpnp", True, lambda f, focal, los: GAZR_MODEL))
+        configs.append(("meanface (held-out)", focal, "sqpnp", True, loo_model))
+        configs.append(("sfm68 (held-out tilt)", focal, "sqpnp", True, sfm_loo_model))
+        configs.append(("sfm68 (no tilt: nothing fitted here)", focal, "sqpnp", True,
+                        lambda f, focal, los: sfm_untilted))
+    configs.append(("meanface (held-out)", 1.0, "iterative", True, loo_model))
+    # the shipped constants (their pitch constants fitted on all these faces, line of sight)
+    configs.append(("meanface (shipped, in-sample)", 1.0, "sqpnp", True, lambda f, focal, los: MEAN_FACE_MODEL))
+    configs.append(("sfm68 (shipped, tilt in-sample)", 1.0, "sqpnp", True, lambda f, focal, los: SFM_FACE_MODEL))
 
     results = {}
     rows = []
-    for name, focal, solver, model_for in configs:
+    for name, focal, solver, los, model_for in configs:
         errs, yaws, failures = [], [], 0
         for f in detected:
             if not f.usual:
                 continue
-            pose = HeadPoseEstimator(aflw_camera(f, focal), model_for(f, focal), solver=solver).estimate(f.landmarks)
+            model = model_for(f, focal, los)
+            pose = HeadPoseEstimator(aflw_camera(f, focal), model, solver=solver).estimate(f.landmarks)
             if not pose:
                 failures += 1
                 continue
-            errs.append([pose.yaw_deg - f.yaw, pose.pitch_deg - f.pitch, pose.roll_deg - f.roll])
+            errs.append(pose_angles_deg(pose, model, los) - f.labels)
             yaws.append(abs(f.yaw))
         e, y = np.abs(np.array(errs)), np.array(yaws)
-        results[(name, focal, solver)] = (e, y)
+        results[(name, focal, solver, los)] = (e, y)
         near = y <= 60
-        rows.append([name, f"{focal:g}W", solver, int(near.sum()), *[_f(v) for v in e[near].mean(axis=0)],
+        rows.append([name, f"{focal:g}W", solver, "sight" if los else "camera", int(near.sum()),
+                     *[_f(v) for v in e[near].mean(axis=0)],
                      _f(float(e[near].mean())), len(y), *[_f(v) for v in e.mean(axis=0)], failures])
     print("\nMean absolute error (deg) on detected faces; f = focal length in image widths; "
           "'all' = every detected face with all |angles| <= 99 deg:")
-    print(_table(["model", "f", "solver", "n<=60", "yaw", "pitch", "roll", "mean", "n all", "yaw", "pitch",
+    print("'angles': camera = in the camera frame (HeadPose.yaw/pitch/roll); sight = as seen along the line "
+          "of sight to the face (gazesel.vision.headpose.line_of_sight_rotation)")
+    print(_table(["model", "f", "solver", "angles", "n<=60", "yaw", "pitch", "roll", "mean", "n all", "yaw", "pitch",
                   "roll", "failed"], rows))
 
     print("\nBy |yaw| bin (deg), f = W, SQPnP:")
     rows = []
-    for name in ("gazr8", "meanface (held-out)", "sfm68 (held-out tilt)"):
-        e, y = results[(name, 1.0, "sqpnp")]
-        for lo, hi in YAW_BINS:
-            m = (y >= lo) & (y < hi)
-            label = f"{lo}-{hi}" if hi < 181 else f">{lo}"
-            rows.append([name, label, int(m.sum()), *[_f(v) for v in (e[m].mean(axis=0) if m.any() else [math.nan] * 3)]])
-    print(_table(["model", "|yaw|", "n", "yaw", "pitch", "roll"], rows))
+    for los in (False, True):
+        for name in ("gazr8", "meanface (held-out)", "sfm68 (held-out tilt)"):
+            e, y = results[(name, 1.0, "sqpnp", los)]
+            for lo, hi in YAW_BINS:
+                m = (y >= lo) & (y < hi)
+                label = f"{lo}-{hi}" if hi < 181 else f">{lo}"
+                rows.append([name, "sight" if los else "camera", label, int(m.sum()),
+                             *[_f(v) for v in (e[m].mean(axis=0) if m.any() else [math.nan] * 3)]])
+    print(_table(["model", "angles", "|yaw|", "n", "yaw", "pitch", "roll"], rows))
 
 
 def hand_landmark_table(faces: list[AflwFace], data: Path = DATA) -> None:
@@ -309,13 +334,14 @@ def hand_landmark_table(faces: list[AflwFace], data: Path = DATA) -> None:
             errs = []
             for f in detected:
                 lm = f.landmarks if source == "dlib" else arr[rows_of[f.name]].T
-                pose = HeadPoseEstimator(aflw_camera(f), model).estimate(lm)
+                pose = HeadPoseEstimator(aflw_camera(f), model, angles="sight").estimate(lm)
                 if pose:
                     errs.append([pose.yaw_deg - f.yaw, pose.pitch_deg - f.pitch, pose.roll_deg - f.roll])
             e = np.abs(np.array(errs))
             y15 = np.array([15 <= abs(f.yaw) < 30 for f in detected])
             rows.append([model.name, source, len(e), *[_f(v) for v in e.mean(axis=0)], _f(float(e[y15, 0].mean()))])
-    print("\nThe same detected faces (|yaw| <= 60, f = W, SQPnP, shipped constants) with dlib's landmarks "
+    print("\nThe same detected faces (|yaw| <= 60, f = W, SQPnP, line-of-sight angles, shipped constants) with "
+          "dlib's landmarks "
           "and with the hand re-annotation (3DDFA) of the same images:")
     print(_table(["model", "landmarks", "n", "yaw", "pitch", "roll", "yaw 15-30"], rows))
 
@@ -434,7 +460,8 @@ def biwi_table(biwi: dict | None) -> None:
     rows = []
     for model in (GAZR_MODEL, MEAN_FACE_MODEL, SFM_FACE_MODEL):
         for solver in ("sqpnp", "iterative"):
-            p = HeadPoseEstimator(biwi["camera"], model, solver=solver).estimate(biwi["landmarks"])
+            # BIWI's labels are the rotation in the (calibrated) camera frame
+            p = HeadPoseEstimator(biwi["camera"], model, solver=solver, angles="camera").estimate(biwi["landmarks"])
             if not p:
                 rows.append([model.name, solver, "failed", "", "", "", ""])
                 continue
@@ -570,12 +597,13 @@ def landmark_table(data: Path, faces: list[AflwFace], detector, landmarker) -> N
 
 
 def write_model(faces: list[AflwFace]) -> None:
-    mean = fit_mean_face(faces)
+    # the shipped constants are calibrated with the library's default angles (line of sight)
+    mean = fit_mean_face(faces, line_of_sight=True)
     print("_MEAN_FACE_68 = np.array([")
     for i, (x, y, z) in enumerate(mean):
         print(f"    ({x:.1f}, {y:.1f}, {z:.1f}),  # {i}")
     print("])")
-    _, tilt = calibrate_tilt(_SFM_FACE_68, faces, SFM_FACE_INDICES)
+    _, tilt = calibrate_tilt(_SFM_FACE_68, faces, SFM_FACE_INDICES, line_of_sight=True)
     print(f"SFM_PITCH_TILT_DEG = {tilt:.1f}  # the shape itself: benchmarks/fit_meanface.py")
 
 

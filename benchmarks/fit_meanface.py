@@ -170,7 +170,7 @@ def head_frame(shape68: np.ndarray, inner: np.ndarray = INNER) -> np.ndarray:
     y = d.sum(axis=0)
     y /= np.linalg.norm(y)
     pts = s[inner] - s[inner].mean(axis=0)
-    _, _, vt = np.linalg.svd(pts - np.outer(pts @ y, y))  # the face plane, within the symmetry-free part
+    _, _, vt = np.linalg.svd(pts)  # least-squares plane of the inner points: the face plane
     n = vt[-1]
     n = n - (n @ y) * y
     n /= np.linalg.norm(n)

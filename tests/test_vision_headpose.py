@@ -22,14 +22,22 @@ from gazesel.vision.headpose import (
     MEAN_FACE_INDICES,
     MEAN_FACE_MODEL,
     OPTICAL_TO_ROBOT,
+    SFM_FACE_68,
+    SFM_FACE_INDICES,
+    SFM_FACE_MODEL,
+    SFM_PITCH_TILT_DEG,
     HeadModel,
     HeadPose,
     HeadPoseEstimator,
     HeadPoseFailure,
     build_mean_face,
+    _SFM_FACE_68,
     euler_from_rotation,
+    line_of_sight_rotation,
     rotation_from_euler,
+    tilt_head_up,
 )
+from gazesel.vision.landmarks import MIRROR_68
 
 pytest.importorskip("cv2")
 
@@ -88,6 +96,74 @@ def test_builtin_models():
     np.testing.assert_allclose(np.linalg.norm(p[45] - p[36]), 90.0, atol=0.5)  # eye corners ~90 mm apart
     np.testing.assert_allclose(p[36] * [1, -1, 1], p[45], atol=0.15)  # left-right symmetric
     assert p[30][0] > 0 > p[36][0] and p[8][2] < p[30][2] < p[27][2]  # nose forward, chin lowest
+    assert HEAD_MODELS["sfm68"] is SFM_FACE_MODEL and len(SFM_FACE_MODEL) == len(SFM_FACE_INDICES) == 44
+    assert 0 not in SFM_FACE_INDICES and 16 not in SFM_FACE_INDICES and 8 in SFM_FACE_INDICES  # no jaw contour
+
+
+@pytest.mark.parametrize("shape", [_SFM_FACE_68, SFM_FACE_68], ids=["fitted", "tilted"])
+def test_sfm68_constants_are_a_well_formed_head(shape):
+    s = np.asarray(shape)
+    assert s.shape == (68, 3)
+    np.testing.assert_array_equal(s[27], [0, 0, 0])  # origin at the sellion
+    assert np.linalg.norm(s[45] - s[36]) == pytest.approx(90.0, abs=0.1)  # 90 mm outer eye corners
+    np.testing.assert_allclose(s[list(MIRROR_68)] * [1, -1, 1], s, atol=0.051)  # symmetric (0.1 mm rounding)
+    mid = [27, 28, 29, 30, 33, 51, 57, 62, 66, 8]
+    np.testing.assert_allclose(s[mid, 1], 0.0, atol=0.051)  # the midline in the symmetry plane y = 0
+    # right-handed x forward, y left, z up: nose in front of the eyes, the left eye on +y, brows above the mouth
+    assert s[30, 0] > s[[36, 39, 42, 45], 0].max() + 20
+    assert s[45, 1] > 40 > -40 > s[36, 1]
+    assert s[17:27, 2].mean() > s[27, 2] > s[30, 2] > s[48:68, 2].mean() > s[8, 2]
+    assert np.linalg.det(np.stack([s[30] - s[27], s[45] - s[36], s[27] - s[8]])) > 0  # not the mirror shape
+
+
+def test_sfm68_frame_rule_and_its_one_constant():
+    """x is the normal of the fitted inner points' plane (benchmarks/fit_meanface.py); the shipped
+    shape is the fitted one turned head-up by SFM_PITCH_TILT_DEG about y, and nothing else."""
+    inner = _SFM_FACE_68[17:68] - _SFM_FACE_68[17:68].mean(axis=0)
+    normal = np.linalg.svd(inner)[2][-1]
+    assert abs(normal[0]) == pytest.approx(1.0, abs=1e-4) and abs(normal[1]) < 1e-3
+    np.testing.assert_allclose(SFM_FACE_68, tilt_head_up(_SFM_FACE_68, math.radians(SFM_PITCH_TILT_DEG)), atol=1e-12)
+    np.testing.assert_allclose(SFM_FACE_MODEL.points, SFM_FACE_68[list(SFM_FACE_INDICES)])
+    up = tilt_head_up(np.array([[1.0, 0.0, 0.0]]), math.radians(10))[0]
+    assert up[2] > 0 and up == pytest.approx([math.cos(math.radians(10)), 0, math.sin(math.radians(10))])
+
+
+def test_line_of_sight_rotation():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        p = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(0.5, 3)])
+        q = line_of_sight_rotation(np.eye(3), p)
+        np.testing.assert_allclose(q @ q.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(q) == pytest.approx(1.0)
+        np.testing.assert_allclose(q @ (p / np.linalg.norm(p)), [0, 0, 1], atol=1e-12)  # the ray -> optical axis
+        axis = np.cross(p, [0, 0, 1])
+        np.testing.assert_allclose(q @ axis, axis, atol=1e-12)  # the smallest such rotation
+    rot = rotation_from_euler(0.3, 0.1, -0.2)
+    np.testing.assert_array_equal(line_of_sight_rotation(rot, [0, 0, 2.0]), rot)  # on the axis: unchanged
+    with pytest.raises(ValueError, match="in front of the camera"):
+        line_of_sight_rotation(rot, [0, 0, -1.0])
+
+
+def test_sight_angles_of_a_face_looking_at_the_camera_are_zero():
+    """Off the optical axis, a face turned straight at the camera has camera-frame yaw and pitch
+    (the viewing angle) but line-of-sight yaw and pitch zero: what a benchmark label says."""
+    m = MEAN_FACE_MODEL
+    centroid = m.points.mean(axis=0) / 1000.0
+    for t in ([0.6, 0.0, 1.5], [0.0, -0.4, 1.2], [-0.5, 0.3, 2.0]):
+        c = np.array(t)
+        look = -c / np.linalg.norm(c)  # forward axis: toward the camera
+        rot = line_of_sight_rotation(np.eye(3), c).T @ rotation_from_euler(0, 0, 0)
+        np.testing.assert_allclose(rot[:, 0], look, atol=1e-12)
+        trans = c - rot @ centroid  # the model's centroid on that ray
+        sight = HeadPoseEstimator(CAM).estimate(_landmarks(m, rot, trans))
+        camera = HeadPoseEstimator(CAM, angles="camera").estimate(_landmarks(m, rot, trans))
+        assert sight.angles == "sight" and camera.angles == "camera"
+        assert sight.yaw == pytest.approx(0.0, abs=1e-6) and sight.pitch == pytest.approx(0.0, abs=1e-6)
+        assert max(abs(camera.yaw), abs(camera.pitch)) > math.radians(10)
+        assert camera.sight_angles == pytest.approx((sight.yaw, sight.pitch, sight.roll), abs=1e-9)
+        assert sight.camera_angles == pytest.approx((camera.yaw, camera.pitch, camera.roll), abs=1e-9)
+        np.testing.assert_allclose(sight.rotation, camera.rotation)  # the choice changes the angles only
+        assert sight.theta == camera.theta
 
 
 def test_build_mean_face_symmetrises_and_scales():
@@ -109,11 +185,12 @@ def test_build_mean_face_symmetrises_and_scales():
 
 # -- exact recovery -----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("model", ["meanface", "gazr8"])
+@pytest.mark.parametrize("model", ["meanface", "gazr8", "sfm68"])
 @pytest.mark.parametrize("solver", ["sqpnp", "iterative"])
 def test_recovers_known_poses_exactly(model, solver):
     rng = np.random.default_rng(7)
-    est = HeadPoseEstimator(CAM, model, solver=solver)
+    est = HeadPoseEstimator(CAM, model, solver=solver, angles="camera")
+    sight_est = HeadPoseEstimator(CAM, model, solver=solver)
     m = HEAD_MODELS[model]
     for _ in range(25):
         ang = np.radians([rng.uniform(-50, 50), rng.uniform(-25, 25), rng.uniform(-20, 20)])
@@ -124,6 +201,10 @@ def test_recovers_known_poses_exactly(model, solver):
         np.testing.assert_allclose(pose.rotation, rot, atol=1e-5)
         np.testing.assert_allclose(pose.translation, t, atol=1e-5)
         np.testing.assert_allclose([pose.yaw, pose.pitch, pose.roll], ang, atol=1e-5)
+        sight = sight_est.estimate(_landmarks(m, rot, t))
+        centre = rot @ (m.points.mean(axis=0) / 1000.0) + t
+        np.testing.assert_allclose([sight.yaw, sight.pitch, sight.roll],
+                                   euler_from_rotation(line_of_sight_rotation(rot, centre)), atol=1e-5)
         assert (pose.dx, pose.dy) == pytest.approx((t[2], -t[0]), abs=1e-5)  # robot frame: x forward, y left
         assert pose.distance == pytest.approx(float(np.linalg.norm(t)), abs=1e-5)
         assert pose.theta == pose.theta_exact == pytest.approx(_truth_theta(rot, t), abs=1e-5)
@@ -202,18 +283,19 @@ def test_distortion_is_modelled():
 
 # -- failure and mirror solutions ------------------------------------------------------------------
 
-def test_never_a_mirror_solution_under_noise():
+@pytest.mark.parametrize("model", [MEAN_FACE_MODEL, SFM_FACE_MODEL], ids=["meanface", "sfm68"])
+def test_never_a_mirror_solution_under_noise(model):
     rng = np.random.default_rng(5)
     for solver in ("sqpnp", "iterative"):
-        est = HeadPoseEstimator(CAM, solver=solver)
+        est = HeadPoseEstimator(CAM, model, solver=solver, angles="camera")
         ok = 0
         for _ in range(60):
             rot = rotation_from_euler(*np.radians([rng.uniform(-70, 70), rng.uniform(-30, 30), rng.uniform(-20, 20)]))
             t = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.3, 0.3), rng.uniform(1.5, 4.0)])  # small faces
-            pose = est.estimate(_landmarks(MEAN_FACE_MODEL, rot, t, noise=1.5, rng=rng))
+            pose = est.estimate(_landmarks(model, rot, t, noise=1.5, rng=rng))
             if not pose:
                 continue
-            pts = (MEAN_FACE_MODEL.points / 1000) @ pose.rotation.T + pose.translation
+            pts = (model.points / 1000) @ pose.rotation.T + pose.translation
             assert np.all(pts[:, 2] > 0)
             assert pose.forward @ -pose.translation > 0  # the face is turned toward the camera
             assert abs(pose.theta) < math.radians(100)
@@ -255,6 +337,8 @@ def test_input_checks():
         HeadPoseEstimator(CAM, solver="epnp")
     with pytest.raises(ValueError, match="theta"):
         HeadPoseEstimator(CAM, theta="both")
+    with pytest.raises(ValueError, match="angles: expected 'sight' or 'camera', got 'view'"):
+        HeadPoseEstimator(CAM, angles="view")
     est = HeadPoseEstimator(CAM)
     with pytest.raises(ValueError, match=r"one face, shape \(68, 2\)"):
         est.estimate(np.zeros((2, 68, 2)))
@@ -285,27 +369,68 @@ def aflw(shared_data):
     return bench, bench.load_aflw(shared_data)
 
 
+def _aflw_errors(bench, test, model_for, los=True):
+    err = []
+    for f in test:
+        model = model_for(f)
+        p = HeadPoseEstimator(bench.aflw_camera(f), model, angles="sight" if los else "camera").estimate(f.landmarks)
+        assert p, f"{f.name}: {p!r}"
+        err.append(np.abs([p.yaw_deg - f.yaw, p.pitch_deg - f.pitch, p.roll_deg - f.roll]))
+    return np.mean(err, axis=0)
+
+
 @pytest.mark.data
 @pytest.mark.slow
 def test_aflw_accuracy_held_out(aflw):
-    """The mean face, fitted without each test image, beats the paper's 8-point model on pitch
-    and stays within the issue's targets' neighbourhood (docs/accuracy.md has the full table)."""
+    """The issue's targets on the detected AFLW faces with |yaw| <= 60 (f = image width, SQPnP,
+    line-of-sight angles): the mean face refitted without each test image (docs/accuracy.md:
+    yaw 1.94, pitch 3.23, roll 0.83) and the shipped constants; the paper's 8 points miss pitch."""
     bench, faces = aflw
     test = [f for f in faces if f.landmarks is not None and f.usual and abs(f.yaw) <= 60]
     assert len(test) >= 20
-    err = {"gazr8": [], "meanface": []}
-    for f in test:
-        cam = bench.aflw_camera(f)
-        mean = bench.fit_mean_face([g for g in faces if g.name != f.name])
-        models = {"gazr8": GAZR_MODEL, "meanface": HeadModel.from_indices(
-            "meanface", mean[list(MEAN_FACE_INDICES)], MEAN_FACE_INDICES)}
-        for name, model in models.items():
-            p = HeadPoseEstimator(cam, model).estimate(f.landmarks)
-            assert p, f"{f.name}: {p!r}"
-            err[name].append(np.abs([p.yaw_deg - f.yaw, p.pitch_deg - f.pitch, p.roll_deg - f.roll]))
-    gazr, mean = np.mean(err["gazr8"], axis=0), np.mean(err["meanface"], axis=0)
-    assert gazr[1] > 5.0 and mean[1] < 4.0  # pitch: 6.8 -> 3.6 deg
-    assert mean[0] < 2.5 and mean[2] < 1.5  # yaw about 2.1, roll about 0.9 deg
+
+    def held_out(f):
+        mean = bench.fit_mean_face([g for g in faces if g.name != f.name], line_of_sight=True)
+        return HeadModel.from_indices("meanface", mean[list(MEAN_FACE_INDICES)], MEAN_FACE_INDICES)
+
+    yaw, pitch, roll = _aflw_errors(bench, test, held_out)
+    assert yaw <= 2.0 and pitch <= 4.0 and roll <= 1.5
+    yaw, pitch, roll = _aflw_errors(bench, test, lambda f: MEAN_FACE_MODEL)
+    assert yaw <= 2.0 and pitch <= 4.0 and roll <= 1.5
+    gazr = _aflw_errors(bench, test, lambda f: GAZR_MODEL)
+    assert gazr[1] > 4.0  # 4.4 deg
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_aflw_sfm68_independent_model(aflw):
+    """sfm68 comes from other images (rows 64.. of the 3DDFA annotations); with its pitch constant
+    refitted without each test image it measures yaw 2.02, pitch 4.83, roll 0.87 (docs/accuracy.md):
+    close to the targets on yaw and roll, not on pitch, which is why it is not the default."""
+    bench, faces = aflw
+    test = [f for f in faces if f.landmarks is not None and f.usual and abs(f.yaw) <= 60]
+
+    def held_out(f):
+        shape = bench.calibrate_tilt(_SFM_FACE_68, [g for g in faces if g.name != f.name], SFM_FACE_INDICES,
+                                     line_of_sight=True)[0]
+        return HeadModel.from_indices("sfm68", shape[list(SFM_FACE_INDICES)], SFM_FACE_INDICES)
+
+    yaw, pitch, roll = _aflw_errors(bench, test, held_out)
+    assert yaw <= 2.1 and roll <= 1.5 and 4.0 < pitch <= 5.5
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_fit_meanface_regenerates_the_shipped_sfm68(shared_data):
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "fit_meanface.py"
+    spec = importlib.util.spec_from_file_location("gazesel_fit_meanface", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    res = mod.fit(shared_data)
+    assert res["views"] == 2 * (2000 - 64) and not np.any(np.isnan(res["model"]))
+    np.testing.assert_allclose(res["model"], _SFM_FACE_68, atol=0.05 + 1e-9)  # the printed 0.1 mm table
 
 
 @pytest.mark.data
@@ -335,7 +460,7 @@ def test_biwi_frame(shared_data):
     biwi = bench.load_biwi(shared_data, HogFaceDetector(1), LandmarkDetector())
     assert biwi is not None and biwi["landmarks"] is not None
     assert (biwi["yaw"], biwi["pitch"], biwi["roll"]) == pytest.approx((3.29, 7.61, -1.57), abs=0.01)  # SOURCES.md
-    pose = HeadPoseEstimator(biwi["camera"]).estimate(biwi["landmarks"])
+    pose = HeadPoseEstimator(biwi["camera"], angles="camera").estimate(biwi["landmarks"])  # camera-frame labels
     assert pose
     assert abs(pose.yaw_deg - biwi["yaw"]) < 3 and abs(pose.pitch_deg - biwi["pitch"]) < 5
     assert abs(pose.roll_deg - biwi["roll"]) < 2

@@ -10,7 +10,9 @@ pose or the previous pose of the track). Its result, :class:`HeadPose`, gives
 * ``yaw``, ``pitch``, ``roll`` (radians) in the convention of head-pose benchmarks
   (AFLW2000, BIWI): yaw positive when the face turns toward the image's left, pitch
   positive head up, roll positive clockwise in the image; this was checked against the
-  AFLW2000-3D labels (see ``docs/accuracy.md``);
+  AFLW2000-3D labels (see ``docs/accuracy.md``). By default they are the rotation as seen
+  along the line of sight to the face, as benchmark labels are (``angles="sight"``); the
+  camera-frame angles are ``HeadPose.camera_angles``;
 * ``dx``, ``dy`` (metres): the face in the robot frame (REP-103; the camera at the robot
   origin looking along +x unless ``robot_from_camera`` says otherwise);
 * ``theta`` (radians): the angle from the face-to-robot direction to the head's forward
@@ -54,6 +56,7 @@ __all__ = [
     "build_mean_face",
     "euler_from_rotation",
     "rotation_from_euler",
+    "line_of_sight_rotation",
     "OPTICAL_TO_ROBOT",
 ]
 
@@ -132,77 +135,78 @@ GAZR_MODEL = HeadModel.from_indices(
 # dlib's 68 landmarks (image plane) with the depth of the dataset's fitted 3-D landmarks
 # (``pt3d_68``), rotated to frontal with the labelled pose; scaled to a 90 mm outer-eye-corner
 # distance (adult biocular width), mirrored and averaged, then tilted 2 rounds about the head's
-# left axis until the median pitch error on those faces (f = image width) is zero. Its accuracy
-# is measured held-out (the fit repeated without each test image): docs/accuracy.md, "Head pose".
+# left axis until the median pitch error on those faces (f = image width, pitch as seen along the
+# line of sight, the estimator's default ``angles="sight"``) is zero. Its accuracy is measured
+# held-out (the fit repeated without each test image): docs/accuracy.md, "Head pose".
 _MEAN_FACE_68 = np.array([
-    (-90.0, -74.0, -16.4),  # 0
-    (-86.7, -73.1, -35.2),  # 1
-    (-83.8, -70.3, -54.1),  # 2
-    (-78.9, -66.2, -72.4),  # 3
-    (-69.3, -59.4, -88.8),  # 4
-    (-53.1, -48.4, -102.3),  # 5
-    (-33.8, -34.4, -112.7),  # 6
-    (-16.8, -18.5, -120.5),  # 7
-    (-10.1, 0.0, -122.8),  # 8
-    (-16.8, 18.5, -120.5),  # 9
-    (-33.8, 34.4, -112.7),  # 10
-    (-53.1, 48.4, -102.3),  # 11
-    (-69.3, 59.4, -88.8),  # 12
-    (-78.9, 66.2, -72.4),  # 13
-    (-83.8, 70.3, -54.1),  # 14
-    (-86.7, 73.1, -35.2),  # 15
-    (-90.0, 74.0, -16.4),  # 16
-    (-31.3, -60.0, 7.5),  # 17
-    (-19.9, -50.7, 16.5),  # 18
-    (-12.0, -38.3, 19.9),  # 19
-    (-6.8, -25.5, 18.7),  # 20
-    (-3.8, -13.7, 14.1),  # 21
-    (-3.8, 13.7, 14.1),  # 22
-    (-6.8, 25.5, 18.7),  # 23
-    (-12.0, 38.3, 19.9),  # 24
-    (-19.9, 50.7, 16.5),  # 25
-    (-31.3, 60.0, 7.5),  # 26
+    (-90.3, -74.0, -14.8),  # 0
+    (-87.3, -73.1, -33.7),  # 1
+    (-84.8, -70.3, -52.6),  # 2
+    (-80.1, -66.2, -71.1),  # 3
+    (-70.8, -59.4, -87.6),  # 4
+    (-54.8, -48.4, -101.3),  # 5
+    (-35.8, -34.4, -112.1),  # 6
+    (-18.8, -18.5, -120.2),  # 7
+    (-12.3, 0.0, -122.6),  # 8
+    (-18.8, 18.5, -120.2),  # 9
+    (-35.8, 34.4, -112.1),  # 10
+    (-54.8, 48.4, -101.3),  # 11
+    (-70.8, 59.4, -87.6),  # 12
+    (-80.1, 66.2, -71.1),  # 13
+    (-84.8, 70.3, -52.6),  # 14
+    (-87.3, 73.1, -33.7),  # 15
+    (-90.3, 74.0, -14.8),  # 16
+    (-31.1, -60.0, 8.0),  # 17
+    (-19.6, -50.7, 16.8),  # 18
+    (-11.7, -38.3, 20.1),  # 19
+    (-6.5, -25.5, 18.8),  # 20
+    (-3.6, -13.7, 14.1),  # 21
+    (-3.6, 13.7, 14.1),  # 22
+    (-6.5, 25.5, 18.8),  # 23
+    (-11.7, 38.3, 20.1),  # 24
+    (-19.6, 50.7, 16.8),  # 25
+    (-31.1, 60.0, 8.0),  # 26
     (0.0, 0.0, 0.0),  # 27
-    (9.0, 0.0, -11.4),  # 28
-    (18.6, 0.0, -22.7),  # 29
-    (21.8, 0.0, -35.0),  # 30
-    (1.0, -13.6, -47.4),  # 31
-    (5.3, -7.2, -49.3),  # 32
-    (7.4, -0.0, -51.0),  # 33
-    (5.3, 7.2, -49.3),  # 34
-    (1.0, 13.6, -47.4),  # 35
-    (-24.0, -44.8, -5.3),  # 36
-    (-16.4, -36.8, 0.8),  # 37
-    (-16.1, -26.8, 0.8),  # 38
-    (-18.0, -18.0, -6.2),  # 39
-    (-15.8, -27.4, -8.0),  # 40
-    (-18.0, -37.4, -8.3),  # 41
-    (-18.0, 18.0, -6.2),  # 42
-    (-16.1, 26.8, 0.8),  # 43
-    (-16.4, 36.8, 0.8),  # 44
-    (-24.0, 44.8, -5.3),  # 45
-    (-18.0, 37.4, -8.3),  # 46
-    (-15.8, 27.4, -8.0),  # 47
-    (-11.6, -27.1, -73.4),  # 48
-    (0.4, -17.0, -67.6),  # 49
-    (6.7, -7.1, -64.3),  # 50
-    (7.5, 0.0, -66.0),  # 51
-    (6.7, 7.1, -64.3),  # 52
-    (0.4, 17.0, -67.6),  # 53
-    (-11.6, 27.1, -73.4),  # 54
-    (-1.0, 17.1, -80.7),  # 55
-    (4.1, 7.7, -84.0),  # 56
-    (5.2, 0.0, -84.7),  # 57
-    (4.1, -7.7, -84.0),  # 58
-    (-1.0, -17.1, -80.7),  # 59
-    (-10.8, -22.8, -73.8),  # 60
-    (2.2, -7.3, -71.1),  # 61
-    (4.0, 0.0, -71.6),  # 62
-    (2.2, 7.3, -71.1),  # 63
-    (-10.8, 22.8, -73.8),  # 64
-    (2.6, 7.2, -74.0),  # 65
-    (3.8, -0.0, -74.8),  # 66
-    (2.6, -7.2, -74.0),  # 67
+    (8.8, 0.0, -11.6),  # 28
+    (18.2, 0.0, -23.0),  # 29
+    (21.2, 0.0, -35.4),  # 30
+    (0.2, -13.6, -47.5),  # 31
+    (4.5, -7.2, -49.4),  # 32
+    (6.5, -0.0, -51.2),  # 33
+    (4.5, 7.2, -49.4),  # 34
+    (0.2, 13.6, -47.5),  # 35
+    (-24.0, -44.8, -4.9),  # 36
+    (-16.4, -36.8, 1.1),  # 37
+    (-16.0, -26.8, 1.1),  # 38
+    (-18.1, -18.0, -5.9),  # 39
+    (-15.9, -27.4, -7.7),  # 40
+    (-18.2, -37.4, -7.9),  # 41
+    (-18.1, 18.0, -5.9),  # 42
+    (-16.0, 26.8, 1.1),  # 43
+    (-16.4, 36.8, 1.1),  # 44
+    (-24.0, 44.8, -4.9),  # 45
+    (-18.2, 37.4, -7.9),  # 46
+    (-15.9, 27.4, -7.7),  # 47
+    (-12.9, -27.1, -73.2),  # 48
+    (-0.8, -17.0, -67.6),  # 49
+    (5.6, -7.1, -64.4),  # 50
+    (6.4, 0.0, -66.1),  # 51
+    (5.6, 7.1, -64.4),  # 52
+    (-0.8, 17.0, -67.6),  # 53
+    (-12.9, 27.1, -73.2),  # 54
+    (-2.4, 17.1, -80.6),  # 55
+    (2.7, 7.7, -84.1),  # 56
+    (3.7, 0.0, -84.7),  # 57
+    (2.7, -7.7, -84.1),  # 58
+    (-2.4, -17.1, -80.6),  # 59
+    (-12.1, -22.8, -73.6),  # 60
+    (1.0, -7.3, -71.1),  # 61
+    (2.8, 0.0, -71.6),  # 62
+    (1.0, 7.3, -71.1),  # 63
+    (-12.1, 22.8, -73.6),  # 64
+    (1.4, 7.2, -74.1),  # 65
+    (2.5, -0.0, -74.8),  # 66
+    (1.4, -7.2, -74.1),  # 67
 ])
 
 MEAN_FACE_INDICES = tuple(range(17, 48)) + (48, 54, 8)
@@ -251,85 +255,86 @@ MEAN_FACE_MODEL = mean_face_model(_MEAN_FACE_68)
 # normal of the inner points' plane toward the nose, z = x cross y, the depth-reversed solution
 # rejected by handedness; exactly symmetric; 90 mm between the outer eye corners 36 and 45.
 _SFM_FACE_68 = np.array([
-    (-72.3, -73.3, -4.8),  # 0
-    (-70.5, -71.3, -24.7),  # 1
-    (-69.4, -67.3, -43.2),  # 2
-    (-68.5, -63.3, -60.3),  # 3
-    (-64.0, -57.5, -78.8),  # 4
-    (-53.8, -48.0, -93.7),  # 5
-    (-40.6, -36.6, -103.7),  # 6
-    (-26.8, -21.7, -112.4),  # 7
-    (-20.5, 0.0, -118.1),  # 8
-    (-26.8, 21.7, -112.4),  # 9
-    (-40.6, 36.6, -103.7),  # 10
-    (-53.8, 48.0, -93.7),  # 11
-    (-64.0, 57.5, -78.8),  # 12
-    (-68.5, 63.3, -60.3),  # 13
-    (-69.4, 67.3, -43.2),  # 14
-    (-70.5, 71.3, -24.7),  # 15
-    (-72.3, 73.3, -4.8),  # 16
-    (-29.0, -58.5, 16.4),  # 17
-    (-18.0, -50.0, 23.5),  # 18
-    (-10.6, -38.9, 25.7),  # 19
-    (-5.9, -28.6, 24.6),  # 20
-    (-3.5, -19.5, 21.8),  # 21
-    (-3.5, 19.5, 21.8),  # 22
-    (-5.9, 28.6, 24.6),  # 23
-    (-10.6, 38.9, 25.7),  # 24
-    (-18.0, 50.0, 23.5),  # 25
-    (-29.0, 58.5, 16.4),  # 26
+    (-72.0, -73.3, 5.3),  # 0
+    (-72.9, -71.4, -14.6),  # 1
+    (-74.4, -67.3, -33.2),  # 2
+    (-76.0, -63.3, -50.2),  # 3
+    (-74.0, -57.6, -69.2),  # 4
+    (-66.0, -48.1, -85.4),  # 5
+    (-54.4, -36.6, -97.1),  # 6
+    (-42.0, -21.7, -107.7),  # 7
+    (-36.6, 0.0, -114.2),  # 8
+    (-42.0, 21.7, -107.7),  # 9
+    (-54.4, 36.6, -97.1),  # 10
+    (-66.0, 48.1, -85.4),  # 11
+    (-74.0, 57.6, -69.2),  # 12
+    (-76.0, 63.3, -50.2),  # 13
+    (-74.4, 67.3, -33.2),  # 14
+    (-72.9, 71.4, -14.6),  # 15
+    (-72.0, 73.3, 5.3),  # 16
+    (-26.5, -58.5, 20.2),  # 17
+    (-14.6, -50.0, 25.8),  # 18
+    (-6.9, -38.9, 27.0),  # 19
+    (-2.4, -28.6, 25.2),  # 20
+    (-0.4, -19.5, 22.1),  # 21
+    (-0.4, 19.5, 22.1),  # 22
+    (-2.4, 28.6, 25.2),  # 23
+    (-6.9, 38.9, 27.0),  # 24
+    (-14.6, 50.0, 25.8),  # 25
+    (-26.5, 58.5, 20.2),  # 26
     (0.0, 0.0, 0.0),  # 27
-    (8.7, 0.0, -12.9),  # 28
-    (17.9, 0.0, -24.6),  # 29
-    (20.2, 0.0, -35.4),  # 30
-    (-0.7, -12.1, -44.9),  # 31
-    (3.4, -6.8, -45.7),  # 32
-    (5.2, 0.0, -47.1),  # 33
-    (3.4, 6.8, -45.7),  # 34
-    (-0.7, 12.1, -44.9),  # 35
-    (-22.0, -45.0, 0.9),  # 36
-    (-15.0, -38.0, 5.4),  # 37
-    (-14.7, -28.6, 5.2),  # 38
-    (-16.4, -19.8, -0.2),  # 39
-    (-14.6, -27.9, -2.2),  # 40
-    (-16.7, -37.9, -2.3),  # 41
-    (-16.4, 19.8, -0.2),  # 42
-    (-14.7, 28.6, 5.2),  # 43
-    (-15.0, 38.0, 5.4),  # 44
-    (-22.0, 45.0, 0.9),  # 45
-    (-16.7, 37.9, -2.3),  # 46
-    (-14.6, 27.9, -2.2),  # 47
-    (-14.4, -26.4, -70.3),  # 48
-    (-1.9, -17.5, -63.9),  # 49
-    (4.6, -6.0, -59.5),  # 50
-    (5.2, 0.0, -60.6),  # 51
-    (4.6, 6.0, -59.5),  # 52
-    (-1.9, 17.5, -63.9),  # 53
-    (-14.4, 26.4, -70.3),  # 54
-    (-5.2, 17.2, -77.1),  # 55
-    (-0.7, 8.9, -80.8),  # 56
-    (0.3, 0.0, -81.6),  # 57
-    (-0.7, -8.9, -80.8),  # 58
-    (-5.2, -17.2, -77.1),  # 59
-    (-13.9, -24.5, -70.0),  # 60
-    (-0.4, -8.0, -66.7),  # 61
-    (1.5, 0.0, -66.3),  # 62
-    (-0.4, 8.0, -66.7),  # 63
-    (-13.9, 24.5, -70.0),  # 64
-    (-1.7, 8.0, -72.1),  # 65
-    (-0.5, 0.0, -72.7),  # 66
-    (-1.7, -8.0, -72.1),  # 67
+    (6.8, 0.0, -14.0),  # 28
+    (14.3, 0.0, -26.9),  # 29
+    (15.1, 0.0, -37.9),  # 30
+    (-6.9, -12.1, -44.4),  # 31
+    (-3.0, -6.8, -45.7),  # 32
+    (-1.4, 0.0, -47.4),  # 33
+    (-3.0, 6.8, -45.7),  # 34
+    (-6.9, 12.1, -44.4),  # 35
+    (-21.6, -45.0, 4.0),  # 36
+    (-14.1, -38.0, 7.4),  # 37
+    (-13.8, -28.6, 7.2),  # 38
+    (-16.2, -19.8, 2.1),  # 39
+    (-14.8, -27.9, -0.2),  # 40
+    (-16.8, -37.9, 0.0),  # 41
+    (-16.2, 19.8, 2.1),  # 42
+    (-13.8, 28.6, 7.2),  # 43
+    (-14.1, 38.0, 7.4),  # 44
+    (-21.6, 45.0, 4.0),  # 45
+    (-16.8, 37.9, 0.0),  # 46
+    (-14.8, 27.9, -0.2),  # 47
+    (-24.0, -26.4, -67.6),  # 48
+    (-10.8, -17.5, -63.0),  # 49
+    (-3.8, -6.0, -59.6),  # 50
+    (-3.3, 0.0, -60.7),  # 51
+    (-3.8, 6.0, -59.6),  # 52
+    (-10.8, 17.5, -63.0),  # 53
+    (-24.0, 26.4, -67.6),  # 54
+    (-15.9, 17.2, -75.6),  # 55
+    (-12.0, 8.9, -79.9),  # 56
+    (-11.0, 0.0, -80.8),  # 57
+    (-12.0, -8.9, -79.9),  # 58
+    (-15.9, -17.2, -75.6),  # 59
+    (-23.5, -24.5, -67.4),  # 60
+    (-9.7, -8.0, -66.0),  # 61
+    (-7.8, 0.0, -65.8),  # 62
+    (-9.7, 8.0, -66.0),  # 63
+    (-23.5, 24.5, -67.4),  # 64
+    (-11.7, 8.0, -71.2),  # 65
+    (-10.6, 0.0, -72.0),  # 66
+    (-11.7, -8.0, -71.2),  # 67
 ])
 
 SFM_FACE_INDICES = tuple(range(17, 60)) + (8,)
 """The landmarks the "sfm68" model uses: brows, nose, eyes, outer lips and the menton; not the jaw
 contour 0..16 (it slides over the face with yaw) nor the inner lips 60..67 (they move with speech)."""
 
-SFM_PITCH_TILT_DEG = 7.9
+SFM_PITCH_TILT_DEG = 12.3
 """The one calibrated constant of "sfm68": the face plane (the frame rule above) is not the frontal
 direction of the AFLW2000-3D labels; the model is turned head-up by this angle about its left axis
-(y), the median pitch error (2 rounds) of the 26 detected faces of ../shared/data/aflw2000_subset
-with |yaw| <= 60 deg at f = image width. Its accuracy is reported with this constant refitted
+(y), the median pitch error (2 rounds; pitch as seen along the line of sight, the default
+``angles="sight"``) of the 26 detected faces of ../shared/data/aflw2000_subset with |yaw| <= 60 deg
+at f = image width (``benchmarks/accuracy.py --write-model`` prints it). Its accuracy is reported with this constant refitted
 leave-one-out (docs/accuracy.md, "Head pose")."""
 
 
@@ -408,6 +413,31 @@ def rotation_from_euler(yaw: float, pitch: float, roll: float) -> NDArray[np.flo
     return _D @ r_view @ _G.T
 
 
+def line_of_sight_rotation(rotation: Any, point: Any) -> NDArray[np.float64]:
+    """A head->camera(optical) rotation re-expressed as seen along the line of sight to ``point``.
+
+    ``point``: a point of the head in the optical frame (metres, any scale). The result is
+    ``Q @ rotation`` with ``Q`` the smallest rotation taking the direction of ``point`` to the
+    optical axis: the rotation a camera centred on the face would measure. Weak-perspective labels
+    (AFLW2000-3D's ``Pose_Para``) are of this kind; for a face off the optical axis they differ from
+    the camera-frame angles by the viewing angle (docs/accuracy.md, "Head pose").
+    """
+    r = check_finite(as_real_array(rotation, "rotation"), "rotation")
+    if r.shape != (3, 3):
+        raise ValueError(f"rotation: expected shape (3, 3), got {r.shape}")
+    a = check_finite(as_real_array(point, "point"), "point")
+    if a.shape != (3,) or a[2] <= 0:
+        raise ValueError(f"point: expected a point (3,) in front of the camera (z > 0), got {a.tolist()}")
+    a = a / np.linalg.norm(a)
+    v = np.cross(a, [0.0, 0.0, 1.0])
+    s, c = float(np.linalg.norm(v)), float(a[2])
+    if s < 1e-15:
+        return r.copy()
+    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    q = np.eye(3) + vx + vx @ vx * ((1.0 - c) / s**2)
+    return q @ r
+
+
 # ---------------------------------------------------------------------------------------
 # results
 
@@ -447,6 +477,21 @@ class HeadPose:
     reprojection_error: float
     model: str
     rvec: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros(3))
+    angles: str = "camera"
+    line_of_sight: NDArray[np.float64] | None = field(repr=False, default=None)
+
+    @property
+    def camera_angles(self) -> tuple[float, float, float]:
+        """``(yaw, pitch, roll)`` radians of :attr:`rotation`, in the camera frame."""
+        return euler_from_rotation(self.rotation)
+
+    @property
+    def sight_angles(self) -> tuple[float, float, float]:
+        """``(yaw, pitch, roll)`` radians as seen along :attr:`line_of_sight` (see
+        :func:`line_of_sight_rotation`); the camera-frame angles when no line of sight is known."""
+        if self.line_of_sight is None:
+            return self.camera_angles
+        return euler_from_rotation(line_of_sight_rotation(self.rotation, self.line_of_sight))
 
     def __bool__(self) -> bool:
         return True
@@ -518,11 +563,18 @@ class HeadPoseEstimator:
     optical frame to the robot frame (default :data:`OPTICAL_TO_ROBOT`, no offset).
     ``max_reprojection_error``: RMS reprojection error allowed, as a fraction of the
     face's size in the image (the model's extent), beyond which the estimate fails.
+    ``angles``: what :attr:`HeadPose.yaw`, ``pitch`` and ``roll`` measure: ``"sight"`` (default)
+    the head's rotation as seen along the line of sight from the camera to the face (the centroid
+    of the model points), what head-pose benchmarks label (AFLW2000-3D's weak-perspective fits)
+    and what "the face is turned 20 degrees from the camera" means; ``"camera"`` the rotation in
+    the camera frame, which differs by the viewing angle for a face off the optical axis. Both are
+    always available (:attr:`HeadPose.sight_angles`, :attr:`HeadPose.camera_angles`);
+    :attr:`HeadPose.rotation` and θ do not depend on this choice.
     """
 
     def __init__(self, camera: PinholeCamera, model: HeadModel | str = "meanface", *,
                  solver: str = "sqpnp", theta: str = "exact", robot_from_camera: Any = None,
-                 max_reprojection_error: float = 0.1) -> None:
+                 max_reprojection_error: float = 0.1, angles: str = "sight") -> None:
         from ._models import import_cv2
 
         if not isinstance(camera, PinholeCamera):
@@ -537,6 +589,8 @@ class HeadPoseEstimator:
             raise ValueError(f"solver: expected 'sqpnp' or 'iterative', got {solver!r}")
         if theta not in ("exact", "paper"):
             raise ValueError(f"theta: expected 'exact' or 'paper', got {theta!r}")
+        if angles not in ("sight", "camera"):
+            raise ValueError(f"angles: expected 'sight' or 'camera', got {angles!r}")
         e = float(max_reprojection_error)
         if not (e > 0 and math.isfinite(e)):
             raise ValueError(f"max_reprojection_error: expected a positive number, got {max_reprojection_error!r}")
@@ -544,6 +598,7 @@ class HeadPoseEstimator:
         self.model = model
         self.solver = solver
         self.theta_method = theta
+        self.angles = angles
         self.max_reprojection_error = e
         self.robot_from_camera = (
             _check_rigid(OPTICAL_TO_ROBOT, "robot_from_camera") if robot_from_camera is None
@@ -554,6 +609,7 @@ class HeadPoseEstimator:
         self._dist = camera.distortion_coefficients
         self._obj = np.ascontiguousarray(model.points / 1000.0)  # metres
         self._extent = float(np.linalg.norm(np.ptp(self._obj, axis=0)))
+        self._centroid = self._obj.mean(axis=0)
 
     # -- public -----------------------------------------------------------------------
     def estimate(self, landmarks68: Any, previous: HeadPose | None = None) -> HeadPose | HeadPoseFailure:
@@ -581,8 +637,10 @@ class HeadPoseEstimator:
         theta_paper = self._theta_paper(img, r_rc)
         if self.theta_method == "paper" and theta_paper is None:
             return HeadPoseFailure("the re-centred solve of the paper's theta failed")
-        yaw, pitch, roll = euler_from_rotation(rot)
-        for arr in (rot, tvec, rvec):
+        sight = rot @ self._centroid + tvec
+        yaw, pitch, roll = euler_from_rotation(
+            line_of_sight_rotation(rot, sight) if self.angles == "sight" else rot)
+        for arr in (rot, tvec, rvec, sight):
             arr.setflags(write=False)
         return HeadPose(
             rotation=rot, translation=tvec, yaw=yaw, pitch=pitch, roll=roll,
@@ -590,6 +648,7 @@ class HeadPoseEstimator:
             theta=theta_exact if self.theta_method == "exact" else float(theta_paper),  # type: ignore[arg-type]
             theta_exact=theta_exact, theta_paper=theta_paper,
             reprojection_error=err, model=self.model.name, rvec=rvec,
+            angles=self.angles, line_of_sight=sight,
         )
 
     def estimate_many(self, landmarks68: Any) -> list[HeadPose | HeadPoseFailure]:
@@ -673,4 +732,4 @@ class HeadPoseEstimator:
 
     def __repr__(self) -> str:
         return (f"HeadPoseEstimator({self.camera!r}, model={self.model.name!r}, solver={self.solver!r}, "
-                f"theta={self.theta_method!r})")
+                f"theta={self.theta_method!r}, angles={self.angles!r})")
