@@ -67,12 +67,6 @@ def load_views(data: Path = DATA) -> np.ndarray:
     return np.concatenate([views, mirrored])
 
 
-def _nearest_scaled_rotation(a: np.ndarray) -> tuple[float, np.ndarray]:
-    """``(s, R)`` with ``R`` 2x3 orthonormal rows nearest the 2x3 affine camera ``a``."""
-    u, sig, vt = np.linalg.svd(a, full_matrices=False)
-    return float(sig.mean()), u @ vt
-
-
 def tomasi_kanade(x: np.ndarray) -> np.ndarray:
     """Initial rigid shape ``(p, 3)`` from views ``(f, p, 2)`` by rank-3 factorisation + metric upgrade."""
     xc = x - x.mean(axis=1, keepdims=True)
@@ -150,8 +144,6 @@ def rigid_sfm(views: np.ndarray, iterations: int = 30, robust: float = 3.0) -> d
         scales, rots, shifts = fit_poses(x, shape, w)
         r = residuals(x, shape, scales, rots, shifts)
         w = cauchy(r, robust * float(np.median(r)))
-    # poses of the views in the frame of the inner shape; yaw proxy: the depth component of the
-    # image x axis (|r_x . z| = |sin yaw| up to pitch) in the shape's own frame, made head-frame below
     full = np.full((68, 3), np.nan)
     full[INNER] = shape
     return {"shape": full, "scales": scales, "rots": rots, "shifts": shifts, "weights": w, "residuals": r}
@@ -160,7 +152,9 @@ def rigid_sfm(views: np.ndarray, iterations: int = 30, robust: float = 3.0) -> d
 def head_frame(shape68: np.ndarray, inner: np.ndarray = INNER) -> np.ndarray:
     """Rotation ``(3, 3)`` whose rows are the head axes (x forward, y left, z up) in the shape's frame.
 
-    Also returns whether the shape had to be reflected (depth reversal): as ``(rot, reflected)``.
+    y: the mean direction of the symmetric pairs (sign: from 36 to 45); x: the normal of the
+    least-squares plane of the ``inner`` points, made orthogonal to y, toward the nose tip 30;
+    z = x cross y. Whether z then points up is checked by :func:`to_head_frame`.
     """
     s = shape68
     pairs = [(i, j) for i, j in enumerate(MIRROR_68) if i < j and i in inner and j in inner]
@@ -213,8 +207,7 @@ def fit(data: Path = DATA, iterations: int = 30, jaw_max_yaw_deg: float = 15.0) 
         out["rots"] = out["rots"] * np.array([1.0, 1.0, -1.0])
     frame = head_frame(shape)
     r_head = out["rots"] @ frame.T  # (f, 2, 3): image axes in head coordinates
-    # image x axis (right) in head coordinates: frontal = -y (person's right is image left... the
-    # mirrored views make the sign irrelevant for |yaw|); |yaw| = asin(|x component|)
+    # |yaw| of each view: the image's x axis in head coordinates has forward component sin(yaw)
     yaw = np.degrees(np.arcsin(np.clip(np.abs(r_head[:, 0, 0]), 0.0, 1.0)))
     # jaw: triangulated with the poses fixed, from near-frontal views only, robust weights
     sel = yaw <= jaw_max_yaw_deg

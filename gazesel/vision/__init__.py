@@ -31,11 +31,13 @@ from .headpose import (
     GAZR_MODEL,
     HEAD_MODELS,
     MEAN_FACE_MODEL,
+    SFM_FACE_MODEL,
     HeadModel,
     HeadPose,
     HeadPoseEstimator,
     HeadPoseFailure,
     euler_from_rotation,
+    line_of_sight_rotation,
     rotation_from_euler,
 )
 from .landmarks import PAPER_POINTS, LandmarkDetector, normalized_mean_error, paper_points
@@ -67,9 +69,11 @@ __all__ = [
     "HeadPoseEstimator",
     "GAZR_MODEL",
     "MEAN_FACE_MODEL",
+    "SFM_FACE_MODEL",
     "HEAD_MODELS",
     "DEFAULT_MODEL",
     "euler_from_rotation",
+    "line_of_sight_rotation",
     "rotation_from_euler",
     *sorted(_LAZY),
 ]

@@ -462,7 +462,13 @@ class HeadPoseFailure:
 
 @dataclass(frozen=True)
 class HeadPose:
-    """A successful estimate (truthy). Angles in radians, lengths in metres."""
+    """A successful estimate (truthy). Angles in radians, lengths in metres.
+
+    ``yaw``, ``pitch``, ``roll`` are of the kind ``angles`` names: ``"sight"``, the rotation as
+    seen along ``line_of_sight`` (optical frame, metres: the centroid of the model points), or
+    ``"camera"``, the rotation in the camera frame; :attr:`sight_angles` and
+    :attr:`camera_angles` give both whichever was chosen.
+    """
 
     rotation: NDArray[np.float64]
     translation: NDArray[np.float64]
