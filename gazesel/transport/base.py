@@ -78,6 +78,8 @@ class EventQueue:
             if timeout is None:
                 return self._q.get()
             if timeout <= 0:
+                if not self._q.queue:  # empty: no lock, no exception (the server asks ~6000 times a second)
+                    return None
                 return self._q.get_nowait()
             return self._q.get(timeout=timeout)
         except queue.Empty:

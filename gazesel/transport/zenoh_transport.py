@@ -26,7 +26,16 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..messages import DEFAULT_MAX_BYTES
-from .base import NotConnected, RobotEndpoint, ServerEndpoint, alive_key, fleet_selection_key, scores_key, selection_key
+from .base import (
+    Event,
+    NotConnected,
+    RobotEndpoint,
+    ServerEndpoint,
+    alive_key,
+    fleet_selection_key,
+    scores_key,
+    selection_key,
+)
 
 __all__ = ["ZenohConfig", "ZenohTransport", "ZenohServerEndpoint", "ZenohRobotEndpoint"]
 
@@ -289,9 +298,7 @@ class ZenohServerEndpoint(ServerEndpoint):
             time.sleep(wait)
             pause = min(2.0 * pause, self.poll)
 
-    def _report_event(self, sample: Any) -> Any:
-        from .base import Event
-
+    def _report_event(self, sample: Any) -> Event:
         key = str(sample.key_expr)
         parts = key.split("/")
         robot = parts[3] if len(parts) == 5 else "?"
@@ -303,8 +310,6 @@ class ZenohServerEndpoint(ServerEndpoint):
 
     def _on_alive(self, sample: Any) -> None:
         if self._open:
-            from .base import Event
-
             zenoh = _zenoh()
             robot = str(sample.key_expr).rsplit("/", 1)[-1]
             kind = "gone" if sample.kind == zenoh.SampleKind.DELETE else "alive"
@@ -348,8 +353,6 @@ class ZenohRobotEndpoint(RobotEndpoint):
 
     def _on_selection(self, sample: Any) -> None:
         if self._open:
-            from .base import Event
-
             n = len(sample.payload)
             if n > self.max_bytes:
                 self._inbox.put(Event("oversized", self.robot, b"", n))
