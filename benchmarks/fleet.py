@@ -161,6 +161,7 @@ def role_server(port: int, cpus: set[int] | None = None) -> None:
         zt.time = _CountingTime  # type: ignore[assignment]
     print("ready", flush=True)
     cpu0 = cpu_seconds()
+    wall0 = time.perf_counter()
     batches = []
     while not stop.is_set():
         before = srv.counters.received
@@ -173,11 +174,12 @@ def role_server(port: int, cpus: set[int] | None = None) -> None:
     if trace:
         Path(trace).write_text(json.dumps(events))
     cpu_main, cpu_all = cpu_seconds()
+    wall = time.perf_counter() - wall0
     transport.close()
     c = srv.counters
     times = np.array(c.compute_recent_s) * 1e3
     print(json.dumps({
-        "cpu_main_s": cpu_main - cpu0[0], "cpu_total_s": cpu_all - cpu0[1],
+        "cpu_main_s": cpu_main - cpu0[0], "cpu_total_s": cpu_all - cpu0[1], "wall_s": wall,
         **c.as_dict(), "compute_p99_ms": pct(times, 99), "queue_dropped": ep._inbox.dropped,
         "reports_per_computation": float(np.mean(batches)) if batches else 0.0,
         "admit_median_ms": pct(np.array(admit) * 1e3, 50), "admit_p99_ms": pct(np.array(admit) * 1e3, 99),
@@ -217,11 +219,14 @@ def role_load(port: int, n: int, rate: float, seconds: float, tracked: int | Non
     cpu0 = time.process_time()
     seqs = collections.Counter()
     sent = 0
+    cpu = None
     k = 0
     while True:
         due = t0 + k * (1.0 / rate) / n
-        if due - t0 > seconds:
+        if due - t0 > seconds + TAIL_S:
             break
+        if cpu is None and due - t0 > seconds:
+            cpu = time.process_time() - cpu0  # the window the probes measure in
         i = k % n
         k += 1
         if i < probes:
@@ -234,8 +239,7 @@ def role_load(port: int, n: int, rate: float, seconds: float, tracked: int | Non
         rep = _trusted(ScoreReport, fleet=FLEET, robot=v.robot, seq=seqs[i], stamp=time.time(), robots=v.robots,
                        identities=v.identities, scores=v.scores, pose=None, epoch=1, positions=None)
         eps[i].send_report(encode_report(rep))
-        sent += 1
-    cpu = time.process_time() - cpu0
+        sent += due - t0 <= seconds
     transport.close()
     print(json.dumps({"sent": sent, "cpu_s": cpu}), flush=True)
 
@@ -243,6 +247,11 @@ def role_load(port: int, n: int, rate: float, seconds: float, tracked: int | Non
 WARMUP_S = 1.0
 """Samples sent in the first second (robots joining, the server indexing their first
 reports) are counted apart: the statistics are of the steady state."""
+
+TAIL_S = 1.2
+"""The load robots go on this long after the probes' last report (longer than the probes
+wait for their last answers), so no sample is taken while 90 robots leave the fleet at
+once (their tokens going, the server recomputing): that burst is teardown, not load."""
 
 
 def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None, pinned: bool = False) -> dict:
@@ -372,13 +381,16 @@ def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None, p
             "transport": ("zenoh" if tracked is None else f"zenoh, {tracked} tracked ids per report")
             + (", server on its own CPU" if pinned else ""),
             "robots": n, "identities": n, "rate": rate, "sent_per_s": sent / elapsed,
-            "accepted_per_s": counters.get("accepted", 0) / elapsed, "samples": len(lat), "superseded": superseded,
+            # the server also hears the load robots' tail (the probes are silent then: ~1 % low)
+            "accepted_per_s": counters.get("accepted", 0) / (elapsed + (TAIL_S if n > probes else 0.0)), "samples": len(lat), "superseded": superseded,
             "unanswered": unanswered, "median_ms": pct(lat, 50), "p90_ms": pct(lat, 90), "p99_ms": pct(lat, 99),
             "over_10ms": float(np.mean(np.array(lat) > 10.0)) if lat else float("nan"),
             "samples_ms": samples_ms,
             "max_ms": max(lat) if lat else float("nan"), "t_start": t_start,
-            "cpu_share": {"server": counters.get("cpu_total_s", float("nan")) / elapsed,
-                          "server_main_thread": counters.get("cpu_main_s", float("nan")) / elapsed,
+            # the server's over its whole life (start-up and the load's tail included: a little low)
+            "cpu_share": {"server": counters.get("cpu_total_s", float("nan")) / counters.get("wall_s", float("nan")),
+                          "server_main_thread": counters.get("cpu_main_s", float("nan")) / counters.get("wall_s",
+                                                                                                          float("nan")),
                           "load": cpu_load / elapsed, "probe": cpu_probe / elapsed},
             "server": counters}
 
