@@ -134,3 +134,34 @@ def test_locate_accepts_detections_boxes_and_empty(shared_data):
         lmd.locate(img, [10, 10, 5, 20])
     with pytest.raises(ValueError, match=r"\(_, 4\)"):
         lmd.locate(img, np.zeros((2, 3)))
+
+
+@pytest.mark.data
+def test_flip_average_is_mirror_equivariant_and_between_the_two_passes(shared_data):
+    cv2 = pytest.importorskip("cv2")
+    from gazesel.vision.landmarks import MIRROR_68
+
+    img = cv2.imread(str(shared_data / "aflw2000_subset" / "data" / "JPEG" / "image00002.jpg"))
+    last = img.shape[1] - 1
+    box = np.array([150.0, 160.0, 310.0, 330.0])
+    mbox = np.array([last + 1 - box[2], box[1], last + 1 - box[0], box[3]])  # the same pixels, mirrored
+    mimg = np.ascontiguousarray(img[:, ::-1])
+
+    def mirror(lm):
+        out = lm[..., list(MIRROR_68), :].copy()
+        out[..., 0] = last - out[..., 0]
+        return out
+
+    plain, flip = LandmarkDetector(), LandmarkDetector(flip_average=True)
+    a, m = plain.locate(img, box)[0], plain.locate(mimg, mbox)[0]
+    f = flip.locate(img, box)[0]
+    # by definition: the mean of the plain pass and the mirrored pass mapped back
+    np.testing.assert_allclose(f, 0.5 * (a + mirror(m)), atol=1e-12)
+    # so mirroring the input mirrors the output exactly (plain dlib is not equivariant)
+    np.testing.assert_allclose(flip.locate(mimg, mbox)[0], mirror(f), atol=1e-12)
+    assert np.abs(a - mirror(m)).max() > 0.5
+    assert np.all(f == np.round(2 * f) / 2)  # dlib's points are whole pixels
+    assert flip.locate(img, np.zeros((0, 4))).shape == (0, 68, 2)
+    assert repr(flip) == "LandmarkDetector(flip_average=True)" and repr(plain) == "LandmarkDetector()"
+    with pytest.raises(TypeError, match="flip_average: expected a bool, got str"):
+        LandmarkDetector(flip_average="yes")

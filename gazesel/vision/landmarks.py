@@ -108,13 +108,29 @@ class LandmarkDetector:
 
     The model (``shape_predictor_68_face_landmarks.dat`` of ``face-recognition-models``)
     loads when the object is built.
+
+    ``flip_average``: also run the predictor on the left-right mirrored image (mirrored box),
+    map that result back (``x -> W - 1 - x`` and :data:`MIRROR_68`) and return the mean of the
+    two. dlib's regression trees are not mirror-symmetric, so their errors on a face and on
+    its mirror image are partly independent and partly cancel (test-time augmentation). It
+    costs one more predictor call per face (about 1 ms) and one mirrored copy of the image per
+    call of :meth:`locate`. Off by default; docs/accuracy.md "Face detection and landmarks"
+    gives its effect on landmark error and head pose.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, *, flip_average: bool = False) -> None:
         from ._models import import_dlib, model_path
 
+        if not isinstance(flip_average, (bool, np.bool_)):
+            raise TypeError(f"flip_average: expected a bool, got {type(flip_average).__name__}")
+        self.flip_average = bool(flip_average)
         self._dlib = import_dlib()
         self._predictor = self._dlib.shape_predictor(str(model_path("shape_predictor_68")))
+
+    def _predict(self, rgb: NDArray[np.uint8], left: int, top: int, right: int, bottom: int) -> NDArray[np.float64]:
+        """dlib's 68 points for the inclusive pixel rectangle ``left..right``, ``top..bottom``."""
+        shape = self._predictor(rgb, self._dlib.rectangle(left, top, right, bottom))
+        return np.array([(p.x, p.y) for p in shape.parts()], dtype=np.float64)
 
     def locate(self, image: Any, detections_or_boxes: Any) -> NDArray[np.float64]:
         """The 68 landmarks ``(n, 68, 2)`` (pixels) of each face box in ``image`` (BGR)."""
@@ -123,14 +139,21 @@ class LandmarkDetector:
         out = np.zeros((boxes.shape[0], 68, 2))
         if boxes.shape[0] == 0:
             return out
-        rgb = np.ascontiguousarray(img[:, :, ::-1])
+        import cv2
+
+        rgb = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2RGB)  # = img[:, :, ::-1], 20x faster
+        mirrored = cv2.flip(rgb, 1) if self.flip_average else None  # = rgb[:, ::-1]
+        last = img.shape[1] - 1
         for i, (x0, y0, x1, y1) in enumerate(boxes):
-            rect = self._dlib.rectangle(int(round(x0)), int(round(y0)), int(round(x1)) - 1, int(round(y1)) - 1)
-            shape = self._predictor(rgb, rect)
-            out[i] = [(p.x, p.y) for p in shape.parts()]
+            left, top, right, bottom = int(round(x0)), int(round(y0)), int(round(x1)) - 1, int(round(y1)) - 1
+            out[i] = self._predict(rgb, left, top, right, bottom)
+            if mirrored is not None:
+                back = self._predict(mirrored, last - right, top, last - left, bottom)
+                back[:, 0] = last - back[:, 0]
+                out[i] = 0.5 * (out[i] + back[list(MIRROR_68)])
         return out
 
     __call__ = locate
 
     def __repr__(self) -> str:
-        return "LandmarkDetector()"
+        return f"LandmarkDetector(flip_average={self.flip_average})" if self.flip_average else "LandmarkDetector()"
