@@ -53,7 +53,12 @@ class ReportingConfig:
     ``hold_missed`` (bool); ``max_jump`` metres between a track's consecutive detections
     (``inf``: no jump check; used only with ``hold_missed``); ``jump_frames`` detections a
     jump must hold to be accepted (>= 1); ``pose_average`` seconds (0: off);
-    ``average_reset`` seconds without a report of an identity after which its mean restarts.
+    ``average_reset`` seconds without a report of an identity after which its mean restarts;
+    ``average_gate`` (m) and ``average_turn`` (rad): a pose farther than this from its
+    identity's mean position, or whose gaze turned more than this from the mean gaze, is
+    left out of the mean (a tracker's identity swap, a false positive) until such poses
+    have come ``gate_frames`` times in a row: then the person has moved or looks elsewhere
+    and the mean restarts from the new pose (``inf``: no gate, the plain mean).
     """
 
     hold_missed: bool = False
@@ -61,6 +66,9 @@ class ReportingConfig:
     jump_frames: int = 3
     pose_average: float = 0.0
     average_reset: float = 1.0
+    average_gate: float = math.inf
+    average_turn: float = math.inf
+    gate_frames: int = 3
 
     def __post_init__(self) -> None:
         if not isinstance(self.hold_missed, bool):
@@ -68,11 +76,16 @@ class ReportingConfig:
         mj = self.max_jump
         if isinstance(mj, bool) or not isinstance(mj, (int, float)) or math.isnan(mj) or mj <= 0.0:
             raise ValueError(f"max_jump: expected a distance in metres > 0 (inf: no check), got {mj!r}")
-        jf = self.jump_frames
-        if isinstance(jf, bool) or not isinstance(jf, (int, np.integer)) or jf < 1:
-            raise ValueError(f"jump_frames: expected an integer >= 1, got {jf!r}")
+        for n in ("jump_frames", "gate_frames"):
+            jf = getattr(self, n)
+            if isinstance(jf, bool) or not isinstance(jf, (int, np.integer)) or jf < 1:
+                raise ValueError(f"{n}: expected an integer >= 1, got {jf!r}")
         _seconds("pose_average", self.pose_average)
         _seconds("average_reset", self.average_reset, positive=True)
+        for n, unit in (("average_gate", "a distance in metres"), ("average_turn", "an angle in radians")):
+            v = getattr(self, n)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v) or v <= 0.0:
+                raise ValueError(f"{n}: expected {unit} > 0 (inf: off), got {v!r}")
 
 
 PAPER_REPORTING = ReportingConfig()
@@ -142,6 +155,7 @@ class ScoreReporter:
         self._seen: dict[int, NDArray[np.float64]] = {}  # track id -> last accepted detected pose
         self._suspect: dict[int, int] = {}  # track id -> detections in a row that jumped
         self._means: dict[Hashable, list[float]] = {}  # identity -> [x, y, cos, sin, t, weight]
+        self._outliers: dict[Hashable, int] = {}  # identity -> gated poses in a row
         self._last_t: float | None = None
 
     def reset(self) -> None:
@@ -149,6 +163,7 @@ class ScoreReporter:
         self._seen.clear()
         self._suspect.clear()
         self._means.clear()
+        self._outliers.clear()
         self._last_t = None
 
     def update(self, update: Any, fleet_poses: Any, t: float, robots: Sequence[Hashable] | None = None) -> ReportFrame:
@@ -205,11 +220,24 @@ class ScoreReporter:
 
     def _average(self, identities: Sequence[Hashable], poses: NDArray[np.float64], t: float) -> NDArray[np.float64]:
         """Per identity, the exponentially weighted mean (time constant ``pose_average``)."""
-        tau, reset_after = self.config.pose_average, self.config.average_reset
+        cfg = self.config
+        tau, reset_after = cfg.pose_average, cfg.average_reset
+        gated = math.isfinite(cfg.average_gate) or math.isfinite(cfg.average_turn)
         out = np.array(poses, dtype=np.float64, copy=True)
         for c, h in enumerate(identities):
             x, y, yaw = (float(v) for v in poses[c])
             st = self._means.get(h)
+            if gated and st is not None and t - st[4] <= reset_after:
+                off = math.hypot(x - st[0], y - st[1]) > cfg.average_gate
+                turn = abs(math.remainder(yaw - math.atan2(st[3], st[2]), math.tau)) > cfg.average_turn
+                n_out = self._outliers.get(h, 0) + 1 if (off or turn) else 0
+                self._outliers[h] = n_out
+                if 0 < n_out < cfg.gate_frames:  # left out: report the mean as it is
+                    out[c] = (st[0], st[1], math.atan2(st[3], st[2]))
+                    continue
+                if n_out >= cfg.gate_frames:
+                    st = None  # the outliers persisted: a real move, restart from here
+                    self._outliers[h] = 0
             if st is None or t - st[4] > reset_after:
                 st = [x, y, math.cos(yaw), math.sin(yaw), t, 1.0]
             else:

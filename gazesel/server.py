@@ -182,6 +182,15 @@ class SelectionServer:
     hysteresis: score points by which a currently selected pair is favoured: it stays
         admissible down to ``threshold - hysteresis`` and a challenger must beat it by more
         than ``hysteresis`` in total. 0 (default) is the paper's memory-less selection.
+    dwell: seconds (0: off, the default) for which a change of an already published
+        assignment (a robot's person replaced, or taken away) must have been the server's
+        choice continuously before it is published: a time-based hysteresis, so a
+        one-frame dip of a score (a report dropout, a tracker's identity swap) or a
+        challenger that wins for a moment does not move a robot. While a change waits, the
+        published pairs stay (with their current mean scores and positions). A robot that
+        is no longer alive loses its pair at once.
+    first_dwell: the same for a selection that only adds pairs (a robot that had nobody
+        gets a person; the first selection): 0 (default) publishes it at once.
     max_age: a report whose stamp differs from the server's clock by more than this many
         seconds is rejected as ``stale`` (older) or ``future`` (newer); ``None`` means
         ``ttl``; ``math.inf`` disables the check (robots without synchronised clocks).
@@ -201,6 +210,8 @@ class SelectionServer:
         order: str = "mask",
         self_weight: float = 1.0,
         hysteresis: float = 0.0,
+        dwell: float = 0.0,
+        first_dwell: float = 0.0,
         max_age: float | None = None,
         clock: Callable[[], float] = time.time,
         secret: bytes | None = None,
@@ -220,6 +231,10 @@ class SelectionServer:
         if not math.isfinite(self.self_weight):
             raise ValueError(f"self_weight: expected a finite positive number, got {self_weight!r}")
         self.hysteresis = _real(hysteresis, "hysteresis", 0.0, MAX_SCORE)
+        self.dwell = _real(dwell, "dwell", 0.0)
+        self.first_dwell = _real(first_dwell, "first_dwell", 0.0)
+        if not (math.isfinite(self.dwell) and math.isfinite(self.first_dwell)):
+            raise ValueError(f"dwell, first_dwell: expected finite seconds >= 0, got {dwell!r}, {first_dwell!r}")
         self.max_age = self.ttl if max_age is None else _real(max_age, "max_age", 0.0, lo_open=True)
         if not callable(clock):
             raise TypeError(f"clock: expected a callable returning seconds, got {type(clock).__name__}")
@@ -255,6 +270,7 @@ class SelectionServer:
         self._current = SelectionUpdate(self.fleet, 0, 0.0, (), (), self.epoch)
         self._chosen: dict[str, tuple[str, float, tuple[float, float] | None]] = {}  # robot -> (identity, score, position)
         self._ids: dict[str, str] = {}  # robot -> identity of the current selection
+        self._pending: tuple[dict[str, str], float] | None = None  # a change waiting out its dwell
         self._stale = False
 
     # ------------------------------------------------------------------ listeners
@@ -274,7 +290,8 @@ class SelectionServer:
         """The settings that decide selections (written into recordings)."""
         return {
             "fleet": self.fleet, "ttl": self.ttl, "threshold": self.threshold, "order": self.order,
-            "self_weight": self.self_weight, "hysteresis": self.hysteresis,
+            "self_weight": self.self_weight, "hysteresis": self.hysteresis, "dwell": self.dwell,
+            "first_dwell": self.first_dwell,
             "max_age": None if math.isinf(self.max_age) else self.max_age, "liveliness": self.liveliness,
         }
 
@@ -411,6 +428,8 @@ class SelectionServer:
         if self._expire(t):
             self._maybe_resync()
             return self._recompute(t)
+        if self._pending is not None:  # a change waiting out its dwell may be due
+            self._dirty = True
         return self.flush(t)
 
     def flush(self, now: float | None = None) -> SelectionUpdate | None:
@@ -628,6 +647,8 @@ class SelectionServer:
         c_.compute_recent_s.append(dt)
 
         ids = {r: v[0] for r, v in chosen.items()}
+        if self.dwell > 0.0 or self.first_dwell > 0.0:
+            ids, chosen = self._dwell(ids, chosen, now, robots, identities, mean, alive)
         self._chosen = chosen  # robot -> (identity, score, position)
         if tuple(robots) == self._current.alive and ids == self._ids:
             self._stale = True  # same selection: the scores are refreshed when someone looks
@@ -639,6 +660,27 @@ class SelectionServer:
         for fn in self._listeners:
             fn(self._current)
         return self._current
+
+    def _dwell(self, ids: dict[str, str], chosen: dict[str, Any], now: float, robots: Sequence[str],
+               identities: Sequence[str], mean: NDArray[np.float64], alive: Sequence[str]) -> tuple[dict[str, str], dict[str, Any]]:
+        """The selection to publish: ``ids`` once it has held for its dwell, else the published one."""
+        rpos = {r: i for i, r in enumerate(robots)}
+        hpos = {h: j for j, h in enumerate(identities)}
+        pub = {r: h for r, h in self._ids.items() if r in rpos and h in hpos}  # alive robots keep theirs
+        if ids == pub:
+            self._pending = None
+            return ids, chosen
+        changes = any(ids.get(r) != h for r, h in pub.items())
+        wait = self.dwell if changes else self.first_dwell
+        if wait > 0.0:
+            if self._pending is None or self._pending[0] != ids:
+                self._pending = (dict(ids), now)
+            if now - self._pending[1] < wait - 1e-9:
+                where = self._positions_of(set(pub.values()), alive)
+                held = {r: (h, float(mean[rpos[r], hpos[h]]), where.get(h)) for r, h in pub.items()}
+                return pub, held
+        self._pending = None
+        return ids, chosen
 
     def _positions_of(self, identities: set[str], robots: Sequence[str]) -> dict[str, tuple[float, float]]:
         """The mean world position of each of ``identities`` over the reports of ``robots``."""

@@ -445,3 +445,66 @@ def test_public_handle_and_tokens_for_lock_step_callers():
     assert srv.selection.seq == 0  # deferred until the node steps
     (upd,) = node.step(0)
     assert upd.as_dict() == {"robot_0": "Mary"}
+
+
+# ---------------------------------------------------------------------------- dwell
+
+
+def _dwell_picks(dwell, first_dwell, frames, dt=0.1):
+    """Submit a's scores for Ann on robots a and b each ``dt`` s; the published pick per frame."""
+    two = ["a", "b"]
+    clock = Clock()
+    srv = server(clock, dwell=dwell, first_dwell=first_dwell, threshold=50)
+    picks = []
+    for k, (sa, sb) in enumerate(frames, start=1):
+        clock.t = 1000.0 + k * dt
+        srv.submit(report("b", np.zeros((0, 0)), seq=k, stamp=clock.t, robots=[], identities=[]))
+        srv.submit(report("a", [[sa], [sb]], seq=k, stamp=clock.t, robots=two, identities=["Ann"]))
+        d = srv.selection.as_dict()
+        picks.append(d.get("a", "-") + d.get("b", "-"))
+    return picks, srv
+
+
+def test_dwell_publishes_a_change_only_after_it_held_continuously():
+    frames = [(80, 70), (70, 80), (80, 70), (70, 80), (70, 80), (70, 80), (70, 80), (40, 45), (40, 45), (40, 45)]
+    picks, _ = _dwell_picks(0.0, 0.0, frames)
+    assert picks == ["Ann-", "-Ann", "Ann-", "-Ann", "-Ann", "-Ann", "-Ann", "--", "--", "--"]
+    # 0.3 s: a one-frame challenger never wins; one that holds is published in its 4th frame
+    # (0.3 s after it first won); deselection (below the threshold) waits as long
+    picks, srv = _dwell_picks(0.3, 0.0, frames)
+    assert picks == ["Ann-", "Ann-", "Ann-", "Ann-", "Ann-", "Ann-", "-Ann", "-Ann", "-Ann", "-Ann"]
+    # while a change waits, the published pair carries its current mean score
+    assert srv.selection.entries[1].score == 45.0
+    picks, _ = _dwell_picks(0.3, 0.0, frames + [(40, 45)])
+    assert picks[-1] == "--"
+
+
+def test_first_dwell_delays_only_selections_that_add_pairs():
+    frames = [(80, 70), (70, 80), (80, 70), (80, 70), (80, 70), (70, 80)]
+    picks, _ = _dwell_picks(0.0, 0.2, frames)
+    assert picks == ["--", "--", "--", "--", "Ann-", "-Ann"]  # Ann-a held 0.2 s from the 3rd frame
+
+
+def test_tick_publishes_a_due_change_without_new_reports():
+    clock = Clock()
+    srv = server(clock, dwell=0.5, threshold=50, ttl=10.0)
+    srv.submit(report("a", [[80]], stamp=clock.t, robots=["a"], identities=["Ann"]))
+    assert srv.selection.as_dict() == {"a": "Ann"}
+    clock.t += 0.1
+    srv.submit(report("a", [[40]], seq=2, stamp=clock.t, robots=["a"], identities=["Ann"]))
+    assert srv.selection.as_dict() == {"a": "Ann"}  # the deselection waits
+    clock.t += 0.3
+    assert srv.tick() is None
+    clock.t += 0.25
+    upd = srv.tick()
+    assert upd is not None and upd.entries[0].identity is None
+
+
+def test_dwell_is_validated_and_recorded():
+    for bad in (-0.1, math.inf, math.nan):
+        with pytest.raises(ValueError, match="dwell"):
+            server(dwell=bad)
+        with pytest.raises(ValueError, match="dwell"):
+            server(first_dwell=bad)
+    cfg = server(dwell=0.5, first_dwell=0.25).config()
+    assert (cfg["dwell"], cfg["first_dwell"]) == (0.5, 0.25)

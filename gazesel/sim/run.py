@@ -58,7 +58,9 @@ class Method:
     """The settings of the selection pipeline that the comparison varies.
 
     ``order`` and ``threshold`` go to the server's :func:`~gazesel.assign.select`;
-    ``server_hysteresis`` (score points) to :class:`~gazesel.server.SelectionServer`;
+    ``server_hysteresis`` (score points), ``server_dwell`` and ``server_first_dwell`` (s:
+    how long a change of a published assignment, or a selection that only adds pairs, must
+    hold before it is published) to :class:`~gazesel.server.SelectionServer`;
     ``smoothing`` puts a :class:`~gazesel.tracking.KalmanFilterFactory` on each track's pose
     and theta (``angular_acceleration_std``, rad/s^2, its process noise on angles);
     ``identity_hysteresis``, ``min_identity_confidence``, ``remove_after``, ``confirm_after``
@@ -97,13 +99,19 @@ class Method:
     ego_motion: bool = False
     pose_average: float = 0.0
     commit_after: float = 0.0
+    server_dwell: float = 0.0
+    server_first_dwell: float = 0.0
+    server_self_weight: float = 1.0
+    average_gate: float = math.inf
+    average_turn: float = math.inf
+    gate_frames: int = 3
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
             raise TypeError(f"name: expected a non-empty string, got {self.name!r}")
         if self.order not in ("mask", "paper"):
             raise ValueError(f"order: expected 'mask' or 'paper', got {self.order!r}")
-        for n in ("pose_average", "commit_after"):
+        for n in ("pose_average", "commit_after", "server_dwell", "server_first_dwell"):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{n}: expected a finite number of seconds >= 0 (0: off), got {v!r}")
@@ -116,7 +124,8 @@ class Method:
         """The robots' :class:`~gazesel.reporting.ReportingConfig` (``hold_missed``,
         ``max_jump``, ``pose_average``; a jump must hold 3 detections)."""
         return ReportingConfig(hold_missed=self.hold_missed, max_jump=self.max_jump, jump_frames=3,
-                               pose_average=self.pose_average)
+                               pose_average=self.pose_average, average_gate=self.average_gate,
+                               average_turn=self.average_turn, gate_frames=self.gate_frames)
 
 
 PAPER_METHOD = Method("paper", order="paper", smoothing=False)
@@ -453,7 +462,9 @@ def run(
     controllers = [ApproachController(approach) for _ in range(n_r)]
     clock = _SimClock()
     server = SelectionServer(fleet, threshold=m.threshold, order=m.order, hysteresis=m.server_hysteresis,
-                             clock=clock, liveliness=True, epoch=seed + 1)
+                             dwell=m.server_dwell, first_dwell=m.server_first_dwell,
+                             self_weight=m.server_self_weight, clock=clock, liveliness=True,
+                             epoch=seed + 1)
     # The fleet's own path for positions (ScoreReport.positions -> Assignment.position);
     # an explicit ``positions`` seam replaces it.
     where = positions
