@@ -3,6 +3,8 @@
 Run:  .venv/bin/python benchmarks/accuracy.py                (all tables, about 1-2 min)
       .venv/bin/python benchmarks/accuracy.py --no-identity  (skip benchmarks/accuracy_identity.py)
       .venv/bin/python benchmarks/accuracy.py --head-pose-only (the head-pose tables only)
+      .venv/bin/python benchmarks/accuracy.py --head-pose-only --flip-table (+ head pose with
+                                                              flip-averaged landmarks, held-out)
       .venv/bin/python benchmarks/accuracy.py --write-model  (print the mean-face constants and the
                                                               sfm68 pitch constant that
                                                               gazesel/vision/headpose.py ships;
@@ -28,7 +30,8 @@ Data: ``../shared/data`` relative to the repository root (see its SOURCES.md). T
    dlib ``examples/faces`` (training.xml + testing.xml, 43 faces in 9 photos), false detections on
    ``dogs.jpg``; dlib HOG (upsample 0, 1, 2) and CNN (0, 1).
 5. Landmark error (mean over 68 points / outer-eye-corner distance) against manual 68-point
-   annotations: 3DDFA's re-annotated AFLW2000 (the 32 images), 300-W and 300-VW samples.
+   annotations: 3DDFA's re-annotated AFLW2000 (the 32 images), 300-W and 300-VW samples; dlib's
+   landmarks as they are and flip-averaged (``LandmarkDetector(flip_average=True)``).
 """
 
 from __future__ import annotations
@@ -569,10 +572,12 @@ def landmark_sets(data: Path, faces: list[AflwFace]) -> dict[str, list[tuple[np.
     return sets
 
 
-def landmark_table(data: Path, faces: list[AflwFace], detector, landmarker) -> None:
+def landmark_table(data: Path, faces: list[AflwFace], detector, landmarkers: dict[str, LandmarkDetector]) -> None:
+    """NME of each landmark variant (``{label: LandmarkDetector}``) on every manual 68-point set."""
     rows = []
     for name, items in landmark_sets(data, faces).items():
-        nme, nme8, missed = [], [], 0
+        found = []
+        missed = 0
         for img, truth in items:
             det = detector.detect(img)
             tb = np.array([*truth.min(axis=0), *truth.max(axis=0)])
@@ -582,15 +587,82 @@ def landmark_table(data: Path, faces: list[AflwFace], detector, landmarker) -> N
             if not len(det) or iou[i] < 0.2:
                 missed += 1
                 continue
-            lm = landmarker.locate(img, det[i])[0]
-            nme.append(float(normalized_mean_error(lm, truth)))
-            iod = float(np.linalg.norm(truth[45] - truth[36]))
-            nme8.append(float(np.linalg.norm(paper_points(lm) - paper_points(truth), axis=-1).mean() / iod))
-        rows.append([name, len(items), len(nme), missed, _f(100 * _mae(nme)), _f(100 * float(np.median(nme)) if nme else math.nan),
-                     _f(100 * _mae(nme8))])
+            found.append((img, det[i], truth))
+        for label, landmarker in landmarkers.items():
+            nme, nme8 = [], []
+            for img, box, truth in found:
+                lm = landmarker.locate(img, box)[0]
+                nme.append(float(normalized_mean_error(lm, truth)))
+                iod = float(np.linalg.norm(truth[45] - truth[36]))
+                nme8.append(float(np.linalg.norm(paper_points(lm) - paper_points(truth), axis=-1).mean() / iod))
+            rows.append([name, label, len(items), len(nme), missed, _f(100 * _mae(nme)),
+                         _f(100 * float(np.median(nme)) if nme else math.nan), _f(100 * _mae(nme8))])
     print("\nLandmarks: dlib 68-point predictor on dlib HOG (upsample 1) boxes, error = mean point distance / "
-          "outer-eye-corner distance (%), on manual annotations; faces dlib does not find are counted apart:")
-    print(_table(["set", "faces", "located", "not detected", "NME 68 (%)", "median (%)", "NME paper 8 (%)"], rows))
+          "outer-eye-corner distance (%), on manual annotations; faces dlib does not find are counted apart; "
+          "'flip' = LandmarkDetector(flip_average=True):")
+    print(_table(["set", "landmarks", "faces", "located", "not detected", "NME 68 (%)", "median (%)",
+                  "NME paper 8 (%)"], rows))
+
+
+def flip_table(data: Path, faces: list[AflwFace], biwi: dict | None, detector) -> None:
+    """Head pose with dlib's landmarks as they are and flip-averaged (``LandmarkDetector(flip_average=True)``),
+    on the same detected faces: held-out meanface / sfm68 (their pitch constants refitted leave-one-out on the
+    landmarks of the row), gazr8; f = W, SQPnP, line of sight; per-face paired differences of |yaw error|."""
+    flipped = LandmarkDetector(flip_average=True)
+    variants = {"plain": faces, "flip": []}
+    for f in faces:
+        g = AflwFace(f.name, f.image, f.yaw, f.pitch, f.roll, f.pt3d, f.pose_para, box=f.box)
+        if f.box is not None:
+            g.landmarks = flipped.locate(f.image, f.box)[0]
+        variants["flip"].append(g)
+    errs: dict[tuple[str, str], np.ndarray] = {}
+    for label, fs in variants.items():
+        for model_name in ("gazr8", "meanface (held-out)", "sfm68 (held-out tilt)"):
+            e = []
+            for f in fs:
+                if f.landmarks is None or not f.usual or abs(f.yaw) > 60:
+                    continue
+                train = [g for g in fs if g.name != f.name]
+                if model_name == "gazr8":
+                    model = GAZR_MODEL
+                elif model_name.startswith("meanface"):
+                    model = mean_face_model(fit_mean_face(train, line_of_sight=True), name="meanface")
+                else:
+                    model = mean_face_model(calibrate_tilt(_SFM_FACE_68, train, SFM_FACE_INDICES,
+                                                           line_of_sight=True)[0],
+                                            name="sfm68", indices=SFM_FACE_INDICES)
+                pose = HeadPoseEstimator(aflw_camera(f), model).estimate(f.landmarks)
+                e.append(pose_angles_deg(pose, model, True) - f.labels if pose else [math.nan] * 3)
+            errs[(label, model_name)] = np.abs(np.array(e))
+    yaw_bin = np.array([15 <= abs(f.yaw) < 30 for f in faces if f.landmarks is not None and f.usual
+                        and abs(f.yaw) <= 60])
+    rows = []
+    for model_name in ("gazr8", "meanface (held-out)", "sfm68 (held-out tilt)"):
+        for label in ("plain", "flip"):
+            e = errs[(label, model_name)]
+            d = e[:, 0] - errs[("plain", model_name)][:, 0]
+            se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if label == "flip" else math.nan
+            rows.append([model_name, label, len(e), *[_f(v) for v in np.nanmean(e, axis=0)],
+                         _f(float(np.nanmean(e[~yaw_bin, 0]))), _f(float(np.nanmean(e[yaw_bin, 0]))),
+                         "-" if label == "plain" else f"{np.nanmean(d):+.2f} +- {se:.2f}"])
+    print("\nLandmark flip averaging and head pose (AFLW |yaw| <= 60, f = W, SQPnP, line of sight; 'd yaw' = mean "
+          "per-face change of |yaw error| against plain, +- its standard error):")
+    print(_table(["model", "landmarks", "n", "yaw", "pitch", "roll", "yaw, other", "yaw, 15-30", "d yaw"], rows))
+    if biwi is None or biwi["landmarks"] is None:
+        return
+    base = data / "biwi_sample" / "kinect_head_pose_db" / "hpdb" / "01"
+    img = _imread(base / "frame_00003_rgb.png")
+    det = detector.detect(img)
+    lm_flip = flipped.locate(img, det[int(np.argmax(det.widths))])[0]
+    rows = []
+    for model in (GAZR_MODEL, MEAN_FACE_MODEL, SFM_FACE_MODEL):
+        for label, lm in (("plain", biwi["landmarks"]), ("flip", lm_flip)):
+            p = HeadPoseEstimator(biwi["camera"], model, angles="camera").estimate(lm)
+            rows.append([model.name, label, *(["failed"] * 3 if not p else
+                                              [_f(p.yaw_deg - biwi["yaw"]), _f(p.pitch_deg - biwi["pitch"]),
+                                               _f(p.roll_deg - biwi["roll"])])])
+    print("BIWI frame_00003, signed errors (deg, camera frame, SQPnP, shipped constants):")
+    print(_table(["model", "landmarks", "yaw", "pitch", "roll"], rows))
 
 
 # --------------------------------------------------------------------------------------
@@ -614,6 +686,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--write-model", action="store_true",
                     help="print the fitted mean-face constants and the sfm68 pitch constant, and stop")
     ap.add_argument("--head-pose-only", action="store_true", help="only the head-pose tables (AFLW, BIWI, theta)")
+    ap.add_argument("--flip-table", action="store_true",
+                    help="also head pose with flip-averaged landmarks (LandmarkDetector(flip_average=True)) beside "
+                         "plain ones, held-out (about 1 min more)")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"vision accuracy: no data at {DATA} (skipped)")
@@ -629,10 +704,12 @@ def main(argv: list[str] | None = None) -> int:
     hand_landmark_table(faces)
     theta_tables(faces, biwi)
     biwi_table(biwi)
+    if args.flip_table:
+        flip_table(DATA, faces, biwi, detector)
     if args.head_pose_only:
         return 0
     detection_table(DATA, cnn=not args.no_cnn)
-    landmark_table(DATA, faces, detector, landmarker)
+    landmark_table(DATA, faces, detector, {"plain": landmarker, "flip": LandmarkDetector(flip_average=True)})
     print(f"\n(vision tables took {time.perf_counter() - t0:.0f} s)")
     ident = ROOT / "benchmarks" / "accuracy_identity.py"
     if not args.no_identity and ident.is_file():

@@ -8,7 +8,7 @@ Frames: the BIWI RGB frame (640x480, one face at 0.9 m, 90 px) and the PASCAL VO
 2008_007676 from dlib ``examples/faces`` (7 faces of 37-44 px) scaled to 640 px wide and padded
 to 640x480; both from ``../shared/data`` (a synthetic grey frame stands in when it is absent).
 Stages: face detection (dlib HOG with 0/1 upsampling, inside a tracker's region of interest,
-dlib CNN), 68 landmarks, head pose (the paper's 8-point gazr model vs the mean face; SQPnP vs
+dlib CNN), 68 landmarks (as they are and flip-averaged), head pose (the paper's 8-point gazr model vs the mean face; SQPnP vs
 seeded ITERATIVE; the exact theta alone vs with the paper's second solve), the identity
 embedding (``gazesel.vision.identity.FaceEmbedder``, when present) and the whole per-frame chain.
 The machine is shared and noisy: compare within the table, read the medians and ratios.
@@ -85,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     hog0, hog1 = HogFaceDetector(0), HogFaceDetector(1)
     cnn = None if args.no_cnn else CnnFaceDetector(0)
     lmd = LandmarkDetector()
+    lmd_flip = LandmarkDetector(flip_average=True)
     try:
         from gazesel.vision.identity import FaceEmbedder
 
@@ -118,7 +119,9 @@ def main(argv: list[str] | None = None) -> int:
         if not n:
             continue
         t_lm = timeit(lambda: lmd.locate(frame, dets))
-        rows.append([name, "landmarks: dlib 68 points, all faces", n, t_lm, None])
+        rows.append([name, "landmarks: dlib 68 points, all faces", n, t_lm, 1.0])
+        t = timeit(lambda: lmd_flip.locate(frame, dets))
+        rows.append([name, "landmarks: + mirrored pass (flip_average=True)", n, t, t / t_lm])
         lms = lmd.locate(frame, dets)
         base_pose = None
         for label, est in estimators.items():
@@ -143,7 +146,8 @@ def main(argv: list[str] | None = None) -> int:
         rows.append([name, f"frame: {what}", n, t, t / base_hog])
 
     print(f"Vision stages on 640x480 frames ({args.clock} time): median time per call (ms), per face, and the ratio to the "
-          "first row of its group (HOG upsample 1 for detection and the chain, gazr8 SQPnP for head pose)")
+          "first row of its group (HOG upsample 1 for detection and the chain, plain landmarks, gazr8 SQPnP for "
+          "head pose)")
     header = ["frame", "stage", "faces", "ms", "ms/face", "ratio"]
     cells = [header] + [[r[0], r[1], str(r[2]), f"{r[3] * 1000:.2f}",
                          "" if r[1].startswith(("detect", "frame")) else f"{r[3] * 1000 / max(r[2], 1):.2f}",
