@@ -589,19 +589,24 @@ def landmark_table(data: Path, faces: list[AflwFace], detector, landmarkers: dic
                 continue
             found.append((img, det[i], truth))
         for label, landmarker in landmarkers.items():
-            nme, nme8 = [], []
+            nme, nme8, spread = [], [], []
             for img, box, truth in found:
-                lm = landmarker.locate(img, box)[0]
+                lm, sp = landmarker.locate_with_spread(img, box)
+                lm = lm[0]
+                spread.append(float(sp[0]))
                 nme.append(float(normalized_mean_error(lm, truth)))
                 iod = float(np.linalg.norm(truth[45] - truth[36]))
                 nme8.append(float(np.linalg.norm(paper_points(lm) - paper_points(truth), axis=-1).mean() / iod))
+            corr = float(np.corrcoef(spread, nme)[0, 1]) if len(nme) > 2 else math.nan
             rows.append([name, label, len(items), len(nme), missed, _f(100 * _mae(nme)),
-                         _f(100 * float(np.median(nme)) if nme else math.nan), _f(100 * _mae(nme8))])
+                         _f(100 * float(np.median(nme)) if nme else math.nan), _f(100 * _mae(nme8)),
+                         _f(100 * _mae(spread)), _f(corr)])
     print("\nLandmarks: dlib 68-point predictor on dlib HOG (upsample 1) boxes, error = mean point distance / "
           "outer-eye-corner distance (%), on manual annotations; faces dlib does not find are counted apart; "
-          "'flip' = LandmarkDetector(flip_average=True):")
+          "'flip' = LandmarkDetector(flip_average=True); 'spread' = LandmarkDetector.locate_with_spread, the "
+          "plain and mirrored passes' mean distance / eye-corner distance (%), and its correlation with the NME:")
     print(_table(["set", "landmarks", "faces", "located", "not detected", "NME 68 (%)", "median (%)",
-                  "NME paper 8 (%)"], rows))
+                  "NME paper 8 (%)", "spread (%)", "corr(spread, NME)"], rows))
 
 
 def flip_table(data: Path, faces: list[AflwFace], biwi: dict | None, detector) -> None:

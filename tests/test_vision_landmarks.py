@@ -165,3 +165,29 @@ def test_flip_average_is_mirror_equivariant_and_between_the_two_passes(shared_da
     assert repr(flip) == "LandmarkDetector(flip_average=True)" and repr(plain) == "LandmarkDetector()"
     with pytest.raises(TypeError, match="flip_average: expected a bool, got str"):
         LandmarkDetector(flip_average="yes")
+
+
+@pytest.mark.data
+def test_locate_with_spread_measures_the_two_passes(shared_data):
+    cv2 = pytest.importorskip("cv2")
+    from gazesel.vision.landmarks import MIRROR_68
+
+    img = cv2.imread(str(shared_data / "aflw2000_subset" / "data" / "JPEG" / "image00002.jpg"))
+    last = img.shape[1] - 1
+    box = np.array([150.0, 160.0, 310.0, 330.0])
+    mimg = np.ascontiguousarray(img[:, ::-1])
+    plain, flip = LandmarkDetector(), LandmarkDetector(flip_average=True)
+    a = plain.locate(img, box)[0]
+    m = plain.locate(mimg, [last + 1 - box[2], box[1], last + 1 - box[0], box[3]])[0][list(MIRROR_68)]
+    m[:, 0] = last - m[:, 0]
+    lm, spread = plain.locate_with_spread(img, [box, box])
+    assert lm.shape == (2, 68, 2) and spread.shape == (2,)
+    np.testing.assert_array_equal(lm[0], a)  # the landmarks stay those of locate()
+    expected = np.linalg.norm(a - m, axis=1).mean() / np.linalg.norm(a[45] - a[36])
+    np.testing.assert_allclose(spread, [expected, expected], rtol=1e-12)
+    lm_f, spread_f = flip.locate_with_spread(img, box)
+    np.testing.assert_allclose(lm_f[0], flip.locate(img, box)[0], atol=0)
+    # the same distance, over the averaged face's eye-corner distance
+    assert spread_f[0] == pytest.approx(np.linalg.norm(a - m, axis=1).mean() / interocular_distance(lm_f[0]))
+    empty = plain.locate_with_spread(img, np.zeros((0, 4)))
+    assert empty[0].shape == (0, 68, 2) and empty[1].shape == (0,)

@@ -134,15 +134,33 @@ class LandmarkDetector:
 
     def locate(self, image: Any, detections_or_boxes: Any) -> NDArray[np.float64]:
         """The 68 landmarks ``(n, 68, 2)`` (pixels) of each face box in ``image`` (BGR)."""
+        return self._locate(image, detections_or_boxes, self.flip_average)[0]
+
+    def locate_with_spread(self, image: Any, detections_or_boxes: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(landmarks (n, 68, 2), spread (n,))``: :meth:`locate`'s landmarks and how far apart the
+        plain and the mirrored pass are.
+
+        ``spread`` is the mean distance over the 68 points between the predictor's result on the
+        face and on its mirror image (mapped back), divided by the outer-eye-corner distance of
+        the returned landmarks: a unitless per-face self-consistency score that needs no ground
+        truth. Where dlib goes wrong the two passes usually disagree: on the 27 detected AFLW2000
+        faces its correlation with the true NME is 0.94 (docs/accuracy.md). It always costs the
+        second predictor call, whatever ``flip_average`` is.
+        """
+        return self._locate(image, detections_or_boxes, True, spread=True)
+
+    def _locate(self, image: Any, detections_or_boxes: Any, mirror: bool, spread: bool = False
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         img = check_image(image)
         boxes = _boxes(detections_or_boxes)
         out = np.zeros((boxes.shape[0], 68, 2))
+        apart = np.zeros(boxes.shape[0])
         if boxes.shape[0] == 0:
-            return out
+            return out, apart
         import cv2
 
         rgb = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2RGB)  # = img[:, :, ::-1], 20x faster
-        mirrored = cv2.flip(rgb, 1) if self.flip_average else None  # = rgb[:, ::-1]
+        mirrored = cv2.flip(rgb, 1) if mirror else None  # = rgb[:, ::-1]
         last = img.shape[1] - 1
         for i, (x0, y0, x1, y1) in enumerate(boxes):
             left, top, right, bottom = int(round(x0)), int(round(y0)), int(round(x1)) - 1, int(round(y1)) - 1
@@ -150,8 +168,14 @@ class LandmarkDetector:
             if mirrored is not None:
                 back = self._predict(mirrored, last - right, top, last - left, bottom)
                 back[:, 0] = last - back[:, 0]
-                out[i] = 0.5 * (out[i] + back[list(MIRROR_68)])
-        return out
+                back = back[list(MIRROR_68)]
+                if spread:
+                    apart[i] = np.linalg.norm(out[i] - back, axis=1).mean()
+                if self.flip_average:
+                    out[i] = 0.5 * (out[i] + back)
+        if spread:
+            apart /= np.maximum(interocular_distance(out), 1e-9)
+        return out, apart
 
     __call__ = locate
 
