@@ -155,3 +155,38 @@ def test_selection_properties(s, threshold, order):
 def test_bad_input(kwargs, exc, match):
     with pytest.raises(exc, match=match):
         select(**kwargs)
+
+
+def solver_selection(s, threshold, order):
+    """The assignment the solver path gives: scipy on the candidate weights, then the threshold."""
+    import scipy.optimize
+
+    adm = (s > 0) & (s >= threshold)
+    cand = adm if order == "mask" else (s > 0)
+    w = np.where(cand, s, 0.0)
+    r, c = scipy.optimize.linear_sum_assignment(w, maximize=True)
+    return {(int(a), int(b)) for a, b in zip(r, c) if adm[a, b]}
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(1, 120), st.integers(1, 120), st.integers(0, 2**32 - 1), st.sampled_from(["mask", "paper"]),
+       st.floats(0.0, 0.9))
+def test_when_no_robot_or_identity_has_two_candidates_the_candidates_are_the_selection(n, m, seed, order, fill):
+    """The common case (each person looks at one robot) skips the solver: same pairs as the solver's."""
+    rng = np.random.default_rng(seed)
+    s = np.full((n, m), -1.0)
+    k = min(n, m)
+    rows, cols = rng.permutation(n)[:k], rng.permutation(m)[:k]
+    chosen = rng.random(k) < fill + 0.1
+    # at most one candidate per row and column; in the paper's order a candidate is any positive
+    # score, so some of them fall below the threshold and are dropped after the assignment
+    lo = 80.0 if order == "mask" else 1.0
+    s[rows[chosen], cols[chosen]] = rng.uniform(lo, 100.0, int(chosen.sum()))
+    if order == "mask":  # tracked but below the threshold elsewhere: not candidates
+        low = (s < 0) & (rng.random((n, m)) < 0.3)
+        s[low] = rng.uniform(0.0, 79.0, int(low.sum()))
+    sel = select(s, threshold=80.0, order=order)
+    assert {(p.robot, p.identity) for p in sel.pairs} == solver_selection(s, 80.0, order)
+    assert [p.robot for p in sel.pairs] == sorted(p.robot for p in sel.pairs)
+    assert all(p.score == s[p.robot, p.identity] and type(p) is Pair for p in sel.pairs)
+    assert len(sel.pairs) == int((s >= 80.0).sum())

@@ -7,6 +7,7 @@ graph of candidate pairs is split into connected components, each solved alone.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, Hashable, Iterator, NamedTuple, Sequence
@@ -39,6 +40,9 @@ class Pair(NamedTuple):
     robot: Hashable
     identity: Hashable
     score: float
+
+
+_new_pair = functools.partial(tuple.__new__, Pair)  # Pair((robot, identity, score)) without a Python frame
 
 
 @dataclass(frozen=True)
@@ -126,11 +130,18 @@ def select(
 
     admissible = (s > 0.0) & (s >= t)
     candidate = admissible if order == "mask" else (s > 0.0)  # a tracked 0 never adds to the total
-    keep_r = np.flatnonzero(candidate.any(axis=1))
-    keep_h = np.flatnonzero(candidate.any(axis=0))
-    n_cand = int(np.count_nonzero(candidate))
+    per_r = np.count_nonzero(candidate, axis=1)
+    per_h = np.count_nonzero(candidate, axis=0)
+    keep_r = np.flatnonzero(per_r)
+    keep_h = np.flatnonzero(per_h)
+    n_cand = int(keep_r.size and per_r.sum())
     size = keep_r.size * keep_h.size
-    if size <= DENSE_LIMIT or n_cand * DENSE_FILL >= size:  # small or dense: one assignment
+    if n_cand == keep_r.size == keep_h.size:
+        # No robot and no identity has two candidate pairs (the common case: each person looks
+        # at one robot): the candidate pairs are a matching already, and with positive weights
+        # the only maximum-weight one. No solver needed.
+        chosen_r, chosen_h = np.nonzero(candidate)
+    elif size <= DENSE_LIMIT or n_cand * DENSE_FILL >= size:  # small or dense: one assignment
         chosen_r, chosen_h = _solve_dense(s, candidate, keep_r, keep_h)
     else:
         rows, cols = np.nonzero(candidate)
@@ -231,7 +242,7 @@ def _selection(score: NDArray[np.float64], r: NDArray[np.integer], h: NDArray[np
     r, h, score = r[by_robot], h[by_robot], score[by_robot]
     rl = r.tolist() if r_default else [r_labels[a] for a in r.tolist()]
     hl = h.tolist() if h_default else [h_labels[b] for b in h.tolist()]
-    pairs = tuple(map(Pair._make, zip(rl, hl, score.tolist())))  # _make: no Python-level __new__ per pair
+    pairs = tuple(map(_new_pair, zip(rl, hl, score.tolist())))
     free_r = np.ones(n_r, dtype=bool)
     free_r[r] = False
     free_h = np.ones(n_h, dtype=bool)
