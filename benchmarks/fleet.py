@@ -17,6 +17,14 @@ the peer row. Compute: the server's aggregation + selection per update, measured
 for the incremental sums (default), an exact rebuild per update, and a from-scratch
 reference (``combine_reports`` + ``aggregate`` + ``select``). Medians and p99 over the run;
 the machine is shared and noisy, so compare rows of one run.
+
+The 100 x 100 x 30 Hz row runs unpinned and with the server process on CPU 0 and the robots'
+processes on CPU 1 (``--pin``: the stand-in for robots that are other machines), side by
+side. Statistics are of the steady state: samples sent in the first second (robots joining)
+are counted apart, and the load robots go on after the probes' last report so that no
+sample sees 90 robots leave at once. ``GAZESEL_BENCH_TRACE=FILE`` makes the server process
+write its GC pauses, computations, steps and idle sleeps (perf_counter seconds; the run's
+``t_start`` in the printed JSON is on the same clock).
 """
 
 from __future__ import annotations
