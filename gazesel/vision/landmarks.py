@@ -136,7 +136,9 @@ class LandmarkDetector:
         """The 68 landmarks ``(n, 68, 2)`` (pixels) of each face box in ``image`` (BGR)."""
         return self._locate(image, detections_or_boxes, self.flip_average)[0]
 
-    def locate_with_spread(self, image: Any, detections_or_boxes: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def locate_with_spread(
+        self, image: Any, detections_or_boxes: Any
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(landmarks (n, 68, 2), spread (n,))``: :meth:`locate`'s landmarks and how far apart the
         plain and the mirrored pass are.
 
