@@ -25,7 +25,8 @@ import sys
 import numpy as np
 
 
-def pooled_selection(key: str, seed: int, noise: str, times: list[float], fps: float = 10.0) -> dict[float, bool]:
+def pooled_selection(key: str, seed: int, noise: str, times: list[float], fps: float = 10.0,
+                     correlated: float | None = None) -> dict[float, bool]:
     from gazesel.assign import select
     from gazesel.geometry import face_world_pose
     from gazesel.scoring import score_rows
@@ -33,6 +34,8 @@ def pooled_selection(key: str, seed: int, noise: str, times: list[float], fps: f
 
     sc = paper_scenarios()[key]
     nz = get_noise(noise)
+    if correlated is not None:  # a sensitivity study only: the presets stay as they are
+        nz = nz.with_(name=f"{nz.name}-corr{correlated:g}", correlated_fraction=correlated)
     n_r, n_p = sc.n_robots, len(sc.people)
     rng = np.random.default_rng(seed)
     sensor = SensorModel(nz, n_r, n_p, fov=sc.fov, detection_range=sc.detection_range, seed=rng)
@@ -74,11 +77,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=100)
     ap.add_argument("--times", type=float, nargs="+", default=[0.5, 1.0, 2.0, 3.0, 5.0, 10.0, 20.0])
     ap.add_argument("--scenarios", default="abcdef")
+    ap.add_argument("--correlated-fraction", type=float, default=None,
+                    help="sensitivity study: replace the preset's correlated_fraction (0: white noise)")
     a = ap.parse_args(argv)
     rows = {t: {} for t in a.times}
     for key in a.scenarios:
         for seed in range(a.seeds):
-            for t, ok in pooled_selection(key, seed, a.noise, a.times).items():
+            for t, ok in pooled_selection(key, seed, a.noise, a.times, correlated=a.correlated_fraction).items():
                 rows[t][key] = rows[t].get(key, 0) + int(ok)
     n = a.seeds * len(a.scenarios)
     for t in a.times:
