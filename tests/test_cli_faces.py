@@ -61,6 +61,8 @@ def test_bad_files_are_reported_and_the_rest_processed(tmp_path, blank, capsys):
     (["--upsample", "9"], "--upsample"),
     (["--calibration", "/nonexistent/cal.yaml"], "--calibration: calibration file not found"),
     (["--gallery", "/nonexistent/g.npz"], "--gallery:"),
+    (["--upsample", "-1"], "--upsample: expected a whole number of 2x upsamplings in 0..4, got -1"),
+    (["--hfov-deg", "nan"], "--hfov: expected degrees in (0, 180), got nan"),
 ])
 def test_bad_options_end_with_one_line(argv, match, blank, capsys):
     assert main(["faces", *argv, str(blank)]) == 2
@@ -152,3 +154,33 @@ def test_gallery_names_known_faces_and_not_strangers(shared_data, tmp_path, caps
         assert 0.5 < r["faces"][0]["confidence"] <= 1.0  # the confidence of the outcome given
     assert main(["faces", "--hfov", "60", "--gallery", str(g), str(stranger)]) == 0
     assert "unknown" in capsys.readouterr().out
+
+
+def test_option_errors_name_the_flag_once(tmp_path, blank, capsys):
+    note = tmp_path / "note.txt"
+    note.write_text("hello")
+    for argv, line in [
+        (["--upsample", "7"], "gazesel faces: error: --upsample: expected a whole number of 2x upsamplings in 0..4, got 7"),
+        (["--annotate", str(note)],
+         f"gazesel faces: error: --annotate: expected a directory for the annotated images, got the file {note}"),
+        (["--gallery", str(tmp_path)],
+         f"gazesel faces: error: --gallery: {tmp_path}: is a directory, expected a gallery file (.npz)"),
+    ]:
+        assert main(["faces", *argv, str(blank)]) == 2, argv
+        assert capsys.readouterr().err.strip().splitlines() == [line]
+
+
+def test_hfov_deg_is_the_same_flag_as_hfov(blank, capsys):
+    # `track` and `robot` call it --hfov-deg; faces accepts both names for one setting
+    assert main(["faces", "--json", "--hfov-deg", "70", str(blank)]) == 0
+    cap = capsys.readouterr()
+    assert cap.err == "" and _json_lines(cap.out) == [{"image": str(blank), "faces": []}]
+
+
+def test_unknown_option_is_reported_by_the_subcommand(blank, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["faces", "--bogus", str(blank)])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: gazesel faces ")
+    assert err.strip().splitlines()[-1] == "gazesel faces: error: unrecognized arguments: --bogus"

@@ -60,6 +60,20 @@ def test_threshold_and_order_flags(capsys):
     assert [s["identity"] for s in doc["selection"]] == ["Mary"]
     status, out, err = run(capsys, "select", "--threshold", "120", *FILES)
     assert status == 2 and "--threshold" in err
+    for bad in ("-5", "nan", "inf"):
+        status, out, err = run(capsys, "select", "--threshold", bad, *FILES)
+        assert status == 2 and out == ""
+        assert err.strip().splitlines() == [f"gazesel select: error: --threshold: expected a number in [0, 100], "
+                                            f"got {float(bad)}"]
+
+
+def test_unknown_option_shows_the_select_usage(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["select", "--bogus", *FILES])
+    assert info.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.startswith("usage: gazesel select ")
+    assert err.strip().splitlines()[-1] == "gazesel select: error: unrecognized arguments: --bogus"
 
 
 @pytest.mark.parametrize(

@@ -140,6 +140,19 @@ def test_load_errors(tmp_path):
         PinholeCamera.load(junk)
 
 
+@pytest.mark.parametrize("name, content", [("notes.txt", "hello\n"), ("cut.json", '{"robot": "r"\n'),
+                                           ("list.json", "[1, 2]\n")])
+def test_load_error_gives_the_parsers_reason_not_the_binding_noise(tmp_path, name, content):
+    path = tmp_path / name
+    path.write_text(content)
+    with pytest.raises(ValueError) as info:
+        PinholeCamera.load(path)
+    msg = str(info.value)
+    # the binding's SystemError text says nothing; OpenCV's own reason names the file and the line
+    assert "returned a result with an exception set" not in msg and "<class" not in msg
+    assert msg.startswith(f"{path}: not an OpenCV calibration file (Parsing error at {path}(1): ")
+
+
 def test_from_matrix_rejects_skew():
     with pytest.raises(ValueError, match="matrix"):
         PinholeCamera.from_matrix([[500, 1, 320], [0, 500, 240], [0, 0, 1]])

@@ -261,6 +261,8 @@ def test_load_rejects_bad_files_naming_the_problem(tmp_path, override, match) ->
 def test_load_rejects_non_gallery_files(tmp_path) -> None:
     with pytest.raises(GalleryFormatError, match="no such gallery file"):
         IdentityGallery.load(tmp_path / "missing.npz")
+    with pytest.raises(GalleryFormatError, match="is a directory, expected a gallery file"):
+        IdentityGallery.load(tmp_path)
     text = tmp_path / "notes.txt"
     text.write_text("hello")
     with pytest.raises(GalleryFormatError, match="not a gazesel identity gallery"):

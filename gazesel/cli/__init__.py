@@ -36,13 +36,27 @@ def build_parser() -> argparse.ArgumentParser:
         if importlib.util.find_spec(modname) is None:
             continue
         importlib.import_module(modname).register(sub)
+    parser.set_defaults(_subparsers=sub.choices)
     return parser
+
+
+def _parse(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argparse.Namespace:
+    """``parse_args``, but an unknown option is reported by the sub-command's own parser.
+
+    Plain argparse reports ``gazesel select --bogus`` with the top-level usage and
+    ``gazesel: error``, which does not say which command rejected it nor show its usage.
+    """
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        sub = getattr(args, "_subparsers", {}).get(getattr(args, "command", None))
+        (sub or parser).error(f"unrecognized arguments: {' '.join(extra)}")
+    return args
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status (0 ok, 1 failure, 2 bad input or usage)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = _parse(parser, argv)
     try:
         return int(args.func(args) or 0)
     except CommandError as exc:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any, Sequence
 
-__all__ = ["CommandError", "format_number", "format_table"]
+__all__ = ["CommandError", "argument_error", "format_number", "format_table"]
 
 
 class CommandError(Exception):
@@ -14,6 +14,20 @@ class CommandError(Exception):
     def __init__(self, message: str, status: int = 2) -> None:
         super().__init__(message)
         self.status = status
+
+
+def argument_error(flag: str, exc: BaseException, name: str | None = None, status: int = 2) -> CommandError:
+    """``CommandError("--flag: <message>")`` from a library error about parameter ``name``.
+
+    Library errors start with the parameter's name (``"threshold: expected ..."``); on the
+    command line the flag names it already, so the duplicate prefix is dropped:
+    ``--threshold: expected a number in [0, 100], got -5.0``.
+    """
+    message = str(exc)
+    prefix = f"{name if name is not None else flag.lstrip('-').replace('-', '_')}: "
+    if message.startswith(prefix):
+        message = message[len(prefix):]
+    return CommandError(f"{flag}: {message}", status)
 
 
 def format_number(value: float, digits: int = 2) -> str:

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ._common import CommandError, format_table
+from ._common import CommandError, argument_error, format_table
 
 DEFAULT_HFOV_DEG = 60.0
 
@@ -26,15 +26,18 @@ def register(sub: Any) -> None:
             "above); yaw/pitch/roll follow head-pose benchmarks (yaw + = face turned toward the "
             "image's left, pitch + = head up, roll + = clockwise in the image). Distances and theta "
             "depend on the camera: give --calibration, or --hfov (default 60 deg, a typical webcam, "
-            "announced on stderr). Unreadable files are reported one line each and skipped; the exit "
-            "status is then 1."
+            "announced on stderr). With --gallery, identity is the matched name or unknown, and "
+            "confidence (0..1) is the confidence of that outcome: of the name when matched, that the "
+            "face is nobody in the gallery when unknown. Unreadable files are reported one line each "
+            "and skipped; the exit status is then 1."
         ),
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (anything OpenCV reads)")
     p.add_argument("--gallery", metavar="G", help="identity gallery (from `gazesel enroll`) to name the faces")
     cam = p.add_mutually_exclusive_group()
-    cam.add_argument("--hfov", type=float, metavar="DEG",
-                     help=f"horizontal field of view of the camera, degrees (default {DEFAULT_HFOV_DEG:g})")
+    cam.add_argument("--hfov", "--hfov-deg", dest="hfov", type=float, metavar="DEG",
+                     help=f"horizontal field of view of the camera, degrees (default {DEFAULT_HFOV_DEG:g}); "
+                          "--hfov-deg is the same flag under the name `track` and `robot` use")
     cam.add_argument("--calibration", metavar="FILE", help="OpenCV camera calibration (camera_matrix, "
                      "distortion_coefficients, image_width, image_height)")
     p.add_argument("--json", action="store_true", help="print one JSON object per image (JSON lines)")
@@ -109,13 +112,15 @@ def run(args: argparse.Namespace) -> int:
         try:
             detector_for(np.zeros((1, 1, 3), np.uint8))
         except ValueError as exc:
-            raise CommandError(f"--upsample: {exc}") from None
+            raise argument_error("--upsample", exc) from None
     landmarker = LandmarkDetector()
     model = args.model or DEFAULT_MODEL
 
     out_dir = None
     if args.annotate is not None:
         out_dir = Path(args.annotate)
+        if out_dir.exists() and not out_dir.is_dir():
+            raise CommandError(f"--annotate: expected a directory for the annotated images, got the file {out_dir}")
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:

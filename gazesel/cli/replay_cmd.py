@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import struct
 from typing import Any
 
-from ._common import CommandError
+from ._common import CommandError, argument_error
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def register(sub: Any) -> None:
@@ -32,12 +35,18 @@ def run(args: argparse.Namespace) -> int:
     from ..recording import RecordingError, replay
 
     overrides = {k: getattr(args, k) for k in ("threshold", "order", "hysteresis", "ttl") if getattr(args, k) is not None}
+    _check_mcap(args.recording)
     try:
         res = replay(args.recording, **overrides)
     except RecordingError as exc:
         raise CommandError(str(exc), 2) from None
     except (TypeError, ValueError) as exc:
-        raise CommandError(f"settings: {exc}", 2) from None
+        name = str(exc).split(":", 1)[0]
+        if name in overrides:  # an override given here: name its flag
+            raise argument_error(f"--{name}", exc) from None
+        raise CommandError(f"recorded settings: {exc}", 2) from None
+    except (OSError, struct.error, EOFError) as exc:  # the MCAP reader on a damaged file
+        raise CommandError(f"{args.recording}: not a readable MCAP recording ({type(exc).__name__}: {exc})", 2) from None
     if args.json:
         print(json.dumps({
             "reports": res.reports, "recorded_updates": res.recorded_updates,
@@ -54,3 +63,15 @@ def run(args: argparse.Namespace) -> int:
             if len(res.differences) > 50:
                 print(f"  ... and {len(res.differences) - 50} more")
     return 0 if res.ok else 1
+
+
+def _check_mcap(path: str) -> None:
+    """One clear line for what is not an MCAP file at all (the reader would fail obscurely)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(len(_MCAP_MAGIC))
+    except OSError:
+        return  # replay() reports unreadable paths with their reason
+    if head != _MCAP_MAGIC:
+        what = "it is empty" if not head else f"it starts with {head!r}"
+        raise CommandError(f"{path}: not an MCAP recording ({what}; expected one written by gazesel serve --record)", 2)

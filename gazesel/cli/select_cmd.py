@@ -6,7 +6,7 @@ import argparse
 import json
 from typing import Any
 
-from ._common import CommandError, format_number, format_table
+from ._common import CommandError, argument_error, format_number, format_table
 
 
 def register(sub: Any) -> None:
@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         agg = aggregate(stack)
         sel = select(agg, threshold=threshold, order=args.order, robots=robots, identities=identities)
     except ValueError as exc:  # the threshold
-        raise CommandError(f"--threshold: {exc}") from None
+        raise argument_error("--threshold", exc) from None
 
     if args.json:
         out = {

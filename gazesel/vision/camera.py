@@ -11,6 +11,7 @@ y down, z forward). Distortion coefficients are OpenCV's ``(k1, k2, p1, p2[, k3[
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,22 @@ def _finite(value: Any, name: str) -> float:
     if isinstance(value, bool) or not math.isfinite(v):
         raise ValueError(f"{name}: expected a finite number, got {value!r}")
     return v
+
+
+def _parser_detail(exc: BaseException) -> str:
+    """The useful part of an OpenCV ``FileStorage`` parse error.
+
+    The Python binding raises ``SystemError("... returned a result with an exception set")``
+    with the real ``cv2.error`` as its cause, whose text is
+    ``OpenCV(x) file.cpp:N: error: (-212:Parsing error) parse in function 'FILE(LINE): WHAT'``;
+    this returns ``Parsing error at FILE(LINE): WHAT``.
+    """
+    err = exc.__cause__ if isinstance(exc, SystemError) and exc.__cause__ is not None else exc
+    text = " ".join(str(err).split())
+    m = re.search(r"\(-?\d+:([^)]*)\).* in function '(.*)'$", text)
+    if m:
+        return f"{m.group(1).strip()} at {m.group(2).strip()}"
+    return text or type(err).__name__
 
 
 @dataclass(frozen=True)
@@ -126,8 +143,7 @@ class PinholeCamera:
         try:
             fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
         except (cv2.error, SystemError) as exc:  # OpenCV's parser errors surface as either
-            detail = (str(exc).strip().splitlines() or [""])[-1]
-            raise ValueError(f"{p}: not an OpenCV calibration file ({detail})") from None
+            raise ValueError(f"{p}: not an OpenCV calibration file ({_parser_detail(exc)})") from None
         try:
             if not fs.isOpened():
                 raise ValueError(f"{p}: not an OpenCV calibration file")

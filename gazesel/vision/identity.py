@@ -691,6 +691,8 @@ class IdentityGallery:
     def load(cls, path: str | os.PathLike[str]) -> "IdentityGallery":
         """Read a gallery written by :meth:`save`; every field is checked."""
         p = Path(path)
+        if p.is_dir():
+            raise GalleryFormatError(f"{str(path)}: is a directory, expected a gallery file (.npz)")
         if not p.is_file():
             raise GalleryFormatError(f"{str(path)}: no such gallery file")
         if not zipfile.is_zipfile(p):
