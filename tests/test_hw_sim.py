@@ -137,3 +137,16 @@ def test_life_cycle_and_errors():
     r.forced_sensors["wheel_drop_left"] = True
     r.connect()
     assert r.read_sensors().wheel_dropped
+
+
+def test_every_public_member_of_simrobot_is_documented():
+    import inspect
+
+    from gazesel.hw.sim import SimRobot
+
+    for name, member in vars(SimRobot).items():
+        if name.startswith("_"):
+            continue
+        target = member.fget if isinstance(member, property) else getattr(SimRobot, name)
+        if callable(target):
+            assert inspect.getdoc(target), name

@@ -181,3 +181,16 @@ def test_cnn_detector_finds_the_faces(shared_data):
     assert len(found) == 3
     assert np.all(box_iou(found.xyxy, truth).max(axis=0) >= 0.4)
     assert np.all((found.scores > 0) & (found.scores < 5))
+
+
+def test_every_public_member_of_detections_is_documented():
+    import inspect
+
+    from gazesel.vision.detect import Detections
+
+    for name, member in vars(Detections).items():
+        if name.startswith("_"):
+            continue
+        target = member.fget if isinstance(member, property) else getattr(Detections, name)
+        if callable(target):
+            assert inspect.getdoc(target), name

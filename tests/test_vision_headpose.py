@@ -466,3 +466,21 @@ def test_biwi_frame(shared_data):
     assert abs(pose.roll_deg - biwi["roll"]) < 2
     assert 0.75 < pose.translation[2] < 1.0  # head centre labelled at 0.87 m
     assert abs(math.degrees(pose.theta - biwi["theta"])) < 3
+
+
+def test_headpose_docstring_documents_every_field_and_its_unit():
+    import dataclasses
+    import inspect
+
+    from gazesel.vision.headpose import HeadPose
+
+    doc = inspect.getdoc(HeadPose)
+    for f in dataclasses.fields(HeadPose):
+        if f.name in ("angles", "line_of_sight", "theta_exact", "theta_paper"):
+            assert f.name in doc, f.name
+        else:
+            assert f"``{f.name}``" in doc, f.name
+    for unit in ("(m)", "(rad", "pixels", "REP-103", "counter-clockwise"):
+        assert unit in doc, unit
+    for name in ("yaw_deg", "pitch_deg", "roll_deg", "theta_deg"):
+        assert "degrees" in inspect.getdoc(getattr(HeadPose, name)), name

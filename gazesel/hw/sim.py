@@ -95,6 +95,7 @@ class SimRobot(Robot):
     # -- life cycle -------------------------------------------------------------------
     @property
     def is_connected(self) -> bool:
+        """True between :meth:`connect` and :meth:`close`."""
         return self._connected
 
     def connect(self) -> None:
@@ -116,12 +117,15 @@ class SimRobot(Robot):
 
     @property
     def pose(self) -> Pose2D:
+        """The robot's true world pose now: ``x``, ``y`` (m), ``yaw`` (rad, REP-103)."""
         return Pose2D(float(self._pose[0]), float(self._pose[1]), float(self._pose[2]))
 
     def pose_array(self) -> np.ndarray:
+        """:attr:`pose` as a new ``(3,)`` array ``(x, y, yaw)`` (m, m, rad)."""
         return self._pose.copy()
 
     def set_pose(self, pose: Any) -> None:
+        """Teleport the robot to ``pose`` ``(x, y, yaw)`` (m, m, rad); its speed is kept."""
         p = check_pose(pose, "pose")
         if p.shape != (3,):
             raise ValueError(f"pose: expected one pose (x, y, yaw), got shape {p.shape}")

@@ -96,6 +96,7 @@ class Detections:
 
     @classmethod
     def empty(cls) -> "Detections":
+        """No faces: ``xyxy`` of shape ``(0, 4)``, ``scores`` of shape ``(0,)``."""
         return cls(np.zeros((0, 4)), np.zeros(0))
 
     def __len__(self) -> int:
@@ -115,10 +116,12 @@ class Detections:
 
     @property
     def widths(self) -> NDArray[np.float64]:
+        """Box widths ``x1 - x0``, pixels, shape ``(n,)``."""
         return self.xyxy[:, 2] - self.xyxy[:, 0]
 
     @property
     def heights(self) -> NDArray[np.float64]:
+        """Box heights ``y1 - y0``, pixels, shape ``(n,)``."""
         return self.xyxy[:, 3] - self.xyxy[:, 1]
 
     @property
@@ -127,6 +130,7 @@ class Detections:
         return np.stack([(self.xyxy[:, 0] + self.xyxy[:, 2]) / 2, (self.xyxy[:, 1] + self.xyxy[:, 3]) / 2], axis=1)
 
     def shifted(self, dx: float, dy: float) -> "Detections":
+        """The boxes moved by ``(dx, dy)`` pixels (e.g. from a crop back to the full frame)."""
         return Detections(self.xyxy + np.array([dx, dy, dx, dy], dtype=np.float64), self.scores)
 
     def scaled(self, factor: float) -> "Detections":

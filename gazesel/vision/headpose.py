@@ -467,7 +467,26 @@ class HeadPose:
     ``yaw``, ``pitch``, ``roll`` are of the kind ``angles`` names: ``"sight"``, the rotation as
     seen along ``line_of_sight`` (optical frame, metres: the centroid of the model points), or
     ``"camera"``, the rotation in the camera frame; :attr:`sight_angles` and
-    :attr:`camera_angles` give both whichever was chosen.
+    :attr:`camera_angles` give both whichever was chosen. Signs follow head-pose benchmarks:
+    yaw + = face turned toward the image's left, pitch + = head up, roll + = clockwise in
+    the image.
+
+    The fields the rest of gazesel uses:
+
+    * ``dx``, ``dy`` (m): the face (the model origin, the sellion) in the *robot* frame
+      (REP-103: x forward, y left), through the estimator's ``robot_from_camera``; the
+      inputs of Eqs 1-2 (:func:`gazesel.geometry.face_world_pose`).
+    * ``theta`` (rad, ``(-pi, pi]``): the paper's θ (Fig. 7), the angle in the ground plane
+      from the face-to-robot direction to the head's forward axis, positive
+      counter-clockwise seen from above, 0 = looking at the robot; the input of Eq 3.
+      It is ``theta_exact`` (from the full pose and the face's position) or, with the
+      estimator's ``theta="paper"``, ``theta_paper`` (the paper's re-centred solve; ``None``
+      when that solve failed).
+    * ``rotation`` (3x3, head -> optical frame; its first column is the head's forward axis,
+      :attr:`forward`) and ``translation`` (m, the model origin in the optical frame,
+      x right, y down, z forward); ``rvec`` is the same rotation as an OpenCV Rodrigues vector.
+    * ``reprojection_error``: RMS distance (pixels) between the landmarks and the fitted
+      model's projection; ``model``: the head model's name.
     """
 
     rotation: NDArray[np.float64]
@@ -509,18 +528,22 @@ class HeadPose:
 
     @property
     def yaw_deg(self) -> float:
+        """``yaw`` in degrees (for display and reports; computations use radians)."""
         return math.degrees(self.yaw)
 
     @property
     def pitch_deg(self) -> float:
+        """``pitch`` in degrees (for display and reports; computations use radians)."""
         return math.degrees(self.pitch)
 
     @property
     def roll_deg(self) -> float:
+        """``roll`` in degrees (for display and reports; computations use radians)."""
         return math.degrees(self.roll)
 
     @property
     def theta_deg(self) -> float:
+        """``theta`` in degrees (for display and reports; computations use radians)."""
         return math.degrees(self.theta)
 
     @property
