@@ -64,7 +64,12 @@ def trial(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]:
     from gazesel.sim import paper_scenarios, run
 
     key, seed, noise, method, sets = args
-    sc = paper_scenarios()[key]
+    if key.startswith("random:"):  # gazesel.sim.world.random_scenario(int(...)), run with seed 0
+        from gazesel.sim.world import random_scenario
+
+        sc = random_scenario(int(key.split(":", 1)[1]))
+    else:
+        sc = paper_scenarios()[key]
     m = _method(method, sets)
     ids = list(sc.identities)
     id_err: list[bool] = []
@@ -135,7 +140,7 @@ def trial(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]:
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    keys = sorted({r["scenario"] for r in rows})
+    keys = sorted({r["scenario"] for r in rows if not r["scenario"].startswith("random:")})
     per = {k: sum(r["success"] for r in rows if r["scenario"] == k) for k in keys}
     fc = [r["first_correct"] for r in rows if r["first_correct"] is not None]
     ev = Counter(e for r in rows for e in r["events"])
@@ -165,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=15, help="seeds 0..N-1 per scenario (default 15: 90 trials)")
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--scenarios", default="abcdef")
+    ap.add_argument("--random", type=int, default=0, metavar="N",
+                    help="instead of a-f: random_scenario(0..N-1) of gazesel.sim.world, one trial each (seed 0)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (at most 2 on the shared machine)")
     ap.add_argument("--json", default=None, help="write the summary and every trial here")
     ap.add_argument("--label", default=None)
@@ -176,8 +183,11 @@ def main(argv: list[str] | None = None) -> int:
         k, v = s.split("=", 1)
         sets[k.strip()] = _value(v.strip())
     _method(a.method, sets)  # validate before forking
-    jobs = [(k, s, a.noise, a.method, sets) for k in a.scenarios
-            for s in range(a.first_seed, a.first_seed + a.seeds)]
+    if a.random:
+        jobs = [(f"random:{i}", 0, a.noise, a.method, sets) for i in range(a.first_seed, a.first_seed + a.random)]
+    else:
+        jobs = [(k, s, a.noise, a.method, sets) for k in a.scenarios
+                for s in range(a.first_seed, a.first_seed + a.seeds)]
     t0 = time.perf_counter()
     if a.jobs > 1:
         with ProcessPoolExecutor(max_workers=a.jobs) as ex:

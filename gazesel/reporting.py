@@ -21,7 +21,11 @@ each frame's track poses as they are):
   and gaze direction as a unit vector), restarted when the identity was not reported for
   ``average_reset`` seconds. A head-pose error that drifts slowly is not removed by a
   frame-rate filter; a mean over seconds halves the selection flicker in the simulation
-  (docs/simulation.md).
+  (docs/simulation.md). Its cost: after a gaze change the mean lags (about 2 s for a
+  90 degree turn with 3 s). ``average_gate`` (m) / ``average_turn`` (rad) leave a pose that is
+  far from its identity's mean (an identity swap) out of it until ``gate_frames`` such poses
+  came in a row, then restart the mean there (a real move or gaze change is followed at once);
+  off by default.
 
 :data:`GAZESEL_REPORTING` holds gazesel's chosen values (the simulation's
 ``GAZESEL_METHOD`` and ``RobotLoop``'s default).

@@ -72,7 +72,10 @@ class Method:
     :class:`~gazesel.reporting.ScoreReporter` real robots run in
     :class:`gazesel.node.RobotLoop`): a missed track reports its pose at its last detection,
     a jump of more than ``max_jump`` between detections is ignored for up to 3 detections,
-    and each identity's face pose is averaged with time constant ``pose_average``.
+    and each identity's face pose is averaged with time constant ``pose_average``;
+    ``average_gate`` (m), ``average_turn`` (rad) and ``gate_frames`` gate that average (see
+    :class:`~gazesel.reporting.ReportingConfig`). ``server_self_weight`` is the server's
+    ``self_weight``.
     ``ego_motion``: before each frame, every track's box is moved by the image shift of the
     robot's own yaw change since the last frame (the camera model is known:
     :meth:`~gazesel.sim.sensor.SensorModel.rotate_boxes`, fed to
@@ -148,7 +151,8 @@ jump of more than 0.6 m in one frame, the mark of a false positive taking over t
 track's box moved by the robot's own turn before association (``ego_motion``), and each
 identity's face pose averaged over about 3 s on the robot (``pose_average``; on 90 trials
 of the paper's noise it raised the successes from 65 to 71 and cut the trials with flicker
-from 68 to 35, see docs/accuracy.md "End to end")."""
+from 68 to 35, see docs/accuracy.md "End to end"; what else was tried, none of it
+better on 90 trials: docs/simulation.md)."""
 
 METHODS = {"paper": PAPER_METHOD, "gazesel": GAZESEL_METHOD}
 
