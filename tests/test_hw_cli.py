@@ -64,7 +64,7 @@ def test_controller_and_speaker_options():
     assert ctl.config.stop_distance == 0.5 and ctl.config.center_tolerance == pytest.approx(math.radians(5))
     assert ctl.config.max_v == 0.2
     assert cli.build_speaker(args).engine == "silent"
-    with pytest.raises(ValueError, match="stop_distance"):
+    with pytest.raises(ValueError, match="stop-distance"):
         cli.build_controller(parse("--stop-distance", "-1"))
     robot = cli.build_robot(parse("--driver", "sim"))
     fb = cli.build_feedback(args, robot, names={"p1": "Alice"})
@@ -75,3 +75,41 @@ def test_controller_and_speaker_options():
         robot.step_to(0.5)
         robot.step_to(0.2)  # the past: nothing happens
         assert robot.time == 0.5 and robot.pose.x > 0
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--stop-distance", "-1"], "--stop-distance: expected a positive distance in metres, got -1.0"),
+    (["--stop-distance", "nan"], "--stop-distance: expected a positive distance in metres, got nan"),
+    (["--center-tolerance-deg", "200"], "--center-tolerance-deg: expected degrees in (0, 180), got 200.0"),
+    (["--search-tolerance-deg", "0"], "--search-tolerance-deg: expected degrees in (0, 180), got 0.0"),
+    (["--max-speed", "-0.3"], "--max-speed: expected a positive speed in m/s, got -0.3"),
+    (["--max-turn-rate", "inf"], "--max-turn-rate: expected a positive turn rate in rad/s, got inf"),
+])
+def test_bad_approach_numbers_name_the_option_in_its_unit(argv, message):
+    args = parse(*argv)
+    with pytest.raises(ValueError) as info:
+        cli.check_approach_arguments(args)
+    assert str(info.value) == message
+    with pytest.raises(ValueError) as info:  # the builder checks the same way
+        cli.build_controller(args)
+    assert str(info.value) == message
+
+
+@pytest.mark.parametrize("text, pose", [
+    ("-1.5,0,90", (-1.5, 0.0, math.pi / 2)),
+    ("-1,-2,-90", (-1.0, -2.0, -math.pi / 2)),
+    ("-.5,1e-3,0", (-0.5, 1e-3, 0.0)),
+])
+def test_a_pose_may_start_with_a_minus_sign(text, pose):
+    # argparse took "-1.5,0,90" for an unknown option: "--start-pose: expected one argument"
+    args = parse("--driver", "sim", "--start-pose", text, "--pose", text)
+    assert args.start_pose == text and args.pose == text
+    assert cli.parse_pose_deg(args.pose, "--pose") == pytest.approx(pose)
+    assert cli.build_robot(args).pose_array() == pytest.approx(pose)
+
+
+def test_an_unknown_option_is_still_an_option():
+    p = argparse.ArgumentParser()
+    cli.add_driver_arguments(p)
+    with pytest.raises(SystemExit):
+        p.parse_args(["--start-pose", "-x"])  # not a number: an (unknown) option, as before

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from typing import Any, Sequence
 
 __all__ = [
@@ -42,6 +43,7 @@ __all__ = [
     "build_speaker",
     "build_feedback",
     "parse_pose_deg",
+    "check_approach_arguments",
 ]
 
 
@@ -70,8 +72,19 @@ def _pair(text: str, option: str) -> tuple[float, float]:
     return a, b
 
 
+_NEGATIVE_VALUE = re.compile(r"^-\d*\.?\d+(?:[eE][-+]?\d+)?(?:,\s*-?\d*\.?\d+(?:[eE][-+]?\d+)?)*$")
+"""A number or comma-separated numbers starting with ``-``: ``-1.5``, ``-1,2,90``, ``-0.5,-1e-3``."""
+
+
 def add_driver_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the driver, pose-source, approach and speech options to *parser*."""
+    """Add the driver, pose-source, approach and speech options to *parser*.
+
+    Pose values may start with a minus sign (``--start-pose -1.5,0,90``): argparse would
+    take ``-1.5,0,90`` for an unknown option, so *parser* is told that such comma-separated
+    numbers are values (it has no option spelled like a number).
+    """
+    if hasattr(parser, "_negative_number_matcher"):
+        parser._negative_number_matcher = _NEGATIVE_VALUE
     g = parser.add_argument_group("robot driver")
     g.add_argument("--driver", choices=("none", "sim", "create"), default=None,
                    help="drive a robot: sim (a simulated robot) or create (an iRobot Create over serial); "
@@ -178,10 +191,43 @@ def build_pose_source(args: argparse.Namespace, robot: Any = None, *, name: str 
     raise ValueError(f"--pose-source: expected auto, static, sim or zenoh, got {kind!r}")
 
 
+_APPROACH_FLAGS = {  # ApproachConfig field -> (option, the option's unit and range)
+    "stop_distance": ("--stop-distance", "a positive distance in metres"),
+    "center_tolerance": ("--center-tolerance-deg", "degrees in (0, 180)"),
+    "search_tolerance": ("--search-tolerance-deg", "degrees in (0, 180)"),
+    "max_v": ("--max-speed", "a positive speed in m/s"),
+    "max_omega": ("--max-turn-rate", "a positive turn rate in rad/s"),
+}
+
+
+def check_approach_arguments(args: argparse.Namespace) -> None:
+    """Reject bad approach numbers naming the option, in the option's own unit.
+
+    A command can call this before it opens any connection, so a typo is reported at
+    once and not after the network or the serial port has been waited for;
+    :func:`build_controller` calls it too.
+    """
+    values = {
+        "stop_distance": args.stop_distance,
+        "center_tolerance": args.center_tolerance_deg,
+        "search_tolerance": args.search_tolerance_deg,
+        "max_v": args.max_speed,
+        "max_omega": args.max_turn_rate,
+    }
+    for field, value in values.items():
+        option, expected = _APPROACH_FLAGS[field]
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+        if ok and option.endswith("-deg"):
+            ok = value < 180.0
+        if not ok:
+            raise ValueError(f"{option}: expected {expected}, got {value!r}")
+
+
 def build_controller(args: argparse.Namespace) -> Any:
     """The :class:`~gazesel.hw.approach.ApproachController` with the options' numbers."""
     from .approach import ApproachConfig, ApproachController
 
+    check_approach_arguments(args)
     try:
         cfg = ApproachConfig.from_degrees(
             center_tolerance_deg=args.center_tolerance_deg,
@@ -191,6 +237,10 @@ def build_controller(args: argparse.Namespace) -> Any:
             max_omega=args.max_turn_rate,
         )
     except (TypeError, ValueError) as exc:
+        message = str(exc)
+        for field, (option, _) in _APPROACH_FLAGS.items():  # name the option, not the config field
+            if message.startswith(f"ApproachConfig.{field}:"):
+                raise ValueError(f"{option}:{message.split(':', 1)[1]}") from None
         raise ValueError(f"approach options: {exc}") from None
     return ApproachController(cfg)
 
