@@ -191,3 +191,16 @@ def test_locate_with_spread_measures_the_two_passes(shared_data):
     assert spread_f[0] == pytest.approx(np.linalg.norm(a - m, axis=1).mean() / interocular_distance(lm_f[0]))
     empty = plain.locate_with_spread(img, np.zeros((0, 4)))
     assert empty[0].shape == (0, 68, 2) and empty[1].shape == (0,)
+
+
+def test_a_box_wholly_outside_the_image_is_rejected_not_given_made_up_points():
+    pytest.importorskip("dlib")
+    img = np.full((100, 120, 3), 90, np.uint8)
+    lmd = LandmarkDetector()
+    for box in ([1000.0, 1000.0, 1100.0, 1100.0], [-50.0, 10.0, 0.0, 60.0], [10.0, 100.0, 60.0, 150.0]):
+        with pytest.raises(ValueError) as info:
+            lmd.locate(img, [[10.0, 10.0, 60.0, 60.0], box])
+        assert str(info.value) == (f"detections_or_boxes: box 1 = {box} lies outside the 120 x 100 image: "
+                                   "no pixels to locate landmarks in")
+    # a box that only reaches past the border (as dlib's may) is still located
+    assert lmd.locate(img, [[-20.0, -20.0, 40.0, 40.0]]).shape == (1, 68, 2)

@@ -155,6 +155,11 @@ class LandmarkDetector:
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         img = check_image(image)
         boxes = _boxes(detections_or_boxes)
+        h, w = img.shape[:2]
+        for i, (x0, y0, x1, y1) in enumerate(boxes):
+            if x1 <= 0 or y1 <= 0 or x0 >= w or y0 >= h:  # dlib would return made-up points
+                raise ValueError(f"detections_or_boxes: box {i} = {boxes[i].tolist()} lies outside the "
+                                 f"{w} x {h} image: no pixels to locate landmarks in")
         out = np.zeros((boxes.shape[0], 68, 2))
         apart = np.zeros(boxes.shape[0])
         if boxes.shape[0] == 0:
