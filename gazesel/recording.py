@@ -167,13 +167,56 @@ class Recorder:
 
 @dataclass
 class Recording:
+    """A read recording. ``truncated`` is set (with ``note`` saying where it ends) when the
+    file had no valid end (a server killed or a disk full while recording): then
+    ``events`` hold what was complete on disk before the break."""
+
     config: dict[str, Any]
     epoch: int
     events: list[tuple[str, float, Any]]  # ("report" | "alive" | "selection", t, value)
+    truncated: bool = False
+    note: str = ""
+
+
+def _read_stream(fh: Any) -> tuple[dict[str, str] | None, list[tuple[int, int, str, bytes]], BaseException | None]:
+    """Read records from the start of ``fh`` until the end or the first broken record.
+
+    For a file whose summary and footer are missing (the writer never finished), this is
+    how its data is recovered: the records are read in order and whatever was complete is
+    kept. Returns ``(metadata, rows, error)``; ``error`` is the exception that stopped it.
+    """
+    import struct
+
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    meta: dict[str, str] | None = None
+    rows: list[tuple[int, int, str, bytes]] = []
+    topics: dict[int, str] = {}
+    try:
+        for rec in StreamReader(fh, emit_chunks=False).records:
+            if isinstance(rec, Channel):
+                topics[rec.id] = rec.topic.rsplit("/", 1)[-1]
+            elif isinstance(rec, Message) and rec.channel_id in topics:
+                rows.append((rec.log_time, rec.sequence, topics[rec.channel_id], rec.data))
+            elif isinstance(rec, Metadata) and rec.name == "gazesel.server":
+                meta = dict(rec.metadata)
+    except (McapError, ValueError, KeyError, EOFError, OSError, struct.error, IndexError) as exc:
+        return meta, rows, exc
+    return meta, rows, None
 
 
 def read_recording(path: str | os.PathLike[str]) -> Recording:
-    """Read a recording: its server settings and its events in recorded order."""
+    """Read a recording: its server settings and its events in recorded order.
+
+    A file cut short (the recording server was killed, the disk filled up) is read up to
+    its last complete record: the result has ``truncated=True`` and a ``note``; data still
+    in the writer's memory when it died (up to one 256 KB chunk) was never on disk. A
+    file that is not an MCAP recording at all raises :class:`RecordingError`.
+    """
+    import struct
+
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
@@ -182,6 +225,7 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
         fh = open(path, "rb")
     except OSError as exc:
         raise RecordingError(f"{source}: cannot read: {exc.strerror or exc}") from None
+    truncated, note = False, ""
     with fh:
         try:
             reader = make_reader(fh)
@@ -193,8 +237,20 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
             for _schema, channel, msg in reader.iter_messages(log_time_order=False):
                 topic = channel.topic.rsplit("/", 1)[-1]
                 rows.append((msg.log_time, msg.sequence, topic, msg.data))
-        except (McapError, ValueError, KeyError, EOFError) as exc:
-            raise RecordingError(f"{source}: not a readable MCAP file ({exc})") from None
+        except (McapError, ValueError, KeyError, EOFError, OSError, struct.error, IndexError) as exc:
+            # no valid summary or footer: read the records in order, up to the break
+            try:
+                fh.seek(0)
+            except OSError:
+                raise RecordingError(f"{source}: not a readable MCAP file ({exc})") from None
+            meta, rows, err = _read_stream(fh)
+            if meta is None:
+                why = exc if err is None else err
+                raise RecordingError(f"{source}: not a readable MCAP file ({why})") from None
+            truncated = True
+            last = max((r[0] for r in rows), default=None)
+            where = "before its first message" if last is None else f"after {len(rows)} messages, the last at t = {last / 1e9:.3f} s"
+            note = f"{source}: the recording is cut short ({err or exc}); read up to the break, {where}"
     if meta is None:
         raise RecordingError(f"{source}: no 'gazesel.server' metadata: not a gazesel recording")
     try:
@@ -217,18 +273,24 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
                 events.append(("selection", upd.stamp, upd))
         except (ValueError, TypeError, KeyError) as exc:
             raise RecordingError(f"{source}: a bad {topic} message ({exc})") from None
-    return Recording(config, epoch, events)
+    return Recording(config, epoch, events, truncated=truncated, note=note)
 
 
 @dataclass
 class ReplayResult:
-    """The outcome of :func:`replay`; ``ok`` when every recorded update was reproduced."""
+    """The outcome of :func:`replay`; ``ok`` when every recorded update was reproduced.
+
+    ``truncated`` and ``note`` come from :func:`read_recording`: a recording cut short is
+    replayed up to its break (its last selections may be ones whose reports were lost).
+    """
 
     reports: int = 0
     recorded_updates: int = 0
     replayed_updates: int = 0
     differences: list[str] = field(default_factory=list)
     config: dict[str, Any] = field(default_factory=dict)
+    truncated: bool = False
+    note: str = ""
 
     @property
     def ok(self) -> bool:
@@ -268,7 +330,7 @@ def replay(path: str | os.PathLike[str], **overrides: Any) -> ReplayResult:
         raise RecordingError(f"{os.fspath(path)}: unusable server settings ({exc})") from None
     produced: list[SelectionUpdate] = []
     server.add_listener(produced.append)
-    res = ReplayResult(config=config)
+    res = ReplayResult(config=config, truncated=rec.truncated, note=rec.note)
     k = 0
     for kind, t, value in rec.events:
         now[0] = t

@@ -125,3 +125,36 @@ def test_replay_cli(tmp_path, capsys):
     assert out["identical"] is False and out["differences"]
     assert main(["replay", str(tmp_path / "missing.mcap")]) == 2
     assert "cannot read" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ recordings cut short
+
+
+@pytest.mark.parametrize("keep", [0.5, 0.8, 0.95])
+def test_a_recording_cut_short_is_read_up_to_the_break(tmp_path, keep):
+    whole = tmp_path / "run.mcap"
+    record_run(whole)
+    full = read_recording(whole)
+    assert not full.truncated and full.note == ""
+    data = whole.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * keep)])
+    rec = read_recording(cut)
+    assert rec.truncated and "cut short" in rec.note
+    # what was read is exactly a prefix of the complete recording's events (in recorded order)
+    assert len(rec.events) <= len(full.events)
+    assert [(k, t) for k, t, _ in rec.events] == [(k, t) for k, t, _ in full.events[: len(rec.events)]]
+    res = replay(cut)
+    assert res.truncated and res.note == rec.note
+    assert res.ok, res.differences  # a prefix replays identically
+
+
+def test_a_recording_with_only_its_header_or_nothing_is_a_clear_error(tmp_path):
+    whole = tmp_path / "run.mcap"
+    record_run(whole)
+    data = whole.read_bytes()
+    for n in (0, 8, 20):  # empty, only the magic, the magic and part of the header
+        p = tmp_path / f"cut{n}.mcap"
+        p.write_bytes(data[:n])
+        with pytest.raises(RecordingError, match="not a readable MCAP file"):
+            read_recording(p)
