@@ -183,14 +183,21 @@ def test_cnn_detector_finds_the_faces(shared_data):
     assert np.all((found.scores > 0) & (found.scores < 5))
 
 
-def test_every_public_member_of_detections_is_documented():
+
+def test_every_public_member_of_the_vision_api_is_documented():
     import inspect
 
-    from gazesel.vision.detect import Detections
+    import gazesel.vision as vision
 
-    for name, member in vars(Detections).items():
-        if name.startswith("_"):
+    missing = []
+    for name in vision.__all__:
+        obj = getattr(vision, name)
+        if not inspect.isclass(obj) or issubclass(obj, (str, dict, tuple)):
             continue
-        target = member.fget if isinstance(member, property) else getattr(Detections, name)
-        if callable(target):
-            assert inspect.getdoc(target), name
+        for attr, member in vars(obj).items():
+            if attr.startswith("_"):
+                continue
+            target = member.fget if isinstance(member, property) else getattr(obj, attr)
+            if callable(target) and not inspect.getdoc(target):
+                missing.append(f"{name}.{attr}")
+    assert missing == []

@@ -451,6 +451,7 @@ class IdentityMatch:
 
     @property
     def known(self) -> bool:
+        """True when the face was accepted as an enrolled identity (``identity`` is not None)."""
         return self.identity is not None
 
 
@@ -479,6 +480,8 @@ class IdentityGallery:
 
     @property
     def threshold(self) -> float:
+        """Largest embedding distance (Euclidean, dlib's 128-D space) at which a face is accepted
+        as an identity; the confidence is 0.5 there (default :data:`DEFAULT_THRESHOLD`)."""
         return self._threshold
 
     @threshold.setter
@@ -487,6 +490,8 @@ class IdentityGallery:
 
     @property
     def confidence_scale(self) -> float:
+        """Width (embedding distance units) of the logistic that turns a distance into a
+        confidence: ``1 / (1 + exp((distance - threshold) / confidence_scale))``."""
         return self._confidence_scale
 
     @confidence_scale.setter

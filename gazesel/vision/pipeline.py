@@ -193,6 +193,7 @@ class TrackedFace:
 
     @property
     def theta_deg(self) -> float | None:
+        """``theta`` in degrees (``None`` without a head pose); computations use radians."""
         return None if self.theta is None else math.degrees(self.theta)
 
     def to_json(self) -> dict[str, Any]:
@@ -227,6 +228,7 @@ class PerceptionFrame:
     timings: dict[str, float]
 
     def to_json(self) -> dict[str, Any]:
+        """The ``gazesel track --json`` line of the frame: ``{"frame": I, "faces": [...]}``."""
         return {"frame": self.frame, "faces": [f.to_json() for f in self.faces]}
 
     def score_report(self, robot: str) -> Any:
@@ -332,10 +334,12 @@ class Perception:
 
     @property
     def identities(self) -> tuple[Hashable, ...]:
+        """The identities the tracker can assign (the gallery's names), in score-column order."""
         return self.tracker.identities
 
     @property
     def frame_count(self) -> int:
+        """How many frames :meth:`process` has been given."""
         return self._frame
 
     # ------------------------------------------------------------------ detection
