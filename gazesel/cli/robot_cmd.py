@@ -202,6 +202,14 @@ def _connect_driver(driver: Any, args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    hw = _hw_cli()
+    if hw is not None and hasattr(hw, "check_approach_arguments") and hasattr(args, "stop_distance"):
+        # every approach number is checked before any connection is waited for, also with
+        # --replay (which drives nothing but must not accept a typo silently)
+        try:
+            hw.check_approach_arguments(args)
+        except ValueError as exc:
+            raise CommandError(str(exc)) from None
     if args.replay is not None:
         return _run_replay(args)
     return _run_perception(args)
