@@ -130,3 +130,23 @@ def test_progress_bar_goes_to_stderr(tmp_path, capsys) -> None:
     out, err = capsys.readouterr()
     assert status == 1 and out == ""
     assert "enrolling Ann" in err  # tqdm's bar, on stderr only
+
+
+@pytest.mark.data
+def test_a_face_that_matches_someone_else_is_enrolled_with_a_warning(tmp_path, capsys, johns) -> None:
+    g = tmp_path / "team.npz"
+    simm = _images(johns, "John_Simm", 4)
+    assert run(capsys, "--gallery", str(g), "John Simm", *simm[:2])[0] == 0
+    # another person: no warning
+    status, out, err = run(capsys, "--gallery", str(g), "John Savage", *_images(johns, "John_Savage", 2))
+    assert status == 0 and err == ""
+    # John Simm's other photos under a second name: enrolled, and each one said
+    status, out, err = run(capsys, "--gallery", str(g), "Johnny", *simm[2:])
+    assert status == 0 and out.startswith("enrolled Johnny: 2 image(s) added")
+    lines = err.strip().splitlines()
+    assert len(lines) == 2
+    for path, line in zip(simm[2:], lines):
+        assert line.startswith(f"gazesel enroll: warning: {path}: the face is within the gallery's threshold (0.5) "
+                               "of 'John Simm' (distance 0.")
+        assert line.endswith("the same person under two names, or the wrong photo?")
+    assert len(IdentityGallery.load(g).samples("Johnny")) == 2

@@ -19,7 +19,9 @@ def register(sub: Any) -> None:
             "the identity gallery G under NAME, creating G if needed. A directory adds the "
             "images inside it (not recursively). Images that cannot be read, or that show no "
             "face or more than one face, are reported one line each and skipped; the others "
-            "are still enrolled and the exit status is then 1."
+            "are still enrolled and the exit status is then 1. A face the gallery would already "
+            "take for someone else is enrolled with a warning (one person under two names, or the "
+            "wrong photo)."
         ),
     )
     p.add_argument("--gallery", required=True, metavar="G", help="gallery file (.npz), created if missing")
@@ -88,15 +90,19 @@ def run(args: argparse.Namespace) -> int:
     embedder = FaceEmbedder(jitter=args.jitter)
     detector = EnrollmentDetector()
     vectors = []
+    used: list[Path] = []
     failures = list(problems)
     with tqdm(files, desc=f"enrolling {name}", unit="image", file=sys.stderr, disable=args.quiet,
               leave=False) as bar:
         for path in bar:
             try:
                 vectors.append(embed_single_face(path, embedder, detector))
+                used.append(path)
             except EnrollmentError as exc:
                 failures.append(str(exc))
                 bar.write(f"gazesel enroll: {exc}", file=sys.stderr)
+    for line in _look_alikes(gallery, name, used, vectors):
+        print(f"gazesel enroll: warning: {line}", file=sys.stderr)
 
     if not vectors:
         raise CommandError(f"no usable image for {name!r}; gallery {args.gallery} not changed", 1)
@@ -118,3 +124,26 @@ def run(args: argparse.Namespace) -> int:
         print(f"gazesel enroll: {len(failures)} image(s) skipped", file=sys.stderr)
         return 1
     return 0
+
+
+def _look_alikes(gallery: Any, name: str, paths: list[Path], vectors: list[Any]) -> list[str]:
+    """One line per image whose face the gallery would take for someone other than ``name``.
+
+    Enrolling the wrong photo under a name, or one person under two names, makes the
+    gallery ambiguous; it is still enrolled (the user decides), but said.
+    """
+    others = [n for n in gallery.names if n != name]
+    if not others or not vectors:
+        return []
+    import numpy as np
+
+    d = gallery.distances(np.stack(vectors))
+    cols = [gallery.names.index(n) for n in others]
+    lines = []
+    for path, row in zip(paths, d[:, cols]):
+        k = int(np.argmin(row))
+        if row[k] <= gallery.threshold:
+            lines.append(f"{path}: the face is within the gallery's threshold ({gallery.threshold:g}) of "
+                         f"{others[k]!r} (distance {row[k]:.2f}): the same person under two names, or the "
+                         f"wrong photo?")
+    return lines
