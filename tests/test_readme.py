@@ -30,3 +30,38 @@ def test_readme_setup_block_has_exactly_two_commands():
     commands = [line for line in block.splitlines() if line.strip()]
     assert len(commands) == 2
     assert "pip install" in commands[0] and "pytest" in commands[1]
+
+
+def test_readme_select_output_is_what_the_command_prints(capsys):
+    from gazesel.cli import main
+
+    text = README.read_text()
+    block = text.split("$ gazesel select examples/paper_table3/*.json\n", 1)[1].split("```", 1)[0]
+    shown = block.rstrip("\n").splitlines()
+    root = README.parent
+    assert main(["select", *(str(root / "examples" / "paper_table3" / f"robot_{k}.json") for k in range(3))]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert len(shown) >= 10 and printed[: len(shown)] == shown  # the README may stop early, never differ
+
+
+def test_docs_name_only_tests_that_exist():
+    """Every ``test_x.py::test_y`` (and bare ``test_y`` after it) in the docs' tables is a real test."""
+    docs = README.parent / "docs"
+    tests = README.parent / "tests"
+    missing, checked = [], 0
+    for doc in ("paper-map.md", "conventions.md"):
+        for line in (docs / doc).read_text().splitlines():
+            for cell in line.split("|"):
+                current = None
+                for file, func, bare in re.findall(r"(test_\w+\.py)(?:::(\w+))?|`(test_\w+)`", cell):
+                    if file:
+                        current = file
+                        if not (tests / file).is_file():
+                            missing.append(f"{doc}: {file}")
+                            continue
+                    name = func or bare
+                    if name and current:
+                        checked += 1
+                        if f"def {name}(" not in (tests / current).read_text():
+                            missing.append(f"{doc}: {current}::{name}")
+    assert missing == [] and checked >= 20
