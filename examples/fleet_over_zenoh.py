@@ -22,7 +22,7 @@ def free_port() -> int:
 
 
 endpoint = f"tcp/127.0.0.1:{free_port()}"
-secret = b"an example secret of 32 bytes.."
+secret = b"an example secret of 32 bytes..."  # len 32; real fleets: a random key, --secret-file
 here = Path(__file__).resolve().parent / "paper_table3"
 reports = [load_report(here / f"robot_{i}.json") for i in range(3)]
 

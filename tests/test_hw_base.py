@@ -63,3 +63,22 @@ def test_errors_subclass_the_builtin():
 def test_check_speed(bad, err):
     with pytest.raises(err, match="v"):
         check_speed(bad, "v")
+
+
+def test_every_public_member_of_the_hw_api_is_documented():
+    import inspect
+
+    import gazesel.hw as hw
+
+    missing = []
+    for name in hw.__all__:
+        obj = getattr(hw, name)
+        if not inspect.isclass(obj) or obj.__module__ == "gazesel.hw.approach":
+            continue
+        for attr, member in vars(obj).items():
+            if attr.startswith("_"):
+                continue
+            target = member.fget if isinstance(member, property) else getattr(obj, attr)
+            if callable(target) and not inspect.getdoc(target):
+                missing.append(f"{name}.{attr}")
+    assert missing == []

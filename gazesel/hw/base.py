@@ -136,6 +136,7 @@ class DriveCommand:
 
     @property
     def clipped(self) -> bool:
+        """True when the limits changed the request (``v``/``omega`` differ from ``requested_*``)."""
         return not (
             math.isclose(self.v, self.requested_v, rel_tol=1e-9, abs_tol=1e-12)
             and math.isclose(self.omega, self.requested_omega, rel_tol=1e-9, abs_tol=1e-12)
@@ -143,6 +144,7 @@ class DriveCommand:
 
     @property
     def is_stop(self) -> bool:
+        """True for a zero command (both ``v`` and ``omega`` are 0)."""
         return self.v == 0.0 and self.omega == 0.0
 
 
@@ -175,14 +177,17 @@ class SensorState:
 
     @property
     def bumped(self) -> bool:
+        """Either bumper is pressed."""
         return self.bump_left or self.bump_right
 
     @property
     def wheel_dropped(self) -> bool:
+        """Any wheel (left, right or the caster, when reported) has dropped."""
         return self.wheel_drop_left or self.wheel_drop_right or bool(self.wheel_drop_caster)
 
     @property
     def cliff(self) -> bool:
+        """Any of the four cliff sensors sees a drop."""
         return self.cliff_left or self.cliff_front_left or self.cliff_front_right or self.cliff_right
 
     @property
@@ -211,7 +216,8 @@ class Robot(ABC):
     # -- life cycle -------------------------------------------------------------
     @property
     @abstractmethod
-    def is_connected(self) -> bool: ...
+    def is_connected(self) -> bool:
+        """True between :meth:`connect` and :meth:`close`."""
 
     @abstractmethod
     def connect(self) -> None:

@@ -140,6 +140,7 @@ class CreateRobot(Robot):
     # -- life cycle ---------------------------------------------------------------
     @property
     def is_connected(self) -> bool:
+        """True while the serial port is open (between :meth:`connect` and :meth:`close`)."""
         return self._ser is not None
 
     def connect(self) -> None:
@@ -397,6 +398,7 @@ class CreateRobot(Robot):
 
     @property
     def stream_errors(self) -> int:
+        """Sensor-stream frames dropped so far for a bad checksum or framing (0 without a stream)."""
         return 0 if self._stream is None else self._stream.bad_frames
 
     def __repr__(self) -> str:

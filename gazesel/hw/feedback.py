@@ -262,6 +262,8 @@ class SelectionFeedback:
         self.identity: Hashable | None = None
 
     def name_of(self, identity: Hashable) -> str:
+        """The name to say and draw for ``identity``: from ``names`` (a mapping or a function),
+        else ``str(identity)``."""
         if self._names is None:
             return str(identity)
         if callable(self._names) and not isinstance(self._names, Mapping):
@@ -270,6 +272,14 @@ class SelectionFeedback:
 
     def update(self, identity: Hashable | None, *, robot_pose: Any = None, face: Any = None,
                person: Any = None, bumped: bool | None = None) -> FeedbackStep:
+        """One control step for the selection ``identity`` this robot holds (``None``: not selected).
+
+        A new identity resets the approach and says its name once; then the controller's
+        command is sent to the robot. ``face`` is the person's face ``(dx, dy)`` in the robot
+        frame (m, x forward, y left) when in view, ``person`` their world ``(x, y)`` (m) and
+        ``robot_pose`` this robot's world ``(x, y, yaw)`` (m, m, rad), needed when the face is
+        not in view (Eq 7). ``bumped`` defaults to the robot's bumper sensors while selected.
+        """
         speech = None
         if identity != self.identity:
             self.controller.reset()

@@ -72,6 +72,7 @@ class StampedPose:
     age: float
 
     def as_array(self) -> np.ndarray:
+        """The pose as a new ``(3,)`` array ``(x, y, yaw)`` (m, m, rad)."""
         return self.pose.as_array()
 
 
@@ -133,6 +134,7 @@ class StaticPoseSource(PoseSource):
         self._poses = {str(k): _as_pose2d(v, f"poses[{k!r}]") for k, v in poses.items()}
 
     def set(self, robot: str, pose: Any) -> None:
+        """Set (or move) ``robot``'s fixed pose ``(x, y, yaw)`` (m, m, rad) or :class:`Pose2D`."""
         self._poses[str(robot)] = _as_pose2d(pose, "pose")
 
     def get(self, robot: str) -> StampedPose:
@@ -298,9 +300,11 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
 
     @property
     def is_open(self) -> bool:
+        """True between :meth:`open` and :meth:`close`."""
         return self._session is not None
 
     def open(self) -> None:
+        """Open the Zenoh session (or use the one given) and declare the key; idempotent."""
         if self._session is not None:
             return
         self._session = self._open_session()
@@ -312,6 +316,7 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
             raise
 
     def close(self) -> None:
+        """Undeclare the subscriptions and close a session this source opened; idempotent."""
         for s in self._subs:
             try:
                 s.undeclare()
@@ -342,6 +347,7 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
             self._latest[robot] = (pose, stamp, self._clock())
 
     def known_robots(self) -> list[str]:
+        """The robots a pose has been received from so far (sorted), stale or not."""
         with self._lock:
             return sorted(self._latest)
 
@@ -366,17 +372,21 @@ class ZenohPosePublisher(_ZenohUser):
         self._pub: Any = None
 
     def open(self) -> None:
+        """Open the Zenoh session (or use the one given) and declare the key; idempotent."""
         if self._session is not None:
             return
         self._session = self._open_session()
         self._pub = self._session.declare_publisher(self.key)
 
     def publish(self, pose: Any, stamp: float | None = None) -> None:
+        """Publish ``pose`` ``(x, y, yaw)`` (m, m, rad), with ``stamp`` (s, the sender's clock) if given;
+        receivers age poses by their own arrival time either way."""
         if self._pub is None:
             raise ConnectionError("ZenohPosePublisher: not open; call open() first")
         self._pub.put(encode_pose_payload(pose, stamp))
 
     def close(self) -> None:
+        """Undeclare the publisher and close a session this publisher opened; idempotent."""
         if self._pub is not None:
             try:
                 self._pub.undeclare()
