@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -50,11 +51,28 @@ def test_only_the_magic_is_a_damaged_recording_not_a_traceback(tmp_path, capsys)
     assert line.startswith(f"gazesel replay: error: {path}: not a readable MCAP")
 
 
-def test_a_truncated_recording_is_one_line(recording, tmp_path, capsys):
-    cut = tmp_path / "cut.mcap"
-    cut.write_bytes(recording.read_bytes()[:300])
-    assert main(["replay", str(cut)]) == 2
-    assert _one_error_line(capsys).startswith(f"gazesel replay: error: {cut}: not a readable MCAP")
+def test_a_truncated_recording_is_never_reported_as_a_plain_success(recording, tmp_path, capsys):
+    whole = recording.read_bytes()
+    assert main(["replay", str(recording)]) == 0
+    out, err = capsys.readouterr()
+    assert err == "" and "identical: every recorded selection was reproduced" in out
+    for n in (300, len(whole) // 3, len(whole) // 2, len(whole) - 40):
+        cut = tmp_path / f"cut{n}.mcap"
+        cut.write_bytes(whole[:n])
+        status = main(["replay", str(cut)])
+        out, err = capsys.readouterr()
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in err, err
+        if status == 2:  # nothing recoverable: one error line
+            assert out == "" and lines[0].startswith(f"gazesel replay: error: {cut}: ")
+        else:  # read up to the break: said on stderr, and the verdict says "up to the break"
+            assert lines[0].startswith(f"gazesel replay: warning: {cut}: the recording is cut short")
+            assert "up to the break" in out and "identical: every" not in out
+        status = main(["replay", "--json", str(cut)])
+        out, err = capsys.readouterr()
+        if status != 2:
+            doc = json.loads(out)
+            assert doc["truncated"] is True and doc["note"].startswith(f"{cut}: the recording is cut short")
 
 
 @pytest.mark.parametrize("argv, line", [

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import struct
+import sys
 from typing import Any
 
 from ._common import CommandError, argument_error
@@ -47,15 +48,23 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"recorded settings: {exc}", 2) from None
     except (OSError, struct.error, EOFError) as exc:  # the MCAP reader on a damaged file
         raise CommandError(f"{args.recording}: not a readable MCAP recording ({type(exc).__name__}: {exc})", 2) from None
+    truncated = bool(getattr(res, "truncated", False))
+    note = str(getattr(res, "note", "") or "")
+    if truncated:  # a recording cut short: say so, whatever the comparison found
+        print(f"gazesel replay: warning: {note or 'the recording is cut short'}", file=sys.stderr)
     if args.json:
         print(json.dumps({
             "reports": res.reports, "recorded_updates": res.recorded_updates,
             "replayed_updates": res.replayed_updates, "identical": res.ok, "differences": res.differences,
+            "truncated": truncated, "note": note,
         }))
     else:
         print(f"{res.reports} reports, {res.recorded_updates} recorded updates, {res.replayed_updates} recomputed")
-        if res.ok:
-            print("identical: every recorded selection was reproduced")
+        upto = " up to the break" if truncated else ""
+        if res.ok and res.recorded_updates == 0:
+            print(f"nothing to compare: no selection was recorded{upto}")
+        elif res.ok:
+            print(f"identical{upto}: every recorded selection was reproduced")
         else:
             print(f"{len(res.differences)} difference(s):")
             for d in res.differences[:50]:
