@@ -13,7 +13,7 @@ from gazesel.cli import main
 cv2 = pytest.importorskip("cv2")
 pytest.importorskip("dlib")
 
-KEYS = ["box", "identity", "confidence", "yaw_deg", "pitch_deg", "roll_deg", "theta_deg", "distance_m"]
+KEYS = ["box", "identity", "confidence", "yaw_deg", "pitch_deg", "roll_deg", "theta_deg", "distance_m", "dx_m", "dy_m"]
 
 
 @pytest.fixture()
@@ -91,6 +91,9 @@ def test_json_matches_the_library(three, capsys):
         assert face["roll_deg"] == pytest.approx(pose.roll_deg, abs=0.006)
         assert face["theta_deg"] == pytest.approx(pose.theta_deg, abs=0.006)
         assert face["distance_m"] == pytest.approx(pose.distance, abs=0.0006)
+        assert face["dx_m"] == pytest.approx(pose.dx, abs=0.0006) and face["dy_m"] == pytest.approx(pose.dy, abs=0.0006)
+        # robot frame: in front of the camera, and a face left in the image is at +y (left)
+        assert face["dx_m"] > 0 and (face["dy_m"] > 0) == (0.5 * (box[0] + box[2]) < img.shape[1] / 2)
     # the outer two men face the middle one: opposite yaws
     yaws = sorted((f["box"][0], f["yaw_deg"]) for f in record["faces"])
     assert yaws[0][1] < -15 and yaws[2][1] > 15

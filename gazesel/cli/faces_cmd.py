@@ -40,7 +40,9 @@ def register(sub: Any) -> None:
                           "--hfov-deg is the same flag under the name `track` and `robot` use")
     cam.add_argument("--calibration", metavar="FILE", help="OpenCV camera calibration (camera_matrix, "
                      "distortion_coefficients, image_width, image_height)")
-    p.add_argument("--json", action="store_true", help="print one JSON object per image (JSON lines)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object per image (JSON lines); each face also has dx_m, dy_m, its "
+                        "position in the robot frame (m, x forward, y left, the camera at the robot origin)")
     p.add_argument("--annotate", metavar="OUT_DIR", help="write each image with boxes, names and head axes here")
     p.add_argument("--detector", choices=("hog", "cnn"), default="hog", help="dlib HOG (default) or CNN (slow)")
     p.add_argument("--upsample", type=int, default=None, metavar="N",
@@ -171,6 +173,10 @@ def run(args: argparse.Namespace) -> int:
                 "roll_deg": _deg(pose.roll) if pose else None,
                 "theta_deg": _deg(pose.theta) if pose else None,
                 "distance_m": round(pose.distance, 3) if pose else None,
+                # the face in the robot frame (REP-103; camera at the robot origin along +x):
+                # with theta, what a robot feeds to Eqs 1-3 (gazesel.face_world_pose)
+                "dx_m": round(pose.dx, 3) if pose else None,
+                "dy_m": round(pose.dy, 3) if pose else None,
             })
         if args.json:
             print(json.dumps({"image": path, "faces": faces}))
