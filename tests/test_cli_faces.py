@@ -187,3 +187,13 @@ def test_unknown_option_is_reported_by_the_subcommand(blank, capsys):
     err = capsys.readouterr().err
     assert err.startswith("usage: gazesel faces ")
     assert err.strip().splitlines()[-1] == "gazesel faces: error: unrecognized arguments: --bogus"
+
+
+def test_a_video_given_as_an_image_points_to_track(tmp_path, blank, capsys):
+    clip = tmp_path / "clip.mp4"
+    clip.write_bytes(b"\x00\x00\x00\x18ftypmp42")  # not decodable as an image
+    assert main(["faces", "--json", "--hfov", "60", str(clip), str(blank)]) == 1
+    cap = capsys.readouterr()
+    assert [d["image"] for d in _json_lines(cap.out)] == [str(blank)]  # the rest is still processed
+    assert cap.err.strip().splitlines() == [
+        f"gazesel faces: {clip}: not a readable image (a video? `gazesel track` reads videos)"]

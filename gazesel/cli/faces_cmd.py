@@ -12,6 +12,7 @@ from typing import Any
 from ._common import CommandError, argument_error, format_table
 
 DEFAULT_HFOV_DEG = 60.0
+_VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
 
 
 def register(sub: Any) -> None:
@@ -138,6 +139,8 @@ def run(args: argparse.Namespace) -> int:
         if image is None:
             why = "no such file" if not Path(path).exists() else (
                 "is a directory" if Path(path).is_dir() else "not a readable image")
+            if why == "not a readable image" and Path(path).suffix.lower() in _VIDEO_SUFFIXES:
+                why += " (a video? `gazesel track` reads videos)"
             print(f"gazesel faces: {path}: {why}", file=sys.stderr)
             failures += 1
             continue
