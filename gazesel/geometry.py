@@ -44,6 +44,20 @@ def _out(arr: NDArray[np.float64]) -> Any:
     return arr[()] if arr.ndim == 0 else arr
 
 
+def _leading(**shapes: tuple[int, ...]) -> tuple[int, ...]:
+    """The broadcast of the arguments' leading shapes, or a ``ValueError`` naming them.
+
+    numpy's own message ("operands could not be broadcast together with shapes (3,) (2,)")
+    names neither the arguments nor the fact that the last (coordinate) axis is excluded.
+    """
+    try:
+        return np.broadcast_shapes(*shapes.values())
+    except ValueError:
+        given = ", ".join(f"{k} {v}" for k, v in shapes.items())
+        raise ValueError(f"{', '.join(shapes)}: leading shapes do not broadcast: {given} "
+                         "(the last axis is the coordinate axis and is not broadcast)") from None
+
+
 def _wrap(a: NDArray[np.float64]) -> NDArray[np.float64]:
     inside = (a > -np.pi) & (a <= np.pi)
     out = np.pi - np.mod(np.pi - a, _TWO_PI)
@@ -75,6 +89,7 @@ def face_world_pose(robot_pose: Any, dx: Any, dy: Any, theta: Any) -> NDArray[np
     dx = _angles(dx, "dx")
     dy = _angles(dy, "dy")
     theta = _angles(theta, "theta")
+    _leading(robot_pose=p.shape[:-1], dx=dx.shape, dy=dy.shape, theta=theta.shape)
     if np.any((dx == 0.0) & (dy == 0.0)):
         raise ValueError("dx, dy: a face at the robot origin (0, 0) has no direction to the robot")
     x0, y0, yaw0 = p[..., 0], p[..., 1], p[..., 2]
@@ -97,6 +112,7 @@ def gaze_offset(face_pose: Any, robot_pose: Any) -> Any:
     """
     f = check_pose(face_pose, "face_pose")
     r = check_pose(robot_pose, "robot_pose")
+    _leading(face_pose=f.shape[:-1], robot_pose=r.shape[:-1])
     ddx = r[..., 0] - f[..., 0]
     ddy = r[..., 1] - f[..., 1]
     if np.any((ddx == 0.0) & (ddy == 0.0)):
@@ -115,6 +131,7 @@ def bearing(robot_pose: Any, point: Any) -> Any:
     """
     r = check_pose(robot_pose, "robot_pose")
     q = check_point(point, "point")
+    _leading(robot_pose=r.shape[:-1], point=q.shape[:-1])
     ddx = q[..., 0] - r[..., 0]
     ddy = q[..., 1] - r[..., 1]
     if np.any((ddx == 0.0) & (ddy == 0.0)):
@@ -130,6 +147,7 @@ def relative_position(robot_pose: Any, point: Any) -> tuple[Any, Any]:
     """
     r = check_pose(robot_pose, "robot_pose")
     q = check_point(point, "point")
+    _leading(robot_pose=r.shape[:-1], point=q.shape[:-1])
     ex = q[..., 0] - r[..., 0]
     ey = q[..., 1] - r[..., 1]
     c, s = np.cos(r[..., 2]), np.sin(r[..., 2])

@@ -235,3 +235,20 @@ def test_pose2d():
         Pose2D(0.0, float("nan"), 0.0)
     with pytest.raises(ValueError, match=r"expected one pose of shape \(3,\)"):
         Pose2D.from_array(np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize("call, names", [
+    (lambda: gaze_offset(np.zeros((2, 3)), np.ones((3, 3))),
+     "face_pose, robot_pose: leading shapes do not broadcast: face_pose (2,), robot_pose (3,)"),
+    (lambda: face_world_pose(np.zeros((2, 3)), [1.0, 2.0, 3.0], 1.0, 0.0),
+     "robot_pose, dx, dy, theta: leading shapes do not broadcast: robot_pose (2,), dx (3,), dy (), theta ()"),
+    (lambda: bearing(np.zeros((2, 3)), np.ones((3, 2))),
+     "robot_pose, point: leading shapes do not broadcast: robot_pose (2,), point (3,)"),
+    (lambda: relative_position(np.zeros((4, 2, 3)), np.ones((3, 3))),
+     "robot_pose, point: leading shapes do not broadcast: robot_pose (4, 2), point (3,)"),
+])
+def test_shapes_that_do_not_broadcast_are_named(call, names):
+    # numpy said only "operands could not be broadcast together with shapes (3,) (2,)"
+    with pytest.raises(ValueError) as info:
+        call()
+    assert str(info.value) == names + " (the last axis is the coordinate axis and is not broadcast)"
