@@ -197,3 +197,25 @@ def test_a_video_given_as_an_image_points_to_track(tmp_path, blank, capsys):
     assert [d["image"] for d in _json_lines(cap.out)] == [str(blank)]  # the rest is still processed
     assert cap.err.strip().splitlines() == [
         f"gazesel faces: {clip}: not a readable image (a video? `gazesel track` reads videos)"]
+
+
+def test_each_image_is_flushed_before_the_next_is_read(tmp_path, blank, monkeypatch):
+    import io
+    import sys
+
+    class Recorder(io.StringIO):
+        def __init__(self):
+            super().__init__()
+            self.flushed = []
+
+        def flush(self):
+            self.flushed.append(self.getvalue())
+
+    out = Recorder()
+    monkeypatch.setattr(sys, "stdout", out)
+    second = tmp_path / "second.png"
+    second.write_bytes(blank.read_bytes())
+    assert main(["faces", "--json", "--hfov", "60", str(blank), str(second)]) == 0
+    first_line = json.dumps({"image": str(blank), "faces": []}) + "\n"
+    # a flush happened with exactly the first image's line written (a pipe reader gets it at once)
+    assert first_line in out.flushed

@@ -194,6 +194,7 @@ def run(args: argparse.Namespace) -> int:
                                  _num(f["roll_deg"]), _num(f["theta_deg"]), _num(f["distance_m"], 2)])
                 print(format_table(["  box", "identity", "confidence", "yaw", "pitch", "roll", "theta", "distance_m"],
                                    [["  " + r[0]] + r[1:] for r in rows], align_right_from=2))
+        sys.stdout.flush()  # each image's result is out before the next is read (pipes, a killed run)
         if out_dir is not None:
             from ..vision.draw import draw_faces
 
