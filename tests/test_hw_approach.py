@@ -185,3 +185,111 @@ def test_bad_inputs():
         ctl.update(person=(1.0, 1.0))
     with pytest.raises(ValueError, match="face"):
         ctl.update(face=(1.0, math.inf))
+
+
+# ------------------------------------------------------------------ return_home
+
+
+def _drive(robot, ctl, steps, dt=0.05, **kw):
+    states = []
+    for _ in range(steps):
+        cmd = ctl.update(robot.pose_array(), now=robot.time, **kw)
+        robot.drive(cmd.v, cmd.omega)
+        robot.step(dt)
+        states.append(cmd.state)
+    return states
+
+
+@pytest.mark.parametrize("start, person", [((0.0, 0.0, 0.0), (2.0, 1.0)), ((1.0, -0.5, 2.5), (-0.5, 1.0)),
+                                           ((0.0, 0.4, -1.2), (1.2, -1.3))])
+def test_a_deselected_robot_goes_back_to_where_it_was_selected(start, person):
+    cfg = ApproachConfig(return_home=True)
+    robot = SimRobot(start, CREATE_LIKE_LIMITS)
+    robot.connect()
+    ctl = ApproachController(cfg)
+    _drive(robot, ctl, 5, selected=False)  # at rest: home follows the robot
+    assert ctl.home == pytest.approx(tuple(start))
+    _drive(robot, ctl, 60, person=person, selected=True)  # 3 s toward the person
+    moved = math.hypot(*(robot.pose_array()[:2] - np.array(start[:2])))
+    assert moved > 0.3 and ctl.home == pytest.approx(tuple(start))
+    states = _drive(robot, ctl, 1200, selected=False)  # withdrawn: back home
+    assert ApproachState.RETURNING in states and states[-1] is ApproachState.IDLE
+    end = robot.pose_array()
+    assert math.hypot(*(end[:2] - np.array(start[:2]))) <= cfg.home_tolerance + 1e-9
+    assert abs(math.remainder(end[2] - start[2], 2 * math.pi)) <= cfg.center_tolerance + 1e-9
+    # once home it rests there, and home follows it again
+    assert set(_drive(robot, ctl, 20, selected=False)) == {ApproachState.IDLE}
+    assert ctl.home == pytest.approx(tuple(robot.pose_array()))
+
+
+def test_without_return_home_a_deselected_robot_stops_where_it_is():
+    robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
+    robot.connect()
+    ctl = ApproachController()
+    _drive(robot, ctl, 60, person=(2.0, 0.0), selected=True)
+    assert set(_drive(robot, ctl, 20, selected=False)) == {ApproachState.IDLE}  # it brakes (acceleration limit)
+    here = robot.pose_array().copy()
+    assert here[0] > 0.5
+    assert set(_drive(robot, ctl, 40, selected=False)) == {ApproachState.IDLE}
+    assert np.allclose(robot.pose_array(), here)
+
+
+def test_a_new_selection_interrupts_the_return_and_a_bump_ends_it():
+    cfg = ApproachConfig(return_home=True)
+    robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
+    robot.connect()
+    ctl = ApproachController(cfg)
+    _drive(robot, ctl, 60, person=(2.0, 0.0), selected=True)
+    states = _drive(robot, ctl, 10, selected=False)
+    assert set(states) == {ApproachState.WAITING}  # the first 0.5 s: within return_delay
+    states = _drive(robot, ctl, 50, selected=False)
+    assert states[-1] is ApproachState.RETURNING
+    # selected again: it approaches again; the spot it returns to is still its first one
+    states = _drive(robot, ctl, 10, person=(2.0, 0.0), selected=True)
+    assert states[-1] in (ApproachState.APPROACHING, ApproachState.TURNING)
+    assert ctl.home == pytest.approx((0.0, 0.0, 0.0))
+    # a bump on the way back ends the return where it happened
+    _drive(robot, ctl, 5, selected=False)
+    cmd = ctl.update(robot.pose_array(), selected=False, bumped=True)
+    assert cmd.state is ApproachState.IDLE and (cmd.v, cmd.omega) == (0.0, 0.0)
+    assert ctl.home == pytest.approx(tuple(robot.pose_array()))
+
+
+def test_a_robot_selected_without_moving_has_nothing_to_return_to():
+    ctl = ApproachController(ApproachConfig(return_home=True))
+    pose = (0.3, -0.2, 0.5)
+    ctl.update(pose, selected=False, now=0.0)
+    ctl.update(pose, selected=True, now=0.1)  # no target yet: does not move
+    cmd = ctl.update(pose, selected=False, now=0.2)
+    assert cmd.state is ApproachState.WAITING and (cmd.v, cmd.omega) == (0.0, 0.0)
+    cmd = ctl.update(pose, selected=False, now=2.5)  # the delay passed: it is home already
+    assert cmd.state is ApproachState.IDLE and (cmd.v, cmd.omega) == (0.0, 0.0)
+
+
+def test_return_home_options_are_checked():
+    with pytest.raises(TypeError, match="return_home"):
+        ApproachConfig(return_home=1)
+    with pytest.raises(ValueError, match="home_tolerance"):
+        ApproachConfig(home_tolerance=0.0)
+    with pytest.raises(ValueError, match="return_delay"):
+        ApproachConfig(return_delay=-1.0)
+    ctl = ApproachController(ApproachConfig(return_home=True))
+    with pytest.raises(ValueError, match="robot_pose"):
+        ctl.update((0.0, 0.0), selected=False)
+    ctl.update((0.0, 0.0, 0.0), selected=True, now=0.0)
+    with pytest.raises(ValueError, match="now"):
+        ctl.update((0.0, 0.0, 0.0), selected=False)  # the delay needs a time
+
+
+def test_the_return_waits_for_return_delay():
+    cfg = ApproachConfig(return_home=True, return_delay=1.5)
+    robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
+    robot.connect()
+    ctl = ApproachController(cfg)
+    _drive(robot, ctl, 60, person=(2.0, 0.0), selected=True)
+    # a dropout shorter than the delay: the robot waits, then approaches again
+    assert set(_drive(robot, ctl, 20, selected=False)) == {ApproachState.WAITING}  # 1.0 s
+    assert _drive(robot, ctl, 5, person=(2.0, 0.0), selected=True)[-1] is not ApproachState.RETURNING
+    # a withdrawal longer than the delay: waits 1.5 s (30 steps), then goes back
+    states = _drive(robot, ctl, 40, selected=False)
+    assert states[:29] == [ApproachState.WAITING] * 29 and states[-1] is ApproachState.RETURNING

@@ -10,6 +10,16 @@ The paper's behaviour, with every number configurable in :class:`ApproachConfig`
   first rule applies;
 * **stop** when deselected or on a bump (the bump stop latches until :meth:`reset`).
 
+With ``ApproachConfig(return_home=True)`` (not in the paper, off by default) a robot whose
+selection has been withdrawn for ``return_delay`` seconds after it moved goes back to where
+it stood when it was selected (state ``RETURNING``: turn toward that spot, drive there,
+turn to the heading it had), instead of stopping where it is, e.g. next to someone who
+never looked at it. Until the delay has passed it waits (``WAITING``), so a selection that
+drops out for a moment does not send it away. A bump while returning ends the return
+there; a new selection interrupts it (the spot is kept). The delay is timed with the
+``now`` the caller passes to :meth:`ApproachController.update` (seconds, any monotonic
+clock; the controller reads no clock itself).
+
 How it avoids oscillation and overshoot (decisions, the paper gives no control law):
 
 * turn rate ``omega = sign(a) * min(max_omega, k_omega |a|, sqrt(2 max_alpha |a|))``: a
@@ -47,6 +57,8 @@ class ApproachState(str, Enum):
     TURNING = "turning"  # turning toward the person, |alpha| >= tolerance
     APPROACHING = "approaching"  # driving toward the person
     ARRIVED = "arrived"  # at the stopping distance
+    WAITING = "waiting"  # deselected after moving: waiting return_delay before going back (return_home)
+    RETURNING = "returning"  # deselected after moving: going back to where it was selected (return_home)
 
 
 @dataclass(frozen=True)
@@ -54,7 +66,10 @@ class ApproachConfig:
     """Every number of the behaviour (SI units; angles in radians).
 
     ``stop_distance`` 0.35 m and the two 10 degree tolerances are the paper's values;
-    the rest are this implementation's choices.
+    the rest are this implementation's choices. ``return_home`` (bool) makes a deselected
+    robot drive back to where it was selected; it is home within ``home_tolerance`` metres
+    (and then turns to its old heading within ``center_tolerance``) and it starts back once the
+selection has been withdrawn for ``return_delay`` seconds (0: at once).
     """
 
     stop_distance: float = 0.35
@@ -68,9 +83,22 @@ class ApproachConfig:
     max_alpha: float = 3.0
     arrive_tolerance: float = 0.02
     rearm_distance: float = 0.15
+    return_home: bool = False
+    home_tolerance: float = 0.05
+    return_delay: float = 2.0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.return_home, bool):
+            raise TypeError(f"ApproachConfig.return_home: expected a bool, got {type(self.return_home).__name__}")
         for f in fields(self):
+            if f.name == "return_home":
+                continue
+            if f.name == "return_delay":
+                d = check_speed(self.return_delay, "ApproachConfig.return_delay")
+                if d < 0:
+                    raise ValueError(f"ApproachConfig.return_delay: expected seconds >= 0, got {self.return_delay!r}")
+                object.__setattr__(self, "return_delay", d)
+                continue
             v = getattr(self, f.name)
             val = check_speed(v, f"ApproachConfig.{f.name}")
             if val <= 0 and f.name != "arrive_tolerance" or val < 0:
@@ -114,11 +142,19 @@ class ApproachController:
         self.config = cfg
         self._bumped = False
         self._arrived_at: float | None = None
+        self._home: tuple[float, float, float] | None = None  # where the robot stood when selected
+        self._returning = False
+        self._deselected_at: float | None = None
 
     def reset(self) -> None:
         """Clear the bump and arrival latches (e.g. on a new selection)."""
         self._bumped = False
         self._arrived_at = None
+
+    @property
+    def home(self) -> tuple[float, float, float] | None:
+        """With ``return_home``: the pose ``(x, y, yaw)`` the robot goes back to when deselected."""
+        return self._home
 
     @property
     def state_latched(self) -> str | None:
@@ -136,6 +172,7 @@ class ApproachController:
         person: Any = None,
         selected: bool = True,
         bumped: bool = False,
+        now: float | None = None,
     ) -> ApproachCommand:
         """One control step.
 
@@ -143,10 +180,37 @@ class ApproachController:
         forward, y left), or ``None`` when it is not in view. ``person`` is the person's
         world position ``(x, y)`` (or a pose whose yaw is ignored) and ``robot_pose`` the
         robot's world pose ``(x, y, yaw)``; both are needed when the face is not in view.
+        ``now`` (s, monotonic) times ``return_delay``; with ``return_home`` and a delay it
+        is required while deselected.
         """
         cfg = self.config
         if bumped:
             self._bumped = True
+        if cfg.return_home and robot_pose is not None:
+            here = check_pose(robot_pose, "robot_pose")
+            if here.shape != (3,):
+                raise ValueError(f"robot_pose: expected one pose (x, y, yaw), got shape {here.shape}")
+            if not selected:
+                if bumped:
+                    self._returning = False  # a bump ends the way back where it happened
+                if not self._returning:
+                    self._home = (float(here[0]), float(here[1]), float(here[2]))  # at rest: home follows
+                    self.reset()
+                    return ApproachCommand(0.0, 0.0, ApproachState.IDLE)
+                self.reset()
+                if cfg.return_delay > 0.0:
+                    if now is None:
+                        raise ValueError("now: needed (seconds) with return_home and a return_delay while deselected")
+                    t = check_speed(now, "now")
+                    if self._deselected_at is None or t < self._deselected_at:
+                        self._deselected_at = t
+                    if t - self._deselected_at < cfg.return_delay:
+                        return ApproachCommand(0.0, 0.0, ApproachState.WAITING)  # a dropout, perhaps: wait
+                return self._go_home(here)
+            self._deselected_at = None
+            if self._home is None:
+                self._home = (float(here[0]), float(here[1]), float(here[2]))
+            self._returning = True  # from now on a deselection sends it back (if it moved)
         if not selected:
             self.reset()
             return ApproachCommand(0.0, 0.0, ApproachState.IDLE)
@@ -196,6 +260,24 @@ class ApproachController:
         v = min(cfg.max_v, cfg.k_v * excess, math.sqrt(2.0 * cfg.max_accel * excess)) * heading
         state = ApproachState.APPROACHING if v > 0.0 else ApproachState.TURNING
         return ApproachCommand(v, omega, state, alpha, distance, source)
+
+    def _go_home(self, here: Any) -> ApproachCommand:
+        """One step back to :attr:`home`: turn toward it, drive there, turn to its heading."""
+        cfg = self.config
+        hx, hy, hyaw = self._home  # type: ignore[misc]
+        ex, ey = relative_position(here, (hx, hy))
+        distance = math.hypot(float(ex), float(ey))
+        if distance <= cfg.home_tolerance:
+            err = math.remainder(hyaw - float(here[2]), 2.0 * math.pi)
+            if abs(err) <= cfg.center_tolerance:
+                self._returning = False
+                self._home = (float(here[0]), float(here[1]), float(here[2]))
+                return ApproachCommand(0.0, 0.0, ApproachState.IDLE)
+            return ApproachCommand(0.0, self._turn(err), ApproachState.RETURNING, err, distance, "home")
+        alpha = float(bearing(here, (hx, hy)))
+        heading = max(0.0, 1.0 - abs(alpha) / cfg.search_tolerance)
+        v = min(cfg.max_v, cfg.k_v * distance, math.sqrt(2.0 * cfg.max_accel * distance)) * heading
+        return ApproachCommand(v, self._turn(alpha), ApproachState.RETURNING, alpha, distance, "home")
 
     def _turn(self, alpha: float) -> float:
         cfg = self.config

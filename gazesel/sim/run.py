@@ -83,6 +83,9 @@ class Method:
     ``commit_after`` (s, 0: off): a robot starts to act on its selection only once the
     selection has stayed the same for this long (a robot that moved toward the wrong person
     changes the geometry in favour of its mistake, so it should not move on a first guess).
+    ``return_home``: a robot whose selection is withdrawn after it moved drives back to where
+    it was selected (:class:`~gazesel.hw.approach.ApproachConfig` ``return_home``) instead of
+    stopping next to whoever it was driving to.
     """
 
     name: str
@@ -108,6 +111,7 @@ class Method:
     average_gate: float = math.inf
     average_turn: float = math.inf
     gate_frames: int = 3
+    return_home: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -120,6 +124,8 @@ class Method:
                 raise ValueError(f"{n}: expected a finite number of seconds >= 0 (0: off), got {v!r}")
         if not isinstance(self.ego_motion, bool):
             raise TypeError(f"ego_motion: expected a bool, got {type(self.ego_motion).__name__}")
+        if not isinstance(self.return_home, bool):
+            raise TypeError(f"return_home: expected a bool, got {type(self.return_home).__name__}")
         self.reporting  # validates hold_missed, max_jump and pose_average
 
     @property
@@ -462,7 +468,7 @@ def run(
         for _ in range(n_r)
     ]
     reporters = [ScoreReporter(ids, m.reporting) for _ in range(n_r)]
-    approach = ApproachConfig() if m.max_turn_rate is None else ApproachConfig(max_omega=m.max_turn_rate)
+    approach = ApproachConfig(return_home=m.return_home, **({} if m.max_turn_rate is None else {"max_omega": m.max_turn_rate}))
     controllers = [ApproachController(approach) for _ in range(n_r)]
     clock = _SimClock()
     server = SelectionServer(fleet, threshold=m.threshold, order=m.order, hysteresis=m.server_hysteresis,
@@ -559,7 +565,7 @@ def run(
                         person = None if xy is None else (float(xy[0]), float(xy[1]))
                     else:
                         person = where.position(h, t)  # type: ignore[union-attr]
-                cmd = controllers[i].update(poses[i], face=face, person=person, selected=h is not None,
+                cmd = controllers[i].update(poses[i], face=face, person=person, selected=h is not None, now=t,
                                             bumped=b.read_sensors().bumped)
                 b.drive(cmd.v, cmd.omega)
                 states.append(cmd.state.value)
