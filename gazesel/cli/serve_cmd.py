@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
@@ -70,6 +71,10 @@ def register(sub: Any) -> None:
                    help="mask: drop sub-threshold pairs before solving (default); paper: solve, then reject")
     p.add_argument("--hysteresis", type=float, default=0.0, metavar="H",
                    help="favour the current selection by H score points (default: 0, off)")
+    p.add_argument("--dwell", type=float, default=0.0, metavar="S",
+                   help="publish a change of a selection only once it has held for S seconds (default: 0, off)")
+    p.add_argument("--first-dwell", type=float, default=0.0, metavar="S",
+                   help="the same for a selection that only adds robot-person pairs (default: 0, off)")
     p.add_argument("--self-weight", type=float, default=1.0, metavar="W",
                    help="weight of a robot's scores about itself in the mean (default: 1, the paper's mean)")
     p.add_argument("--max-age", type=float, default=None, metavar="S",
@@ -103,11 +108,15 @@ def run(args: argparse.Namespace) -> int:
     from ..transport.zenoh_transport import ZenohConfig, ZenohTransport
 
     secret = load_secret_arg(args.secret_file)
+    for flag, value in (("--dwell", args.dwell), ("--first-dwell", args.first_dwell)):
+        if not (math.isfinite(value) and value >= 0.0):
+            raise CommandError(f"{flag}: expected a finite number of seconds >= 0 (0: off), got {value}")
     try:
         check_name(args.fleet, "--fleet")
         server = SelectionServer(
             args.fleet, ttl=args.ttl, threshold=args.threshold, order=args.order, hysteresis=args.hysteresis,
             self_weight=args.self_weight, max_age=args.max_age, secret=secret, liveliness=True,
+            dwell=args.dwell, first_dwell=args.first_dwell,
         )
         config = ZenohConfig(mode="peer", listen=tuple(args.listen or [DEFAULT_LISTEN]), connect=tuple(args.connect),
                              multicast_scouting=args.multicast, lease_ms=args.lease_ms, config_file=args.zenoh_config)
