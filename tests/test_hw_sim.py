@@ -18,16 +18,17 @@ FREE = Limits(max_v=10.0, max_omega=10.0)  # no acceleration limits: exact kinem
 def arc(pose, v, omega, t):
     """Closed-form unicycle motion at constant (v, omega) for t seconds.
 
-    ``r (sin th2 - sin th)`` written as ``2 r sin(omega t / 2) cos(th + omega t / 2)`` (and
-    likewise for y): the same arc, without the cancellation that made the difference form
-    wrong by 5e-5 m at omega = 1.3e-12 rad/s (hypothesis found it; the simulator was right).
+    ``r (sin th2 - sin th)`` written as ``2 r sin(h) cos(th + h)`` with ``h = omega t / 2``, and
+    ``2 r sin(h)`` as ``v t sin(h) / h`` (likewise for y): the same arc, without the
+    cancellation that made the difference form wrong by 5e-5 m at omega = 1.3e-12 rad/s, nor
+    the overflow of ``v / omega`` for a subnormal omega (hypothesis found both; the simulator
+    was right).
     """
     x, y, th = pose
-    if omega == 0.0:
-        return np.array([x + v * t * math.cos(th), y + v * t * math.sin(th), th])
+    h = omega * t / 2.0
     th2 = th + omega * t
-    mid = th + omega * t / 2.0
-    chord = 2.0 * (v / omega) * math.sin(omega * t / 2.0)
+    mid = th + h
+    chord = v * t * (math.sin(h) / h if h != 0.0 else 1.0)
     return np.array([x + chord * math.cos(mid), y + chord * math.sin(mid),
                      math.atan2(math.sin(th2), math.cos(th2))])
 
@@ -48,6 +49,7 @@ def test_straight_line_exact():
     v=st.floats(-1.0, 1.0), omega=st.floats(-3.0, 3.0), t=st.floats(0.05, 3.0),
 )
 @example(x=0.0, y=0.0, th=1.0, v=1.0, omega=1.2879332243171596e-12, t=1.0)  # the cancellation case
+@example(x=0.0, y=0.0, th=0.0, v=1.0, omega=2.2250738585e-313, t=1.0)  # subnormal: v / omega overflowed
 @example(x=0.0, y=0.0, th=0.0, v=1.0, omega=3.0, t=3.0)  # 9 rad: more than a full turn
 def test_arcs_match_the_closed_form(x, y, th, v, omega, t):
     r = SimRobot((x, y, th), FREE, watchdog_timeout=None)
