@@ -47,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
             raise argument_error(f"--{name}", exc) from None
         raise CommandError(f"recorded settings: {exc}", 2) from None
     except (OSError, struct.error, EOFError) as exc:  # the MCAP reader on a damaged file
-        raise CommandError(f"{args.recording}: not a readable MCAP recording ({type(exc).__name__}: {exc})", 2) from None
+        raise CommandError(
+            f"{args.recording}: not a readable MCAP recording ({type(exc).__name__}: {exc})", 2) from None
     truncated = bool(getattr(res, "truncated", False))
     note = str(getattr(res, "note", "") or "")
     if truncated:  # a recording cut short: say so, whatever the comparison found
