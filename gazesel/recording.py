@@ -250,7 +250,9 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
             truncated = True
             last = max((r[0] for r in rows), default=None)
             where = "before its first message" if last is None else f"after {len(rows)} messages, the last at t = {last / 1e9:.3f} s"
-            note = f"{source}: the recording is cut short ({err or exc}); read up to the break, {where}"
+            why = err if err is not None else exc
+            text = str(why) or type(why).__name__  # some of mcap's errors carry no message
+            note = f"{source}: the recording is cut short ({text}); read up to the break, {where}"
     if meta is None:
         raise RecordingError(f"{source}: no 'gazesel.server' metadata: not a gazesel recording")
     try:

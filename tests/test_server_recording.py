@@ -140,7 +140,7 @@ def test_a_recording_cut_short_is_read_up_to_the_break(tmp_path, keep):
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: int(len(data) * keep)])
     rec = read_recording(cut)
-    assert rec.truncated and "cut short" in rec.note
+    assert rec.truncated and "cut short" in rec.note and "()" not in rec.note
     # what was read is exactly a prefix of the complete recording's events (in recorded order)
     assert len(rec.events) <= len(full.events)
     assert [(k, t) for k, t, _ in rec.events] == [(k, t) for k, t, _ in full.events[: len(rec.events)]]
