@@ -123,3 +123,19 @@ def test_summary_without_json(synthetic, capsys):
     text = capsys.readouterr().out.strip()
     assert text.startswith("8 frames, 3 tracks; identities of confirmed tracks: ")
     assert np.all([name in text for name in ("John_Salley", "John_Savage", "John_Schneider")])
+
+
+def test_a_directory_is_named_as_one(tmp_path, capsys):
+    assert main(["track", str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"gazesel track: error: VIDEO_OR_CAMERA_INDEX: {str(tmp_path)!r} is a directory; "
+                   "expected a video file or a camera index (e.g. 0)")
+
+
+@pytest.mark.parametrize("flag", ["--calibration", "--camera"])
+def test_the_calibration_flag_has_the_name_the_other_commands_use(tmp_path, capsys, flag):
+    video = tmp_path / "v.mp4"
+    video.write_bytes(b"")
+    assert main(["track", str(video), "--quiet", flag, str(tmp_path / "none.yaml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("gazesel track: error: --calibration:") and "none.yaml" in err

@@ -29,7 +29,8 @@ def register(sub: Any) -> None:
     p.add_argument("--gallery", metavar="G", help="identity gallery file (.npz, from `gazesel enroll`)")
     p.add_argument("--json", action="store_true", help="print one JSON line per frame on stdout")
     p.add_argument("--out", metavar="ANNOTATED.mp4", help="write the annotated video here")
-    p.add_argument("--camera", metavar="CALIB", help="camera calibration file (OpenCV YAML/JSON, see PinholeCamera.load)")
+    p.add_argument("--calibration", "--camera", dest="camera", metavar="CALIB",
+                   help="camera calibration file (OpenCV YAML/JSON, see PinholeCamera.load); --camera is the old name")
     p.add_argument("--hfov-deg", type=float, default=60.0, metavar="DEG",
                    help="horizontal field of view when no --camera is given (default: %(default)g, a typical webcam)")
     p.add_argument("--detect-every", type=int, default=None, metavar="N",
@@ -60,6 +61,8 @@ def _annotate(cv2: Any, image: Any, faces: Any) -> Any:
 
 def _open(cv2: Any, source: str) -> tuple[Any, bool]:
     is_camera = source.isdigit()
+    if not is_camera and Path(source).is_dir():
+        raise CommandError(f"VIDEO_OR_CAMERA_INDEX: {source!r} is a directory; expected a video file or a camera index (e.g. 0)")
     if not is_camera and not Path(source).is_file():
         raise CommandError(f"VIDEO_OR_CAMERA_INDEX: no such file {source!r} (a camera is given by its index, e.g. 0)")
     cap = cv2.VideoCapture(int(source) if is_camera else source)
@@ -95,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             calibrated = PinholeCamera.load(args.camera)
         except (OSError, ValueError) as exc:
-            raise CommandError(f"--camera: {exc}") from None
+            raise CommandError(f"--calibration: {exc}") from None
 
     cap, is_camera = _open(cv2, args.source)
     writer = None
@@ -109,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
             try:
                 camera.check_image(frame, "VIDEO_OR_CAMERA_INDEX")
             except ValueError as exc:
-                raise CommandError(f"--camera: {exc}") from None
+                raise CommandError(f"--calibration: {exc}") from None
         cfg = PerceptionConfig.paper() if args.paper else PerceptionConfig()
         if args.detect_every is not None:
             from dataclasses import replace
