@@ -50,7 +50,9 @@ def register(sub: Any) -> None:
             "world positions are reported. On each selection received the robot says the name once and "
             "approaches the person (face in view: keep it centred, drive up to --stop-distance; not in "
             "view: turn toward the position the server forwards, Eq 7), and stops when deselected. "
-            "--replay REPORT.json re-sends a fixed score report instead. SIGINT/SIGTERM stop the robot "
+            "--replay REPORT.json re-sends a fixed score report instead and only prints the selections "
+            "it receives (it has no faces to approach, so it does not drive; a --driver still reports "
+            "its pose). SIGINT/SIGTERM stop the robot "
             "and close everything."
         ),
     )

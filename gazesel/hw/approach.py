@@ -51,6 +51,8 @@ __all__ = ["ApproachConfig", "ApproachState", "ApproachCommand", "ApproachContro
 
 
 class ApproachState(str, Enum):
+    """What :meth:`ApproachController.update` is doing this step (the value is a stable string)."""
+
     IDLE = "idle"  # not selected
     BUMPED = "bumped"  # stopped by a bump; latched until reset()
     NO_TARGET = "no_target"  # selected, but neither the face nor the person's position is known
