@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from .._validate import as_real_array, check_finite, check_point, check_pose
 from ..geometry import wrap_angle
+from .sensor import _fraction
 
 __all__ = [
     "Person",
@@ -358,13 +359,6 @@ def _int_in(value: Any, name: str, lo: int, hi: int) -> int:
     return int(value)
 
 
-def _unit(value: Any, name: str) -> float:
-    v = _real(value, name)
-    if not 0.0 <= v <= 1.0:
-        raise ValueError(f"{name}: expected a probability in [0, 1], got {value!r}")
-    return v
-
-
 RANDOM_NAMES = ("Ada", "Ben", "Cleo", "Dev", "Eva", "Finn", "Gus", "Hana", "Ivo", "Jun", "Kim", "Lea")
 """The identity labels :func:`random_scenario` gives its people, in order."""
 
@@ -418,8 +412,8 @@ def random_scenario(
     det = _real(detection_range, "detection_range")
     if det <= 0.0:
         raise ValueError(f"detection_range: expected a positive number of metres, got {detection_range!r}")
-    p_turned = _unit(p_turned, "p_turned")
-    p_not_looking = _unit(p_not_looking, "p_not_looking")
+    p_turned = _fraction(p_turned, "p_turned")
+    p_not_looking = _fraction(p_not_looking, "p_not_looking")
     sep = _real(min_separation, "min_separation")
     if not 0.0 <= sep < math.pi:
         raise ValueError(f"min_separation: expected radians in [0, pi), got {min_separation!r}")
