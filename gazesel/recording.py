@@ -181,9 +181,9 @@ class Recording:
 def _read_stream(fh: Any) -> tuple[dict[str, str] | None, list[tuple[int, int, str, bytes]], BaseException | None]:
     """Read records from the start of ``fh`` until the end or the first broken record.
 
-    For a file whose summary and footer are missing (the writer never finished), this is
-    how its data is recovered: the records are read in order and whatever was complete is
-    kept. Returns ``(metadata, rows, error)``; ``error`` is the exception that stopped it.
+    Records are read in file order, so a file whose summary and footer are missing (the
+    writer never finished) keeps whatever was complete. Returns ``(metadata, rows, error)``;
+    ``error`` is the exception that stopped the reading, ``None`` for a whole file.
     """
     import struct
 
@@ -215,44 +215,23 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
     in the writer's memory when it died (up to one 256 KB chunk) was never on disk. A
     file that is not an MCAP recording at all raises :class:`RecordingError`.
     """
-    import struct
-
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-
     source = os.fspath(path)
     try:
         fh = open(path, "rb")
     except OSError as exc:
         raise RecordingError(f"{source}: cannot read: {exc.strerror or exc}") from None
-    truncated, note = False, ""
     with fh:
-        try:
-            reader = make_reader(fh)
-            meta = None
-            for m in reader.iter_metadata():
-                if m.name == "gazesel.server":
-                    meta = dict(m.metadata)
-            rows = []
-            for _schema, channel, msg in reader.iter_messages(log_time_order=False):
-                topic = channel.topic.rsplit("/", 1)[-1]
-                rows.append((msg.log_time, msg.sequence, topic, msg.data))
-        except (McapError, ValueError, KeyError, EOFError, OSError, struct.error, IndexError) as exc:
-            # no valid summary or footer: read the records in order, up to the break
-            try:
-                fh.seek(0)
-            except OSError:
-                raise RecordingError(f"{source}: not a readable MCAP file ({exc})") from None
-            meta, rows, err = _read_stream(fh)
-            if meta is None:
-                why = exc if err is None else err
-                raise RecordingError(f"{source}: not a readable MCAP file ({why})") from None
-            truncated = True
-            last = max((r[0] for r in rows), default=None)
-            where = "before its first message" if last is None else f"after {len(rows)} messages, the last at t = {last / 1e9:.3f} s"
-            why = err if err is not None else exc
-            text = str(why) or type(why).__name__  # some of mcap's errors carry no message
-            note = f"{source}: the recording is cut short ({text}); read up to the break, {where}"
+        # one pass over the records in file order: a complete file and one without its
+        # summary and footer (the writer never finished) are read the same way
+        meta, rows, err = _read_stream(fh)
+    truncated, note = err is not None, ""
+    if truncated:
+        if meta is None:
+            raise RecordingError(f"{source}: not a readable MCAP file ({str(err) or type(err).__name__})")
+        last = max((r[0] for r in rows), default=None)
+        where = "before its first message" if last is None else f"after {len(rows)} messages, the last at t = {last / 1e9:.3f} s"
+        text = str(err) or type(err).__name__  # some of mcap's errors carry no message
+        note = f"{source}: the recording is cut short ({text}); read up to the break, {where}"
     if meta is None:
         raise RecordingError(f"{source}: no 'gazesel.server' metadata: not a gazesel recording")
     try:
