@@ -39,6 +39,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from . import assign as _assign
 from .assign import DEFAULT_THRESHOLD, ORDERS, select
 from .messages import (
     DECODE_REASONS,
@@ -74,6 +75,21 @@ REJECT_REASONS = DECODE_REASONS + ("wrong_fleet", "wrong_robot", "stale", "futur
 """Why a report can be rejected; :attr:`Counters.rejected` counts each."""
 
 ACCEPTED = "accepted"
+
+
+def _native_fleet() -> Any:
+    """The compiled extension when it is the backend in use and has the server's functions
+    (``fleet_accumulate``, ``fleet_candidates``), else ``None``: then the server's numpy path
+    (``GAZESEL_ASSIGN_BACKEND=scipy`` runs it). Both give the same sums and selections."""
+    if _assign.BACKEND != "native":
+        return None
+    from .assign import _native  # type: ignore[attr-defined]
+
+    return _native if hasattr(_native, "fleet_candidates") and hasattr(_native, "fleet_accumulate") else None
+
+
+_NATIVE = _native_fleet()
+_NO_INDEX = np.zeros(0, dtype=np.intp)
 
 
 def new_epoch() -> int:
@@ -137,8 +153,8 @@ class _Stored:
     received_at: float
     rows: NDArray[np.intp]
     cols: NDArray[np.intp]
-    wsum: NDArray[np.float64]  # weight * score where tracked, else 0
-    tracked: NDArray[np.bool_]  # score >= 0
+    wsum: NDArray[np.float64] | None  # weight * score where tracked, else 0 (numpy path only)
+    tracked: NDArray[np.bool_] | None  # score >= 0 (numpy path only)
     self_row: int | None = None  # the row weighted by self_weight (None: all weights 1)
     self_weight: float = 1.0
     counted: bool = False
@@ -148,7 +164,7 @@ class _Stored:
     @property
     def wtot(self) -> NDArray[np.float64]:
         """Weight where tracked, else 0 (built when needed: the common update never needs it)."""
-        w = self.tracked.astype(np.float64)
+        w = (self.report.scores >= 0.0 if self.tracked is None else self.tracked).astype(np.float64)
         if self.self_row is not None:
             w[self.self_row] *= self.self_weight
         return w
@@ -260,6 +276,11 @@ class SelectionServer:
         self._listeners: list[Callable[[SelectionUpdate], None]] = []
         self._accept_hooks: list[Callable[[ScoreReport, float], None]] = []
         self._alive_hooks: list[Callable[[str, bool, float], None]] = []
+        self._nat = _NATIVE  # the compiled per-report arithmetic, None: numpy (same results)
+        self._alive_cache: tuple[str, ...] | None = None  # sorted counted robots, all within ttl
+        self._in_order = True  # reports stored in the order of their clock (the dict's order is the age order)
+        self._latest_store = -math.inf
+        self._n_positions = 0  # stored reports that carry positions
         self._reset_index()
         self._since_resync = 0
         self._cells = 0
@@ -414,6 +435,8 @@ class SelectionServer:
         else:
             self._tokens.discard(robot)
             st = self._reports.pop(robot, None)
+            if st is not None:
+                self._n_positions -= bool(st.report.positions)
             if st is not None and st.counted:
                 self._apply(st, -1.0)
         self._maybe_resync()
@@ -445,6 +468,7 @@ class SelectionServer:
         self._wsum = np.zeros((0, 0))
         self._wtot = np.zeros((0, 0))
         self._col_order: NDArray[np.intp] | None = None
+        self._rows_cache: tuple[tuple[str, ...], NDArray[np.intp]] | None = None
 
     def _index(self, names: Sequence[str], table: dict[str, int]) -> NDArray[np.intp]:
         grew = False
@@ -454,6 +478,7 @@ class SelectionServer:
                 grew = True
         if grew:
             self._grow()
+            self._rows_cache = None
         return np.fromiter((table[n] for n in names), dtype=np.intp, count=len(names))
 
     def _grow(self) -> None:
@@ -477,14 +502,22 @@ class SelectionServer:
         same_c = old is not None and old.report.identities == report.identities
         rows = old.rows if same_r else self._index(report.robots, self._rix)  # type: ignore[union-attr]
         cols = old.cols if same_c else self._index(report.identities, self._cix)  # type: ignore[union-attr]
-        s = report.scores
-        tracked = s >= 0.0
-        wsum = np.maximum(s, 0.0)  # = s where tracked, else 0 (scores are finite)
         self_row = None
         if self.self_weight != 1.0 and report.robot in report.robots:
             self_row = report.robots.index(report.robot)
-            wsum[self_row] *= self.self_weight
+        if self._nat is None:
+            s = report.scores
+            tracked = s >= 0.0
+            wsum = np.maximum(s, 0.0)  # = s where tracked, else 0 (scores are finite)
+            if self_row is not None:
+                wsum[self_row] *= self.self_weight
+        else:  # the extension reads the scores themselves
+            tracked = wsum = None
         new = _Stored(report, now, rows, cols, wsum, tracked, self_row, self.self_weight)
+        if now < self._latest_store:
+            self._in_order = False  # a clock that went back: no age order any more (see _alive_now)
+        self._latest_store = max(self._latest_store, now)
+        self._n_positions += bool(report.positions) - (old is not None and bool(old.report.positions))
         if same_r and same_c:
             new.row_slice, new.col_slice = old.row_slice, old.col_slice  # type: ignore[union-attr]
         else:
@@ -493,8 +526,13 @@ class SelectionServer:
         if old is not None and old.counted and count and same_r and same_c:
             # the common case: the same robots and identities as last time -> add the difference
             # (the tracked cells rarely change: then the weights' sums stay as they are)
-            same_tracked = old.self_row == self_row and np.array_equal(tracked, old.tracked)  # type: ignore[union-attr]
-            self._add(new, wsum - old.wsum, None if same_tracked else new.wtot - old.wtot)  # type: ignore[union-attr]
+            if self._nat is None:
+                same_tracked = old.self_row == self_row and np.array_equal(tracked, old.tracked)  # type: ignore[union-attr]
+                self._add(new, wsum - old.wsum, None if same_tracked else new.wtot - old.wtot)  # type: ignore[union-attr]
+            elif rows.size and cols.size:  # the same robots: the same self row
+                self._since_resync += 1
+                self._nat.fleet_accumulate(self._wsum, self._wtot, rows, cols, report.scores, old.report.scores,
+                                           -1 if self_row is None else self_row, self.self_weight, 1.0)
             new.counted = True
         else:
             if old is not None and old.counted:
@@ -505,8 +543,14 @@ class SelectionServer:
 
     def _apply(self, st: _Stored, sign: float) -> None:
         st.counted = sign > 0
-        self._cells += int(sign) * st.wsum.size
-        if sign > 0:
+        self._alive_cache = None
+        self._cells += int(sign) * st.report.scores.size
+        if self._nat is not None:
+            if st.rows.size and st.cols.size:
+                self._since_resync += 1
+                self._nat.fleet_accumulate(self._wsum, self._wtot, st.rows, st.cols, st.report.scores, None,
+                                           -1 if st.self_row is None else st.self_row, st.self_weight, float(sign))
+        elif sign > 0:
             self._add(st, st.wsum, st.wtot)
         else:
             self._add(st, -st.wsum, -st.wtot)
@@ -540,6 +584,7 @@ class SelectionServer:
                 break
         for r in gone:
             st = self._reports.pop(r)
+            self._n_positions -= bool(st.report.positions)
             if st.counted:
                 self._apply(st, -1.0)
             self.counters.expired += 1
@@ -591,14 +636,29 @@ class SelectionServer:
         alive = [r for r in sorted(self._reports) if self._is_alive(r, t)]
         return self._matrix(alive)
 
-    def _matrix(self, alive: list[str]) -> tuple[list[str], list[str], NDArray[np.float64]]:
+    def _columns(self) -> tuple[NDArray[np.intp], list[str], dict[str, int]]:
+        """The accumulators' columns in identity order, the identities, identity -> position."""
         if self._col_order is None:
             names = sorted(self._cix)
             self._col_order = np.fromiter((self._cix[n] for n in names), dtype=np.intp, count=len(names))
             self._col_names = names
+            self._col_pos = {h: j for j, h in enumerate(names)}
+        return self._col_order, self._col_names, self._col_pos
+
+    def _alive_rows(self, alive: Sequence[str]) -> NDArray[np.intp]:
+        """The accumulators' row of each robot of ``alive`` (-1: a robot no report scores)."""
+        cache = self._rows_cache
+        if cache is not None and cache[0] is alive:
+            return cache[1]
         rows = np.fromiter((self._rix.get(r, -1) for r in alive), dtype=np.intp, count=len(alive))
+        if isinstance(alive, tuple):
+            self._rows_cache = (alive, rows)
+        return rows
+
+    def _matrix(self, alive: Sequence[str]) -> tuple[Sequence[str], list[str], NDArray[np.float64]]:
+        cols, names, _ = self._columns()
+        rows = self._alive_rows(alive)
         known = rows >= 0
-        cols = self._col_order
         out = np.full((len(alive), cols.size), -1.0)
         if known.any() and cols.size:
             rs, cs = _as_slice(rows[known]), _as_slice(cols)
@@ -611,13 +671,44 @@ class SelectionServer:
             np.divide(tsum, tot, out=sub, where=tot > 1e-9)
             np.minimum(sub, MAX_SCORE, out=sub)  # rounding of the incremental sums only
             out[known] = sub
-        return alive, list(self._col_names), out
+        return alive, list(names), out
+
+    def _mean_at(self, robot: str, identity: str) -> float:
+        """One cell of :meth:`_matrix` (the same arithmetic), straight from the sums."""
+        i, j = self._rix.get(robot), self._cix.get(identity)
+        if i is None or j is None:
+            return -1.0
+        tot = self._wtot[i, j]
+        if not tot > 1e-9:
+            return -1.0
+        return float(min(self._wsum[i, j] / tot, MAX_SCORE))
+
+    def _alive_now(self, now: float) -> tuple[str, ...]:
+        """The robots whose reports are counted and younger than ``ttl``, sorted.
+
+        Cached while no report is counted or uncounted (``_apply`` clears it) and the oldest
+        stored report is still within ``ttl`` (reports are stored in age order while the clock
+        does not go back), so the common computation does not scan every report."""
+        reps = self._reports
+        if self._alive_cache is not None and self._in_order and reps:
+            if now - next(iter(reps.values())).received_at <= self.ttl:
+                return self._alive_cache
+        ttl, alive, complete = self.ttl, [], True
+        for r, st in reps.items():
+            if st.counted:
+                if now - st.received_at <= ttl:
+                    alive.append(r)
+                else:
+                    complete = False
+        out = tuple(sorted(alive))
+        self._alive_cache = out if complete else None
+        return out
 
     # ------------------------------------------------------------------ selection
-    def _recompute(self, now: float) -> SelectionUpdate | None:
-        self._dirty = False
-        t0 = time.perf_counter()
-        alive = sorted(r for r, st in self._reports.items() if st.counted and now - st.received_at <= self.ttl)
+    def _select_dense(self, alive: Sequence[str]) -> tuple[Sequence[str], list[str], list[tuple[str, str, float]],
+                                                               Callable[[str, str], float]]:
+        """The reference path: the dense mean, the hysteresis weights, :func:`select` on them.
+        Returns ``(robots, identities, [(robot, identity, mean score)] in robot order, mean_at)``."""
         robots, identities, mean = self._matrix(alive)
         weights, threshold = mean, self.threshold
         if self.hysteresis > 0.0 and mean.size:
@@ -632,13 +723,59 @@ class SelectionServer:
             np.minimum(weights, MAX_SCORE, out=weights)
             threshold = self.threshold * c
         sel = select(weights, threshold=threshold, order=self.order, robots=robots, identities=identities)
+        rpos = {r: i for i, r in enumerate(robots)}
+        hpos = {h: j for j, h in enumerate(identities)}
+        pairs = [(p.robot, p.identity, float(mean[rpos[p.robot], hpos[p.identity]])) for p in sel.pairs]
+        return robots, identities, pairs, lambda r, h: float(mean[rpos[r], hpos[h]])
+
+    def _select_native(self, alive: tuple[str, ...]) -> tuple[Sequence[str], list[str],
+                                                             list[tuple[str, str, float]], Callable[[str, str], float]]:
+        """:meth:`_select_dense` without the dense matrix: the extension computes the mean and
+        the hysteresis weights of every cell from the sums (the same arithmetic) and returns the
+        candidate pairs only. When no robot and no identity has two (the common case), the
+        admissible candidates are the selection, as in :func:`select`; otherwise :func:`select`
+        solves the matrix of the candidates alone, which has the same candidates, in the same
+        relative order, with the same weights, so it takes the same branch and the same pairs."""
+        cols, names, hpos = self._columns()
+        rows = self._alive_rows(alive)
+        c = h = 0.0
+        threshold = self.threshold
+        brow = bcol = _NO_INDEX
+        if self.hysteresis > 0.0 and rows.size and cols.size:
+            c, h = MAX_SCORE / (MAX_SCORE + self.hysteresis), self.hysteresis
+            threshold = self.threshold * c
+            held = [(i, hpos[g]) for i, r in enumerate(alive) if (g := self._ids.get(r)) is not None and g in hpos]
+            if held:
+                brow = np.fromiter((b[0] for b in held), dtype=np.intp, count=len(held))
+                bcol = np.fromiter((b[1] for b in held), dtype=np.intp, count=len(held))
+        disjoint, ci, cj, cm, cw, adm = self._nat.fleet_candidates(
+            self._wsum, self._wtot, rows, cols, threshold, self.order == "paper", c, h, brow, bcol)
+        if disjoint:
+            pairs = [(alive[i], names[j], m) for i, j, m in zip(ci[adm].tolist(), cj[adm].tolist(), cm[adm].tolist())]
+        else:
+            ur, ri = np.unique(ci, return_inverse=True)
+            uc, rj = np.unique(cj, return_inverse=True)
+            w = np.full((ur.size, uc.size), -1.0)
+            w[ri, rj] = cw
+            m = np.full((ur.size, uc.size), -1.0)
+            m[ri, rj] = cm
+            sel = select(w, threshold=threshold, order=self.order)
+            pairs = [(alive[ur[p.robot]], names[uc[p.identity]], float(m[p.robot, p.identity])) for p in sel.pairs]
+        return alive, names, pairs, self._mean_at
+
+    def _recompute(self, now: float) -> SelectionUpdate | None:
+        self._dirty = False
+        t0 = time.perf_counter()
+        alive = self._alive_now(now)
+        if self._nat is not None:
+            robots, identities, pairs, mean_at = self._select_native(alive)
+        else:
+            robots, identities, pairs, mean_at = self._select_dense(alive)
         chosen = {}
-        if sel.pairs:
-            rpos = {r: i for i, r in enumerate(robots)}
-            hpos = {h: j for j, h in enumerate(identities)}
-            where = self._positions_of({p.identity for p in sel.pairs}, alive)
-            for p in sel.pairs:
-                chosen[p.robot] = (p.identity, float(mean[rpos[p.robot], hpos[p.identity]]), where.get(p.identity))
+        if pairs:
+            where = self._positions_of({h for _r, h, _s in pairs}, alive)
+            for r, h, score in pairs:
+                chosen[r] = (h, score, where.get(h))
         dt = time.perf_counter() - t0
         c_ = self.counters
         c_.computes += 1
@@ -648,7 +785,7 @@ class SelectionServer:
 
         ids = {r: v[0] for r, v in chosen.items()}
         if self.dwell > 0.0 or self.first_dwell > 0.0:
-            ids, chosen = self._dwell(ids, chosen, now, robots, identities, mean, alive)
+            ids, chosen = self._dwell(ids, chosen, now, robots, identities, mean_at, alive)
         self._chosen = chosen  # robot -> (identity, score, position)
         if tuple(robots) == self._current.alive and ids == self._ids:
             self._stale = True  # same selection: the scores are refreshed when someone looks
@@ -662,10 +799,11 @@ class SelectionServer:
         return self._current
 
     def _dwell(self, ids: dict[str, str], chosen: dict[str, Any], now: float, robots: Sequence[str],
-               identities: Sequence[str], mean: NDArray[np.float64], alive: Sequence[str]) -> tuple[dict[str, str], dict[str, Any]]:
+               identities: Sequence[str], mean_at: Callable[[str, str], float],
+               alive: Sequence[str]) -> tuple[dict[str, str], dict[str, Any]]:
         """The selection to publish: ``ids`` once it has held for its dwell, else the published one."""
-        rpos = {r: i for i, r in enumerate(robots)}
-        hpos = {h: j for j, h in enumerate(identities)}
+        rpos = set(robots)
+        hpos = set(identities)
         pub = {r: h for r, h in self._ids.items() if r in rpos and h in hpos}  # alive robots keep theirs
         if ids == pub:
             self._pending = None
@@ -677,7 +815,7 @@ class SelectionServer:
                 self._pending = (dict(ids), now)
             if now - self._pending[1] < wait - 1e-9:
                 where = self._positions_of(set(pub.values()), alive)
-                held = {r: (h, float(mean[rpos[r], hpos[h]]), where.get(h)) for r, h in pub.items()}
+                held = {r: (h, mean_at(r, h), where.get(h)) for r, h in pub.items()}
                 return pub, held
         self._pending = None
         return ids, chosen
@@ -685,6 +823,8 @@ class SelectionServer:
     def _positions_of(self, identities: set[str], robots: Sequence[str]) -> dict[str, tuple[float, float]]:
         """The mean world position of each of ``identities`` over the reports of ``robots``."""
         sums: dict[str, list[float]] = {}
+        if not self._n_positions:  # no stored report carries positions
+            return {}
         for r in robots:
             st = self._reports.get(r)
             where = None if st is None else st.report.positions

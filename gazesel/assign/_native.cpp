@@ -10,7 +10,8 @@
 //     to float64 by numpy's safe casting exactly as scipy does;
 //   * the GIL is released while large problems are solved.
 // A sparse max-weight matching (rows may stay unmatched) and the connected components of a
-// bipartite graph serve gazesel.assign.select (no scipy on the compiled path).
+// bipartite graph serve gazesel.assign.select (no scipy on the compiled path); the selection
+// server's incremental sums and candidate pairs (fleet_*) its per-report work.
 //
 // Written for gazesel from the published algorithms (Jonker & Volgenant 1987; Crouse 2016).
 
@@ -1127,6 +1128,277 @@ done:
     return out;
 }
 
+// ---------------------------------------------------------------------------------
+// The selection server's per-report arithmetic (gazesel.server): one pass over a report's
+// cells instead of numpy temporaries. Every operation is the one numpy performs on the
+// server's reference path (the same IEEE double operations in the same order), so the
+// sums and means are bit for bit those of the plain path.
+//
+// A report's weighted score of a cell: w = max(s, 0) (numpy's maximum: +0 for -0), times
+// self_weight on the report's self row; its weight: t = (s >= 0 ? 1 : 0), times self_weight
+// on the self row.
+
+struct Acc {
+    double* wsum;
+    double* wtot;
+    npy_intp nr, nc;  // the accumulators' shape
+};
+
+bool get_acc(PyObject* o_sum, PyObject* o_tot, Acc* acc) {
+    for (PyObject* o : {o_sum, o_tot}) {
+        if (!PyArray_Check(o)) {
+            PyErr_SetString(PyExc_TypeError, "wsum, wtot: expected numpy arrays");
+            return false;
+        }
+        PyArrayObject* a = reinterpret_cast<PyArrayObject*>(o);
+        if (PyArray_NDIM(a) != 2 || PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISCARRAY(a) || !PyArray_ISNOTSWAPPED(a)) {
+            PyErr_SetString(PyExc_TypeError, "wsum, wtot: expected writeable C-contiguous 2-D float64 arrays");
+            return false;
+        }
+    }
+    PyArrayObject* s = reinterpret_cast<PyArrayObject*>(o_sum);
+    PyArrayObject* t = reinterpret_cast<PyArrayObject*>(o_tot);
+    if (PyArray_DIM(s, 0) != PyArray_DIM(t, 0) || PyArray_DIM(s, 1) != PyArray_DIM(t, 1)) {
+        PyErr_SetString(PyExc_ValueError, "wsum, wtot: expected arrays of one shape");
+        return false;
+    }
+    acc->wsum = static_cast<double*>(PyArray_DATA(s));
+    acc->wtot = static_cast<double*>(PyArray_DATA(t));
+    acc->nr = PyArray_DIM(s, 0);
+    acc->nc = PyArray_DIM(s, 1);
+    return true;
+}
+
+// A 1-D intp index array whose entries are in [lo, n); nullptr with an error otherwise.
+const npy_intp* get_index(PyObject* o, npy_intp lo, npy_intp n, const char* name, npy_intp* size) {
+    if (!PyArray_Check(o)) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a numpy array of indices", name);
+        return nullptr;
+    }
+    PyArrayObject* a = reinterpret_cast<PyArrayObject*>(o);
+    if (PyArray_NDIM(a) != 1 || PyArray_TYPE(a) != NPY_INTP || !PyArray_ISCARRAY_RO(a) || !PyArray_ISNOTSWAPPED(a)) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a C-contiguous 1-D intp array", name);
+        return nullptr;
+    }
+    const npy_intp* p = static_cast<const npy_intp*>(PyArray_DATA(a));
+    *size = PyArray_DIM(a, 0);
+    for (npy_intp k = 0; k < *size; ++k) {
+        if (p[k] < lo || p[k] >= n) {
+            PyErr_Format(PyExc_ValueError, "%s: expected indices in [%zd, %zd), got %zd", name, (Py_ssize_t)lo,
+                         (Py_ssize_t)n, (Py_ssize_t)p[k]);
+            return nullptr;
+        }
+    }
+    return p;
+}
+
+// A C-contiguous float64 (nr, nc) view of `o` (new reference; a copy only when it is not one).
+PyArrayObject* get_block(PyObject* o, npy_intp nr, npy_intp nc, const char* name) {
+    PyArrayObject* a = as_double_array(o);
+    if (!a) return nullptr;
+    if (PyArray_NDIM(a) != 2 || PyArray_DIM(a, 0) != nr || PyArray_DIM(a, 1) != nc) {
+        PyErr_Format(PyExc_ValueError, "%s: expected a (%zd, %zd) array", name, (Py_ssize_t)nr, (Py_ssize_t)nc);
+        Py_DECREF(a);
+        return nullptr;
+    }
+    return a;
+}
+
+// fleet_accumulate(wsum, wtot, rows, cols, scores, old, self_row, self_weight, sign) -> None
+//   old is None: wsum[rows x cols] += sign * w(scores), wtot[...] += sign * t(scores)
+//   (numpy: acc += -w for sign -1); else wsum += w(scores) - w(old), wtot += t(scores) - t(old).
+PyObject* py_fleet_accumulate(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
+    if (nargs != 9) {
+        PyErr_Format(PyExc_TypeError, "fleet_accumulate: expected 9 arguments, got %zd", nargs);
+        return nullptr;
+    }
+    Acc acc;
+    if (!get_acc(args[0], args[1], &acc)) return nullptr;
+    npy_intp nr, nc;
+    const npy_intp* rows = get_index(args[2], 0, acc.nr, "rows", &nr);
+    if (!rows) return nullptr;
+    const npy_intp* cols = get_index(args[3], 0, acc.nc, "cols", &nc);
+    if (!cols) return nullptr;
+    const Py_ssize_t self_row = PyLong_AsSsize_t(args[6]);
+    if (self_row == -1 && PyErr_Occurred()) return nullptr;
+    const double sw = PyFloat_AsDouble(args[7]);
+    if (sw == -1.0 && PyErr_Occurred()) return nullptr;
+    const double sign = PyFloat_AsDouble(args[8]);
+    if (sign == -1.0 && PyErr_Occurred()) return nullptr;
+    if (self_row < -1 || self_row >= nr || !(sw > 0.0) || !std::isfinite(sw) || (sign != 1.0 && sign != -1.0)) {
+        PyErr_SetString(PyExc_ValueError, "self_row, self_weight, sign: expected a row or -1, a positive weight, +-1");
+        return nullptr;
+    }
+    PyArrayObject* s = get_block(args[4], nr, nc, "scores");
+    if (!s) return nullptr;
+    PyArrayObject* o = nullptr;
+    if (args[5] != Py_None) {
+        o = get_block(args[5], nr, nc, "old");
+        if (!o) {
+            Py_DECREF(s);
+            return nullptr;
+        }
+    }
+    const double* sp = static_cast<const double*>(PyArray_DATA(s));
+    const double* op = o ? static_cast<const double*>(PyArray_DATA(o)) : nullptr;
+    for (npy_intp i = 0; i < nr; ++i) {
+        double* rs = acc.wsum + rows[i] * acc.nc;
+        double* rt = acc.wtot + rows[i] * acc.nc;
+        const double* a = sp + i * nc;
+        const bool weighted = (i == self_row);
+        const double one = weighted ? 1.0 * sw : 1.0;
+        if (op) {
+            const double* b = op + i * nc;
+            for (npy_intp j = 0; j < nc; ++j) {
+                double wa = a[j] > 0.0 ? a[j] : 0.0, wb = b[j] > 0.0 ? b[j] : 0.0;
+                if (weighted) {
+                    wa *= sw;
+                    wb *= sw;
+                }
+                rs[cols[j]] += wa - wb;
+                const bool ta = a[j] >= 0.0, tb = b[j] >= 0.0;
+                if (ta != tb) rt[cols[j]] += (ta ? one : 0.0) - (tb ? one : 0.0);
+            }
+        } else {
+            for (npy_intp j = 0; j < nc; ++j) {
+                double w = a[j] > 0.0 ? a[j] : 0.0;
+                if (weighted) w *= sw;
+                rs[cols[j]] += sign * w;
+                if (a[j] >= 0.0) rt[cols[j]] += sign * one;
+            }
+        }
+    }
+    Py_DECREF(s);
+    Py_XDECREF(o);
+    Py_RETURN_NONE;
+}
+
+// fleet_candidates(wsum, wtot, rows, cols, threshold, paper, c, h, boost_rows, boost_cols)
+//   -> (disjoint, i, j, mean, weight, admissible)
+// The server's mean over the live robots' rows (rows[i] = -1: a robot nobody scores) and
+// the columns in `cols` order: mean = min(wsum / wtot, 100) where wtot > 1e-9, else -1
+// (numpy: divide, then minimum). Its weight: the mean, or with hysteresis (c > 0) mean * c
+// where mean >= 0, (mean + h) * c on the boosted cells (boost_rows[k], boost_cols[k]: the
+// current selection, positions in rows / cols) where mean > 0, then min(., 100).
+// A cell is a candidate when weight > 0 (paper order) or weight > 0 and weight >= threshold
+// (mask order): what gazesel.assign.select calls candidate on the dense matrix. Returns the
+// candidates in row-major order (int64 i, j; float64 mean, weight; bool admissible =
+// weight > 0 and weight >= threshold) and whether no row and no column has two of them.
+PyObject* py_fleet_candidates(PyObject*, PyObject* const* args, Py_ssize_t nargs) {
+    if (nargs != 10) {
+        PyErr_Format(PyExc_TypeError, "fleet_candidates: expected 10 arguments, got %zd", nargs);
+        return nullptr;
+    }
+    Acc acc;
+    if (!get_acc(args[0], args[1], &acc)) return nullptr;
+    npy_intp nr, nc, nb, nb2;
+    const npy_intp* rows = get_index(args[2], -1, acc.nr, "rows", &nr);
+    if (!rows) return nullptr;
+    const npy_intp* cols = get_index(args[3], 0, acc.nc, "cols", &nc);
+    if (!cols) return nullptr;
+    const double t = PyFloat_AsDouble(args[4]);
+    if (t == -1.0 && PyErr_Occurred()) return nullptr;
+    const int paper = PyObject_IsTrue(args[5]);
+    if (paper < 0) return nullptr;
+    const double c = PyFloat_AsDouble(args[6]);
+    if (c == -1.0 && PyErr_Occurred()) return nullptr;
+    const double h = PyFloat_AsDouble(args[7]);
+    if (h == -1.0 && PyErr_Occurred()) return nullptr;
+    const npy_intp* brow = get_index(args[8], 0, nr > 0 ? nr : 1, "boost_rows", &nb);
+    if (!brow) return nullptr;
+    const npy_intp* bcol = get_index(args[9], 0, nc > 0 ? nc : 1, "boost_cols", &nb2);
+    if (!bcol) return nullptr;
+    if (nb != nb2) {
+        PyErr_SetString(PyExc_ValueError, "boost_rows, boost_cols: expected two arrays of one length");
+        return nullptr;
+    }
+    const bool hyst = c > 0.0;
+    std::vector<npy_intp> ci, cj;
+    std::vector<double> cm, cw;
+    std::vector<char> ca;
+    std::vector<int> per_col;
+    std::vector<npy_intp> boost_of_row;  // the boosted column of each row, -1: none
+    bool disjoint = true;
+    try {
+        per_col.assign(static_cast<size_t>(nc), 0);
+        if (hyst) {
+            boost_of_row.assign(static_cast<size_t>(nr), -1);
+            for (npy_intp k = 0; k < nb; ++k) boost_of_row[brow[k]] = bcol[k];
+        }
+        for (npy_intp i = 0; i < nr; ++i) {
+            if (rows[i] < 0) continue;  // all -1: no candidate
+            const double* rs = acc.wsum + rows[i] * acc.nc;
+            const double* rt = acc.wtot + rows[i] * acc.nc;
+            const npy_intp boosted = hyst ? boost_of_row[i] : -1;
+            int in_row = 0;
+            for (npy_intp j = 0; j < nc; ++j) {
+                const double tot = rt[cols[j]];
+                if (!(tot > 1e-9)) continue;  // mean -1: never a candidate
+                double m = rs[cols[j]] / tot;
+                m = m < 100.0 ? m : 100.0;  // numpy's minimum (no NaN here: finite sums, tot > 0)
+                double w = m;
+                if (hyst) {
+                    w = m >= 0.0 ? m * c : m;
+                    if (j == boosted && m > 0.0) w = (m + h) * c;
+                    w = w < 100.0 ? w : 100.0;
+                }
+                const bool adm = w > 0.0 && w >= t;
+                if (!(paper ? w > 0.0 : adm)) continue;
+                ci.push_back(i);
+                cj.push_back(j);
+                cm.push_back(m);
+                cw.push_back(w);
+                ca.push_back(adm ? 1 : 0);
+                if (++in_row > 1 || ++per_col[j] > 1) disjoint = false;
+            }
+        }
+    } catch (const std::bad_alloc&) {
+        return PyErr_NoMemory();
+    }
+    npy_intp k = static_cast<npy_intp>(ci.size());
+    PyObject* ai = PyArray_SimpleNew(1, &k, NPY_INTP);
+    PyObject* aj = PyArray_SimpleNew(1, &k, NPY_INTP);
+    PyObject* am = PyArray_SimpleNew(1, &k, NPY_DOUBLE);
+    PyObject* aw = PyArray_SimpleNew(1, &k, NPY_DOUBLE);
+    PyObject* aa = PyArray_SimpleNew(1, &k, NPY_BOOL);
+    PyObject* out = nullptr;
+    if (ai && aj && am && aw && aa) {
+        if (k) {
+            std::memcpy(PyArray_DATA(reinterpret_cast<PyArrayObject*>(ai)), ci.data(), sizeof(npy_intp) * k);
+            std::memcpy(PyArray_DATA(reinterpret_cast<PyArrayObject*>(aj)), cj.data(), sizeof(npy_intp) * k);
+            std::memcpy(PyArray_DATA(reinterpret_cast<PyArrayObject*>(am)), cm.data(), sizeof(double) * k);
+            std::memcpy(PyArray_DATA(reinterpret_cast<PyArrayObject*>(aw)), cw.data(), sizeof(double) * k);
+            std::memcpy(PyArray_DATA(reinterpret_cast<PyArrayObject*>(aa)), ca.data(), sizeof(char) * k);
+        }
+        out = Py_BuildValue("(OOOOOO)", disjoint ? Py_True : Py_False, ai, aj, am, aw, aa);
+    }
+    Py_XDECREF(ai);
+    Py_XDECREF(aj);
+    Py_XDECREF(am);
+    Py_XDECREF(aw);
+    Py_XDECREF(aa);
+    return out;
+}
+
+// score_range(scores) -> (min, max) of a float64 array in one pass; NaN in it gives (nan, nan).
+PyObject* py_score_range(PyObject*, PyObject* arg) {
+    PyArrayObject* a = as_double_array(arg);
+    if (!a) return nullptr;
+    const double* p = static_cast<const double*>(PyArray_DATA(a));
+    const npy_intp n = PyArray_SIZE(a);
+    double lo = INF, hi = -INF;
+    bool nan = false;
+    for (npy_intp k = 0; k < n; ++k) {
+        const double v = p[k];
+        nan |= (v != v);
+        lo = v < lo ? v : lo;
+        hi = v > hi ? v : hi;
+    }
+    Py_DECREF(a);
+    if (nan) lo = hi = std::numeric_limits<double>::quiet_NaN();
+    return Py_BuildValue("(dd)", lo, hi);
+}
+
 PyMethodDef methods[] = {
     {"linear_sum_assignment", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(py_linear_sum_assignment)),
      METH_FASTCALL | METH_KEYWORDS,
@@ -1149,6 +1421,18 @@ PyMethodDef methods[] = {
      "Connected components of the bipartite graph with edges (rows[e], cols[e]): labels[i]\n"
      "for row i, labels[n_rows + j] for column j (int64), numbered in the order of each\n"
      "component's smallest node, as scipy.sparse.csgraph.connected_components numbers them."},
+    {"fleet_accumulate", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(py_fleet_accumulate)),
+     METH_FASTCALL,
+     "fleet_accumulate(wsum, wtot, rows, cols, scores, old, self_row, self_weight, sign) -> None\n\n"
+     "gazesel.server's incremental sums: add one report's weighted scores and weights to the\n"
+     "accumulators at rows x cols (old None: times sign), or the difference to its old scores."},
+    {"fleet_candidates", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(py_fleet_candidates)),
+     METH_FASTCALL,
+     "fleet_candidates(wsum, wtot, rows, cols, threshold, paper, c, h, boost_rows, boost_cols)\n"
+     "    -> (disjoint, i, j, mean, weight, admissible)\n\n"
+     "gazesel.server's mean over rows x cols and the candidate pairs of the selection on it."},
+    {"score_range", reinterpret_cast<PyCFunction>(py_score_range), METH_O,
+     "score_range(scores) -> (min, max) in one pass; (nan, nan) if a NaN is in it."},
     {nullptr, nullptr, 0, nullptr}};
 
 PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_native",

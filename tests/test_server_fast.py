@@ -1,0 +1,300 @@
+"""The server's compiled per-report path (``gazesel.assign._native.fleet_*``) against its numpy path.
+
+The server keeps two implementations of its arithmetic: numpy (the reference, and what runs
+when the extension is missing or ``GAZESEL_ASSIGN_BACKEND=scipy``) and the extension's
+``fleet_accumulate`` / ``fleet_candidates`` (the same IEEE operations in the same order, no
+dense mean). They must agree bit for bit: the sums, the means, every published update.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gazesel import server as server_mod
+from gazesel.assign import select
+from gazesel.messages import ScoreReport, encode_report
+from gazesel.server import SelectionServer
+
+NATIVE = server_mod._NATIVE
+needs_native = pytest.mark.skipif(NATIVE is None, reason="the compiled extension (with fleet_*) is not the backend")
+
+ROBOTS = [f"r{i}" for i in range(5)]
+IDS = [f"h{j}" for j in range(6)]
+# scores that sit on the edges: not tracked, -0.0, a tracked 0, the threshold, the maximum
+EDGE = [-1.0, -0.0, 0.0, 0.5, 40.0, 79.99999999999999, 80.0, 80.00000000000001, 95.0, 100.0]
+
+
+def pair(**kw):
+    """The same server twice: compiled path (default) and numpy path."""
+    fast = SelectionServer("lab", epoch=7, **kw)
+    ref = SelectionServer("lab", epoch=7, **kw)
+    ref._nat = None
+    return fast, ref
+
+
+def same_state(fast, ref):
+    assert fast._nat is not None and ref._nat is None
+    # the sums bit for bit (tobytes: also the sign of zeros)
+    assert fast._wsum.shape == ref._wsum.shape
+    assert fast._wsum.tobytes() == ref._wsum.tobytes()
+    assert fast._wtot.tobytes() == ref._wtot.tobytes()
+    fa, ra = fast.aggregated(), ref.aggregated()
+    assert fa[0] == ra[0] and fa[1] == ra[1] and fa[2].tobytes() == ra[2].tobytes()
+    assert fast.selection == ref.selection
+    assert fast.counters.updates == ref.counters.updates
+    assert fast.alive() == ref.alive()
+
+
+scores_value = st.one_of(st.sampled_from(EDGE), st.floats(0.0, 100.0), st.integers(-1, 100).map(float))
+
+
+@st.composite
+def operations(draw):
+    ops = []
+    for _ in range(draw(st.integers(1, 40))):
+        kind = draw(st.sampled_from(["report"] * 6 + ["time", "alive", "gone", "resync", "tick"]))
+        if kind == "report":
+            sender = draw(st.sampled_from(ROBOTS))
+            robots = draw(st.sampled_from([ROBOTS, ROBOTS[:3], ROBOTS[1:], ROBOTS[::-1], [ROBOTS[0], ROBOTS[3]]]))
+            ids = draw(st.sampled_from([IDS, IDS[:4], IDS[2:], [IDS[5], IDS[1]], IDS[::2]]))
+            vals = draw(st.lists(scores_value, min_size=len(robots) * len(ids), max_size=len(robots) * len(ids)))
+            ops.append((kind, sender, robots, ids, np.array(vals, dtype=float).reshape(len(robots), len(ids))))
+        elif kind == "time":
+            ops.append((kind, draw(st.sampled_from([0.1, 0.4, 0.7, 1.2]))))
+        elif kind in ("alive", "gone"):
+            ops.append((kind, draw(st.sampled_from(ROBOTS))))
+        else:
+            ops.append((kind,))
+    return ops
+
+
+@needs_native
+@settings(max_examples=250, deadline=None)
+@given(ops=operations(), threshold=st.sampled_from([0.0, 50.0, 80.0]), order=st.sampled_from(["mask", "paper"]),
+       self_weight=st.sampled_from([1.0, 0.5, 2.5]), hysteresis=st.sampled_from([0.0, 5.0]),
+       dwell=st.sampled_from([0.0, 0.3]), liveliness=st.booleans(), exact_cells=st.sampled_from([0, 4096]),
+       resync_every=st.sampled_from([3, 10**9]), via_frames=st.booleans())
+def test_the_compiled_path_equals_the_numpy_path_bit_for_bit(ops, threshold, order, self_weight, hysteresis, dwell,
+                                                             liveliness, exact_cells, resync_every, via_frames):
+    t = [0.0]
+    fast, ref = pair(clock=lambda: t[0], threshold=threshold, order=order, self_weight=self_weight,
+                     hysteresis=hysteresis, dwell=dwell, liveliness=liveliness, exact_cells=exact_cells,
+                     resync_every=resync_every, max_age=math.inf)
+    got = {id(fast): [], id(ref): []}
+    fast.add_listener(got[id(fast)].append)
+    ref.add_listener(got[id(ref)].append)
+    seq = dict.fromkeys(ROBOTS, 0)
+    for op in ops:
+        kind = op[0]
+        if kind == "report":
+            _, sender, robots, ids, scores = op
+            seq[sender] += 1
+            rep = ScoreReport("lab", sender, seq[sender], t[0], tuple(robots), tuple(ids), scores)
+            if via_frames:
+                frame = encode_report(rep)
+                assert fast.receive(frame) == ref.receive(frame) == "accepted"
+            else:
+                assert fast.submit(rep) == ref.submit(rep) == "accepted"
+        elif kind == "time":
+            t[0] += op[1]
+            assert fast.tick() == ref.tick()
+        elif kind in ("alive", "gone"):
+            assert fast.set_alive(op[1], kind == "alive") == ref.set_alive(op[1], kind == "alive")
+        elif kind == "resync":
+            fast._resync()
+            ref._resync()
+        else:
+            assert fast.tick() == ref.tick()
+        same_state(fast, ref)
+    assert got[id(fast)] == got[id(ref)]
+
+
+@needs_native
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), order=st.sampled_from(["mask", "paper"]),
+       hysteresis=st.sampled_from([0.0, 3.0]))
+def test_a_large_fleet_with_real_scores_agrees_bit_for_bit(seed, order, hysteresis):
+    """40 robots x 30 identities with scores that change every report (not the benchmark's
+    constant rows), deferred computations, robots joining and leaving by token, resyncs."""
+    rng = np.random.default_rng(seed)
+    t = [0.0]
+    fast, ref = pair(clock=lambda: t[0], order=order, hysteresis=hysteresis, liveliness=True, exact_cells=0,
+                     resync_every=150, max_age=math.inf, threshold=70.0)
+    robots = [f"r{i:02d}" for i in range(40)]
+    ids = [f"h{j:02d}" for j in range(30)]
+    for srv in (fast, ref):
+        for r in robots:
+            srv.set_alive(r, True)
+    for k in range(400):
+        i = int(rng.integers(len(robots)))
+        s = rng.uniform(0.0, 100.0, (len(robots), len(ids)))
+        s[rng.random(s.shape) < 0.3] = -1.0
+        s[:, i % len(ids)] = np.where(rng.random(len(robots)) < 0.5, 85.0 + rng.normal(0, 5, len(robots)).clip(-85, 15),
+                                      s[:, i % len(ids)])
+        rep = ScoreReport("lab", robots[i], k + 1, t[0], tuple(robots), tuple(ids), s)
+        frame = encode_report(rep)
+        assert fast.receive(frame, defer=True) == ref.receive(frame, defer=True)
+        if k % 3 == 0:
+            assert fast.flush() == ref.flush()
+        if k % 97 == 50:  # a robot leaves, another comes back
+            gone, back = robots[int(rng.integers(len(robots)))], robots[int(rng.integers(len(robots)))]
+            assert fast.set_alive(gone, False, defer=True) == ref.set_alive(gone, False, defer=True)
+            assert fast.set_alive(back, True) == ref.set_alive(back, True)
+        t[0] += 0.004
+        if k % 25 == 0:
+            same_state(fast, ref)
+    same_state(fast, ref)
+
+
+@needs_native
+def test_two_people_on_one_robot_go_through_the_solver_on_the_candidates_alone():
+    """Candidates that share a robot: not the solver-free case; the compact problem must give
+    the dense problem's pairs (here the only optimum: r0-h1 and r1-h0, total 180 > 175)."""
+    fast, ref = pair(clock=lambda: 0.0, exact_cells=0, resync_every=10**9)
+    robots, ids = ("r0", "r1", "r2"), ("h0", "h1", "h2")
+    s = np.array([[95.0, 90.0, 10.0], [90.0, 40.0, -1.0], [10.0, 20.0, 30.0]])
+    for srv in (fast, ref):
+        for r in robots:  # all three report the same matrix: the mean is s
+            srv.submit(ScoreReport("lab", r, 1, 0.0, robots, ids, s))
+    same_state(fast, ref)
+    assert fast.selection.as_dict() == {"r0": "h1", "r1": "h0"}
+    disjoint, *_ = NATIVE.fleet_candidates(fast._wsum, fast._wtot, fast._alive_rows(fast._alive_now(0.0)),
+                                           fast._columns()[0], 80.0, False, 0.0, 0.0,
+                                           np.zeros(0, np.intp), np.zeros(0, np.intp))
+    assert disjoint is False
+
+
+# ---------------------------------------------------------------------------- the functions alone
+
+
+def reference_accumulate(wsum, wtot, rows, cols, scores, old, self_row, sw, sign):
+    """The server's numpy arithmetic (``_store`` / ``_apply``)."""
+    def w_t(s):
+        w = np.maximum(s, 0.0)
+        t = (s >= 0.0).astype(np.float64)
+        if self_row >= 0:
+            w[self_row] *= sw
+            t[self_row] *= sw
+        return w, t
+
+    ix = np.ix_(rows, cols)
+    w, t = w_t(scores)
+    if old is None:
+        wsum[ix] += w if sign > 0 else -w
+        wtot[ix] += t if sign > 0 else -t
+    else:
+        ow, ot = w_t(old)
+        wsum[ix] += w - ow
+        if not np.array_equal(t, ot):
+            wtot[ix] += t - ot
+
+
+@needs_native
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), self_weight=st.sampled_from([1.0, 0.5, 3.0]), diff=st.booleans(),
+       contiguous=st.booleans())
+def test_fleet_accumulate_equals_numpy(seed, self_weight, diff, contiguous):
+    rng = np.random.default_rng(seed)
+    R, C = int(rng.integers(1, 9)), int(rng.integers(1, 9))
+    nr, nc = int(rng.integers(1, R + 1)), int(rng.integers(1, C + 1))
+    if contiguous:
+        r0, c0 = int(rng.integers(0, R - nr + 1)), int(rng.integers(0, C - nc + 1))
+        rows, cols = np.arange(r0, r0 + nr, dtype=np.intp), np.arange(c0, c0 + nc, dtype=np.intp)
+    else:
+        rows = rng.permutation(R)[:nr].astype(np.intp)
+        cols = rng.permutation(C)[:nc].astype(np.intp)
+    pick = np.array(EDGE + [12.25, 33.3, 66.6])
+
+    def block():
+        return np.where(rng.random((nr, nc)) < 0.5, rng.choice(pick, (nr, nc)), rng.uniform(-1, 100, (nr, nc)))
+
+    scores, old = block(), (block() if diff else None)
+    self_row = int(rng.integers(-1, nr)) if self_weight != 1.0 else -1
+    sign = float(rng.choice([1.0, -1.0])) if old is None else 1.0
+    base_s, base_t = rng.uniform(0, 500, (R, C)), rng.uniform(0, 5, (R, C))
+    a_s, a_t, b_s, b_t = base_s.copy(), base_t.copy(), base_s.copy(), base_t.copy()
+    NATIVE.fleet_accumulate(a_s, a_t, rows, cols, scores, old, self_row, self_weight, sign)
+    reference_accumulate(b_s, b_t, rows, cols, scores, old, self_row, self_weight, sign)
+    assert a_s.tobytes() == b_s.tobytes() and a_t.tobytes() == b_t.tobytes()
+
+
+@needs_native
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), threshold=st.sampled_from([0.0, 30.0, 80.0]), paper=st.booleans(),
+       hysteresis=st.sampled_from([0.0, 4.0]))
+def test_fleet_candidates_equal_the_dense_mean_and_selects_candidates(seed, threshold, paper, hysteresis):
+    rng = np.random.default_rng(seed)
+    R, C = int(rng.integers(1, 12)), int(rng.integers(1, 12))
+    wtot = rng.choice([0.0, 1.0, 2.0, 3.0, 0.5, 1e-10], (R, C))
+    wsum = np.where(wtot > 0, wtot * rng.choice([0.0, 50.0, 80.0, 100.0, 100.00000000000001, 20.5], (R, C)), 0.0)
+    wsum += rng.choice([0.0, 1e-13, -1e-13], (R, C)) * (wtot > 0)
+    rows = rng.integers(-1, R, int(rng.integers(0, R + 1))).astype(np.intp)
+    rows = np.unique(rows)  # distinct rows (and -1 at most once)
+    cols = rng.permutation(C)[: int(rng.integers(0, C + 1))].astype(np.intp)
+    # the dense reference (SelectionServer._matrix and _select_dense)
+    mean = np.full((rows.size, cols.size), -1.0)
+    for a, r in enumerate(rows):
+        for b, c in enumerate(cols):
+            if r >= 0 and wtot[r, c] > 1e-9:
+                mean[a, b] = min(wsum[r, c] / wtot[r, c], 100.0)
+    c_, h_, t = 0.0, 0.0, threshold
+    weights = mean
+    brow, bcol = np.zeros(0, np.intp), np.zeros(0, np.intp)
+    if hysteresis and mean.size:
+        c_, h_ = 100.0 / (100.0 + hysteresis), hysteresis
+        t = threshold * c_
+        weights = np.where(mean >= 0.0, mean * c_, mean)
+        k = min(rows.size, cols.size)
+        brow = rng.permutation(rows.size)[:k].astype(np.intp)
+        bcol = rng.permutation(cols.size)[:k].astype(np.intp)
+        for a, b in zip(brow, bcol):
+            if mean[a, b] > 0.0:
+                weights[a, b] = (mean[a, b] + hysteresis) * c_
+        np.minimum(weights, 100.0, out=weights)
+    adm = (weights > 0.0) & (weights >= t)
+    cand = (weights > 0.0) if paper else adm
+    disjoint, ci, cj, cm, cw, ca = NATIVE.fleet_candidates(wsum, wtot, rows, cols, t, paper, c_, h_, brow, bcol)
+    er, ec = np.nonzero(cand)
+    assert ci.tolist() == er.tolist() and cj.tolist() == ec.tolist()
+    assert cm.tobytes() == mean[er, ec].tobytes() and cw.tobytes() == weights[er, ec].tobytes()
+    assert ca.tolist() == adm[er, ec].tolist()
+    per_r, per_c = np.count_nonzero(cand, axis=1), np.count_nonzero(cand, axis=0)
+    assert disjoint == bool(per_r.max(initial=0) <= 1 and per_c.max(initial=0) <= 1)
+    if mean.size:  # select on the candidates alone = select on the dense weights
+        full = select(weights, threshold=t, order="paper" if paper else "mask")
+        if ci.size:
+            ur, ri = np.unique(ci, return_inverse=True)
+            uc, rj = np.unique(cj, return_inverse=True)
+            w = np.full((ur.size, uc.size), -1.0)
+            w[ri, rj] = cw
+            part = select(w, threshold=t, order="paper" if paper else "mask")
+            assert [(int(ur[p.robot]), int(uc[p.identity]), p.score) for p in part.pairs] == list(full.pairs)
+        else:
+            assert full.pairs == ()
+
+
+@needs_native
+def test_fleet_functions_reject_bad_arguments():
+    acc, tot = np.zeros((3, 3)), np.zeros((3, 3))
+    ix = np.arange(2, dtype=np.intp)
+    s = np.zeros((2, 2))
+    with pytest.raises(ValueError, match="rows: expected indices in"):
+        NATIVE.fleet_accumulate(acc, tot, np.array([0, 3], np.intp), ix, s, None, -1, 1.0, 1.0)
+    with pytest.raises(TypeError, match="intp"):
+        NATIVE.fleet_accumulate(acc, tot, ix.astype(np.int32), ix, s, None, -1, 1.0, 1.0)
+    with pytest.raises(TypeError, match="writeable C-contiguous"):
+        NATIVE.fleet_accumulate(acc[:, :2], tot, ix, ix, s, None, -1, 1.0, 1.0)
+    with pytest.raises(ValueError, match=r"scores: expected a \(2, 2\) array"):
+        NATIVE.fleet_accumulate(acc, tot, ix, ix, np.zeros((2, 3)), None, -1, 1.0, 1.0)
+    with pytest.raises(ValueError, match="self_row"):
+        NATIVE.fleet_accumulate(acc, tot, ix, ix, s, None, 2, 1.0, 1.0)
+    with pytest.raises(TypeError, match="9 arguments"):
+        NATIVE.fleet_accumulate(acc, tot)
+    with pytest.raises(ValueError, match="cols: expected indices in"):
+        NATIVE.fleet_candidates(acc, tot, ix, np.array([5], np.intp), 80.0, False, 0.0, 0.0, ix[:0], ix[:0])
+    assert (acc == 0).all() and (tot == 0).all()  # nothing was written by a rejected call
