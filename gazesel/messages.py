@@ -466,8 +466,7 @@ def _trusted(cls: type, **fields: Any) -> Any:
     """Build a frozen message from values the caller already validated (the server's own
     output: ids from accepted reports, scores from its mean), skipping ``__post_init__``."""
     obj = object.__new__(cls)
-    for k, v in fields.items():
-        object.__setattr__(obj, k, v)
+    obj.__dict__.update(fields)  # the frozen dataclasses keep their fields in __dict__ (no slots)
     return obj
 
 
@@ -515,12 +514,72 @@ def _open_frame(data: Any, kind: str, secret: bytes | None, max_bytes: int) -> d
         raise OversizedMessage(f"{kind} frame of {len(data)} bytes is over the size cap of {max_bytes} bytes")
     key = _check_secret(secret)
     mp = _msgpack()
+    frame = _split_frame(data, kind) if type(data) is bytes else None
+    if frame is None:
+        frame = _unpack_frame(mp, data, kind)
+    return _open_body(frame, kind, key, mp)
+
+
+def _frame_prefix(n: int, kind: str) -> bytes:
+    """The first bytes of a frame as :func:`_frame` and :func:`encode_report` write it, up to the
+    body's bin header: a map of ``n`` entries, ``v``, ``kind``, then the key ``body``."""
+    mp = _msgpack()
+    return _map_header(n) + mp.packb("v") + mp.packb(SCHEMA_VERSION) + mp.packb("kind") + mp.packb(kind) + mp.packb("body")
+
+
+_PREFIXES: dict[str, tuple[bytes, bytes]] = {}
+_HMAC_KEY = b"\xa4hmac\xc4\x20"  # "hmac": bin 8 of 32 bytes (an HMAC-SHA256 tag)
+
+
+def _split_frame(data: bytes, kind: str) -> dict[str, Any] | None:
+    """The frame map of ``data`` when it has exactly the layout the encoders write (keys in
+    their order, the body a bin, nothing after the 32-byte tag), without copying the body: it
+    is a memoryview into ``data``. This is what unpacking would give (a map of these keys with
+    these values, and nothing else); any other layout returns ``None`` and is unpacked in full."""
+    pre = _PREFIXES.get(kind)
+    if pre is None:
+        pre = _PREFIXES[kind] = (_frame_prefix(3, kind), _frame_prefix(4, kind))
+    p3, p4 = pre
+    n = len(p3)
+    head = data[:n]
+    if head == p3:
+        signed = False
+    elif head == p4:
+        signed = True
+    else:
+        return None
+    code = data[n:n + 1]
+    if code == b"\xc6":
+        size, off = int.from_bytes(data[n + 1:n + 5], "big"), n + 5
+    elif code == b"\xc5":
+        size, off = int.from_bytes(data[n + 1:n + 3], "big"), n + 3
+    elif code == b"\xc4":
+        size, off = data[n + 1] if len(data) > n + 1 else -1, n + 2
+    else:
+        return None
+    end = off + size
+    if size < 0 or end + (len(_HMAC_KEY) + 32 if signed else 0) != len(data):
+        return None
+    frame: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": kind, "body": memoryview(data)[off:end]}
+    if signed:
+        if data[end:end + len(_HMAC_KEY)] != _HMAC_KEY:
+            return None
+        frame["hmac"] = data[end + len(_HMAC_KEY):]
+    return frame
+
+
+def _unpack_frame(mp: Any, data: Any, kind: str) -> dict[str, Any]:
     try:
         frame = mp.unpackb(data, raw=False, strict_map_key=True, use_list=True)
     except Exception as exc:  # msgpack raises several types for garbage
         raise MessageError(f"{kind} frame is not valid msgpack ({type(exc).__name__})") from None
     if not isinstance(frame, dict):
         raise MessageError(f"{kind} frame: expected a msgpack map, got {type(frame).__name__}")
+    return frame
+
+
+def _open_body(frame: dict[str, Any], kind: str, key: bytes | None, mp: Any) -> dict[str, Any]:
+    """The checks of a frame map (version, keys, kind, tag) and its unpacked body."""
     version = frame.get("v")
     if version != SCHEMA_VERSION:
         raise VersionMismatch(f"{kind} frame: schema version {version!r}, this gazesel speaks {SCHEMA_VERSION}")
@@ -530,7 +589,7 @@ def _open_frame(data: Any, kind: str, secret: bytes | None, max_bytes: int) -> d
     if frame.get("kind") != kind:
         raise MessageError(f"frame: expected kind {kind!r}, got {frame.get('kind')!r}"[:200])
     body = frame.get("body")
-    if not isinstance(body, bytes):
+    if not isinstance(body, (bytes, memoryview)):  # a memoryview from _split_frame only
         raise MessageError(f"{kind} frame: 'body' must be bin, got {type(body).__name__}")
     if key is not None:
         tag = frame.get("hmac")

@@ -289,7 +289,8 @@ class SelectionServer:
         self._last_now = -math.inf
         self._last_prune = -math.inf
         self._current = SelectionUpdate(self.fleet, 0, 0.0, (), (), self.epoch)
-        self._chosen: dict[str, tuple[str, float, tuple[float, float] | None]] = {}  # robot -> (identity, score, position)
+        self._chosen: dict[str, tuple[str, float, tuple[float, float] | None]] | None = {}  # robot -> (identity, score, position)
+        self._last_pairs: tuple[Any, ...] | None = None  # the last computation's pairs as arrays (see _recompute)
         self._ids: dict[str, str] = {}  # robot -> identity of the current selection
         self._pending: tuple[dict[str, str], float] | None = None  # a change waiting out its dwell
         self._stale = False
@@ -728,14 +729,16 @@ class SelectionServer:
         pairs = [(p.robot, p.identity, float(mean[rpos[p.robot], hpos[p.identity]])) for p in sel.pairs]
         return robots, identities, pairs, lambda r, h: float(mean[rpos[r], hpos[h]])
 
-    def _select_native(self, alive: tuple[str, ...]) -> tuple[Sequence[str], list[str],
-                                                             list[tuple[str, str, float]], Callable[[str, str], float]]:
+    def _select_native(self, alive: tuple[str, ...]) -> tuple[Sequence[str], list[str], Any,
+                                                             Callable[[str, str], float]]:
         """:meth:`_select_dense` without the dense matrix: the extension computes the mean and
         the hysteresis weights of every cell from the sums (the same arithmetic) and returns the
         candidate pairs only. When no robot and no identity has two (the common case), the
         admissible candidates are the selection, as in :func:`select`; otherwise :func:`select`
         solves the matrix of the candidates alone, which has the same candidates, in the same
-        relative order, with the same weights, so it takes the same branch and the same pairs."""
+        relative order, with the same weights, so it takes the same branch and the same pairs.
+        The pairs are a list as :meth:`_select_dense` returns them, or in the solver-free case
+        three arrays (positions in ``alive``, positions in the identities, mean scores)."""
         cols, names, hpos = self._columns()
         rows = self._alive_rows(alive)
         c = h = 0.0
@@ -750,8 +753,8 @@ class SelectionServer:
                 bcol = np.fromiter((b[1] for b in held), dtype=np.intp, count=len(held))
         disjoint, ci, cj, cm, cw, adm = self._nat.fleet_candidates(
             self._wsum, self._wtot, rows, cols, threshold, self.order == "paper", c, h, brow, bcol)
-        if disjoint:
-            pairs = [(alive[i], names[j], m) for i, j, m in zip(ci[adm].tolist(), cj[adm].tolist(), cm[adm].tolist())]
+        if disjoint:  # the pairs as arrays (alive positions, column positions, mean scores)
+            return alive, names, (ci[adm], cj[adm], cm[adm]), self._mean_at
         else:
             ur, ri = np.unique(ci, return_inverse=True)
             uc, rj = np.unique(cj, return_inverse=True)
@@ -771,6 +774,12 @@ class SelectionServer:
             robots, identities, pairs, mean_at = self._select_native(alive)
         else:
             robots, identities, pairs, mean_at = self._select_dense(alive)
+        dwell = self.dwell > 0.0 or self.first_dwell > 0.0
+        if isinstance(pairs, tuple):
+            if not (dwell or self._n_positions):
+                return self._publish_arrays(now, t0, robots, identities, pairs)
+            pairs = [(robots[i], identities[j], m) for i, j, m in zip(*(a.tolist() for a in pairs))]
+        self._last_pairs = None
         chosen = {}
         if pairs:
             where = self._positions_of({h for _r, h, _s in pairs}, alive)
@@ -784,7 +793,7 @@ class SelectionServer:
         c_.compute_recent_s.append(dt)
 
         ids = {r: v[0] for r, v in chosen.items()}
-        if self.dwell > 0.0 or self.first_dwell > 0.0:
+        if dwell:
             ids, chosen = self._dwell(ids, chosen, now, robots, identities, mean_at, alive)
         self._chosen = chosen  # robot -> (identity, score, position)
         if tuple(robots) == self._current.alive and ids == self._ids:
@@ -797,6 +806,47 @@ class SelectionServer:
         for fn in self._listeners:
             fn(self._current)
         return self._current
+
+    def _publish_arrays(self, now: float, t0: float, robots: tuple[str, ...], identities: list[str],
+                        pairs: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]) -> SelectionUpdate | None:
+        """The end of :meth:`_recompute` for pairs as arrays (no dwell, no positions): what it
+        does with the list, except that the ``{robot: (identity, score, None)}`` entries are
+        only built when an update is built (:meth:`_chosen_now`), and that when the live robots
+        are the same tuple and the pairs the same positions as in the last computation (the
+        scores may differ), the selection is known to be unchanged without building ``ids``."""
+        pi, pj, _pm = pairs
+        last = self._last_pairs
+        same = (last is not None and last[0] is robots and last[1] is identities and np.array_equal(last[2], pi)
+                and np.array_equal(last[3], pj))
+        self._last_pairs = (robots, identities, *pairs)
+        self._chosen = None
+        dt = time.perf_counter() - t0
+        c_ = self.counters
+        c_.computes += 1
+        c_.compute_total_s += dt
+        c_.compute_max_s = max(c_.compute_max_s, dt)
+        c_.compute_recent_s.append(dt)
+        if same and robots == self._current.alive:
+            self._stale = True  # same selection (the last computation's ids are self._ids)
+            return None
+        ids = {robots[i]: identities[j] for i, j in zip(pi.tolist(), pj.tolist())}
+        if robots == self._current.alive and ids == self._ids:
+            self._stale = True
+            return None
+        self._ids = ids
+        self._seq += 1
+        self._current = self._build(self._seq, float(now), robots)
+        c_.updates += 1
+        for fn in self._listeners:
+            fn(self._current)
+        return self._current
+
+    def _chosen_now(self) -> dict[str, tuple[str, float, tuple[float, float] | None]]:
+        """``robot -> (identity, score, position)`` of the last computation."""
+        if self._chosen is None:
+            robots, identities, pi, pj, pm = self._last_pairs  # type: ignore[misc]
+            self._chosen = {robots[i]: (identities[j], m, None) for i, j, m in zip(pi.tolist(), pj.tolist(), pm.tolist())}
+        return self._chosen
 
     def _dwell(self, ids: dict[str, str], chosen: dict[str, Any], now: float, robots: Sequence[str],
                identities: Sequence[str], mean_at: Callable[[str, str], float],
@@ -844,9 +894,10 @@ class SelectionServer:
         built without validating them again."""
         self._stale = False
         prev = {e.robot: e for e in self._current.entries}
+        chosen = self._chosen_now()
         entries = []
         for r in alive:
-            h, sc, xy = self._chosen.get(r, (None, None, None))
+            h, sc, xy = chosen.get(r, (None, None, None))
             e = prev.get(r)
             if e is None or e.identity != h or e.score != sc or e.position != xy:
                 e = _trusted(Assignment, robot=r, identity=h, score=sc, position=xy)

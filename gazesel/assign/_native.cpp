@@ -1241,9 +1241,41 @@ PyObject* py_fleet_accumulate(PyObject*, PyObject* const* args, Py_ssize_t nargs
     }
     const double* sp = static_cast<const double*>(PyArray_DATA(s));
     const double* op = o ? static_cast<const double*>(PyArray_DATA(o)) : nullptr;
+    // consecutive columns (the common case): the compiler vectorises the unit-stride loops
+    const bool run = nc > 0 && cols[nc - 1] - cols[0] == nc - 1 &&
+                     std::adjacent_find(cols, cols + nc, [](npy_intp a, npy_intp b) { return b != a + 1; }) == cols + nc;
     for (npy_intp i = 0; i < nr; ++i) {
         double* rs = acc.wsum + rows[i] * acc.nc;
         double* rt = acc.wtot + rows[i] * acc.nc;
+        if (run) {
+            const double* a = sp + i * nc;
+            double* us = rs + cols[0];
+            double* ut = rt + cols[0];
+            const double f = (i == self_row) ? sw : 1.0;  // w * 1.0 == w: the same as not weighting
+            if (op) {
+                const double* b = op + i * nc;
+                bool changed = false;
+                for (npy_intp j = 0; j < nc; ++j) {
+                    const double wa = (a[j] > 0.0 ? a[j] : 0.0) * f, wb = (b[j] > 0.0 ? b[j] : 0.0) * f;
+                    us[j] += wa - wb;
+                    changed |= (a[j] >= 0.0) != (b[j] >= 0.0);
+                }
+                if (changed) {
+                    const double one = 1.0 * f;
+                    for (npy_intp j = 0; j < nc; ++j) {
+                        const bool ta = a[j] >= 0.0, tb = b[j] >= 0.0;
+                        if (ta != tb) ut[j] += (ta ? one : 0.0) - (tb ? one : 0.0);
+                    }
+                }
+            } else {
+                const double one = sign * (1.0 * f);
+                for (npy_intp j = 0; j < nc; ++j) {
+                    us[j] += sign * ((a[j] > 0.0 ? a[j] : 0.0) * f);
+                    if (a[j] >= 0.0) ut[j] += one;
+                }
+            }
+            continue;
+        }
         const double* a = sp + i * nc;
         const bool weighted = (i == self_row);
         const double one = weighted ? 1.0 * sw : 1.0;
@@ -1313,6 +1345,11 @@ PyObject* py_fleet_candidates(PyObject*, PyObject* const* args, Py_ssize_t nargs
         return nullptr;
     }
     const bool hyst = c > 0.0;
+    // No candidate has a mean below t (mask order, plain weights) or t / c (with hysteresis,
+    // a cell that is not boosted: w = m * c); `floor` is that bound lowered by a relative
+    // 1e-9, far more than the rounding of a division or a product, so a cell with
+    // sum < floor * tot cannot be a candidate. The paper order takes any mean > 0: no floor.
+    const double floor = paper ? 0.0 : (hyst ? t / c : t) * (1.0 - 1e-9);
     std::vector<npy_intp> ci, cj;
     std::vector<double> cm, cw;
     std::vector<char> ca;
@@ -1334,7 +1371,11 @@ PyObject* py_fleet_candidates(PyObject*, PyObject* const* args, Py_ssize_t nargs
             for (npy_intp j = 0; j < nc; ++j) {
                 const double tot = rt[cols[j]];
                 if (!(tot > 1e-9)) continue;  // mean -1: never a candidate
-                double m = rs[cols[j]] / tot;
+                const double sum = rs[cols[j]];
+                // mean <= 0 (the sum is not positive) is never a candidate, and neither is a mean
+                // clearly below `floor` (see below): skip the division for them
+                if (!(sum > 0.0) || (sum < floor * tot && j != boosted)) continue;
+                double m = sum / tot;
                 m = m < 100.0 ? m : 100.0;  // numpy's minimum (no NaN here: finite sums, tot > 0)
                 double w = m;
                 if (hyst) {
