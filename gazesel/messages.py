@@ -396,17 +396,23 @@ class SelectionUpdate:
         s(self, "entries", entries)
         s(self, "alive", _check_names(self.alive, "alive", ids=True))
 
+    def _by_robot(self) -> dict[str, Assignment]:
+        """``robot -> entry`` (the first entry of each robot), built once per update: a server
+        that publishes to 100 robots looks each of them up."""
+        index = self.__dict__.get("_index")
+        if index is None:
+            index = {}
+            for e in self.entries:
+                index.setdefault(e.robot, e)
+            object.__setattr__(self, "_index", index)
+        return index
+
     def identity_of(self, robot: str) -> str | None:
-        for e in self.entries:
-            if e.robot == robot:
-                return e.identity
-        return None
+        e = self._by_robot().get(robot)
+        return None if e is None else e.identity
 
     def entry(self, robot: str) -> Assignment | None:
-        for e in self.entries:
-            if e.robot == robot:
-                return e
-        return None
+        return self._by_robot().get(robot)
 
     def as_dict(self) -> dict[str, str]:
         """``{robot: identity}`` of the selected robots."""
@@ -414,8 +420,12 @@ class SelectionUpdate:
 
     def for_robot(self, robot: str) -> "SelectionUpdate":
         """The message sent to one robot: only its entry (``identity None`` if it has none)."""
-        e = self.entry(robot) or Assignment(robot, None, None)
-        return SelectionUpdate(self.fleet, self.seq, self.stamp, (e,), (), self.epoch)
+        e = self.entry(robot)
+        if e is None:
+            return SelectionUpdate(self.fleet, self.seq, self.stamp, (Assignment(robot, None, None),), (), self.epoch)
+        # the values of this (valid) update: no need to check them again
+        return _trusted(SelectionUpdate, fleet=self.fleet, seq=self.seq, stamp=self.stamp, entries=(e,), alive=(),
+                        epoch=self.epoch)
 
     def to_dict(self) -> dict[str, Any]:
         """The ``--json`` line of ``gazesel serve`` and the recording format."""

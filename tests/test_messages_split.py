@@ -71,3 +71,17 @@ def test_the_view_is_the_frames_own_bytes_and_other_layouts_are_left_to_msgpack(
     sel = encode_selection(SelectionUpdate("lab", 1, 0.0, (), (), 1), SECRET)
     assert as_plain(_split_frame(sel, "selection")) == unpacked(sel)
     assert _split_frame(data + b"\x00", "report") is None  # trailing bytes: msgpack's "extra data"
+
+
+def test_the_entry_lookups_of_an_update_equal_a_scan_of_its_entries():
+    from gazesel.messages import Assignment
+
+    entries = tuple(Assignment(f"r{i}", f"h{i}" if i % 2 else None, 90.0 - i if i % 2 else None) for i in range(7))
+    upd = SelectionUpdate("lab", 3, 1.5, entries, tuple(e.robot for e in entries), 9)
+    for e in entries:
+        assert upd.entry(e.robot) is e and upd.identity_of(e.robot) == e.identity
+        one = upd.for_robot(e.robot)
+        assert one == SelectionUpdate("lab", 3, 1.5, (e,), (), 9)
+    assert upd.entry("r9") is None and upd.identity_of("r9") is None
+    assert upd.for_robot("r9") == SelectionUpdate("lab", 3, 1.5, (Assignment("r9", None, None),), (), 9)
+    assert upd == SelectionUpdate("lab", 3, 1.5, entries, upd.alive, 9)  # the cached index is not a field
