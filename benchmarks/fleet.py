@@ -24,7 +24,9 @@ side. Statistics are of the steady state: samples sent in the first second (robo
 are counted apart, and the load robots go on after the probes' last report so that no
 sample sees 90 robots leave at once. ``GAZESEL_BENCH_TRACE=FILE`` makes the server process
 write its GC pauses, computations, steps and idle sleeps (perf_counter seconds; the run's
-``t_start`` in the printed JSON is on the same clock).
+``t_start`` in the printed JSON is on the same clock). The background robots' matrices are
+constant unless ``--vary`` (and in the full run's last row): then every report's tracked
+scores carry fresh noise, so no two reports of a robot are alike (the selection stays).
 """
 
 from __future__ import annotations
@@ -198,7 +200,7 @@ def role_server(port: int, cpus: set[int] | None = None) -> None:
 
 
 def role_load(port: int, n: int, rate: float, seconds: float, tracked: int | None = None,
-              cpus: set[int] | None = None) -> None:
+              cpus: set[int] | None = None, vary: bool = False) -> None:
     """The background robots (all but the probes) in their own process, like other machines.
 
     Their matrices never change, so each robot's report is validated once and every frame
@@ -206,6 +208,9 @@ def role_load(port: int, n: int, rate: float, seconds: float, tracked: int | Non
     is encoded and sent: the load process spends its CPU on what the network sees (encoding
     and Zenoh), not on re-checking constants. A real robot validates each report on its own
     machine; the probes, whose reports are timed, do the full construction every time.
+    With ``vary`` every frame's tracked scores are the constant ones plus fresh uniform noise
+    in [0, 5) (clipped at 100): scores that change with every report, as a real robot's do,
+    while the selection stays the same (every background pair stays at or above 80).
     """
     from gazesel.transport import ZenohConfig, ZenohTransport
 
@@ -222,6 +227,7 @@ def role_load(port: int, n: int, rate: float, seconds: float, tracked: int | Non
         cols = columns(i, n, tracked)
         views[i] = ScoreReport(FLEET, robots[i], 1, time.time(), robots, tuple(ids[j] for j in cols),
                                background[:, cols], epoch=1)  # validated once
+    rng = np.random.default_rng(7)
     print("ready", flush=True)
     t0 = float(sys.stdin.readline())  # the common start, wall clock
     cpu0 = time.process_time()
@@ -244,8 +250,11 @@ def role_load(port: int, n: int, rate: float, seconds: float, tracked: int | Non
             time.sleep(wait)
         seqs[i] += 1
         v = views[i]
+        scores = v.scores
+        if vary:  # the tracked cells only: -1 stays "not tracked"
+            scores = np.where(scores >= 0.0, np.minimum(scores + rng.uniform(0.0, 5.0, scores.shape), 100.0), scores)
         rep = _trusted(ScoreReport, fleet=FLEET, robot=v.robot, seq=seqs[i], stamp=time.time(), robots=v.robots,
-                       identities=v.identities, scores=v.scores, pose=None, epoch=1, positions=None)
+                       identities=v.identities, scores=scores, pose=None, epoch=1, positions=None)
         eps[i].send_report(encode_report(rep))
         sent += due - t0 <= seconds
     transport.close()
@@ -262,7 +271,8 @@ wait for their last answers), so no sample is taken while 90 robots leave the fl
 once (their tokens going, the server recomputing): that burst is teardown, not load."""
 
 
-def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None, pinned: bool = False) -> dict:
+def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None, pinned: bool = False,
+              vary: bool = False) -> dict:
     """One latency run. ``pinned``: the server process on CPU 0, the robots (load and probe
     processes) on CPU 1 - as if the robots were other machines; otherwise the scheduler
     places all three processes on both CPUs."""
@@ -283,7 +293,8 @@ def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None, p
         if n > probes:
             load = subprocess.Popen([sys.executable, __file__, "--role", "load", "--port", str(port), "--n", str(n),
                                      "--rate", str(rate), "--seconds", str(seconds), "--cpus", robot_cpus]
-                                    + ([] if tracked is None else ["--tracked", str(tracked)]),
+                                    + ([] if tracked is None else ["--tracked", str(tracked)])
+                                    + (["--vary"] if vary else []),
                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
             assert load.stdout.readline().strip() == "ready"
         transport.open(wait=10)
@@ -387,7 +398,8 @@ def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None, p
     lat = [b for a, b in zip(sent_at, lat) if a >= WARMUP_S]
     return {"pinned": pinned, "warmup_samples": len(warm), "warmup_max_ms": max(warm) if warm else float("nan"),
             "transport": ("zenoh" if tracked is None else f"zenoh, {tracked} tracked ids per report")
-            + (", server on its own CPU" if pinned else ""),
+            + (", server on its own CPU" if pinned else "") + (", scores vary per report" if vary else ""),
+            "vary": vary,
             "robots": n, "identities": n, "rate": rate, "sent_per_s": sent / elapsed,
             # the server also hears the load robots' tail (the probes are silent then: ~1 % low)
             "accepted_per_s": counters.get("accepted", 0) / (elapsed + (TAIL_S if n > probes else 0.0)), "samples": len(lat), "superseded": superseded,
@@ -500,6 +512,9 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=100)
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--tracked", type=int, default=None)
+    ap.add_argument("--vary", action="store_true",
+                    help="the load robots' scores change with every report (noise in [0, 5) on each tracked score); "
+                         "with --only zenoh100 the varying rows are run after the constant ones, interleaved")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--rate", type=float, default=30.0)
     ap.add_argument("--only", choices=("latency", "compute", "zenoh100"), help="run one part")
@@ -517,7 +532,7 @@ def main() -> None:
         role_server(args.port, parse_cpus(args.cpus))
         return
     if args.role == "load":
-        role_load(args.port, args.n, args.rate, args.seconds, args.tracked, parse_cpus(args.cpus))
+        role_load(args.port, args.n, args.rate, args.seconds, args.tracked, parse_cpus(args.cpus), args.vary)
         return
     if args.pin != "off" and (not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2):
         ap.error("--pin on/both needs two CPUs this process may use (os.sched_setaffinity)")
@@ -527,24 +542,28 @@ def main() -> None:
     print("\n## Report -> selection latency (probe reports; ms)")
     if args.only == "zenoh100":
         rows = []
+        varies = (False, True) if args.vary else (False,)
         for k in range(args.repeat):
-            for pinned in pins:
-                print(f"# run {k + 1}, {'pinned' if pinned else 'unpinned'}, load average {os.getloadavg()[0]:.2f}",
-                      flush=True)
-                r = run_zenoh(100, args.rate, secs_big, args.tracked, pinned=pinned)
-                samples = r.pop("samples_ms")
-                if args.dump:
-                    name = args.dump if len(pins) == 1 else f"{args.dump}.{'pinned' if pinned else 'unpinned'}.json"
-                    Path(name).write_text(json.dumps(samples))
-                print(json.dumps(r), flush=True)
-                rows.append((k + 1, r))
+            for vary in varies:
+                for pinned in pins:
+                    print(f"# run {k + 1}, {'pinned' if pinned else 'unpinned'}{', scores vary' if vary else ''}, "
+                          f"load average {os.getloadavg()[0]:.2f}", flush=True)
+                    r = run_zenoh(100, args.rate, secs_big, args.tracked, pinned=pinned, vary=vary)
+                    samples = r.pop("samples_ms")
+                    if args.dump:
+                        name = (args.dump if len(pins) == 1 and not args.vary else
+                                f"{args.dump}.{'pinned' if pinned else 'unpinned'}{'.vary' if vary else ''}.json")
+                        Path(name).write_text(json.dumps(samples))
+                    print(json.dumps(r), flush=True)
+                    rows.append((k + 1, r))
         print("\n| run | server | median | p90 | p99 | max | samples | share > 10 ms | accepted/s | "
               "compute median / max | admit median | reports per computation | frames shed | "
               "CPU: server / load / probe | warm-up samples (max) |")
         print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for k, r in rows:
             s_, c_ = r["server"], r["cpu_share"]
-            print(f"| {k} | {'own CPU' if r['pinned'] else 'unpinned'} | {fmt(r['median_ms'], 2)} | {fmt(r['p90_ms'], 1)} | "
+            print(f"| {k} | {'own CPU' if r['pinned'] else 'unpinned'}{', scores vary' if r['vary'] else ''} | "
+                  f"{fmt(r['median_ms'], 2)} | {fmt(r['p90_ms'], 1)} | "
                   f"{fmt(r['p99_ms'], 1)} | {fmt(r['max_ms'], 1)} | {r['samples']} | {fmt(100 * r['over_10ms'], 1)} % | "
                   f"{fmt(r['accepted_per_s'], 0)} | {fmt(s_.get('compute_median_ms', float('nan')), 2)} / "
                   f"{fmt(s_.get('compute_max_ms', float('nan')), 1)} | {fmt(s_.get('admit_median_ms', float('nan')), 3)} | "
@@ -557,6 +576,7 @@ def main() -> None:
         run_inprocess(100, 3000), *[run_zenoh(100, args.rate, secs_big, pinned=p) for p in pins],
         run_zenoh(100, args.rate / 3, secs_big),  # where the knee is: a third of the load
         run_zenoh(100, args.rate, secs_big, tracked=5),  # realistic: a robot tracks a few faces
+        run_zenoh(100, args.rate, secs_big, vary=True),  # real robots' scores change with every frame
     ]
     print("| transport | robots x ids | rate/robot (Hz) | reports/s sent | accepted/s | samples | superseded | "
           "unanswered | median | p90 | p99 | max | share > 10 ms | server compute median / p99 | "
