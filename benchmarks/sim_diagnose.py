@@ -63,7 +63,8 @@ def trial(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]:
     """One trial, classified (runs in a worker process)."""
     from gazesel.sim import paper_scenarios, run
 
-    key, seed, noise, method, sets = args
+    key, seed, noise, method, sets = args[:5]
+    settle = args[5] if len(args) > 5 else 2.0
     if key.startswith("random:"):  # gazesel.sim.world.random_scenario(int(...)), run with seed 0
         from gazesel.sim.world import random_scenario
 
@@ -73,10 +74,15 @@ def trial(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]:
     m = _method(method, sets)
     ids = list(sc.identities)
     id_err: list[bool] = []
+    mislabelled: list[set[int]] = []  # per frame: people in an identity error (their label on
+    # another face, or another label on their face), by some robot's confirmed track
+    kinds: list[tuple[set[int], set[int]]] = []  # per frame: (foreign labels, relabelled faces)
 
     def on_frame(info: dict[str, Any]) -> None:
         faces = info["faces"][:, :2]
-        bad = False
+        bad: set[int] = set()
+        foreign: set[int] = set()  # identities put on another person's face
+        relabelled: set[int] = set()  # people whose face carries another identity
         for tr in info["trackers"]:
             for t in tr.tracks:
                 if not t.confirmed or t.identity is None or t.pose is None:
@@ -84,11 +90,15 @@ def trial(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]:
                 d = np.hypot(*(faces - t.pose[:2]).T)
                 j = int(np.argmin(d))
                 if d[j] <= ID_RADIUS and ids[j] != t.identity:
-                    bad = True
-        id_err.append(bad)
+                    bad.update((ids.index(t.identity), j))
+                    foreign.add(ids.index(t.identity))
+                    relabelled.add(j)
+        id_err.append(bool(bad))
+        mislabelled.append(bad)
+        kinds.append((foreign, relabelled))
 
     t0 = time.perf_counter()
-    o = run(sc, seed=seed, noise=noise, method=m, on_frame=on_frame)
+    o = run(sc, seed=seed, noise=noise, method=m, on_frame=on_frame, settle=settle)
     wall = time.perf_counter() - t0
     tr = o.trace
     assert tr is not None
@@ -132,11 +142,60 @@ def trial(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]:
         cls = "lost"
     else:
         cls = "approach"
+    loss = _loss(sc, tr, want, correct, mislabelled, kinds) if cls == "lost" else None
     return {
-        "scenario": key, "seed": seed, "success": o.success, "class": cls,
+        "scenario": key, "seed": seed, "success": o.success, "class": cls, "loss": loss,
+        "robot_ok": list(o.robot_ok), "duration": o.duration,
         "first_correct": o.time_to_first_correct, "changes": o.selection_changes, "flicker": o.flicker,
         "events": events, "identity_error_frames": int(sum(id_err)), "frames": o.frames, "wall_s": wall,
     }
+
+
+def _loss(sc: Any, tr: Any, want: Any, correct: Any, mislabelled: list[set[int]],
+          kinds: list[tuple[set[int], set[int]]]) -> dict[str, Any]:
+    """How a correct selection went away for good: the change after its last correct frame.
+
+    For every robot whose pair changed in that frame: ``kind`` (``dropout``: it lost its
+    person to nobody; ``swap``: it got a person who selects another robot; ``wrong``: it got
+    someone else (a person looking at nobody); ``idle_selected``: a robot nobody looks at got
+    a person), its approach ``state`` in the last correct frame and whether it had ``arrived``
+    at any frame before, whether it had ``moved`` (> 0.15 m), how many robots saw its person
+    at the start (``seen_by``) and whether it saw them itself (``sees``), and whether in that
+    frame some robot's confirmed track put its person's identity on another face, or another
+    identity on its person's face (``mislabelled``: a tracker's identity error, feeding the
+    server a score for the wrong face or none for the right one; ``foreign``: the first
+    kind for its person, ``relabelled``: the second).
+    """
+    sel = tr.selection
+    last = int(np.flatnonzero(correct)[-1])
+    k = last + 1
+    vis = sc.visibility()
+    robots = []
+    for r in range(sel.shape[1]):
+        if sel[k, r] == sel[last, r]:
+            continue
+        w, c = int(want[r]), int(sel[k, r])
+        if w >= 0 and c < 0:
+            kind = "dropout"
+        elif w < 0:
+            kind = "idle_selected"
+        elif c in [int(x) for x in want]:
+            kind = "swap"
+        else:
+            kind = "wrong"
+        person = w if w >= 0 else c
+        robots.append({
+            "robot": r, "kind": kind, "state": tr.states[last][r],
+            "arrived": any(tr.states[j][r] == "arrived" for j in range(last + 1)),
+            "moved": bool(np.hypot(*(tr.robots[last, r, :2] - tr.robots[0, r, :2])) > MOVED),
+            "seen_by": int(vis[:, person].sum()), "sees": bool(vis[r, person]),
+            "mislabelled": person in mislabelled[k] or (c >= 0 and c in mislabelled[k]),
+            "foreign": person in kinds[k][0], "relabelled": person in kinds[k][1],
+        })
+    final = [r for r in range(sel.shape[1]) if sel[-1, r] != want[r]]
+    return {"t": float(tr.times[k]), "t_end": float(tr.times[-1]), "robots": robots,
+            "final_wrong": [{"robot": r, "got": int(sel[-1, r]), "want": int(want[r])} for r in final],
+            "recovered_before": int(np.sum(np.diff(correct.astype(int)) == 1))}
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -151,6 +210,10 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "trials_with_flicker": sum(1 for r in rows if r["flicker"] > 0),
         "changes_after_correct": sum(r["flicker"] for r in rows),
         "classes": dict(Counter(r["class"] for r in rows)), "events": dict(ev),
+        "lost_how": dict(Counter(
+            f"{x['kind']}/{'arrived' if x['state'] == 'arrived' else ('was_arrived' if x['arrived'] else 'not_arrived')}"
+            f"/seen_by_{min(x['seen_by'], 2)}{'' if x['sees'] else '_not_self'}{'/mislabelled' if x['mislabelled'] else ''}"
+            for r in rows if r.get("loss") for x in r["loss"]["robots"])),
     }
 
 
@@ -173,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--random", type=int, default=0, metavar="N",
                     help="instead of a-f: random_scenario(0..N-1) of gazesel.sim.world, one trial each (seed 0)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (at most 2 on the shared machine)")
+    ap.add_argument("--settle", type=float, default=2.0,
+                    help="end a run once settled this long (gazesel.sim.run's settle; inf: always run the full duration)")
     ap.add_argument("--json", default=None, help="write the summary and every trial here")
     ap.add_argument("--label", default=None)
     a = ap.parse_args(argv)
@@ -184,9 +249,9 @@ def main(argv: list[str] | None = None) -> int:
         sets[k.strip()] = _value(v.strip())
     _method(a.method, sets)  # validate before forking
     if a.random:
-        jobs = [(f"random:{i}", 0, a.noise, a.method, sets) for i in range(a.first_seed, a.first_seed + a.random)]
+        jobs = [(f"random:{i}", 0, a.noise, a.method, sets, a.settle) for i in range(a.first_seed, a.first_seed + a.random)]
     else:
-        jobs = [(k, s, a.noise, a.method, sets) for k in a.scenarios
+        jobs = [(k, s, a.noise, a.method, sets, a.settle) for k in a.scenarios
                 for s in range(a.first_seed, a.first_seed + a.seeds)]
     t0 = time.perf_counter()
     if a.jobs > 1:
@@ -195,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         rows = [trial(j) for j in jobs]
     summ = summarise(rows)
-    summ.update({"method": a.method, "set": sets, "noise": a.noise, "wall_s": time.perf_counter() - t0,
+    summ.update({"method": a.method, "set": sets, "noise": a.noise, "settle": a.settle, "wall_s": time.perf_counter() - t0,
                  "label": a.label or " ".join(a.set) or a.method})
     print(json.dumps(summ, indent=None, default=str))
     if a.json:

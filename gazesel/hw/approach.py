@@ -20,6 +20,21 @@ there; a new selection interrupts it (the spot is kept). The delay is timed with
 ``now`` the caller passes to :meth:`ApproachController.update` (seconds, any monotonic
 clock; the controller reads no clock itself).
 
+With ``ApproachConfig(engage_hold=T)`` (not in the paper, 0 = off by default) a robot that
+has ARRIVED at the person who selected it stays engaged with that person: a change of its
+selection (to nobody, or to another person: pass ``identity=``) is followed only once it has
+lasted ``T`` seconds; until then the robot stands still (state ``HOLDING``). A selection
+that comes back to the engaged person within ``T`` changes nothing. When the change has
+held, the robot follows it as if it had just happened, except that ``return_home``'s
+``return_delay`` counts from the moment the selection was withdrawn (so the two waits do
+not add up). A bump ends the engagement at once (the robot then does what its current
+selection asks, and the bump latches as usual); :meth:`ApproachController.reset` ends it
+too. The hold is timed with ``now``, like ``return_delay``. ``switch_hold`` sets a different
+hold for a change to another person (``None``: ``engage_hold``; ``0``: a change to another
+person is followed at once, only a withdrawal is held): a robot that arrived at the wrong
+person is then corrected without delay. A change through nobody to another person counts
+from its start, with the hold of whatever the selection is now.
+
 How it avoids oscillation and overshoot (decisions, the paper gives no control law):
 
 * turn rate ``omega = sign(a) * min(max_omega, k_omega |a|, sqrt(2 max_alpha |a|))``: a
@@ -41,13 +56,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 from enum import Enum
-from typing import Any
+from typing import Any, Hashable
 
 from ..geometry import bearing, relative_position
 from .._validate import check_point, check_pose
 from .base import check_speed
 
 __all__ = ["ApproachConfig", "ApproachState", "ApproachCommand", "ApproachController"]
+
+_ANYONE = object()  # the engagement key of a selection given without an identity
 
 
 class ApproachState(str, Enum):
@@ -61,6 +78,7 @@ class ApproachState(str, Enum):
     ARRIVED = "arrived"  # at the stopping distance
     WAITING = "waiting"  # deselected after moving: waiting return_delay before going back (return_home)
     RETURNING = "returning"  # deselected after moving: going back to where it was selected (return_home)
+    HOLDING = "holding"  # arrived and engaged; its selection changed less than engage_hold ago (engage_hold)
 
 
 @dataclass(frozen=True)
@@ -71,7 +89,10 @@ class ApproachConfig:
     the rest are this implementation's choices. ``return_home`` (bool) makes a deselected
     robot drive back to where it was selected; it is home within ``home_tolerance`` metres
     (and then turns to its old heading within ``center_tolerance``) and it starts back once the
-selection has been withdrawn for ``return_delay`` seconds (0: at once).
+selection has been withdrawn for ``return_delay`` seconds (0: at once). ``engage_hold``
+    (s, 0: off) keeps a robot that has arrived at the person who selected it engaged with
+    them until a change of its selection has lasted that long (see the module doc);
+    ``switch_hold`` (s, ``None``: ``engage_hold``) is that time for a change to another person.
     """
 
     stop_distance: float = 0.35
@@ -88,6 +109,8 @@ selection has been withdrawn for ``return_delay`` seconds (0: at once).
     return_home: bool = False
     home_tolerance: float = 0.05
     return_delay: float = 2.0
+    engage_hold: float = 0.0
+    switch_hold: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.return_home, bool):
@@ -95,11 +118,14 @@ selection has been withdrawn for ``return_delay`` seconds (0: at once).
         for f in fields(self):
             if f.name == "return_home":
                 continue
-            if f.name == "return_delay":
-                d = check_speed(self.return_delay, "ApproachConfig.return_delay")
+            if f.name == "switch_hold" and self.switch_hold is None:
+                continue
+            if f.name in ("return_delay", "engage_hold", "switch_hold"):
+                raw = getattr(self, f.name)
+                d = check_speed(raw, f"ApproachConfig.{f.name}")
                 if d < 0:
-                    raise ValueError(f"ApproachConfig.return_delay: expected seconds >= 0, got {self.return_delay!r}")
-                object.__setattr__(self, "return_delay", d)
+                    raise ValueError(f"ApproachConfig.{f.name}: expected seconds >= 0 (0: off), got {raw!r}")
+                object.__setattr__(self, f.name, d)
                 continue
             v = getattr(self, f.name)
             val = check_speed(v, f"ApproachConfig.{f.name}")
@@ -147,11 +173,21 @@ class ApproachController:
         self._home: tuple[float, float, float] | None = None  # where the robot stood when selected
         self._returning = False
         self._deselected_at: float | None = None
+        self._engaged: Any = None  # with engage_hold: the selection it arrived under (see _key)
+        self._changed_at: float | None = None  # when the selection last stopped being the engaged one
 
     def reset(self) -> None:
-        """Clear the bump and arrival latches (e.g. on a new selection)."""
+        """Clear the bump and arrival latches and the engagement (e.g. on a new selection)."""
         self._bumped = False
         self._arrived_at = None
+        self._engaged = None
+        self._changed_at = None
+
+    @property
+    def engaged(self) -> Any:
+        """With ``engage_hold``: the identity the robot is engaged with (it arrived at them),
+        ``True`` when it was selected without an ``identity``, or ``None`` (not engaged)."""
+        return None if self._engaged is None else (True if self._engaged is _ANYONE else self._engaged)
 
     @property
     def home(self) -> tuple[float, float, float] | None:
@@ -173,6 +209,7 @@ class ApproachController:
         face: Any = None,
         person: Any = None,
         selected: bool = True,
+        identity: Hashable | None = None,
         bumped: bool = False,
         now: float | None = None,
     ) -> ApproachCommand:
@@ -182,9 +219,43 @@ class ApproachController:
         forward, y left), or ``None`` when it is not in view. ``person`` is the person's
         world position ``(x, y)`` (or a pose whose yaw is ignored) and ``robot_pose`` the
         robot's world pose ``(x, y, yaw)``; both are needed when the face is not in view.
-        ``now`` (s, monotonic) times ``return_delay``; with ``return_home`` and a delay it
-        is required while deselected.
+        ``identity`` names the person who selected the robot (optional; with
+        ``engage_hold`` it tells a change of person from the same selection; only with
+        ``selected``). ``now`` (s, monotonic) times ``return_delay`` and ``engage_hold``;
+        it is required while deselected with ``return_home`` and a delay, and while an
+        engaged robot's selection differs from the one it arrived under.
         """
+        cfg = self.config
+        if identity is not None and not selected:
+            raise ValueError(f"identity: given ({identity!r}) with selected=False"[:200])
+        key = (_ANYONE if identity is None else identity) if selected else None
+        if bumped:
+            self._engaged = self._changed_at = None  # a bump ends the engagement
+        elif self._engaged is not None:
+            if key == self._engaged:
+                self._changed_at = None
+            else:
+                if now is None:
+                    raise ValueError("now: needed (seconds) with engage_hold while the selection "
+                                     "differs from the engaged one")
+                t = check_speed(now, "now")
+                if self._changed_at is None or t < self._changed_at:
+                    self._changed_at = t
+                hold = cfg.engage_hold if key is None or cfg.switch_hold is None else cfg.switch_hold
+                if t - self._changed_at < hold - 1e-9:  # (a sum of frame times may fall short)
+                    return ApproachCommand(0.0, 0.0, ApproachState.HOLDING)  # engaged: wait for the change to last
+                changed_at = self._changed_at
+                self._engaged = self._changed_at = None  # the change held: follow it
+                self._arrived_at = None  # the arrival was at the person it leaves
+                if not selected:
+                    self._deselected_at = changed_at  # return_delay counts from the withdrawal
+        cmd = self._step(robot_pose, face, person, bool(selected), bool(bumped), now)
+        if cmd.state is ApproachState.ARRIVED and (cfg.engage_hold > 0.0 or (cfg.switch_hold or 0.0) > 0.0):
+            self._engaged = key
+        return cmd
+
+    def _step(self, robot_pose: Any, face: Any, person: Any, selected: bool, bumped: bool,
+              now: float | None) -> ApproachCommand:
         cfg = self.config
         if bumped:
             self._bumped = True

@@ -86,6 +86,14 @@ class Method:
     ``return_home``: a robot whose selection is withdrawn after it moved drives back to where
     it was selected (:class:`~gazesel.hw.approach.ApproachConfig` ``return_home``) instead of
     stopping next to whoever it was driving to.
+    ``engage_hold`` (s, 0: off): a robot that has arrived at the person who selected it
+    stays engaged with them and follows a change of its selection only once the change
+    has lasted this long (:class:`~gazesel.hw.approach.ApproachConfig` ``engage_hold``;
+    ``switch_hold``, its ``switch_hold``: the hold for a change to another person).
+    ``fleet_gate`` (m, ``inf``: off; a prototype of a server-side rule, not library code):
+    a robot's report of an identity is left out when the robots whose reports of it were
+    accepted in the previous frame put that identity more than this far away (a tracker's
+    identity error puts a name on another person's face; see ``_gate_reports``).
     """
 
     name: str
@@ -112,13 +120,16 @@ class Method:
     average_turn: float = math.inf
     gate_frames: int = 3
     return_home: bool = False
+    engage_hold: float = 0.0
+    switch_hold: float | None = None
+    fleet_gate: float = math.inf
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
             raise TypeError(f"name: expected a non-empty string, got {self.name!r}")
         if self.order not in ("mask", "paper"):
             raise ValueError(f"order: expected 'mask' or 'paper', got {self.order!r}")
-        for n in ("pose_average", "commit_after", "server_dwell", "server_first_dwell"):
+        for n in ("pose_average", "commit_after", "server_dwell", "server_first_dwell", "engage_hold"):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{n}: expected a finite number of seconds >= 0 (0: off), got {v!r}")
@@ -126,6 +137,13 @@ class Method:
             raise TypeError(f"ego_motion: expected a bool, got {type(self.ego_motion).__name__}")
         if not isinstance(self.return_home, bool):
             raise TypeError(f"return_home: expected a bool, got {type(self.return_home).__name__}")
+        if self.switch_hold is not None:
+            v = self.switch_hold
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"switch_hold: expected a finite number of seconds >= 0 or None, got {v!r}")
+        fg = self.fleet_gate
+        if isinstance(fg, bool) or not isinstance(fg, (int, float)) or math.isnan(fg) or fg <= 0.0:
+            raise ValueError(f"fleet_gate: expected a distance > 0 in metres (inf: off), got {fg!r}")
         self.reporting  # validates hold_missed, max_jump and pose_average
 
     @property
@@ -394,6 +412,36 @@ def _robot_ok(pose: NDArray[np.float64], start: NDArray[np.float64], target: NDA
     return bool(d <= reach and abs(float(bearing(pose, target))) <= facing)
 
 
+def _gate_reports(reports: list[tuple[NDArray[np.float64], dict[str, tuple[float, float]]]], ids: Sequence[str],
+                  accepted: dict[str, dict[int, tuple[float, float]]], gate: float,
+                  ) -> list[tuple[NDArray[np.float64], dict[str, tuple[float, float]]]]:
+    """``Method.fleet_gate``, a prototype of a server-side rule: a robot's report of an identity
+    is left out (its score column and position) when the other robots whose reports of that
+    identity were accepted in the previous frame put it more than ``gate`` metres away (their
+    mean); an identity nobody else reported is always accepted. ``accepted`` is updated."""
+    col = {h: k for k, h in enumerate(ids)}
+    out = []
+    now: dict[str, dict[int, tuple[float, float]]] = {}
+    for i, (scores, positions) in enumerate(reports):
+        keep = dict(positions)
+        sc = scores
+        for h, p in positions.items():
+            others = [q for r, q in accepted.get(h, {}).items() if r != i]
+            if others:
+                mx, my = np.mean(np.asarray(others, dtype=float), axis=0)
+                if math.hypot(p[0] - mx, p[1] - my) > gate:
+                    if sc is scores:
+                        sc = scores.copy()
+                    sc[:, col[h]] = -1.0
+                    del keep[h]
+                    continue
+            now.setdefault(h, {})[i] = (float(p[0]), float(p[1]))
+        out.append((sc, keep))
+    accepted.clear()
+    accepted.update(now)
+    return out
+
+
 def run(
     scenario: Scenario,
     seed: int = 0,
@@ -468,7 +516,8 @@ def run(
         for _ in range(n_r)
     ]
     reporters = [ScoreReporter(ids, m.reporting) for _ in range(n_r)]
-    approach = ApproachConfig(return_home=m.return_home, **({} if m.max_turn_rate is None else {"max_omega": m.max_turn_rate}))
+    approach = ApproachConfig(return_home=m.return_home, engage_hold=m.engage_hold, switch_hold=m.switch_hold,
+                              **({} if m.max_turn_rate is None else {"max_omega": m.max_turn_rate}))
     controllers = [ApproachController(approach) for _ in range(n_r)]
     clock = _SimClock()
     server = SelectionServer(fleet, threshold=m.threshold, order=m.order, hysteresis=m.server_hysteresis,
@@ -503,6 +552,7 @@ def run(
     final_ok: list[bool] = [False] * n_r
     prev_poses: NDArray[np.float64] | None = None
     held_since: list[tuple[Hashable, float]] = [(None, 0.0) for _ in range(n_r)]
+    accepted: dict[str, dict[int, tuple[float, float]]] = {}  # fleet_gate: last frame's accepted positions
     for b in bots:
         b.connect()
     net = _Fleet(transport, fleet, names, server, clock, timeout)
@@ -513,6 +563,7 @@ def run(
             poses = np.array([b.pose_array() for b in bots])
             faces = sc.people_poses(poses, t)
             own: list[dict[str, NDArray[np.float64]]] = []
+            frame_reports: list[tuple[NDArray[np.float64], dict[str, tuple[float, float]]]] = []
             net.expect(n_r)
             for i in range(n_r):
                 if m.ego_motion and prev_poses is not None:
@@ -528,7 +579,11 @@ def run(
                 own.append(mine)
                 if where is not None:
                     where.report(names[i], mine, t)
-                extra = {"positions": rep.positions} if via_fleet else {}
+                frame_reports.append((scores, rep.positions))
+            if math.isfinite(m.fleet_gate):
+                frame_reports = _gate_reports(frame_reports, ids, accepted, m.fleet_gate)
+            for i, (scores, reported) in enumerate(frame_reports):
+                extra = {"positions": reported} if via_fleet else {}
                 net.nodes[i].report(names, ids, scores, pose=poses[i], stamp=t, **extra)
             net.exchange()
 
@@ -565,8 +620,8 @@ def run(
                         person = None if xy is None else (float(xy[0]), float(xy[1]))
                     else:
                         person = where.position(h, t)  # type: ignore[union-attr]
-                cmd = controllers[i].update(poses[i], face=face, person=person, selected=h is not None, now=t,
-                                            bumped=b.read_sensors().bumped)
+                cmd = controllers[i].update(poses[i], face=face, person=person, selected=h is not None,
+                                            identity=h, now=t, bumped=b.read_sensors().bumped)
                 b.drive(cmd.v, cmd.omega)
                 states.append(cmd.state.value)
                 cmds.append(cmd)
