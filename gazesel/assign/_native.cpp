@@ -1421,25 +1421,6 @@ PyObject* py_fleet_candidates(PyObject*, PyObject* const* args, Py_ssize_t nargs
     return out;
 }
 
-// score_range(scores) -> (min, max) of a float64 array in one pass; NaN in it gives (nan, nan).
-PyObject* py_score_range(PyObject*, PyObject* arg) {
-    PyArrayObject* a = as_double_array(arg);
-    if (!a) return nullptr;
-    const double* p = static_cast<const double*>(PyArray_DATA(a));
-    const npy_intp n = PyArray_SIZE(a);
-    double lo = INF, hi = -INF;
-    bool nan = false;
-    for (npy_intp k = 0; k < n; ++k) {
-        const double v = p[k];
-        nan |= (v != v);
-        lo = v < lo ? v : lo;
-        hi = v > hi ? v : hi;
-    }
-    Py_DECREF(a);
-    if (nan) lo = hi = std::numeric_limits<double>::quiet_NaN();
-    return Py_BuildValue("(dd)", lo, hi);
-}
-
 PyMethodDef methods[] = {
     {"linear_sum_assignment", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(py_linear_sum_assignment)),
      METH_FASTCALL | METH_KEYWORDS,
@@ -1472,8 +1453,6 @@ PyMethodDef methods[] = {
      "fleet_candidates(wsum, wtot, rows, cols, threshold, paper, c, h, boost_rows, boost_cols)\n"
      "    -> (disjoint, i, j, mean, weight, admissible)\n\n"
      "gazesel.server's mean over rows x cols and the candidate pairs of the selection on it."},
-    {"score_range", reinterpret_cast<PyCFunction>(py_score_range), METH_O,
-     "score_range(scores) -> (min, max) in one pass; (nan, nan) if a NaN is in it."},
     {nullptr, nullptr, 0, nullptr}};
 
 PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_native",
