@@ -65,7 +65,7 @@ def operations(draw):
             vals = draw(st.lists(scores_value, min_size=len(robots) * len(ids), max_size=len(robots) * len(ids)))
             ops.append((kind, sender, robots, ids, np.array(vals, dtype=float).reshape(len(robots), len(ids))))
         elif kind == "time":
-            ops.append((kind, draw(st.sampled_from([0.1, 0.4, 0.7, 1.2]))))
+            ops.append((kind, draw(st.sampled_from([0.1, 0.4, 0.7, 1.2, -0.3]))))  # -0.3: a clock that goes back
         elif kind in ("alive", "gone"):
             ops.append((kind, draw(st.sampled_from(ROBOTS))))
         else:
