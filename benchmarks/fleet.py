@@ -462,7 +462,9 @@ def compute_table(n: int, updates: int) -> list[dict]:
     robots, ids, background, probe_mats = scenario(n, probes)
     rows = []
     frames = {}
-    for label, kw in (("incremental (default)", {}), ("exact rebuild", {"resync_every": 1})):
+    rng = np.random.default_rng(7)
+    for label, kw, vary in (("incremental (default)", {}, False), ("incremental, scores vary", {}, True),
+                            ("exact rebuild", {"resync_every": 1}, False)):
         srv = SelectionServer(FLEET, max_age=float("inf"), **kw)
         seq = collections.Counter()
 
@@ -477,6 +479,8 @@ def compute_table(n: int, updates: int) -> list[dict]:
         for k in range(updates):
             i = k % n
             mat = probe_mats[i][k // n % 2] if i < probes else background
+            if vary and i >= probes:  # as the load robots' --vary: fresh noise on every tracked score
+                mat = np.where(mat >= 0.0, np.minimum(mat + rng.uniform(0.0, 5.0, mat.shape), 100.0), mat)
             frame = encode_report(rep(i, mat))
             frames[i] = frame
             t = time.perf_counter()
