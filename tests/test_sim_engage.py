@@ -279,3 +279,28 @@ def test_switch_hold_sets_the_hold_for_a_change_to_another_person():
         with pytest.raises(ValueError, match="switch_hold"):
             Method("x", switch_hold=bad)
     assert ApproachConfig().switch_hold is None and Method("x").switch_hold is None
+
+
+def test_engage_margin_engages_a_robot_in_its_last_centimetres():
+    b = Bench(engage_hold=2.0, engage_margin=0.15)
+    states = []
+    while not states or states[-1] is not ApproachState.HOLDING:
+        d = math.dist(b.pose[:2], A)
+        states += b.step("A" if d - 0.35 > 0.1 else None)  # withdrawn 0.1 m before its stopping distance
+        assert len(states) < 400
+    assert b.ctl.engaged == "A" and states[-2] is ApproachState.APPROACHING
+    # without the margin the same withdrawal is followed at once
+    b = Bench(engage_hold=2.0)
+    while math.dist(b.pose[:2], A) - 0.35 > 0.1:
+        b.step("A")
+    assert b.ctl.engaged is None and b.step(None) == [ApproachState.IDLE]
+    # outside the margin: not engaged
+    b = Bench(engage_hold=2.0, engage_margin=0.15)
+    while math.dist(b.pose[:2], A) - 0.35 > 0.3:
+        b.step("A")
+    assert b.ctl.engaged is None and b.step(None) == [ApproachState.IDLE]
+    for bad in (-0.1, math.inf, math.nan):
+        with pytest.raises(ValueError, match="engage_margin"):
+            ApproachConfig(engage_margin=bad)
+        with pytest.raises(ValueError, match="engage_margin"):
+            Method("x", engage_margin=bad)

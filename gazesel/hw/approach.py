@@ -33,7 +33,9 @@ too. The hold is timed with ``now``, like ``return_delay``. ``switch_hold`` sets
 hold for a change to another person (``None``: ``engage_hold``; ``0``: a change to another
 person is followed at once, only a withdrawal is held): a robot that arrived at the wrong
 person is then corrected without delay. A change through nobody to another person counts
-from its start, with the hold of whatever the selection is now.
+from its start, with the hold of whatever the selection is now. ``engage_margin`` (m, 0 by
+default) engages a robot already while it approaches, once it is within that distance of its
+stopping distance (the braking profile makes the last centimetres slow).
 
 How it avoids oscillation and overshoot (decisions, the paper gives no control law):
 
@@ -78,7 +80,7 @@ class ApproachState(str, Enum):
     ARRIVED = "arrived"  # at the stopping distance
     WAITING = "waiting"  # deselected after moving: waiting return_delay before going back (return_home)
     RETURNING = "returning"  # deselected after moving: going back to where it was selected (return_home)
-    HOLDING = "holding"  # arrived and engaged; its selection changed less than engage_hold ago (engage_hold)
+    HOLDING = "holding"  # engaged (arrived); its selection changed less than engage_hold ago (engage_hold)
 
 
 @dataclass(frozen=True)
@@ -92,7 +94,9 @@ class ApproachConfig:
 selection has been withdrawn for ``return_delay`` seconds (0: at once). ``engage_hold``
     (s, 0: off) keeps a robot that has arrived at the person who selected it engaged with
     them until a change of its selection has lasted that long (see the module doc);
-    ``switch_hold`` (s, ``None``: ``engage_hold``) is that time for a change to another person.
+    ``switch_hold`` (s, ``None``: ``engage_hold``) is that time for a change to another person;
+    ``engage_margin`` (m, 0: at arrival only) engages it once it is within that distance of
+    its stopping distance.
     """
 
     stop_distance: float = 0.35
@@ -111,6 +115,7 @@ selection has been withdrawn for ``return_delay`` seconds (0: at once). ``engage
     return_delay: float = 2.0
     engage_hold: float = 0.0
     switch_hold: float | None = None
+    engage_margin: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.return_home, bool):
@@ -120,11 +125,12 @@ selection has been withdrawn for ``return_delay`` seconds (0: at once). ``engage
                 continue
             if f.name == "switch_hold" and self.switch_hold is None:
                 continue
-            if f.name in ("return_delay", "engage_hold", "switch_hold"):
+            if f.name in ("return_delay", "engage_hold", "switch_hold", "engage_margin"):
                 raw = getattr(self, f.name)
                 d = check_speed(raw, f"ApproachConfig.{f.name}")
                 if d < 0:
-                    raise ValueError(f"ApproachConfig.{f.name}: expected seconds >= 0 (0: off), got {raw!r}")
+                    unit = "metres" if f.name == "engage_margin" else "seconds"
+                    raise ValueError(f"ApproachConfig.{f.name}: expected {unit} >= 0 (0: off), got {raw!r}")
                 object.__setattr__(self, f.name, d)
                 continue
             v = getattr(self, f.name)
@@ -250,7 +256,10 @@ class ApproachController:
                 if not selected:
                     self._deselected_at = changed_at  # return_delay counts from the withdrawal
         cmd = self._step(robot_pose, face, person, bool(selected), bool(bumped), now)
-        if cmd.state is ApproachState.ARRIVED and (cfg.engage_hold > 0.0 or (cfg.switch_hold or 0.0) > 0.0):
+        if (cfg.engage_hold > 0.0 or (cfg.switch_hold or 0.0) > 0.0) and (
+                cmd.state is ApproachState.ARRIVED
+                or (cfg.engage_margin > 0.0 and cmd.state in (ApproachState.APPROACHING, ApproachState.TURNING)
+                    and cmd.distance is not None and cmd.distance - cfg.stop_distance <= cfg.engage_margin)):
             self._engaged = key
         return cmd
 

@@ -89,7 +89,9 @@ class Method:
     ``engage_hold`` (s, 0: off): a robot that has arrived at the person who selected it
     stays engaged with them and follows a change of its selection only once the change
     has lasted this long (:class:`~gazesel.hw.approach.ApproachConfig` ``engage_hold``;
-    ``switch_hold``, its ``switch_hold``: the hold for a change to another person).
+    ``switch_hold``, its ``switch_hold``: the hold for a change to another person;
+    ``engage_margin`` (m), its ``engage_margin``: engaged already within that distance of the
+    stopping distance).
     ``fleet_gate`` (m, ``inf``: off; a prototype of a server-side rule, not library code):
     a robot's report of an identity is left out when the robots whose reports of it were
     accepted in the previous frame put that identity more than this far away (a tracker's
@@ -122,6 +124,7 @@ class Method:
     return_home: bool = False
     engage_hold: float = 0.0
     switch_hold: float | None = None
+    engage_margin: float = 0.0
     fleet_gate: float = math.inf
 
     def __post_init__(self) -> None:
@@ -129,10 +132,11 @@ class Method:
             raise TypeError(f"name: expected a non-empty string, got {self.name!r}")
         if self.order not in ("mask", "paper"):
             raise ValueError(f"order: expected 'mask' or 'paper', got {self.order!r}")
-        for n in ("pose_average", "commit_after", "server_dwell", "server_first_dwell", "engage_hold"):
+        for n in ("pose_average", "commit_after", "server_dwell", "server_first_dwell", "engage_hold", "engage_margin"):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{n}: expected a finite number of seconds >= 0 (0: off), got {v!r}")
+                unit = "metres" if n == "engage_margin" else "seconds"
+                raise ValueError(f"{n}: expected a finite number of {unit} >= 0 (0: off), got {v!r}")
         if not isinstance(self.ego_motion, bool):
             raise TypeError(f"ego_motion: expected a bool, got {type(self.ego_motion).__name__}")
         if not isinstance(self.return_home, bool):
@@ -517,6 +521,7 @@ def run(
     ]
     reporters = [ScoreReporter(ids, m.reporting) for _ in range(n_r)]
     approach = ApproachConfig(return_home=m.return_home, engage_hold=m.engage_hold, switch_hold=m.switch_hold,
+                              engage_margin=m.engage_margin,
                               **({} if m.max_turn_rate is None else {"max_omega": m.max_turn_rate}))
     controllers = [ApproachController(approach) for _ in range(n_r)]
     clock = _SimClock()
