@@ -419,7 +419,7 @@ class RobotLoop:
         fb = spoken = None
         if self.feedback is not None:
             person = position if own is not None else None  # Eq 7 needs our own pose
-            fb = self.feedback.update(identity, robot_pose=own, face=face, person=person)
+            fb = self.feedback.update(identity, robot_pose=own, face=face, person=person, now=stamp)
             spoken = fb.speech
         elif self.speaker is not None and identity != self._said:
             if identity is not None:
@@ -429,13 +429,13 @@ class RobotLoop:
         return RobotStep(now, own, tuple(known), out, report, updates, identity, position, face, fb, spoken)
 
     def halt(self) -> Any:
-        """Stop the robot (as when deselected); returns the feedback step, or ``None``."""
+        """Stop the robot now (no way home, no hold); returns the feedback step, or ``None``."""
         if self.feedback is None:
             return None
         robot = getattr(self.feedback, "robot", None)
         if robot is not None and not getattr(robot, "is_connected", True):
             return None
-        return self.feedback.update(None)
+        return self.feedback.halt()
 
     def run(self, frames: Iterable[Any], *, stop: Any = None, max_steps: int | None = None,
             on_step: Callable[[RobotStep], None] | None = None) -> int:

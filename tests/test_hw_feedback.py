@@ -162,3 +162,63 @@ def test_selection_feedback_reads_the_bumper():
         robot.step(0.1)
     assert step.approach.state is ApproachState.BUMPED and step.applied.is_stop
     assert fb.speaker.history[0].text == "p1"
+
+
+def _drive(fb, robot, identity, person, seconds, t0, dt=0.1):
+    """Step the feedback for ``seconds`` of simulated time; returns the steps and the end time."""
+    steps, t = [], t0
+    for _ in range(round(seconds / dt)):
+        steps.append(fb.update(identity, robot_pose=robot.pose_array(), person=person, now=t))
+        robot.step(dt)
+        t += dt
+    return steps, t
+
+
+def test_selection_feedback_return_home_goes_back_after_the_delay():
+    from gazesel.hw.approach import ApproachConfig, ApproachController
+
+    robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
+    robot.connect()
+    ctl = ApproachController(ApproachConfig(return_home=True, return_delay=2.0))
+    fb = SelectionFeedback(robot, speaker=Speaker("silent"), controller=ctl)
+    steps, t = _drive(fb, robot, "p1", (1.5, 0.0), 12.0, 0.0)
+    assert steps[-1].approach.state is ApproachState.ARRIVED and robot.pose_array()[0] > 1.0
+    steps, t = _drive(fb, robot, None, None, 1.5, t)  # withdrawn for less than the delay: stays
+    assert {s.approach.state for s in steps} == {ApproachState.WAITING} and robot.pose_array()[0] > 1.0
+    steps, t = _drive(fb, robot, None, None, 15.0, t)
+    assert ApproachState.RETURNING in {s.approach.state for s in steps}
+    assert steps[-1].approach.state is ApproachState.IDLE and steps[-1].identity is None
+    assert np.hypot(*robot.pose_array()[:2]) < 0.06  # home, within home_tolerance (+ a step)
+
+
+def test_selection_feedback_engaged_robot_holds_then_follows_the_change():
+    from gazesel.hw.approach import ApproachConfig, ApproachController
+
+    robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
+    robot.connect()
+    ctl = ApproachController(ApproachConfig(engage_hold=2.0))
+    fb = SelectionFeedback(robot, speaker=Speaker("silent"), controller=ctl, names={"p1": "Alice", "p2": "Bob"})
+    steps, t = _drive(fb, robot, "p1", (1.5, 0.0), 12.0, 0.0)
+    assert steps[-1].approach.state is ApproachState.ARRIVED and ctl.engaged == "p1"
+    at = robot.pose_array().copy()
+    steps, t = _drive(fb, robot, "p2", (0.0, 2.0), 1.5, t)  # shorter than the hold: stays with Alice
+    assert {s.approach.state for s in steps} == {ApproachState.HOLDING}
+    assert {s.identity for s in steps} == {"p1"} and all(s.speech is None for s in steps)
+    assert np.allclose(robot.pose_array(), at)
+    steps, t = _drive(fb, robot, "p2", (0.0, 2.0), 1.0, t)  # the change has lasted: follows it
+    followed = [s for s in steps if s.approach.state is not ApproachState.HOLDING]
+    assert followed and followed[0].identity == "p2" and followed[0].speech.text == "Bob"
+    assert [h.text for h in fb.speaker.history] == ["Alice", "Bob"]
+
+
+def test_selection_feedback_halt_stops_even_when_the_controller_would_go_home():
+    from gazesel.hw.approach import ApproachConfig, ApproachController
+
+    robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
+    robot.connect()
+    fb = SelectionFeedback(robot, speaker=Speaker("silent"),
+                           controller=ApproachController(ApproachConfig(return_home=True, return_delay=0.0)))
+    _drive(fb, robot, "p1", (1.5, 0.0), 3.0, 0.0)
+    assert robot.pose_array()[0] > 0.1
+    step = fb.halt()
+    assert step.applied.is_stop and step.identity is None and fb.identity is None

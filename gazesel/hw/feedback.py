@@ -17,6 +17,7 @@ from __future__ import annotations
 import importlib.util
 import shutil
 import subprocess
+import time
 import wave
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +25,7 @@ from typing import Any, Callable, Hashable, Mapping
 
 import numpy as np
 
-from .approach import ApproachCommand, ApproachController
+from .approach import ApproachCommand, ApproachController, ApproachState
 from .base import DriveCommand, Robot
 
 __all__ = [
@@ -229,8 +230,9 @@ def draw_selection(frame: np.ndarray, box: Any, name: str, *, color: tuple[int, 
 
 @dataclass(frozen=True)
 class FeedbackStep:
-    """One :meth:`SelectionFeedback.update`: what was said (if anything), the controller's
-    decision and the command the robot applied."""
+    """One :meth:`SelectionFeedback.update`: the person the robot acts for (``None``: nobody;
+    while an engaged controller holds, the person it is engaged with), what was said (if
+    anything), the controller's decision and the command the robot applied."""
 
     identity: Hashable | None
     speech: SpeechResult | None
@@ -243,9 +245,12 @@ class SelectionFeedback:
 
     ``names`` maps identities to the names to speak (default: ``str(identity)``);
     ``announce`` formats what is said (default: the name, as in the paper). When the
-    selected identity changes the robot says it once and the controller is reset; when
-    deselected, the robot stops. ``bumped=None`` in :meth:`update` reads the robot's
-    bumper.
+    selected identity changes the robot says it once and the controller starts a new
+    approach; when deselected, the robot stops (or, with the controller's ``return_home``,
+    goes back). A controller that is engaged (``engage_hold`` / ``switch_hold``: it arrived
+    at the person who selected it) decides itself when to follow a change: while it holds
+    (state ``HOLDING``) :attr:`identity` stays the person it is engaged with and nothing is
+    said. ``bumped=None`` in :meth:`update` reads the robot's bumper.
     """
 
     def __init__(self, robot: Robot, *, speaker: Speaker | None = None,
@@ -271,27 +276,40 @@ class SelectionFeedback:
         return str(self._names.get(identity, identity))
 
     def update(self, identity: Hashable | None, *, robot_pose: Any = None, face: Any = None,
-               person: Any = None, bumped: bool | None = None) -> FeedbackStep:
+               person: Any = None, bumped: bool | None = None, now: float | None = None) -> FeedbackStep:
         """One control step for the selection ``identity`` this robot holds (``None``: not selected).
 
-        A new identity resets the approach and says its name once; then the controller's
-        command is sent to the robot. ``face`` is the person's face ``(dx, dy)`` in the robot
-        frame (m, x forward, y left) when in view, ``person`` their world ``(x, y)`` (m) and
-        ``robot_pose`` this robot's world ``(x, y, yaw)`` (m, m, rad), needed when the face is
-        not in view (Eq 7). ``bumped`` defaults to the robot's bumper sensors while selected.
+        A new identity starts a new approach and says its name once (unless an engaged
+        controller holds, see the class); then the controller's command is sent to the robot.
+        ``face`` is the person's face ``(dx, dy)`` in the robot frame (m, x forward, y left)
+        when in view, ``person`` their world ``(x, y)`` (m) and ``robot_pose`` this robot's
+        world ``(x, y, yaw)`` (m, m, rad), needed when the face is not in view (Eq 7).
+        ``bumped`` defaults to the robot's bumper sensors while selected. ``now`` (s, a
+        monotonic clock; default :func:`time.monotonic`) times the controller's
+        ``return_delay`` and ``engage_hold``.
         """
+        t = time.monotonic() if now is None else now
+        if identity != self.identity and self.controller.engaged is None:
+            self.controller.reset()  # a new person (or none): a new approach, bump and arrival cleared
+        if bumped is None:
+            bumped = self.robot.read_sensors().bumped if identity is not None else False
+        cmd = self.controller.update(robot_pose, face=face, person=person, selected=identity is not None,
+                                     identity=identity, bumped=bool(bumped), now=t)
         speech = None
-        if identity != self.identity:
-            self.controller.reset()
+        if cmd.state is not ApproachState.HOLDING and identity != self.identity:
             self.identity = identity
             if identity is not None:
                 speech = self.speaker.say(self.announce.format(name=self.name_of(identity)))
-        if bumped is None:
-            bumped = self.robot.read_sensors().bumped if identity is not None else False
-        cmd = self.controller.update(robot_pose, face=face, person=person,
-                                     selected=identity is not None, bumped=bool(bumped))
         applied = self.robot.drive(cmd.v, cmd.omega)
-        return FeedbackStep(identity, speech, cmd, applied)
+        return FeedbackStep(self.identity, speech, cmd, applied)
+
+    def halt(self) -> FeedbackStep:
+        """Stop the robot now, whatever the controller would do (no way home, no hold): for
+        shutting down. The controller is reset and :attr:`identity` cleared."""
+        self.controller.reset()
+        self.identity = None
+        applied = self.robot.drive(0.0, 0.0)
+        return FeedbackStep(None, None, ApproachCommand(0.0, 0.0, ApproachState.IDLE), applied)
 
     def overlay(self, frame: np.ndarray, box: Any, out: np.ndarray | None = None) -> np.ndarray:
         """The frame with the selected face boxed and named (a copy unless ``out``)."""
