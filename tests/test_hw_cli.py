@@ -77,6 +77,13 @@ def test_controller_and_speaker_options():
         assert robot.time == 0.5 and robot.pose.x > 0
 
 
+def test_return_home_and_engage_hold_options():
+    cfg = cli.build_controller(parse()).config
+    assert (cfg.return_home, cfg.return_delay, cfg.engage_hold) == (False, 2.0, 0.0)  # the paper's behaviour
+    cfg = cli.build_controller(parse("--return-home", "--return-delay", "0.5", "--engage-hold", "3")).config
+    assert (cfg.return_home, cfg.return_delay, cfg.engage_hold) == (True, 0.5, 3.0)
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--stop-distance", "-1"], "--stop-distance: expected a positive distance in metres, got -1.0"),
     (["--stop-distance", "nan"], "--stop-distance: expected a positive distance in metres, got nan"),
@@ -84,6 +91,8 @@ def test_controller_and_speaker_options():
     (["--search-tolerance-deg", "0"], "--search-tolerance-deg: expected degrees in (0, 180), got 0.0"),
     (["--max-speed", "-0.3"], "--max-speed: expected a positive speed in m/s, got -0.3"),
     (["--max-turn-rate", "inf"], "--max-turn-rate: expected a positive turn rate in rad/s, got inf"),
+    (["--return-delay", "-1"], "--return-delay: expected seconds >= 0, got -1.0"),
+    (["--engage-hold", "nan"], "--engage-hold: expected seconds >= 0, got nan"),
 ])
 def test_bad_approach_numbers_name_the_option_in_its_unit(argv, message):
     args = parse(*argv)

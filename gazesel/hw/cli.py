@@ -125,6 +125,14 @@ def add_driver_arguments(parser: argparse.ArgumentParser) -> None:
                    help="drive toward an unseen person only while |alpha| < DEG (default %(default)g)")
     a.add_argument("--max-speed", type=float, default=0.3, metavar="M_S", help="approach speed limit (m/s)")
     a.add_argument("--max-turn-rate", type=float, default=1.5, metavar="RAD_S", help="approach turn-rate limit (rad/s)")
+    a.add_argument("--return-home", action="store_true",
+                   help="when the selection is withdrawn for --return-delay, drive back to where the robot was "
+                        "selected (default: stop where it is, as in the paper)")
+    a.add_argument("--return-delay", type=float, default=2.0, metavar="S",
+                   help="with --return-home: how long the selection must stay withdrawn (default %(default)g s)")
+    a.add_argument("--engage-hold", type=float, default=0.0, metavar="S",
+                   help="once arrived at the person who selected it, follow a change of the selection only "
+                        "after it has lasted S seconds (default %(default)g: at once, as in the paper)")
     a.add_argument("--speech", choices=("auto", "espeak-ng", "pyttsx3", "silent"), default="auto",
                    help="speech engine for saying the selected person's name (default %(default)s)")
 
@@ -221,6 +229,10 @@ def check_approach_arguments(args: argparse.Namespace) -> None:
             ok = value < 180.0
         if not ok:
             raise ValueError(f"{option}: expected {expected}, got {value!r}")
+    for field, default in (("return_delay", 2.0), ("engage_hold", 0.0)):
+        value = getattr(args, field, default)
+        if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0):
+            raise ValueError(f"--{field.replace('_', '-')}: expected seconds >= 0, got {value!r}")
 
 
 def build_controller(args: argparse.Namespace) -> Any:
@@ -235,6 +247,9 @@ def build_controller(args: argparse.Namespace) -> Any:
             stop_distance=args.stop_distance,
             max_v=args.max_speed,
             max_omega=args.max_turn_rate,
+            return_home=bool(getattr(args, "return_home", False)),
+            return_delay=getattr(args, "return_delay", 2.0),
+            engage_hold=getattr(args, "engage_hold", 0.0),
         )
     except (TypeError, ValueError) as exc:
         message = str(exc)
