@@ -23,6 +23,17 @@ events (each change of the selection after the first correct one):
   identity is not the person nearest to its pose (an identity error of a tracker);
 * ``recover`` — back to the correct selection.
 
+how a ``lost`` trial lost it (``loss`` in ``--json``, counted in ``lost_how``): the change
+after its last correct frame, per robot whose pair changed: dropout / swap / wrong /
+idle_selected, its approach state (arrived before or not), its distance to its person, how
+many robots saw that person at the start, and whether a tracker's identity error touched
+that person in that frame (their name on another face: ``foreign``; another name on their
+face: ``relabelled``).
+
+``--settle S`` is :func:`gazesel.sim.run`'s ``settle`` (default 2 s: a run ends once
+everything has been settled that long); ``--settle inf`` runs every trial for its full
+duration, so that a success cannot come from the trial ending early.
+
 Usage (heavy: run niced)::
 
     nice -n 10 .venv/bin/python benchmarks/sim_diagnose.py --method gazesel --jobs 2
@@ -145,7 +156,7 @@ def trial(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]:
     loss = _loss(sc, tr, want, correct, mislabelled, kinds) if cls == "lost" else None
     return {
         "scenario": key, "seed": seed, "success": o.success, "class": cls, "loss": loss,
-        "robot_ok": list(o.robot_ok), "duration": o.duration,
+        "robot_ok": list(o.robot_ok), "duration": o.duration, "full_duration": sc.duration,
         "first_correct": o.time_to_first_correct, "changes": o.selection_changes, "flicker": o.flicker,
         "events": events, "identity_error_frames": int(sum(id_err)), "frames": o.frames, "wall_s": wall,
     }
@@ -158,7 +169,8 @@ def _loss(sc: Any, tr: Any, want: Any, correct: Any, mislabelled: list[set[int]]
     For every robot whose pair changed in that frame: ``kind`` (``dropout``: it lost its
     person to nobody; ``swap``: it got a person who selects another robot; ``wrong``: it got
     someone else (a person looking at nobody); ``idle_selected``: a robot nobody looks at got
-    a person), its approach ``state`` in the last correct frame and whether it had ``arrived``
+    a person), its approach ``state`` and its ``distance`` (m) to its person (or, for an idle
+    robot, to the one it got) in the last correct frame, whether it had ``arrived``
     at any frame before, whether it had ``moved`` (> 0.15 m), how many robots saw its person
     at the start (``seen_by``) and whether it saw them itself (``sees``), and whether in that
     frame some robot's confirmed track put its person's identity on another face, or another
@@ -191,6 +203,7 @@ def _loss(sc: Any, tr: Any, want: Any, correct: Any, mislabelled: list[set[int]]
             "seen_by": int(vis[:, person].sum()), "sees": bool(vis[r, person]),
             "mislabelled": person in mislabelled[k] or (c >= 0 and c in mislabelled[k]),
             "foreign": person in kinds[k][0], "relabelled": person in kinds[k][1],
+            "distance": float(np.hypot(*(sc.people_positions(float(tr.times[last]))[person] - tr.robots[last, r, :2]))),
         })
     final = [r for r in range(sel.shape[1]) if sel[-1, r] != want[r]]
     return {"t": float(tr.times[k]), "t_end": float(tr.times[-1]), "robots": robots,
@@ -214,6 +227,28 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
             f"{x['kind']}/{'arrived' if x['state'] == 'arrived' else ('was_arrived' if x['arrived'] else 'not_arrived')}"
             f"/seen_by_{min(x['seen_by'], 2)}{'' if x['sees'] else '_not_self'}{'/mislabelled' if x['mislabelled'] else ''}"
             for r in rows if r.get("loss") for x in r["loss"]["robots"])),
+        "lost_table": _lost_table(rows),
+    }
+
+
+def _lost_table(rows: list[dict[str, Any]]) -> dict[str, int]:
+    """The counts of docs/simulation.md section 6a over the robots that lost a selection."""
+    lost = [r for r in rows if r.get("loss")]
+    xs = [x for r in lost for x in r["loss"]["robots"]]
+    with_person = [x for x in xs if x["kind"] != "idle_selected"]
+    after = sum(1 for x in with_person if x["state"] in ("arrived", "holding") or x["arrived"])
+    return {
+        "trials": len(lost), "robots": len(xs), "before_arrival": len(with_person) - after, "after_arrival": after,
+        "within_0.15m_before_arrival": sum(1 for x in with_person if not (x["state"] in ("arrived", "holding") or x["arrived"])
+                                           and x["distance"] <= 0.35 + 0.15),
+        "dropout": sum(1 for x in xs if x["kind"] == "dropout"),
+        "swap_or_wrong": sum(1 for x in xs if x["kind"] in ("swap", "wrong")),
+        "idle_selected": sum(1 for x in xs if x["kind"] == "idle_selected"),
+        "id_error_foreign": sum(1 for x in xs if x["foreign"]),
+        "id_error_relabelled_only": sum(1 for x in xs if x["relabelled"] and not x["foreign"]),
+        "no_id_error": sum(1 for x in xs if not x["foreign"] and not x["relabelled"]),
+        "seen_by_1": sum(1 for x in xs if x["seen_by"] == 1),
+        "ended_early": sum(1 for r in lost if r["duration"] < r["full_duration"] - 1e-6),
     }
 
 
