@@ -179,7 +179,7 @@ class ApproachController:
         self._home: tuple[float, float, float] | None = None  # where the robot stood when selected
         self._returning = False
         self._deselected_at: float | None = None
-        self._engaged: Any = None  # with engage_hold: the selection it arrived under (see _key)
+        self._engaged: Any = None  # with engage_hold: the selection it arrived under (_ANYONE: no identity given)
         self._changed_at: float | None = None  # when the selection last stopped being the engaged one
 
     def reset(self) -> None:
