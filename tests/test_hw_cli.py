@@ -80,8 +80,10 @@ def test_controller_and_speaker_options():
 def test_return_home_and_engage_hold_options():
     cfg = cli.build_controller(parse()).config
     assert (cfg.return_home, cfg.return_delay, cfg.engage_hold) == (False, 2.0, 0.0)  # the paper's behaviour
+    assert cfg.switch_hold is None
     cfg = cli.build_controller(parse("--return-home", "--return-delay", "0.5", "--engage-hold", "3")).config
     assert (cfg.return_home, cfg.return_delay, cfg.engage_hold) == (True, 0.5, 3.0)
+    assert cli.build_controller(parse("--engage-hold", "8", "--switch-hold", "0")).config.switch_hold == 0.0
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -93,6 +95,7 @@ def test_return_home_and_engage_hold_options():
     (["--max-turn-rate", "inf"], "--max-turn-rate: expected a positive turn rate in rad/s, got inf"),
     (["--return-delay", "-1"], "--return-delay: expected seconds >= 0, got -1.0"),
     (["--engage-hold", "nan"], "--engage-hold: expected seconds >= 0, got nan"),
+    (["--switch-hold", "-2"], "--switch-hold: expected seconds >= 0, got -2.0"),
 ])
 def test_bad_approach_numbers_name_the_option_in_its_unit(argv, message):
     args = parse(*argv)

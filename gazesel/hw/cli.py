@@ -133,6 +133,10 @@ def add_driver_arguments(parser: argparse.ArgumentParser) -> None:
     a.add_argument("--engage-hold", type=float, default=0.0, metavar="S",
                    help="once arrived at the person who selected it, follow a change of the selection only "
                         "after it has lasted S seconds (default %(default)g: at once, as in the paper)")
+    a.add_argument("--switch-hold", type=float, default=None, metavar="S",
+                   help="with --engage-hold: the hold for a change to another person (default: the same as "
+                        "--engage-hold; 0 follows such a change at once, which the simulation found better "
+                        "with --return-home, docs/simulation.md section 6)")
     a.add_argument("--speech", choices=("auto", "espeak-ng", "pyttsx3", "silent"), default="auto",
                    help="speech engine for saying the selected person's name (default %(default)s)")
 
@@ -233,6 +237,10 @@ def check_approach_arguments(args: argparse.Namespace) -> None:
         value = getattr(args, field, default)
         if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0):
             raise ValueError(f"--{field.replace('_', '-')}: expected seconds >= 0, got {value!r}")
+    value = getattr(args, "switch_hold", None)
+    if value is not None and not (isinstance(value, (int, float)) and not isinstance(value, bool)
+                                  and math.isfinite(value) and value >= 0):
+        raise ValueError(f"--switch-hold: expected seconds >= 0, got {value!r}")
 
 
 def build_controller(args: argparse.Namespace) -> Any:
@@ -250,6 +258,7 @@ def build_controller(args: argparse.Namespace) -> Any:
             return_home=bool(getattr(args, "return_home", False)),
             return_delay=getattr(args, "return_delay", 2.0),
             engage_hold=getattr(args, "engage_hold", 0.0),
+            switch_hold=getattr(args, "switch_hold", None),
         )
     except (TypeError, ValueError) as exc:
         message = str(exc)
