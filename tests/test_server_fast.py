@@ -297,4 +297,13 @@ def test_fleet_functions_reject_bad_arguments():
         NATIVE.fleet_accumulate(acc, tot)
     with pytest.raises(ValueError, match="cols: expected indices in"):
         NATIVE.fleet_candidates(acc, tot, ix, np.array([5], np.intp), 80.0, False, 0.0, 0.0, ix[:0], ix[:0])
+    # a boosted cell must lie inside the rows and columns scanned, also when there are none
+    # (an index into an empty table would write outside it)
+    none, zero = ix[:0], np.zeros(1, np.intp)
+    for rows, cols in ((none, ix), (ix, none), (none, none)):
+        with pytest.raises(ValueError, match="boost_(rows|cols): expected indices in"):
+            NATIVE.fleet_candidates(acc, tot, rows, cols, 80.0, False, 0.8, 25.0, zero, zero)
+    with pytest.raises(ValueError, match="boost_rows: expected indices in"):
+        NATIVE.fleet_candidates(acc, tot, ix, ix, 80.0, False, 0.8, 25.0, np.array([2], np.intp), zero)
+    assert NATIVE.fleet_candidates(acc, tot, none, none, 80.0, False, 0.8, 25.0, none, none)[0] is True
     assert (acc == 0).all() and (tot == 0).all()  # nothing was written by a rejected call

@@ -1336,9 +1336,9 @@ PyObject* py_fleet_candidates(PyObject*, PyObject* const* args, Py_ssize_t nargs
     if (c == -1.0 && PyErr_Occurred()) return nullptr;
     const double h = PyFloat_AsDouble(args[7]);
     if (h == -1.0 && PyErr_Occurred()) return nullptr;
-    const npy_intp* brow = get_index(args[8], 0, nr > 0 ? nr : 1, "boost_rows", &nb);
+    const npy_intp* brow = get_index(args[8], 0, nr, "boost_rows", &nb);
     if (!brow) return nullptr;
-    const npy_intp* bcol = get_index(args[9], 0, nc > 0 ? nc : 1, "boost_cols", &nb2);
+    const npy_intp* bcol = get_index(args[9], 0, nc, "boost_cols", &nb2);
     if (!bcol) return nullptr;
     if (nb != nb2) {
         PyErr_SetString(PyExc_ValueError, "boost_rows, boost_cols: expected two arrays of one length");
