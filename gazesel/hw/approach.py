@@ -202,6 +202,8 @@ class ApproachController:
 
     @property
     def state_latched(self) -> str | None:
+        """The latch that holds the robot still: ``"bumped"`` (until :meth:`reset` or a
+        deselection), ``"arrived"`` (until the person moves ``rearm_distance`` away), or ``None``."""
         if self._bumped:
             return "bumped"
         if self._arrived_at is not None:
