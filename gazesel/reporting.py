@@ -26,6 +26,14 @@ each frame's track poses as they are):
   far from its identity's mean (an identity swap) out of it until ``gate_frames`` such poses
   came in a row, then restart the mean there (a real move or gaze change is followed at once);
   off by default.
+* ``identity_hold`` (s) — an identity this robot reported within the last ``identity_hold``
+  seconds that is not reported in this frame (its track ended, was renamed, or is not
+  confirmed) is still reported, from its last reported pose (after the average), until
+  ``identity_hold`` seconds after that report or until it is reported again (then the live
+  pose rules at once). The sensor's identity votes drift for seconds toward a look-alike, and
+  the only robot that sees a person then stops reporting them (docs/simulation.md, 6a, 6e).
+  A hold never names an identity this reporter has not reported, and an identity is
+  reported once per frame: a live track with that name wins over its hold.
 
 :data:`GAZESEL_REPORTING` holds gazesel's chosen values (the simulation's
 ``GAZESEL_METHOD`` and ``RobotLoop``'s default).
@@ -62,7 +70,12 @@ class ReportingConfig:
     identity's mean position, or whose gaze turned more than this from the mean gaze, is
     left out of the mean (a tracker's identity swap, a false positive) until such poses
     have come ``gate_frames`` times in a row: then the person has moved or looks elsewhere
-    and the mean restarts from the new pose (``inf``: no gate, the plain mean).
+    and the mean restarts from the new pose (``inf``: no gate, the plain mean);
+    ``identity_hold`` seconds (0: off): an identity reported within that time but not in
+    this frame is reported at its last reported pose (its score row is that pose scored
+    against this frame's fleet poses), until that long after its last report or until it
+    is reported again. The hold counts from the last live report, so holds do not extend
+    themselves.
     """
 
     hold_missed: bool = False
@@ -73,6 +86,7 @@ class ReportingConfig:
     average_gate: float = math.inf
     average_turn: float = math.inf
     gate_frames: int = 3
+    identity_hold: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.hold_missed, bool):
@@ -86,6 +100,7 @@ class ReportingConfig:
                 raise ValueError(f"{n}: expected an integer >= 1, got {jf!r}")
         _seconds("pose_average", self.pose_average)
         _seconds("average_reset", self.average_reset, positive=True)
+        _seconds("identity_hold", self.identity_hold)
         for n, unit in (("average_gate", "a distance in metres"), ("average_turn", "an angle in radians")):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v) or v <= 0.0:
@@ -160,6 +175,7 @@ class ScoreReporter:
         self._suspect: dict[int, int] = {}  # track id -> detections in a row that jumped
         self._means: dict[Hashable, list[float]] = {}  # identity -> [x, y, cos, sin, t, weight]
         self._outliers: dict[Hashable, int] = {}  # identity -> gated poses in a row
+        self._reported: dict[Hashable, tuple[NDArray[np.float64], float]] = {}  # identity -> last live pose, time
         self._last_t: float | None = None
 
     def reset(self) -> None:
@@ -168,6 +184,7 @@ class ScoreReporter:
         self._suspect.clear()
         self._means.clear()
         self._outliers.clear()
+        self._reported.clear()
         self._last_t = None
 
     def update(self, update: Any, fleet_poses: Any, t: float, robots: Sequence[Hashable] | None = None) -> ReportFrame:
@@ -207,20 +224,45 @@ class ScoreReporter:
                 if tr.confirmed and tr.identity is not None and tr.pose is not None and tr.identity in self._column]
         scores = np.full((fleet.shape[0], len(self.identities)), -1.0)
         poses: dict[Hashable, NDArray[np.float64]] = {}
+        ids: list[Hashable] = []
+        fp = np.zeros((0, 3))
         if held:
+            ids = [tr.identity for tr in held]
             fp = np.stack([seen.get(tr.id, tr.pose) if cfg.hold_missed and (not tr.detected or suspect.get(tr.id))
                            else tr.pose for tr in held]).astype(np.float64)
             if cfg.pose_average > 0.0:
-                fp = self._average([tr.identity for tr in held], fp, tt)
+                fp = self._average(ids, fp, tt)
+        if cfg.identity_hold > 0.0:
+            ids, fp = self._hold(ids, fp, tt)
+        if ids:
             if fleet.shape[0]:
                 from .scoring import score_rows
 
                 rows = score_rows(fp, fleet)
-                for c, tr in enumerate(held):
-                    scores[:, self._column[tr.identity]] = rows[:, c]
-            for c, tr in enumerate(held):
-                poses[tr.identity] = fp[c]
+                for c, h in enumerate(ids):
+                    scores[:, self._column[h]] = rows[:, c]
+            for c, h in enumerate(ids):
+                poses[h] = fp[c]
         return ReportFrame(labels, self.identities, scores, poses)
+
+    def _hold(self, ids: list[Hashable], poses: NDArray[np.float64],
+              t: float) -> tuple[list[Hashable], NDArray[np.float64]]:
+        """The live identities and poses, plus each identity reported live within
+        ``identity_hold`` seconds but not now, at its last live reported pose."""
+        hold = self.config.identity_hold
+        for c, h in enumerate(ids):  # the live reports (the last of a duplicated name wins, as above)
+            self._reported[h] = (np.array(poses[c], dtype=np.float64), t)
+        live = set(ids)
+        out_ids, out = list(ids), [poses]
+        for h, (p, t0) in list(self._reported.items()):
+            if h in live:
+                continue
+            if t - t0 > hold * (1.0 + 1e-9):  # held long enough (the tolerance: times summed in steps)
+                del self._reported[h]
+                continue
+            out_ids.append(h)
+            out.append(p[None, :])
+        return out_ids, np.concatenate(out, axis=0) if len(out) > 1 else poses
 
     def _average(self, identities: Sequence[Hashable], poses: NDArray[np.float64], t: float) -> NDArray[np.float64]:
         """Per identity, the exponentially weighted mean (time constant ``pose_average``)."""

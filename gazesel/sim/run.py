@@ -74,7 +74,10 @@ class Method:
     a jump of more than ``max_jump`` between detections is ignored for up to 3 detections,
     and each identity's face pose is averaged with time constant ``pose_average``;
     ``average_gate`` (m), ``average_turn`` (rad) and ``gate_frames`` gate that average (see
-    :class:`~gazesel.reporting.ReportingConfig`). ``server_self_weight`` is the server's
+    :class:`~gazesel.reporting.ReportingConfig`); ``identity_hold`` (s, 0: off): an identity
+    a robot reported within that time and no longer reports (its track ended or was renamed)
+    is still reported from its last reported pose (``ReportingConfig.identity_hold``).
+    ``server_self_weight`` is the server's
     ``self_weight``.
     ``ego_motion``: before each frame, every track's box is moved by the image shift of the
     robot's own yaw change since the last frame (the camera model is known:
@@ -126,13 +129,15 @@ class Method:
     switch_hold: float | None = None
     engage_margin: float = 0.0
     fleet_gate: float = math.inf
+    identity_hold: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
             raise TypeError(f"name: expected a non-empty string, got {self.name!r}")
         if self.order not in ("mask", "paper"):
             raise ValueError(f"order: expected 'mask' or 'paper', got {self.order!r}")
-        for n in ("pose_average", "commit_after", "server_dwell", "server_first_dwell", "engage_hold", "engage_margin"):
+        for n in ("pose_average", "commit_after", "server_dwell", "server_first_dwell", "engage_hold", "engage_margin",
+                  "identity_hold"):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
                 unit = "metres" if n == "engage_margin" else "seconds"
@@ -148,15 +153,17 @@ class Method:
         fg = self.fleet_gate
         if isinstance(fg, bool) or not isinstance(fg, (int, float)) or math.isnan(fg) or fg <= 0.0:
             raise ValueError(f"fleet_gate: expected a distance > 0 in metres (inf: off), got {fg!r}")
-        self.reporting  # validates hold_missed, max_jump and pose_average
+        self.reporting  # validates hold_missed, max_jump, pose_average and the rest
 
     @property
     def reporting(self) -> ReportingConfig:
         """The robots' :class:`~gazesel.reporting.ReportingConfig` (``hold_missed``,
-        ``max_jump``, ``pose_average``; a jump must hold 3 detections)."""
+        ``max_jump``, ``pose_average``, the average's gate, ``identity_hold``; a jump must
+        hold 3 detections)."""
         return ReportingConfig(hold_missed=self.hold_missed, max_jump=self.max_jump, jump_frames=3,
                                pose_average=self.pose_average, average_gate=self.average_gate,
-                               average_turn=self.average_turn, gate_frames=self.gate_frames)
+                               average_turn=self.average_turn, gate_frames=self.gate_frames,
+                               identity_hold=self.identity_hold)
 
 
 PAPER_METHOD = Method("paper", order="paper", smoothing=False)
