@@ -33,7 +33,12 @@ each frame's track poses as they are):
   pose rules at once). The sensor's identity votes drift for seconds toward a look-alike, and
   the only robot that sees a person then stops reporting them (docs/simulation.md, 6a, 6e).
   A hold never names an identity this reporter has not reported, and an identity is
-  reported once per frame: a live track with that name wins over its hold.
+  reported once per frame: a live track with that name wins over its hold. ``hold_after``
+  (s) holds only an identity that had been reported in consecutive frames for at least this
+  long (a name that came briefly is more likely the error than the one it replaced). In the
+  simulation neither helped: a held name is also held when the error ends and the track
+  gets its right name back, which puts the wrong name on that face for ``identity_hold``
+  more seconds (docs/simulation.md, 6e); off by default.
 
 :data:`GAZESEL_REPORTING` holds gazesel's chosen values (the simulation's
 ``GAZESEL_METHOD`` and ``RobotLoop``'s default).
@@ -75,7 +80,8 @@ class ReportingConfig:
     this frame is reported at its last reported pose (its score row is that pose scored
     against this frame's fleet poses), until that long after its last report or until it
     is reported again. The hold counts from the last live report, so holds do not extend
-    themselves.
+    themselves. ``hold_after`` seconds (0: any): only an identity whose last run of live
+    reports in consecutive updates lasted at least this long is held.
     """
 
     hold_missed: bool = False
@@ -87,6 +93,7 @@ class ReportingConfig:
     average_turn: float = math.inf
     gate_frames: int = 3
     identity_hold: float = 0.0
+    hold_after: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.hold_missed, bool):
@@ -101,6 +108,7 @@ class ReportingConfig:
         _seconds("pose_average", self.pose_average)
         _seconds("average_reset", self.average_reset, positive=True)
         _seconds("identity_hold", self.identity_hold)
+        _seconds("hold_after", self.hold_after)
         for n, unit in (("average_gate", "a distance in metres"), ("average_turn", "an angle in radians")):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v) or v <= 0.0:
@@ -175,7 +183,9 @@ class ScoreReporter:
         self._suspect: dict[int, int] = {}  # track id -> detections in a row that jumped
         self._means: dict[Hashable, list[float]] = {}  # identity -> [x, y, cos, sin, t, weight]
         self._outliers: dict[Hashable, int] = {}  # identity -> gated poses in a row
-        self._reported: dict[Hashable, tuple[NDArray[np.float64], float]] = {}  # identity -> last live pose, time
+        # identity -> (last live pose, its time, start of its run of live reports in consecutive updates)
+        self._reported: dict[Hashable, tuple[NDArray[np.float64], float, float]] = {}
+        self._prev_t: float | None = None  # the previous update's time (for the runs)
         self._last_t: float | None = None
 
     def reset(self) -> None:
@@ -185,6 +195,7 @@ class ScoreReporter:
         self._means.clear()
         self._outliers.clear()
         self._reported.clear()
+        self._prev_t = None
         self._last_t = None
 
     def update(self, update: Any, fleet_poses: Any, t: float, robots: Sequence[Hashable] | None = None) -> ReportFrame:
@@ -249,15 +260,19 @@ class ScoreReporter:
               t: float) -> tuple[list[Hashable], NDArray[np.float64]]:
         """The live identities and poses, plus each identity reported live within
         ``identity_hold`` seconds but not now, at its last live reported pose."""
-        hold = self.config.identity_hold
+        hold, after = self.config.identity_hold, self.config.hold_after
+        prev, self._prev_t = self._prev_t, t
         for c, h in enumerate(ids):  # the live reports (the last of a duplicated name wins, as above)
-            self._reported[h] = (np.array(poses[c], dtype=np.float64), t)
+            old = self._reported.get(h)
+            start = old[2] if old is not None and old[1] == prev else t
+            self._reported[h] = (np.array(poses[c], dtype=np.float64), t, start)
         live = set(ids)
         out_ids, out = list(ids), [poses]
-        for h, (p, t0) in list(self._reported.items()):
+        for h, (p, t0, start) in list(self._reported.items()):
             if h in live:
                 continue
-            if t - t0 > hold * (1.0 + 1e-9):  # held long enough (the tolerance: times summed in steps)
+            # held long enough (the tolerance: times summed in steps), or reported too briefly to hold
+            if t - t0 > hold * (1.0 + 1e-9) or t0 - start < after * (1.0 - 1e-9):
                 del self._reported[h]
                 continue
             out_ids.append(h)

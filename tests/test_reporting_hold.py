@@ -113,14 +113,33 @@ def test_the_hold_reports_the_averaged_pose():
     np.testing.assert_array_equal(out.poses["Andy"], r.poses["Andy"])
 
 
+def test_hold_after_holds_only_an_identity_reported_that_long_in_a_row():
+    rep = ScoreReporter(IDS, ReportingConfig(identity_hold=1.0, hold_after=0.3))
+    rep.update(upd(track(1, P, identity="Andy")), FLEET, 0.0)
+    rep.update(upd(track(1, P, identity="Bill")), FLEET, 0.1)  # Andy: reported for 0 s, not held
+    out = rep.update(upd(track(1, P, identity="Andy")), FLEET, 0.2)  # Bill: 0 s, not held either
+    assert set(out.poses) == {"Andy"}
+    for k in range(3, 6):  # Andy reported in a row from 0.2 to 0.5 s
+        rep.update(upd(track(1, Q, identity="Andy")), FLEET, 0.1 * k)
+    out = rep.update(upd(track(1, Q, identity="Bill")), FLEET, 0.6)
+    assert set(out.poses) == {"Andy", "Bill"}
+    np.testing.assert_array_equal(out.poses["Andy"], Q)
+    # a run is broken by a frame without a live report (a held frame does not count)
+    rep2 = ScoreReporter(IDS, ReportingConfig(identity_hold=1.0, hold_after=0.3))
+    for t, names in ((0.0, "Andy"), (0.1, "Andy"), (0.2, None), (0.3, "Andy"), (0.4, "Andy"), (0.5, None)):
+        out = rep2.update(upd(track(1, P, identity=names)), FLEET, t)
+    assert out.poses == {}  # the run 0.3-0.4 s was 0.1 s long
+
+
 @pytest.mark.parametrize("bad", [-0.1, math.inf, math.nan, True, "1"])
-def test_identity_hold_is_validated(bad):
-    with pytest.raises(ValueError, match="identity_hold"):
-        ReportingConfig(identity_hold=bad)
+@pytest.mark.parametrize("name", ["identity_hold", "hold_after"])
+def test_identity_hold_is_validated(bad, name):
+    with pytest.raises(ValueError, match=name):
+        ReportingConfig(**{name: bad})
 
 
 def test_off_by_default_and_in_the_named_configs():
-    assert ReportingConfig().identity_hold == 0.0
+    assert (ReportingConfig().identity_hold, ReportingConfig().hold_after) == (0.0, 0.0)
     assert PAPER_REPORTING.identity_hold == 0.0 and GAZESEL_REPORTING.identity_hold == 0.0
 
 
@@ -130,11 +149,12 @@ def test_the_sims_method_passes_it_and_validates_it():
     from gazesel.sim import GAZESEL_METHOD, Method
 
     assert GAZESEL_METHOD.identity_hold == 0.0 and GAZESEL_METHOD.reporting == GAZESEL_REPORTING
-    m = dataclasses.replace(GAZESEL_METHOD, identity_hold=1.5)
-    assert m.reporting == dataclasses.replace(GAZESEL_REPORTING, identity_hold=1.5)
+    m = dataclasses.replace(GAZESEL_METHOD, identity_hold=1.5, hold_after=2.0)
+    assert m.reporting == dataclasses.replace(GAZESEL_REPORTING, identity_hold=1.5, hold_after=2.0)
     for bad in (-1.0, math.inf, True):
-        with pytest.raises(ValueError, match="identity_hold"):
-            Method("x", identity_hold=bad)
+        for name in ("identity_hold", "hold_after"):
+            with pytest.raises(ValueError, match=name):
+                Method("x", **{name: bad})
 
 
 # --- random sequences: the hold only adds held identities, exactly as a reference model says ---
@@ -158,21 +178,25 @@ def _updates(frames):
 
 @settings(max_examples=150, deadline=None)
 @given(frames=st.lists(_frame, min_size=1, max_size=25), hold=st.sampled_from([0.0, 0.25, 0.7, 1.5]),
+       after=st.sampled_from([0.0, 0.0, 0.3, 1.0]),
        base=st.sampled_from([PAPER_REPORTING, GAZESEL_REPORTING,
                              ReportingConfig(pose_average=1.0, average_gate=0.5, gate_frames=2)]))
-def test_random_sequences_match_a_reference_model_of_the_hold(frames, hold, base):
+def test_random_sequences_match_a_reference_model_of_the_hold(frames, hold, after, base):
     import dataclasses
 
-    on = ScoreReporter(IDS, dataclasses.replace(base, identity_hold=hold))
+    on = ScoreReporter(IDS, dataclasses.replace(base, identity_hold=hold, hold_after=after))
     off = ScoreReporter(IDS, base)  # the reporter without the option: the live reports
-    last: dict = {}  # reference: identity -> (last live pose, time)
+    last: dict = {}  # reference: identity -> (last live pose, time, start of its run)
+    prev_live: set = set()
     for u, fleet, t in _updates(frames):
         a, b = on.update(u, fleet, t), off.update(u, fleet, t)
         for h, p in b.poses.items():
-            last[h] = (p.copy(), t)
+            last[h] = (p.copy(), t, last[h][2] if h in prev_live else t)
+        prev_live = set(b.poses)
         want = dict(b.poses)
         if hold > 0:
-            want.update({h: p for h, (p, t0) in last.items() if h not in b.poses and t - t0 <= hold + 1e-9})
+            want.update({h: p for h, (p, t0, t1) in last.items()
+                         if h not in b.poses and t - t0 <= hold + 1e-9 and t0 - t1 >= after - 1e-9})
         assert set(a.poses) == set(want)
         for h, p in want.items():
             np.testing.assert_array_equal(a.poses[h], p)

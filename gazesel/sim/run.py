@@ -76,7 +76,8 @@ class Method:
     ``average_gate`` (m), ``average_turn`` (rad) and ``gate_frames`` gate that average (see
     :class:`~gazesel.reporting.ReportingConfig`); ``identity_hold`` (s, 0: off): an identity
     a robot reported within that time and no longer reports (its track ended or was renamed)
-    is still reported from its last reported pose (``ReportingConfig.identity_hold``).
+    is still reported from its last reported pose (``ReportingConfig.identity_hold``;
+    ``hold_after`` (s): only an identity reported that long in a row is held).
     ``server_self_weight`` is the server's
     ``self_weight``.
     ``ego_motion``: before each frame, every track's box is moved by the image shift of the
@@ -130,6 +131,7 @@ class Method:
     engage_margin: float = 0.0
     fleet_gate: float = math.inf
     identity_hold: float = 0.0
+    hold_after: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -137,7 +139,7 @@ class Method:
         if self.order not in ("mask", "paper"):
             raise ValueError(f"order: expected 'mask' or 'paper', got {self.order!r}")
         for n in ("pose_average", "commit_after", "server_dwell", "server_first_dwell", "engage_hold", "engage_margin",
-                  "identity_hold"):
+                  "identity_hold", "hold_after"):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
                 unit = "metres" if n == "engage_margin" else "seconds"
@@ -163,7 +165,7 @@ class Method:
         return ReportingConfig(hold_missed=self.hold_missed, max_jump=self.max_jump, jump_frames=3,
                                pose_average=self.pose_average, average_gate=self.average_gate,
                                average_turn=self.average_turn, gate_frames=self.gate_frames,
-                               identity_hold=self.identity_hold)
+                               identity_hold=self.identity_hold, hold_after=self.hold_after)
 
 
 PAPER_METHOD = Method("paper", order="paper", smoothing=False)
