@@ -134,13 +134,15 @@ class ReportFrame:
     ``(len(robots), len(identities))`` (Eqs 4-6; ``-1`` for an identity not tracked);
     ``poses``: the reported world face pose ``(x, y, yaw)`` of each tracked identity (after
     the corrections), by identity; ``positions``: their ``(x, y)``, the ``ScoreReport``'s
-    ``positions`` field.
+    ``positions`` field; ``held``: the identities of ``poses`` reported from a hold
+    (``identity_hold``), not from a track of this frame.
     """
 
     robots: tuple[Hashable, ...]
     identities: tuple[Hashable, ...]
     scores: NDArray[np.float64]
     poses: dict[Hashable, NDArray[np.float64]] = field(default_factory=dict)
+    held: frozenset = frozenset()
 
     @property
     def positions(self) -> dict[str, tuple[float, float]]:
@@ -243,6 +245,7 @@ class ScoreReporter:
                            else tr.pose for tr in held]).astype(np.float64)
             if cfg.pose_average > 0.0:
                 fp = self._average(ids, fp, tt)
+        n_live = len(ids)
         if cfg.identity_hold > 0.0:
             ids, fp = self._hold(ids, fp, tt)
         if ids:
@@ -254,7 +257,7 @@ class ScoreReporter:
                     scores[:, self._column[h]] = rows[:, c]
             for c, h in enumerate(ids):
                 poses[h] = fp[c]
-        return ReportFrame(labels, self.identities, scores, poses)
+        return ReportFrame(labels, self.identities, scores, poses, frozenset(ids[n_live:]))
 
     def _hold(self, ids: list[Hashable], poses: NDArray[np.float64],
               t: float) -> tuple[list[Hashable], NDArray[np.float64]]:

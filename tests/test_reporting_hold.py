@@ -48,6 +48,7 @@ def test_a_renamed_track_holds_the_old_name_for_T_seconds_then_it_ends():
         else:
             assert out.scores[:, 1].tolist() == [-1.0] * 3
         np.testing.assert_array_equal(out.scores[:, 0], [-1.0] * 3)  # Mary: never seen, never claimed
+        assert out.held == ({"Andy"} if "Andy" in out.poses else set())
     # held at 0.1, 0.2, 0.3 s after the last report (0.1 * 3 = 0.30000000000000004: inclusive), gone after
     assert got == [["Andy", "Bill"]] * 3 + [["Bill"]] * 2
     assert out.positions == {"Bill": (1.7, 0.1)}
@@ -198,6 +199,7 @@ def test_random_sequences_match_a_reference_model_of_the_hold(frames, hold, afte
             want.update({h: p for h, (p, t0, t1) in last.items()
                          if h not in b.poses and t - t0 <= hold + 1e-9 and t0 - t1 >= after - 1e-9})
         assert set(a.poses) == set(want)
+        assert a.held == set(want) - set(b.poses) and b.held == frozenset()
         for h, p in want.items():
             np.testing.assert_array_equal(a.poses[h], p)
         expect = np.full_like(b.scores, -1.0)

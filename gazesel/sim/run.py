@@ -590,7 +590,8 @@ def run(
                 rep = reporters[i].update(upd, poses, t)
                 scores = rep.scores
                 mine = {str(h): p for h, p in rep.poses.items()}
-                own.append(mine)
+                # the robot's own approach follows only the faces it sees now, not a held identity
+                own.append({str(h): p for h, p in rep.poses.items() if h not in rep.held} if rep.held else mine)
                 if where is not None:
                     where.report(names[i], mine, t)
                 frame_reports.append((scores, rep.positions))
