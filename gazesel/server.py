@@ -785,6 +785,15 @@ class SelectionServer:
             where = self._positions_of({h for _r, h, _s in pairs}, alive)
             for r, h, score in pairs:
                 chosen[r] = (h, score, where.get(h))
+        self._count_compute(t0)
+        ids = {r: v[0] for r, v in chosen.items()}
+        if dwell:
+            ids, chosen = self._dwell(ids, chosen, now, robots, identities, mean_at, alive)
+        self._chosen = chosen  # robot -> (identity, score, position)
+        return self._announce(ids, now, tuple(robots))
+
+    def _count_compute(self, t0: float) -> None:
+        """Count one computation that started at ``t0`` (perf_counter seconds)."""
         dt = time.perf_counter() - t0
         c_ = self.counters
         c_.computes += 1
@@ -792,17 +801,16 @@ class SelectionServer:
         c_.compute_max_s = max(c_.compute_max_s, dt)
         c_.compute_recent_s.append(dt)
 
-        ids = {r: v[0] for r, v in chosen.items()}
-        if dwell:
-            ids, chosen = self._dwell(ids, chosen, now, robots, identities, mean_at, alive)
-        self._chosen = chosen  # robot -> (identity, score, position)
-        if tuple(robots) == self._current.alive and ids == self._ids:
-            self._stale = True  # same selection: the scores are refreshed when someone looks
+    def _announce(self, ids: dict[str, str], now: float, robots: tuple[str, ...]) -> SelectionUpdate | None:
+        """Publish the selection ``ids`` over the live ``robots`` unless it is the current one
+        (then the scores are refreshed when someone looks); returns the update or ``None``."""
+        if robots == self._current.alive and ids == self._ids:
+            self._stale = True
             return None
         self._ids = ids
         self._seq += 1
-        self._current = self._build(self._seq, float(now), tuple(robots))
-        c_.updates += 1
+        self._current = self._build(self._seq, float(now), robots)
+        self.counters.updates += 1
         for fn in self._listeners:
             fn(self._current)
         return self._current
@@ -820,26 +828,11 @@ class SelectionServer:
                 and np.array_equal(last[3], pj))
         self._last_pairs = (robots, identities, *pairs)
         self._chosen = None
-        dt = time.perf_counter() - t0
-        c_ = self.counters
-        c_.computes += 1
-        c_.compute_total_s += dt
-        c_.compute_max_s = max(c_.compute_max_s, dt)
-        c_.compute_recent_s.append(dt)
+        self._count_compute(t0)
         if same and robots == self._current.alive:
             self._stale = True  # same selection (the last computation's ids are self._ids)
             return None
-        ids = {robots[i]: identities[j] for i, j in zip(pi.tolist(), pj.tolist())}
-        if robots == self._current.alive and ids == self._ids:
-            self._stale = True
-            return None
-        self._ids = ids
-        self._seq += 1
-        self._current = self._build(self._seq, float(now), robots)
-        c_.updates += 1
-        for fn in self._listeners:
-            fn(self._current)
-        return self._current
+        return self._announce({robots[i]: identities[j] for i, j in zip(pi.tolist(), pj.tolist())}, now, robots)
 
     def _chosen_now(self) -> dict[str, tuple[str, float, tuple[float, float] | None]]:
         """``robot -> (identity, score, position)`` of the last computation."""

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,17 +12,7 @@ from hypothesis import strategies as st
 from gazesel.reporting import GAZESEL_REPORTING, PAPER_REPORTING, ReportingConfig, ScoreReporter
 from gazesel.scoring import score_rows
 
-FLEET = np.array([[0.0, 0.45, 0.0], [0.0, 0.0, 0.0], [0.0, -0.45, 0.0]])
-IDS = ("Mary", "Andy", "Bill")
-
-
-def track(tid, pose, *, identity="Mary", detected=True, confirmed=True):
-    return SimpleNamespace(id=tid, detected=detected, confirmed=confirmed, identity=identity,
-                           pose=None if pose is None else np.asarray(pose, dtype=float))
-
-
-def upd(*tracks, removed=()):
-    return SimpleNamespace(tracks=tuple(tracks), removed=tuple(removed))
+from test_reporting import FLEET, IDS, track, upd  # the scripted tracker updates of the reporter's tests
 
 
 P = [1.6, 0.0, math.pi]
