@@ -259,12 +259,25 @@ def _value(text: str) -> Any:
         return text
 
 
+def _pairs(items: list[str], flag: str, ap: argparse.ArgumentParser) -> list[tuple[str, Any]]:
+    """``FIELD=VALUE`` strings as ``(field, Python literal)`` pairs."""
+    out = []
+    for s in items:
+        if "=" not in s:
+            ap.error(f"{flag}: expected FIELD=VALUE, got {s!r}")
+        k, v = s.split("=", 1)
+        out.append((k.strip(), _value(v.strip())))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     ap.add_argument("--method", default="gazesel", choices=["paper", "gazesel"])
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a gazesel.sim.Method field (Python literal), repeatable")
     ap.add_argument("--noise", default="paper", choices=["paper", "measured"])
+    ap.add_argument("--noise-set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override a field of the noise preset (gazesel.sim.sensor.NoiseModel; radians), repeatable")
     ap.add_argument("--seeds", type=int, default=15, help="seeds 0..N-1 per scenario (default 15: 90 trials)")
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--scenarios", default="abcdef")
@@ -276,17 +289,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="write the summary and every trial here")
     ap.add_argument("--label", default=None)
     a = ap.parse_args(argv)
-    sets = {}
-    for s in a.set:
-        if "=" not in s:
-            ap.error(f"--set: expected FIELD=VALUE, got {s!r}")
-        k, v = s.split("=", 1)
-        sets[k.strip()] = _value(v.strip())
+    sets = dict(_pairs(a.set, "--set", ap))
     _method(a.method, sets)  # validate before forking
+    noise: Any = a.noise
+    if a.noise_set:
+        from gazesel.sim.sensor import get_noise
+
+        changes = dict(_pairs(a.noise_set, "--noise-set", ap))
+        noise = get_noise(a.noise).with_(name=a.noise + "+" + ",".join(f"{k}={v}" for k, v in changes.items()), **changes)
     if a.random:
-        jobs = [(f"random:{i}", 0, a.noise, a.method, sets, a.settle) for i in range(a.first_seed, a.first_seed + a.random)]
+        jobs = [(f"random:{i}", 0, noise, a.method, sets, a.settle) for i in range(a.first_seed, a.first_seed + a.random)]
     else:
-        jobs = [(k, s, a.noise, a.method, sets, a.settle) for k in a.scenarios
+        jobs = [(k, s, noise, a.method, sets, a.settle) for k in a.scenarios
                 for s in range(a.first_seed, a.first_seed + a.seeds)]
     t0 = time.perf_counter()
     if a.jobs > 1:
@@ -295,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         rows = [trial(j) for j in jobs]
     summ = summarise(rows)
-    summ.update({"method": a.method, "set": sets, "noise": a.noise, "settle": a.settle, "wall_s": time.perf_counter() - t0,
+    summ.update({"method": a.method, "set": sets, "noise": getattr(noise, "name", noise), "settle": a.settle, "wall_s": time.perf_counter() - t0,
                  "label": a.label or " ".join(a.set) or a.method})
     print(json.dumps(summ, indent=None, default=str))
     if a.json:

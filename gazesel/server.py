@@ -207,6 +207,14 @@ class SelectionServer:
         is no longer alive loses its pair at once.
     first_dwell: the same for a selection that only adds pairs (a robot that had nobody
         gets a person; the first selection): 0 (default) publishes it at once.
+    release_dwell: seconds (0: off, the default) for which a published pair that the server
+        no longer chooses stays published while its robot and its identity are both left
+        free (a dropout: the robot would get nobody and nobody else gets the person). A
+        tracker's brief identity error or a score's dip below the threshold then does not
+        stop a robot; a replacement (the robot gets another person, or the person another
+        robot: the correction of a wrong selection) is published at once, and a pair chosen
+        again before the time is up simply stays. A robot that is no longer alive, or an
+        identity no report carries any more, loses its pair at once.
     max_age: a report whose stamp differs from the server's clock by more than this many
         seconds is rejected as ``stale`` (older) or ``future`` (newer); ``None`` means
         ``ttl``; ``math.inf`` disables the check (robots without synchronised clocks).
@@ -228,6 +236,7 @@ class SelectionServer:
         hysteresis: float = 0.0,
         dwell: float = 0.0,
         first_dwell: float = 0.0,
+        release_dwell: float = 0.0,
         max_age: float | None = None,
         clock: Callable[[], float] = time.time,
         secret: bytes | None = None,
@@ -251,6 +260,9 @@ class SelectionServer:
         self.first_dwell = _real(first_dwell, "first_dwell", 0.0)
         if not (math.isfinite(self.dwell) and math.isfinite(self.first_dwell)):
             raise ValueError(f"dwell, first_dwell: expected finite seconds >= 0, got {dwell!r}, {first_dwell!r}")
+        self.release_dwell = _real(release_dwell, "release_dwell", 0.0)
+        if not math.isfinite(self.release_dwell):
+            raise ValueError(f"release_dwell: expected finite seconds >= 0, got {release_dwell!r}")
         self.max_age = self.ttl if max_age is None else _real(max_age, "max_age", 0.0, lo_open=True)
         if not callable(clock):
             raise TypeError(f"clock: expected a callable returning seconds, got {type(clock).__name__}")
@@ -293,6 +305,7 @@ class SelectionServer:
         self._last_pairs: tuple[Any, ...] | None = None  # the last computation's pairs as arrays (see _recompute)
         self._ids: dict[str, str] = {}  # robot -> identity of the current selection
         self._pending: tuple[dict[str, str], float] | None = None  # a change waiting out its dwell
+        self._released: dict[str, tuple[str, float]] = {}  # robot -> (identity, since): a pair kept by release_dwell
         self._stale = False
 
     # ------------------------------------------------------------------ listeners
@@ -313,7 +326,7 @@ class SelectionServer:
         return {
             "fleet": self.fleet, "ttl": self.ttl, "threshold": self.threshold, "order": self.order,
             "self_weight": self.self_weight, "hysteresis": self.hysteresis, "dwell": self.dwell,
-            "first_dwell": self.first_dwell,
+            "first_dwell": self.first_dwell, "release_dwell": self.release_dwell,
             "max_age": None if math.isinf(self.max_age) else self.max_age, "liveliness": self.liveliness,
         }
 
@@ -452,7 +465,7 @@ class SelectionServer:
         if self._expire(t):
             self._maybe_resync()
             return self._recompute(t)
-        if self._pending is not None:  # a change waiting out its dwell may be due
+        if self._pending is not None or self._released:  # a change waiting out a dwell may be due
             self._dirty = True
         return self.flush(t)
 
@@ -776,7 +789,7 @@ class SelectionServer:
             robots, identities, pairs, mean_at = self._select_dense(alive)
         dwell = self.dwell > 0.0 or self.first_dwell > 0.0
         if isinstance(pairs, tuple):
-            if not (dwell or self._n_positions):
+            if not (dwell or self.release_dwell > 0.0 or self._n_positions):
                 return self._publish_arrays(now, t0, robots, identities, pairs)
             pairs = [(robots[i], identities[j], m) for i, j, m in zip(*(a.tolist() for a in pairs))]
         self._last_pairs = None
@@ -787,6 +800,8 @@ class SelectionServer:
                 chosen[r] = (h, score, where.get(h))
         self._count_compute(t0)
         ids = {r: v[0] for r, v in chosen.items()}
+        if self.release_dwell > 0.0:
+            self._keep_released(ids, chosen, now, robots, identities, mean_at, alive)
         if dwell:
             ids, chosen = self._dwell(ids, chosen, now, robots, identities, mean_at, alive)
         self._chosen = chosen  # robot -> (identity, score, position)
@@ -858,10 +873,32 @@ class SelectionServer:
                 self._pending = (dict(ids), now)
             if now - self._pending[1] < wait - 1e-9:
                 where = self._positions_of(set(pub.values()), alive)
-                held = {r: (h, mean_at(r, h), where.get(h)) for r, h in pub.items()}
+                held = {r: (h, max(0.0, mean_at(r, h)), where.get(h)) for r, h in pub.items()}
                 return pub, held
         self._pending = None
         return ids, chosen
+
+    def _keep_released(self, ids: dict[str, str], chosen: dict[str, Any], now: float, robots: Sequence[str],
+                       identities: Sequence[str], mean_at: Callable[[str, str], float], alive: Sequence[str]) -> None:
+        """``release_dwell``: add to ``ids`` and ``chosen`` (in place) every pair of the
+        current selection that this computation dropped while leaving its robot and its
+        identity free, until it has been dropped for ``release_dwell`` seconds."""
+        rpos, hpos = set(robots), set(identities)
+        taken = set(ids.values())
+        kept: dict[str, tuple[str, float]] = {}
+        for r, h in self._ids.items():
+            if r in ids or h in taken or r not in rpos or h not in hpos:
+                continue
+            prev = self._released.get(r)
+            since = prev[1] if prev is not None and prev[0] == h else now
+            if now - since < self.release_dwell - 1e-9 and now >= since:
+                kept[r] = (h, since)
+        self._released = kept
+        if kept:
+            where = self._positions_of({h for h, _s in kept.values()}, alive)
+            for r, (h, _s) in kept.items():
+                ids[r] = h
+                chosen[r] = (h, max(0.0, mean_at(r, h)), where.get(h))
 
     def _positions_of(self, identities: set[str], robots: Sequence[str]) -> dict[str, tuple[float, float]]:
         """The mean world position of each of ``identities`` over the reports of ``robots``."""

@@ -29,6 +29,7 @@ def files(tmp_path):
         (["serve", "--lease-ms", "0"], "lease_ms"),
         (["serve", "--dwell", "-1"], "--dwell: expected a finite number of seconds >= 0"),
         (["serve", "--first-dwell", "inf"], "--first-dwell: expected a finite number of seconds >= 0"),
+        (["serve", "--release-dwell", "nan"], "--release-dwell: expected a finite number of seconds >= 0"),
     ],
 )
 def test_serve_refuses_bad_options_in_one_line(args, words, capsys):

@@ -508,3 +508,100 @@ def test_dwell_is_validated_and_recorded():
             server(first_dwell=bad)
     cfg = server(dwell=0.5, first_dwell=0.25).config()
     assert (cfg["dwell"], cfg["first_dwell"]) == (0.5, 0.25)
+
+
+# ---------------------------------------------------------------------------- release_dwell
+
+
+def _release_picks(release, frames, dt=0.1, **kw):
+    """Robots a, b and identities Ann, Bob; each frame a's report ``[[a-Ann, a-Bob], [b-Ann, b-Bob]]``.
+    Returns the published selection per frame as 'AB' strings ('-' for nobody) and the server."""
+    clock = Clock()
+    srv = server(clock, release_dwell=release, threshold=50, **kw)
+    picks = []
+    for k, scores in enumerate(frames, start=1):
+        clock.t = 1000.0 + k * dt
+        srv.submit(report("b", np.zeros((0, 0)), seq=k, stamp=clock.t, robots=[], identities=[]))
+        srv.submit(report("a", scores, seq=k, stamp=clock.t, robots=["a", "b"], identities=["Ann", "Bob"]))
+        d = srv.selection.as_dict()
+        picks.append("".join((d.get(r) or "-")[0] for r in ("a", "b")))
+    return picks, srv
+
+
+A_ANN = [[90, 0], [0, 0]]  # Ann selects a, nobody else is selected
+DIP = [[40, 0], [0, 0]]  # Ann's score for a dips under the threshold
+B_ANN = [[0, 0], [90, 0]]  # Ann now selects b
+A_BOB = [[90, 95], [0, 0]]  # Bob takes a (he scores higher)
+
+
+def test_release_dwell_keeps_a_dropped_pair_for_its_time_only():
+    frames = [A_ANN, DIP, DIP, A_ANN, DIP, DIP, DIP, DIP, DIP]
+    assert _release_picks(0.0, frames)[0] == ["A-", "--", "--", "A-", "--", "--", "--", "--", "--"]
+    picks, srv = _release_picks(0.25, frames)
+    # a two-frame dip changes nothing; a lasting one (from 1000.5 s) is published in the first
+    # frame at least 0.25 s after it began (1000.8 s)
+    assert picks == ["A-", "A-", "A-", "A-", "A-", "A-", "A-", "--", "--"]
+    assert srv.config()["release_dwell"] == 0.25
+
+
+def test_release_dwell_kept_pair_carries_its_current_mean_score():
+    _picks, srv = _release_picks(1.0, [A_ANN, DIP])
+    (a, b) = srv.selection.entries
+    assert (a.robot, a.identity, a.score) == ("a", "Ann", 40.0) and b.identity is None
+
+
+def test_release_dwell_does_not_delay_a_replacement():
+    # the person moves to another robot, or the robot gets another person: published at once
+    assert _release_picks(5.0, [A_ANN, B_ANN, B_ANN])[0] == ["A-", "-A", "-A"]
+    assert _release_picks(5.0, [A_ANN, A_BOB])[0] == ["A-", "B-"]
+
+
+def test_release_dwell_ends_when_the_robot_is_gone():
+    clock = Clock()
+    srv = server(clock, release_dwell=5.0, threshold=50, ttl=0.5)
+    srv.submit(report("a", [[90]], stamp=clock.t, robots=["a"], identities=["Ann"]))
+    clock.t += 0.1
+    srv.submit(report("a", [[10]], seq=2, stamp=clock.t, robots=["a"], identities=["Ann"]))
+    assert srv.selection.as_dict() == {"a": "Ann"}
+    clock.t += 1.0  # a's report expires: no robot, no pair
+    upd = srv.tick()
+    assert upd is not None and upd.alive == () and upd.as_dict() == {}
+
+
+def test_tick_ends_a_release_dwell_without_new_reports():
+    clock = Clock()
+    srv = server(clock, release_dwell=0.5, threshold=50, ttl=10.0)
+    srv.submit(report("a", [[80]], stamp=clock.t, robots=["a"], identities=["Ann"]))
+    clock.t += 0.1
+    srv.submit(report("a", [[40]], seq=2, stamp=clock.t, robots=["a"], identities=["Ann"]))
+    clock.t += 0.3
+    assert srv.tick() is None and srv.selection.as_dict() == {"a": "Ann"}
+    clock.t += 0.25
+    upd = srv.tick()
+    assert upd is not None and upd.as_dict() == {}
+
+
+@given(st.lists(st.sampled_from([A_ANN, DIP, B_ANN, A_BOB, [[0, 0], [0, 0]]]), min_size=1, max_size=25),
+       st.sampled_from([0.0, 0.15, 0.35, 1.0]))
+@settings(max_examples=150, deadline=None)
+def test_release_dwell_matches_a_reference_model(frames, release):
+    """The published selection equals a direct model: the plain selection, plus each
+    previously published pair whose robot and identity the plain selection leaves free, for
+    ``release`` seconds after it was first left out."""
+    picks, _ = _release_picks(release, frames)
+    plain, _ = _release_picks(0.0, frames)
+    pub: dict[str, str] = {}  # robot -> identity, as published
+    kept: dict[str, tuple[str, float]] = {}  # robot -> (identity, first left out at)
+    for k, p in enumerate(plain):
+        t = k * 0.1
+        ids = {r: p[i] for i, r in enumerate("ab") if p[i] != "-"}
+        now_kept = {}
+        for r, h in pub.items():
+            if r in ids or h in ids.values():
+                continue
+            start = kept[r][1] if r in kept and kept[r][0] == h else t
+            if t - start < release - 1e-9:
+                now_kept[r] = (h, start)
+        kept = now_kept
+        pub = {**ids, **{r: h for r, (h, _s) in kept.items()}}
+        assert picks[k] == "".join(pub.get(r, "-") for r in "ab"), (k, plain, picks)

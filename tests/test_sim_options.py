@@ -93,6 +93,8 @@ def test_method_validates_the_new_options():
             Method("x", pose_average=bad)
         with pytest.raises(ValueError, match="commit_after"):
             Method("x", commit_after=bad)
+        with pytest.raises(ValueError, match="server_release_dwell"):
+            Method("x", server_release_dwell=bad)
     with pytest.raises(TypeError, match="ego_motion"):
         Method("x", ego_motion=1)
     m = Method("x")
@@ -102,7 +104,8 @@ def test_method_validates_the_new_options():
 @pytest.mark.parametrize("key", ["a", "f"])
 def test_with_a_perfect_camera_every_option_still_succeeds_without_flicker(key):
     sc = paper_scenarios()[key]
-    m = dataclasses.replace(GAZESEL_METHOD, name="all", pose_average=5.0, commit_after=2.0, ego_motion=True)
+    m = dataclasses.replace(GAZESEL_METHOD, name="all", pose_average=5.0, commit_after=2.0, ego_motion=True,
+                            server_release_dwell=1.0)
     o = run(sc, seed=0, noise=NOISE_FREE, method=m)
     assert o.success and o.flicker == 0 and o.selection_changes == 1
     assert o.time_to_first_correct is not None and o.time_to_first_correct <= 1.0

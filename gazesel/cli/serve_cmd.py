@@ -75,6 +75,8 @@ def register(sub: Any) -> None:
                    help="publish a change of a selection only once it has held for S seconds (default: 0, off)")
     p.add_argument("--first-dwell", type=float, default=0.0, metavar="S",
                    help="the same for a selection that only adds robot-person pairs (default: 0, off)")
+    p.add_argument("--release-dwell", type=float, default=0.0, metavar="S",
+                   help="keep a dropped pair for S seconds while its robot and person stay free (default: 0, off)")
     p.add_argument("--self-weight", type=float, default=1.0, metavar="W",
                    help="weight of a robot's scores about itself in the mean (default: 1, the paper's mean)")
     p.add_argument("--max-age", type=float, default=None, metavar="S",
@@ -108,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
     from ..transport.zenoh_transport import ZenohConfig, ZenohTransport
 
     secret = load_secret_arg(args.secret_file)
-    for flag, value in (("--dwell", args.dwell), ("--first-dwell", args.first_dwell)):
+    for flag, value in (("--dwell", args.dwell), ("--first-dwell", args.first_dwell),
+                        ("--release-dwell", args.release_dwell)):
         if not (math.isfinite(value) and value >= 0.0):
             raise CommandError(f"{flag}: expected a finite number of seconds >= 0 (0: off), got {value}")
     try:
@@ -116,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         server = SelectionServer(
             args.fleet, ttl=args.ttl, threshold=args.threshold, order=args.order, hysteresis=args.hysteresis,
             self_weight=args.self_weight, max_age=args.max_age, secret=secret, liveliness=True,
-            dwell=args.dwell, first_dwell=args.first_dwell,
+            dwell=args.dwell, first_dwell=args.first_dwell, release_dwell=args.release_dwell,
         )
         config = ZenohConfig(mode="peer", listen=tuple(args.listen or [DEFAULT_LISTEN]), connect=tuple(args.connect),
                              multicast_scouting=args.multicast, lease_ms=args.lease_ms, config_file=args.zenoh_config)

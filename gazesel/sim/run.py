@@ -121,6 +121,7 @@ class Method:
     commit_after: float = 0.0
     server_dwell: float = 0.0
     server_first_dwell: float = 0.0
+    server_release_dwell: float = 0.0
     server_self_weight: float = 1.0
     average_gate: float = math.inf
     average_turn: float = math.inf
@@ -138,7 +139,7 @@ class Method:
             raise TypeError(f"name: expected a non-empty string, got {self.name!r}")
         if self.order not in ("mask", "paper"):
             raise ValueError(f"order: expected 'mask' or 'paper', got {self.order!r}")
-        for n in ("pose_average", "commit_after", "server_dwell", "server_first_dwell", "engage_hold", "engage_margin",
+        for n in ("pose_average", "commit_after", "server_dwell", "server_first_dwell", "server_release_dwell", "engage_hold", "engage_margin",
                   "identity_hold", "hold_after"):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
@@ -536,6 +537,7 @@ def run(
     clock = _SimClock()
     server = SelectionServer(fleet, threshold=m.threshold, order=m.order, hysteresis=m.server_hysteresis,
                              dwell=m.server_dwell, first_dwell=m.server_first_dwell,
+                             release_dwell=m.server_release_dwell,
                              self_weight=m.server_self_weight, clock=clock, liveliness=True,
                              epoch=seed + 1)
     # The fleet's own path for positions (ScoreReport.positions -> Assignment.position);
