@@ -112,6 +112,8 @@ class Method:
     remove_after: int = 3
     identity_window: int = 5
     confirm_after: int = 5
+    miss_decay: float = 1.0
+    max_size_ratio: float = math.inf
     angular_acceleration_std: float = 8.0
     max_turn_rate: float | None = None
     hold_missed: bool = False
@@ -524,8 +526,8 @@ def run(
     factory = KalmanFilterFactory(position_std=max(nz.location_error, 0.01), angle_std=max(nz.angle_error, 0.01), dt=dt,
                                   angular_acceleration_std=m.angular_acceleration_std) if m.smoothing else None
     trackers = [
-        FaceTracker(ids, filter_factory=factory, identity_hysteresis=m.identity_hysteresis,
-                    min_identity_confidence=m.min_identity_confidence, remove_after=m.remove_after,
+        FaceTracker(ids, filter_factory=factory, identity_hysteresis=m.identity_hysteresis, miss_decay=m.miss_decay,
+                    max_size_ratio=m.max_size_ratio, min_identity_confidence=m.min_identity_confidence, remove_after=m.remove_after,
                     window=m.identity_window, confirm_after=m.confirm_after)
         for _ in range(n_r)
     ]

@@ -19,11 +19,20 @@ normalised squared centre distance
 ``((x - cx) / (search_scale * w / 2))**2 + ((y - cy) / (search_scale * h / 2))**2``
 (each term lies in ``[0, 1]`` inside the area). A greedy nearest-first matcher can leave a
 track unmatched that an optimal matching continues; the tests show such a case.
+
+**Size gate** (not in the paper, off by default): with ``max_size_ratio=r`` a detection may
+continue a track only when its width is within a factor ``r`` of the track's last box
+(``1/r <= w_det / w_track <= r``). Without it, maximising the number of continued tracks can
+swap a face with a false positive: a small false-positive box inside a near face's large
+box continues the face's track, while the face continues a small stale track whose search
+area holds the face's centre.
 """
 
 from __future__ import annotations
 
 from typing import Any
+
+import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -100,31 +109,49 @@ def in_search_area(track_boxes: Any, det_boxes: Any, search_scale: float = 2.0) 
     return np.all(np.abs(off) <= 1.0, axis=2)
 
 
-def association_cost(track_boxes: Any, det_boxes: Any, search_scale: float = 2.0) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+def check_size_ratio(value: Any, name: str = "max_size_ratio") -> float:
+    """A size ratio ``>= 1`` (``math.inf``: no size gate)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name}: expected a number >= 1 (inf: off), got {type(value).__name__}")
+    r = float(value)
+    if math.isnan(r) or r < 1.0:
+        raise ValueError(f"{name}: expected a width ratio >= 1 (inf: off), got {value!r}")
+    return r
+
+
+def association_cost(track_boxes: Any, det_boxes: Any, search_scale: float = 2.0,
+                     max_size_ratio: float = math.inf) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """``(cost, gate)``, both ``(T, n)``: normalised squared centre distance and the search-area test.
 
-    ``cost[t, d]`` lies in ``[0, 2]`` wherever ``gate[t, d]`` holds.
+    ``cost[t, d]`` lies in ``[0, 2]`` wherever ``gate[t, d]`` holds. With a finite
+    ``max_size_ratio`` the gate also needs the widths within that factor (module doc).
     """
     t = as_boxes(track_boxes, "track_boxes")
     d = as_boxes(det_boxes, "det_boxes")
     s = _check_scale(search_scale)
+    r = check_size_ratio(max_size_ratio)
     off = _normalised_offsets(t, d, s)
     gate = np.all(np.abs(off) <= 1.0, axis=2)
+    if r < math.inf:
+        ratio = (d[None, :, 2] - d[None, :, 0]) / (t[:, None, 2] - t[:, None, 0])
+        gate &= (ratio <= r) & (ratio * r >= 1.0)
     cost = np.sum(off * off, axis=2)
     return cost, gate
 
 
-def associate(track_boxes: Any, det_boxes: Any, search_scale: float = 2.0) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def associate(track_boxes: Any, det_boxes: Any, search_scale: float = 2.0,
+              max_size_ratio: float = math.inf) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Optimal association of detections to tracks: ``(track_index, detection_index)`` arrays.
 
-    Only pairs whose detection centre lies in the track's search area are matched. The
-    result continues the largest possible number of tracks and, among such associations,
-    has the smallest total :func:`association_cost`. Pairs come sorted by track index.
-    Neither input is modified.
+    Only pairs whose detection centre lies in the track's search area (and, with a finite
+    ``max_size_ratio``, whose widths agree within that factor) are matched. The result
+    continues the largest possible number of tracks and, among such associations, has the
+    smallest total :func:`association_cost`. Pairs come sorted by track index. Neither
+    input is modified.
     """
     from ..assign import linear_sum_assignment
 
-    cost, gate = association_cost(track_boxes, det_boxes, search_scale)
+    cost, gate = association_cost(track_boxes, det_boxes, search_scale, max_size_ratio)
     empty = np.zeros(0, dtype=np.int64)
     if not gate.any():
         return empty, empty.copy()

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import as_real_array, check_finite, check_label_list
-from .association import _check_scale, as_boxes, associate
+from .association import _check_scale, as_boxes, associate, check_size_ratio
 from .identity import IdentityWindow, match_identities
 from .smoothing import FilterFactory, NoFilterFactory, PoseFilter
 
@@ -69,6 +69,9 @@ class TrackerConfig:
 
     * ``search_scale`` — a detection continues a track when its centre lies in the track's
       last box scaled by this factor about its centre (2: twice the face size).
+    * ``max_size_ratio`` — and, when finite, when its width is within this factor of the
+      track's last box (``inf``, default: the paper's search area only; see
+      :mod:`gazesel.tracking.association`).
     * ``window`` — identity observations buffered per track (5).
     * ``confirm_after`` — consecutive detected frames after which a track is effective (5).
     * ``remove_after`` — consecutive missed frames after which a track is removed (3).
@@ -76,17 +79,26 @@ class TrackerConfig:
       confidence in it exceeds this (0: at least some evidence).
     * ``identity_hysteresis`` — bonus for a track's previous identity in the matching
       (0: the paper's plain Hungarian matching every frame).
+    * ``miss_decay`` — in the identity matching, a track missed in this update counts only
+      toward the identity it holds, with its window (and its hysteresis bonus) weighted
+      ``miss_decay ** misses``: a track that is not seen keeps or loses its identity but
+      never takes another one, and a detected track whose window names the identity takes
+      it over from a track that lost its face (e.g. when the face was re-detected as a new
+      track). 1 (default): the paper's matching, every live track's whole window.
     """
 
     search_scale: float = 2.0
+    max_size_ratio: float = math.inf
     window: int = 5
     confirm_after: int = 5
     remove_after: int = 3
     min_identity_confidence: float = 0.0
     identity_hysteresis: float = 0.0
+    miss_decay: float = 1.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "search_scale", _check_scale(self.search_scale))
+        object.__setattr__(self, "max_size_ratio", check_size_ratio(self.max_size_ratio))
         object.__setattr__(self, "window", _int_at_least(self.window, "window", 1))
         object.__setattr__(self, "confirm_after", _int_at_least(self.confirm_after, "confirm_after", 1))
         object.__setattr__(self, "remove_after", _int_at_least(self.remove_after, "remove_after", 1))
@@ -94,6 +106,10 @@ class TrackerConfig:
             self, "min_identity_confidence", _nonneg_number(self.min_identity_confidence, "min_identity_confidence")
         )
         object.__setattr__(self, "identity_hysteresis", _nonneg_number(self.identity_hysteresis, "identity_hysteresis"))
+        decay = _nonneg_number(self.miss_decay, "miss_decay")
+        if decay > 1.0:
+            raise ValueError(f"miss_decay: expected a factor in [0, 1] (1: off), got {self.miss_decay!r}")
+        object.__setattr__(self, "miss_decay", decay)
 
 
 @dataclass(frozen=True, eq=False)
@@ -316,7 +332,8 @@ class FaceTracker:
         boxes = as_boxes(detections, "detections")
         out = np.full(boxes.shape[0], -1, dtype=np.int64)
         if self._tracks and boxes.shape[0]:
-            t_idx, d_idx = associate(np.stack([t.box for t in self._tracks]), boxes, self._config.search_scale)
+            t_idx, d_idx = associate(np.stack([t.box for t in self._tracks]), boxes, self._config.search_scale,
+                                     self._config.max_size_ratio)
             out[d_idx] = [self._tracks[i].id for i in t_idx.tolist()]
         return out
 
@@ -394,7 +411,8 @@ class FaceTracker:
         det_track = np.full(n, -1, dtype=np.int64)
         matched: set[int] = set()
         if self._tracks and n:
-            t_idx, d_idx = associate(np.stack([t.box for t in self._tracks]), boxes, self._config.search_scale)
+            t_idx, d_idx = associate(np.stack([t.box for t in self._tracks]), boxes, self._config.search_scale,
+                                     self._config.max_size_ratio)
             for ti, di in zip(t_idx.tolist(), d_idx.tolist()):
                 tr = self._tracks[ti]
                 tr.detection = di
@@ -463,11 +481,15 @@ class FaceTracker:
         # 5. identities: Hungarian on the windows of all live tracks
         conf = self._confidence()
         previous = np.array([t.identity_index for t in self._tracks], dtype=np.int64)
+        cfg = self._config
+        weights, hysteresis = conf, cfg.identity_hysteresis
+        if cfg.miss_decay < 1.0 and any(t.misses for t in self._tracks):
+            weights, previous = self._decayed(conf, previous)
         ident = match_identities(
-            conf,
-            min_confidence=self._config.min_identity_confidence,
+            weights,
+            min_confidence=cfg.min_identity_confidence,
             previous=previous,
-            hysteresis=self._config.identity_hysteresis,
+            hysteresis=hysteresis,
         )
         for tr, k in zip(self._tracks, ident.tolist()):
             tr.identity_index = int(k)
@@ -488,6 +510,23 @@ class FaceTracker:
         )
 
     # ------------------------------------------------------------------ helpers
+    def _decayed(self, conf: NDArray[np.float64], previous: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """``miss_decay``: the matching weights and previous identities with every missed track's
+        row reduced to its held identity, (window + hysteresis) * miss_decay ** misses, and no
+        hysteresis bonus left to add for it (it is in the weight)."""
+        cfg = self._config
+        w = conf.copy()
+        prev = previous.copy()
+        for i, t in enumerate(self._tracks):
+            if not t.misses:
+                continue
+            k = int(previous[i])
+            w[i, :] = 0.0
+            if k >= 0 and conf[i, k] > cfg.min_identity_confidence:
+                w[i, k] = (conf[i, k] + cfg.identity_hysteresis) * cfg.miss_decay ** t.misses
+            prev[i] = -1
+        return w, prev
+
     def _confidence(self) -> NDArray[np.float64]:
         k = len(self._labels)
         if not self._tracks:
