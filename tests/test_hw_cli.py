@@ -86,6 +86,20 @@ def test_return_home_and_engage_hold_options():
     assert cli.build_controller(parse("--engage-hold", "8", "--switch-hold", "0")).config.switch_hold == 0.0
 
 
+def test_the_gazesel_approach_preset_and_its_overrides():
+    from gazesel.hw.approach import GAZESEL_APPROACH
+
+    fields = ("return_home", "return_delay", "engage_hold", "switch_hold", "engage_margin")
+    cfg = cli.build_controller(parse("--approach", "gazesel")).config
+    assert [getattr(cfg, f) for f in fields] == [True, 2.0, 8.0, 0.0, 0.15]
+    assert [getattr(GAZESEL_APPROACH, f) for f in fields] == [True, 2.0, 8.0, 0.0, 0.15]
+    assert cfg.stop_distance == 0.35  # the preset touches the behaviour only
+    cfg = cli.build_controller(parse("--approach", "gazesel", "--no-return-home", "--engage-margin", "0")).config
+    assert [getattr(cfg, f) for f in fields] == [False, 2.0, 8.0, 0.0, 0.0]
+    cfg = cli.build_controller(parse("--engage-margin", "0.1")).config  # on the paper's behaviour
+    assert [getattr(cfg, f) for f in fields] == [False, 2.0, 0.0, None, 0.1]
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--stop-distance", "-1"], "--stop-distance: expected a positive distance in metres, got -1.0"),
     (["--stop-distance", "nan"], "--stop-distance: expected a positive distance in metres, got nan"),
@@ -96,6 +110,7 @@ def test_return_home_and_engage_hold_options():
     (["--return-delay", "-1"], "--return-delay: expected seconds >= 0, got -1.0"),
     (["--engage-hold", "nan"], "--engage-hold: expected seconds >= 0, got nan"),
     (["--switch-hold", "-2"], "--switch-hold: expected seconds >= 0, got -2.0"),
+    (["--engage-margin", "-0.1"], "--engage-margin: expected metres >= 0, got -0.1"),
 ])
 def test_bad_approach_numbers_name_the_option_in_its_unit(argv, message):
     args = parse(*argv)

@@ -96,10 +96,11 @@ def test_twist_to_wheels_round_trip(v, omega, model):
     if wheel <= 0.4995:  # not scaled: only the millimetre rounding remains
         assert v2 == pytest.approx(v, abs=0.0005 + 1e-12)
         assert w2 == pytest.approx(omega, abs=0.001 / b + 1e-12)
-    else:  # scaled as a whole: same arc, peak wheel at 500 mm/s
+    else:  # scaled as a whole by 0.5 / wheel (same arc, peak wheel at 500 mm/s), then rounded
         assert max(abs(left), abs(right)) == 500
-        if abs(v) > 0.05 and abs(omega) > 0.05:
-            assert (w2 / v2) == pytest.approx(omega / v, rel=0.02)
+        s = 0.5 / wheel
+        assert v2 == pytest.approx(v * s, abs=0.0005 + 1e-12)
+        assert w2 == pytest.approx(omega * s, abs=0.001 / b + 1e-12)
 
 
 def test_twist_to_drive_special_cases():

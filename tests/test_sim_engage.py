@@ -227,7 +227,9 @@ def test_in_the_simulation_an_arrived_robot_holds_through_a_dropout():
     """a, noisy: find a frame in which an arrived robot's selection changed; with the hold it
     stands still (HOLDING) for engage_hold seconds, and the run does not end meanwhile."""
     sc = paper_scenarios()["a"]
-    m = dataclasses.replace(GAZESEL_METHOD, engage_hold=2.0, server_hysteresis=0.0)
+    # the hold alone (GAZESEL_METHOD also goes home and does not hold a switch)
+    m = dataclasses.replace(GAZESEL_METHOD, engage_hold=2.0, server_hysteresis=0.0, return_home=False,
+                            switch_hold=None, engage_margin=0.0)
     held = []
     for seed in range(20):
         o = run(sc, seed=seed, noise="paper", method=m, settle=math.inf)

@@ -101,6 +101,19 @@ def test_method_validates_the_new_options():
     assert (m.pose_average, m.commit_after, m.ego_motion) == (0.0, 0.0, False)  # off by default
 
 
+def test_the_gazesel_method_uses_the_library_s_named_choices():
+    from gazesel.hw.approach import GAZESEL_APPROACH
+    from gazesel.reporting import GAZESEL_REPORTING
+
+    m = GAZESEL_METHOD
+    assert (m.return_home, m.engage_hold, m.switch_hold, m.engage_margin) == (
+        GAZESEL_APPROACH.return_home, GAZESEL_APPROACH.engage_hold, GAZESEL_APPROACH.switch_hold,
+        GAZESEL_APPROACH.engage_margin)
+    assert GAZESEL_APPROACH.return_delay == 2.0  # the simulation's controllers use ApproachConfig's delay
+    assert m.reporting == GAZESEL_REPORTING and m.max_size_ratio == 2.0
+    assert (m.server_release_dwell, m.miss_decay, m.fleet_gate) == (0.0, 1.0, math.inf)  # measured, not kept
+
+
 @pytest.mark.parametrize("key", ["a", "f"])
 def test_with_a_perfect_camera_every_option_still_succeeds_without_flicker(key):
     sc = paper_scenarios()[key]

@@ -64,7 +64,7 @@ from ..geometry import bearing, relative_position
 from .._validate import check_point, check_pose
 from .base import check_speed
 
-__all__ = ["ApproachConfig", "ApproachState", "ApproachCommand", "ApproachController"]
+__all__ = ["ApproachConfig", "GAZESEL_APPROACH", "ApproachState", "ApproachCommand", "ApproachController"]
 
 _ANYONE = object()  # the engagement key of a selection given without an identity
 
@@ -148,6 +148,18 @@ selection has been withdrawn for ``return_delay`` seconds (0: at once). ``engage
         """The tolerances in degrees (the unit is in the name), the rest in SI."""
         return cls(center_tolerance=math.radians(center_tolerance_deg),
                    search_tolerance=math.radians(search_tolerance_deg), **kwargs)
+
+
+GAZESEL_APPROACH = ApproachConfig(return_home=True, return_delay=2.0, engage_hold=8.0, switch_hold=0.0,
+                                  engage_margin=0.15)
+"""gazesel's choice beyond the paper (the simulation's ``GAZESEL_METHOD``; ``gazesel robot
+--approach gazesel``): a robot whose selection stays withdrawn for 2 s drives back to where
+it was selected instead of stopping next to someone who did not choose it; once it has
+reached its person (or come within 15 cm of its stopping distance) it stays with them
+through a withdrawal of up to 8 s, while a change to another person is followed at once.
+On 600 simulated trials with the paper's noise it succeeded in 6 % more than stopping
+where it is (docs/simulation.md section 7). :class:`ApproachConfig`'s defaults stay the
+paper's behaviour."""
 
 
 @dataclass(frozen=True)

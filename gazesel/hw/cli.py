@@ -125,18 +125,23 @@ def add_driver_arguments(parser: argparse.ArgumentParser) -> None:
                    help="drive toward an unseen person only while |alpha| < DEG (default %(default)g)")
     a.add_argument("--max-speed", type=float, default=0.3, metavar="M_S", help="approach speed limit (m/s)")
     a.add_argument("--max-turn-rate", type=float, default=1.5, metavar="RAD_S", help="approach turn-rate limit (rad/s)")
-    a.add_argument("--return-home", action="store_true",
+    a.add_argument("--approach", choices=("paper", "gazesel"), default="paper",
+                   help="the behaviour beyond driving up: paper = stop where it is when deselected (default); "
+                        "gazesel = gazesel.hw.approach.GAZESEL_APPROACH (return home after 2 s, stay with a person "
+                        "reached through 8 s of withdrawal); the four options below override either")
+    a.add_argument("--return-home", action=argparse.BooleanOptionalAction, default=None,
                    help="when the selection is withdrawn for --return-delay, drive back to where the robot was "
-                        "selected (default: stop where it is, as in the paper)")
-    a.add_argument("--return-delay", type=float, default=2.0, metavar="S",
-                   help="with --return-home: how long the selection must stay withdrawn (default %(default)g s)")
-    a.add_argument("--engage-hold", type=float, default=0.0, metavar="S",
+                        "selected (paper: no, gazesel: yes)")
+    a.add_argument("--return-delay", type=float, default=None, metavar="S",
+                   help="with --return-home: how long the selection must stay withdrawn (default 2 s)")
+    a.add_argument("--engage-hold", type=float, default=None, metavar="S",
                    help="once arrived at the person who selected it, follow a change of the selection only "
-                        "after it has lasted S seconds (default %(default)g: at once, as in the paper)")
+                        "after it has lasted S seconds (paper: 0, at once; gazesel: 8)")
     a.add_argument("--switch-hold", type=float, default=None, metavar="S",
-                   help="with --engage-hold: the hold for a change to another person (default: the same as "
-                        "--engage-hold; 0 follows such a change at once, which the simulation found better "
-                        "with --return-home, docs/simulation.md section 6)")
+                   help="with --engage-hold: the hold for a change to another person (paper: the same as "
+                        "--engage-hold; gazesel: 0, followed at once)")
+    a.add_argument("--engage-margin", type=float, default=None, metavar="M",
+                   help="engage already within M metres of the stopping distance (paper: 0; gazesel: 0.15)")
     a.add_argument("--speech", choices=("auto", "espeak-ng", "pyttsx3", "silent"), default="auto",
                    help="speech engine for saying the selected person's name (default %(default)s)")
 
@@ -233,14 +238,25 @@ def check_approach_arguments(args: argparse.Namespace) -> None:
             ok = value < 180.0
         if not ok:
             raise ValueError(f"{option}: expected {expected}, got {value!r}")
-    for field, default in (("return_delay", 2.0), ("engage_hold", 0.0)):
-        value = getattr(args, field, default)
-        if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0):
-            raise ValueError(f"--{field.replace('_', '-')}: expected seconds >= 0, got {value!r}")
-    value = getattr(args, "switch_hold", None)
-    if value is not None and not (isinstance(value, (int, float)) and not isinstance(value, bool)
-                                  and math.isfinite(value) and value >= 0):
-        raise ValueError(f"--switch-hold: expected seconds >= 0, got {value!r}")
+    for field in ("return_delay", "engage_hold", "switch_hold", "engage_margin"):
+        value = getattr(args, field, None)
+        if value is not None and not (isinstance(value, (int, float)) and not isinstance(value, bool)
+                                      and math.isfinite(value) and value >= 0):
+            unit = "metres" if field == "engage_margin" else "seconds"
+            raise ValueError(f"--{field.replace('_', '-')}: expected {unit} >= 0, got {value!r}")
+
+
+def _behaviour(args: argparse.Namespace) -> dict[str, Any]:
+    """``--approach``'s preset with the explicit options on top (``None``: not given)."""
+    from .approach import GAZESEL_APPROACH, ApproachConfig
+
+    base = GAZESEL_APPROACH if getattr(args, "approach", "paper") == "gazesel" else ApproachConfig()
+    out = {}
+    for field in ("return_home", "return_delay", "engage_hold", "switch_hold", "engage_margin"):
+        value = getattr(args, field, None)
+        out[field] = getattr(base, field) if value is None else value
+    out["return_home"] = bool(out["return_home"])
+    return out
 
 
 def build_controller(args: argparse.Namespace) -> Any:
@@ -255,10 +271,7 @@ def build_controller(args: argparse.Namespace) -> Any:
             stop_distance=args.stop_distance,
             max_v=args.max_speed,
             max_omega=args.max_turn_rate,
-            return_home=bool(getattr(args, "return_home", False)),
-            return_delay=getattr(args, "return_delay", 2.0),
-            engage_hold=getattr(args, "engage_hold", 0.0),
-            switch_hold=getattr(args, "switch_hold", None),
+            **_behaviour(args),
         )
     except (TypeError, ValueError) as exc:
         message = str(exc)
