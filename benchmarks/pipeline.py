@@ -25,6 +25,7 @@ used by ``tests/test_pipeline_data.py``.
 from __future__ import annotations
 
 import argparse
+import ast
 import math
 import statistics
 import sys
@@ -409,7 +410,7 @@ def run_speed(frames: int, naive_frames: int, data: Path) -> None:
 # ----------------------------------------------------------------------------- accuracy
 
 
-def run_accuracy(data: Path, naive: bool) -> None:
+def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = None) -> None:
     from gazesel.vision import PinholeCamera
     from gazesel.vision.identity import FaceEmbedder
     from gazesel.vision.pipeline import Perception, PerceptionConfig
@@ -420,6 +421,9 @@ def run_accuracy(data: Path, naive: bool) -> None:
     gallery = build_gallery(people, bg, enroll=range(0, 6), embedder=embedder)
     camera = PinholeCamera.from_fov(WIDTH, HEIGHT, math.radians(60.0))
     configs = [("default", PerceptionConfig())]
+    variant = _variant(tracker_sets)
+    if variant is not None:
+        configs.append(variant)
     if naive:
         configs.append(("naive (paper)", PerceptionConfig.paper()))
     cols = None
@@ -428,7 +432,7 @@ def run_accuracy(data: Path, naive: bool) -> None:
         for probe in (6, 8, 10):
             actors, n = scenario(sc_name, people, probe=probe)
             for label, cfg in configs:
-                if label != "default" and probe != 10:
+                if label == "naive (paper)" and probe != 10:
                     continue  # the naive pipeline is slow: one probe per scenario
                 p = Perception(camera, gallery, cfg, embedder=embedder)
                 row = evaluate(p, render(actors, bg, n)).row()
@@ -436,7 +440,20 @@ def run_accuracy(data: Path, naive: bool) -> None:
                     cols = list(row)
                     print(f"{'scenario':<20}{'probe':>6}{'pipeline':>15}" + "".join(f"{c[:18]:>20}" for c in cols))
                 print(f"{sc_name:<20}{probe:>6}{label:>15}" + "".join(f"{row[c]:>20.1f}" for c in cols))
-    run_videos(data, embedder)
+    run_videos(data, embedder, [("default", PerceptionConfig())] + ([variant] if variant else []))
+
+
+def _variant(tracker_sets: dict[str, Any] | None) -> tuple[str, Any] | None:
+    """``("default+FIELD=VALUE...", PerceptionConfig with those TrackerConfig fields)``, or ``None``."""
+    import dataclasses
+
+    from gazesel.vision.pipeline import PerceptionConfig
+
+    if not tracker_sets:
+        return None
+    cfg = PerceptionConfig()
+    label = "+" + ",".join(f"{k}={v}" for k, v in tracker_sets.items())
+    return label, dataclasses.replace(cfg, tracker=dataclasses.replace(cfg.tracker, **tracker_sets))
 
 
 VIDEOS = (
@@ -470,19 +487,21 @@ def video_gallery(data: Path, embedder: Any) -> Any:
     return g
 
 
-def run_videos(data: Path, embedder: Any) -> None:
+def run_videos(data: Path, embedder: Any, configs: list[tuple[str, Any]] | None = None) -> None:
     from gazesel.vision.pipeline import Perception, PerceptionConfig
+
+    configs = configs or [("default", PerceptionConfig())]
 
     cv2 = _cv2()
     gallery = video_gallery(data, embedder)
     print()
     print(f"Real videos (no labels). Gallery: {', '.join(gallery.names)}")
-    print(f"{'video':<44}{'frames':>7}{'tracks':>7}{'confirmed':>10}{'id switches':>12}"
+    print(f"{'video':<44}{'pipeline':>10}{'frames':>7}{'tracks':>7}{'confirmed':>10}{'id switches':>12}"
           f"{'longest track':>14}  identities held by confirmed tracks (frames)")
-    for rel, _ in VIDEOS:
+    for (rel, _), (label, cfg) in ((v, c) for v in VIDEOS for c in configs):
         path = data / rel
         cap = cv2.VideoCapture(str(path))
-        p = Perception(None, gallery, PerceptionConfig(), embedder=embedder)
+        p = Perception(None, gallery, cfg, embedder=embedder)
         ids: dict[int, list[Any]] = {}
         confirmed_tracks: set[int] = set()
         lengths: dict[int, int] = {}
@@ -508,7 +527,7 @@ def run_videos(data: Path, embedder: Any) -> None:
         cap.release()
         switches = sum(len(s) - 1 for s in ids.values())
         confirmed = len(confirmed_tracks)
-        print(f"{rel:<44}{n:>7}{len(lengths):>7}{confirmed:>10}{switches:>12}{max(lengths.values(), default=0):>14}  "
+        print(f"{rel:<44}{label[:10]:>10}{n:>7}{len(lengths):>7}{confirmed:>10}{switches:>12}{max(lengths.values(), default=0):>14}  "
               + ", ".join(f"{k} ({v})" for k, v in sorted(held.items(), key=lambda kv: -kv[1])))
 
 
@@ -519,12 +538,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--accuracy", action="store_true", help="measure tracking accuracy instead of speed")
     ap.add_argument("--no-naive", action="store_true", help="with --accuracy: skip the (slow) naive pipeline")
     ap.add_argument("--data", type=Path, default=DATA, help="the shared data folder (default: ../shared/data)")
+    ap.add_argument("--tracker-set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="with --accuracy: also run the default pipeline with this TrackerConfig field changed "
+                         "(Python literal or inf, repeatable), side by side")
     args = ap.parse_args(argv)
+    sets = {}
+    for item in args.tracker_set:
+        if "=" not in item:
+            ap.error(f"--tracker-set: expected FIELD=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            sets[k.strip()] = ast.literal_eval(v.strip())
+        except (ValueError, SyntaxError):
+            sets[k.strip()] = float(v.strip())  # inf, nan
     if not (args.data / JOHNS).is_dir():
         print(f"data not found: {args.data / JOHNS}", file=sys.stderr)
         return 2
     if args.accuracy:
-        run_accuracy(args.data, naive=not args.no_naive)
+        run_accuracy(args.data, naive=not args.no_naive, tracker_sets=sets)
     else:
         run_speed(args.frames, args.naive_frames, args.data)
     return 0

@@ -262,6 +262,13 @@ def test_without_gallery_or_camera_faces_are_tracked_only():
         out.score_report("r0")
 
 
+def test_the_default_tracker_has_the_size_gate_and_the_paper_pipeline_not():
+    import math
+
+    assert PerceptionConfig().tracker == TrackerConfig(max_size_ratio=2.0)
+    assert PerceptionConfig.paper().tracker == TrackerConfig() and TrackerConfig().max_size_ratio == math.inf
+
+
 def test_tracker_configuration_and_smoothing_pass_through():
     from gazesel.tracking import KalmanFilterFactory
 

@@ -157,9 +157,10 @@ GAZESEL_APPROACH = ApproachConfig(return_home=True, return_delay=2.0, engage_hol
 it was selected instead of stopping next to someone who did not choose it; once it has
 reached its person (or come within 15 cm of its stopping distance) it stays with them
 through a withdrawal of up to 8 s, while a change to another person is followed at once.
-On 600 simulated trials with the paper's noise it succeeded in 6 % more than stopping
-where it is (docs/simulation.md section 7). :class:`ApproachConfig`'s defaults stay the
-paper's behaviour."""
+In the simulation with the paper's noise it succeeded in 50 more of 900 trials than stopping
+where it is (eight sets of a-f and random scenarios, every one of them better; equal with
+gazesel's measured noise; docs/simulation.md sections 6d and 7d). :class:`ApproachConfig`'s
+defaults stay the paper's behaviour."""
 
 
 @dataclass(frozen=True)

@@ -112,7 +112,12 @@ class PerceptionConfig:
     * ``min_confidence`` — with ``"confidences"``, a gallery confidence at or below this
       counts as 0 (0.5: the gallery's own acceptance), so a stranger's faint similarity to
       everyone never earns them a leftover identity.
-    * ``tracker`` — the :class:`~gazesel.tracking.TrackerConfig` (paper defaults).
+    * ``tracker`` — the :class:`~gazesel.tracking.TrackerConfig`: the paper's numbers plus
+      the size gate ``max_size_ratio=2`` (a detection continues a track only within a factor 2
+      of its box width, so a false positive inside a near face's box cannot swap with the
+      face; the same results on every sequence and video of docs/accuracy.md "Tracking", and
+      the swap removed in the simulation, docs/simulation.md section 7b). :meth:`paper` has
+      the plain :class:`~gazesel.tracking.TrackerConfig`.
     """
 
     detect_every: int = 10
@@ -127,7 +132,7 @@ class PerceptionConfig:
     reverify_disputed: bool = True
     identity_mode: str = "votes"
     min_confidence: float = 0.5
-    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    tracker: TrackerConfig = field(default_factory=lambda: TrackerConfig(max_size_ratio=2.0))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "detect_every", _int_at_least(self.detect_every, "detect_every", 1))
@@ -163,8 +168,8 @@ class PerceptionConfig:
     @classmethod
     def paper(cls, **overrides: Any) -> "PerceptionConfig":
         """The paper's per-frame pipeline: full-frame detection and an embedding for every face every frame."""
-        return replace(cls(detect_every=1, reverify_every=1, max_reverify_per_frame=10**9, reverify_jump=None),
-                       **overrides)
+        return replace(cls(detect_every=1, reverify_every=1, max_reverify_per_frame=10**9, reverify_jump=None,
+                           tracker=TrackerConfig()), **overrides)
 
 
 @dataclass(frozen=True, eq=False)
