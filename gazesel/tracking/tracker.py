@@ -482,14 +482,14 @@ class FaceTracker:
         conf = self._confidence()
         previous = np.array([t.identity_index for t in self._tracks], dtype=np.int64)
         cfg = self._config
-        weights, hysteresis = conf, cfg.identity_hysteresis
+        weights = conf
         if cfg.miss_decay < 1.0 and any(t.misses for t in self._tracks):
             weights, previous = self._decayed(conf, previous)
         ident = match_identities(
             weights,
             min_confidence=cfg.min_identity_confidence,
             previous=previous,
-            hysteresis=hysteresis,
+            hysteresis=cfg.identity_hysteresis,
         )
         for tr, k in zip(self._tracks, ident.tolist()):
             tr.identity_index = int(k)
