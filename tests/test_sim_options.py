@@ -110,7 +110,7 @@ def test_the_gazesel_method_uses_the_library_s_named_choices():
         GAZESEL_APPROACH.return_home, GAZESEL_APPROACH.engage_hold, GAZESEL_APPROACH.switch_hold,
         GAZESEL_APPROACH.engage_margin)
     assert GAZESEL_APPROACH.return_delay == 2.0  # the simulation's controllers use ApproachConfig's delay
-    assert m.reporting == GAZESEL_REPORTING and m.max_size_ratio == 2.0
+    assert m.reporting == GAZESEL_REPORTING and (m.max_size_ratio, m.min_identity_confidence) == (2.0, 2.0)
     assert (m.server_release_dwell, m.miss_decay, m.fleet_gate) == (0.0, 1.0, math.inf)  # measured, not kept
 
 

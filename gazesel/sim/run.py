@@ -178,7 +178,7 @@ PAPER_METHOD = Method("paper", order="paper", smoothing=False)
 GAZESEL_METHOD = Method(
     "gazesel", order="mask", threshold=80.0, smoothing=True, angular_acceleration_std=0.3,
     server_hysteresis=10.0, identity_hysteresis=5.0, identity_window=15, remove_after=10,
-    max_size_ratio=2.0,
+    max_size_ratio=2.0, min_identity_confidence=2.0,
     hold_missed=GAZESEL_REPORTING.hold_missed, max_jump=GAZESEL_REPORTING.max_jump,
     pose_average=GAZESEL_REPORTING.pose_average, ego_motion=True,
     return_home=GAZESEL_APPROACH.return_home, engage_hold=GAZESEL_APPROACH.engage_hold,
@@ -192,7 +192,8 @@ windows of 15 frames with 5 votes of hysteresis, tracks kept through 10 missed f
 (reporting their pose at their last detection meanwhile, and ignoring for up to 3 frames a
 jump of more than 0.6 m in one frame, the mark of a false positive taking over the track),
 a size gate in the association (a detection continues a track only within a factor 2 of its
-width, so a false positive inside a near face's box cannot swap with the face),
+width, so a false positive inside a near face's box cannot swap with the face), an identity
+only on 3 votes of the window (a lasting false positive's random votes rarely name it),
 10 points of selection hysteresis on the server (library options, off by default), each
 track's box moved by the robot's own turn before association (``ego_motion``), each
 identity's face pose averaged over about 3 s on the robot (``pose_average``), and the
@@ -201,8 +202,9 @@ back after 2 s; one that reached its person stays with them through 8 s of withd
 ``pose_average`` raised the successes on 90 trials of the paper's noise from 65 to 71 and
 cut the trials with flicker from 68 to 35; the approach behaviour and the size gate together
 from 136 to 147 of 180 fresh a-f trials and from 75 to 81 of 120 random scenarios, equal
-with the measured noise (docs/simulation.md sections 3 and 7; what else was tried, none of
-it better: the rest of that page)."""
+with the measured noise; the 3 votes from 136 to 139 and from 80 to 89 on further fresh sets,
+and with the measured noise from 42 to 14 trials with flicker of 300 (docs/simulation.md
+sections 3 and 7; what else was tried, none of it better: the rest of that page)."""
 
 METHODS = {"paper": PAPER_METHOD, "gazesel": GAZESEL_METHOD}
 
