@@ -128,7 +128,7 @@ def add_driver_arguments(parser: argparse.ArgumentParser) -> None:
     a.add_argument("--approach", choices=("paper", "gazesel"), default="paper",
                    help="the behaviour beyond driving up: paper = stop where it is when deselected (default); "
                         "gazesel = gazesel.hw.approach.GAZESEL_APPROACH (return home after 2 s, stay with a person "
-                        "reached through 8 s of withdrawal); the four options below override either")
+                        "reached through 8 s of withdrawal); the options below override either")
     a.add_argument("--return-home", action=argparse.BooleanOptionalAction, default=None,
                    help="when the selection is withdrawn for --return-delay, drive back to where the robot was "
                         "selected (paper: no, gazesel: yes)")
