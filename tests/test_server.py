@@ -556,12 +556,18 @@ def test_release_dwell_does_not_delay_a_replacement():
     assert _release_picks(5.0, [A_ANN, A_BOB])[0] == ["A-", "B-"]
 
 
-def test_release_dwell_ends_when_the_robot_is_gone():
+def _selected_then_dipped(release_dwell, ttl, before, after):
+    """Robot a selected by Ann (score ``before``), then 0.1 s later her score dips to ``after``."""
     clock = Clock()
-    srv = server(clock, release_dwell=5.0, threshold=50, ttl=0.5)
-    srv.submit(report("a", [[90]], stamp=clock.t, robots=["a"], identities=["Ann"]))
+    srv = server(clock, release_dwell=release_dwell, threshold=50, ttl=ttl)
+    srv.submit(report("a", [[before]], stamp=clock.t, robots=["a"], identities=["Ann"]))
     clock.t += 0.1
-    srv.submit(report("a", [[10]], seq=2, stamp=clock.t, robots=["a"], identities=["Ann"]))
+    srv.submit(report("a", [[after]], seq=2, stamp=clock.t, robots=["a"], identities=["Ann"]))
+    return clock, srv
+
+
+def test_release_dwell_ends_when_the_robot_is_gone():
+    clock, srv = _selected_then_dipped(5.0, 0.5, 90, 10)
     assert srv.selection.as_dict() == {"a": "Ann"}
     clock.t += 1.0  # a's report expires: no robot, no pair
     upd = srv.tick()
@@ -569,11 +575,7 @@ def test_release_dwell_ends_when_the_robot_is_gone():
 
 
 def test_tick_ends_a_release_dwell_without_new_reports():
-    clock = Clock()
-    srv = server(clock, release_dwell=0.5, threshold=50, ttl=10.0)
-    srv.submit(report("a", [[80]], stamp=clock.t, robots=["a"], identities=["Ann"]))
-    clock.t += 0.1
-    srv.submit(report("a", [[40]], seq=2, stamp=clock.t, robots=["a"], identities=["Ann"]))
+    clock, srv = _selected_then_dipped(0.5, 10.0, 80, 40)
     clock.t += 0.3
     assert srv.tick() is None and srv.selection.as_dict() == {"a": "Ann"}
     clock.t += 0.25
