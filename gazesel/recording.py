@@ -8,7 +8,11 @@ selection update of a :class:`~gazesel.server.SelectionServer` to an MCAP file (
     /gazesel/<fleet>/alive       {"robot", "alive", "t"}: a liveliness token appeared / went
     /gazesel/<fleet>/selection   one SelectionUpdate (as ``gazesel serve --json`` prints it)
 
-The server's settings are in the metadata record ``gazesel.server``. :func:`replay` feeds
+The server's settings are in the metadata record ``gazesel.server``. The recorder ends its
+chunk and hands it to the operating system every ``flush_interval`` seconds (0.5 s by
+default) while messages arrive, so a recording server killed outright (SIGKILL) loses at
+most about that much; :func:`read_recording` reads such a file, which has no summary and
+no footer, up to its last complete record and says so. :func:`replay` feeds
 the recorded reports and liveliness changes, at their recorded server times, to a fresh
 server with the same settings (or with overrides, to ask "what if") and compares its
 selections with the recorded ones, update by update. Reports are admitted deferred and the
@@ -22,10 +26,13 @@ from __future__ import annotations
 import json
 import math
 import os
+import threading
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from .messages import ScoreReport, SelectionUpdate
+from ._json import parse_json
+from .messages import ScoreReport, SelectionUpdate, check_name
 
 __all__ = ["Recorder", "ReplayResult", "read_recording", "replay", "RecordingError"]
 
@@ -83,21 +90,45 @@ def _ns(t: float) -> int:
     return max(0, int(round(t * 1e9)))
 
 
+DEFAULT_FLUSH_INTERVAL = 0.5
+"""Seconds between the recorder's flushes while messages arrive: the most a hard kill loses."""
+
+
 class Recorder:
     """Writes a server's accepted reports, liveliness changes and updates to ``path`` (MCAP).
 
-    ``open()`` creates the file and attaches to ``server``; ``close()`` (idempotent) writes
-    the summary. Use it as a context manager.
+    ``open()`` creates the file, writes its header and settings to disk and attaches to
+    ``server``; ``close()`` (idempotent) writes the summary. Use it as a context manager.
+
+    Messages are collected in a chunk in memory; a background thread ends the chunk and
+    writes it to the file (to the operating system, not ``fsync``: what survives a killed
+    process, not a power cut) ``flush_interval`` seconds after the chunk's first message at
+    the latest, and a chunk is also ended when it reaches 256 KiB. So a recording server
+    killed with SIGKILL loses the messages of at most the last ``flush_interval`` seconds
+    (plus the time one flush takes). Small intervals make more, smaller chunks (each is
+    compressed alone). A write error (e.g. a full disk) is raised as
+    :class:`RecordingError` by the next message or by ``close()``.
     """
 
-    def __init__(self, path: str | os.PathLike[str], server: Any) -> None:
+    def __init__(self, path: str | os.PathLike[str], server: Any, *,
+                 flush_interval: float = DEFAULT_FLUSH_INTERVAL) -> None:
+        if isinstance(flush_interval, bool) or not isinstance(flush_interval, (int, float)) or not (
+                math.isfinite(flush_interval) and flush_interval > 0):
+            raise ValueError(f"flush_interval: expected a positive finite number of seconds, got {flush_interval!r}")
         self.path = os.fspath(path)
         self.server = server
+        self.flush_interval = float(flush_interval)
         self._writer: Any = None
         self._fh: Any = None
         self._attached = False
         self._n = 0
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._flusher: threading.Thread | None = None
+        self._pending_since: float | None = None  # monotonic time of the first unflushed message
+        self._failed: BaseException | None = None
         self.written = 0
+        self.flushes = 0
 
     def open(self) -> None:
         if self._writer is not None:
@@ -123,21 +154,75 @@ class Recorder:
         meta["epoch"] = str(self.server.epoch)
         meta["format"] = _SCHEMA_VERSION
         w.add_metadata("gazesel.server", meta)
+        try:
+            w.flush()  # header, schemas, channels and settings are on disk before any message
+        except OSError as exc:
+            self._fh.close()
+            raise RecordingError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
         self._writer = w
+        self._failed = None
+        self._stop.clear()
+        self._flusher = threading.Thread(target=self._flush_loop, name="gazesel-recorder-flush", daemon=True)
+        self._flusher.start()
         if not self._attached:
             self.server.add_accept_hook(self._on_report)
             self.server.add_alive_hook(self._on_alive)
             self.server.add_listener(self._on_update)
             self._attached = True
 
+    def _flush_loop(self) -> None:
+        """Flush each chunk at most ``flush_interval`` s after its first message."""
+        while True:
+            with self._lock:
+                since = self._pending_since
+            wait = self.flush_interval if since is None else since + self.flush_interval - time.monotonic()
+            if self._stop.wait(max(wait, 0.0)):
+                return
+            with self._lock:
+                since = self._pending_since
+                if self._writer is None or since is None or time.monotonic() - since < self.flush_interval:
+                    continue
+                self._flush_locked()
+
+    def _flush_locked(self) -> None:
+        try:
+            self._writer.flush()
+            self.flushes += 1
+        except (OSError, ValueError) as exc:  # ValueError: the file object was closed
+            self._failed = exc
+        self._pending_since = None
+
+    def flush(self) -> None:
+        """End the chunk in progress now and hand it to the operating system."""
+        with self._lock:
+            if self._writer is not None and self._pending_since is not None:
+                self._flush_locked()
+        self._raise_failure()
+
+    def _raise_failure(self) -> None:
+        exc = self._failed
+        if exc is not None:
+            text = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+            raise RecordingError(f"{self.path}: cannot write: {text}")
+
     def _write(self, topic: str, t: float, obj: dict[str, Any]) -> None:
         if self._writer is None:
             return
-        self._n += 1
+        self._raise_failure()
+        data = json.dumps(obj).encode()
         ns = _ns(t)
-        self._writer.add_message(self._ch[topic], log_time=ns, data=json.dumps(obj).encode(),
-                                 publish_time=ns, sequence=self._n)
-        self.written += 1
+        with self._lock:
+            if self._writer is None:
+                return
+            self._n += 1
+            try:
+                self._writer.add_message(self._ch[topic], log_time=ns, data=data, publish_time=ns, sequence=self._n)
+            except OSError as exc:  # a full chunk is written here
+                self._failed = exc
+                self._raise_failure()
+            if self._pending_since is None:
+                self._pending_since = time.monotonic()
+            self.written += 1
 
     def _on_report(self, report: ScoreReport, now: float) -> None:
         self._write("reports", now, {**report.to_dict(), "received_at": now})
@@ -151,11 +236,21 @@ class Recorder:
     def close(self) -> None:
         if self._writer is None:
             return
-        w, self._writer = self._writer, None
-        try:
-            w.finish()
-        finally:
-            self._fh.close()
+        self._stop.set()
+        if self._flusher is not None:
+            self._flusher.join()
+            self._flusher = None
+        with self._lock:
+            w, self._writer = self._writer, None
+            self._pending_since = None
+            try:
+                if self._failed is None:
+                    w.finish()
+            except OSError as exc:
+                self._failed = exc
+            finally:
+                self._fh.close()
+        self._raise_failure()
 
     def __enter__(self) -> "Recorder":
         self.open()
@@ -169,51 +264,115 @@ class Recorder:
 class Recording:
     """A read recording. ``truncated`` is set (with ``note`` saying where it ends) when the
     file had no valid end (a server killed or a disk full while recording): then
-    ``events`` hold what was complete on disk before the break."""
+    ``events`` hold what was complete on disk before the break. ``origins[i]`` names the
+    message that ``events[i]`` came from (its number in the file, log time and channel), for
+    error messages."""
 
     config: dict[str, Any]
     epoch: int
     events: list[tuple[str, float, Any]]  # ("report" | "alive" | "selection", t, value)
     truncated: bool = False
     note: str = ""
+    origins: list[str] = field(default_factory=list)
+    messages: int = 0  # gazesel messages read from the file
 
 
-def _read_stream(fh: Any) -> tuple[dict[str, str] | None, list[tuple[int, int, str, bytes]], BaseException | None]:
+_Row = tuple[int, int, int, str, bytes]  # log time (ns), sequence, number in the file, channel, data
+
+
+def _read_stream(fh: Any) -> tuple[dict[str, str] | None, list[_Row], BaseException | None]:
     """Read records from the start of ``fh`` until the end or the first broken record.
 
     Records are read in file order, so a file whose summary and footer are missing (the
-    writer never finished) keeps whatever was complete. Returns ``(metadata, rows, error)``;
-    ``error`` is the exception that stopped the reading, ``None`` for a whole file.
+    writer never finished) keeps whatever was complete: every chunk before the break.
+    Returns ``(metadata, rows, error)``; ``error`` is the exception that stopped the
+    reading, ``None`` for a whole file.
     """
     import struct
 
     from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Metadata
+    from mcap.records import Channel, Footer, Message, Metadata
     from mcap.stream_reader import StreamReader
 
     meta: dict[str, str] | None = None
-    rows: list[tuple[int, int, str, bytes]] = []
+    rows: list[_Row] = []
     topics: dict[int, str] = {}
+    ended = False
     try:
         for rec in StreamReader(fh, emit_chunks=False).records:
             if isinstance(rec, Channel):
-                topics[rec.id] = rec.topic.rsplit("/", 1)[-1]
+                topics[rec.id] = rec.topic
             elif isinstance(rec, Message) and rec.channel_id in topics:
-                rows.append((rec.log_time, rec.sequence, topics[rec.channel_id], rec.data))
+                rows.append((rec.log_time, rec.sequence, len(rows) + 1, topics[rec.channel_id], rec.data))
             elif isinstance(rec, Metadata) and rec.name == "gazesel.server":
                 meta = dict(rec.metadata)
+            elif isinstance(rec, Footer):
+                ended = True
     except (McapError, ValueError, KeyError, EOFError, OSError, struct.error, IndexError) as exc:
         return meta, rows, exc
+    if not ended:  # the records stopped at a record boundary, before the footer
+        return meta, rows, EOFError("no footer")
     return meta, rows, None
+
+
+def _break(err: BaseException) -> str:
+    """What stopped the reading, in words."""
+    import struct
+
+    from mcap.exceptions import EndOfFile
+
+    if isinstance(err, (EndOfFile, EOFError, struct.error)):  # the bytes ran out
+        return "it ends without its summary and footer: the recorder never closed it, e.g. it was killed"
+    return str(err) or type(err).__name__  # some of mcap's errors carry no message
+
+
+def _real(value: Any, name: str) -> float:
+    """A finite JSON number (not a string such as ``"NaN"``, not a boolean)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{name}: expected a finite number of seconds, got {json.dumps(value)[:60]}")
+    if not math.isfinite(value):
+        raise ValueError(f"{name}: expected a finite number of seconds, got {value}")
+    return float(value)
+
+
+def _field(obj: dict[str, Any], key: str) -> Any:
+    if key not in obj:
+        raise ValueError(f"{key}: missing")
+    return obj[key]
+
+
+def _event(kind: str, obj: Any) -> tuple[str, float, Any]:
+    """One decoded message as an event; ``TypeError``/``ValueError`` name the faulty field."""
+    if not isinstance(obj, dict):
+        raise TypeError(f"expected a JSON object, got {type(obj).__name__}")
+    if kind == "reports":
+        obj = dict(obj)
+        t = _real(_field(obj, "received_at"), "received_at")
+        del obj["received_at"]
+        return "report", t, ScoreReport.from_dict(obj)
+    if kind == "alive":
+        unknown = sorted(set(obj) - {"robot", "alive", "t"})
+        if unknown:
+            raise ValueError(f"unknown key(s) {unknown}")
+        robot = check_name(_field(obj, "robot"), "robot")  # the one robot id rule
+        alive = _field(obj, "alive")
+        if not isinstance(alive, bool):
+            raise TypeError(f"alive: expected true or false, got {json.dumps(alive)[:60]}")
+        return "alive", _real(_field(obj, "t"), "t"), (robot, alive)
+    upd = SelectionUpdate.from_dict(obj)
+    return "selection", upd.stamp, upd
 
 
 def read_recording(path: str | os.PathLike[str]) -> Recording:
     """Read a recording: its server settings and its events in recorded order.
 
     A file cut short (the recording server was killed, the disk filled up) is read up to
-    its last complete record: the result has ``truncated=True`` and a ``note``; data still
-    in the writer's memory when it died (up to one 256 KB chunk) was never on disk. A
-    file that is not an MCAP recording at all raises :class:`RecordingError`.
+    its last complete record: the result has ``truncated=True`` and a ``note`` that says
+    how many messages were recovered; what the writer held in memory when it died (at
+    most the recorder's ``flush_interval`` of messages) was never on disk. A file that is
+    not an MCAP recording at all, or a message that is not what its channel carries, raises
+    :class:`RecordingError` naming the message (number in the file, log time, channel) and
+    its faulty field.
     """
     source = os.fspath(path)
     try:
@@ -227,42 +386,50 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
     truncated, note = err is not None, ""
     if truncated:
         if meta is None:
-            raise RecordingError(f"{source}: not a readable MCAP file ({str(err) or type(err).__name__})")
+            why = _break(err)
+            if why.startswith("it ends"):
+                why = "it ends before the recorded settings"
+            raise RecordingError(f"{source}: not a readable MCAP file ({why})")
         last = max((r[0] for r in rows), default=None)
-        where = "before its first message" if last is None else f"after {len(rows)} messages, the last at t = {last / 1e9:.3f} s"
-        text = str(err) or type(err).__name__  # some of mcap's errors carry no message
-        note = f"{source}: the recording is cut short ({text}); read up to the break, {where}"
+        where = f"{len(rows)} messages were recovered"
+        if last is not None:
+            where += f", the last logged at t = {last / 1e9:.3f} s"
+        note = f"{source}: the recording is cut short ({_break(err)}); read up to the break: {where}"
     if meta is None:
         raise RecordingError(f"{source}: no 'gazesel.server' metadata: not a gazesel recording")
+    config = {}
+    for k, v in meta.items():
+        if k not in ("epoch", "format"):
+            config[k] = parse_json(v, f"{source}: recorded setting {k!r}", RecordingError)
     try:
-        config = {k: json.loads(v) for k, v in meta.items() if k not in ("epoch", "format")}
         epoch = int(meta.get("epoch", "0"))
-    except ValueError as exc:
-        raise RecordingError(f"{source}: bad 'gazesel.server' metadata ({exc})") from None
+    except ValueError:
+        raise RecordingError(f"{source}: recorded setting 'epoch': expected an integer, "
+                             f"got {meta.get('epoch', '')[:40]!r}") from None
     events: list[tuple[str, float, Any]] = []
+    origins: list[str] = []
     rows.sort(key=lambda r: (r[0], r[1]))
-    for _ns_t, _seq, topic, data in rows:
+    for ns_t, _seq, number, channel, data in rows:
+        origin = f"message {number} (log time {ns_t / 1e9:.3f} s, channel {channel})"
+        kind = channel.rsplit("/", 1)[-1]
+        if kind not in ("reports", "alive", "selection"):
+            continue  # a channel of another tool's
+        obj = parse_json(data, f"{source}: {origin}", RecordingError)
         try:
-            obj = json.loads(data)
-            if topic == "reports":
-                t = float(obj.pop("received_at"))
-                events.append(("report", t, ScoreReport.from_dict(obj)))
-            elif topic == "alive":
-                events.append(("alive", float(obj["t"]), (obj["robot"], bool(obj["alive"]))))
-            elif topic == "selection":
-                upd = SelectionUpdate.from_dict(obj)
-                events.append(("selection", upd.stamp, upd))
-        except (ValueError, TypeError, KeyError) as exc:
-            raise RecordingError(f"{source}: a bad {topic} message ({exc})") from None
-    return Recording(config, epoch, events, truncated=truncated, note=note)
+            events.append(_event(kind, obj))
+        except (ValueError, TypeError) as exc:
+            raise RecordingError(f"{source}: {origin}: {exc}") from None
+        origins.append(origin)
+    return Recording(config, epoch, events, truncated=truncated, note=note, origins=origins, messages=len(rows))
 
 
 @dataclass
 class ReplayResult:
     """The outcome of :func:`replay`; ``ok`` when every recorded update was reproduced.
 
-    ``truncated`` and ``note`` come from :func:`read_recording`: a recording cut short is
-    replayed up to its break (its last selections may be ones whose reports were lost).
+    ``truncated``, ``note`` and ``messages`` (the gazesel messages read from the file) come
+    from :func:`read_recording`: a recording cut short is replayed up to its break (its last
+    selections may be ones whose reports were lost).
     """
 
     reports: int = 0
@@ -272,6 +439,7 @@ class ReplayResult:
     config: dict[str, Any] = field(default_factory=dict)
     truncated: bool = False
     note: str = ""
+    messages: int = 0
 
     @property
     def ok(self) -> bool:
@@ -311,27 +479,32 @@ def replay(path: str | os.PathLike[str], **overrides: Any) -> ReplayResult:
         raise RecordingError(f"{os.fspath(path)}: unusable server settings ({exc})") from None
     produced: list[SelectionUpdate] = []
     server.add_listener(produced.append)
-    res = ReplayResult(config=config, truncated=rec.truncated, note=rec.note)
+    res = ReplayResult(config=config, truncated=rec.truncated, note=rec.note, messages=rec.messages)
     k = 0
-    for kind, t, value in rec.events:
+    for i, (kind, t, value) in enumerate(rec.events):
         now[0] = t
-        if kind == "report":
-            res.reports += 1
-            verdict = server.submit(value, now=t, defer=True)  # computed at the recorded update times
-            if verdict != "accepted":
-                res.differences.append(f"report {value.robot} seq {value.seq} was accepted, now {verdict}")
-        elif kind == "alive":
-            server.set_alive(value[0], value[1], now=t)
-        else:
+        try:
+            if kind == "report":
+                res.reports += 1
+                verdict = server.submit(value, now=t, defer=True)  # computed at the recorded update times
+                if verdict != "accepted":
+                    res.differences.append(f"report {value.robot} seq {value.seq} was accepted, now {verdict}")
+                continue
+            if kind == "alive":
+                server.set_alive(value[0], value[1], now=t)
+                continue
             res.recorded_updates += 1
             server.tick(now=t)
-            if k >= len(produced):
-                res.differences.append(f"seq {value.seq}: recorded, not recomputed")
-                continue
-            diff = _same(value, produced[k])
-            k += 1
-            if diff:
-                res.differences.append(diff)
+        except (TypeError, ValueError) as exc:  # a recorded message this server refuses
+            origin = rec.origins[i] if i < len(rec.origins) else f"event {i}"
+            raise RecordingError(f"{os.fspath(path)}: {origin}: {exc}") from None
+        if k >= len(produced):
+            res.differences.append(f"seq {value.seq}: recorded, not recomputed")
+            continue
+        diff = _same(value, produced[k])
+        k += 1
+        if diff:
+            res.differences.append(diff)
     res.replayed_updates = len(produced)
     for extra in produced[k:]:
         res.differences.append(f"seq {extra.seq}: recomputed, not in the recording")

@@ -57,10 +57,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({
             "reports": res.reports, "recorded_updates": res.recorded_updates,
             "replayed_updates": res.replayed_updates, "identical": res.ok, "differences": res.differences,
-            "truncated": truncated, "note": note,
+            "truncated": truncated, "note": note, "messages": res.messages,
         }))
     else:
-        print(f"{res.reports} reports, {res.recorded_updates} recorded updates, {res.replayed_updates} recomputed")
+        print(f"{res.messages} messages read: {res.reports} reports, {res.recorded_updates} recorded updates; "
+              f"{res.replayed_updates} updates recomputed")
         upto = " up to the break" if truncated else ""
         if res.ok and res.recorded_updates == 0:
             print(f"nothing to compare: no selection was recorded{upto}")

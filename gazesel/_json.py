@@ -1,0 +1,108 @@
+"""JSON from files and payloads that gazesel does not control: one reader, one set of limits.
+
+Every JSON document that comes from outside (report files, poses files, recordings, pose
+payloads) is decoded by :func:`parse_json` or :func:`read_json_file`. Besides what
+:func:`json.loads` refuses, they refuse, with one line that names the source and the fault:
+
+- an integer literal of more than :data:`MAX_INT_DIGITS` digits (Python would parse it,
+  and the first conversion to a float would then fail with ``OverflowError``; past 4300
+  digits Python itself refuses it with an unrelated message);
+- arrays and objects nested more than :data:`MAX_DEPTH` levels deep (Python's decoder
+  fails with ``RecursionError`` at about a thousand levels, and code that walks a decoded
+  document recursively can fail earlier);
+- a file larger than its ``max_bytes`` or not UTF-8 text.
+
+``NaN`` and ``Infinity`` are decoded as Python does (to floats): the validators of each
+format refuse non-finite numbers with their own message, naming the field.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+__all__ = ["MAX_DEPTH", "MAX_INT_DIGITS", "DEFAULT_MAX_BYTES", "parse_json", "read_json_file"]
+
+MAX_DEPTH = 64
+"""Deepest nesting of arrays and objects accepted (gazesel's own formats use at most 4)."""
+
+MAX_INT_DIGITS = 40
+"""Longest integer literal accepted, in digits (a 64-bit sequence number has 20)."""
+
+DEFAULT_MAX_BYTES = 16 * 1024 * 1024
+"""Largest file :func:`read_json_file` reads unless told otherwise (16 MiB)."""
+
+
+class _Fault(Exception):
+    """A limit broken inside the decoder (carries the fault's description)."""
+
+
+def _parse_int(text: str) -> int:
+    digits = len(text) - text.startswith("-")
+    if digits > MAX_INT_DIGITS:
+        raise _Fault(f"an integer literal of {digits} digits (at most {MAX_INT_DIGITS} are accepted)")
+    return int(text)
+
+
+def _too_deep(obj: Any) -> bool:
+    """Whether ``obj`` nests arrays/objects more than ``MAX_DEPTH`` levels (iterative walk)."""
+    stack = [(obj, 1)]
+    while stack:
+        value, depth = stack.pop()
+        if isinstance(value, dict):
+            children: Any = value.values()
+        elif isinstance(value, list):
+            children = value
+        else:
+            continue
+        if depth > MAX_DEPTH:
+            return True
+        stack.extend((c, depth + 1) for c in children if isinstance(c, (dict, list)))
+    return False
+
+
+_DEEP = f"arrays or objects nested more than {MAX_DEPTH} levels deep"
+
+
+def parse_json(text: str | bytes, source: str, error: type[Exception] = ValueError) -> Any:
+    """Decode one JSON document; any fault raises ``error("<source>: <fault>")``.
+
+    ``text`` may be ``bytes`` (decoded as UTF-8). ``source`` names the file, payload or
+    message in the error (e.g. a path).
+    """
+    if isinstance(text, (bytes, bytearray, memoryview)):
+        try:
+            text = bytes(text).decode("utf-8")
+        except UnicodeDecodeError:
+            raise error(f"{source}: not UTF-8 text") from None
+    try:
+        obj = json.loads(text, parse_int=_parse_int)
+    except _Fault as exc:
+        raise error(f"{source}: {exc}") from None
+    except RecursionError:
+        raise error(f"{source}: {_DEEP}") from None
+    except json.JSONDecodeError as exc:
+        raise error(f"{source}: not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
+    if _too_deep(obj):
+        raise error(f"{source}: {_DEEP}")
+    return obj
+
+
+def read_json_file(path: str | os.PathLike[str], error: type[Exception] = ValueError, *,
+                   max_bytes: int = DEFAULT_MAX_BYTES, what: str = "JSON file") -> Any:
+    """Read and decode the JSON file ``path`` (at most ``max_bytes``); faults raise ``error``
+    with a message that starts with the path (``what`` names the kind of file in them)."""
+    source = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(max_bytes + 1)
+    except FileNotFoundError:
+        raise error(f"{source}: cannot read: no such {what}") from None
+    except IsADirectoryError:
+        raise error(f"{source}: cannot read: a directory, not a {what}") from None
+    except OSError as exc:
+        raise error(f"{source}: cannot read: {exc.strerror or exc}") from None
+    if len(raw) > max_bytes:
+        raise error(f"{source}: larger than {max_bytes} bytes, not a {what}")
+    return parse_json(raw, source, error)
