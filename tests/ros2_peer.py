@@ -1,0 +1,224 @@
+"""A scripted ROS 2 mobile base for the tests, using only ``cyclonedds`` and ``rosbags``.
+
+It imports nothing from gazesel: the message definitions come from rosbags' ROS 2 type
+store (std_msgs, geometry_msgs, nav_msgs, tf2_msgs, builtin_interfaces) plus the ``.msg``
+text of ``tests/ros2_msgs/hri_msgs`` and ``ros2/gazesel_msgs``, and every sample is
+encoded and decoded by rosbags' CDR codec from and to the raw bytes Cyclone DDS carries.
+The DDS topic of a ROS type is built here from rosbags' field definitions, so the type
+names, field layout and bytes gazesel uses are checked against an independent reading.
+
+As a process (``python tests/ros2_peer.py --log FILE``) it plays a base: it publishes
+``nav_msgs/Odometry`` on ``--odom`` at ``--rate`` Hz (integrating the commands it receives,
+unicycle, or turning at ``--yaw-rate`` whatever it is told with ``--ignore-commands``) and
+logs every ``--cmd-vel`` sample as one JSON line (arrival time, v, omega, raw hex). It
+prints ``ready`` on stdout once running and stops on SIGTERM/SIGINT or after ``--duration`` s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+MSG_DIRS = {"hri_msgs": REPO / "tests" / "ros2_msgs" / "hri_msgs" / "msg",
+            "gazesel_msgs": REPO / "ros2" / "gazesel_msgs" / "msg"}
+
+
+def make_typestore(store: str = "ROS2_HUMBLE") -> Any:
+    """rosbags' ROS 2 type store with hri_msgs and gazesel_msgs registered from their ``.msg`` text."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    ts = get_typestore(getattr(Stores, store))
+    types: dict[str, Any] = {}
+    for pkg, folder in MSG_DIRS.items():
+        for path in sorted(folder.glob("*.msg")):
+            types.update(get_types_from_msg(path.read_text(), f"{pkg}/msg/{path.stem}"))
+    ts.register(types)
+    return ts
+
+
+def dds_name(rostype: str) -> str:
+    pkg, kind, name = rostype.split("/")
+    return f"{pkg}::{kind}::dds_::{name}_"
+
+
+_BASE = {"bool": bool, "string": str, "float32": "float32", "float64": "float64", "int8": "int8",
+         "uint8": "uint8", "int16": "int16", "uint16": "uint16", "int32": "int32", "uint32": "uint32",
+         "int64": "int64", "uint64": "uint64", "byte": "uint8", "char": "uint8", "octet": "uint8"}
+
+
+def idl_class(ts: Any, rostype: str, _cache: dict | None = None) -> type:
+    """A cyclonedds IDL struct for *rostype*, built from rosbags' field definitions."""
+    import cyclonedds.idl.types as t
+    from cyclonedds.idl import make_idl_struct
+    from rosbags.typesys.store import Nodetype  # type: ignore[attr-defined]
+
+    cache = {} if _cache is None else _cache
+    if rostype in cache:
+        return cache[rostype]
+
+    def conv(node: Any) -> Any:
+        kind, spec = node
+        if kind == Nodetype.BASE:
+            b = _BASE[spec[0]]
+            return getattr(t, b) if isinstance(b, str) else b
+        if kind == Nodetype.NAME:
+            return idl_class(ts, spec, cache)
+        sub, n = spec
+        if kind == Nodetype.ARRAY:
+            return t.array[conv(sub), n]
+        return t.sequence[conv(sub)] if not n else t.sequence[conv(sub), n]
+
+    _consts, fields = ts.fielddefs[rostype]
+    cls = make_idl_struct(rostype.replace("/", "__"), dds_name(rostype), {n: conv(f) for n, f in fields})
+    cache[rostype] = cls
+    return cls
+
+
+class RawEndpoint:
+    """A DDS reader or writer of one ROS 2 topic that moves raw CDR bytes."""
+
+    def __init__(self, dp: Any, ts: Any, topic: str, rostype: str, *, reliable: bool = True,
+                 transient_local: bool = False, depth: int = 10) -> None:
+        from cyclonedds.core import Policy, Qos
+        from cyclonedds.topic import Topic
+
+        self.ts, self.rostype, self.topic = ts, rostype, topic
+        qos = Qos(Policy.Reliability.Reliable(max_blocking_time=100_000_000) if reliable
+                  else Policy.Reliability.BestEffort,
+                  Policy.Durability.TransientLocal if transient_local else Policy.Durability.Volatile,
+                  Policy.History.KeepLast(depth), Policy.DataRepresentation(use_cdrv0_representation=True))
+        self.qos = qos
+        self.dds_topic = Topic(dp, "rt" + topic, idl_class(ts, rostype), qos=qos)
+        self.dp = dp
+
+    def writer(self) -> "RawEndpoint":
+        from cyclonedds.pub import DataWriter
+
+        self.w = DataWriter(self.dp, self.dds_topic, qos=self.qos)
+        return self
+
+    def reader(self) -> "RawEndpoint":
+        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
+        from cyclonedds.sub import DataReader
+
+        self.r = DataReader(self.dp, self.dds_topic, qos=self.qos)
+        self.waitset = WaitSet(self.dp)
+        self.condition = ReadCondition(self.r, SampleState.NotRead | ViewState.Any | InstanceState.Any)
+        self.waitset.attach(self.condition)
+        return self
+
+    def wait(self, timeout: float) -> None:
+        """Return when a sample is there to take, or after *timeout* s."""
+        self.waitset.wait(max(0, int(timeout * 1e9)))
+
+    def write(self, msg: Any) -> bytes:
+        from cyclonedds._clayer import ddspy_write
+
+        raw = bytes(self.ts.serialize_cdr(msg, self.rostype))
+        raw = raw.ljust((len(raw) + 3) & ~3, b"\0")
+        if ddspy_write(self.w._ref, raw) < 0:
+            raise RuntimeError(f"write on {self.topic} failed")
+        return raw
+
+    def take_raw(self, n: int = 100) -> list[bytes]:
+        from cyclonedds._clayer import ddspy_take
+        from cyclonedds.core import InstanceState, SampleState, ViewState
+
+        ret = ddspy_take(self.r._ref, SampleState.Any | ViewState.Any | InstanceState.Any, n)
+        if isinstance(ret, int):
+            raise RuntimeError(f"take on {self.topic} failed: {ret}")
+        return [bytes(data) for data, info in ret if info.valid_data]
+
+    def decode(self, raw: bytes) -> Any:
+        return self.ts.deserialize_cdr(raw, self.rostype)
+
+
+def quaternion_yaw(yaw: float) -> tuple[float, float, float, float]:
+    return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+
+
+def odometry(ts: Any, x: float, y: float, yaw: float, v: float, omega: float, now: float) -> Any:
+    T = ts.types
+    sec = int(now)
+    stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=int((now - sec) * 1e9))
+    header = T["std_msgs/msg/Header"](stamp=stamp, frame_id="odom")
+    q = T["geometry_msgs/msg/Quaternion"](*quaternion_yaw(yaw))
+    pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0), orientation=q)
+    import numpy as np
+
+    pwc = T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36))
+    tw = T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=v, y=0.0, z=0.0),
+                                      angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=omega))
+    twc = T["geometry_msgs/msg/TwistWithCovariance"](twist=tw, covariance=np.zeros(36))
+    return T["nav_msgs/msg/Odometry"](header=header, child_frame_id="base_link", pose=pwc, twist=twc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
+    ap.add_argument("--cmd-vel", default="/cmd_vel")
+    ap.add_argument("--odom", default="/odom")
+    ap.add_argument("--stamped", action="store_true", help="expect geometry_msgs/TwistStamped on --cmd-vel")
+    ap.add_argument("--rate", type=float, default=20.0, help="odometry rate (Hz)")
+    ap.add_argument("--ignore-commands", action="store_true", help="odometry does not follow the commands")
+    ap.add_argument("--yaw-rate", type=float, default=0.0, help="with --ignore-commands: turn at this rate (rad/s)")
+    ap.add_argument("--log", required=True, help="JSON lines: every command received")
+    ap.add_argument("--duration", type=float, default=120.0, help="stop after this many seconds")
+    args = ap.parse_args(argv)
+
+    from cyclonedds.domain import DomainParticipant
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    ts = make_typestore()
+    dp = DomainParticipant(args.domain)
+    cmd_type = "geometry_msgs/msg/TwistStamped" if args.stamped else "geometry_msgs/msg/Twist"
+    cmd = RawEndpoint(dp, ts, args.cmd_vel, cmd_type).reader()
+    odom = RawEndpoint(dp, ts, args.odom, "nav_msgs/msg/Odometry", reliable=True).writer()
+    x = y = yaw = 0.0
+    v = omega = 0.0
+    period = 1.0 / args.rate
+    t_end = time.monotonic() + args.duration
+    last = time.monotonic()
+    print("ready", flush=True)
+    with open(args.log, "a", buffering=1) as log:
+        next_odom = time.monotonic()
+        while not stop.is_set() and time.monotonic() < t_end:
+            for raw in cmd.take_raw():
+                msg = cmd.decode(raw)
+                tw = msg.twist if args.stamped else msg
+                rec = {"t": time.time(), "mono": time.monotonic(), "v": tw.linear.x, "omega": tw.angular.z,
+                       "others": [tw.linear.y, tw.linear.z, tw.angular.x, tw.angular.y], "hex": raw.hex()}
+                if args.stamped:
+                    rec["frame_id"] = msg.header.frame_id
+                    rec["stamp"] = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+                log.write(json.dumps(rec) + "\n")
+                if not args.ignore_commands:
+                    v, omega = tw.linear.x, tw.angular.z
+            now = time.monotonic()
+            dt, last = now - last, now
+            if args.ignore_commands:
+                v, omega = 0.0, args.yaw_rate
+            x += v * math.cos(yaw) * dt
+            y += v * math.sin(yaw) * dt
+            yaw = math.atan2(math.sin(yaw + omega * dt), math.cos(yaw + omega * dt))
+            if now >= next_odom:
+                odom.write(odometry(ts, x, y, yaw, v, omega, time.time()))
+                log.write(json.dumps({"t": time.time(), "mono": now, "odom": [x, y, yaw]}) + "\n")
+                next_odom += period
+            cmd.wait(min(0.05, max(0.0, next_odom - time.monotonic())))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
