@@ -10,7 +10,8 @@ names, field layout and bytes gazesel uses are checked against an independent re
 As a process (``python tests/ros2_peer.py --log FILE``) it plays a base: it publishes
 ``nav_msgs/Odometry`` on ``--odom`` at ``--rate`` Hz (integrating the commands it receives,
 unicycle, or turning at ``--yaw-rate`` whatever it is told with ``--ignore-commands``) and
-logs every ``--cmd-vel`` sample as one JSON line (arrival time, v, omega, raw hex). It
+logs every ``--cmd-vel`` sample as one JSON line (``t`` arrival and ``src`` source time
+stamp, both ``time.time()`` seconds of this host; v, omega; the raw bytes in hex). It
 prints ``ready`` on stdout once running and stops on SIGTERM/SIGINT or after ``--duration`` s.
 """
 
@@ -129,14 +130,15 @@ class RawEndpoint:
             raise RuntimeError(f"write on {self.topic} failed")
         return raw
 
-    def take_raw(self, n: int = 100) -> list[bytes]:
+    def take_raw(self, n: int = 100) -> list[tuple[bytes, float]]:
+        """The raw samples waiting, each with its source time stamp (s since the epoch, the writer's clock)."""
         from cyclonedds._clayer import ddspy_take
         from cyclonedds.core import InstanceState, SampleState, ViewState
 
         ret = ddspy_take(self.r._ref, SampleState.Any | ViewState.Any | InstanceState.Any, n)
         if isinstance(ret, int):
             raise RuntimeError(f"take on {self.topic} failed: {ret}")
-        return [bytes(data) for data, info in ret if info.valid_data]
+        return [(bytes(data), info.source_timestamp * 1e-9) for data, info in ret if info.valid_data]
 
     def decode(self, raw: bytes) -> Any:
         return self.ts.deserialize_cdr(raw, self.rostype)
@@ -173,6 +175,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--yaw-rate", type=float, default=0.0, help="with --ignore-commands: turn at this rate (rad/s)")
     ap.add_argument("--log", required=True, help="JSON lines: every command received")
     ap.add_argument("--duration", type=float, default=120.0, help="stop after this many seconds")
+    ap.add_argument("--bad-first", type=int, default=0, metavar="N",
+                    help="once a reader matches /odom: N odometry samples with a NaN position and N with a zero "
+                         "quaternion, before the good ones")
     args = ap.parse_args(argv)
 
     from cyclonedds.domain import DomainParticipant
@@ -190,14 +195,25 @@ def main(argv: list[str] | None = None) -> int:
     period = 1.0 / args.rate
     t_end = time.monotonic() + args.duration
     last = time.monotonic()
+    bad_sent = False
     print("ready", flush=True)
     with open(args.log, "a", buffering=1) as log:
         next_odom = time.monotonic()
         while not stop.is_set() and time.monotonic() < t_end:
-            for raw in cmd.take_raw():
+            if args.bad_first and not bad_sent and odom.w.get_matched_subscriptions():
+                bad_sent = True
+                stop.wait(0.3)
+                for _ in range(args.bad_first):
+                    odom.write(odometry(ts, math.nan, 0.0, 0.0, 0.0, 0.0, time.time()))
+                    zero_q = odometry(ts, 1.0, 2.0, 0.0, 0.0, 0.0, time.time())
+                    zero_q.pose.pose.orientation.w = 0.0
+                    odom.write(zero_q)
+                log.write(json.dumps({"t": time.time(), "bad_odom": 2 * args.bad_first}) + "\n")
+                stop.wait(0.3)
+            for raw, src in cmd.take_raw():
                 msg = cmd.decode(raw)
                 tw = msg.twist if args.stamped else msg
-                rec = {"t": time.time(), "mono": time.monotonic(), "v": tw.linear.x, "omega": tw.angular.z,
+                rec = {"t": time.time(), "src": src, "v": tw.linear.x, "omega": tw.angular.z,
                        "others": [tw.linear.y, tw.linear.z, tw.angular.x, tw.angular.y], "hex": raw.hex()}
                 if args.stamped:
                     rec["frame_id"] = msg.header.frame_id
@@ -207,14 +223,14 @@ def main(argv: list[str] | None = None) -> int:
                     v, omega = tw.linear.x, tw.angular.z
             now = time.monotonic()
             dt, last = now - last, now
-            if args.ignore_commands:
-                v, omega = 0.0, args.yaw_rate
+            if args.ignore_commands:  # turning starts once a commander (the robot) is there
+                v, omega = 0.0, (args.yaw_rate if cmd.r.get_matched_publications() else 0.0)
             x += v * math.cos(yaw) * dt
             y += v * math.sin(yaw) * dt
             yaw = math.atan2(math.sin(yaw + omega * dt), math.cos(yaw + omega * dt))
             if now >= next_odom:
                 odom.write(odometry(ts, x, y, yaw, v, omega, time.time()))
-                log.write(json.dumps({"t": time.time(), "mono": now, "odom": [x, y, yaw]}) + "\n")
+                log.write(json.dumps({"t": time.time(), "odom": [x, y, yaw]}) + "\n")
                 next_odom += period
             cmd.wait(min(0.05, max(0.0, next_odom - time.monotonic())))
     return 0

@@ -10,6 +10,7 @@ used (``pip install 'gazesel[hw]'`` / ``'gazesel[fleet]'`` / ``'gazesel[vision]'
 * :mod:`gazesel.hw.oi` - Open Interface bytes (pure functions);
 * :mod:`gazesel.hw.create` - :class:`CreateRobot` (original Create and Create 2);
 * :mod:`gazesel.hw.sim` - :class:`SimRobot`;
+* :mod:`gazesel.hw.ros2_base` - :class:`Ros2Base` (any ROS 2 base: ``/cmd_vel``, ``/odom``);
 * :mod:`gazesel.hw.pose` - :class:`PoseSource` and its static, simulated and Zenoh kinds;
 * :mod:`gazesel.hw.approach` - :class:`ApproachController`;
 * :mod:`gazesel.hw.feedback` - :class:`Speaker`, :func:`draw_selection`,
@@ -43,6 +44,7 @@ from .pose import (
     pose_key,
 )
 from .sim import CREATE_LIKE_LIMITS, SimRobot
+from .ros2_base import OdomPoseSource, Ros2Base, Ros2BaseError  # cyclonedds loads at connect()
 
 __all__ = [
     "ApproachCommand",
@@ -61,6 +63,9 @@ __all__ = [
     "Robot",
     "RobotConnectionError",
     "RobotError",
+    "Ros2Base",
+    "Ros2BaseError",
+    "OdomPoseSource",
     "SafetyStopError",
     "SelectionFeedback",
     "SensorState",

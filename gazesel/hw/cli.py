@@ -5,8 +5,9 @@ parts from the parsed arguments; every builder returns an object that is **not y
 connected or opened** (the command owns the life cycle, ideally with ``with``):
 
 * :func:`build_robot` - ``--driver create --port /dev/ttyUSB0 [--model create2]`` or
-  ``--driver sim [--start-pose X,Y,YAW_DEG]`` (``--driver none``, the default: no robot);
-* :func:`build_pose_source` - ``--pose-source {auto,static,sim,zenoh}``;
+  ``--driver sim [--start-pose X,Y,YAW_DEG]`` or ``--driver ros2 [--cmd-vel T] [--odom T]
+  [--ros-domain N]`` (``--driver none``, the default: no robot);
+* :func:`build_pose_source` - ``--pose-source {auto,static,sim,zenoh,odom}``;
 * :func:`build_controller` and :func:`build_speaker` - the approach behaviour's numbers
   and the speech engine; :func:`build_feedback` - both tied to the robot
   (:class:`~gazesel.hw.feedback.SelectionFeedback`).
@@ -86,8 +87,9 @@ def add_driver_arguments(parser: argparse.ArgumentParser) -> None:
     if hasattr(parser, "_negative_number_matcher"):
         parser._negative_number_matcher = _NEGATIVE_VALUE
     g = parser.add_argument_group("robot driver")
-    g.add_argument("--driver", choices=("none", "sim", "create"), default=None,
-                   help="drive a robot: sim (a simulated robot) or create (an iRobot Create over serial); "
+    g.add_argument("--driver", choices=("none", "sim", "create", "ros2"), default=None,
+                   help="drive a robot: sim (a simulated robot), create (an iRobot Create over serial) or ros2 "
+                        "(any ROS 2 base: /cmd_vel out, /odom in; the 'ros2' extra); "
                         "none (the default): no robot driver, only print")
     g.add_argument("--port", metavar="DEVICE", help="serial device or pyserial URL of the Create, e.g. /dev/ttyUSB0")
     g.add_argument("--model", choices=("create", "create2"), default="create",
@@ -102,9 +104,24 @@ def add_driver_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--start-pose", default="0,0,0", metavar="X,Y,YAW_DEG",
                    help="start pose of the simulated robot (m, m, degrees; default %(default)s)")
 
+    r = parser.add_argument_group("ROS 2 base (--driver ros2; see docs/ros2.md)")
+    r.add_argument("--cmd-vel", default="/cmd_vel", metavar="TOPIC",
+                   help="the base's velocity command topic (geometry_msgs/Twist; default %(default)s)")
+    r.add_argument("--odom", default="/odom", metavar="TOPIC",
+                   help="the base's odometry topic (nav_msgs/Odometry; default %(default)s)")
+    r.add_argument("--ros-domain", type=int, default=None, metavar="N",
+                   help="DDS domain id (default: ROS_DOMAIN_ID, else 0); the network comes from CYCLONEDDS_URI")
+    r.add_argument("--twist-stamped", action="store_true",
+                   help="send geometry_msgs/TwistStamped on --cmd-vel (newer Nav2 set-ups)")
+    r.add_argument("--odom-origin", default="0,0,0", metavar="X,Y,YAW_DEG",
+                   help="world pose of the odometry frame (m, m, degrees; default %(default)s)")
+    r.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
+                   help="give up when no base subscribes to --cmd-vel within S seconds (default %(default)g)")
+
     p = parser.add_argument_group("robot pose")
-    p.add_argument("--pose-source", choices=("auto", "static", "sim", "zenoh"), default="auto",
-                   help="where the robot's world pose comes from: auto = sim for --driver sim, zenoh otherwise")
+    p.add_argument("--pose-source", choices=("auto", "static", "sim", "zenoh", "odom"), default="auto",
+                   help="where the robot's world pose comes from: auto = sim for --driver sim, odom (the base's "
+                        "/odom and --odom-origin) for --driver ros2, zenoh otherwise")
     p.add_argument("--pose", metavar="X,Y,YAW_DEG", help="the fixed pose for --pose-source static")
     p.add_argument("--pose-noise", default="0,0", metavar="XY_M,YAW_DEG",
                    help="standard deviations of the simulated localisation noise (default %(default)s)")
@@ -165,7 +182,35 @@ def build_robot(args: argparse.Namespace, name: str = "robot") -> Any:
 
         pose = parse_pose_deg(args.start_pose, "--start-pose")
         return SimRobot(pose, name=name, watchdog_timeout=watchdog)
-    raise ValueError(f"--driver: expected sim or create, got {args.driver!r}")
+    if args.driver == "ros2":
+        return _build_ros2_base(args, watchdog)
+    raise ValueError(f"--driver: expected sim, create or ros2, got {args.driver!r}")
+
+
+def _build_ros2_base(args: argparse.Namespace, watchdog: float | None) -> Any:
+    from ..ros2.dds import domain_id, require_cyclonedds
+
+    try:
+        require_cyclonedds()
+    except ImportError as exc:
+        raise ValueError(f"--driver ros2: {exc}") from None
+    from ..ros2.names import check_topic
+    from .ros2_base import Ros2Base
+
+    check_topic(args.cmd_vel, "--cmd-vel")
+    check_topic(args.odom, "--odom")
+    parse_pose_deg(args.odom_origin, "--odom-origin")
+    try:
+        domain_id(args.ros_domain)  # ROS_DOMAIN_ID's errors name it already
+    except ValueError as exc:
+        if args.ros_domain is None:
+            raise
+        raise ValueError(f"--ros-domain: {str(exc).split(': ', 1)[1]}") from None
+    timeout = args.connect_timeout
+    if timeout is None or not (math.isfinite(timeout) and timeout >= 0):
+        raise ValueError(f"--connect-timeout: expected a number of seconds >= 0, got {timeout!r}")
+    return Ros2Base(args.cmd_vel, args.odom, stamped=args.twist_stamped, watchdog_timeout=watchdog,
+                    connect_timeout=timeout, domain_id=args.ros_domain)
 
 
 def build_pose_source(args: argparse.Namespace, robot: Any = None, *, name: str = "robot",
@@ -178,7 +223,16 @@ def build_pose_source(args: argparse.Namespace, robot: Any = None, *, name: str 
     """
     kind = args.pose_source
     if kind == "auto":
-        kind = "sim" if args.driver == "sim" else "zenoh"
+        kind = {"sim": "sim", "ros2": "odom"}.get(args.driver, "zenoh")
+    if kind == "odom":
+        from .ros2_base import Ros2Base
+
+        if not isinstance(robot, Ros2Base):
+            raise ValueError("--pose-source: odom needs --driver ros2 (it reads the base's /odom)")
+        if args.pose_max_age is None or not args.pose_max_age > 0:
+            raise ValueError(f"--pose-max-age: expected a positive number of seconds, got {args.pose_max_age!r}")
+        return robot.pose_source(name, origin=parse_pose_deg(args.odom_origin, "--odom-origin"),
+                                 max_age=args.pose_max_age)
     if kind == "static":
         from .pose import StaticPoseSource
 
@@ -205,7 +259,7 @@ def build_pose_source(args: argparse.Namespace, robot: Any = None, *, name: str 
                                  "e.g. --pose-connect tcp/127.0.0.1:7447")
             config = loopback_config(listen=args.pose_listen, connect=args.pose_connect)
         return ZenohPoseSource(fleet, robots, max_age=args.pose_max_age, session=session, config=config)
-    raise ValueError(f"--pose-source: expected auto, static, sim or zenoh, got {kind!r}")
+    raise ValueError(f"--pose-source: expected auto, static, sim, zenoh or odom, got {kind!r}")
 
 
 _APPROACH_FLAGS = {  # ApproachConfig field -> (option, the option's unit and range)

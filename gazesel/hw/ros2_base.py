@@ -1,0 +1,330 @@
+"""A ROS 2 mobile base driven over DDS: ``geometry_msgs/Twist`` on ``/cmd_vel``, pose from ``/odom``.
+
+:class:`Ros2Base` is a :class:`~gazesel.hw.base.Robot` like
+:class:`~gazesel.hw.create.CreateRobot`, for any base that a ROS 2 system drives with
+``/cmd_vel`` (an iRobot Create 3 or TurtleBot 4, a Nav2 robot, a simulator), without a ROS
+installation (the ``ros2`` extra: ``cyclonedds``; the wire layer is :mod:`gazesel.ros2`).
+
+* :meth:`~Ros2Base.connect` opens a DDS participant (domain ``domain_id``, else
+  ``ROS_DOMAIN_ID``; network set-up from ``CYCLONEDDS_URI``), a reliable ``/cmd_vel``
+  writer and a best-effort ``/odom`` reader (it hears reliable and best-effort odometry),
+  and waits up to ``connect_timeout`` s for the base's ``/cmd_vel`` subscription. No
+  subscriber: :class:`Ros2BaseError` (a ``ConnectionError``, as a Create that does not answer).
+* :meth:`~Ros2Base.drive` publishes the clipped command (``Twist``, or ``TwistStamped`` with
+  ``stamped=True`` as newer Nav2 set-ups use; ``linear.x`` = v m/s, ``angular.z`` = omega
+  rad/s, REP-103) and returns it. A base that has gone (no subscription left) makes it
+  raise :class:`Ros2BaseError` after a last stop, and the driver closes.
+* the **watchdog** thread publishes a zero command when the robot moves and no drive
+  command has come for ``watchdog_timeout`` s (default 0.5 s); :meth:`~Ros2Base.close`
+  publishes a zero command and waits (bounded) for the base to acknowledge it. A process
+  that ends by SIGKILL sends nothing: then only the base's own command time-out stops it.
+* odometry: :meth:`~Ros2Base.odometry` is the newest ``/odom`` pose in the odometry frame;
+  :meth:`~Ros2Base.pose_source` is a :class:`~gazesel.hw.pose.PoseSource` that gives the
+  robot's world pose from it (``origin`` = the world pose of the odometry frame). Samples
+  with non-finite numbers or a zero quaternion are counted in ``odom_rejected``, never used.
+
+A ROS 2 base reports its hazards on its own topics (a Create 3 on ``/hazard_detection``);
+:meth:`~Ros2Base.read_sensors` reports none and the base's own safety stays in charge.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any, Callable
+
+from ..geometry import Pose2D
+from .base import Limits, Robot, RobotConnectionError, SensorState, check_speed
+from .pose import PoseSource, PoseUnavailableError, StalePoseError, StampedPose, _as_pose2d, _check_max_age
+
+__all__ = ["Ros2Base", "Ros2BaseError", "OdomPoseSource", "ROS2_BASE_LIMITS", "yaw_of_quaternion"]
+
+ROS2_BASE_LIMITS = Limits(max_v=0.3, max_omega=1.5)
+"""Conservative limits for an unknown base (the approach's own defaults: 0.3 m/s, 1.5 rad/s);
+a Create 3 allows 0.306 m/s. Pass the base's real limits as ``limits``."""
+
+
+class Ros2BaseError(RobotConnectionError):
+    """No ROS 2 base subscribes to the command topic (at connect, or any more)."""
+
+
+def yaw_of_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """The yaw (rad, about +z, REP-103) of a quaternion, normalised first; ``ValueError`` for a zero or non-finite one."""
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(n) or n < 1e-9:
+        raise ValueError(f"orientation: expected a finite non-zero quaternion, got ({x}, {y}, {z}, {w})")
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _ros2() -> Any:
+    try:
+        from ..ros2 import dds, msgs
+    except ImportError as exc:
+        raise ImportError("Ros2Base needs the 'ros2' extra (cyclonedds): pip install 'gazesel[ros2]'") from exc
+    return dds, msgs
+
+
+class Ros2Base(Robot):
+    """A differential-drive ROS 2 base: ``/cmd_vel`` out, ``/odom`` in (see the module docstring).
+
+    ``cmd_vel`` and ``odom`` are absolute ROS 2 topic names (``odom=None``: no odometry).
+    ``domain_id`` overrides ``ROS_DOMAIN_ID``. ``frame_id`` is the ``TwistStamped`` header's
+    frame. ``participant`` shares an open :class:`~gazesel.ros2.Ros2Participant` (not closed here).
+    """
+
+    def __init__(
+        self,
+        cmd_vel: str = "/cmd_vel",
+        odom: str | None = "/odom",
+        *,
+        limits: Limits = ROS2_BASE_LIMITS,
+        stamped: bool = False,
+        frame_id: str = "base_link",
+        watchdog_timeout: float | None = 0.5,
+        connect_timeout: float = 5.0,
+        ack_timeout: float = 0.5,
+        domain_id: int | None = None,
+        participant: Any = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        from ..ros2.dds import domain_id as _domain
+        from ..ros2.names import check_topic
+
+        super().__init__(limits)
+        self.cmd_vel = check_topic(cmd_vel, "cmd_vel")
+        self.odom = None if odom is None else check_topic(odom, "odom")
+        if not isinstance(stamped, bool):
+            raise TypeError(f"stamped: expected a bool, got {type(stamped).__name__}")
+        if not isinstance(frame_id, str):
+            raise TypeError(f"frame_id: expected a string, got {type(frame_id).__name__}")
+        if watchdog_timeout is not None:
+            watchdog_timeout = check_speed(watchdog_timeout, "watchdog_timeout")
+            if watchdog_timeout <= 0:
+                raise ValueError(f"watchdog_timeout: expected a positive number of seconds or None, got {watchdog_timeout}")
+        for name, val in (("connect_timeout", connect_timeout), ("ack_timeout", ack_timeout)):
+            if check_speed(val, name) < 0:
+                raise ValueError(f"{name}: expected a number of seconds >= 0, got {val!r}")
+        self.stamped = stamped
+        self.frame_id = frame_id
+        self.watchdog_timeout = watchdog_timeout
+        self.connect_timeout = float(connect_timeout)
+        self.ack_timeout = float(ack_timeout)
+        self.domain_id = _domain(domain_id)
+        self._given = participant
+        self._clock = clock
+        self._dp: Any = None
+        self._pub: Any = None
+        self._sub: Any = None
+        self._lock = threading.RLock()
+        self._stop_event = threading.Event()
+        self._watchdog: threading.Thread | None = None
+        self._last_command = 0.0
+        self._moving = False
+        self._odom_lock = threading.Lock()
+        self._odom: tuple[Pose2D, float | None, float] | None = None
+        self.watchdog_stops = 0
+        """How many times the watchdog has published a stop."""
+        self.odom_received = 0
+        self.odom_rejected = 0
+        self.odom_last_error: str | None = None
+
+    # -- life cycle ---------------------------------------------------------------------
+    @property
+    def is_connected(self) -> bool:
+        """True between a successful :meth:`connect` and :meth:`close`."""
+        return self._pub is not None
+
+    def connect(self) -> None:
+        """Open DDS, declare the topics and wait for the base's ``cmd_vel`` subscription."""
+        dds, msgs = _ros2()
+        with self._lock:
+            if self._pub is not None:
+                return
+            dp = self._given
+            if dp is None:
+                dp = dds.Ros2Participant(self.domain_id)
+            try:
+                dp.open()
+                cmd_type = msgs.TwistStamped if self.stamped else msgs.Twist
+                pub = dp.publisher(self.cmd_vel, cmd_type)
+                if self.odom is not None:
+                    from ..ros2.qos import SENSOR_DATA
+
+                    self._sub = dp.subscribe(self.odom, msgs.Odometry, self._on_odom, qos=SENSOR_DATA)
+            except Exception:
+                if self._given is None:
+                    dp.close()
+                raise
+            self._dp = dp
+            deadline = time.monotonic() + self.connect_timeout
+            while pub.matched() == 0 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if pub.matched() == 0:
+                self._dp = self._sub = None
+                if self._given is None:
+                    dp.close()
+                raise Ros2BaseError(
+                    f"Ros2Base: no ROS 2 base subscribes to {self.cmd_vel} on domain {self.domain_id} within "
+                    f"{self.connect_timeout:g} s (is the base running, on the same ROS_DOMAIN_ID and network "
+                    f"(CYCLONEDDS_URI)?)"
+                )
+            self._pub = pub
+            self._last_command = time.monotonic()
+            self._moving = False
+        if self.watchdog_timeout is not None:
+            self._stop_event.clear()
+            self._watchdog = threading.Thread(target=self._watch, name=f"ros2-watchdog-{self.cmd_vel}", daemon=True)
+            self._watchdog.start()
+
+    def close(self) -> None:
+        """Publish a stop, wait up to ``ack_timeout`` s for the base to acknowledge it, close DDS; idempotent."""
+        self._stop_event.set()
+        wd = self._watchdog
+        if wd is not None and wd is not threading.current_thread():
+            wd.join(timeout=5.0)
+        self._watchdog = None
+        with self._lock:
+            pub, dp = self._pub, self._dp
+            self._pub = self._dp = self._sub = None
+            self._moving = False
+            if pub is None:
+                return
+            try:
+                pub.publish(self._message(0.0, 0.0))
+                pub.wait_for_acks(self.ack_timeout)
+            except Exception:
+                pass  # closing anyway: the base's own command time-out is the last line
+            if dp is not None and self._given is None:
+                dp.close()
+
+    # -- commands -------------------------------------------------------------------------
+    def _message(self, v: float, omega: float) -> Any:
+        _dds, msgs = _ros2()
+        twist = msgs.Twist(msgs.Vector3(v, 0.0, 0.0), msgs.Vector3(0.0, 0.0, omega))
+        if not self.stamped:
+            return twist
+        now = time.time()
+        sec = int(now)
+        header = msgs.Header(msgs.Time(sec, min(int((now - sec) * 1e9), 999_999_999)), self.frame_id)
+        return msgs.TwistStamped(header, twist)
+
+    def _apply(self, v: float, omega: float) -> tuple[float, float]:
+        with self._lock:
+            self._require_connected()
+            pub = self._pub
+            pub.publish(self._message(v, omega))
+            self._last_command = time.monotonic()
+            self._moving = (v, omega) != (0.0, 0.0)
+            gone = pub.matched() == 0
+        if gone:
+            self.close()  # outside the lock: close() joins the watchdog, which takes it
+            raise Ros2BaseError(f"Ros2Base: the base no longer subscribes to {self.cmd_vel}; "
+                                f"a stop was sent, and the driver is closed")
+        return v, omega
+
+    def _watch(self) -> None:
+        assert self.watchdog_timeout is not None
+        period = min(0.05, self.watchdog_timeout / 4.0)
+        while not self._stop_event.wait(period):
+            with self._lock:
+                pub = self._pub
+                if pub is None:
+                    return
+                if self._moving and time.monotonic() - self._last_command > self.watchdog_timeout:
+                    try:
+                        pub.publish(self._message(0.0, 0.0))
+                    except Exception:
+                        return
+                    self._moving = False
+                    self.watchdog_stops += 1
+
+    @property
+    def moving(self) -> bool:
+        """Whether the last command published (by the caller or the watchdog) moves the base."""
+        return self._moving
+
+    def subscribers(self) -> int:
+        """How many subscriptions the command topic reaches now (0 when closed)."""
+        pub = self._pub
+        return 0 if pub is None else pub.matched()
+
+    def read_sensors(self) -> SensorState:
+        """No hazards known (a ROS 2 base reports them on its own topics; its own safety acts on them)."""
+        self._require_connected()
+        return SensorState()
+
+    # -- odometry ---------------------------------------------------------------------------
+    def _on_odom(self, msg: Any) -> None:
+        now = self._clock()
+        try:
+            p = msg.pose.pose
+            x, y = float(p.position.x), float(p.position.y)
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ValueError(f"position: expected finite numbers, got ({x}, {y})")
+            q = p.orientation
+            yaw = yaw_of_quaternion(q.x, q.y, q.z, q.w)
+            st = msg.header.stamp
+            stamp = st.sec + st.nanosec * 1e-9
+        except (ValueError, TypeError, AttributeError) as exc:
+            with self._odom_lock:
+                self.odom_rejected += 1
+                self.odom_last_error = f"{self.odom}: {exc}"[:300]
+            return
+        with self._odom_lock:
+            self._odom = (Pose2D(x, y, yaw), stamp, now)
+            self.odom_received += 1
+
+    def odometry(self, max_age: float = math.inf) -> StampedPose:
+        """The newest ``/odom`` pose (odometry frame); ``stamp`` is the message's header stamp (s).
+
+        Raises :class:`~gazesel.hw.pose.PoseUnavailableError` before the first sample and
+        :class:`~gazesel.hw.pose.StalePoseError` when it arrived more than ``max_age`` s ago.
+        """
+        with self._odom_lock:
+            entry = self._odom
+        if entry is None:
+            raise PoseUnavailableError(f"no odometry received on {self.odom} yet")
+        pose, stamp, received = entry
+        age = self._clock() - received
+        if age > max_age:
+            raise StalePoseError(f"odometry on {self.odom} is {age:.3f} s old (max_age {max_age:g} s)")
+        return StampedPose(pose, stamp, age)
+
+    def pose_source(self, name: str, origin: Any = (0.0, 0.0, 0.0), max_age: float = 0.5) -> "OdomPoseSource":
+        """A pose source giving robot *name*'s world pose from this base's odometry."""
+        return OdomPoseSource(self, name, origin=origin, max_age=max_age)
+
+    def __repr__(self) -> str:
+        state = "connected" if self.is_connected else "closed"
+        return f"Ros2Base({self.cmd_vel!r}, {self.odom!r}, domain {self.domain_id}, {state})"
+
+
+class OdomPoseSource(PoseSource):
+    """The world pose of one robot from its :class:`Ros2Base` odometry.
+
+    ``origin`` ``(x, y, yaw)`` (m, m, rad) is the world pose of the odometry frame (where
+    the base started, for a base that starts its odometry at zero); the world pose is
+    ``origin`` composed with the odometry pose. Older than ``max_age`` s: stale.
+    """
+
+    def __init__(self, base: Ros2Base, name: str, origin: Any = (0.0, 0.0, 0.0), max_age: float = 0.5) -> None:
+        if not isinstance(base, Ros2Base):
+            raise TypeError(f"base: expected a Ros2Base, got {type(base).__name__}")
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"name: expected the robot's name, got {name!r}")
+        self.base = base
+        self.name = name
+        self.origin = _as_pose2d(origin, "origin")
+        self.max_age = _check_max_age(max_age)
+
+    def get(self, robot: str) -> StampedPose:
+        if robot != self.name:
+            raise PoseUnavailableError(f"no pose for robot {robot!r} (this odometry is {self.name!r}'s)")
+        od = self.base.odometry(self.max_age)
+        o, p = self.origin, od.pose
+        c, s = math.cos(o.yaw), math.sin(o.yaw)
+        yaw = o.yaw + p.yaw
+        world = Pose2D(o.x + c * p.x - s * p.y, o.y + s * p.x + c * p.y, math.atan2(math.sin(yaw), math.cos(yaw)))
+        return StampedPose(world, od.stamp, od.age)

@@ -1,0 +1,188 @@
+"""`gazesel robot --driver ros2`: the options, the one-line errors, gazesel without the extra, and
+a real `gazesel robot --driver ros2 --video ...` process driving the scripted ROS 2 base of
+tests/ros2_peer.py on loopback (Cyclone DDS on ``lo`` only, no multicast; Zenoh on 127.0.0.1),
+with every wait bounded and every process stopped."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from fleet_helpers import Procs, endpoint, free_port
+
+REPO = Path(__file__).resolve().parents[1]
+DATA = REPO.parent / "shared" / "data"
+VIDEO = DATA / "3ddfa" / "demo@obama" / "obama.mp4"
+EXAMPLES = DATA / "face_recognition" / "examples"
+
+_NO_EXTRA = "import sys; sys.modules['cyclonedds'] = None\n"  # an environment without the ros2 extra
+
+
+def _run_without_cyclonedds(code: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", _NO_EXTRA + code], capture_output=True, text=True, timeout=120,
+                          cwd=REPO)
+
+
+def test_gazesel_imports_and_its_clis_work_without_the_ros2_extra():
+    r = _run_without_cyclonedds(
+        "import gazesel, gazesel.hw, gazesel.ros2, gazesel.hw.cli\n"
+        "from gazesel.hw import Ros2Base\n"
+        "b = Ros2Base()\n"  # construction needs no DDS
+        "try:\n    b.connect()\nexcept ImportError as e:\n    print('connect:', e)\n"
+        "from gazesel.cli import main\n"
+        "try:\n    main(['robot', '--help'])\nexcept SystemExit as e:\n    print('help exit', e.code)\n"
+    )
+    assert r.returncode == 0, r.stderr
+    assert "connect: Ros2Base needs the 'ros2' extra (cyclonedds): pip install 'gazesel[ros2]'" in r.stdout
+    assert "--driver {none,sim,create,ros2}" in r.stdout and "--cmd-vel TOPIC" in r.stdout
+    assert "help exit 0" in r.stdout
+
+
+def _report(tmp_path: Path) -> Path:
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps({"robot": "r0", "robots": ["r0"], "identities": ["a"], "scores": [[90.0]]}))
+    return report
+
+
+def test_driver_ros2_without_the_extra_ends_with_one_line_naming_it(tmp_path):
+    r = _run_without_cyclonedds(
+        "from gazesel.cli import main\n"
+        f"sys.exit(main(['robot', '--id', 'r0', '--connect', 'tcp/127.0.0.1:1', '--wait', '0.1', '--replay', "
+        f"{str(_report(tmp_path))!r}, '--driver', 'ros2']))\n"
+    )
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr
+    assert lines[0].startswith("gazesel robot: error:")
+    assert "--driver ros2" in lines[0] and "pip install 'gazesel[ros2]'" in lines[0], lines
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--cmd-vel", "cmd_vel"], "--cmd-vel: expected an absolute ROS 2 topic name"),
+    (["--odom", "/odom/"], "--odom: expected an absolute ROS 2 topic name"),
+    (["--ros-domain", "300"], "--ros-domain: expected an integer domain id in [0, 232], got 300"),
+    (["--odom-origin", "1,2"], "--odom-origin: expected X,Y,YAW_DEG"),
+    (["--connect-timeout", "-1"], "--connect-timeout: expected a number of seconds >= 0"),
+])
+def test_ros2_options_are_checked_in_one_line(extra, words, tmp_path, capsys):
+    pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
+    from gazesel.cli import main
+
+    args = ["robot", "--id", "r0", "--connect", "tcp/127.0.0.1:1", "--wait", "0.1", "--replay", str(_report(tmp_path))]
+    if "--driver" not in extra:
+        args += ["--driver", "ros2"]
+    assert main(args + extra) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err and err[-1].startswith("gazesel robot: error:") and words in err[-1], err
+
+
+def test_the_odom_pose_source_needs_the_ros2_driver_and_is_its_odometry():
+    import argparse
+
+    from gazesel.hw import Ros2Base
+    from gazesel.hw.cli import add_driver_arguments, build_pose_source, build_robot
+
+    parser = argparse.ArgumentParser()
+    add_driver_arguments(parser)
+    sim_args = parser.parse_args(["--driver", "sim", "--pose-source", "odom"])
+    with pytest.raises(ValueError, match="^--pose-source: odom needs --driver ros2"):
+        build_pose_source(sim_args, build_robot(sim_args))
+    pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
+    args = parser.parse_args(["--driver", "ros2", "--cmd-vel", "/base/cmd_vel", "--odom", "/base/odom",
+                              "--twist-stamped", "--ros-domain", "7", "--odom-origin", "1,2,90", "--watchdog", "0.3"])
+    base = build_robot(args)
+    assert isinstance(base, Ros2Base) and not base.is_connected
+    assert (base.cmd_vel, base.odom, base.stamped, base.domain_id, base.watchdog_timeout) == \
+        ("/base/cmd_vel", "/base/odom", True, 7, 0.3)
+    source = build_pose_source(args, base, name="robot_0")  # auto = odom with --driver ros2
+    assert source.name == "robot_0" and source.origin.yaw == pytest.approx(math.pi / 2)
+    assert (source.origin.x, source.origin.y) == (1.0, 2.0)
+
+
+def _need(path: Path) -> Path:
+    if not path.exists():
+        pytest.skip(f"real data not found: {path} (../shared/data relative to the repository root)")
+    return path
+
+
+@pytest.fixture(scope="module")
+def gallery_file(tmp_path_factory):
+    _need(DATA)
+    from gazesel.vision.identity import FaceEmbedder, IdentityGallery
+
+    g = IdentityGallery()
+    emb = FaceEmbedder()
+    g.enroll_images("obama", [_need(EXAMPLES / "obama_small.jpg"), _need(EXAMPLES / "obama-480p.jpg")], emb)
+    path = tmp_path_factory.mktemp("gallery") / "people.npz"
+    g.save(path)
+    return path
+
+
+@pytest.mark.network
+@pytest.mark.data
+@pytest.mark.slow
+def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm(gallery_file, tmp_path):
+    """The robot runs at 2 frames a second with a 0.2 s watchdog: between two frames the loop is
+    silent for up to 0.5 s, so after a moving command the base must hear a stop (the watchdog's)
+    unless the next command comes first, always within 0.5 s; on SIGTERM the process stops the base
+    and exits 0."""
+    pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
+    pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is not installed")
+    from ros2_helpers import Peer, dds_env, fresh_domain
+
+    video = _need(VIDEO)
+    domain = fresh_domain()
+    env = dds_env(domain)
+    env.pop("ROS_DOMAIN_ID")  # the robot gets its domain from --ros-domain
+    peer = Peer(tmp_path / "base.log", domain, "--rate", "20")
+    procs = Procs()
+    try:
+        port = free_port()
+        server = procs.start("serve", "--fleet", "lab", "--listen", endpoint(port), "--json", "--ttl", "3")
+        server.wait_stderr("listening", 20)
+        robot = procs.start("robot", "--fleet", "lab", "--id", "robot_0", "--connect", endpoint(port),
+                            "--video", str(video), "--gallery", str(gallery_file), "--robots", "robot_0",
+                            "--rate", "2", "--json", "--no-speak", "--driver", "ros2", "--ros-domain", str(domain),
+                            "--cmd-vel", "/cmd_vel", "--odom", "/odom", "--watchdog", "0.2", env=env)
+        robot.wait_stderr("scoring robot_0", 60)
+        robot.wait_line(lambda s: json.loads(s).get("identity") == "obama", 60)
+        cmds = peer.wait_for(lambda c: sum(1 for x in c if x["v"] > 0) >= 3, 30)
+        t_sig = time.time()
+        robot.signal(signal.SIGTERM)
+        assert robot.popen.wait(15) == 0
+        assert not any("Traceback" in e for e in robot.err), robot.err
+        cmds = peer.commands()
+        assert server.stop() == 0
+    finally:
+        procs.close()
+        peer.stop()
+    # commands arrived, decoded by rosbags in the peer: forward toward obama, within the limits
+    moving = [i for i, c in enumerate(cmds) if c["v"] != 0 or c["omega"] != 0]
+    assert len(moving) >= 3
+    assert all(0 <= cmds[i]["v"] <= 0.3 and abs(cmds[i]["omega"]) <= 1.5 for i in moving)
+    # after every moving command the base hears again within 0.5 s: the loop's next command, or,
+    # when the loop stays silent past the 0.2 s watchdog (+ its 0.05 s period), a stop
+    watchdog_stops = 0
+    for i in moving:
+        if i + 1 < len(cmds) and cmds[i + 1]["src"] < t_sig:
+            nxt = cmds[i + 1]
+            gap = nxt["src"] - cmds[i]["src"]
+            assert gap < 0.5, (cmds[i], nxt)
+            if gap > 0.2 + 0.05 + 0.05:
+                assert (nxt["v"], nxt["omega"]) == (0.0, 0.0), (cmds[i], nxt)
+            if (nxt["v"], nxt["omega"]) == (0.0, 0.0) and gap >= 0.2:
+                watchdog_stops += 1
+    assert watchdog_stops >= 1  # the silent loop was exercised
+    # SIGTERM: a stop was sent after the signal, and it is the last command the base got
+    after = [c for c in cmds if c["src"] >= t_sig]
+    assert after and (after[-1]["v"], after[-1]["omega"]) == (0.0, 0.0)
+    # the robot's pose came from the base's odometry, which followed the commands
+    odom = [r["odom"] for r in peer.records() if "odom" in r]
+    assert max(o[0] for o in odom) > 0.0 and all(math.isfinite(v) for o in odom for v in o)
