@@ -37,7 +37,6 @@ none of them at module load.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -64,13 +63,10 @@ def load_fleet_poses(path: str | Path) -> dict[str, tuple[float, float, float]]:
     ``{"x": .., "y": .., "yaw_deg": ..}`` (degrees, named so). Raises ``ValueError``
     naming the file and the entry when anything is wrong.
     """
+    from ._json import read_json_file
+
     p = Path(path)
-    try:
-        obj = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ValueError(f"{p}: no such poses file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{p}: expected a JSON object {{robot: [x, y, yaw]}}, could not read it ({exc})") from None
+    obj = read_json_file(p, ValueError, what="poses file")
     if not isinstance(obj, dict) or not obj:
         raise ValueError(f"{p}: expected a non-empty JSON object {{robot: [x, y, yaw]}}, got {type(obj).__name__}")
     from .messages import check_name

@@ -103,22 +103,11 @@ def parse_report(obj: Any, source: str = "<report>") -> JsonReport:
 
 
 def load_report(path: str | os.PathLike[str]) -> JsonReport:
-    """Read and validate one report file."""
-    source = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read(16 * 1024 * 1024 + 1)
-    except OSError as exc:
-        raise ReportError(f"{source}: cannot read: {exc.strerror or exc}") from None
-    if len(raw) > 16 * 1024 * 1024:
-        raise ReportError(f"{source}: larger than 16 MiB, not a score report")
-    try:
-        obj = json.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise ReportError(f"{source}: not UTF-8 text") from None
-    except json.JSONDecodeError as exc:
-        raise ReportError(f"{source}: not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
-    return parse_report(obj, source)
+    """Read and validate one report file (JSON decoded by :func:`gazesel._json.read_json_file`)."""
+    from ._json import read_json_file
+
+    obj = read_json_file(path, ReportError, max_bytes=16 * 1024 * 1024, what="score report")
+    return parse_report(obj, os.fspath(path))
 
 
 def combine_reports(

@@ -371,7 +371,7 @@ def test_load_fleet_poses(tmp_path):
         ('{"robot_0": [0, 0, true]}', "finite"),
         ('{"robot_0": {"x": 0, "y": 0}}', "yaw"),
         ('{"a/b": [0, 0, 0]}', "robot"),
-        ("{not json", "could not read"),
+        ("{not json", "not valid JSON"),
     ]:
         p.write_text(text)
         with pytest.raises(ValueError, match=words):

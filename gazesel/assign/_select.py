@@ -169,8 +169,22 @@ def select_sparse(
     ``shape = (n_robots, n_identities)``. No pair may be listed twice. The result equals
     ``select`` on the dense matrix with -1 everywhere else (same optimal total; among
     equal totals the chosen pairs may differ). Solved by connected components.
+
+    The result lists every unselected robot and identity, so its size grows with the
+    shape, not with the entries. A shape far beyond the entries is refused with a
+    ``ValueError``: without ``robots`` labels, ``n_robots`` may exceed the number of
+    entries by at most :data:`SPARSE_SPARE`, and likewise ``n_identities`` without
+    ``identities`` labels (labels given are the caller's own list of that length, so their
+    length is the limit).
     """
     n_r, n_h = _check_shape(shape)
+    n_e = np.size(scores)
+    for n, labels, what in ((n_r, robots, "n_robots"), (n_h, identities, "n_identities")):
+        if labels is None and n > n_e + SPARSE_SPARE:
+            raise ValueError(
+                f"shape: {what} = {n} is far beyond the {n_e} entries given (at most entries + "
+                f"{SPARSE_SPARE} without labels; pass labels for more), got shape {tuple(shape)}"[:300]
+            )
     r = _check_index(rows, n_r, "rows")
     c = _check_index(cols, n_h, "cols")
     s = check_scores(scores, "scores", ndim=1)
@@ -182,17 +196,36 @@ def select_sparse(
     r_labels = list(range(n_r)) if robots is None else check_label_list(robots, n_r, "robots")
     h_labels = list(range(n_h)) if identities is None else check_label_list(identities, n_h, "identities")
     if r.size > 1:
-        key = r * np.int64(max(n_h, 1)) + c
-        uniq, counts = np.unique(key, return_counts=True)
-        if uniq.size != key.size:
-            dup = int(uniq[np.argmax(counts > 1)])
-            raise ValueError(f"rows, cols: each pair may appear once, ({dup // max(n_h, 1)}, {dup % max(n_h, 1)}) "
-                             f"appears {int(counts.max())} times")
+        _check_unique_pairs(r, c, n_r, n_h)
     admissible = (s > 0.0) & (s >= t)
     candidate = np.flatnonzero(admissible if order == "mask" else (s > 0.0))
     e = candidate[max_weight_matching(n_r, n_h, r[candidate], c[candidate], s[candidate])]
     e = e[admissible[e]]
     return _selection(s[e], r[e], c[e], n_r, n_h, r_labels, h_labels, t, order, robots is None, identities is None)
+
+
+SPARSE_SPARE = 1 << 20
+"""How far :func:`select_sparse`'s ``n_robots`` or ``n_identities`` may exceed the number of
+entries without labels: robots and identities without any entry (1,048,576)."""
+
+
+def _check_unique_pairs(r: NDArray[np.int64], c: NDArray[np.int64], n_r: int, n_h: int) -> None:
+    if n_r * max(n_h, 1) < 2**63:  # one int64 key per pair
+        key = r * np.int64(max(n_h, 1)) + c
+        uniq, counts = np.unique(key, return_counts=True)
+        if uniq.size == key.size:
+            return
+        dup = int(uniq[np.argmax(counts > 1)])
+        first, second, times = dup // max(n_h, 1), dup % max(n_h, 1), int(counts.max())
+    else:  # a shape whose pairs do not fit one int64 (labels given for a huge side)
+        order = np.lexsort((c, r))
+        same = (r[order][1:] == r[order][:-1]) & (c[order][1:] == c[order][:-1])
+        if not same.any():
+            return
+        k = order[int(np.argmax(same))]
+        first, second = int(r[k]), int(c[k])
+        times = int(np.count_nonzero((r == first) & (c == second)))
+    raise ValueError(f"rows, cols: each pair may appear once, ({first}, {second}) appears {times} times")
 
 
 def _check_shape(shape: Any) -> tuple[int, int]:

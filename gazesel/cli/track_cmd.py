@@ -45,6 +45,24 @@ def register(sub: Any) -> None:
 
 _GREEN, _YELLOW, _WHITE = (60, 200, 60), (0, 200, 255), (255, 255, 255)
 
+FRAME_COUNT_TOLERANCE = 0.05
+"""A video file that stops decoding more than this fraction of the frames its container
+claims (and more than 2 frames) before their end is damaged: ``gazesel track`` says how many
+frames were read of how many claimed and exits 1. The claimed count is the container's
+estimate (some containers compute it from the duration and the frame rate), hence the
+tolerance."""
+
+
+def _claimed_frames(cv2: Any, cap: Any) -> int | None:
+    """The container's frame count (an estimate), None when it has none."""
+    n = cap.get(cv2.CAP_PROP_FRAME_COUNT)
+    return int(n) if n and math.isfinite(n) and n > 0 else None
+
+
+def _cut_short(read: int, claimed: int | None) -> bool:
+    """Whether ``read`` decoded frames fall well short of the ``claimed`` ones."""
+    return claimed is not None and claimed - read > max(2.0, FRAME_COUNT_TOLERANCE * claimed)
+
 
 def _annotate(cv2: Any, image: Any, faces: Any) -> Any:
     out = image.copy()
@@ -103,9 +121,11 @@ def run(args: argparse.Namespace) -> int:
     cap, is_camera = _open(cv2, args.source)
     writer = None
     try:
+        claimed = None if is_camera else _claimed_frames(cv2, cap)
         ok, frame = cap.read()
         if not ok:
-            raise CommandError(f"VIDEO_OR_CAMERA_INDEX: {args.source!r} gave no frame", 1)
+            what = "" if claimed is None else f" (its container claims {claimed})"
+            raise CommandError(f"VIDEO_OR_CAMERA_INDEX: {args.source!r} gave no frame{what}", 1)
         h, w = frame.shape[:2]
         camera = calibrated or PinholeCamera.from_fov(w, h, math.radians(args.hfov_deg))
         if calibrated is not None:
@@ -125,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
             writer = cv2.VideoWriter(args.out, cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
             if not writer.isOpened():
                 raise CommandError(f"--out: cannot write a video to {args.out!r}", 1)
-        total = None if is_camera else int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or None
+        total = claimed
         if args.max_frames is not None:
             total = args.max_frames if total is None else min(total, args.max_frames)
 
@@ -134,6 +154,7 @@ def run(args: argparse.Namespace) -> int:
         tracks: set[int] = set()
         identities: dict[str, int] = {}
         n = 0
+        ended = False  # the source ran out of frames (rather than --max-frames)
         with tqdm(total=total, desc="tracking", unit="frame", file=sys.stderr, disable=args.quiet, leave=False) as bar:
             while ok:
                 out = perception.process(frame)
@@ -150,6 +171,7 @@ def run(args: argparse.Namespace) -> int:
                 if args.max_frames is not None and n >= args.max_frames:
                     break
                 ok, frame = cap.read()
+                ended = not ok
                 if ok and frame.shape[:2] != (h, w):
                     raise CommandError(f"VIDEO_OR_CAMERA_INDEX: frame {n} is {frame.shape[1]}x{frame.shape[0]}, "
                                        f"the first was {w}x{h}", 1)
@@ -158,9 +180,16 @@ def run(args: argparse.Namespace) -> int:
         cap.release()
         if writer is not None:
             writer.release()
+    damaged = ended and _cut_short(n, claimed)
     if not args.json:
         held = ", ".join(f"{k} ({v} frames)" for k, v in sorted(identities.items(), key=lambda kv: -kv[1])) or "none"
-        print(f"{n} frames, {len(tracks)} tracks; identities of confirmed tracks: {held}")
+        of = f" (of the {claimed} its container claims)" if damaged else ""
+        print(f"{n} frames{of}, {len(tracks)} tracks; identities of confirmed tracks: {held}")
         if args.out is not None:
-            print(f"annotated video written to {args.out}")
+            print(f"annotated video written to {args.out}" + (f" ({n} frames)" if damaged else ""))
+        sys.stdout.flush()
+    if damaged:
+        raise CommandError(
+            f"VIDEO_OR_CAMERA_INDEX: decoding {args.source!r} stopped after {n} frames of the {claimed} its "
+            f"container claims (an estimate): the video is damaged or cut short; the {n} frames read were processed", 1)
     return 0

@@ -208,10 +208,9 @@ def encode_pose_payload(pose: Any, stamp: float | None = None) -> bytes:
 
 def decode_pose_payload(payload: bytes) -> tuple[Pose2D, float | None]:
     """Parse a pose payload; raises ``ValueError`` naming what is wrong."""
-    try:
-        obj = json.loads(bytes(payload).decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"pose payload: expected a UTF-8 JSON object, got {bytes(payload)[:60]!r} ({exc})") from None
+    from .._json import parse_json
+
+    obj = parse_json(bytes(payload), "pose payload")
     if not isinstance(obj, dict):
         raise ValueError(f"pose payload: expected a JSON object with x, y, yaw, got {type(obj).__name__}")
     vals = []

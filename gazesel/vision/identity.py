@@ -662,7 +662,12 @@ class IdentityGallery:
     # -- files -------------------------------------------------------------------------
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the gallery to ``path`` (a versioned ``.npz``; written atomically)."""
+        """Write the gallery to ``path`` (a versioned ``.npz``; written atomically).
+
+        ``path`` names the file; a missing parent directory raises ``FileNotFoundError`` and
+        a path that is a directory (or any other failure to write there) an ``OSError``
+        whose message names the path.
+        """
         if not self._samples:
             raise ValueError("gallery: nothing to save, nobody is enrolled")
         names = list(self._samples)
@@ -672,7 +677,13 @@ class IdentityGallery:
         directory = target.parent if str(target.parent) else Path(".")
         if not directory.is_dir():
             raise FileNotFoundError(f"path: the directory {str(directory)!r} of {str(path)!r} does not exist")
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
+        if target.is_dir():
+            raise IsADirectoryError(f"path: {str(path)!r} is a directory; expected the gallery's file name "
+                                    f"(e.g. {str(target / 'people.npz')!r})")
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
+        except OSError as exc:
+            raise type(exc)(f"path: cannot write the gallery {str(path)!r}: {exc.strerror or exc}") from None
         try:
             with os.fdopen(fd, "wb") as fh:
                 np.savez(
@@ -687,6 +698,10 @@ class IdentityGallery:
                     confidence_scale=np.array(self.confidence_scale),
                 )
             os.replace(tmp, target)
+        except OSError as exc:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise type(exc)(f"path: cannot write the gallery {str(path)!r}: {exc.strerror or exc}") from None
         except BaseException:
             if os.path.exists(tmp):
                 os.unlink(tmp)

@@ -1,0 +1,336 @@
+"""Hostile files and arguments get one clear line, never a traceback (issue 17, items 6 and 8).
+
+JSON with a 400-digit integer or nested 100,000 levels deep, through every JSON entry point
+(report files of ``gazesel select``, recordings of ``gazesel replay``, ``--poses`` files,
+pose payloads); recorded messages with a bad robot id or a ``received_at`` of ``"NaN"``;
+absurd shapes for ``select_sparse``; a gallery saved onto a directory; a damaged video.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gazesel._json import MAX_DEPTH, MAX_INT_DIGITS, parse_json, read_json_file
+from gazesel.cli import main
+from gazesel.reports import ReportError, load_report
+from gazesel.server import SelectionServer
+from paper_reference import IDENTITIES, ROBOTS, TABLE_III
+
+REPO = Path(__file__).resolve().parents[1]
+BIG = "1" * 400  # an integer literal of 400 digits
+DEEP = "[" * 100_000 + "]" * 100_000  # nested 100,000 levels deep
+BIG_FAULT = f"an integer literal of 400 digits (at most {MAX_INT_DIGITS} are accepted)"
+DEEP_FAULT = f"arrays or objects nested more than {MAX_DEPTH} levels deep"
+
+
+def _report_text(score: str = "95") -> str:
+    return ('{"robot": "robot_0", "robots": ["robot_0"], "identities": ["Mary", "Andy"], '
+            f'"scores": [[{score}, 20]]}}')
+
+
+def _one_error_line(capsys, command: str) -> str:
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith(f"gazesel {command}: error: ")
+    return lines[0]
+
+
+# ---------------------------------------------------------------------- the one JSON reader
+
+
+def test_parse_json_limits_at_both_ends():
+    assert parse_json("1" * MAX_INT_DIGITS, "s") == int("1" * MAX_INT_DIGITS)
+    assert parse_json("-" + "9" * MAX_INT_DIGITS, "s") == -int("9" * MAX_INT_DIGITS)
+    for text in ("1" * (MAX_INT_DIGITS + 1), "-" + "1" * (MAX_INT_DIGITS + 1), "9" * 5000):
+        digits = len(text.lstrip("-"))
+        with pytest.raises(ValueError, match=rf"^s: an integer literal of {digits} digits \(at most {MAX_INT_DIGITS}"):
+            parse_json(text, "s")
+    assert parse_json("[" * MAX_DEPTH + "]" * MAX_DEPTH, "s") is not None
+    assert parse_json('{"a": ' * MAX_DEPTH + "1" + "}" * MAX_DEPTH, "s") is not None
+    for text in ("[" * (MAX_DEPTH + 1) + "]" * (MAX_DEPTH + 1),  # walked after decoding
+                 '{"a": ' * (MAX_DEPTH + 1) + "1" + "}" * (MAX_DEPTH + 1),
+                 DEEP):  # past the decoder's own recursion limit
+        with pytest.raises(ValueError, match=rf"^s: arrays or objects nested more than {MAX_DEPTH} levels deep$"):
+            parse_json(text, "s")
+    # floats keep Python's meaning (the formats' validators refuse what is not finite)
+    assert parse_json("[1e400, 2.5]", "s") == [float("inf"), 2.5]
+    with pytest.raises(ValueError, match=r"^s: not valid JSON: Expecting value at line 1 column 2$"):
+        parse_json("[", "s")
+    with pytest.raises(ValueError, match=r"^s: not UTF-8 text$"):
+        parse_json(b"\xff", "s")
+
+
+def test_read_json_file_names_the_file_and_the_error_type(tmp_path):
+    p = tmp_path / "x.json"
+    p.write_text(BIG)
+    with pytest.raises(ReportError, match=f"^{re.escape(f'{p}: {BIG_FAULT}')}$"):
+        read_json_file(p, ReportError)
+    with pytest.raises(ValueError, match="cannot read: no such poses file"):
+        read_json_file(tmp_path / "none.json", what="poses file")
+    with pytest.raises(ValueError, match="cannot read: a directory, not a JSON file"):
+        read_json_file(tmp_path)
+    p.write_text("[1, 2]")
+    with pytest.raises(ValueError, match="larger than 4 bytes"):
+        read_json_file(p, max_bytes=4)
+    assert read_json_file(p, max_bytes=6) == [1, 2]
+
+
+# ---------------------------------------------------------------------- gazesel select
+
+
+@pytest.mark.parametrize("text, fault", [
+    (_report_text(BIG), BIG_FAULT),
+    (_report_text("-" + BIG), BIG_FAULT),
+    (DEEP, DEEP_FAULT),
+    (_report_text("[" * 500 + "1" + "]" * 500), DEEP_FAULT),
+])
+def test_select_refuses_hostile_json_in_one_line(tmp_path, capsys, text, fault):
+    good = tmp_path / "good.json"
+    good.write_text(_report_text().replace("robot_0", "robot_1", 1).replace('["robot_0"]', '["robot_1"]'))
+    bad = tmp_path / "bad.json"
+    bad.write_text(text)
+    assert main(["select", str(good), str(bad)]) == 2
+    assert _one_error_line(capsys, "select") == f"gazesel select: error: {bad}: {fault}"
+    with pytest.raises(ReportError, match=f"^{re.escape(f'{bad}: {fault}')}$"):
+        load_report(bad)
+
+
+def test_the_console_scripts_show_no_traceback(tmp_path):
+    """The installed entry point (not only main()): exit 2, one line, for select and replay."""
+    bad = tmp_path / "bad.json"
+    bad.write_text(_report_text(BIG))
+    deep = tmp_path / "deep.mcap"
+    _write_recording(deep, [("alive", 1.0, DEEP.encode())])
+    for argv, line in (
+        (["select", str(bad)], f"gazesel select: error: {bad}: {BIG_FAULT}"),
+        (["replay", str(deep)], f"gazesel replay: error: {deep}: message 1 (log time 1.000 s, channel "
+                                f"/gazesel/lab/alive): {DEEP_FAULT}"),
+    ):
+        proc = subprocess.run([sys.executable, "-m", "gazesel", *argv], capture_output=True, text=True,
+                              timeout=120, cwd=str(REPO))
+        assert proc.returncode == 2 and proc.stdout == ""
+        assert proc.stderr.strip() == line, proc.stderr[-2000:]
+
+
+# ---------------------------------------------------------------------- gazesel replay
+
+
+def _write_recording(path, messages, settings=None):
+    """An MCAP file in the layout of gazesel serve --record, with the messages given:
+    ``(channel, t, obj_or_bytes)``; ``settings`` replace recorded settings (JSON text)."""
+    from mcap.writer import Writer
+
+    meta = {k: json.dumps(v) for k, v in SelectionServer("lab").config().items()}
+    meta.update(settings or {})
+    meta.update(epoch="7", format="1")
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="test")
+        ch = {}
+        for topic in ("reports", "alive", "selection"):
+            sid = w.register_schema(f"gazesel.{topic}", "jsonschema", b"{}")
+            ch[topic] = w.register_channel(f"/gazesel/lab/{topic}", "json", sid)
+        w.add_metadata("gazesel.server", meta)
+        for i, (topic, t, obj) in enumerate(messages):
+            data = obj if isinstance(obj, bytes) else json.dumps(obj).encode()
+            w.add_message(ch[topic], log_time=int(t * 1e9), data=data, publish_time=int(t * 1e9), sequence=i + 1)
+        w.finish()
+
+
+def _report_msg(t, received_at=None, seq=1):
+    return {"fleet": "lab", "robot": "robot_0", "epoch": 1, "seq": seq, "stamp": t,
+            "received_at": t if received_at is None else received_at, "pose": None,
+            "robots": ROBOTS, "identities": IDENTITIES, "scores": TABLE_III["robot_0"]}
+
+
+_ALIVE = ("alive", 1.0, {"robot": "robot_0", "alive": True, "t": 1.0})
+
+
+def test_a_well_formed_crafted_recording_replays(tmp_path, capsys):
+    """The crafted layout is a valid recording: the faults below are the only difference."""
+    p = tmp_path / "ok.mcap"
+    _write_recording(p, [_ALIVE, ("reports", 1.1, _report_msg(1.1))])
+    assert main(["replay", "--json", str(p)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["reports"] == 1 and doc["messages"] == 2 and doc["truncated"] is False
+
+
+@pytest.mark.parametrize("messages, settings, where, fault", [
+    # item 8: an alive message whose robot id breaks the rule (was: a bad "recorded setting")
+    ([("alive", 1.0, {"robot": "-evil", "alive": True, "t": 1.0})], None,
+     "message 1 (log time 1.000 s, channel /gazesel/lab/alive)", "robot: expected "),  # the id rule's words
+    ([("alive", 1.0, {"robot": "robot_0", "alive": "yes", "t": 1.0})], None,
+     "message 1 (log time 1.000 s, channel /gazesel/lab/alive)", 'alive: expected true or false, got "yes"'),
+    # item 8: received_at "NaN" (a string) was accepted as a float
+    ([_ALIVE, ("reports", 1.1, _report_msg(1.1, received_at="NaN"))], None,
+     "message 2 (log time 1.100 s, channel /gazesel/lab/reports)",
+     'received_at: expected a finite number of seconds, got "NaN"'),
+    ([_ALIVE, ("reports", 1.1, b'{"received_at": NaN}')], None,
+     "message 2 (log time 1.100 s, channel /gazesel/lab/reports)",
+     "received_at: expected a finite number of seconds, got nan"),
+    ([_ALIVE, ("alive", 2.0, {"robot": "robot_0", "alive": False, "t": "NaN"})], None,
+     "message 2 (log time 2.000 s, channel /gazesel/lab/alive)", 't: expected a finite number of seconds, got "NaN"'),
+    # item 6: hostile JSON in a message and in a recorded setting
+    ([_ALIVE, ("reports", 1.1, json.dumps(_report_msg(1.1)).replace('"seq": 1', f'"seq": {BIG}').encode())], None,
+     "message 2 (log time 1.100 s, channel /gazesel/lab/reports)", BIG_FAULT),
+    ([_ALIVE, ("selection", 1.2, DEEP.encode())], None,
+     "message 2 (log time 1.200 s, channel /gazesel/lab/selection)",
+     DEEP_FAULT),
+    ([_ALIVE], {"ttl": BIG}, "recorded setting 'ttl'", BIG_FAULT),
+    ([_ALIVE], {"threshold": DEEP}, "recorded setting 'threshold'",
+     DEEP_FAULT),
+])
+def test_replay_names_the_faulty_message_and_field(tmp_path, capsys, messages, settings, where, fault):
+    p = tmp_path / "run.mcap"
+    _write_recording(p, messages, settings)
+    assert main(["replay", str(p)]) == 2
+    line = _one_error_line(capsys, "replay")
+    assert line.startswith(f"gazesel replay: error: {p}: {where}: {fault}"), line
+    if fault == "robot: expected ":
+        assert line.endswith("got '-evil'")
+    assert "recorded settings:" not in line
+
+
+# ---------------------------------------------------------------------- --poses and pose payloads
+
+
+@pytest.mark.parametrize("text, fault", [
+    ('{"robot_0": [0, 0, ' + BIG + "]}", BIG_FAULT),
+    (DEEP, DEEP_FAULT),
+])
+def test_robot_poses_file_refuses_hostile_json(tmp_path, capsys, text, fault):
+    from fleet_helpers import endpoint, free_port
+
+    video = tmp_path / "v.mp4"
+    video.write_bytes(b"not a video")
+    poses = tmp_path / "poses.json"
+    poses.write_text(text)
+    assert main(["robot", "--connect", endpoint(free_port()), "--id", "robot_0", "--video", str(video),
+                 "--poses", str(poses)]) == 2
+    assert _one_error_line(capsys, "robot") == f"gazesel robot: error: --poses: {poses}: {fault}"
+
+
+def test_pose_payloads_refuse_hostile_json():
+    from gazesel.hw.pose import decode_pose_payload
+
+    for payload, fault in ((b'{"x": ' + BIG.encode() + b', "y": 0, "yaw": 0}', BIG_FAULT),
+                           (DEEP.encode(), DEEP_FAULT)):
+        with pytest.raises(ValueError, match=f"^pose payload: {re.escape(fault)}"):
+            decode_pose_payload(payload)
+
+
+# ---------------------------------------------------------------------- select_sparse shapes
+
+
+@pytest.mark.parametrize("shape, which", [((2**62, 2**62), "n_robots"), ((10**7, 10**7), "n_robots"),
+                                          ((3, 10**7), "n_identities"), ((10**7, 3), "n_robots")])
+def test_select_sparse_refuses_shapes_far_beyond_its_entries(shape, which):
+    from gazesel.assign import select_sparse
+
+    with pytest.raises(ValueError, match=rf"^shape: {which} = {max(shape) if which == 'n_robots' else shape[1]} "
+                                         r"is far beyond the 2 entries given"):
+        select_sparse([0, 1], [1, 0], [90.0, 85.0], shape)
+
+
+def test_select_sparse_shape_limit_at_both_ends():
+    from gazesel.assign import select_sparse
+    from gazesel.assign._select import SPARSE_SPARE
+
+    n = 2 + SPARSE_SPARE  # entries + spare: accepted, every extra robot listed as unselected
+    sel = select_sparse([0, 1], [1, 0], [90.0, 85.0], (n, 2), threshold=50)
+    assert [(p.robot, p.identity) for p in sel.pairs] == [(0, 1), (1, 0)]
+    assert len(sel.unselected_robots) == n - 2 and sel.unselected_robots[-1] == n - 1
+    with pytest.raises(ValueError, match="n_robots"):
+        select_sparse([0, 1], [1, 0], [90.0, 85.0], (n + 1, 2))
+    with pytest.raises(ValueError, match="n_identities"):
+        select_sparse([0, 1], [1, 0], [90.0, 85.0], (2, n + 1))
+    # labels given: their length is the shape (the caller's own list), no spare limit
+    labels = [f"r{i}" for i in range(3)]
+    assert select_sparse([], [], [], (3, 1), robots=labels).unselected_robots == tuple(labels)
+
+
+# ---------------------------------------------------------------------- IdentityGallery.save
+
+
+def test_gallery_save_onto_a_directory_names_the_path(tmp_path):
+    from gazesel.vision.identity import EMBEDDING_SIZE, IdentityGallery
+
+    g = IdentityGallery()
+    e = np.zeros(EMBEDDING_SIZE)
+    e[0] = 1.0
+    g.enroll("ann", e)
+    with pytest.raises(IsADirectoryError, match=f"path: '{tmp_path}' is a directory; expected the gallery's file name"):
+        g.save(tmp_path)
+    assert list(tmp_path.iterdir()) == []  # no temporary file left behind
+    g.save(tmp_path / "people.npz")
+    assert IdentityGallery.load(tmp_path / "people.npz").names == ("ann",)
+
+
+# ---------------------------------------------------------------------- gazesel track on a damaged video
+
+
+def _small_video(path, frames=60):
+    cv2 = pytest.importorskip("cv2")
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, (64, 48))
+    assert w.isOpened()
+    for i in range(frames):
+        img = np.full((48, 64, 3), (i * 4) % 255, np.uint8)
+        cv2.putText(img, str(i), (5, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 255), 2)
+        w.write(img)
+    w.release()
+    return path
+
+
+def _damage(src, dst, at):
+    """Overwrite 2000 bytes of the video data at fraction ``at`` of the 'mdat' box (fixed bytes)."""
+    data = bytearray(src.read_bytes())
+    start, end = data.find(b"mdat") + 4, data.find(b"moov")
+    assert 0 < start < end
+    a = start + int((end - start) * at)
+    data[a:a + 2000] = np.random.default_rng(0).bytes(2000)
+    dst.write_bytes(bytes(data))
+    return dst
+
+
+def test_track_says_how_much_of_a_damaged_video_it_read_and_fails(tmp_path, capsys):
+    pytest.importorskip("dlib")
+    cv2 = pytest.importorskip("cv2")
+    good = _small_video(tmp_path / "good.mp4")
+    cap = cv2.VideoCapture(str(good))
+    assert cap.get(cv2.CAP_PROP_FRAME_COUNT) == 60
+    n = 0
+    while n < 100 and cap.read()[0]:
+        n += 1
+    cap.release()
+    assert n == 60  # the undamaged video decodes whole
+    bad = _damage(good, tmp_path / "bad.mp4", 0.2)
+    status = main(["track", str(bad), "--quiet"])
+    out, err = capsys.readouterr()
+    read = int(out.split()[0])
+    assert 0 < read < 30, out  # decoding stops at the damage, well before the end
+    assert status == 1 and out.startswith(f"{read} frames (of the 60 its container claims), ")
+    lines = [s for s in err.splitlines() if s.startswith("gazesel track")]
+    assert lines == [f"gazesel track: error: VIDEO_OR_CAMERA_INDEX: decoding {str(bad)!r} stopped after {read} "
+                     f"frames of the 60 its container claims (an estimate): the video is damaged or cut short; "
+                     f"the {read} frames read were processed"]
+    assert "Traceback" not in err
+
+
+def test_frame_count_tolerance():
+    from gazesel.cli.track_cmd import FRAME_COUNT_TOLERANCE, _cut_short
+
+    assert not _cut_short(10, None)  # a container without a count
+    assert not _cut_short(18, 20) and _cut_short(17, 20)  # at least 2 frames of tolerance
+    assert not _cut_short(57, 60) and _cut_short(56, 60)  # 5 % of 60: 3 frames
+    claimed = 1000
+    slack = int(FRAME_COUNT_TOLERANCE * claimed)
+    assert not _cut_short(claimed - slack, claimed) and _cut_short(claimed - slack - 1, claimed)
+    assert not _cut_short(claimed + 5, claimed)
