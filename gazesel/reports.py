@@ -16,8 +16,8 @@ from different robots may list robots and identities in different orders and sub
 from __future__ import annotations
 
 import json
-import math
 import os
+import sys
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -27,6 +27,9 @@ from numpy.typing import NDArray
 from .scoring import MAX_SCORE, NOT_TRACKED
 
 __all__ = ["ReportError", "JsonReport", "parse_report", "load_report", "combine_reports"]
+
+
+_FLOAT_MAX = sys.float_info.max
 
 
 class ReportError(ValueError):
@@ -91,8 +94,11 @@ def parse_report(obj: Any, source: str = "<report>") -> JsonReport:
                 f"({len(identities)}), got {got}"
             )
         for j, v in enumerate(row):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ReportError(f"{source}: scores[{i}][{j}] must be a finite number, got {json.dumps(v)}")
+            # compared, not converted: an int beyond the float range is refused, not an OverflowError
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not -_FLOAT_MAX <= v <= _FLOAT_MAX:
+                got = json.dumps(v)
+                got = got if len(got) <= 60 else f"{got[:40]}... ({len(got)} characters)"
+                raise ReportError(f"{source}: scores[{i}][{j}] must be a finite number, got {got}")
             if v > MAX_SCORE:
                 raise ReportError(
                     f"{source}: scores[{i}][{j}] ({robots[i]}, {identities[j]}) is {v:g}, "

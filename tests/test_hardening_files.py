@@ -103,6 +103,16 @@ def test_select_refuses_hostile_json_in_one_line(tmp_path, capsys, text, fault):
         load_report(bad)
 
 
+def test_parse_report_refuses_integers_beyond_the_float_range():
+    """The library entry (decoded objects, not files): compared, never converted (no OverflowError)."""
+    from gazesel.reports import parse_report
+
+    for v in (10**400, -(10**400)):
+        with pytest.raises(ReportError, match=r"^r: scores\[0\]\[0\] must be a finite number, got -?1000.*"
+                                              r"\(40[12] characters\)$"):
+            parse_report({"robot": "robot_0", "robots": ["robot_0"], "identities": ["Mary"], "scores": [[v]]}, "r")
+
+
 def test_the_console_scripts_show_no_traceback(tmp_path):
     """The installed entry point (not only main()): exit 2, one line, for select and replay."""
     bad = tmp_path / "bad.json"
