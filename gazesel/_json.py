@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from typing import Any
 
-__all__ = ["MAX_DEPTH", "MAX_INT_DIGITS", "DEFAULT_MAX_BYTES", "parse_json", "read_json_file"]
+__all__ = ["MAX_DEPTH", "MAX_INT_DIGITS", "DEFAULT_MAX_BYTES", "parse_json", "read_json_file", "check_json5_file"]
 
 MAX_DEPTH = 64
 """Deepest nesting of arrays and objects accepted (gazesel's own formats use at most 4)."""
@@ -106,3 +107,62 @@ def read_json_file(path: str | os.PathLike[str], error: type[Exception] = ValueE
     if len(raw) > max_bytes:
         raise error(f"{source}: larger than {max_bytes} bytes, not a {what}")
     return parse_json(raw, source, error)
+
+
+JSON5_MAX_BYTES = 256 * 1024
+"""Largest JSON5 file :func:`check_json5_file` accepts (Zenoh configurations are a few KB)."""
+
+
+_JSON5_SPECIAL = re.compile(r"[\"'/\[\]{}]")
+_DQ_END = re.compile(r'(?:[^"\\]|\\.)*(?:"|\\?\Z)', re.DOTALL)  # the rest of a "string"
+_SQ_END = re.compile(r"(?:[^'\\]|\\.)*(?:'|\\?\Z)", re.DOTALL)
+
+
+def _json5_too_deep(text: str) -> bool:
+    """Whether brackets outside strings and comments nest more than ``MAX_DEPTH`` (one pass)."""
+    depth, i, n = 0, 0, len(text)
+    while i < n:
+        m = _JSON5_SPECIAL.search(text, i)
+        if m is None:
+            break
+        i = m.start()
+        ch = text[i]
+        if ch == '"' or ch == "'":
+            m = (_DQ_END if ch == '"' else _SQ_END).match(text, i + 1)
+            i = m.end() - 1  # the closing quote (or the last character of an unterminated string)
+        elif ch == "/" and text.startswith("//", i):
+            i = text.find("\n", i)
+            i = n if i < 0 else i
+        elif ch == "/" and text.startswith("/*", i):
+            i = text.find("*/", i + 2)
+            i = n if i < 0 else i + 1
+        elif ch == "[" or ch == "{":
+            depth += 1
+            if depth > MAX_DEPTH:
+                return True
+        elif ch == "]" or ch == "}":
+            depth -= 1
+        i += 1
+    return False
+
+
+def check_json5_file(path: str | os.PathLike[str], error: type[Exception] = ValueError, *,
+                     max_bytes: int = JSON5_MAX_BYTES) -> None:
+    """Refuse a JSON5 file that another parser will read (Zenoh's) when it nests arrays or
+    objects more than :data:`MAX_DEPTH` levels deep or is larger than ``max_bytes``.
+
+    Zenoh's JSON5 parser recurses once per level and overflows its stack (the process dies
+    with SIGSEGV) somewhere between 10,000 and 100,000 levels. Strings and comments are
+    skipped; the file is not otherwise checked (that parser says what else is wrong). A file
+    that cannot be read is left to that parser too, so its message stays the same.
+    """
+    source = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(max_bytes + 1)
+    except OSError:
+        return
+    if len(raw) > max_bytes:
+        raise error(f"{source}: larger than {max_bytes} bytes, not a configuration file")
+    if _json5_too_deep(raw.decode("utf-8", errors="replace")):
+        raise error(f"{source}: {_DEEP}")

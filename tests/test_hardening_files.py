@@ -237,6 +237,40 @@ def test_pose_payloads_refuse_hostile_json():
             decode_pose_payload(payload)
 
 
+def test_a_deeply_nested_zenoh_config_is_refused_before_zenoh_parses_it(tmp_path):
+    """Zenoh's JSON5 parser dies with SIGSEGV at 100,000 levels; serve and robot refuse the file
+    in one line (real processes: a regression must fail this test, not kill the test run)."""
+    deep = tmp_path / "deep.json5"
+    deep.write_text("{a: " + DEEP + "} // ]]]")
+    report = tmp_path / "robot_0.json"
+    report.write_text(json.dumps({"robot": "robot_0", "robots": ROBOTS, "identities": IDENTITIES,
+                                        "scores": TABLE_III["robot_0"]}))
+    line = f"config_file: cannot use {deep}: {DEEP_FAULT}"
+    for argv in (["serve", "--zenoh-config", str(deep), "--duration", "1"],
+                 ["robot", "--id", "robot_0", "--connect", "tcp/127.0.0.1:9", "--replay", str(report),
+                  "--zenoh-config", str(deep), "--count", "1"]):
+        proc = subprocess.run([sys.executable, "-m", "gazesel", *argv], capture_output=True, text=True,
+                              timeout=120, cwd=str(REPO))
+        assert proc.returncode == 2, (proc.returncode, proc.stderr[-500:])
+        assert proc.stderr.strip() == f"gazesel {argv[0]}: error: {line}"
+
+
+def test_json5_nesting_check_skips_strings_and_comments(tmp_path):
+    from gazesel._json import check_json5_file
+
+    p = tmp_path / "c.json5"
+    inside = "[" * (MAX_DEPTH + 1)
+    for text in ("[" * MAX_DEPTH + "]" * MAX_DEPTH, f'{{a: "{inside}"}}', f"{{a: '{inside}\\'x'}}",
+                 f"// {inside}\n{{}}", f"/* {inside} */ {{}}", '{a: "\\"' + inside + '"}'):
+        p.write_text(text)
+        check_json5_file(p)  # nothing to refuse
+    for text in ("[" * (MAX_DEPTH + 1), '{a: "x"} ' + inside, "/* */" + inside):
+        p.write_text(text)
+        with pytest.raises(ValueError, match=f"^{re.escape(f'{p}: {DEEP_FAULT}')}$"):
+            check_json5_file(p)
+    check_json5_file(tmp_path / "missing.json5")  # left to Zenoh, whose message names the file
+
+
 # ---------------------------------------------------------------------- select_sparse shapes
 
 

@@ -133,6 +133,12 @@ class ZenohConfig:
     def to_zenoh(self) -> Any:
         zenoh = _zenoh()
         if self.config_file:
+            from .._json import check_json5_file
+
+            try:  # Zenoh's parser dies with SIGSEGV on deep nesting: refused here in one line
+                check_json5_file(self.config_file)
+            except ValueError as exc:
+                raise ValueError(f"config_file: cannot use {exc}") from None
             try:
                 conf = zenoh.Config.from_file(self.config_file)
             except Exception as exc:  # ZError for a missing file or bad JSON5
