@@ -280,6 +280,30 @@ class Recording:
 _Row = tuple[int, int, int, str, bytes]  # log time (ns), sequence, number in the file, channel, data
 
 
+MAX_CHUNK_BYTES = 64 * 1024 * 1024
+"""Largest record, and largest chunk once decompressed, that :func:`read_recording` reads
+(the recorder's chunks end at 256 KiB): a hostile file cannot make it allocate more."""
+
+
+def _check_chunk(chunk: Any) -> None:
+    """Refuse a chunk that would decompress to more than ``MAX_CHUNK_BYTES`` (checked before
+    decompressing: a zstd frame's declared size is allocated whatever the chunk claims)."""
+    size = chunk.uncompressed_size
+    if chunk.compression == "zstd":
+        import zstandard
+
+        try:
+            declared = zstandard.frame_content_size(chunk.data)
+        except zstandard.ZstdError:
+            raise ValueError("a chunk whose zstd data is damaged") from None
+        size = max(size, declared)
+    elif chunk.compression not in ("", "zstd"):
+        raise ValueError(f"a chunk compressed with {chunk.compression!r} (gazesel writes zstd)"[:120])
+    if size > MAX_CHUNK_BYTES:
+        raise ValueError(f"a chunk of {size} bytes decompressed, more than {MAX_CHUNK_BYTES} "
+                         "(the recorder writes 256 KiB chunks)")
+
+
 def _read_stream(fh: Any) -> tuple[dict[str, str] | None, list[_Row], BaseException | None]:
     """Read records from the start of ``fh`` until the end or the first broken record.
 
@@ -291,15 +315,29 @@ def _read_stream(fh: Any) -> tuple[dict[str, str] | None, list[_Row], BaseExcept
     import struct
 
     from mcap.exceptions import McapError
-    from mcap.records import Channel, Footer, Message, Metadata
-    from mcap.stream_reader import StreamReader
+    from mcap.records import Channel, Chunk, Footer, Message, Metadata
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    def records() -> Any:
+        for rec in StreamReader(fh, emit_chunks=True, record_size_limit=MAX_CHUNK_BYTES).records:
+            if isinstance(rec, Chunk):
+                _check_chunk(rec)
+                try:
+                    parts = breakup_chunk(rec)
+                except Exception as exc:  # the decompressors' own errors (zstandard.ZstdError, ...)
+                    if isinstance(exc, (McapError, EOFError, struct.error, MemoryError)):
+                        raise
+                    raise ValueError(f"a damaged chunk ({type(exc).__name__}: {exc})"[:200]) from None
+                yield from parts
+            else:
+                yield rec
 
     meta: dict[str, str] | None = None
     rows: list[_Row] = []
     topics: dict[int, str] = {}
     ended = False
     try:
-        for rec in StreamReader(fh, emit_chunks=False).records:
+        for rec in records():
             if isinstance(rec, Channel):
                 topics[rec.id] = rec.topic
             elif isinstance(rec, Message) and rec.channel_id in topics:
@@ -308,7 +346,7 @@ def _read_stream(fh: Any) -> tuple[dict[str, str] | None, list[_Row], BaseExcept
                 meta = dict(rec.metadata)
             elif isinstance(rec, Footer):
                 ended = True
-    except (McapError, ValueError, KeyError, EOFError, OSError, struct.error, IndexError) as exc:
+    except (McapError, ValueError, KeyError, EOFError, OSError, struct.error, IndexError, MemoryError) as exc:
         return meta, rows, exc
     if not ended:  # the records stopped at a record boundary, before the footer
         return meta, rows, EOFError("no footer")

@@ -19,6 +19,7 @@ import pytest
 
 from gazesel._json import MAX_DEPTH, MAX_INT_DIGITS, parse_json, read_json_file
 from gazesel.cli import main
+from gazesel.messages import ScoreReport
 from gazesel.reports import ReportError, load_report
 from gazesel.server import SelectionServer
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III
@@ -207,6 +208,60 @@ def test_replay_names_the_faulty_message_and_field(tmp_path, capsys, messages, s
     if fault == "robot: expected ":
         assert line.endswith("got '-evil'")
     assert "recorded settings:" not in line
+
+
+def test_a_chunk_that_decompresses_beyond_the_limit_is_refused_before_decompressing(tmp_path, capsys):
+    """A zstd bomb (80 MiB of zeros in a few KB): refused from the sizes it declares; read in
+    full it would take 80 MiB and tens of millions of empty records to walk."""
+    import zstandard
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import Chunk
+
+    from gazesel.recording import MAX_CHUNK_BYTES, Recorder
+
+    p = tmp_path / "bomb.mcap"
+    rec = Recorder(p, SelectionServer("lab"))
+    rec.open()
+    start = p.read_bytes()  # header and settings, as a recorder killed at once leaves them
+    rec.close()
+    size = MAX_CHUNK_BYTES + (16 << 20)
+    comp = zstandard.ZstdCompressor().compressobj(size=size)
+    zeros = bytes(1 << 20)
+    frame = b"".join(comp.compress(zeros) for _ in range(size >> 20)) + comp.flush()
+    assert len(frame) < 100_000 and zstandard.frame_content_size(frame) == size
+    builder = RecordBuilder()
+    for declared in (size, 1000):  # the chunk's own field, then the frame's header alone says it
+        Chunk(compression="zstd", data=frame, message_end_time=0, message_start_time=0, uncompressed_crc=0,
+              uncompressed_size=declared).write(builder)
+        p.write_bytes(start + builder.end())
+        assert main(["replay", str(p)]) == 0  # nothing recorded before the break: nothing differs
+        out, err = capsys.readouterr()
+        assert err.strip() == (f"gazesel replay: warning: {p}: the recording is cut short (a chunk of {size} bytes "
+                               f"decompressed, more than {MAX_CHUNK_BYTES} (the recorder writes 256 KiB chunks)); "
+                               "read up to the break: 0 messages were recovered")
+
+
+def test_a_damaged_chunk_ends_the_reading_with_a_warning(tmp_path, capsys):
+    from gazesel.recording import Recorder
+
+    p = tmp_path / "run.mcap"
+    t = [10.0]
+    srv = SelectionServer("lab", clock=lambda: t[0])
+    with Recorder(p, srv, flush_interval=3600) as rec:
+        for i in range(3):
+            t[0] = 10.0 + i
+            srv.submit(ScoreReport("lab", "robot_0", i + 1, t[0], ("robot_0",), ("Mary",), [[90.0]]), now=t[0])
+            rec.flush()  # one chunk per report
+    data = bytearray(p.read_bytes())
+    frames = [i for i in range(len(data)) if data[i:i + 4] == b"\x28\xb5\x2f\xfd"]
+    assert len(frames) == 3
+    data[frames[2] + 12:frames[2] + 20] = b"\xff" * 8  # inside the third chunk's compressed data
+    p.write_bytes(bytes(data))
+    status = main(["replay", "--json", str(p)])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and status == 0
+    doc = json.loads(out)
+    assert doc["truncated"] is True and doc["reports"] == 2 and "a damaged chunk" in doc["note"]
 
 
 # ---------------------------------------------------------------------- --poses and pose payloads
