@@ -13,6 +13,11 @@ unicycle, or turning at ``--yaw-rate`` whatever it is told with ``--ignore-comma
 logs every ``--cmd-vel`` sample as one JSON line (``t`` arrival and ``src`` source time
 stamp, both ``time.time()`` seconds of this host; v, omega; the raw bytes in hex). It
 prints ``ready`` on stdout once running and stops on SIGTERM/SIGINT or after ``--duration`` s.
+
+With ``--listen PREFIX`` it plays a ROS 2 tool instead: it discovers every publication whose
+DDS topic starts with PREFIX (the built-in publication topic gives the topic and type names and
+the writer's QoS, which it logs), subscribes with the writer's reliability and durability, and
+logs every sample as raw hex and as rosbags decoded it.
 """
 
 from __future__ import annotations
@@ -164,6 +169,58 @@ def odometry(ts: Any, x: float, y: float, yaw: float, v: float, omega: float, no
     return T["nav_msgs/msg/Odometry"](header=header, child_frame_id="base_link", pose=pwc, twist=twc)
 
 
+def to_plain(msg: Any) -> Any:
+    """A rosbags message as JSON-able values (dicts, lists, numbers, strings)."""
+    import numpy as np
+
+    if hasattr(msg, "__dataclass_fields__"):
+        return {k: to_plain(getattr(msg, k)) for k in msg.__dataclass_fields__
+                if k != "__msgtype__" and not k.isupper()}  # constants are class attributes, not fields
+    if isinstance(msg, np.ndarray):
+        return msg.tolist()
+    if isinstance(msg, (list, tuple)):
+        return [to_plain(v) for v in msg]
+    if isinstance(msg, np.generic):
+        return msg.item()
+    return msg
+
+
+def listen(args: Any, stop: threading.Event) -> int:
+    """Discover every publication whose DDS topic starts with one of ``--listen``, subscribe to it
+    with the writer's reliability and durability, and log each sample decoded by rosbags."""
+    from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsPublication
+    from cyclonedds.core import Policy
+    from cyclonedds.domain import DomainParticipant
+
+    ts = make_typestore()
+    dp = DomainParticipant(args.domain)
+    pubs = BuiltinDataReader(dp, BuiltinTopicDcpsPublication)
+    readers: dict[str, RawEndpoint] = {}
+    t_end = time.monotonic() + args.duration
+    print("ready", flush=True)
+    with open(args.log, "a", buffering=1) as log:
+        while not stop.is_set() and time.monotonic() < t_end:
+            for ep in pubs.take(100):
+                name = getattr(ep, "topic_name", None)
+                if not name or not any(name.startswith(p) for p in args.listen) or name in readers:
+                    continue
+                qos = ep.qos
+                reliable = Policy.Reliability.BestEffort not in qos
+                latched = Policy.Durability.TransientLocal in qos
+                pkg, kind, _dds, base = ep.type_name.split("::")
+                rostype = f"{pkg}/{kind}/{base[:-1]}"
+                log.write(json.dumps({"discovered": name, "type": ep.type_name, "reliable": reliable,
+                                      "transient_local": latched, "qos": str(qos)}) + "\n")
+                readers[name] = RawEndpoint(dp, ts, name[2:], rostype, reliable=reliable,
+                                            transient_local=latched, depth=100).reader()
+            for name, r in readers.items():
+                for raw, src in r.take_raw():
+                    log.write(json.dumps({"topic": name, "type": r.rostype, "src": src, "t": time.time(),
+                                          "hex": raw.hex(), "msg": to_plain(r.decode(raw))}) + "\n")
+            stop.wait(0.01)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
@@ -178,6 +235,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bad-first", type=int, default=0, metavar="N",
                     help="once a reader matches /odom: N odometry samples with a NaN position and N with a zero "
                          "quaternion, before the good ones")
+    ap.add_argument("--listen", action="append", default=[], metavar="PREFIX",
+                    help="instead of playing a base: log every sample of the DDS topics starting with PREFIX "
+                         "(e.g. rt/humans/), found by discovery")
     args = ap.parse_args(argv)
 
     from cyclonedds.domain import DomainParticipant
@@ -185,6 +245,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    if args.listen:
+        return listen(args, stop)
     ts = make_typestore()
     dp = DomainParticipant(args.domain)
     cmd_type = "geometry_msgs/msg/TwistStamped" if args.stamped else "geometry_msgs/msg/Twist"

@@ -128,11 +128,13 @@ def gallery_file(tmp_path_factory):
 @pytest.mark.network
 @pytest.mark.data
 @pytest.mark.slow
-def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm(gallery_file, tmp_path):
+def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm_and_publishes_rep155(
+        gallery_file, tmp_path):
     """The robot runs at 2 frames a second with a 0.2 s watchdog: between two frames the loop is
     silent for up to 0.5 s, so after a moving command the base must hear a stop (the watchdog's)
     unless the next command comes first, always within 0.5 s; on SIGTERM the process stops the base
-    and exits 0."""
+    and exits 0. With --ros2 on the robot and the server, a ROS 2 tool (the peer in --listen mode)
+    hears the REP-155 topics of the real perception and the selection."""
     pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
     pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is not installed")
     from ros2_helpers import Peer, dds_env, fresh_domain
@@ -142,15 +144,18 @@ def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm(galle
     env = dds_env(domain)
     env.pop("ROS_DOMAIN_ID")  # the robot gets its domain from --ros-domain
     peer = Peer(tmp_path / "base.log", domain, "--rate", "20")
+    tool = Peer(tmp_path / "tool.log", domain, "--listen", "rt/robot_0/humans/", "--listen", "rt/gazesel/",
+                "--listen", "rt/robot_0/gazesel/")
     procs = Procs()
     try:
         port = free_port()
-        server = procs.start("serve", "--fleet", "lab", "--listen", endpoint(port), "--json", "--ttl", "3")
+        server = procs.start("serve", "--fleet", "lab", "--listen", endpoint(port), "--json", "--ttl", "3",
+                             "--ros2", "--ros-domain", str(domain), env=env)
         server.wait_stderr("listening", 20)
         robot = procs.start("robot", "--fleet", "lab", "--id", "robot_0", "--connect", endpoint(port),
                             "--video", str(video), "--gallery", str(gallery_file), "--robots", "robot_0",
                             "--rate", "2", "--json", "--no-speak", "--driver", "ros2", "--ros-domain", str(domain),
-                            "--cmd-vel", "/cmd_vel", "--odom", "/odom", "--watchdog", "0.2", env=env)
+                            "--cmd-vel", "/cmd_vel", "--odom", "/odom", "--watchdog", "0.2", "--ros2", env=env)
         robot.wait_stderr("scoring robot_0", 60)
         robot.wait_line(lambda s: json.loads(s).get("identity") == "obama", 60)
         cmds = peer.wait_for(lambda c: sum(1 for x in c if x["v"] > 0) >= 3, 30)
@@ -163,6 +168,22 @@ def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm(galle
     finally:
         procs.close()
         peer.stop()
+        tool.stop()
+    # a ROS 2 tool heard the REP-155 topics and the selection (decoded by rosbags)
+    heard = tool.records()
+    types = {r["discovered"]: r["type"] for r in heard if "discovered" in r}
+    assert types["rt/robot_0/humans/faces/tracked"] == "hri_msgs::msg::dds_::IdsList_"
+    assert types["rt/robot_0/humans/persons/obama/face_id"] == "std_msgs::msg::dds_::String_"
+    assert types["rt/gazesel/selection"] == "gazesel_msgs::msg::dds_::Selection_"
+    samples = [r for r in heard if "topic" in r]
+    assert any(r["topic"] == "rt/robot_0/humans/persons/tracked" and r["msg"]["ids"] == ["obama"] for r in samples)
+    assert any(r["topic"] == "rt/robot_0/humans/candidate_matches" and r["msg"]["id2"] == "obama"
+               and r["msg"]["confidence"] > 0 for r in samples)
+    assert any(r["topic"].endswith("/roi") and 0 <= r["msg"]["xmin"] < r["msg"]["xmax"] <= 1 for r in samples)
+    selections = [r["msg"] for r in samples if r["topic"] == "rt/gazesel/selection"]
+    assert any(e["robot"] == "robot_0" and e["identity"] == "obama" and e["selected"]
+               for m in selections for e in m["entries"])
+    assert any(r["topic"] == "rt/robot_0/gazesel/assignment" and r["msg"]["assignment"]["selected"] for r in samples)
     # commands arrived, decoded by rosbags in the peer: forward toward obama, within the limits
     moving = [i for i, c in enumerate(cmds) if c["v"] != 0 or c["omega"] != 0]
     assert len(moving) >= 3
@@ -186,3 +207,64 @@ def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm(galle
     # the robot's pose came from the base's odometry, which followed the commands
     odom = [r["odom"] for r in peer.records() if "odom" in r]
     assert max(o[0] for o in odom) > 0.0 and all(math.isfinite(v) for o in odom for v in o)
+
+
+@pytest.mark.network
+def test_serve_ros2_latches_the_selection_for_a_late_ros2_subscriber(tmp_path):
+    pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
+    pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is not installed")
+    from ros2_helpers import Peer, dds_env, fresh_domain
+
+    domain = fresh_domain()
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps({"robot": "robot_0", "robots": ["robot_0"], "identities": ["alice"],
+                                  "scores": [[90.0]]}))
+    procs = Procs()
+    tool = None
+    try:
+        port = free_port()
+        server = procs.start("serve", "--fleet", "lab", "--listen", endpoint(port), "--json", "--ros2",
+                             "--ros-frame", "world", env=dds_env(domain))
+        server.wait_stderr("listening", 20)
+        robot = procs.start("robot", "--fleet", "lab", "--id", "robot_0", "--connect", endpoint(port),
+                            "--replay", str(report), "--rate", "10", "--json")
+        robot.wait_line(lambda s: json.loads(s).get("identity") == "alice", 30)
+        tool = Peer(tmp_path / "tool.log", domain, "--listen", "rt/gazesel/", "--listen", "rt/robot_0/gazesel/")
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not any(
+                r.get("topic") == "rt/robot_0/gazesel/assignment" for r in tool.records()):
+            time.sleep(0.05)
+        robot.signal(signal.SIGTERM)
+        assert robot.popen.wait(15) == 0
+        assert server.stop() == 0
+    finally:
+        procs.close()
+        if tool is not None:
+            tool.stop()
+    heard = tool.records()
+    found = {r["discovered"]: r for r in heard if "discovered" in r}
+    assert (found["rt/gazesel/selection"]["reliable"], found["rt/gazesel/selection"]["transient_local"]) == (True, True)
+    sel = [r["msg"] for r in heard if r.get("topic") == "rt/gazesel/selection"]
+    assert sel and sel[0]["fleet"] == "lab" and sel[0]["header"]["frame_id"] == "world"
+    assert sel[0]["entries"] == [{"robot": "robot_0", "selected": True, "identity": "alice", "score": 90.0,
+                                  "has_position": False, "x": 0.0, "y": 0.0}]
+    mine = [r["msg"] for r in heard if r.get("topic") == "rt/robot_0/gazesel/assignment"]
+    assert mine[0]["assignment"]["identity"] == "alice" and mine[0]["seq"] == sel[0]["seq"]
+
+
+def test_serve_and_robot_ros2_without_the_extra_end_with_one_line_naming_it(tmp_path):
+    r = _run_without_cyclonedds(
+        "from gazesel.cli import main\n"
+        "sys.exit(main(['serve', '--listen', 'tcp/127.0.0.1:1', '--ros2']))\n"
+    )
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, (r.stdout, r.stderr)
+    assert lines[0].startswith("gazesel serve: error: --ros2:") and "pip install 'gazesel[ros2]'" in lines[0]
+    r = _run_without_cyclonedds(
+        "from gazesel.cli import main\n"
+        f"sys.exit(main(['robot', '--id', 'r0', '--connect', 'tcp/127.0.0.1:1', '--video', {str(tmp_path / 'v.mp4')!r},"
+        " '--ros2']))\n"
+    )
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, (r.stdout, r.stderr)
+    assert lines[0].startswith("gazesel robot: error: --ros2:") and "pip install 'gazesel[ros2]'" in lines[0]

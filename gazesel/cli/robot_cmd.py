@@ -92,6 +92,18 @@ def register(sub: Any) -> None:
                    help="full-frame face detection every N frames (default: the library's)")
     v.add_argument("--speak", action=argparse.BooleanOptionalAction, default=None,
                    help="say the selecting person's name (default: on with a --driver, off without)")
+    r = p.add_argument_group("ROS 2 output (--camera / --video; the 'ros2' extra; see docs/ros2.md)")
+    r.add_argument("--ros2", action="store_true",
+                   help="publish the perception as REP-155 topics (humans/faces, humans/persons, "
+                        "humans/candidate_matches) and the face and gaze frames on /tf")
+    r.add_argument("--ros-namespace", default=None, metavar="NS",
+                   help="namespace of the REP-155 topics and frames (default: /<this robot's id as a ROS name>; "
+                        "/ puts them at the root, where ROS4HRI tools look)")
+    r.add_argument("--camera-frame", default="camera", metavar="FRAME",
+                   help="the camera's tf frame, parent of the face frames (default %(default)s)")
+    r.add_argument("--base-frame", default="base_link", metavar="FRAME", help="the robot's base frame (default %(default)s)")
+    r.add_argument("--camera-pose", default="0,0,0,0", metavar="X,Y,Z,YAW_DEG",
+                   help="the camera in the base frame, published on /tf_static (m, m, m, degrees; default %(default)s)")
     add_zenoh_arguments(p)
     hw = _hw_cli()
     if hw is not None:
@@ -213,8 +225,45 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise CommandError(str(exc)) from None
     if args.replay is not None:
+        if getattr(args, "ros2", False):
+            raise CommandError("--ros2: needs --camera or --video (the REP-155 topics come from the perception)")
         return _run_replay(args)
     return _run_perception(args)
+
+
+def _rep155_options(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The checked ``--ros2`` options (``None`` without ``--ros2``); one-line errors naming the flag."""
+    if not getattr(args, "ros2", False):
+        return None
+    from ..ros2.dds import domain_id, require_cyclonedds
+
+    try:
+        require_cyclonedds()
+    except ImportError as exc:
+        raise CommandError(f"--ros2: {exc}") from None
+    parts = [q.strip() for q in str(args.camera_pose).split(",")]
+    try:
+        x, y, z, yaw_deg = (float(q) for q in parts)
+        if not all(math.isfinite(v) for v in (x, y, z, yaw_deg)):
+            raise ValueError
+    except ValueError:
+        raise CommandError(f"--camera-pose: expected four finite numbers X,Y,Z,YAW_DEG, got {args.camera_pose!r}") from None
+    opts = {"namespace": args.ros_namespace, "camera_frame": args.camera_frame, "base_frame": args.base_frame,
+            "camera_pose": (x, y, z, math.radians(yaw_deg))}
+    from ..ros2.rep155 import Rep155Publisher
+
+    try:
+        Rep155Publisher(None, args.id, (1, 1), session="0000", **opts)  # checks the names only
+    except ValueError as exc:
+        flag = {"namespace": "--ros-namespace", "camera_frame": "--camera-frame", "base_frame": "--base-frame"}
+        name = str(exc).split(":", 1)[0]
+        raise CommandError(f"{flag.get(name, '--ros2')}: {str(exc).split(': ', 1)[-1]}") from None
+    try:
+        opts["domain"] = domain_id(getattr(args, "ros_domain", None))
+    except ValueError as exc:
+        raise CommandError(f"--ros-domain: {str(exc).split(': ', 1)[1]}" if getattr(args, "ros_domain", None)
+                           is not None else str(exc)) from None
+    return opts
 
 
 # ---------------------------------------------------------------------- --replay
@@ -319,6 +368,7 @@ def _run_perception(args: argparse.Namespace) -> int:
     from .serve_cmd import install_stop_handlers
 
     secret, config = _checked_common(args)
+    rep_opts = _rep155_options(args)
     flag = "--camera" if args.camera is not None else "--video"
     if args.camera is not None and args.camera < 0:
         raise CommandError(f"--camera: expected a camera index >= 0, got {args.camera}")
@@ -372,6 +422,7 @@ def _run_perception(args: argparse.Namespace) -> int:
     restore = install_stop_handlers(stop)
     transport = ZenohTransport(config)
     poses = node = publisher = None
+    ros_dp = rep = None
     steps = [0]
     try:
         try:
@@ -431,12 +482,25 @@ def _run_perception(args: argparse.Namespace) -> int:
 
         loop = RobotLoop(node, perception, poses, robots=robots, feedback=feedback, speaker=speaker,
                          sim=driver if isinstance(driver, SimRobot) else None, publisher=publisher)
+        if rep_opts is not None:
+            from ..ros2 import Ros2Participant
+            from ..ros2.rep155 import Rep155Publisher
+
+            ros_dp = Ros2Participant(rep_opts.pop("domain"))
+            try:
+                ros_dp.open()
+            except ConnectionError as exc:
+                raise CommandError(f"--ros2: {exc}", 1) from None
+            rep = Rep155Publisher(ros_dp, args.id, (int(w), int(h)), **rep_opts)
+            rep.open()
         print(f"gazesel robot: {args.id} connected to {', '.join(config.connect)}; scoring {', '.join(robots)}",
               file=sys.stderr, flush=True)
         warned = [False]
 
         def on_step(st: Any) -> None:
             steps[0] += 1
+            if rep is not None:
+                rep.publish(st)
             for upd in st.updates:
                 print(_format(args.id, upd, args.json), flush=True)
             if st.pose is None and not warned[0] and steps[0] >= 20:
@@ -454,6 +518,10 @@ def _run_perception(args: argparse.Namespace) -> int:
     finally:
         if node is not None:
             node.close()
+        if rep is not None:
+            rep.close()
+        if ros_dp is not None:
+            ros_dp.close()
         if publisher is not None:
             publisher.close()
         if poses is not None:

@@ -81,6 +81,7 @@ class Ros2Publisher:
 
     def __init__(self, writer: Any, topic: str, msg_type: type, qos: QosProfile) -> None:
         self._writer = writer
+        self._owner: Any = None
         self.topic = topic
         self.msg_type = msg_type
         self.qos = qos
@@ -108,6 +109,13 @@ class Ros2Publisher:
             return bool(w.wait_for_acks(int(timeout * 1e9)))
         except Exception:
             return False
+
+    def close(self) -> None:
+        """Delete this publisher's DDS writer now (its topic goes when nothing else uses it); idempotent."""
+        owner, self._owner = self._owner, None
+        if owner is not None and self._writer is not None:
+            owner._remove_publisher(self)
+        self._writer = None
 
     def _close(self) -> None:
         self._writer = None
@@ -208,8 +216,27 @@ class Ros2Participant:
 
         t = self._topic(topic, msg_type, qos)
         pub = Ros2Publisher(DataWriter(self._require(), t, qos=qos.to_dds()), topic, msg_type, qos)
+        pub._owner = self
         self._publishers.append(pub)
         return pub
+
+    def _remove_publisher(self, pub: Ros2Publisher) -> None:
+        if pub in self._publishers:
+            self._publishers.remove(pub)
+        writer = pub._writer
+        try:
+            writer.__del__()  # dds_delete of the writer, now
+        except Exception:
+            pass
+        name = dds_topic(pub.topic)
+        if not any(p.topic == pub.topic for p in self._publishers) and \
+                not any(s.topic == pub.topic for s in self._subscriptions):
+            t = self._topics.pop(name, None)
+            if t is not None:
+                try:
+                    t.__del__()
+                except Exception:
+                    pass
 
     def subscribe(self, topic: str, msg_type: type, callback: Callable[[Any], None],
                   qos: QosProfile = DEFAULT) -> Ros2Subscription:
