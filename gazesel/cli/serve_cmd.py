@@ -85,8 +85,37 @@ def register(sub: Any) -> None:
     p.add_argument("--record", metavar="RUN.mcap", help="record accepted reports and selections to an MCAP file")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: run until a signal)")
     p.add_argument("--json", action="store_true", help="print one JSON line per change")
+    p.add_argument("--ros2", action="store_true",
+                   help="also publish every selection on /gazesel/selection and each robot's own entry on "
+                        "/<robot>/gazesel/assignment (ROS 2, reliable and transient-local; the 'ros2' extra; "
+                        "see docs/ros2.md)")
+    p.add_argument("--ros-domain", type=int, default=None, metavar="N",
+                   help="DDS domain of --ros2 (default: ROS_DOMAIN_ID, else 0; the network from CYCLONEDDS_URI)")
+    p.add_argument("--ros-frame", default="map", metavar="FRAME",
+                   help="the world frame named in the --ros2 messages' headers (default %(default)s)")
     add_zenoh_arguments(p)
     p.set_defaults(func=run)
+
+
+def _ros2_domain(args: argparse.Namespace) -> int | None:
+    """The DDS domain of ``--ros2`` (``None`` without it); one-line errors naming the flag or the extra."""
+    if not getattr(args, "ros2", False):
+        return None
+    from ..ros2.dds import domain_id, require_cyclonedds
+
+    try:
+        require_cyclonedds()
+    except ImportError as exc:
+        raise CommandError(f"--ros2: {exc}") from None
+    frame = args.ros_frame
+    if not isinstance(frame, str) or not frame or frame.startswith("/") or any(c.isspace() for c in frame):
+        raise CommandError(f"--ros-frame: expected a tf frame name (no leading '/', no spaces), got {frame!r}")
+    try:
+        return domain_id(args.ros_domain)
+    except ValueError as exc:
+        if args.ros_domain is None:
+            raise CommandError(str(exc)) from None
+        raise CommandError(f"--ros-domain: {str(exc).split(': ', 1)[1]}") from None
 
 
 def format_update(upd: Any) -> str:
@@ -110,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
     from ..transport.zenoh_transport import ZenohConfig, ZenohTransport
 
     secret = load_secret_arg(args.secret_file)
+    ros_domain = _ros2_domain(args)
     for flag, value in (("--dwell", args.dwell), ("--first-dwell", args.first_dwell),
                         ("--release-dwell", args.release_dwell)):
         if not (math.isfinite(value) and value >= 0.0):
@@ -129,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise CommandError(f"--duration: expected a positive number of seconds, got {args.duration}")
 
+    ros_dp = sel_pub = None
     stop = threading.Event()
     restore = install_stop_handlers(stop)
     transport = ZenohTransport(config)
@@ -143,6 +174,17 @@ def run(args: argparse.Namespace) -> int:
                 recorder.open()
             except RecordingError as exc:
                 raise CommandError(f"--record: {exc}", 1) from None
+        if ros_domain is not None:
+            from ..ros2 import Ros2Participant
+            from ..ros2.selection import SelectionPublisher
+
+            ros_dp = Ros2Participant(ros_domain)
+            try:
+                ros_dp.open()
+            except ConnectionError as exc:
+                raise CommandError(f"--ros2: {exc}", 1) from None
+            sel_pub = SelectionPublisher(ros_dp, frame_id=args.ros_frame)
+            sel_pub.open()
         node = ServerNode(server, transport.server(args.fleet))
         node.open()
         print(f"gazesel serve: fleet {args.fleet!r} listening on {', '.join(config.listen)}", file=sys.stderr, flush=True)
@@ -150,7 +192,13 @@ def run(args: argparse.Namespace) -> int:
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             for upd in node.step(0.05):
                 print(update_json(upd) if args.json else format_update(upd), flush=True)
+                if sel_pub is not None:
+                    sel_pub.publish(upd)
     finally:
+        if sel_pub is not None:
+            sel_pub.close()
+        if ros_dp is not None:
+            ros_dp.close()
         transport.close()
         if recorder is not None:
             recorder.close()
