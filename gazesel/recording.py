@@ -155,7 +155,7 @@ class Recorder:
         meta["format"] = _SCHEMA_VERSION
         w.add_metadata("gazesel.server", meta)
         try:
-            w.flush()  # header, schemas, channels and settings are on disk before any message
+            w.flush()  # the header and the settings are on disk before any message
         except OSError as exc:
             self._fh.close()
             raise RecordingError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
