@@ -12,6 +12,8 @@ import time
 import numpy as np
 import pytest
 import scipy.optimize
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import gazesel.assign as assign
 from gazesel.assign import available_backends, load_backend
@@ -156,3 +158,174 @@ def test_large_solves_release_the_gil(native):
     inside = [s for s in stamps if start + margin < s < end - margin]
     assert end - start > 0.002  # a real solve, long enough to be observed
     assert len(inside) > 10, (len(inside), end - start)
+
+
+# ---------------------------------------------------------------------------------------
+# The dense solver's kernel sets: portable scalar code ("none") and, on CPUs that have it,
+# AVX2 ("avx2", chosen at import). Both must be exact and must agree with each other.
+
+
+def _kernel_sets(native_module) -> list[str]:
+    sets = ["none"]
+    prev = native_module._set_simd("none")
+    try:
+        native_module._set_simd("avx2")
+        sets.append("avx2")
+    except ValueError:
+        pass
+    finally:
+        native_module._set_simd(prev)
+    return sets
+
+
+def _module():
+    from gazesel.assign import _native  # type: ignore[attr-defined]
+
+    return _native
+
+
+@pytest.fixture(scope="module")
+def kernels(native):
+    """(module, the kernel sets this CPU runs)."""
+    mod = _module()
+    return mod, _kernel_sets(mod)
+
+
+def test_kernel_choice_is_reported_and_validated(native):
+    mod = _module()
+    assert mod._simd() in ("none", "avx2")
+    prev = mod._set_simd("none")
+    try:
+        assert mod._simd() == "none"
+        with pytest.raises(ValueError, match="_set_simd: expected 'none' or a kernel set"):
+            mod._set_simd("avx512-please")
+        with pytest.raises(TypeError, match="expected a str"):
+            mod._set_simd(2)
+        assert mod._simd() == "none"  # a refused name changes nothing
+    finally:
+        mod._set_simd(prev)
+
+
+def _solve_with(mod, name, cost, maximize):
+    """Solve with the kernel set `name`, then restore the import-time choice."""
+    prev = mod._set_simd(name)
+    try:
+        return mod.linear_sum_assignment(cost, maximize=maximize)
+    finally:
+        mod._set_simd(prev)
+
+
+@st.composite
+def dense_problems(draw):
+    """Square, wide and tall problems on both sides of the kernels' 32-column switch."""
+    n = draw(st.integers(1, 90))
+    m = draw(st.sampled_from([n, n, draw(st.integers(1, 90))]))
+    kind = draw(st.sampled_from(["uniform", "integer", "ties", "forbidden", "tiny-differences", "huge", "negative"]))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    if kind == "uniform":
+        c = rng.random((n, m))
+    elif kind == "integer":
+        c = rng.integers(0, 101, (n, m))
+    elif kind == "ties":
+        c = rng.integers(0, 3, (n, m)).astype(float)
+    elif kind == "forbidden":
+        c = rng.integers(0, 50, (n, m)).astype(float)
+        c[rng.random((n, m)) < draw(st.floats(0.0, 0.95))] = np.inf
+    elif kind == "tiny-differences":  # differences below float32's resolution near 1
+        c = 1.0 + rng.random((n, m)) * 1e-6
+    elif kind == "huge":
+        c = rng.normal(size=(n, m)) * 1e150
+    else:
+        c = -rng.random((n, m)) * 1e4
+    return c, draw(st.booleans())
+
+
+@settings(max_examples=200, deadline=None)
+@given(dense_problems())
+def test_every_kernel_set_is_optimal_and_they_agree(kernels, problem):
+    mod, sets = kernels
+    cost, maximize = problem
+    if maximize and cost.dtype == float:
+        cost = np.where(np.isposinf(cost), -np.inf, cost)
+    try:
+        r2, c2 = scipy.optimize.linear_sum_assignment(cost, maximize=maximize)
+    except ValueError as exc:
+        for name in sets:
+            with pytest.raises(ValueError) as ours:
+                _solve_with(mod, name, cost, maximize)
+            assert str(ours.value) == str(exc)
+        return
+    theirs = float(cost[r2, c2].sum())
+    scale = float(np.abs(cost[np.isfinite(cost)]).max(initial=1.0)) * max(cost.shape)
+    results = []
+    for name in sets:
+        rows, cols = _solve_with(mod, name, cost, maximize)
+        assert len(rows) == len(r2) and np.all(np.diff(rows) > 0)
+        if cost.shape[0] <= cost.shape[1]:
+            assert rows.tolist() == list(range(cost.shape[0]))
+        assert len(set(cols.tolist())) == len(cols)
+        assert float(cost[rows, cols].sum()) == pytest.approx(theirs, rel=1e-12, abs=1e-12 * scale)
+        results.append((rows, cols))
+    for rows_cols in results[1:]:  # the same pairs, not only the same total
+        np.testing.assert_array_equal(rows_cols[0], results[0][0])
+        np.testing.assert_array_equal(rows_cols[1], results[0][1])
+
+
+@pytest.mark.parametrize("shape", [(40, 40), (64, 100), (100, 64), (200, 200)])
+def test_every_kernel_set_rejects_bad_entries_like_scipy(kernels, shape):
+    mod, sets = kernels
+    rng = np.random.default_rng(sum(shape))
+    base = rng.random(shape)
+    cases = []
+    for value, maximize in ((np.nan, False), (np.nan, True), (-np.inf, False), (np.inf, True)):
+        c = base.copy()
+        c[shape[0] // 2, shape[1] - 1] = value
+        cases.append((c, maximize, "matrix contains invalid numeric entries"))
+    blocked = base.copy()  # a row (tall: a column) with no allowed pair
+    if shape[0] <= shape[1]:
+        blocked[shape[0] // 3, :] = np.inf
+    else:
+        blocked[:, shape[1] // 3] = np.inf
+    cases.append((blocked, False, "cost matrix is infeasible"))
+    hall = base.copy()  # t + 1 rows (tall: columns) whose allowed pairs lie in t columns (rows)
+    t = min(shape) // 2
+    if shape[0] <= shape[1]:
+        hall[: t + 1, t:] = np.inf
+    else:
+        hall[t:, : t + 1] = np.inf
+    cases.append((hall, False, "cost matrix is infeasible"))
+    for cost, maximize, message in cases:
+        with pytest.raises(ValueError) as theirs:
+            scipy.optimize.linear_sum_assignment(cost, maximize=maximize)
+        assert str(theirs.value) == message
+        for name in sets:
+            with pytest.raises(ValueError, match=f"^{message}$"):
+                _solve_with(mod, name, cost, maximize)
+
+
+def test_every_kernel_set_on_adversarial_matrices(kernels):
+    mod, sets = kernels
+    n = 120
+    i, j = np.indices((n, n))
+    rng = np.random.default_rng(77)
+    problems = {
+        "machol-wien i*j": (i * j).astype(float),  # a classic hard case for JV codes
+        "constant": np.full((n, n), 5.0),
+        "offset 1e15 + small integers": 1e15 + rng.integers(0, 5, (n, n)),
+        "one cheap diagonal": np.where(i == j, 0.0, 1.0),
+        "a path through forbidden pairs": np.where(np.abs(i - j) <= 1, (i + 2 * j) % 7, np.inf).astype(float),
+        "1 + U(0, 1e-6)": 1.0 + rng.random((n, n)) * 1e-6,
+        "integers 0..10^6, wide": rng.integers(0, 10**6, (n, 2 * n)).astype(float),
+    }
+    for label, cost in problems.items():
+        for maximize in (False, True):
+            c = np.where(np.isposinf(cost), -np.inf, cost) if maximize else cost
+            r2, c2 = scipy.optimize.linear_sum_assignment(c, maximize=maximize)
+            want = float(c[r2, c2].sum())
+            got = []
+            for name in sets:
+                rows, cols = _solve_with(mod, name, c, maximize)
+                assert float(c[rows, cols].sum()) == pytest.approx(want, rel=1e-13, abs=1e-9), (label, name)
+                got.append(cols)
+            for cols in got[1:]:
+                np.testing.assert_array_equal(cols, got[0], err_msg=label)

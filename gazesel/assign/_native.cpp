@@ -9,6 +9,11 @@
 //   * the caller's array is never written; float32 / integer / bool input is converted
 //     to float64 by numpy's safe casting exactly as scipy does;
 //   * the GIL is released while large problems are solved.
+// All arithmetic is float64, in the same order whichever kernels run: the row scans of the
+// augmenting row reduction and of the augmentation exist as portable scalar code and as
+// AVX2 code chosen at run time on CPUs that have it (the build itself needs no -march);
+// both pick the same columns (the first index among equal values), so they return the
+// same assignment.
 // A sparse max-weight matching (rows may stay unmatched) and the connected components of a
 // bipartite graph serve gazesel.assign.select (no scipy on the compiled path); the selection
 // server's incremental sums and candidate pairs (fleet_*) its per-report work.
@@ -34,40 +39,68 @@
 #include <emmintrin.h>
 #endif
 
+// AVX2 kernels are compiled with a function-level target attribute (GCC, Clang on x86-64)
+// and used only when the CPU reports AVX2; everything else is baseline code.
+#if (defined(__GNUC__) || defined(__clang__)) && defined(__x86_64__)
+#define GZ_HAVE_AVX2 1
+#include <immintrin.h>
+#define GZ_AVX2 __attribute__((target("avx2")))
+#else
+#define GZ_HAVE_AVX2 0
+#endif
+
 namespace {
 
 constexpr double INF = std::numeric_limits<double>::infinity();
 
 enum Status : int { LSAP_OK = 0, LSAP_INVALID = 1, LSAP_INFEASIBLE = 2, LSAP_NOMEM = 3 };
 
-// Passes of augmenting row reduction: measured on uniform and integer 1000x1000 and
-// 2000x2000 problems, one pass beats two (and zero loses badly on uniform costs).
+// Passes of augmenting row reduction (Jonker-Volgenant's ARR; see augmenting_row_reduction).
 constexpr int ARR_PASSES = 1;
 
 // Problems with this many entries or more are solved without the GIL.
 constexpr npy_intp GIL_RELEASE_ENTRIES = 4096;
+
+// The kernels in use: SIMD_AVX2 when the CPU has AVX2 (set at import), else SIMD_NONE.
+enum Simd : int { SIMD_NONE = 0, SIMD_AVX2 = 1 };
+int g_simd = SIMD_NONE;
+
+// Below this many columns the scalar kernels are faster (no call and lane set-up per row).
+constexpr int SIMD_MIN_COLUMNS = 32;
+
+int detect_simd() {
+#if GZ_HAVE_AVX2
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx2")) return SIMD_AVX2;
+#endif
+    return SIMD_NONE;
+}
 
 // ---------------------------------------------------------------------------------
 // Workspace: one block, on the stack for small problems, on the heap otherwise.
 
 struct Work {
     double* v = nullptr;     // column duals, m
-    double* d = nullptr;     // shortest-path labels, m
+    double* d = nullptr;     // shortest-path labels, m (NaN: column already scanned)
+    double* fpen = nullptr;  // 0 for a free column, +inf for an assigned one, m
+    double* dready = nullptr;// label of each scanned column, in scan order, m
     int* x = nullptr;        // column of each row, n (-1 = free)
     int* y = nullptr;        // row of each column, m (-1 = free)
     int* pred = nullptr;     // predecessor row of each column on the path, m
-    int* col = nullptr;      // column list (ready | scan | todo), m
+    int* col = nullptr;      // scanned columns in scan order, m
     int* freerows = nullptr; // free rows, n
     int* aux = nullptr;      // matches per row (n) and column argmins (m), n + m
     void* heap = nullptr;
 
     static size_t bytes(int n, int m) {
-        return sizeof(double) * 2 * (size_t)m + sizeof(int) * (4 * (size_t)m + 3 * (size_t)n + (size_t)m);
+        return sizeof(double) * 4 * (size_t)m + sizeof(int) * (4 * (size_t)m + 3 * (size_t)n + (size_t)m);
     }
     void carve(void* block, int n, int m) {
         char* p = static_cast<char*>(block);
         v = reinterpret_cast<double*>(p); p += sizeof(double) * (size_t)m;
         d = reinterpret_cast<double*>(p); p += sizeof(double) * (size_t)m;
+        fpen = reinterpret_cast<double*>(p); p += sizeof(double) * (size_t)m;
+        dready = reinterpret_cast<double*>(p); p += sizeof(double) * (size_t)m;
         x = reinterpret_cast<int*>(p); p += sizeof(int) * (size_t)n;
         y = reinterpret_cast<int*>(p); p += sizeof(int) * (size_t)m;
         pred = reinterpret_cast<int*>(p); p += sizeof(int) * (size_t)m;
@@ -77,7 +110,7 @@ struct Work {
     }
 };
 
-constexpr size_t STACK_WORK_BYTES = 8192;
+constexpr size_t STACK_WORK_BYTES = 12288;
 
 template <bool NEG>
 inline double load(const double* p) {
@@ -186,11 +219,318 @@ inline double reduced_min(const double* row, const double* v, int a, int b) {
 }
 
 // ---------------------------------------------------------------------------------
+// Row kernels. Every kernel set (scalar, AVX2) computes the same values with the same
+// float64 operations and breaks ties the same way (the first column index wins).
+
+// The two smallest reduced costs row[j] - v[j] of a row, as in JV's augmenting row
+// reduction: u1 at the first column j1 reaching it, u2 the second smallest (u2 == u1 on a
+// tie) at the first column j2 != j1 reaching it; j1 = -1 when every entry is +inf.
+struct Umins {
+    double u1, u2;
+    int j1, j2;
+};
+
+// Insert (h, j) into the two smallest so far; a candidate with a smaller index wins a tie
+// (candidates may come in any order).
+inline void umins_insert(Umins& r, double h, int j) {
+    if (h < r.u1 || (h == r.u1 && j < r.j1 && h < INF)) {
+        r.u2 = r.u1;
+        r.j2 = r.j1;
+        r.u1 = h;
+        r.j1 = j;
+    } else if (j != r.j1 && (h < r.u2 || (h == r.u2 && (r.j2 < 0 || j < r.j2) && h < INF))) {
+        r.u2 = h;
+        r.j2 = j;
+    }
+}
+
+// One pass of the augmentation's Dijkstra search over row i (h = its reduced cost at the
+// current distance `lvl`): for every column not yet reached (d[j] not NaN),
+// d[j] = min(d[j], row[j] - v[j] - h) and pred[j] = i where it decreased. A column lowered
+// to exactly `lvl` is at the current distance: a free one ends the search (jend, the
+// first such column); an assigned one joins the columns to scan at this distance (its d
+// becomes NaN, it is appended to `ready` with label lvl), in index order. Returns the
+// smallest d over the columns not reached, with its first column, and the smallest over
+// the free ones (d + fpen). INIT: d[j] = row[j] - v[j], pred[j] = i, no other effect.
+struct PassMin {
+    double mn, mnfree;
+    int jmin;
+    int jend;
+};
+
+struct Ready {
+    int* col;     // reached columns in order
+    double* lab;  // their labels
+    int n;
+};
+
+struct ScalarKernels {
+    template <bool NEG>
+    static Umins umins(const double* row, const double* v, int m) {
+        Umins r{INF, INF, -1, -1};
+        for (int j = 0; j < m; ++j) {
+            const double h = load<NEG>(row + j) - v[j];
+            if (h < r.u2) {
+                if (h >= r.u1) {
+                    r.u2 = h;
+                    r.j2 = j;
+                } else {
+                    r.u2 = r.u1;
+                    r.j2 = r.j1;
+                    r.u1 = h;
+                    r.j1 = j;
+                }
+            }
+        }
+        return r;
+    }
+
+    template <bool NEG, bool INIT>
+    static PassMin pass(const double* row, const double* v, double* d, int* pred, const double* fpen, int m,
+                        int i, double h, double lvl, Ready& rd) {
+        const double NaN = std::numeric_limits<double>::quiet_NaN();
+        double mn = INF, mf = INF;
+        int jm = -1;
+        for (int j = 0; j < m; ++j) {
+            double dj;
+            if (INIT) {
+                dj = load<NEG>(row + j) - v[j];
+                d[j] = dj;
+                pred[j] = i;
+            } else {
+                dj = d[j];
+                const double v2 = load<NEG>(row + j) - v[j] - h;
+                if (v2 < dj) {  // false for a column already reached (NaN)
+                    pred[j] = i;
+                    if (v2 == lvl) {
+                        if (fpen[j] == 0.0) return PassMin{lvl, lvl, j, j};
+                        rd.col[rd.n] = j;
+                        rd.lab[rd.n++] = lvl;
+                        dj = NaN;
+                    } else {
+                        dj = v2;
+                    }
+                    d[j] = dj;
+                }
+            }
+            if (dj < mn) {
+                mn = dj;
+                jm = j;
+            }
+            const double kf = dj + fpen[j];
+            if (kf < mf) mf = kf;
+        }
+        return PassMin{mn, mf, jm, -1};
+    }
+
+    // Every column not reached whose label is `target` joins `rd` (in index order).
+    static void reach_level(double* d, int m, double target, Ready& rd) {
+        const double NaN = std::numeric_limits<double>::quiet_NaN();
+        for (int j = 0; j < m; ++j) {
+            if (d[j] == target) {
+                d[j] = NaN;
+                rd.col[rd.n] = j;
+                rd.lab[rd.n++] = target;
+            }
+        }
+    }
+
+    // The first free column whose label is `target`.
+    static int first_free_at(const double* d, const double* fpen, int m, double target) {
+        for (int j = 0; j < m; ++j) {
+            if (fpen[j] == 0.0 && d[j] == target) return j;
+        }
+        return -1;
+    }
+};
+
+#if GZ_HAVE_AVX2
+struct Avx2Kernels {
+    template <bool NEG>
+    GZ_AVX2 static Umins umins(const double* row, const double* v, int m) {
+        const __m256d sign = _mm256_set1_pd(-0.0);
+        __m256d u1 = _mm256_set1_pd(INF), u2 = u1;
+        __m256d j1 = _mm256_set1_pd(-1.0), j2 = j1;
+        __m256d jv = _mm256_setr_pd(0.0, 1.0, 2.0, 3.0);
+        const __m256d four = _mm256_set1_pd(4.0);
+        int j = 0;
+        for (; j + 4 <= m; j += 4) {
+            __m256d z = _mm256_loadu_pd(row + j);
+            if (NEG) z = _mm256_xor_pd(z, sign);
+            const __m256d h = _mm256_sub_pd(z, _mm256_loadu_pd(v + j));
+            const __m256d lt1 = _mm256_cmp_pd(h, u1, _CMP_LT_OQ);
+            const __m256d lt2 = _mm256_cmp_pd(h, u2, _CMP_LT_OQ);
+            u2 = _mm256_blendv_pd(_mm256_blendv_pd(u2, h, lt2), u1, lt1);
+            j2 = _mm256_blendv_pd(_mm256_blendv_pd(j2, jv, lt2), j1, lt1);
+            u1 = _mm256_blendv_pd(u1, h, lt1);
+            j1 = _mm256_blendv_pd(j1, jv, lt1);
+            jv = _mm256_add_pd(jv, four);
+        }
+        alignas(32) double a1[4], a2[4], b1[4], b2[4];
+        _mm256_store_pd(a1, u1);
+        _mm256_store_pd(a2, u2);
+        _mm256_store_pd(b1, j1);
+        _mm256_store_pd(b2, j2);
+        Umins r{INF, INF, -1, -1};
+        for (int k = 0; k < 4; ++k) {
+            if (b1[k] >= 0.0) umins_insert(r, a1[k], (int)b1[k]);
+            if (b2[k] >= 0.0) umins_insert(r, a2[k], (int)b2[k]);
+        }
+        for (; j < m; ++j) {
+            const double h = load<NEG>(row + j) - v[j];
+            if (h < INF) umins_insert(r, h, j);
+        }
+        return r;
+    }
+
+    template <bool NEG, bool INIT>
+    GZ_AVX2 static PassMin pass(const double* row, const double* v, double* d, int* pred, const double* fpen,
+                                int m, int i, double h, double lvl, Ready& rd) {
+        const double NaN = std::numeric_limits<double>::quiet_NaN();
+        const __m256d sign = _mm256_set1_pd(-0.0);
+        const __m256d vh = _mm256_set1_pd(h);
+        const __m256d vl = _mm256_set1_pd(lvl), zero = _mm256_setzero_pd(), vnan = _mm256_set1_pd(NaN);
+        const __m128i iv = _mm_set1_epi32(i);
+        const __m256i lo = _mm256_setr_epi32(0, 2, 4, 6, 0, 2, 4, 6);
+        __m256d vmn = _mm256_set1_pd(INF), vmf = vmn;
+        __m256d vjm = _mm256_set1_pd(-1.0);
+        __m256d jv = _mm256_setr_pd(0.0, 1.0, 2.0, 3.0);
+        const __m256d four = _mm256_set1_pd(4.0);
+        int j = 0;
+        for (; j + 4 <= m; j += 4) {
+            __m256d z = _mm256_loadu_pd(row + j);
+            if (NEG) z = _mm256_xor_pd(z, sign);
+            __m256d dj;
+            if (INIT) {
+                dj = _mm256_sub_pd(z, _mm256_loadu_pd(v + j));
+                _mm256_storeu_pd(d + j, dj);
+                _mm_storeu_si128(reinterpret_cast<__m128i*>(pred + j), iv);
+            } else {
+                const __m256d v2 = _mm256_sub_pd(_mm256_sub_pd(z, _mm256_loadu_pd(v + j)), vh);
+                dj = _mm256_loadu_pd(d + j);
+                const __m256d lt = _mm256_cmp_pd(v2, dj, _CMP_LT_OQ);  // false for NaN (reached)
+                if (_mm256_movemask_pd(lt)) {
+                    const __m128i mk = _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(lt), lo));
+                    _mm_maskstore_epi32(pred + j, mk, iv);
+                    dj = _mm256_blendv_pd(dj, v2, lt);
+                    const __m256d eq = _mm256_and_pd(lt, _mm256_cmp_pd(v2, vl, _CMP_EQ_OQ));
+                    int me = _mm256_movemask_pd(eq);
+                    if (me) {
+                        const __m256d fr = _mm256_and_pd(eq, _mm256_cmp_pd(_mm256_loadu_pd(fpen + j), zero, _CMP_EQ_OQ));
+                        const int mf2 = _mm256_movemask_pd(fr);
+                        if (mf2) {
+                            const int je = j + __builtin_ctz((unsigned)mf2);
+                            return PassMin{lvl, lvl, je, je};
+                        }
+                        dj = _mm256_blendv_pd(dj, vnan, eq);
+                        while (me) {
+                            rd.col[rd.n] = j + __builtin_ctz((unsigned)me);
+                            rd.lab[rd.n++] = lvl;
+                            me &= me - 1;
+                        }
+                    }
+                    _mm256_storeu_pd(d + j, dj);
+                }
+            }
+            const __m256d lt2 = _mm256_cmp_pd(dj, vmn, _CMP_LT_OQ);
+            vmn = _mm256_blendv_pd(vmn, dj, lt2);
+            vjm = _mm256_blendv_pd(vjm, jv, lt2);
+            vmf = _mm256_min_pd(_mm256_add_pd(dj, _mm256_loadu_pd(fpen + j)), vmf);  // NaN: keeps vmf
+            jv = _mm256_add_pd(jv, four);
+        }
+        alignas(32) double a[4], b[4], f[4];
+        _mm256_store_pd(a, vmn);
+        _mm256_store_pd(b, vjm);
+        _mm256_store_pd(f, vmf);
+        double mn = INF, mf = std::min(std::min(f[0], f[1]), std::min(f[2], f[3]));
+        int jm = -1;
+        for (int k = 0; k < 4; ++k) {
+            if (b[k] >= 0.0 && (a[k] < mn || (a[k] == mn && (int)b[k] < jm))) {
+                mn = a[k];
+                jm = (int)b[k];
+            }
+        }
+        for (; j < m; ++j) {
+            double dj;
+            if (INIT) {
+                dj = load<NEG>(row + j) - v[j];
+                d[j] = dj;
+                pred[j] = i;
+            } else {
+                dj = d[j];
+                const double v2 = load<NEG>(row + j) - v[j] - h;
+                if (v2 < dj) {
+                    pred[j] = i;
+                    if (v2 == lvl) {
+                        if (fpen[j] == 0.0) return PassMin{lvl, lvl, j, j};
+                        rd.col[rd.n] = j;
+                        rd.lab[rd.n++] = lvl;
+                        dj = NaN;
+                    } else {
+                        dj = v2;
+                    }
+                    d[j] = dj;
+                }
+            }
+            if (dj < mn) {
+                mn = dj;
+                jm = j;
+            }
+            const double kf = dj + fpen[j];
+            if (kf < mf) mf = kf;
+        }
+        return PassMin{mn, mf, jm, -1};
+    }
+
+    GZ_AVX2 static void reach_level(double* d, int m, double target, Ready& rd) {
+        const __m256d t = _mm256_set1_pd(target);
+        const __m256d vnan = _mm256_set1_pd(std::numeric_limits<double>::quiet_NaN());
+        int j = 0;
+        for (; j + 4 <= m; j += 4) {
+            const __m256d dj = _mm256_loadu_pd(d + j);
+            const __m256d eq = _mm256_cmp_pd(dj, t, _CMP_EQ_OQ);
+            int mk = _mm256_movemask_pd(eq);
+            if (mk) {
+                _mm256_storeu_pd(d + j, _mm256_blendv_pd(dj, vnan, eq));
+                while (mk) {
+                    rd.col[rd.n] = j + __builtin_ctz((unsigned)mk);
+                    rd.lab[rd.n++] = target;
+                    mk &= mk - 1;
+                }
+            }
+        }
+        for (; j < m; ++j) {
+            if (d[j] == target) {
+                d[j] = std::numeric_limits<double>::quiet_NaN();
+                rd.col[rd.n] = j;
+                rd.lab[rd.n++] = target;
+            }
+        }
+    }
+
+    GZ_AVX2 static int first_free_at(const double* d, const double* fpen, int m, double target) {
+        const __m256d t = _mm256_set1_pd(target), zero = _mm256_setzero_pd();
+        int j = 0;
+        for (; j + 4 <= m; j += 4) {
+            const __m256d hit = _mm256_and_pd(_mm256_cmp_pd(_mm256_loadu_pd(d + j), t, _CMP_EQ_OQ),
+                                              _mm256_cmp_pd(_mm256_loadu_pd(fpen + j), zero, _CMP_EQ_OQ));
+            const int mk = _mm256_movemask_pd(hit);
+            if (mk) return j + __builtin_ctz((unsigned)mk);
+        }
+        for (; j < m; ++j) {
+            if (fpen[j] == 0.0 && d[j] == target) return j;
+        }
+        return -1;
+    }
+};
+#endif
+
+// ---------------------------------------------------------------------------------
 // Augmenting row reduction (Jonker-Volgenant), `passes` passes over the free rows.
 // Keeps: reduced costs c[i][j] - v[j] >= u_i for every assigned row i, with equality at
 // x[i]; v only decreases, and only on columns that are (and stay) assigned, so free
 // columns keep their initial dual (which the rectangular case needs to be 0).
-template <bool NEG>
+template <class K, bool NEG>
 int augmenting_row_reduction(int n, int m, const double* c, Work& w, int numfree, int passes) {
     double* v = w.v;
     int* x = w.x;
@@ -206,35 +546,20 @@ int augmenting_row_reduction(int n, int m, const double* c, Work& w, int numfree
         long long budget = (long long)n + 16;
         while (k < prvnumfree) {
             const int i = fr[k++];
-            const double* row = c + (size_t)i * (size_t)m;
-            double umin = load<NEG>(row) - v[0];
-            int j1 = 0, j2 = -1;
-            double usub = INF;
-            for (int j = 1; j < m; ++j) {
-                const double h = load<NEG>(row + j) - v[j];
-                if (h < usub) {
-                    if (h >= umin) {
-                        usub = h;
-                        j2 = j;
-                    } else {
-                        usub = umin;
-                        umin = h;
-                        j2 = j1;
-                        j1 = j;
-                    }
-                }
-            }
-            if (!(umin < INF)) {  // the row has no allowed column at all
+            const Umins u = K::template umins<NEG>(c + (size_t)i * (size_t)m, v, m);
+            if (u.j1 < 0) {  // the row has no allowed column at all
                 fr[numfree++] = i;
                 continue;
             }
+            const double umin = u.u1, usub = u.u2;
+            int j1 = u.j1;
             int i0 = y[j1];
             const bool strict = umin < usub;
             if (strict) {
                 if (usub < INF) v[j1] -= (usub - umin);
             } else if (i0 >= 0) {
                 // tie: take the second column instead (its reduced cost equals umin)
-                j1 = j2;
+                j1 = u.j2;
                 i0 = y[j1];
             }
             if (i0 >= 0) x[i0] = -1;
@@ -254,81 +579,50 @@ int augmenting_row_reduction(int n, int m, const double* c, Work& w, int numfree
 
 // ---------------------------------------------------------------------------------
 // Augmentation: for each free row, a shortest path (Dijkstra on reduced costs) to a free
-// column, then the dual update and the flip of the path.
-template <bool NEG>
+// column, then the dual update and the flip of the path. As in JV, the columns at the
+// current distance are scanned in the order they were reached, and the search ends as soon
+// as a free column is at that distance; each scan is one pass over a row in column order
+// (contiguous, so the kernels vectorise it), reached columns carrying NaN in d.
+template <class K, bool NEG>
 int augment(int n, int m, const double* c, Work& w, int numfree) {
     (void)n;
     double* v = w.v;
     double* d = w.d;
+    double* fpen = w.fpen;
     int* x = w.x;
     int* y = w.y;
     int* pred = w.pred;
-    int* col = w.col;
+    for (int j = 0; j < m; ++j) fpen[j] = y[j] < 0 ? 0.0 : INF;
     for (int f = 0; f < numfree; ++f) {
         const int freerow = w.freerows[f];
-        const double* frow = c + (size_t)freerow * (size_t)m;
-        for (int j = 0; j < m; ++j) {
-            d[j] = load<NEG>(frow + j) - v[j];
-            pred[j] = freerow;
-            col[j] = j;
-        }
-        int low = 0, up = 0, last = -1, endofpath = -1;
-        double mn = 0.0;
-        bool found = false;
-        do {
-            if (up == low) {
-                // the next set of columns at the minimum distance
-                last = low - 1;
-                mn = d[col[up++]];
-                for (int k = up; k < m; ++k) {
-                    const int j = col[k];
-                    const double h = d[j];
-                    if (h <= mn) {
-                        if (h < mn) {
-                            up = low;
-                            mn = h;
-                        }
-                        col[k] = col[up];
-                        col[up++] = j;
-                    }
+        Ready rd{w.col, w.dready, 0};
+        PassMin p =
+            K::template pass<NEG, true>(c + (size_t)freerow * (size_t)m, v, d, pred, fpen, m, freerow, 0.0, 0.0, rd);
+        int low = 0, endofpath;
+        double lvl = 0.0;
+        for (;;) {
+            if (low == rd.n) {  // every column at the current distance is scanned
+                if (!(p.mn < INF)) return LSAP_INFEASIBLE;
+                if (p.mnfree <= p.mn) {  // a free column is nearest: the path ends there
+                    lvl = p.mnfree;
+                    endofpath = K::first_free_at(d, fpen, m, lvl);
+                    break;
                 }
-                if (!(mn < INF)) return LSAP_INFEASIBLE;
-                for (int k = low; k < up; ++k) {
-                    if (y[col[k]] < 0) {
-                        endofpath = col[k];
-                        found = true;
-                        break;
-                    }
-                }
+                lvl = p.mn;
+                K::reach_level(d, m, lvl, rd);
             }
-            if (!found) {
-                const int j1 = col[low++];
-                const int i = y[j1];
-                const double* row = c + (size_t)i * (size_t)m;
-                const double h = load<NEG>(row + j1) - v[j1] - mn;
-                for (int k = up; k < m; ++k) {
-                    const int j = col[k];
-                    const double v2 = load<NEG>(row + j) - v[j] - h;
-                    if (v2 < d[j]) {
-                        pred[j] = i;
-                        if (v2 == mn) {
-                            if (y[j] < 0) {
-                                endofpath = j;
-                                found = true;
-                                break;
-                            }
-                            col[k] = col[up];
-                            col[up++] = j;
-                        }
-                        d[j] = v2;
-                    }
-                }
+            const int j1 = rd.col[low++];
+            const int i = y[j1];
+            const double* row = c + (size_t)i * (size_t)m;
+            const double h = load<NEG>(row + j1) - v[j1] - lvl;
+            p = K::template pass<NEG, false>(row, v, d, pred, fpen, m, i, h, lvl, rd);
+            if (p.jend >= 0) {
+                endofpath = p.jend;
+                break;
             }
-        } while (!found);
-        for (int k = 0; k <= last; ++k) {
-            const int j1 = col[k];
-            v[j1] += d[j1] - mn;
         }
+        for (int k = 0; k < rd.n; ++k) v[rd.col[k]] += rd.lab[k] - lvl;
+        fpen[endofpath] = INF;
         int i;
         do {
             i = pred[endofpath];
@@ -342,7 +636,7 @@ int augment(int n, int m, const double* c, Work& w, int numfree) {
 }
 
 // Square n x n, n >= 2: column reduction, reduction transfer, ARR, augmentation.
-template <bool NEG>
+template <class K, bool NEG>
 int solve_square(int n, const double* c, Work& w) {
     double* v = w.v;
     int* x = w.x;
@@ -386,13 +680,13 @@ int solve_square(int n, const double* c, Work& w) {
             if (mn < INF) v[j1] -= mn;
         }
     }
-    numfree = augmenting_row_reduction<NEG>(n, n, c, w, numfree, ARR_PASSES);
-    return augment<NEG>(n, n, c, w, numfree);
+    numfree = augmenting_row_reduction<K, NEG>(n, n, c, w, numfree, ARR_PASSES);
+    return augment<K, NEG>(n, n, c, w, numfree);
 }
 
 // Rectangular n < m: duals start at 0 (free columns must end with v = 0), a greedy
 // row-minimum start, ARR, augmentation.
-template <bool NEG>
+template <class K, bool NEG>
 int solve_wide(int n, int m, const double* c, Work& w) {
     double* v = w.v;
     int* x = w.x;
@@ -430,10 +724,25 @@ int solve_wide(int n, int m, const double* c, Work& w) {
     }
     if (!ok) return LSAP_INVALID;
     if (infeasible) return LSAP_INFEASIBLE;
-    numfree = augmenting_row_reduction<NEG>(n, m, c, w, numfree, ARR_PASSES);
-    return augment<NEG>(n, m, c, w, numfree);
+    numfree = augmenting_row_reduction<K, NEG>(n, m, c, w, numfree, ARR_PASSES);
+    return augment<K, NEG>(n, m, c, w, numfree);
 }
 
+template <bool NEG>
+int solve_square_any(int n, const double* c, Work& w) {
+#if GZ_HAVE_AVX2
+    if (g_simd == SIMD_AVX2 && n >= SIMD_MIN_COLUMNS) return solve_square<Avx2Kernels, NEG>(n, c, w);
+#endif
+    return solve_square<ScalarKernels, NEG>(n, c, w);
+}
+
+template <bool NEG>
+int solve_wide_any(int n, int m, const double* c, Work& w) {
+#if GZ_HAVE_AVX2
+    if (g_simd == SIMD_AVX2 && m >= SIMD_MIN_COLUMNS) return solve_wide<Avx2Kernels, NEG>(n, m, c, w);
+#endif
+    return solve_wide<ScalarKernels, NEG>(n, m, c, w);
+}
 // Tiny square problems with finite entries: exhaustive, no workspace.
 template <bool NEG>
 inline int solve_tiny(int n, const double* c, int* x) {
@@ -519,7 +828,7 @@ int solve_one(int n, int m, const double* c, int* x, Work& w, double* trans) {
             x[0] = im;
             return LSAP_OK;
         }
-        st = solve_wide<false>(m, n, trans, w);
+        st = solve_wide_any<false>(m, n, trans, w);
         return st;
     }
     w.x = x;
@@ -531,9 +840,9 @@ int solve_one(int n, int m, const double* c, int* x, Work& w, double* trans) {
             x[0] = 0;
             return LSAP_OK;
         }
-        st = solve_square<NEG>(n, c, w);
+        st = solve_square_any<NEG>(n, c, w);
     } else {
-        st = solve_wide<NEG>(n, m, c, w);
+        st = solve_wide_any<NEG>(n, m, c, w);
     }
     return st;
 }
@@ -1421,7 +1730,37 @@ PyObject* py_fleet_candidates(PyObject*, PyObject* const* args, Py_ssize_t nargs
     return out;
 }
 
+const char* simd_name(int s) { return s == SIMD_AVX2 ? "avx2" : "none"; }
+
+// _simd() -> the name of the kernels in use; _set_simd(name) -> the previous name. For the
+// tests, which run both kernel sets against the same oracles; not thread-safe with solves.
+PyObject* py_simd(PyObject*, PyObject*) { return PyUnicode_FromString(simd_name(g_simd)); }
+
+PyObject* py_set_simd(PyObject*, PyObject* arg) {
+    const char* name = PyUnicode_Check(arg) ? PyUnicode_AsUTF8(arg) : nullptr;
+    if (!name) {
+        PyErr_SetString(PyExc_TypeError, "_set_simd: expected a str");
+        return nullptr;
+    }
+    int want;
+    if (std::strcmp(name, "none") == 0) {
+        want = SIMD_NONE;
+    } else if (std::strcmp(name, "avx2") == 0 && detect_simd() == SIMD_AVX2) {
+        want = SIMD_AVX2;
+    } else {
+        PyErr_Format(PyExc_ValueError, "_set_simd: expected 'none' or a kernel set this CPU runs (%s), got %R",
+                     simd_name(detect_simd()), arg);
+        return nullptr;
+    }
+    PyObject* prev = PyUnicode_FromString(simd_name(g_simd));
+    if (prev) g_simd = want;
+    return prev;
+}
+
 PyMethodDef methods[] = {
+    {"_simd", py_simd, METH_NOARGS, "_simd() -> the name of the dense solver's kernels in use ('avx2' or 'none')."},
+    {"_set_simd", py_set_simd, METH_O,
+     "_set_simd(name) -> previous name: use the 'none' (portable) or 'avx2' kernels (tests)."},
     {"linear_sum_assignment", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(py_linear_sum_assignment)),
      METH_FASTCALL | METH_KEYWORDS,
      "linear_sum_assignment(cost_matrix, maximize=False) -> (row_ind, col_ind)\n\n"
@@ -1463,5 +1802,6 @@ PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_native",
 
 PyMODINIT_FUNC PyInit__native(void) {
     import_array();
+    g_simd = detect_simd();
     return PyModule_Create(&moduledef);
 }
