@@ -27,6 +27,14 @@ disk: the report period (0.05 s), a flush of the chunk, the thread's wake-up on 
 2-core machine. Flush interval (0.5 s) + slack = the "about one second" of the target."""
 
 
+def _doc(line):
+    try:
+        doc = json.loads(line)
+    except json.JSONDecodeError:
+        return {}
+    return doc if isinstance(doc, dict) else {}
+
+
 @pytest.mark.network
 def test_a_recording_server_killed_with_sigkill_loses_at_most_its_last_second(tmp_path):
     files = write_table_iii(tmp_path)
@@ -39,7 +47,7 @@ def test_a_recording_server_killed_with_sigkill_loses_at_most_its_last_second(tm
         for r in ROBOTS:
             procs.start("robot", "--id", r, "--connect", endpoint(port), "--replay", str(files[r]),
                         "--rate", str(RATE), "--json")
-        server.wait_line(lambda s: len(json.loads(s).get("alive", [])) == len(ROBOTS), 30)
+        server.wait_line(lambda s: len(_doc(s).get("alive", [])) == len(ROBOTS), 30)
         started = time.time()
         deadline = started + 3.0  # the robots report for three seconds (a bounded wait, not a timing check)
         while time.time() < deadline and server.popen.poll() is None:
