@@ -125,6 +125,13 @@ def gallery_file(tmp_path_factory):
     return path
 
 
+def _watchdog_stops(cmds: list) -> int:
+    """Stops that came at least the 0.2 s watchdog time-out after a moving command: a silence of the
+    loop ended by a stop (the watchdog's; tests/test_ros2_base.py tells the two apart in process)."""
+    return sum(1 for a, b in zip(cmds, cmds[1:]) if (a["v"], a["omega"]) != (0.0, 0.0)
+               and (b["v"], b["omega"]) == (0.0, 0.0) and b["src"] - a["src"] >= 0.2)
+
+
 @pytest.mark.network
 @pytest.mark.data
 @pytest.mark.slow
@@ -158,7 +165,7 @@ def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm_and_p
                             "--cmd-vel", "/cmd_vel", "--odom", "/odom", "--watchdog", "0.2", "--ros2", env=env)
         robot.wait_stderr("scoring robot_0", 60)
         robot.wait_line(lambda s: json.loads(s).get("identity") == "obama", 60)
-        cmds = peer.wait_for(lambda c: sum(1 for x in c if x["v"] > 0) >= 3, 30)
+        cmds = peer.wait_for(lambda c: sum(1 for x in c if x["v"] > 0) >= 3 and _watchdog_stops(c) >= 1, 60)
         t_sig = time.time()
         robot.signal(signal.SIGTERM)
         assert robot.popen.wait(15) == 0
@@ -190,7 +197,6 @@ def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm_and_p
     assert all(0 <= cmds[i]["v"] <= 0.3 and abs(cmds[i]["omega"]) <= 1.5 for i in moving)
     # after every moving command the base hears again within 0.5 s: the loop's next command, or,
     # when the loop stays silent past the 0.2 s watchdog (+ its 0.05 s period), a stop
-    watchdog_stops = 0
     for i in moving:
         if i + 1 < len(cmds) and cmds[i + 1]["src"] < t_sig:
             nxt = cmds[i + 1]
@@ -198,9 +204,7 @@ def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm_and_p
             assert gap < 0.5, (cmds[i], nxt)
             if gap > 0.2 + 0.05 + 0.05:
                 assert (nxt["v"], nxt["omega"]) == (0.0, 0.0), (cmds[i], nxt)
-            if (nxt["v"], nxt["omega"]) == (0.0, 0.0) and gap >= 0.2:
-                watchdog_stops += 1
-    assert watchdog_stops >= 1  # the silent loop was exercised
+    assert _watchdog_stops([c for c in cmds if c["src"] < t_sig]) >= 1  # the silent loop was exercised
     # SIGTERM: a stop was sent after the signal, and it is the last command the base got
     after = [c for c in cmds if c["src"] >= t_sig]
     assert after and (after[-1]["v"], after[-1]["omega"]) == (0.0, 0.0)
