@@ -46,21 +46,25 @@ def _parse_int(text: str) -> int:
     return int(text)
 
 
-def _too_deep(obj: Any) -> bool:
-    """Whether ``obj`` nests arrays/objects more than ``MAX_DEPTH`` levels (iterative walk)."""
-    stack = [(obj, 1)]
-    while stack:
-        value, depth = stack.pop()
-        if isinstance(value, dict):
-            children: Any = value.values()
-        elif isinstance(value, list):
-            children = value
-        else:
-            continue
-        if depth > MAX_DEPTH:
-            return True
-        stack.extend((c, depth + 1) for c in children if isinstance(c, (dict, list)))
-    return False
+_JSON_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"')  # a JSON string (the unrolled loop: fast)
+
+
+def _scan(text: str) -> tuple[int, int]:
+    """``(deepest nesting, longest run of digits)`` of ``text`` outside its strings: one
+    linear pass in numpy, before the decoder runs (so it never recurses that deep)."""
+    import numpy as np
+
+    code = np.frombuffer(_JSON_STRING.sub('""', text).encode("utf-8", "replace"), dtype=np.uint8)
+    if code.size == 0:
+        return 0, 0
+    step = np.zeros(256, dtype=np.int32)
+    step[[ord("["), ord("{")]], step[[ord("]"), ord("}")]] = 1, -1
+    depth = int(np.cumsum(step[code]).max())
+    digit = np.zeros(code.size + 2, dtype=np.int8)
+    digit[1:-1] = (code >= ord("0")) & (code <= ord("9"))
+    edges = np.flatnonzero(np.diff(digit))  # run starts and ends, alternating
+    longest = int((edges[1::2] - edges[0::2]).max()) if edges.size else 0
+    return depth, longest
 
 
 _DEEP = f"arrays or objects nested more than {MAX_DEPTH} levels deep"
@@ -77,16 +81,19 @@ def parse_json(text: str | bytes, source: str, error: type[Exception] = ValueErr
             text = bytes(text).decode("utf-8")
         except UnicodeDecodeError:
             raise error(f"{source}: not UTF-8 text") from None
+    depth, digits = _scan(text)
+    if depth > MAX_DEPTH:
+        raise error(f"{source}: {_DEEP}")
+    # the integer hook costs a Python call per integer: used only when a long digit run exists
+    hook = _parse_int if digits > MAX_INT_DIGITS else None
     try:
-        obj = json.loads(text, parse_int=_parse_int)
+        obj = json.loads(text, parse_int=hook)
     except _Fault as exc:
         raise error(f"{source}: {exc}") from None
     except RecursionError:
         raise error(f"{source}: {_DEEP}") from None
     except json.JSONDecodeError as exc:
         raise error(f"{source}: not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
-    if _too_deep(obj):
-        raise error(f"{source}: {_DEEP}")
     return obj
 
 

@@ -61,6 +61,15 @@ def test_parse_json_limits_at_both_ends():
                  DEEP):  # past the decoder's own recursion limit
         with pytest.raises(ValueError, match=rf"^s: arrays or objects nested more than {MAX_DEPTH} levels deep$"):
             parse_json(text, "s")
+    # brackets inside strings (with escaped quotes) are not nesting
+    inside = "\\\"" + "[" * (MAX_DEPTH + 1) + "}" * 3
+    assert parse_json(json.dumps({"a": [inside] * 100}), "s") == {"a": [inside] * 100}
+    deep = json.dumps([inside])
+    for _ in range(MAX_DEPTH):
+        deep = f'[{deep}, "]]]"]'
+    with pytest.raises(ValueError, match="nested more than"):
+        parse_json(deep, "s")  # MAX_DEPTH + 1 levels, strings full of closing brackets
+    assert parse_json(deep[1:-8], "s")  # one level less: accepted
     # floats keep Python's meaning (the formats' validators refuse what is not finite)
     assert parse_json("[1e400, 2.5]", "s") == [float("inf"), 2.5]
     with pytest.raises(ValueError, match=r"^s: not valid JSON: Expecting value at line 1 column 2$"):
