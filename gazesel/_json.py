@@ -46,12 +46,18 @@ def _parse_int(text: str) -> int:
     return int(text)
 
 
+_LONG_DIGITS = re.compile(f"[0-9]{{{MAX_INT_DIGITS + 1}}}")
 _JSON_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"')  # a JSON string (the unrolled loop: fast)
 
 
 def _scan(text: str) -> tuple[int, int]:
     """``(deepest nesting, longest run of digits)`` of ``text`` outside its strings: one
-    linear pass in numpy, before the decoder runs (so it never recurses that deep)."""
+    linear pass in numpy, before the decoder runs (so it never recurses that deep). Short
+    texts with few brackets (a recorded message) take a quicker path of the same answer's
+    bounds: depth at most the bracket count, digits from a regular expression."""
+    brackets = text.count("[") + text.count("{")
+    if brackets <= MAX_DEPTH and len(text) <= 65536:
+        return brackets, (MAX_INT_DIGITS + 1 if _LONG_DIGITS.search(text) else 0)
     import numpy as np
 
     code = np.frombuffer(_JSON_STRING.sub('""', text).encode("utf-8", "replace"), dtype=np.uint8)
