@@ -8,6 +8,7 @@ caller's array untouched.
 
 from __future__ import annotations
 
+import re
 import warnings
 from typing import Any
 
@@ -20,7 +21,83 @@ __all__ = [
     "check_pose",
     "check_point",
     "check_label_list",
+    "ROBOT_ID_RULE",
+    "IDENTITY_RULE",
+    "MAX_ROBOT_ID",
+    "MAX_IDENTITY",
+    "check_robot_id",
+    "check_identity",
+    "robot_ids_ok",
+    "identities_ok",
 ]
+
+# ---------------------------------------------------------------------------- names
+# One rule for robot (and fleet) ids and one for identity names, enforced at every entry:
+# the wire, report and pose files, enrolment, the gallery, CLI arguments, liveliness tokens.
+
+MAX_ROBOT_ID = 64
+"""Longest robot or fleet id (characters)."""
+
+MAX_IDENTITY = 256
+"""Longest identity name (characters)."""
+
+ROBOT_ID_RULE = f"1-{MAX_ROBOT_ID} characters of [A-Za-z0-9_.-], not starting with '.' or '-'"
+"""What a robot or fleet id is, in the words every error message uses. Ids become Zenoh key
+chunks, so ``/``, ``*``, ``$``, ``?``, ``#`` and spaces are refused."""
+
+IDENTITY_RULE = (
+    f"1-{MAX_IDENTITY} characters, no control characters, no leading or trailing white space"
+)
+"""What an identity (a person's) name is, in the words every error message uses."""
+
+_ID = f"[A-Za-z0-9_][A-Za-z0-9_.\\-]{{0,{MAX_ROBOT_ID - 1}}}"
+_ROBOT_ID_RE = re.compile(_ID)
+_ROBOT_IDS_RE = re.compile(f"{_ID}(?:\n{_ID})*")  # many ids joined by newlines: one match
+_BAD_IDENTITY = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029]|^\s|\s$")
+
+
+def _shown(value: str) -> str:
+    return repr(value) if len(value) <= 80 else f"{value[:60]!r}... ({len(value)} characters)"
+
+
+def check_robot_id(value: Any, name: str) -> str:
+    """A robot or fleet id (:data:`ROBOT_ID_RULE`); ``TypeError``/``ValueError`` naming *name*."""
+    if not isinstance(value, str):
+        raise TypeError(f"{name}: expected a robot id ({ROBOT_ID_RULE}), got {type(value).__name__}")
+    if not _ROBOT_ID_RE.fullmatch(value):
+        raise ValueError(f"{name}: expected a robot id ({ROBOT_ID_RULE}), got {_shown(value)}")
+    return value
+
+
+def check_identity(value: Any, name: str) -> str:
+    """An identity name (:data:`IDENTITY_RULE`); ``TypeError``/``ValueError`` naming *name*."""
+    if not isinstance(value, str):
+        raise TypeError(f"{name}: expected an identity name ({IDENTITY_RULE}), got {type(value).__name__}")
+    if not value or len(value) > MAX_IDENTITY or _BAD_IDENTITY.search(value):
+        raise ValueError(f"{name}: expected an identity name ({IDENTITY_RULE}), got {_shown(value)}")
+    return value
+
+
+def robot_ids_ok(values: tuple[Any, ...]) -> bool:
+    """Whether every item is a valid robot id (one regex over the joined ids: the fast path)."""
+    if not values:
+        return True
+    if set(map(type, values)) != {str}:
+        return False
+    joined = "\n".join(values)
+    return joined.count("\n") == len(values) - 1 and _ROBOT_IDS_RE.fullmatch(joined) is not None
+
+
+def identities_ok(values: tuple[Any, ...]) -> bool:
+    """Whether every item is a valid identity name (the fast path of a batch check)."""
+    if not values:
+        return True
+    if set(map(type, values)) != {str}:
+        return False
+    lengths = list(map(len, values))
+    if min(lengths) == 0 or max(lengths) > MAX_IDENTITY:
+        return False
+    return not any(map(_BAD_IDENTITY.search, values))
 
 
 def _describe(value: Any) -> str:

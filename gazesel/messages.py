@@ -17,7 +17,6 @@ import hashlib
 import hmac
 import math
 import os
-import re
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Mapping, Sequence
@@ -25,6 +24,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from ._validate import check_identity, check_robot_id, identities_ok, robot_ids_ok
 from .scoring import MAX_SCORE
 
 __all__ = [
@@ -62,9 +62,6 @@ DECODE_REASONS = ("oversized", "malformed", "version", "unauthenticated")
 
 KINDS = ("report", "selection")
 
-_NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]{0,63}")
-_NAMES_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]{0,63}(?:\n[A-Za-z0-9_][A-Za-z0-9_.\-]{0,63})*")
-_MAX_LABEL = 256
 _U64 = (1 << 64) - 1
 
 
@@ -100,26 +97,10 @@ class Unauthenticated(MessageError):
 # ---------------------------------------------------------------------------- checks
 
 
-def check_name(value: Any, name: str) -> str:
-    """A fleet or robot id: 1-64 characters of ``[A-Za-z0-9_.-]``, not starting with ``.``/``-``.
+check_name = check_robot_id
+"""A fleet or robot id (:data:`gazesel._validate.ROBOT_ID_RULE`): the one rule, re-exported."""
 
-    Ids become Zenoh key segments, so ``/``, ``*``, ``$``, ``?``, ``#`` and spaces are refused.
-    """
-    if not isinstance(value, str):
-        raise TypeError(f"{name}: expected a string id, got {type(value).__name__}")
-    if not _NAME_RE.fullmatch(value):
-        raise ValueError(
-            f"{name}: expected 1-64 characters of [A-Za-z0-9_.-] not starting with '.' or '-', got {value!r}"[:200]
-        )
-    return value
-
-
-def _check_label(value: Any, name: str) -> str:
-    if not isinstance(value, str):
-        raise TypeError(f"{name}: expected a string, got {type(value).__name__}")
-    if not value or len(value) > _MAX_LABEL:
-        raise ValueError(f"{name}: expected a non-empty string of at most {_MAX_LABEL} characters, got {value!r}"[:200])
-    return value
+_check_label = check_identity
 
 
 def _check_uint(value: Any, name: str) -> int:
@@ -141,14 +122,8 @@ def _check_real(value: Any, name: str) -> float:
 
 
 def _names_ok(values: tuple[Any, ...], ids: bool) -> bool:
-    """The fast path: every item is a valid id (one regex over the joined names) or label."""
-    if set(map(type, values)) != {str}:
-        return False
-    if ids:
-        joined = "\n".join(values)
-        return joined.count("\n") == len(values) - 1 and _NAMES_RE.fullmatch(joined) is not None
-    lengths = list(map(len, values))
-    return min(lengths) > 0 and max(lengths) <= _MAX_LABEL
+    """The fast path: every item is a valid robot id or identity name."""
+    return robot_ids_ok(values) if ids else identities_ok(values)
 
 
 def _check_names(values: Any, name: str, ids: bool) -> tuple[str, ...]:
@@ -368,6 +343,11 @@ class SelectionUpdate:
     ``seq`` increases by one per change within one server ``epoch`` (drawn when a server
     starts); ``stamp`` is the server's clock. ``alive`` lists the live robots (in the
     fleet-wide message; a message sent to one robot carries only that robot's entry).
+    ``ack`` (only in a message sent to one robot) is the ``(epoch, seq)`` of that robot's
+    latest report the server had accepted when it sent the message: the robot takes a
+    selection only if it acknowledges a report it sent recently, so a selection recorded in
+    an earlier server run (or earlier in this one) cannot be replayed to it
+    (``docs/protocol.md``, trust model).
     """
 
     fleet: str
@@ -376,6 +356,7 @@ class SelectionUpdate:
     entries: tuple[Assignment, ...]
     alive: tuple[str, ...] = ()
     epoch: int = 0
+    ack: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -395,6 +376,11 @@ class SelectionUpdate:
             raise ValueError("entries: an identity selects more than one robot")
         s(self, "entries", entries)
         s(self, "alive", _check_names(self.alive, "alive", ids=True))
+        if self.ack is not None:
+            ack = self.ack
+            if isinstance(ack, (str, bytes)) or not isinstance(ack, Sequence) or len(ack) != 2:
+                raise ValueError(f"ack: expected (report epoch, report seq), got {ack!r}"[:200])
+            s(self, "ack", (_check_uint(ack[0], "ack epoch"), _check_uint(ack[1], "ack seq")))
 
     def _by_robot(self) -> dict[str, Assignment]:
         """``robot -> entry`` (the first entry of each robot), built once per update: a server
@@ -418,18 +404,22 @@ class SelectionUpdate:
         """``{robot: identity}`` of the selected robots."""
         return {e.robot: e.identity for e in self.entries if e.identity is not None}
 
-    def for_robot(self, robot: str) -> "SelectionUpdate":
-        """The message sent to one robot: only its entry (``identity None`` if it has none)."""
+    def for_robot(self, robot: str, ack: tuple[int, int] | None = None) -> "SelectionUpdate":
+        """The message sent to one robot: only its entry (``identity None`` if it has none),
+        acknowledging ``ack`` = ``(epoch, seq)`` of the robot's latest accepted report."""
         e = self.entry(robot)
         if e is None:
-            return SelectionUpdate(self.fleet, self.seq, self.stamp, (Assignment(robot, None, None),), (), self.epoch)
+            return SelectionUpdate(self.fleet, self.seq, self.stamp, (Assignment(robot, None, None),), (), self.epoch,
+                                   ack)
+        if ack is not None:
+            ack = (_check_uint(ack[0], "ack epoch"), _check_uint(ack[1], "ack seq"))
         # the values of this (valid) update: no need to check them again
         return _trusted(SelectionUpdate, fleet=self.fleet, seq=self.seq, stamp=self.stamp, entries=(e,), alive=(),
-                        epoch=self.epoch)
+                        epoch=self.epoch, ack=ack)
 
     def to_dict(self) -> dict[str, Any]:
         """The ``--json`` line of ``gazesel serve`` and the recording format."""
-        return {
+        out = {
             "fleet": self.fleet,
             "epoch": self.epoch,
             "seq": self.seq,
@@ -437,12 +427,15 @@ class SelectionUpdate:
             "selection": [_entry_dict(e) for e in self.entries],
             "alive": list(self.alive),
         }
+        if self.ack is not None:
+            out["ack"] = list(self.ack)
+        return out
 
     @classmethod
     def from_dict(cls, obj: Mapping[str, Any]) -> "SelectionUpdate":
         if not isinstance(obj, Mapping):
             raise TypeError(f"selection: expected a mapping, got {type(obj).__name__}")
-        unknown = sorted(set(obj) - {"fleet", "epoch", "seq", "stamp", "selection", "alive"})
+        unknown = sorted(set(obj) - {"fleet", "epoch", "seq", "stamp", "selection", "alive", "ack"})
         if unknown:
             raise ValueError(f"selection: unknown key(s) {unknown}")
         try:
@@ -457,7 +450,9 @@ class SelectionUpdate:
             alive = obj.get("alive", [])
             if not isinstance(alive, (list, tuple)):
                 raise TypeError("selection: 'alive' must be a list")
-            return cls(obj["fleet"], obj["seq"], obj["stamp"], tuple(entries), tuple(alive), obj.get("epoch", 0))
+            ack = obj.get("ack")
+            return cls(obj["fleet"], obj["seq"], obj["stamp"], tuple(entries), tuple(alive), obj.get("epoch", 0),
+                       None if ack is None else tuple(ack))
         except KeyError as exc:
             raise ValueError(f"selection: missing key {exc.args[0]!r}") from None
 
@@ -764,6 +759,8 @@ def encode_selection(update: SelectionUpdate, secret: bytes | None = None) -> by
                     for e in update.entries],
         "alive": list(update.alive),
     }
+    if update.ack is not None:
+        body["ack"] = list(update.ack)
     return _frame("selection", body, secret)
 
 
@@ -771,8 +768,8 @@ def decode_selection(data: Any, secret: bytes | None = None, max_bytes: int = DE
     """Validate and decode a selection frame; :class:`MessageError` (with a ``reason``) if it is bad."""
     body = _open_frame(data, "selection", secret, max_bytes)
     keys = {"fleet", "epoch", "seq", "stamp", "entries", "alive"}
-    if set(body) != keys:
-        missing, extra = sorted(map(str, keys - set(body))), sorted(map(str, set(body) - keys))
+    if not keys <= set(body) <= keys | {"ack"}:
+        missing, extra = sorted(map(str, keys - set(body))), sorted(map(str, set(body) - keys - {"ack"}))
         raise MessageError(f"selection body: missing key(s) {missing}, unknown key(s) {extra}")
     try:
         rows = body["entries"]
@@ -786,7 +783,11 @@ def decode_selection(data: Any, secret: bytes | None = None, max_bytes: int = DE
         alive = body["alive"]
         if not isinstance(alive, list):
             raise TypeError("alive: expected an array of robot ids")
-        return SelectionUpdate(body["fleet"], body["seq"], body["stamp"], tuple(entries), tuple(alive), body["epoch"])
+        ack = body.get("ack")
+        if ack is not None and not isinstance(ack, list):
+            raise TypeError("ack: expected an array [report epoch, report seq]")
+        return SelectionUpdate(body["fleet"], body["seq"], body["stamp"], tuple(entries), tuple(alive), body["epoch"],
+                               None if ack is None else tuple(ack))
     except (TypeError, ValueError) as exc:
         raise MessageError(f"selection body: {exc}") from None
 

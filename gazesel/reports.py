@@ -24,6 +24,7 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from ._validate import check_identity, check_robot_id
 from .scoring import MAX_SCORE, NOT_TRACKED
 
 __all__ = ["ReportError", "JsonReport", "parse_report", "load_report", "combine_reports"]
@@ -57,8 +58,14 @@ def _names(obj: dict[str, Any], key: str, source: str) -> tuple[str, ...]:
     if key not in obj:
         raise ReportError(f"{source}: missing key {key!r}")
     value = obj[key]
-    if not isinstance(value, list) or not all(isinstance(x, str) and x for x in value):
-        raise ReportError(f"{source}: {key!r} must be a list of non-empty strings, got {json.dumps(value)[:80]}")
+    if not isinstance(value, list):
+        raise ReportError(f"{source}: {key!r} must be a list of names, got {json.dumps(value)[:80]}")
+    check = check_robot_id if key == "robots" else check_identity
+    try:
+        for i, x in enumerate(value):
+            check(x, f"{key}[{i}]")
+    except (TypeError, ValueError) as exc:
+        raise ReportError(f"{source}: {exc}") from None
     seen: set[str] = set()
     for x in value:
         if x in seen:
@@ -74,9 +81,10 @@ def parse_report(obj: Any, source: str = "<report>") -> JsonReport:
     unknown = sorted(set(obj) - {"robot", "robots", "identities", "scores"})
     if unknown:
         raise ReportError(f"{source}: unknown key(s) {', '.join(map(repr, unknown))}")
-    robot = obj.get("robot")
-    if not isinstance(robot, str) or not robot:
-        raise ReportError(f"{source}: 'robot' must be a non-empty string, got {json.dumps(robot)[:80]}")
+    try:
+        robot = check_robot_id(obj.get("robot"), "robot")
+    except (TypeError, ValueError) as exc:
+        raise ReportError(f"{source}: {exc}") from None
     robots = _names(obj, "robots", source)
     identities = _names(obj, "identities", source)
     if "scores" not in obj:

@@ -65,9 +65,11 @@ def test_sim_source_noise_statistics_and_reproducibility():
 
 def test_pose_key_and_names():
     assert pose_key("lab", "create-1") == "gazesel/lab/pose/create-1"
-    for bad in ["", "a/b", "r*", "$x", None]:
-        with pytest.raises(ValueError, match="robot"):
+    for bad in ["", "a/b", "r*", "$x", "-x", ".x", "r" * 65]:
+        with pytest.raises(ValueError, match="robot: expected a robot id"):
             pose_key("lab", bad)
+    with pytest.raises(TypeError, match="robot: expected a robot id"):
+        pose_key("lab", None)
 
 
 def test_payload_round_trip_and_rejections():

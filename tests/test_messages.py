@@ -74,12 +74,15 @@ def test_a_report_built_by_another_stack_decodes():
 
 
 names = st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_", min_size=1, max_size=12)
+# identity names: any printable text without white space at either end (the one identity rule)
+person_names = st.text(st.characters(blacklist_categories=("Cc", "Cs", "Zl", "Zp")), min_size=1,
+                       max_size=10).filter(lambda s: s == s.strip())
 
 
 @settings(max_examples=60)
 @given(
     robots=st.lists(names, min_size=0, max_size=5, unique=True),
-    identities=st.lists(st.text(min_size=1, max_size=10), min_size=0, max_size=5, unique=True),
+    identities=st.lists(person_names, min_size=0, max_size=5, unique=True),
     data=st.data(),
 )
 def test_round_trip_property(robots, identities, data):

@@ -136,11 +136,11 @@ def test_enroll_adds_samples_copies_input_and_remove(two_people: IdentityGallery
 @pytest.mark.parametrize(
     ("name", "embeddings", "error", "match"),
     [
-        ("", unit(0), ValueError, "name: expected a non-empty"),
-        ("  ", unit(0), ValueError, "name: expected a non-empty"),
-        (" ann", unit(0), ValueError, "leading or trailing spaces"),
-        ("a\nb", unit(0), ValueError, "control characters"),
-        (3, unit(0), TypeError, "name: expected a str, got int"),
+        ("", unit(0), ValueError, "name: expected an identity name"),
+        ("  ", unit(0), ValueError, "name: expected an identity name"),
+        (" ann", unit(0), ValueError, "name: expected an identity name"),
+        ("a\nb", unit(0), ValueError, "name: expected an identity name"),
+        (3, unit(0), TypeError, "name: expected an identity name .*got int"),
         ("ann", np.zeros(127), ValueError, r"embeddings: expected shape \(n, 128\).*got shape \(127,\)"),
         ("ann", np.zeros((2, 3, 128)), ValueError, r"got shape \(2, 3, 128\)"),
         ("ann", np.zeros((0, 128)), ValueError, "at least one embedding"),
@@ -247,7 +247,7 @@ def test_handwritten_file_loads(tmp_path) -> None:
         ({"labels": np.array([0, 1, 2])}, "'labels' index outside the 2 names"),
         ({"labels": np.array([0, 0, 0])}, "identity 'bob' has no embeddings"),
         ({"threshold": np.array(-1.0)}, "threshold"),
-        ({"names": np.array(["ann", " bob"])}, "leading or trailing spaces"),
+        ({"names": np.array(["ann", " bob"])}, "expected an identity name"),
     ],
 )
 def test_load_rejects_bad_files_naming_the_problem(tmp_path, override, match) -> None:

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import threading
 import time
 from abc import ABC, abstractmethod
@@ -44,7 +43,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from ..geometry import Pose2D
-from .._validate import check_pose
+from .._validate import check_pose, check_robot_id
 from .base import check_speed
 
 __all__ = [
@@ -180,16 +179,7 @@ class SimPoseSource(PoseSource):
 
 
 # -- the network source --------------------------------------------------------------
-_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
-
-
-def _check_name(value: Any, name: str) -> str:
-    if not isinstance(value, str) or not _NAME.match(value):
-        raise ValueError(
-            f"{name}: expected a non-empty name of letters, digits, '_', '-' or '.' (one Zenoh key "
-            f"chunk, no '/', '*', '$', '?', '#'), got {value!r}"
-        )
-    return value
+_check_name = check_robot_id  # fleet and robot ids: the one rule (one Zenoh key chunk each)
 
 
 def pose_key(fleet: str, robot: str) -> str:

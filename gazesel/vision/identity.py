@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import tempfile
 import zipfile
 from dataclasses import dataclass
@@ -48,7 +47,7 @@ from typing import Any, Iterable
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite
+from .._validate import as_real_array, check_finite, check_identity
 
 __all__ = [
     "EMBEDDING_SIZE",
@@ -156,20 +155,9 @@ def _check_embeddings(value: Any, name: str = "embeddings") -> NDArray[np.float6
     return check_finite(arr, name)
 
 
-_BAD_NAME = re.compile(r"[\x00-\x1f\x7f]")
-
-
-def _check_name(name: Any) -> str:
-    if not isinstance(name, str):
-        raise TypeError(f"name: expected a str, got {type(name).__name__} {name!r}"[:120])
-    stripped = name.strip()
-    if not stripped:
-        raise ValueError(f"name: expected a non-empty identity name, got {name!r}")
-    if stripped != name:
-        raise ValueError(f"name: expected no leading or trailing spaces, got {name!r}")
-    if _BAD_NAME.search(name):
-        raise ValueError(f"name: control characters are not allowed in an identity name, got {name!r}")
-    return name
+def _check_name(name: Any, what: str = "name") -> str:
+    """An identity name: the one rule of :func:`gazesel._validate.check_identity`."""
+    return check_identity(name, what)
 
 
 def _positive(value: Any, name: str) -> float:
