@@ -56,6 +56,7 @@ from .messages import (
     encode_report,
     encode_selection,
 )
+from ._validate import robot_ids_ok
 from .scoring import MAX_SCORE
 
 __all__ = [
@@ -66,13 +67,32 @@ __all__ = [
     "ServerNode",
     "RobotNode",
     "new_epoch",
+    "MAX_SEQ_JUMP",
+    "DEFAULT_MAX_IDENTITIES",
+    "DEFAULT_MAX_ROBOTS",
+    "DEFAULT_MAX_CELLS",
 ]
 
 DEFAULT_TTL = 1.0
 """Seconds after which a robot's report expires (and the robot stops being alive)."""
 
-REJECT_REASONS = DECODE_REASONS + ("wrong_fleet", "wrong_robot", "stale", "future", "duplicate", "out_of_order")
-"""Why a report can be rejected; :attr:`Counters.rejected` counts each."""
+REJECT_REASONS = DECODE_REASONS + ("wrong_fleet", "wrong_robot", "stale", "future", "duplicate", "out_of_order",
+                                   "over_limit", "invalid_id")
+"""Why a report (or a liveliness token) can be rejected; :attr:`Counters.rejected` counts each.
+``over_limit``: a report or token beyond the server's limits (``max_identities``, ``max_robots``,
+``max_cells``); ``invalid_id``: a liveliness token or key whose robot id breaks the id rule."""
+
+DEFAULT_MAX_IDENTITIES = 1024
+"""Most identities one report may list (the server keeps one report per robot)."""
+
+DEFAULT_MAX_ROBOTS = 1024
+"""Most robots one report may score, and most robots (reports and tokens) the server holds."""
+
+DEFAULT_MAX_CELLS = 1_000_000
+"""Most cells (robots x identities named by the stored reports) of the server's accumulators:
+two float64 tables of at most 8 MB each (a 100-robot, 100-person fleet needs 10,000)."""
+
+_COMPACT_FLOOR = 65_536  # cells of dead rows and columns tolerated before the tables are rebuilt
 
 ACCEPTED = "accepted"
 
@@ -95,6 +115,12 @@ _NO_INDEX = np.zeros(0, dtype=np.intp)
 def new_epoch() -> int:
     """A random 63-bit epoch for a node that starts (distinguishes restarts from replays)."""
     return int.from_bytes(os.urandom(8), "little") >> 1
+
+
+def _count(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+    return int(value)
 
 
 def _real(value: Any, name: str, lo: float, hi: float = math.inf, lo_open: bool = False) -> float:
@@ -120,6 +146,7 @@ class Counters:
     updates: int = 0
     expired: int = 0
     superseded: int = 0
+    evicted: int = 0
     computes: int = 0
     compute_total_s: float = 0.0
     compute_max_s: float = 0.0
@@ -140,6 +167,7 @@ class Counters:
             "updates": self.updates,
             "expired": self.expired,
             "superseded": self.superseded,
+            "evicted": self.evicted,
             "computes": self.computes,
             "compute_mean_ms": 1e3 * self.compute_total_s / self.computes if self.computes else 0.0,
             "compute_median_ms": 1e3 * self.compute_median_s(),
@@ -223,6 +251,15 @@ class SelectionServer:
     max_bytes: size cap of a report frame; larger frames are dropped unread.
     liveliness: ``True`` when the transport reports robots' liveliness tokens
         (:meth:`set_alive`); a robot is then alive only while its token is present.
+    max_identities, max_robots, max_cells: what one peer can cost (see
+        ``docs/protocol.md``, trust model). A report that lists more than ``max_identities``
+        identities or scores more than ``max_robots`` robots is rejected (``over_limit``),
+        never truncated; so is a report of a new robot, or a new token, while ``max_robots``
+        robots are held. A report that would grow the accumulators (robots x identities named
+        by the stored reports) past ``max_cells`` first evicts the stored reports larger than
+        itself, largest first (``Counters.evicted``), and is rejected if that is not enough.
+        The accumulators hold only the robots and identities of stored reports: the names
+        nobody reports any more are dropped when they take more room than the live ones.
     """
 
     def __init__(
@@ -245,6 +282,9 @@ class SelectionServer:
         epoch: int | None = None,
         exact_cells: int = 4096,
         resync_every: int = 20_000,
+        max_identities: int = DEFAULT_MAX_IDENTITIES,
+        max_robots: int = DEFAULT_MAX_ROBOTS,
+        max_cells: int = DEFAULT_MAX_CELLS,
     ) -> None:
         self.fleet = check_name(fleet, "fleet")
         self.ttl = _real(ttl, "ttl", 0.0, lo_open=True)
@@ -280,6 +320,11 @@ class SelectionServer:
         self.epoch = new_epoch() if epoch is None else int(epoch)
         self._exact_cells = int(exact_cells)
         self._resync_every = int(resync_every)
+        self.max_identities = _count(max_identities, "max_identities")
+        self.max_robots = _count(max_robots, "max_robots")
+        self.max_cells = _count(max_cells, "max_cells")
+        self._rref: dict[str, int] = {}  # robot -> stored reports that score it
+        self._cref: dict[str, int] = {}  # identity -> stored reports that list it
 
         self.counters = Counters()
         self._reports: dict[str, _Stored] = {}
@@ -328,6 +373,7 @@ class SelectionServer:
             "self_weight": self.self_weight, "hysteresis": self.hysteresis, "dwell": self.dwell,
             "first_dwell": self.first_dwell, "release_dwell": self.release_dwell,
             "max_age": None if math.isinf(self.max_age) else self.max_age, "liveliness": self.liveliness,
+            "max_identities": self.max_identities, "max_robots": self.max_robots, "max_cells": self.max_cells,
         }
 
     # ------------------------------------------------------------------ state
@@ -397,6 +443,10 @@ class SelectionServer:
     def _admit(self, report: ScoreReport, now: float, defer: bool = False) -> str:
         if report.fleet != self.fleet:
             return self._reject("wrong_fleet")
+        if len(report.identities) > self.max_identities or len(report.robots) > self.max_robots:
+            return self._reject("over_limit")
+        if report.robot not in self._reports and len(self._reports) >= self.max_robots:
+            return self._reject("over_limit")
         age = now - report.stamp
         if age > self.max_age:
             return self._reject("stale")
@@ -412,11 +462,13 @@ class SelectionServer:
                     return self._reject("out_of_order")
             elif report.stamp < stamp:  # a late frame of an earlier run of the robot
                 return self._reject("out_of_order")
+        self._expire(now)
+        if not self._fits(report):
+            return self._reject("over_limit")
         self._last[report.robot] = (report.epoch, report.seq, report.stamp)
         self.counters.accepted += 1
         for hook in self._accept_hooks:
             hook(report, now)
-        self._expire(now)
         self._store(report, now)
         self._maybe_resync()
         if defer:
@@ -438,6 +490,10 @@ class SelectionServer:
         alive = bool(alive)
         if alive == (robot in self._tokens):
             return None
+        if alive and len(self._tokens) >= self.max_robots:
+            self.counters.received += 1
+            self._reject("over_limit")
+            return None
         for hook in self._alive_hooks:
             hook(robot, alive, t)
         self._expire(t)
@@ -448,11 +504,7 @@ class SelectionServer:
                 self._apply(st, +1.0)
         else:
             self._tokens.discard(robot)
-            st = self._reports.pop(robot, None)
-            if st is not None:
-                self._n_positions -= bool(st.report.positions)
-            if st is not None and st.counted:
-                self._apply(st, -1.0)
+            self._drop(robot)
         self._maybe_resync()
         if defer:
             self._dirty = True
@@ -499,21 +551,92 @@ class SelectionServer:
         r, c = self._wsum.shape
         need_r, need_c = len(self._rix), len(self._cix)
         if need_r > r or need_c > c:
-            nr, nc = max(need_r, 2 * r, 4), max(need_c, 2 * c, 4)
+            nr = max(need_r, 2 * r, 4) if need_r > r else r
+            nc = max(need_c, 2 * c, 4) if need_c > c else c
+            if nr * nc > self.max_cells:  # head room only within the limit (what is needed fits it)
+                nr = max(need_r, min(nr, self.max_cells // max(need_c, 1)))
+                nc = max(need_c, min(nc, self.max_cells // nr))
+            kr, kc = min(r, nr), min(c, nc)  # rows and columns past the needed ones are unused zeros
             for name in ("_wsum", "_wtot"):
                 old = getattr(self, name)
                 new = np.zeros((nr, nc))
-                new[: old.shape[0], : old.shape[1]] = old
+                new[:kr, :kc] = old[:kr, :kc]
                 setattr(self, name, new)
         self._col_order = None
 
     def _may_count(self, robot: str) -> bool:
         return robot in self._tokens if self.liveliness else True
 
+    # ------------------------------------------------------------------ limits
+    @staticmethod
+    def _ref(names: Sequence[str], refs: dict[str, int], k: int) -> None:
+        for n in names:
+            v = refs.get(n, 0) + k
+            if v:
+                refs[n] = v
+            else:
+                del refs[n]
+
+    def _drop(self, robot: str) -> _Stored | None:
+        """Remove a robot's stored report (its names and, when counted, its scores)."""
+        st = self._reports.pop(robot, None)
+        if st is not None:
+            self._n_positions -= bool(st.report.positions)
+            self._ref(st.report.robots, self._rref, -1)
+            self._ref(st.report.identities, self._cref, -1)
+            if st.counted:
+                self._apply(st, -1.0)
+        return st
+
+    def _fits(self, report: ScoreReport) -> bool:
+        """Whether storing ``report`` keeps the accumulators within ``max_cells``; evicts the
+        stored reports larger than it (largest first) when that makes it fit."""
+        old = self._reports.get(report.robot)
+        same_r = old is not None and old.report.robots == report.robots
+        same_c = old is not None and old.report.identities == report.identities
+        if same_r and same_c:
+            return True
+        rref, cref = self._rref, self._cref
+        new_r = 0 if same_r else sum(1 for r in report.robots if r not in rref)
+        new_c = 0 if same_c else sum(1 for h in report.identities if h not in cref)
+        n_r, n_c = len(rref) + new_r, len(cref) + new_c
+        if n_r * n_c > self.max_cells:
+            size = report.scores.size
+            bigger = sorted((st.report.scores.size, r) for r, st in self._reports.items()
+                            if r != report.robot and st.report.scores.size > size)
+            # what would stay if the bigger reports went, largest first (no change until it fits)
+            rr, cc, victims = dict(rref), dict(cref), []
+            mine_r, mine_c = set(report.robots), set(report.identities)
+            while n_r * n_c > self.max_cells and bigger:
+                _size, victim = bigger.pop()
+                victims.append(victim)
+                st = self._reports[victim]
+                for names, refs, mine in ((st.report.robots, rr, mine_r), (st.report.identities, cc, mine_c)):
+                    self._ref(names, refs, -1)
+                n_r = len(rr) + sum(1 for r in mine_r if r not in rr)
+                n_c = len(cc) + sum(1 for h in mine_c if h not in cc)
+            if n_r * n_c > self.max_cells:
+                return False
+            for victim in victims:
+                self._drop(victim)
+                self.counters.evicted += 1
+            self._resync()
+        elif (len(self._rix) + new_r) * (len(self._cix) + new_c) > self.max_cells:
+            self._resync()  # names nobody reports any more take the room: drop them first
+        return True
+
     def _store(self, report: ScoreReport, now: float) -> None:
         old = self._reports.pop(report.robot, None)
         same_r = old is not None and old.report.robots == report.robots
         same_c = old is not None and old.report.identities == report.identities
+        if not same_r:
+            self._ref(report.robots, self._rref, +1)
+            if old is not None:
+                self._ref(old.report.robots, self._rref, -1)
+        if not same_c:
+            self._ref(report.identities, self._cref, +1)
+            if old is not None:
+                self._ref(old.report.identities, self._cref, -1)
         rows = old.rows if same_r else self._index(report.robots, self._rix)  # type: ignore[union-attr]
         cols = old.cols if same_c else self._index(report.identities, self._cix)  # type: ignore[union-attr]
         self_row = None
@@ -597,10 +720,7 @@ class SelectionServer:
             elif not full:
                 break
         for r in gone:
-            st = self._reports.pop(r)
-            self._n_positions -= bool(st.report.positions)
-            if st.counted:
-                self._apply(st, -1.0)
+            self._drop(r)
             self.counters.expired += 1
         if now - self._last_prune > 1.0:
             self._prune(now)
@@ -622,7 +742,9 @@ class SelectionServer:
 
     def _maybe_resync(self) -> None:
         small = self._cells <= self._exact_cells and len(self._reports) <= 64
-        if small or self._since_resync >= self._resync_every:
+        table = len(self._rix) * len(self._cix)
+        dead = table > _COMPACT_FLOOR and table > 2 * len(self._rref) * len(self._cref)
+        if small or dead or self._since_resync >= self._resync_every:
             self._resync()
 
     def _resync(self) -> None:
@@ -770,6 +892,16 @@ class SelectionServer:
             return alive, names, (ci[adm], cj[adm], cm[adm]), self._mean_at
         else:
             ur, ri = np.unique(ci, return_inverse=True)
+            if ci.size > ur.size * ur.size:
+                # With R rows, a row's pair in an optimal selection can be taken among its R best
+                # candidates (at most R - 1 of them are another row's): a robot that lists
+                # thousands of identities costs the solver R of them, not thousands.
+                order = np.lexsort((cj, -cw, ri))
+                rs = ri[order]
+                rank = np.arange(rs.size) - np.searchsorted(rs, rs, side="left")
+                keep = np.sort(order[rank < ur.size])
+                ci, cj, cm, cw = ci[keep], cj[keep], cm[keep], cw[keep]
+                ur, ri = np.unique(ci, return_inverse=True)
             uc, rj = np.unique(cj, return_inverse=True)
             w = np.full((ur.size, uc.size), -1.0)
             w[ri, rj] = cw
@@ -980,8 +1112,11 @@ class ServerNode:
     def close(self) -> None:
         self.endpoint.close()
 
-    def step(self, timeout: float = 0.05, max_events: int = 10_000) -> list[SelectionUpdate]:
-        """Wait up to ``timeout`` s for an event, handle all pending ones; returns the updates made.
+    def step(self, timeout: float = 0.05, max_events: int = 10_000,
+             max_batch_bytes: int = 8 << 20) -> list[SelectionUpdate]:
+        """Wait up to ``timeout`` s for an event, handle the pending ones (at most ``max_events``
+        frames or ``max_batch_bytes`` of payload: the rest waits for the next step, so a flood
+        never holds more than that in memory); returns the updates made.
 
         Load shedding: when more than ``shed_above`` report frames are waiting, only the newest
         frame of each robot is read; the older ones are counted as ``superseded`` unread (under
@@ -989,9 +1124,11 @@ class ServerNode:
         """
         ev = self.endpoint.recv(timeout)
         batch = []
+        size = 0
         while ev is not None:
             batch.append(ev)
-            if len(batch) >= max_events:
+            size += ev.size
+            if len(batch) >= max_events or size >= max_batch_bytes:
                 break
             ev = self.endpoint.recv(0.0)
         n_reports = sum(1 for e in batch if e.kind == "report")
@@ -1040,17 +1177,21 @@ class ServerNode:
         self._handle(ev)
 
     def _handle(self, ev: Any) -> None:
-        if ev.kind == "report":
+        # Every event is untrusted input (a liveliness token is declared by any peer, without
+        # a secret): an id that breaks the id rule is counted, never passed on.
+        if ev.kind in ("report", "alive", "gone") and not robot_ids_ok((ev.robot,)):
+            self.server.count_rejection("invalid_id")
+        elif ev.kind == "report":
             self.server.receive(ev.payload, robot=ev.robot, defer=True)
-        elif ev.kind == "alive":
-            self.server.set_alive(ev.robot, True, defer=True)
-        elif ev.kind == "gone":
-            self.server.set_alive(ev.robot, False, defer=True)
+        elif ev.kind in ("alive", "gone"):
+            self.server.set_alive(ev.robot, ev.kind == "alive", defer=True)
         elif ev.kind in REJECT_REASONS:  # dropped unread by the transport (oversized)
             self.server.count_rejection(ev.kind)
 
     def _send(self, upd: SelectionUpdate, robot: str) -> None:
-        self.endpoint.publish_selection(robot, encode_selection(upd.for_robot(robot), self.server._secret))
+        last = self.server._last.get(robot)  # the robot's latest accepted report: its freshness proof
+        ack = None if last is None else (last[0], last[1])
+        self.endpoint.publish_selection(robot, encode_selection(upd.for_robot(robot, ack), self.server._secret))
         self.published += 1
 
     def _publish(self, upd: SelectionUpdate) -> None:
@@ -1073,12 +1214,27 @@ class ServerNode:
                     on_update(upd)
 
 
+MAX_SEQ_JUMP = 1 << 32
+"""Largest step of a selection's ``seq`` over the last one taken that a robot believes; a larger
+jump (e.g. a forged ``2**64 - 1``) is refused."""
+
+
 class RobotNode:
     """The robot's side: numbers, signs and sends its score reports, receives its selection.
 
     ``endpoint`` is a robot endpoint of a transport. :meth:`report` sends one report;
-    :meth:`poll` returns the new selection messages for this robot (a repeated or older
-    ``seq`` of the same server epoch is ignored; a new server epoch is always taken).
+    :meth:`poll` returns the new selection messages for this robot. A selection is taken
+    only when it is *fresh*: its ``ack`` names this robot's epoch and a report this robot
+    sent within the last ``ack_window`` seconds (so a selection recorded earlier cannot be
+    replayed later). Of the fresh ones, another server epoch is taken only if it acknowledges a
+    newer report than every selection taken so far (a server run that has heard from this robot
+    since: a restarted server's first message is, a replayed message of the run before it is
+    not), and within the current epoch a ``seq`` above the last one taken by at most
+    :data:`MAX_SEQ_JUMP`; a repeated ``seq`` refreshes the selecting person's position. When
+    nothing has been taken or refreshed for ``resync_after`` seconds, a lower ``seq`` of the
+    current epoch is taken too (the server's periodic re-send of its current state: a robot
+    that took a forged or mistaken ``seq`` resynchronises). Refused messages are counted in
+    :attr:`rejected` (undecodable, unauthenticated, another fleet) and :attr:`unfresh`.
     """
 
     def __init__(
@@ -1091,6 +1247,8 @@ class RobotNode:
         clock: Callable[[], float] = time.time,
         epoch: int | None = None,
         max_bytes: int = DEFAULT_MAX_BYTES,
+        ack_window: float = 3.0,
+        resync_after: float = 2.0,
     ) -> None:
         self.robot = check_name(robot, "robot")
         self.fleet = check_name(fleet, "fleet")
@@ -1103,10 +1261,16 @@ class RobotNode:
         self._clock = clock
         self.epoch = new_epoch() if epoch is None else int(epoch)
         self.max_bytes = max_bytes
+        self.ack_window = _real(ack_window, "ack_window", 0.0, lo_open=True)
+        self.resync_after = _real(resync_after, "resync_after", 0.0, lo_open=True)
         self.seq = 0
         self.assignment: Assignment | None = None
         self._last: tuple[int, int] | None = None
+        self._last_time = -math.inf  # when a selection was last taken or refreshed (robot clock)
+        self._last_ack = -1  # the newest of our reports a taken or refreshed selection acknowledged
+        self._sent: deque[tuple[float, int]] = deque(maxlen=1 << 16)  # (time, seq) of recent reports
         self.rejected = 0
+        self.unfresh = 0
 
     def __enter__(self) -> "RobotNode":
         self.open()
@@ -1142,7 +1306,18 @@ class RobotNode:
         ``(x, y)``; the server forwards the mean to the robot each person selected."""
         rep = self.make_report(robots, identities, scores, pose, stamp, positions)
         self.endpoint.send_report(encode_report(rep, self._secret))
+        self._sent.append((float(self._clock()), rep.seq))
         return rep
+
+    def _fresh(self, upd: SelectionUpdate, now: float) -> bool:
+        """Whether ``upd`` acknowledges a report of this robot's sent within ``ack_window``."""
+        ack = upd.ack
+        if ack is None or ack[0] != self.epoch or ack[1] > self.seq:
+            return False
+        sent = self._sent
+        while sent and sent[0][0] < now - self.ack_window:
+            sent.popleft()
+        return bool(sent) and ack[1] >= sent[0][1]
 
     def poll(self, timeout: float = 0.0) -> list[SelectionUpdate]:
         """New selection messages for this robot, waiting up to ``timeout`` s for the first."""
@@ -1157,21 +1332,34 @@ class RobotNode:
                 except MessageError:
                     self.rejected += 1
                 else:
-                    if upd.fleet == self.fleet and self._is_new(upd):
+                    now = float(self._clock())
+                    if upd.fleet != self.fleet:
+                        self.rejected += 1
+                    elif not self._fresh(upd, now):
+                        self.unfresh += 1
+                    elif self._is_new(upd, now):
                         self._last = (upd.epoch, upd.seq)
+                        self._last_time = now
+                        self._last_ack = max(self._last_ack, upd.ack[1])  # type: ignore[index]
                         self.assignment = upd.entry(self.robot) or Assignment(self.robot, None, None)
                         out.append(upd)
-                    elif upd.fleet == self.fleet and self._last == (upd.epoch, upd.seq):
+                    elif self._last == (upd.epoch, upd.seq):
                         # a re-sent selection (same seq): the same identity, but the selecting
                         # person's position may have moved since; keep the latest one
+                        self._last_time = now
+                        self._last_ack = max(self._last_ack, upd.ack[1])  # type: ignore[index]
                         e = upd.entry(self.robot)
                         if e is not None and self.assignment is not None and e.identity == self.assignment.identity:
                             self.assignment = e
             ev = self.endpoint.recv(0.0)
         return out
 
-    def _is_new(self, upd: SelectionUpdate) -> bool:
+    def _is_new(self, upd: SelectionUpdate, now: float) -> bool:
         if self._last is None:
             return True
         epoch, seq = self._last
-        return upd.epoch != epoch or upd.seq > seq
+        if upd.epoch != epoch:  # another server run: only one that has heard from us since
+            return upd.ack[1] > self._last_ack  # type: ignore[index]
+        if seq < upd.seq <= seq + MAX_SEQ_JUMP:
+            return True
+        return upd.seq < seq and now - self._last_time >= self.resync_after

@@ -185,5 +185,6 @@ def test_bad_reports_are_rejected_and_counted_while_the_server_keeps_serving(pro
     rej = counters["rejected"]
     print("rejected:", {k: v for k, v in rej.items() if v})
     assert rej == {"oversized": 1, "malformed": 1, "version": 1, "unauthenticated": 2, "wrong_fleet": 0,
-                   "wrong_robot": 1, "stale": 1, "future": 0, "duplicate": 1, "out_of_order": 1}
+                   "wrong_robot": 1, "stale": 1, "future": 0, "duplicate": 1, "out_of_order": 1, "over_limit": 0,
+                   "invalid_id": 0}
     assert counters["accepted"] > 10

@@ -100,15 +100,20 @@ class _Inbox:
 
         return Event("selection", "robot_0", self.frames.pop(0)) if self.frames else None
 
+    def send_report(self, payload):
+        pass
+
 
 def test_a_robot_keeps_the_latest_position_of_a_re_sent_selection():
     from gazesel.server import RobotNode
 
     inbox = _Inbox()
     node = RobotNode("robot_0", inbox, fleet="lab")
+    node.report((), (), np.zeros((0, 0)))  # the server acknowledges this report in its selections
 
     def sel(seq, xy, identity="Mary"):
-        return encode_selection(SelectionUpdate("lab", seq, 0.0, (Assignment("robot_0", identity, 90.0, xy),), (), 7))
+        return encode_selection(SelectionUpdate("lab", seq, 0.0, (Assignment("robot_0", identity, 90.0, xy),), (), 7,
+                                                ack=(node.epoch, node.seq)))
 
     inbox.frames.append(sel(1, (2.0, 0.0)))
     assert len(node.poll()) == 1 and node.assignment.position == (2.0, 0.0)

@@ -50,6 +50,7 @@ def install_stop_handlers(stop: threading.Event) -> Any:
 
 def register(sub: Any) -> None:
     from ..assign import DEFAULT_THRESHOLD
+    from ..server import DEFAULT_MAX_IDENTITIES, DEFAULT_MAX_ROBOTS
 
     p = sub.add_parser(
         "serve",
@@ -85,6 +86,14 @@ def register(sub: Any) -> None:
     p.add_argument("--record", metavar="RUN.mcap", help="record accepted reports and selections to an MCAP file")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: run until a signal)")
     p.add_argument("--json", action="store_true", help="print one JSON line per change")
+    p.add_argument("--stats", type=float, default=5.0, metavar="S",
+                   help="with --json, print the counters (rejections by reason) as a 'stats' line every S seconds "
+                        "(default: %(default)g; 0: only at exit)")
+    p.add_argument("--max-identities", type=int, default=DEFAULT_MAX_IDENTITIES, metavar="N",
+                   help="reject reports that list more than N identities (default: %(default)s)")
+    p.add_argument("--max-robots", type=int, default=DEFAULT_MAX_ROBOTS, metavar="N",
+                   help="reject reports that score more than N robots, and new robots or liveliness tokens "
+                        "while N are held (default: %(default)s)")
     p.add_argument("--ros2", action="store_true",
                    help="also publish every selection on /gazesel/selection and each robot's own entry on "
                         "/<robot>/gazesel/assignment (ROS 2, reliable and transient-local; the 'ros2' extra; "
@@ -95,6 +104,11 @@ def register(sub: Any) -> None:
                    help="the world frame named in the --ros2 messages' headers (default %(default)s)")
     add_zenoh_arguments(p)
     p.set_defaults(func=run)
+
+
+def stats_json(server: Any, now: float) -> str:
+    """The periodic ``--json`` line: ``{"stats": counters, "time": unix seconds}``."""
+    return json.dumps({"stats": server.counters.as_dict(), "time": round(now, 3)})
 
 
 def _ros2_domain(args: argparse.Namespace) -> int | None:
@@ -144,12 +158,16 @@ def run(args: argparse.Namespace) -> int:
                         ("--release-dwell", args.release_dwell)):
         if not (math.isfinite(value) and value >= 0.0):
             raise CommandError(f"{flag}: expected a finite number of seconds >= 0 (0: off), got {value}")
+    for flag, n in (("--max-identities", args.max_identities), ("--max-robots", args.max_robots)):
+        if n < 1:
+            raise CommandError(f"{flag}: expected a positive integer, got {n}")
     try:
         check_name(args.fleet, "--fleet")
         server = SelectionServer(
             args.fleet, ttl=args.ttl, threshold=args.threshold, order=args.order, hysteresis=args.hysteresis,
             self_weight=args.self_weight, max_age=args.max_age, secret=secret, liveliness=True,
             dwell=args.dwell, first_dwell=args.first_dwell, release_dwell=args.release_dwell,
+            max_identities=args.max_identities, max_robots=args.max_robots,
         )
         config = ZenohConfig(mode="peer", listen=tuple(args.listen or [DEFAULT_LISTEN]), connect=tuple(args.connect),
                              multicast_scouting=args.multicast, lease_ms=args.lease_ms, config_file=args.zenoh_config)
@@ -158,6 +176,8 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     if args.duration is not None and not args.duration > 0:
         raise CommandError(f"--duration: expected a positive number of seconds, got {args.duration}")
+    if not (math.isfinite(args.stats) and args.stats >= 0.0):
+        raise CommandError(f"--stats: expected a finite number of seconds >= 0 (0: only at exit), got {args.stats}")
 
     ros_dp = sel_pub = None
     stop = threading.Event()
@@ -189,11 +209,16 @@ def run(args: argparse.Namespace) -> int:
         node.open()
         print(f"gazesel serve: fleet {args.fleet!r} listening on {', '.join(config.listen)}", file=sys.stderr, flush=True)
         deadline = None if args.duration is None else time.monotonic() + args.duration
+        every = args.stats if args.json and args.stats > 0 else math.inf
+        next_stats = time.monotonic() + every
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             for upd in node.step(0.05):
                 print(update_json(upd) if args.json else format_update(upd), flush=True)
                 if sel_pub is not None:
                     sel_pub.publish(upd)
+            if time.monotonic() >= next_stats:
+                next_stats = time.monotonic() + every
+                print(stats_json(server, time.time()), flush=True)
     finally:
         if sel_pub is not None:
             sel_pub.close()
