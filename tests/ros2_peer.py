@@ -127,9 +127,13 @@ class RawEndpoint:
         self.waitset.wait(max(0, int(timeout * 1e9)))
 
     def write(self, msg: Any) -> bytes:
+        """Encode *msg* with rosbags and write the bytes."""
+        return self.write_raw(bytes(self.ts.serialize_cdr(msg, self.rostype)))
+
+    def write_raw(self, raw: bytes) -> bytes:
+        """Write *raw* CDR bytes as they are (padded to 4 bytes, as Cyclone DDS expects)."""
         from cyclonedds._clayer import ddspy_write
 
-        raw = bytes(self.ts.serialize_cdr(msg, self.rostype))
         raw = raw.ljust((len(raw) + 3) & ~3, b"\0")
         if ddspy_write(self.w._ref, raw) < 0:
             raise RuntimeError(f"write on {self.topic} failed")
@@ -233,8 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log", required=True, help="JSON lines: every command received")
     ap.add_argument("--duration", type=float, default=120.0, help="stop after this many seconds")
     ap.add_argument("--bad-first", type=int, default=0, metavar="N",
-                    help="once a reader matches /odom: N odometry samples with a NaN position and N with a zero "
-                         "quaternion, before the good ones")
+                    help="once a reader matches /odom: N odometry samples with a NaN position, N with a zero "
+                         "quaternion and N whose frame_id is not UTF-8, before the good ones")
     ap.add_argument("--listen", action="append", default=[], metavar="PREFIX",
                     help="instead of playing a base: log every sample of the DDS topics starting with PREFIX "
                          "(e.g. rt/humans/), found by discovery")
@@ -265,12 +269,18 @@ def main(argv: list[str] | None = None) -> int:
             if args.bad_first and not bad_sent and odom.w.get_matched_subscriptions():
                 bad_sent = True
                 stop.wait(0.3)
-                for _ in range(args.bad_first):
+                for _ in range(args.bad_first):  # 20 ms apart: a keep-last-5 reader keeps every one
                     odom.write(odometry(ts, math.nan, 0.0, 0.0, 0.0, 0.0, time.time()))
+                    stop.wait(0.02)
                     zero_q = odometry(ts, 1.0, 2.0, 0.0, 0.0, 0.0, time.time())
                     zero_q.pose.pose.orientation.w = 0.0
                     odom.write(zero_q)
-                log.write(json.dumps({"t": time.time(), "bad_odom": 2 * args.bad_first}) + "\n")
+                    stop.wait(0.02)
+                    raw = bytes(ts.serialize_cdr(odometry(ts, 0.0, 0.0, 0.0, 0.0, 0.0, time.time()),
+                                                 "nav_msgs/msg/Odometry"))
+                    odom.write_raw(raw.replace(b"odom\x00", b"\xff\xfeom\x00", 1))  # frame_id not UTF-8
+                    stop.wait(0.02)
+                log.write(json.dumps({"t": time.time(), "bad_odom": 3 * args.bad_first}) + "\n")
                 stop.wait(0.3)
             for raw, src in cmd.take_raw():
                 msg = cmd.decode(raw)

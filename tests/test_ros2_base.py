@@ -167,8 +167,8 @@ def test_odometry_not_the_command_moves_the_robot(peer_factory):
 
 
 def test_bad_odometry_is_counted_and_never_used(peer_factory):
-    """The peer plays a hostile /odom publisher first: NaN positions and zero quaternions are
-    rejected and never become a pose; the good samples after them are used, and go stale."""
+    """The peer plays a hostile /odom publisher first: NaN positions, zero quaternions and strings
+    that are not UTF-8 are rejected and never become a pose; the good samples after them are used, and go stale."""
     peer = peer_factory("--bad-first", "3", "--rate", "20")
     with Ros2Base() as base:
         deadline = time.monotonic() + 10
@@ -177,10 +177,11 @@ def test_bad_odometry_is_counted_and_never_used(peer_factory):
                 with pytest.raises(PoseUnavailableError):
                     base.odometry()
             time.sleep(0.01)
-        assert base.odom_rejected == 6 and "finite" in base.odom_last_error
+        assert base.odom_rejected == 9
+        assert "UnicodeDecodeError" in base.odom_last_error  # the last bad one does not even decode
         got = base.odometry(max_age=1.0).pose
         assert (got.x, got.y, got.yaw) == (0.0, 0.0, 0.0)  # the good ones: a base at rest at the origin
-    assert any(r.get("bad_odom") == 6 for r in peer.records())
+    assert any(r.get("bad_odom") == 9 for r in peer.records())
     time.sleep(0.1)
     with pytest.raises(StalePoseError):
         base.odometry(max_age=0.05)  # closed: nothing new arrives

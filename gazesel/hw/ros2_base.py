@@ -21,7 +21,8 @@ installation (the ``ros2`` extra: ``cyclonedds``; the wire layer is :mod:`gazese
 * odometry: :meth:`~Ros2Base.odometry` is the newest ``/odom`` pose in the odometry frame;
   :meth:`~Ros2Base.pose_source` is a :class:`~gazesel.hw.pose.PoseSource` that gives the
   robot's world pose from it (``origin`` = the world pose of the odometry frame). Samples
-  with non-finite numbers or a zero quaternion are counted in ``odom_rejected``, never used.
+  that do not decode, or hold non-finite numbers or a zero quaternion, are counted in
+  ``odom_rejected`` (the last reason in ``odom_last_error``) and never used.
 
 A ROS 2 base reports its hazards on its own topics (a Create 3 on ``/hazard_detection``);
 :meth:`~Ros2Base.read_sensors` reports none and the base's own safety stays in charge.
@@ -152,7 +153,8 @@ class Ros2Base(Robot):
                 if self.odom is not None:
                     from ..ros2.qos import SENSOR_DATA
 
-                    self._sub = dp.subscribe(self.odom, msgs.Odometry, self._on_odom, qos=SENSOR_DATA)
+                    self._sub = dp.subscribe(self.odom, msgs.Odometry, self._on_odom, qos=SENSOR_DATA,
+                                             on_error=self._odom_error)
             except Exception:
                 if self._given is None:
                     dp.close()
@@ -268,13 +270,16 @@ class Ros2Base(Robot):
             st = msg.header.stamp
             stamp = st.sec + st.nanosec * 1e-9
         except (ValueError, TypeError, AttributeError) as exc:
-            with self._odom_lock:
-                self.odom_rejected += 1
-                self.odom_last_error = f"{self.odom}: {exc}"[:300]
+            self._odom_error(f"{self.odom}: {exc}")
             return
         with self._odom_lock:
             self._odom = (Pose2D(x, y, yaw), stamp, now)
             self.odom_received += 1
+
+    def _odom_error(self, message: str) -> None:
+        with self._odom_lock:
+            self.odom_rejected += 1
+            self.odom_last_error = message[:300]
 
     def odometry(self, max_age: float = math.inf) -> StampedPose:
         """The newest ``/odom`` pose (odometry frame); ``stamp`` is the message's header stamp (s).

@@ -124,25 +124,41 @@ class Ros2Publisher:
 class Ros2Subscription:
     """Delivers each message received on one ROS 2 topic to a callback."""
 
-    def __init__(self, topic: str, msg_type: type, qos: QosProfile, callback: Callable[[Any], None]) -> None:
+    def __init__(self, topic: str, msg_type: type, qos: QosProfile, callback: Callable[[Any], None],
+                 on_error: Callable[[str], None] | None = None) -> None:
         self.topic = topic
         self.msg_type = msg_type
         self.qos = qos
         self._callback = callback
+        self._on_error = on_error
         self._reader: Any = None
         self._lock = threading.Lock()
         self.received = 0
         self.rejected = 0
         self.last_error: str | None = None
 
+    _MAX_DRAIN = 10000  # samples taken per wake-up at most (a bound, not a limit met in practice)
+
+    def _reject(self, exc: BaseException) -> None:
+        self.rejected += 1
+        self.last_error = f"{self.topic}: {type(exc).__name__}: {exc}"[:300]
+        if self._on_error is not None:
+            try:
+                self._on_error(self.last_error)
+            except Exception:
+                pass
+
     def _on_data(self, reader: Any) -> None:
+        from cyclonedds.core import DDSException
+
         with self._lock:  # one drain at a time; Cyclone DDS may call from more than one thread
-            while True:
+            for _ in range(self._MAX_DRAIN):
                 try:
                     samples = reader.take(1)
-                except Exception as exc:  # a sample that does not decode: dropped, counted
-                    self.rejected += 1
-                    self.last_error = f"{self.topic}: {type(exc).__name__}: {exc}"[:300]
+                except DDSException:
+                    return  # the reader is gone (closing): nothing more to take
+                except Exception as exc:  # a sample that does not decode: taken, dropped, counted
+                    self._reject(exc)
                     continue
                 if not samples:
                     return
@@ -153,8 +169,7 @@ class Ros2Subscription:
                 try:
                     self._callback(s)
                 except Exception as exc:
-                    self.rejected += 1
-                    self.last_error = f"{self.topic}: {type(exc).__name__}: {exc}"[:300]
+                    self._reject(exc)
 
     def matched(self) -> int:
         """How many publishers (writers) this subscription currently hears."""
@@ -239,13 +254,17 @@ class Ros2Participant:
                     pass
 
     def subscribe(self, topic: str, msg_type: type, callback: Callable[[Any], None],
-                  qos: QosProfile = DEFAULT) -> Ros2Subscription:
-        """Call ``callback(msg)`` for every *msg_type* received on *topic* (from a DDS thread)."""
+                  qos: QosProfile = DEFAULT, on_error: Callable[[str], None] | None = None) -> Ros2Subscription:
+        """Call ``callback(msg)`` for every *msg_type* received on *topic* (from a DDS thread).
+
+        A sample that does not decode, or whose callback raises, is counted in ``rejected``
+        and reported to ``on_error(message)`` if given.
+        """
         from cyclonedds.core import Listener
         from cyclonedds.sub import DataReader
 
         t = self._topic(topic, msg_type, qos)
-        sub = Ros2Subscription(topic, msg_type, qos, callback)
+        sub = Ros2Subscription(topic, msg_type, qos, callback, on_error)
         listener = Listener(on_data_available=sub._on_data)
         sub._reader = DataReader(self._require(), t, qos=qos.to_dds(), listener=listener)
         self._keep.append(listener)
