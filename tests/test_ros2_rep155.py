@@ -147,7 +147,7 @@ def test_rep155_topics_frames_types_and_qos_as_a_ros2_tool_sees_them(tmp_path, d
     z_axis = (2 * (gx * gz + gw * gy), 2 * (gy * gz - gw * gx), 1 - 2 * (gx * gx + gy * gy))
     assert z_axis == pytest.approx((-1.0, 0.0, 0.0), abs=1e-9)
     static = _records(listener, "rt/tf_static")[0]["msg"]["transforms"][0]
-    assert (static["header"]["frame_id"], static["child_frame_id"]) == ("base_link", "camera")
+    assert (static["header"]["frame_id"], static["child_frame_id"]) == ("robot_0/base_link", "robot_0/camera")
     assert static["transform"]["translation"] == {"x": 0.1, "y": 0.0, "z": 0.3}
     assert OPTICAL_FROM_BODY == (-0.5, 0.5, -0.5, 0.5)
 
@@ -201,3 +201,19 @@ def test_a_selected_entry_carries_identity_score_and_position():
     a = SelectionPublisher.assignment(Assignment("robot_0", "obama", 91.5, (1.2, -0.3)))
     assert (a.robot, a.selected, a.identity, a.score, a.has_position, a.x, a.y) == \
         ("robot_0", True, "obama", 91.5, True, 1.2, -0.3)
+
+
+def test_namespaces_frames_and_ids_follow_the_one_id_rule():
+    fleet = Rep155Publisher(None, "robot-1", (640, 480), session="00ff")
+    assert fleet.namespace == "/xrobot_2d1" and fleet.prefix == "xrobot_2d1/"
+    assert fleet.topic("humans", "faces", "tracked") == "/xrobot_2d1/humans/faces/tracked"
+    assert fleet.face_id(12) == "f00ff_12"
+    root = Rep155Publisher(None, "robot-1", (640, 480), namespace="/")
+    assert root.prefix == "" and root.topic("humans", "persons", "tracked") == "/humans/persons/tracked"
+    assert len(root.session) == 4 and all(c in "0123456789abcdef" for c in root.session)  # drawn per run
+    for kw, words in (({"namespace": "robots/"}, "namespace:"), ({"camera_frame": "/camera"}, "camera_frame:"),
+                      ({"camera_pose": (0, 0, 0)}, "camera_pose:"), ({"session": "XYZ1"}, "session:")):
+        with pytest.raises(ValueError, match=words):
+            Rep155Publisher(None, "robot_0", (640, 480), **kw)
+    with pytest.raises(ValueError, match="image_size:"):
+        Rep155Publisher(None, "robot_0", (0, 480))

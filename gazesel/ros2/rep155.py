@@ -21,8 +21,9 @@ single robot at the root, where ROS4HRI tools look):
 
 Ids: a person id is ``ros_id(identity)`` (persistent: the same person has the same id in
 every run); a face id is ``f`` + 4 hex digits drawn when the publisher is made + ``_`` + the
-tracker's track id (transient: a new run never reuses one). Frames are prefixed with the
-namespace (``robot_0/face_...``); the camera and base frames are given without it.
+tracker's track id (transient: a new run never reuses one). Every frame is prefixed with the
+namespace (``robot_0/face_...``, ``robot_0/camera``, ``robot_0/base_link``); the camera and
+base frames are given without the prefix.
 
 Geometry: a face's position is its ground-plane ``(dx, dy)`` in the robot frame at the
 camera's height (the pipeline measures no height), and its heading the face's world yaw
@@ -143,7 +144,8 @@ class Rep155Publisher:
         self._pub("tf", "/tf", msgs.TFMessage)
         static = self._pub("tf_static", "/tf_static", msgs.TFMessage, LATCHED)
         x, y, z, yaw = self.camera_pose
-        t = msgs.TransformStamped(msgs.Header(_stamp(msgs, self._clock()), self.base_frame), self.camera_frame,
+        t = msgs.TransformStamped(msgs.Header(_stamp(msgs, self._clock()), self.prefix + self.base_frame),
+                                  self.prefix + self.camera_frame,
                                   msgs.Transform(msgs.Vector3(x, y, z), msgs.Quaternion(*yaw_quaternion(yaw))))
         self._send(static, msgs.TFMessage([t]))
 
