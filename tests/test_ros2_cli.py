@@ -272,3 +272,26 @@ def test_serve_and_robot_ros2_without_the_extra_end_with_one_line_naming_it(tmp_
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1, (r.stdout, r.stderr)
     assert lines[0].startswith("gazesel robot: error: --ros2:") and "pip install 'gazesel[ros2]'" in lines[0]
+
+
+@pytest.mark.network
+def test_driver_ros2_without_a_base_ends_with_one_line_naming_the_topic(tmp_path):
+    pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
+    from ros2_helpers import dds_env, fresh_domain
+
+    domain = fresh_domain()
+    procs = Procs()
+    try:
+        port = free_port()
+        server = procs.start("serve", "--listen", endpoint(port), "--json")
+        server.wait_stderr("listening", 20)
+        robot = procs.start("robot", "--id", "r0", "--connect", endpoint(port), "--replay", str(_report(tmp_path)),
+                            "--driver", "ros2", "--cmd-vel", "/nobody/cmd_vel", "--connect-timeout", "0.5",
+                            env=dds_env(domain))
+        assert robot.popen.wait(30) == 1
+        assert server.stop() == 0
+    finally:
+        procs.close()
+    err = [e for e in robot.err if e.strip()]
+    assert len(err) == 1 and err[0].startswith("gazesel robot: error: --driver ros2:"), err
+    assert f"no ROS 2 base subscribes to /nobody/cmd_vel on domain {domain} within 0.5 s" in err[0]
