@@ -212,7 +212,11 @@ def run(args: argparse.Namespace) -> int:
         every = args.stats if args.json and args.stats > 0 else math.inf
         next_stats = time.monotonic() + every
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
-            for upd in node.step(0.05):
+            try:
+                updates = node.step(0.05)
+            except RecordingError as exc:  # e.g. the disk is full: what is recorded stays readable
+                raise CommandError(f"--record: {exc}", 1) from None
+            for upd in updates:
                 print(update_json(upd) if args.json else format_update(upd), flush=True)
                 if sel_pub is not None:
                     sel_pub.publish(upd)
