@@ -185,3 +185,30 @@ def test_bad_odometry_is_counted_and_never_used(peer_factory):
     time.sleep(0.1)
     with pytest.raises(StalePoseError):
         base.odometry(max_age=0.05)  # closed: nothing new arrives
+
+
+def test_after_sigkill_no_stop_is_sent_only_the_bases_own_timeout_can_stop_it(peer_factory, domain):
+    """What docs/ros2.md warns about: a killed process sends nothing, not even the watchdog's stop."""
+    import signal
+    import subprocess
+    import sys
+
+    from ros2_helpers import dds_env
+
+    peer = peer_factory()
+    code = ("import time\nfrom gazesel.hw import Ros2Base\nb = Ros2Base(watchdog_timeout=0.3)\nb.connect()\n"
+            "while True:\n    b.drive(0.2, 0.0)\n    time.sleep(0.05)\n")
+    robot = subprocess.Popen([sys.executable, "-c", code], env=dds_env(domain), stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE)
+    try:
+        peer.wait_for(lambda c: len(c) >= 5, 30)
+        robot.send_signal(signal.SIGKILL)
+        robot.wait(10)
+    finally:
+        if robot.poll() is None:
+            robot.kill()
+            robot.wait(10)
+        robot.stderr.close()
+    time.sleep(1.0)  # three watchdog time-outs: a live process would have sent its stop by now
+    cmds = peer.commands()
+    assert len(cmds) >= 5 and all((c["v"], c["omega"]) == (0.2, 0.0) for c in cmds)
