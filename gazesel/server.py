@@ -1094,6 +1094,7 @@ class ServerNode:
         self._last_republish = -math.inf
         self._credit = 0.0  # re-sends due (robots), see _republish_some
         self._cursor = 0
+        self._dropped = 0
         self.published = 0
         server.add_listener(self._pending.append)
         if getattr(endpoint, "tracks_liveliness", False) and not server.liveliness:
@@ -1131,6 +1132,11 @@ class ServerNode:
             if len(batch) >= max_events or size >= max_batch_bytes:
                 break
             ev = self.endpoint.recv(0.0)
+        dropped = getattr(self.endpoint, "dropped", 0)  # frames the endpoint's bounds dropped unread
+        if dropped > self._dropped:
+            self.server.counters.received += dropped - self._dropped
+            self.server.counters.superseded += dropped - self._dropped
+            self._dropped = dropped
         n_reports = sum(1 for e in batch if e.kind == "report")
         if n_reports > self.shed_above:
             last = {e.robot: i for i, e in enumerate(batch) if e.kind == "report"}

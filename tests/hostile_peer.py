@@ -77,6 +77,23 @@ def flood(args: argparse.Namespace) -> None:
     t.close()
 
 
+def junk(args: argparse.Namespace) -> None:
+    """Frames of ``--size`` bytes (not msgpack) from ``--robots`` made-up robots, as fast as they go."""
+    t, s = session(args)
+    pubs = [s.declare_publisher(f"gazesel/{args.fleet}/robot/junk_{i:03d}/scores") for i in range(args.robots)]
+    payload = b"\x00" * args.size
+    deadline = time.monotonic() + args.seconds
+    sent = 0
+    while time.monotonic() < deadline:
+        for pub in pubs:
+            pub.put(payload)
+            sent += 1
+    say("junked", frames=sent)
+    for pub in pubs:
+        pub.undeclare()
+    t.close()
+
+
 def capture(args: argparse.Namespace) -> None:
     """Record every selection frame sent to ``--robot`` (length-prefixed) until ``--seconds``."""
     t, s = session(args)
@@ -161,7 +178,8 @@ def forge(args: argparse.Namespace) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("mode", choices=("tokens", "flood", "capture", "replay", "forge"))
+    p.add_argument("mode", choices=("tokens", "flood", "junk", "capture", "replay", "forge"))
+    p.add_argument("--size", type=int, default=1 << 20)
     p.add_argument("--connect", required=True)
     p.add_argument("--fleet", default="lab")
     p.add_argument("--seconds", type=float, default=5.0)
@@ -176,7 +194,7 @@ def main() -> None:
     p.add_argument("--jump", type=int, default=(1 << 64))
     p.add_argument("--identity", default="Mallory")
     args = p.parse_args()
-    {"tokens": tokens, "flood": flood, "capture": capture, "replay": replay, "forge": forge}[args.mode](args)
+    {"tokens": tokens, "flood": flood, "junk": junk, "capture": capture, "replay": replay, "forge": forge}[args.mode](args)
 
 
 if __name__ == "__main__":

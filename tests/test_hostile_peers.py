@@ -143,6 +143,31 @@ def test_an_identity_flood_is_bounded_and_never_moves_the_honest_selection(procs
     assert rss < 250.0, f"peak RSS {rss:.0f} MB"
 
 
+def test_a_junk_flood_is_bounded_and_the_fleet_recovers_when_it_ends(procs, tmp_path):
+    """Frames of 1 MB (just under the cap) and 4 MB (over it) as fast as a peer can send them:
+    the server's memory stays bounded, it counts them and keeps serving. (A flood at the
+    link's full rate can delay the robots' Zenoh keep-alives on a small machine: their tokens
+    may go for a moment; see docs/protocol.md, trust model.)"""
+    port = free_port()
+    server = start_server(procs, port)
+    robots = start_robots(procs, tmp_path, port)
+    server.wait_line(is_table_v, 30)
+    for size in (1_000_000, 4_000_000):
+        Peer("junk", "--connect", endpoint(port), "--robots", "4", "--size", str(size), "--seconds", "3").stop()
+    assert server.popen.poll() is None
+    rss = _peak_rss_mb(server.popen.pid)
+    changes = [line for line in server.drain() if honest(line) is not None]
+    if not is_table_v(changes[-1]):  # the robots' tokens went during the flood: they come back
+        server.wait_line(is_table_v, 10)
+    stats = server.wait_line(lambda s: "stats" in json.loads(s), 5)[1]
+    rejected = json.loads(stats)["stats"]["rejected"]
+    assert rejected["malformed"] + rejected["oversized"] > 100, rejected
+    for r in robots.values():
+        r.stop()
+    assert server.stop() == 0
+    assert rss < 250.0, f"peak RSS {rss:.0f} MB"
+
+
 def _robot_lines(proc):
     return json_lines(proc.drain())
 

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import queue
+import threading
+import time
 from abc import ABC, abstractmethod
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -15,6 +18,7 @@ __all__ = [
     "ServerEndpoint",
     "RobotEndpoint",
     "EventQueue",
+    "ReportInbox",
     "scores_key",
     "selection_key",
     "fleet_selection_key",
@@ -61,33 +65,134 @@ def alive_key(fleet: str, robot: str) -> str:
 
 
 class EventQueue:
-    """A bounded, thread-safe FIFO of events; when full, new events are dropped and counted."""
+    """A bounded, thread-safe FIFO of events: at most ``maxsize`` events and ``max_bytes`` of
+    payload (a flood cannot grow a node's memory); when full, new events are dropped and
+    counted in :attr:`dropped`."""
 
-    def __init__(self, maxsize: int = 100_000) -> None:
+    def __init__(self, maxsize: int = 100_000, max_bytes: int = 64 << 20) -> None:
         self._q: queue.Queue[Event] = queue.Queue(maxsize)
+        self.max_bytes = max_bytes
+        self._bytes = 0
+        self._lock = threading.Lock()
         self.dropped = 0
 
     def put(self, ev: Event) -> None:
+        n = len(ev.payload)
+        with self._lock:
+            if self._bytes + n > self.max_bytes:
+                self.dropped += 1
+                return
+            self._bytes += n
         try:
             self._q.put_nowait(ev)
         except queue.Full:
+            with self._lock:
+                self._bytes -= n
             self.dropped += 1
 
     def get(self, timeout: float | None) -> Event | None:
         try:
             if timeout is None:
-                return self._q.get()
-            if timeout <= 0:
+                ev = self._q.get()
+            elif timeout <= 0:
                 if not self._q.queue:  # empty: no lock, no exception (the server asks ~6000 times a second)
                     return None
-                return self._q.get_nowait()
-            return self._q.get(timeout=timeout)
+                ev = self._q.get_nowait()
+            else:
+                ev = self._q.get(timeout=timeout)
         except queue.Empty:
             return None
+        if ev.payload:
+            with self._lock:
+                self._bytes -= len(ev.payload)
+        return ev
 
     def clear(self) -> None:
         while self.get(0) is not None:
             pass
+
+
+class ReportInbox:
+    """Report frames waiting for the server, per robot key, read round-robin over the robots.
+
+    Bounded three ways, so that no peer can grow the server's memory or make the others wait:
+    at most ``per_robot`` frames of one robot (its oldest is dropped first), ``max_robots`` keys
+    with frames waiting (a new key's frame is dropped when full) and ``max_bytes`` of payload
+    in all (the robot holding the most bytes loses its oldest frame first). Reading takes one
+    frame of each waiting robot in turn, so a robot that floods is served as often as one that
+    sends a frame a second. Dropped frames are counted in :attr:`dropped`.
+    """
+
+    def __init__(self, max_bytes: int = 16 << 20, per_robot: int = 8, max_robots: int = 4096) -> None:
+        self.max_bytes, self.per_robot, self.max_robots = max_bytes, per_robot, max_robots
+        self._cv = threading.Condition()
+        self._q: dict[str, deque[Event]] = {}
+        self._size: dict[str, int] = {}
+        self._order: deque[str] = deque()  # robots with frames waiting, in turn
+        self._bytes = 0
+        self.dropped = 0
+
+    def __len__(self) -> int:
+        with self._cv:
+            return sum(map(len, self._q.values()))
+
+    def put(self, ev: Event) -> None:
+        with self._cv:
+            r = ev.robot
+            dq = self._q.get(r)
+            if dq is None:
+                if len(self._q) >= self.max_robots:
+                    self.dropped += 1
+                    return
+                dq = self._q[r] = deque()
+                self._size[r] = 0
+                self._order.append(r)
+            dq.append(ev)
+            self._size[r] += ev.size
+            self._bytes += ev.size
+            if len(dq) > self.per_robot:
+                self._drop_oldest(r)
+            while self._bytes > self.max_bytes:
+                self._drop_oldest(max(self._size, key=self._size.__getitem__))
+            self._cv.notify()
+
+    def _drop_oldest(self, r: str) -> None:
+        ev = self._q[r].popleft()
+        self._size[r] -= ev.size
+        self._bytes -= ev.size
+        self.dropped += 1
+        if not self._q[r]:
+            del self._q[r], self._size[r]
+            self._order.remove(r)
+
+    def get(self, timeout: float | None = 0.0) -> Event | None:
+        with self._cv:
+            if not self._order:
+                if timeout is not None and timeout <= 0:
+                    return None
+                deadline = None if timeout is None else time.monotonic() + timeout
+                while not self._order:
+                    left = None if deadline is None else deadline - time.monotonic()
+                    if left is not None and left <= 0:
+                        return None
+                    self._cv.wait(left)
+            r = self._order.popleft()
+            dq = self._q[r]
+            ev = dq.popleft()
+            self._size[r] -= ev.size
+            self._bytes -= ev.size
+            if dq:
+                self._order.append(r)
+            else:
+                del self._q[r], self._size[r]
+            return ev
+
+    def clear(self) -> None:
+        with self._cv:
+            self._q.clear()
+            self._size.clear()
+            self._order.clear()
+            self._bytes = 0
 
 
 class _Endpoint(ABC):

@@ -29,6 +29,7 @@ from ..messages import DEFAULT_MAX_BYTES
 from .base import (
     Event,
     NotConnected,
+    ReportInbox,
     RobotEndpoint,
     ServerEndpoint,
     alive_key,
@@ -41,6 +42,7 @@ __all__ = ["ZenohConfig", "ZenohTransport", "ZenohServerEndpoint", "ZenohRobotEn
 
 _ENDPOINT_RE = re.compile(r"[a-z][a-z0-9]*/\S+")
 MODES = ("peer", "client", "router")
+_RX_SLACK = 64 << 10  # bytes over the frame cap that Zenoh still assembles (then counted as oversized)
 
 
 def _zenoh() -> Any:
@@ -186,7 +188,11 @@ class ZenohTransport:
         deadline = None if wait is None else time.monotonic() + wait
         while True:
             try:
-                self._session = zenoh.open(conf_items.to_zenoh())
+                conf = conf_items.to_zenoh()
+                # Zenoh itself drops, unassembled, any message well over the frame cap (its
+                # default is 1 GiB): a peer cannot make this process hold huge payloads
+                conf.insert_json5("transport/link/rx/max_message_size", str(self.max_bytes + _RX_SLACK))
+                self._session = zenoh.open(conf)
                 return
             except zenoh.ZError as exc:
                 if self.config.mode != "client" or (deadline is not None and time.monotonic() >= deadline):
@@ -215,7 +221,7 @@ class ZenohTransport:
     def __exit__(self, *exc: Any) -> None:
         self.close()
 
-    def server(self, fleet: str = "default", *, capacity: int = 1024, poll: float = 0.0005) -> "ZenohServerEndpoint":
+    def server(self, fleet: str = "default", *, capacity: int = 8, poll: float = 0.005) -> "ZenohServerEndpoint":
         """The server's endpoint; ``capacity`` and ``poll`` as :class:`ZenohServerEndpoint`."""
         ep = ZenohServerEndpoint(self, fleet, self.max_bytes, capacity=capacity, poll=poll)
         self._endpoints.append(ep)
@@ -239,18 +245,20 @@ def _undeclare(*objs: Any) -> None:
 class ZenohServerEndpoint(ServerEndpoint):
     """The server's end over Zenoh.
 
-    Reports wait in a Zenoh FIFO channel of ``capacity`` frames (when it is full, Zenoh stops
-    reading the robots' links and their publishers drop frames: the robots, not the server,
-    shed load beyond that); liveliness events come through a callback into the event queue
-    and are returned first. ``recv(timeout)`` polls both, sleeping from 50 us up to ``poll``
-    seconds between empty polls, so an idle server wakes at most every ``poll`` s and a
-    report waits at most that long before the server sees it.
+    Reports arrive through a callback that drops an oversized frame unread (an ``oversized``
+    event) and puts the others into a :class:`~gazesel.transport.base.ReportInbox`: at most
+    ``capacity`` frames of one robot wait (its oldest is dropped first), at most 16 MiB in all,
+    and ``recv`` takes one frame of each waiting robot in turn, so a peer that floods neither
+    grows the server's memory nor makes the other robots' reports wait. Liveliness events come
+    through a callback into the event queue and are returned first; ``recv(timeout)`` checks
+    for them at least every ``poll`` seconds while it waits for reports. Frames the inbox
+    dropped are counted in :attr:`dropped` (the server counts them as ``superseded``).
     """
 
     tracks_liveliness = True
 
-    def __init__(self, transport: ZenohTransport, fleet: str, max_bytes: int, *, capacity: int = 1024,
-                 poll: float = 0.0005) -> None:
+    def __init__(self, transport: ZenohTransport, fleet: str, max_bytes: int, *, capacity: int = 8,
+                 poll: float = 0.005) -> None:
         super().__init__(fleet, max_bytes)
         self._t = transport
         self._subs: list[Any] = []
@@ -259,60 +267,51 @@ class ZenohServerEndpoint(ServerEndpoint):
         if isinstance(poll, bool) or not isinstance(poll, (int, float)) or not 0.0 < poll <= 0.1:
             raise ValueError(f"poll: expected seconds in (0, 0.1], got {poll!r}")
         self.poll = float(poll)
-        self._reports: Any = None
+        self._reports = ReportInbox(per_robot=self.capacity)
+
+    @property
+    def dropped(self) -> int:
+        """Report frames dropped unread by the inbox's bounds."""
+        return self._reports.dropped
 
     def open(self) -> None:
         if self._open:
             return
         s = self._t.session
         self._open = True
-        zenoh = _zenoh()
-        self._reports = s.declare_subscriber(f"gazesel/{self.fleet}/robot/*/scores",
-                                             zenoh.handlers.FifoChannel(self.capacity))
-        self._subs.append(self._reports)
+        self._subs.append(s.declare_subscriber(f"gazesel/{self.fleet}/robot/*/scores", self._on_report))
         self._subs.append(
             s.liveliness().declare_subscriber(f"gazesel/{self.fleet}/alive/*", self._on_alive, history=True)
         )
 
     def recv(self, timeout: float | None = 0.0) -> Any:
-        """The next event (liveliness first, then reports in arrival order), waiting up to
-        ``timeout`` seconds (``None``: forever); ``None`` if there is none."""
+        """The next event (liveliness first, then reports, one robot's at a time), waiting up
+        to ``timeout`` seconds (``None``: forever); ``None`` if there is none."""
         self._check_open()
         deadline = None if timeout is None else time.monotonic() + max(0.0, float(timeout))
-        pause = 5e-5
         while True:
             ev = self._inbox.get(0)
             if ev is not None:
                 return ev
-            reports = self._reports
-            if reports is None:  # closed (by another thread) while waiting
+            left = self.poll if deadline is None else min(self.poll, deadline - time.monotonic())
+            ev = self._reports.get(max(0.0, left))
+            if ev is not None:
+                return ev
+            if not self._open or (deadline is not None and time.monotonic() >= deadline):
                 return None
-            try:
-                sample = reports.try_recv()
-            except Exception:  # the subscriber was undeclared under us (Zenoh raises ZError)
-                if not self._open:
-                    return None
-                raise
-            if sample is not None:
-                return self._report_event(sample)
-            if deadline is None:
-                wait = pause
-            else:
-                wait = min(pause, deadline - time.monotonic())
-                if wait <= 0.0:
-                    return None
-            time.sleep(wait)
-            pause = min(2.0 * pause, self.poll)
 
-    def _report_event(self, sample: Any) -> Event:
-        key = str(sample.key_expr)
-        parts = key.split("/")
+    def _on_report(self, sample: Any) -> None:
+        """Zenoh's callback (its thread): short, never raises."""
+        if not self._open:
+            return
+        parts = str(sample.key_expr).split("/")
         robot = parts[3] if len(parts) == 5 else "?"
         payload = sample.payload
         n = len(payload)
         if n > self.max_bytes:  # dropped unread
-            return Event("oversized", robot, b"", n)
-        return Event("report", robot, payload.to_bytes(), n)
+            self._inbox.put(Event("oversized", robot, b"", n))
+        else:
+            self._reports.put(Event("report", robot, payload.to_bytes(), n))
 
     def _on_alive(self, sample: Any) -> None:
         if self._open:
@@ -336,7 +335,7 @@ class ZenohServerEndpoint(ServerEndpoint):
         _undeclare(*self._subs, *self._pubs.values())
         self._subs.clear()
         self._pubs.clear()
-        self._reports = None
+        self._reports.clear()
         self._inbox.clear()
 
 
