@@ -161,18 +161,21 @@ def test_large_solves_release_the_gil(native):
 
 
 # ---------------------------------------------------------------------------------------
-# The dense solver's kernel sets: portable scalar code ("none") and, on CPUs that have it,
-# AVX2 ("avx2", chosen at import). Both must be exact and must agree with each other.
+# The dense solver's kernel sets: portable scalar code ("none") and, on CPUs that have them,
+# AVX2 ("avx2", from 32 columns) and AVX-512 ("avx512", from 128 columns), the widest chosen
+# at import. All must be exact and must agree with each other.
 
 
 def _kernel_sets(native_module) -> list[str]:
     sets = ["none"]
     prev = native_module._set_simd("none")
     try:
-        native_module._set_simd("avx2")
-        sets.append("avx2")
-    except ValueError:
-        pass
+        for name in ("avx2", "avx512"):
+            try:
+                native_module._set_simd(name)
+            except ValueError:
+                break
+            sets.append(name)
     finally:
         native_module._set_simd(prev)
     return sets
@@ -193,7 +196,7 @@ def kernels(native):
 
 def test_kernel_choice_is_reported_and_validated(native):
     mod = _module()
-    assert mod._simd() in ("none", "avx2")
+    assert mod._simd() in ("none", "avx2", "avx512")
     prev = mod._set_simd("none")
     try:
         assert mod._simd() == "none"
@@ -217,9 +220,10 @@ def _solve_with(mod, name, cost, maximize):
 
 @st.composite
 def dense_problems(draw):
-    """Square, wide and tall problems on both sides of the kernels' 32-column switch."""
-    n = draw(st.integers(1, 90))
-    m = draw(st.sampled_from([n, n, draw(st.integers(1, 90))]))
+    """Square, wide and tall problems on both sides of the kernels' 32- and 128-column switches."""
+    size = st.one_of(st.integers(1, 90), st.integers(120, 180))
+    n = draw(size)
+    m = draw(st.sampled_from([n, n, draw(size)]))
     kind = draw(st.sampled_from(["uniform", "integer", "ties", "forbidden", "tiny-differences", "huge", "negative"]))
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     if kind == "uniform":
@@ -271,7 +275,7 @@ def test_every_kernel_set_is_optimal_and_they_agree(kernels, problem):
         np.testing.assert_array_equal(rows_cols[1], results[0][1])
 
 
-@pytest.mark.parametrize("shape", [(40, 40), (64, 100), (100, 64), (200, 200)])
+@pytest.mark.parametrize("shape", [(40, 40), (64, 100), (100, 64), (200, 200), (130, 260), (260, 130)])
 def test_every_kernel_set_rejects_bad_entries_like_scipy(kernels, shape):
     mod, sets = kernels
     rng = np.random.default_rng(sum(shape))
@@ -305,7 +309,7 @@ def test_every_kernel_set_rejects_bad_entries_like_scipy(kernels, shape):
 
 def test_every_kernel_set_on_adversarial_matrices(kernels):
     mod, sets = kernels
-    n = 120
+    n = 150
     i, j = np.indices((n, n))
     rng = np.random.default_rng(77)
     problems = {

@@ -11,9 +11,9 @@
 //   * the GIL is released while large problems are solved.
 // All arithmetic is float64, in the same order whichever kernels run: the row scans of the
 // augmenting row reduction and of the augmentation exist as portable scalar code and as
-// AVX2 code chosen at run time on CPUs that have it (the build itself needs no -march);
-// both pick the same columns (the first index among equal values), so they return the
-// same assignment.
+// AVX2 and AVX-512 code chosen at run time on CPUs that have it (the build itself needs no
+// -march); all pick the same columns (the first index among equal values), so they return
+// the same assignment.
 // A sparse max-weight matching (rows may stay unmatched) and the connected components of a
 // bipartite graph serve gazesel.assign.select (no scipy on the compiled path); the selection
 // server's incremental sums and candidate pairs (fleet_*) its per-report work.
@@ -39,12 +39,14 @@
 #include <emmintrin.h>
 #endif
 
-// AVX2 kernels are compiled with a function-level target attribute (GCC, Clang on x86-64)
-// and used only when the CPU reports AVX2; everything else is baseline code.
+// AVX2 and AVX-512 (F + VL) kernels are compiled with function-level target attributes
+// (GCC, Clang on x86-64) and used only when the CPU reports them; everything else is
+// baseline code.
 #if (defined(__GNUC__) || defined(__clang__)) && defined(__x86_64__)
 #define GZ_HAVE_AVX2 1
 #include <immintrin.h>
 #define GZ_AVX2 __attribute__((target("avx2")))
+#define GZ_AVX512 __attribute__((target("avx512f,avx512vl")))
 #else
 #define GZ_HAVE_AVX2 0
 #endif
@@ -61,16 +63,19 @@ constexpr int ARR_PASSES = 1;
 // Problems with this many entries or more are solved without the GIL.
 constexpr npy_intp GIL_RELEASE_ENTRIES = 4096;
 
-// The kernels in use: SIMD_AVX2 when the CPU has AVX2 (set at import), else SIMD_NONE.
-enum Simd : int { SIMD_NONE = 0, SIMD_AVX2 = 1 };
+// The kernels in use: the widest the CPU has (set at import).
+enum Simd : int { SIMD_NONE = 0, SIMD_AVX2 = 1, SIMD_AVX512 = 2 };
 int g_simd = SIMD_NONE;
 
-// Below this many columns the scalar kernels are faster (no call and lane set-up per row).
+// Below this many columns the scalar kernels are faster (no call and lane set-up per row),
+// and below AVX512_MIN_COLUMNS the AVX2 ones are (measured on an AMD EPYC, Zen 5).
 constexpr int SIMD_MIN_COLUMNS = 32;
+constexpr int AVX512_MIN_COLUMNS = 128;
 
 int detect_simd() {
 #if GZ_HAVE_AVX2
     __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl")) return SIMD_AVX512;
     if (__builtin_cpu_supports("avx2")) return SIMD_AVX2;
 #endif
     return SIMD_NONE;
@@ -219,7 +224,7 @@ inline double reduced_min(const double* row, const double* v, int a, int b) {
 }
 
 // ---------------------------------------------------------------------------------
-// Row kernels. Every kernel set (scalar, AVX2) computes the same values with the same
+// Row kernels. Every kernel set (scalar, AVX2, AVX-512) computes the same values with the same
 // float64 operations and breaks ties the same way (the first column index wins).
 
 // The two smallest reduced costs row[j] - v[j] of a row, as in JV's augmenting row
@@ -523,6 +528,180 @@ struct Avx2Kernels {
         return -1;
     }
 };
+
+struct Avx512Kernels {
+    template <bool NEG>
+    GZ_AVX512 static Umins umins(const double* row, const double* v, int m) {
+        const __m512d sign = _mm512_set1_pd(-0.0);
+        __m512d u1 = _mm512_set1_pd(INF), u2 = u1;
+        __m512d j1 = _mm512_set1_pd(-1.0), j2 = j1;
+        __m512d jv = _mm512_setr_pd(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        const __m512d eight = _mm512_set1_pd(8.0);
+        int j = 0;
+        for (; j + 8 <= m; j += 8) {
+            __m512d z = _mm512_loadu_pd(row + j);
+            if (NEG) z = _mm512_castsi512_pd(_mm512_xor_si512(_mm512_castpd_si512(z), _mm512_castpd_si512(sign)));
+            const __m512d h = _mm512_sub_pd(z, _mm512_loadu_pd(v + j));
+            const __mmask8 lt1 = _mm512_cmp_pd_mask(h, u1, _CMP_LT_OQ);
+            const __mmask8 lt2 = _mm512_cmp_pd_mask(h, u2, _CMP_LT_OQ);
+            u2 = _mm512_mask_blend_pd(lt1, _mm512_mask_blend_pd(lt2, u2, h), u1);
+            j2 = _mm512_mask_blend_pd(lt1, _mm512_mask_blend_pd(lt2, j2, jv), j1);
+            u1 = _mm512_mask_blend_pd(lt1, u1, h);
+            j1 = _mm512_mask_blend_pd(lt1, j1, jv);
+            jv = _mm512_add_pd(jv, eight);
+        }
+        alignas(64) double a1[8], a2[8], b1[8], b2[8];
+        _mm512_store_pd(a1, u1);
+        _mm512_store_pd(a2, u2);
+        _mm512_store_pd(b1, j1);
+        _mm512_store_pd(b2, j2);
+        Umins r{INF, INF, -1, -1};
+        for (int k = 0; k < 8; ++k) {
+            if (b1[k] >= 0.0) umins_insert(r, a1[k], (int)b1[k]);
+            if (b2[k] >= 0.0) umins_insert(r, a2[k], (int)b2[k]);
+        }
+        for (; j < m; ++j) {
+            const double h = load<NEG>(row + j) - v[j];
+            if (h < INF) umins_insert(r, h, j);
+        }
+        return r;
+    }
+
+    template <bool NEG, bool INIT>
+    GZ_AVX512 static PassMin pass(const double* row, const double* v, double* d, int* pred, const double* fpen,
+                                  int m, int i, double h, double lvl, Ready& rd) {
+        const double NaN = std::numeric_limits<double>::quiet_NaN();
+        const __m512d sign = _mm512_set1_pd(-0.0);
+        const __m512d vh = _mm512_set1_pd(h);
+        const __m512d vl = _mm512_set1_pd(lvl), zero = _mm512_setzero_pd(), vnan = _mm512_set1_pd(NaN);
+        const __m256i iv = _mm256_set1_epi32(i);
+        __m512d vmn = _mm512_set1_pd(INF), vmf = vmn;
+        __m512d vjm = _mm512_set1_pd(-1.0);
+        __m512d jv = _mm512_setr_pd(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        const __m512d eight = _mm512_set1_pd(8.0);
+        int j = 0;
+        for (; j + 8 <= m; j += 8) {
+            __m512d z = _mm512_loadu_pd(row + j);
+            if (NEG) z = _mm512_castsi512_pd(_mm512_xor_si512(_mm512_castpd_si512(z), _mm512_castpd_si512(sign)));
+            __m512d dj;
+            if (INIT) {
+                dj = _mm512_sub_pd(z, _mm512_loadu_pd(v + j));
+                _mm512_storeu_pd(d + j, dj);
+                _mm256_storeu_si256(reinterpret_cast<__m256i*>(pred + j), iv);
+            } else {
+                const __m512d v2 = _mm512_sub_pd(_mm512_sub_pd(z, _mm512_loadu_pd(v + j)), vh);
+                dj = _mm512_loadu_pd(d + j);
+                const __mmask8 lt = _mm512_cmp_pd_mask(v2, dj, _CMP_LT_OQ);  // false for NaN (reached)
+                if (lt) {
+                    _mm256_mask_storeu_epi32(pred + j, lt, iv);
+                    dj = _mm512_mask_blend_pd(lt, dj, v2);
+                    unsigned me = _mm512_mask_cmp_pd_mask(lt, v2, vl, _CMP_EQ_OQ);
+                    if (me) {
+                        const unsigned mf2 = _mm512_mask_cmp_pd_mask((__mmask8)me, _mm512_loadu_pd(fpen + j), zero, _CMP_EQ_OQ);
+                        if (mf2) {
+                            const int je = j + __builtin_ctz(mf2);
+                            return PassMin{lvl, lvl, je, je};
+                        }
+                        dj = _mm512_mask_blend_pd((__mmask8)me, dj, vnan);
+                        while (me) {
+                            rd.col[rd.n] = j + __builtin_ctz(me);
+                            rd.lab[rd.n++] = lvl;
+                            me &= me - 1;
+                        }
+                    }
+                    _mm512_storeu_pd(d + j, dj);
+                }
+            }
+            const __mmask8 lt2 = _mm512_cmp_pd_mask(dj, vmn, _CMP_LT_OQ);
+            vmn = _mm512_mask_blend_pd(lt2, vmn, dj);
+            vjm = _mm512_mask_blend_pd(lt2, vjm, jv);
+            vmf = _mm512_mask_min_pd(vmf, (__mmask8)0xFF, _mm512_add_pd(dj, _mm512_loadu_pd(fpen + j)), vmf);  // NaN: keeps vmf
+            jv = _mm512_add_pd(jv, eight);
+        }
+        alignas(64) double a[8], b[8], f[8];
+        _mm512_store_pd(a, vmn);
+        _mm512_store_pd(b, vjm);
+        _mm512_store_pd(f, vmf);
+        double mn = INF, mf = INF;
+        int jm = -1;
+        for (int k = 0; k < 8; ++k) {
+            mf = f[k] < mf ? f[k] : mf;
+            if (b[k] >= 0.0 && (a[k] < mn || (a[k] == mn && (int)b[k] < jm))) {
+                mn = a[k];
+                jm = (int)b[k];
+            }
+        }
+        for (; j < m; ++j) {
+            double dj;
+            if (INIT) {
+                dj = load<NEG>(row + j) - v[j];
+                d[j] = dj;
+                pred[j] = i;
+            } else {
+                dj = d[j];
+                const double v2 = load<NEG>(row + j) - v[j] - h;
+                if (v2 < dj) {
+                    pred[j] = i;
+                    if (v2 == lvl) {
+                        if (fpen[j] == 0.0) return PassMin{lvl, lvl, j, j};
+                        rd.col[rd.n] = j;
+                        rd.lab[rd.n++] = lvl;
+                        dj = NaN;
+                    } else {
+                        dj = v2;
+                    }
+                    d[j] = dj;
+                }
+            }
+            if (dj < mn) {
+                mn = dj;
+                jm = j;
+            }
+            const double kf = dj + fpen[j];
+            if (kf < mf) mf = kf;
+        }
+        return PassMin{mn, mf, jm, -1};
+    }
+
+    GZ_AVX512 static void reach_level(double* d, int m, double target, Ready& rd) {
+        const __m512d t = _mm512_set1_pd(target);
+        const __m512d vnan = _mm512_set1_pd(std::numeric_limits<double>::quiet_NaN());
+        int j = 0;
+        for (; j + 8 <= m; j += 8) {
+            const __m512d dj = _mm512_loadu_pd(d + j);
+            unsigned mk = _mm512_cmp_pd_mask(dj, t, _CMP_EQ_OQ);
+            if (mk) {
+                _mm512_mask_storeu_pd(d + j, (__mmask8)mk, vnan);
+                while (mk) {
+                    rd.col[rd.n] = j + __builtin_ctz(mk);
+                    rd.lab[rd.n++] = target;
+                    mk &= mk - 1;
+                }
+            }
+        }
+        for (; j < m; ++j) {
+            if (d[j] == target) {
+                d[j] = std::numeric_limits<double>::quiet_NaN();
+                rd.col[rd.n] = j;
+                rd.lab[rd.n++] = target;
+            }
+        }
+    }
+
+    GZ_AVX512 static int first_free_at(const double* d, const double* fpen, int m, double target) {
+        const __m512d t = _mm512_set1_pd(target), zero = _mm512_setzero_pd();
+        int j = 0;
+        for (; j + 8 <= m; j += 8) {
+            const __mmask8 hit = _mm512_mask_cmp_pd_mask(_mm512_cmp_pd_mask(_mm512_loadu_pd(d + j), t, _CMP_EQ_OQ),
+                                                         _mm512_loadu_pd(fpen + j), zero, _CMP_EQ_OQ);
+            if (hit) return j + __builtin_ctz((unsigned)hit);
+        }
+        for (; j < m; ++j) {
+            if (fpen[j] == 0.0 && d[j] == target) return j;
+        }
+        return -1;
+    }
+};
 #endif
 
 // ---------------------------------------------------------------------------------
@@ -731,7 +910,8 @@ int solve_wide(int n, int m, const double* c, Work& w) {
 template <bool NEG>
 int solve_square_any(int n, const double* c, Work& w) {
 #if GZ_HAVE_AVX2
-    if (g_simd == SIMD_AVX2 && n >= SIMD_MIN_COLUMNS) return solve_square<Avx2Kernels, NEG>(n, c, w);
+    if (g_simd >= SIMD_AVX512 && n >= AVX512_MIN_COLUMNS) return solve_square<Avx512Kernels, NEG>(n, c, w);
+    if (g_simd >= SIMD_AVX2 && n >= SIMD_MIN_COLUMNS) return solve_square<Avx2Kernels, NEG>(n, c, w);
 #endif
     return solve_square<ScalarKernels, NEG>(n, c, w);
 }
@@ -739,7 +919,8 @@ int solve_square_any(int n, const double* c, Work& w) {
 template <bool NEG>
 int solve_wide_any(int n, int m, const double* c, Work& w) {
 #if GZ_HAVE_AVX2
-    if (g_simd == SIMD_AVX2 && m >= SIMD_MIN_COLUMNS) return solve_wide<Avx2Kernels, NEG>(n, m, c, w);
+    if (g_simd >= SIMD_AVX512 && m >= AVX512_MIN_COLUMNS) return solve_wide<Avx512Kernels, NEG>(n, m, c, w);
+    if (g_simd >= SIMD_AVX2 && m >= SIMD_MIN_COLUMNS) return solve_wide<Avx2Kernels, NEG>(n, m, c, w);
 #endif
     return solve_wide<ScalarKernels, NEG>(n, m, c, w);
 }
@@ -1730,7 +1911,7 @@ PyObject* py_fleet_candidates(PyObject*, PyObject* const* args, Py_ssize_t nargs
     return out;
 }
 
-const char* simd_name(int s) { return s == SIMD_AVX2 ? "avx2" : "none"; }
+const char* simd_name(int s) { return s == SIMD_AVX512 ? "avx512" : s == SIMD_AVX2 ? "avx2" : "none"; }
 
 // _simd() -> the name of the kernels in use; _set_simd(name) -> the previous name. For the
 // tests, which run both kernel sets against the same oracles; not thread-safe with solves.
@@ -1745,10 +1926,12 @@ PyObject* py_set_simd(PyObject*, PyObject* arg) {
     int want;
     if (std::strcmp(name, "none") == 0) {
         want = SIMD_NONE;
-    } else if (std::strcmp(name, "avx2") == 0 && detect_simd() == SIMD_AVX2) {
+    } else if (std::strcmp(name, "avx2") == 0 && detect_simd() >= SIMD_AVX2) {
         want = SIMD_AVX2;
+    } else if (std::strcmp(name, "avx512") == 0 && detect_simd() >= SIMD_AVX512) {
+        want = SIMD_AVX512;
     } else {
-        PyErr_Format(PyExc_ValueError, "_set_simd: expected 'none' or a kernel set this CPU runs (%s), got %R",
+        PyErr_Format(PyExc_ValueError, "_set_simd: expected 'none' or a kernel set this CPU runs (up to %s), got %R",
                      simd_name(detect_simd()), arg);
         return nullptr;
     }
@@ -1758,9 +1941,10 @@ PyObject* py_set_simd(PyObject*, PyObject* arg) {
 }
 
 PyMethodDef methods[] = {
-    {"_simd", py_simd, METH_NOARGS, "_simd() -> the name of the dense solver's kernels in use ('avx2' or 'none')."},
+    {"_simd", py_simd, METH_NOARGS,
+     "_simd() -> the name of the dense solver's kernels in use ('avx512', 'avx2' or 'none')."},
     {"_set_simd", py_set_simd, METH_O,
-     "_set_simd(name) -> previous name: use the 'none' (portable) or 'avx2' kernels (tests)."},
+     "_set_simd(name) -> previous name: use the 'none' (portable), 'avx2' or 'avx512' kernels (tests)."},
     {"linear_sum_assignment", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(py_linear_sum_assignment)),
      METH_FASTCALL | METH_KEYWORDS,
      "linear_sum_assignment(cost_matrix, maximize=False) -> (row_ind, col_ind)\n\n"
