@@ -1,12 +1,20 @@
-"""Per-robot pipeline: speed (default) and tracking accuracy (``--accuracy``).
+"""Per-robot pipeline: throughput (default), per-stage times (``--stages``) and tracking accuracy (``--accuracy``).
 
-Speed: one run at 640x480 with 3 faces (enrolled face crops composited over a real photo
+Throughput: two 640x480 clips with 3 moving faces (90 px and 52 px wide, the second a face
+at working distance), each run through the library call (``Perception.process`` on decoded
+frames) and through ``gazesel track --json`` end to end (decode and JSON included, the gaps
+between its output lines), with and without a gallery, beside the naive pipeline in the same
+run; every row gives mean, fps, p99 and max first, then p50 and p90, with the machine's load.
+
+    .venv/bin/python benchmarks/pipeline.py [--frames 300] [--sizes 90 52] [--repeat 2]
+
+Stages (``--stages``): one run at 640x480 with 3 faces (enrolled face crops composited over a real photo
 without people, moving a little every frame) times, in steady state (every track confirmed
 and its identity window full), the default ``Perception``, the paper-style naive pipeline
 (full-frame detection and an embedding for every face every frame,
 ``PerceptionConfig.paper()``) and each stage alone, and prints medians side by side.
 
-    .venv/bin/python benchmarks/pipeline.py [--frames 200] [--naive-frames 20]
+    .venv/bin/python benchmarks/pipeline.py --stages [--frames 200] [--naive-frames 20]
 
 Accuracy: synthetic sequences with known identities (people entering, crossing, leaving)
 score both pipelines with the paper's Table VIII protocol (a frame succeeds when every
@@ -165,6 +173,32 @@ def scenario(name: str, people: dict[str, list[np.ndarray]], probe: int = -1,
 
 
 SCENARIOS = ("static3", "enter_cross_leave", "swap", "pass_in_front")
+
+
+def working_actors(people: dict[str, list[np.ndarray]], face_px: int, wobble: float = 4.0,
+                   frames: int = 300, probe: int = -1) -> list[Actor]:
+    """Three people in view throughout, each drifting about 50 px over ``frames`` frames and
+    wobbling by ``wobble`` px, faces ``face_px`` wide (the throughput clips: 90 px, and 52 px,
+    a face at 1.5-2 m from a 640x480 60-degree camera)."""
+    names = list(people)
+    c = {n: people[n][probe] for n in names}
+    return [
+        Actor(names[0], c[names[0]], _linear(0, frames, (150, 200), (200, 230), face_px, wobble)),
+        Actor(names[1], c[names[1]], _linear(0, frames, (320, 250), (290, 220), face_px, wobble)),
+        Actor(names[2], c[names[2]], _linear(0, frames, (490, 210), (450, 260), face_px, wobble)),
+    ]
+
+
+def write_clip(path: Path, actors: Sequence[Actor], background: np.ndarray, frames: int, fps: float = 30.0) -> Path:
+    """Render ``actors`` over ``background`` into an mp4 file (mp4v) of ``frames`` frames."""
+    cv2 = _cv2()
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (background.shape[1], background.shape[0]))
+    if not w.isOpened():
+        raise OSError(f"cannot write a video to {path}")
+    for img, _ in render(actors, background, frames):
+        w.write(img)
+    w.release()
+    return path
 
 
 def render(actors: Sequence[Actor], background: np.ndarray, n_frames: int) -> Iterator[tuple[np.ndarray, dict[str, tuple]]]:
@@ -407,10 +441,124 @@ def run_speed(frames: int, naive_frames: int, data: Path) -> None:
         print(f"{k:<46}{_median_ms(v):>10.2f}")
 
 
+# ----------------------------------------------------------------------------- throughput
+
+
+def frame_stats(ms: Sequence[float]) -> dict[str, float]:
+    """Mean, p50, p90, p99, max (ms) and sustained fps (frames over their summed time) of frame times."""
+    a = np.asarray(ms, dtype=np.float64)
+    if a.size == 0:
+        return {k: float("nan") for k in ("mean", "p50", "p90", "p99", "max", "fps")}
+    return {"mean": float(a.mean()), "p50": float(np.percentile(a, 50)), "p90": float(np.percentile(a, 90)),
+            "p99": float(np.percentile(a, 99)), "max": float(a.max()), "fps": float(1e3 * a.size / a.sum())}
+
+
+def _stats_row(label: str, ms: Sequence[float], load: tuple[float, float], extra: str = "") -> str:
+    st = frame_stats(ms)
+    return (f"{label:<44}{st['mean']:>7.1f}{st['fps']:>7.1f}{st['p99']:>7.1f}{st['max']:>7.1f}{st['p50']:>7.1f}"
+            f"{st['p90']:>7.1f}{len(ms):>7d}   {load[0]:.2f}-{load[1]:.2f}  {extra}")
+
+
+_HEADER = (f"{'':<44}{'mean':>7}{'fps':>7}{'p99':>7}{'max':>7}{'p50':>7}{'p90':>7}{'frames':>7}   load    "
+           "tracks / faces")
+
+
+def _cli_frame_times(cmd: list[str], skip: int) -> tuple[list[float], str]:
+    """Frame times (ms) of a ``gazesel track --json`` run: the gaps between its output lines, as
+    this process receives them (decode, perception and JSON included), after ``skip`` frames."""
+    import json
+    import os
+    import subprocess
+
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    stamps, tracks, faces = [], set(), 0
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        stamps.append(time.perf_counter())
+        rec = json.loads(line)
+        tracks.update(f["track"] for f in rec["faces"])
+        faces += len(rec["faces"])
+    err = proc.stderr.read().decode() if proc.stderr else ""
+    if proc.wait() != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed: {err}")
+    gaps = list(1e3 * np.diff(stamps))[skip:]
+    return gaps, f"{len(tracks)} tracks, {faces / max(len(stamps), 1):.2f} faces/frame"
+
+
+def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[int], repeat: int) -> None:
+    """Sustained frame times of the library call and of ``gazesel track`` end to end, beside the naive pipeline."""
+    import os
+    import tempfile
+
+    from gazesel.vision import PinholeCamera
+    from gazesel.vision.identity import FaceEmbedder
+    from gazesel.vision.pipeline import Perception, PerceptionConfig
+
+    people = load_people(data)
+    bg = load_background(data)
+    embedder = FaceEmbedder()
+    gallery = build_gallery(people, bg, enroll=range(0, 6), embedder=embedder)
+    camera = PinholeCamera.from_fov(WIDTH, HEIGHT, math.radians(60.0))
+    exe = str(Path(sys.executable).with_name("gazesel"))
+    skip = 10  # the first frames: tracks start, windows fill
+    print(f"Throughput at {WIDTH}x{HEIGHT}, 3 moving faces, {frames} frames per clip (frame times in ms, after the "
+          f"first {skip}; fps = frames / their summed time; load = os.getloadavg() 1-min before-after each run; "
+          f"{os.cpu_count()} cores)")
+    with tempfile.TemporaryDirectory() as tmp:
+        gpath = Path(tmp) / "gallery.npz"
+        gallery.save(gpath)
+        for size in sizes:
+            actors = working_actors(people, size, frames=frames)
+            clip = write_clip(Path(tmp) / f"clip{size}.mp4", actors, bg, frames)
+            imgs = [img for img, _ in render(actors, bg, frames)]
+            print()
+            print(f"faces {size} px wide")
+            print(_HEADER)
+            for rep_i in range(repeat):
+                library = [
+                    ("library: naive (paper), gallery", PerceptionConfig.paper(), gallery, naive_frames),
+                    ("library: in-process, detect, gallery", PerceptionConfig(), gallery, frames),
+                    ("library: in-process, refit, gallery", PerceptionConfig(follow="refit"), gallery, frames),
+                    ("library: 2 workers, refit, gallery", PerceptionConfig(follow="refit", workers=2), gallery, frames),
+                    ("library: 2 workers, refit, no gallery", PerceptionConfig(follow="refit", workers=2), None, frames),
+                ]
+                for label, cfg, g, n in library:
+                    load0 = os.getloadavg()[0]
+                    p = Perception(camera, g, cfg, embedder=embedder if g is not None else None)
+                    ms, tracks, faces = [], set(), 0
+                    with p:
+                        for i, img in enumerate(imgs[: skip + n]):
+                            t0 = time.perf_counter()
+                            out = p.process(img)
+                            dt = time.perf_counter() - t0
+                            if i < skip:
+                                time.sleep(max(0.0, 1 / 30 - dt))  # a camera's first frames: the workers start work
+                            else:
+                                ms.append(1e3 * dt)
+                            tracks.update(f.track for f in out.faces)
+                            faces += len(out.faces)
+                    print(_stats_row(label, ms, (load0, os.getloadavg()[0]),
+                                     f"{len(tracks)} tracks, {faces / (skip + n):.2f} faces/frame"))
+                cli = [
+                    ("gazesel track --paper --gallery (naive)", ["--paper", "--gallery", str(gpath),
+                                                                 "--max-frames", str(skip + 1 + naive_frames)]),
+                    ("gazesel track --workers 0 --follow detect", ["--workers", "0", "--follow", "detect"]),
+                    ("  same, --gallery", ["--workers", "0", "--follow", "detect", "--gallery", str(gpath)]),
+                    ("gazesel track (default: 2 workers, refit)", []),
+                    ("  same, --gallery", ["--gallery", str(gpath)]),
+                ]
+                for label, extra in cli:
+                    load0 = os.getloadavg()[0]
+                    ms, what = _cli_frame_times([exe, "track", str(clip), "--json", "--quiet", *extra], skip)
+                    print(_stats_row(label, ms, (load0, os.getloadavg()[0]), what))
+
+
 # ----------------------------------------------------------------------------- accuracy
 
 
-def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = None) -> None:
+def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = None,
+                 perception_sets: dict[str, Any] | None = None) -> None:
     from gazesel.vision import PinholeCamera
     from gazesel.vision.identity import FaceEmbedder
     from gazesel.vision.pipeline import Perception, PerceptionConfig
@@ -421,7 +569,7 @@ def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = 
     gallery = build_gallery(people, bg, enroll=range(0, 6), embedder=embedder)
     camera = PinholeCamera.from_fov(WIDTH, HEIGHT, math.radians(60.0))
     configs = [("default", PerceptionConfig())]
-    variant = _variant(tracker_sets)
+    variant = _variant(tracker_sets, perception_sets)
     if variant is not None:
         configs.append(variant)
     if naive:
@@ -443,17 +591,19 @@ def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = 
     run_videos(data, embedder, [("default", PerceptionConfig())] + ([variant] if variant else []))
 
 
-def _variant(tracker_sets: dict[str, Any] | None) -> tuple[str, Any] | None:
-    """``("default+FIELD=VALUE...", PerceptionConfig with those TrackerConfig fields)``, or ``None``."""
+def _variant(tracker_sets: dict[str, Any] | None, perception_sets: dict[str, Any] | None = None
+             ) -> tuple[str, Any] | None:
+    """``("+FIELD=VALUE...", PerceptionConfig with those TrackerConfig and PerceptionConfig fields)``, or ``None``."""
     import dataclasses
 
     from gazesel.vision.pipeline import PerceptionConfig
 
-    if not tracker_sets:
+    if not tracker_sets and not perception_sets:
         return None
-    cfg = PerceptionConfig()
-    label = "+" + ",".join(f"{k}={v}" for k, v in tracker_sets.items())
-    return label, dataclasses.replace(cfg, tracker=dataclasses.replace(cfg.tracker, **tracker_sets))
+    cfg = dataclasses.replace(PerceptionConfig(), **(perception_sets or {}))
+    both = {**(perception_sets or {}), **(tracker_sets or {})}
+    label = "+" + ",".join(f"{k}={v}" for k, v in both.items())
+    return label, dataclasses.replace(cfg, tracker=dataclasses.replace(cfg.tracker, **(tracker_sets or {})))
 
 
 VIDEOS = (
@@ -533,31 +683,51 @@ def run_videos(data: Path, embedder: Any, configs: list[tuple[str, Any]] | None 
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=200, help="steady-state frames of the default pipeline")
-    ap.add_argument("--naive-frames", type=int, default=20, help="steady-state frames of the naive pipeline")
+    ap.add_argument("--frames", type=int, default=300, help="frames per clip (--stages: steady-state frames)")
+    ap.add_argument("--naive-frames", type=int, default=20, help="frames of the naive pipeline")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[90, 52], metavar="PX",
+                    help="face widths of the throughput clips (default: 90 52)")
+    ap.add_argument("--repeat", type=int, default=1, help="throughput: run every row this many times")
+    ap.add_argument("--stages", action="store_true",
+                    help="the per-stage breakdown of the in-process pipeline (medians) instead of the throughput")
     ap.add_argument("--accuracy", action="store_true", help="measure tracking accuracy instead of speed")
     ap.add_argument("--no-naive", action="store_true", help="with --accuracy: skip the (slow) naive pipeline")
     ap.add_argument("--data", type=Path, default=DATA, help="the shared data folder (default: ../shared/data)")
     ap.add_argument("--tracker-set", action="append", default=[], metavar="FIELD=VALUE",
                     help="with --accuracy: also run the default pipeline with this TrackerConfig field changed "
                          "(Python literal or inf, repeatable), side by side")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="with --accuracy: also run the default pipeline with this PerceptionConfig field changed "
+                         "(e.g. follow='refit'; Python literal, repeatable), side by side (with --tracker-set: "
+                         "one variant with both)")
     args = ap.parse_args(argv)
-    sets = {}
-    for item in args.tracker_set:
-        if "=" not in item:
-            ap.error(f"--tracker-set: expected FIELD=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        try:
-            sets[k.strip()] = ast.literal_eval(v.strip())
-        except (ValueError, SyntaxError):
-            sets[k.strip()] = float(v.strip())  # inf, nan
+
+    def parse(items: list[str], flag: str) -> dict[str, Any]:
+        sets: dict[str, Any] = {}
+        for item in items:
+            if "=" not in item:
+                ap.error(f"{flag}: expected FIELD=VALUE, got {item!r}")
+            k, v = item.split("=", 1)
+            try:
+                sets[k.strip()] = ast.literal_eval(v.strip())
+            except (ValueError, SyntaxError):
+                try:
+                    sets[k.strip()] = float(v.strip())  # inf, nan
+                except ValueError:
+                    sets[k.strip()] = v.strip()  # a bare word: follow=refit
+        return sets
+
+    sets = parse(args.tracker_set, "--tracker-set")
+    psets = parse(args.set, "--set")
     if not (args.data / JOHNS).is_dir():
         print(f"data not found: {args.data / JOHNS}", file=sys.stderr)
         return 2
     if args.accuracy:
-        run_accuracy(args.data, naive=not args.no_naive, tracker_sets=sets)
-    else:
+        run_accuracy(args.data, naive=not args.no_naive, tracker_sets=sets, perception_sets=psets)
+    elif args.stages:
         run_speed(args.frames, args.naive_frames, args.data)
+    else:
+        run_throughput(args.data, args.frames, args.naive_frames, args.sizes, args.repeat)
     return 0
 
 

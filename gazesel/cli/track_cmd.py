@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -36,10 +37,16 @@ def register(sub: Any) -> None:
     p.add_argument("--hfov-deg", type=float, default=60.0, metavar="DEG",
                    help="horizontal field of view when no --camera is given (default: %(default)g, a typical webcam)")
     p.add_argument("--detect-every", type=int, default=None, metavar="N",
-                   help="full-frame detection every N frames (default: the library's, 10); faces are re-detected "
-                        "around their tracks in between")
+                   help="full-frame detection every N frames, in this process (default: with --workers 0, the "
+                        "library's 10; with workers the search runs whenever its worker is free)")
     p.add_argument("--paper", action="store_true",
                    help="the paper's per-frame pipeline: full-frame detection and an embedding for every face every frame")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes for the full-frame search and the embeddings, so that no frame waits for "
+                        "them (default: 2; 0 runs everything in this process, in order, as --paper does)")
+    p.add_argument("--follow", choices=("refit", "detect"), default="refit",
+                   help="follow a face between searches by refitting its landmarks (default) or by re-detecting it "
+                        "in its region every frame")
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -98,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--max-frames: expected a positive number, got {args.max_frames}")
     if args.detect_every is not None and args.detect_every < 1:
         raise CommandError(f"--detect-every: expected a positive number, got {args.detect_every}")
+    if args.workers is not None and not 0 <= args.workers <= 16:
+        raise CommandError(f"--workers: expected a number of worker processes in 0..16, got {args.workers}")
     if not (0.0 < args.hfov_deg < 180.0):
         raise CommandError(f"--hfov-deg: expected degrees in (0, 180), got {args.hfov_deg:g}")
     from ..vision._models import import_cv2
@@ -121,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
             raise CommandError(f"--calibration: {exc}") from None
 
     cap, is_camera = _open(cv2, args.source)
-    writer = None
+    writer = perception = restore = None
     try:
         claimed = None if is_camera else _claimed_frames(cv2, cap)
         ok, frame = cap.read()
@@ -135,12 +144,21 @@ def run(args: argparse.Namespace) -> int:
                 camera.check_image(frame, "VIDEO_OR_CAMERA_INDEX")
             except ValueError as exc:
                 raise CommandError(f"--calibration: {exc}") from None
-        cfg = PerceptionConfig.paper() if args.paper else PerceptionConfig()
-        if args.detect_every is not None:
-            from dataclasses import replace
+        from dataclasses import replace
 
+        cfg = PerceptionConfig.paper() if args.paper else PerceptionConfig(follow=args.follow)
+        workers = args.workers if args.workers is not None else (0 if args.paper or args.detect_every else 2)
+        # a file is read faster than a camera: its frames wait for the first search and first embeddings
+        cfg = replace(cfg, workers=workers, first_wait=0.0 if is_camera else 1.0)
+        if args.detect_every is not None:
             cfg = replace(cfg, detect_every=args.detect_every)
         perception = Perception(camera, gallery, cfg)
+        from ..vision.workers import WorkerError
+
+        try:
+            perception.start()  # the workers load their models before the first frame
+        except WorkerError as exc:
+            raise CommandError(f"--workers: {exc}", 1) from None
         if args.out is not None:
             fps = cap.get(cv2.CAP_PROP_FPS)
             fps = fps if fps and math.isfinite(fps) and fps > 0 else 30.0
@@ -157,8 +175,12 @@ def run(args: argparse.Namespace) -> int:
         identities: dict[str, int] = {}
         n = 0
         ended = False  # the source ran out of frames (rather than --max-frames)
+        from .serve_cmd import install_stop_handlers
+
+        stop = threading.Event()  # SIGINT/SIGTERM end the loop after the frame in hand
+        restore = install_stop_handlers(stop)
         with tqdm(total=total, desc="tracking", unit="frame", file=sys.stderr, disable=args.quiet, leave=False) as bar:
-            while ok:
+            while ok and not stop.is_set():
                 out = perception.process(frame)
                 n += 1
                 for f in out.faces:
@@ -179,6 +201,10 @@ def run(args: argparse.Namespace) -> int:
                                        f"the first was {w}x{h}", 1)
         sys.stdout.flush()
     finally:
+        if restore is not None:
+            restore()
+        if perception is not None:
+            perception.close()
         cap.release()
         if writer is not None:
             writer.release()

@@ -182,6 +182,19 @@ class FaceDetector(abc.ABC):
         x0, y0, x1, y1 = check_roi(roi, img.shape)
         return self._detect(img[y0:y1, x0:x1]).shifted(x0, y0)
 
+    def detect_rgb(self, rgb: Any, roi: Any = None) -> Detections:
+        """:meth:`detect` on an image already converted to RGB (one conversion per frame, shared by
+        every stage); the same result as ``detect(BGR of rgb, roi)``."""
+        img = check_image(rgb, "rgb")
+        if roi is None:
+            return self._detect_rgb(img)
+        x0, y0, x1, y1 = check_roi(roi, img.shape)
+        return self._detect_rgb(img[y0:y1, x0:x1]).shifted(x0, y0)
+
+    def _detect_rgb(self, rgb: NDArray[np.uint8]) -> Detections:
+        """Faces in a validated RGB image; backends that work in RGB override this."""
+        return self._detect(np.ascontiguousarray(rgb[:, :, ::-1]))
+
     __call__ = detect
 
     @abc.abstractmethod
@@ -190,8 +203,12 @@ class FaceDetector(abc.ABC):
 
 
 def _rgb(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
-    # a new C-contiguous RGB copy (dlib wants RGB; the caller's frame is never touched)
-    return np.ascontiguousarray(image[:, :, ::-1])
+    # a new C-contiguous RGB copy (dlib wants RGB; the caller's frame is never touched);
+    # cv2.cvtColor gives the same bytes as image[:, :, ::-1] about 20x faster
+    from ._models import import_cv2
+
+    cv2 = import_cv2()
+    return cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_BGR2RGB)
 
 
 def _rect_xyxy(r: Any) -> list[float]:
@@ -219,7 +236,10 @@ class HogFaceDetector(FaceDetector):
         self._detector = import_dlib().get_frontal_face_detector()
 
     def _detect(self, image: NDArray[np.uint8]) -> Detections:
-        rects, scores, _ = self._detector.run(_rgb(image), self.upsample, self.threshold)
+        return self._detect_rgb(_rgb(image))
+
+    def _detect_rgb(self, rgb: NDArray[np.uint8]) -> Detections:
+        rects, scores, _ = self._detector.run(rgb, self.upsample, self.threshold)
         if not rects:
             return Detections.empty()
         return Detections(np.array([_rect_xyxy(r) for r in rects]), np.asarray(scores, dtype=np.float64))
@@ -242,7 +262,10 @@ class CnnFaceDetector(FaceDetector):
         self._detector = import_dlib().cnn_face_detection_model_v1(str(model_path("cnn_face_detector")))
 
     def _detect(self, image: NDArray[np.uint8]) -> Detections:
-        found = self._detector(_rgb(image), self.upsample)
+        return self._detect_rgb(_rgb(image))
+
+    def _detect_rgb(self, rgb: NDArray[np.uint8]) -> Detections:
+        found = self._detector(rgb, self.upsample)
         if len(found) == 0:
             return Detections.empty()
         return Detections(np.array([_rect_xyxy(d.rect) for d in found]),

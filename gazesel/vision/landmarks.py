@@ -26,6 +26,8 @@ __all__ = [
     "interocular_distance",
     "normalized_mean_error",
     "MIRROR_68",
+    "BOX_SHAPE_68",
+    "box_from_landmarks",
 ]
 
 PAPER_POINTS = ("sellion", "right_eye", "left_eye", "right_ear", "left_ear", "menton", "nose", "stomion")
@@ -54,6 +56,48 @@ MIRROR_68 = tuple(
     + [64, 63, 62, 61, 60, 67, 66, 65]  # inner lips
 )
 """``MIRROR_68[i]`` is the point that ``i`` becomes in a left-right mirrored face."""
+
+
+BOX_SHAPE_68 = np.array([
+    (-0.4778, -0.2045), (-0.4778, -0.0733), (-0.4667, +0.0497), (-0.4545, +0.1818),
+    (-0.4079, +0.3068), (-0.3226, +0.4091), (-0.2333, +0.5000), (-0.1267, +0.5682),
+    (+0.0000, +0.5909), (+0.1222, +0.5698), (+0.2333, +0.5000), (+0.3333, +0.4111),
+    (+0.4000, +0.3068), (+0.4447, +0.1897), (+0.4722, +0.0604), (+0.4778, -0.0714),
+    (+0.4778, -0.2045), (-0.4000, -0.3080), (-0.3409, -0.3667), (-0.2556, -0.3901),
+    (-0.1698, -0.3864), (-0.0909, -0.3544), (+0.0714, -0.3528), (+0.1591, -0.3750),
+    (+0.2473, -0.3864), (+0.3333, -0.3611), (+0.3889, -0.3039), (+0.0000, -0.2500),
+    (-0.0027, -0.1705), (+0.0000, -0.0899), (+0.0000, +0.0000), (-0.1000, +0.0500),
+    (-0.0556, +0.0682), (-0.0055, +0.0849), (+0.0455, +0.0682), (+0.0909, +0.0580),
+    (-0.2955, -0.2363), (-0.2500, -0.2725), (-0.1889, -0.2667), (-0.1364, -0.2273),
+    (-0.1923, -0.2222), (-0.2500, -0.2222), (+0.1264, -0.2222), (+0.1813, -0.2611),
+    (+0.2444, -0.2582), (+0.2955, -0.2263), (+0.2473, -0.2045), (+0.1818, -0.2056),
+    (-0.2000, +0.2273), (-0.1265, +0.2033), (-0.0556, +0.1818), (+0.0000, +0.1944),
+    (+0.0472, +0.1833), (+0.1264, +0.2045), (+0.2045, +0.2273), (+0.1264, +0.3056),
+    (+0.0472, +0.3389), (+0.0000, +0.3409), (-0.0660, +0.3353), (-0.1333, +0.3000),
+    (-0.1667, +0.2363), (-0.0556, +0.2273), (+0.0000, +0.2278), (+0.0469, +0.2273),
+    (+0.1703, +0.2333), (+0.0467, +0.2727), (-0.0027, +0.2778), (-0.0604, +0.2727)
+])
+"""Where dlib's 68 points sit in the box of dlib's HOG detector: ``(68, 2)``, relative to the
+box centre, in units of the box width (the median over 414 HOG detections with their
+landmarks, on the synthetic sequences of benchmarks/pipeline.py and the real videos it scores;
+the boxes are square)."""
+
+
+def box_from_landmarks(landmarks68: Any) -> NDArray[np.float64]:
+    """The detector-style box ``(..., 4)`` ``xyxy`` of faces whose 68 landmarks are ``(..., 68, 2)``.
+
+    A least-squares fit of :data:`BOX_SHAPE_68` (centre and scale, no rotation) to the points:
+    the box dlib's HOG detector would most likely have given for that face (median IoU 0.89
+    with the detector's own box on the 414 detections :data:`BOX_SHAPE_68` comes from). Used to
+    follow a face between detections: landmarks fitted in the predicted box give the new box.
+    """
+    lm = check_landmarks68(landmarks68)
+    shape = BOX_SHAPE_68 - BOX_SHAPE_68.mean(axis=0)
+    mean = lm.mean(axis=-2, keepdims=True)
+    scale = ((lm - mean) * shape).sum(axis=(-2, -1)) / float((shape * shape).sum())
+    centre = mean[..., 0, :] - scale[..., None] * BOX_SHAPE_68.mean(axis=0)
+    half = np.abs(scale)[..., None] / 2.0
+    return np.concatenate([centre - half, centre + half], axis=-1)
 
 
 def check_landmarks68(landmarks: Any, name: str = "landmarks68") -> NDArray[np.float64]:
@@ -136,6 +180,11 @@ class LandmarkDetector:
         """The 68 landmarks ``(n, 68, 2)`` (pixels) of each face box in ``image`` (BGR)."""
         return self._locate(image, detections_or_boxes, self.flip_average)[0]
 
+    def locate_rgb(self, rgb: Any, detections_or_boxes: Any) -> NDArray[np.float64]:
+        """:meth:`locate` on an image already converted to RGB (one conversion per frame, shared by
+        every stage); the same result as ``locate(BGR of rgb, boxes)``."""
+        return self._locate(rgb, detections_or_boxes, self.flip_average, is_rgb=True)[0]
+
     def locate_with_spread(
         self, image: Any, detections_or_boxes: Any
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -151,8 +200,8 @@ class LandmarkDetector:
         """
         return self._locate(image, detections_or_boxes, True, spread=True)
 
-    def _locate(self, image: Any, detections_or_boxes: Any, mirror: bool, spread: bool = False
-                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _locate(self, image: Any, detections_or_boxes: Any, mirror: bool, spread: bool = False,
+                is_rgb: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         img = check_image(image)
         boxes = _boxes(detections_or_boxes)
         h, w = img.shape[:2]
@@ -166,7 +215,10 @@ class LandmarkDetector:
             return out, apart
         import cv2
 
-        rgb = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2RGB)  # = img[:, :, ::-1], 20x faster
+        if is_rgb:
+            rgb = img
+        else:
+            rgb = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2RGB)  # = img[:, :, ::-1], 20x faster
         mirrored = cv2.flip(rgb, 1) if mirror else None  # = rgb[:, ::-1]
         last = img.shape[1] - 1
         for i, (x0, y0, x1, y1) in enumerate(boxes):

@@ -50,11 +50,16 @@ from .._validate import check_label_list, check_pose
 from ..tracking import FaceTracker, TrackerConfig, TrackUpdate
 from ..tracking.smoothing import FilterFactory
 
-__all__ = ["PerceptionConfig", "TrackedFace", "PerceptionFrame", "Perception", "IDENTITY_MODES", "STAGES"]
+__all__ = ["PerceptionConfig", "TrackedFace", "PerceptionFrame", "Perception", "IDENTITY_MODES", "FOLLOW_MODES",
+           "STAGES"]
 
 IDENTITY_MODES = ("votes", "confidences")
-STAGES = ("detect", "roi_detect", "track", "landmarks", "headpose", "embed", "identify", "scores")
-"""Names of the per-stage timings in :attr:`PerceptionFrame.timings` (seconds)."""
+FOLLOW_MODES = ("detect", "refit")
+STAGES = ("detect", "roi_detect", "refit", "track", "landmarks", "headpose", "embed", "identify", "scores")
+"""Names of the per-stage timings in :attr:`PerceptionFrame.timings` (seconds). With workers,
+``detect`` and ``embed`` count only the main process's share (sending a job, taking a result)."""
+
+_CHECK_FACE_PX = 80.0  # the window of dlib's HOG detector: a check region is searched at one scale
 
 
 def _int_at_least(value: Any, name: str, low: int) -> int:
@@ -112,6 +117,29 @@ class PerceptionConfig:
     * ``min_confidence`` — with ``"confidences"``, a gallery confidence at or below this
       counts as 0 (0.5: the gallery's own acceptance), so a stranger's faint similarity to
       everyone never earns them a leftover identity.
+    * ``follow`` — how a tracked face is found between full-frame detections: ``"detect"``
+      (default) re-detects it in its region every frame; ``"refit"`` fits the 68 landmarks in
+      its last box (moved by the latest search, see ``workers``), takes the box those
+      landmarks give (:func:`~gazesel.vision.landmarks.box_from_landmarks`) and checks that
+      a face is there with one HOG pass over that box scaled by ``refit_check_scale``, resized
+      so the face is 80 px wide (the detector's window), at ``refit_check_threshold``; only
+      when the check fails (and for the ``occluder_roi_scale`` regions) is the region
+      re-detected as with ``"detect"``. The landmarks of the fit are the face's landmarks for
+      head pose and identity, so a followed face costs one landmark fit and a small HOG pass.
+    * ``workers`` — 0 (default): everything runs in this process, in order, deterministically.
+      ``n >= 1``: ``n`` worker processes (:class:`~gazesel.vision.workers.PerceptionWorkers`,
+      started with ``worker_start``, niceness ``worker_nice``) run the full-frame search and
+      the embeddings while the frames go on; the search runs whenever its worker is free
+      (``detect_every`` is then unused), its boxes join the tracker when they arrive, moved to
+      the current frame (a box that matches a track as it was in the searched frame corrects
+      that track's box by the same amount; any other is a new face, refitted in the current
+      frame); an embedding's identity observation joins its track when it arrives. No frame
+      waits for a worker: a job is submitted only when a worker is free, except that with
+      ``first_wait`` > 0 a frame waits up to that many seconds for a *first* result: the
+      search in flight while nobody is tracked, and the first embedding of a track that has
+      no identity observation yet. That is for a video file, read faster than a camera: its
+      first frames would otherwise go by before the first results come back (0, default:
+      never).
     * ``tracker`` — the :class:`~gazesel.tracking.TrackerConfig`: the paper's numbers plus
       the size gate ``max_size_ratio=2`` (a detection continues a track only within a factor 2
       of its box width, so a false positive inside a near face's box cannot swap with the
@@ -133,6 +161,13 @@ class PerceptionConfig:
     identity_mode: str = "votes"
     min_confidence: float = 0.5
     tracker: TrackerConfig = field(default_factory=lambda: TrackerConfig(max_size_ratio=2.0))
+    follow: str = "detect"
+    refit_check_scale: float = 1.25
+    refit_check_threshold: float = 0.0
+    workers: int = 0
+    worker_start: str = "spawn"
+    worker_nice: int = 5
+    first_wait: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "detect_every", _int_at_least(self.detect_every, "detect_every", 1))
@@ -164,6 +199,27 @@ class PerceptionConfig:
             raise ValueError(f"identity_mode: expected one of {IDENTITY_MODES}, got {self.identity_mode!r}")
         if not isinstance(self.tracker, TrackerConfig):
             raise TypeError(f"tracker: expected a TrackerConfig, got {type(self.tracker).__name__}")
+        if self.follow not in FOLLOW_MODES:
+            raise ValueError(f"follow: expected one of {FOLLOW_MODES}, got {self.follow!r}")
+        scale = _number(self.refit_check_scale, "refit_check_scale", positive=True)
+        if scale is not None and scale < 1.0:
+            raise ValueError(f"refit_check_scale: expected a number >= 1, got {self.refit_check_scale!r}")
+        object.__setattr__(self, "refit_check_scale", scale)
+        if isinstance(self.refit_check_threshold, (bool, np.bool_)) or not isinstance(
+                self.refit_check_threshold, (int, float, np.integer, np.floating)) or not math.isfinite(
+                self.refit_check_threshold):
+            raise ValueError(f"refit_check_threshold: expected a finite number, got {self.refit_check_threshold!r}")
+        object.__setattr__(self, "refit_check_threshold", float(self.refit_check_threshold))
+        object.__setattr__(self, "workers", _int_at_least(self.workers, "workers", 0))
+        from .workers import START_METHODS
+
+        if self.worker_start not in START_METHODS:
+            raise ValueError(f"worker_start: expected one of {START_METHODS}, got {self.worker_start!r}")
+        nice = _int_at_least(self.worker_nice, "worker_nice", 0)
+        if nice > 19:
+            raise ValueError(f"worker_nice: expected a niceness increment in 0..19, got {self.worker_nice!r}")
+        object.__setattr__(self, "worker_nice", nice)
+        object.__setattr__(self, "first_wait", _number(self.first_wait, "first_wait", positive=False))
 
     @classmethod
     def paper(cls, **overrides: Any) -> "PerceptionConfig":
@@ -299,10 +355,13 @@ class Perception:
             from .detect import HogFaceDetector
 
             detector = HogFaceDetector(upsample=1)
+        check_detector = None
         if roi_detector is None:
             from .detect import HogFaceDetector
 
             roi_detector = HogFaceDetector(upsample=0 if config.roi_face_px is not None else 1)
+            if config.follow == "refit":
+                check_detector = HogFaceDetector(upsample=0, threshold=config.refit_check_threshold)
         need_landmarks = camera is not None or headpose is not None or gallery is not None
         if landmarks is None and need_landmarks:
             from .landmarks import LandmarkDetector
@@ -330,7 +389,19 @@ class Perception:
         self.landmarks = landmarks
         self.headpose = headpose
         self.embedder = embedder
+        if config.follow == "refit" and landmarks is None:
+            raise ValueError("config: follow='refit' follows faces by their landmarks; give a camera, a gallery or a "
+                             "landmarks component")
+        self._check_detector = roi_detector if check_detector is None else check_detector
         self.tracker = FaceTracker(identities, config.tracker, filter_factory=filter_factory)
+        self._workers: Any = None
+        self._history: dict[int, dict[int, NDArray[np.float64]]] = {}  # frame -> {track: box} (with workers)
+        self._anchors: dict[int, NDArray[np.float64]] = {}  # track -> box correction from a search
+        self._stale: list[tuple[int, NDArray[np.float64]]] = []  # (frame searched, box): a search's new faces
+        self._arrived: dict[int, tuple[int, Any]] = {}  # track -> (frame embedded, observation)
+        self._inflight: set[int] = set()  # tracks with an embedding job in a worker
+        self._searches = 0
+        self._embed_waiting = False  # faces wanted an embedding and no worker was free
         self._frame = 0
         self._last_embedded: dict[int, int] = {}
         self._disputed: dict[int, int] = {}  # track id -> consecutive disagreeing observations
@@ -347,23 +418,275 @@ class Perception:
         """How many frames :meth:`process` has been given."""
         return self._frame
 
+    # ------------------------------------------------------------------ workers
+    @property
+    def workers(self) -> Any:
+        """The running :class:`~gazesel.vision.workers.PerceptionWorkers`, or ``None`` (``workers=0``,
+        not started yet, or closed)."""
+        return self._workers
+
+    @property
+    def searches(self) -> int:
+        """How many full-frame searches have joined the tracker so far."""
+        return self._searches
+
+    def start(self) -> "Perception":
+        """Start the worker processes (``config.workers >= 1``) and wait until their models are loaded.
+
+        :meth:`process` starts them itself on the first frame; calling this first keeps that
+        start-up (seconds) out of the first frame. Nothing to do with ``workers=0``. Idempotent.
+        """
+        if self.config.workers and self._workers is None:
+            from .workers import PerceptionWorkers
+
+            need_embed = self.gallery is not None and self.embedder is not None and len(self.identities) > 0
+            self._workers = PerceptionWorkers(self.config.workers, self.detector,
+                                              self.embedder if need_embed else None,
+                                              start_method=self.config.worker_start,
+                                              nice=self.config.worker_nice).start()
+        return self
+
+    def close(self) -> None:
+        """Stop the worker processes (idempotent; a later :meth:`process` starts new ones)."""
+        workers, self._workers = self._workers, None
+        if workers is not None:
+            workers.close()
+        self._inflight.clear()
+        self._stale.clear()
+
+    def __enter__(self) -> "Perception":
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def _collect(self, frame: int) -> bool:
+        """Take the workers' finished jobs; ``True`` when a search joined this frame.
+
+        With ``first_wait`` > 0 this waits (at most that long) while nobody is tracked and a
+        search is in flight, or while a track without any identity observation waits for its
+        first embedding."""
+        searched = False
+        wait = self.config.first_wait
+        deadline = time.perf_counter() + wait
+        results = self._workers.results()
+        while True:
+            for r in results:
+                if r.kind == "search":
+                    searched = True
+                    self._searches += 1
+                    self._join_search(r.frame, *r.value)
+                else:
+                    self._join_embeddings(r.frame, r.job, r.value)
+            if wait <= 0 or time.perf_counter() >= deadline or not self._waiting_first():
+                return searched
+            results = self._workers.results(wait=min(0.01, max(deadline - time.perf_counter(), 0.0)))
+
+    def _waiting_first(self) -> bool:
+        if not self.tracker.track_ids and not self._stale:
+            return not self._workers.search_free()
+        if not self._inflight:
+            return False
+        return any(t.id in self._inflight and t.observations == 0 and t.id not in self._arrived
+                   for t in self.tracker.tracks)
+
+    def _join_search(self, at: int, xyxy: NDArray[np.float64], scores: NDArray[np.float64]) -> None:
+        from .detect import box_iou
+
+        then = self._history.get(at, {})
+        live = set(self.tracker.track_ids)
+        tids = [t for t in then if t in live]
+        boxes = np.stack([then[t] for t in tids]) if tids else np.zeros((0, 4))
+        ious = box_iou(xyxy, boxes) if len(tids) else np.zeros((xyxy.shape[0], 0))
+        for d in np.argsort(-scores, kind="stable").tolist():
+            j = int(np.argmax(ious[d])) if ious.shape[1] else -1
+            if j >= 0 and ious[d, j] > self.config.roi_nms_iou:
+                self._anchors[tids[j]] = xyxy[d] - boxes[j]  # the track's box, corrected as the search saw it
+                ious[:, j] = -1.0
+            else:
+                self._stale.append((at, xyxy[d].copy()))
+        for f in [f for f in self._history if f <= at]:
+            del self._history[f]
+
+    def _join_embeddings(self, at: int, tids: list[int], emb: NDArray[np.float64]) -> None:
+        k = len(self.identities)
+        live = set(self.tracker.track_ids)
+        for tid in tids:
+            self._inflight.discard(tid)
+        keep = [i for i, t in enumerate(tids) if t in live]
+        if not keep:
+            return
+        emb = emb[keep]
+        if self.config.identity_mode == "votes":
+            index = {name: i for i, name in enumerate(self.identities)}
+            obs = [-1 if m.identity is None else index[m.identity] for m in self.gallery.identify(emb)]
+        else:
+            got = np.asarray(self.gallery.confidences(emb), dtype=np.float64).reshape(len(keep), k)
+            obs = list(np.where(got > self.config.min_confidence, got, 0.0))
+        for i, o in zip(keep, obs):
+            self._arrived[tids[i]] = (at, o)
+
+    def _submit_embeddings(self, frame: int, img: NDArray[np.uint8], xyxy: NDArray[np.float64],
+                           lm: NDArray[np.float64] | None, dets: list[int], tids: list[int]) -> bool:
+        """Send the faces ``dets`` (of tracks ``tids``) to the embedding worker, each cut out with a margin."""
+        if not dets or not self._workers.embed_free():
+            return False
+        h, w = img.shape[:2]
+        crops, boxes, lms = [], [], []
+        for d in dets:
+            x0, y0, x1, y1 = xyxy[d]
+            m = max(x1 - x0, y1 - y0) + 2.0  # >= the margin FaceEmbedder cuts around a small face
+            ox, oy = max(int(math.floor(x0 - m)), 0), max(int(math.floor(y0 - m)), 0)
+            ex, ey = min(int(math.ceil(x1 + m)), w), min(int(math.ceil(y1 + m)), h)
+            crops.append(img[oy:ey, ox:ex])
+            boxes.append(xyxy[d] - np.array([ox, oy, ox, oy], dtype=np.float64))
+            lms.append(None if lm is None else lm[d] - np.array([ox, oy], dtype=np.float64))
+        if not self._workers.submit_embed(frame, list(tids), crops, boxes, lms):
+            return False
+        self._inflight.update(tids)
+        for t in tids:
+            self._last_embedded[t] = frame
+        return True
+
+    # ------------------------------------------------------------------ following faces
+    def _locate(self, img: NDArray[np.uint8], rgb: NDArray[np.uint8] | None, boxes: NDArray[np.float64]
+                ) -> NDArray[np.float64]:
+        if rgb is not None and hasattr(self.landmarks, "locate_rgb"):
+            return np.asarray(self.landmarks.locate_rgb(rgb, boxes), dtype=np.float64)
+        return np.asarray(self.landmarks.locate(img, boxes), dtype=np.float64)
+
+    def _check(self, img: NDArray[np.uint8], rgb: NDArray[np.uint8] | None, box: NDArray[np.float64]) -> bool:
+        """Whether a face is found in ``box`` scaled by ``refit_check_scale``, searched at one scale."""
+        from .detect import box_iou
+
+        h, w = img.shape[:2]
+        x0, y0, x1, y1 = box
+        k = self.config.refit_check_scale
+        cx, cy, hw, hh = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) * k / 2, (y1 - y0) * k / 2
+        rx0, ry0 = max(int(math.floor(cx - hw)), 0), max(int(math.floor(cy - hh)), 0)
+        rx1, ry1 = min(int(math.ceil(cx + hw)), w), min(int(math.ceil(cy + hh)), h)
+        if rx1 - rx0 < 8 or ry1 - ry0 < 8:
+            return False
+        det = self._check_detector
+        use_rgb = rgb is not None and hasattr(det, "detect_rgb")
+        region = (rgb if use_rgb else img)[ry0:ry1, rx0:rx1]
+        f = _CHECK_FACE_PX / max(x1 - x0, 1.0)
+        cv2 = self._cv2_module()
+        size = (max(1, int(round(region.shape[1] * f))), max(1, int(round(region.shape[0] * f))))
+        region = cv2.resize(region, size, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
+        found = det.detect_rgb(region) if use_rgb else det.detect(region)
+        if not len(found.xyxy):
+            return False
+        fx, fy = size[0] / (rx1 - rx0), size[1] / (ry1 - ry0)
+        back = np.array(found.xyxy, dtype=np.float64) / np.array([fx, fy, fx, fy]) + np.array([rx0, ry0, rx0, ry0])
+        return bool(box_iou(back, box).max() >= 0.3)
+
+    def _refit(self, img: NDArray[np.uint8], rgb: NDArray[np.uint8] | None, boxes: NDArray[np.float64]
+               ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
+        """``(ok, boxes, landmarks)``: the landmarks fitted in each box, the box they give, and
+        whether the check found a face there."""
+        from .landmarks import box_from_landmarks
+
+        h, w = img.shape[:2]
+        n = boxes.shape[0]
+        ok = np.zeros(n, dtype=bool)
+        new = boxes.copy()
+        lms = np.zeros((n, 68, 2))
+        inside = np.flatnonzero((boxes[:, 2] > 0) & (boxes[:, 3] > 0) & (boxes[:, 0] < w) & (boxes[:, 1] < h)
+                                & (boxes[:, 2] - boxes[:, 0] >= 4) & (boxes[:, 3] - boxes[:, 1] >= 4))
+        if inside.size == 0:
+            return ok, new, lms
+        lm = self._locate(img, rgb, boxes[inside])
+        fitted = box_from_landmarks(lm)
+        for j, i in enumerate(inside.tolist()):
+            b = fitted[j]
+            if b[2] <= 0 or b[3] <= 0 or b[0] >= w or b[1] >= h or b[2] - b[0] < 4:
+                continue
+            if self._check(img, rgb, b):
+                ok[i], new[i], lms[i] = True, b, lm[j]
+        return ok, new, lms
+
+    def _follow(self, img: NDArray[np.uint8], rgb: NDArray[np.uint8] | None, frame: int
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """This frame's faces from the live tracks (and a search's new faces): ``(xyxy, landmarks)``,
+        ``landmarks`` with NaN rows where a box was re-detected and has none yet."""
+        from .detect import box_iou
+
+        cfg = self.config
+        tracks = self.tracker.tracks
+        cands: list[tuple[NDArray[np.float64], NDArray[np.float64] | None]] = []
+        if cfg.follow == "refit" and tracks:
+            prior = np.stack([t.box + self._anchors.pop(t.id, np.zeros(4)) for t in tracks])
+            ok, fitted, lms = self._refit(img, rgb, prior)
+            good = np.flatnonzero(ok)
+            agree = np.array([box_iou(fitted[i], prior[i])[0, 0] for i in good.tolist()])
+            for i in good[np.argsort(-agree, kind="stable")].tolist():
+                cands.append((fitted[i], lms[i]))
+            wide = cfg.occluder_roi_scale
+            again = [i for i, t in enumerate(tracks)
+                     if not ok[i] or (wide is not None and self._occluders.get(t.id, -1) >= frame)]
+            if again:
+                xy, _ = self._roi_boxes(img, rgb, [tracks[i] for i in again], prior[again])
+                cands.extend((b, None) for b in xy)
+        elif tracks:
+            prior = np.stack([t.box + self._anchors.pop(t.id, np.zeros(4)) for t in tracks])
+            xy, _ = self._roi_boxes(img, rgb, list(tracks), prior)
+            cands.extend((b, None) for b in xy)
+        stale, self._stale = self._stale, []
+        # a search's new faces: those of this frame as they are, those of an earlier one moved to this one
+        cands.extend((b, None) for f, b in stale if f == frame)
+        older = [b for f, b in stale if f != frame]
+        if older:
+            boxes = np.stack(older)
+            if self.landmarks is not None:
+                ok, fitted, lms = self._refit(img, rgb, boxes)
+                cands.extend((fitted[i], lms[i]) for i in np.flatnonzero(ok).tolist())
+            else:
+                xy, _ = self._roi_boxes(img, rgb, [None] * len(boxes), boxes)
+                cands.extend((b, None) for b in xy)
+        kept: list[tuple[NDArray[np.float64], NDArray[np.float64] | None]] = []
+        for b, lm in cands:  # in order of priority: followed faces, re-detections, new faces
+            if not kept or box_iou(b, np.stack([k for k, _ in kept])).max() <= cfg.roi_nms_iou:
+                kept.append((b, lm))
+        if not kept:
+            return np.zeros((0, 4)), None
+        xyxy = np.stack([b for b, _ in kept])
+        if all(lm is None for _, lm in kept):
+            return xyxy, None
+        return xyxy, np.stack([np.full((68, 2), np.nan) if lm is None else lm for _, lm in kept])
+
+    def _cv2_module(self) -> Any:
+        if self._cv2 is None:
+            from ._models import import_cv2
+
+            self._cv2 = import_cv2()
+        return self._cv2
+
     # ------------------------------------------------------------------ detection
-    def _roi_boxes(self, image: NDArray[np.uint8]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _roi_boxes(self, image: NDArray[np.uint8], rgb: NDArray[np.uint8] | None = None, tracks: Any = None,
+                   around: Any = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Faces re-detected in the regions of ``tracks`` (default: every live track; ``None``
+        entries for boxes of no track), around their ``around`` boxes (default: their last box)."""
         h, w = image.shape[:2]
         boxes: list[NDArray[np.float64]] = []
         scores: list[NDArray[np.float64]] = []
         s = self.config.roi_scale
         target = self.config.roi_face_px
         wide = self.config.occluder_roi_scale
-        for t in self.tracker.tracks:
-            x0, y0, x1, y1 = t.box
-            k = max(s, wide) if (wide is not None and self._occluders.get(t.id, -1) >= self._frame) else s
+        if tracks is None:
+            tracks = self.tracker.tracks
+        use_rgb = rgb is not None and hasattr(self.roi_detector, "detect_rgb")
+        source = rgb if use_rgb else image
+        for i, t in enumerate(tracks):
+            x0, y0, x1, y1 = t.box if around is None else around[i]
+            k = max(s, wide) if (wide is not None and t is not None
+                                 and self._occluders.get(t.id, -1) >= self._frame) else s
             cx, cy, hw, hh = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) * k / 2, (y1 - y0) * k / 2
             rx0, ry0 = max(int(math.floor(cx - hw)), 0), max(int(math.floor(cy - hh)), 0)
             rx1, ry1 = min(int(math.ceil(cx + hw)), w), min(int(math.ceil(cy + hh)), h)
             if rx1 - rx0 < 2 or ry1 - ry0 < 2:
                 continue
-            region = image[ry0:ry1, rx0:rx1]
+            region = source[ry0:ry1, rx0:rx1]
             f = 1.0 if target is None else target / max(x1 - x0, 1.0)
             if k != s:
                 f *= 1.25  # a face coming out from behind may be smaller than the one in front
@@ -380,7 +703,7 @@ class Perception:
             else:
                 region = np.ascontiguousarray(region)
                 fx = fy = 1.0
-            found = self.roi_detector.detect(region)
+            found = self.roi_detector.detect_rgb(region) if use_rgb else self.roi_detector.detect(region)
             if len(found.xyxy):
                 b = np.array(found.xyxy, dtype=np.float64) / np.array([fx, fy, fx, fy]) + np.array([rx0, ry0, rx0, ry0])
                 boxes.append(b)
@@ -437,16 +760,35 @@ class Perception:
         timings = {k: 0.0 for k in STAGES}
         frame = self._frame
 
-        # 1. detection
+        # 1. detection: one colour conversion per frame, shared by every stage
         t0 = time.perf_counter()
-        full = (frame % cfg.detect_every == 0) or not self.tracker.track_ids
-        if full:
-            det = self.detector.detect(img)
-            xyxy = np.array(det.xyxy, dtype=np.float64).reshape(-1, 4)
+        rgb = self._cv2_module().cvtColor(img, self._cv2.COLOR_BGR2RGB)
+        known_lm = None  # landmarks already fitted while following (NaN rows: none yet)
+        follow_stage = "refit" if cfg.follow == "refit" else "roi_detect"
+        if cfg.workers:
+            self.start()
+            # one worker for both: embeddings that wait go first (else a search would always take it)
+            if self._workers.search_free() and not (cfg.workers == 1 and self._embed_waiting):
+                self._workers.submit_search(frame, img)
+            full = self._collect(frame)
             timings["detect"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            xyxy, known_lm = self._follow(img, rgb, frame)
+            timings[follow_stage] = time.perf_counter() - t0
         else:
-            xyxy, _ = self._roi_boxes(img)
-            timings["roi_detect"] = time.perf_counter() - t0
+            full = (frame % cfg.detect_every == 0) or not self.tracker.track_ids
+            if full:
+                self._anchors.clear()
+                det = self.detector.detect_rgb(rgb) if hasattr(self.detector, "detect_rgb") else self.detector.detect(img)
+                xyxy = np.array(det.xyxy, dtype=np.float64).reshape(-1, 4)
+                self._searches += 1
+                timings["detect"] = time.perf_counter() - t0
+            elif cfg.follow == "detect":
+                xyxy, _ = self._roi_boxes(img, rgb)
+                timings["roi_detect"] = time.perf_counter() - t0
+            else:
+                xyxy, known_lm = self._follow(img, rgb, frame)
+                timings["refit"] = time.perf_counter() - t0
         n = xyxy.shape[0]
 
         # 2. which detections need an embedding
@@ -455,12 +797,22 @@ class Perception:
         live = {t.id: t for t in self.tracker.tracks}
         timings["track"] += time.perf_counter() - t0
         want = np.zeros(n, dtype=bool)
+        arrived: dict[int, Any] = {}  # detection -> an observation that a worker computed for its track
+        if self._arrived:
+            for d in range(n):
+                got = self._arrived.pop(int(predicted[d]), None) if predicted[d] >= 0 else None
+                if got is not None:
+                    arrived[d] = got[1]
+            for tid in [t for t in self._arrived if t not in live]:
+                del self._arrived[tid]
         if self.gallery is not None and self.embedder is not None and len(self.identities):
             overdue: list[tuple[int, int]] = []  # (frames since the last embedding, detection)
             for d in range(n):
                 tid = int(predicted[d])
                 if tid < 0:
                     want[d] = True
+                    continue
+                if tid in self._inflight:
                     continue
                 tr = live[tid]
                 if tr.observations < cfg.tracker.window or tid in self._disputed:
@@ -485,7 +837,13 @@ class Perception:
         lm = None
         if self.landmarks is not None and n:
             t0 = time.perf_counter()
-            lm = np.asarray(self.landmarks.locate(img, xyxy), dtype=np.float64)
+            if known_lm is None:
+                lm = self._locate(img, rgb, xyxy)
+            else:
+                lm = known_lm.copy()
+                missing = np.flatnonzero(np.isnan(lm[:, 0, 0]))
+                if missing.size:
+                    lm[missing] = self._locate(img, rgb, xyxy[missing])
             timings["landmarks"] = time.perf_counter() - t0
 
         # 4. head pose
@@ -507,7 +865,21 @@ class Perception:
 
         # 5. identity observations
         votes = confidences = observed = None
-        if want.any():
+        if self._workers is not None:
+            # the observations that arrived join now; the faces wanted go to the worker after the update
+            k = len(self.identities)
+            if arrived:
+                observed = np.zeros(n, dtype=bool)
+                observed[list(arrived)] = True
+                if cfg.identity_mode == "votes":
+                    votes = np.full(n, -1, dtype=np.int64)
+                    for d, o in arrived.items():
+                        votes[d] = int(o)
+                else:
+                    confidences = np.zeros((n, k))
+                    for d, o in arrived.items():
+                        confidences[d] = o
+        elif want.any():
             t0 = time.perf_counter()
             idx = np.flatnonzero(want)
             emb = self.embedder.embed(img, xyxy[idx], None if lm is None else lm[idx])
@@ -542,9 +914,22 @@ class Perception:
             timestamp=timestamp,
         )
         held = {t.id: t.identity_index for t in update.tracks}
-        for d in np.flatnonzero(want).tolist():
+        if self._workers is not None:
+            t1 = time.perf_counter()
+            dets = [d for d in np.flatnonzero(want).tolist()]
+            sent = self._submit_embeddings(frame, img, xyxy, lm, dets, [int(update.detection_track[d]) for d in dets])
+            self._embed_waiting = bool(dets) and not sent
+            self._history[frame] = {t.id: t.box.copy() for t in update.tracks if t.detection is not None}
+            for f in [f for f in self._history if f < frame - 300]:
+                del self._history[f]
+            timings["embed"] = time.perf_counter() - t1
+            judged = list(arrived)
+        else:
+            judged = np.flatnonzero(want).tolist()
+        for d in judged:
             tid = int(update.detection_track[d])
-            self._last_embedded[tid] = frame
+            if self._workers is None:
+                self._last_embedded[tid] = frame
             if votes is not None:
                 top = int(votes[d])
             else:
@@ -562,6 +947,8 @@ class Perception:
             self._last_embedded.pop(t.id, None)
             self._disputed.pop(t.id, None)
             self._occluders.pop(t.id, None)
+            self._anchors.pop(t.id, None)
+            self._arrived.pop(t.id, None)
         if cfg.occluder_roi_scale is not None:
             seen = [t for t in update.tracks if t.detection is not None]
             for lost in update.tracks:
@@ -595,7 +982,7 @@ class Perception:
                     theta=t.theta if hp else None,
                     world_pose=t.pose if (hp and own is not None) else None,
                     head_pose=hp,
-                    embedded=bool(want[t.detection]),
+                    embedded=bool(want[t.detection]) if self._workers is None else t.detection in arrived,
                 )
             )
 
@@ -624,7 +1011,7 @@ class Perception:
             robots=labels,
             identities=self.identities,
             full_detection=bool(full),
-            embedded=int(want.sum()),
+            embedded=int(want.sum()) if self._workers is None else len(arrived),
             timings=timings,
         )
 

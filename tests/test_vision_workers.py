@@ -1,0 +1,290 @@
+"""Perception's worker processes, following faces by their landmarks, and faces at working distance.
+
+The worker tests start real processes (``spawn``) and stop every one of them; the sequence
+tests need ``../shared/data`` (skipped with the reason when absent).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gazesel.vision.landmarks import BOX_SHAPE_68, box_from_landmarks
+from gazesel.vision.pipeline import Perception, PerceptionConfig
+from gazesel.vision.workers import PerceptionWorkers, WorkerError
+
+REPO = Path(__file__).resolve().parents[1]
+DATA = REPO / ".." / "shared" / "data"
+sys.path.insert(0, str(REPO / "benchmarks"))
+
+
+def _gone(pid: int, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                if f.read().split(") ", 1)[1].startswith("Z"):  # exited, not yet reaped
+                    return True
+        except FileNotFoundError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+# ----------------------------------------------------------------------------- box from landmarks
+
+
+@settings(max_examples=60, deadline=None)
+@given(cx=st.floats(-500, 1500), cy=st.floats(-500, 1500), width=st.floats(5, 800))
+def test_box_from_landmarks_inverts_the_box_shape(cx, cy, width):
+    lm = BOX_SHAPE_68 * width + np.array([cx, cy])
+    box = box_from_landmarks(lm)
+    np.testing.assert_allclose(box, [cx - width / 2, cy - width / 2, cx + width / 2, cy + width / 2],
+                               rtol=1e-9, atol=1e-7 * max(1.0, abs(cx), abs(cy), width))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), k=st.floats(0.2, 5.0), dx=st.floats(-300, 300), dy=st.floats(-300, 300))
+def test_box_from_landmarks_moves_and_scales_with_the_points(seed, k, dx, dy):
+    rng = np.random.default_rng(seed)
+    lm = BOX_SHAPE_68 * 90.0 + rng.normal(0.0, 3.0, (68, 2)) + 300.0
+    box = box_from_landmarks(lm)
+    moved = box_from_landmarks(lm * k + np.array([dx, dy]))
+    np.testing.assert_allclose(moved, box * k + np.array([dx, dy, dx, dy]), rtol=1e-9, atol=1e-6)
+
+
+def test_box_from_landmarks_takes_batches_and_rejects_bad_shapes():
+    lm = np.stack([BOX_SHAPE_68 * 50 + 100, BOX_SHAPE_68 * 80 + 300])
+    assert box_from_landmarks(lm).shape == (2, 4)
+    with pytest.raises(ValueError, match=r"\(\.\.\., 68, 2\)"):
+        box_from_landmarks(np.zeros((5, 2)))
+
+
+# ----------------------------------------------------------------------------- configuration
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("follow", "track", "follow: expected one of"),
+    ("workers", -1, "workers: expected an integer >= 0"),
+    ("worker_start", "fork", "worker_start: expected one of"),
+    ("worker_nice", 20, "worker_nice: expected a niceness increment"),
+    ("refit_check_scale", 0.9, "refit_check_scale: expected a number >= 1"),
+    ("refit_check_threshold", math.nan, "refit_check_threshold: expected a finite number"),
+    ("first_wait", -1.0, "first_wait: expected a non-negative"),
+])
+def test_config_rejects_bad_values_naming_the_field(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        PerceptionConfig(**{field: value})
+
+
+def test_refit_needs_landmarks():
+    class Nothing:
+        def detect(self, image, roi=None):
+            raise AssertionError("not called")
+
+    with pytest.raises(ValueError, match="follow='refit'"):
+        Perception(None, None, PerceptionConfig(follow="refit"), detector=Nothing(), roi_detector=Nothing())
+
+
+def test_workers_reject_bad_arguments():
+    from gazesel.vision import HogFaceDetector
+
+    with pytest.raises(ValueError, match="start_method"):
+        PerceptionWorkers(1, HogFaceDetector(), start_method="fork")
+    with pytest.raises(ValueError, match="n: expected"):
+        PerceptionWorkers(0, HogFaceDetector())
+    with pytest.raises(TypeError, match="cannot be sent to a worker"):
+        PerceptionWorkers(1, lambda image: None)  # a lambda cannot be pickled
+
+
+# ----------------------------------------------------------------------------- worker processes
+
+
+@pytest.fixture(scope="module")
+def frame90():
+    if not (DATA / "dlib" / "examples" / "johns").is_dir():
+        pytest.skip(f"real data not found at {DATA} (../shared/data relative to the repository root)")
+    import pipeline as bench
+
+    people = bench.load_people(DATA)
+    bg = bench.load_background(DATA)
+    actors = bench.working_actors(people, 90, 10)
+    img, truth = next(bench.render(actors, bg, 1))
+    return img, truth
+
+
+def test_a_search_in_a_worker_gives_the_in_process_detections(frame90):
+    from gazesel.vision import HogFaceDetector
+
+    img, truth = frame90
+    det = HogFaceDetector(upsample=1)
+    with PerceptionWorkers(1, det) as pool:
+        pids = pool.pids
+        assert pool.submit_search(7, img)
+        assert not pool.submit_search(8, img)  # one job in flight: the second is refused at once
+        results = pool.drain(timeout=60.0)
+    assert [(r.kind, r.frame) for r in results] == [("search", 7)]
+    xyxy, scores = results[0].value
+    here = det.detect(img)
+    np.testing.assert_array_equal(xyxy, here.xyxy)
+    np.testing.assert_array_equal(scores, here.scores)
+    assert len(xyxy) == len(truth) == 3
+    assert all(_gone(p) for p in pids)
+
+
+def test_closing_stops_the_workers_and_is_idempotent(frame90):
+    from gazesel.vision import HogFaceDetector
+
+    pool = PerceptionWorkers(2, HogFaceDetector(upsample=0)).start()
+    pids = pool.pids
+    assert len(pids) == 2 and all(not _gone(p, 0.0) for p in pids)
+    pool.close()
+    pool.close()
+    assert all(_gone(p) for p in pids)
+    with pytest.raises(WorkerError, match="closed"):
+        pool.start()
+
+
+def test_an_embedding_in_a_worker_equals_the_in_process_one(frame90):
+    from gazesel.vision import HogFaceDetector, LandmarkDetector
+    from gazesel.vision.identity import FaceEmbedder
+
+    img, _ = frame90
+    det = HogFaceDetector(upsample=1).detect(img)
+    lm = LandmarkDetector().locate(img, det)
+    emb = FaceEmbedder()
+    here = emb.embed(img, det.xyxy, lm)
+    p = Perception(None, _gallery_of(here), PerceptionConfig(workers=1), embedder=emb)
+    with p:
+        assert p._submit_embeddings(3, img, det.xyxy, lm, [0, 1, 2], [10, 11, 12])
+        results = p.workers.drain(timeout=60.0)
+    assert [(r.kind, r.frame, r.job) for r in results] == [("embed", 3, [10, 11, 12])]
+    # the worker embeds a cut-out of each face with its margin: the same chips, the same vectors
+    np.testing.assert_allclose(results[0].value, here, atol=1e-6)
+
+
+def _gallery_of(vectors):
+    from gazesel.vision.identity import IdentityGallery
+
+    g = IdentityGallery()
+    for i, v in enumerate(vectors):
+        g.enroll(f"p{i}", v[None, :])
+    return g
+
+
+# ----------------------------------------------------------------------------- recorded sequences
+
+
+@pytest.fixture(scope="module")
+def world():
+    if not (DATA / "dlib" / "examples" / "johns").is_dir():
+        pytest.skip(f"real data not found at {DATA} (../shared/data relative to the repository root)")
+    import pipeline as bench
+    from gazesel.vision.identity import FaceEmbedder
+
+    people = bench.load_people(DATA)
+    bg = bench.load_background(DATA)
+    embedder = FaceEmbedder()
+    gallery = bench.build_gallery(people, bg, enroll=range(0, 4), embedder=embedder)
+    return bench, people, bg, embedder, gallery
+
+
+def _camera():
+    from gazesel.vision import PinholeCamera
+
+    return PinholeCamera.from_fov(640, 480, math.radians(60))
+
+
+@pytest.mark.data
+@pytest.mark.slow
+@pytest.mark.parametrize("face_px", [90, 50])
+def test_following_by_landmarks_scores_like_region_detection(world, face_px):
+    """In process (workers=0): refitting landmarks instead of re-detecting loses nothing."""
+    bench, people, bg, embedder, gallery = world
+    actors = bench.working_actors(people, face_px, 10)
+    frames = list(bench.render(actors, bg, 80))
+    scores = {}
+    for follow in ("detect", "refit"):
+        p = Perception(_camera(), gallery, PerceptionConfig(follow=follow), embedder=embedder)
+        scores[follow] = bench.evaluate(p, iter(frames))
+    for s in scores.values():
+        assert s.switches == 0 and s.fragments == 0 and s.false_faces == 0
+    assert scores["refit"].settled_success >= scores["detect"].settled_success
+    assert scores["refit"].settled_success >= 0.95 * scores["refit"].settled_frames
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_the_worker_variant_finds_the_same_tracks_on_a_recorded_sequence(world):
+    """workers=1 against workers=0 on the same frames, given at a camera's 15 fps."""
+    bench, people, bg, embedder, gallery = world
+    actors = bench.working_actors(people, 90, 8)
+    frames = [img for img, _ in bench.render(actors, bg, 60)]
+    found = {}
+    for workers in (0, 1):
+        p = Perception(_camera(), gallery, PerceptionConfig(follow="refit", workers=workers, first_wait=5.0),
+                       embedder=embedder)
+        pids = ()
+        with p:
+            if p.workers is not None:
+                pids = p.workers.pids
+            tracks: dict[int, list] = {}
+            for img in frames:
+                t0 = time.perf_counter()
+                out = p.process(img)
+                for f in out.faces:
+                    tracks.setdefault(f.track, []).append(f)
+                time.sleep(max(0.0, 1 / 15 - (time.perf_counter() - t0)))
+        assert all(_gone(pid) for pid in pids)
+        found[workers] = tracks
+    for tracks in found.values():
+        assert len(tracks) == 3  # one track per person, no fragment
+    last = {w: sorted((str(fs[-1].identity), tuple(np.round(fs[-1].box, -1))) for fs in t.values())
+            for w, t in found.items()}
+    names = sorted(a.name for a in actors)
+    assert [n for n, _ in last[0]] == [n for n, _ in last[1]] == names  # the same identities, all right
+    for (_, b0), (_, b1) in zip(last[0], last[1]):
+        assert np.abs(np.array(b0) - np.array(b1)).max() <= 20  # the same faces at the end
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_gazesel_track_with_workers_stops_them_on_sigterm(tmp_path, world):
+    bench, people, bg, *_ = world
+    cv2 = pytest.importorskip("cv2")
+    clip = tmp_path / "clip.mp4"
+    w = cv2.VideoWriter(str(clip), cv2.VideoWriter_fourcc(*"mp4v"), 30, (640, 480))
+    for img, _ in bench.render(bench.working_actors(people, 90, 10), bg, 400):
+        w.write(img)
+    w.release()
+    exe = Path(sys.executable).with_name("gazesel")
+    proc = subprocess.Popen([str(exe), "track", str(clip), "--json", "--quiet", "--workers", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        first = proc.stdout.readline()  # the workers are running once frames come out
+        assert first.startswith(b'{"frame": 0')
+        with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as f:
+            children = [int(c) for c in f.read().split()]
+        assert len(children) >= 2
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err.decode()
+    lines = [first.rstrip(b"\n")] + out.splitlines()
+    assert 1 <= len(lines) < 400  # stopped early, every frame printed whole
+    assert all(line.startswith(b'{"frame": ') and line.endswith(b"]}") for line in lines if line.strip())
+    assert b"Traceback" not in err
+    assert all(_gone(c) for c in children)
