@@ -92,6 +92,14 @@ DEFAULT_MAX_CELLS = 1_000_000
 """Most cells (robots x identities named by the stored reports) of the server's accumulators:
 two float64 tables of at most 8 MB each (a 100-robot, 100-person fleet needs 10,000)."""
 
+MAX_SEQ_JUMP = 1 << 32
+"""Largest step of a ``seq`` over the last one taken that a server (reports) or a robot
+(selections) believes; a larger jump (e.g. a forged ``2**64 - 1``) is refused."""
+
+RESYNC_AFTER = 2.0
+"""Seconds without a frame taken after which a lower ``seq`` of the same epoch is taken again
+(the sender's own numbering, after a forged ``seq`` took its place)."""
+
 _COMPACT_FLOOR = 65_536  # cells of dead rows and columns tolerated before the tables are rebuilt
 
 ACCEPTED = "accepted"
@@ -328,7 +336,7 @@ class SelectionServer:
 
         self.counters = Counters()
         self._reports: dict[str, _Stored] = {}
-        self._last: dict[str, tuple[int, int, float]] = {}  # robot -> (epoch, seq, stamp)
+        self._last: dict[str, tuple[int, int, float, float]] = {}  # robot -> (epoch, seq, stamp, accepted at)
         self._tokens: set[str] = set()
         self._listeners: list[Callable[[SelectionUpdate], None]] = []
         self._accept_hooks: list[Callable[[ScoreReport, float], None]] = []
@@ -454,18 +462,23 @@ class SelectionServer:
             return self._reject("future")
         last = self._last.get(report.robot)
         if last is not None:
-            epoch, seq, stamp = last
+            epoch, seq, stamp, at = last
             if report.epoch == epoch:
                 if report.seq == seq:
                     return self._reject("duplicate")
-                if report.seq < seq:
+                if report.seq > seq + MAX_SEQ_JUMP:  # implausible: e.g. a forged 2**64 - 1
+                    return self._reject("out_of_order")
+                # a lower seq is out of order, unless nothing of this robot was taken for
+                # RESYNC_AFTER s and its stamp is newer: the robot's own numbering after a
+                # forged seq took its place (an old frame, replayed, has an older stamp)
+                if report.seq < seq and not (now - at >= RESYNC_AFTER and report.stamp > stamp):
                     return self._reject("out_of_order")
             elif report.stamp < stamp:  # a late frame of an earlier run of the robot
                 return self._reject("out_of_order")
         self._expire(now)
         if not self._fits(report):
             return self._reject("over_limit")
-        self._last[report.robot] = (report.epoch, report.seq, report.stamp)
+        self._last[report.robot] = (report.epoch, report.seq, report.stamp, now)
         self.counters.accepted += 1
         for hook in self._accept_hooks:
             hook(report, now)
@@ -736,7 +749,7 @@ class SelectionServer:
         if math.isinf(self.max_age):
             return
         horizon = self.max_age + self.ttl
-        old = [r for r, (_e, _s, stamp) in self._last.items() if r not in self._reports and now - stamp > horizon]
+        old = [r for r, (_e, _s, stamp, _t) in self._last.items() if r not in self._reports and now - stamp > horizon]
         for r in old:
             del self._last[r]
 
@@ -1220,11 +1233,6 @@ class ServerNode:
                     on_update(upd)
 
 
-MAX_SEQ_JUMP = 1 << 32
-"""Largest step of a selection's ``seq`` over the last one taken that a robot believes; a larger
-jump (e.g. a forged ``2**64 - 1``) is refused."""
-
-
 class RobotNode:
     """The robot's side: numbers, signs and sends its score reports, receives its selection.
 
@@ -1254,7 +1262,7 @@ class RobotNode:
         epoch: int | None = None,
         max_bytes: int = DEFAULT_MAX_BYTES,
         ack_window: float = 3.0,
-        resync_after: float = 2.0,
+        resync_after: float = RESYNC_AFTER,
     ) -> None:
         self.robot = check_name(robot, "robot")
         self.fleet = check_name(fleet, "fleet")

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from gazesel import aggregate, select
 from gazesel.messages import Assignment, ScoreReport, SelectionUpdate, encode_selection
-from gazesel.server import _COMPACT_FLOOR, MAX_SEQ_JUMP, RobotNode, SelectionServer
+from gazesel.server import _COMPACT_FLOOR, MAX_SEQ_JUMP, RESYNC_AFTER, RobotNode, SelectionServer
 from gazesel.transport.base import Event
 
 
@@ -191,3 +191,27 @@ def test_a_forged_sequence_number_is_refused_or_healed_by_the_re_sends():
 def test_limits_are_positive_integers(kw):
     with pytest.raises(ValueError, match=next(iter(kw))):
         SelectionServer("lab", **kw)
+
+
+def test_one_forged_report_sequence_number_does_not_lock_a_robot_out():
+    t = [100.0]
+    srv = SelectionServer("lab", clock=lambda: t[0], ttl=1.0, max_age=10.0)
+    honest = lambda seq: ScoreReport("lab", "r0", seq, t[0], ("r0",), ("Mary",), [[95.0]], epoch=3)  # noqa: E731
+    assert srv.submit(honest(1)) == "accepted"
+    forged = ScoreReport("lab", "r0", 2**64 - 1, t[0], ("r0",), ("Mallory",), [[99.0]], epoch=3)
+    assert srv.submit(forged) == "out_of_order"  # a jump over MAX_SEQ_JUMP
+    t[0] += 0.1
+    forged = ScoreReport("lab", "r0", 1 + MAX_SEQ_JUMP, t[0], ("r0",), ("Mallory",), [[99.0]], epoch=3)
+    assert srv.submit(forged) == "accepted" and srv.selection.as_dict() == {"r0": "Mallory"}
+    results, sent = [], {}
+    for seq in range(2, 40):  # the robot goes on with its own numbering, 10 reports a second
+        t[0] += 0.1
+        sent[seq] = honest(seq)
+        results.append(srv.submit(sent[seq]))
+    first = results.index("accepted")
+    assert set(results[:first]) == {"out_of_order"} and set(results[first:]) == {"accepted"}
+    assert 0.1 * (first + 1) == pytest.approx(RESYNC_AFTER, abs=0.11)  # taken again after RESYNC_AFTER
+    assert srv.selection.as_dict() == {"r0": "Mary"}
+    # an old frame of the robot, replayed after it fell silent (an older stamp), is no resynchronisation
+    t[0] += 3.0
+    assert srv.submit(sent[25]) == "out_of_order"
