@@ -148,12 +148,14 @@ def _build_driver(args: argparse.Namespace) -> Any:
         raise CommandError(str(exc), 2) from None
 
 
-def _build_pose_source(args: argparse.Namespace, driver: Any, session: Any, robots: Any) -> Any:
+def _build_pose_source(args: argparse.Namespace, driver: Any, session: Any, robots: Any,
+                       secret: bytes | None = None) -> Any:
     hw = _hw_cli()
     if hw is None or not _wants_hw(args) or not hasattr(hw, "build_pose_source"):
         return None
     try:
-        return hw.build_pose_source(args, driver, name=args.id, fleet=args.fleet, robots=robots, session=session)
+        return hw.build_pose_source(args, driver, name=args.id, fleet=args.fleet, robots=robots, session=session,
+                                    secret=secret)
     except (ValueError, TypeError, OSError) as exc:
         raise CommandError(str(exc), 2) from None
 
@@ -291,7 +293,7 @@ def _run_replay(args: argparse.Namespace) -> int:
         _connect_driver(driver, args)
         if not _open_transport(transport, args, stop):
             return 0
-        poses = _build_pose_source(args, driver, transport.session, [args.id])
+        poses = _build_pose_source(args, driver, transport.session, [args.id], secret)
         if poses is not None:
             poses.open()
         node = RobotNode(args.id, transport.robot(args.fleet, args.id), fleet=args.fleet, secret=secret)
@@ -454,7 +456,7 @@ def _run_perception(args: argparse.Namespace) -> int:
         if not _open_transport(transport, args, stop):
             return 0
         session = transport.session
-        own = _build_pose_source(args, driver, session, None)
+        own = _build_pose_source(args, driver, session, None, secret)
         sources = [s for s in (own,) if s is not None]
         if static:
             from ..hw.pose import StaticPoseSource
@@ -466,7 +468,7 @@ def _run_perception(args: argparse.Namespace) -> int:
             missing = [r for r in robots if r not in static and not (own is not None and r == args.id)]
             if missing:
                 sources.append(ZenohPoseSource(args.fleet, missing, max_age=getattr(args, "pose_max_age", 0.5),
-                                               session=session))
+                                               session=session, secret=secret))
         if not sources:  # pragma: no cover - robots always holds --id, so something is missing
             raise CommandError(f"--poses: no pose for {args.id!r}")
         poses = FleetPoseSource(*sources)
@@ -474,7 +476,7 @@ def _run_perception(args: argparse.Namespace) -> int:
         if args.publish_pose:
             from ..hw.pose import ZenohPosePublisher
 
-            publisher = ZenohPosePublisher(args.fleet, args.id, session=session)
+            publisher = ZenohPosePublisher(args.fleet, args.id, session=session, secret=secret)
             publisher.open()
         node = RobotNode(args.id, transport.robot(args.fleet, args.id), fleet=args.fleet, secret=secret)
         node.open()

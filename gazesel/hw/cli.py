@@ -214,12 +214,14 @@ def _build_ros2_base(args: argparse.Namespace, watchdog: float | None) -> Any:
 
 
 def build_pose_source(args: argparse.Namespace, robot: Any = None, *, name: str = "robot",
-                      fleet: str = "default", robots: Sequence[str] | None = None, session: Any = None) -> Any:
+                      fleet: str = "default", robots: Sequence[str] | None = None, session: Any = None,
+                      secret: bytes | None = None) -> Any:
     """The pose source chosen by ``--pose-source``; not opened.
 
     ``robot`` (the object from :func:`build_robot`) is needed for ``sim``; ``name`` is
     its name in the fleet, ``fleet`` the fleet name of the Zenoh keys, ``robots`` the
-    names to listen for (default: all) and ``session`` an open Zenoh session to share.
+    names to listen for (default: all), ``session`` an open Zenoh session to share and
+    ``secret`` the fleet secret that network poses must be signed with.
     """
     kind = args.pose_source
     if kind == "auto":
@@ -258,7 +260,8 @@ def build_pose_source(args: argparse.Namespace, robot: Any = None, *, name: str 
                 raise ValueError("--pose-connect/--pose-listen: a Zenoh pose source needs an endpoint, "
                                  "e.g. --pose-connect tcp/127.0.0.1:7447")
             config = loopback_config(listen=args.pose_listen, connect=args.pose_connect)
-        return ZenohPoseSource(fleet, robots, max_age=args.pose_max_age, session=session, config=config)
+        return ZenohPoseSource(fleet, robots, max_age=args.pose_max_age, session=session, config=config,
+                               secret=secret)
     raise ValueError(f"--pose-source: expected auto, static, sim, zenoh or odom, got {kind!r}")
 
 

@@ -23,7 +23,14 @@ Network payload (UTF-8 JSON object, one per sample)::
 publisher's time of the measurement in seconds (optional; informational). Staleness is
 judged by the *receiving* side's monotonic clock at arrival, so clocks of different
 machines need not agree. :func:`encode_pose_payload` / :func:`decode_pose_payload`
-implement the format and reject missing keys, non-numbers and non-finite values.
+implement the format and reject missing keys, non-numbers and non-finite values, and any
+payload over :data:`MAX_POSE_PAYLOAD` bytes.
+
+With a fleet secret (``secret=``; ``gazesel robot --secret-file``) a payload is signed: the
+JSON object (``stamp`` then required), a newline, and the lowercase hex HMAC-SHA256 of
+``b"gazesel/pose\x00" + robot + b"\x00" + <the JSON bytes>``. A receiver with the secret
+drops unsigned or wrongly signed payloads and a ``stamp`` not newer than the last one taken of
+that robot (a replayed pose); a motion-capture bridge signs the bytes it sends, nothing more.
 
 Zenoh sessions made here use :func:`loopback_config` unless given a config: peer mode,
 multicast scouting and gossip off, explicit endpoints only. Nothing opens at
@@ -32,6 +39,8 @@ construction; :meth:`ZenohPoseSource.open` does.
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import json
 import math
 import threading
@@ -43,7 +52,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from ..geometry import Pose2D
-from .._validate import check_pose, check_robot_id
+from .._validate import check_pose, check_robot_id, robot_ids_ok
 from .base import check_speed
 
 __all__ = [
@@ -187,20 +196,45 @@ def pose_key(fleet: str, robot: str) -> str:
     return f"gazesel/{_check_name(fleet, 'fleet')}/pose/{_check_name(robot, 'robot')}"
 
 
-def encode_pose_payload(pose: Any, stamp: float | None = None) -> bytes:
-    """The JSON payload of one pose sample (see the module docstring)."""
+MAX_POSE_PAYLOAD = 4096
+"""Largest pose payload accepted, in bytes (a pose takes under 150)."""
+
+
+def _pose_tag(secret: bytes, robot: str, body: bytes) -> bytes:
+    return hmac.new(secret, b"gazesel/pose\x00" + robot.encode("utf-8") + b"\x00" + body, hashlib.sha256).hexdigest().encode()
+
+
+def encode_pose_payload(pose: Any, stamp: float | None = None, *, secret: bytes | None = None,
+                        robot: str | None = None) -> bytes:
+    """The JSON payload of one pose sample (see the module docstring); signed for ``robot``
+    with ``secret`` when one is given (then ``stamp`` is needed)."""
     p = _as_pose2d(pose, "pose")
     obj: dict[str, float] = {"x": p.x, "y": p.y, "yaw": p.yaw}
     if stamp is not None:
         obj["stamp"] = check_speed(stamp, "stamp")
-    return json.dumps(obj, allow_nan=False).encode("utf-8")
+    body = json.dumps(obj, allow_nan=False).encode("utf-8")
+    if secret is None:
+        return body
+    if stamp is None:
+        raise ValueError("stamp: a signed pose needs the publisher's stamp (seconds)")
+    return body + b"\n" + _pose_tag(secret, _check_name(robot, "robot"), body)
 
 
-def decode_pose_payload(payload: bytes) -> tuple[Pose2D, float | None]:
-    """Parse a pose payload; raises ``ValueError`` naming what is wrong."""
+def decode_pose_payload(payload: bytes, *, secret: bytes | None = None,
+                        robot: str | None = None) -> tuple[Pose2D, float | None]:
+    """Parse a pose payload (signed for ``robot`` when ``secret`` is given); raises
+    ``ValueError`` naming what is wrong."""
     from .._json import parse_json
 
-    obj = parse_json(bytes(payload), "pose payload")
+    payload = bytes(payload)
+    if len(payload) > MAX_POSE_PAYLOAD:
+        raise ValueError(f"pose payload: expected at most {MAX_POSE_PAYLOAD} bytes, got {len(payload)}")
+    if secret is not None:
+        body, _nl, tag = payload.rpartition(b"\n")
+        if not _nl or not hmac.compare_digest(tag, _pose_tag(secret, _check_name(robot, "robot"), body)):
+            raise ValueError("pose payload: unauthenticated (no valid HMAC tag for the fleet secret)")
+        payload = body
+    obj = parse_json(payload, "pose payload")
     if not isinstance(obj, dict):
         raise ValueError(f"pose payload: expected a JSON object with x, y, yaw, got {type(obj).__name__}")
     vals = []
@@ -214,6 +248,8 @@ def decode_pose_payload(payload: bytes) -> tuple[Pose2D, float | None]:
     stamp = obj.get("stamp")
     if stamp is not None and (isinstance(stamp, bool) or not isinstance(stamp, (int, float)) or not math.isfinite(stamp)):
         raise ValueError(f"pose payload: stamp must be a finite number of seconds, got {stamp!r}")
+    if stamp is None and secret is not None:
+        raise ValueError("pose payload: a signed pose must carry its stamp")
     return Pose2D(*vals), None if stamp is None else float(stamp)
 
 
@@ -271,14 +307,26 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
     paper's loop runs above 6 Hz). ``session`` reuses an open Zenoh session (not closed
     here); otherwise :meth:`open` makes one from ``config`` (default
     :func:`loopback_config`). ``clock`` is the monotonic clock used for ages (tests pass
-    a fake one). Malformed samples are counted in ``rejected`` and never stored.
+    a fake one). With ``secret`` only payloads signed with it, each newer than the last one
+    taken of its robot, are taken (module docstring). Listening to all robots, at most
+    ``max_robots`` are held. Malformed, unsigned, replayed and over-limit samples and keys
+    whose robot id breaks the id rule are counted in ``rejected`` and never stored.
     """
 
     def __init__(self, fleet: str, robots: Iterable[str] | None = None, *, max_age: float = 0.5,
-                 session: Any = None, config: Any = None, clock: Callable[[], float] = time.monotonic) -> None:
+                 session: Any = None, config: Any = None, clock: Callable[[], float] = time.monotonic,
+                 secret: bytes | None = None, max_robots: int = 1024) -> None:
         super().__init__(session, config)
         self.fleet = _check_name(fleet, "fleet")
         self.robots = None if robots is None else [_check_name(r, "robots[]") for r in robots]
+        if secret is not None:
+            from ..messages import _check_secret
+
+            secret = _check_secret(secret)
+        self._secret = secret
+        if isinstance(max_robots, bool) or not isinstance(max_robots, int) or max_robots < 1:
+            raise ValueError(f"max_robots: expected a positive integer, got {max_robots!r}")
+        self.max_robots = max_robots
         self.max_age = _check_max_age(max_age)
         self._clock = clock
         self._lock = threading.Lock()
@@ -315,25 +363,36 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
         self._close_session()
 
     def _on_sample(self, sample: Any) -> None:
-        now = self._clock()
+        """Zenoh's callback (its thread): never raises; what it refuses it counts."""
         key = str(sample.key_expr)
-        robot = key.rsplit("/", 1)[-1]
         try:
-            pose, stamp = decode_pose_payload(sample.payload.to_bytes())
+            self._take(key.rsplit("/", 1)[-1], sample.payload)
         except ValueError as exc:
             with self._lock:
                 self.rejected += 1
                 self.last_error = f"{key}: {exc}"
-            return
+
+    def _take(self, robot: str, payload: Any) -> None:
+        if not robot_ids_ok((robot,)):
+            _check_name(robot, "robot")  # raises, naming the rule
+        if len(payload) > MAX_POSE_PAYLOAD:  # before any copy
+            raise ValueError(f"pose payload: expected at most {MAX_POSE_PAYLOAD} bytes, got {len(payload)}")
+        data = payload.to_bytes() if hasattr(payload, "to_bytes") else bytes(payload)
+        pose, stamp = decode_pose_payload(data, secret=self._secret, robot=robot)
+        now = self._clock()
         with self._lock:
+            last = self._latest.get(robot)
+            if last is None and len(self._latest) >= self.max_robots:
+                raise ValueError(f"pose of robot {robot!r}: already holding the poses of {self.max_robots} robots")
+            if self._secret is not None and last is not None and not stamp > last[1]:  # type: ignore[operator]
+                raise ValueError(f"pose of robot {robot!r}: stamp {stamp} is not newer than the last one taken "
+                                 f"({last[1]}): a replayed pose")
             self._latest[robot] = (pose, stamp, now)
 
     def feed(self, robot: str, payload: bytes) -> None:
-        """Store a payload as if received now (for bridges that get poses another way)."""
-        _check_name(robot, "robot")
-        pose, stamp = decode_pose_payload(payload)
-        with self._lock:
-            self._latest[robot] = (pose, stamp, self._clock())
+        """Store a payload as if received now (for bridges that get poses another way);
+        ``ValueError`` when the payload would be refused from the network."""
+        self._take(robot, bytes(payload))
 
     def known_robots(self) -> list[str]:
         """The robots a pose has been received from so far (sorted), stale or not."""
@@ -355,9 +414,16 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
 class ZenohPosePublisher(_ZenohUser):
     """Publishes one robot's poses on ``gazesel/<fleet>/pose/<robot>``."""
 
-    def __init__(self, fleet: str, robot: str, *, session: Any = None, config: Any = None) -> None:
+    def __init__(self, fleet: str, robot: str, *, session: Any = None, config: Any = None,
+                 secret: bytes | None = None) -> None:
         super().__init__(session, config)
         self.key = pose_key(fleet, robot)
+        self.robot = robot
+        if secret is not None:
+            from ..messages import _check_secret
+
+            secret = _check_secret(secret)
+        self._secret = secret
         self._pub: Any = None
 
     def open(self) -> None:
@@ -369,10 +435,13 @@ class ZenohPosePublisher(_ZenohUser):
 
     def publish(self, pose: Any, stamp: float | None = None) -> None:
         """Publish ``pose`` ``(x, y, yaw)`` (m, m, rad), with ``stamp`` (s, the sender's clock) if given;
-        receivers age poses by their own arrival time either way."""
+        receivers age poses by their own arrival time either way. With a secret the payload is
+        signed and stamped (``time.time()`` when no stamp is given)."""
         if self._pub is None:
             raise ConnectionError("ZenohPosePublisher: not open; call open() first")
-        self._pub.put(encode_pose_payload(pose, stamp))
+        if self._secret is not None and stamp is None:
+            stamp = time.time()
+        self._pub.put(encode_pose_payload(pose, stamp, secret=self._secret, robot=self.robot))
 
     def close(self) -> None:
         """Undeclare the publisher and close a session this publisher opened; idempotent."""
