@@ -295,8 +295,12 @@ def test_robot_poses_file_refuses_hostile_json(tmp_path, capsys, text, fault):
 def test_pose_payloads_refuse_hostile_json():
     from gazesel.hw.pose import decode_pose_payload
 
+    from gazesel.hw.pose import MAX_POSE_PAYLOAD
+
+    deep_enough = "[" * 1000 + "]" * 1000  # within the payload's size limit, past the depth limit
     for payload, fault in ((b'{"x": ' + BIG.encode() + b', "y": 0, "yaw": 0}', BIG_FAULT),
-                           (DEEP.encode(), DEEP_FAULT)):
+                           (deep_enough.encode(), DEEP_FAULT),
+                           (DEEP.encode(), f"expected at most {MAX_POSE_PAYLOAD} bytes, got {len(DEEP)}")):
         with pytest.raises(ValueError, match=f"^pose payload: {re.escape(fault)}"):
             decode_pose_payload(payload)
 

@@ -121,7 +121,7 @@ def test_drive_round_trip(v, omega):
     oi.encode_drive(vel, rad)  # always a valid command
     v2, w2 = oi.drive_to_twist(vel, rad, B1)
     if omega == 0.0:
-        assert rad == oi.RADIUS_STRAIGHT and v2 == pytest.approx(v, abs=5e-4)
+        assert rad == oi.RADIUS_STRAIGHT and v2 == pytest.approx(v, abs=5e-4 + 1e-12)  # 0.5 mm, in float64
     elif rad in (oi.RADIUS_TURN_CCW, oi.RADIUS_TURN_CW):
         assert v2 == 0.0 and math.copysign(1, w2) == math.copysign(1, omega)
     elif rad != oi.RADIUS_STRAIGHT:
@@ -129,7 +129,7 @@ def test_drive_round_trip(v, omega):
         assert outer <= 500.0 + 1e-9  # the outer wheel stays within the spec's range
         wheel = abs(v) + abs(omega) * B1 / 2.0
         if wheel <= 0.499:
-            assert v2 == pytest.approx(v, abs=5e-4)
+            assert v2 == pytest.approx(v, abs=5e-4 + 1e-12)
         assert rad == pytest.approx(v / omega * 1000.0, abs=1.0)
 
 
