@@ -13,7 +13,9 @@ better nonlinear estimator, which the white/AR(1) Gaussian errors give no room f
 
     nice -n 10 .venv/bin/python benchmarks/sim_bound.py --seeds 200 --times 0.5 1 2 3 5 10 20
 
-Prints one line per T: correct trials / trials, per scenario.
+Prints one line per T: correct trials / trials with the 95 % Wilson interval, per scenario.
+Each trial's noise is that of ``gazesel.sim.run`` for the same scenario and seed
+(``gazesel.sim.streams.trial_seed``).
 """
 
 from __future__ import annotations
@@ -31,14 +33,15 @@ def pooled_selection(key: str, seed: int, noise: str, times: list[float], fps: f
     from gazesel.geometry import face_world_pose
     from gazesel.scoring import score_rows
     from gazesel.sim import SensorModel, get_noise, paper_scenarios
+    from gazesel.sim.streams import trial_seed
 
     sc = paper_scenarios()[key]
     nz = get_noise(noise)
     if correlated is not None:  # a sensitivity study only: the presets stay as they are
         nz = nz.with_(name=f"{nz.name}-corr{correlated:g}", correlated_fraction=correlated)
     n_r, n_p = sc.n_robots, len(sc.people)
-    rng = np.random.default_rng(seed)
-    sensor = SensorModel(nz, n_r, n_p, fov=sc.fov, detection_range=sc.detection_range, seed=rng)
+    # the streams gazesel.sim.run gives this trial (seed and scenario)
+    sensor = SensorModel(nz, n_r, n_p, fov=sc.fov, detection_range=sc.detection_range, seed=trial_seed(sc, seed))
     poses = np.array(sc.robots, dtype=float)
     exp = sc.expected()
     acc = np.zeros((n_p, 5))  # sum x, sum y, sum cos, sum sin, count
@@ -80,7 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--correlated-fraction", type=float, default=None,
                     help="sensitivity study: replace the preset's correlated_fraction (0: white noise)")
     a = ap.parse_args(argv)
-    rows = {t: {} for t in a.times}
+    from gazesel.sim.stats import format_interval, wilson_interval
+
+    rows: dict[float, dict[str, int]] = {t: {} for t in a.times}
     for key in a.scenarios:
         for seed in range(a.seeds):
             for t, ok in pooled_selection(key, seed, a.noise, a.times, correlated=a.correlated_fraction).items():
@@ -88,8 +93,10 @@ def main(argv: list[str] | None = None) -> int:
     n = a.seeds * len(a.scenarios)
     for t in a.times:
         tot = sum(rows[t].values())
-        per = " ".join(f"{k}:{rows[t][k]}" for k in a.scenarios)
-        print(f"T = {t:5.1f} s: {tot}/{n} correct ({100.0 * tot / n:.1f} %)  [{per} of {a.seeds} each]")
+        per = " ".join(f"{k}:{rows[t].get(k, 0)} ({format_interval(rows[t].get(k, 0), a.seeds)})" for k in a.scenarios)
+        lo, hi = wilson_interval(tot, n)
+        print(f"T = {t:5.1f} s: {tot}/{n} correct ({100.0 * tot / n:.1f} %, 95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)"
+              f"  [{per} of {a.seeds} each]")
     return 0
 
 

@@ -39,8 +39,13 @@ Usage (heavy: run niced)::
     nice -n 10 .venv/bin/python benchmarks/sim_diagnose.py --method gazesel --jobs 2
     nice -n 10 .venv/bin/python benchmarks/sim_diagnose.py --method gazesel --set server_dwell=1.0 --json out.json
 
-Prints the summary (successes per scenario, first correct median/max, trials with flicker,
-changes after correct, class and event counts); ``--json`` also writes every trial.
+Prints the summary (successes per scenario with their 95 % Wilson intervals, the dispersion of
+the per-seed success counts against independent scenarios (``gazesel.sim.stats.dispersion``),
+first correct median/max, trials with flicker, changes after correct, class and event counts);
+``--json`` also writes every trial, and ``--compare FILE`` (another run's ``--json``) adds the
+exact sign test against that run's trials, paired by scenario and seed. Every trial's noise
+comes from its seed and scenario (``gazesel.sim.streams``), not from the method, so two runs
+of different methods on the same seeds are paired trials with the same noise.
 """
 
 from __future__ import annotations
@@ -76,7 +81,8 @@ def trial(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]:
 
     key, seed, noise, method, sets = args[:5]
     settle = args[5] if len(args) > 5 else 2.0
-    if key.startswith("random:"):  # gazesel.sim.world.random_scenario(int(...)), run with seed 0
+    if key.startswith("random:"):  # gazesel.sim.world.random_scenario(int(...)), run with seed 0 (its
+        # noise streams are keyed by its name, random-<i>, so each random scenario has its own)
         from gazesel.sim.world import random_scenario
 
         sc = random_scenario(int(key.split(":", 1)[1]))
@@ -211,13 +217,49 @@ def _loss(sc: Any, tr: Any, want: Any, correct: Any, mislabelled: list[set[int]]
             "recovered_before": int(np.sum(np.diff(correct.astype(int)) == 1))}
 
 
+def _dispersion(rows: list[dict[str, Any]], keys: list[str]) -> dict[str, Any] | None:
+    """gazesel.sim.stats.dispersion over the seeds that every scenario in ``keys`` ran."""
+    from gazesel.sim.stats import dispersion
+
+    by = {(r["scenario"], r["seed"]): bool(r["success"]) for r in rows}
+    seeds = sorted({s for (_, s) in by})
+    seeds = [s for s in seeds if all((k, s) in by for k in keys)]
+    if len(keys) < 2 or len(seeds) < 2:
+        return None
+    try:
+        d = dispersion(np.array([[by[(k, s)] for k in keys] for s in seeds]))
+    except ValueError:  # every scenario always succeeded or always failed
+        return None
+    return {"seeds": len(seeds), "scenarios": "".join(keys), **d.to_dict()}
+
+
+def compare(rows: list[dict[str, Any]], other: list[dict[str, Any]]) -> dict[str, Any]:
+    """The exact sign test of these trials against ``other``'s, paired by scenario and seed."""
+    from gazesel.sim.stats import paired_sign_test
+
+    theirs = {(r["scenario"], r["seed"]): bool(r["success"]) for r in other}
+    pairs = [(bool(r["success"]), theirs[(r["scenario"], r["seed"])]) for r in rows if (r["scenario"], r["seed"]) in theirs]
+    if not pairs:
+        raise ValueError("--compare: no trial of that file has this run's scenario and seed")
+    test = paired_sign_test([a for a, _ in pairs], [b for _, b in pairs])
+    return {"paired_trials": len(pairs), "this_only": test.a_only, "other_only": test.b_only, "both": test.both,
+            "neither": test.neither, "p_value": test.p_value, "beyond_noise": test.beyond_noise(0.05)}
+
+
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    from gazesel.sim.stats import wilson_interval
+
     keys = sorted({r["scenario"] for r in rows if not r["scenario"].startswith("random:")})
     per = {k: sum(r["success"] for r in rows if r["scenario"] == k) for k in keys}
+    per_n = {k: sum(1 for r in rows if r["scenario"] == k) for k in keys}
     fc = [r["first_correct"] for r in rows if r["first_correct"] is not None]
     ev = Counter(e for r in rows for e in r["events"])
+    n_ok = sum(r["success"] for r in rows)
     return {
-        "trials": len(rows), "success": sum(r["success"] for r in rows), "per_scenario": per,
+        "trials": len(rows), "success": n_ok, "per_scenario": per,
+        "success_interval": list(wilson_interval(n_ok, len(rows))) if rows else None,
+        "per_scenario_interval": {k: list(wilson_interval(per[k], per_n[k])) for k in keys},
+        "dispersion": _dispersion(rows, keys),
         "first_correct_median": statistics.median(fc) if fc else None, "first_correct_max": max(fc) if fc else None,
         "first_correct_over_1s": sum(1 for v in fc if v > 1.0 + 1e-9), "never_correct": len(rows) - len(fc),
         "trials_with_flicker": sum(1 for r in rows if r["flicker"] > 0),
@@ -288,7 +330,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="end a run once settled this long (gazesel.sim.run's settle; inf: always run the full duration)")
     ap.add_argument("--json", default=None, help="write the summary and every trial here")
     ap.add_argument("--label", default=None)
+    ap.add_argument("--compare", default=None, metavar="FILE",
+                    help="a --json file of another run: add the exact sign test against its trials (paired by scenario and seed)")
     a = ap.parse_args(argv)
+    other = None
+    if a.compare:
+        try:
+            with open(a.compare, encoding="utf-8") as f:
+                other = json.load(f)["trials"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            ap.error(f"--compare: expected a --json file of sim_diagnose.py, could not read {a.compare}: {exc}")
     sets = dict(_pairs(a.set, "--set", ap))
     _method(a.method, sets)  # validate before forking
     noise: Any = a.noise
@@ -311,6 +362,11 @@ def main(argv: list[str] | None = None) -> int:
     summ = summarise(rows)
     summ.update({"method": a.method, "set": sets, "noise": getattr(noise, "name", noise), "settle": a.settle, "wall_s": time.perf_counter() - t0,
                  "label": a.label or " ".join(a.set) or a.method})
+    if other is not None:
+        try:
+            summ["compare"] = {"file": a.compare, **compare(rows, other)}
+        except ValueError as exc:
+            ap.error(str(exc))
     print(json.dumps(summ, indent=None, default=str))
     if a.json:
         with open(a.json, "w", encoding="utf-8") as f:

@@ -6,6 +6,10 @@
   (:data:`PAPER`, :data:`MEASURED`);
 * :mod:`gazesel.sim.run` — :func:`run` one experiment with gazesel's real tracker,
   scoring, fleet transport, selection server and approach controller;
+* :mod:`gazesel.sim.streams` — where a trial's noise comes from (its seed and scenario,
+  never the method: :func:`~gazesel.sim.streams.trial_seed`);
+* :mod:`gazesel.sim.stats` — Wilson intervals, the exact sign test on paired trials and the
+  dispersion of per-seed success counts;
 * :mod:`gazesel.sim.plot` — matplotlib figures (imported on use; the ``sim`` extra).
 """
 

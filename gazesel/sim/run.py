@@ -49,6 +49,7 @@ from ..geometry import bearing, face_world_pose, relative_position, wrap_angle
 from ..hw.approach import GAZESEL_APPROACH
 from ..reporting import GAZESEL_REPORTING, ReportingConfig, ScoreReporter
 from .sensor import NoiseModel, SensorModel, get_noise
+from .streams import trial_seed
 from .world import Scenario
 
 __all__ = ["Method", "PAPER_METHOD", "GAZESEL_METHOD", "METHODS", "FleetPositions", "Trace", "Outcome", "run"]
@@ -491,7 +492,10 @@ def run(
 ) -> Outcome:
     """Run one experiment of ``scenario`` and return its :class:`Outcome`.
 
-    ``seed`` fixes every random draw (same seed, same outcome, also over Zenoh);
+    ``seed`` and the scenario's name fix every random draw
+    (:func:`~gazesel.sim.streams.trial_seed`: the same seed and scenario give the same
+    outcome, also over Zenoh; the same seed in two scenarios gives independent noise; the
+    method is not part of the key, so two methods run on one trial see the same noise);
     ``noise`` is a preset name (``"paper"``, ``"measured"``) or a
     :class:`~gazesel.sim.sensor.NoiseModel`; ``method`` is ``"paper"``, ``"gazesel"`` or a
     :class:`Method`. ``transport`` is ``"inproc"`` or ``"zenoh"`` (real Zenoh sessions on
@@ -504,8 +508,9 @@ def run(
     true: the paper drives straight at the person and leaves navigation to future work
     (section VI), so crossings are not held against the selection.
     ``on_frame(info)`` is called after every frame with a dict of the frame's ``t``, the
-    ``server``, the ``trackers``, the ``robots`` (``SimRobot``), the ``selection`` and the
-    controllers' ``commands`` (for studies and debugging; it must not change them).
+    ``server``, the ``trackers``, the ``robots`` (``SimRobot``), the ``selection``, the
+    controllers' ``commands``, the robots' ``poses``, the true ``faces`` and each robot's
+    sensor ``observations`` (for studies and debugging; it must not change them).
     """
     from ..hw.approach import ApproachConfig, ApproachController, ApproachState
     from ..hw.sim import SimRobot
@@ -531,8 +536,8 @@ def run(
     names = list(sc.robot_names)
     ids = list(sc.identities)
     dt = 1.0 / float(fps)
-    rng = np.random.default_rng(seed)
-    sensor = SensorModel(nz, n_r, n_p, fov=sc.fov, detection_range=sc.detection_range, seed=rng)
+    # the noise depends on the trial (seed and scenario), never on the method: see streams.py
+    sensor = SensorModel(nz, n_r, n_p, fov=sc.fov, detection_range=sc.detection_range, seed=trial_seed(sc, seed))
     obstacles = [(p.position[0], p.position[1], p.radius) for p in sc.people]
     bots = [SimRobot(sc.robots[i], name=names[i], obstacles=obstacles, max_substep=min(0.02, dt)) for i in range(n_r)]
     factory = KalmanFilterFactory(position_std=max(nz.location_error, 0.01), angle_std=max(nz.angle_error, 0.01), dt=dt,
@@ -593,6 +598,7 @@ def run(
             poses = np.array([b.pose_array() for b in bots])
             faces = sc.people_poses(poses, t)
             own: list[dict[str, NDArray[np.float64]]] = []
+            seen = []
             frame_reports: list[tuple[NDArray[np.float64], dict[str, tuple[float, float]]]] = []
             net.expect(n_r)
             for i in range(n_r):
@@ -601,6 +607,7 @@ def run(
                     if dyaw != 0.0:
                         trackers[i].move_boxes(lambda b, d=dyaw: sensor.rotate_boxes(b, d))
                 obs = sensor.observe(i, poses[i], faces, t)
+                seen.append(obs)
                 world = face_world_pose(poses[i], obs.dx, obs.dy, obs.theta) if len(obs) else np.zeros((0, 3))
                 upd = trackers[i].update(obs.boxes, votes=obs.votes, poses=world, thetas=obs.theta, timestamp=t)
                 rep = reporters[i].update(upd, poses, t)
@@ -679,7 +686,7 @@ def run(
             prev_poses = poses
             if on_frame is not None:
                 on_frame({"t": t, "server": server, "trackers": trackers, "robots": bots, "selection": sel,
-                          "commands": cmds, "poses": poses, "faces": faces})
+                          "commands": cmds, "poses": poses, "faces": faces, "observations": seen})
             quiet = changes > 0 and sel == prev_sel and not waiting and all(
                 s in (ApproachState.ARRIVED.value, ApproachState.IDLE.value, ApproachState.BUMPED.value) for s in states)
             settled_since = (t if settled_since is None else settled_since) if quiet else None

@@ -48,6 +48,7 @@ from numpy.typing import NDArray
 
 from .._validate import check_pose
 from ..geometry import wrap_angle
+from .streams import as_seed_sequence, child
 
 __all__ = [
     "NoiseModel",
@@ -166,7 +167,9 @@ PAPER = NoiseModel(
     source="paper IV-B (17.68 cm, 12 deg) and IV-D / Table VIII (83% of frames with all three identities right)",
 )
 """The paper's measured accuracy (section IV-B, Table VIII). ``vote_accuracy`` was
-calibrated with :func:`calibrate_vote_accuracy` (seed 0) to give 83% frame success."""
+calibrated with :func:`calibrate_vote_accuracy` (seed 0) to give 83% frame success; with the
+per-robot, per-component streams of :class:`SensorModel`, :func:`identity_frame_success`
+gives 83.7 % over seeds 0-7 (standard error 0.5 %; seed 0 alone 81.3 %)."""
 
 MEASURED = NoiseModel(
     name="measured",
@@ -235,18 +238,28 @@ def _wrap(a: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 class _AR1:
-    """Independent stationary AR(1) processes of unit variance, shape ``shape`` (robot first)."""
+    """Independent stationary AR(1) processes of unit variance, shape ``shape``."""
 
     def __init__(self, rng: np.random.Generator, shape: tuple[int, ...], tau: float) -> None:
         self.tau = tau
         self.x = rng.standard_normal(shape)
 
-    def step(self, rng: np.random.Generator, dt: float, row: int) -> NDArray[np.float64]:
-        """Advance ``x[row]`` (one robot's processes) by ``dt`` seconds; returns it."""
+    def step(self, rng: np.random.Generator, dt: float) -> NDArray[np.float64]:
+        """Advance by ``dt`` seconds; returns a copy of the new state."""
         phi = math.exp(-dt / self.tau) if dt > 0 else 1.0
-        x = self.x[row]
-        x[...] = phi * x + math.sqrt(max(0.0, 1.0 - phi * phi)) * rng.standard_normal(x.shape)
-        return x.copy()
+        self.x = phi * self.x + math.sqrt(max(0.0, 1.0 - phi * phi)) * rng.standard_normal(self.x.shape)
+        return self.x.copy()
+
+
+class _Streams:
+    """One robot's random streams, one per noise component (see :class:`SensorModel`)."""
+
+    COMPONENTS = ("bias", "detection", "white", "identity", "false_positives")
+
+    def __init__(self, root: np.random.SeedSequence, robot: int) -> None:
+        self.bias, self.detection, self.white, self.identity, self.false_positives = (
+            np.random.Generator(np.random.PCG64(child(root, robot, c))) for c in range(len(self.COMPONENTS))
+        )
 
 
 class SensorModel:
@@ -254,8 +267,15 @@ class SensorModel:
 
     ``fov`` (rad) and ``detection_range`` (m) are the cameras'; ``image_size`` (pixels,
     width x height) and the pinhole focal length follow from ``fov``; ``face_width`` (m)
-    sets box sizes. ``seed`` (or a ``numpy.random.Generator``) makes the noise reproducible.
-    State (noise processes, false positives) lives in the instance.
+    sets box sizes. State (noise processes, false positives) lives in the instance.
+
+    ``seed`` makes the noise reproducible: an integer, a :class:`numpy.random.SeedSequence`
+    (what :func:`gazesel.sim.run` passes: :func:`~gazesel.sim.streams.trial_seed`), a
+    ``Generator`` (128 bits are drawn from it) or ``None`` (fresh entropy). Every robot ``i``
+    draws from its own streams, one per component (``child(root, i, c)``: the drifting
+    biases, detection, white noise, identity votes, false positives), so robot ``i``'s
+    noise does not depend on how many robots there are, and a false positive (a random
+    number of draws) shifts no other component. :attr:`seed_sequence` is the root.
     """
 
     def __init__(
@@ -266,7 +286,7 @@ class SensorModel:
         *,
         fov: float,
         detection_range: float,
-        seed: "int | np.random.Generator | None" = 0,
+        seed: "int | np.random.SeedSequence | np.random.Generator | None" = 0,
         image_size: tuple[int, int] = (640, 480),
         face_width: float = 0.16,
     ) -> None:
@@ -282,19 +302,20 @@ class SensorModel:
         self.width, self.height = (int(image_size[0]), int(image_size[1]))
         self.focal = (self.width / 2.0) / math.tan(self.fov / 2.0)
         self.face_width = _positive(face_width, "face_width")
-        self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self.seed_sequence = as_seed_sequence(seed)
         nz = self.noise
         self._sd = (nz.sigma_depth, nz.sigma_lateral, nz.sigma_angle)
-        shape = (self.n_robots, self.n_people)
-        self._pos_bias = _AR1(self.rng, shape + (2,), nz.correlation_time)
-        self._yaw_bias = _AR1(self.rng, shape, nz.correlation_time)
-        self._id_drift = _AR1(self.rng, shape, nz.correlation_time)
+        n_p = self.n_people
+        self._streams = [_Streams(self.seed_sequence, i) for i in range(self.n_robots)]
+        self._pos_bias = [_AR1(st.bias, (n_p, 2), nz.correlation_time) for st in self._streams]
+        self._yaw_bias = [_AR1(st.bias, (n_p,), nz.correlation_time) for st in self._streams]
+        self._id_drift = [_AR1(st.bias, (n_p,), nz.correlation_time) for st in self._streams]
         # each person's look-alike, per camera: the identity the classifier confuses them with
-        if self.n_people > 1:
-            off = self.rng.integers(1, self.n_people, size=shape)
-            self._lookalike = (np.arange(self.n_people)[None, :] + off) % self.n_people
+        if n_p > 1:
+            self._lookalike = np.stack([(np.arange(n_p) + st.identity.integers(1, n_p, size=n_p)) % n_p
+                                        for st in self._streams])
         else:
-            self._lookalike = np.full(shape, -1)
+            self._lookalike = np.full((self.n_robots, n_p), -1)
         self._last_t = np.full(self.n_robots, np.nan)
         self._fps: list[list[list[float]]] = [[] for _ in range(self.n_robots)]  # [u, w, dy/dx, theta, frames left]
 
@@ -312,7 +333,7 @@ class SensorModel:
         f = check_pose(faces, "faces")
         if f.shape != (self.n_people, 3):
             raise ValueError(f"faces: expected shape ({self.n_people}, 3) = one (x, y, yaw) per person, got {f.shape}")
-        nz, rng = self.noise, self.rng
+        nz, st = self.noise, self._streams[robot]
         last = self._last_t[robot]
         dt = 0.0 if math.isnan(last) else float(t) - float(last)
         if dt < 0:
@@ -320,9 +341,9 @@ class SensorModel:
         self._last_t[robot] = t
 
         rho = nz.correlated_fraction
-        pos_b = self._pos_bias.step(rng, dt, robot)  # (P, 2), unit variance
-        yaw_b = self._yaw_bias.step(rng, dt, robot)  # (P,)
-        id_b = self._id_drift.step(rng, dt, robot)  # (P,)
+        pos_b = self._pos_bias[robot].step(st.bias, dt)  # (P, 2), unit variance
+        yaw_b = self._yaw_bias[robot].step(st.bias, dt)  # (P,)
+        id_b = self._id_drift[robot].step(st.bias, dt)  # (P,)
 
         ex, ey = f[:, 0] - pose[0], f[:, 1] - pose[1]
         c, s = math.cos(pose[2]), math.sin(pose[2])
@@ -338,12 +359,12 @@ class SensorModel:
         else:
             frontal = (facing <= nz.frontal_angle).astype(float)
         p_det = (1.0 - nz.p_miss) * frontal
-        detected = in_view & (rng.random(self.n_people) < p_det)
+        detected = in_view & (st.detection.random(self.n_people) < p_det)
         # the draws below happen for every person each frame so that the stream of random
         # numbers does not depend on who was detected
-        white = rng.standard_normal((self.n_people, 3))
-        u_id = rng.random((self.n_people, 3))
-        jitter = rng.standard_normal((self.n_people, 2)) * nz.pixel_jitter
+        white = st.white.standard_normal((self.n_people, 3))
+        jitter = st.white.standard_normal((self.n_people, 2)) * nz.pixel_jitter
+        u_id = st.identity.random((self.n_people, 3))
 
         sd_depth, sd_lat, sd_ang = self._sd
         scale = dist / nz.reference_distance
@@ -360,7 +381,7 @@ class SensorModel:
         votes = np.arange(self.n_people, dtype=np.int64)
         wrong = ~(u_id[:, 0] < p_ok)
         if self.n_people > 1:
-            other = (votes + rng.integers(1, self.n_people, size=self.n_people)) % self.n_people
+            other = (votes + st.identity.integers(1, self.n_people, size=self.n_people)) % self.n_people
             alike = self._lookalike[robot]
             votes = np.where(wrong, np.where(u_id[:, 1] < nz.lookalike, alike, other), votes)
         else:
@@ -384,7 +405,7 @@ class SensorModel:
             dxs.append(fx)
             dys.append(fx * ratio)
             ths.append(fth)
-            fv = rng.integers(-1, self.n_people, size=len(fp))
+            fv = st.false_positives.integers(-1, self.n_people, size=len(fp))
             vs.append(fv.astype(np.int64))
             truth.append(np.full(len(fp), -1, dtype=np.int64))
         return Observation(
@@ -421,7 +442,7 @@ class SensorModel:
         return np.column_stack([u - hw * scale, cv - hh * scale, u + hw * scale, cv + hh * scale])
 
     def _false_positives(self, robot: int) -> list[list[float]]:
-        nz, rng = self.noise, self.rng
+        nz, rng = self.noise, self._streams[robot].false_positives
         alive = []
         for fp in self._fps[robot]:
             fp[4] -= 1
