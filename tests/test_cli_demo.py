@@ -7,6 +7,7 @@ import json
 import pytest
 
 from gazesel.cli import main
+from gazesel.sim.stats import sign_test, wilson_interval
 
 
 def test_demo_prints_table_ix_and_x_analogues_beside_the_papers_numbers(capsys):
@@ -18,6 +19,19 @@ def test_demo_prints_table_ix_and_x_analogues_beside_the_papers_numbers(capsys):
     for m in ("paper (sim)", "gazesel (sim)"):
         assert m in out
     assert "first correct" in out and "strict" in out
+    # every success rate carries its interval, in the row under it
+    lines = out.splitlines()
+    start = next(i for i, x in enumerate(lines) if x.startswith("Table X analogue"))
+    end = next(i for i, x in enumerate(lines) if x.startswith("* strict"))
+    table = lines[start + 2:end]
+    rates = [i for i, x in enumerate(table) if "/" in x]
+    assert len(rates) == 5  # the paper's robots, two methods, two strict rows
+    for i in rates:
+        assert table[i + 1].strip().startswith("95% interval")
+    assert table[rates[0] + 1].split()[2:] == ["57-100%", "38-96%", "60-98%"]  # Wilson: 5/5, 4/5, 9/10
+    assert lines[end + 1].startswith("paired trials (the same scenario and seed, so the same noise)")
+    comparison = [x for x in lines if x.startswith("  gazesel vs paper: gazesel alone ")]
+    assert len(comparison) == 1 and " of 2 paired trials; p = " in comparison[0]
 
 
 def test_demo_json_has_every_run_and_a_summary_per_method(capsys):
@@ -31,7 +45,17 @@ def test_demo_json_has_every_run_and_a_summary_per_method(capsys):
         s = obj["summary"][m]
         assert s["trials"] == 2
         assert s["successes"] == sum(r["success"] for r in obj["runs"] if r["method"] == m)
+        assert s["success_interval"] == list(wilson_interval(s["successes"], 2))
+        assert s["scenarios"]["e"]["success_interval"] == s["success_interval"]
     assert obj["paper"]["success"] == {"e": 5}
+    # the paired comparison: trials paired by scenario and seed, the exact sign test on the discordant ones
+    (c,) = obj["comparisons"]
+    ok = {(r["method"], r["scenario"], r["seed"]): r["success"] for r in obj["runs"]}
+    g_only = sum(ok["gazesel", "e", s] and not ok["paper", "e", s] for s in (3, 4))
+    p_only = sum(ok["paper", "e", s] and not ok["gazesel", "e", s] for s in (3, 4))
+    assert (c["a"], c["b"], c["a_only"], c["b_only"]) == ("gazesel", "paper", g_only, p_only)
+    assert c["a_only"] + c["b_only"] + c["both"] + c["neither"] == 2
+    assert c["p_value"] == sign_test(g_only, p_only)
 
 
 def test_demo_is_deterministic_for_a_seed(capsys):

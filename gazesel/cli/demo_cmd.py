@@ -13,6 +13,7 @@ from typing import Any
 from ._common import CommandError, format_table
 
 SCENARIO_KEYS = "abcdef"
+_CI = "  95% interval"
 
 
 def register(sub: Any) -> None:
@@ -51,6 +52,7 @@ def _fmt_time(v: float | None) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..sim import METHODS, paper_scenarios
     from ..sim.plot import PAPER_SUCCESS, PAPER_TIMES
+    from ..sim.stats import format_interval
 
     if args.trials < 1 or args.trials > 1000:
         raise CommandError(f"--trials: expected a number of trials in [1, 1000], got {args.trials}")
@@ -138,10 +140,12 @@ def run(args: argparse.Namespace) -> int:
         pictures.append(p)
 
     summary = _summary(results, keys)
+    comparisons = _comparisons(results, keys, methods)
     if args.json:
         print(json.dumps({
             "noise": args.noise, "transport": args.transport, "trials": args.trials, "seed": args.seed,
             "elapsed_s": elapsed, "summary": summary,
+            "comparisons": [{k: v for k, v in c.items() if k != "line"} for c in comparisons],
             "paper": {"success": {k: PAPER_SUCCESS[k] for k in keys}, "times": {k: PAPER_TIMES[k] for k in keys}},
             "runs": [o.to_dict() for m in methods for k in keys for o in results[m][k]],
             "pictures": pictures,
@@ -163,19 +167,21 @@ def run(args: argparse.Namespace) -> int:
                         + [""] * (max(n, 5) - n))
     print(format_table(header, rows, align_right_from=2))
     print()
-    print("Table X analogue: success rate and average time to approach of the successes")
+    print("Table X analogue: success rate (95% Wilson interval under each count) and average time to approach "
+          "of the successes")
     header = ["", "method"] + list(keys) + ["all"]
     rows = []
     paper_ok = sum(PAPER_SUCCESS[k] for k in keys)
     rows.append(["success", "paper (real robots)"] + [f"{PAPER_SUCCESS[k]}/5" for k in keys] + [f"{paper_ok}/{5 * len(keys)}"])
-    for m in methods:
-        s = summary[m]
-        rows.append(["", f"{m} (sim)"] + [f"{s['scenarios'][k]['successes']}/{n}" for k in keys]
-                    + [f"{s['successes']}/{s['trials']}"])
-    for mi, m in enumerate(methods):
-        s = summary[m]
-        rows.append(["strict *" if mi == 0 else "", f"{m} (sim)"] + [f"{s['scenarios'][k]['strict_successes']}/{n}" for k in keys]
-                    + [f"{s['strict_successes']}/{s['trials']}"])
+    rows.append(["", _CI] + [format_interval(PAPER_SUCCESS[k], 5) for k in keys] + [format_interval(paper_ok, 5 * len(keys))])
+    for field, label in (("successes", ""), ("strict_successes", "strict *")):
+        for mi, m in enumerate(methods):
+            s = summary[m]
+            per = s["scenarios"]
+            rows.append([label if mi == 0 else "", f"{m} (sim)"] + [f"{per[k][field]}/{per[k]['trials']}" for k in keys]
+                        + [f"{s[field]}/{s['trials']}"])
+            rows.append(["", _CI] + [format_interval(per[k][field], per[k]["trials"]) for k in keys]
+                        + [format_interval(s[field], s["trials"])])
     rows.append(["avg time", "paper (real robots)"] + [
         f"{sum(v for v in PAPER_TIMES[k] if v) / sum(1 for v in PAPER_TIMES[k] if v):.0f}s" for k in keys] + [""])
     for m in methods:
@@ -184,6 +190,11 @@ def run(args: argparse.Namespace) -> int:
                                           s["scenarios"][k]["mean_time_to_approach"] is not None else "-" for k in keys] + [""])
     print(format_table(header, rows, align_right_from=2))
     print("* strict: also every robot nobody looks at ended within 0.25 m of its start")
+    if comparisons:
+        print("paired trials (the same scenario and seed, so the same noise), exact sign test on those "
+              "that one method alone succeeded in:")
+        for c in comparisons:
+            print(f"  {c['a']} vs {c['b']}: {c['line']}")
     print()
     print("Selection quality (server side): first correct selection after the start of gazing, and changes after it")
     header = ["method", "first correct: median", "max", "never", "flicker: trials with any", "total changes"]
@@ -218,6 +229,8 @@ def _median(v: list[float]) -> float | None:
 
 
 def _summary(results: dict[str, dict[str, list[Any]]], keys: list[str]) -> dict[str, Any]:
+    from ..sim.stats import wilson_interval
+
     out: dict[str, Any] = {}
     for m, per in results.items():
         allo = [o for k in keys for o in per[k]]
@@ -229,6 +242,7 @@ def _summary(results: dict[str, dict[str, list[Any]]], keys: list[str]) -> dict[
                 "successes": sum(o.success for o in per[k]),
                 "strict_successes": sum(o.strict_success for o in per[k]),
                 "trials": len(per[k]),
+                "success_interval": list(wilson_interval(sum(o.success for o in per[k]), len(per[k]))),
                 "mean_time_to_approach": (sum(times) / len(times)) if times else None,
                 "times_to_approach": [o.time_to_approach for o in per[k]],
             }
@@ -236,6 +250,8 @@ def _summary(results: dict[str, dict[str, list[Any]]], keys: list[str]) -> dict[
             "successes": sum(o.success for o in allo),
             "strict_successes": sum(o.strict_success for o in allo),
             "trials": len(allo),
+            "success_interval": list(wilson_interval(sum(o.success for o in allo), len(allo))),
+            "strict_interval": list(wilson_interval(sum(o.strict_success for o in allo), len(allo))),
             "first_correct_median": _median(firsts),
             "first_correct_max": max(firsts) if firsts else None,
             "never_correct": sum(o.time_to_first_correct is None for o in allo),
@@ -243,6 +259,24 @@ def _summary(results: dict[str, dict[str, list[Any]]], keys: list[str]) -> dict[
             "flicker_total": sum(o.flicker for o in allo),
             "scenarios": scen,
         }
+    return out
+
+
+def _comparisons(results: dict[str, dict[str, list[Any]]], keys: list[str], methods: list[str]) -> list[dict[str, Any]]:
+    """The exact sign test of every later method against every earlier one, on paired trials.
+
+    Trial ``t`` of scenario ``k`` ran every method with the same seed, hence the same noise
+    (``gazesel.sim.streams``), so the outcomes pair up; only the trials where one method
+    succeeded and the other failed count.
+    """
+    from ..sim.stats import paired_sign_test
+
+    out = []
+    for i, b in enumerate(methods):
+        for a in methods[i + 1:]:
+            pairs = [(oa.success, ob.success) for k in keys for oa, ob in zip(results[a][k], results[b][k], strict=True)]
+            test = paired_sign_test([x for x, _ in pairs], [y for _, y in pairs])
+            out.append({"a": a, "b": b, **test.to_dict(), "line": test.describe(a, b)})
     return out
 
 
