@@ -123,7 +123,7 @@ class ReportInbox:
     sends a frame a second. Dropped frames are counted in :attr:`dropped`.
     """
 
-    def __init__(self, max_bytes: int = 16 << 20, per_robot: int = 8, max_robots: int = 4096) -> None:
+    def __init__(self, max_bytes: int = 16 << 20, per_robot: int = 256, max_robots: int = 4096) -> None:
         self.max_bytes, self.per_robot, self.max_robots = max_bytes, per_robot, max_robots
         self._cv = threading.Condition()
         self._q: dict[str, deque[Event]] = {}

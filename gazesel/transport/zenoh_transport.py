@@ -221,7 +221,7 @@ class ZenohTransport:
     def __exit__(self, *exc: Any) -> None:
         self.close()
 
-    def server(self, fleet: str = "default", *, capacity: int = 8, poll: float = 0.005) -> "ZenohServerEndpoint":
+    def server(self, fleet: str = "default", *, capacity: int = 256, poll: float = 0.0005) -> "ZenohServerEndpoint":
         """The server's endpoint; ``capacity`` and ``poll`` as :class:`ZenohServerEndpoint`."""
         ep = ZenohServerEndpoint(self, fleet, self.max_bytes, capacity=capacity, poll=poll)
         self._endpoints.append(ep)
@@ -245,20 +245,22 @@ def _undeclare(*objs: Any) -> None:
 class ZenohServerEndpoint(ServerEndpoint):
     """The server's end over Zenoh.
 
-    Reports arrive through a callback that drops an oversized frame unread (an ``oversized``
-    event) and puts the others into a :class:`~gazesel.transport.base.ReportInbox`: at most
-    ``capacity`` frames of one robot wait (its oldest is dropped first), at most 16 MiB in all,
-    and ``recv`` takes one frame of each waiting robot in turn, so a peer that floods neither
-    grows the server's memory nor makes the other robots' reports wait. Liveliness events come
-    through a callback into the event queue and are returned first; ``recv(timeout)`` checks
-    for them at least every ``poll`` seconds while it waits for reports. Frames the inbox
-    dropped are counted in :attr:`dropped` (the server counts them as ``superseded``).
+    Reports wait in a Zenoh FIFO channel of ``capacity`` frames (when it is full, Zenoh stops
+    reading the robots' links: the robots, not the server, shed load beyond that; with Zenoh's
+    message size capped at the frame cap, the channel holds at most about ``capacity`` MiB).
+    ``recv`` moves what the channel holds into a
+    :class:`~gazesel.transport.base.ReportInbox` (an oversized frame is dropped unread: an
+    ``oversized`` event) and takes one frame of each waiting robot in turn, so a peer that
+    floods does not make the other robots' reports wait behind its own. Liveliness events come
+    through a callback into the event queue and are returned first. ``recv(timeout)`` polls,
+    sleeping from 50 us up to ``poll`` seconds between empty polls. Frames the inbox dropped
+    are counted in :attr:`dropped` (the server counts them as ``superseded``).
     """
 
     tracks_liveliness = True
 
-    def __init__(self, transport: ZenohTransport, fleet: str, max_bytes: int, *, capacity: int = 8,
-                 poll: float = 0.005) -> None:
+    def __init__(self, transport: ZenohTransport, fleet: str, max_bytes: int, *, capacity: int = 256,
+                 poll: float = 0.0005) -> None:
         super().__init__(fleet, max_bytes)
         self._t = transport
         self._subs: list[Any] = []
@@ -267,7 +269,8 @@ class ZenohServerEndpoint(ServerEndpoint):
         if isinstance(poll, bool) or not isinstance(poll, (int, float)) or not 0.0 < poll <= 0.1:
             raise ValueError(f"poll: expected seconds in (0, 0.1], got {poll!r}")
         self.poll = float(poll)
-        self._reports = ReportInbox(per_robot=self.capacity)
+        self._fifo: Any = None
+        self._reports = ReportInbox()
 
     @property
     def dropped(self) -> int:
@@ -279,7 +282,10 @@ class ZenohServerEndpoint(ServerEndpoint):
             return
         s = self._t.session
         self._open = True
-        self._subs.append(s.declare_subscriber(f"gazesel/{self.fleet}/robot/*/scores", self._on_report))
+        zenoh = _zenoh()
+        self._fifo = s.declare_subscriber(f"gazesel/{self.fleet}/robot/*/scores",
+                                          zenoh.handlers.FifoChannel(self.capacity))
+        self._subs.append(self._fifo)
         self._subs.append(
             s.liveliness().declare_subscriber(f"gazesel/{self.fleet}/alive/*", self._on_alive, history=True)
         )
@@ -289,21 +295,37 @@ class ZenohServerEndpoint(ServerEndpoint):
         to ``timeout`` seconds (``None``: forever); ``None`` if there is none."""
         self._check_open()
         deadline = None if timeout is None else time.monotonic() + max(0.0, float(timeout))
+        pause = 5e-5
         while True:
             ev = self._inbox.get(0)
             if ev is not None:
                 return ev
-            left = self.poll if deadline is None else min(self.poll, deadline - time.monotonic())
-            ev = self._reports.get(max(0.0, left))
+            fifo = self._fifo
+            if fifo is None:  # closed (by another thread) while waiting
+                return None
+            for _ in range(self.capacity):  # what the channel holds, into the fair inbox
+                try:
+                    sample = fifo.try_recv()
+                except Exception:  # the subscriber was undeclared under us (Zenoh raises ZError)
+                    if not self._open:
+                        return None
+                    raise
+                if sample is None:
+                    break
+                self._take(sample)
+            ev = self._inbox.get(0) or self._reports.get(0)
             if ev is not None:
                 return ev
-            if not self._open or (deadline is not None and time.monotonic() >= deadline):
-                return None
+            if deadline is None:
+                wait = pause
+            else:
+                wait = min(pause, deadline - time.monotonic())
+                if wait <= 0.0:
+                    return None
+            time.sleep(wait)
+            pause = min(2.0 * pause, self.poll)
 
-    def _on_report(self, sample: Any) -> None:
-        """Zenoh's callback (its thread): short, never raises."""
-        if not self._open:
-            return
+    def _take(self, sample: Any) -> None:
         parts = str(sample.key_expr).split("/")
         robot = parts[3] if len(parts) == 5 else "?"
         payload = sample.payload
@@ -335,6 +357,7 @@ class ZenohServerEndpoint(ServerEndpoint):
         _undeclare(*self._subs, *self._pubs.values())
         self._subs.clear()
         self._pubs.clear()
+        self._fifo = None
         self._reports.clear()
         self._inbox.clear()
 
