@@ -134,7 +134,9 @@ def scenario(name: str, people: dict[str, list[np.ndarray]], probe: int = -1,
       overlap as they pass), C enters later, A leaves, B leaves;
     * ``swap`` — two people exchange places quickly, their paths 1.2 face heights apart;
     * ``pass_in_front`` — one person walks in front of another, hiding them for a while,
-      and both go on (the hidden one's track is lost and must come back with its identity).
+      and both go on (the hidden one's track is lost and must come back with its identity);
+    * ``distance3`` — three people at working distance (faces 52 px wide, about 1.5-2 m from a
+      640x480 60-degree camera), drifting and wobbling (:func:`working_actors`).
     """
     names = list(people)
     crop = {n: people[n][probe] for n in names}
@@ -169,10 +171,13 @@ def scenario(name: str, people: dict[str, list[np.ndarray]], probe: int = -1,
             Actor(names[3], crop[names[3]], _linear(0, n, (520, 230), (120, 240), s + 10, 1.0)),
         ]
         return actors, n
+    if name == "distance3":
+        n = frames or 150
+        return working_actors(people, 52, frames=n, probe=probe), n
     raise ValueError(f"scenario: unknown name {name!r}; expected one of {SCENARIOS}")
 
 
-SCENARIOS = ("static3", "enter_cross_leave", "swap", "pass_in_front")
+SCENARIOS = ("static3", "enter_cross_leave", "swap", "pass_in_front", "distance3")
 
 
 def working_actors(people: dict[str, list[np.ndarray]], face_px: int, wobble: float = 4.0,
@@ -287,7 +292,8 @@ class Score:
         }
 
 
-def evaluate(perception: Any, frames: Iterator[tuple[np.ndarray, dict[str, tuple]]], settle: int = 10) -> Score:
+def evaluate(perception: Any, frames: Iterator[tuple[np.ndarray, dict[str, tuple]]], settle: int = 10,
+             paced: float | None = None) -> Score:
     """Score a pipeline on frames with ground truth (the Table VIII protocol and more).
 
     A frame succeeds when every visible person is reported by exactly one confirmed face
@@ -295,7 +301,8 @@ def evaluate(perception: Any, frames: Iterator[tuple[np.ndarray, dict[str, tuple
     confirmed face carries a wrong identity. *Settled* frames are those where everyone
     visible has been visible for at least ``settle`` frames. An identity switch is a change
     of the identity reported for a person (ignoring frames without one); a fragment is a
-    new track id for a person already tracked in the same visible stretch.
+    new track id for a person already tracked in the same visible stretch. ``paced`` (fps):
+    give the frames no faster than a camera at that rate would (for pipelines with workers).
     """
     sc = Score(confirm_frames=[], drop_frames=[], ms_per_frame=[], ok_frames=[])
     visible_since: dict[str, int] = {}
@@ -303,7 +310,11 @@ def evaluate(perception: Any, frames: Iterator[tuple[np.ndarray, dict[str, tuple
     track_of: dict[str, int] = {}
     confirmed_at: set[str] = set()
     left_at: dict[int, int] = {}  # track id -> frame its person left
+    next_t = time.perf_counter()
     for f, (img, truth) in enumerate(frames):
+        if paced:
+            time.sleep(max(0.0, next_t - time.perf_counter()))
+            next_t = max(next_t + 1.0 / paced, time.perf_counter() - 1.0)
         t0 = time.perf_counter()
         out = perception.process(img)
         sc.ms_per_frame.append(1e3 * (time.perf_counter() - t0))
@@ -558,7 +569,8 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
 
 
 def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = None,
-                 perception_sets: dict[str, Any] | None = None) -> None:
+                 perception_sets: dict[str, Any] | None = None, scenarios: Sequence[str] = SCENARIOS,
+                 videos: bool = True, paced: float | None = None) -> None:
     from gazesel.vision import PinholeCamera
     from gazesel.vision.identity import FaceEmbedder
     from gazesel.vision.pipeline import Perception, PerceptionConfig
@@ -576,19 +588,20 @@ def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = 
         configs.append(("naive (paper)", PerceptionConfig.paper()))
     cols = None
     print("Synthetic sequences (dlib 'johns' crops 6-10 unseen at enrolment, over dogs.jpg), 640x480")
-    for sc_name in SCENARIOS:
+    for sc_name in scenarios:
         for probe in (6, 8, 10):
             actors, n = scenario(sc_name, people, probe=probe)
             for label, cfg in configs:
                 if label == "naive (paper)" and probe != 10:
                     continue  # the naive pipeline is slow: one probe per scenario
-                p = Perception(camera, gallery, cfg, embedder=embedder)
-                row = evaluate(p, render(actors, bg, n)).row()
+                with Perception(camera, gallery, cfg, embedder=embedder) as p:
+                    row = evaluate(p, render(actors, bg, n), paced=paced).row()
                 if cols is None:
                     cols = list(row)
                     print(f"{'scenario':<20}{'probe':>6}{'pipeline':>15}" + "".join(f"{c[:18]:>20}" for c in cols))
                 print(f"{sc_name:<20}{probe:>6}{label:>15}" + "".join(f"{row[c]:>20.1f}" for c in cols))
-    run_videos(data, embedder, [("default", PerceptionConfig())] + ([variant] if variant else []))
+    if videos:
+        run_videos(data, embedder, [("default", PerceptionConfig())] + ([variant] if variant else []), paced=paced)
 
 
 def _variant(tracker_sets: dict[str, Any] | None, perception_sets: dict[str, Any] | None = None
@@ -637,7 +650,8 @@ def video_gallery(data: Path, embedder: Any) -> Any:
     return g
 
 
-def run_videos(data: Path, embedder: Any, configs: list[tuple[str, Any]] | None = None) -> None:
+def run_videos(data: Path, embedder: Any, configs: list[tuple[str, Any]] | None = None,
+               paced: float | None = None) -> None:
     from gazesel.vision.pipeline import Perception, PerceptionConfig
 
     configs = configs or [("default", PerceptionConfig())]
@@ -651,7 +665,8 @@ def run_videos(data: Path, embedder: Any, configs: list[tuple[str, Any]] | None 
     for (rel, _), (label, cfg) in ((v, c) for v in VIDEOS for c in configs):
         path = data / rel
         cap = cv2.VideoCapture(str(path))
-        p = Perception(None, gallery, cfg, embedder=embedder)
+        p = Perception(None, gallery, cfg, embedder=embedder).start()
+        next_t = time.perf_counter()
         ids: dict[int, list[Any]] = {}
         confirmed_tracks: set[int] = set()
         lengths: dict[int, int] = {}
@@ -663,6 +678,9 @@ def run_videos(data: Path, embedder: Any, configs: list[tuple[str, Any]] | None 
                 break
             if frame.shape[1] > 960:
                 frame = cv2.resize(frame, (frame.shape[1] // 2, frame.shape[0] // 2), interpolation=cv2.INTER_AREA)
+            if paced:
+                time.sleep(max(0.0, next_t - time.perf_counter()))
+                next_t = max(next_t + 1.0 / paced, time.perf_counter() - 1.0)
             out = p.process(frame)
             n += 1
             for x in out.faces:
@@ -675,6 +693,7 @@ def run_videos(data: Path, embedder: Any, configs: list[tuple[str, Any]] | None 
                         seq.append(x.identity)
                     held[str(x.identity)] = held.get(str(x.identity), 0) + 1
         cap.release()
+        p.close()
         switches = sum(len(s) - 1 for s in ids.values())
         confirmed = len(confirmed_tracks)
         print(f"{rel:<44}{label[:10]:>10}{n:>7}{len(lengths):>7}{confirmed:>10}{switches:>12}{max(lengths.values(), default=0):>14}  "
@@ -696,6 +715,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--tracker-set", action="append", default=[], metavar="FIELD=VALUE",
                     help="with --accuracy: also run the default pipeline with this TrackerConfig field changed "
                          "(Python literal or inf, repeatable), side by side")
+    ap.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS,
+                    help="with --accuracy: the synthetic sequences to score (default: all)")
+    ap.add_argument("--no-videos", action="store_true", help="with --accuracy: skip the real videos")
+    ap.add_argument("--paced", type=float, default=None, metavar="FPS",
+                    help="with --accuracy: give the frames no faster than a camera at FPS (for workers)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="with --accuracy: also run the default pipeline with this PerceptionConfig field changed "
                          "(e.g. follow='refit'; Python literal, repeatable), side by side (with --tracker-set: "
@@ -723,7 +747,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"data not found: {args.data / JOHNS}", file=sys.stderr)
         return 2
     if args.accuracy:
-        run_accuracy(args.data, naive=not args.no_naive, tracker_sets=sets, perception_sets=psets)
+        run_accuracy(args.data, naive=not args.no_naive, tracker_sets=sets, perception_sets=psets,
+                     scenarios=args.scenarios, videos=not args.no_videos, paced=args.paced)
     elif args.stages:
         run_speed(args.frames, args.naive_frames, args.data)
     else:

@@ -619,6 +619,11 @@ class Perception:
             prior = np.stack([t.box + self._anchors.pop(t.id, np.zeros(4)) for t in tracks])
             ok, fitted, lms = self._refit(img, rgb, prior)
             good = np.flatnonzero(ok)
+            if good.size > 1:  # two tracks fitted to one face (one hides the other): ambiguous, re-detect both
+                ious = box_iou(fitted[good], fitted[good])
+                np.fill_diagonal(ious, 0.0)
+                ok[good[(ious > cfg.roi_nms_iou).any(axis=1)]] = False
+                good = np.flatnonzero(ok)
             agree = np.array([box_iou(fitted[i], prior[i])[0, 0] for i in good.tolist()])
             for i in good[np.argsort(-agree, kind="stable")].tolist():
                 cands.append((fitted[i], lms[i]))
