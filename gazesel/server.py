@@ -51,7 +51,6 @@ from .messages import (
     ScoreReport,
     SelectionUpdate,
     check_name,
-    decode_report,
     decode_selection,
     encode_report,
     encode_selection,

@@ -26,3 +26,15 @@ def shared_data() -> Path:
     if not DATA.is_dir():
         pytest.skip(f"real data not found at {DATA} (../shared/data relative to the repository root)")
     return DATA
+
+
+@pytest.fixture
+def procs():
+    """The CLI processes a test starts (``fleet_helpers.Procs``); every one is killed at the end."""
+    from fleet_helpers import Procs
+
+    p = Procs()
+    try:
+        yield p
+    finally:
+        p.close()

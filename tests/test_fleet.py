@@ -15,7 +15,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from fleet_helpers import Procs, endpoint, free_port, json_lines, write_table_iii
+from fleet_helpers import endpoint, free_port, json_lines, write_table_iii
 from gazesel.messages import ScoreReport, encode_report
 from gazesel.server import SelectionServer
 from gazesel.transport import ZenohConfig, ZenohTransport
@@ -25,15 +25,6 @@ pytestmark = [pytest.mark.network, pytest.mark.slow]
 
 SECRET = b"fleet-test-secret-0123456789"
 MARGIN = 0.5  # s, for a loaded machine
-
-
-@pytest.fixture
-def procs():
-    p = Procs()
-    try:
-        yield p
-    finally:
-        p.close()
 
 
 def table_v_line(line: str) -> bool:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from fleet_helpers import REPO, Procs, endpoint, free_port, json_lines, write_table_iii
+from fleet_helpers import REPO, endpoint, free_port, json_lines, write_table_iii
 from paper_reference import ROBOTS, TABLE_V
 
 pytestmark = [pytest.mark.network, pytest.mark.slow]
@@ -25,15 +25,6 @@ pytest.importorskip("zenoh")
 
 SECRET = b"fleet-test-secret-0123456789"
 PEER = str(Path(__file__).with_name("hostile_peer.py"))
-
-
-@pytest.fixture
-def procs():
-    p = Procs()
-    try:
-        yield p
-    finally:
-        p.close()
 
 
 class Peer:

@@ -11,11 +11,11 @@ from __future__ import annotations
 import hashlib
 import hmac
 import json
-import socket
 import time
 
 import pytest
 
+from fleet_helpers import endpoint, free_port
 from gazesel.geometry import Pose2D
 from gazesel.hw.pose import (
     MAX_POSE_PAYLOAD,
@@ -85,16 +85,10 @@ def test_what_a_peer_can_cost_a_pose_source_is_bounded():
     assert src.known_robots() == ["r1", "r2"] and src.get("r1").pose.x == 1.0
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.network
 def test_over_zenoh_a_peer_without_the_secret_cannot_move_a_robot():
     pytest.importorskip("zenoh")
-    ep = f"tcp/127.0.0.1:{_free_port()}"
+    ep = endpoint(free_port())
     src = ZenohPoseSource("lab", secret=SECRET, config=loopback_config(listen=[ep]), max_age=5.0)
     pub = ZenohPosePublisher("lab", "r1", secret=SECRET, config=loopback_config(connect=[ep]))
     liar = ZenohPosePublisher("lab", "r1", config=loopback_config(connect=[ep]))
