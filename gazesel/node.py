@@ -287,6 +287,9 @@ class RobotLoop:
         runs; :data:`~gazesel.reporting.PAPER_REPORTING` reports each frame's track poses as
         they are, the paper's behaviour). The reported poses also place the selecting face
         for the approach, so a face missed for a frame is still approached.
+    ros2: optional object with ``publish(step)`` (a
+        :class:`~gazesel.ros2.rep155.Rep155Publisher`): every step's faces, persons, identity
+        matches and face/gaze frames go out as ROS 2 REP-155 topics.
     """
 
     def __init__(
@@ -302,6 +305,7 @@ class RobotLoop:
         clock: Callable[[], float] = time.monotonic,
         publisher: Any = None,
         reporting: Any = None,
+        ros2: Any = None,
     ) -> None:
         from .reporting import GAZESEL_REPORTING, ReportingConfig
 
@@ -332,6 +336,8 @@ class RobotLoop:
             raise TypeError(f"clock: expected a callable returning seconds, got {type(clock).__name__}")
         if publisher is not None and not callable(getattr(publisher, "publish", None)):
             raise TypeError(f"publisher: expected an object with publish(pose, stamp), got {type(publisher).__name__}")
+        if ros2 is not None and not callable(getattr(ros2, "publish", None)):
+            raise TypeError(f"ros2: expected a REP-155 publisher with publish(step), got {type(ros2).__name__}")
         if reporting is None:
             reporting = GAZESEL_REPORTING
         elif not isinstance(reporting, ReportingConfig):
@@ -347,6 +353,7 @@ class RobotLoop:
         self.sim = sim
         self.clock = clock
         self.publisher = publisher
+        self.ros2 = ros2
         self.steps = 0
         self._t0: float | None = None
         self._said: str | None = None
@@ -423,7 +430,10 @@ class RobotLoop:
                 spoken = self.speaker.say(identity)
         self._said = identity
         self.steps += 1
-        return RobotStep(now, own, tuple(known), out, report, updates, identity, position, face, fb, spoken)
+        step = RobotStep(now, own, tuple(known), out, report, updates, identity, position, face, fb, spoken)
+        if self.ros2 is not None:
+            self.ros2.publish(step)
+        return step
 
     def halt(self) -> Any:
         """Stop the robot now (no way home, no hold); returns the feedback step, or ``None``."""

@@ -337,6 +337,8 @@ def test_bad_arguments_name_themselves():
             RobotLoop(loop.node, loop.perception, loop.poses, sim=object())
         with pytest.raises(TypeError, match="clock"):
             RobotLoop(loop.node, loop.perception, loop.poses, clock=1.0)
+        with pytest.raises(TypeError, match="ros2: expected a REP-155 publisher"):
+            RobotLoop(loop.node, loop.perception, loop.poses, ros2=object())
     finally:
         fleet.close()
 
@@ -396,3 +398,26 @@ def test_the_loop_reports_through_its_score_reporter():
         fleet.close()
     with pytest.raises(TypeError, match="reporting: expected a gazesel.reporting.ReportingConfig"):
         RobotLoop(loop.node, loop.perception, loop.poses, reporting={"hold_missed": True})
+
+
+def test_the_ros2_option_publishes_every_step_the_loop_makes():
+    world = World({"Mary": (2.0, 0.0, math.pi)})
+    fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0)})
+    old = fleet.loops["robot_0"]
+
+    class Collector:
+        def __init__(self):
+            self.steps = []
+
+        def publish(self, step):
+            self.steps.append(step)
+
+    out = Collector()
+    loop = RobotLoop(old.node, old.perception, old.poses, robots=old.robots, feedback=old.feedback,
+                     clock=old.clock, ros2=out)
+    try:
+        made = [loop.step(FRAME) for _ in range(5)]
+        assert out.steps == made  # the very steps step() returns, in order, once each
+        assert any(f.confirmed for f in made[-1].perception.faces)
+    finally:
+        fleet.close()

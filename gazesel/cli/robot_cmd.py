@@ -482,8 +482,6 @@ def _run_perception(args: argparse.Namespace) -> int:
         node.open()
         from ..hw.sim import SimRobot
 
-        loop = RobotLoop(node, perception, poses, robots=robots, feedback=feedback, speaker=speaker,
-                         sim=driver if isinstance(driver, SimRobot) else None, publisher=publisher)
         if rep_opts is not None:
             from ..ros2 import Ros2Participant
             from ..ros2.rep155 import Rep155Publisher
@@ -495,14 +493,14 @@ def _run_perception(args: argparse.Namespace) -> int:
                 raise CommandError(f"--ros2: {exc}", 1) from None
             rep = Rep155Publisher(ros_dp, args.id, (int(w), int(h)), **rep_opts)
             rep.open()
+        loop = RobotLoop(node, perception, poses, robots=robots, feedback=feedback, speaker=speaker,
+                         sim=driver if isinstance(driver, SimRobot) else None, publisher=publisher, ros2=rep)
         print(f"gazesel robot: {args.id} connected to {', '.join(config.connect)}; scoring {', '.join(robots)}",
               file=sys.stderr, flush=True)
         warned = [False]
 
         def on_step(st: Any) -> None:
             steps[0] += 1
-            if rep is not None:
-                rep.publish(st)
             for upd in st.updates:
                 print(_format(args.id, upd, args.json), flush=True)
             if st.pose is None and not warned[0] and steps[0] >= 20:
