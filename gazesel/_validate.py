@@ -29,7 +29,23 @@ __all__ = [
     "check_identity",
     "robot_ids_ok",
     "identities_ok",
+    "MIN_SECRET_BYTES",
+    "check_secret",
 ]
+
+MIN_SECRET_BYTES = 16
+"""Shortest shared fleet secret accepted for HMAC tags."""
+
+
+def check_secret(secret: Any) -> bytes | None:
+    """A fleet secret (``None``, or at least :data:`MIN_SECRET_BYTES` bytes) as ``bytes``."""
+    if secret is None:
+        return None
+    if not isinstance(secret, (bytes, bytearray)):
+        raise TypeError(f"secret: expected bytes or None, got {type(secret).__name__}")
+    if len(secret) < MIN_SECRET_BYTES:
+        raise ValueError(f"secret: expected at least {MIN_SECRET_BYTES} bytes, got {len(secret)}")
+    return bytes(secret)
 
 # ---------------------------------------------------------------------------- names
 # One rule for robot (and fleet) ids and one for identity names, enforced at every entry:

@@ -24,7 +24,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validate import check_identity, check_robot_id, identities_ok, robot_ids_ok
+from ._validate import MIN_SECRET_BYTES, check_identity, check_robot_id, check_secret, identities_ok, robot_ids_ok
 from .scoring import MAX_SCORE
 
 __all__ = [
@@ -54,8 +54,6 @@ SCHEMA_VERSION = 1
 DEFAULT_MAX_BYTES = 1 << 20
 """Default size cap of one frame (1 MiB: a 350 x 350 score matrix fits)."""
 
-MIN_SECRET_BYTES = 16
-"""Shortest shared secret accepted for HMAC tags."""
 
 DECODE_REASONS = ("oversized", "malformed", "version", "unauthenticated")
 """The ``reason`` of a :class:`MessageError`."""
@@ -486,14 +484,7 @@ def _msgpack() -> Any:
     return msgpack
 
 
-def _check_secret(secret: bytes | None) -> bytes | None:
-    if secret is None:
-        return None
-    if not isinstance(secret, (bytes, bytearray)):
-        raise TypeError(f"secret: expected bytes or None, got {type(secret).__name__}")
-    if len(secret) < MIN_SECRET_BYTES:
-        raise ValueError(f"secret: expected at least {MIN_SECRET_BYTES} bytes, got {len(secret)}")
-    return bytes(secret)
+_check_secret = check_secret
 
 
 def _tag(secret: bytes, kind: str, body: bytes) -> bytes:

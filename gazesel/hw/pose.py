@@ -52,7 +52,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from ..geometry import Pose2D
-from .._validate import check_pose, check_robot_id, robot_ids_ok
+from .._validate import check_pose, check_robot_id, check_secret, robot_ids_ok
 from .base import check_speed
 
 __all__ = [
@@ -320,9 +320,7 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
         self.fleet = _check_name(fleet, "fleet")
         self.robots = None if robots is None else [_check_name(r, "robots[]") for r in robots]
         if secret is not None:
-            from ..messages import _check_secret
-
-            secret = _check_secret(secret)
+            secret = check_secret(secret)
         self._secret = secret
         if isinstance(max_robots, bool) or not isinstance(max_robots, int) or max_robots < 1:
             raise ValueError(f"max_robots: expected a positive integer, got {max_robots!r}")
@@ -420,9 +418,7 @@ class ZenohPosePublisher(_ZenohUser):
         self.key = pose_key(fleet, robot)
         self.robot = robot
         if secret is not None:
-            from ..messages import _check_secret
-
-            secret = _check_secret(secret)
+            secret = check_secret(secret)
         self._secret = secret
         self._pub: Any = None
 
