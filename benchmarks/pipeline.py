@@ -554,10 +554,10 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
                 cli = [
                     ("gazesel track --paper --gallery (naive)", ["--paper", "--gallery", str(gpath),
                                                                  "--max-frames", str(skip + 1 + naive_frames)]),
-                    ("gazesel track --workers 0 --follow detect", ["--workers", "0", "--follow", "detect"]),
-                    ("  same, --gallery", ["--workers", "0", "--follow", "detect", "--gallery", str(gpath)]),
-                    ("gazesel track (default: 2 workers, refit)", []),
+                    ("gazesel track (default: in process, detect)", []),
                     ("  same, --gallery", ["--gallery", str(gpath)]),
+                    ("gazesel track --workers 2 --follow refit", ["--workers", "2", "--follow", "refit"]),
+                    ("  same, --gallery", ["--workers", "2", "--follow", "refit", "--gallery", str(gpath)]),
                 ]
                 for label, extra in cli:
                     load0 = os.getloadavg()[0]

@@ -41,12 +41,13 @@ def register(sub: Any) -> None:
                         "library's 10; with workers the search runs whenever its worker is free)")
     p.add_argument("--paper", action="store_true",
                    help="the paper's per-frame pipeline: full-frame detection and an embedding for every face every frame")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
+    p.add_argument("--workers", type=int, default=0, metavar="N",
                    help="worker processes for the full-frame search and the embeddings, so that no frame waits for "
-                        "them (default: 2; 0 runs everything in this process, in order, as --paper does)")
-    p.add_argument("--follow", choices=("refit", "detect"), default="refit",
-                   help="follow a face between searches by refitting its landmarks (default) or by re-detecting it "
-                        "in its region every frame")
+                        "them (e.g. 2; faster, but new faces and their identities come some frames later, see "
+                        "docs/performance.md); default: 0, everything in this process, in order")
+    p.add_argument("--follow", choices=("detect", "refit"), default="detect",
+                   help="follow a face between searches by re-detecting it in its region every frame (default) or "
+                        "by refitting its landmarks (with --workers, the faster choice)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -105,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--max-frames: expected a positive number, got {args.max_frames}")
     if args.detect_every is not None and args.detect_every < 1:
         raise CommandError(f"--detect-every: expected a positive number, got {args.detect_every}")
-    if args.workers is not None and not 0 <= args.workers <= 16:
+    if not 0 <= args.workers <= 16:
         raise CommandError(f"--workers: expected a number of worker processes in 0..16, got {args.workers}")
     if not (0.0 < args.hfov_deg < 180.0):
         raise CommandError(f"--hfov-deg: expected degrees in (0, 180), got {args.hfov_deg:g}")
@@ -147,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
         from dataclasses import replace
 
         cfg = PerceptionConfig.paper() if args.paper else PerceptionConfig(follow=args.follow)
-        workers = args.workers if args.workers is not None else (0 if args.paper or args.detect_every else 2)
+        workers = args.workers
         # a file is read faster than a camera: its frames wait for the first search and first embeddings
         cfg = replace(cfg, workers=workers, first_wait=0.0 if is_camera else 1.0)
         if args.detect_every is not None:

@@ -767,7 +767,7 @@ class Perception:
 
         # 1. detection: one colour conversion per frame, shared by every stage
         t0 = time.perf_counter()
-        rgb = self._cv2_module().cvtColor(img, self._cv2.COLOR_BGR2RGB)
+        rgb = self._cv2_module().cvtColor(np.ascontiguousarray(img), self._cv2.COLOR_BGR2RGB)
         known_lm = None  # landmarks already fitted while following (NaN rows: none yet)
         follow_stage = "refit" if cfg.follow == "refit" else "roi_detect"
         if cfg.workers:
