@@ -48,10 +48,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gazesel.assign import select  # noqa: E402
-from gazesel.messages import ScoreReport, _trusted, decode_selection, encode_report  # noqa: E402
-from gazesel.reports import JsonReport, combine_reports  # noqa: E402
+from gazesel.fleet.messages import ScoreReport, _trusted, decode_selection, encode_report  # noqa: E402
+from gazesel.fleet.report_files import JsonReport, combine_reports  # noqa: E402
 from gazesel.scoring import aggregate  # noqa: E402
-from gazesel.server import SelectionServer, ServerNode  # noqa: E402
+from gazesel.fleet.server import SelectionServer, ServerNode  # noqa: E402
 
 FLEET = "bench"
 
@@ -109,7 +109,7 @@ def pct(values, q):
 
 
 def role_server(port: int, cpus: set[int] | None = None) -> None:
-    from gazesel.transport import ZenohConfig, ZenohTransport
+    from gazesel.fleet.transport import ZenohConfig, ZenohTransport
 
     pin(cpus)  # before Zenoh starts its threads: they inherit it
 
@@ -157,7 +157,7 @@ def role_server(port: int, cpus: set[int] | None = None) -> None:
                 events.append(("compute", t, time.perf_counter() - t, 0))
 
         srv._recompute = timed_recompute  # type: ignore[method-assign]
-        import gazesel.transport.zenoh_transport as zt
+        import gazesel.fleet.transport.zenoh_transport as zt
 
         class _CountingTime:  # the endpoint's idle polls: how often and how long it sleeps
             monotonic = staticmethod(time.monotonic)
@@ -212,7 +212,7 @@ def role_load(port: int, n: int, rate: float, seconds: float, tracked: int | Non
     in [0, 5) (clipped at 100): scores that change with every report, as a real robot's do,
     while the selection stays the same (every background pair stays at or above 80).
     """
-    from gazesel.transport import ZenohConfig, ZenohTransport
+    from gazesel.fleet.transport import ZenohConfig, ZenohTransport
 
     pin(cpus)
 
@@ -276,7 +276,7 @@ def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None, p
     """One latency run. ``pinned``: the server process on CPU 0, the robots (load and probe
     processes) on CPU 1 - as if the robots were other machines; otherwise the scheduler
     places all three processes on both CPUs."""
-    from gazesel.transport import ZenohConfig, ZenohTransport
+    from gazesel.fleet.transport import ZenohConfig, ZenohTransport
 
     probes = min(n, 10)
     robots, ids, background, probe_mats = scenario(n, probes)
@@ -419,8 +419,8 @@ def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None, p
 
 
 def run_inprocess(n: int, reports: int) -> dict:
-    from gazesel.server import RobotNode
-    from gazesel.transport import InProcessBus
+    from gazesel.fleet.server import RobotNode
+    from gazesel.fleet.transport import InProcessBus
 
     probes = min(n, 10)
     robots, ids, background, probe_mats = scenario(n, probes)

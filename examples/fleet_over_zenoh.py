@@ -10,9 +10,9 @@ import socket
 import time
 from pathlib import Path
 
-from gazesel.reports import load_report
-from gazesel.server import RobotNode, SelectionServer, ServerNode
-from gazesel.transport.zenoh_transport import ZenohConfig, ZenohTransport
+from gazesel.fleet.report_files import load_report
+from gazesel.fleet.server import RobotNode, SelectionServer, ServerNode
+from gazesel.fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
 
 
 def free_port() -> int:

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from gazesel.assign import select
-from gazesel.reports import combine_reports, load_report
+from gazesel.fleet.report_files import combine_reports, load_report
 from gazesel.scoring import aggregate
 from gazesel.tracking import match_identities
 

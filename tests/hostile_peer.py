@@ -24,8 +24,8 @@ import time
 
 import numpy as np
 
-from gazesel.messages import Assignment, ScoreReport, SelectionUpdate, decode_selection, encode_report, encode_selection
-from gazesel.transport import ZenohConfig, ZenohTransport
+from gazesel.fleet.messages import Assignment, ScoreReport, SelectionUpdate, decode_selection, encode_report, encode_selection
+from gazesel.fleet.transport import ZenohConfig, ZenohTransport
 
 
 def say(event: str, **kw: object) -> None:

@@ -108,7 +108,7 @@ def test_serve_human_output(files):
 @pytest.mark.network
 def test_robot_with_the_simulated_driver_reports_its_pose(files, tmp_path):
     pytest.importorskip("gazesel.hw.cli", reason="the robot layer (gazesel.hw.cli) is not there")
-    from gazesel.recording import read_recording
+    from gazesel.fleet.recording import read_recording
 
     procs = Procs()
     run = tmp_path / "run.mcap"

@@ -89,7 +89,7 @@ def gallery_file(tmp_path_factory):
 def test_a_video_robot_over_zenoh_is_selected_and_scores_a_robot_whose_pose_comes_from_the_network(
         gallery_file, tmp_path):
     from gazesel.hw.pose import ZenohPosePublisher, loopback_config
-    from gazesel.recording import read_recording
+    from gazesel.fleet.recording import read_recording
 
     video = _need(VIDEO)
     only_me = tmp_path / "me.json"

@@ -17,7 +17,7 @@ def _zenoh_loopback_problem() -> str | None:
     try:
         import socket
 
-        from gazesel.transport.zenoh_transport import ZenohConfig, ZenohTransport
+        from gazesel.fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
 
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))

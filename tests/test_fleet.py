@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from fleet_helpers import endpoint, free_port, json_lines, write_table_iii
-from gazesel.messages import ScoreReport, encode_report
-from gazesel.server import SelectionServer
-from gazesel.transport import ZenohConfig, ZenohTransport
+from gazesel.fleet.messages import ScoreReport, encode_report
+from gazesel.fleet.server import SelectionServer
+from gazesel.fleet.transport import ZenohConfig, ZenohTransport
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III, TABLE_V
 
 pytestmark = [pytest.mark.network, pytest.mark.slow]

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from gazesel.messages import (Assignment, MessageError, ScoreReport, SelectionUpdate, decode_report,
+from gazesel.fleet.messages import (Assignment, MessageError, ScoreReport, SelectionUpdate, decode_report,
                               decode_selection, encode_report, encode_selection)
-from gazesel.server import SelectionServer
+from gazesel.fleet.server import SelectionServer
 
 import paper_reference as ref
 
@@ -96,7 +96,7 @@ class _Inbox:
         self.frames = []
 
     def recv(self, timeout):
-        from gazesel.transport.base import Event
+        from gazesel.fleet.transport.base import Event
 
         return Event("selection", "robot_0", self.frames.pop(0)) if self.frames else None
 
@@ -105,7 +105,7 @@ class _Inbox:
 
 
 def test_a_robot_keeps_the_latest_position_of_a_re_sent_selection():
-    from gazesel.server import RobotNode
+    from gazesel.fleet.server import RobotNode
 
     inbox = _Inbox()
     node = RobotNode("robot_0", inbox, fleet="lab")

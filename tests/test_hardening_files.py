@@ -19,9 +19,9 @@ import pytest
 
 from gazesel._json import MAX_DEPTH, MAX_INT_DIGITS, parse_json, read_json_file
 from gazesel.cli import main
-from gazesel.messages import ScoreReport
-from gazesel.reports import ReportError, load_report
-from gazesel.server import SelectionServer
+from gazesel.fleet.messages import ScoreReport
+from gazesel.fleet.report_files import ReportError, load_report
+from gazesel.fleet.server import SelectionServer
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III
 
 REPO = Path(__file__).resolve().parents[1]
@@ -115,7 +115,7 @@ def test_select_refuses_hostile_json_in_one_line(tmp_path, capsys, text, fault):
 
 def test_parse_report_refuses_integers_beyond_the_float_range():
     """The library entry (decoded objects, not files): compared, never converted (no OverflowError)."""
-    from gazesel.reports import parse_report
+    from gazesel.fleet.report_files import parse_report
 
     for v in (10**400, -(10**400)):
         with pytest.raises(ReportError, match=r"^r: scores\[0\]\[0\] must be a finite number, got -?1000.*"
@@ -158,7 +158,7 @@ def _write_recording(path, messages, settings=None):
         for topic in ("reports", "alive", "selection"):
             sid = w.register_schema(f"gazesel.{topic}", "jsonschema", b"{}")
             ch[topic] = w.register_channel(f"/gazesel/lab/{topic}", "json", sid)
-        w.add_metadata("gazesel.server", meta)
+        w.add_metadata("gazesel.fleet.server", meta)
         for i, (topic, t, obj) in enumerate(messages):
             data = obj if isinstance(obj, bytes) else json.dumps(obj).encode()
             w.add_message(ch[topic], log_time=int(t * 1e9), data=data, publish_time=int(t * 1e9), sequence=i + 1)
@@ -226,7 +226,7 @@ def test_a_chunk_that_decompresses_beyond_the_limit_is_refused_before_decompress
     from mcap.data_stream import RecordBuilder
     from mcap.records import Chunk
 
-    from gazesel.recording import MAX_CHUNK_BYTES, Recorder
+    from gazesel.fleet.recording import MAX_CHUNK_BYTES, Recorder
 
     p = tmp_path / "bomb.mcap"
     rec = Recorder(p, SelectionServer("lab"))
@@ -251,7 +251,7 @@ def test_a_chunk_that_decompresses_beyond_the_limit_is_refused_before_decompress
 
 
 def test_a_damaged_chunk_ends_the_reading_with_a_warning(tmp_path, capsys):
-    from gazesel.recording import Recorder
+    from gazesel.fleet.recording import Recorder
 
     p = tmp_path / "run.mcap"
     t = [10.0]

@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 import gazesel
-from gazesel import assign, geometry, reports, scoring
+from gazesel import assign, geometry, scoring
+from gazesel.fleet import report_files as reports
 
 scalars = st.one_of(
     st.none(), st.booleans(), st.integers(-10**20, 10**20), st.floats(allow_nan=True, allow_infinity=True),

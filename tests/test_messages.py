@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazesel.messages import (
+from gazesel.fleet.messages import (
     DEFAULT_MAX_BYTES,
     SCHEMA_VERSION,
     Assignment,

@@ -10,7 +10,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazesel.messages import ScoreReport, decode_report, encode_report
+from gazesel.fleet.messages import ScoreReport, decode_report, encode_report
 
 SECRET = b"0123456789abcdef-fleet-secret"
 

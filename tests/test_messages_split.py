@@ -1,4 +1,4 @@
-"""The frame splitter (``gazesel.messages._split_frame``): the fast way to the frame map of a
+"""The frame splitter (``gazesel.fleet.messages._split_frame``): the fast way to the frame map of a
 frame in the encoders' own layout, whose body is a view into the frame instead of a copy. Where
 it answers, the answer must be what unpacking the frame gives; anything else must be left to
 msgpack (``None``)."""
@@ -10,7 +10,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazesel.messages import (
+from gazesel.fleet.messages import (
     ScoreReport,
     SelectionUpdate,
     _split_frame,
@@ -74,7 +74,7 @@ def test_the_view_is_the_frames_own_bytes_and_other_layouts_are_left_to_msgpack(
 
 
 def test_the_entry_lookups_of_an_update_equal_a_scan_of_its_entries():
-    from gazesel.messages import Assignment
+    from gazesel.fleet.messages import Assignment
 
     entries = tuple(Assignment(f"r{i}", f"h{i}" if i % 2 else None, 90.0 - i if i % 2 else None) for i in range(7))
     upd = SelectionUpdate("lab", 3, 1.5, entries, tuple(e.robot for e in entries), 9)

@@ -23,10 +23,10 @@ from gazesel.hw.approach import ApproachState
 from gazesel.hw.feedback import SelectionFeedback, Speaker
 from gazesel.hw.pose import PoseUnavailableError, SimPoseSource, StaticPoseSource
 from gazesel.hw.sim import SimRobot
-from gazesel.node import FleetPoseSource, RobotLoop, load_fleet_poses
-from gazesel.reporting import GAZESEL_REPORTING, PAPER_REPORTING
-from gazesel.server import RobotNode, SelectionServer, ServerNode
-from gazesel.transport import InProcessBus
+from gazesel.fleet.robot_loop import FleetPoseSource, RobotLoop, load_fleet_poses
+from gazesel.fleet.reporter import GAZESEL_REPORTING, PAPER_REPORTING
+from gazesel.fleet.server import RobotNode, SelectionServer, ServerNode
+from gazesel.fleet.transport import InProcessBus
 from gazesel.vision.detect import Detections
 from gazesel.vision.identity import IdentityGallery
 from gazesel.vision.pipeline import Perception, PerceptionConfig
@@ -396,7 +396,7 @@ def test_the_loop_reports_through_its_score_reporter():
         assert loop.reporter.identities == tuple(world.gallery.names)
     finally:
         fleet.close()
-    with pytest.raises(TypeError, match="reporting: expected a gazesel.reporting.ReportingConfig"):
+    with pytest.raises(TypeError, match="reporting: expected a gazesel.fleet.reporter.ReportingConfig"):
         RobotLoop(loop.node, loop.perception, loop.poses, reporting={"hold_missed": True})
 
 

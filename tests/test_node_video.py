@@ -43,9 +43,9 @@ def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approac
     from gazesel.hw.feedback import SelectionFeedback, Speaker
     from gazesel.hw.pose import SimPoseSource, StaticPoseSource
     from gazesel.hw.sim import SimRobot
-    from gazesel.node import CaptureFrames, FleetPoseSource, RobotLoop
-    from gazesel.server import RobotNode, SelectionServer, ServerNode
-    from gazesel.transport import InProcessBus
+    from gazesel.fleet.robot_loop import CaptureFrames, FleetPoseSource, RobotLoop
+    from gazesel.fleet.server import RobotNode, SelectionServer, ServerNode
+    from gazesel.fleet.transport import InProcessBus
     from gazesel.vision.camera import PinholeCamera
     from gazesel.vision.pipeline import Perception
 

@@ -1,4 +1,4 @@
-"""gazesel.reporting: a tracker update into one robot's score rows, poses and positions."""
+"""gazesel.fleet.reporter: a tracker update into one robot's score rows, poses and positions."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from gazesel.reporting import GAZESEL_REPORTING, PAPER_REPORTING, ReportingConfig, ScoreReporter
+from gazesel.fleet.reporter import GAZESEL_REPORTING, PAPER_REPORTING, ReportingConfig, ScoreReporter
 from gazesel.scoring import score_rows
 from gazesel.tracking import FaceTracker
 

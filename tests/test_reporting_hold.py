@@ -1,4 +1,4 @@
-"""gazesel.reporting: ``ReportingConfig(identity_hold=T)``, an identity that disappears held."""
+"""gazesel.fleet.reporter: ``ReportingConfig(identity_hold=T)``, an identity that disappears held."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazesel.reporting import GAZESEL_REPORTING, PAPER_REPORTING, ReportingConfig, ScoreReporter
+from gazesel.fleet.reporter import GAZESEL_REPORTING, PAPER_REPORTING, ReportingConfig, ScoreReporter
 from gazesel.scoring import score_rows
 
 from test_reporting import FLEET, IDS, track, upd  # the scripted tracker updates of the reporter's tests

@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
 pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is not installed")
 
-from gazesel.messages import Assignment, SelectionUpdate  # noqa: E402
+from gazesel.fleet.messages import Assignment, SelectionUpdate  # noqa: E402
 from gazesel.ros2 import Ros2Participant  # noqa: E402
 from gazesel.ros2.rep155 import OPTICAL_FROM_BODY, Rep155Publisher  # noqa: E402
 from gazesel.ros2.selection import SelectionPublisher  # noqa: E402

@@ -12,11 +12,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gazesel.assign import select
-from gazesel.messages import ScoreReport, SelectionUpdate, encode_report
-from gazesel.reports import JsonReport, combine_reports
+from gazesel.fleet.messages import ScoreReport, SelectionUpdate, encode_report
+from gazesel.fleet.report_files import JsonReport, combine_reports
 from gazesel.scoring import aggregate
-from gazesel.server import REJECT_REASONS, RobotNode, SelectionServer, ServerNode
-from gazesel.transport import InProcessBus
+from gazesel.fleet.server import REJECT_REASONS, RobotNode, SelectionServer, ServerNode
+from gazesel.fleet.transport import InProcessBus
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III, TABLE_IV, TABLE_V
 
 SECRET = b"a-shared-secret-for-the-tests"
@@ -378,7 +378,7 @@ def test_signed_fleet_and_an_unsigned_intruder():
     assert good.poll()[-1].entries[0].identity == "Bill"
     assert bad.poll() == []  # not alive at the server: it is told nothing
     # and a signed robot ignores selections that the server did not sign
-    from gazesel.messages import Assignment, SelectionUpdate, encode_selection
+    from gazesel.fleet.messages import Assignment, SelectionUpdate, encode_selection
 
     forged = SelectionUpdate("lab", 99, clock.t, (Assignment("robot_1", "Mallory", 99.0),), (), srv.epoch)
     node.endpoint.publish_selection("robot_1", encode_selection(forged))

@@ -8,8 +8,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazesel.messages import ScoreReport, encode_report
-from gazesel.server import SelectionServer
+from gazesel.fleet.messages import ScoreReport, encode_report
+from gazesel.fleet.server import SelectionServer
 
 ROBOTS = [f"r{i}" for i in range(4)]
 IDS = [f"h{j}" for j in range(5)]
@@ -61,8 +61,8 @@ def test_a_robot_that_stops_tracking_someone_no_longer_counts_for_them():
 
 
 def test_heartbeats_are_spread_over_the_period_and_reach_every_robot_once():
-    from gazesel.server import RobotNode, ServerNode
-    from gazesel.transport import InProcessBus
+    from gazesel.fleet.server import RobotNode, ServerNode
+    from gazesel.fleet.transport import InProcessBus
 
     t = [0.0]
     bus = InProcessBus()
@@ -92,8 +92,8 @@ def test_heartbeats_are_spread_over_the_period_and_reach_every_robot_once():
 
 
 def test_tokens_that_go_together_cost_one_computation():
-    from gazesel.server import RobotNode, ServerNode
-    from gazesel.transport import InProcessBus
+    from gazesel.fleet.server import RobotNode, ServerNode
+    from gazesel.fleet.transport import InProcessBus
 
     bus = InProcessBus()
     srv = SelectionServer("lab", clock=lambda: 0.0, ttl=100.0, max_age=float("inf"), liveliness=True)

@@ -15,10 +15,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazesel import server as server_mod
+from gazesel.fleet import server as server_mod
 from gazesel.assign import select
-from gazesel.messages import ScoreReport, encode_report
-from gazesel.server import SelectionServer
+from gazesel.fleet.messages import ScoreReport, encode_report
+from gazesel.fleet.server import SelectionServer
 
 NATIVE = server_mod._NATIVE
 needs_native = pytest.mark.skipif(NATIVE is None, reason="the compiled extension (with fleet_*) is not the backend")

@@ -14,9 +14,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gazesel import aggregate, select
-from gazesel.messages import Assignment, ScoreReport, SelectionUpdate, encode_selection
-from gazesel.server import _COMPACT_FLOOR, MAX_SEQ_JUMP, RESYNC_AFTER, RobotNode, SelectionServer
-from gazesel.transport.base import Event
+from gazesel.fleet.messages import Assignment, ScoreReport, SelectionUpdate, encode_selection
+from gazesel.fleet.server import _COMPACT_FLOOR, MAX_SEQ_JUMP, RESYNC_AFTER, RobotNode, SelectionServer
+from gazesel.fleet.transport.base import Event
 
 
 def report(robot, identities, robots=None, seq=1, t=0.0, value=90.0, scores=None):

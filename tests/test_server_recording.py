@@ -10,9 +10,9 @@ import pytest
 from gazesel.assign import DEFAULT_THRESHOLD
 
 from gazesel.cli import main
-from gazesel.messages import ScoreReport
-from gazesel.recording import Recorder, RecordingError, read_recording, replay
-from gazesel.server import SelectionServer
+from gazesel.fleet.messages import ScoreReport
+from gazesel.fleet.recording import Recorder, RecordingError, read_recording, replay
+from gazesel.fleet.server import SelectionServer
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III
 
 
@@ -72,7 +72,7 @@ def test_the_file_is_json_schema_mcap(tmp_path):
             schema = summary.schemas[ch.schema_id]
             assert schema.encoding == "jsonschema" and json.loads(schema.data)["type"] == "object"
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        assert json.loads(meta["gazesel.server"]["threshold"]) == DEFAULT_THRESHOLD
+        assert json.loads(meta["gazesel.fleet.server"]["threshold"]) == DEFAULT_THRESHOLD
         for _s, ch, msg in reader.iter_messages(topics=["/gazesel/lab/selection"]):
             obj = json.loads(msg.data)
             assert set(obj) == {"fleet", "epoch", "seq", "stamp", "selection", "alive"}

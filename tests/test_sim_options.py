@@ -11,12 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazesel.reporting import ReportingConfig, ScoreReporter
+from gazesel.fleet.reporter import ReportingConfig, ScoreReporter
 from gazesel.sim import GAZESEL_METHOD, PAPER, Method, paper_scenarios, run
 
 
 def _averager(tau):
-    """The robots' pose average (gazesel.reporting), fed one identity's pose at a time."""
+    """The robots' pose average (gazesel.fleet.reporter), fed one identity's pose at a time."""
     rep = ScoreReporter(["Mary", "A"], ReportingConfig(pose_average=tau))
     ids = iter(range(10**6))
 
@@ -103,7 +103,7 @@ def test_method_validates_the_new_options():
 
 def test_the_gazesel_method_uses_the_library_s_named_choices():
     from gazesel.hw.approach import GAZESEL_APPROACH
-    from gazesel.reporting import GAZESEL_REPORTING
+    from gazesel.fleet.reporter import GAZESEL_REPORTING
 
     m = GAZESEL_METHOD
     assert (m.return_home, m.engage_hold, m.switch_hold, m.engage_margin) == (

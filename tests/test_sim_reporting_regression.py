@@ -2,7 +2,7 @@
 
 ``EXPECTED`` was first recorded with the simulation's own per-robot loop (``hold_missed``, the
 ``max_jump`` check and ``_average_poses`` inline in gazesel/sim/run.py at commit b266d0c), to
-show that moving that logic into :class:`gazesel.reporting.ScoreReporter` changed no outcome.
+show that moving that logic into :class:`gazesel.fleet.reporter.ScoreReporter` changed no outcome.
 Issue 18 then changed, on purpose, where a trial's noise comes from (its seed and scenario,
 one stream per robot and noise component: gazesel.sim.streams), which changes every noisy
 outcome; the table was re-recorded at that change, with the reporting code unchanged, by

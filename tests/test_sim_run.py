@@ -121,7 +121,7 @@ def test_run_rejects_bad_arguments(scenarios):
 
 def _zenoh_loopback_available() -> str | None:
     try:
-        from gazesel.transport.zenoh_transport import ZenohConfig, ZenohTransport
+        from gazesel.fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
         from gazesel.sim.run import _free_loopback_port
 
         t = ZenohTransport(ZenohConfig.for_server(f"tcp/127.0.0.1:{_free_loopback_port()}"))

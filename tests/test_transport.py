@@ -7,9 +7,9 @@ import time
 import pytest
 
 from fleet_helpers import endpoint, free_port
-from gazesel.messages import DEFAULT_MAX_BYTES
-from gazesel.server import RobotNode, SelectionServer, ServerNode
-from gazesel.transport import (
+from gazesel.fleet.messages import DEFAULT_MAX_BYTES
+from gazesel.fleet.server import RobotNode, SelectionServer, ServerNode
+from gazesel.fleet.transport import (
     InProcessBus,
     NotConnected,
     ZenohConfig,

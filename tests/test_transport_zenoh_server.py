@@ -7,7 +7,7 @@ import time
 import pytest
 
 from fleet_helpers import endpoint, free_port
-from gazesel.transport import ZenohConfig, ZenohTransport
+from gazesel.fleet.transport import ZenohConfig, ZenohTransport
 
 
 @pytest.mark.network

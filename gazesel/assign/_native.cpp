@@ -1619,7 +1619,7 @@ done:
 }
 
 // ---------------------------------------------------------------------------------
-// The selection server's per-report arithmetic (gazesel.server): one pass over a report's
+// The selection server's per-report arithmetic (gazesel.fleet.server): one pass over a report's
 // cells instead of numpy temporaries. Every operation is the one numpy performs on the
 // server's reference path (the same IEEE double operations in the same order), so the
 // sums and means are bit for bit those of the plain path.
@@ -1969,13 +1969,13 @@ PyMethodDef methods[] = {
     {"fleet_accumulate", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(py_fleet_accumulate)),
      METH_FASTCALL,
      "fleet_accumulate(wsum, wtot, rows, cols, scores, old, self_row, self_weight, sign) -> None\n\n"
-     "gazesel.server's incremental sums: add one report's weighted scores and weights to the\n"
+     "gazesel.fleet.server's incremental sums: add one report's weighted scores and weights to the\n"
      "accumulators at rows x cols (old None: times sign), or the difference to its old scores."},
     {"fleet_candidates", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(py_fleet_candidates)),
      METH_FASTCALL,
      "fleet_candidates(wsum, wtot, rows, cols, threshold, paper, c, h, boost_rows, boost_cols)\n"
      "    -> (disjoint, i, j, mean, weight, admissible)\n\n"
-     "gazesel.server's mean over rows x cols and the candidate pairs of the selection on it."},
+     "gazesel.fleet.server's mean over rows x cols and the candidate pairs of the selection on it."},
     {nullptr, nullptr, 0, nullptr}};
 
 PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_native",

@@ -1,7 +1,7 @@
 """``gazesel robot``: a robot node of the fleet.
 
 ``--replay REPORT.json`` re-sends a score report at a rate; ``--camera N`` / ``--video FILE``
-run the perception pipeline on every frame (:class:`gazesel.node.RobotLoop`): the node scores
+run the perception pipeline on every frame (:class:`gazesel.fleet.robot_loop.RobotLoop`): the node scores
 every robot of the fleet, reports the scores and the tracked people's world positions, and
 drives the feedback (speech, approach) from the selections it receives. The loop itself is
 the library's; this module only parses options, builds the parts and owns their life cycle.
@@ -173,8 +173,8 @@ def _pose_of(source: Any, robot: str) -> Any:
 
 def _checked_common(args: argparse.Namespace) -> tuple[Any, Any]:
     """Checks shared by both modes; returns ``(secret, ZenohConfig)``."""
-    from ..messages import check_name
-    from ..transport.zenoh_transport import ZenohConfig
+    from ..fleet.messages import check_name
+    from ..fleet.transport.zenoh_transport import ZenohConfig
     from .serve_cmd import load_secret_arg
 
     try:
@@ -198,7 +198,7 @@ def _checked_common(args: argparse.Namespace) -> tuple[Any, Any]:
 
 def _open_transport(transport: Any, args: argparse.Namespace, stop: threading.Event) -> bool:
     """Open the Zenoh session; ``False`` when a signal came first."""
-    from ..transport.base import NotConnected
+    from ..fleet.transport.base import NotConnected
 
     try:
         transport.open(wait=args.wait, stop=stop)
@@ -270,9 +270,9 @@ def _rep155_options(args: argparse.Namespace) -> dict[str, Any] | None:
 
 # ---------------------------------------------------------------------- --replay
 def _run_replay(args: argparse.Namespace) -> int:
-    from ..reports import ReportError, load_report
-    from ..server import RobotNode
-    from ..transport.zenoh_transport import ZenohTransport
+    from ..fleet.report_files import ReportError, load_report
+    from ..fleet.server import RobotNode
+    from ..fleet.transport.zenoh_transport import ZenohTransport
     from .serve_cmd import install_stop_handlers
 
     secret, config = _checked_common(args)
@@ -329,7 +329,7 @@ def _run_replay(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------- --camera / --video
 def _fleet_robots(args: argparse.Namespace, static: dict[str, Any]) -> list[str]:
-    from ..messages import check_name
+    from ..fleet.messages import check_name
 
     if args.robots is not None:
         names = [n.strip() for n in args.robots.split(",") if n.strip()]
@@ -364,9 +364,9 @@ class _Paced:
 
 
 def _run_perception(args: argparse.Namespace) -> int:
-    from ..node import CaptureFrames, FleetPoseSource, RobotLoop, load_fleet_poses
-    from ..server import RobotNode
-    from ..transport.zenoh_transport import ZenohTransport
+    from ..fleet.robot_loop import CaptureFrames, FleetPoseSource, RobotLoop, load_fleet_poses
+    from ..fleet.server import RobotNode
+    from ..fleet.transport.zenoh_transport import ZenohTransport
     from .serve_cmd import install_stop_handlers
 
     secret, config = _checked_common(args)

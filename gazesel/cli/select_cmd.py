@@ -32,7 +32,7 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..assign import select
-    from ..reports import ReportError, combine_reports, load_report
+    from ..fleet.report_files import ReportError, combine_reports, load_report
     from ..scoring import aggregate
 
     threshold = args.threshold

@@ -26,7 +26,7 @@ def add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
 def load_secret_arg(path: str | None) -> bytes | None:
     if path is None:
         return None
-    from ..messages import load_secret
+    from ..fleet.messages import load_secret
 
     try:
         return load_secret(path)
@@ -50,7 +50,7 @@ def install_stop_handlers(stop: threading.Event) -> Any:
 
 def register(sub: Any) -> None:
     from ..assign import DEFAULT_THRESHOLD
-    from ..server import DEFAULT_MAX_IDENTITIES, DEFAULT_MAX_ROBOTS
+    from ..fleet.server import DEFAULT_MAX_IDENTITIES, DEFAULT_MAX_ROBOTS
 
     p = sub.add_parser(
         "serve",
@@ -146,11 +146,11 @@ def update_json(upd: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..messages import check_name
-    from ..recording import Recorder, RecordingError
-    from ..server import SelectionServer, ServerNode
-    from ..transport.base import NotConnected
-    from ..transport.zenoh_transport import ZenohConfig, ZenohTransport
+    from ..fleet.messages import check_name
+    from ..fleet.recording import Recorder, RecordingError
+    from ..fleet.server import SelectionServer, ServerNode
+    from ..fleet.transport.base import NotConnected
+    from ..fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
 
     secret = load_secret_arg(args.secret_file)
     ros_domain = _ros2_domain(args)

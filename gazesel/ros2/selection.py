@@ -1,6 +1,6 @@
 """Selections into ROS 2: ``/gazesel/selection`` and each robot's ``/<robot>/gazesel/assignment``.
 
-:class:`SelectionPublisher` publishes every :class:`~gazesel.messages.SelectionUpdate` the
+:class:`SelectionPublisher` publishes every :class:`~gazesel.fleet.messages.SelectionUpdate` the
 server makes as a ``gazesel_msgs/Selection`` on ``/gazesel/selection`` and each live robot's
 entry as a ``gazesel_msgs/AssignmentStamped`` on ``/<ros_id(robot)>/gazesel/assignment``, all
 reliable and transient-local with keep-last 1, so a subscriber that joins late (a behaviour
@@ -58,7 +58,7 @@ class SelectionPublisher:
 
     @staticmethod
     def assignment(entry: Any) -> Any:
-        """The ``gazesel_msgs/Assignment`` of one :class:`~gazesel.messages.Assignment`."""
+        """The ``gazesel_msgs/Assignment`` of one :class:`~gazesel.fleet.messages.Assignment`."""
         from . import msgs
 
         selected = entry.identity is not None

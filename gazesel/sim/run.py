@@ -7,12 +7,12 @@ Per frame (simulated time, ``1 / fps`` seconds a frame, no sleeps):
    :func:`gazesel.geometry.face_world_pose`), feeds its real
    :class:`~gazesel.tracking.FaceTracker`, turns its confirmed, identified tracks into
    scores for every robot and positions (Eqs 4-6, the real
-   :class:`~gazesel.reporting.ScoreReporter` that :class:`~gazesel.node.RobotLoop` also runs)
+   :class:`~gazesel.fleet.reporter.ScoreReporter` that :class:`~gazesel.fleet.robot_loop.RobotLoop` also runs)
    and sends a real
-   :class:`~gazesel.messages.ScoreReport` through a real transport (in-process, or Zenoh
-   on 127.0.0.1) with a :class:`~gazesel.server.RobotNode`;
-3. a real :class:`~gazesel.server.SelectionServer` behind a
-   :class:`~gazesel.server.ServerNode` (clock = simulated time) averages and selects, and
+   :class:`~gazesel.fleet.messages.ScoreReport` through a real transport (in-process, or Zenoh
+   on 127.0.0.1) with a :class:`~gazesel.fleet.server.RobotNode`;
+3. a real :class:`~gazesel.fleet.server.SelectionServer` behind a
+   :class:`~gazesel.fleet.server.ServerNode` (clock = simulated time) averages and selects, and
    sends each robot its selection;
 4. each robot's real :class:`~gazesel.hw.approach.ApproachController` drives its real
    :class:`~gazesel.hw.sim.SimRobot`: toward the face when it sees the person who selected
@@ -47,7 +47,7 @@ from numpy.typing import NDArray
 from ..assign import DEFAULT_THRESHOLD
 from ..geometry import bearing, face_world_pose, relative_position, wrap_angle
 from ..hw.approach import GAZESEL_APPROACH
-from ..reporting import GAZESEL_REPORTING, ReportingConfig, ScoreReporter
+from ..fleet.reporter import GAZESEL_REPORTING, ReportingConfig, ScoreReporter
 from .sensor import NoiseModel, SensorModel, get_noise
 from .streams import trial_seed
 from .world import Scenario
@@ -62,7 +62,7 @@ class Method:
     ``order`` and ``threshold`` go to the server's :func:`~gazesel.assign.select`;
     ``server_hysteresis`` (score points), ``server_dwell`` and ``server_first_dwell`` (s:
     how long a change of a published assignment, or a selection that only adds pairs, must
-    hold before it is published) to :class:`~gazesel.server.SelectionServer`;
+    hold before it is published) to :class:`~gazesel.fleet.server.SelectionServer`;
     ``smoothing`` puts a :class:`~gazesel.tracking.KalmanFilterFactory` on each track's pose
     and theta (``angular_acceleration_std``, rad/s^2, its process noise on angles);
     ``identity_hysteresis``, ``min_identity_confidence``, ``remove_after``, ``confirm_after``
@@ -70,13 +70,13 @@ class Method:
     :class:`~gazesel.tracking.FaceTracker`. ``max_turn_rate`` (rad/s) caps the approach
     controller's turn rate (``None``: :class:`~gazesel.hw.approach.ApproachConfig`'s default).
     ``hold_missed``, ``max_jump`` (m) and ``pose_average`` (s, 0: off) are the robots'
-    :class:`~gazesel.reporting.ReportingConfig` (:attr:`reporting`; the same
-    :class:`~gazesel.reporting.ScoreReporter` real robots run in
-    :class:`gazesel.node.RobotLoop`): a missed track reports its pose at its last detection,
+    :class:`~gazesel.fleet.reporter.ReportingConfig` (:attr:`reporting`; the same
+    :class:`~gazesel.fleet.reporter.ScoreReporter` real robots run in
+    :class:`gazesel.fleet.robot_loop.RobotLoop`): a missed track reports its pose at its last detection,
     a jump of more than ``max_jump`` between detections is ignored for up to 3 detections,
     and each identity's face pose is averaged with time constant ``pose_average``;
     ``average_gate`` (m), ``average_turn`` (rad) and ``gate_frames`` gate that average (see
-    :class:`~gazesel.reporting.ReportingConfig`); ``identity_hold`` (s, 0: off): an identity
+    :class:`~gazesel.fleet.reporter.ReportingConfig`); ``identity_hold`` (s, 0: off): an identity
     a robot reported within that time and no longer reports (its track ended or was renamed)
     is still reported from its last reported pose (``ReportingConfig.identity_hold``;
     ``hold_after`` (s): only an identity reported that long in a row is held).
@@ -164,7 +164,7 @@ class Method:
 
     @property
     def reporting(self) -> ReportingConfig:
-        """The robots' :class:`~gazesel.reporting.ReportingConfig` (``hold_missed``,
+        """The robots' :class:`~gazesel.fleet.reporter.ReportingConfig` (``hold_missed``,
         ``max_jump``, ``pose_average``, the average's gate, ``identity_hold``; a jump must
         hold 3 detections)."""
         return ReportingConfig(hold_missed=self.hold_missed, max_jump=self.max_jump, jump_frames=3,
@@ -334,20 +334,20 @@ class _Fleet:
 
     def __init__(self, kind: str, fleet: str, robots: Sequence[str], server: Any, clock: _SimClock,
                  timeout: float) -> None:
-        from ..server import RobotNode, ServerNode
+        from ..fleet.server import RobotNode, ServerNode
 
         self.kind = kind
         self.timeout = timeout
         self._closers: list[Any] = []
         if kind == "inproc":
-            from ..transport import InProcessBus
+            from ..fleet.transport import InProcessBus
 
             bus = InProcessBus()
             self._closers.append(bus)
             server_ep = bus.server(fleet)
             robot_eps = [bus.robot(fleet, r) for r in robots]
         elif kind == "zenoh":
-            from ..transport.zenoh_transport import ZenohConfig, ZenohTransport
+            from ..fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
 
             port = _free_loopback_port()
             st = ZenohTransport(ZenohConfig.for_server(f"tcp/127.0.0.1:{port}"))
@@ -514,7 +514,7 @@ def run(
     """
     from ..hw.approach import ApproachConfig, ApproachController, ApproachState
     from ..hw.sim import SimRobot
-    from ..server import SelectionServer
+    from ..fleet.server import SelectionServer
     from ..tracking import FaceTracker, KalmanFilterFactory
 
     if not isinstance(scenario, Scenario):

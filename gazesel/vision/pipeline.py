@@ -293,8 +293,8 @@ class PerceptionFrame:
         return {"frame": self.frame, "faces": [f.to_json() for f in self.faces]}
 
     def score_report(self, robot: str) -> Any:
-        """This frame's scores as a :class:`gazesel.reports.JsonReport` from ``robot``."""
-        from ..reports import JsonReport
+        """This frame's scores as a :class:`gazesel.fleet.report_files.JsonReport` from ``robot``."""
+        from ..fleet.report_files import JsonReport
 
         if self.scores is None:
             raise ValueError("score_report: no robot pose was given for this frame, so there are no scores")

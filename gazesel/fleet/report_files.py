@@ -24,8 +24,8 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validate import check_identity, check_robot_id
-from .scoring import MAX_SCORE, NOT_TRACKED
+from .._validate import check_identity, check_robot_id
+from ..scoring import MAX_SCORE, NOT_TRACKED
 
 __all__ = ["ReportError", "JsonReport", "parse_report", "load_report", "combine_reports"]
 
@@ -118,7 +118,7 @@ def parse_report(obj: Any, source: str = "<report>") -> JsonReport:
 
 def load_report(path: str | os.PathLike[str]) -> JsonReport:
     """Read and validate one report file (JSON decoded by :func:`gazesel._json.read_json_file`)."""
-    from ._json import read_json_file
+    from .._json import read_json_file
 
     obj = read_json_file(path, ReportError, max_bytes=16 * 1024 * 1024, what="score report")
     return parse_report(obj, os.fspath(path))

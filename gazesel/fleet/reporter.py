@@ -4,7 +4,7 @@ A robot of the fleet (paper III, Fig. 1) scores, every frame, each confirmed tra
 holds an identity and a world face pose for every robot of the fleet (Eqs 4-6) and sends
 the world ``(x, y)`` of those identities with them. :class:`ScoreReporter` is that step,
 shared by the simulation (:func:`gazesel.sim.run`) and real robots
-(:class:`gazesel.node.RobotLoop`, behind ``gazesel robot --camera/--video``), so both run
+(:class:`gazesel.fleet.robot_loop.RobotLoop`, behind ``gazesel robot --camera/--video``), so both run
 the same code. Between the tracker and the scores it can apply, per robot, three
 corrections (:class:`ReportingConfig`, all off by default, which is the paper's behaviour:
 each frame's track poses as they are):
@@ -154,7 +154,7 @@ class ReportFrame:
         p = self.poses.get(identity)
         if p is None:
             return None
-        from .geometry import relative_position
+        from ..geometry import relative_position
 
         fx, fy = relative_position(np.asarray(robot_pose, dtype=np.float64), p)
         return float(fx), float(fy)
@@ -250,7 +250,7 @@ class ScoreReporter:
             ids, fp = self._hold(ids, fp, tt)
         if ids:
             if fleet.shape[0]:
-                from .scoring import score_rows
+                from ..scoring import score_rows
 
                 rows = score_rows(fp, fleet)
                 for c, h in enumerate(ids):

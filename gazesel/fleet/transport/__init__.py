@@ -5,7 +5,7 @@
 
 Both hand out endpoints: ``transport.server(fleet)`` for the selection server and
 ``transport.robot(fleet, robot)`` for a robot. Endpoints move *bytes* (the frames of
-:mod:`gazesel.messages`) and liveliness events; they never decode. Key layout::
+:mod:`gazesel.fleet.messages`) and liveliness events; they never decode. Key layout::
 
     gazesel/<fleet>/robot/<robot>/scores      robot -> server (score report frames)
     gazesel/<fleet>/robot/<robot>/selection   server -> robot (selection frames)

@@ -7,7 +7,7 @@ mean, optionally weighting a robot's scores about itself), selects robots by ide
 (:func:`gazesel.assign.select`), optionally holds the current selection with hysteresis,
 and calls its listeners on every change. The simulation drives it directly with
 simulated time; :class:`ServerNode` connects it to a transport endpoint
-(:mod:`gazesel.transport`) for real fleets.
+(:mod:`gazesel.fleet.transport`) for real fleets.
 
 Liveness (decision, see ``docs/protocol.md``): a robot is *alive* while it has a report
 received less than ``ttl`` seconds ago and, when the transport tracks liveliness tokens,
@@ -39,8 +39,8 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from . import assign as _assign
-from .assign import DEFAULT_THRESHOLD, ORDERS, select
+from .. import assign as _assign
+from ..assign import DEFAULT_THRESHOLD, ORDERS, select
 from .messages import (
     DECODE_REASONS,
     DEFAULT_MAX_BYTES,
@@ -55,8 +55,8 @@ from .messages import (
     encode_report,
     encode_selection,
 )
-from ._validate import robot_ids_ok
-from .scoring import MAX_SCORE
+from .._validate import robot_ids_ok
+from ..scoring import MAX_SCORE
 
 __all__ = [
     "DEFAULT_TTL",
@@ -110,7 +110,7 @@ def _native_fleet() -> Any:
     (``GAZESEL_ASSIGN_BACKEND=scipy`` runs it). Both give the same sums and selections."""
     if _assign.BACKEND != "native":
         return None
-    from .assign import _native  # type: ignore[attr-defined]
+    from ..assign import _native  # type: ignore[attr-defined]
 
     return _native if hasattr(_native, "fleet_candidates") and hasattr(_native, "fleet_accumulate") else None
 
@@ -1081,7 +1081,7 @@ class SelectionServer:
 
 
 class ServerNode:
-    """A :class:`SelectionServer` on a transport endpoint (:mod:`gazesel.transport`).
+    """A :class:`SelectionServer` on a transport endpoint (:mod:`gazesel.fleet.transport`).
 
     :meth:`step` handles the pending events (reports, liveliness), expires old reports and
     publishes each change: to every robot whose entry changed, its own entry on

@@ -8,11 +8,11 @@ Fig. 1), one camera frame per :meth:`RobotLoop.step`:
 2. run a :class:`~gazesel.vision.pipeline.Perception` on the frame: tracked faces with
    identities and world face poses;
 3. turn its tracker update into score rows for **all** robots and the world ``(x, y)`` of
-   every confirmed identity it tracks with a :class:`~gazesel.reporting.ScoreReporter`
-   (the same code the simulation runs; by default :data:`~gazesel.reporting.GAZESEL_REPORTING`:
+   every confirmed identity it tracks with a :class:`~gazesel.fleet.reporter.ScoreReporter`
+   (the same code the simulation runs; by default :data:`~gazesel.fleet.reporter.GAZESEL_REPORTING`:
    a missed track holds its last detected pose, one-frame jumps are ignored, each
    identity's pose is averaged over about 3 s) and send them as a
-   :class:`~gazesel.messages.ScoreReport` through a :class:`~gazesel.server.RobotNode`
+   :class:`~gazesel.fleet.messages.ScoreReport` through a :class:`~gazesel.fleet.server.RobotNode`
    (``positions``; the server forwards the selecting person's mean position to the
    selected robot);
 4. poll the selection messages for this robot and drive the feedback
@@ -63,7 +63,7 @@ def load_fleet_poses(path: str | Path) -> dict[str, tuple[float, float, float]]:
     ``{"x": .., "y": .., "yaw_deg": ..}`` (degrees, named so). Raises ``ValueError``
     naming the file and the entry when anything is wrong.
     """
-    from ._json import read_json_file
+    from .._json import read_json_file
 
     p = Path(path)
     obj = read_json_file(p, ValueError, what="poses file")
@@ -183,7 +183,7 @@ class CaptureFrames:
             return
         if not self.is_camera and not Path(self.source).is_file():
             raise FileNotFoundError(f"source: no such video file {str(self.source)!r}")
-        from .vision._models import import_cv2
+        from ..vision._models import import_cv2
 
         cv2 = import_cv2()
         cap = cv2.VideoCapture(self.source if self.is_camera else str(self.source))
@@ -238,7 +238,7 @@ class RobotStep:
     (``None`` while unknown: then no scores were made); ``robots``: the fleet robots whose
     poses were known and were scored; ``perception``: the
     :class:`~gazesel.vision.pipeline.PerceptionFrame`; ``report``: the
-    :class:`~gazesel.messages.ScoreReport` sent; ``updates``: the new selection messages
+    :class:`~gazesel.fleet.messages.ScoreReport` sent; ``updates``: the new selection messages
     received; ``identity`` / ``position``: this robot's current selection and the
     selecting person's forwarded world position; ``face``: that person's ``(dx, dy)`` in
     the robot frame when in view; ``feedback``: the
@@ -264,7 +264,7 @@ class RobotLoop:
 
     Parameters
     ----------
-    node: an open-able :class:`~gazesel.server.RobotNode` (the caller opens and closes it).
+    node: an open-able :class:`~gazesel.fleet.server.RobotNode` (the caller opens and closes it).
     perception: a :class:`~gazesel.vision.pipeline.Perception` (or anything with the same
         ``process(frame, robot_pose=, fleet_poses=, robots=, timestamp=)``).
     poses: a pose source (``get(robot)`` -> a stamped pose with ``as_array()``, raising
@@ -281,10 +281,10 @@ class RobotLoop:
     publisher: optional object with ``publish(pose, stamp)`` (a
         :class:`~gazesel.hw.pose.ZenohPosePublisher`): this robot's pose is published at
         every step for the other robots of the fleet.
-    reporting: the :class:`~gazesel.reporting.ReportingConfig` of the robot's
-        :class:`~gazesel.reporting.ScoreReporter` (default
-        :data:`~gazesel.reporting.GAZESEL_REPORTING`, what the simulation's gazesel method
-        runs; :data:`~gazesel.reporting.PAPER_REPORTING` reports each frame's track poses as
+    reporting: the :class:`~gazesel.fleet.reporter.ReportingConfig` of the robot's
+        :class:`~gazesel.fleet.reporter.ScoreReporter` (default
+        :data:`~gazesel.fleet.reporter.GAZESEL_REPORTING`, what the simulation's gazesel method
+        runs; :data:`~gazesel.fleet.reporter.PAPER_REPORTING` reports each frame's track poses as
         they are, the paper's behaviour). The reported poses also place the selecting face
         for the approach, so a face missed for a frame is still approached.
     ros2: optional object with ``publish(step)`` (a
@@ -307,7 +307,7 @@ class RobotLoop:
         reporting: Any = None,
         ros2: Any = None,
     ) -> None:
-        from .reporting import GAZESEL_REPORTING, ReportingConfig
+        from .reporter import GAZESEL_REPORTING, ReportingConfig
 
         self.robot = str(getattr(node, "robot", ""))
         if not self.robot or not callable(getattr(node, "report", None)) or not callable(getattr(node, "poll", None)):
@@ -341,7 +341,7 @@ class RobotLoop:
         if reporting is None:
             reporting = GAZESEL_REPORTING
         elif not isinstance(reporting, ReportingConfig):
-            raise TypeError(f"reporting: expected a gazesel.reporting.ReportingConfig, got {type(reporting).__name__}")
+            raise TypeError(f"reporting: expected a gazesel.fleet.reporter.ReportingConfig, got {type(reporting).__name__}")
         self.reporting = reporting
         self.reporter: Any = None  # a ScoreReporter, made at the first step for the perception's identities
         self.node = node
@@ -396,7 +396,7 @@ class RobotLoop:
         else:  # without our own pose no face can be placed: track only, report nothing tracked
             out = self.perception.process(frame, timestamp=stamp)
         if self.reporter is None or self.reporter.identities != tuple(out.identities):
-            from .reporting import ScoreReporter
+            from .reporter import ScoreReporter
 
             self.reporter = ScoreReporter(tuple(out.identities), self.reporting)
         rep = self.reporter.update(out.update, np.stack(rows) if rows else None, stamp, robots=known)

@@ -135,7 +135,7 @@ class ZenohConfig:
     def to_zenoh(self) -> Any:
         zenoh = _zenoh()
         if self.config_file:
-            from .._json import check_json5_file
+            from ..._json import check_json5_file
 
             try:  # Zenoh's parser dies with SIGSEGV on deep nesting: refused here in one line
                 check_json5_file(self.config_file)
@@ -249,7 +249,7 @@ class ZenohServerEndpoint(ServerEndpoint):
     reading the robots' links: the robots, not the server, shed load beyond that; with Zenoh's
     message size capped at the frame cap, the channel holds at most about ``capacity`` MiB).
     ``recv`` moves what the channel holds into a
-    :class:`~gazesel.transport.base.ReportInbox` (an oversized frame is dropped unread: an
+    :class:`~gazesel.fleet.transport.base.ReportInbox` (an oversized frame is dropped unread: an
     ``oversized`` event) and takes one frame of each waiting robot in turn, so a peer that
     floods does not make the other robots' reports wait behind its own. Liveliness events come
     through a callback into the event queue and are returned first. ``recv(timeout)`` polls,

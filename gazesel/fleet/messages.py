@@ -24,8 +24,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validate import MIN_SECRET_BYTES, check_identity, check_robot_id, check_secret, identities_ok, robot_ids_ok
-from .scoring import MAX_SCORE
+from .._validate import MIN_SECRET_BYTES, check_identity, check_robot_id, check_secret, identities_ok, robot_ids_ok
+from ..scoring import MAX_SCORE
 
 __all__ = [
     "SCHEMA_VERSION",

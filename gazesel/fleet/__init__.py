@@ -1,0 +1,48 @@
+"""The fleet: score reports from every robot, one selection at a central server.
+
+Modules (bottom to top):
+
+- :mod:`~gazesel.fleet.messages`: the wire format (msgpack frames, HMAC tags), the values
+  :class:`ScoreReport`, :class:`SelectionUpdate`, :class:`Assignment`;
+- :mod:`~gazesel.fleet.transport`: endpoints that move frames (in process, Zenoh);
+- :mod:`~gazesel.fleet.server`: :class:`SelectionServer` (latest reports -> mean -> optimal
+  selection, no I/O), :class:`ServerNode` and :class:`RobotNode` (the two ends on a transport);
+- :mod:`~gazesel.fleet.reporter`: :class:`ScoreReporter`, what a robot reports of its tracks;
+- :mod:`~gazesel.fleet.robot_loop`: :class:`RobotLoop`, one robot's frame -> perception ->
+  report -> selection -> feedback loop;
+- :mod:`~gazesel.fleet.recording`: recording a server's run to MCAP and replaying it;
+- :mod:`~gazesel.fleet.report_files`: the JSON score-report files of ``gazesel select``.
+
+The wire format and the trust model are in ``docs/protocol.md``. Nothing here opens a
+network connection at import; msgpack and Zenoh are imported when first used.
+"""
+
+from __future__ import annotations
+
+from .messages import Assignment, MessageError, ScoreReport, SelectionUpdate, decode_report, decode_selection
+from .messages import encode_report, encode_selection, load_secret
+from .reporter import ReportingConfig, ScoreReporter
+from .robot_loop import FleetPoseSource, RobotLoop, RobotStep, load_fleet_poses
+from .server import Counters, RobotNode, SelectionServer, ServerNode
+
+__all__ = [
+    "Assignment",
+    "Counters",
+    "FleetPoseSource",
+    "MessageError",
+    "ReportingConfig",
+    "RobotLoop",
+    "RobotNode",
+    "RobotStep",
+    "ScoreReport",
+    "ScoreReporter",
+    "SelectionServer",
+    "SelectionUpdate",
+    "ServerNode",
+    "decode_report",
+    "decode_selection",
+    "encode_report",
+    "encode_selection",
+    "load_fleet_poses",
+    "load_secret",
+]
