@@ -158,7 +158,7 @@ def _write_recording(path, messages, settings=None):
         for topic in ("reports", "alive", "selection"):
             sid = w.register_schema(f"gazesel.{topic}", "jsonschema", b"{}")
             ch[topic] = w.register_channel(f"/gazesel/lab/{topic}", "json", sid)
-        w.add_metadata("gazesel.fleet.server", meta)
+        w.add_metadata("gazesel.server", meta)
         for i, (topic, t, obj) in enumerate(messages):
             data = obj if isinstance(obj, bytes) else json.dumps(obj).encode()
             w.add_message(ch[topic], log_time=int(t * 1e9), data=data, publish_time=int(t * 1e9), sequence=i + 1)

@@ -72,7 +72,7 @@ def test_the_file_is_json_schema_mcap(tmp_path):
             schema = summary.schemas[ch.schema_id]
             assert schema.encoding == "jsonschema" and json.loads(schema.data)["type"] == "object"
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        assert json.loads(meta["gazesel.fleet.server"]["threshold"]) == DEFAULT_THRESHOLD
+        assert json.loads(meta["gazesel.server"]["threshold"]) == DEFAULT_THRESHOLD
         for _s, ch, msg in reader.iter_messages(topics=["/gazesel/lab/selection"]):
             obj = json.loads(msg.data)
             assert set(obj) == {"fleet", "epoch", "seq", "stamp", "selection", "alive"}

@@ -8,7 +8,7 @@ selection update of a :class:`~gazesel.fleet.server.SelectionServer` to an MCAP 
     /gazesel/<fleet>/alive       {"robot", "alive", "t"}: a liveliness token appeared / went
     /gazesel/<fleet>/selection   one SelectionUpdate (as ``gazesel serve --json`` prints it)
 
-The server's settings are in the metadata record ``gazesel.fleet.server``. The recorder ends its
+The server's settings are in the metadata record ``gazesel.server``. The recorder ends its
 chunk and hands it to the operating system every ``flush_interval`` seconds (0.5 s by
 default) while messages arrive, so a recording server killed outright (SIGKILL) loses at
 most about that much; :func:`read_recording` reads such a file, which has no summary and
@@ -153,7 +153,7 @@ class Recorder:
         meta = {k: json.dumps(v) for k, v in cfg.items()}
         meta["epoch"] = str(self.server.epoch)
         meta["format"] = _SCHEMA_VERSION
-        w.add_metadata("gazesel.fleet.server", meta)
+        w.add_metadata("gazesel.server", meta)  # the file format's record name (kept across module moves)
         try:
             w.flush()  # the header and the settings are on disk before any message
         except OSError as exc:
@@ -342,7 +342,7 @@ def _read_stream(fh: Any) -> tuple[dict[str, str] | None, list[_Row], BaseExcept
                 topics[rec.id] = rec.topic
             elif isinstance(rec, Message) and rec.channel_id in topics:
                 rows.append((rec.log_time, rec.sequence, len(rows) + 1, topics[rec.channel_id], rec.data))
-            elif isinstance(rec, Metadata) and rec.name == "gazesel.fleet.server":
+            elif isinstance(rec, Metadata) and rec.name == "gazesel.server":
                 meta = dict(rec.metadata)
             elif isinstance(rec, Footer):
                 ended = True
@@ -434,7 +434,7 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
             where += f", the last logged at t = {last / 1e9:.3f} s"
         note = f"{source}: the recording is cut short ({_break(err)}); read up to the break: {where}"
     if meta is None:
-        raise RecordingError(f"{source}: no 'gazesel.fleet.server' metadata: not a gazesel recording")
+        raise RecordingError(f"{source}: no 'gazesel.server' metadata: not a gazesel recording")
     config = {}
     for k, v in meta.items():
         if k not in ("epoch", "format"):
