@@ -37,7 +37,7 @@ duration, so that a success cannot come from the trial ending early.
 Usage (heavy: run niced)::
 
     nice -n 10 .venv/bin/python benchmarks/sim_diagnose.py --method gazesel --jobs 2
-    nice -n 10 .venv/bin/python benchmarks/sim_diagnose.py --method gazesel --set server_dwell=1.0 --json out.json
+    nice -n 10 .venv/bin/python benchmarks/sim_diagnose.py --method gazesel --set server_hysteresis=5 --json out.json
 
 Prints the summary (successes per scenario with their 95 % Wilson intervals, the dispersion of
 the per-seed success counts against independent scenarios (``gazesel.sim.stats.dispersion``),

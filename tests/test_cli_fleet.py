@@ -27,9 +27,9 @@ def files(tmp_path):
         (["serve", "--duration", "0"], "--duration"),
         (["serve", "--zenoh-config", "/nonexistent/z.json5"], "config_file"),
         (["serve", "--lease-ms", "0"], "lease_ms"),
-        (["serve", "--dwell", "-1"], "--dwell: expected a finite number of seconds >= 0"),
-        (["serve", "--first-dwell", "inf"], "--first-dwell: expected a finite number of seconds >= 0"),
-        (["serve", "--release-dwell", "nan"], "--release-dwell: expected a finite number of seconds >= 0"),
+        (["serve", "--stats", "-1"], "--stats: expected a finite number of seconds >= 0"),
+        (["serve", "--max-identities", "0"], "--max-identities: expected a positive integer, got 0"),
+        (["serve", "--max-robots", "-3"], "--max-robots: expected a positive integer, got -3"),
     ],
 )
 def test_serve_refuses_bad_options_in_one_line(args, words, capsys):

@@ -174,6 +174,20 @@ def _report_msg(t, received_at=None, seq=1):
 _ALIVE = ("alive", 1.0, {"robot": "robot_0", "alive": True, "t": 1.0})
 
 
+def test_a_recording_of_an_earlier_server_with_its_retired_settings_off_replays(tmp_path, capsys):
+    """Servers before the experiment options left the library recorded dwell, first_dwell,
+    release_dwell and self_weight: at their 'off' values such a file replays; on, it says so."""
+    old = {"dwell": "0.0", "first_dwell": "0.0", "release_dwell": "0.0", "self_weight": "1.0"}
+    p = tmp_path / "old.mcap"
+    _write_recording(p, [_ALIVE, ("reports", 1.1, _report_msg(1.1))], settings=old)
+    assert main(["replay", "--json", str(p)]) == 0
+    assert json.loads(capsys.readouterr().out)["reports"] == 1
+    _write_recording(p, [_ALIVE, ("reports", 1.1, _report_msg(1.1))], settings={**old, "dwell": "0.5"})
+    assert main(["replay", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "recorded with dwell=0.5, a server setting this version no longer has" in err
+
+
 def test_a_well_formed_crafted_recording_replays(tmp_path, capsys):
     """The crafted layout is a valid recording: the faults below are the only difference."""
     p = tmp_path / "ok.mcap"

@@ -1,6 +1,6 @@
 """The server's fast admission path: frames through ``receive`` (ReportDecoder, the per-robot
 memory of lists, the incremental sums that skip unchanged tracked cells) give exactly what the
-exact rebuild gives, with and without ``self_weight``."""
+exact rebuild gives."""
 
 from __future__ import annotations
 
@@ -28,11 +28,11 @@ def streams(draw):
 
 
 @settings(max_examples=120, deadline=None)
-@given(stream=streams(), self_weight=st.sampled_from([1.0, 2.0]))
-def test_frames_through_the_fast_path_equal_the_exact_rebuild(stream, self_weight):
-    """Integer scores (and weight 2) keep every sum exact: the incremental server must agree bit for bit."""
-    fast = SelectionServer("lab", clock=lambda: 0.0, exact_cells=0, resync_every=10**9, self_weight=self_weight)
-    exact = SelectionServer("lab", clock=lambda: 0.0, exact_cells=10**6, self_weight=self_weight)
+@given(stream=streams())
+def test_frames_through_the_fast_path_equal_the_exact_rebuild(stream):
+    """Integer scores keep every sum exact: the incremental server must agree bit for bit."""
+    fast = SelectionServer("lab", clock=lambda: 0.0, exact_cells=0, resync_every=10**9)
+    exact = SelectionServer("lab", clock=lambda: 0.0, exact_cells=10**6)
     seq = dict.fromkeys(ROBOTS, 0)
     for sender, robots, ids, scores in stream:
         seq[sender] += 1

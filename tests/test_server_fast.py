@@ -76,17 +76,13 @@ def operations(draw):
 @needs_native
 @settings(max_examples=250, deadline=None)
 @given(ops=operations(), threshold=st.sampled_from([0.0, 50.0, 80.0]), order=st.sampled_from(["mask", "paper"]),
-       self_weight=st.sampled_from([1.0, 0.5, 2.5]), hysteresis=st.sampled_from([0.0, 5.0]),
-       dwell=st.sampled_from([0.0, 0.3]), release_dwell=st.sampled_from([0.0, 0.0, 0.25]), liveliness=st.booleans(),
+       hysteresis=st.sampled_from([0.0, 5.0]), liveliness=st.booleans(),
        exact_cells=st.sampled_from([0, 4096]), resync_every=st.sampled_from([3, 10**9]), via_frames=st.booleans())
-def test_the_compiled_path_equals_the_numpy_path_bit_for_bit(ops, threshold, order, self_weight, hysteresis, dwell,
-                                                             release_dwell, liveliness, exact_cells, resync_every,
-                                                             via_frames):
+def test_the_compiled_path_equals_the_numpy_path_bit_for_bit(ops, threshold, order, hysteresis, liveliness,
+                                                             exact_cells, resync_every, via_frames):
     t = [0.0]
-    fast, ref = pair(clock=lambda: t[0], threshold=threshold, order=order, self_weight=self_weight,
-                     hysteresis=hysteresis, dwell=dwell, release_dwell=release_dwell, liveliness=liveliness,
-                     exact_cells=exact_cells,
-                     resync_every=resync_every, max_age=math.inf)
+    fast, ref = pair(clock=lambda: t[0], threshold=threshold, order=order, hysteresis=hysteresis,
+                     liveliness=liveliness, exact_cells=exact_cells, resync_every=resync_every, max_age=math.inf)
     got = {id(fast): [], id(ref): []}
     fast.add_listener(got[id(fast)].append)
     ref.add_listener(got[id(ref)].append)

@@ -93,8 +93,8 @@ def test_method_validates_the_new_options():
             Method("x", pose_average=bad)
         with pytest.raises(ValueError, match="commit_after"):
             Method("x", commit_after=bad)
-        with pytest.raises(ValueError, match="server_release_dwell"):
-            Method("x", server_release_dwell=bad)
+        with pytest.raises(ValueError, match="engage_hold"):
+            Method("x", engage_hold=bad)
     with pytest.raises(TypeError, match="ego_motion"):
         Method("x", ego_motion=1)
     m = Method("x")
@@ -111,14 +111,13 @@ def test_the_gazesel_method_uses_the_library_s_named_choices():
         GAZESEL_APPROACH.engage_margin)
     assert GAZESEL_APPROACH.return_delay == 2.0  # the simulation's controllers use ApproachConfig's delay
     assert m.reporting == GAZESEL_REPORTING and (m.max_size_ratio, m.min_identity_confidence) == (2.0, 2.0)
-    assert (m.server_release_dwell, m.miss_decay, m.fleet_gate) == (0.0, 1.0, math.inf)  # measured, not kept
+    assert (m.miss_decay, m.fleet_gate) == (1.0, math.inf)  # measured, not kept
 
 
 @pytest.mark.parametrize("key", ["a", "f"])
 def test_with_a_perfect_camera_every_option_still_succeeds_without_flicker(key):
     sc = paper_scenarios()[key]
-    m = dataclasses.replace(GAZESEL_METHOD, name="all", pose_average=5.0, commit_after=2.0, ego_motion=True,
-                            server_release_dwell=1.0)
+    m = dataclasses.replace(GAZESEL_METHOD, name="all", pose_average=5.0, commit_after=2.0, ego_motion=True)
     o = run(sc, seed=0, noise=NOISE_FREE, method=m)
     assert o.success and o.flicker == 0 and o.selection_changes == 1
     assert o.time_to_first_correct is not None and o.time_to_first_correct <= 1.0

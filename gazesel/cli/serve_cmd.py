@@ -72,14 +72,6 @@ def register(sub: Any) -> None:
                    help="mask: drop sub-threshold pairs before solving (default); paper: solve, then reject")
     p.add_argument("--hysteresis", type=float, default=0.0, metavar="H",
                    help="favour the current selection by H score points (default: 0, off)")
-    p.add_argument("--dwell", type=float, default=0.0, metavar="S",
-                   help="publish a change of a selection only once it has held for S seconds (default: 0, off)")
-    p.add_argument("--first-dwell", type=float, default=0.0, metavar="S",
-                   help="the same for a selection that only adds robot-person pairs (default: 0, off)")
-    p.add_argument("--release-dwell", type=float, default=0.0, metavar="S",
-                   help="keep a dropped pair for S seconds while its robot and person stay free (default: 0, off)")
-    p.add_argument("--self-weight", type=float, default=1.0, metavar="W",
-                   help="weight of a robot's scores about itself in the mean (default: 1, the paper's mean)")
     p.add_argument("--max-age", type=float, default=None, metavar="S",
                    help="reject reports whose stamp is more than S s from the server clock (default: the TTL; 'inf' = off)")
     p.add_argument("--secret-file", metavar="K", help="shared secret: only reports with a valid HMAC tag are accepted")
@@ -154,10 +146,6 @@ def run(args: argparse.Namespace) -> int:
 
     secret = load_secret_arg(args.secret_file)
     ros_domain = _ros2_domain(args)
-    for flag, value in (("--dwell", args.dwell), ("--first-dwell", args.first_dwell),
-                        ("--release-dwell", args.release_dwell)):
-        if not (math.isfinite(value) and value >= 0.0):
-            raise CommandError(f"{flag}: expected a finite number of seconds >= 0 (0: off), got {value}")
     for flag, n in (("--max-identities", args.max_identities), ("--max-robots", args.max_robots)):
         if n < 1:
             raise CommandError(f"{flag}: expected a positive integer, got {n}")
@@ -165,8 +153,7 @@ def run(args: argparse.Namespace) -> int:
         check_name(args.fleet, "--fleet")
         server = SelectionServer(
             args.fleet, ttl=args.ttl, threshold=args.threshold, order=args.order, hysteresis=args.hysteresis,
-            self_weight=args.self_weight, max_age=args.max_age, secret=secret, liveliness=True,
-            dwell=args.dwell, first_dwell=args.first_dwell, release_dwell=args.release_dwell,
+            max_age=args.max_age, secret=secret, liveliness=True,
             max_identities=args.max_identities, max_robots=args.max_robots,
         )
         config = ZenohConfig(mode="peer", listen=tuple(args.listen or [DEFAULT_LISTEN]), connect=tuple(args.connect),

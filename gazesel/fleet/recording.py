@@ -502,12 +502,22 @@ def _same(a: SelectionUpdate, b: SelectionUpdate) -> str | None:
     return None
 
 
+_RETIRED_SETTINGS = {"dwell": 0.0, "first_dwell": 0.0, "release_dwell": 0.0, "self_weight": 1.0}
+"""Server settings that recordings of earlier versions carry, with the value that means 'off'."""
+
+
 def replay(path: str | os.PathLike[str], **overrides: Any) -> ReplayResult:
     """Recompute a recording's selections offline; ``overrides`` change server settings."""
     from .server import SelectionServer
 
     rec = read_recording(path)
     config = {**rec.config, **overrides}
+    for key, off in _RETIRED_SETTINGS.items():  # settings of older servers, gone from the library
+        if key in config:
+            value = config.pop(key)
+            if value != off:
+                raise RecordingError(f"{os.fspath(path)}: recorded with {key}={value}, a server setting this "
+                                     f"version no longer has (only {key}={off} can be replayed)")
     if config.get("max_age") is None:
         config["max_age"] = math.inf
     now = [0.0]

@@ -190,8 +190,6 @@ class _Stored:
     cols: NDArray[np.intp]
     wsum: NDArray[np.float64] | None  # weight * score where tracked, else 0 (numpy path only)
     tracked: NDArray[np.bool_] | None  # score >= 0 (numpy path only)
-    self_row: int | None = None  # the row weighted by self_weight (None: all weights 1)
-    self_weight: float = 1.0
     counted: bool = False
     row_slice: slice | None = None  # rows / cols as slices when they are contiguous
     col_slice: slice | None = None
@@ -199,10 +197,7 @@ class _Stored:
     @property
     def wtot(self) -> NDArray[np.float64]:
         """Weight where tracked, else 0 (built when needed: the common update never needs it)."""
-        w = (self.report.scores >= 0.0 if self.tracked is None else self.tracked).astype(np.float64)
-        if self.self_row is not None:
-            w[self.self_row] *= self.self_weight
-        return w
+        return (self.report.scores >= 0.0 if self.tracked is None else self.tracked).astype(np.float64)
 
     def index(self, rows: NDArray[np.intp], cols: NDArray[np.intp]) -> None:
         self.rows, self.cols = rows, cols
@@ -228,28 +223,9 @@ class SelectionServer:
     fleet: the fleet id; reports of another fleet are rejected (``wrong_fleet``).
     ttl: seconds after which a robot's last report expires (default 1 s).
     threshold, order: as :func:`gazesel.assign.select`.
-    self_weight: weight of a report's row about the reporting robot itself, relative to 1
-        for its rows about the other robots; 1 (default) is the paper's plain mean.
     hysteresis: score points by which a currently selected pair is favoured: it stays
         admissible down to ``threshold - hysteresis`` and a challenger must beat it by more
         than ``hysteresis`` in total. 0 (default) is the paper's memory-less selection.
-    dwell: seconds (0: off, the default) for which a change of an already published
-        assignment (a robot's person replaced, or taken away) must have been the server's
-        choice continuously before it is published: a time-based hysteresis, so a
-        one-frame dip of a score (a report dropout, a tracker's identity swap) or a
-        challenger that wins for a moment does not move a robot. While a change waits, the
-        published pairs stay (with their current mean scores and positions). A robot that
-        is no longer alive loses its pair at once.
-    first_dwell: the same for a selection that only adds pairs (a robot that had nobody
-        gets a person; the first selection): 0 (default) publishes it at once.
-    release_dwell: seconds (0: off, the default) for which a published pair that the server
-        no longer chooses stays published while its robot and its identity are both left
-        free (a dropout: the robot would get nobody and nobody else gets the person). A
-        tracker's brief identity error or a score's dip below the threshold then does not
-        stop a robot; a replacement (the robot gets another person, or the person another
-        robot: the correction of a wrong selection) is published at once, and a pair chosen
-        again before the time is up simply stays. A robot that is no longer alive, or an
-        identity no report carries any more, loses its pair at once.
     max_age: a report whose stamp differs from the server's clock by more than this many
         seconds is rejected as ``stale`` (older) or ``future`` (newer); ``None`` means
         ``ttl``; ``math.inf`` disables the check (robots without synchronised clocks).
@@ -276,11 +252,7 @@ class SelectionServer:
         ttl: float = DEFAULT_TTL,
         threshold: float = DEFAULT_THRESHOLD,
         order: str = "mask",
-        self_weight: float = 1.0,
         hysteresis: float = 0.0,
-        dwell: float = 0.0,
-        first_dwell: float = 0.0,
-        release_dwell: float = 0.0,
         max_age: float | None = None,
         clock: Callable[[], float] = time.time,
         secret: bytes | None = None,
@@ -299,17 +271,7 @@ class SelectionServer:
         if order not in ORDERS:
             raise ValueError(f"order: expected one of {ORDERS}, got {order!r}")
         self.order = order
-        self.self_weight = _real(self_weight, "self_weight", 0.0, lo_open=True)
-        if not math.isfinite(self.self_weight):
-            raise ValueError(f"self_weight: expected a finite positive number, got {self_weight!r}")
         self.hysteresis = _real(hysteresis, "hysteresis", 0.0, MAX_SCORE)
-        self.dwell = _real(dwell, "dwell", 0.0)
-        self.first_dwell = _real(first_dwell, "first_dwell", 0.0)
-        if not (math.isfinite(self.dwell) and math.isfinite(self.first_dwell)):
-            raise ValueError(f"dwell, first_dwell: expected finite seconds >= 0, got {dwell!r}, {first_dwell!r}")
-        self.release_dwell = _real(release_dwell, "release_dwell", 0.0)
-        if not math.isfinite(self.release_dwell):
-            raise ValueError(f"release_dwell: expected finite seconds >= 0, got {release_dwell!r}")
         self.max_age = self.ttl if max_age is None else _real(max_age, "max_age", 0.0, lo_open=True)
         if not callable(clock):
             raise TypeError(f"clock: expected a callable returning seconds, got {type(clock).__name__}")
@@ -356,8 +318,6 @@ class SelectionServer:
         self._chosen: dict[str, tuple[str, float, tuple[float, float] | None]] | None = {}  # robot -> (identity, score, position)
         self._last_pairs: tuple[Any, ...] | None = None  # the last computation's pairs as arrays (see _recompute)
         self._ids: dict[str, str] = {}  # robot -> identity of the current selection
-        self._pending: tuple[dict[str, str], float] | None = None  # a change waiting out its dwell
-        self._released: dict[str, tuple[str, float]] = {}  # robot -> (identity, since): a pair kept by release_dwell
         self._stale = False
 
     # ------------------------------------------------------------------ listeners
@@ -377,8 +337,7 @@ class SelectionServer:
         """The settings that decide selections (written into recordings)."""
         return {
             "fleet": self.fleet, "ttl": self.ttl, "threshold": self.threshold, "order": self.order,
-            "self_weight": self.self_weight, "hysteresis": self.hysteresis, "dwell": self.dwell,
-            "first_dwell": self.first_dwell, "release_dwell": self.release_dwell,
+            "hysteresis": self.hysteresis,
             "max_age": None if math.isinf(self.max_age) else self.max_age, "liveliness": self.liveliness,
             "max_identities": self.max_identities, "max_robots": self.max_robots, "max_cells": self.max_cells,
         }
@@ -529,8 +488,6 @@ class SelectionServer:
         if self._expire(t):
             self._maybe_resync()
             return self._recompute(t)
-        if self._pending is not None or self._released:  # a change waiting out a dwell may be due
-            self._dirty = True
         return self.flush(t)
 
     def flush(self, now: float | None = None) -> SelectionUpdate | None:
@@ -651,18 +608,13 @@ class SelectionServer:
                 self._ref(old.report.identities, self._cref, -1)
         rows = old.rows if same_r else self._index(report.robots, self._rix)  # type: ignore[union-attr]
         cols = old.cols if same_c else self._index(report.identities, self._cix)  # type: ignore[union-attr]
-        self_row = None
-        if self.self_weight != 1.0 and report.robot in report.robots:
-            self_row = report.robots.index(report.robot)
         if self._nat is None:
             s = report.scores
             tracked = s >= 0.0
             wsum = np.maximum(s, 0.0)  # = s where tracked, else 0 (scores are finite)
-            if self_row is not None:
-                wsum[self_row] *= self.self_weight
         else:  # the extension reads the scores themselves
             tracked = wsum = None
-        new = _Stored(report, now, rows, cols, wsum, tracked, self_row, self.self_weight)
+        new = _Stored(report, now, rows, cols, wsum, tracked)
         if now < self._latest_store:
             self._in_order = False  # a clock that went back: no age order any more (see _alive_now)
         self._latest_store = max(self._latest_store, now)
@@ -676,12 +628,12 @@ class SelectionServer:
             # the common case: the same robots and identities as last time -> add the difference
             # (the tracked cells rarely change: then the weights' sums stay as they are)
             if self._nat is None:
-                same_tracked = old.self_row == self_row and np.array_equal(tracked, old.tracked)  # type: ignore[union-attr]
+                same_tracked = np.array_equal(tracked, old.tracked)  # type: ignore[union-attr]
                 self._add(new, wsum - old.wsum, None if same_tracked else new.wtot - old.wtot)  # type: ignore[union-attr]
             elif rows.size and cols.size:  # the same robots: the same self row
                 self._since_resync += 1
                 self._nat.fleet_accumulate(self._wsum, self._wtot, rows, cols, report.scores, old.report.scores,
-                                           -1 if self_row is None else self_row, self.self_weight, 1.0)
+                                           -1, 1.0, 1.0)
             new.counted = True
         else:
             if old is not None and old.counted:
@@ -698,7 +650,7 @@ class SelectionServer:
             if st.rows.size and st.cols.size:
                 self._since_resync += 1
                 self._nat.fleet_accumulate(self._wsum, self._wtot, st.rows, st.cols, st.report.scores, None,
-                                           -1 if st.self_row is None else st.self_row, st.self_weight, float(sign))
+                                           -1, 1.0, float(sign))
         elif sign > 0:
             self._add(st, st.wsum, st.wtot)
         else:
@@ -821,16 +773,6 @@ class SelectionServer:
             out[known] = sub
         return alive, list(names), out
 
-    def _mean_at(self, robot: str, identity: str) -> float:
-        """One cell of :meth:`_matrix` (the same arithmetic), straight from the sums."""
-        i, j = self._rix.get(robot), self._cix.get(identity)
-        if i is None or j is None:
-            return -1.0
-        tot = self._wtot[i, j]
-        if not tot > 1e-9:
-            return -1.0
-        return float(min(self._wsum[i, j] / tot, MAX_SCORE))
-
     def _alive_now(self, now: float) -> tuple[str, ...]:
         """The robots whose reports are counted and younger than ``ttl``, sorted.
 
@@ -853,10 +795,9 @@ class SelectionServer:
         return out
 
     # ------------------------------------------------------------------ selection
-    def _select_dense(self, alive: Sequence[str]) -> tuple[Sequence[str], list[str], list[tuple[str, str, float]],
-                                                               Callable[[str, str], float]]:
+    def _select_dense(self, alive: Sequence[str]) -> tuple[Sequence[str], list[str], list[tuple[str, str, float]]]:
         """The reference path: the dense mean, the hysteresis weights, :func:`select` on them.
-        Returns ``(robots, identities, [(robot, identity, mean score)] in robot order, mean_at)``."""
+        Returns ``(robots, identities, [(robot, identity, mean score)] in robot order)``."""
         robots, identities, mean = self._matrix(alive)
         weights, threshold = mean, self.threshold
         if self.hysteresis > 0.0 and mean.size:
@@ -874,10 +815,9 @@ class SelectionServer:
         rpos = {r: i for i, r in enumerate(robots)}
         hpos = {h: j for j, h in enumerate(identities)}
         pairs = [(p.robot, p.identity, float(mean[rpos[p.robot], hpos[p.identity]])) for p in sel.pairs]
-        return robots, identities, pairs, lambda r, h: float(mean[rpos[r], hpos[h]])
+        return robots, identities, pairs
 
-    def _select_native(self, alive: tuple[str, ...]) -> tuple[Sequence[str], list[str], Any,
-                                                             Callable[[str, str], float]]:
+    def _select_native(self, alive: tuple[str, ...]) -> tuple[Sequence[str], list[str], Any]:
         """:meth:`_select_dense` without the dense matrix: the extension computes the mean and
         the hysteresis weights of every cell from the sums (the same arithmetic) and returns the
         candidate pairs only. When no robot and no identity has two (the common case), the
@@ -901,7 +841,7 @@ class SelectionServer:
         disjoint, ci, cj, cm, cw, adm = self._nat.fleet_candidates(
             self._wsum, self._wtot, rows, cols, threshold, self.order == "paper", c, h, brow, bcol)
         if disjoint:  # the pairs as arrays (alive positions, column positions, mean scores)
-            return alive, names, (ci[adm], cj[adm], cm[adm]), self._mean_at
+            return alive, names, (ci[adm], cj[adm], cm[adm])
         else:
             ur, ri = np.unique(ci, return_inverse=True)
             if ci.size > ur.size * ur.size:
@@ -921,19 +861,18 @@ class SelectionServer:
             m[ri, rj] = cm
             sel = select(w, threshold=threshold, order=self.order)
             pairs = [(alive[ur[p.robot]], names[uc[p.identity]], float(m[p.robot, p.identity])) for p in sel.pairs]
-        return alive, names, pairs, self._mean_at
+        return alive, names, pairs
 
     def _recompute(self, now: float) -> SelectionUpdate | None:
         self._dirty = False
         t0 = time.perf_counter()
         alive = self._alive_now(now)
         if self._nat is not None:
-            robots, identities, pairs, mean_at = self._select_native(alive)
+            robots, identities, pairs = self._select_native(alive)
         else:
-            robots, identities, pairs, mean_at = self._select_dense(alive)
-        dwell = self.dwell > 0.0 or self.first_dwell > 0.0
+            robots, identities, pairs = self._select_dense(alive)
         if isinstance(pairs, tuple):
-            if not (dwell or self.release_dwell > 0.0 or self._n_positions):
+            if not self._n_positions:
                 return self._publish_arrays(now, t0, robots, identities, pairs)
             pairs = [(robots[i], identities[j], m) for i, j, m in zip(*(a.tolist() for a in pairs))]
         self._last_pairs = None
@@ -944,10 +883,6 @@ class SelectionServer:
                 chosen[r] = (h, score, where.get(h))
         self._count_compute(t0)
         ids = {r: v[0] for r, v in chosen.items()}
-        if self.release_dwell > 0.0:
-            self._keep_released(ids, chosen, now, robots, identities, mean_at, alive)
-        if dwell:
-            ids, chosen = self._dwell(ids, chosen, now, robots, identities, mean_at, alive)
         self._chosen = chosen  # robot -> (identity, score, position)
         return self._announce(ids, now, tuple(robots))
 
@@ -976,7 +911,7 @@ class SelectionServer:
 
     def _publish_arrays(self, now: float, t0: float, robots: tuple[str, ...], identities: list[str],
                         pairs: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]) -> SelectionUpdate | None:
-        """The end of :meth:`_recompute` for pairs as arrays (no dwell, no positions): what it
+        """The end of :meth:`_recompute` for pairs as arrays (no positions): what it
         does with the list, except that the ``{robot: (identity, score, None)}`` entries are
         only built when an update is built (:meth:`_chosen_now`), and that when the live robots
         are the same tuple and the pairs the same positions as in the last computation (the
@@ -999,50 +934,6 @@ class SelectionServer:
             robots, identities, pi, pj, pm = self._last_pairs  # type: ignore[misc]
             self._chosen = {robots[i]: (identities[j], m, None) for i, j, m in zip(pi.tolist(), pj.tolist(), pm.tolist())}
         return self._chosen
-
-    def _dwell(self, ids: dict[str, str], chosen: dict[str, Any], now: float, robots: Sequence[str],
-               identities: Sequence[str], mean_at: Callable[[str, str], float],
-               alive: Sequence[str]) -> tuple[dict[str, str], dict[str, Any]]:
-        """The selection to publish: ``ids`` once it has held for its dwell, else the published one."""
-        rpos = set(robots)
-        hpos = set(identities)
-        pub = {r: h for r, h in self._ids.items() if r in rpos and h in hpos}  # alive robots keep theirs
-        if ids == pub:
-            self._pending = None
-            return ids, chosen
-        changes = any(ids.get(r) != h for r, h in pub.items())
-        wait = self.dwell if changes else self.first_dwell
-        if wait > 0.0:
-            if self._pending is None or self._pending[0] != ids:
-                self._pending = (dict(ids), now)
-            if now - self._pending[1] < wait - 1e-9:
-                where = self._positions_of(set(pub.values()), alive)
-                held = {r: (h, max(0.0, mean_at(r, h)), where.get(h)) for r, h in pub.items()}
-                return pub, held
-        self._pending = None
-        return ids, chosen
-
-    def _keep_released(self, ids: dict[str, str], chosen: dict[str, Any], now: float, robots: Sequence[str],
-                       identities: Sequence[str], mean_at: Callable[[str, str], float], alive: Sequence[str]) -> None:
-        """``release_dwell``: add to ``ids`` and ``chosen`` (in place) every pair of the
-        current selection that this computation dropped while leaving its robot and its
-        identity free, until it has been dropped for ``release_dwell`` seconds."""
-        rpos, hpos = set(robots), set(identities)
-        taken = set(ids.values())
-        kept: dict[str, tuple[str, float]] = {}
-        for r, h in self._ids.items():
-            if r in ids or h in taken or r not in rpos or h not in hpos:
-                continue
-            prev = self._released.get(r)
-            since = prev[1] if prev is not None and prev[0] == h else now
-            if now - since < self.release_dwell - 1e-9 and now >= since:
-                kept[r] = (h, since)
-        self._released = kept
-        if kept:
-            where = self._positions_of({h for h, _s in kept.values()}, alive)
-            for r, (h, _s) in kept.items():
-                ids[r] = h
-                chosen[r] = (h, max(0.0, mean_at(r, h)), where.get(h))
 
     def _positions_of(self, identities: set[str], robots: Sequence[str]) -> dict[str, tuple[float, float]]:
         """The mean world position of each of ``identities`` over the reports of ``robots``."""

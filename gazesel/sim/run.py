@@ -60,9 +60,7 @@ class Method:
     """The settings of the selection pipeline that the comparison varies.
 
     ``order`` and ``threshold`` go to the server's :func:`~gazesel.assign.select`;
-    ``server_hysteresis`` (score points), ``server_dwell`` and ``server_first_dwell`` (s:
-    how long a change of a published assignment, or a selection that only adds pairs, must
-    hold before it is published) to :class:`~gazesel.fleet.server.SelectionServer`;
+    ``server_hysteresis`` (score points) to :class:`~gazesel.fleet.server.SelectionServer`;
     ``smoothing`` puts a :class:`~gazesel.tracking.KalmanFilterFactory` on each track's pose
     and theta (``angular_acceleration_std``, rad/s^2, its process noise on angles);
     ``identity_hysteresis``, ``min_identity_confidence``, ``remove_after``, ``confirm_after``
@@ -80,8 +78,6 @@ class Method:
     a robot reported within that time and no longer reports (its track ended or was renamed)
     is still reported from its last reported pose (``ReportingConfig.identity_hold``;
     ``hold_after`` (s): only an identity reported that long in a row is held).
-    ``server_self_weight`` is the server's
-    ``self_weight``.
     ``ego_motion``: before each frame, every track's box is moved by the image shift of the
     robot's own yaw change since the last frame (the camera model is known:
     :meth:`~gazesel.sim.sensor.SensorModel.rotate_boxes`, fed to
@@ -123,10 +119,6 @@ class Method:
     ego_motion: bool = False
     pose_average: float = 0.0
     commit_after: float = 0.0
-    server_dwell: float = 0.0
-    server_first_dwell: float = 0.0
-    server_release_dwell: float = 0.0
-    server_self_weight: float = 1.0
     average_gate: float = math.inf
     average_turn: float = math.inf
     gate_frames: int = 3
@@ -143,8 +135,7 @@ class Method:
             raise TypeError(f"name: expected a non-empty string, got {self.name!r}")
         if self.order not in ("mask", "paper"):
             raise ValueError(f"order: expected 'mask' or 'paper', got {self.order!r}")
-        for n in ("pose_average", "commit_after", "server_dwell", "server_first_dwell", "server_release_dwell", "engage_hold", "engage_margin",
-                  "identity_hold", "hold_after"):
+        for n in ("pose_average", "commit_after", "engage_hold", "engage_margin", "identity_hold", "hold_after"):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
                 unit = "metres" if n == "engage_margin" else "seconds"
@@ -555,10 +546,7 @@ def run(
     controllers = [ApproachController(approach) for _ in range(n_r)]
     clock = _SimClock()
     server = SelectionServer(fleet, threshold=m.threshold, order=m.order, hysteresis=m.server_hysteresis,
-                             dwell=m.server_dwell, first_dwell=m.server_first_dwell,
-                             release_dwell=m.server_release_dwell,
-                             self_weight=m.server_self_weight, clock=clock, liveliness=True,
-                             epoch=seed + 1)
+                             clock=clock, liveliness=True, epoch=seed + 1)
     # The fleet's own path for positions (ScoreReport.positions -> Assignment.position);
     # an explicit ``positions`` seam replaces it.
     where = positions
