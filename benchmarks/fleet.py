@@ -51,7 +51,8 @@ from gazesel.assign import select  # noqa: E402
 from gazesel.fleet.messages import ScoreReport, _trusted, decode_selection, encode_report  # noqa: E402
 from gazesel.fleet.report_files import JsonReport, combine_reports  # noqa: E402
 from gazesel.scoring import aggregate  # noqa: E402
-from gazesel.fleet.server import SelectionServer, ServerNode  # noqa: E402
+from gazesel.fleet.server import SelectionServer  # noqa: E402
+from gazesel.fleet.nodes import ServerNode
 
 FLEET = "bench"
 
@@ -419,7 +420,7 @@ def run_zenoh(n: int, rate: float, seconds: float, tracked: int | None = None, p
 
 
 def run_inprocess(n: int, reports: int) -> dict:
-    from gazesel.fleet.server import RobotNode
+    from gazesel.fleet.nodes import RobotNode
     from gazesel.fleet.transport import InProcessBus
 
     probes = min(n, 10)

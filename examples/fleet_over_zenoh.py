@@ -11,7 +11,8 @@ import time
 from pathlib import Path
 
 from gazesel.fleet.report_files import load_report
-from gazesel.fleet.server import RobotNode, SelectionServer, ServerNode
+from gazesel.fleet.server import SelectionServer
+from gazesel.fleet.nodes import RobotNode, ServerNode
 from gazesel.fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
 
 

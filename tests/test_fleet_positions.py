@@ -105,7 +105,7 @@ class _Inbox:
 
 
 def test_a_robot_keeps_the_latest_position_of_a_re_sent_selection():
-    from gazesel.fleet.server import RobotNode
+    from gazesel.fleet.nodes import RobotNode
 
     inbox = _Inbox()
     node = RobotNode("robot_0", inbox, fleet="lab")

@@ -25,7 +25,8 @@ from gazesel.hw.pose import PoseUnavailableError, SimPoseSource, StaticPoseSourc
 from gazesel.hw.sim import SimRobot
 from gazesel.fleet.robot_loop import FleetPoseSource, RobotLoop, load_fleet_poses
 from gazesel.fleet.reporter import GAZESEL_REPORTING, PAPER_REPORTING
-from gazesel.fleet.server import RobotNode, SelectionServer, ServerNode
+from gazesel.fleet.server import SelectionServer
+from gazesel.fleet.nodes import RobotNode, ServerNode
 from gazesel.fleet.transport import InProcessBus
 from gazesel.vision.detect import Detections
 from gazesel.vision.identity import IdentityGallery

@@ -44,7 +44,8 @@ def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approac
     from gazesel.hw.pose import SimPoseSource, StaticPoseSource
     from gazesel.hw.sim import SimRobot
     from gazesel.fleet.robot_loop import CaptureFrames, FleetPoseSource, RobotLoop
-    from gazesel.fleet.server import RobotNode, SelectionServer, ServerNode
+    from gazesel.fleet.server import SelectionServer
+    from gazesel.fleet.nodes import RobotNode, ServerNode
     from gazesel.fleet.transport import InProcessBus
     from gazesel.vision.camera import PinholeCamera
     from gazesel.vision.pipeline import Perception

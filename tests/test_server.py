@@ -15,7 +15,8 @@ from gazesel.assign import select
 from gazesel.fleet.messages import ScoreReport, SelectionUpdate, encode_report
 from gazesel.fleet.report_files import JsonReport, combine_reports
 from gazesel.scoring import aggregate
-from gazesel.fleet.server import REJECT_REASONS, RobotNode, SelectionServer, ServerNode
+from gazesel.fleet.server import REJECT_REASONS, SelectionServer
+from gazesel.fleet.nodes import RobotNode, ServerNode
 from gazesel.fleet.transport import InProcessBus
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III, TABLE_IV, TABLE_V
 

@@ -61,7 +61,7 @@ def test_a_robot_that_stops_tracking_someone_no_longer_counts_for_them():
 
 
 def test_heartbeats_are_spread_over_the_period_and_reach_every_robot_once():
-    from gazesel.fleet.server import RobotNode, ServerNode
+    from gazesel.fleet.nodes import RobotNode, ServerNode
     from gazesel.fleet.transport import InProcessBus
 
     t = [0.0]
@@ -92,7 +92,7 @@ def test_heartbeats_are_spread_over_the_period_and_reach_every_robot_once():
 
 
 def test_tokens_that_go_together_cost_one_computation():
-    from gazesel.fleet.server import RobotNode, ServerNode
+    from gazesel.fleet.nodes import RobotNode, ServerNode
     from gazesel.fleet.transport import InProcessBus
 
     bus = InProcessBus()

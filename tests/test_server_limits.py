@@ -15,7 +15,8 @@ from hypothesis import strategies as st
 
 from gazesel import aggregate, select
 from gazesel.fleet.messages import Assignment, ScoreReport, SelectionUpdate, encode_selection
-from gazesel.fleet.server import _COMPACT_FLOOR, MAX_SEQ_JUMP, RESYNC_AFTER, RobotNode, SelectionServer
+from gazesel.fleet.server import _COMPACT_FLOOR, MAX_SEQ_JUMP, RESYNC_AFTER, SelectionServer
+from gazesel.fleet.nodes import RobotNode
 from gazesel.fleet.transport.base import Event
 
 

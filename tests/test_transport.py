@@ -8,7 +8,8 @@ import pytest
 
 from fleet_helpers import endpoint, free_port
 from gazesel.fleet.messages import DEFAULT_MAX_BYTES
-from gazesel.fleet.server import RobotNode, SelectionServer, ServerNode
+from gazesel.fleet.server import SelectionServer
+from gazesel.fleet.nodes import RobotNode, ServerNode
 from gazesel.fleet.transport import (
     InProcessBus,
     NotConnected,

@@ -271,7 +271,7 @@ def _rep155_options(args: argparse.Namespace) -> dict[str, Any] | None:
 # ---------------------------------------------------------------------- --replay
 def _run_replay(args: argparse.Namespace) -> int:
     from ..fleet.report_files import ReportError, load_report
-    from ..fleet.server import RobotNode
+    from ..fleet.nodes import RobotNode
     from ..fleet.transport.zenoh_transport import ZenohTransport
     from .serve_cmd import install_stop_handlers
 
@@ -365,7 +365,7 @@ class _Paced:
 
 def _run_perception(args: argparse.Namespace) -> int:
     from ..fleet.robot_loop import CaptureFrames, FleetPoseSource, RobotLoop, load_fleet_poses
-    from ..fleet.server import RobotNode
+    from ..fleet.nodes import RobotNode
     from ..fleet.transport.zenoh_transport import ZenohTransport
     from .serve_cmd import install_stop_handlers
 

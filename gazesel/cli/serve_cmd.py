@@ -140,7 +140,8 @@ def update_json(upd: Any) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..fleet.messages import check_name
     from ..fleet.recording import Recorder, RecordingError
-    from ..fleet.server import SelectionServer, ServerNode
+    from ..fleet.server import SelectionServer
+    from ..fleet.nodes import ServerNode
     from ..fleet.transport.base import NotConnected
     from ..fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
 

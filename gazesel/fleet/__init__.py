@@ -6,7 +6,9 @@ Modules (bottom to top):
   :class:`ScoreReport`, :class:`SelectionUpdate`, :class:`Assignment`;
 - :mod:`~gazesel.fleet.transport`: endpoints that move frames (in process, Zenoh);
 - :mod:`~gazesel.fleet.server`: :class:`SelectionServer` (latest reports -> mean -> optimal
-  selection, no I/O), :class:`ServerNode` and :class:`RobotNode` (the two ends on a transport);
+  selection, no I/O);
+- :mod:`~gazesel.fleet.nodes`: :class:`ServerNode` and :class:`RobotNode`, the two ends on a
+  transport;
 - :mod:`~gazesel.fleet.reporter`: :class:`ScoreReporter`, what a robot reports of its tracks;
 - :mod:`~gazesel.fleet.robot_loop`: :class:`RobotLoop`, one robot's frame -> perception ->
   report -> selection -> feedback loop;
@@ -21,9 +23,10 @@ from __future__ import annotations
 
 from .messages import Assignment, MessageError, ScoreReport, SelectionUpdate, decode_report, decode_selection
 from .messages import encode_report, encode_selection, load_secret
+from .nodes import RobotNode, ServerNode
 from .reporter import ReportingConfig, ScoreReporter
 from .robot_loop import FleetPoseSource, RobotLoop, RobotStep, load_fleet_poses
-from .server import Counters, RobotNode, SelectionServer, ServerNode
+from .server import Counters, SelectionServer
 
 __all__ = [
     "Assignment",

@@ -12,7 +12,7 @@ Fig. 1), one camera frame per :meth:`RobotLoop.step`:
    (the same code the simulation runs; by default :data:`~gazesel.fleet.reporter.GAZESEL_REPORTING`:
    a missed track holds its last detected pose, one-frame jumps are ignored, each
    identity's pose is averaged over about 3 s) and send them as a
-   :class:`~gazesel.fleet.messages.ScoreReport` through a :class:`~gazesel.fleet.server.RobotNode`
+   :class:`~gazesel.fleet.messages.ScoreReport` through a :class:`~gazesel.fleet.nodes.RobotNode`
    (``positions``; the server forwards the selecting person's mean position to the
    selected robot);
 4. poll the selection messages for this robot and drive the feedback
@@ -264,7 +264,7 @@ class RobotLoop:
 
     Parameters
     ----------
-    node: an open-able :class:`~gazesel.fleet.server.RobotNode` (the caller opens and closes it).
+    node: an open-able :class:`~gazesel.fleet.nodes.RobotNode` (the caller opens and closes it).
     perception: a :class:`~gazesel.vision.pipeline.Perception` (or anything with the same
         ``process(frame, robot_pose=, fleet_poses=, robots=, timestamp=)``).
     poses: a pose source (``get(robot)`` -> a stamped pose with ``as_array()``, raising

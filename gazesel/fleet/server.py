@@ -1,13 +1,12 @@
-"""The fleet's nodes: the central :class:`SelectionServer` and the robot side, :class:`RobotNode`.
+"""The central server of the paper (III-C): :class:`SelectionServer`.
 
 :class:`SelectionServer` is pure logic with an injectable clock and no I/O: it keeps the
 latest report of each live robot, ignores stale, duplicate and out-of-order reports,
 expires a report after ``ttl`` seconds, averages the non-negative scores (the paper's
-mean, optionally weighting a robot's scores about itself), selects robots by identities
-(:func:`gazesel.assign.select`), optionally holds the current selection with hysteresis,
-and calls its listeners on every change. The simulation drives it directly with
-simulated time; :class:`ServerNode` connects it to a transport endpoint
-(:mod:`gazesel.fleet.transport`) for real fleets.
+mean), selects robots by identities (:func:`gazesel.assign.select`), optionally holds the
+current selection with hysteresis, and calls its listeners on every change. The simulation
+drives it directly with simulated time; :class:`~gazesel.fleet.nodes.ServerNode` connects it
+to a transport endpoint (:mod:`gazesel.fleet.transport`) for real fleets.
 
 Liveness (decision, see ``docs/protocol.md``): a robot is *alive* while it has a report
 received less than ``ttl`` seconds ago and, when the transport tracks liveliness tokens,
@@ -30,11 +29,10 @@ from __future__ import annotations
 
 import math
 import os
-import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,11 +49,7 @@ from .messages import (
     ScoreReport,
     SelectionUpdate,
     check_name,
-    decode_selection,
-    encode_report,
-    encode_selection,
 )
-from .._validate import robot_ids_ok
 from ..scoring import MAX_SCORE
 
 __all__ = [
@@ -63,10 +57,9 @@ __all__ = [
     "REJECT_REASONS",
     "Counters",
     "SelectionServer",
-    "ServerNode",
-    "RobotNode",
     "new_epoch",
     "MAX_SEQ_JUMP",
+    "RESYNC_AFTER",
     "DEFAULT_MAX_IDENTITIES",
     "DEFAULT_MAX_ROBOTS",
     "DEFAULT_MAX_CELLS",
@@ -969,301 +962,3 @@ class SelectionServer:
             entries.append(e)
         return _trusted(SelectionUpdate, fleet=self.fleet, seq=seq, stamp=stamp, entries=tuple(entries),
                         alive=alive, epoch=self.epoch)
-
-
-class ServerNode:
-    """A :class:`SelectionServer` on a transport endpoint (:mod:`gazesel.fleet.transport`).
-
-    :meth:`step` handles the pending events (reports, liveliness), expires old reports and
-    publishes each change: to every robot whose entry changed, its own entry on
-    ``gazesel/<fleet>/robot/<robot>/selection``, and the whole update fleet-wide. Every
-    ``republish`` seconds the current entries are sent again to all live robots (robots
-    ignore a ``seq`` they already have), so a lost message or a reconnect heals. The re-sends
-    are spread over the period in about 20 slices (a robot's turn comes every ``republish``
-    seconds), not sent to the whole fleet at once: a burst of 100 messages stalled the server
-    and every robot process for milliseconds once a second.
-    """
-
-    def __init__(self, server: SelectionServer, endpoint: Any, *, republish: float | None = 1.0,
-                 shed_above: int = 256) -> None:
-        self.server = server
-        self.endpoint = endpoint
-        if isinstance(shed_above, bool) or not isinstance(shed_above, int) or shed_above < 1:
-            raise ValueError(f"shed_above: expected a positive number of frames, got {shed_above!r}")
-        self.shed_above = shed_above
-        self.republish = None if republish is None else _real(republish, "republish", 0.0, lo_open=True)
-        self._pending: list[SelectionUpdate] = []
-        self._sent: dict[str, str | None] = {}  # robot -> identity last sent to it
-        self._last_republish = -math.inf
-        self._credit = 0.0  # re-sends due (robots), see _republish_some
-        self._cursor = 0
-        self._dropped = 0
-        self.published = 0
-        server.add_listener(self._pending.append)
-        if getattr(endpoint, "tracks_liveliness", False) and not server.liveliness:
-            raise ValueError("server: the endpoint tracks liveliness tokens; build the SelectionServer with liveliness=True")
-
-    def __enter__(self) -> "ServerNode":
-        self.open()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
-    def open(self) -> None:
-        self.endpoint.open()
-
-    def close(self) -> None:
-        self.endpoint.close()
-
-    def step(self, timeout: float = 0.05, max_events: int = 10_000,
-             max_batch_bytes: int = 8 << 20) -> list[SelectionUpdate]:
-        """Wait up to ``timeout`` s for an event, handle the pending ones (at most ``max_events``
-        frames or ``max_batch_bytes`` of payload: the rest waits for the next step, so a flood
-        never holds more than that in memory); returns the updates made.
-
-        Load shedding: when more than ``shed_above`` report frames are waiting, only the newest
-        frame of each robot is read; the older ones are counted as ``superseded`` unread (under
-        normal load every frame is read, so every bad one is counted by its reason).
-        """
-        ev = self.endpoint.recv(timeout)
-        batch = []
-        size = 0
-        while ev is not None:
-            batch.append(ev)
-            size += ev.size
-            if len(batch) >= max_events or size >= max_batch_bytes:
-                break
-            ev = self.endpoint.recv(0.0)
-        dropped = getattr(self.endpoint, "dropped", 0)  # frames the endpoint's bounds dropped unread
-        if dropped > self._dropped:
-            self.server.counters.received += dropped - self._dropped
-            self.server.counters.superseded += dropped - self._dropped
-            self._dropped = dropped
-        n_reports = sum(1 for e in batch if e.kind == "report")
-        if n_reports > self.shed_above:
-            last = {e.robot: i for i, e in enumerate(batch) if e.kind == "report"}
-            keep = set(last.values())
-            for i, e in enumerate(batch):
-                if e.kind == "report" and i not in keep:
-                    self.server.counters.received += 1
-                    self.server.counters.superseded += 1
-                else:
-                    self._handle(e)
-        else:
-            for e in batch:
-                self._handle(e)
-        self.server.tick()
-        out, self._pending[:] = list(self._pending), []
-        for upd in out:
-            self._publish(upd)
-        if self.republish is not None:
-            self._republish_some(self.server._now(None))
-        return out
-
-    def _republish_some(self, now: float) -> None:
-        elapsed = max(0.0, now - self._last_republish)
-        self._last_republish = now
-        cur = self.server._current  # the last update; its entries are refreshed below if sent
-        n = len(cur.alive)
-        if not cur.seq or not n:
-            self._credit = 0.0
-            return
-        self._credit = min(self._credit + n * elapsed / self.republish, float(n))
-        if self._credit < max(1.0, n / 20.0):
-            return
-        cur = self.server.selection
-        alive = cur.alive
-        k = int(self._credit)
-        self._credit -= k
-        for j in range(k):
-            self._send(cur, alive[(self._cursor + j) % len(alive)])
-        self._cursor = (self._cursor + k) % len(alive)
-
-    def handle(self, ev: Any) -> None:
-        """Handle one endpoint event (a report is admitted *deferred*: the next :meth:`step`
-        computes); for callers that drain the endpoint themselves, e.g. a lock-step simulation."""
-        self._handle(ev)
-
-    def _handle(self, ev: Any) -> None:
-        # Every event is untrusted input (a liveliness token is declared by any peer, without
-        # a secret): an id that breaks the id rule is counted, never passed on.
-        if ev.kind in ("report", "alive", "gone") and not robot_ids_ok((ev.robot,)):
-            self.server.count_rejection("invalid_id")
-        elif ev.kind == "report":
-            self.server.receive(ev.payload, robot=ev.robot, defer=True)
-        elif ev.kind in ("alive", "gone"):
-            self.server.set_alive(ev.robot, ev.kind == "alive", defer=True)
-        elif ev.kind in REJECT_REASONS:  # dropped unread by the transport (oversized)
-            self.server.count_rejection(ev.kind)
-
-    def _send(self, upd: SelectionUpdate, robot: str) -> None:
-        last = self.server._last.get(robot)  # the robot's latest accepted report: its freshness proof
-        ack = None if last is None else (last[0], last[1])
-        self.endpoint.publish_selection(robot, encode_selection(upd.for_robot(robot, ack), self.server._secret))
-        self.published += 1
-
-    def _publish(self, upd: SelectionUpdate) -> None:
-        for r in upd.alive:
-            h = upd.identity_of(r)
-            if r not in self._sent or self._sent[r] != h:
-                self._send(upd, r)
-                self._sent[r] = h
-        for r in [r for r in self._sent if r not in upd.alive]:
-            self._send(upd, r)  # tell a robot that left that it holds no selection
-            del self._sent[r]
-        self.endpoint.publish_selection(None, encode_selection(upd, self.server._secret))
-
-    def run(self, stop: threading.Event, on_update: Callable[[SelectionUpdate], None] | None = None,
-            poll: float = 0.05) -> None:
-        """Step until ``stop`` is set, calling ``on_update`` for each change."""
-        while not stop.is_set():
-            for upd in self.step(poll):
-                if on_update is not None:
-                    on_update(upd)
-
-
-class RobotNode:
-    """The robot's side: numbers, signs and sends its score reports, receives its selection.
-
-    ``endpoint`` is a robot endpoint of a transport. :meth:`report` sends one report;
-    :meth:`poll` returns the new selection messages for this robot. A selection is taken
-    only when it is *fresh*: its ``ack`` names this robot's epoch and a report this robot
-    sent within the last ``ack_window`` seconds (so a selection recorded earlier cannot be
-    replayed later). Of the fresh ones, another server epoch is taken only if it acknowledges a
-    newer report than every selection taken so far (a server run that has heard from this robot
-    since: a restarted server's first message is, a replayed message of the run before it is
-    not), and within the current epoch a ``seq`` above the last one taken by at most
-    :data:`MAX_SEQ_JUMP`; a repeated ``seq`` refreshes the selecting person's position. When
-    nothing has been taken or refreshed for ``resync_after`` seconds, a lower ``seq`` of the
-    current epoch is taken too (the server's periodic re-send of its current state: a robot
-    that took a forged or mistaken ``seq`` resynchronises). Refused messages are counted in
-    :attr:`rejected` (undecodable, unauthenticated, another fleet) and :attr:`unfresh`.
-    """
-
-    def __init__(
-        self,
-        robot: str,
-        endpoint: Any,
-        *,
-        fleet: str = "default",
-        secret: bytes | None = None,
-        clock: Callable[[], float] = time.time,
-        epoch: int | None = None,
-        max_bytes: int = DEFAULT_MAX_BYTES,
-        ack_window: float = 3.0,
-        resync_after: float = RESYNC_AFTER,
-    ) -> None:
-        self.robot = check_name(robot, "robot")
-        self.fleet = check_name(fleet, "fleet")
-        self.endpoint = endpoint
-        if secret is not None:
-            from .messages import _check_secret
-
-            secret = _check_secret(secret)
-        self._secret = secret
-        self._clock = clock
-        self.epoch = new_epoch() if epoch is None else int(epoch)
-        self.max_bytes = max_bytes
-        self.ack_window = _real(ack_window, "ack_window", 0.0, lo_open=True)
-        self.resync_after = _real(resync_after, "resync_after", 0.0, lo_open=True)
-        self.seq = 0
-        self.assignment: Assignment | None = None
-        self._last: tuple[int, int] | None = None
-        self._last_time = -math.inf  # when a selection was last taken or refreshed (robot clock)
-        self._last_ack = -1  # the newest of our reports a taken or refreshed selection acknowledged
-        self._sent: deque[tuple[float, int]] = deque(maxlen=1 << 16)  # (time, seq) of recent reports
-        self.rejected = 0
-        self.unfresh = 0
-
-    def __enter__(self) -> "RobotNode":
-        self.open()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
-    def open(self) -> None:
-        self.endpoint.open()
-
-    def close(self) -> None:
-        self.endpoint.close()
-
-    def make_report(self, robots: Sequence[str], identities: Sequence[str], scores: Any,
-                    pose: Any = None, stamp: float | None = None,
-                    positions: Mapping[str, Any] | None = None) -> ScoreReport:
-        self.seq += 1
-        return ScoreReport(
-            fleet=self.fleet, robot=self.robot, seq=self.seq, epoch=self.epoch,
-            stamp=float(self._clock()) if stamp is None else stamp,
-            robots=tuple(robots), identities=tuple(identities), scores=scores,
-            pose=None if pose is None else tuple(float(v) for v in np.asarray(pose, dtype=float).reshape(-1)),
-            positions=positions,
-        )
-
-    def report(self, robots: Sequence[str], identities: Sequence[str], scores: Any,
-               pose: Any = None, stamp: float | None = None,
-               positions: Mapping[str, Any] | None = None) -> ScoreReport:
-        """Build the next report (``seq`` + 1), send it and return it.
-
-        ``positions`` optionally maps the identities this robot tracks to their world
-        ``(x, y)``; the server forwards the mean to the robot each person selected."""
-        rep = self.make_report(robots, identities, scores, pose, stamp, positions)
-        self.endpoint.send_report(encode_report(rep, self._secret))
-        self._sent.append((float(self._clock()), rep.seq))
-        return rep
-
-    def _fresh(self, upd: SelectionUpdate, now: float) -> bool:
-        """Whether ``upd`` acknowledges a report of this robot's sent within ``ack_window``."""
-        ack = upd.ack
-        if ack is None or ack[0] != self.epoch or ack[1] > self.seq:
-            return False
-        sent = self._sent
-        while sent and sent[0][0] < now - self.ack_window:
-            sent.popleft()
-        return bool(sent) and ack[1] >= sent[0][1]
-
-    def poll(self, timeout: float = 0.0) -> list[SelectionUpdate]:
-        """New selection messages for this robot, waiting up to ``timeout`` s for the first."""
-        out = []
-        ev = self.endpoint.recv(timeout)
-        while ev is not None:
-            if ev.kind == "oversized":
-                self.rejected += 1
-            elif ev.kind == "selection":
-                try:
-                    upd = decode_selection(ev.payload, secret=self._secret, max_bytes=self.max_bytes)
-                except MessageError:
-                    self.rejected += 1
-                else:
-                    now = float(self._clock())
-                    if upd.fleet != self.fleet:
-                        self.rejected += 1
-                    elif not self._fresh(upd, now):
-                        self.unfresh += 1
-                    elif self._is_new(upd, now):
-                        self._last = (upd.epoch, upd.seq)
-                        self._last_time = now
-                        self._last_ack = max(self._last_ack, upd.ack[1])  # type: ignore[index]
-                        self.assignment = upd.entry(self.robot) or Assignment(self.robot, None, None)
-                        out.append(upd)
-                    elif self._last == (upd.epoch, upd.seq):
-                        # a re-sent selection (same seq): the same identity, but the selecting
-                        # person's position may have moved since; keep the latest one
-                        self._last_time = now
-                        self._last_ack = max(self._last_ack, upd.ack[1])  # type: ignore[index]
-                        e = upd.entry(self.robot)
-                        if e is not None and self.assignment is not None and e.identity == self.assignment.identity:
-                            self.assignment = e
-            ev = self.endpoint.recv(0.0)
-        return out
-
-    def _is_new(self, upd: SelectionUpdate, now: float) -> bool:
-        if self._last is None:
-            return True
-        epoch, seq = self._last
-        if upd.epoch != epoch:  # another server run: only one that has heard from us since
-            return upd.ack[1] > self._last_ack  # type: ignore[index]
-        if seq < upd.seq <= seq + MAX_SEQ_JUMP:
-            return True
-        return upd.seq < seq and now - self._last_time >= self.resync_after

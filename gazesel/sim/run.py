@@ -10,9 +10,9 @@ Per frame (simulated time, ``1 / fps`` seconds a frame, no sleeps):
    :class:`~gazesel.fleet.reporter.ScoreReporter` that :class:`~gazesel.fleet.robot_loop.RobotLoop` also runs)
    and sends a real
    :class:`~gazesel.fleet.messages.ScoreReport` through a real transport (in-process, or Zenoh
-   on 127.0.0.1) with a :class:`~gazesel.fleet.server.RobotNode`;
+   on 127.0.0.1) with a :class:`~gazesel.fleet.nodes.RobotNode`;
 3. a real :class:`~gazesel.fleet.server.SelectionServer` behind a
-   :class:`~gazesel.fleet.server.ServerNode` (clock = simulated time) averages and selects, and
+   :class:`~gazesel.fleet.nodes.ServerNode` (clock = simulated time) averages and selects, and
    sends each robot its selection;
 4. each robot's real :class:`~gazesel.hw.approach.ApproachController` drives its real
    :class:`~gazesel.hw.sim.SimRobot`: toward the face when it sees the person who selected
@@ -325,7 +325,7 @@ class _Fleet:
 
     def __init__(self, kind: str, fleet: str, robots: Sequence[str], server: Any, clock: _SimClock,
                  timeout: float) -> None:
-        from ..fleet.server import RobotNode, ServerNode
+        from ..fleet.nodes import RobotNode, ServerNode
 
         self.kind = kind
         self.timeout = timeout
