@@ -31,9 +31,8 @@ EDGE = [-1.0, -0.0, 0.0, 0.5, 40.0, 79.99999999999999, 80.0, 80.00000000000001, 
 
 def pair(**kw):
     """The same server twice: compiled path (default) and numpy path."""
-    fast = SelectionServer("lab", epoch=7, **kw)
-    ref = SelectionServer("lab", epoch=7, **kw)
-    ref._nat = None
+    fast = SelectionServer("lab", epoch=7, compiled=True, **kw)
+    ref = SelectionServer("lab", epoch=7, compiled=False, **kw)
     return fast, ref
 
 
@@ -305,3 +304,16 @@ def test_fleet_functions_reject_bad_arguments():
         NATIVE.fleet_candidates(acc, tot, ix, ix, 80.0, False, 0.8, 25.0, np.array([2], np.intp), zero)
     assert NATIVE.fleet_candidates(acc, tot, none, none, 80.0, False, 0.8, 25.0, none, none)[0] is True
     assert (acc == 0).all() and (tot == 0).all()  # nothing was written by a rejected call
+
+
+def test_the_path_is_a_public_choice():
+    ref = SelectionServer("lab", compiled=False)
+    assert ref._nat is None
+    with pytest.raises(TypeError, match="compiled: expected None, True or False"):
+        SelectionServer("lab", compiled="yes")
+    if NATIVE is None:  # the scipy fallback: no compiled fleet arithmetic to ask for
+        with pytest.raises(ValueError, match="compiled: the compiled fleet arithmetic is not available"):
+            SelectionServer("lab", compiled=True)
+    else:
+        assert SelectionServer("lab", compiled=True)._nat is not None
+        assert SelectionServer("lab")._nat is not None  # the default takes it when it is there

@@ -227,6 +227,11 @@ class SelectionServer:
     max_bytes: size cap of a report frame; larger frames are dropped unread.
     liveliness: ``True`` when the transport reports robots' liveliness tokens
         (:meth:`set_alive`); a robot is then alive only while its token is present.
+    compiled: the arithmetic's path. ``None`` (default): the compiled extension's sums and
+        candidates when it is the assignment backend in use, else numpy; ``False``: numpy,
+        the reference (dense mean, :func:`gazesel.assign.select` on it); ``True``: the
+        compiled path or ``ValueError``. Both give the same sums and selections, bit for bit
+        (``tests/test_server_fast.py``).
     max_identities, max_robots, max_cells: what one peer can cost (see
         ``docs/protocol.md``, trust model). A report that lists more than ``max_identities``
         identities or scores more than ``max_robots`` robots is rejected (``over_limit``),
@@ -257,8 +262,14 @@ class SelectionServer:
         max_identities: int = DEFAULT_MAX_IDENTITIES,
         max_robots: int = DEFAULT_MAX_ROBOTS,
         max_cells: int = DEFAULT_MAX_CELLS,
+        compiled: bool | None = None,
     ) -> None:
         self.fleet = check_name(fleet, "fleet")
+        if compiled not in (None, True, False):
+            raise TypeError(f"compiled: expected None, True or False, got {compiled!r}")
+        if compiled and _NATIVE is None:
+            raise ValueError("compiled: the compiled fleet arithmetic is not available "
+                             f"(assignment backend {_assign.BACKEND!r}); use compiled=None or False")
         self.ttl = _real(ttl, "ttl", 0.0, lo_open=True)
         self.threshold = _real(threshold, "threshold", 0.0, MAX_SCORE)
         if order not in ORDERS:
@@ -295,7 +306,7 @@ class SelectionServer:
         self._listeners: list[Callable[[SelectionUpdate], None]] = []
         self._accept_hooks: list[Callable[[ScoreReport, float], None]] = []
         self._alive_hooks: list[Callable[[str, bool, float], None]] = []
-        self._nat = _NATIVE  # the compiled per-report arithmetic, None: numpy (same results)
+        self._nat = None if compiled is False else _NATIVE  # the compiled arithmetic, None: numpy (same results)
         self._alive_cache: tuple[str, ...] | None = None  # sorted counted robots, all within ttl
         self._in_order = True  # reports stored in the order of their clock (the dict's order is the age order)
         self._latest_store = -math.inf
