@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from gazesel.fleet.report_files import JsonReport
 from gazesel.geometry import face_world_pose
 from gazesel.scoring import score_rows
 from gazesel.tracking import TrackerConfig
@@ -233,7 +234,7 @@ def test_world_poses_and_the_score_report_follow_eqs_1_to_6():
     np.testing.assert_allclose(out.scores[:, 0], expect["Mary"])
     np.testing.assert_allclose(out.scores[:, 2], expect["Bill"])
     assert np.all(out.scores[:, 1] == -1)  # Andy is not tracked by this robot
-    rep = out.score_report("r0")
+    rep = JsonReport.from_frame(out, "r0")
     assert rep.identities == ("Mary", "Andy", "Bill") and rep.scores.shape == (3, 3)
     # own score from theta alone (Eq 4) equals the row computed from the world pose
     assert out.scores[0, 0] == pytest.approx(max(100 - abs(math.degrees(mary.theta)), 0))
@@ -259,7 +260,7 @@ def test_without_gallery_or_camera_faces_are_tracked_only():
     assert p.identities == () and out.faces[0].identity is None and out.faces[0].theta is None
     assert out.scores is None
     with pytest.raises(ValueError, match="no robot pose"):
-        out.score_report("r0")
+        JsonReport.from_frame(out, "r0")
 
 
 def test_the_default_tracker_has_the_size_gate_and_the_paper_pipeline_not():

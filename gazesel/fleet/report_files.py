@@ -53,6 +53,15 @@ class JsonReport:
             "scores": self.scores.tolist(),
         }
 
+    @classmethod
+    def from_frame(cls, frame: Any, robot: str) -> "JsonReport":
+        """One perception frame's scores (a :class:`gazesel.vision.pipeline.PerceptionFrame`, or any
+        value with ``robots``, ``identities`` and ``scores``) as ``robot``'s report."""
+        if frame.scores is None:
+            raise ValueError("from_frame: no robot pose was given for this frame, so there are no scores")
+        return cls(robot, tuple(str(r) for r in frame.robots), tuple(str(i) for i in frame.identities),
+                   np.array(frame.scores, dtype=np.float64))
+
 
 def _names(obj: dict[str, Any], key: str, source: str) -> tuple[str, ...]:
     if key not in obj:

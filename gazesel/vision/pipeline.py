@@ -292,15 +292,6 @@ class PerceptionFrame:
         """The ``gazesel track --json`` line of the frame: ``{"frame": I, "faces": [...]}``."""
         return {"frame": self.frame, "faces": [f.to_json() for f in self.faces]}
 
-    def score_report(self, robot: str) -> Any:
-        """This frame's scores as a :class:`gazesel.fleet.report_files.JsonReport` from ``robot``."""
-        from ..fleet.report_files import JsonReport
-
-        if self.scores is None:
-            raise ValueError("score_report: no robot pose was given for this frame, so there are no scores")
-        return JsonReport(robot, tuple(str(r) for r in self.robots), tuple(str(i) for i in self.identities),
-                          self.scores.copy())
-
 
 def _nms(xyxy: NDArray[np.float64], scores: NDArray[np.float64], iou: float) -> NDArray[np.int64]:
     """Indices kept by greedy non-maximum suppression (highest score first)."""

@@ -1,0 +1,60 @@
+"""The layers of docs/architecture.md: no module imports a layer above its own.
+
+Read from the source (every ``import`` and ``from ... import`` in gazesel/, lazy ones
+inside functions included), so a new upward import fails here before it ships.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "gazesel"
+
+# bottom to top, as in docs/architecture.md; a module may import its own layer and those below
+LAYERS = {
+    "geometry": 0, "scoring": 0, "assign": 0, "_validate": 0, "_json": 0,
+    "ros2": 1,
+    "vision": 2, "tracking": 2,
+    "hw": 3,
+    "fleet": 4,
+    "sim": 5,
+    "cli": 6, "__main__": 6,
+}
+
+
+def _imports(path: Path) -> list[tuple[int, str]]:
+    """``(line, top-level gazesel module)`` of every import of another gazesel module."""
+    rel = path.relative_to(PACKAGE).parts
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.level:
+            here = list(rel[:-1])
+            base = here[: len(here) - (node.level - 1)]
+            target = base + (node.module.split(".") if node.module else [])
+            if target:
+                out.append((node.lineno, target[0]))
+            else:  # "from .. import x": x are top-level modules
+                out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
+            out += [(node.lineno, n.split(".")[1]) for n in names if n.startswith("gazesel.")]
+    return out
+
+
+def _modules() -> list[Path]:
+    return sorted(p for p in PACKAGE.rglob("*.py") if p.relative_to(PACKAGE).parts[0] != "__init__.py")
+
+
+def test_every_top_level_module_has_a_layer():
+    tops = {p.relative_to(PACKAGE).parts[0].removesuffix(".py") for p in _modules()}
+    assert tops - set(LAYERS) == set(), "a new top-level module: give it a layer here and in docs/architecture.md"
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_no_module_imports_a_layer_above_its_own(path):
+    own = LAYERS[path.relative_to(PACKAGE).parts[0].removesuffix(".py")]
+    upward = [(line, top) for line, top in _imports(path) if top in LAYERS and LAYERS[top] > own]
+    assert not upward, f"{path.relative_to(PACKAGE)} imports a higher layer: {upward}"
