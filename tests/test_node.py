@@ -10,7 +10,6 @@ Everything downstream of the camera is gazesel's own code.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import threading
@@ -207,15 +206,11 @@ def test_a_robot_that_cannot_see_its_person_turns_to_the_forwarded_position_and_
         fleet.close()
 
 
-@pytest.mark.parametrize("reporting, back_within", [
-    (PAPER_REPORTING, 10), (None, 45),
-    (dataclasses.replace(GAZESEL_REPORTING, average_turn=0.7, gate_frames=5), 10),
-])
+@pytest.mark.parametrize("reporting, back_within", [(PAPER_REPORTING, 10), (None, 45)])
 def test_deselection_stops_the_robot_and_a_new_selection_speaks_again(reporting, back_within):
     # the default reporting (GAZESEL_REPORTING) averages each identity's pose over ~3 s: a
     # gaze that turns back by 90 degrees is followed after about 2 s (38 frames of 50 ms), the
-    # paper's per-frame poses within 0.5 s, and the average with a 40 degree turn gate
-    # (the mean restarts after 5 turned frames) within 0.5 s too (measured: 6 frames)
+    # paper's per-frame poses within 0.5 s
     world = World({"Mary": (3.0, 0.0, math.pi)})
     fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0)}, reporting=reporting)
     try:

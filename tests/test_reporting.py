@@ -166,39 +166,3 @@ def test_reporter_rejects_bad_input():
         rep.update(upd(), FLEET, 1.0)
     rep.reset()
     rep.update(upd(), FLEET, 0.5)
-
-
-def test_the_average_gate_leaves_out_outliers_until_they_persist():
-    cfg = ReportingConfig(pose_average=10.0, average_gate=0.5, average_turn=math.radians(40), gate_frames=3)
-    rep = ScoreReporter(IDS, cfg)
-    for k in range(5):
-        out = rep.update(upd(track(1, [1.6, 0.0, math.pi])), FLEET, 0.1 * k)
-    # a swap: Andy's face labelled Mary for two frames (0.45 m away is inside the gate, 1 m is not)
-    for k in range(5, 7):
-        out = rep.update(upd(track(1, [1.6, 1.0, math.pi])), FLEET, 0.1 * k)
-        np.testing.assert_allclose(out.poses["Mary"], [1.6, 0.0, math.pi], atol=1e-12)
-    out = rep.update(upd(track(1, [1.6, 0.0, math.pi])), FLEET, 0.7)  # back: the count restarts
-    for k in range(8, 10):
-        out = rep.update(upd(track(1, [1.6, 1.0, math.pi])), FLEET, 0.1 * k)
-        assert out.poses["Mary"][1] == pytest.approx(0.0, abs=1e-12)
-    # the third outlier in a row: she moved; the mean restarts there
-    out = rep.update(upd(track(1, [1.6, 1.0, math.pi])), FLEET, 1.0)
-    np.testing.assert_allclose(out.poses["Mary"], [1.6, 1.0, math.pi], atol=1e-12)
-    # a gaze that turns by more than 40 degrees and holds restarts the mean too
-    for k, yaw in enumerate([math.pi - 1.0] * 3):
-        out = rep.update(upd(track(1, [1.6, 1.0, yaw])), FLEET, 1.1 + 0.1 * k)
-    assert out.poses["Mary"][2] == pytest.approx(math.pi - 1.0)
-    # without the gate the same turn is averaged in slowly
-    plain = ScoreReporter(IDS, ReportingConfig(pose_average=10.0))
-    for k in range(5):
-        plain.update(upd(track(1, [1.6, 1.0, math.pi])), FLEET, 0.1 * k)
-    for k in range(3):
-        out = plain.update(upd(track(1, [1.6, 1.0, math.pi - 1.0])), FLEET, 0.5 + 0.1 * k)
-    assert math.pi - 1.0 + 0.3 < out.poses["Mary"][2] < math.pi - 0.2
-
-
-@pytest.mark.parametrize("kwargs", [{"average_gate": 0.0}, {"average_turn": -1.0}, {"gate_frames": 0},
-                                    {"average_gate": float("nan")}])
-def test_gate_options_are_validated(kwargs):
-    with pytest.raises(ValueError, match=next(iter(kwargs))):
-        ReportingConfig(**kwargs)

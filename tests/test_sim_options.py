@@ -1,4 +1,4 @@
-"""The sim's optional robot-side behaviours (issue 8 follow-up): pose averaging, commit delay, ego-motion."""
+"""The sim's optional robot-side behaviours (issue 8 follow-up): pose averaging, ego-motion."""
 
 from __future__ import annotations
 
@@ -91,14 +91,12 @@ def test_method_validates_the_new_options():
     for bad in (-1.0, math.inf, math.nan, True, "2"):
         with pytest.raises(ValueError, match="pose_average"):
             Method("x", pose_average=bad)
-        with pytest.raises(ValueError, match="commit_after"):
-            Method("x", commit_after=bad)
         with pytest.raises(ValueError, match="engage_hold"):
             Method("x", engage_hold=bad)
     with pytest.raises(TypeError, match="ego_motion"):
         Method("x", ego_motion=1)
     m = Method("x")
-    assert (m.pose_average, m.commit_after, m.ego_motion) == (0.0, 0.0, False)  # off by default
+    assert (m.pose_average, m.ego_motion) == (0.0, False)  # off by default
 
 
 def test_the_gazesel_method_uses_the_library_s_named_choices():
@@ -111,28 +109,12 @@ def test_the_gazesel_method_uses_the_library_s_named_choices():
         GAZESEL_APPROACH.engage_margin)
     assert GAZESEL_APPROACH.return_delay == 2.0  # the simulation's controllers use ApproachConfig's delay
     assert m.reporting == GAZESEL_REPORTING and (m.max_size_ratio, m.min_identity_confidence) == (2.0, 2.0)
-    assert (m.miss_decay, m.fleet_gate) == (1.0, math.inf)  # measured, not kept
 
 
 @pytest.mark.parametrize("key", ["a", "f"])
 def test_with_a_perfect_camera_every_option_still_succeeds_without_flicker(key):
     sc = paper_scenarios()[key]
-    m = dataclasses.replace(GAZESEL_METHOD, name="all", pose_average=5.0, commit_after=2.0, ego_motion=True)
+    m = dataclasses.replace(GAZESEL_METHOD, name="all", pose_average=5.0, ego_motion=True)
     o = run(sc, seed=0, noise=NOISE_FREE, method=m)
     assert o.success and o.flicker == 0 and o.selection_changes == 1
     assert o.time_to_first_correct is not None and o.time_to_first_correct <= 1.0
-
-
-def test_commit_after_holds_the_robots_until_the_selection_has_lasted():
-    sc = paper_scenarios()["a"]
-    m = dataclasses.replace(GAZESEL_METHOD, name="commit", commit_after=3.0)
-    o = run(sc, seed=0, noise=NOISE_FREE, method=m)
-    base = run(sc, seed=0, noise=NOISE_FREE, method=GAZESEL_METHOD)
-    tr = o.trace
-    first = o.time_to_first_correct
-    still = tr.times < first + 3.0 - 1e-9
-    moved = np.hypot(*(tr.robots[:, :, :2] - tr.robots[0, :, :2]).transpose(2, 0, 1))
-    assert still.sum() > 10 and np.all(moved[still] < 1e-9)  # nobody moved while waiting
-    assert o.success and base.success
-    # the approach is later by about the delay (first selection to committing)
-    assert o.time_to_approach == pytest.approx(base.time_to_approach + 3.0, abs=0.6)

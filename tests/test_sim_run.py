@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gazesel.sim import GAZESEL_METHOD, PAPER, PAPER_METHOD, FleetPositions, Method, Person, Scenario, paper_scenarios, run
+from gazesel.sim import GAZESEL_METHOD, PAPER, PAPER_METHOD, Method, Person, Scenario, paper_scenarios, run
 
 NOISE_FREE = PAPER.with_(
     name="none", location_error=0.0, angle_error=0.0, vote_accuracy=1.0, vote_unknown=0.0, p_miss=0.0,
@@ -40,16 +40,20 @@ def test_with_a_perfect_camera_gazesel_succeeds_in_every_scenario(scenarios, key
 def test_robots_that_cannot_see_their_person_turn_to_the_position_the_fleet_reports(scenarios):
     """d: robot_2 is turned away (yaw -90 deg) and is selected by Bill, whom only the others see."""
     sc = scenarios["d"]
-    calls: list[tuple[str, float]] = []
+    told: list[tuple[float, object]] = []  # what the server tells robot_2, frame by frame
 
-    class Spy(FleetPositions):
-        def position(self, identity, now):
-            calls.append((identity, now))
-            return super().position(identity, now)
+    def watch(frame):
+        e = frame["server"].selection.entry("robot_2")
+        told.append((frame["t"], None if e is None else (e.identity, e.position)))
 
-    o = run(sc, seed=0, noise=NOISE_FREE, method=GAZESEL_METHOD, positions=Spy())
+    o = run(sc, seed=0, noise=NOISE_FREE, method=GAZESEL_METHOD, on_frame=watch)
     assert o.success
-    assert ("Bill", pytest.approx(0.4)) in [(h, t) for h, t in calls][:10] or any(h == "Bill" for h, _ in calls)
+    # within the first second the server tells robot_2 that Bill selected it, and where he is
+    # (the mean of the positions the robots that see him report)
+    early = [v for t, v in told if t <= 1.0 and v is not None and v[0] == "Bill"]
+    assert early and early[0][1] is not None
+    bill = sc.people_positions(0.0)[list(sc.identities).index("Bill")]
+    assert math.dist(early[0][1], bill) < 0.05
     # it first turned toward Bill (Eq 7) without seeing him, then approached
     tr = o.trace
     assert tr.states[int(round(0.5 * 10))][2] in ("turning", "approaching")

@@ -1,9 +1,8 @@
-"""The tracker's two options beyond the paper: the association's size gate (``max_size_ratio``)
-and the identity matching's treatment of missed tracks (``miss_decay``).
+"""The tracker's option beyond the paper: the association's size gate (``max_size_ratio``).
 
-Exact sequences for the failure each one removes (both seen in the simulation), references
-(brute force for the gated association, a hand-built weight matrix for the matching) on
-random inputs, and: both off by default, where the tracker is the paper's.
+Exact sequences for the failure it removes (seen in the simulation), a brute-force reference
+for the gated association on random inputs, and: off by default, where the tracker is the
+paper's.
 """
 
 from __future__ import annotations
@@ -15,8 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazesel.tracking import FaceTracker, association_cost, associate, match_identities
-from test_tracking_properties import K, box_lists, brute_force_association, frames
+from gazesel.tracking import FaceTracker, association_cost, associate
+from test_tracking_properties import box_lists, brute_force_association
 
 NAMES = ["Mary", "Andy", "Bill"]
 
@@ -83,89 +82,3 @@ def test_gated_association_is_a_maximum_matching_of_least_cost(tracks, dets, rat
     k, c = brute_force_association(cost, gate)
     assert len(t) == k
     assert abs(sum(cost[i, j] for i, j in zip(t.tolist(), d.tolist())) - c) < 1e-9
-
-
-# --------------------------------------------------------------------------- miss_decay
-
-
-def _lost_and_found(decay: float, frames_missed: int) -> list[tuple[str | None, str | None]]:
-    """Mary's track (A, at x=0) loses her face for ``frames_missed`` frames while her face
-    is found again as a new track (B, at x=100) that votes Mary; per frame (A, B)'s identities."""
-    tr = FaceTracker(NAMES, window=5, remove_after=frames_missed + 1, identity_hysteresis=1.0, miss_decay=decay)
-    for _ in range(5):
-        tr.update([box(0.0)], votes=[0])
-    out = []
-    for _ in range(frames_missed):
-        u = tr.update([box(100.0)], votes=[0])
-        ids = {t.id: t.identity for t in u.tracks}
-        out.append((ids.get(0), ids.get(1)))
-    return out
-
-
-def test_a_face_found_again_takes_its_identity_from_the_track_that_lost_it():
-    # the paper's matching: the lost track keeps Mary (5 votes + 1) while it lives
-    assert _lost_and_found(1.0, 6) == [("Mary", None)] * 6
-    # halved per miss: (5 + 1) / 2**m against B's m votes -> B takes Mary at the 2nd miss
-    assert _lost_and_found(0.5, 6) == [("Mary", None)] + [(None, "Mary")] * 5
-
-
-def test_a_missed_track_never_takes_another_identity():
-    """A (x=0) holds Mary on 2 votes against 3 for Andy, whom B (x=100) holds; then A is
-    missed while B's votes turn to Bill, freeing Andy. The paper's matching gives the
-    unseen A Andy; with miss_decay A keeps Mary (its weight halving each miss)."""
-    names = {}
-    for decay in (1.0, 0.5):
-        tr = FaceTracker(NAMES, window=5, remove_after=10, miss_decay=decay)
-        for v in (1, 1, 1, 0, 0):
-            u = tr.update([box(0.0), box(100.0)], votes=[v, 1])
-        assert [t.identity for t in u.tracks] == ["Mary", "Andy"]
-        seen = []
-        for _ in range(5):
-            u = tr.update([box(100.0)], votes=[2])
-            seen.append(tuple(t.identity for t in u.tracks))
-        names[decay] = seen
-    assert names[1.0] == [("Mary", "Andy"), ("Mary", "Andy"), ("Andy", "Bill"), ("Andy", "Bill"), ("Andy", "Bill")]
-    assert names[0.5] == [("Mary", "Andy"), ("Mary", "Andy"), ("Mary", "Bill"), ("Mary", "Bill"), ("Mary", "Bill")]
-    for bad in (1.5, -0.1, math.nan):
-        with pytest.raises(ValueError, match="miss_decay"):
-            FaceTracker(NAMES, miss_decay=bad)
-
-
-def _reference_weights(tracks, previous, decay, hysteresis, min_conf):
-    """The matching weights of ``miss_decay``, built from the snapshots the tracker returns."""
-    w = np.array([t.confidences for t in tracks], dtype=float).reshape(len(tracks), K)
-    prev = np.array([previous.get(t.id, -1) for t in tracks], dtype=np.int64)
-    for i, t in enumerate(tracks):
-        if t.misses:
-            k = int(prev[i])
-            keep = w[i, k] if k >= 0 else 0.0
-            w[i, :] = 0.0
-            if k >= 0 and keep > min_conf:
-                w[i, k] = (keep + hysteresis) * decay ** t.misses
-            prev[i] = -1
-    return w, prev
-
-
-@settings(max_examples=120, deadline=None)
-@given(frames, st.sampled_from([1.0, 0.7, 0.3, 0.0]), st.sampled_from([0.0, 1.5]), st.sampled_from([0.0, 1.0]))
-def test_miss_decay_matches_a_reference_built_from_the_snapshots(seq, decay, hysteresis, min_conf):
-    tr = FaceTracker(K, window=4, remove_after=3, miss_decay=decay, identity_hysteresis=hysteresis,
-                     min_identity_confidence=min_conf)
-    ref = FaceTracker(K, window=4, remove_after=3, identity_hysteresis=hysteresis, min_identity_confidence=min_conf)
-    previous: dict[int, int] = {}
-    for boxes, votes in seq:
-        v = np.array(votes, dtype=int).reshape(len(boxes))
-        u = tr.update(boxes, votes=v)
-        u0 = ref.update(boxes, votes=v)
-        # association and lifecycle do not depend on the option
-        assert [(t.id, t.detection, t.misses) for t in u.tracks] == [(t.id, t.detection, t.misses) for t in u0.tracks]
-        w, prev = _reference_weights(u.tracks, previous, decay, hysteresis, min_conf)
-        want = match_identities(w, min_confidence=min_conf, previous=prev, hysteresis=hysteresis)
-        got = np.array([t.identity_index for t in u.tracks], dtype=np.int64)
-        if decay == 1.0:
-            want = np.array([t.identity_index for t in u0.tracks], dtype=np.int64)
-        np.testing.assert_array_equal(got, want)
-        for t in u.tracks:  # a missed track keeps its identity or loses it
-            if t.misses and decay < 1.0:
-                assert t.identity_index in (previous.get(t.id, -1), -1)
-        previous = {t.id: t.identity_index for t in u.tracks}

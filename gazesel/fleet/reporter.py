@@ -6,8 +6,8 @@ the world ``(x, y)`` of those identities with them. :class:`ScoreReporter` is th
 shared by the simulation (:func:`gazesel.sim.run`) and real robots
 (:class:`gazesel.fleet.robot_loop.RobotLoop`, behind ``gazesel robot --camera/--video``), so both run
 the same code. Between the tracker and the scores it can apply, per robot, three
-corrections (:class:`ReportingConfig`, all off by default, which is the paper's behaviour:
-each frame's track poses as they are):
+corrections (:class:`ReportingConfig`; :data:`PAPER_REPORTING`, all off, is the paper's
+behaviour: each frame's track poses as they are):
 
 * ``hold_missed`` — a confirmed track missed in this frame reports its pose at its last
   detection, not the filter's prediction (a Kalman prediction coasts on its velocity, e.g.
@@ -22,23 +22,7 @@ each frame's track poses as they are):
   ``average_reset`` seconds. A head-pose error that drifts slowly is not removed by a
   frame-rate filter; a mean over seconds halves the selection flicker in the simulation
   (docs/simulation.md). Its cost: after a gaze change the mean lags (about 2 s for a
-  90 degree turn with 3 s). ``average_gate`` (m) / ``average_turn`` (rad) leave a pose that is
-  far from its identity's mean (an identity swap) out of it until ``gate_frames`` such poses
-  came in a row, then restart the mean there (a real move or gaze change is followed at once);
-  off by default.
-* ``identity_hold`` (s) — an identity this robot reported within the last ``identity_hold``
-  seconds that is not reported in this frame (its track ended, was renamed, or is not
-  confirmed) is still reported, from its last reported pose (after the average), until
-  ``identity_hold`` seconds after that report or until it is reported again (then the live
-  pose rules at once). The sensor's identity votes drift for seconds toward a look-alike, and
-  the only robot that sees a person then stops reporting them (docs/simulation.md, 6a, 6e).
-  A hold never names an identity this reporter has not reported, and an identity is
-  reported once per frame: a live track with that name wins over its hold. ``hold_after``
-  (s) holds only an identity that had been reported in consecutive frames for at least this
-  long (a name that came briefly is more likely the error than the one it replaced). In the
-  simulation neither helped: a held name is also held when the error ends and the track
-  gets its right name back, which puts the wrong name on that face for ``identity_hold``
-  more seconds (docs/simulation.md, 6e); off by default.
+  90 degree turn with 3 s).
 
 :data:`GAZESEL_REPORTING` holds gazesel's chosen values (the simulation's
 ``GAZESEL_METHOD`` and ``RobotLoop``'s default).
@@ -70,18 +54,7 @@ class ReportingConfig:
     ``hold_missed`` (bool); ``max_jump`` metres between a track's consecutive detections
     (``inf``: no jump check; used only with ``hold_missed``); ``jump_frames`` detections a
     jump must hold to be accepted (>= 1); ``pose_average`` seconds (0: off);
-    ``average_reset`` seconds without a report of an identity after which its mean restarts;
-    ``average_gate`` (m) and ``average_turn`` (rad): a pose farther than this from its
-    identity's mean position, or whose gaze turned more than this from the mean gaze, is
-    left out of the mean (a tracker's identity swap, a false positive) until such poses
-    have come ``gate_frames`` times in a row: then the person has moved or looks elsewhere
-    and the mean restarts from the new pose (``inf``: no gate, the plain mean);
-    ``identity_hold`` seconds (0: off): an identity reported within that time but not in
-    this frame is reported at its last reported pose (its score row is that pose scored
-    against this frame's fleet poses), until that long after its last report or until it
-    is reported again. The hold counts from the last live report, so holds do not extend
-    themselves. ``hold_after`` seconds (0: any): only an identity whose last run of live
-    reports in consecutive updates lasted at least this long is held.
+    ``average_reset`` seconds without a report of an identity after which its mean restarts.
     """
 
     hold_missed: bool = False
@@ -89,11 +62,6 @@ class ReportingConfig:
     jump_frames: int = 3
     pose_average: float = 0.0
     average_reset: float = 1.0
-    average_gate: float = math.inf
-    average_turn: float = math.inf
-    gate_frames: int = 3
-    identity_hold: float = 0.0
-    hold_after: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.hold_missed, bool):
@@ -101,18 +69,11 @@ class ReportingConfig:
         mj = self.max_jump
         if isinstance(mj, bool) or not isinstance(mj, (int, float)) or math.isnan(mj) or mj <= 0.0:
             raise ValueError(f"max_jump: expected a distance in metres > 0 (inf: no check), got {mj!r}")
-        for n in ("jump_frames", "gate_frames"):
-            jf = getattr(self, n)
-            if isinstance(jf, bool) or not isinstance(jf, (int, np.integer)) or jf < 1:
-                raise ValueError(f"{n}: expected an integer >= 1, got {jf!r}")
+        jf = self.jump_frames
+        if isinstance(jf, bool) or not isinstance(jf, (int, np.integer)) or jf < 1:
+            raise ValueError(f"jump_frames: expected an integer >= 1, got {jf!r}")
         _seconds("pose_average", self.pose_average)
         _seconds("average_reset", self.average_reset, positive=True)
-        _seconds("identity_hold", self.identity_hold)
-        _seconds("hold_after", self.hold_after)
-        for n, unit in (("average_gate", "a distance in metres"), ("average_turn", "an angle in radians")):
-            v = getattr(self, n)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v) or v <= 0.0:
-                raise ValueError(f"{n}: expected {unit} > 0 (inf: off), got {v!r}")
 
 
 PAPER_REPORTING = ReportingConfig()
@@ -134,15 +95,13 @@ class ReportFrame:
     ``(len(robots), len(identities))`` (Eqs 4-6; ``-1`` for an identity not tracked);
     ``poses``: the reported world face pose ``(x, y, yaw)`` of each tracked identity (after
     the corrections), by identity; ``positions``: their ``(x, y)``, the ``ScoreReport``'s
-    ``positions`` field; ``held``: the identities of ``poses`` reported from a hold
-    (``identity_hold``), not from a track of this frame.
+    ``positions`` field.
     """
 
     robots: tuple[Hashable, ...]
     identities: tuple[Hashable, ...]
     scores: NDArray[np.float64]
     poses: dict[Hashable, NDArray[np.float64]] = field(default_factory=dict)
-    held: frozenset = frozenset()
 
     @property
     def positions(self) -> dict[str, tuple[float, float]]:
@@ -184,10 +143,6 @@ class ScoreReporter:
         self._seen: dict[int, NDArray[np.float64]] = {}  # track id -> last accepted detected pose
         self._suspect: dict[int, int] = {}  # track id -> detections in a row that jumped
         self._means: dict[Hashable, list[float]] = {}  # identity -> [x, y, cos, sin, t, weight]
-        self._outliers: dict[Hashable, int] = {}  # identity -> gated poses in a row
-        # identity -> (last live pose, its time, start of its run of live reports in consecutive updates)
-        self._reported: dict[Hashable, tuple[NDArray[np.float64], float, float]] = {}
-        self._prev_t: float | None = None  # the previous update's time (for the runs)
         self._last_t: float | None = None
 
     def reset(self) -> None:
@@ -195,9 +150,6 @@ class ScoreReporter:
         self._seen.clear()
         self._suspect.clear()
         self._means.clear()
-        self._outliers.clear()
-        self._reported.clear()
-        self._prev_t = None
         self._last_t = None
 
     def update(self, update: Any, fleet_poses: Any, t: float, robots: Sequence[Hashable] | None = None) -> ReportFrame:
@@ -245,9 +197,6 @@ class ScoreReporter:
                            else tr.pose for tr in held]).astype(np.float64)
             if cfg.pose_average > 0.0:
                 fp = self._average(ids, fp, tt)
-        n_live = len(ids)
-        if cfg.identity_hold > 0.0:
-            ids, fp = self._hold(ids, fp, tt)
         if ids:
             if fleet.shape[0]:
                 from ..scoring import score_rows
@@ -257,51 +206,16 @@ class ScoreReporter:
                     scores[:, self._column[h]] = rows[:, c]
             for c, h in enumerate(ids):
                 poses[h] = fp[c]
-        return ReportFrame(labels, self.identities, scores, poses, frozenset(ids[n_live:]))
-
-    def _hold(self, ids: list[Hashable], poses: NDArray[np.float64],
-              t: float) -> tuple[list[Hashable], NDArray[np.float64]]:
-        """The live identities and poses, plus each identity reported live within
-        ``identity_hold`` seconds but not now, at its last live reported pose."""
-        hold, after = self.config.identity_hold, self.config.hold_after
-        prev, self._prev_t = self._prev_t, t
-        for c, h in enumerate(ids):  # the live reports (the last of a duplicated name wins, as above)
-            old = self._reported.get(h)
-            start = old[2] if old is not None and old[1] == prev else t
-            self._reported[h] = (np.array(poses[c], dtype=np.float64), t, start)
-        live = set(ids)
-        out_ids, out = list(ids), [poses]
-        for h, (p, t0, start) in list(self._reported.items()):
-            if h in live:
-                continue
-            # held long enough (the tolerance: times summed in steps), or reported too briefly to hold
-            if t - t0 > hold * (1.0 + 1e-9) or t0 - start < after * (1.0 - 1e-9):
-                del self._reported[h]
-                continue
-            out_ids.append(h)
-            out.append(p[None, :])
-        return out_ids, np.concatenate(out, axis=0) if len(out) > 1 else poses
+        return ReportFrame(labels, self.identities, scores, poses)
 
     def _average(self, identities: Sequence[Hashable], poses: NDArray[np.float64], t: float) -> NDArray[np.float64]:
         """Per identity, the exponentially weighted mean (time constant ``pose_average``)."""
         cfg = self.config
         tau, reset_after = cfg.pose_average, cfg.average_reset
-        gated = math.isfinite(cfg.average_gate) or math.isfinite(cfg.average_turn)
         out = np.array(poses, dtype=np.float64, copy=True)
         for c, h in enumerate(identities):
             x, y, yaw = (float(v) for v in poses[c])
             st = self._means.get(h)
-            if gated and st is not None and t - st[4] <= reset_after:
-                off = math.hypot(x - st[0], y - st[1]) > cfg.average_gate
-                turn = abs(math.remainder(yaw - math.atan2(st[3], st[2]), math.tau)) > cfg.average_turn
-                n_out = self._outliers.get(h, 0) + 1 if (off or turn) else 0
-                self._outliers[h] = n_out
-                if 0 < n_out < cfg.gate_frames:  # left out: report the mean as it is
-                    out[c] = (st[0], st[1], math.atan2(st[3], st[2]))
-                    continue
-                if n_out >= cfg.gate_frames:
-                    st = None  # the outliers persisted: a real move, restart from here
-                    self._outliers[h] = 0
             if st is None or t - st[4] > reset_after:
                 st = [x, y, math.cos(yaw), math.sin(yaw), t, 1.0]
             else:

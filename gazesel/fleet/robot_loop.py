@@ -41,7 +41,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -413,8 +413,7 @@ class RobotLoop:
         position = None if a is None or identity is None else a.position
         face = None
         if identity is not None and own is not None:
-            # only a face seen now (not one reported from ReportingConfig.identity_hold's hold)
-            face = next((rep.face(h, own) for h in rep.poses if str(h) == identity and h not in rep.held), None)
+            face = next((rep.face(h, own) for h in rep.poses if str(h) == identity), None)
         if identity is not None and face is None and own is None:
             for f in out.faces:
                 if f.confirmed and str(f.identity) == identity and f.dx is not None and f.dy is not None:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from .sensor import MEASURED, NOISE_PRESETS, PAPER, NoiseModel, Observation, SensorModel, get_noise
 from .world import Person, Scenario, paper_scenarios, visible
-from .run import GAZESEL_METHOD, METHODS, PAPER_METHOD, FleetPositions, Method, Outcome, Trace, run
+from .run import GAZESEL_METHOD, METHODS, PAPER_METHOD, Method, Outcome, Trace, run
 
 __all__ = [
     "MEASURED",
@@ -36,7 +36,6 @@ __all__ = [
     "GAZESEL_METHOD",
     "Outcome",
     "Trace",
-    "FleetPositions",
     "METHODS",
     "run",
 ]

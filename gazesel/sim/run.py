@@ -22,10 +22,7 @@ Per frame (simulated time, ``1 / fps`` seconds a frame, no sleeps):
 positions of the identities it tracks into its report (``ScoreReport.positions``); the
 server sends each selected robot the mean for the person who selected it
 (``Assignment.position``), and a robot that cannot see that person turns toward it (Eq 7).
-Passing ``positions=`` (a :class:`FleetPositions`) to :func:`run` replaces that path
-beside the transport, e.g. to observe it: every robot hands it the positions it reports and
-a robot asks it for the mean. Either way only the robots' own estimates go in, no ground
-truth.
+Only the robots' own estimates go in, no ground truth.
 
 The outcome follows the paper's count (IV-E): a trial succeeds when every robot ended at
 the right person: each selected robot within ``stop_distance + success_tolerance`` of the
@@ -39,7 +36,7 @@ from __future__ import annotations
 import math
 import socket
 from dataclasses import dataclass, field
-from typing import Any, Callable, Hashable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,7 +49,7 @@ from .sensor import NoiseModel, SensorModel, get_noise
 from .streams import trial_seed
 from .world import Scenario
 
-__all__ = ["Method", "PAPER_METHOD", "GAZESEL_METHOD", "METHODS", "FleetPositions", "Trace", "Outcome", "run"]
+__all__ = ["Method", "PAPER_METHOD", "GAZESEL_METHOD", "METHODS", "Trace", "Outcome", "run"]
 
 
 @dataclass(frozen=True)
@@ -72,19 +69,11 @@ class Method:
     :class:`~gazesel.fleet.reporter.ScoreReporter` real robots run in
     :class:`gazesel.fleet.robot_loop.RobotLoop`): a missed track reports its pose at its last detection,
     a jump of more than ``max_jump`` between detections is ignored for up to 3 detections,
-    and each identity's face pose is averaged with time constant ``pose_average``;
-    ``average_gate`` (m), ``average_turn`` (rad) and ``gate_frames`` gate that average (see
-    :class:`~gazesel.fleet.reporter.ReportingConfig`); ``identity_hold`` (s, 0: off): an identity
-    a robot reported within that time and no longer reports (its track ended or was renamed)
-    is still reported from its last reported pose (``ReportingConfig.identity_hold``;
-    ``hold_after`` (s): only an identity reported that long in a row is held).
+    and each identity's face pose is averaged with time constant ``pose_average``.
     ``ego_motion``: before each frame, every track's box is moved by the image shift of the
     robot's own yaw change since the last frame (the camera model is known:
     :meth:`~gazesel.sim.sensor.SensorModel.rotate_boxes`, fed to
     :meth:`~gazesel.tracking.FaceTracker.move_boxes`), so a robot turning fast keeps its tracks.
-    ``commit_after`` (s, 0: off): a robot starts to act on its selection only once the
-    selection has stayed the same for this long (a robot that moved toward the wrong person
-    changes the geometry in favour of its mistake, so it should not move on a first guess).
     ``return_home``: a robot whose selection is withdrawn after it moved drives back to where
     it was selected (:class:`~gazesel.hw.approach.ApproachConfig` ``return_home``) instead of
     stopping next to whoever it was driving to.
@@ -94,10 +83,6 @@ class Method:
     ``switch_hold``, its ``switch_hold``: the hold for a change to another person;
     ``engage_margin`` (m), its ``engage_margin``: engaged already within that distance of the
     stopping distance).
-    ``fleet_gate`` (m, ``inf``: off; a prototype of a server-side rule, not library code):
-    a robot's report of an identity is left out when the robots whose reports of it were
-    accepted in the previous frame put that identity more than this far away (a tracker's
-    identity error puts a name on another person's face; see ``_gate_reports``).
     """
 
     name: str
@@ -110,7 +95,6 @@ class Method:
     remove_after: int = 3
     identity_window: int = 5
     confirm_after: int = 5
-    miss_decay: float = 1.0
     max_size_ratio: float = math.inf
     angular_acceleration_std: float = 8.0
     max_turn_rate: float | None = None
@@ -118,24 +102,17 @@ class Method:
     max_jump: float = math.inf
     ego_motion: bool = False
     pose_average: float = 0.0
-    commit_after: float = 0.0
-    average_gate: float = math.inf
-    average_turn: float = math.inf
-    gate_frames: int = 3
     return_home: bool = False
     engage_hold: float = 0.0
     switch_hold: float | None = None
     engage_margin: float = 0.0
-    fleet_gate: float = math.inf
-    identity_hold: float = 0.0
-    hold_after: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
             raise TypeError(f"name: expected a non-empty string, got {self.name!r}")
         if self.order not in ("mask", "paper"):
             raise ValueError(f"order: expected 'mask' or 'paper', got {self.order!r}")
-        for n in ("pose_average", "commit_after", "engage_hold", "engage_margin", "identity_hold", "hold_after"):
+        for n in ("pose_average", "engage_hold", "engage_margin"):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
                 unit = "metres" if n == "engage_margin" else "seconds"
@@ -148,20 +125,14 @@ class Method:
             v = self.switch_hold
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"switch_hold: expected a finite number of seconds >= 0 or None, got {v!r}")
-        fg = self.fleet_gate
-        if isinstance(fg, bool) or not isinstance(fg, (int, float)) or math.isnan(fg) or fg <= 0.0:
-            raise ValueError(f"fleet_gate: expected a distance > 0 in metres (inf: off), got {fg!r}")
-        self.reporting  # validates hold_missed, max_jump, pose_average and the rest
+        self.reporting  # validates hold_missed, max_jump and pose_average
 
     @property
     def reporting(self) -> ReportingConfig:
         """The robots' :class:`~gazesel.fleet.reporter.ReportingConfig` (``hold_missed``,
-        ``max_jump``, ``pose_average``, the average's gate, ``identity_hold``; a jump must
-        hold 3 detections)."""
+        ``max_jump``, ``pose_average``; a jump must hold 3 detections)."""
         return ReportingConfig(hold_missed=self.hold_missed, max_jump=self.max_jump, jump_frames=3,
-                               pose_average=self.pose_average, average_gate=self.average_gate,
-                               average_turn=self.average_turn, gate_frames=self.gate_frames,
-                               identity_hold=self.identity_hold, hold_after=self.hold_after)
+                               pose_average=self.pose_average)
 
 
 PAPER_METHOD = Method("paper", order="paper", smoothing=False)
@@ -207,31 +178,6 @@ def _method(method: "str | Method") -> Method:
     if isinstance(method, str) and method in METHODS:
         return METHODS[method]
     raise ValueError(f"method: expected one of {sorted(METHODS)} or a Method, got {method!r}"[:200])
-
-
-class FleetPositions:
-    """The fleet's estimate of where each identity is: the mean over the robots that track it.
-
-    A stand-in for the ``positions`` field that ``ScoreReport`` will carry (see the module
-    doc). ``report(robot, positions, now)`` replaces that robot's entries;
-    ``position(identity, now)`` is the mean of the entries younger than ``ttl`` seconds,
-    or ``None``.
-    """
-
-    def __init__(self, ttl: float = 1.0) -> None:
-        self.ttl = float(ttl)
-        self._latest: dict[Hashable, tuple[float, dict[Hashable, NDArray[np.float64]]]] = {}
-
-    def report(self, robot: Hashable, positions: Mapping[Hashable, Any], now: float) -> None:
-        self._latest[robot] = (float(now), {h: np.asarray(p, dtype=float)[:2].copy() for h, p in positions.items()})
-
-    def position(self, identity: Hashable, now: float) -> NDArray[np.float64] | None:
-        pts = [
-            pos[identity]
-            for t, pos in self._latest.values()
-            if identity in pos and now - t <= self.ttl
-        ]
-        return np.mean(pts, axis=0) if pts else None
 
 
 @dataclass(frozen=True, eq=False)
@@ -432,36 +378,6 @@ def _robot_ok(pose: NDArray[np.float64], start: NDArray[np.float64], target: NDA
     return bool(d <= reach and abs(float(bearing(pose, target))) <= facing)
 
 
-def _gate_reports(reports: list[tuple[NDArray[np.float64], dict[str, tuple[float, float]]]], ids: Sequence[str],
-                  accepted: dict[str, dict[int, tuple[float, float]]], gate: float,
-                  ) -> list[tuple[NDArray[np.float64], dict[str, tuple[float, float]]]]:
-    """``Method.fleet_gate``, a prototype of a server-side rule: a robot's report of an identity
-    is left out (its score column and position) when the other robots whose reports of that
-    identity were accepted in the previous frame put it more than ``gate`` metres away (their
-    mean); an identity nobody else reported is always accepted. ``accepted`` is updated."""
-    col = {h: k for k, h in enumerate(ids)}
-    out = []
-    now: dict[str, dict[int, tuple[float, float]]] = {}
-    for i, (scores, positions) in enumerate(reports):
-        keep = dict(positions)
-        sc = scores
-        for h, p in positions.items():
-            others = [q for r, q in accepted.get(h, {}).items() if r != i]
-            if others:
-                mx, my = np.mean(np.asarray(others, dtype=float), axis=0)
-                if math.hypot(p[0] - mx, p[1] - my) > gate:
-                    if sc is scores:
-                        sc = scores.copy()
-                    sc[:, col[h]] = -1.0
-                    del keep[h]
-                    continue
-            now.setdefault(h, {})[i] = (float(p[0]), float(p[1]))
-        out.append((sc, keep))
-    accepted.clear()
-    accepted.update(now)
-    return out
-
-
 def run(
     scenario: Scenario,
     seed: int = 0,
@@ -474,7 +390,6 @@ def run(
     settle: float = 2.0,
     success_tolerance: float = 0.25,
     facing_tolerance: float = math.radians(30.0),
-    positions: FleetPositions | None = None,
     record: bool = True,
     fleet: str = "sim",
     timeout: float = 5.0,
@@ -534,7 +449,7 @@ def run(
     factory = KalmanFilterFactory(position_std=max(nz.location_error, 0.01), angle_std=max(nz.angle_error, 0.01), dt=dt,
                                   angular_acceleration_std=m.angular_acceleration_std) if m.smoothing else None
     trackers = [
-        FaceTracker(ids, filter_factory=factory, identity_hysteresis=m.identity_hysteresis, miss_decay=m.miss_decay,
+        FaceTracker(ids, filter_factory=factory, identity_hysteresis=m.identity_hysteresis,
                     max_size_ratio=m.max_size_ratio, min_identity_confidence=m.min_identity_confidence, remove_after=m.remove_after,
                     window=m.identity_window, confirm_after=m.confirm_after)
         for _ in range(n_r)
@@ -547,10 +462,6 @@ def run(
     clock = _SimClock()
     server = SelectionServer(fleet, threshold=m.threshold, order=m.order, hysteresis=m.server_hysteresis,
                              clock=clock, liveliness=True, epoch=seed + 1)
-    # The fleet's own path for positions (ScoreReport.positions -> Assignment.position);
-    # an explicit ``positions`` seam replaces it.
-    where = positions
-    via_fleet = where is None
 
     expected_idx = sc.expected()
     expected = {names[r]: (None if j is None else ids[j]) for r, j in expected_idx.items()}
@@ -574,8 +485,6 @@ def run(
     frames = 0
     final_ok: list[bool] = [False] * n_r
     prev_poses: NDArray[np.float64] | None = None
-    held_since: list[tuple[Hashable, float]] = [(None, 0.0) for _ in range(n_r)]
-    accepted: dict[str, dict[int, tuple[float, float]]] = {}  # fleet_gate: last frame's accepted positions
     for b in bots:
         b.connect()
     net = _Fleet(transport, fleet, names, server, clock, timeout)
@@ -601,16 +510,10 @@ def run(
                 rep = reporters[i].update(upd, poses, t)
                 scores = rep.scores
                 mine = {str(h): p for h, p in rep.poses.items()}
-                # the robot's own approach follows only the faces it sees now, not a held identity
-                own.append({str(h): p for h, p in rep.poses.items() if h not in rep.held} if rep.held else mine)
-                if where is not None:
-                    where.report(names[i], mine, t)
+                own.append(mine)
                 frame_reports.append((scores, rep.positions))
-            if math.isfinite(m.fleet_gate):
-                frame_reports = _gate_reports(frame_reports, ids, accepted, m.fleet_gate)
             for i, (scores, reported) in enumerate(frame_reports):
-                extra = {"positions": reported} if via_fleet else {}
-                net.nodes[i].report(names, ids, scores, pose=poses[i], stamp=t, **extra)
+                net.nodes[i].report(names, ids, scores, pose=poses[i], stamp=t, positions=reported)
             net.exchange()
 
             cur = server.selection
@@ -625,27 +528,17 @@ def run(
 
             states = []
             cmds = []
-            waiting = False  # a robot holds a selection it has not acted on yet (commit_after)
             for i, b in enumerate(bots):
                 a = net.nodes[i].assignment
                 h = None if a is None else a.identity
-                if m.commit_after > 0.0:
-                    if held_since[i][0] != h:
-                        held_since[i] = (h, t)
-                    if t - held_since[i][1] < m.commit_after - 1e-9:
-                        waiting = waiting or h is not None
-                        h = None
                 face = person = None
                 if h is not None:
                     if h in own[i]:
                         fx, fy = relative_position(poses[i], own[i][h])
                         if float(fx) != 0.0 or float(fy) != 0.0:
                             face = (float(fx), float(fy))
-                    if via_fleet:
-                        xy = getattr(a, "position", None)
-                        person = None if xy is None else (float(xy[0]), float(xy[1]))
-                    else:
-                        person = where.position(h, t)  # type: ignore[union-attr]
+                    xy = getattr(a, "position", None)
+                    person = None if xy is None else (float(xy[0]), float(xy[1]))
                 cmd = controllers[i].update(poses[i], face=face, person=person, selected=h is not None,
                                             identity=h, now=t, bumped=b.read_sensors().bumped)
                 b.drive(cmd.v, cmd.omega)
@@ -675,7 +568,7 @@ def run(
             if on_frame is not None:
                 on_frame({"t": t, "server": server, "trackers": trackers, "robots": bots, "selection": sel,
                           "commands": cmds, "poses": poses, "faces": faces, "observations": seen})
-            quiet = changes > 0 and sel == prev_sel and not waiting and all(
+            quiet = changes > 0 and sel == prev_sel and all(
                 s in (ApproachState.ARRIVED.value, ApproachState.IDLE.value, ApproachState.BUMPED.value) for s in states)
             settled_since = (t if settled_since is None else settled_since) if quiet else None
             prev_sel = sel

@@ -79,12 +79,6 @@ class TrackerConfig:
       confidence in it exceeds this (0: at least some evidence).
     * ``identity_hysteresis`` — bonus for a track's previous identity in the matching
       (0: the paper's plain Hungarian matching every frame).
-    * ``miss_decay`` — in the identity matching, a track missed in this update counts only
-      toward the identity it holds, with its window (and its hysteresis bonus) weighted
-      ``miss_decay ** misses``: a track that is not seen keeps or loses its identity but
-      never takes another one, and a detected track whose window names the identity takes
-      it over from a track that lost its face (e.g. when the face was re-detected as a new
-      track). 1 (default): the paper's matching, every live track's whole window.
     """
 
     search_scale: float = 2.0
@@ -94,7 +88,6 @@ class TrackerConfig:
     remove_after: int = 3
     min_identity_confidence: float = 0.0
     identity_hysteresis: float = 0.0
-    miss_decay: float = 1.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "search_scale", _check_scale(self.search_scale))
@@ -106,10 +99,6 @@ class TrackerConfig:
             self, "min_identity_confidence", _nonneg_number(self.min_identity_confidence, "min_identity_confidence")
         )
         object.__setattr__(self, "identity_hysteresis", _nonneg_number(self.identity_hysteresis, "identity_hysteresis"))
-        decay = _nonneg_number(self.miss_decay, "miss_decay")
-        if decay > 1.0:
-            raise ValueError(f"miss_decay: expected a factor in [0, 1] (1: off), got {self.miss_decay!r}")
-        object.__setattr__(self, "miss_decay", decay)
 
 
 @dataclass(frozen=True, eq=False)
@@ -482,11 +471,8 @@ class FaceTracker:
         conf = self._confidence()
         previous = np.array([t.identity_index for t in self._tracks], dtype=np.int64)
         cfg = self._config
-        weights = conf
-        if cfg.miss_decay < 1.0 and any(t.misses for t in self._tracks):
-            weights, previous = self._decayed(conf, previous)
         ident = match_identities(
-            weights,
+            conf,
             min_confidence=cfg.min_identity_confidence,
             previous=previous,
             hysteresis=cfg.identity_hysteresis,
@@ -510,23 +496,6 @@ class FaceTracker:
         )
 
     # ------------------------------------------------------------------ helpers
-    def _decayed(self, conf: NDArray[np.float64], previous: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-        """``miss_decay``: the matching weights and previous identities with every missed track's
-        row reduced to its held identity, (window + hysteresis) * miss_decay ** misses, and no
-        hysteresis bonus left to add for it (it is in the weight)."""
-        cfg = self._config
-        w = conf.copy()
-        prev = previous.copy()
-        for i, t in enumerate(self._tracks):
-            if not t.misses:
-                continue
-            k = int(previous[i])
-            w[i, :] = 0.0
-            if k >= 0 and conf[i, k] > cfg.min_identity_confidence:
-                w[i, k] = (conf[i, k] + cfg.identity_hysteresis) * cfg.miss_decay ** t.misses
-            prev[i] = -1
-        return w, prev
-
     def _confidence(self) -> NDArray[np.float64]:
         k = len(self._labels)
         if not self._tracks:
