@@ -8,6 +8,7 @@ caller's array untouched.
 
 from __future__ import annotations
 
+import math
 import re
 import warnings
 from typing import Any
@@ -31,7 +32,27 @@ __all__ = [
     "identities_ok",
     "MIN_SECRET_BYTES",
     "check_secret",
+    "check_number",
+    "check_fraction",
 ]
+
+
+def check_number(value: Any, name: str, allow_zero: bool = False) -> float:
+    """A finite number > 0 (``>= 0`` with ``allow_zero``) as ``float``; bools are refused."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name}: expected a number, got {type(value).__name__}")
+    v = float(value)
+    if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not allow_zero):
+        raise ValueError(f"{name}: expected a {'non-negative' if allow_zero else 'positive'} finite number, got {value!r}")
+    return v
+
+
+def check_fraction(value: Any, name: str, open_top: bool = False) -> float:
+    """A number in ``[0, 1]`` (``[0, 1)`` with ``open_top``) as ``float``."""
+    v = check_number(value, name, allow_zero=True)
+    if v > 1.0 or (open_top and v >= 1.0):
+        raise ValueError(f"{name}: expected a fraction in [0, 1{')' if open_top else ']'}, got {value!r}")
+    return v
 
 MIN_SECRET_BYTES = 16
 """Shortest shared fleet secret accepted for HMAC tags."""

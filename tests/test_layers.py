@@ -58,3 +58,59 @@ def test_no_module_imports_a_layer_above_its_own(path):
     own = LAYERS[path.relative_to(PACKAGE).parts[0].removesuffix(".py")]
     upward = [(line, top) for line, top in _imports(path) if top in LAYERS and LAYERS[top] > own]
     assert not upward, f"{path.relative_to(PACKAGE)} imports a higher layer: {upward}"
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(PACKAGE.parent).with_suffix("")
+    parts = list(rel.parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _graph() -> dict[str, set[str]]:
+    """Module -> the gazesel modules it imports (every import, lazy ones too)."""
+    names = {_module_name(p) for p in PACKAGE.rglob("*.py")}
+    graph: dict[str, set[str]] = {}
+    for p in PACKAGE.rglob("*.py"):
+        mod = _module_name(p)
+        pkg = mod if p.name == "__init__.py" else mod.rsplit(".", 1)[0]
+        deps = set()
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = pkg.split(".")
+                    base = base[: len(base) - (node.level - 1)]
+                    target = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    target = node.module or ""
+                cands = [target] + [f"{target}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                cands = [a.name for a in node.names]
+            else:
+                continue
+            deps.update(c for c in cands if c in names and c != mod)
+        graph[mod] = deps
+    return graph
+
+
+def test_no_import_cycle_between_modules():
+    """A cycle of plain modules (a package's ``__init__`` re-exporting its own modules aside)."""
+    graph = _graph()
+    packages = {m for m in graph if (PACKAGE.parent / m.replace(".", "/") / "__init__.py").exists()}
+    state: dict[str, int] = {}
+    cycles = []
+
+    def visit(m: str, stack: list[str]) -> None:
+        state[m] = 1
+        for d in sorted(graph.get(m, ())):
+            if d in packages:
+                continue
+            if state.get(d) == 1:
+                cycles.append(stack[stack.index(d):] + [d] if d in stack else [m, d])
+            elif d not in state:
+                visit(d, stack + [d])
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state and m not in packages:
+            visit(m, [m])
+    assert not cycles, cycles

@@ -40,14 +40,13 @@ consistent error for seconds).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
-from typing import Any, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import check_pose
-from ..geometry import wrap_angle
+from .._validate import check_fraction, check_number, check_pose
 from .streams import as_seed_sequence, child
 
 __all__ = [
@@ -80,22 +79,6 @@ def mean_radial_error(sigma_a: float, sigma_b: float) -> float:
     return float(math.sqrt(2.0 / math.pi) * a * ellipe(1.0 - (b / a) ** 2))
 
 
-def _positive(value: Any, name: str, allow_zero: bool = False) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name}: expected a number, got {type(value).__name__}")
-    v = float(value)
-    if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not allow_zero):
-        raise ValueError(f"{name}: expected a {'non-negative' if allow_zero else 'positive'} finite number, got {value!r}")
-    return v
-
-
-def _fraction(value: Any, name: str, open_top: bool = False) -> float:
-    v = _positive(value, name, allow_zero=True)
-    if v > 1.0 or (open_top and v >= 1.0):
-        raise ValueError(f"{name}: expected a fraction in [0, 1{')' if open_top else ']'}, got {value!r}")
-    return v
-
-
 @dataclass(frozen=True)
 class NoiseModel:
     """Every number of the sensor model (SI units, angles in radians). See the module doc."""
@@ -124,12 +107,12 @@ class NoiseModel:
             raise TypeError(f"name: expected a non-empty string, got {self.name!r}")
         for n in ("location_error", "angle_error", "reference_distance", "depth_ratio", "correlation_time",
                   "frontal_angle", "max_face_angle"):
-            object.__setattr__(self, n, _positive(getattr(self, n), n, allow_zero=n in ("location_error", "angle_error")))
+            object.__setattr__(self, n, check_number(getattr(self, n), n, allow_zero=n in ("location_error", "angle_error")))
         for n in ("false_positive_rate", "identity_drift", "pixel_jitter"):
-            object.__setattr__(self, n, _positive(getattr(self, n), n, allow_zero=True))
+            object.__setattr__(self, n, check_number(getattr(self, n), n, allow_zero=True))
         for n in ("identity_success", "vote_accuracy", "correlated_fraction", "vote_unknown", "lookalike"):
-            object.__setattr__(self, n, _fraction(getattr(self, n), n))
-        object.__setattr__(self, "p_miss", _fraction(self.p_miss, "p_miss", open_top=True))
+            object.__setattr__(self, n, check_fraction(getattr(self, n), n))
+        object.__setattr__(self, "p_miss", check_fraction(self.p_miss, "p_miss", open_top=True))
         if self.max_face_angle < self.frontal_angle or self.max_face_angle > math.pi:
             raise ValueError(
                 f"max_face_angle: expected a value in [frontal_angle, pi] = [{self.frontal_angle:.3f}, {math.pi:.3f}], "
@@ -295,13 +278,13 @@ class SensorModel:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
         self.n_robots, self.n_people = int(n_robots), int(n_people)
-        self.fov = _positive(fov, "fov")
+        self.fov = check_number(fov, "fov")
         if self.fov >= math.pi:
             raise ValueError(f"fov: a pinhole camera needs a field of view below pi radians, got {fov!r}")
-        self.detection_range = _positive(detection_range, "detection_range")
+        self.detection_range = check_number(detection_range, "detection_range")
         self.width, self.height = (int(image_size[0]), int(image_size[1]))
         self.focal = (self.width / 2.0) / math.tan(self.fov / 2.0)
-        self.face_width = _positive(face_width, "face_width")
+        self.face_width = check_number(face_width, "face_width")
         self.seed_sequence = as_seed_sequence(seed)
         nz = self.noise
         self._sd = (nz.sigma_depth, nz.sigma_lateral, nz.sigma_angle)
@@ -519,7 +502,7 @@ def calibrate_vote_accuracy(noise: "str | NoiseModel", target: float | None = No
     common random numbers (the same ``seed`` every evaluation).
     """
     nz = get_noise(noise)
-    goal = nz.identity_success if target is None else _fraction(target, "target")
+    goal = nz.identity_success if target is None else check_fraction(target, "target")
     lo, hi = 0.05, 0.99
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)

@@ -14,15 +14,14 @@ docstring): robots at ``x = 0``, ``y in {+0.45, 0, -0.45}``, people 1.6 m in fro
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite, check_point, check_pose
+from .._validate import as_real_array, check_finite, check_fraction, check_point, check_pose
 from ..geometry import wrap_angle
-from .sensor import _fraction
 
 __all__ = [
     "Person",
@@ -412,8 +411,8 @@ def random_scenario(
     det = _real(detection_range, "detection_range")
     if det <= 0.0:
         raise ValueError(f"detection_range: expected a positive number of metres, got {detection_range!r}")
-    p_turned = _fraction(p_turned, "p_turned")
-    p_not_looking = _fraction(p_not_looking, "p_not_looking")
+    p_turned = check_fraction(p_turned, "p_turned")
+    p_not_looking = check_fraction(p_not_looking, "p_not_looking")
     sep = _real(min_separation, "min_separation")
     if not 0.0 <= sep < math.pi:
         raise ValueError(f"min_separation: expected radians in [0, pi), got {min_separation!r}")
