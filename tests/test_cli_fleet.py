@@ -107,7 +107,7 @@ def test_serve_human_output(files):
 
 @pytest.mark.network
 def test_robot_with_the_simulated_driver_reports_its_pose(files, tmp_path):
-    pytest.importorskip("gazesel.hw.cli", reason="the robot layer (gazesel.hw.cli) is not there")
+    pytest.importorskip("gazesel.cli.hw_options", reason="the robot layer (gazesel.cli.hw_options) is not there")
     from gazesel.fleet.recording import read_recording
 
     procs = Procs()

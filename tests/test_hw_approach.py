@@ -10,7 +10,7 @@ import pytest
 from gazesel.geometry import bearing, relative_position
 from gazesel.hw.approach import ApproachConfig, ApproachController, ApproachState
 from gazesel.hw.pose import SimPoseSource
-from gazesel.hw.sim import CREATE_LIKE_LIMITS, SimRobot
+from gazesel.hw.twin import CREATE_LIKE_LIMITS, SimRobot
 
 FOV = math.radians(60.0)  # the paper's camera
 FACE_RANGE = 2.0  # m: the paper's "working distance" of the face detector

@@ -7,10 +7,10 @@ import math
 
 import pytest
 
-from gazesel.hw import cli
+from gazesel.cli import hw_options as cli
 from gazesel.hw.create import CreateRobot
 from gazesel.hw.pose import SimPoseSource, StaticPoseSource, ZenohPoseSource
-from gazesel.hw.sim import SimRobot
+from gazesel.hw.twin import SimRobot
 
 
 def parse(*argv):

@@ -11,7 +11,7 @@ import pytest
 
 from gazesel.hw.approach import ApproachState
 from gazesel.hw.feedback import SELECTED_COLOR_BGR, SelectionFeedback, Speaker, draw_selection
-from gazesel.hw.sim import CREATE_LIKE_LIMITS, SimRobot
+from gazesel.hw.twin import CREATE_LIKE_LIMITS, SimRobot
 
 HAVE_ESPEAK = shutil.which("espeak-ng") is not None
 HAVE_PYTTSX3 = importlib.util.find_spec("pyttsx3") is not None

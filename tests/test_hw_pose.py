@@ -23,7 +23,7 @@ from gazesel.hw.pose import (
     loopback_config,
     pose_key,
 )
-from gazesel.hw.sim import SimRobot
+from gazesel.hw.twin import SimRobot
 
 
 class FakeClock:

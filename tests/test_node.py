@@ -21,7 +21,7 @@ from gazesel.geometry import gaze_offset
 from gazesel.hw.approach import ApproachState
 from gazesel.hw.feedback import SelectionFeedback, Speaker
 from gazesel.hw.pose import PoseUnavailableError, SimPoseSource, StaticPoseSource
-from gazesel.hw.sim import SimRobot
+from gazesel.hw.twin import SimRobot
 from gazesel.fleet.robot_loop import FleetPoseSource, RobotLoop, load_fleet_poses
 from gazesel.fleet.reporter import GAZESEL_REPORTING, PAPER_REPORTING
 from gazesel.fleet.server import SelectionServer

@@ -42,7 +42,7 @@ def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approac
     from gazesel.hw.approach import ApproachState
     from gazesel.hw.feedback import SelectionFeedback, Speaker
     from gazesel.hw.pose import SimPoseSource, StaticPoseSource
-    from gazesel.hw.sim import SimRobot
+    from gazesel.hw.twin import SimRobot
     from gazesel.fleet.robot_loop import CaptureFrames, FleetPoseSource, RobotLoop
     from gazesel.fleet.server import SelectionServer
     from gazesel.fleet.nodes import RobotNode, ServerNode

@@ -32,7 +32,7 @@ def _run_without_cyclonedds(code: str) -> subprocess.CompletedProcess:
 
 def test_gazesel_imports_and_its_clis_work_without_the_ros2_extra():
     r = _run_without_cyclonedds(
-        "import gazesel, gazesel.hw, gazesel.ros2, gazesel.hw.cli\n"
+        "import gazesel, gazesel.hw, gazesel.ros2, gazesel.cli.hw_options\n"
         "from gazesel.hw import Ros2Base\n"
         "b = Ros2Base()\n"  # construction needs no DDS
         "try:\n    b.connect()\nexcept ImportError as e:\n    print('connect:', e)\n"
@@ -87,7 +87,7 @@ def test_the_odom_pose_source_needs_the_ros2_driver_and_is_its_odometry():
     import argparse
 
     from gazesel.hw import Ros2Base
-    from gazesel.hw.cli import add_driver_arguments, build_pose_source, build_robot
+    from gazesel.cli.hw_options import add_driver_arguments, build_pose_source, build_robot
 
     parser = argparse.ArgumentParser()
     add_driver_arguments(parser)

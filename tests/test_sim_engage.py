@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gazesel.hw.approach import ApproachConfig, ApproachController, ApproachState
-from gazesel.hw.sim import CREATE_LIKE_LIMITS, SimRobot
+from gazesel.hw.twin import CREATE_LIKE_LIMITS, SimRobot
 from gazesel.sim import GAZESEL_METHOD, PAPER, Method, paper_scenarios, run
 
 DT = 0.05

@@ -23,11 +23,11 @@ from ._common import CommandError, format_number
 
 
 def _hw_cli() -> Any:
-    """The robot-driver options of :mod:`gazesel.hw.cli`, if that module exists and imports."""
+    """The robot-driver options of :mod:`gazesel.cli.hw_options`, if that module exists and imports."""
     try:
-        if importlib.util.find_spec("gazesel.hw.cli") is None:
+        if importlib.util.find_spec("gazesel.cli.hw_options") is None:
             return None
-        import gazesel.hw.cli as hw_cli
+        import gazesel.cli.hw_options as hw_cli
     except Exception:  # a missing or broken optional module must not break the whole CLI
         return None
     if not (hasattr(hw_cli, "add_driver_arguments") and hasattr(hw_cli, "build_robot")):
@@ -480,7 +480,7 @@ def _run_perception(args: argparse.Namespace) -> int:
             publisher.open()
         node = RobotNode(args.id, transport.robot(args.fleet, args.id), fleet=args.fleet, secret=secret)
         node.open()
-        from ..hw.sim import SimRobot
+        from ..hw.twin import SimRobot
 
         if rep_opts is not None:
             from ..ros2 import Ros2Participant

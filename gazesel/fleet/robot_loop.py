@@ -23,7 +23,7 @@ Fig. 1), one camera frame per :meth:`RobotLoop.step`:
 
 Everything is injected (the frame source is any iterable of BGR frames, the clock a
 callable), so the loop runs in a research script, in a test with the in-process
-transport and a :class:`~gazesel.hw.sim.SimRobot` on simulated time, and behind
+transport and a :class:`~gazesel.hw.twin.SimRobot` on simulated time, and behind
 ``gazesel robot --camera N | --video FILE``::
 
     loop = RobotLoop(node, perception, poses, robots=["robot_0", "robot_1"],
@@ -275,7 +275,7 @@ class RobotLoop:
         robot), or ``None`` to only report and receive.
     speaker: used only without ``feedback``: a :class:`~gazesel.hw.feedback.Speaker` that
         says the name once per new selection.
-    sim: a :class:`~gazesel.hw.sim.SimRobot` to advance to the loop's clock (``step_to``,
+    sim: a :class:`~gazesel.hw.twin.SimRobot` to advance to the loop's clock (``step_to``,
         time counted from the first step) before each step.
     clock: seconds (default :func:`time.monotonic`); the perception's tracker timestamps.
     publisher: optional object with ``publish(pose, stamp)`` (a

@@ -9,13 +9,15 @@ used (``pip install 'gazesel[hw]'`` / ``'gazesel[fleet]'`` / ``'gazesel[vision]'
   :class:`SensorState` and the errors;
 * :mod:`gazesel.hw.oi` - Open Interface bytes (pure functions);
 * :mod:`gazesel.hw.create` - :class:`CreateRobot` (original Create and Create 2);
-* :mod:`gazesel.hw.sim` - :class:`SimRobot`;
+* :mod:`gazesel.hw.twin` - :class:`SimRobot`, the simulated twin of the drivers;
 * :mod:`gazesel.hw.ros2_base` - :class:`Ros2Base` (any ROS 2 base: ``/cmd_vel``, ``/odom``);
 * :mod:`gazesel.hw.pose` - :class:`PoseSource` and its static, simulated and Zenoh kinds;
 * :mod:`gazesel.hw.approach` - :class:`ApproachController`;
 * :mod:`gazesel.hw.feedback` - :class:`Speaker`, :func:`draw_selection`,
-  :class:`SelectionFeedback`;
-* :mod:`gazesel.hw.cli` - the driver options of ``gazesel robot``.
+  :class:`SelectionFeedback`.
+
+The command-line options that build these for ``gazesel robot`` are in
+:mod:`gazesel.cli.hw_options`.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from .pose import (
     ZenohPoseSource,
     pose_key,
 )
-from .sim import CREATE_LIKE_LIMITS, SimRobot
+from .twin import CREATE_LIKE_LIMITS, SimRobot
 from .ros2_base import OdomPoseSource, Ros2Base, Ros2BaseError  # cyclonedds loads at connect()
 
 __all__ = [

@@ -71,7 +71,7 @@ class Limits:
     ``max_wheel_speed`` (m/s) each wheel; ``wheel_base`` (m) is the distance between the
     wheels, which couples the three (a wheel runs at ``v -+ omega * wheel_base / 2``).
     ``max_accel`` (m/s^2) and ``max_alpha`` (rad/s^2) bound accelerations where a
-    driver models them (:class:`~gazesel.hw.sim.SimRobot`); ``inf`` means unbounded.
+    driver models them (:class:`~gazesel.hw.twin.SimRobot`); ``inf`` means unbounded.
     """
 
     max_v: float

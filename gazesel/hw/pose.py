@@ -9,7 +9,7 @@ yaw0)``; any localisation system can take its place. A :class:`PoseSource` answe
 Sources:
 
 * :class:`StaticPoseSource` - fixed poses (a robot that does not move, tests);
-* :class:`SimPoseSource` - the truth of :class:`~gazesel.hw.sim.SimRobot` objects plus
+* :class:`SimPoseSource` - the truth of :class:`~gazesel.hw.twin.SimRobot` objects plus
   Gaussian noise from a seeded generator (per instance), stamped in simulated time;
 * :class:`ZenohPoseSource` - poses published on Zenoh, one key per robot:
   ``gazesel/<fleet>/pose/<robot>`` (:func:`pose_key`); :class:`ZenohPosePublisher` is
@@ -156,7 +156,7 @@ class SimPoseSource(PoseSource):
     """Simulated localisation: each robot's true pose plus zero-mean Gaussian noise.
 
     ``robots`` maps names to objects with ``pose_array()`` and ``time`` (a
-    :class:`~gazesel.hw.sim.SimRobot`). ``noise_xy`` (m) and ``noise_yaw`` (rad) are
+    :class:`~gazesel.hw.twin.SimRobot`). ``noise_xy`` (m) and ``noise_yaw`` (rad) are
     standard deviations; ``seed`` makes the noise reproducible. ``stamp`` is the robot's
     simulated time, and a pose is never stale (the truth is always current).
     """

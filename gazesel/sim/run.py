@@ -15,7 +15,7 @@ Per frame (simulated time, ``1 / fps`` seconds a frame, no sleeps):
    :class:`~gazesel.fleet.nodes.ServerNode` (clock = simulated time) averages and selects, and
    sends each robot its selection;
 4. each robot's real :class:`~gazesel.hw.approach.ApproachController` drives its real
-   :class:`~gazesel.hw.sim.SimRobot`: toward the face when it sees the person who selected
+   :class:`~gazesel.hw.twin.SimRobot`: toward the face when it sees the person who selected
    it, else toward that person's world position (Eq 7) as the fleet knows it.
 
 **Where the position of an unseen person comes from.** Each robot puts the world
@@ -419,7 +419,7 @@ def run(
     sensor ``observations`` (for studies and debugging; it must not change them).
     """
     from ..hw.approach import ApproachConfig, ApproachController, ApproachState
-    from ..hw.sim import SimRobot
+    from ..hw.twin import SimRobot
     from ..fleet.server import SelectionServer
     from ..tracking import FaceTracker, KalmanFilterFactory
 

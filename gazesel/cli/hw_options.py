@@ -1,4 +1,4 @@
-"""Command-line options of the robot layer, for ``gazesel robot`` (``gazesel/cli/robot_cmd.py``).
+"""Command-line options of the robot layer (:mod:`gazesel.hw`), for ``gazesel robot`` (``robot_cmd``).
 
 The command module calls :func:`add_driver_arguments` on its parser and then builds the
 parts from the parsed arguments; every builder returns an object that is **not yet
@@ -171,14 +171,14 @@ def build_robot(args: argparse.Namespace, name: str = "robot") -> Any:
     if watchdog is not None and (not math.isfinite(watchdog) or watchdog < 0):
         raise ValueError(f"--watchdog: expected a number of seconds >= 0, got {args.watchdog!r}")
     if args.driver == "create":
-        from .create import CreateRobot
+        from ..hw.create import CreateRobot
 
         if not args.port:
             raise ValueError("--port: --driver create needs the serial device, e.g. --port /dev/ttyUSB0")
         return CreateRobot(args.port, args.model, baudrate=args.baud, mode=args.oi_mode,
                            command=args.drive_command, watchdog_timeout=watchdog)
     if args.driver == "sim":
-        from .sim import SimRobot
+        from ..hw.twin import SimRobot
 
         pose = parse_pose_deg(args.start_pose, "--start-pose")
         return SimRobot(pose, name=name, watchdog_timeout=watchdog)
@@ -195,7 +195,7 @@ def _build_ros2_base(args: argparse.Namespace, watchdog: float | None) -> Any:
     except ImportError as exc:
         raise ValueError(f"--driver ros2: {exc}") from None
     from ..ros2.names import check_topic
-    from .ros2_base import Ros2Base
+    from ..hw.ros2_base import Ros2Base
 
     check_topic(args.cmd_vel, "--cmd-vel")
     check_topic(args.odom, "--odom")
@@ -227,7 +227,7 @@ def build_pose_source(args: argparse.Namespace, robot: Any = None, *, name: str 
     if kind == "auto":
         kind = {"sim": "sim", "ros2": "odom"}.get(args.driver, "zenoh")
     if kind == "odom":
-        from .ros2_base import Ros2Base
+        from ..hw.ros2_base import Ros2Base
 
         if not isinstance(robot, Ros2Base):
             raise ValueError("--pose-source: odom needs --driver ros2 (it reads the base's /odom)")
@@ -236,21 +236,21 @@ def build_pose_source(args: argparse.Namespace, robot: Any = None, *, name: str 
         return robot.pose_source(name, origin=parse_pose_deg(args.odom_origin, "--odom-origin"),
                                  max_age=args.pose_max_age)
     if kind == "static":
-        from .pose import StaticPoseSource
+        from ..hw.pose import StaticPoseSource
 
         if not args.pose:
             raise ValueError("--pose: --pose-source static needs --pose X,Y,YAW_DEG")
         return StaticPoseSource({name: parse_pose_deg(args.pose, "--pose")})
     if kind == "sim":
-        from .pose import SimPoseSource
-        from .sim import SimRobot
+        from ..hw.pose import SimPoseSource
+        from ..hw.twin import SimRobot
 
         if not isinstance(robot, SimRobot):
             raise ValueError("--pose-source: sim needs --driver sim (it reads the simulated robot's true pose)")
         xy, yaw_deg = _pair(args.pose_noise, "--pose-noise")
         return SimPoseSource({name: robot}, noise_xy=xy, noise_yaw=math.radians(yaw_deg), seed=args.pose_seed)
     if kind == "zenoh":
-        from .pose import ZenohPoseSource, loopback_config
+        from ..hw.pose import ZenohPoseSource, loopback_config
 
         if args.pose_max_age is None or not args.pose_max_age > 0:
             raise ValueError(f"--pose-max-age: expected a positive number of seconds, got {args.pose_max_age!r}")
@@ -305,7 +305,7 @@ def check_approach_arguments(args: argparse.Namespace) -> None:
 
 def _behaviour(args: argparse.Namespace) -> dict[str, Any]:
     """``--approach``'s preset with the explicit options on top (``None``: not given)."""
-    from .approach import GAZESEL_APPROACH, ApproachConfig
+    from ..hw.approach import GAZESEL_APPROACH, ApproachConfig
 
     base = GAZESEL_APPROACH if getattr(args, "approach", "paper") == "gazesel" else ApproachConfig()
     out = {}
@@ -318,7 +318,7 @@ def _behaviour(args: argparse.Namespace) -> dict[str, Any]:
 
 def build_controller(args: argparse.Namespace) -> Any:
     """The :class:`~gazesel.hw.approach.ApproachController` with the options' numbers."""
-    from .approach import ApproachConfig, ApproachController
+    from ..hw.approach import ApproachConfig, ApproachController
 
     check_approach_arguments(args)
     try:
@@ -340,7 +340,7 @@ def build_controller(args: argparse.Namespace) -> Any:
 
 
 def build_speaker(args: argparse.Namespace) -> Any:
-    from .feedback import Speaker
+    from ..hw.feedback import Speaker
 
     return Speaker(args.speech)
 
@@ -348,6 +348,6 @@ def build_speaker(args: argparse.Namespace) -> Any:
 def build_feedback(args: argparse.Namespace, robot: Any, names: Any = None) -> Any:
     """A :class:`~gazesel.hw.feedback.SelectionFeedback` for *robot* with the options' speech
     engine and approach numbers; ``names`` maps identities to the names to say."""
-    from .feedback import SelectionFeedback
+    from ..hw.feedback import SelectionFeedback
 
     return SelectionFeedback(robot, speaker=build_speaker(args), controller=build_controller(args), names=names)

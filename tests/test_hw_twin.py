@@ -10,7 +10,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from gazesel.hw.base import Limits, NotConnectedError
-from gazesel.hw.sim import CREATE_LIKE_LIMITS, SimRobot
+from gazesel.hw.twin import CREATE_LIKE_LIMITS, SimRobot
 
 FREE = Limits(max_v=10.0, max_omega=10.0)  # no acceleration limits: exact kinematics
 
@@ -152,7 +152,7 @@ def test_life_cycle_and_errors():
 def test_every_public_member_of_simrobot_is_documented():
     import inspect
 
-    from gazesel.hw.sim import SimRobot
+    from gazesel.hw.twin import SimRobot
 
     for name, member in vars(SimRobot).items():
         if name.startswith("_"):
