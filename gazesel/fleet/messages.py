@@ -98,8 +98,6 @@ class Unauthenticated(MessageError):
 check_name = check_robot_id
 """A fleet or robot id (:data:`gazesel._validate.ROBOT_ID_RULE`): the one rule, re-exported."""
 
-_check_label = check_identity
-
 
 def _check_uint(value: Any, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
@@ -130,7 +128,7 @@ def _check_names(values: Any, name: str, ids: bool) -> tuple[str, ...]:
     out = tuple(values)
     if out and not _names_ok(out, ids):  # find the culprit and name it
         for i, v in enumerate(out):
-            check_name(v, f"{name}[{i}]") if ids else _check_label(v, f"{name}[{i}]")
+            check_name(v, f"{name}[{i}]") if ids else check_identity(v, f"{name}[{i}]")
     if len(set(out)) != len(out):
         seen: set[str] = set()
         dup = next(x for x in out if x in seen or seen.add(x))  # type: ignore[func-returns-value]
@@ -323,7 +321,7 @@ class Assignment:
             raise ValueError(f"assignment of {self.robot}: identity and score are both set or both None, "
                              f"got identity={self.identity!r}, score={self.score!r}")
         if self.identity is not None:
-            _check_label(self.identity, "identity")
+            check_identity(self.identity, "identity")
             sc = _check_real(self.score, "score")
             if not 0.0 <= sc <= MAX_SCORE:
                 raise ValueError(f"score: expected a number in [0, {MAX_SCORE:g}], got {sc:g}")
@@ -484,16 +482,13 @@ def _msgpack() -> Any:
     return msgpack
 
 
-_check_secret = check_secret
-
-
 def _tag(secret: bytes, kind: str, body: bytes) -> bytes:
     return hmac.new(secret, b"gazesel/" + kind.encode() + b"\x00" + body, hashlib.sha256).digest()
 
 
 def _frame(kind: str, body: dict[str, Any], secret: bytes | None) -> bytes:
     mp = _msgpack()
-    key = _check_secret(secret)
+    key = check_secret(secret)
     payload = mp.packb(body, use_bin_type=True)
     frame: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": kind, "body": payload}
     if key is not None:
@@ -508,7 +503,7 @@ def _open_frame(data: Any, kind: str, secret: bytes | None, max_bytes: int) -> d
         raise ValueError(f"max_bytes: expected a positive integer, got {max_bytes!r}")
     if len(data) > max_bytes:
         raise OversizedMessage(f"{kind} frame of {len(data)} bytes is over the size cap of {max_bytes} bytes")
-    key = _check_secret(secret)
+    key = check_secret(secret)
     mp = _msgpack()
     frame = _split_frame(data, kind) if type(data) is bytes else None
     if frame is None:
@@ -614,7 +609,7 @@ def encode_report(report: ScoreReport, secret: bytes | None = None) -> bytes:
     if not isinstance(report, ScoreReport):
         raise TypeError(f"report: expected a ScoreReport, got {type(report).__name__}")
     mp = _msgpack()
-    key = _check_secret(secret)
+    key = check_secret(secret)
     scores = np.ascontiguousarray(report.scores, dtype="<f8")
     pack = mp.Packer(use_bin_type=True).pack
     fields = (
@@ -666,7 +661,7 @@ class ReportDecoder:
 
     def __init__(self, secret: bytes | None = None, max_bytes: int = DEFAULT_MAX_BYTES, *,
                  max_robots: int = 4096) -> None:
-        self._secret = _check_secret(secret)
+        self._secret = check_secret(secret)
         if isinstance(max_bytes, bool) or not isinstance(max_bytes, int) or max_bytes <= 0:
             raise ValueError(f"max_bytes: expected a positive integer, got {max_bytes!r}")
         if isinstance(max_robots, bool) or not isinstance(max_robots, int) or max_robots < 1:

@@ -17,7 +17,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .._validate import robot_ids_ok
+from .._validate import check_secret, robot_ids_ok
 from .messages import (
     DEFAULT_MAX_BYTES,
     Assignment,
@@ -220,11 +220,7 @@ class RobotNode:
         self.robot = check_name(robot, "robot")
         self.fleet = check_name(fleet, "fleet")
         self.endpoint = endpoint
-        if secret is not None:
-            from .messages import _check_secret
-
-            secret = _check_secret(secret)
-        self._secret = secret
+        self._secret = check_secret(secret)
         self._clock = clock
         self.epoch = new_epoch() if epoch is None else int(epoch)
         self.max_bytes = max_bytes

@@ -50,6 +50,7 @@ from .messages import (
     SelectionUpdate,
     check_name,
 )
+from .._validate import check_secret
 from ..scoring import MAX_SCORE
 
 __all__ = [
@@ -280,11 +281,7 @@ class SelectionServer:
         if not callable(clock):
             raise TypeError(f"clock: expected a callable returning seconds, got {type(clock).__name__}")
         self._clock = clock
-        if secret is not None:
-            from .messages import _check_secret
-
-            secret = _check_secret(secret)
-        self._secret = secret
+        self._secret = check_secret(secret)
         if isinstance(max_bytes, bool) or not isinstance(max_bytes, int) or max_bytes <= 0:
             raise ValueError(f"max_bytes: expected a positive integer, got {max_bytes!r}")
         self.max_bytes = max_bytes

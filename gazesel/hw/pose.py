@@ -319,9 +319,7 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
         super().__init__(session, config)
         self.fleet = _check_name(fleet, "fleet")
         self.robots = None if robots is None else [_check_name(r, "robots[]") for r in robots]
-        if secret is not None:
-            secret = check_secret(secret)
-        self._secret = secret
+        self._secret = check_secret(secret)
         if isinstance(max_robots, bool) or not isinstance(max_robots, int) or max_robots < 1:
             raise ValueError(f"max_robots: expected a positive integer, got {max_robots!r}")
         self.max_robots = max_robots
@@ -417,9 +415,7 @@ class ZenohPosePublisher(_ZenohUser):
         super().__init__(session, config)
         self.key = pose_key(fleet, robot)
         self.robot = robot
-        if secret is not None:
-            secret = check_secret(secret)
-        self._secret = secret
+        self._secret = check_secret(secret)
         self._pub: Any = None
 
     def open(self) -> None:
