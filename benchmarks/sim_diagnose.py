@@ -1,7 +1,7 @@
 """Diagnose the simulated experiments: why a trial fails and why a selection changes after correct.
 
 Runs ``gazesel.sim.run`` on the paper's scenarios a-f x ``--seeds`` seeds (default 15: the
-90 trials of docs/simulation.md) for one method (``--method paper|gazesel`` plus
+90 trials of docs/experiments/simulation.md) for one method (``--method paper|gazesel`` plus
 ``--set field=value`` overrides of :class:`gazesel.sim.Method`) and classifies, from each
 trial's trace and the ground truth (evaluation only):
 
@@ -274,7 +274,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _lost_table(rows: list[dict[str, Any]]) -> dict[str, int]:
-    """The counts of docs/simulation.md section 6a over the robots that lost a selection."""
+    """The counts of docs/experiments/simulation.md section 6a over the robots that lost a selection."""
     lost = [r for r in rows if r.get("loss")]
     xs = [x for r in lost for x in r["loss"]["robots"]]
     with_person = [x for x in xs if x["kind"] != "idle_selected"]

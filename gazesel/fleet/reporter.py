@@ -21,7 +21,7 @@ behaviour: each frame's track poses as they are):
   and gaze direction as a unit vector), restarted when the identity was not reported for
   ``average_reset`` seconds. A head-pose error that drifts slowly is not removed by a
   frame-rate filter; a mean over seconds halves the selection flicker in the simulation
-  (docs/simulation.md). Its cost: after a gaze change the mean lags (about 2 s for a
+  (docs/experiments/simulation.md). Its cost: after a gaze change the mean lags (about 2 s for a
   90 degree turn with 3 s).
 
 :data:`GAZESEL_REPORTING` holds gazesel's chosen values (the simulation's
@@ -84,7 +84,7 @@ GAZESEL_REPORTING = ReportingConfig(hold_missed=True, max_jump=0.6, jump_frames=
 a jump of more than 0.6 m (a person does not move 0.6 m between two frames at 10 fps), and
 average each identity's face pose over about 3 s (on 90 simulated trials with the paper's
 noise this raised the successes from 65 to 71 and cut the trials with flicker from 68 to
-35; docs/simulation.md)."""
+35; docs/experiments/simulation.md)."""
 
 
 @dataclass(frozen=True, eq=False)

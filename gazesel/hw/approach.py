@@ -159,7 +159,7 @@ reached its person (or come within 15 cm of its stopping distance) it stays with
 through a withdrawal of up to 8 s, while a change to another person is followed at once.
 In the simulation with the paper's noise it succeeded in 50 more of 900 trials than stopping
 where it is (eight sets of a-f and random scenarios, every one of them better; equal with
-gazesel's measured noise; docs/simulation.md sections 6d and 7d). :class:`ApproachConfig`'s
+gazesel's measured noise; docs/experiments/simulation.md sections 6d and 7d). :class:`ApproachConfig`'s
 defaults stay the paper's behaviour."""
 
 

@@ -166,7 +166,7 @@ back after 2 s; one that reached its person stays with them through 8 s of withd
 cut the trials with flicker from 68 to 35; the approach behaviour and the size gate together
 from 136 to 147 of 180 fresh a-f trials and from 75 to 81 of 120 random scenarios, equal
 with the measured noise; the 3 votes from 136 to 139 and from 80 to 89 on further fresh sets,
-and with the measured noise from 42 to 14 trials with flicker of 300 (docs/simulation.md
+and with the measured noise from 42 to 14 trials with flicker of 300 (docs/experiments/simulation.md
 sections 3 and 7; what else was tried, none of it better: the rest of that page)."""
 
 METHODS = {"paper": PAPER_METHOD, "gazesel": GAZESEL_METHOD}

@@ -144,7 +144,7 @@ class PerceptionConfig:
       the size gate ``max_size_ratio=2`` (a detection continues a track only within a factor 2
       of its box width, so a false positive inside a near face's box cannot swap with the
       face; the same results on every sequence and video of docs/accuracy.md "Tracking", and
-      the swap removed in the simulation, docs/simulation.md section 7b). :meth:`paper` has
+      the swap removed in the simulation, docs/experiments/simulation.md section 7b). :meth:`paper` has
       the plain :class:`~gazesel.tracking.TrackerConfig`.
     """
 
