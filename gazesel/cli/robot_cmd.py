@@ -67,7 +67,8 @@ def register(sub: Any) -> None:
     src.add_argument("--video", metavar="FILE", help="score the faces of a video file (paced at --rate or its fps)")
     p.add_argument("--rate", type=float, default=None, metavar="HZ",
                    help="reports per second: --replay 10 by default; --video the file's frame rate by default "
-                        "(real time); --camera as fast as the camera delivers unless given")
+                        "(real time); --camera as fast as the camera delivers unless given; 0: unpaced, "
+                        "every frame as fast as it can (--camera/--video)")
     p.add_argument("--count", type=int, default=None, metavar="N",
                    help="stop after N reports (--replay) or N frames (--camera/--video; default: until a signal "
                         "or the end of the video)")
@@ -182,8 +183,10 @@ def _checked_common(args: argparse.Namespace) -> tuple[Any, Any]:
         check_name(args.fleet, "--fleet")
     except (TypeError, ValueError) as exc:
         raise CommandError(str(exc)) from None
-    if args.rate is not None and not (args.rate > 0 and args.rate <= 1000):
-        raise CommandError(f"--rate: expected a rate in (0, 1000] Hz, got {args.rate:g}")
+    if args.rate is not None and not (0 <= args.rate <= 1000):
+        raise CommandError(f"--rate: expected a rate in [0, 1000] Hz (0: unpaced), got {args.rate:g}")
+    if args.rate == 0 and args.replay is not None:
+        raise CommandError("--rate: 0 (unpaced) is for --camera/--video; --replay expects a rate in (0, 1000] Hz")
     if args.count is not None and args.count < 1:
         raise CommandError(f"--count: expected a positive number, got {args.count}")
     secret = load_secret_arg(args.secret_file)
@@ -347,7 +350,10 @@ def _fleet_robots(args: argparse.Namespace, static: dict[str, Any]) -> list[str]
 
 
 class _Paced:
-    """Frames at most ``rate`` per second (sleeping between them; a set ``stop`` ends the wait)."""
+    """Frames at most ``rate`` per second (sleeping between them; a set ``stop`` ends the wait).
+
+    ``rate`` ``None`` or 0: unpaced, every frame as soon as it is decoded.
+    """
 
     def __init__(self, frames: Any, rate: float | None, stop: threading.Event) -> None:
         self.frames, self.rate, self.stop = frames, rate, stop
@@ -355,7 +361,7 @@ class _Paced:
     def __iter__(self) -> Any:
         next_t = time.monotonic()
         for f in self.frames:
-            if self.rate is not None:
+            if self.rate:
                 wait = next_t - time.monotonic()
                 if wait > 0 and self.stop.wait(wait):
                     return
