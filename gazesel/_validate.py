@@ -152,6 +152,8 @@ def as_real_array(value: Any, name: str) -> NDArray[np.float64]:
     except Exception as exc:  # ragged lists and other non-arrays
         raise ValueError(f"{name}: expected a rectangular array of real numbers ({exc})") from None
     if arr.dtype == object:
+        if any(x is None for x in arr.flat):  # astype(float64) would make None a NaN
+            raise TypeError(f"{name}: expected real numbers, got {_describe(value)}")
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("error")  # complex -> real would discard the imaginary part
@@ -164,7 +166,8 @@ def as_real_array(value: Any, name: str) -> NDArray[np.float64]:
 
 
 def check_finite(arr: NDArray[np.float64], name: str) -> NDArray[np.float64]:
-    if not np.all(np.isfinite(arr)):
+    """*arr* itself if every entry is finite, else a ``ValueError`` naming the first bad index."""
+    if not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0]
         where = tuple(int(i) for i in bad)
         raise ValueError(

@@ -15,6 +15,7 @@ rules (the last axis is the coordinate axis and is not broadcast). Faces of shap
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Iterator
 
@@ -59,20 +60,34 @@ def _leading(**shapes: tuple[int, ...]) -> tuple[int, ...]:
 
 
 def _wrap(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    inside = (a > -np.pi) & (a <= np.pi)
-    out = np.pi - np.mod(np.pi - a, _TWO_PI)
-    # np.mod can round a tiny negative remainder up to 2*pi, which would land on -pi.
-    out = np.where(out <= -np.pi, np.pi, out)
-    # Angles already in the interval come back bit-for-bit unchanged.
-    return np.asarray(np.where(inside, a, out), dtype=np.float64)
+    """Wrap a fresh float64 array to ``(-pi, pi]`` *in place* and return it.
+
+    Only the values outside the interval are touched (the inside ones stay bit-for-bit);
+    those become ``pi - ((pi - a) mod 2 pi)``. Callers own *a* (never a user's array).
+    """
+    outside = ~((a > -np.pi) & (a <= np.pi))
+    if outside.any():
+        out = np.pi - np.mod(np.pi - a[outside], _TWO_PI)
+        # np.mod can round a tiny negative remainder up to 2*pi, which would land on -pi.
+        out[out <= -np.pi] = np.pi
+        a[outside] = out
+    return a
 
 
 def wrap_angle(a: Any) -> Any:
     """Wrap angles (radians) to ``(-pi, pi]``, for any number of turns (Eq 6).
 
-    ``-pi`` maps to ``pi``; values already inside the interval are returned unchanged.
-    Accepts a scalar or an array of any shape; raises ``ValueError`` on NaN or inf.
+    ``-pi`` maps to ``pi``; values already inside the interval are returned unchanged
+    (bit for bit), the others become ``pi - ((pi - a) mod 2 pi)``. A scalar gives a
+    ``numpy.float64`` (a ``float``), an array a new float64 array of the same shape; the
+    input is never modified. Raises ``ValueError`` on NaN or inf, ``TypeError`` on
+    anything that is not real numbers.
     """
+    if isinstance(a, float) and -math.pi < a <= math.pi:  # the common scalar case, fast
+        return np.float64(a)
+    if isinstance(a, float) and math.isfinite(a):
+        w = math.pi - (math.pi - a) % _TWO_PI  # Python's float % is numpy's np.mod
+        return np.float64(math.pi if w <= -math.pi else w)
     return _out(_wrap(_angles(a, "a")))
 
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from decimal import Decimal
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -24,56 +26,128 @@ def angdiff(a, b):
 
 # ---------------------------------------------------------------- wrap_angle
 
-def test_wrap_interval_ends():
-    assert wrap_angle(np.pi) == np.pi
-    assert wrap_angle(-np.pi) == np.pi
-    assert wrap_angle(3 * np.pi) == np.pi
-    assert wrap_angle(-3 * np.pi) == np.pi
-    assert wrap_angle(0.0) == 0.0
+# pi to 60 digits: the exact reference for how far a wrapped angle is from the true one
+_PI = Fraction(Decimal("3.14159265358979323846264338327950288419716939937510582097494"))
+_TWO_PI = 2 * _PI
+
+
+def exact_error(w, a):
+    """|w - a| modulo 2 pi, in exact arithmetic (w and a are floats)."""
+    d = (Fraction(float(w)) - Fraction(float(a))) % _TWO_PI
+    return float(min(d, _TWO_PI - d))
+
+
+def ulp_bound(a):
+    """What wrapping a float *a* may cost: rounding ``pi - a`` (half an ulp of ``a``), the
+    period being float(2 pi) rather than 2 pi (2.45e-16 per turn) and the final ``pi - r``."""
+    return math.ulp(a) / 2 + (abs(a) / (2 * math.pi) + 1) * 2.5e-16 + math.ulp(math.pi)
+
+
+# The two ways in: a Python or numpy float takes a scalar path, everything else the array
+# path; both must give the same bits.
+PATHS = [
+    pytest.param(lambda a: wrap_angle(float(a)), id="float"),
+    pytest.param(lambda a: wrap_angle(np.float64(a)), id="np.float64"),
+    pytest.param(lambda a: wrap_angle(np.array(a)), id="0-d array"),
+    pytest.param(lambda a: wrap_angle(np.array([a]))[0], id="(1,) array"),
+    pytest.param(lambda a: wrap_angle([[a]])[0, 0], id="nested list"),
+]
+any_float = st.floats(-1e300, 1e300, allow_nan=False, allow_infinity=False)
+near_odd_pi = st.builds(lambda k, e: (2 * k + 1) * math.pi + e,
+                        st.integers(-10**6, 10**6), st.floats(-1e-9, 1e-9))
+
+
+@pytest.mark.parametrize("wrap", PATHS)
+def test_wrap_interval_ends(wrap):
+    assert wrap(np.pi) == np.pi
+    assert wrap(-np.pi) == np.pi  # the open end maps to the closed one
+    assert wrap(3 * np.pi) == np.pi
+    assert wrap(-3 * np.pi) == np.pi
+    assert wrap(0.0) == 0.0
+    assert wrap(2 * np.pi) == 0.0
     hair = np.nextafter(-np.pi, 0.0)  # a hair inside the open end
-    assert wrap_angle(hair) == hair
-    inside = np.nextafter(np.pi, 0.0)
-    assert wrap_angle(inside) == inside
+    assert wrap(hair) == hair
+    inside = np.nextafter(np.pi, 0.0)  # a hair inside the closed end
+    assert wrap(inside) == inside
     # a hair past pi is the same direction as a hair inside -pi; either end is one ulp away
     past = np.nextafter(np.pi, 4.0)
-    w = wrap_angle(past)
+    w = wrap(past)
     assert -np.pi < w <= np.pi
-    assert angdiff(w, past) < 1e-15
-    w = wrap_angle(past + 0.25)
-    assert w == pytest.approx(-np.pi + 0.25, abs=1e-15)
+    assert exact_error(w, past) <= ulp_bound(past)
+    beyond = np.nextafter(-np.pi, -4.0)  # a hair past -pi: just below pi
+    w = wrap(beyond)
+    assert -np.pi < w <= np.pi and w == pytest.approx(np.pi, abs=1e-15)
+    assert wrap(past + 0.25) == pytest.approx(-np.pi + 0.25, abs=1e-15)
 
 
-def test_wrap_tiny_negative_does_not_land_on_minus_pi():
+@pytest.mark.parametrize("wrap", PATHS)
+def test_wrap_tiny_negative_does_not_land_on_minus_pi(wrap):
     # np.mod(pi - a, 2 pi) rounds up to 2 pi for some a just above pi; the result must stay in (-pi, pi]
-    vals = np.pi + np.array([1e-17, 2e-16, 4e-16, 1e-15]) + 2 * np.pi * np.arange(-3, 4)[:, None]
-    w = wrap_angle(vals)
-    assert np.all(w > -np.pi) and np.all(w <= np.pi)
+    for k in range(-3, 4):
+        for e in (1e-17, 2e-16, 4e-16, 1e-15):
+            w = wrap(np.pi + e + 2 * np.pi * k)
+            assert -np.pi < w <= np.pi
 
 
-@given(st.floats(-1e6, 1e6, allow_nan=False))
-def test_wrap_property(a):
+@given(st.one_of(any_float, near_odd_pi))
+def test_wrap_in_interval_and_exact_to_the_ulp(a):
     w = wrap_angle(a)
     assert -np.pi < w <= np.pi
-    assert angdiff(w, a) < 1e-6 * max(1.0, abs(a) / 1e3)
+    assert exact_error(w, a) <= ulp_bound(a)
 
 
 @given(st.floats(-np.pi, np.pi, allow_nan=False, exclude_min=True))
 def test_wrap_identity_inside(a):
-    assert wrap_angle(a) == a
+    for wrap in PATHS:
+        assert wrap.values[0](a) == a
 
 
-def test_wrap_shapes_and_no_mutation():
-    for shape in [(), (1,), (3, 1, 2, 1)]:
-        a = np.random.default_rng(0).uniform(-20, 20, size=shape)
-        before = a.copy()
-        w = wrap_angle(a)
-        assert np.shape(w) == shape
-        np.testing.assert_array_equal(a, before)
+@given(st.one_of(any_float, near_odd_pi), st.sampled_from(range(len(PATHS))))
+def test_wrap_scalar_and_array_paths_agree_bit_for_bit(a, i):
+    assert PATHS[i].values[0](a).tobytes() == wrap_angle(np.array([a])).tobytes()
 
 
-def test_wrap_rejects_nan():
-    with pytest.raises(ValueError, match="a: expected finite"):
-        wrap_angle([0.0, np.nan])
+@given(st.lists(st.one_of(any_float, near_odd_pi), min_size=1, max_size=30))
+def test_wrap_array_is_elementwise_and_idempotent(vals):
+    w = wrap_angle(vals)
+    np.testing.assert_array_equal(w, [wrap_angle(v) for v in vals])
+    np.testing.assert_array_equal(wrap_angle(w), w)
+
+
+def test_wrap_returned_types():
+    for scalar in (1.0, 7.0, 7, np.float64(-4.0), np.float32(4.0), np.int64(9), np.array(7.0)):
+        w = wrap_angle(scalar)
+        assert type(w) is np.float64, scalar  # a float subclass: float(w), json, math all work
+    assert wrap_angle(7) == wrap_angle(7.0)
+    w = wrap_angle([1, 7, -3])  # ints and lists give float64 arrays
+    assert isinstance(w, np.ndarray) and w.dtype == np.float64 and w.shape == (3,)
+    assert wrap_angle(np.zeros((0, 3))).shape == (0, 3)
+
+
+@pytest.mark.parametrize("shape", [(), (1,), (3, 1, 2, 1)])
+def test_wrap_shapes_and_no_mutation(shape):
+    a = np.random.default_rng(0).uniform(-20, 20, size=shape)
+    before = a.copy()
+    w = wrap_angle(a)
+    assert np.shape(w) == shape
+    assert w is not a and not np.shares_memory(w, a)
+    np.testing.assert_array_equal(a, before)
+    inside = np.clip(a, -3.0, 3.0)  # nothing to wrap: still a new array
+    w = wrap_angle(inside)
+    assert not np.shares_memory(w, inside)
+    np.testing.assert_array_equal(w, inside)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, [0.0, np.nan], np.array([[1.0], [np.inf]])])
+def test_wrap_rejects_nan_and_inf(bad):
+    with pytest.raises(ValueError, match="a: expected finite numbers, got"):
+        wrap_angle(bad)
+
+
+@pytest.mark.parametrize("bad", [True, "1.0", None, [1j]])
+def test_wrap_rejects_what_is_not_a_real_number(bad):
+    with pytest.raises(TypeError, match="a: expected real numbers, got"):
+        wrap_angle(bad)
 
 
 # ---------------------------------------------------------------- against the reference (1e-9)
