@@ -170,3 +170,66 @@ def test_a_video_robot_stops_cleanly_on_signals(sig, gallery_file, poses):
         assert server.stop() == 0
     finally:
         procs.close()
+
+
+@pytest.mark.network
+def test_a_video_robot_at_rate_0_runs_every_frame_unpaced_and_rejects_bad_rates(tmp_path, poses):
+    import subprocess
+    import sys
+
+    import cv2
+    import numpy as np
+
+    from fleet_helpers import REPO
+    from gazesel.fleet.recording import read_recording
+    from gazesel.fleet.robot_loop import CaptureFrames
+
+    # a short synthetic clip whose container says 0.5 fps: paced, its 12 frames would take 22 s
+    n_frames, fps = 12, 0.5
+    video = tmp_path / "slow.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), fps, (160, 120))
+    rng = np.random.default_rng(0)
+    for _ in range(n_frames):
+        writer.write(rng.integers(0, 256, (120, 160, 3), dtype=np.uint8))
+    writer.release()
+    probe = CaptureFrames(str(video))
+    probe.open()
+    try:
+        assert probe.fps == pytest.approx(fps)  # the premise: without --rate 0 the robot would pace at 0.5 Hz
+    finally:
+        probe.close()
+
+    def cli(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "gazesel", *args], capture_output=True, text=True,
+                              cwd=str(REPO), timeout=60)
+
+    base = ["robot", "--connect", endpoint(free_port()), "--id", "robot_0", "--poses", str(poses)]
+    for value, words in [("-1", "--rate: expected a rate in [0, 1000] Hz (0: unpaced), got -1"),
+                         ("nan", "--rate: expected a rate in [0, 1000] Hz (0: unpaced), got nan"),
+                         ("inf", "--rate: expected a rate in [0, 1000] Hz (0: unpaced), got inf"),
+                         ("fast", "argument --rate: invalid float value: 'fast'")]:
+        done = cli(*base, "--video", str(video), f"--rate={value}")
+        err = done.stderr.strip().splitlines()
+        assert done.returncode == 2 and err[-1].startswith("gazesel robot: error:") and words in err[-1], (value, err)
+        assert "Traceback" not in done.stderr
+    done = cli(*base, "--replay", str(tmp_path / "any.json"), "--rate", "0")
+    assert done.returncode == 2 and "--rate: 0 (unpaced) is for --camera/--video" in done.stderr, done.stderr
+
+    run = tmp_path / "run.mcap"
+    procs = Procs()
+    try:
+        port = free_port()
+        server = procs.start("serve", "--listen", endpoint(port), "--json", "--record", str(run))
+        server.wait_stderr("listening", 20)
+        robot = procs.start("robot", "--id", "robot_0", "--connect", endpoint(port), "--video", str(video),
+                            "--poses", str(poses), "--rate", "0", "--wait", "20")
+        assert robot.popen.wait(60) == 0, robot.err  # the end of the video ends the node
+        assert not any("Traceback" in e for e in robot.err), robot.err
+        time.sleep(0.3)  # the server reads what is still on the wire
+        assert server.stop() == 0
+    finally:
+        procs.close()
+    reports = [v for kind, _t, v in read_recording(run).events if kind == "report" and v.robot == "robot_0"]
+    assert [r.seq for r in reports] == list(range(1, n_frames + 1))  # one report per frame, none skipped
+    # unpaced: all twelve frames within less than one frame period of the container's rate
+    assert reports[-1].stamp - reports[0].stamp < 1.0 / fps
