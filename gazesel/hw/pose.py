@@ -51,7 +51,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from ..geometry import Pose2D
+from ..geometry import Pose2D, wrap_angle
 from .._validate import check_pose, check_robot_id, check_secret, robot_ids_ok
 from .base import check_speed
 
@@ -183,7 +183,7 @@ class SimPoseSource(PoseSource):
         p = np.asarray(r.pose_array(), dtype=np.float64)
         noise = self._rng.normal(0.0, 1.0, 3) * np.array([self.noise_xy, self.noise_xy, self.noise_yaw])
         x, y, yaw = p + noise
-        yaw = math.atan2(math.sin(yaw), math.cos(yaw))
+        yaw = float(wrap_angle(yaw))
         return StampedPose(Pose2D(float(x), float(y), yaw), float(getattr(r, "time", 0.0)), 0.0)
 
 

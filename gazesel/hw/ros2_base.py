@@ -35,7 +35,7 @@ import threading
 import time
 from typing import Any, Callable
 
-from ..geometry import Pose2D
+from ..geometry import Pose2D, wrap_angle
 from .base import Limits, Robot, RobotConnectionError, SensorState, check_speed
 from .pose import PoseSource, PoseUnavailableError, StalePoseError, StampedPose, _as_pose2d, _check_max_age
 
@@ -331,5 +331,5 @@ class OdomPoseSource(PoseSource):
         o, p = self.origin, od.pose
         c, s = math.cos(o.yaw), math.sin(o.yaw)
         yaw = o.yaw + p.yaw
-        world = Pose2D(o.x + c * p.x - s * p.y, o.y + s * p.x + c * p.y, math.atan2(math.sin(yaw), math.cos(yaw)))
+        world = Pose2D(o.x + c * p.x - s * p.y, o.y + s * p.x + c * p.y, float(wrap_angle(yaw)))
         return StampedPose(world, od.stamp, od.age)

@@ -22,7 +22,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from ..geometry import Pose2D
+from ..geometry import Pose2D, wrap_angle
 from .._validate import check_pose
 from .base import Limits, Robot, SensorState, check_speed
 
@@ -166,7 +166,7 @@ class SimRobot(Robot):
             dx, dy = ox - pose[0], oy - pose[1]
             if math.hypot(dx, dy) <= self.radius + orad + self._CONTACT_TOL:
                 rel = math.atan2(dy, dx) - pose[2]
-                rel = math.atan2(math.sin(rel), math.cos(rel))
+                rel = float(wrap_angle(rel))
                 if abs(rel) <= math.pi / 2:
                     if rel >= -1e-9:
                         left = True
@@ -198,7 +198,7 @@ class SimRobot(Robot):
             mid = yaw + half  # the chord of an arc points along the mean heading
             chord = self._v * h * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)  # exact arc length
             new = np.array([x + chord * math.cos(mid), y + chord * math.sin(mid),
-                            math.atan2(math.sin(yaw + self._omega * h), math.cos(yaw + self._omega * h))])
+                            wrap_angle(yaw + self._omega * h)])
             if self.obstacles and self._penetrates(new) and not self._penetrates(self._pose):
                 # stop at the contact: the largest fraction of the step that stays outside
                 lo, hi = 0.0, 1.0

@@ -38,6 +38,7 @@ import os
 import time
 from typing import Any, Sequence
 
+from ..geometry import wrap_angle
 from .names import check_namespace, join_topic, ros_id
 from .qos import DEFAULT, LATCHED, SENSOR_DATA
 
@@ -187,7 +188,7 @@ class Rep155Publisher:
                 ex, ey = float(f.dx) - cx, float(f.dy) - cy
                 px, py = cc * ex + cs * ey, -cs * ex + cc * ey
                 heading = float(f.world_pose[2]) - float(robot_pose[2]) - cyaw
-                q = yaw_quaternion(math.atan2(math.sin(heading), math.cos(heading)))
+                q = yaw_quaternion(float(wrap_angle(heading)))
                 header = msgs.Header(stamp, self.prefix + self.camera_frame)
                 for name, rot in (("face_", q), ("gaze_", _qmul(q, OPTICAL_FROM_BODY))):
                     transforms.append(msgs.TransformStamped(

@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import check_fraction, check_number, check_pose
+from ..geometry import wrap_angle
 from .streams import as_seed_sequence, child
 
 __all__ = [
@@ -214,12 +215,6 @@ class Observation:
         return out
 
 
-def _wrap(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Angles to (-pi, pi] (internal, for already validated arrays)."""
-    out = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
-    return np.where(out <= -np.pi, np.pi, out)
-
-
 class _AR1:
     """Independent stationary AR(1) processes of unit variance, shape ``shape``."""
 
@@ -333,8 +328,8 @@ class SensorModel:
         tx, ty = ex * c + ey * s, -ex * s + ey * c  # the inverse of Eqs 1-2
         dist = np.hypot(tx, ty)
         brg = np.arctan2(ty, tx)
-        head = _wrap(f[:, 2] - pose[2])  # head yaw in the robot/camera frame
-        facing = np.abs(_wrap(head - (brg + math.pi)))  # 0 when the face looks at the camera
+        head = wrap_angle(f[:, 2] - pose[2])  # head yaw in the robot/camera frame
+        facing = np.abs(wrap_angle(head - (brg + math.pi)))  # 0 when the face looks at the camera
         in_view = (dist > 1e-6) & (dist <= self.detection_range) & (np.abs(brg) <= self.fov / 2.0) & (tx > 0)
         span = nz.max_face_angle - nz.frontal_angle
         if span > 0:
@@ -356,7 +351,7 @@ class SensorModel:
         mx = tx + e_depth * np.cos(brg) - e_lat * np.sin(brg)
         my = ty + e_depth * np.sin(brg) + e_lat * np.cos(brg)
         head_m = head + sd_ang * (math.sqrt(rho) * yaw_b + math.sqrt(1 - rho) * white[:, 2])
-        theta_m = _wrap(head_m - np.arctan2(my, mx) - math.pi)
+        theta_m = wrap_angle(head_m - np.arctan2(my, mx) - math.pi)
 
         # identity votes
         logit = math.log(max(nz.vote_accuracy, 1e-9) / max(1.0 - nz.vote_accuracy, 1e-9)) + nz.identity_drift * id_b

@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import as_real_array, check_finite
+from ..geometry import wrap_angle
 from .camera import PinholeCamera
 from .landmarks import MIRROR_68, PAPER_POINT_INDICES, PAPER_POINTS, check_landmarks68
 
@@ -556,13 +557,6 @@ class HeadPose:
 # estimation
 
 
-def _wrap(a: float) -> float:
-    out = math.pi - math.fmod(math.pi - a, 2 * math.pi)
-    if out > math.pi:
-        out -= 2 * math.pi
-    return math.pi if out <= -math.pi else out
-
-
 def _check_rigid(value: Any, name: str) -> NDArray[np.float64]:
     m = check_finite(as_real_array(value, name), name)
     if m.shape == (3, 3):
@@ -662,7 +656,7 @@ class HeadPoseEstimator:
         f_r = r_rc @ rot[:, 0]
         if math.hypot(p_r[0], p_r[1]) == 0.0 or math.hypot(f_r[0], f_r[1]) < 1e-9:
             return HeadPoseFailure("the face is above or below the robot origin: no ground-plane angle")
-        theta_exact = _wrap(math.atan2(f_r[1], f_r[0]) - math.atan2(-p_r[1], -p_r[0]))
+        theta_exact = float(wrap_angle(math.atan2(f_r[1], f_r[0]) - math.atan2(-p_r[1], -p_r[0])))
         theta_paper = self._theta_paper(img, r_rc)
         if self.theta_method == "paper" and theta_paper is None:
             return HeadPoseFailure("the re-centred solve of the paper's theta failed")
@@ -757,7 +751,7 @@ class HeadPoseEstimator:
         l_r = -(r_rc @ np.array([0.0, 0.0, 1.0]))  # face -> camera along the optical axis
         if math.hypot(f_r[0], f_r[1]) < 1e-9 or math.hypot(l_r[0], l_r[1]) < 1e-9:
             return None
-        return _wrap(math.atan2(f_r[1], f_r[0]) - math.atan2(l_r[1], l_r[0]))
+        return float(wrap_angle(math.atan2(f_r[1], f_r[0]) - math.atan2(l_r[1], l_r[0])))
 
     def __repr__(self) -> str:
         return (f"HeadPoseEstimator({self.camera!r}, model={self.model.name!r}, solver={self.solver!r}, "
