@@ -2,17 +2,21 @@
 
 Throughput: two 640x480 clips with 3 moving faces (90 px and 52 px wide, the second a face
 at working distance), each run through the library call (``Perception.process`` on decoded
-frames) and through ``gazesel track --json`` end to end (decode and JSON included, the gaps
-between its output lines), with and without a gallery, beside the naive pipeline in the same
-run; every row gives mean, fps, p99 and max first, then p50 and p90, with the machine's load.
+frames), through ``gazesel track --json`` end to end (decode and JSON included, the gaps
+between its output lines) and through ``gazesel robot --video CLIP --rate 0`` reporting to a
+local ``gazesel serve`` over Zenoh on 127.0.0.1 (both started and stopped by the benchmark;
+a frame's time is the gap between consecutive reports' robot stamps, as the server recorded
+them), with and without a gallery, beside the naive pipeline in the same run; every row gives
+mean, fps, p99 and max first, then p50 and p90, the speed-up over the naive row, and the
+machine's load.
 
-    .venv/bin/python benchmarks/pipeline.py [--frames 300] [--sizes 90 52] [--repeat 2]
+    .venv/bin/python benchmarks/pipeline.py [--frames 300] [--sizes 90 52] [--repeat 2] [--no-robot]
 
 Stages (``--stages``): one run at 640x480 with 3 faces (enrolled face crops composited over a real photo
 without people, moving a little every frame) times, in steady state (every track confirmed
 and its identity window full), the default ``Perception``, the paper-style naive pipeline
 (full-frame detection and an embedding for every face every frame,
-``PerceptionConfig.paper()``) and each stage alone, and prints medians side by side.
+the paper method's perception) and each stage alone, and prints medians side by side.
 
     .venv/bin/python benchmarks/pipeline.py --stages [--frames 200] [--naive-frames 20]
 
@@ -366,6 +370,18 @@ def evaluate(perception: Any, frames: Iterator[tuple[np.ndarray, dict[str, tuple
 # ----------------------------------------------------------------------------- speed
 
 
+def _paper_perception() -> Any:
+    """The paper's per-frame perception settings (full-frame detection and an embedding every frame)."""
+    try:
+        from gazesel.methods import PAPER
+
+        return PAPER.perception
+    except ImportError:
+        from gazesel.vision.pipeline import PerceptionConfig
+
+        return PerceptionConfig.paper()
+
+
 def _median_ms(values: Sequence[float]) -> float:
     return 1e3 * statistics.median(values) if values else float("nan")
 
@@ -388,7 +404,7 @@ def run_speed(frames: int, naive_frames: int, data: Path) -> None:
     fleet = [[0.0, 0.0, 0.0], [1.5, 2.0, -math.pi / 2], [3.0, 0.0, math.pi]]
 
     results = {}
-    for label, cfg, n in (("default", PerceptionConfig(), frames), ("naive (paper)", PerceptionConfig.paper(), naive_frames)):
+    for label, cfg, n in (("default", PerceptionConfig(), frames), ("naive (paper)", _paper_perception(), naive_frames)):
         p = Perception(camera, gallery, cfg, embedder=embedder)
         per_frame, cpu, stages = [], [], {}
         faces = []
@@ -464,14 +480,16 @@ def frame_stats(ms: Sequence[float]) -> dict[str, float]:
             "p99": float(np.percentile(a, 99)), "max": float(a.max()), "fps": float(1e3 * a.size / a.sum())}
 
 
-def _stats_row(label: str, ms: Sequence[float], load: tuple[float, float], extra: str = "") -> str:
+def _stats_row(label: str, ms: Sequence[float], load: tuple[float, float], extra: str = "",
+               naive_fps: float | None = None) -> str:
     st = frame_stats(ms)
-    return (f"{label:<44}{st['mean']:>7.1f}{st['fps']:>7.1f}{st['p99']:>7.1f}{st['max']:>7.1f}{st['p50']:>7.1f}"
-            f"{st['p90']:>7.1f}{len(ms):>7d}   {load[0]:.2f}-{load[1]:.2f}  {extra}")
+    ratio = f"{st['fps'] / naive_fps:>6.1f}x" if naive_fps else f"{'':>7}"
+    return (f"{label:<46}{st['mean']:>7.1f}{st['fps']:>7.1f}{st['p99']:>7.1f}{st['max']:>7.1f}{st['p50']:>7.1f}"
+            f"{st['p90']:>7.1f}{len(ms):>7d}{ratio}   {load[0]:.2f}-{load[1]:.2f}  {extra}")
 
 
-_HEADER = (f"{'':<44}{'mean':>7}{'fps':>7}{'p99':>7}{'max':>7}{'p50':>7}{'p90':>7}{'frames':>7}   load    "
-           "tracks / faces")
+_HEADER = (f"{'':<46}{'mean':>7}{'fps':>7}{'p99':>7}{'max':>7}{'p50':>7}{'p90':>7}{'frames':>7}{'naive':>7}"
+           "   load       tracks / faces")
 
 
 def _cli_frame_times(cmd: list[str], skip: int) -> tuple[list[float], str]:
@@ -497,8 +515,112 @@ def _cli_frame_times(cmd: list[str], skip: int) -> tuple[list[float], str]:
     return gaps, f"{len(tracks)} tracks, {faces / max(len(stamps), 1):.2f} faces/frame"
 
 
-def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[int], repeat: int) -> None:
-    """Sustained frame times of the library call and of ``gazesel track`` end to end, beside the naive pipeline."""
+def _wait_for(path: Path, text: str, proc: Any, timeout: float) -> None:
+    """Wait until ``text`` is in the file ``path`` (a process's stderr), at most ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if text in path.read_text(errors="replace"):
+            return
+        if proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    raise RuntimeError(f"{text!r} not on {path.name} within {timeout} s: {path.read_text(errors='replace')[-500:]}")
+
+
+def _end(proc: Any, timeout: float = 10.0) -> int:
+    """SIGTERM ``proc``, wait up to ``timeout`` s, then SIGKILL; its exit status."""
+    import signal
+    import subprocess
+
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout)
+    return proc.returncode
+
+
+def _robot_frame_times(exe: str, clip: Path, frames: int, extra: list[str], skip: int,
+                       tmp: Path) -> tuple[list[float], str]:
+    """Frame times (ms) of ``gazesel robot --video CLIP --rate 0`` reporting to a local ``gazesel serve``.
+
+    Both processes are started here (Zenoh on 127.0.0.1 only) and stopped here, every wait
+    bounded. The robot sends one score report per frame, stamped with its own
+    clock (``time.time()``) when the frame's scores are ready; the server records every report
+    it accepts (``--record``). A frame's time is the gap between the stamps of consecutive
+    reports (``seq`` and ``seq + 1``): decode, perception, scoring and sending included. The
+    server's delivery rate (reports over the span of their ``received_at``) is given beside
+    it, so a robot that scores fast but whose reports do not reach the server would show.
+    """
+    import json
+    import os
+    import socket
+    import subprocess
+
+    from gazesel.fleet.recording import read_recording
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    endpoint = f"tcp/127.0.0.1:{port}"
+    run = tmp / f"robot-{port}.mcap"
+    poses = tmp / "poses.json"
+    poses.write_text(json.dumps({"robot_0": [0.0, 0.0, 0.0], "robot_1": [0.0, 1.5, -math.pi / 2]}))
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    serve_err, robot_err = tmp / f"serve-{port}.err", tmp / f"robot-{port}.err"
+    with open(serve_err, "w") as se:
+        server = subprocess.Popen([exe, "serve", "--listen", endpoint, "--record", str(run)],
+                                  stdout=subprocess.DEVNULL, stderr=se, env=env)
+    robot = None
+    try:
+        _wait_for(serve_err, "listening", server, 30.0)
+        with open(robot_err, "w") as re_:
+            robot = subprocess.Popen([exe, "robot", "--id", "robot_0", "--connect", endpoint, "--video", str(clip),
+                                      "--rate", "0", "--poses", str(poses), "--wait", "20", *extra],
+                                     stdout=subprocess.DEVNULL, stderr=re_, env=env)
+        try:
+            status = robot.wait(60.0 + frames)  # a second per frame at worst
+        except subprocess.TimeoutExpired:
+            raise RuntimeError(f"gazesel robot did not finish {frames} frames within {60 + frames} s") from None
+        if status != 0:
+            raise RuntimeError(f"gazesel robot failed ({status}): {robot_err.read_text(errors='replace')[-500:]}")
+        time.sleep(0.5)  # the server reads and records what is still on the wire
+    finally:
+        if robot is not None:
+            _end(robot)
+        server_status = _end(server)
+    if server_status != 0:
+        raise RuntimeError(f"gazesel serve failed ({server_status}): {serve_err.read_text(errors='replace')[-500:]}")
+    reports = sorted(((v.seq, v.stamp, t, v) for kind, t, v in read_recording(run).events
+                      if kind == "report" and v.robot == "robot_0"), key=lambda r: r[0])
+    by_seq = {seq: stamp for seq, stamp, _t, _v in reports}
+    gaps = [1e3 * (by_seq[q] - by_seq[q - 1]) for q in sorted(by_seq) if q - 1 in by_seq and q > skip + 1]
+    tracked = sum(int((v.scores >= 0).any()) for *_x, v in reports)
+    rx = [t for _q, _s, t, _v in reports]
+    served = (len(rx) - 1) / (rx[-1] - rx[0]) if len(rx) > 1 and rx[-1] > rx[0] else float("nan")
+    return gaps, (f"{len(reports)}/{frames} reports at the server ({served:.1f}/s received), "
+                  f"{tracked} with a tracked identity")
+
+
+def _cli_paper_flag(exe: str, command: str) -> list[str] | None:
+    """How ``gazesel COMMAND`` is told to run the paper's method (``--method paper`` or ``--paper``), or ``None``."""
+    import subprocess
+
+    text = subprocess.run([exe, command, "--help"], capture_output=True, text=True, timeout=60).stdout
+    if "--method" in text:
+        return ["--method", "paper"]
+    if "--paper" in text:
+        return ["--paper"]
+    return None
+
+
+def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[int], repeat: int,
+                   robot: bool = True) -> None:
+    """Sustained frame times of the library call, of ``gazesel track`` and (``robot``) of
+    ``gazesel robot --video --rate 0`` with a local ``gazesel serve``, end to end, beside the
+    naive pipeline in the same run."""
     import os
     import tempfile
 
@@ -513,9 +635,15 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
     camera = PinholeCamera.from_fov(WIDTH, HEIGHT, math.radians(60.0))
     exe = str(Path(sys.executable).with_name("gazesel"))
     skip = 10  # the first frames: tracks start, windows fill
+    track_paper = _cli_paper_flag(exe, "track")
+    robot_paper = _cli_paper_flag(exe, "robot") if robot else None
     print(f"Throughput at {WIDTH}x{HEIGHT}, 3 moving faces, {frames} frames per clip (frame times in ms, after the "
-          f"first {skip}; fps = frames / their summed time; load = os.getloadavg() 1-min before-after each run; "
-          f"{os.cpu_count()} cores)")
+          f"first {skip}; fps = frames / their summed time; naive = this row's fps over the naive row's above it "
+          f"(library rows: the library's naive row; command-line rows: gazesel track's naive row); load = "
+          f"os.getloadavg() 1-min before-after each run; {os.cpu_count()} cores)")
+    if robot:
+        print("gazesel robot rows: --video CLIP --rate 0 (unpaced) reporting over Zenoh on 127.0.0.1 to a local "
+              "gazesel serve --record; frame time = gap between consecutive reports' robot stamps")
     with tempfile.TemporaryDirectory() as tmp:
         gpath = Path(tmp) / "gallery.npz"
         gallery.save(gpath)
@@ -528,12 +656,13 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
             print(_HEADER)
             for rep_i in range(repeat):
                 library = [
-                    ("library: naive (paper), gallery", PerceptionConfig.paper(), gallery, naive_frames),
+                    ("library: naive (paper), gallery", _paper_perception(), gallery, naive_frames),
                     ("library: in-process, detect, gallery", PerceptionConfig(), gallery, frames),
                     ("library: in-process, refit, gallery", PerceptionConfig(follow="refit"), gallery, frames),
                     ("library: 2 workers, refit, gallery", PerceptionConfig(follow="refit", workers=2), gallery, frames),
                     ("library: 2 workers, refit, no gallery", PerceptionConfig(follow="refit", workers=2), None, frames),
                 ]
+                naive_fps = None
                 for label, cfg, g, n in library:
                     load0 = os.getloadavg()[0]
                     p = Perception(camera, g, cfg, embedder=embedder if g is not None else None)
@@ -550,19 +679,43 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
                             tracks.update(f.track for f in out.faces)
                             faces += len(out.faces)
                     print(_stats_row(label, ms, (load0, os.getloadavg()[0]),
-                                     f"{len(tracks)} tracks, {faces / (skip + n):.2f} faces/frame"))
-                cli = [
-                    ("gazesel track --paper --gallery (naive)", ["--paper", "--gallery", str(gpath),
-                                                                 "--max-frames", str(skip + 1 + naive_frames)]),
+                                     f"{len(tracks)} tracks, {faces / (skip + n):.2f} faces/frame", naive_fps))
+                    if naive_fps is None:
+                        naive_fps = frame_stats(ms)["fps"]
+                cli: list[tuple[str, list[str]]] = []
+                if track_paper is not None:
+                    cli.append((f"gazesel track {' '.join(track_paper)} --gallery (naive)",
+                                [*track_paper, "--gallery", str(gpath), "--max-frames", str(skip + 1 + naive_frames)]))
+                cli += [
                     ("gazesel track (default: in process, detect)", []),
                     ("  same, --gallery", ["--gallery", str(gpath)]),
                     ("gazesel track --workers 2 --follow refit", ["--workers", "2", "--follow", "refit"]),
                     ("  same, --gallery", ["--workers", "2", "--follow", "refit", "--gallery", str(gpath)]),
                 ]
+                naive_fps = None
                 for label, extra in cli:
                     load0 = os.getloadavg()[0]
                     ms, what = _cli_frame_times([exe, "track", str(clip), "--json", "--quiet", *extra], skip)
-                    print(_stats_row(label, ms, (load0, os.getloadavg()[0]), what))
+                    print(_stats_row(label, ms, (load0, os.getloadavg()[0]), what, naive_fps))
+                    if naive_fps is None and "(naive)" in label:
+                        naive_fps = frame_stats(ms)["fps"]
+                if not robot:
+                    continue
+                rows: list[tuple[str, list[str], int]] = []
+                if robot_paper is not None:
+                    rows.append((f"gazesel robot {' '.join(robot_paper)} --gallery (naive)",
+                                 [*robot_paper, "--gallery", str(gpath), "--count", str(skip + 1 + naive_frames)],
+                                 skip + 1 + naive_frames))
+                rows += [
+                    ("gazesel robot --rate 0 + serve (default)", [], frames),
+                    ("  same, --gallery", ["--gallery", str(gpath)], frames),
+                ]
+                for label, extra, n in rows:
+                    load0 = os.getloadavg()[0]
+                    ms, what = _robot_frame_times(exe, clip, n, extra, skip, Path(tmp))
+                    print(_stats_row(label, ms, (load0, os.getloadavg()[0]), what, naive_fps))
+                    if "(naive)" in label:
+                        naive_fps = frame_stats(ms)["fps"]
 
 
 # ----------------------------------------------------------------------------- accuracy
@@ -585,7 +738,7 @@ def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = 
     if variant is not None:
         configs.append(variant)
     if naive:
-        configs.append(("naive (paper)", PerceptionConfig.paper()))
+        configs.append(("naive (paper)", _paper_perception()))
     cols = None
     print("Synthetic sequences (dlib 'johns' crops 6-10 unseen at enrolment, over dogs.jpg), 640x480")
     for sc_name in scenarios:
@@ -707,6 +860,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[90, 52], metavar="PX",
                     help="face widths of the throughput clips (default: 90 52)")
     ap.add_argument("--repeat", type=int, default=1, help="throughput: run every row this many times")
+    ap.add_argument("--no-robot", action="store_true",
+                    help="throughput: skip the gazesel robot --video --rate 0 rows (which start a local gazesel serve)")
     ap.add_argument("--stages", action="store_true",
                     help="the per-stage breakdown of the in-process pipeline (medians) instead of the throughput")
     ap.add_argument("--accuracy", action="store_true", help="measure tracking accuracy instead of speed")
@@ -752,7 +907,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     elif args.stages:
         run_speed(args.frames, args.naive_frames, args.data)
     else:
-        run_throughput(args.data, args.frames, args.naive_frames, args.sizes, args.repeat)
+        run_throughput(args.data, args.frames, args.naive_frames, args.sizes, args.repeat, robot=not args.no_robot)
     return 0
 
 
