@@ -43,7 +43,7 @@ DATA = ROOT / ".." / "shared" / "data"
 sys.path.insert(0, str(ROOT))
 
 from gazesel.vision.identity import (  # noqa: E402
-    DEFAULT_THRESHOLD,
+    DEFAULT_MATCH_DISTANCE,
     FaceEmbedder,
     IdentityGallery,
 )
@@ -184,7 +184,7 @@ def embed_scaled(embedder: FaceEmbedder, faces: list[Face], width_px: float, det
 
 
 def leave_one_out(faces: list[Face], gallery_emb: np.ndarray, query_emb: np.ndarray,
-                  threshold: float = DEFAULT_THRESHOLD) -> dict[str, float]:
+                  threshold: float = DEFAULT_MATCH_DISTANCE) -> dict[str, float]:
     """Accuracy of the decisions when each query is held out of the gallery (with its duplicates).
 
     A query whose person has no other image is a stranger: correct iff "unknown".
@@ -214,7 +214,7 @@ def leave_one_out(faces: list[Face], gallery_emb: np.ndarray, query_emb: np.ndar
 
 
 def stranger_rates(faces: list[Face], gallery_emb: np.ndarray, query_emb: np.ndarray,
-                   threshold: float = DEFAULT_THRESHOLD) -> tuple[int, int, float]:
+                   threshold: float = DEFAULT_MATCH_DISTANCE) -> tuple[int, int, float]:
     """Leave-one-person-out: (queries, false accepts, smallest stranger distance)."""
     people = list(dict.fromkeys(f.person for f in faces))
     n = fa = 0
@@ -280,7 +280,7 @@ def calibrate(sets: dict[str, list[Face]], emb: dict[str, np.ndarray], scaled_em
     rule = np.floor(100 * (hi_genuine + lo_impostor) / 2) / 100
     print(f"Rule: threshold = midpoint of the gap between the largest genuine distance (native or 45 px: "
           f"{hi_genuine:.3f}) and the smallest impostor distance ({lo_impostor:.3f}), rounded down to 0.01 "
-          f"-> {rule:.2f} (DEFAULT_THRESHOLD = {DEFAULT_THRESHOLD})")
+          f"-> {rule:.2f} (DEFAULT_MATCH_DISTANCE = {DEFAULT_MATCH_DISTANCE})")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -305,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
             detected_emb[(k, px)] = embed_scaled(embedder, faces, px, det, upsample=1)
         detected_emb[(k, -30.0)] = embed_scaled(embedder, faces, 30.0, det, upsample=2)
 
-    print(f"Identity: dlib ResNet embeddings, nearest-neighbour gallery, threshold {DEFAULT_THRESHOLD} "
+    print(f"Identity: dlib ResNet embeddings, nearest-neighbour gallery, threshold {DEFAULT_MATCH_DISTANCE} "
           f"(FaceEmbedder defaults: {embedder!r})")
     print("\nLeave-one-out identity accuracy (gallery at native size; 'accepted' = right name and under the "
           "threshold, 'rank-1' = nearest identity right; strangers = people with no other image):")

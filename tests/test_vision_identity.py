@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from gazesel.vision.identity import (
     DEFAULT_CONFIDENCE_SCALE,
-    DEFAULT_THRESHOLD,
+    DEFAULT_MATCH_DISTANCE,
     EMBEDDING_SIZE,
     GALLERY_VERSION,
     GalleryFormatError,
@@ -68,9 +68,9 @@ def test_confidence_is_one_half_exactly_at_the_threshold() -> None:
 def test_accepted_if_and_only_if_confidence_above_one_half() -> None:
     g = IdentityGallery()
     g.enroll("ann", unit(0))
-    for d in (0.0, 0.3, DEFAULT_THRESHOLD - 1e-9, DEFAULT_THRESHOLD + 1e-9, 0.8, 5.0):
+    for d in (0.0, 0.3, DEFAULT_MATCH_DISTANCE - 1e-9, DEFAULT_MATCH_DISTANCE + 1e-9, 0.8, 5.0):
         m = g.identify(at_distance(unit(0), d))[0]
-        assert m.known == (d <= DEFAULT_THRESHOLD)
+        assert m.known == (d <= DEFAULT_MATCH_DISTANCE)
         assert m.known == (m.best_confidence >= 0.5)
         assert m.distance == pytest.approx(d)
         # confidence is that of the outcome given
@@ -176,9 +176,9 @@ def test_gallery_parameters_are_checked(kwargs, match) -> None:
 
 def test_defaults_are_the_documented_calibration() -> None:
     g = IdentityGallery()
-    assert (g.threshold, g.confidence_scale) == (DEFAULT_THRESHOLD, DEFAULT_CONFIDENCE_SCALE)
+    assert (g.threshold, g.confidence_scale) == (DEFAULT_MATCH_DISTANCE, DEFAULT_CONFIDENCE_SCALE)
     # dlib's LFW threshold is 0.6; the calibrated one is stricter (no stranger accepted)
-    assert 0.4 < DEFAULT_THRESHOLD < 0.6
+    assert 0.4 < DEFAULT_MATCH_DISTANCE < 0.6
 
 
 # -- the file ------------------------------------------------------------------------------
@@ -280,7 +280,7 @@ def test_load_rejects_non_gallery_files(tmp_path) -> None:
 
 def test_votes_agree_with_identify(two_people: IdentityGallery) -> None:
     q = np.stack([at_distance(unit(0), 0.1), at_distance(unit(2) * 3.0, 0.2), unit(100) * 10,
-                  at_distance(unit(0), DEFAULT_THRESHOLD + 0.01)])
+                  at_distance(unit(0), DEFAULT_MATCH_DISTANCE + 0.01)])
     v = two_people.votes(q)
     assert v.dtype == np.int64
     np.testing.assert_array_equal(v, [0, 1, -1, -1])

@@ -25,7 +25,7 @@ function of that distance, 0.5 exactly at the acceptance threshold::
 
     confidence = 1 / (1 + exp((distance - threshold) / confidence_scale))
 
-so "accepted" and "confidence >= 0.5" are the same thing. :data:`DEFAULT_THRESHOLD` and
+so "accepted" and "confidence >= 0.5" are the same thing. :data:`DEFAULT_MATCH_DISTANCE` and
 :data:`DEFAULT_CONFIDENCE_SCALE` were calibrated on the deepface identity clusters and
 checked on other people (the Johns, face_recognition's knn examples, facenet-pytorch);
 ``docs/accuracy.md`` ("Identity") has the numbers and the command that reproduces them.
@@ -51,7 +51,7 @@ from .._validate import as_real_array, check_finite, check_identity
 
 __all__ = [
     "EMBEDDING_SIZE",
-    "DEFAULT_THRESHOLD",
+    "DEFAULT_MATCH_DISTANCE",
     "DEFAULT_CONFIDENCE_SCALE",
     "DEFAULT_MIN_FACE_PX",
     "GALLERY_FORMAT",
@@ -70,7 +70,7 @@ __all__ = [
 EMBEDDING_SIZE = 128
 """Length of a dlib ResNet face embedding."""
 
-DEFAULT_THRESHOLD = 0.5
+DEFAULT_MATCH_DISTANCE = 0.5
 """Largest embedding distance at which a face is accepted as an enrolled identity.
 
 Calibrated on the deepface clusters (13 people, anonymous): see ``docs/accuracy.md``.
@@ -454,13 +454,15 @@ class IdentityGallery:
     ----------
     threshold:
         Largest distance at which a face is accepted as an enrolled identity
-        (default :data:`DEFAULT_THRESHOLD`, calibrated on data).
+        (default :data:`DEFAULT_MATCH_DISTANCE`, calibrated on data).
     confidence_scale:
         Width of the logistic confidence (default :data:`DEFAULT_CONFIDENCE_SCALE`).
     """
 
     def __init__(
-        self, threshold: float = DEFAULT_THRESHOLD, confidence_scale: float = DEFAULT_CONFIDENCE_SCALE
+        self,
+        threshold: float = DEFAULT_MATCH_DISTANCE,
+        confidence_scale: float = DEFAULT_CONFIDENCE_SCALE,
     ) -> None:
         self.threshold = threshold
         self.confidence_scale = confidence_scale
@@ -469,7 +471,7 @@ class IdentityGallery:
     @property
     def threshold(self) -> float:
         """Largest embedding distance (Euclidean, dlib's 128-D space) at which a face is accepted
-        as an identity; the confidence is 0.5 there (default :data:`DEFAULT_THRESHOLD`)."""
+        as an identity; the confidence is 0.5 there (default :data:`DEFAULT_MATCH_DISTANCE`)."""
         return self._threshold
 
     @threshold.setter
