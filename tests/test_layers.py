@@ -20,8 +20,9 @@ LAYERS = {
     "vision": 2, "tracking": 2,
     "hw": 3,
     "fleet": 4,
-    "sim": 5,
-    "cli": 6, "__main__": 6,
+    "methods": 5,
+    "sim": 6,
+    "cli": 7, "__main__": 7,
 }
 
 

@@ -36,7 +36,11 @@ def register(sub: Any) -> None:
     p.add_argument("--scenarios", default=SCENARIO_KEYS, metavar="KEYS",
                    help="which scenarios, e.g. 'ad' (default: all of abcdef)")
     p.add_argument("--methods", default="paper,gazesel", metavar="M,M",
-                   help="comma-separated methods to compare: paper, gazesel (default: both)")
+                   help="comma-separated methods to compare: paper, gazesel or method files (.json, .toml; "
+                        "gazesel.methods.load_method), with distinct names (default: paper,gazesel)")
+    p.add_argument("--print-method", action="store_true",
+                   help="print the last method of --methods (the one compared with the others; by default "
+                        "gazesel's) as one JSON object and exit")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.add_argument("--out", metavar="DIR", help="write a top-down PNG per scenario and a summary plot here")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
@@ -50,7 +54,8 @@ def _fmt_time(v: float | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..sim import METHODS, paper_scenarios
+    from ..methods import print_method, resolve_method
+    from ..sim import paper_scenarios
     from ..sim.plot import PAPER_SUCCESS, PAPER_TIMES
     from ..sim.stats import format_interval
 
@@ -62,10 +67,22 @@ def run(args: argparse.Namespace) -> int:
     bad = [k for k in keys if k not in SCENARIO_KEYS]
     if not keys or bad or len(set(keys)) != len(keys):
         raise CommandError(f"--scenarios: expected distinct letters of {SCENARIO_KEYS!r}, got {args.scenarios!r}")
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in METHODS]
-    if not methods or unknown or len(set(methods)) != len(methods):
-        raise CommandError(f"--methods: expected distinct names of {sorted(METHODS)}, got {args.methods!r}")
+    specs_m = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not specs_m:
+        raise CommandError(f"--methods: expected paper, gazesel or method files, comma-separated, got {args.methods!r}")
+    resolved = {}
+    for spec in specs_m:
+        try:
+            m = resolve_method(spec)
+        except (ValueError, OSError) as exc:
+            raise CommandError(f"--methods: {exc}") from None
+        if m.name in resolved:
+            raise CommandError(f"--methods: expected methods with distinct names, got {m.name!r} twice")
+        resolved[m.name] = m
+    if args.print_method:
+        print_method(list(resolved.values())[-1])
+        return 0
+    methods = list(resolved)
     out_dir = None
     if args.out:
         out_dir = os.path.abspath(args.out)
@@ -93,12 +110,13 @@ def run(args: argparse.Namespace) -> int:
     jobs_n = args.jobs if args.jobs is not None else (1 if args.transport == "zenoh" else min(2, os.cpu_count() or 1))
     if jobs_n < 1 or jobs_n > 64:
         raise CommandError(f"--jobs: expected a number of processes in [1, 64], got {jobs_n}")
-    specs = [(m, k, args.seed + t, args.noise, args.transport, out_dir is not None and t == 0) for m, k, t in jobs]
+    specs = [(resolved[m], k, args.seed + t, args.noise, args.transport, out_dir is not None and t == 0)
+             for m, k, t in jobs]
     try:
         if jobs_n == 1:
             done = (_one(spec) for spec in specs)
             for (m, k, *_), o in zip(specs, done):
-                results[m][k].append(o)
+                results[m.name][k].append(o)
                 if bar is not None:
                     bar.update(1)
         else:
@@ -115,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
                     if bar is not None:
                         bar.update(1)
             for (m, k, *_), o in zip(specs, outs):
-                results[m][k].append(o)
+                results[m.name][k].append(o)
     except ImportError as exc:
         raise CommandError(str(exc), 1) from None
     except (TimeoutError, ConnectionError) as exc:
@@ -211,7 +229,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _one(spec: tuple[str, str, int, str, str, bool]) -> Any:
+def _one(spec: tuple[Any, str, int, str, str, bool]) -> Any:
     """One trial (runs in a worker process with ``--jobs`` > 1)."""
     from ..sim import paper_scenarios
     from ..sim import run as run_sim

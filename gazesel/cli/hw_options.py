@@ -45,6 +45,7 @@ __all__ = [
     "build_feedback",
     "parse_pose_deg",
     "check_approach_arguments",
+    "approach_config",
 ]
 
 
@@ -134,21 +135,19 @@ def add_driver_arguments(parser: argparse.ArgumentParser) -> None:
                    help="Zenoh endpoint to listen on for poses (repeatable)")
 
     a = parser.add_argument_group("approach and speech")
-    a.add_argument("--stop-distance", type=float, default=0.35, metavar="M",
-                   help="stop this far from the person (default %(default)g m, the paper's 35 cm)")
-    a.add_argument("--center-tolerance-deg", type=float, default=10.0, metavar="DEG",
-                   help="keep the face centred within +-DEG (default %(default)g, the paper's value)")
-    a.add_argument("--search-tolerance-deg", type=float, default=10.0, metavar="DEG",
-                   help="drive toward an unseen person only while |alpha| < DEG (default %(default)g)")
-    a.add_argument("--max-speed", type=float, default=0.3, metavar="M_S", help="approach speed limit (m/s)")
-    a.add_argument("--max-turn-rate", type=float, default=1.5, metavar="RAD_S", help="approach turn-rate limit (rad/s)")
-    a.add_argument("--approach", choices=("paper", "gazesel"), default="paper",
-                   help="the behaviour beyond driving up: paper = stop where it is when deselected (default); "
-                        "gazesel = gazesel.hw.approach.GAZESEL_APPROACH (return home after 2 s, stay with a person "
-                        "reached through 8 s of withdrawal); the options below override either")
+    a.add_argument("--stop-distance", type=float, default=None, metavar="M",
+                   help="stop this far from the person (default: the method's, 0.35 m, the paper's 35 cm)")
+    a.add_argument("--center-tolerance-deg", type=float, default=None, metavar="DEG",
+                   help="keep the face centred within +-DEG (default: the method's, 10, the paper's value)")
+    a.add_argument("--search-tolerance-deg", type=float, default=None, metavar="DEG",
+                   help="drive toward an unseen person only while |alpha| < DEG (default: the method's, 10)")
+    a.add_argument("--max-speed", type=float, default=None, metavar="M_S",
+                   help="approach speed limit (m/s; default: the method's, 0.3)")
+    a.add_argument("--max-turn-rate", type=float, default=None, metavar="RAD_S",
+                   help="approach turn-rate limit (rad/s; default: the method's, 1.5)")
     a.add_argument("--return-home", action=argparse.BooleanOptionalAction, default=None,
                    help="when the selection is withdrawn for --return-delay, drive back to where the robot was "
-                        "selected (paper: no, gazesel: yes)")
+                        "selected (default: the method's; paper: no, gazesel: yes)")
     a.add_argument("--return-delay", type=float, default=None, metavar="S",
                    help="with --return-home: how long the selection must stay withdrawn (default 2 s)")
     a.add_argument("--engage-hold", type=float, default=None, metavar="S",
@@ -289,6 +288,8 @@ def check_approach_arguments(args: argparse.Namespace) -> None:
         "max_omega": args.max_turn_rate,
     }
     for field, value in values.items():
+        if value is None:  # not given: the method's value
+            continue
         option, expected = _APPROACH_FLAGS[field]
         ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
         if ok and option.endswith("-deg"):
@@ -303,40 +304,39 @@ def check_approach_arguments(args: argparse.Namespace) -> None:
             raise ValueError(f"--{field.replace('_', '-')}: expected {unit} >= 0, got {value!r}")
 
 
-def _behaviour(args: argparse.Namespace) -> dict[str, Any]:
-    """``--approach``'s preset with the explicit options on top (``None``: not given)."""
-    from ..hw.approach import GAZESEL_APPROACH, ApproachConfig
+def approach_config(args: argparse.Namespace, base: Any = None) -> Any:
+    """``base`` (an :class:`~gazesel.hw.approach.ApproachConfig`, default gazesel's: the
+    method's) with the approach options that were given on top."""
+    import dataclasses
 
-    base = GAZESEL_APPROACH if getattr(args, "approach", "paper") == "gazesel" else ApproachConfig()
-    out = {}
-    for field in ("return_home", "return_delay", "engage_hold", "switch_hold", "engage_margin"):
-        value = getattr(args, field, None)
-        out[field] = getattr(base, field) if value is None else value
-    out["return_home"] = bool(out["return_home"])
-    return out
-
-
-def build_controller(args: argparse.Namespace) -> Any:
-    """The :class:`~gazesel.hw.approach.ApproachController` with the options' numbers."""
-    from ..hw.approach import ApproachConfig, ApproachController
+    from ..hw.approach import ApproachConfig
 
     check_approach_arguments(args)
+    cfg = ApproachConfig() if base is None else base
+    changes: dict[str, Any] = {}
+    for field, (option, _) in _APPROACH_FLAGS.items():
+        value = getattr(args, option[2:].replace("-", "_"), None)
+        if value is not None:
+            changes[field] = math.radians(value) if option.endswith("-deg") else float(value)
+    for field in ("return_home", "return_delay", "engage_hold", "switch_hold", "engage_margin"):
+        value = getattr(args, field, None)
+        if value is not None:
+            changes[field] = bool(value) if field == "return_home" else float(value)
     try:
-        cfg = ApproachConfig.from_degrees(
-            center_tolerance_deg=args.center_tolerance_deg,
-            search_tolerance_deg=args.search_tolerance_deg,
-            stop_distance=args.stop_distance,
-            max_v=args.max_speed,
-            max_omega=args.max_turn_rate,
-            **_behaviour(args),
-        )
+        return dataclasses.replace(cfg, **changes)
     except (TypeError, ValueError) as exc:
         message = str(exc)
         for field, (option, _) in _APPROACH_FLAGS.items():  # name the option, not the config field
             if message.startswith(f"ApproachConfig.{field}:"):
                 raise ValueError(f"{option}:{message.split(':', 1)[1]}") from None
         raise ValueError(f"approach options: {exc}") from None
-    return ApproachController(cfg)
+
+
+def build_controller(args: argparse.Namespace, base: Any = None) -> Any:
+    """The :class:`~gazesel.hw.approach.ApproachController` of :func:`approach_config`."""
+    from ..hw.approach import ApproachController
+
+    return ApproachController(approach_config(args, base))
 
 
 def build_speaker(args: argparse.Namespace) -> Any:
@@ -345,9 +345,10 @@ def build_speaker(args: argparse.Namespace) -> Any:
     return Speaker(args.speech)
 
 
-def build_feedback(args: argparse.Namespace, robot: Any, names: Any = None) -> Any:
+def build_feedback(args: argparse.Namespace, robot: Any, names: Any = None, base: Any = None) -> Any:
     """A :class:`~gazesel.hw.feedback.SelectionFeedback` for *robot* with the options' speech
-    engine and approach numbers; ``names`` maps identities to the names to say."""
+    engine and approach numbers on ``base`` (the method's approach); ``names`` maps
+    identities to the names to say."""
     from ..hw.feedback import SelectionFeedback
 
-    return SelectionFeedback(robot, speaker=build_speaker(args), controller=build_controller(args), names=names)
+    return SelectionFeedback(robot, speaker=build_speaker(args), controller=build_controller(args, base), names=names)

@@ -36,6 +36,7 @@ def _hw_cli() -> Any:
 
 
 def register(sub: Any) -> None:
+    from .method_options import add_method_arguments
     from .serve_cmd import add_zenoh_arguments
 
     p = sub.add_parser(
@@ -56,12 +57,13 @@ def register(sub: Any) -> None:
             "and close everything."
         ),
     )
-    p.add_argument("--id", required=True, metavar="R", help="this robot's id (as in the reports)")
+    p.add_argument("--id", metavar="R", help="this robot's id (as in the reports; required)")
     p.add_argument("--fleet", default="default", help="fleet id (default: %(default)s)")
-    p.add_argument("--connect", action="append", required=True, metavar="ENDPOINT",
-                   help="the server's Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="the server's Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (repeatable; required)")
     p.add_argument("--secret-file", metavar="K", help="shared secret: sign every report with HMAC-SHA256")
-    src = p.add_mutually_exclusive_group(required=True)
+    add_method_arguments(p)
+    src = p.add_mutually_exclusive_group()
     src.add_argument("--replay", metavar="REPORT.json", help="re-send this score report (format of `gazesel select`)")
     src.add_argument("--camera", type=int, metavar="N", help="score the faces seen by camera N (OpenCV index)")
     src.add_argument("--video", metavar="FILE", help="score the faces of a video file (paced at --rate or its fps)")
@@ -220,15 +222,40 @@ def _connect_driver(driver: Any, args: argparse.Namespace) -> None:
             raise CommandError(f"--driver {args.driver}: {exc}", 1) from None
 
 
-def run(args: argparse.Namespace) -> int:
+def effective_method(args: argparse.Namespace) -> Any:
+    """``--method`` with this command's flags applied (``--detect-every``, the approach options)."""
+    from dataclasses import replace
+
+    from .method_options import method_from_args
+
+    method = method_from_args(args)
+    if args.detect_every is not None:
+        if args.detect_every < 1:
+            raise CommandError(f"--detect-every: expected a positive number, got {args.detect_every}")
+        method = method.replace(perception=replace(method.perception, detect_every=args.detect_every))
     hw = _hw_cli()
-    if hw is not None and hasattr(hw, "check_approach_arguments") and hasattr(args, "stop_distance"):
+    if hw is not None and hasattr(hw, "approach_config") and hasattr(args, "stop_distance"):
         # every approach number is checked before any connection is waited for, also with
         # --replay (which drives nothing but must not accept a typo silently)
         try:
-            hw.check_approach_arguments(args)
+            method = method.replace(approach=hw.approach_config(args, method.approach))
         except ValueError as exc:
             raise CommandError(str(exc)) from None
+    return method
+
+
+def run(args: argparse.Namespace) -> int:
+    from .method_options import print_and_exit
+
+    method = effective_method(args)
+    if print_and_exit(args, method):
+        return 0
+    missing = [flag for flag, value in (("--id", args.id), ("--connect", args.connect)) if not value]
+    if missing:
+        raise CommandError(f"{' and '.join(missing)}: required (this robot's id and the server's endpoint)")
+    if args.replay is None and args.camera is None and args.video is None:
+        raise CommandError("--replay, --camera or --video: required (what the robot reports)")
+    args.method_resolved = method
     if args.replay is not None:
         if getattr(args, "ros2", False):
             raise CommandError("--ros2: needs --camera or --video (the REP-155 topics come from the perception)")
@@ -376,14 +403,13 @@ def _run_perception(args: argparse.Namespace) -> int:
     from .serve_cmd import install_stop_handlers
 
     secret, config = _checked_common(args)
+    method = args.method_resolved
     rep_opts = _rep155_options(args)
     flag = "--camera" if args.camera is not None else "--video"
     if args.camera is not None and args.camera < 0:
         raise CommandError(f"--camera: expected a camera index >= 0, got {args.camera}")
     if args.video is not None and not Path(args.video).is_file():
         raise CommandError(f"--video: no such file {args.video!r}")
-    if args.detect_every is not None and args.detect_every < 1:
-        raise CommandError(f"--detect-every: expected a positive number, got {args.detect_every}")
     if not (0.0 < args.hfov_deg < 180.0):
         raise CommandError(f"--hfov-deg: expected degrees in (0, 180), got {args.hfov_deg:g}")
     static: dict[str, Any] = {}
@@ -418,7 +444,7 @@ def _run_perception(args: argparse.Namespace) -> int:
             from ..hw.feedback import SelectionFeedback, Speaker
 
             feedback = SelectionFeedback(driver, speaker=hw.build_speaker(args) if speak else Speaker("silent"),
-                                         controller=hw.build_controller(args))
+                                         controller=hw.build_controller(args, method.approach))
         elif speak:
             speaker = hw.build_speaker(args)
     except (ValueError, TypeError) as exc:
@@ -440,7 +466,6 @@ def _run_perception(args: argparse.Namespace) -> int:
         if args.video is not None and rate is None:
             rate = frames.fps
         from ..vision.camera import PinholeCamera
-        from ..vision.pipeline import Perception, PerceptionConfig
 
         w, h = frames.size  # type: ignore[misc]
         camera = calibrated or PinholeCamera.from_fov(w, h, math.radians(args.hfov_deg))
@@ -451,12 +476,7 @@ def _run_perception(args: argparse.Namespace) -> int:
                 camera.check_image(np.zeros((h, w, 3), dtype=np.uint8), flag)
             except ValueError as exc:
                 raise CommandError(f"--calibration: {exc}") from None
-        cfg = PerceptionConfig()
-        if args.detect_every is not None:
-            from dataclasses import replace
-
-            cfg = replace(cfg, detect_every=args.detect_every)
-        perception = Perception(camera, gallery, cfg)
+        perception = method.build_perception(camera, gallery)
 
         _connect_driver(driver, args)
         if not _open_transport(transport, args, stop):
@@ -500,7 +520,8 @@ def _run_perception(args: argparse.Namespace) -> int:
             rep = Rep155Publisher(ros_dp, args.id, (int(w), int(h)), **rep_opts)
             rep.open()
         loop = RobotLoop(node, perception, poses, robots=robots, feedback=feedback, speaker=speaker,
-                         sim=driver if isinstance(driver, SimRobot) else None, publisher=publisher, ros2=rep)
+                         sim=driver if isinstance(driver, SimRobot) else None, publisher=publisher, ros2=rep,
+                         reporting=method.reporting)
         print(f"gazesel robot: {args.id} connected to {', '.join(config.connect)}; scoring {', '.join(robots)}",
               file=sys.stderr, flush=True)
         warned = [False]

@@ -14,6 +14,8 @@ from ._common import CommandError
 
 
 def register(sub: Any) -> None:
+    from .method_options import add_method_arguments
+
     p = sub.add_parser(
         "track",
         help="track faces in a video or camera with stable identities and gaze angles",
@@ -28,7 +30,8 @@ def register(sub: Any) -> None:
             "saying how many frames were read of how many claimed."
         ),
     )
-    p.add_argument("source", metavar="VIDEO_OR_CAMERA_INDEX", help="a video file, or a camera index such as 0")
+    p.add_argument("source", metavar="VIDEO_OR_CAMERA_INDEX", nargs="?",
+                   help="a video file, or a camera index such as 0 (required)")
     p.add_argument("--gallery", metavar="G", help="identity gallery file (.npz, from `gazesel enroll`)")
     p.add_argument("--json", action="store_true", help="print one JSON line per frame on stdout")
     p.add_argument("--out", metavar="ANNOTATED.mp4", help="write the annotated video here")
@@ -36,18 +39,17 @@ def register(sub: Any) -> None:
                    help="camera calibration file (OpenCV YAML/JSON, see PinholeCamera.load); --camera is the old name")
     p.add_argument("--hfov-deg", type=float, default=60.0, metavar="DEG",
                    help="horizontal field of view when no --camera is given (default: %(default)g, a typical webcam)")
+    add_method_arguments(p)
     p.add_argument("--detect-every", type=int, default=None, metavar="N",
-                   help="full-frame detection every N frames, in this process (default: with --workers 0, the "
-                        "library's 10; with workers the search runs whenever its worker is free)")
-    p.add_argument("--paper", action="store_true",
-                   help="the paper's per-frame pipeline: full-frame detection and an embedding for every face every frame")
-    p.add_argument("--workers", type=int, default=0, metavar="N",
+                   help="full-frame detection every N frames, in this process (default: the method's, 10 for "
+                        "gazesel's, 1 for the paper's; with workers the search runs whenever its worker is free)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes for the full-frame search and the embeddings, so that no frame waits for "
                         "them (e.g. 2; faster, but new faces and their identities come some frames later, see "
-                        "docs/performance.md); default: 0, everything in this process, in order")
-    p.add_argument("--follow", choices=("detect", "refit"), default="detect",
-                   help="follow a face between searches by re-detecting it in its region every frame (default) or "
-                        "by refitting its landmarks (with --workers, the faster choice)")
+                        "docs/performance.md); default: the method's, 0: everything in this process, in order")
+    p.add_argument("--follow", choices=("detect", "refit"), default=None,
+                   help="follow a face between searches by re-detecting it in its region every frame (the "
+                        "method's default) or by refitting its landmarks (with --workers, the faster choice)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -101,18 +103,36 @@ def _open(cv2: Any, source: str) -> tuple[Any, bool]:
     return cap, is_camera
 
 
-def run(args: argparse.Namespace) -> int:
-    if args.max_frames is not None and args.max_frames < 1:
-        raise CommandError(f"--max-frames: expected a positive number, got {args.max_frames}")
+def effective_method(args: argparse.Namespace) -> Any:
+    """``--method`` with ``--detect-every``, ``--workers`` and ``--follow`` applied."""
+    from dataclasses import replace
+
+    from .method_options import method_from_args
+
+    method = method_from_args(args)
     if args.detect_every is not None and args.detect_every < 1:
         raise CommandError(f"--detect-every: expected a positive number, got {args.detect_every}")
-    if not 0 <= args.workers <= 16:
+    if args.workers is not None and not 0 <= args.workers <= 16:
         raise CommandError(f"--workers: expected a number of worker processes in 0..16, got {args.workers}")
+    changes = {k: v for k, v in (("detect_every", args.detect_every), ("workers", args.workers),
+                                 ("follow", args.follow)) if v is not None}
+    return method.replace(perception=replace(method.perception, **changes)) if changes else method
+
+
+def run(args: argparse.Namespace) -> int:
+    from .method_options import print_and_exit
+
+    method = effective_method(args)
+    if print_and_exit(args, method):
+        return 0
+    if args.source is None:
+        raise CommandError("VIDEO_OR_CAMERA_INDEX: required (a video file or a camera index)")
+    if args.max_frames is not None and args.max_frames < 1:
+        raise CommandError(f"--max-frames: expected a positive number, got {args.max_frames}")
     if not (0.0 < args.hfov_deg < 180.0):
         raise CommandError(f"--hfov-deg: expected degrees in (0, 180), got {args.hfov_deg:g}")
     from ..vision._models import import_cv2
     from ..vision.camera import PinholeCamera
-    from ..vision.pipeline import Perception, PerceptionConfig
 
     cv2 = import_cv2()
     gallery = None
@@ -147,13 +167,10 @@ def run(args: argparse.Namespace) -> int:
                 raise CommandError(f"--calibration: {exc}") from None
         from dataclasses import replace
 
-        cfg = PerceptionConfig.paper() if args.paper else PerceptionConfig(follow=args.follow)
-        workers = args.workers
-        # a file is read faster than a camera: its frames wait for the first search and first embeddings
-        cfg = replace(cfg, workers=workers, first_wait=0.0 if is_camera else 1.0)
-        if args.detect_every is not None:
-            cfg = replace(cfg, detect_every=args.detect_every)
-        perception = Perception(camera, gallery, cfg)
+        if method.perception.workers and not is_camera and method.perception.first_wait == 0.0:
+            # a file is read faster than a camera: its frames wait for the first search and first embeddings
+            method = method.replace(perception=replace(method.perception, first_wait=1.0))
+        perception = method.build_perception(camera, gallery)
         from ..vision.workers import WorkerError
 
         try:

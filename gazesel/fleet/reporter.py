@@ -6,8 +6,9 @@ the world ``(x, y)`` of those identities with them. :class:`ScoreReporter` is th
 shared by the simulation (:func:`gazesel.sim.run`) and real robots
 (:class:`gazesel.fleet.robot_loop.RobotLoop`, behind ``gazesel robot --camera/--video``), so both run
 the same code. Between the tracker and the scores it can apply, per robot, three
-corrections (:class:`ReportingConfig`; :data:`PAPER_REPORTING`, all off, is the paper's
-behaviour: each frame's track poses as they are):
+corrections (:class:`ReportingConfig`; its defaults are gazesel's,
+:data:`gazesel.methods.PAPER` has them all off, the paper's behaviour: each frame's track
+poses as they are):
 
 * ``hold_missed`` — a confirmed track missed in this frame reports its pose at its last
   detection, not the filter's prediction (a Kalman prediction coasts on its velocity, e.g.
@@ -20,12 +21,9 @@ behaviour: each frame's track poses as they are):
   exponentially weighted mean of the reported face pose with this time constant (position
   and gaze direction as a unit vector), restarted when the identity was not reported for
   ``average_reset`` seconds. A head-pose error that drifts slowly is not removed by a
-  frame-rate filter; a mean over seconds halves the selection flicker in the simulation
-  (docs/experiments/simulation.md). Its cost: after a gaze change the mean lags (about 2 s for a
+  frame-rate filter; a mean over seconds reduces the selection flicker in the simulation
+  (docs/results.md). Its cost: after a gaze change the mean lags (about 2 s for a
   90 degree turn with 3 s).
-
-:data:`GAZESEL_REPORTING` holds gazesel's chosen values (the simulation's
-``GAZESEL_METHOD`` and ``RobotLoop``'s default).
 """
 
 from __future__ import annotations
@@ -37,7 +35,7 @@ from typing import Any, Hashable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ReportingConfig", "PAPER_REPORTING", "GAZESEL_REPORTING", "ReportFrame", "ScoreReporter"]
+__all__ = ["ReportingConfig", "ReportFrame", "ScoreReporter"]
 
 
 def _seconds(name: str, v: Any, *, positive: bool = False) -> float:
@@ -49,18 +47,19 @@ def _seconds(name: str, v: Any, *, positive: bool = False) -> float:
 
 @dataclass(frozen=True)
 class ReportingConfig:
-    """The options of :class:`ScoreReporter` (see the module docstring).
+    """The options of :class:`ScoreReporter` (see the module docstring); the defaults are gazesel's.
 
-    ``hold_missed`` (bool); ``max_jump`` metres between a track's consecutive detections
-    (``inf``: no jump check; used only with ``hold_missed``); ``jump_frames`` detections a
-    jump must hold to be accepted (>= 1); ``pose_average`` seconds (0: off);
+    ``hold_missed`` (bool, on; the paper: off); ``max_jump`` metres between a track's
+    consecutive detections (0.6: a person does not move 0.6 m between two frames at 10 fps;
+    ``inf``: no jump check; used only with ``hold_missed``); ``jump_frames`` detections a
+    jump must hold to be accepted (3); ``pose_average`` seconds (3; 0: off, the paper);
     ``average_reset`` seconds without a report of an identity after which its mean restarts.
     """
 
-    hold_missed: bool = False
-    max_jump: float = math.inf
+    hold_missed: bool = True
+    max_jump: float = 0.6
     jump_frames: int = 3
-    pose_average: float = 0.0
+    pose_average: float = 3.0
     average_reset: float = 1.0
 
     def __post_init__(self) -> None:
@@ -74,17 +73,6 @@ class ReportingConfig:
             raise ValueError(f"jump_frames: expected an integer >= 1, got {jf!r}")
         _seconds("pose_average", self.pose_average)
         _seconds("average_reset", self.average_reset, positive=True)
-
-
-PAPER_REPORTING = ReportingConfig()
-"""The paper's behaviour: each frame's track poses, scored as they are."""
-
-GAZESEL_REPORTING = ReportingConfig(hold_missed=True, max_jump=0.6, jump_frames=3, pose_average=3.0)
-"""gazesel's choice: hold a missed track's last detected pose, ignore for up to 3 detections
-a jump of more than 0.6 m (a person does not move 0.6 m between two frames at 10 fps), and
-average each identity's face pose over about 3 s (on 90 simulated trials with the paper's
-noise this raised the successes from 65 to 71 and cut the trials with flicker from 68 to
-35; docs/experiments/simulation.md)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,7 +111,7 @@ class ScoreReporter:
     """One robot's reporting state: a tracker update in, a :class:`ReportFrame` out.
 
     ``identities``: the tracker's identity labels, the report's columns in this order.
-    ``config``: a :class:`ReportingConfig` (default :data:`PAPER_REPORTING`, all off).
+    ``config``: a :class:`ReportingConfig` (default: gazesel's).
     Call :meth:`update` once per tracker update, with strictly increasing times.
     """
 
@@ -134,7 +122,7 @@ class ScoreReporter:
         if len(set(ids)) != len(ids):
             raise ValueError(f"identities: expected distinct labels, got {list(ids)!r}"[:200])
         if config is None:
-            config = PAPER_REPORTING
+            config = ReportingConfig()
         elif not isinstance(config, ReportingConfig):
             raise TypeError(f"config: expected a ReportingConfig, got {type(config).__name__}")
         self.identities = ids

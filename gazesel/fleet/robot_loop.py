@@ -9,9 +9,9 @@ Fig. 1), one camera frame per :meth:`RobotLoop.step`:
    identities and world face poses;
 3. turn its tracker update into score rows for **all** robots and the world ``(x, y)`` of
    every confirmed identity it tracks with a :class:`~gazesel.fleet.reporter.ScoreReporter`
-   (the same code the simulation runs; by default :data:`~gazesel.fleet.reporter.GAZESEL_REPORTING`:
-   a missed track holds its last detected pose, one-frame jumps are ignored, each
-   identity's pose is averaged over about 3 s) and send them as a
+   (by default gazesel's :class:`~gazesel.fleet.reporter.ReportingConfig`: a missed track
+   holds its last detected pose, one-frame jumps are ignored, each identity's pose is
+   averaged over about 3 s) and send them as a
    :class:`~gazesel.fleet.messages.ScoreReport` through a :class:`~gazesel.fleet.nodes.RobotNode`
    (``positions``; the server forwards the selecting person's mean position to the
    selected robot);
@@ -21,10 +21,19 @@ Fig. 1), one camera frame per :meth:`RobotLoop.step`:
    selecting face in view: keep it centred and drive up to the stopping distance; not in
    view: turn toward ``Assignment.position`` by Eq 7 and drive), stop when deselected.
 
-Everything is injected (the frame source is any iterable of BGR frames, the clock a
+Everything is injected (the frame source is any iterable of frames, the clock a
 callable), so the loop runs in a research script, in a test with the in-process
-transport and a :class:`~gazesel.hw.twin.SimRobot` on simulated time, and behind
-``gazesel robot --camera N | --video FILE``::
+transport and a :class:`~gazesel.hw.twin.SimRobot` on simulated time, behind
+``gazesel robot --camera N | --video FILE``, and in the simulation
+(:func:`gazesel.sim.run`), whose robots are this loop with the sensor model's observations
+in place of camera frames (:class:`gazesel.sim.SensorPerception`): one composition.
+
+**Step order.** Within one :meth:`RobotLoop.step` the robot reports, then takes the
+selection that has reached it so far (the answer to its earlier reports; the answer to this
+report arrives over the network later) and acts on it. The simulation runs every robot's step
+for a frame, then the server, whose answers reach the robots before their next frame: one
+frame of latency, as on a fleet whose server answers within a frame.
+::
 
     loop = RobotLoop(node, perception, poses, robots=["robot_0", "robot_1"],
                      feedback=SelectionFeedback(robot), sim=robot)
@@ -266,7 +275,9 @@ class RobotLoop:
     ----------
     node: an open-able :class:`~gazesel.fleet.nodes.RobotNode` (the caller opens and closes it).
     perception: a :class:`~gazesel.vision.pipeline.Perception` (or anything with the same
-        ``process(frame, robot_pose=, fleet_poses=, robots=, timestamp=)``).
+        ``process(frame, robot_pose=, fleet_poses=, robots=, timestamp=)`` returning a
+        :class:`~gazesel.vision.pipeline.PerceptionFrame`, e.g. the simulation's
+        :class:`~gazesel.sim.SensorPerception`).
     poses: a pose source (``get(robot)`` -> a stamped pose with ``as_array()``, raising
         ``LookupError`` when unknown or stale), e.g. :class:`FleetPoseSource`.
     robots: the fleet's robot names to score, this robot included (default: this robot
@@ -282,11 +293,10 @@ class RobotLoop:
         :class:`~gazesel.hw.pose.ZenohPosePublisher`): this robot's pose is published at
         every step for the other robots of the fleet.
     reporting: the :class:`~gazesel.fleet.reporter.ReportingConfig` of the robot's
-        :class:`~gazesel.fleet.reporter.ScoreReporter` (default
-        :data:`~gazesel.fleet.reporter.GAZESEL_REPORTING`, what the simulation's gazesel method
-        runs; :data:`~gazesel.fleet.reporter.PAPER_REPORTING` reports each frame's track poses as
-        they are, the paper's behaviour). The reported poses also place the selecting face
-        for the approach, so a face missed for a frame is still approached.
+        :class:`~gazesel.fleet.reporter.ScoreReporter` (default gazesel's;
+        ``gazesel.methods.PAPER.reporting`` reports each frame's track poses as they are, the
+        paper's behaviour). The reported poses also place the selecting face for the
+        approach, so a face missed for a frame is still approached.
     ros2: optional object with ``publish(step)`` (a
         :class:`~gazesel.ros2.rep155.Rep155Publisher`): every step's faces, persons, identity
         matches and face/gaze frames go out as ROS 2 REP-155 topics.
@@ -307,7 +317,7 @@ class RobotLoop:
         reporting: Any = None,
         ros2: Any = None,
     ) -> None:
-        from .reporter import GAZESEL_REPORTING, ReportingConfig
+        from .reporter import ReportingConfig
 
         self.robot = str(getattr(node, "robot", ""))
         if not self.robot or not callable(getattr(node, "report", None)) or not callable(getattr(node, "poll", None)):
@@ -339,7 +349,7 @@ class RobotLoop:
         if ros2 is not None and not callable(getattr(ros2, "publish", None)):
             raise TypeError(f"ros2: expected a REP-155 publisher with publish(step), got {type(ros2).__name__}")
         if reporting is None:
-            reporting = GAZESEL_REPORTING
+            reporting = ReportingConfig()
         elif not isinstance(reporting, ReportingConfig):
             raise TypeError(f"reporting: expected a gazesel.fleet.reporter.ReportingConfig, got {type(reporting).__name__}")
         self.reporting = reporting
@@ -371,7 +381,7 @@ class RobotLoop:
         return arr
 
     def step(self, frame: Any) -> RobotStep:
-        """Process one BGR frame and act on the selection; see the module docstring."""
+        """Process one frame (what the perception takes) and act on the selection; see the module docstring."""
         now = float(self.clock())
         if self._t0 is None:
             self._t0 = now

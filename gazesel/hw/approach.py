@@ -10,7 +10,11 @@ The paper's behaviour, with every number configurable in :class:`ApproachConfig`
   first rule applies;
 * **stop** when deselected or on a bump (the bump stop latches until :meth:`reset`).
 
-With ``ApproachConfig(return_home=True)`` (not in the paper, off by default) a robot whose
+:class:`ApproachConfig`'s defaults are gazesel's: ``return_home`` after 2 s, ``engage_hold``
+8 s, ``switch_hold`` 0 and ``engage_margin`` 0.15 m; :data:`gazesel.methods.PAPER` turns
+them off (the paper's behaviour).
+
+With ``return_home`` (not in the paper) a robot whose
 selection has been withdrawn for ``return_delay`` seconds after it moved goes back to where
 it stood when it was selected (state ``RETURNING``: turn toward that spot, drive there,
 turn to the heading it had), instead of stopping where it is, e.g. next to someone who
@@ -20,7 +24,7 @@ there; a new selection interrupts it (the spot is kept). The delay is timed with
 ``now`` the caller passes to :meth:`ApproachController.update` (seconds, any monotonic
 clock; the controller reads no clock itself).
 
-With ``ApproachConfig(engage_hold=T)`` (not in the paper, 0 = off by default) a robot that
+With ``engage_hold=T`` (not in the paper; 0: off) a robot that
 has ARRIVED at the person who selected it stays engaged with that person: a change of its
 selection (to nobody, or to another person: pass ``identity=``) is followed only once it has
 lasted ``T`` seconds; until then the robot stands still (state ``HOLDING``). A selection
@@ -33,8 +37,8 @@ too. The hold is timed with ``now``, like ``return_delay``. ``switch_hold`` sets
 hold for a change to another person (``None``: ``engage_hold``; ``0``: a change to another
 person is followed at once, only a withdrawal is held): a robot that arrived at the wrong
 person is then corrected without delay. A change through nobody to another person counts
-from its start, with the hold of whatever the selection is now. ``engage_margin`` (m, 0 by
-default) engages a robot already while it approaches, once it is within that distance of its
+from its start, with the hold of whatever the selection is now. ``engage_margin`` (m; 0: at
+arrival only) engages a robot already while it approaches, once it is within that distance of its
 stopping distance (the braking profile makes the last centimetres slow).
 
 How it avoids oscillation and overshoot (decisions, the paper gives no control law):
@@ -64,7 +68,7 @@ from ..geometry import bearing, relative_position
 from .._validate import check_point, check_pose
 from .base import check_speed
 
-__all__ = ["ApproachConfig", "GAZESEL_APPROACH", "ApproachState", "ApproachCommand", "ApproachController"]
+__all__ = ["ApproachConfig", "ApproachState", "ApproachCommand", "ApproachController"]
 
 _ANYONE = object()  # the engagement key of a selection given without an identity
 
@@ -85,7 +89,7 @@ class ApproachState(str, Enum):
 
 @dataclass(frozen=True)
 class ApproachConfig:
-    """Every number of the behaviour (SI units; angles in radians).
+    """Every number of the behaviour (SI units; angles in radians); the defaults are gazesel's.
 
     ``stop_distance`` 0.35 m and the two 10 degree tolerances are the paper's values;
     the rest are this implementation's choices. ``return_home`` (bool) makes a deselected
@@ -110,12 +114,12 @@ selection has been withdrawn for ``return_delay`` seconds (0: at once). ``engage
     max_alpha: float = 3.0
     arrive_tolerance: float = 0.02
     rearm_distance: float = 0.15
-    return_home: bool = False
+    return_home: bool = True
     home_tolerance: float = 0.05
     return_delay: float = 2.0
-    engage_hold: float = 0.0
-    switch_hold: float | None = None
-    engage_margin: float = 0.0
+    engage_hold: float = 8.0
+    switch_hold: float | None = 0.0
+    engage_margin: float = 0.15
 
     def __post_init__(self) -> None:
         if not isinstance(self.return_home, bool):
@@ -148,19 +152,6 @@ selection has been withdrawn for ``return_delay`` seconds (0: at once). ``engage
         """The tolerances in degrees (the unit is in the name), the rest in SI."""
         return cls(center_tolerance=math.radians(center_tolerance_deg),
                    search_tolerance=math.radians(search_tolerance_deg), **kwargs)
-
-
-GAZESEL_APPROACH = ApproachConfig(return_home=True, return_delay=2.0, engage_hold=8.0, switch_hold=0.0,
-                                  engage_margin=0.15)
-"""gazesel's choice beyond the paper (the simulation's ``GAZESEL_METHOD``; ``gazesel robot
---approach gazesel``): a robot whose selection stays withdrawn for 2 s drives back to where
-it was selected instead of stopping next to someone who did not choose it; once it has
-reached its person (or come within 15 cm of its stopping distance) it stays with them
-through a withdrawal of up to 8 s, while a change to another person is followed at once.
-In the simulation with the paper's noise it succeeded in 50 more of 900 trials than stopping
-where it is (eight sets of a-f and random scenarios, every one of them better; equal with
-gazesel's measured noise; docs/experiments/simulation.md sections 6d and 7d). :class:`ApproachConfig`'s
-defaults stay the paper's behaviour."""
 
 
 @dataclass(frozen=True)

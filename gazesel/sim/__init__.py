@@ -4,8 +4,11 @@
   :func:`visible`;
 * :mod:`gazesel.sim.sensor` — the camera's sensor model and its noise presets
   (:data:`PAPER`, :data:`MEASURED`);
-* :mod:`gazesel.sim.run` — :func:`run` one experiment with gazesel's real tracker,
-  scoring, fleet transport, selection server and approach controller;
+* :mod:`gazesel.sim.perception` — :class:`SensorPerception`: the sensor model's
+  observations as a robot's perception (the seam where a real robot has its camera);
+* :mod:`gazesel.sim.run` — :func:`run` one experiment: every robot is the real
+  :class:`~gazesel.fleet.robot_loop.RobotLoop` composed by a :class:`gazesel.methods.Method`
+  (default :data:`gazesel.methods.GAZESEL`), with a real fleet transport and selection server;
 * :mod:`gazesel.sim.streams` — where a trial's noise comes from (its seed and scenario,
   never the method: :func:`~gazesel.sim.streams.trial_seed`);
 * :mod:`gazesel.sim.stats` — Wilson intervals, the exact sign test on paired trials and the
@@ -17,7 +20,8 @@ from __future__ import annotations
 
 from .sensor import MEASURED, NOISE_PRESETS, PAPER, NoiseModel, Observation, SensorModel, get_noise
 from .world import Person, Scenario, paper_scenarios, visible
-from .run import GAZESEL_METHOD, METHODS, PAPER_METHOD, Method, Outcome, Trace, run
+from .perception import SensorPerception
+from .run import Outcome, Trace, run
 
 __all__ = [
     "MEASURED",
@@ -31,12 +35,9 @@ __all__ = [
     "Scenario",
     "paper_scenarios",
     "visible",
-    "Method",
-    "PAPER_METHOD",
-    "GAZESEL_METHOD",
+    "SensorPerception",
     "Outcome",
     "Trace",
-    "METHODS",
     "run",
 ]
 

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from .._validate import as_real_array, check_finite, check_label_list
 from .association import _check_scale, as_boxes, associate, check_size_ratio
 from .identity import IdentityWindow, match_identities
-from .smoothing import FilterFactory, NoFilterFactory, PoseFilter
+from .smoothing import FilterFactory, NoFilterFactory, PoseFilter, SmoothingConfig
 
 __all__ = ["TrackerConfig", "Track", "TrackUpdate", "FaceTracker"]
 
@@ -65,29 +65,40 @@ def _nonneg_number(value: Any, name: str) -> float:
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """Every number of the paper's tracker; the defaults are the paper's (section III-A).
+    """Every number of the tracker; the defaults are gazesel's, :data:`gazesel.methods.PAPER`
+    holds the paper's (section III-A: ``window`` 5, ``remove_after`` 3, no size gate, no
+    confidence floor, no hysteresis).
 
     * ``search_scale`` — a detection continues a track when its centre lies in the track's
-      last box scaled by this factor about its centre (2: twice the face size).
+      last box scaled by this factor about its centre (2: twice the face size, the paper's).
     * ``max_size_ratio`` — and, when finite, when its width is within this factor of the
-      track's last box (``inf``, default: the paper's search area only; see
+      track's last box (2: a false positive inside a near face's box cannot take over the
+      face's track; ``inf``: the paper's search area only; see
       :mod:`gazesel.tracking.association`).
-    * ``window`` — identity observations buffered per track (5).
+    * ``window`` — identity observations buffered per track (15; the paper: 5).
     * ``confirm_after`` — consecutive detected frames after which a track is effective (5).
-    * ``remove_after`` — consecutive missed frames after which a track is removed (3).
+    * ``remove_after`` — consecutive missed frames after which a track is removed (10; the
+      paper: 3).
     * ``min_identity_confidence`` — a track can hold an identity only when its window's
-      confidence in it exceeds this (0: at least some evidence).
+      confidence in it exceeds this (2: at least 3 votes; the paper: 0, any evidence).
     * ``identity_hysteresis`` — bonus for a track's previous identity in the matching
-      (0: the paper's plain Hungarian matching every frame).
+      (5 votes; the paper: 0, plain Hungarian matching every frame).
+    * ``ego_motion`` — before each update, move every track's box by the image shift of the
+      robot's own turn since the previous frame (:func:`turn_boxes`; the perception that
+      owns the tracker knows the camera and the robot's pose), so a robot turning fast keeps
+      its tracks (the paper: off).
+
+    Measured: docs/results.md (each choice's effect on the simulated experiments).
     """
 
     search_scale: float = 2.0
-    max_size_ratio: float = math.inf
-    window: int = 5
+    max_size_ratio: float = 2.0
+    window: int = 15
     confirm_after: int = 5
-    remove_after: int = 3
-    min_identity_confidence: float = 0.0
-    identity_hysteresis: float = 0.0
+    remove_after: int = 10
+    min_identity_confidence: float = 2.0
+    identity_hysteresis: float = 5.0
+    ego_motion: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "search_scale", _check_scale(self.search_scale))
@@ -99,6 +110,9 @@ class TrackerConfig:
             self, "min_identity_confidence", _nonneg_number(self.min_identity_confidence, "min_identity_confidence")
         )
         object.__setattr__(self, "identity_hysteresis", _nonneg_number(self.identity_hysteresis, "identity_hysteresis"))
+        if not isinstance(self.ego_motion, (bool, np.bool_)):
+            raise TypeError(f"ego_motion: expected a bool, got {type(self.ego_motion).__name__} {self.ego_motion!r}")
+        object.__setattr__(self, "ego_motion", bool(self.ego_motion))
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,9 +235,11 @@ class FaceTracker:
 
     ``identities`` is the list of identity labels (the gallery's names; votes and
     confidence columns index it) or an integer ``K`` for labels ``0..K-1``. ``config`` is a
-    :class:`TrackerConfig`; keyword ``overrides`` replace single fields of it, e.g.
-    ``FaceTracker(["Mary", "Andy"], remove_after=5)``. ``filter_factory`` smooths each
-    track's pose and theta (default :class:`~gazesel.tracking.NoFilterFactory`: none).
+    :class:`TrackerConfig` (default: gazesel's); keyword ``overrides`` replace single fields
+    of it, e.g. ``FaceTracker(["Mary", "Andy"], remove_after=5)``. ``smoothing`` is the
+    Kalman filter on each track's pose and theta (:class:`~gazesel.tracking.SmoothingConfig`,
+    default gazesel's; ``None``: the paper's raw measurements); ``filter_factory`` replaces
+    it with any :class:`~gazesel.tracking.FilterFactory`.
     """
 
     def __init__(
@@ -231,6 +247,7 @@ class FaceTracker:
         identities: Sequence[Hashable] | int,
         config: TrackerConfig | None = None,
         *,
+        smoothing: SmoothingConfig | None = SmoothingConfig(),
         filter_factory: FilterFactory | None = None,
         **overrides: Any,
     ) -> None:
@@ -257,8 +274,10 @@ class FaceTracker:
             if unknown:
                 raise TypeError(f"unexpected keyword argument(s) {unknown}; TrackerConfig fields are {sorted(names)}")
             config = dataclasses.replace(config, **overrides)
+        if smoothing is not None and not isinstance(smoothing, SmoothingConfig):
+            raise TypeError(f"smoothing: expected a SmoothingConfig or None, got {type(smoothing).__name__}")
         if filter_factory is None:
-            filter_factory = NoFilterFactory()
+            filter_factory = NoFilterFactory() if smoothing is None else smoothing.factory()
         elif not callable(getattr(filter_factory, "create_filter", None)):
             raise TypeError(
                 f"filter_factory: expected an object with create_filter(z0, angular), got {type(filter_factory).__name__}"

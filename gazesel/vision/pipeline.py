@@ -11,7 +11,7 @@ identity) into one call per camera frame::
         ...
     out.scores  # (robots, identities): Eqs 1-6, -1 for identities this robot does not track
 
-**Fast by design** (:class:`PerceptionConfig`; the defaults):
+**Fast by design** (:class:`PerceptionConfig`; the defaults are gazesel's):
 
 * faces are re-detected only in a region around each track (its last box scaled by
   ``roi_scale``, resized so the face is about ``roi_face_px`` wide, the size dlib's HOG
@@ -24,8 +24,12 @@ identity) into one call per camera frame::
 * landmarks and head pose run for every detected face every frame (they are cheap and
   give θ).
 
-:meth:`PerceptionConfig.paper` is the paper's per-frame behaviour: a full-frame detection
-and an embedding for every face in every frame.
+``gazesel.methods.PAPER.perception`` is the paper's per-frame behaviour: a full-frame
+detection and an embedding for every face in every frame.
+
+When the robot's pose is given and the tracker's ``ego_motion`` is on, every track's box is
+moved by the image shift of the robot's turn since the previous frame before association
+(:func:`~gazesel.tracking.egomotion.turn_boxes` with the camera's focal length and centre).
 
 The components are duck-typed and injectable (``detector.detect(image, roi=None)``,
 ``landmarks.locate(image, boxes)``, ``headpose.estimate(landmarks68)``,
@@ -40,14 +44,16 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Hashable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import check_label_list, check_pose
-from ..tracking import FaceTracker, TrackerConfig, TrackUpdate
+from ..tracking import FaceTracker, SmoothingConfig, TrackerConfig, TrackUpdate
+from ..tracking.egomotion import turn_boxes
 from ..tracking.smoothing import FilterFactory
 
 __all__ = ["PerceptionConfig", "TrackedFace", "PerceptionFrame", "Perception", "IDENTITY_MODES", "FOLLOW_MODES",
@@ -55,7 +61,7 @@ __all__ = ["PerceptionConfig", "TrackedFace", "PerceptionFrame", "Perception", "
 
 IDENTITY_MODES = ("votes", "confidences")
 FOLLOW_MODES = ("detect", "refit")
-STAGES = ("detect", "roi_detect", "refit", "track", "landmarks", "headpose", "embed", "identify", "scores")
+STAGES = ("detect", "roi_detect", "refit", "track", "landmarks", "headpose", "embed", "identify")
 """Names of the per-stage timings in :attr:`PerceptionFrame.timings` (seconds). With workers,
 ``detect`` and ``embed`` count only the main process's share (sending a job, taking a result)."""
 
@@ -140,12 +146,6 @@ class PerceptionConfig:
       no identity observation yet. That is for a video file, read faster than a camera: its
       first frames would otherwise go by before the first results come back (0, default:
       never).
-    * ``tracker`` — the :class:`~gazesel.tracking.TrackerConfig`: the paper's numbers plus
-      the size gate ``max_size_ratio=2`` (a detection continues a track only within a factor 2
-      of its box width, so a false positive inside a near face's box cannot swap with the
-      face; the same results on every sequence and video of docs/accuracy.md "Tracking", and
-      the swap removed in the simulation, docs/experiments/simulation.md section 7b). :meth:`paper` has
-      the plain :class:`~gazesel.tracking.TrackerConfig`.
     """
 
     detect_every: int = 10
@@ -160,7 +160,6 @@ class PerceptionConfig:
     reverify_disputed: bool = True
     identity_mode: str = "votes"
     min_confidence: float = 0.5
-    tracker: TrackerConfig = field(default_factory=lambda: TrackerConfig(max_size_ratio=2.0))
     follow: str = "detect"
     refit_check_scale: float = 1.25
     refit_check_threshold: float = 0.0
@@ -197,8 +196,6 @@ class PerceptionConfig:
             raise TypeError(f"reverify_disputed: expected a bool, got {type(self.reverify_disputed).__name__}")
         if self.identity_mode not in IDENTITY_MODES:
             raise ValueError(f"identity_mode: expected one of {IDENTITY_MODES}, got {self.identity_mode!r}")
-        if not isinstance(self.tracker, TrackerConfig):
-            raise TypeError(f"tracker: expected a TrackerConfig, got {type(self.tracker).__name__}")
         if self.follow not in FOLLOW_MODES:
             raise ValueError(f"follow: expected one of {FOLLOW_MODES}, got {self.follow!r}")
         scale = _number(self.refit_check_scale, "refit_check_scale", positive=True)
@@ -220,12 +217,6 @@ class PerceptionConfig:
             raise ValueError(f"worker_nice: expected a niceness increment in 0..19, got {self.worker_nice!r}")
         object.__setattr__(self, "worker_nice", nice)
         object.__setattr__(self, "first_wait", _number(self.first_wait, "first_wait", positive=False))
-
-    @classmethod
-    def paper(cls, **overrides: Any) -> "PerceptionConfig":
-        """The paper's per-frame pipeline: full-frame detection and an embedding for every face every frame."""
-        return replace(cls(detect_every=1, reverify_every=1, max_reverify_per_frame=10**9, reverify_jump=None,
-                           tracker=TrackerConfig()), **overrides)
 
 
 @dataclass(frozen=True, eq=False)
@@ -270,23 +261,42 @@ class TrackedFace:
 
 @dataclass(frozen=True, eq=False)
 class PerceptionFrame:
-    """The outcome of :meth:`Perception.process` for one frame.
+    """The outcome of one frame of a perception (:meth:`Perception.process`).
 
-    ``faces``: the tracked faces detected in this frame, by track id. ``scores``:
-    ``(len(robots), len(identities))`` face scores (Eqs 1-6) of the confirmed tracks that
-    hold an identity and a world pose, ``-1`` for identities not tracked; ``None`` when no
-    robot pose was given. ``timings``: seconds per stage (:data:`STAGES`).
+    ``faces``: the tracked faces detected in this frame, by track id; ``update``: the
+    tracker's :class:`~gazesel.tracking.TrackUpdate`. ``robots`` / ``fleet_poses``: the
+    robots to score and their world poses ``(R, 3)`` (``None`` when no robot pose was
+    given). ``timings``: seconds per stage (:data:`STAGES`).
     """
 
     frame: int
     faces: tuple[TrackedFace, ...]
     update: TrackUpdate
-    scores: NDArray[np.float64] | None
     robots: tuple[Hashable, ...]
     identities: tuple[Hashable, ...]
     full_detection: bool
     embedded: int
     timings: dict[str, float]
+    fleet_poses: NDArray[np.float64] | None = None
+
+    @cached_property
+    def scores(self) -> NDArray[np.float64] | None:
+        """``(len(robots), len(identities))`` face scores (Eqs 1-6) of this frame's confirmed
+        tracks that hold an identity and a world pose, ``-1`` for identities not tracked;
+        ``None`` without robot poses. Computed when first read (a robot's reporter scores
+        the poses it reports itself: :class:`~gazesel.fleet.reporter.ScoreReporter`)."""
+        if self.fleet_poses is None:
+            return None
+        from ..scoring import NOT_TRACKED, score_rows
+
+        out = np.full((self.fleet_poses.shape[0], len(self.identities)), NOT_TRACKED)
+        cols = [(t.identity_index, t.pose) for t in self.update.tracks
+                if t.confirmed and t.identity_index >= 0 and t.pose is not None]
+        if cols:
+            rows = score_rows(np.stack([p for _, p in cols]), self.fleet_poses)  # (R, F)
+            for j, (k, _) in enumerate(cols):
+                out[:, k] = rows[:, j]
+        return out
 
     def to_json(self) -> dict[str, Any]:
         """The ``gazesel track --json`` line of the frame: ``{"frame": I, "faces": [...]}``."""
@@ -315,7 +325,10 @@ class Perception:
     without it faces are tracked and identified only. ``gallery`` (an
     :class:`~gazesel.vision.IdentityGallery`) enables identities; its names are the
     identities of the tracker and of the score report. ``config`` is a
-    :class:`PerceptionConfig`; ``filter_factory`` smooths the tracks' poses and θ (see
+    :class:`PerceptionConfig`, ``tracker`` the :class:`~gazesel.tracking.TrackerConfig` and
+    ``smoothing`` the tracks' Kalman filter (:class:`~gazesel.tracking.SmoothingConfig`,
+    ``None``: none); all default to gazesel's (``gazesel.methods.GAZESEL``).
+    ``filter_factory`` replaces ``smoothing`` with any filter (see
     :mod:`gazesel.tracking.smoothing`). Any component may be given to replace the default
     backend: ``detector`` (full frame), ``roi_detector`` (re-detection in regions),
     ``landmarks``, ``headpose``, ``embedder``.
@@ -332,6 +345,8 @@ class Perception:
         landmarks: Any = None,
         headpose: Any = None,
         embedder: Any = None,
+        tracker: TrackerConfig | None = None,
+        smoothing: SmoothingConfig | None = SmoothingConfig(),
         filter_factory: FilterFactory | None = None,
     ) -> None:
         if config is None:
@@ -384,7 +399,8 @@ class Perception:
             raise ValueError("config: follow='refit' follows faces by their landmarks; give a camera, a gallery or a "
                              "landmarks component")
         self._check_detector = roi_detector if check_detector is None else check_detector
-        self.tracker = FaceTracker(identities, config.tracker, filter_factory=filter_factory)
+        self.tracker = FaceTracker(identities, tracker, smoothing=smoothing, filter_factory=filter_factory)
+        self._last_yaw: float | None = None
         self._workers: Any = None
         self._history: dict[int, dict[int, NDArray[np.float64]]] = {}  # frame -> {track: box} (with workers)
         self._anchors: dict[int, NDArray[np.float64]] = {}  # track -> box correction from a search
@@ -755,6 +771,7 @@ class Perception:
         cfg = self.config
         timings = {k: 0.0 for k in STAGES}
         frame = self._frame
+        self._turn(own)
 
         # 1. detection: one colour conversion per frame, shared by every stage
         t0 = time.perf_counter()
@@ -811,7 +828,7 @@ class Perception:
                 if tid in self._inflight:
                     continue
                 tr = live[tid]
-                if tr.observations < cfg.tracker.window or tid in self._disputed:
+                if tr.observations < self.tracker.config.window or tid in self._disputed:
                     want[d] = True
                     continue
                 if cfg.reverify_jump is not None:
@@ -935,7 +952,7 @@ class Perception:
                 self._disputed.pop(tid, None)
             else:
                 count = self._disputed.get(tid, 0) + 1
-                if count >= cfg.tracker.window:
+                if count >= self.tracker.config.window:
                     self._disputed.pop(tid, None)  # the window is all fresh evidence now
                 else:
                     self._disputed[tid] = count
@@ -982,34 +999,32 @@ class Perception:
                 )
             )
 
-        # 7. the robot's score report: every robot, every identity (-1 where not tracked)
-        scores = None
-        if fleet is not None:
-            t0 = time.perf_counter()
-            from ..scoring import NOT_TRACKED, score_rows
-
-            scores = np.full((fleet.shape[0], len(self.identities)), NOT_TRACKED)
-            cols = [(t.identity_index, t.pose) for t in update.tracks
-                    if t.confirmed and t.identity_index >= 0 and t.pose is not None]
-            if cols:
-                fp = np.stack([p for _, p in cols])
-                rows = score_rows(fp, fleet)  # (R, F)
-                for j, (k, _) in enumerate(cols):
-                    scores[:, k] = rows[:, j]
-            timings["scores"] = time.perf_counter() - t0
-
         self._frame += 1
         return PerceptionFrame(
             frame=frame,
             faces=tuple(faces),
             update=update,
-            scores=scores,
             robots=labels,
             identities=self.identities,
             full_detection=bool(full),
             embedded=int(want.sum()) if self._workers is None else len(arrived),
             timings=timings,
+            fleet_poses=fleet,
         )
+
+    def _turn(self, own: NDArray[np.float64] | None) -> None:
+        """Move the tracks' boxes by the robot's turn since the previous frame (``ego_motion``)."""
+        if own is None:
+            return
+        last, self._last_yaw = self._last_yaw, float(own[2])
+        cam = self.camera
+        if last is None or cam is None or not self.tracker.config.ego_motion:
+            return
+        from ..geometry import wrap_angle
+
+        dyaw = float(wrap_angle(own[2] - last))
+        if dyaw != 0.0:
+            self.tracker.move_boxes(lambda b: turn_boxes(b, dyaw, focal=float(cam.fx), centre=float(cam.cx)))
 
     def __repr__(self) -> str:
         return f"Perception(config={self.config!r}, identities={len(self.identities)})"

@@ -1,0 +1,316 @@
+"""The selection method as one object: every layer's settings, two presets, files for variants.
+
+A :class:`Method` is composed of the per-layer configs a robot and the server run:
+
+* ``perception`` — :class:`~gazesel.vision.pipeline.PerceptionConfig` (detection cadence,
+  identity re-verification);
+* ``tracker`` — :class:`~gazesel.tracking.TrackerConfig` (association, identity windows,
+  track lifetime, ego-motion);
+* ``smoothing`` — :class:`~gazesel.tracking.SmoothingConfig`, the Kalman filter on each
+  track's pose and gaze (fixed numbers; ``None``: raw measurements);
+* ``reporting`` — :class:`~gazesel.fleet.reporter.ReportingConfig` (what a robot reports);
+* ``server`` — :class:`~gazesel.fleet.server.ServerConfig` (order, threshold, hysteresis);
+* ``approach`` — :class:`~gazesel.hw.approach.ApproachConfig` (driving to the person).
+
+Each config's own defaults are gazesel's, so :data:`GAZESEL` is ``Method("gazesel")`` and
+``Perception()``, ``FaceTracker()``, ``SelectionServer()`` behave as it does; :data:`PAPER`
+is the paper's method (section III, every number of the paper, nothing added). The same
+object drives the simulation (:func:`gazesel.sim.run`), ``gazesel robot``, ``gazesel serve``,
+``gazesel track`` and ``gazesel demo`` (``--method paper|gazesel|FILE``; ``--print-method``
+prints :meth:`Method.to_dict` as JSON), so the numbers in docs/results.md describe what a
+user runs.
+
+A study keeps its variant in a file: :meth:`Method.to_dict` / :meth:`Method.from_dict` and
+:func:`load_method` (JSON or TOML). A file holds ``name`` and any parts and fields to change;
+``"base": "paper"`` starts from :data:`PAPER` instead of :data:`GAZESEL`::
+
+    {"name": "paper+hysteresis", "base": "paper", "server": {"hysteresis": 10.0}}
+
+Angles are in radians and every number in SI units, as in the configs. An infinite number is
+written ``"inf"`` and a field that is off (``None``) ``null`` (TOML: ``"none"``).
+
+This module sits above the layers it composes (vision, tracking, fleet, hw); none of them
+imports it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Hashable, Sequence
+
+from .fleet.reporter import ReportingConfig
+from .fleet.server import ServerConfig
+from .hw.approach import ApproachConfig
+from .tracking import SmoothingConfig, TrackerConfig
+from .vision.pipeline import PerceptionConfig
+
+__all__ = ["Method", "PAPER", "GAZESEL", "PRESETS", "load_method", "resolve_method"]
+
+_PARTS: dict[str, type] = {
+    "perception": PerceptionConfig,
+    "tracker": TrackerConfig,
+    "smoothing": SmoothingConfig,
+    "reporting": ReportingConfig,
+    "server": ServerConfig,
+    "approach": ApproachConfig,
+}
+
+MAX_METHOD_BYTES = 1 << 20
+"""The largest method file :func:`load_method` reads (1 MiB; a method is about 2 KB)."""
+
+
+@dataclass(frozen=True)
+class Method:
+    """One selection method: a name and the configs of every layer (see the module docstring).
+
+    Built with keyword parts, e.g. ``Method("mine", server=ServerConfig(hysteresis=0.0))``, or
+    from a preset with :meth:`replace`. The ``build_*`` methods make the composed objects.
+    """
+
+    name: str = "gazesel"
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    smoothing: SmoothingConfig | None = field(default_factory=SmoothingConfig)
+    reporting: ReportingConfig = field(default_factory=ReportingConfig)
+    server: ServerConfig = field(default_factory=ServerConfig)
+    approach: ApproachConfig = field(default_factory=ApproachConfig)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name or len(self.name) > 64 or not self.name.isprintable():
+            raise ValueError(f"name: expected a printable name of 1-64 characters, got {self.name!r}"[:200])
+        for part, cls in _PARTS.items():
+            value = getattr(self, part)
+            if value is None and part == "smoothing":
+                continue
+            if not isinstance(value, cls):
+                raise TypeError(f"{part}: expected a {cls.__name__}, got {type(value).__name__}")
+
+    def replace(self, **changes: Any) -> "Method":
+        """A copy with whole parts (or ``name``) replaced: ``PAPER.replace(name="x", smoothing=SmoothingConfig())``."""
+        return dataclasses.replace(self, **changes)
+
+    # ------------------------------------------------------------------ files
+    def to_dict(self) -> dict[str, Any]:
+        """Every setting as plain JSON values: ``{"name": .., "perception": {..}, ...}``
+        (``"inf"`` for an infinite number, ``None`` for a part or field that is off)."""
+        out: dict[str, Any] = {"name": self.name}
+        for part in _PARTS:
+            value = getattr(self, part)
+            out[part] = None if value is None else {f.name: _plain(getattr(value, f.name))
+                                                    for f in dataclasses.fields(value)}
+        return out
+
+    @classmethod
+    def from_dict(cls, obj: Any, source: str = "method") -> "Method":
+        """The method ``obj`` describes (the form of :meth:`to_dict`; parts and fields left out
+        keep the values of ``obj["base"]``, ``"gazesel"`` by default, or ``"paper"``).
+
+        Raises ``ValueError`` naming ``source``, the field, what was expected and what came:
+        an unknown part or field, a value of the wrong type, or one the config refuses.
+        """
+        if not isinstance(obj, dict):
+            raise ValueError(f"{source}: expected an object {{\"name\": .., \"tracker\": {{..}}, ..}}, "
+                             f"got {type(obj).__name__}")
+        unknown = sorted(set(obj) - set(_PARTS) - {"name", "base"})
+        if unknown:
+            raise ValueError(f"{source}: unknown key(s) {unknown}; expected name, base and the parts {list(_PARTS)}"[:300])
+        base_name = obj.get("base", "gazesel")
+        if base_name not in PRESETS:
+            raise ValueError(f"{source}: base: expected one of {sorted(PRESETS)}, got {base_name!r}"[:200])
+        base = PRESETS[base_name]
+        name = obj.get("name", base.name if "base" in obj or len(obj) <= 1 else "custom")
+        if not isinstance(name, str):
+            raise ValueError(f"{source}: name: expected a string, got {type(name).__name__}")
+        parts: dict[str, Any] = {}
+        for part, cfg_cls in _PARTS.items():
+            if part not in obj:
+                continue
+            given = obj[part]
+            where = f"{source}: {part}"
+            if given is None or (part == "smoothing" and given in (False, "none")):
+                if part != "smoothing":
+                    raise ValueError(f"{where}: expected an object of {cfg_cls.__name__} fields, got null")
+                parts[part] = None
+                continue
+            if not isinstance(given, dict):
+                raise ValueError(f"{where}: expected an object of {cfg_cls.__name__} fields, got {type(given).__name__}")
+            current = getattr(base, part)
+            if current is None:
+                current = cfg_cls()
+            parts[part] = _config(cfg_cls, current, given, where)
+        try:
+            return cls(name=name, **{p: getattr(base, p) for p in _PARTS}).replace(**parts)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{source}: {exc}") from None
+
+    # ------------------------------------------------------------------ factories
+    def build_tracker(self, identities: Sequence[Hashable] | int) -> Any:
+        """A :class:`~gazesel.tracking.FaceTracker` with this method's tracker and smoothing."""
+        from .tracking import FaceTracker
+
+        return FaceTracker(identities, self.tracker, smoothing=self.smoothing)
+
+    def build_perception(self, camera: Any = None, gallery: Any = None, **components: Any) -> Any:
+        """A :class:`~gazesel.vision.pipeline.Perception` with this method's perception, tracker
+        and smoothing (``components``: the backends to replace, e.g. ``detector=``)."""
+        from .vision.pipeline import Perception
+
+        return Perception(camera, gallery, self.perception, tracker=self.tracker, smoothing=self.smoothing,
+                          **components)
+
+    def build_server(self, fleet: str = "default", **options: Any) -> Any:
+        """A :class:`~gazesel.fleet.server.SelectionServer` with this method's server config
+        (``options``: the server's other arguments, e.g. ``secret=``, ``clock=``)."""
+        from .fleet.server import SelectionServer
+
+        return SelectionServer(fleet, self.server, **options)
+
+    def build_controller(self) -> Any:
+        """An :class:`~gazesel.hw.approach.ApproachController` with this method's approach."""
+        from .hw.approach import ApproachController
+
+        return ApproachController(self.approach)
+
+    def build_feedback(self, robot: Any, *, speaker: Any = None, **options: Any) -> Any:
+        """A :class:`~gazesel.hw.feedback.SelectionFeedback` for ``robot`` driven by
+        :meth:`build_controller` (``speaker``: default ``Speaker("auto")``)."""
+        from .hw.feedback import SelectionFeedback
+
+        return SelectionFeedback(robot, speaker=speaker, controller=self.build_controller(), **options)
+
+    def build_robot_loop(self, node: Any, perception: Any, poses: Any, *, robot: Any = None, speaker: Any = None,
+                         **options: Any) -> Any:
+        """A :class:`~gazesel.fleet.robot_loop.RobotLoop` with this method's reporting and, when
+        ``robot`` (a :class:`~gazesel.hw.base.Robot`) is given, its :meth:`build_feedback`;
+        ``perception`` is e.g. :meth:`build_perception`'s, ``options`` the loop's other
+        arguments (``robots=``, ``clock=``, ...)."""
+        from .fleet.robot_loop import RobotLoop
+
+        feedback = None if robot is None else self.build_feedback(robot, speaker=speaker)
+        return RobotLoop(node, perception, poses, reporting=self.reporting, feedback=feedback,
+                         speaker=None if robot is not None else speaker, **options)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, float) and math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    return value
+
+
+def _config(cls: type, current: Any, given: dict[str, Any], where: str) -> Any:
+    """``current`` with the fields of ``given`` replaced, each checked for its type."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(given) - set(fields))
+    if unknown:
+        raise ValueError(f"{where}: unknown field(s) {unknown}; {cls.__name__} has {sorted(fields)}"[:400])
+    changes: dict[str, Any] = {}
+    for key, value in given.items():
+        default = getattr(current, key)
+        annotation = str(fields[key].type)
+        optional = "None" in annotation
+        what = f"{where}.{key}"
+        if value is None or (optional and value == "none"):
+            if not optional:
+                raise ValueError(f"{what}: expected a value ({annotation}), got null")
+            changes[key] = None
+            continue
+        if "bool" in annotation:
+            if not isinstance(value, bool):
+                raise ValueError(f"{what}: expected true or false, got {value!r}"[:200])
+        elif "int" in annotation and "float" not in annotation:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"{what}: expected an integer, got {value!r}"[:200])
+        elif "float" in annotation:
+            if value in ("inf", "-inf"):
+                value = float(value)
+            elif isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{what}: expected a number (or \"inf\"), got {value!r}"[:200])
+            else:
+                value = float(value)
+        elif "str" in annotation:
+            if not isinstance(value, str):
+                raise ValueError(f"{what}: expected a string, got {value!r}"[:200])
+        elif not isinstance(value, type(default)):
+            raise ValueError(f"{what}: expected {annotation}, got {value!r}"[:200])
+        changes[key] = value
+    try:
+        return dataclasses.replace(current, **changes)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
+def load_method(path: str | os.PathLike[str]) -> Method:
+    """The method saved in ``path``: JSON (``.json``) or TOML (``.toml``), in the form of
+    :meth:`Method.to_dict` (or a part of it, see :meth:`Method.from_dict`).
+
+    Raises ``ValueError`` naming the file and the fault (``FileNotFoundError`` when absent).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"method file: no such file {str(p)!r}")
+    if p.suffix.lower() == ".toml":
+        import tomllib
+
+        if p.stat().st_size > MAX_METHOD_BYTES:
+            raise ValueError(f"{p}: a method file of {p.stat().st_size} bytes (at most {MAX_METHOD_BYTES})")
+        try:
+            obj: Any = tomllib.loads(p.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise ValueError(f"{p}: not a TOML document ({exc})") from None
+    else:
+        from ._json import read_json_file
+
+        obj = read_json_file(p, ValueError, what="method file", max_bytes=MAX_METHOD_BYTES)
+    return Method.from_dict(obj, str(p))
+
+
+def resolve_method(spec: "str | os.PathLike[str] | Method") -> Method:
+    """A :class:`Method` from a preset name (``"paper"``, ``"gazesel"``), a file path or a
+    :class:`Method` (returned as is): the value of the command line's ``--method``."""
+    if isinstance(spec, Method):
+        return spec
+    if isinstance(spec, str) and spec in PRESETS:
+        return PRESETS[spec]
+    if isinstance(spec, (str, os.PathLike)):
+        p = Path(spec)
+        if not p.is_file():
+            raise ValueError(f"method: expected {' or '.join(sorted(PRESETS))} or a method file "
+                             f"(.json, .toml), got {str(spec)!r}"[:300])
+        return load_method(p)
+    raise TypeError(f"method: expected a preset name, a file path or a Method, got {type(spec).__name__}")
+
+
+def print_method(method: Method, write: Callable[[str], Any] | None = None) -> None:
+    """Write ``method.to_dict()`` as one JSON object and a newline (``--print-method``)."""
+    text = json.dumps(method.to_dict(), sort_keys=False, allow_nan=False)
+    if write is None:
+        print(text, flush=True)
+    else:
+        write(text + "\n")
+
+
+GAZESEL = Method("gazesel")
+"""gazesel's method: every config's defaults (docs/results.md: what it reaches)."""
+
+PAPER = Method(
+    "paper",
+    perception=PerceptionConfig(detect_every=1, reverify_every=1, max_reverify_per_frame=10**9, reverify_jump=None),
+    tracker=TrackerConfig(max_size_ratio=math.inf, window=5, remove_after=3, min_identity_confidence=0.0,
+                          identity_hysteresis=0.0, ego_motion=False),
+    smoothing=None,
+    reporting=ReportingConfig(hold_missed=False, max_jump=math.inf, pose_average=0.0),
+    server=ServerConfig(order="paper", hysteresis=0.0),
+    approach=ApproachConfig(return_home=False, engage_hold=0.0, switch_hold=None, engage_margin=0.0),
+)
+"""The paper's method (section III): a full-frame detection and an embedding for every face
+every frame, windows of 5, tracks removed after 3 missed frames, no smoothing, each frame's
+poses reported as they are, solve then reject at 80 points with a memory-less server, and
+the approach of Fig. 10 (stop when deselected)."""
+
+PRESETS: dict[str, Method] = {"paper": PAPER, "gazesel": GAZESEL}
+"""The two presets by name (``--method paper|gazesel``)."""

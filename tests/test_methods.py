@@ -1,0 +1,198 @@
+"""gazesel.methods: one Method of per-layer configs, the two presets, files, the CLI's --method."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gazesel.cli import main
+from gazesel.fleet.reporter import ReportingConfig, ScoreReporter
+from gazesel.fleet.server import SelectionServer, ServerConfig
+from gazesel.hw.approach import ApproachConfig, ApproachController
+from gazesel.methods import GAZESEL, PAPER, PRESETS, Method, load_method, resolve_method
+from gazesel.tracking import FaceTracker, SmoothingConfig, TrackerConfig
+from gazesel.vision.pipeline import PerceptionConfig
+
+
+def test_gazesel_is_every_configs_defaults():
+    assert GAZESEL == Method() and GAZESEL.name == "gazesel"
+    assert GAZESEL.perception == PerceptionConfig() and GAZESEL.tracker == TrackerConfig()
+    assert GAZESEL.smoothing == SmoothingConfig() and GAZESEL.reporting == ReportingConfig()
+    assert GAZESEL.server == ServerConfig() and GAZESEL.approach == ApproachConfig()
+
+
+def test_library_objects_built_without_a_method_behave_as_gazesel():
+    assert FaceTracker(["a"]).config == GAZESEL.tracker
+    assert FaceTracker(["a"]).filter_factory.config == GAZESEL.smoothing
+    assert ScoreReporter(["a"]).config == GAZESEL.reporting
+    assert ApproachController().config == GAZESEL.approach
+    s = SelectionServer("f")
+    assert (s.order, s.threshold, s.hysteresis) == (GAZESEL.server.order, GAZESEL.server.threshold,
+                                                   GAZESEL.server.hysteresis)
+
+
+def test_paper_preset_holds_the_papers_numbers():
+    """Section III: detection and embedding every frame, windows of 5, effective after 5,
+    removed after 3, twice the face size, no smoothing, 80 points, solve then reject, stop at
+    35 cm within 10 degrees, nothing beyond the paper."""
+    p = PAPER
+    assert (p.perception.detect_every, p.perception.reverify_every, p.perception.reverify_jump) == (1, 1, None)
+    t = p.tracker
+    assert (t.window, t.confirm_after, t.remove_after, t.search_scale) == (5, 5, 3, 2.0)
+    assert (t.max_size_ratio, t.min_identity_confidence, t.identity_hysteresis, t.ego_motion) == (math.inf, 0.0, 0.0, False)
+    assert p.smoothing is None
+    r = p.reporting
+    assert (r.hold_missed, r.max_jump, r.pose_average) == (False, math.inf, 0.0)
+    assert (p.server.order, p.server.threshold, p.server.hysteresis) == ("paper", 80.0, 0.0)
+    a = p.approach
+    assert (a.stop_distance, a.center_tolerance, a.search_tolerance) == (0.35, math.radians(10), math.radians(10))
+    assert (a.return_home, a.engage_hold, a.switch_hold, a.engage_margin) == (False, 0.0, None, 0.0)
+    assert PRESETS == {"paper": PAPER, "gazesel": GAZESEL}
+
+
+@pytest.mark.parametrize("method", [PAPER, GAZESEL], ids=lambda m: m.name)
+def test_to_dict_is_strict_json_and_round_trips(method):
+    text = json.dumps(method.to_dict(), allow_nan=False)  # "inf" is a string: strict JSON
+    assert Method.from_dict(json.loads(text)) == method
+    assert set(method.to_dict()) == {"name", "perception", "tracker", "smoothing", "reporting", "server", "approach"}
+
+
+def test_load_method_json_and_toml(tmp_path):
+    j = tmp_path / "v.json"
+    j.write_text(json.dumps({"name": "paper+hyst", "base": "paper", "server": {"hysteresis": 10}}))
+    m = load_method(j)
+    assert m == PAPER.replace(name="paper+hyst", server=ServerConfig(order="paper", hysteresis=10.0))
+    t = tmp_path / "v.toml"
+    t.write_text('name = "slow"\n[tracker]\nwindow = 9\nmax_size_ratio = "inf"\n[smoothing]\nangle_std = 0.1\n'
+                 '[approach]\nswitch_hold = "none"\n')
+    m = load_method(t)
+    assert m.name == "slow" and m.tracker == dataclasses.replace(TrackerConfig(), window=9, max_size_ratio=math.inf)
+    assert m.smoothing == SmoothingConfig(angle_std=0.1) and m.approach.switch_hold is None
+    assert m.server == GAZESEL.server  # the rest is gazesel's
+    off = tmp_path / "off.json"
+    off.write_text('{"name": "raw", "smoothing": null}')
+    assert load_method(off).smoothing is None
+    assert resolve_method(str(j)) == load_method(j) and resolve_method("paper") is PAPER
+
+
+@pytest.mark.parametrize("doc, fault", [
+    ('[1, 2]', "expected an object"),
+    ('{"trackr": {}}', "unknown key(s) ['trackr']"),
+    ('{"tracker": {"windw": 5}}', "tracker: unknown field(s) ['windw']"),
+    ('{"tracker": {"window": 5.5}}', "tracker.window: expected an integer, got 5.5"),
+    ('{"tracker": {"window": true}}', "tracker.window: expected an integer, got True"),
+    ('{"tracker": {"window": 0}}', "window: expected an integer >= 1"),
+    ('{"tracker": {"ego_motion": 1}}', "tracker.ego_motion: expected true or false"),
+    ('{"server": {"order": "best"}}', "order: expected one of"),
+    ('{"server": {"threshold": "high"}}', "server.threshold: expected a number"),
+    ('{"server": null}', "server: expected an object of ServerConfig fields, got null"),
+    ('{"base": "mine"}', "base: expected one of ['gazesel', 'paper']"),
+    ('{"name": ""}', "name: expected a printable name"),
+    ('{"approach": {"stop_distance": -1}}', "stop_distance"),
+    ('{"tracker": {"window": 1' + "0" * 60 + '}}', "digits"),
+    ('{"tracker": [' * 100 + ']' * 100 + '}', "nested"),
+])
+def test_bad_method_files_are_refused_naming_file_and_field(tmp_path, doc, fault):
+    p = tmp_path / "bad.json"
+    p.write_text(doc)
+    with pytest.raises(ValueError) as exc:
+        load_method(p)
+    assert str(p) in str(exc.value) and fault in str(exc.value)
+
+
+def test_missing_or_unparsable_files(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        load_method(tmp_path / "nope.json")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[tracker\n")
+    with pytest.raises(ValueError, match="not a TOML document"):
+        load_method(bad)
+    with pytest.raises(ValueError, match="expected gazesel or paper or a method file"):
+        resolve_method("papr")
+
+
+@settings(max_examples=40, deadline=None)
+@given(window=st.integers(1, 60), remove=st.integers(1, 60), hyst=st.floats(0, 100), thr=st.floats(0, 100),
+       order=st.sampled_from(["mask", "paper"]), pos=st.floats(1e-3, 1.0), jump=st.one_of(st.just(math.inf), st.floats(0.01, 5)),
+       hold=st.one_of(st.none(), st.floats(0, 30)), base=st.sampled_from([PAPER, GAZESEL]))
+def test_every_variant_round_trips_through_json(window, remove, hyst, thr, order, pos, jump, hold, base):
+    m = base.replace(name="v", tracker=dataclasses.replace(base.tracker, window=window, remove_after=remove),
+                     server=ServerConfig(order=order, threshold=thr, hysteresis=hyst),
+                     smoothing=SmoothingConfig(position_std=pos),
+                     reporting=dataclasses.replace(base.reporting, max_jump=jump),
+                     approach=dataclasses.replace(base.approach, switch_hold=hold))
+    assert Method.from_dict(json.loads(json.dumps(m.to_dict(), allow_nan=False))) == m
+
+
+def test_parts_must_be_configs():
+    with pytest.raises(TypeError, match="tracker: expected a TrackerConfig"):
+        Method("x", tracker={"window": 5})  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="server: expected a ServerConfig"):
+        Method("x", server=None)  # type: ignore[arg-type]
+
+
+def test_factories_compose_with_the_methods_parts():
+    t = PAPER.build_tracker(["a", "b"])
+    assert t.config == PAPER.tracker and type(t.filter_factory).__name__ == "NoFilterFactory"
+    s = PAPER.build_server("f")
+    assert (s.order, s.hysteresis) == ("paper", 0.0)
+    assert PAPER.build_controller().config == PAPER.approach
+
+
+# ---------------------------------------------------------------------------- command line
+
+
+def _printed(capsys, *argv):
+    assert main(list(argv)) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 1, out
+    return json.loads(out[0])
+
+
+@pytest.mark.parametrize("command", ["robot", "serve", "track"])
+def test_print_method_of_each_command(capsys, tmp_path, command):
+    assert _printed(capsys, command, "--print-method") == GAZESEL.to_dict()
+    assert _printed(capsys, command, "--print-method", "--method", "paper") == PAPER.to_dict()
+    f = tmp_path / "m.json"
+    f.write_text(json.dumps({"name": "mine", "base": "paper", "tracker": {"window": 7}}))
+    got = _printed(capsys, command, "--print-method", "--method", str(f))
+    assert got == load_method(f).to_dict() and got["tracker"]["window"] == 7
+
+
+def test_demo_print_method(capsys, tmp_path):
+    assert _printed(capsys, "demo", "--print-method") == GAZESEL.to_dict()
+    assert _printed(capsys, "demo", "--print-method", "--methods", "paper") == PAPER.to_dict()
+    f = tmp_path / "m.toml"
+    f.write_text('name = "mine"\n[server]\nhysteresis = 0.0\n')
+    assert _printed(capsys, "demo", "--print-method", "--methods", f"paper,{f}") == load_method(f).to_dict()
+
+
+def test_print_method_shows_the_flags_applied(capsys):
+    got = _printed(capsys, "robot", "--print-method", "--method", "paper", "--stop-distance", "0.5",
+                   "--detect-every", "4")
+    assert got["approach"]["stop_distance"] == 0.5 and got["perception"]["detect_every"] == 4
+    assert got["tracker"] == PAPER.to_dict()["tracker"]
+    got = _printed(capsys, "serve", "--print-method", "--hysteresis", "3")
+    assert got["server"]["hysteresis"] == 3.0 and got["server"]["order"] == "mask"
+    got = _printed(capsys, "track", "--print-method", "--workers", "2", "--follow", "refit")
+    assert (got["perception"]["workers"], got["perception"]["follow"]) == (2, "refit")
+
+
+@pytest.mark.parametrize("command", ["robot", "serve", "track", "demo"])
+def test_a_bad_method_is_one_line_exit_2(tmp_path, command):
+    flag = "--methods" if command == "demo" else "--method"
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"tracker": {"window": -1}}')
+    for value, fault in (("papr", "expected gazesel or paper or a method file"), (str(bad), "window")):
+        r = subprocess.run([sys.executable, "-m", "gazesel", command, "--print-method", flag, value],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and r.stdout == ""
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and fault in lines[0] and "Traceback" not in r.stderr, r.stderr
