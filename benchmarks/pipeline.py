@@ -20,6 +20,12 @@ the paper method's perception) and each stage alone, and prints medians side by 
 
     .venv/bin/python benchmarks/pipeline.py --stages [--frames 200] [--naive-frames 20]
 
+Head pose by face size (``--head-pose``): yaw error (mean, median, p90) and detection rate at
+each ``--sizes`` on the throughput clips (against the same crop at its native 150 px), on the
+AFLW2000-3D subset scaled to those sizes (against its labels) and on the BIWI frame.
+
+    .venv/bin/python benchmarks/pipeline.py --head-pose [--frames 120] [--sizes 90 52]
+
 Accuracy: synthetic sequences with known identities (people entering, crossing, leaving)
 score both pipelines with the paper's Table VIII protocol (a frame succeeds when every
 visible face is reported, confirmed, with its right identity), identity switches, track
@@ -424,7 +430,7 @@ def run_speed(frames: int, naive_frames: int, data: Path) -> None:
 
     # each stage alone, on the same frames
     img = imgs[warm]
-    hog1, hog0 = HogFaceDetector(upsample=1), HogFaceDetector(upsample=0)
+    hog1 = HogFaceDetector(upsample=1)
     det = hog1.detect(img)
     lmk = LandmarkDetector()
     hp = HeadPoseEstimator(camera)
@@ -853,6 +859,201 @@ def run_videos(data: Path, embedder: Any, configs: list[tuple[str, Any]] | None 
               + ", ".join(f"{k} ({v})" for k, v in sorted(held.items(), key=lambda kv: -kv[1])))
 
 
+# ----------------------------------------------------------------------------- head pose by face size
+
+AFLW = Path("aflw2000_subset")
+BIWI = Path("biwi_sample/kinect_head_pose_db/hpdb/01")
+
+
+def _scaled(img: np.ndarray, k: np.ndarray, scale: float, dist: Any = None) -> tuple[np.ndarray, Any]:
+    """``img`` scaled by ``scale`` and its camera (the camera matrix ``k`` of ``img`` scaled with it).
+
+    The image is not padded to 640x480: dlib's HOG boxes shift by a pixel or two with the
+    image's size, and the landmarks and poses with them, so the native row stays the AFLW
+    table's protocol (docs/accuracy.md) exactly.
+    """
+    cv2 = _cv2()
+    from gazesel.vision import PinholeCamera
+
+    h, w = img.shape[:2]
+    sw, sh = max(1, round(w * scale)), max(1, round(h * scale))
+    small = img if (sw, sh) == (w, h) else cv2.resize(
+        img, (sw, sh), interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+    ks = np.array(k, dtype=np.float64).copy()
+    ks[0, 0] *= sw / w
+    ks[1, 1] *= sh / h
+    ks[0, 2] = (ks[0, 2] + 0.5) * sw / w - 0.5
+    ks[1, 2] = (ks[1, 2] + 0.5) * sh / h - 0.5
+    return small, PinholeCamera.from_matrix(ks, dist, sw, sh)
+
+
+def _yaw_stats(errors: Sequence[float]) -> str:
+    a = np.abs(np.asarray(errors, dtype=np.float64))
+    if a.size == 0:
+        return f"{'-':>7}{'-':>7}{'-':>7}"
+    return f"{a.mean():>7.2f}{np.median(a):>7.2f}{np.percentile(a, 90):>7.2f}"
+
+
+def run_head_pose(data: Path, sizes: Sequence[int], frames: int) -> None:
+    """Yaw error and detection rate by face size, on the throughput clips and on labelled real faces.
+
+    A face's size is the width of the pasted identity crop, as in the throughput clips; dlib's
+    HOG box of such a face is about 0.85 of it (printed). Synthetic: the throughput clip of each
+    size through ``Perception`` (no gallery; this frame's head pose of every face found); the
+    crops carry no pose label, so a face's reference is the pose estimated from the same crop
+    pasted at 150 px (its native resolution) at the image centre: the error is what the smaller
+    size adds. Real: the AFLW2000-3D subset (yaw labels), each image scaled so that its face's
+    HOG box is the box of a crop of that size (f = the scaled image's width, the AFLW table's
+    f = W; the image alone, see :func:`_scaled`); the usual protocol (|yaw| <= 60, every |angle| <= 99) for the
+    error, all 32 images for the detection rate. The BIWI frame (calibrated camera; one face)
+    gives signed errors. Full-frame HOG at upsample 1 (the pipeline's), dlib's 68 landmarks,
+    the default head-pose estimator (meanface, SQPnP, line of sight; camera frame for BIWI).
+    """
+    import csv
+    import os
+
+    cv2 = _cv2()
+    from gazesel.vision import HogFaceDetector, LandmarkDetector, PinholeCamera
+    from gazesel.vision.headpose import HeadPoseEstimator
+    from gazesel.vision.pipeline import Perception, PerceptionConfig
+
+    people = load_people(data)
+    bg = load_background(data)
+    hog, lmk = HogFaceDetector(upsample=1), LandmarkDetector()
+    camera = PinholeCamera.from_fov(WIDTH, HEIGHT, math.radians(60.0))
+    est = HeadPoseEstimator(camera)
+
+    def one_face(img: np.ndarray, estimator: Any, near: tuple[float, float]) -> tuple[Any, float | None]:
+        """The pose and HOG box width of the detected face nearest ``near`` (``None, None`` if none)."""
+        det = hog.detect(img)
+        if not len(det):
+            return None, None
+        i = int(np.argmin(np.hypot(*(det.centers - np.array(near)).T)))
+        pose = estimator.estimate(lmk.locate(img, det.xyxy[i:i + 1])[0])
+        return (pose if pose else None), float(det.widths[i])
+
+    # the HOG box of a crop pasted at its native 150 px, as a fraction of the crop's size
+    ref_yaw, ratios = {}, []
+    for name, crops in people.items():
+        img = bg.copy()
+        paste(img, crops[-1], WIDTH / 2, HEIGHT / 2, 150)
+        pose, width = one_face(img, est, (WIDTH / 2, HEIGHT / 2))
+        if pose is not None and width is not None:
+            ref_yaw[name] = pose.yaw_deg
+            ratios.append(width / 150.0)
+    box_ratio = float(np.median(ratios))
+    load0 = os.getloadavg()[0]
+    print(f"Head pose by face size (yaw error in degrees: mean, median, p90 of |error|; face px = the width of the "
+          f"pasted crop, HOG box = {box_ratio:.2f} of it; load {load0:.2f})")
+    print()
+    print(f"Synthetic: the throughput clips ({frames} frames, 3 moving faces, {WIDTH}x{HEIGHT}, 60 deg), through "
+          f"Perception (no gallery); reference = the same crop at 150 px")
+    print(f"{'follow':<8}{'face px':>8}{'HOG box':>8}{'samples':>9}{'mean':>7}{'p50':>7}{'p90':>7}"
+          f"{'detected':>10}{'posed':>8}")
+    for follow in ("detect", "refit"):
+        for size in sizes:
+            actors = working_actors(people, size, frames=frames)
+            errors, widths, seen, found, posed = [], [], 0, 0, 0
+            p = Perception(camera, None, PerceptionConfig(follow=follow))
+            with p:
+                for img, truth in render(actors, bg, frames):
+                    out = p.process(img)
+                    for name, box in truth.items():
+                        seen += 1
+                        hit = next((f for f in out.faces if _inside(f.box, box)), None)
+                        if hit is None:
+                            continue
+                        found += 1
+                        widths.append(float(hit.box[2] - hit.box[0]))
+                        hp = hit.head_pose
+                        if hp and name in ref_yaw:
+                            posed += 1
+                            errors.append(hp.yaw_deg - ref_yaw[name])
+            print(f"{follow:<8}{size:>8d}{np.median(widths) if widths else float('nan'):>8.0f}{len(errors):>9d}"
+                  f"{_yaw_stats(errors)}{found / max(seen, 1):>10.1%}{posed / max(seen, 1):>8.1%}")
+
+    # AFLW2000-3D: labels in degrees; the native camera is f = W, principal point at the centre
+    base = data / AFLW
+    faces = []
+    with open(base / "pose_labels_deg.csv", newline="") as fh:
+        for row in csv.DictReader(fh):
+            img = cv2.imread(str(base / "data" / "JPEG" / row["image"]))
+            if img is None:
+                raise FileNotFoundError(base / "data" / "JPEG" / row["image"])
+            angles = (float(row["yaw_deg"]), float(row["pitch_deg"]), float(row["roll_deg"]))
+            faces.append((row["image"], img, angles))
+    natives = {}
+    for name, img, _a in faces:
+        h, w = img.shape[:2]
+        k = np.array([[w, 0.0, (w - 1) / 2], [0.0, w, (h - 1) / 2], [0.0, 0.0, 1.0]])
+        frame, cam = _scaled(img, k, 1.0)
+        _pose, width = one_face(frame, HeadPoseEstimator(cam), (frame.shape[1] / 2, frame.shape[0] / 2))
+        natives[name] = width
+    known = [v for v in natives.values() if v is not None]
+    typical = float(np.median(known))
+    print()
+    print(f"AFLW2000-3D subset ({len(faces)} images, {len(known)} with a face found at native size, HOG box median "
+          f"{typical:.0f} px; images without one are scaled by that median); error on |yaw| <= 60, every |angle| <= 99")
+    rows: list[tuple[str, str, list[float], dict[str, float], int, int]] = []
+    for size in (None, *sizes):
+        errors: dict[str, float] = {}
+        widths, found, posed = [], 0, 0
+        for name, img, (yaw, pitch, roll) in faces:
+            h, w = img.shape[:2]
+            k = np.array([[w, 0.0, (w - 1) / 2], [0.0, w, (h - 1) / 2], [0.0, 0.0, 1.0]])
+            scale = 1.0 if size is None else box_ratio * size / (natives[name] or typical)
+            frame, cam = _scaled(img, k, scale)
+            pose, width = one_face(frame, HeadPoseEstimator(cam), (frame.shape[1] / 2, frame.shape[0] / 2))
+            if width is None:
+                continue
+            found += 1
+            widths.append(width)
+            if pose is None:
+                continue
+            posed += 1
+            if abs(yaw) <= 60 and max(abs(yaw), abs(pitch), abs(roll)) <= 99:
+                errors[name] = pose.yaw_deg - yaw
+        rows.append(("native" if size is None else "scaled", "-" if size is None else str(size), widths, errors,
+                     found, posed))
+    common = set.intersection(*(set(r[3]) for r in rows))
+    print(f"{'size':<8}{'face px':>8}{'HOG box':>8}{'samples':>9}{'mean':>7}{'p50':>7}{'p90':>7}"
+          f"{'detected':>10}{'posed':>8}   mean on the {len(common)} faces posed at every size")
+    for label, px, widths, errors, found, posed in rows:
+        both = np.abs([errors[n] for n in sorted(common)])
+        print(f"{label:<8}{px:>8}{np.median(widths) if widths else float('nan'):>8.0f}{len(errors):>9d}"
+              f"{_yaw_stats(list(errors.values()))}{found / len(faces):>10.1%}{posed / len(faces):>8.1%}"
+              f"   {both.mean() if both.size else float('nan'):.2f}")
+
+    # BIWI: one calibrated frame; the labels are camera-frame angles (the usual Hopenet conversion)
+    bdir = data / BIWI
+    if not (bdir / "frame_00003_rgb.png").is_file():
+        print(f"\nBIWI frame: not found under {bdir}")
+        return
+    nums = [[float(x) for x in line.split()] for line in (bdir / "frame_00003_pose.txt").read_text().splitlines()
+            if line.strip()]
+    rt = np.array(nums[:3]).T
+    yaw = -math.degrees(math.atan2(-rt[2, 0], math.hypot(rt[2, 1], rt[2, 2])))
+    cal = [[float(x) for x in line.split()] for line in (bdir / "rgb.cal").read_text().splitlines() if line.strip()]
+    k, dist = np.array(cal[:3]), np.array(cal[3])
+    img = cv2.imread(str(bdir / "frame_00003_rgb.png"))
+    row = []
+    native = None
+    for size in (None, *sizes):
+        scale = 1.0 if size is None else box_ratio * size / native
+        frame, cam = _scaled(img, k, scale, dist)
+        pose, width = one_face(frame, HeadPoseEstimator(cam, angles="camera"), (frame.shape[1] / 2, frame.shape[0] / 2))
+        if size is None:
+            native = width
+            if native is None:
+                print("\nBIWI frame: no face found at native size")
+                return
+        row.append("not found" if width is None else "no pose" if pose is None else
+                   f"{pose.yaw_deg - yaw:+.2f} (box {width:.0f} px)")
+    print()
+    print(f"BIWI frame_00003 (label yaw {yaw:.2f} deg; signed yaw error, camera frame): native {row[0]}; "
+          + "; ".join(f"{s} px {r}" for s, r in zip(sizes, row[1:])))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300, help="frames per clip (--stages: steady-state frames)")
@@ -862,6 +1063,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=1, help="throughput: run every row this many times")
     ap.add_argument("--no-robot", action="store_true",
                     help="throughput: skip the gazesel robot --video --rate 0 rows (which start a local gazesel serve)")
+    ap.add_argument("--head-pose", action="store_true",
+                    help="yaw error and detection rate by face size (--sizes; synthetic clips of --frames frames "
+                         "and the labelled real faces) instead of the throughput")
     ap.add_argument("--stages", action="store_true",
                     help="the per-stage breakdown of the in-process pipeline (medians) instead of the throughput")
     ap.add_argument("--accuracy", action="store_true", help="measure tracking accuracy instead of speed")
@@ -904,6 +1108,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.accuracy:
         run_accuracy(args.data, naive=not args.no_naive, tracker_sets=sets, perception_sets=psets,
                      scenarios=args.scenarios, videos=not args.no_videos, paced=args.paced)
+    elif args.head_pose:
+        run_head_pose(args.data, args.sizes, args.frames)
     elif args.stages:
         run_speed(args.frames, args.naive_frames, args.data)
     else:
