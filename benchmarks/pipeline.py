@@ -1017,12 +1017,18 @@ def run_head_pose(data: Path, sizes: Sequence[int], frames: int) -> None:
                      found, posed))
     common = set.intersection(*(set(r[3]) for r in rows))
     print(f"{'size':<8}{'face px':>8}{'HOG box':>8}{'samples':>9}{'mean':>7}{'p50':>7}{'p90':>7}"
-          f"{'detected':>10}{'posed':>8}   mean on the {len(common)} faces posed at every size")
+          f"{'detected':>10}{'posed':>8}   on the {len(common)} faces posed at every size: mean, change from "
+          f"native +- its standard error")
+    names = sorted(common)
+    base_err = np.abs([rows[0][3][n] for n in names])
     for label, px, widths, errors, found, posed in rows:
-        both = np.abs([errors[n] for n in sorted(common)])
+        both = np.abs([errors[n] for n in names])
+        d = both - base_err
+        se = float(d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else float("nan")
+        paired = f"{both.mean():.2f}" + ("" if label == "native" else f", {d.mean():+.2f} +- {se:.2f}")
         print(f"{label:<8}{px:>8}{np.median(widths) if widths else float('nan'):>8.0f}{len(errors):>9d}"
               f"{_yaw_stats(list(errors.values()))}{found / len(faces):>10.1%}{posed / len(faces):>8.1%}"
-              f"   {both.mean() if both.size else float('nan'):.2f}")
+              f"   {paired if names else '-'}")
 
     # BIWI: one calibrated frame; the labels are camera-frame angles (the usual Hopenet conversion)
     bdir = data / BIWI
