@@ -9,6 +9,8 @@ caller's array untouched.
 from __future__ import annotations
 
 import math
+import numbers
+import operator
 import re
 import warnings
 from typing import Any
@@ -32,18 +34,60 @@ __all__ = [
     "identities_ok",
     "MIN_SECRET_BYTES",
     "check_secret",
+    "check_real",
     "check_number",
     "check_fraction",
+    "check_int",
+    "check_count",
 ]
 
 
-def check_number(value: Any, name: str, allow_zero: bool = False) -> float:
-    """A finite number > 0 (``>= 0`` with ``allow_zero``) as ``float``; bools are refused."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name}: expected a number, got {type(value).__name__}")
+# ---------------------------------------------------------------------------- scalars
+# One set of scalar checks for every constructor and function argument. A value that is not
+# a number at all (a string, None, a bool, a complex) raises TypeError; a number outside
+# what is allowed (NaN, inf, out of range, 1.5 for an integer) raises ValueError. Messages
+# read "<argument>: expected <what>, got <value>".
+
+
+def _got(value: Any) -> str:
+    return f"{type(value).__name__} {value!r}"[:120]
+
+
+def check_real(value: Any, name: str, *, unit: str | None = None) -> float:
+    """A finite real number as ``float`` (ints, floats, numpy and other ``numbers.Real``).
+
+    ``unit`` (e.g. ``"seconds"``) only words the message. Bools, strings, ``None`` and complex
+    numbers raise ``TypeError``; NaN and inf ``ValueError``.
+    """
+    if type(value) is not float:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+            raise TypeError(f"{name}: expected a real number, got {_got(value)}")
     v = float(value)
-    if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not allow_zero):
-        raise ValueError(f"{name}: expected a {'non-negative' if allow_zero else 'positive'} finite number, got {value!r}")
+    if not math.isfinite(v):
+        raise ValueError(f"{name}: expected a finite number{_of(unit)}, got {value!r}")
+    return v
+
+
+def _of(unit: str | None) -> str:
+    return f" of {unit}" if unit else ""
+
+
+def check_number(value: Any, name: str, allow_zero: bool = False, *, allow_inf: bool = False,
+                 unit: str | None = None) -> float:
+    """A number > 0 (``>= 0`` with ``allow_zero``) as ``float``; finite unless ``allow_inf``.
+
+    ``unit`` (e.g. ``"seconds"``) only words the message. Bools, strings and ``None`` raise
+    ``TypeError``; NaN, a negative number, zero (unless allowed) or inf (unless allowed)
+    ``ValueError``.
+    """
+    if type(value) is not float:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+            raise TypeError(f"{name}: expected a number, got {_got(value)}")
+    v = float(value)
+    if not (v > 0.0 or (allow_zero and v == 0.0)) or (v == math.inf and not allow_inf):
+        sign = "non-negative" if allow_zero else "positive"
+        what = f"a {sign} number{_of(unit)} (inf allowed)" if allow_inf else f"a {sign} finite number{_of(unit)}"
+        raise ValueError(f"{name}: expected {what}, got {value!r}")
     return v
 
 
@@ -53,6 +97,39 @@ def check_fraction(value: Any, name: str, open_top: bool = False) -> float:
     if v > 1.0 or (open_top and v >= 1.0):
         raise ValueError(f"{name}: expected a fraction in [0, 1{')' if open_top else ']'}, got {value!r}")
     return v
+
+
+def check_int(value: Any, name: str, low: int | None = None, high: int | None = None) -> int:
+    """An integer (``int``, numpy integers, anything with ``__index__``) in ``[low, high]``.
+
+    Either bound may be ``None`` (open). Bools, strings and ``None`` raise ``TypeError``;
+    a float (even ``2.0``) or an integer out of range ``ValueError``.
+    """
+    if low is not None and high is not None:
+        what = f"an integer in [{low}, {high}]"
+    elif low is not None:
+        what = f"an integer >= {low}"
+    elif high is not None:
+        what = f"an integer <= {high}"
+    else:
+        what = "an integer"
+    if isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name}: expected {what}, got {_got(value)}")
+    if isinstance(value, (float, np.floating)):
+        raise ValueError(f"{name}: expected {what}, got {value!r}")
+    try:
+        v = operator.index(value)
+    except TypeError:
+        raise TypeError(f"{name}: expected {what}, got {_got(value)}") from None
+    if (low is not None and v < low) or (high is not None and v > high):
+        raise ValueError(f"{name}: expected {what}, got {value!r}")
+    return v
+
+
+def check_count(value: Any, name: str) -> int:
+    """A positive integer (a count or a size) as ``int``: :func:`check_int` with ``low=1``."""
+    return check_int(value, name, low=1)
+
 
 MIN_SECRET_BYTES = 16
 """Shortest shared fleet secret accepted for HMAC tags."""

@@ -52,9 +52,15 @@ def test_drive_out_of_range(vel, rad):
         oi.encode_drive(vel, rad)
 
 
-@pytest.mark.parametrize("bad", [1.5, True, "100", None])
+@pytest.mark.parametrize("bad", [True, "100", None])
 def test_drive_wrong_types(bad):
-    with pytest.raises(TypeError, match="velocity_mm_s"):
+    with pytest.raises(TypeError, match="velocity_mm_s: expected an integer in"):
+        oi.encode_drive(bad, 100)
+
+
+@pytest.mark.parametrize("bad", [1.5, 100.0, np.float64(2.0)])
+def test_drive_refuses_floats_even_whole_ones(bad):
+    with pytest.raises(ValueError, match=r"velocity_mm_s: expected an integer in \[-500, 500\], got"):
         oi.encode_drive(bad, 100)
 
 

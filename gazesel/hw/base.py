@@ -21,6 +21,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any
 
+from .._validate import check_number, check_real
+
 __all__ = [
     "RobotError",
     "NotConnectedError",
@@ -29,7 +31,6 @@ __all__ = [
     "DriveCommand",
     "SensorState",
     "Robot",
-    "check_speed",
 ]
 
 
@@ -49,18 +50,9 @@ class RobotConnectionError(RobotError, ConnectionError):
 
 
 def check_speed(value: Any, name: str) -> float:
-    """A finite real number (not a bool, string or complex) as ``float``; raises naming *name*."""
-    bad = isinstance(value, (bool, str, bytes, complex)) or type(value).__name__ == "bool_"
-    if not bad:
-        try:
-            out = float(value)
-        except (TypeError, ValueError):
-            bad = True
-    if bad:
-        raise TypeError(f"{name}: expected a real number, got {type(value).__name__} {value!r}"[:160])
-    if not math.isfinite(out):
-        raise ValueError(f"{name}: expected a finite number, got {value!r}")
-    return out
+    """A finite real number as ``float``: :func:`gazesel._validate.check_real` (kept for the
+    approach controller until it calls ``check_real`` itself)."""
+    return check_real(value, name)
 
 
 @dataclass(frozen=True)
@@ -83,14 +75,9 @@ class Limits:
 
     def __post_init__(self) -> None:
         for name in ("max_v", "max_omega", "max_wheel_speed", "max_accel", "max_alpha"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v) or v <= 0:
-                raise ValueError(f"Limits.{name}: expected a positive number (inf allowed), got {v!r}")
-            object.__setattr__(self, name, float(v))
-        wb = self.wheel_base
-        if isinstance(wb, bool) or not isinstance(wb, (int, float)) or not math.isfinite(wb) or wb < 0:
-            raise ValueError(f"Limits.wheel_base: expected a finite number >= 0 (m), got {wb!r}")
-        object.__setattr__(self, "wheel_base", float(wb))
+            object.__setattr__(self, name, check_number(getattr(self, name), f"Limits.{name}", allow_inf=True))
+        wb = check_number(self.wheel_base, "Limits.wheel_base", allow_zero=True, unit="metres")
+        object.__setattr__(self, "wheel_base", wb)
         if math.isfinite(self.max_wheel_speed) and wb == 0.0:
             raise ValueError("Limits.wheel_base: a wheel speed limit needs the wheel base (> 0 m)")
 
@@ -241,8 +228,8 @@ class Robot(ABC):
     # -- motion -----------------------------------------------------------------
     def drive(self, v: float, omega: float) -> DriveCommand:
         """Drive at ``v`` m/s and ``omega`` rad/s; returns the command actually applied."""
-        rv = check_speed(v, "v")
-        ro = check_speed(omega, "omega")
+        rv = check_real(v, "v")
+        ro = check_real(omega, "omega")
         self._require_connected()
         cv, co = self.limits.clip(rv, ro)
         av, ao = self._apply(cv, co)

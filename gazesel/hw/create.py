@@ -21,11 +21,11 @@ Nothing happens at construction: the port opens in :meth:`CreateRobot.connect`.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from typing import Any, Callable, Sequence
 
+from .._validate import check_count, check_number
 from . import oi
 from .base import Limits, NotConnectedError, Robot, RobotConnectionError, RobotError, SensorState
 
@@ -101,18 +101,14 @@ class CreateRobot(Robot):
             raise ValueError(f"mode: expected 'safe' or 'full', got {mode!r}")
         if command not in ("drive_direct", "drive"):
             raise ValueError(f"command: expected 'drive_direct' or 'drive', got {command!r}")
-        if baudrate is not None and (isinstance(baudrate, bool) or not isinstance(baudrate, int) or baudrate <= 0):
-            raise ValueError(f"baudrate: expected a positive integer, got {baudrate!r}")
-        if watchdog_timeout is not None and not (
-            isinstance(watchdog_timeout, (int, float)) and math.isfinite(watchdog_timeout) and watchdog_timeout > 0
-        ):
-            raise ValueError(f"watchdog_timeout: expected a positive number of seconds or None, got {watchdog_timeout!r}")
+        if baudrate is not None:
+            check_count(baudrate, "baudrate")
+        if watchdog_timeout is not None:
+            check_number(watchdog_timeout, "watchdog_timeout", unit="seconds")
         for name, val in (("timeout", timeout), ("settle_time", settle_time)):
-            if not isinstance(val, (int, float)) or not math.isfinite(val) or val < 0:
-                raise ValueError(f"{name}: expected a number of seconds >= 0, got {val!r}")
-        self.wheel_base = float(self.model.wheel_base if wheel_base is None else wheel_base)
-        if not math.isfinite(self.wheel_base) or self.wheel_base <= 0:
-            raise ValueError(f"wheel_base: expected a positive number of metres, got {wheel_base!r}")
+            check_number(val, name, allow_zero=True, unit="seconds")
+        self.wheel_base = check_number(self.model.wheel_base if wheel_base is None else wheel_base,
+                                       "wheel_base", unit="metres")
         if limits is None:
             wheel = oi.MAX_VELOCITY_MM_S / 1000.0
             limits = Limits(max_v=wheel, max_omega=wheel / (self.wheel_base / 2.0),
@@ -375,7 +371,7 @@ class CreateRobot(Robot):
         :attr:`stream_errors`); no good frame within ``timeout`` (default: the serial
         time-out) is a :class:`CreateSerialError`.
         """
-        limit = self.timeout if timeout is None else float(timeout)
+        limit = self.timeout if timeout is None else check_number(timeout, "timeout", allow_zero=True, unit="seconds")
         deadline = time.monotonic() + limit
         with self._lock:
             self._require_connected()

@@ -25,6 +25,7 @@ from typing import Any, Callable, Hashable, Mapping
 
 import numpy as np
 
+from .._validate import check_count, check_int, check_number
 from .approach import ApproachCommand, ApproachController, ApproachState
 from .base import DriveCommand, Robot
 
@@ -87,12 +88,10 @@ class Speaker:
                  timeout: float = 20.0, espeak_command: str = "espeak-ng") -> None:
         if engine != "auto" and engine not in ENGINES:
             raise ValueError(f"engine: expected 'auto' or one of {ENGINES}, got {engine!r}")
-        if isinstance(rate_wpm, bool) or not isinstance(rate_wpm, int) or not 40 <= rate_wpm <= 500:
-            raise ValueError(f"rate_wpm: expected an integer of words per minute in [40, 500], got {rate_wpm!r}")
         self.requested_engine = engine
         self.voice = voice
-        self.rate_wpm = rate_wpm
-        self.timeout = float(timeout)
+        self.rate_wpm = check_int(rate_wpm, "rate_wpm", 40, 500)
+        self.timeout = check_number(timeout, "timeout", unit="seconds")
         self.espeak_command = espeak_command
         self._engine: str | None = None
         self._pyttsx3: Any = None
@@ -203,8 +202,7 @@ def draw_selection(frame: np.ndarray, box: Any, name: str, *, color: tuple[int, 
         raise ValueError(f"box: expected x1 > x0 and y1 > y0, got {box!r}")
     if not isinstance(name, str):
         raise TypeError(f"name: expected a str, got {type(name).__name__}")
-    if isinstance(thickness, bool) or not isinstance(thickness, int) or thickness < 1:
-        raise ValueError(f"thickness: expected an integer >= 1, got {thickness!r}")
+    thickness = check_count(thickness, "thickness")
     if out is None:
         canvas = img.copy()
     else:

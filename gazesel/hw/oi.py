@@ -46,11 +46,11 @@ names (``twist_to_drive``, ``twist_to_wheels``) and take metres and radians.
 from __future__ import annotations
 
 import math
-import operator
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any, Iterable, Mapping, Sequence
 
+from .._validate import check_int, check_number
 from .base import SensorState
 
 __all__ = [
@@ -206,18 +206,6 @@ def get_model(model: Any) -> OIModel:
 
 
 # -- commands --------------------------------------------------------------------
-def _int_in(value: Any, lo: int, hi: int, name: str) -> int:
-    if isinstance(value, bool) or type(value).__name__ == "bool_":
-        raise TypeError(f"{name}: expected an integer, got {type(value).__name__} {value!r}")
-    try:
-        v = operator.index(value)
-    except TypeError:
-        raise TypeError(f"{name}: expected an integer, got {type(value).__name__} {value!r}"[:160]) from None
-    if not lo <= v <= hi:
-        raise ValueError(f"{name}: expected an integer in [{lo}, {hi}], got {v}")
-    return v
-
-
 def _s16(value: int) -> bytes:
     return (value & 0xFFFF).to_bytes(2, "big")
 
@@ -251,13 +239,13 @@ def encode_drive(velocity_mm_s: int, radius_mm: int) -> bytes:
     (0x7FFF) drive straight, :data:`RADIUS_TURN_CW` (-1) and :data:`RADIUS_TURN_CCW` (1)
     turn in place. Both values go high byte first, as 16-bit two's complement.
     """
-    vel = _int_in(velocity_mm_s, -MAX_VELOCITY_MM_S, MAX_VELOCITY_MM_S, "velocity_mm_s")
+    vel = check_int(velocity_mm_s, "velocity_mm_s", -MAX_VELOCITY_MM_S, MAX_VELOCITY_MM_S)
     if isinstance(radius_mm, int) and not isinstance(radius_mm, bool) and radius_mm in (
         RADIUS_STRAIGHT, RADIUS_STRAIGHT_ALT, -32768
     ):
         rad_bytes = _s16(int(radius_mm))
     else:
-        rad = _int_in(radius_mm, -MAX_RADIUS_MM, MAX_RADIUS_MM, "radius_mm")
+        rad = check_int(radius_mm, "radius_mm", -MAX_RADIUS_MM, MAX_RADIUS_MM)
         rad_bytes = _s16(rad)
     return bytes([Opcode.DRIVE]) + _s16(vel) + rad_bytes
 
@@ -274,8 +262,8 @@ def decode_drive(data: bytes) -> tuple[int, int]:
 
 def encode_drive_direct(*, left_mm_s: int, right_mm_s: int) -> bytes:
     """Drive Direct (145). Keyword-only: the wire order is RIGHT wheel, then LEFT."""
-    left = _int_in(left_mm_s, -MAX_VELOCITY_MM_S, MAX_VELOCITY_MM_S, "left_mm_s")
-    right = _int_in(right_mm_s, -MAX_VELOCITY_MM_S, MAX_VELOCITY_MM_S, "right_mm_s")
+    left = check_int(left_mm_s, "left_mm_s", -MAX_VELOCITY_MM_S, MAX_VELOCITY_MM_S)
+    right = check_int(right_mm_s, "right_mm_s", -MAX_VELOCITY_MM_S, MAX_VELOCITY_MM_S)
     return bytes([Opcode.DRIVE_DIRECT]) + _s16(right) + _s16(left)
 
 
@@ -287,7 +275,7 @@ def decode_drive_direct(data: bytes) -> dict[str, int]:
 
 
 def _check_ids(ids: Iterable[Any], model: OIModel, name: str) -> list[int]:
-    out = [_int_in(i, 0, 255, name) for i in ids]
+    out = [check_int(i, name, 0, 255) for i in ids]
     for i in out:
         model.packet(i)  # only packets we can decode
     return out
@@ -323,13 +311,6 @@ def encode_pause_stream(resume: bool) -> bytes:
 
 
 # -- (v, omega) <-> wire ----------------------------------------------------------
-def _check_wheel_base(wheel_base: Any) -> float:
-    wb = float(wheel_base)
-    if not math.isfinite(wb) or wb <= 0:
-        raise ValueError(f"wheel_base: expected a positive number of metres, got {wheel_base!r}")
-    return wb
-
-
 def twist_to_wheels(v: float, omega: float, wheel_base: float) -> tuple[int, int]:
     """``(v m/s, omega rad/s)`` -> ``(left_mm_s, right_mm_s)``, rounded and within +-500.
 
@@ -337,7 +318,7 @@ def twist_to_wheels(v: float, omega: float, wheel_base: float) -> tuple[int, int
     speed up the right wheel). A pair beyond +-500 mm/s is scaled down as a whole, which
     keeps the arc.
     """
-    wb = _check_wheel_base(wheel_base)
+    wb = check_number(wheel_base, "wheel_base", unit="metres")
     left = (v - omega * wb / 2.0) * 1000.0
     right = (v + omega * wb / 2.0) * 1000.0
     peak = max(abs(left), abs(right))
@@ -349,7 +330,7 @@ def twist_to_wheels(v: float, omega: float, wheel_base: float) -> tuple[int, int
 
 def wheels_to_twist(left_mm_s: int, right_mm_s: int, wheel_base: float) -> tuple[float, float]:
     """Inverse of :func:`twist_to_wheels`: ``(v m/s, omega rad/s)``."""
-    wb = _check_wheel_base(wheel_base)
+    wb = check_number(wheel_base, "wheel_base", unit="metres")
     return (left_mm_s + right_mm_s) / 2000.0, (right_mm_s - left_mm_s) / 1000.0 / wb
 
 
@@ -365,7 +346,7 @@ def twist_to_drive(v: float, omega: float, wheel_base: float) -> tuple[int, int]
       left), both rounded to the millimetre, and the velocity lowered (by a mm/s or so)
       if the rounding would put the outer wheel above 500 mm/s.
     """
-    wb = _check_wheel_base(wheel_base)
+    wb = check_number(wheel_base, "wheel_base", unit="metres")
     vel = int(round(max(-MAX_VELOCITY_MM_S / 1000.0, min(MAX_VELOCITY_MM_S / 1000.0, v)) * 1000.0))
     if omega == 0.0:
         return vel, RADIUS_STRAIGHT
@@ -387,7 +368,7 @@ def twist_to_drive(v: float, omega: float, wheel_base: float) -> tuple[int, int]
 
 def drive_to_twist(velocity_mm_s: int, radius_mm: int, wheel_base: float) -> tuple[float, float]:
     """What Drive ``(velocity_mm_s, radius_mm)`` does, as ``(v m/s, omega rad/s)``."""
-    wb = _check_wheel_base(wheel_base)
+    wb = check_number(wheel_base, "wheel_base", unit="metres")
     if radius_mm in (RADIUS_STRAIGHT, RADIUS_STRAIGHT_ALT, -32768):
         return velocity_mm_s / 1000.0, 0.0
     if radius_mm in (RADIUS_TURN_CCW, RADIUS_TURN_CW):
@@ -399,7 +380,7 @@ def drive_to_twist(velocity_mm_s: int, radius_mm: int, wheel_base: float) -> tup
 
 # -- sensor packets -----------------------------------------------------------------
 def encode_packet_value(spec: PacketSpec, value: int) -> bytes:
-    v = _int_in(value, spec.lo, spec.hi, spec.name)
+    v = check_int(value, spec.name, spec.lo, spec.hi)
     return (v & ((1 << (8 * spec.size)) - 1)).to_bytes(spec.size, "big")
 
 

@@ -52,8 +52,9 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from ..geometry import Pose2D, wrap_angle
-from .._validate import check_pose, check_robot_id, check_secret, robot_ids_ok
-from .base import check_speed
+from .._validate import (
+    check_count, check_number, check_pose, check_real, check_robot_id, check_secret, robot_ids_ok,
+)
 
 __all__ = [
     "StampedPose",
@@ -99,13 +100,6 @@ def _as_pose2d(pose: Any, name: str) -> Pose2D:
     if p.shape != (3,):
         raise ValueError(f"{name}: expected one pose (x, y, yaw), got shape {p.shape}")
     return Pose2D(float(p[0]), float(p[1]), float(p[2]))
-
-
-def _check_max_age(max_age: Any) -> float:
-    v = check_speed(max_age, "max_age")
-    if v <= 0:
-        raise ValueError(f"max_age: expected a positive number of seconds (inf allowed), got {max_age!r}")
-    return v
 
 
 class PoseSource(ABC):
@@ -169,10 +163,8 @@ class SimPoseSource(PoseSource):
             if not hasattr(r, "pose_array"):
                 raise TypeError(f"robots[{name!r}]: expected a SimRobot (with pose_array()), got {type(r).__name__}")
         self._robots = dict(robots)
-        self.noise_xy = check_speed(noise_xy, "noise_xy")
-        self.noise_yaw = check_speed(noise_yaw, "noise_yaw")
-        if self.noise_xy < 0 or self.noise_yaw < 0:
-            raise ValueError(f"noise_xy, noise_yaw: expected standard deviations >= 0, got {noise_xy}, {noise_yaw}")
+        self.noise_xy = check_number(noise_xy, "noise_xy", allow_zero=True, unit="metres")
+        self.noise_yaw = check_number(noise_yaw, "noise_yaw", allow_zero=True, unit="radians")
         self._rng = np.random.default_rng(seed)
 
     def get(self, robot: str) -> StampedPose:
@@ -211,7 +203,7 @@ def encode_pose_payload(pose: Any, stamp: float | None = None, *, secret: bytes 
     p = _as_pose2d(pose, "pose")
     obj: dict[str, float] = {"x": p.x, "y": p.y, "yaw": p.yaw}
     if stamp is not None:
-        obj["stamp"] = check_speed(stamp, "stamp")
+        obj["stamp"] = check_real(stamp, "stamp")
     body = json.dumps(obj, allow_nan=False).encode("utf-8")
     if secret is None:
         return body
@@ -320,10 +312,8 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
         self.fleet = _check_name(fleet, "fleet")
         self.robots = None if robots is None else [_check_name(r, "robots[]") for r in robots]
         self._secret = check_secret(secret)
-        if isinstance(max_robots, bool) or not isinstance(max_robots, int) or max_robots < 1:
-            raise ValueError(f"max_robots: expected a positive integer, got {max_robots!r}")
-        self.max_robots = max_robots
-        self.max_age = _check_max_age(max_age)
+        self.max_robots = check_count(max_robots, "max_robots")
+        self.max_age = check_number(max_age, "max_age", allow_inf=True, unit="seconds")
         self._clock = clock
         self._lock = threading.Lock()
         self._latest: dict[str, tuple[Pose2D, float | None, float]] = {}

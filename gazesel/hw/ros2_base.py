@@ -35,9 +35,10 @@ import threading
 import time
 from typing import Any, Callable
 
+from .._validate import check_number
 from ..geometry import Pose2D, wrap_angle
-from .base import Limits, Robot, RobotConnectionError, SensorState, check_speed
-from .pose import PoseSource, PoseUnavailableError, StalePoseError, StampedPose, _as_pose2d, _check_max_age
+from .base import Limits, Robot, RobotConnectionError, SensorState
+from .pose import PoseSource, PoseUnavailableError, StalePoseError, StampedPose, _as_pose2d
 
 __all__ = ["Ros2Base", "Ros2BaseError", "OdomPoseSource", "ROS2_BASE_LIMITS", "yaw_of_quaternion"]
 
@@ -101,17 +102,12 @@ class Ros2Base(Robot):
         if not isinstance(frame_id, str):
             raise TypeError(f"frame_id: expected a string, got {type(frame_id).__name__}")
         if watchdog_timeout is not None:
-            watchdog_timeout = check_speed(watchdog_timeout, "watchdog_timeout")
-            if watchdog_timeout <= 0:
-                raise ValueError(f"watchdog_timeout: expected a positive number of seconds or None, got {watchdog_timeout}")
-        for name, val in (("connect_timeout", connect_timeout), ("ack_timeout", ack_timeout)):
-            if check_speed(val, name) < 0:
-                raise ValueError(f"{name}: expected a number of seconds >= 0, got {val!r}")
+            watchdog_timeout = check_number(watchdog_timeout, "watchdog_timeout", unit="seconds")
         self.stamped = stamped
         self.frame_id = frame_id
         self.watchdog_timeout = watchdog_timeout
-        self.connect_timeout = float(connect_timeout)
-        self.ack_timeout = float(ack_timeout)
+        self.connect_timeout = check_number(connect_timeout, "connect_timeout", allow_zero=True, unit="seconds")
+        self.ack_timeout = check_number(ack_timeout, "ack_timeout", allow_zero=True, unit="seconds")
         self.domain_id = _domain(domain_id)
         self._given = participant
         self._clock = clock
@@ -322,7 +318,7 @@ class OdomPoseSource(PoseSource):
         self.base = base
         self.name = name
         self.origin = _as_pose2d(origin, "origin")
-        self.max_age = _check_max_age(max_age)
+        self.max_age = check_number(max_age, "max_age", allow_inf=True, unit="seconds")
 
     def get(self, robot: str) -> StampedPose:
         if robot != self.name:

@@ -23,8 +23,8 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from ..geometry import Pose2D, wrap_angle
-from .._validate import check_pose
-from .base import Limits, Robot, SensorState, check_speed
+from .._validate import check_number, check_pose, check_real
+from .base import Limits, Robot, SensorState
 
 __all__ = ["SimRobot", "CREATE_LIKE_LIMITS"]
 
@@ -65,15 +65,9 @@ class SimRobot(Robot):
         if p.shape != (3,):
             raise ValueError(f"pose: expected one pose (x, y, yaw), got shape {p.shape}")
         if watchdog_timeout is not None:
-            watchdog_timeout = check_speed(watchdog_timeout, "watchdog_timeout")
-            if watchdog_timeout <= 0:
-                raise ValueError(f"watchdog_timeout: expected a positive number of seconds or None, got {watchdog_timeout}")
-        self.radius = check_speed(radius, "radius")
-        if self.radius < 0:
-            raise ValueError(f"radius: expected a number of metres >= 0, got {radius}")
-        self.max_substep = check_speed(max_substep, "max_substep")
-        if self.max_substep <= 0:
-            raise ValueError(f"max_substep: expected a positive number of seconds, got {max_substep}")
+            watchdog_timeout = check_number(watchdog_timeout, "watchdog_timeout", unit="seconds")
+        self.radius = check_number(radius, "radius", allow_zero=True, unit="metres")
+        self.max_substep = check_number(max_substep, "max_substep", unit="seconds")
         self.name = name
         self.watchdog_timeout = watchdog_timeout
         self._pose = p.copy()
@@ -143,9 +137,7 @@ class SimRobot(Robot):
 
     def add_obstacle(self, x: float, y: float, radius: float) -> None:
         """A circular obstacle (m); touching it presses the bumper and blocks motion."""
-        ob = (check_speed(x, "x"), check_speed(y, "y"), check_speed(radius, "radius"))
-        if ob[2] < 0:
-            raise ValueError(f"radius: expected a number of metres >= 0, got {radius}")
+        ob = (check_real(x, "x"), check_real(y, "y"), check_number(radius, "radius", allow_zero=True, unit="metres"))
         self.obstacles.append(ob)
 
     # -- motion ---------------------------------------------------------------------------
@@ -176,9 +168,7 @@ class SimRobot(Robot):
 
     def step(self, dt: float) -> Pose2D:
         """Advance simulated time by ``dt`` seconds; returns the new pose."""
-        dt = check_speed(dt, "dt")
-        if dt < 0:
-            raise ValueError(f"dt: expected a number of seconds >= 0, got {dt}")
+        dt = check_number(dt, "dt", allow_zero=True, unit="seconds")
         n = max(1, int(math.ceil(dt / self.max_substep - 1e-9)))
         h = dt / n
         lim = self.limits
@@ -219,7 +209,7 @@ class SimRobot(Robot):
         For a front end that runs the simulation against a wall clock: it calls
         ``step_to(time.monotonic() - t0)`` in its loop; the robot itself never reads a clock.
         """
-        t = check_speed(t, "t")
+        t = check_real(t, "t")
         if t > self._time:
             self.step(t - self._time)
             self._time = t  # exactly, without the substeps' rounding
