@@ -1,4 +1,4 @@
-"""The engagement hold (ApproachConfig.engage_hold, Method.engage_hold): a robot that has
+"""The engagement hold (ApproachConfig.engage_hold, a method's approach): a robot that has
 arrived at the person who selected it follows a change of its selection only once the
 change has lasted engage_hold seconds."""
 
@@ -14,7 +14,9 @@ from hypothesis import strategies as st
 
 from gazesel.hw.approach import ApproachConfig, ApproachController, ApproachState
 from gazesel.hw.twin import CREATE_LIKE_LIMITS, SimRobot
-from gazesel.sim import GAZESEL_METHOD, PAPER, Method, paper_scenarios, run
+from gazesel.methods import GAZESEL
+from gazesel.methods import PAPER as PAPER_METHOD
+from gazesel.sim import PAPER, paper_scenarios, run
 
 DT = 0.05
 A = (2.0, 0.0)  # person A, straight ahead of a robot at the origin
@@ -26,13 +28,18 @@ NOISE_FREE = PAPER.with_(
 )
 
 
+def _approach(**changes):
+    """The paper's approach (stop when deselected, no hold) with ``changes``."""
+    return dataclasses.replace(PAPER_METHOD.approach, **changes)
+
+
 class Bench:
     """A SimRobot with a controller, stepped at DT with the time passed as ``now``."""
 
     def __init__(self, **config):
         self.robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
         self.robot.connect()
-        self.ctl = ApproachController(ApproachConfig(**config))
+        self.ctl = ApproachController(_approach(**config))
         self.t = 0.0
 
     def step(self, who, n=1, bumped=False):
@@ -107,13 +114,13 @@ def test_before_arrival_there_is_no_hold():
     assert b.step(None, 1) == [ApproachState.IDLE]
 
 
-def test_off_by_default_and_without_identity_only_deselection_counts():
-    assert ApproachConfig().engage_hold == 0.0
+def test_off_in_the_papers_approach_and_without_identity_only_deselection_counts():
+    assert PAPER_METHOD.approach.engage_hold == 0.0
     b = Bench()
     b.arrive("A")
     assert b.ctl.engaged is None and b.step(None, 1) == [ApproachState.IDLE]
     # selected without an identity: the engagement is with "a selection"; a dropout is held
-    ctl = ApproachController(ApproachConfig(engage_hold=1.0))
+    ctl = ApproachController(_approach(engage_hold=1.0))
     assert ctl.update(face=(0.36, 0.0), now=0.0).state is ApproachState.ARRIVED
     assert ctl.engaged is True
     assert ctl.update(selected=False, now=0.5).state is ApproachState.HOLDING
@@ -163,16 +170,13 @@ def test_engage_hold_is_checked():
     for bad in (-1.0, math.inf, math.nan, "2"):
         with pytest.raises((ValueError, TypeError), match="engage_hold"):
             ApproachConfig(engage_hold=bad)
-    ctl = ApproachController(ApproachConfig(engage_hold=1.0))
+    ctl = ApproachController(_approach(engage_hold=1.0))
     ctl.update(face=(0.36, 0.0), identity="A", now=0.0)
     with pytest.raises(ValueError, match="now"):
         ctl.update(face=(0.36, 0.0), identity="B")  # a change while engaged needs a time
     with pytest.raises(ValueError, match="identity"):
         ctl.update(selected=False, identity="A", now=1.0)
-    for bad in (-1.0, math.inf, math.nan, True):
-        with pytest.raises(ValueError, match="engage_hold"):
-            Method("x", engage_hold=bad)
-    assert Method("x").engage_hold == 0.0
+    assert PAPER_METHOD.approach.engage_hold == 0.0 and GAZESEL.approach.engage_hold == 8.0
 
 
 def _reference(keys, hold):
@@ -202,7 +206,7 @@ def _reference(keys, hold):
 @given(st.lists(st.sampled_from([None, "A", "B", "C"]), min_size=1, max_size=120),
        st.sampled_from([0.0, 0.05, 0.3, 1.0, 2.5]))
 def test_the_hold_matches_a_reference_on_random_selection_sequences(keys, hold):
-    ctl = ApproachController(ApproachConfig(engage_hold=hold))
+    ctl = ApproachController(_approach(engage_hold=hold))
     got = []
     for k, key in enumerate(keys):
         # every person stands 0.36 m straight ahead: a selected robot is at once arrived
@@ -217,8 +221,9 @@ def test_the_hold_matches_a_reference_on_random_selection_sequences(keys, hold):
 
 def test_in_the_simulation_a_perfect_camera_gives_the_same_run_with_or_without_the_hold():
     sc = paper_scenarios()["f"]
-    base = run(sc, seed=0, noise=NOISE_FREE, method=GAZESEL_METHOD)
-    held = run(sc, seed=0, noise=NOISE_FREE, method=dataclasses.replace(GAZESEL_METHOD, engage_hold=3.0))
+    base = run(sc, seed=0, noise=NOISE_FREE, method=GAZESEL)
+    held = run(sc, seed=0, noise=NOISE_FREE,
+               method=GAZESEL.replace(name="held", approach=dataclasses.replace(GAZESEL.approach, engage_hold=3.0)))
     assert base.success and held.to_dict() == {**base.to_dict(), "method": held.method}
     assert np.array_equal(base.trace.robots, held.trace.robots)
 
@@ -227,9 +232,9 @@ def test_in_the_simulation_an_arrived_robot_holds_through_a_dropout():
     """a, noisy: find a frame in which an arrived robot's selection changed; with the hold it
     stands still (HOLDING) for engage_hold seconds, and the run does not end meanwhile."""
     sc = paper_scenarios()["a"]
-    # the hold alone (GAZESEL_METHOD also goes home and does not hold a switch)
-    m = dataclasses.replace(GAZESEL_METHOD, engage_hold=2.0, server_hysteresis=0.0, return_home=False,
-                            switch_hold=None, engage_margin=0.0)
+    # the hold alone (GAZESEL also goes home and does not hold a switch)
+    m = GAZESEL.replace(name="hold", server=dataclasses.replace(GAZESEL.server, hysteresis=0.0),
+                        approach=_approach(engage_hold=2.0))
     held = []
     for seed in range(20):
         o = run(sc, seed=seed, noise="paper", method=m, settle=math.inf)
@@ -278,9 +283,7 @@ def test_switch_hold_sets_the_hold_for_a_change_to_another_person():
     for bad in (-1.0, math.inf, math.nan, "2"):
         with pytest.raises((ValueError, TypeError), match="switch_hold"):
             ApproachConfig(switch_hold=bad)
-        with pytest.raises(ValueError, match="switch_hold"):
-            Method("x", switch_hold=bad)
-    assert ApproachConfig().switch_hold is None and Method("x").switch_hold is None
+    assert PAPER_METHOD.approach.switch_hold is None and GAZESEL.approach.switch_hold == 0.0
 
 
 def test_engage_margin_engages_a_robot_in_its_last_centimetres():
@@ -304,5 +307,3 @@ def test_engage_margin_engages_a_robot_in_its_last_centimetres():
     for bad in (-0.1, math.inf, math.nan):
         with pytest.raises(ValueError, match="engage_margin"):
             ApproachConfig(engage_margin=bad)
-        with pytest.raises(ValueError, match="engage_margin"):
-            Method("x", engage_margin=bad)

@@ -1,4 +1,4 @@
-"""The sim's optional robot-side behaviours (issue 8 follow-up): pose averaging, ego-motion."""
+"""The robots' pose averaging (fleet.reporter) and ego-motion (tracking.egomotion), alone and in the simulation."""
 
 from __future__ import annotations
 
@@ -12,7 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gazesel.fleet.reporter import ReportingConfig, ScoreReporter
-from gazesel.sim import GAZESEL_METHOD, PAPER, Method, paper_scenarios, run
+from gazesel.methods import GAZESEL
+from gazesel.sim import PAPER, SensorModel, paper_scenarios, run
+from gazesel.tracking.egomotion import turn_boxes
 
 
 def _averager(tau):
@@ -87,34 +89,39 @@ def test_pose_average_wraps_through_pi_and_restarts_after_a_gap():
     np.testing.assert_allclose(out[0], [2.0, 1.0, 0.5])
 
 
-def test_method_validates_the_new_options():
+def test_the_options_are_validated_by_their_configs():
     for bad in (-1.0, math.inf, math.nan, True, "2"):
         with pytest.raises(ValueError, match="pose_average"):
-            Method("x", pose_average=bad)
-        with pytest.raises(ValueError, match="engage_hold"):
-            Method("x", engage_hold=bad)
+            ReportingConfig(pose_average=bad)
+    from gazesel.tracking import TrackerConfig
+
     with pytest.raises(TypeError, match="ego_motion"):
-        Method("x", ego_motion=1)
-    m = Method("x")
-    assert (m.pose_average, m.ego_motion) == (0.0, False)  # off by default
+        TrackerConfig(ego_motion=1)
+    assert (GAZESEL.reporting.pose_average, GAZESEL.tracker.ego_motion) == (3.0, True)
 
 
-def test_the_gazesel_method_uses_the_library_s_named_choices():
-    from gazesel.hw.approach import GAZESEL_APPROACH
-    from gazesel.fleet.reporter import GAZESEL_REPORTING
-
-    m = GAZESEL_METHOD
-    assert (m.return_home, m.engage_hold, m.switch_hold, m.engage_margin) == (
-        GAZESEL_APPROACH.return_home, GAZESEL_APPROACH.engage_hold, GAZESEL_APPROACH.switch_hold,
-        GAZESEL_APPROACH.engage_margin)
-    assert GAZESEL_APPROACH.return_delay == 2.0  # the simulation's controllers use ApproachConfig's delay
-    assert m.reporting == GAZESEL_REPORTING and (m.max_size_ratio, m.min_identity_confidence) == (2.0, 2.0)
+@settings(max_examples=80, deadline=None)
+@given(st.floats(-0.6, 0.6), st.floats(20, 620), st.floats(10, 120))
+def test_turn_boxes_moves_a_face_where_the_camera_sees_it_after_the_turn(dyaw, u, w):
+    """A face at bearing b (its box centre u) is at bearing b - dyaw after the camera turns
+    by dyaw: turn_boxes agrees with projecting that bearing through the sensor's pinhole."""
+    s = SensorModel("paper", 1, 1, fov=math.radians(60), detection_range=3.0, seed=0)
+    box = np.array([[u - w / 2, 200.0, u + w / 2, 200.0 + w]])
+    brg = math.atan((s.width / 2 - u) / s.focal)
+    out = turn_boxes(box, dyaw, focal=s.focal, centre=s.width / 2)
+    if abs(brg - dyaw) >= math.radians(85):
+        np.testing.assert_array_equal(out, box)
+        return
+    cu = (out[0, 0] + out[0, 2]) / 2
+    assert cu == pytest.approx(s.width / 2 - s.focal * math.tan(brg - dyaw), abs=1e-6)
+    assert (out[0, 2] - out[0, 0]) == pytest.approx(w * math.cos(brg) / math.cos(brg - dyaw), rel=1e-9)
+    assert (out[0, 1] + out[0, 3]) / 2 == pytest.approx(200.0 + w / 2, abs=1e-9)  # rows: the centre stays
 
 
 @pytest.mark.parametrize("key", ["a", "f"])
 def test_with_a_perfect_camera_every_option_still_succeeds_without_flicker(key):
     sc = paper_scenarios()[key]
-    m = dataclasses.replace(GAZESEL_METHOD, name="all", pose_average=5.0, ego_motion=True)
+    m = GAZESEL.replace(name="all", reporting=dataclasses.replace(GAZESEL.reporting, pose_average=5.0))
     o = run(sc, seed=0, noise=NOISE_FREE, method=m)
     assert o.success and o.flicker == 0 and o.selection_changes == 1
     assert o.time_to_first_correct is not None and o.time_to_first_correct <= 1.0

@@ -7,7 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from gazesel.sim import GAZESEL_METHOD, PAPER, PAPER_METHOD, Method, Person, Scenario, paper_scenarios, run
+import dataclasses
+
+from gazesel.methods import GAZESEL as GAZESEL_METHOD
+from gazesel.methods import PAPER as PAPER_METHOD
+from gazesel.sim import PAPER, Person, Scenario, paper_scenarios, run
 
 NOISE_FREE = PAPER.with_(
     name="none", location_error=0.0, angle_error=0.0, vote_accuracy=1.0, vote_unknown=0.0, p_miss=0.0,
@@ -68,7 +72,8 @@ def test_the_papers_solve_then_reject_order_selects_the_wrong_robot_in_c(scenari
     assert not o.success
     assert o.selection == {"robot_0": "Mary", "robot_1": "Andy", "robot_2": None}
     assert o.expected == {"robot_0": "Mary", "robot_1": None, "robot_2": "Andy"}
-    assert run(scenarios["c"], seed=0, noise=NOISE_FREE, method=Method("mask-only"), duration=5).selection == o.expected
+    mask_only = PAPER_METHOD.replace(name="mask-only", server=dataclasses.replace(PAPER_METHOD.server, order="mask"))
+    assert run(scenarios["c"], seed=0, noise=NOISE_FREE, method=mask_only, duration=5).selection == o.expected
 
 
 def test_same_seed_same_outcome_and_seeds_differ(scenarios):

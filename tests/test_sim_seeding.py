@@ -10,7 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from gazesel.sim import GAZESEL_METHOD, PAPER, PAPER_METHOD, Person, Scenario, SensorModel, paper_scenarios, run
+from gazesel.methods import GAZESEL as GAZESEL_METHOD
+from gazesel.methods import PAPER as PAPER_METHOD
+from gazesel.sim import PAPER, Person, Scenario, SensorModel, paper_scenarios, run
 from gazesel.sim.streams import as_seed_sequence, child, scenario_key, trial_seed
 from gazesel.sim.world import random_scenario
 
