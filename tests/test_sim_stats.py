@@ -69,9 +69,10 @@ def test_wilson_narrows_with_more_trials_at_the_same_rate(k, n, m):
 @pytest.mark.parametrize("args, exc, match", [
     ((6, 5), ValueError, "successes: expected at most trials = 5"),
     ((0, 0), ValueError, "trials: expected at least 1"),
-    ((-1, 5), ValueError, "successes: expected a count >= 0"),
+    ((-1, 5), ValueError, "successes: expected an integer >= 0, got -1"),
     ((True, 5), TypeError, "successes: expected an integer"),
-    ((2.0, 5), TypeError, "successes"),
+    ((2.0, 5), ValueError, "successes: expected an integer >= 0, got 2.0"),
+    (("2", 5), TypeError, "successes: expected an integer >= 0, got str"),
     ((1, 5, 1.0), ValueError, "confidence"),
     ((1, 5, 0.0), ValueError, "confidence"),
 ])
@@ -88,7 +89,7 @@ def test_sign_test_exact_values():
     assert sign_test(8, 3) == pytest.approx(0.2265625, abs=0)  # 2 (1 + 11 + 55 + 165) / 2^11
     with pytest.raises(ValueError, match="b_only"):
         sign_test(1, -1)
-    with pytest.raises(TypeError, match="a_only"):
+    with pytest.raises(ValueError, match="a_only: expected an integer >= 0, got 1.5"):
         sign_test(1.5, 1)
 
 

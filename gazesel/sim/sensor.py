@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import check_fraction, check_number, check_pose
+from .._validate import check_count, check_fraction, check_int, check_number, check_pose, check_real
 from ..geometry import wrap_angle
 from .streams import as_seed_sequence, child
 
@@ -269,15 +269,14 @@ class SensorModel:
         face_width: float = 0.16,
     ) -> None:
         self.noise = get_noise(noise)
-        for name, v in (("n_robots", n_robots), ("n_people", n_people)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
-        self.n_robots, self.n_people = int(n_robots), int(n_people)
+        self.n_robots, self.n_people = check_count(n_robots, "n_robots"), check_count(n_people, "n_people")
         self.fov = check_number(fov, "fov")
         if self.fov >= math.pi:
             raise ValueError(f"fov: a pinhole camera needs a field of view below pi radians, got {fov!r}")
         self.detection_range = check_number(detection_range, "detection_range")
-        self.width, self.height = (int(image_size[0]), int(image_size[1]))
+        if not isinstance(image_size, (tuple, list)) or len(image_size) != 2:
+            raise TypeError(f"image_size: expected (width, height) in pixels, got {image_size!r}"[:160])
+        self.width, self.height = check_count(image_size[0], "image_size[0]"), check_count(image_size[1], "image_size[1]")
         self.focal = (self.width / 2.0) / math.tan(self.fov / 2.0)
         self.face_width = check_number(face_width, "face_width")
         self.seed_sequence = as_seed_sequence(seed)
@@ -303,8 +302,7 @@ class SensorModel:
 
         ``faces`` is ``(P, 3)``: every person's true face pose ``(x, y, gaze direction)``.
         """
-        if isinstance(robot, bool) or not isinstance(robot, (int, np.integer)) or not 0 <= robot < self.n_robots:
-            raise ValueError(f"robot: expected an index in [0, {self.n_robots - 1}], got {robot!r}")
+        robot = check_int(robot, "robot", 0, self.n_robots - 1)
         pose = check_pose(robot_pose, "robot_pose")
         if pose.shape != (3,):
             raise ValueError(f"robot_pose: expected one pose (x, y, yaw), got shape {pose.shape}")
@@ -313,7 +311,8 @@ class SensorModel:
             raise ValueError(f"faces: expected shape ({self.n_people}, 3) = one (x, y, yaw) per person, got {f.shape}")
         nz, st = self.noise, self._streams[robot]
         last = self._last_t[robot]
-        dt = 0.0 if math.isnan(last) else float(t) - float(last)
+        t = check_real(t, "t", unit="seconds")
+        dt = 0.0 if math.isnan(last) else t - float(last)
         if dt < 0:
             raise ValueError(f"t: expected a time after the previous frame's {last!r} s for robot {robot}, got {t!r}")
         self._last_t[robot] = t
@@ -405,9 +404,7 @@ class SensorModel:
         :meth:`gazesel.tracking.FaceTracker.move_boxes`; the input is not modified.
         """
         b = np.array(boxes, dtype=np.float64, copy=True).reshape(-1, 4)
-        d = float(dyaw)
-        if not math.isfinite(d):
-            raise ValueError(f"dyaw: expected a finite angle in radians, got {dyaw!r}")
+        d = check_real(dyaw, "dyaw", unit="radians")
         if b.shape[0] == 0 or d == 0.0:
             return b
         cu, cv = (b[:, 0] + b[:, 2]) * 0.5, (b[:, 1] + b[:, 3]) * 0.5

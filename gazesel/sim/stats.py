@@ -27,6 +27,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .._validate import check_int, check_real
+
 __all__ = [
     "wilson_interval",
     "format_interval",
@@ -39,20 +41,11 @@ __all__ = [
 ]
 
 
-def _count(value: Any, name: str) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name}: expected an integer count, got {type(value).__name__} {value!r}"[:160])
-    if value < 0:
-        raise ValueError(f"{name}: expected a count >= 0, got {value!r}")
-    return int(value)
-
-
-def _confidence(value: Any) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.floating)):
-        raise TypeError(f"confidence: expected a number in (0, 1), got {type(value).__name__} {value!r}"[:160])
-    c = float(value)
+def _open_unit(value: Any, name: str) -> float:
+    """A probability strictly between 0 and 1 (a confidence level or a significance level)."""
+    c = check_real(value, name)
     if not 0.0 < c < 1.0:
-        raise ValueError(f"confidence: expected a number in (0, 1), got {value!r}")
+        raise ValueError(f"{name}: expected a number in (0, 1), got {value!r}")
     return c
 
 
@@ -64,13 +57,13 @@ def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tu
     ``(p + z^2 / 2n +- z sqrt(p (1 - p) / n + z^2 / 4n^2)) / (1 + z^2 / n)``; the low end is
     exactly 0 at ``k = 0`` and the high end exactly 1 at ``k = n``.
     """
-    k = _count(successes, "successes")
-    n = _count(trials, "trials")
+    k = check_int(successes, "successes", low=0)
+    n = check_int(trials, "trials", low=0)
     if n == 0:
         raise ValueError("trials: expected at least 1 trial, got 0 (no rate to bound)")
     if k > n:
         raise ValueError(f"successes: expected at most trials = {n}, got {k}")
-    z = NormalDist().inv_cdf(0.5 + 0.5 * _confidence(confidence))
+    z = NormalDist().inv_cdf(0.5 + 0.5 * _open_unit(confidence, "confidence"))
     z2 = z * z
     centre = (k + 0.5 * z2) / (n + z2)
     half = z / (n + z2) * math.sqrt(k * (n - k) / n + 0.25 * z2)
@@ -101,8 +94,8 @@ def sign_test(a_only: int, b_only: int) -> float:
     ``min(1, 2 P(X <= min(a_only, b_only)))``, exactly, and 1 when there is no discordant
     trial.
     """
-    a = _count(a_only, "a_only")
-    b = _count(b_only, "b_only")
+    a = check_int(a_only, "a_only", low=0)
+    b = check_int(b_only, "b_only", low=0)
     n = a + b
     if n == 0:
         return 1.0
@@ -130,7 +123,7 @@ class SignTest:
 
     def beyond_noise(self, alpha: float = 0.05) -> bool:
         """Whether the difference is significant at level ``alpha`` (two-sided)."""
-        return self.p_value < _confidence(alpha)
+        return self.p_value < _open_unit(alpha, "alpha")
 
     def describe(self, a: str = "A", b: str = "B", alpha: float = 0.05) -> str:
         """One line: the discordant counts, the p-value and the verdict at ``alpha``, e.g.
@@ -204,7 +197,7 @@ def dispersion(outcomes: Any, *, permutations: int = 10000, seed: int = 0) -> Di
         raise ValueError(f"outcomes: expected a (seeds, scenarios) array of bools, got {x.dtype} of shape {x.shape}")
     if x.shape[0] < 2 or x.shape[1] < 1:
         raise ValueError(f"outcomes: expected at least 2 seeds and 1 scenario, got shape {x.shape}")
-    n_perm = _count(permutations, "permutations")
+    n_perm = check_int(permutations, "permutations", low=0)
     xi = x.astype(np.int64)
     p = xi.mean(axis=0)
     expected = float(np.sum(p * (1.0 - p)))
@@ -216,7 +209,7 @@ def dispersion(outcomes: Any, *, permutations: int = 10000, seed: int = 0) -> Di
     null: tuple[float, float] = (math.nan, math.nan)
     pv = math.nan
     if n_perm:
-        rng = np.random.default_rng(_count(seed, "seed"))
+        rng = np.random.default_rng(check_int(seed, "seed", low=0))
         # each scenario's column shuffled over the seeds on its own: the rates stay, any
         # dependence between scenarios goes
         keys = rng.random((n_perm,) + xi.shape)

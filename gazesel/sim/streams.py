@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from .._validate import check_int
+
 __all__ = ["NOISE_TAG", "scenario_key", "trial_seed", "child", "as_seed_sequence"]
 
 NOISE_TAG = 0x5E45E1
@@ -47,9 +49,7 @@ def trial_seed(scenario: Any, seed: int) -> np.random.SeedSequence:
     name = scenario if isinstance(scenario, str) else getattr(scenario, "name", None)
     if not isinstance(name, str):
         raise TypeError(f"scenario: expected a Scenario or its name, got {type(scenario).__name__}")
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
-    return np.random.SeedSequence([int(seed), NOISE_TAG, *scenario_key(name)])
+    return np.random.SeedSequence([check_int(seed, "seed", low=0), NOISE_TAG, *scenario_key(name)])
 
 
 def child(root: np.random.SeedSequence, *path: int) -> np.random.SeedSequence:
@@ -61,11 +61,8 @@ def child(root: np.random.SeedSequence, *path: int) -> np.random.SeedSequence:
     """
     if not isinstance(root, np.random.SeedSequence):
         raise TypeError(f"root: expected a numpy.random.SeedSequence, got {type(root).__name__}")
-    for i, p in enumerate(path):
-        if isinstance(p, (bool, np.bool_)) or not isinstance(p, (int, np.integer)) or p < 0:
-            raise ValueError(f"path[{i}]: expected an integer >= 0, got {p!r}")
-    return np.random.SeedSequence(root.entropy, spawn_key=tuple(root.spawn_key) + tuple(int(p) for p in path),
-                                  pool_size=root.pool_size)
+    keys = tuple(check_int(p, f"path[{i}]", low=0) for i, p in enumerate(path))
+    return np.random.SeedSequence(root.entropy, spawn_key=tuple(root.spawn_key) + keys, pool_size=root.pool_size)
 
 
 def as_seed_sequence(seed: Any) -> np.random.SeedSequence:
@@ -81,10 +78,6 @@ def as_seed_sequence(seed: Any) -> np.random.SeedSequence:
         return np.random.SeedSequence([int(w) for w in seed.integers(0, 2**32, size=4, dtype=np.uint64)])
     if seed is None:
         return np.random.SeedSequence()
-    if isinstance(seed, (bool, np.bool_)):
-        raise TypeError(f"seed: expected an integer >= 0, a SeedSequence or a Generator, got {seed!r}")
-    if isinstance(seed, (int, np.integer)):
-        if seed < 0:
-            raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
-        return np.random.SeedSequence(int(seed))
-    raise TypeError(f"seed: expected an integer >= 0, a SeedSequence or a Generator, got {type(seed).__name__}")
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+        return np.random.SeedSequence(check_int(seed, "seed", low=0))
+    raise TypeError(f"seed: expected an integer >= 0, a SeedSequence or a Generator, got {type(seed).__name__} {seed!r}"[:160])

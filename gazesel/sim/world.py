@@ -20,7 +20,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite, check_fraction, check_point, check_pose
+from .._validate import (
+    as_real_array, check_finite, check_fraction, check_int, check_number, check_point, check_pose, check_real,
+)
 from ..geometry import wrap_angle
 
 __all__ = [
@@ -48,13 +50,12 @@ turns away from the nearest robot: 60 degrees, i.e. a face score of 40 for it, 2
 below the default threshold (about 1.3 sigma of the paper's angle noise)."""
 
 
-def _real(value: Any, name: str) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name}: expected a real number, got {type(value).__name__} {value!r}"[:160])
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name}: expected a finite number, got {value!r}")
-    return v
+def _view(fov: Any, detection_range: Any) -> tuple[float, float]:
+    """A camera's field of view (radians, in (0, 2 pi)) and detection range (metres, > 0)."""
+    f = check_real(fov, "fov")
+    if not 0.0 < f < 2.0 * math.pi:
+        raise ValueError(f"fov: expected a field of view in (0, 2 pi) radians, got {fov!r}")
+    return f, check_number(detection_range, "detection_range", unit="metres")
 
 
 def _point(value: Any, name: str) -> tuple[float, float]:
@@ -107,11 +108,9 @@ class Person:
                 raise ValueError(
                     f"{self.name}: heading: a person who looks at no robot needs an explicit heading (radians)"
                 )
-            object.__setattr__(self, "heading", float(wrap_angle(_real(self.heading, f"{self.name}: heading"))))
-        r = _real(self.radius, f"{self.name}: radius")
-        if r < 0:
-            raise ValueError(f"{self.name}: radius: expected metres >= 0, got {r}")
-        object.__setattr__(self, "radius", r)
+            object.__setattr__(self, "heading", float(wrap_angle(check_real(self.heading, f"{self.name}: heading"))))
+        object.__setattr__(self, "radius", check_number(self.radius, f"{self.name}: radius", allow_zero=True,
+                                                        unit="metres"))
 
     def position_at(self, t: float) -> NDArray[np.float64]:
         """``(x, y)`` at simulated time ``t`` seconds."""
@@ -172,18 +171,10 @@ class Scenario:
                 )
             targets[p.looks_at] = p.name
         object.__setattr__(self, "people", people)
-        fov = _real(self.fov, "fov")
-        if not 0.0 < fov < 2.0 * math.pi:
-            raise ValueError(f"fov: expected a field of view in (0, 2 pi) radians, got {fov!r}")
+        fov, rng = _view(self.fov, self.detection_range)
         object.__setattr__(self, "fov", fov)
-        rng = _real(self.detection_range, "detection_range")
-        if rng <= 0.0:
-            raise ValueError(f"detection_range: expected a positive number of metres, got {rng!r}")
         object.__setattr__(self, "detection_range", rng)
-        dur = _real(self.duration, "duration")
-        if dur <= 0.0:
-            raise ValueError(f"duration: expected a positive number of seconds, got {dur!r}")
-        object.__setattr__(self, "duration", dur)
+        object.__setattr__(self, "duration", check_number(self.duration, "duration", unit="seconds"))
         if self.robot_names is None:
             rn = tuple(f"robot_{i}" for i in range(n_r))
         else:
@@ -249,12 +240,7 @@ def visible(robot_poses: Any, points: Any, fov: float, detection_range: float) -
     """
     r = check_pose(robot_poses, "robot_poses").reshape(-1, 3)
     q = check_point(points, "points").reshape(-1, 2)
-    fov = _real(fov, "fov")
-    rng = _real(detection_range, "detection_range")
-    if not 0.0 < fov < 2.0 * math.pi:
-        raise ValueError(f"fov: expected a field of view in (0, 2 pi) radians, got {fov!r}")
-    if rng <= 0.0:
-        raise ValueError(f"detection_range: expected a positive number of metres, got {rng!r}")
+    fov, rng = _view(fov, detection_range)
     d = q[None, :, :] - r[:, None, :2]
     dist = np.hypot(d[..., 0], d[..., 1])
     ang = np.abs(wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - r[:, None, 2]))
@@ -350,14 +336,6 @@ def _segment_distance(a: NDArray[np.float64], b: NDArray[np.float64], q: NDArray
     return np.hypot(*(q - (a + t[:, None] * ab)).T)
 
 
-def _int_in(value: Any, name: str, lo: int, hi: int) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name}: expected an integer in [{lo}, {hi}], got {type(value).__name__} {value!r}"[:160])
-    if not lo <= int(value) <= hi:
-        raise ValueError(f"{name}: expected an integer in [{lo}, {hi}], got {value!r}")
-    return int(value)
-
-
 RANDOM_NAMES = ("Ada", "Ben", "Cleo", "Dev", "Eva", "Finn", "Gus", "Hana", "Ivo", "Jun", "Kim", "Lea")
 """The identity labels :func:`random_scenario` gives its people, in order."""
 
@@ -400,25 +378,18 @@ def random_scenario(
     straight at the person and stop at a bump; navigation is its future work). Raises ``RuntimeError``
     if ``max_attempts`` draws all fail (constraints that cannot be met together).
     """
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
-    rng = np.random.default_rng([int(seed), 0x6A7E5E1])
-    n_r = int(rng.integers(3, 7)) if n_robots is None else _int_in(n_robots, "n_robots", 1, 12)
-    n_p = int(rng.integers(3, 7)) if n_people is None else _int_in(n_people, "n_people", 1, len(RANDOM_NAMES))
-    fov = _real(fov, "fov")
-    if not 0.0 < fov < 2.0 * math.pi:
-        raise ValueError(f"fov: expected a field of view in (0, 2 pi) radians, got {fov!r}")
-    det = _real(detection_range, "detection_range")
-    if det <= 0.0:
-        raise ValueError(f"detection_range: expected a positive number of metres, got {detection_range!r}")
+    rng = np.random.default_rng([check_int(seed, "seed", low=0), 0x6A7E5E1])
+    n_r = int(rng.integers(3, 7)) if n_robots is None else check_int(n_robots, "n_robots", 1, 12)
+    n_p = int(rng.integers(3, 7)) if n_people is None else check_int(n_people, "n_people", 1, len(RANDOM_NAMES))
+    fov, det = _view(fov, detection_range)
     p_turned = check_fraction(p_turned, "p_turned")
     p_not_looking = check_fraction(p_not_looking, "p_not_looking")
-    sep = _real(min_separation, "min_separation")
+    sep = check_real(min_separation, "min_separation")
     if not 0.0 <= sep < math.pi:
         raise ValueError(f"min_separation: expected radians in [0, pi), got {min_separation!r}")
-    single = _int_in(min_single_view, "min_single_view", 0, n_p)
-    attempts = _int_in(max_attempts, "max_attempts", 1, 10**7)
-    clear = _real(path_clearance, "path_clearance")
+    single = check_int(min_single_view, "min_single_view", 0, n_p)
+    attempts = check_int(max_attempts, "max_attempts", 1, 10**7)
+    clear = check_number(path_clearance, "path_clearance", allow_zero=True, unit="metres")
 
     for _ in range(attempts):
         gaps = rng.uniform(0.4, 0.7, n_r - 1)
@@ -503,7 +474,6 @@ def random_scenario(
 
 def random_scenarios(count: int, seed: int = 0, **options: Any) -> list[Scenario]:
     """``count`` scenarios of :func:`random_scenario` with seeds ``seed, seed + 1, ...``."""
-    n = _int_in(count, "count", 0, 10**6)
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
-    return [random_scenario(int(seed) + k, **options) for k in range(n)]
+    n = check_int(count, "count", 0, 10**6)
+    seed = check_int(seed, "seed", low=0)
+    return [random_scenario(seed + k, **options) for k in range(n)]
