@@ -1,9 +1,12 @@
-"""Build of gazesel's compiled assignment solver (``gazesel.assign._native``).
+"""Build of gazesel's two compiled extensions.
 
-Everything else about the package is in ``pyproject.toml``. The extension is C++17 and
-needs only a C++ compiler and numpy's headers (a build requirement). It is optional:
-if it cannot be compiled, the package still installs and ``gazesel.assign`` falls back
-to scipy (``gazesel.assign.BACKEND == "scipy"``).
+- ``gazesel.assign._native``: the assignment solver;
+- ``gazesel.fleet._arith``: the selection server's per-report arithmetic.
+
+Everything else about the package is in ``pyproject.toml``. The extensions are C++17 and
+need only a C++ compiler and numpy's headers (a build requirement). Both are optional:
+if one cannot be compiled, the package still installs and falls back to its reference
+path (``gazesel.assign.BACKEND == "scipy"``; the server's numpy arithmetic).
 """
 
 from __future__ import annotations
@@ -33,13 +36,18 @@ def _compile_args() -> list[str]:
     return args
 
 
-native = Extension(
-    "gazesel.assign._native",
-    sources=["gazesel/assign/_native.cpp"],
-    include_dirs=[_NumpyInclude()],  # type: ignore[list-item]
-    extra_compile_args=_compile_args(),
-    language="c++",
-    optional=os.environ.get("GAZESEL_REQUIRE_NATIVE", "") == "",
-)
+def _extension(name: str, source: str) -> Extension:
+    return Extension(
+        name,
+        sources=[source],
+        include_dirs=[_NumpyInclude()],  # type: ignore[list-item]
+        extra_compile_args=_compile_args(),
+        language="c++",
+        optional=os.environ.get("GAZESEL_REQUIRE_NATIVE", "") == "",
+    )
 
-setup(ext_modules=[native])
+
+setup(ext_modules=[
+    _extension("gazesel.assign._native", "gazesel/assign/_native.cpp"),
+    _extension("gazesel.fleet._arith", "gazesel/fleet/_arith.cpp"),
+])

@@ -33,8 +33,8 @@ robot_sessions = [ZenohTransport(ZenohConfig.for_robot(endpoint)) for _ in repor
 server_session.open(wait=5.0)
 for s in robot_sessions:
     s.open(wait=5.0)
-server = SelectionServer("demo", secret=secret, liveliness=True)
-node = ServerNode(server, server_session.server("demo"))
+server = SelectionServer("demo", liveliness=True)
+node = ServerNode(server, server_session.server("demo"), secret=secret)
 node.open()
 robots = [RobotNode(r.robot, s.robot("demo", r.robot), fleet="demo", secret=secret)
           for r, s in zip(reports, robot_sessions)]

@@ -76,9 +76,9 @@ def test_a_truncated_recording_is_never_reported_as_a_plain_success(recording, t
 
 
 @pytest.mark.parametrize("argv, line", [
-    (["--ttl", "-1"], "--ttl: expected a number in (0, inf], got -1.0"),
-    (["--threshold", "nan"], "--threshold: expected a number in [0, 100], got nan"),
-    (["--hysteresis", "-3"], "--hysteresis: expected a number in [0, 100], got -3.0"),
+    (["--ttl", "-1"], "--ttl: expected a positive number of seconds (inf allowed), got -1.0"),
+    (["--threshold", "nan"], "--threshold: expected score points in [0, 100], got nan"),
+    (["--hysteresis", "-3"], "--hysteresis: expected score points in [0, 100], got -3.0"),
 ])
 def test_a_bad_override_names_its_flag_once(recording, capsys, argv, line):
     assert main(["replay", *argv, str(recording)]) == 2

@@ -148,7 +148,7 @@ def _write_recording(path, messages, settings=None):
     ``(channel, t, obj_or_bytes)``; ``settings`` replace recorded settings (JSON text)."""
     from mcap.writer import Writer
 
-    meta = {k: json.dumps(v) for k, v in SelectionServer("lab").config().items()}
+    meta = {k: json.dumps(v) for k, v in SelectionServer("lab").settings().items()}
     meta.update(settings or {})
     meta.update(epoch="7", format="1")
     with open(path, "wb") as fh:

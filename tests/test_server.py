@@ -1,5 +1,7 @@
 """SelectionServer: the paper's Tables III-V, a reference implementation, admission rules,
-expiry, liveliness, hysteresis, weighting; ServerNode and RobotNode on the in-process bus."""
+expiry, liveliness, hysteresis, ServerConfig; ReportGate, ServerNode and RobotNode on the
+in-process bus. The helper ``server()`` is memory-less (hysteresis 0, as the references are)
+unless a test asks for hysteresis."""
 
 from __future__ import annotations
 
@@ -15,8 +17,9 @@ from gazesel.assign import select
 from gazesel.fleet.messages import ScoreReport, SelectionUpdate, encode_report
 from gazesel.fleet.report_files import JsonReport, combine_reports
 from gazesel.scoring import aggregate
-from gazesel.fleet.server import REJECT_REASONS, SelectionServer
-from gazesel.fleet.nodes import RobotNode, ServerNode
+from gazesel.assign import DEFAULT_THRESHOLD
+from gazesel.fleet.server import REJECT_REASONS, SelectionServer, ServerConfig
+from gazesel.fleet.nodes import ReportGate, RobotNode, ServerNode
 from gazesel.fleet.transport import InProcessBus
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III, TABLE_IV, TABLE_V
 
@@ -35,16 +38,18 @@ def report(robot, scores, seq=1, stamp=1000.0, robots=ROBOTS, identities=IDENTIT
     return ScoreReport(fleet, robot, seq, stamp, tuple(robots), tuple(identities), scores, epoch=epoch)
 
 
-def server(clock=None, **kw):
-    return SelectionServer("lab", clock=clock or Clock(), **kw)
+def server(clock=None, order="mask", threshold=DEFAULT_THRESHOLD, hysteresis=0.0, **kw):
+    return SelectionServer("lab", ServerConfig(order, threshold, hysteresis), clock=clock or Clock(), **kw)
 
 
 # ---------------------------------------------------------------------------- the paper
 
 
+@pytest.mark.parametrize("config", [ServerConfig(), ServerConfig(order="paper", hysteresis=0.0)],
+                         ids=["gazesel", "paper"])
 @pytest.mark.parametrize("order", list(itertools.permutations(ROBOTS)))
-def test_table_iii_gives_table_iv_and_table_v_in_any_arrival_order(order):
-    srv = server()
+def test_table_iii_gives_table_iv_and_table_v_in_any_arrival_order(order, config):
+    srv = SelectionServer("lab", config, clock=Clock())
     for r in order:
         assert srv.submit(report(r, TABLE_III[r])) == "accepted"
     robots, identities, mean = srv.aggregated()
@@ -177,15 +182,16 @@ def test_max_age_inf_accepts_unsynchronised_clocks():
 
 
 def test_frames_are_decoded_authenticated_and_matched_to_the_key():
-    srv = server(secret=SECRET)
+    srv = server()
+    gate = ReportGate(srv, secret=SECRET)
     rep = report("robot_1", TABLE_III["robot_1"])
-    assert srv.receive(encode_report(rep)) == "unauthenticated"
-    assert srv.receive(encode_report(rep, b"the-wrong-secret-16b")) == "unauthenticated"
-    assert srv.receive(b"\x00garbage") == "malformed"
-    assert srv.receive(b"x" * (srv.max_bytes + 1)) == "oversized"
-    assert srv.receive(encode_report(rep, SECRET), robot="robot_0") == "wrong_robot"
-    assert srv.selection.seq == 0  # nothing got through
-    assert srv.receive(encode_report(rep, SECRET), robot="robot_1") == "accepted"
+    assert gate.receive(encode_report(rep)) == "unauthenticated"
+    assert gate.receive(encode_report(rep, b"the-wrong-secret-16b")) == "unauthenticated"
+    assert gate.receive(b"\x00garbage") == "malformed"
+    assert gate.receive(b"x" * (gate.max_bytes + 1)) == "oversized"
+    assert gate.receive(encode_report(rep, SECRET), robot="robot_0") == "wrong_robot"
+    assert srv.selection.seq == 0 and srv.counters.received == 5  # nothing got through, all counted
+    assert gate.receive(encode_report(rep, SECRET), robot="robot_1") == "accepted"
     assert srv.selection.as_dict() == {"robot_1": "Bill"}
     rej = srv.counters.rejected
     assert (rej["unauthenticated"], rej["malformed"], rej["oversized"], rej["wrong_robot"]) == (2, 1, 1, 1)
@@ -263,13 +269,53 @@ def test_hysteresis_holds_a_selection_until_a_challenger_clearly_wins():
 
 @pytest.mark.parametrize(
     "kw, words",
-    [(dict(ttl=0), "ttl"), (dict(ttl=-1), "ttl"), (dict(threshold=101), "threshold"), (dict(order="x"), "order"),
-     (dict(hysteresis=-1), "hysteresis"), (dict(max_age=0), "max_age"),
-     (dict(secret=b"short"), "secret"), (dict(max_bytes=0), "max_bytes")],
+    [(dict(ttl=0), "ttl: expected a positive number of seconds \\(inf allowed\\), got 0"), (dict(ttl=-1), "ttl"),
+     (dict(max_age=0), "max_age"), (dict(ttl="1"), "ttl: expected a number, got str"),
+     (dict(config={"hysteresis": 0}), "config: expected a ServerConfig or None, got dict"),
+     (dict(max_robots=0), "max_robots: expected an integer >= 1, got 0"),
+     (dict(max_cells=1.5), "max_cells: expected an integer >= 1, got 1.5"),
+     (dict(compiled="yes"), "compiled: expected None, True or False, got 'yes'")],
 )
 def test_bad_settings_are_named(kw, words):
     with pytest.raises((ValueError, TypeError), match=words):
-        server(**kw)
+        SelectionServer("lab", **kw)
+
+
+@pytest.mark.parametrize(
+    "kw, words",
+    [(dict(threshold=101), r"threshold: expected score points in \[0, 100\], got 101"),
+     (dict(threshold=-1), r"threshold: expected score points in \[0, 100\], got -1"),
+     (dict(threshold=math.nan), r"threshold: expected score points in \[0, 100\], got nan"),
+     (dict(threshold="80"), "threshold: expected a real number, got str '80'"),
+     (dict(hysteresis=-1), r"hysteresis: expected score points in \[0, 100\], got -1"), (dict(hysteresis=True), "hysteresis: expected a real number, got bool True"),
+     (dict(order="x"), r"order: expected one of \('mask', 'paper'\), got 'x'")],
+)
+def test_a_bad_server_config_is_named(kw, words):
+    with pytest.raises((ValueError, TypeError), match=words):
+        ServerConfig(**kw)
+
+
+def test_the_server_config_defaults_are_gazesels_method_and_frozen():
+    c = ServerConfig()
+    assert (c.order, c.threshold, c.hysteresis) == ("mask", DEFAULT_THRESHOLD, 10.0)
+    assert ServerConfig(threshold=50).threshold == 50.0 and type(ServerConfig(threshold=50).threshold) is float
+    srv = SelectionServer("lab")
+    assert srv.config == c and (srv.order, srv.threshold, srv.hysteresis) == ("mask", DEFAULT_THRESHOLD, 10.0)
+    with pytest.raises(AttributeError):
+        c.hysteresis = 0.0  # type: ignore[misc]
+    with pytest.raises(AttributeError):
+        srv.threshold = 50.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("kw, words", [(dict(secret=b"short"), "secret: expected at least 16 bytes, got 5"),
+                                       (dict(max_bytes=0), "max_bytes: expected an integer >= 1, got 0")])
+def test_bad_gate_settings_are_named(kw, words):
+    with pytest.raises((ValueError, TypeError), match=words):
+        ReportGate(server(), **kw)
+    with pytest.raises((ValueError, TypeError), match=words):
+        ServerNode(server(), InProcessBus().server("lab"), **kw)
+    with pytest.raises(TypeError, match="server: expected a SelectionServer, got str"):
+        ReportGate("lab")
 
 
 def test_counters_record_compute_time_and_the_input_is_not_mutated():
@@ -356,8 +402,8 @@ def test_a_restarted_server_is_followed_by_the_robots():
 def test_signed_fleet_and_an_unsigned_intruder():
     clock = Clock()
     bus = InProcessBus()
-    srv = SelectionServer("lab", clock=clock, liveliness=True, secret=SECRET)
-    node = ServerNode(srv, bus.server("lab"))
+    srv = SelectionServer("lab", clock=clock, liveliness=True)
+    node = ServerNode(srv, bus.server("lab"), secret=SECRET)
     node.open()
     good = RobotNode("robot_1", bus.robot("lab", "robot_1"), fleet="lab", clock=clock, secret=SECRET)
     bad = RobotNode("robot_0", bus.robot("lab", "robot_0"), fleet="lab", clock=clock)

@@ -1,4 +1,4 @@
-"""The server's fast admission path: frames through ``receive`` (ReportDecoder, the per-robot
+"""The server's fast admission path: frames through ``ReportGate.receive`` (ReportDecoder, the per-robot
 memory of lists, the incremental sums that skip unchanged tracked cells) give exactly what the
 exact rebuild gives."""
 
@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gazesel.fleet.messages import ScoreReport, encode_report
+from gazesel.fleet.nodes import ReportGate
 from gazesel.fleet.server import SelectionServer
 
 ROBOTS = [f"r{i}" for i in range(4)]
@@ -33,11 +34,12 @@ def test_frames_through_the_fast_path_equal_the_exact_rebuild(stream):
     """Integer scores keep every sum exact: the incremental server must agree bit for bit."""
     fast = SelectionServer("lab", clock=lambda: 0.0, exact_cells=0, resync_every=10**9)
     exact = SelectionServer("lab", clock=lambda: 0.0, exact_cells=10**6)
+    gate = ReportGate(fast)
     seq = dict.fromkeys(ROBOTS, 0)
     for sender, robots, ids, scores in stream:
         seq[sender] += 1
         rep = ScoreReport("lab", sender, seq[sender], 0.0, tuple(robots), tuple(ids), scores)
-        assert fast.receive(encode_report(rep), robot=sender) == "accepted"
+        assert gate.receive(encode_report(rep), robot=sender) == "accepted"
         assert exact.submit(rep) == "accepted"
         (fr, fh, fm), (er, eh, em) = fast.aggregated(), exact.aggregated()
         assert fr == er
@@ -51,12 +53,13 @@ def test_a_robot_that_stops_tracking_someone_no_longer_counts_for_them():
     srv = SelectionServer("lab", clock=lambda: 0.0, exact_cells=0, resync_every=10**9)
     a = ScoreReport("lab", "r0", 1, 0.0, ("r0", "r1"), ("Mary",), [[90.0], [40.0]])
     b = ScoreReport("lab", "r1", 1, 0.0, ("r0", "r1"), ("Mary",), [[70.0], [20.0]])
-    srv.receive(encode_report(a))
-    srv.receive(encode_report(b))
+    gate = ReportGate(srv)
+    gate.receive(encode_report(a))
+    gate.receive(encode_report(b))
     assert srv.aggregated()[2].tolist() == [[80.0], [30.0]]
-    srv.receive(encode_report(ScoreReport("lab", "r0", 2, 0.0, ("r0", "r1"), ("Mary",), [[-1.0], [50.0]])))
+    gate.receive(encode_report(ScoreReport("lab", "r0", 2, 0.0, ("r0", "r1"), ("Mary",), [[-1.0], [50.0]])))
     assert srv.aggregated()[2].tolist() == [[70.0], [35.0]]
-    srv.receive(encode_report(ScoreReport("lab", "r1", 2, 0.0, ("r0", "r1"), ("Mary",), [[-1.0], [-1.0]])))
+    gate.receive(encode_report(ScoreReport("lab", "r1", 2, 0.0, ("r0", "r1"), ("Mary",), [[-1.0], [-1.0]])))
     assert srv.aggregated()[2].tolist() == [[-1.0], [50.0]]
 
 

@@ -1,9 +1,11 @@
-"""The server's compiled per-report path (``gazesel.assign._native.fleet_*``) against its numpy path.
+"""The server's compiled aggregation (``gazesel.fleet._arith``) against its numpy reference.
 
-The server keeps two implementations of its arithmetic: numpy (the reference, and what runs
-when the extension is missing or ``GAZESEL_ASSIGN_BACKEND=scipy``) and the extension's
-``fleet_accumulate`` / ``fleet_candidates`` (the same IEEE operations in the same order, no
-dense mean). They must agree bit for bit: the sums, the means, every published update.
+:class:`~gazesel.fleet.aggregate.ScoreAggregator` has two implementations of its arithmetic:
+numpy (the reference, and what runs when the extension is missing or
+``GAZESEL_ASSIGN_BACKEND=scipy``) and the extension's ``fleet_accumulate`` /
+``fleet_candidates`` (the same IEEE operations in the same order, no dense mean). They must
+agree bit for bit: the sums, the means, the selections, every published update. The reference
+itself is checked against :func:`gazesel.scoring.aggregate` and :func:`gazesel.assign.select`.
 """
 
 from __future__ import annotations
@@ -15,13 +17,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazesel.fleet import server as server_mod
+import gazesel.assign as assign
 from gazesel.assign import select
+from gazesel.fleet import aggregate as aggregate_mod
+from gazesel.fleet.aggregate import ScoreAggregator
 from gazesel.fleet.messages import ScoreReport, encode_report
-from gazesel.fleet.server import SelectionServer
+from gazesel.fleet.nodes import ReportGate
+from gazesel.fleet.server import SelectionServer, ServerConfig
+from gazesel.scoring import aggregate
 
-NATIVE = server_mod._NATIVE
-needs_native = pytest.mark.skipif(NATIVE is None, reason="the compiled extension (with fleet_*) is not the backend")
+NATIVE = aggregate_mod._ARITH
+needs_native = pytest.mark.skipif(NATIVE is None, reason="the compiled fleet arithmetic gazesel.fleet._arith is not built")
 
 ROBOTS = [f"r{i}" for i in range(5)]
 IDS = [f"h{j}" for j in range(6)]
@@ -29,19 +35,21 @@ IDS = [f"h{j}" for j in range(6)]
 EDGE = [-1.0, -0.0, 0.0, 0.5, 40.0, 79.99999999999999, 80.0, 80.00000000000001, 95.0, 100.0]
 
 
-def pair(**kw):
-    """The same server twice: compiled path (default) and numpy path."""
-    fast = SelectionServer("lab", epoch=7, compiled=True, **kw)
-    ref = SelectionServer("lab", epoch=7, compiled=False, **kw)
+def pair(order="mask", threshold=80.0, hysteresis=0.0, **kw):
+    """The same server twice: compiled path and numpy path."""
+    config = ServerConfig(order, threshold, hysteresis)
+    fast = SelectionServer("lab", config, epoch=7, compiled=True, **kw)
+    ref = SelectionServer("lab", config, epoch=7, compiled=False, **kw)
     return fast, ref
 
 
 def same_state(fast, ref):
-    assert fast._nat is not None and ref._nat is None
+    fa_, ra_ = fast.aggregator, ref.aggregator
+    assert fa_.compiled and not ra_.compiled
     # the sums bit for bit (tobytes: also the sign of zeros)
-    assert fast._wsum.shape == ref._wsum.shape
-    assert fast._wsum.tobytes() == ref._wsum.tobytes()
-    assert fast._wtot.tobytes() == ref._wtot.tobytes()
+    assert fa_._wsum.shape == ra_._wsum.shape
+    assert fa_._wsum.tobytes() == ra_._wsum.tobytes()
+    assert fa_._wtot.tobytes() == ra_._wtot.tobytes()
     fa, ra = fast.aggregated(), ref.aggregated()
     assert fa[0] == ra[0] and fa[1] == ra[1] and fa[2].tobytes() == ra[2].tobytes()
     assert fast.selection == ref.selection
@@ -82,6 +90,7 @@ def test_the_compiled_path_equals_the_numpy_path_bit_for_bit(ops, threshold, ord
     t = [0.0]
     fast, ref = pair(clock=lambda: t[0], threshold=threshold, order=order, hysteresis=hysteresis,
                      liveliness=liveliness, exact_cells=exact_cells, resync_every=resync_every, max_age=math.inf)
+    gates = ReportGate(fast), ReportGate(ref)
     got = {id(fast): [], id(ref): []}
     fast.add_listener(got[id(fast)].append)
     ref.add_listener(got[id(ref)].append)
@@ -94,7 +103,7 @@ def test_the_compiled_path_equals_the_numpy_path_bit_for_bit(ops, threshold, ord
             rep = ScoreReport("lab", sender, seq[sender], t[0], tuple(robots), tuple(ids), scores)
             if via_frames:
                 frame = encode_report(rep)
-                assert fast.receive(frame) == ref.receive(frame) == "accepted"
+                assert gates[0].receive(frame) == gates[1].receive(frame) == "accepted"
             else:
                 assert fast.submit(rep) == ref.submit(rep) == "accepted"
         elif kind == "time":
@@ -103,8 +112,8 @@ def test_the_compiled_path_equals_the_numpy_path_bit_for_bit(ops, threshold, ord
         elif kind in ("alive", "gone"):
             assert fast.set_alive(op[1], kind == "alive") == ref.set_alive(op[1], kind == "alive")
         elif kind == "resync":
-            fast._resync()
-            ref._resync()
+            fast.aggregator.resync()
+            ref.aggregator.resync()
         else:
             assert fast.tick() == ref.tick()
         same_state(fast, ref)
@@ -122,6 +131,7 @@ def test_a_large_fleet_with_real_scores_agrees_bit_for_bit(seed, order, hysteres
     t = [0.0]
     fast, ref = pair(clock=lambda: t[0], order=order, hysteresis=hysteresis, liveliness=True, exact_cells=0,
                      resync_every=150, max_age=math.inf, threshold=70.0)
+    gates = ReportGate(fast), ReportGate(ref)
     robots = [f"r{i:02d}" for i in range(40)]
     ids = [f"h{j:02d}" for j in range(30)]
     for srv in (fast, ref):
@@ -135,7 +145,7 @@ def test_a_large_fleet_with_real_scores_agrees_bit_for_bit(seed, order, hysteres
                                       s[:, i % len(ids)])
         rep = ScoreReport("lab", robots[i], k + 1, t[0], tuple(robots), tuple(ids), s)
         frame = encode_report(rep)
-        assert fast.receive(frame, defer=True) == ref.receive(frame, defer=True)
+        assert gates[0].receive(frame, defer=True) == gates[1].receive(frame, defer=True)
         if k % 3 == 0:
             assert fast.flush() == ref.flush()
         if k % 97 == 50:  # a robot leaves, another comes back
@@ -160,24 +170,19 @@ def test_two_people_on_one_robot_go_through_the_solver_on_the_candidates_alone()
             srv.submit(ScoreReport("lab", r, 1, 0.0, robots, ids, s))
     same_state(fast, ref)
     assert fast.selection.as_dict() == {"r0": "h1", "r1": "h0"}
-    disjoint, *_ = NATIVE.fleet_candidates(fast._wsum, fast._wtot, fast._alive_rows(fast._alive_now(0.0)),
-                                           fast._columns()[0], 80.0, False, 0.0, 0.0,
-                                           np.zeros(0, np.intp), np.zeros(0, np.intp))
+    agg = fast.aggregator
+    disjoint, *_ = NATIVE.fleet_candidates(agg._wsum, agg._wtot, agg._rows(fast.alive()), agg._columns()[0],
+                                           80.0, False, 0.0, 0.0, np.zeros(0, np.intp), np.zeros(0, np.intp))
     assert disjoint is False
 
 
 # ---------------------------------------------------------------------------- the functions alone
 
 
-def reference_accumulate(wsum, wtot, rows, cols, scores, old, self_row, sw, sign):
-    """The server's numpy arithmetic (``_store`` / ``_apply``)."""
+def reference_accumulate(wsum, wtot, rows, cols, scores, old, sign):
+    """The aggregator's numpy arithmetic, written out again (``ScoreAggregator._accumulate``)."""
     def w_t(s):
-        w = np.maximum(s, 0.0)
-        t = (s >= 0.0).astype(np.float64)
-        if self_row >= 0:
-            w[self_row] *= sw
-            t[self_row] *= sw
-        return w, t
+        return np.maximum(s, 0.0), (s >= 0.0).astype(np.float64)
 
     ix = np.ix_(rows, cols)
     w, t = w_t(scores)
@@ -193,9 +198,8 @@ def reference_accumulate(wsum, wtot, rows, cols, scores, old, self_row, sw, sign
 
 @needs_native
 @settings(max_examples=200, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), self_weight=st.sampled_from([1.0, 0.5, 3.0]), diff=st.booleans(),
-       contiguous=st.booleans())
-def test_fleet_accumulate_equals_numpy(seed, self_weight, diff, contiguous):
+@given(seed=st.integers(0, 2**32 - 1), diff=st.booleans(), contiguous=st.booleans())
+def test_fleet_accumulate_equals_numpy(seed, diff, contiguous):
     rng = np.random.default_rng(seed)
     R, C = int(rng.integers(1, 9)), int(rng.integers(1, 9))
     nr, nc = int(rng.integers(1, R + 1)), int(rng.integers(1, C + 1))
@@ -211,12 +215,11 @@ def test_fleet_accumulate_equals_numpy(seed, self_weight, diff, contiguous):
         return np.where(rng.random((nr, nc)) < 0.5, rng.choice(pick, (nr, nc)), rng.uniform(-1, 100, (nr, nc)))
 
     scores, old = block(), (block() if diff else None)
-    self_row = int(rng.integers(-1, nr)) if self_weight != 1.0 else -1
     sign = float(rng.choice([1.0, -1.0])) if old is None else 1.0
     base_s, base_t = rng.uniform(0, 500, (R, C)), rng.uniform(0, 5, (R, C))
     a_s, a_t, b_s, b_t = base_s.copy(), base_t.copy(), base_s.copy(), base_t.copy()
-    NATIVE.fleet_accumulate(a_s, a_t, rows, cols, scores, old, self_row, self_weight, sign)
-    reference_accumulate(b_s, b_t, rows, cols, scores, old, self_row, self_weight, sign)
+    NATIVE.fleet_accumulate(a_s, a_t, rows, cols, scores, old, sign)
+    reference_accumulate(b_s, b_t, rows, cols, scores, old, sign)
     assert a_s.tobytes() == b_s.tobytes() and a_t.tobytes() == b_t.tobytes()
 
 
@@ -233,7 +236,7 @@ def test_fleet_candidates_equal_the_dense_mean_and_selects_candidates(seed, thre
     rows = rng.integers(-1, R, int(rng.integers(0, R + 1))).astype(np.intp)
     rows = np.unique(rows)  # distinct rows (and -1 at most once)
     cols = rng.permutation(C)[: int(rng.integers(0, C + 1))].astype(np.intp)
-    # the dense reference (SelectionServer._matrix and _select_dense)
+    # the dense reference (ScoreAggregator.mean and select on the numpy path)
     mean = np.full((rows.size, cols.size), -1.0)
     for a, r in enumerate(rows):
         for b, c in enumerate(cols):
@@ -281,16 +284,18 @@ def test_fleet_functions_reject_bad_arguments():
     ix = np.arange(2, dtype=np.intp)
     s = np.zeros((2, 2))
     with pytest.raises(ValueError, match="rows: expected indices in"):
-        NATIVE.fleet_accumulate(acc, tot, np.array([0, 3], np.intp), ix, s, None, -1, 1.0, 1.0)
+        NATIVE.fleet_accumulate(acc, tot, np.array([0, 3], np.intp), ix, s, None, 1.0)
     with pytest.raises(TypeError, match="intp"):
-        NATIVE.fleet_accumulate(acc, tot, ix.astype(np.int32), ix, s, None, -1, 1.0, 1.0)
+        NATIVE.fleet_accumulate(acc, tot, ix.astype(np.int32), ix, s, None, 1.0)
     with pytest.raises(TypeError, match="writeable C-contiguous"):
-        NATIVE.fleet_accumulate(acc[:, :2], tot, ix, ix, s, None, -1, 1.0, 1.0)
+        NATIVE.fleet_accumulate(acc[:, :2], tot, ix, ix, s, None, 1.0)
     with pytest.raises(ValueError, match=r"scores: expected a \(2, 2\) array"):
-        NATIVE.fleet_accumulate(acc, tot, ix, ix, np.zeros((2, 3)), None, -1, 1.0, 1.0)
-    with pytest.raises(ValueError, match="self_row"):
-        NATIVE.fleet_accumulate(acc, tot, ix, ix, s, None, 2, 1.0, 1.0)
-    with pytest.raises(TypeError, match="9 arguments"):
+        NATIVE.fleet_accumulate(acc, tot, ix, ix, np.zeros((2, 3)), None, 1.0)
+    with pytest.raises(ValueError, match=r"old: expected a \(2, 2\) array"):
+        NATIVE.fleet_accumulate(acc, tot, ix, ix, s, np.zeros(3), 1.0)
+    with pytest.raises(ValueError, match="sign: expected 1.0 or -1.0, got 2.0"):
+        NATIVE.fleet_accumulate(acc, tot, ix, ix, s, None, 2.0)
+    with pytest.raises(TypeError, match="7 arguments"):
         NATIVE.fleet_accumulate(acc, tot)
     with pytest.raises(ValueError, match="cols: expected indices in"):
         NATIVE.fleet_candidates(acc, tot, ix, np.array([5], np.intp), 80.0, False, 0.0, 0.0, ix[:0], ix[:0])
@@ -307,13 +312,104 @@ def test_fleet_functions_reject_bad_arguments():
 
 
 def test_the_path_is_a_public_choice():
-    ref = SelectionServer("lab", compiled=False)
-    assert ref._nat is None
+    assert not SelectionServer("lab", compiled=False).aggregator.compiled
     with pytest.raises(TypeError, match="compiled: expected None, True or False"):
         SelectionServer("lab", compiled="yes")
-    if NATIVE is None:  # the scipy fallback: no compiled fleet arithmetic to ask for
-        with pytest.raises(ValueError, match="compiled: the compiled fleet arithmetic is not available"):
+    if NATIVE is None:  # not built here: no compiled fleet arithmetic to ask for
+        with pytest.raises(ValueError, match=r"compiled: expected None or False here: .*gazesel.fleet._arith.* not built"):
             SelectionServer("lab", compiled=True)
+        assert not SelectionServer("lab").aggregator.compiled
     else:
-        assert SelectionServer("lab", compiled=True)._nat is not None
-        assert SelectionServer("lab")._nat is not None  # the default takes it when it is there
+        assert SelectionServer("lab", compiled=True).aggregator.compiled
+        # the default takes it when the compiled assignment backend is in use too
+        # (GAZESEL_ASSIGN_BACKEND=scipy: the reference everywhere)
+        assert SelectionServer("lab").aggregator.compiled == (assign.BACKEND == "native")
+    assert aggregate_mod.COMPILED_AVAILABLE == (NATIVE is not None)
+
+
+# ---------------------------------------------------------------------------- the aggregator alone
+
+
+@st.composite
+def report_sets(draw):
+    """Random sets of reports (and drops and late counts) of up to 5 robots over 6 identities."""
+    ops = []
+    for k in range(draw(st.integers(1, 25))):
+        sender = draw(st.sampled_from(ROBOTS))
+        kind = draw(st.sampled_from(["put"] * 5 + ["drop", "include"]))
+        if kind != "put":
+            ops.append((kind, sender))
+            continue
+        robots = draw(st.lists(st.sampled_from(ROBOTS), min_size=0, max_size=5, unique=True))
+        ids = draw(st.lists(st.sampled_from(IDS), min_size=0, max_size=6, unique=True))
+        vals = draw(st.lists(scores_value, min_size=len(robots) * len(ids), max_size=len(robots) * len(ids)))
+        scores = np.array(vals, dtype=float).reshape(len(robots), len(ids))
+        ops.append((kind, ScoreReport("lab", sender, k + 1, 0.0, tuple(robots), tuple(ids), scores), draw(st.booleans())))
+    return ops
+
+
+@needs_native
+@settings(max_examples=300, deadline=None)
+@given(ops=report_sets(), exact_cells=st.sampled_from([0, 4096]), threshold=st.sampled_from([0.0, 50.0, 80.0]),
+       order=st.sampled_from(["mask", "paper"]), hysteresis=st.sampled_from([0.0, 10.0]), seed=st.integers(0, 2**32 - 1))
+def test_the_compiled_aggregator_equals_the_reference_on_random_report_sets(ops, exact_cells, threshold, order,
+                                                                            hysteresis, seed):
+    fast = ScoreAggregator(compiled=True, exact_cells=exact_cells, resync_every=10**9)
+    ref = ScoreAggregator(compiled=False, exact_cells=exact_cells, resync_every=10**9)
+    rng = np.random.default_rng(seed)
+    for op in ops:
+        for agg in (fast, ref):
+            if op[0] == "put":
+                agg.put(op[1], op[2])
+            elif op[0] == "drop":
+                agg.drop(op[1])
+            else:
+                agg.include(op[1])
+            agg.maybe_resync()
+        assert fast._wsum.tobytes() == ref._wsum.tobytes() and fast._wtot.tobytes() == ref._wtot.tobytes()
+        robots = tuple(sorted(r for r in ROBOTS if ref.counted(r)))
+        fh, fm = fast.mean(robots)
+        rh, rm = ref.mean(robots)
+        assert fh == rh and fm.tobytes() == rm.tobytes()
+        held = {r: IDS[int(rng.integers(len(IDS)))] for r in robots if rng.random() < 0.5}
+        f_sel = fast.select(robots, threshold, order, hysteresis, held)
+        r_sel = ref.select(robots, threshold, order, hysteresis, held)
+        assert f_sel[0] == r_sel[0]
+        pairs = lambda sel: sorted(zip(sel[1].tolist(), sel[2].tolist(), sel[3].tolist()))  # noqa: E731
+        assert pairs(f_sel) == pairs(r_sel)
+
+
+@settings(max_examples=200, deadline=None)
+@given(ops=report_sets(), threshold=st.sampled_from([0.0, 50.0, 80.0]), order=st.sampled_from(["mask", "paper"]))
+def test_the_reference_aggregator_is_scoring_aggregate_and_select(ops, threshold, order):
+    """Small tables are rebuilt exactly after every change: the mean is aggregate()'s on the stack
+    of the counted reports, bit for bit, and the memory-less selection is select()'s on it."""
+    agg = ScoreAggregator(compiled=False)
+    stored: dict[str, tuple[ScoreReport, bool]] = {}
+    for op in ops:
+        if op[0] == "put":
+            agg.put(op[1], op[2])
+            stored[op[1].robot] = (op[1], op[2])
+        elif op[0] == "drop":
+            agg.drop(op[1])
+            stored.pop(op[1], None)
+        elif op[1] in stored:
+            agg.include(op[1])
+            stored[op[1]] = (stored[op[1]][0], True)
+        agg.maybe_resync()
+    robots = tuple(sorted(r for r, (_rep, c) in stored.items() if c))
+    identities, mean = agg.mean(robots)
+    assert identities == sorted({h for rep, _c in stored.values() for h in rep.identities})
+    counted = [stored[r][0] for r in robots]
+    stack = np.full((len(counted), len(robots), len(identities)), -1.0)
+    for k, rep in enumerate(counted):
+        for i, r in enumerate(rep.robots):
+            if r in robots:
+                for j, h in enumerate(rep.identities):
+                    stack[k, robots.index(r), identities.index(h)] = rep.scores[i, j]
+    want = aggregate(stack) if counted else np.full((0, len(identities)), -1.0)
+    np.testing.assert_array_equal(mean, want)
+    _h, pi, pj, pm = agg.select(robots, threshold, order)
+    expected = select(want, threshold=threshold, order=order) if counted else None
+    got = sorted(zip(pi.tolist(), pj.tolist(), pm.tolist()))
+    assert got == (sorted((p.robot, p.identity, p.score) for p in expected.pairs) if expected else [])

@@ -15,7 +15,8 @@ from hypothesis import strategies as st
 
 from gazesel import aggregate, select
 from gazesel.fleet.messages import Assignment, ScoreReport, SelectionUpdate, encode_selection
-from gazesel.fleet.server import _COMPACT_FLOOR, MAX_SEQ_JUMP, RESYNC_AFTER, SelectionServer
+from gazesel.fleet.aggregate import _COMPACT_FLOOR
+from gazesel.fleet.server import MAX_SEQ_JUMP, RESYNC_AFTER, SelectionServer, ServerConfig
 from gazesel.fleet.nodes import RobotNode
 from gazesel.fleet.transport.base import Event
 
@@ -78,13 +79,14 @@ def test_the_tables_stay_within_the_limit_and_what_is_live_and_the_mean_is_the_r
         scores = np.where(rng.random((len(robots), len(ids))) < 0.3, -1.0, rng.uniform(0, 100, (len(robots), len(ids))))
         srv.submit(report(robot, ids, robots=robots, seq=seq, t=t[0], scores=scores))
         srv.tick()
-        assert srv._wsum.size <= max_cells  # the accumulators never grow past the limit
-        table = len(srv._rix) * len(srv._cix)
-        live = len(srv._rref) * len(srv._cref)
+        agg = srv.aggregator
+        assert agg._wsum.size <= max_cells  # the accumulators never grow past the limit
+        table = len(agg._rix) * len(agg._cix)
+        live = len(agg._rref) * len(agg._cref)
         assert table <= max(2 * live, _COMPACT_FLOOR)  # memory follows what is live
         # the mean over the stored, live reports is gazesel.scoring.aggregate's
         robots_alive, identities, mean = srv.aggregated()
-        stored = [srv._reports[r].report for r in robots_alive]
+        stored = [agg.report(r) for r in robots_alive]
         if not identities:
             continue
         stack = np.full((len(stored), len(robots_alive), len(identities)), -1.0)
@@ -104,7 +106,7 @@ def test_the_tables_stay_within_the_limit_and_what_is_live_and_the_mean_is_the_r
 def test_a_wide_selection_is_the_full_solvers_one(n_robots, per_robot, seed):
     """Robots that list many identities each: the server's selection equals select() on the mean."""
     rng = np.random.default_rng(seed)
-    srv = SelectionServer("lab", clock=lambda: 0.0, exact_cells=0)
+    srv = SelectionServer("lab", ServerConfig(hysteresis=0.0), clock=lambda: 0.0, exact_cells=0)
     ids = [f"p{j}" for j in range(n_robots * per_robot)]
     robots = [f"r{i}" for i in range(n_robots)]
     for i, r in enumerate(robots):

@@ -11,7 +11,7 @@ import threading
 import time
 from typing import Any
 
-from ._common import CommandError, format_number
+from ._common import CommandError, argument_error, format_number
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
@@ -49,8 +49,9 @@ def install_stop_handlers(stop: threading.Event) -> Any:
 
 
 def register(sub: Any) -> None:
-    from ..assign import DEFAULT_THRESHOLD
-    from ..fleet.server import DEFAULT_MAX_IDENTITIES, DEFAULT_MAX_ROBOTS
+    from ..fleet.server import DEFAULT_MAX_IDENTITIES, DEFAULT_MAX_ROBOTS, DEFAULT_TTL, ServerConfig
+
+    selection = ServerConfig()  # the flags' defaults are the server's own
 
     p = sub.add_parser(
         "serve",
@@ -65,13 +66,15 @@ def register(sub: Any) -> None:
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
                    help=f"Zenoh endpoint to listen on, repeatable (default: {DEFAULT_LISTEN})")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to (e.g. a router)")
-    p.add_argument("--ttl", type=float, default=1.0, metavar="S", help="a robot's report expires after S seconds (default: %(default)g)")
-    p.add_argument("--threshold", type=float, default=DEFAULT_THRESHOLD, metavar="T",
+    p.add_argument("--ttl", type=float, default=DEFAULT_TTL, metavar="S",
+                   help="a robot's report expires after S seconds (default: %(default)g)")
+    p.add_argument("--threshold", type=float, default=selection.threshold, metavar="T",
                    help="minimum score of a selected pair, 0..100 (default: %(default)g)")
-    p.add_argument("--order", choices=("mask", "paper"), default="mask",
-                   help="mask: drop sub-threshold pairs before solving (default); paper: solve, then reject")
-    p.add_argument("--hysteresis", type=float, default=0.0, metavar="H",
-                   help="favour the current selection by H score points (default: 0, off)")
+    p.add_argument("--order", choices=("mask", "paper"), default=selection.order,
+                   help="mask: drop sub-threshold pairs before solving; paper: solve, then reject "
+                        "(default: %(default)s)")
+    p.add_argument("--hysteresis", type=float, default=selection.hysteresis, metavar="H",
+                   help="favour the current selection by H score points, 0: off (default: %(default)g)")
     p.add_argument("--max-age", type=float, default=None, metavar="S",
                    help="reject reports whose stamp is more than S s from the server clock (default: the TTL; 'inf' = off)")
     p.add_argument("--secret-file", metavar="K", help="shared secret: only reports with a valid HMAC tag are accepted")
@@ -140,7 +143,7 @@ def update_json(upd: Any) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..fleet.messages import check_name
     from ..fleet.recording import Recorder, RecordingError
-    from ..fleet.server import SelectionServer
+    from ..fleet.server import SelectionServer, ServerConfig
     from ..fleet.nodes import ServerNode
     from ..fleet.transport.base import NotConnected
     from ..fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
@@ -151,10 +154,13 @@ def run(args: argparse.Namespace) -> int:
         if n < 1:
             raise CommandError(f"{flag}: expected a positive integer, got {n}")
     try:
+        selection = ServerConfig(order=args.order, threshold=args.threshold, hysteresis=args.hysteresis)
+    except (TypeError, ValueError) as exc:  # the message starts with the field: name its flag
+        raise argument_error(f"--{str(exc).split(':', 1)[0]}", exc) from None
+    try:
         check_name(args.fleet, "--fleet")
         server = SelectionServer(
-            args.fleet, ttl=args.ttl, threshold=args.threshold, order=args.order, hysteresis=args.hysteresis,
-            max_age=args.max_age, secret=secret, liveliness=True,
+            args.fleet, selection, ttl=args.ttl, max_age=args.max_age, liveliness=True,
             max_identities=args.max_identities, max_robots=args.max_robots,
         )
         config = ZenohConfig(mode="peer", listen=tuple(args.listen or [DEFAULT_LISTEN]), connect=tuple(args.connect),
@@ -193,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
                 raise CommandError(f"--ros2: {exc}", 1) from None
             sel_pub = SelectionPublisher(ros_dp, frame_id=args.ros_frame)
             sel_pub.open()
-        node = ServerNode(server, transport.server(args.fleet))
+        node = ServerNode(server, transport.server(args.fleet), secret=secret)
         node.open()
         print(f"gazesel serve: fleet {args.fleet!r} listening on {', '.join(config.listen)}", file=sys.stderr, flush=True)
         deadline = None if args.duration is None else time.monotonic() + args.duration

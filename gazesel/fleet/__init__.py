@@ -5,10 +5,12 @@ Modules (bottom to top):
 - :mod:`~gazesel.fleet.messages`: the wire format (msgpack frames, HMAC tags), the values
   :class:`ScoreReport`, :class:`SelectionUpdate`, :class:`Assignment`;
 - :mod:`~gazesel.fleet.transport`: endpoints that move frames (in process, Zenoh);
-- :mod:`~gazesel.fleet.server`: :class:`SelectionServer` (latest reports -> mean -> optimal
-  selection, no I/O);
-- :mod:`~gazesel.fleet.nodes`: :class:`ServerNode` and :class:`RobotNode`, the two ends on a
-  transport;
+- :mod:`~gazesel.fleet.aggregate`: :class:`ScoreAggregator`, the server's per-robot score
+  accumulators and their mean (numpy reference, compiled fast path ``_arith``);
+- :mod:`~gazesel.fleet.server`: :class:`SelectionServer` and :class:`ServerConfig` (latest
+  reports -> mean -> optimal selection with hysteresis, no I/O);
+- :mod:`~gazesel.fleet.nodes`: :class:`ServerNode` (with its :class:`ReportGate`: decoding and
+  authentication) and :class:`RobotNode`, the two ends on a transport;
 - :mod:`~gazesel.fleet.reporter`: :class:`ScoreReporter`, what a robot reports of its tracks;
 - :mod:`~gazesel.fleet.robot_loop`: :class:`RobotLoop`, one robot's frame -> perception ->
   report -> selection -> feedback loop;
@@ -23,24 +25,28 @@ from __future__ import annotations
 
 from .messages import Assignment, MessageError, ScoreReport, SelectionUpdate, decode_report, decode_selection
 from .messages import encode_report, encode_selection, load_secret
-from .nodes import RobotNode, ServerNode
+from .aggregate import ScoreAggregator
+from .nodes import ReportGate, RobotNode, ServerNode
 from .reporter import ReportingConfig, ScoreReporter
 from .robot_loop import FleetPoseSource, RobotLoop, RobotStep, load_fleet_poses
-from .server import Counters, SelectionServer
+from .server import Counters, SelectionServer, ServerConfig
 
 __all__ = [
     "Assignment",
     "Counters",
     "FleetPoseSource",
     "MessageError",
+    "ReportGate",
     "ReportingConfig",
     "RobotLoop",
     "RobotNode",
     "RobotStep",
+    "ScoreAggregator",
     "ScoreReport",
     "ScoreReporter",
     "SelectionServer",
     "SelectionUpdate",
+    "ServerConfig",
     "ServerNode",
     "decode_report",
     "decode_selection",

@@ -2,7 +2,8 @@
 
 :class:`ServerNode` connects a :class:`~gazesel.fleet.server.SelectionServer` to a server
 endpoint of :mod:`gazesel.fleet.transport`: it reads report frames and liveliness events,
-lets the server admit them and publishes each change of the selection (and re-sends it every
+decodes and authenticates the frames (:class:`ReportGate`), lets the server admit the
+reports, and signs and publishes each change of the selection (and re-sends it every
 second). :class:`RobotNode` is the robot's end: it numbers, signs and sends score reports and
 takes only the fresh selections of the server run it talks to (``docs/protocol.md``).
 """
@@ -17,11 +18,12 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .._validate import check_secret, robot_ids_ok
+from .._validate import check_count, check_number, check_secret, robot_ids_ok
 from .messages import (
     DEFAULT_MAX_BYTES,
     Assignment,
     MessageError,
+    ReportDecoder,
     ScoreReport,
     SelectionUpdate,
     check_name,
@@ -29,9 +31,44 @@ from .messages import (
     encode_report,
     encode_selection,
 )
-from .server import MAX_SEQ_JUMP, REJECT_REASONS, RESYNC_AFTER, SelectionServer, _real, new_epoch
+from .server import MAX_SEQ_JUMP, REJECT_REASONS, RESYNC_AFTER, SelectionServer, new_epoch
 
-__all__ = ["ServerNode", "RobotNode"]
+__all__ = ["ReportGate", "ServerNode", "RobotNode"]
+
+
+class ReportGate:
+    """Where report frames enter a :class:`SelectionServer`: decoded, authenticated, matched to
+    the robot whose key they came on, then admitted.
+
+    ``secret``: the fleet's shared HMAC key; when set, frames without a valid tag are rejected
+    (``unauthenticated``). ``max_bytes``: frames larger than this are dropped unread
+    (``oversized``). Every refusal is counted in the server's :class:`~gazesel.fleet.server.Counters`.
+    """
+
+    def __init__(self, server: SelectionServer, *, secret: bytes | None = None,
+                 max_bytes: int = DEFAULT_MAX_BYTES) -> None:
+        if not isinstance(server, SelectionServer):
+            raise TypeError(f"server: expected a SelectionServer, got {type(server).__name__}")
+        self.server = server
+        self.secret = check_secret(secret)
+        self.max_bytes = check_count(max_bytes, "max_bytes")
+        self._decoder = ReportDecoder(self.secret, self.max_bytes)
+
+    def receive(self, data: Any, robot: str | None = None, now: float | None = None, *,
+                defer: bool = False) -> str:
+        """Decode, authenticate and admit one report frame; returns ``"accepted"`` or the reason.
+
+        ``robot`` is the robot named by the transport (the key the frame came on); a report
+        that names another robot is rejected as ``wrong_robot``. ``now`` and ``defer`` as
+        :meth:`SelectionServer.submit`.
+        """
+        try:
+            report = self._decoder.decode(data)
+        except MessageError as exc:
+            return self.server.count_rejection(exc.reason)
+        if robot is not None and report.robot != robot:
+            return self.server.count_rejection("wrong_robot")
+        return self.server.submit(report, now, defer=defer)
 
 
 class ServerNode:
@@ -45,16 +82,18 @@ class ServerNode:
     are spread over the period in about 20 slices (a robot's turn comes every ``republish``
     seconds), not sent to the whole fleet at once: a burst of 100 messages stalled the server
     and every robot process for milliseconds once a second.
+
+    ``secret`` and ``max_bytes`` are the :class:`ReportGate`'s (:attr:`gate`): with a secret,
+    only reports with a valid HMAC tag are admitted and every selection sent is signed.
     """
 
-    def __init__(self, server: SelectionServer, endpoint: Any, *, republish: float | None = 1.0,
-                 shed_above: int = 256) -> None:
+    def __init__(self, server: SelectionServer, endpoint: Any, *, secret: bytes | None = None,
+                 max_bytes: int = DEFAULT_MAX_BYTES, republish: float | None = 1.0, shed_above: int = 256) -> None:
+        self.gate = ReportGate(server, secret=secret, max_bytes=max_bytes)
         self.server = server
         self.endpoint = endpoint
-        if isinstance(shed_above, bool) or not isinstance(shed_above, int) or shed_above < 1:
-            raise ValueError(f"shed_above: expected a positive number of frames, got {shed_above!r}")
-        self.shed_above = shed_above
-        self.republish = None if republish is None else _real(republish, "republish", 0.0, lo_open=True)
+        self.shed_above = check_count(shed_above, "shed_above")
+        self.republish = None if republish is None else check_number(republish, "republish")
         self._pending: list[SelectionUpdate] = []
         self._sent: dict[str, str | None] = {}  # robot -> identity last sent to it
         self._last_republish = -math.inf
@@ -121,13 +160,13 @@ class ServerNode:
         for upd in out:
             self._publish(upd)
         if self.republish is not None:
-            self._republish_some(self.server._now(None))
+            self._republish_some(self.server.now())
         return out
 
     def _republish_some(self, now: float) -> None:
         elapsed = max(0.0, now - self._last_republish)
         self._last_republish = now
-        cur = self.server._current  # the last update; its entries are refreshed below if sent
+        cur = self.server.last_update  # its entries are refreshed below if sent
         n = len(cur.alive)
         if not cur.seq or not n:
             self._credit = 0.0
@@ -143,6 +182,11 @@ class ServerNode:
             self._send(cur, alive[(self._cursor + j) % len(alive)])
         self._cursor = (self._cursor + k) % len(alive)
 
+    def receive(self, data: Any, robot: str | None = None, now: float | None = None, *,
+                defer: bool = False) -> str:
+        """One report frame through the :attr:`gate` (:meth:`ReportGate.receive`)."""
+        return self.gate.receive(data, robot, now, defer=defer)
+
     def handle(self, ev: Any) -> None:
         """Handle one endpoint event (a report is admitted *deferred*: the next :meth:`step`
         computes); for callers that drain the endpoint themselves, e.g. a lock-step simulation."""
@@ -154,16 +198,15 @@ class ServerNode:
         if ev.kind in ("report", "alive", "gone") and not robot_ids_ok((ev.robot,)):
             self.server.count_rejection("invalid_id")
         elif ev.kind == "report":
-            self.server.receive(ev.payload, robot=ev.robot, defer=True)
+            self.gate.receive(ev.payload, robot=ev.robot, defer=True)
         elif ev.kind in ("alive", "gone"):
             self.server.set_alive(ev.robot, ev.kind == "alive", defer=True)
         elif ev.kind in REJECT_REASONS:  # dropped unread by the transport (oversized)
             self.server.count_rejection(ev.kind)
 
     def _send(self, upd: SelectionUpdate, robot: str) -> None:
-        last = self.server._last.get(robot)  # the robot's latest accepted report: its freshness proof
-        ack = None if last is None else (last[0], last[1])
-        self.endpoint.publish_selection(robot, encode_selection(upd.for_robot(robot, ack), self.server._secret))
+        ack = self.server.ack(robot)  # the robot's latest accepted report: its freshness proof
+        self.endpoint.publish_selection(robot, encode_selection(upd.for_robot(robot, ack), self.gate.secret))
         self.published += 1
 
     def _publish(self, upd: SelectionUpdate) -> None:
@@ -175,7 +218,7 @@ class ServerNode:
         for r in [r for r in self._sent if r not in upd.alive]:
             self._send(upd, r)  # tell a robot that left that it holds no selection
             del self._sent[r]
-        self.endpoint.publish_selection(None, encode_selection(upd, self.server._secret))
+        self.endpoint.publish_selection(None, encode_selection(upd, self.gate.secret))
 
     def run(self, stop: threading.Event, on_update: Callable[[SelectionUpdate], None] | None = None,
             poll: float = 0.05) -> None:
@@ -224,8 +267,8 @@ class RobotNode:
         self._clock = clock
         self.epoch = new_epoch() if epoch is None else int(epoch)
         self.max_bytes = max_bytes
-        self.ack_window = _real(ack_window, "ack_window", 0.0, lo_open=True)
-        self.resync_after = _real(resync_after, "resync_after", 0.0, lo_open=True)
+        self.ack_window = check_number(ack_window, "ack_window")
+        self.resync_after = check_number(resync_after, "resync_after")
         self.seq = 0
         self.assignment: Assignment | None = None
         self._last: tuple[int, int] | None = None

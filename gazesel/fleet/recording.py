@@ -8,7 +8,9 @@ selection update of a :class:`~gazesel.fleet.server.SelectionServer` to an MCAP 
     /gazesel/<fleet>/alive       {"robot", "alive", "t"}: a liveliness token appeared / went
     /gazesel/<fleet>/selection   one SelectionUpdate (as ``gazesel serve --json`` prints it)
 
-The server's settings are in the metadata record ``gazesel.server``. The recorder ends its
+The server's settings (:meth:`SelectionServer.settings`: the :class:`ServerConfig` fields
+``order``, ``threshold``, ``hysteresis`` beside ``ttl``, ``max_age``, the limits, ...) are in
+the metadata record ``gazesel.server``. The recorder ends its
 chunk and hands it to the operating system every ``flush_interval`` seconds (0.5 s by
 default) while messages arrive, so a recording server killed outright (SIGKILL) loses at
 most about that much; :func:`read_recording` reads such a file, which has no summary and
@@ -149,7 +151,7 @@ class Recorder:
                               ("selection", "gazesel.SelectionUpdate")):
             sid = w.register_schema(schema, "jsonschema", json.dumps(_schemas()[schema]).encode())
             self._ch[topic] = w.register_channel(f"/gazesel/{fleet}/{topic}", "json", sid)
-        cfg = self.server.config()
+        cfg = self.server.settings()
         meta = {k: json.dumps(v) for k, v in cfg.items()}
         meta["epoch"] = str(self.server.epoch)
         meta["format"] = _SCHEMA_VERSION
@@ -505,10 +507,16 @@ def _same(a: SelectionUpdate, b: SelectionUpdate) -> str | None:
 _RETIRED_SETTINGS = {"dwell": 0.0, "first_dwell": 0.0, "release_dwell": 0.0, "self_weight": 1.0}
 """Server settings that recordings of earlier versions carry, with the value that means 'off'."""
 
+_SELECTION_SETTINGS = {"order": "mask", "threshold": 80.0, "hysteresis": 0.0}
+"""The :class:`~gazesel.fleet.server.ServerConfig` fields of a recording, and the value a
+recording without one was made with (the server's default before ``ServerConfig``: no
+hysteresis; every recording so far carries all three)."""
+
 
 def replay(path: str | os.PathLike[str], **overrides: Any) -> ReplayResult:
-    """Recompute a recording's selections offline; ``overrides`` change server settings."""
-    from .server import SelectionServer
+    """Recompute a recording's selections offline; ``overrides`` change server settings
+    (by their recorded names, :meth:`SelectionServer.settings`)."""
+    from .server import SelectionServer, ServerConfig
 
     rec = read_recording(path)
     config = {**rec.config, **overrides}
@@ -520,9 +528,13 @@ def replay(path: str | os.PathLike[str], **overrides: Any) -> ReplayResult:
                                      f"version no longer has (only {key}={off} can be replayed)")
     if config.get("max_age") is None:
         config["max_age"] = math.inf
+    for key, before in _SELECTION_SETTINGS.items():
+        config.setdefault(key, before)
     now = [0.0]
     try:
-        server = SelectionServer(clock=lambda: now[0], epoch=rec.epoch, **config)
+        selection = ServerConfig(**{k: config[k] for k in _SELECTION_SETTINGS})
+        server = SelectionServer(config=selection, clock=lambda: now[0], epoch=rec.epoch,
+                                 **{k: v for k, v in config.items() if k not in _SELECTION_SETTINGS})
     except TypeError as exc:
         raise RecordingError(f"{os.fspath(path)}: unusable server settings ({exc})") from None
     produced: list[SelectionUpdate] = []

@@ -1,0 +1,421 @@
+"""The selection server's score accumulators: :class:`ScoreAggregator`.
+
+The server (paper III-C) averages the latest report of every robot: for each (robot,
+identity) pair the mean of the non-negative scores the stored reports give it, -1 where no
+report tracks it, as :func:`gazesel.scoring.aggregate` computes it (paper Tables III-IV).
+:class:`ScoreAggregator` keeps that mean as two sums per cell that a stored report adds to
+and takes back from (``wsum``: its non-negative scores; ``wtot``: 1 where it tracks the
+cell), so a new report costs its own cells, not the whole fleet's; :meth:`~ScoreAggregator.select`
+selects on the mean.
+
+Two paths compute the same numbers. numpy is the reference; the compiled extension
+``gazesel.fleet._arith`` (``gazesel/fleet/_arith.cpp``) performs the same IEEE operations in
+the same order and finds the selection's candidate pairs without building the dense mean.
+They agree bit for bit (``tests/test_server_fast.py``). ``compiled=None`` takes the compiled
+path when it is built and the compiled assignment backend is in use (so
+``GAZESEL_ASSIGN_BACKEND=scipy`` runs everything on its reference path).
+
+What a peer can cost (``docs/protocol.md``, trust model): the tables hold only the robots and
+identities that stored reports name and never grow past ``max_cells``; :meth:`~ScoreAggregator.fit`
+names the stored reports larger than a new one that must go (largest first) for it to fit.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import assign as _assign
+from .._validate import check_count
+from ..assign import ORDERS, select
+from ..scoring import MAX_SCORE
+from .messages import ScoreReport
+
+__all__ = ["ScoreAggregator", "DEFAULT_MAX_CELLS", "COMPILED_AVAILABLE"]
+
+DEFAULT_MAX_CELLS = 1_000_000
+"""Most cells (robots x identities named by the stored reports) of the accumulators: two
+float64 tables of at most 8 MB each (a 100-robot, 100-person fleet needs 10,000)."""
+
+_COMPACT_FLOOR = 65_536  # cells of dead rows and columns tolerated before the tables are rebuilt
+_NO_INDEX = np.zeros(0, dtype=np.intp)
+
+
+def _load_arith() -> Any:
+    try:
+        from . import _arith  # type: ignore[attr-defined]
+    except ImportError:
+        return None
+    return _arith
+
+
+_ARITH = _load_arith()
+COMPILED_AVAILABLE = _ARITH is not None
+"""Whether the compiled arithmetic ``gazesel.fleet._arith`` is built here."""
+
+Pairs = tuple[list[str], NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]
+"""A selection on the mean: ``(identities, robot positions, identity positions, mean scores)``."""
+
+
+class _Entry:
+    """A stored report and where its robots (rows) and identities (columns) sit in the tables."""
+
+    __slots__ = ("report", "rows", "cols", "counted")
+
+    def __init__(self, report: ScoreReport, rows: NDArray[np.intp], cols: NDArray[np.intp]) -> None:
+        self.report, self.rows, self.cols = report, rows, cols
+        self.counted = False  # its scores are in the sums
+
+
+def _ref(names: Sequence[str], refs: dict[str, int], k: int) -> None:
+    for n in names:
+        v = refs.get(n, 0) + k
+        if v:
+            refs[n] = v
+        else:
+            del refs[n]
+
+
+class ScoreAggregator:
+    """The latest report of each robot and the mean of their scores per (robot, identity).
+
+    A stored report is *counted* (its scores are in the mean) or held aside (a robot whose
+    liveliness token has not come yet): :meth:`put` stores, :meth:`include` counts, :meth:`drop`
+    removes. Small tables (at most ``exact_cells`` counted scores, 64 reports) are rebuilt
+    from the stored reports after every change, in robot order, so their means are exactly
+    :func:`gazesel.scoring.aggregate`'s whatever the arrival order; larger ones are updated
+    incrementally and rebuilt every ``resync_every`` changes (:meth:`maybe_resync`).
+    ``compiled``: ``None`` (default) the compiled path when available (see the module
+    docstring), ``False`` numpy (the reference), ``True`` the compiled path or ``ValueError``.
+    """
+
+    def __init__(self, *, max_cells: int = DEFAULT_MAX_CELLS, exact_cells: int = 4096,
+                 resync_every: int = 20_000, compiled: bool | None = None) -> None:
+        if compiled not in (None, True, False):
+            raise TypeError(f"compiled: expected None, True or False, got {compiled!r}")
+        if compiled and _ARITH is None:
+            raise ValueError("compiled: expected None or False here: the compiled fleet arithmetic "
+                             "(gazesel.fleet._arith) is not built")
+        use = compiled if compiled is not None else _assign.BACKEND == "native"
+        self._arith = _ARITH if use else None
+        self.max_cells = check_count(max_cells, "max_cells")
+        self.exact_cells = int(exact_cells)
+        self.resync_every = int(resync_every)
+        self._entries: dict[str, _Entry] = {}
+        self._rref: dict[str, int] = {}  # robot -> stored reports that score it
+        self._cref: dict[str, int] = {}  # identity -> stored reports that list it
+        self._n_positions = 0  # stored reports that carry positions
+        self._reset()
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the compiled path computes (else numpy, the reference)."""
+        return self._arith is not None
+
+    def __contains__(self, robot: object) -> bool:
+        return robot in self._entries
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def report(self, robot: str) -> ScoreReport | None:
+        """The stored report of ``robot`` (``None``: none)."""
+        e = self._entries.get(robot)
+        return None if e is None else e.report
+
+    @property
+    def has_positions(self) -> bool:
+        """Whether a stored report gives world positions of the identities it tracks."""
+        return self._n_positions > 0
+
+    def counted(self, robot: str) -> bool:
+        """Whether ``robot``'s stored report is in the mean."""
+        e = self._entries.get(robot)
+        return e is not None and e.counted
+
+    # ------------------------------------------------------------------ storing
+    def fit(self, report: ScoreReport) -> list[str] | None:
+        """Whether ``report`` fits within ``max_cells``: the robots whose stored reports must be
+        evicted first (:meth:`drop`, then :meth:`resync`) for it to fit (the ones larger than it,
+        largest first; ``[]``: it fits as is), or ``None`` when even that is not enough."""
+        old = self._entries.get(report.robot)
+        same_r = old is not None and old.report.robots == report.robots
+        same_c = old is not None and old.report.identities == report.identities
+        if same_r and same_c:
+            return []
+        rref, cref = self._rref, self._cref
+        new_r = 0 if same_r else sum(1 for r in report.robots if r not in rref)
+        new_c = 0 if same_c else sum(1 for h in report.identities if h not in cref)
+        n_r, n_c = len(rref) + new_r, len(cref) + new_c
+        if n_r * n_c <= self.max_cells:
+            if (len(self._rix) + new_r) * (len(self._cix) + new_c) > self.max_cells:
+                self.resync()  # names nobody reports any more take the room: drop them first
+            return []
+        size = report.scores.size
+        bigger = sorted((e.report.scores.size, r) for r, e in self._entries.items()
+                        if r != report.robot and e.report.scores.size > size)
+        # what would stay if the bigger reports went, largest first (no change until it fits)
+        rr, cc, victims = dict(rref), dict(cref), []
+        mine_r, mine_c = set(report.robots), set(report.identities)
+        while n_r * n_c > self.max_cells and bigger:
+            victim = bigger.pop()[1]
+            victims.append(victim)
+            _ref(self._entries[victim].report.robots, rr, -1)
+            _ref(self._entries[victim].report.identities, cc, -1)
+            n_r = len(rr) + sum(1 for r in mine_r if r not in rr)
+            n_c = len(cc) + sum(1 for h in mine_c if h not in cc)
+        return None if n_r * n_c > self.max_cells else victims
+
+    def put(self, report: ScoreReport, count: bool) -> None:
+        """Store ``report`` in place of its robot's last one; in the mean when ``count``."""
+        old = self._entries.pop(report.robot, None)
+        same_r = old is not None and old.report.robots == report.robots
+        same_c = old is not None and old.report.identities == report.identities
+        if not same_r:
+            _ref(report.robots, self._rref, +1)
+            if old is not None:
+                _ref(old.report.robots, self._rref, -1)
+        if not same_c:
+            _ref(report.identities, self._cref, +1)
+            if old is not None:
+                _ref(old.report.identities, self._cref, -1)
+        rows = old.rows if same_r else self._index(report.robots, self._rix)  # type: ignore[union-attr]
+        cols = old.cols if same_c else self._index(report.identities, self._cix)  # type: ignore[union-attr]
+        new = _Entry(report, rows, cols)
+        self._n_positions += bool(report.positions) - (old is not None and bool(old.report.positions))
+        if old is not None and old.counted and count and same_r and same_c:
+            # the common case: the same robots and identities as last time -> add the difference
+            self._accumulate(new, old.report.scores, 1.0)
+            new.counted = True
+        else:
+            if old is not None and old.counted:
+                self._apply(old, -1.0)
+            if count:
+                self._apply(new, +1.0)
+        self._entries[report.robot] = new
+
+    def include(self, robot: str) -> None:
+        """Count ``robot``'s stored report in the mean (its liveliness token came)."""
+        e = self._entries.get(robot)
+        if e is not None and not e.counted:
+            self._apply(e, +1.0)
+
+    def drop(self, robot: str) -> bool:
+        """Remove ``robot``'s stored report (its names and, when counted, its scores)."""
+        e = self._entries.pop(robot, None)
+        if e is None:
+            return False
+        _ref(e.report.robots, self._rref, -1)
+        _ref(e.report.identities, self._cref, -1)
+        self._n_positions -= bool(e.report.positions)
+        if e.counted:
+            self._apply(e, -1.0)
+        return True
+
+    def _apply(self, e: _Entry, sign: float) -> None:
+        e.counted = sign > 0
+        self._cells += int(sign) * e.report.scores.size
+        self._accumulate(e, None, sign)
+
+    def _accumulate(self, e: _Entry, old: NDArray[np.float64] | None, sign: float) -> None:
+        """Add ``sign`` times the entry's non-negative scores and tracked cells to the sums, or
+        (``old`` given) the difference to the old scores of the same cells."""
+        if not (e.rows.size and e.cols.size):
+            return
+        self._since_resync += 1
+        s = e.report.scores
+        if self._arith is not None:
+            self._arith.fleet_accumulate(self._wsum, self._wtot, e.rows, e.cols, s, old, sign)
+            return
+        w, t = np.maximum(s, 0.0), (s >= 0.0).astype(np.float64)
+        if old is not None:
+            w -= np.maximum(old, 0.0)
+            t -= old >= 0.0
+        elif sign < 0:
+            w, t = -w, -t
+        ix = np.ix_(e.rows, e.cols)
+        self._wsum[ix] += w
+        self._wtot[ix] += t
+
+    # ------------------------------------------------------------------ the tables
+    def _reset(self) -> None:
+        self._rix: dict[str, int] = {}
+        self._cix: dict[str, int] = {}
+        self._wsum = np.zeros((0, 0))
+        self._wtot = np.zeros((0, 0))
+        self._cells = 0  # counted scores
+        self._since_resync = 0
+        self._col_cache: tuple[NDArray[np.intp], list[str], dict[str, int]] | None = None
+        self._rows_cache: tuple[tuple[str, ...], NDArray[np.intp]] | None = None
+
+    def _index(self, names: Sequence[str], table: dict[str, int]) -> NDArray[np.intp]:
+        grew = False
+        for n in names:
+            if n not in table:
+                table[n] = len(table)
+                grew = True
+        if grew:
+            self._grow()
+        return np.fromiter((table[n] for n in names), dtype=np.intp, count=len(names))
+
+    def _grow(self) -> None:
+        self._col_cache = self._rows_cache = None
+        r, c = self._wsum.shape
+        need_r, need_c = len(self._rix), len(self._cix)
+        if need_r <= r and need_c <= c:
+            return
+        nr = max(need_r, 2 * r, 4) if need_r > r else r
+        nc = max(need_c, 2 * c, 4) if need_c > c else c
+        if nr * nc > self.max_cells:  # head room only within the limit (what is needed fits it)
+            nr = max(need_r, min(nr, self.max_cells // max(need_c, 1)))
+            nc = max(need_c, min(nc, self.max_cells // nr))
+        kr, kc = min(r, nr), min(c, nc)  # rows and columns past the needed ones are unused zeros
+        for name in ("_wsum", "_wtot"):
+            new = np.zeros((nr, nc))
+            new[:kr, :kc] = getattr(self, name)[:kr, :kc]
+            setattr(self, name, new)
+
+    def maybe_resync(self) -> None:
+        """Rebuild when the tables are small, mostly dead rows and columns, or due."""
+        small = self._cells <= self.exact_cells and len(self._entries) <= 64
+        table = len(self._rix) * len(self._cix)
+        dead = table > _COMPACT_FLOOR and table > 2 * len(self._rref) * len(self._cref)
+        if small or dead or self._since_resync >= self.resync_every:
+            self.resync()
+
+    def resync(self) -> None:
+        """Rebuild the index and the sums exactly from the stored reports, in robot order
+        (which also forgets the names nobody reports any more)."""
+        self._reset()
+        order = sorted(self._entries)
+        for r in order:
+            e = self._entries[r]
+            e.rows, e.cols = self._index(e.report.robots, self._rix), self._index(e.report.identities, self._cix)
+        for r in order:
+            if self._entries[r].counted:
+                self._apply(self._entries[r], +1.0)
+        self._since_resync = 0
+
+    def _columns(self) -> tuple[NDArray[np.intp], list[str], dict[str, int]]:
+        """The tables' columns in identity order, the identities, identity -> position."""
+        if self._col_cache is None:
+            names = sorted(self._cix)
+            cols = np.fromiter((self._cix[n] for n in names), dtype=np.intp, count=len(names))
+            self._col_cache = (cols, names, {h: j for j, h in enumerate(names)})
+        return self._col_cache
+
+    def _rows(self, robots: Sequence[str]) -> NDArray[np.intp]:
+        """The tables' row of each of ``robots`` (-1: a robot no report scores)."""
+        cache = self._rows_cache
+        if cache is not None and cache[0] is robots:
+            return cache[1]
+        rows = np.fromiter((self._rix.get(r, -1) for r in robots), dtype=np.intp, count=len(robots))
+        if isinstance(robots, tuple):
+            self._rows_cache = (robots, rows)
+        return rows
+
+    # ------------------------------------------------------------------ the mean and the selection
+    def mean(self, robots: Sequence[str]) -> tuple[list[str], NDArray[np.float64]]:
+        """``(identities, mean)``: the mean scores of ``robots`` (rows) for every identity any
+        stored report lists (columns, sorted), -1 where no counted report tracks the pair."""
+        cols, names, _ = self._columns()
+        rows = self._rows(robots)
+        known = rows >= 0
+        out = np.full((len(robots), cols.size), -1.0)
+        if known.any() and cols.size:
+            ix = np.ix_(rows[known], cols)
+            tot, tsum = self._wtot[ix], self._wsum[ix]
+            sub = np.full(tot.shape, -1.0)
+            np.divide(tsum, tot, out=sub, where=tot > 1e-9)
+            np.minimum(sub, MAX_SCORE, out=sub)  # rounding of the incremental sums only
+            out[known] = sub
+        return list(names), out
+
+    def positions(self, identities: set[str], robots: Sequence[str]) -> dict[str, tuple[float, float]]:
+        """The mean world position of each of ``identities`` over the stored reports of ``robots``
+        that give one (:attr:`ScoreReport.positions`)."""
+        sums: dict[str, list[float]] = {}
+        if not self._n_positions:
+            return {}
+        for r in robots:
+            e = self._entries.get(r)
+            where = None if e is None else e.report.positions
+            for h in identities.intersection(where or ()):
+                x, y = where[h]  # type: ignore[index]
+                acc = sums.setdefault(h, [0.0, 0.0, 0.0])
+                acc[0] += x
+                acc[1] += y
+                acc[2] += 1.0
+        return {h: (a[0] / a[2], a[1] / a[2]) for h, a in sums.items()}
+
+    def _held(self, robots: Sequence[str], held: Mapping[str, str]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """The cells (row and column positions) of the pairs in ``held`` (robot -> identity)."""
+        hpos = self._columns()[2]
+        cells = [(i, hpos[h]) for i, r in enumerate(robots) if (h := held.get(r)) is not None and h in hpos]
+        if not cells:
+            return _NO_INDEX, _NO_INDEX
+        return np.array([c[0] for c in cells], dtype=np.intp), np.array([c[1] for c in cells], dtype=np.intp)
+
+    def select(self, robots: Sequence[str], threshold: float, order: str, hysteresis: float = 0.0,
+               held: Mapping[str, str] | None = None) -> Pairs:
+        """The optimal selection on the mean of ``robots``: :func:`gazesel.assign.select` with
+        ``threshold`` and ``order`` on the mean, where with ``hysteresis`` > 0 every weight is
+        scaled by ``c = 100 / (100 + hysteresis)`` and the ``held`` pairs (robot -> identity,
+        the current selection) get ``(mean + hysteresis) * c`` (so a held pair stays admissible
+        down to ``threshold - hysteresis`` and a challenger must beat it by more than
+        ``hysteresis`` in total). Returns :data:`Pairs`."""
+        if order not in ORDERS:
+            raise ValueError(f"order: expected one of {ORDERS}, got {order!r}")
+        brow, bcol = self._held(robots, held or {}) if hysteresis > 0.0 else (_NO_INDEX, _NO_INDEX)
+        c = MAX_SCORE / (MAX_SCORE + hysteresis) if hysteresis > 0.0 else 0.0
+        t = threshold * c if hysteresis > 0.0 else threshold
+        if self._arith is not None:
+            return self._select_compiled(robots, t, order, c, hysteresis, brow, bcol)
+        identities, mean = self.mean(robots)
+        weights = mean
+        if c and mean.size:
+            weights = np.where(mean >= 0.0, mean * c, mean)
+            boost = mean[brow, bcol] > 0.0
+            weights[brow[boost], bcol[boost]] = (mean[brow[boost], bcol[boost]] + hysteresis) * c
+            np.minimum(weights, MAX_SCORE, out=weights)
+        sel = select(weights, threshold=t, order=order)
+        pi = np.array([p.robot for p in sel.pairs], dtype=np.intp)
+        pj = np.array([p.identity for p in sel.pairs], dtype=np.intp)
+        return identities, pi, pj, mean[pi, pj]
+
+    def _select_compiled(self, robots: Sequence[str], t: float, order: str, c: float, h: float,
+                         brow: NDArray[np.intp], bcol: NDArray[np.intp]) -> Pairs:
+        """The reference's selection without the dense mean: the extension computes the mean
+        and the weight of every cell from the sums (the same arithmetic) and returns the
+        candidate pairs only. When no robot and no identity has two (the common case), the
+        admissible candidates are the selection, as in :func:`select`; otherwise :func:`select`
+        solves the matrix of the candidates alone, which has the same candidates, in the same
+        relative order, with the same weights, so it takes the same branch and the same pairs."""
+        cols, names, _ = self._columns()
+        rows = self._rows(robots)
+        disjoint, ci, cj, cm, cw, adm = self._arith.fleet_candidates(  # type: ignore[union-attr]
+            self._wsum, self._wtot, rows, cols, t, order == "paper", c, h, brow, bcol)
+        if disjoint:
+            return names, ci[adm], cj[adm], cm[adm]
+        ur, ri = np.unique(ci, return_inverse=True)
+        if ci.size > ur.size * ur.size:
+            # With R rows, a row's pair in an optimal selection can be taken among its R best
+            # candidates (at most R - 1 of them are another row's): a robot that lists
+            # thousands of identities costs the solver R of them, not thousands.
+            keep_order = np.lexsort((cj, -cw, ri))
+            rs = ri[keep_order]
+            rank = np.arange(rs.size) - np.searchsorted(rs, rs, side="left")
+            keep = np.sort(keep_order[rank < ur.size])
+            ci, cj, cm, cw = ci[keep], cj[keep], cm[keep], cw[keep]
+            ur, ri = np.unique(ci, return_inverse=True)
+        uc, rj = np.unique(cj, return_inverse=True)
+        w = np.full((ur.size, uc.size), -1.0)
+        w[ri, rj] = cw
+        m = np.full((ur.size, uc.size), -1.0)
+        m[ri, rj] = cm
+        sel = select(w, threshold=t, order=order)
+        pi = np.array([ur[p.robot] for p in sel.pairs], dtype=np.intp)
+        pj = np.array([uc[p.identity] for p in sel.pairs], dtype=np.intp)
+        return names, pi, pj, np.array([m[p.robot, p.identity] for p in sel.pairs], dtype=np.float64)
