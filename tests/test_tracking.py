@@ -14,8 +14,16 @@ from gazesel.tracking import (
     match_identities,
     search_area,
 )
+from gazesel.methods import PAPER
+from gazesel.tracking import KalmanFilterFactory, NoFilterFactory, SmoothingConfig
 
 NAMES = ["Mary", "Andy", "Bill"]
+
+
+def paper_tracker(identities=NAMES, **overrides) -> FaceTracker:
+    """The paper's tracker (section III-A): windows of 5, removal after 3 missed frames, no
+    size gate, no confidence floor, no hysteresis, raw poses (``PAPER.tracker``, no smoothing)."""
+    return FaceTracker(identities, PAPER.tracker, smoothing=None, **overrides)
 
 
 def box(cx: float, cy: float = 50.0, size: float = 10.0) -> list[float]:
@@ -101,7 +109,7 @@ def test_match_peeks_without_changing_the_tracker():
 
 
 def test_a_face_is_effective_after_five_frames_and_removed_after_three_misses():
-    tr = FaceTracker(NAMES)
+    tr = paper_tracker(NAMES)
     life = []
     for f in range(7):
         u = tr.update([box(50 + f)])  # a slowly moving face
@@ -127,8 +135,66 @@ def test_a_face_is_effective_after_five_frames_and_removed_after_three_misses():
     assert (u.removed[0].misses, u.removed[0].last_frame, u.removed[0].first_frame) == (3, 6, 0)
 
 
-def test_a_miss_resets_the_run_so_a_tentative_track_needs_five_fresh_frames():
+def test_the_default_tracker_is_gazesels():
+    cfg = FaceTracker(NAMES).config
+    assert cfg == TrackerConfig()
+    assert (cfg.search_scale, cfg.max_size_ratio, cfg.window, cfg.confirm_after, cfg.remove_after,
+            cfg.min_identity_confidence, cfg.identity_hysteresis, cfg.ego_motion) == (2.0, 2.0, 15, 5, 10, 2.0, 5.0, True)
+    assert isinstance(FaceTracker(NAMES).filter_factory, KalmanFilterFactory)  # smoothed by default
+    assert isinstance(paper_tracker().filter_factory, NoFilterFactory)
+    assert PAPER.tracker == TrackerConfig(max_size_ratio=float("inf"), window=5, remove_after=3,
+                                          min_identity_confidence=0.0, identity_hysteresis=0.0, ego_motion=False)
+
+
+def test_the_default_tracker_keeps_a_track_ten_misses_and_smooths_its_pose():
     tr = FaceTracker(NAMES)
+    for f in range(5):
+        u = tr.update([box(50)], poses=[[1.0, 2.0, 0.5]])
+    assert u.track(0).confirmed
+    for misses in range(1, 10):
+        u = tr.update([])
+        assert [(t.id, t.misses) for t in u.tracks] == [(0, misses)] and u.removed == ()
+    u = tr.update([])  # tenth consecutive miss
+    assert u.tracks == () and [(t.id, t.misses) for t in u.removed] == [(0, 10)]
+    # a jump in the measured pose is filtered, not taken as it is (the paper's raw poses are)
+    smooth, raw = FaceTracker(NAMES), paper_tracker()
+    for t in (smooth, raw):
+        t.update([box(50)], poses=[[1.0, 2.0, 0.0]])
+        u = t.update([box(50)], poses=[[1.5, 2.0, 0.0]])
+        if t is raw:
+            assert u.track(0).pose.tolist() == [1.5, 2.0, 0.0]
+        else:
+            assert 1.0 < u.track(0).pose[0] < 1.5
+
+
+def test_the_default_identity_needs_three_votes_and_holds_through_a_contrary_run():
+    tr = FaceTracker(NAMES)
+    names = []
+    for v in [0] * 3 + [1] * 9:
+        names.append(tr.update([box(0)], votes=[v]).track(0).identity)
+    # min_identity_confidence 2: three votes; hysteresis 5: Andy must lead Mary by more than 5
+    assert names == [None, None] + ["Mary"] * 9 + ["Andy"]
+    assert tr.tracks[0].confidences.tolist() == [3, 9, 0]  # window 15: no vote has left it
+    assert tr.tracks[0].observations == 12
+    # the paper's window of 5 with plain matching follows the last five votes
+    tr = paper_tracker()
+    names = [tr.update([box(0)], votes=[v]).track(0).identity for v in [0] * 3 + [1] * 9]
+    assert names == ["Mary"] * 3 + ["Mary", "Mary"] + ["Andy"] * 7
+
+
+def test_the_default_size_gate_refuses_a_detection_of_another_size():
+    tr = FaceTracker(NAMES)
+    tr.update([box(50, size=20)])
+    u = tr.update([box(52, size=8)])  # in the search area, 2.5 times narrower: a new track
+    assert u.created == (1,) and u.track(0).misses == 1
+    tr = paper_tracker()
+    tr.update([box(50, size=20)])
+    u = tr.update([box(52, size=8)])  # the paper's search area only: the same track
+    assert u.created == () and u.detection_track.tolist() == [0]
+
+
+def test_a_miss_resets_the_run_so_a_tentative_track_needs_five_fresh_frames():
+    tr = paper_tracker(NAMES)
     pattern = [1, 1, 1, 0, 1, 1, 1, 1, 1]
     confirmed = []
     for seen in pattern:
@@ -139,14 +205,14 @@ def test_a_miss_resets_the_run_so_a_tentative_track_needs_five_fresh_frames():
 
 
 def test_a_confirmed_track_survives_two_misses_and_stays_confirmed():
-    tr = FaceTracker(NAMES)
+    tr = paper_tracker(NAMES)
     for seen in [1] * 5 + [0, 0, 1, 0, 0, 1]:
         u = tr.update([box(50)] if seen else [])
     assert [(t.id, t.confirmed, t.misses, t.hit_streak) for t in u] == [(0, True, 0, 1)]
 
 
 def test_a_jump_beyond_the_area_starts_a_new_track_and_ids_are_never_reused():
-    tr = FaceTracker(NAMES)
+    tr = paper_tracker(NAMES)
     for _ in range(3):
         tr.update([box(50)])
     u = tr.update([box(71)])  # 21 px > 10 px half-width of the area
@@ -196,7 +262,7 @@ def test_detections_are_duck_typed_by_xyxy():
 
 
 def test_payloads_poses_and_thetas_stay_with_their_tracks():
-    tr = FaceTracker(NAMES)
+    tr = paper_tracker(NAMES)
     u = tr.update([box(0), box(100)], payloads=["a", "b"], poses=[[1, 2, 0.5], [3, 4, -0.5]], thetas=[0.1, -0.2])
     assert [(t.payload, t.pose.tolist(), t.theta) for t in u] == [("a", [1, 2, 0.5], 0.1), ("b", [3, 4, -0.5], -0.2)]
     u = tr.update([box(101), box(1)], payloads=["B", "A"], poses=[[3, 5, 3.5], [1, 3, 0.6]], thetas=[0.3, 0.2])
@@ -235,7 +301,7 @@ def test_table_I_window_gives_the_confidence_matrix_and_table_II_matching():
         ["Andy", "Mary", "Bill"],
         ["Bill", "Bill", "Mary"],
     ]
-    tr = FaceTracker(NAMES)
+    tr = paper_tracker(NAMES)
     faces = [box(0), box(100), box(200)]
     for names in per_frame:
         u = tr.update(faces, votes=[NAMES.index(x) for x in names])
@@ -254,7 +320,7 @@ def test_table_I_window_gives_the_confidence_matrix_and_table_II_matching():
 
 
 def test_the_window_slides_over_the_last_five_observations():
-    tr = FaceTracker(NAMES)
+    tr = paper_tracker(NAMES)
     for v in [0, 0, 0, 1, 1, 1, 1]:
         u = tr.update([box(0)], votes=[v])
     np.testing.assert_array_equal(u.track(0).confidences, [1, 4, 0])
@@ -263,7 +329,7 @@ def test_the_window_slides_over_the_last_five_observations():
 
 def test_hungarian_matching_never_gives_one_identity_twice():
     # both windows favour Mary; the optimum gives Mary to the stronger claim
-    tr = FaceTracker(NAMES[:2])
+    tr = paper_tracker(NAMES[:2])
     for votes in [[0, 0], [0, 0], [0, 0], [1, 0], [1, 1]]:
         u = tr.update([box(0), box(100)], votes=votes)
     np.testing.assert_array_equal(u.confidence, [[3, 2], [4, 1]])
@@ -271,7 +337,7 @@ def test_hungarian_matching_never_gives_one_identity_twice():
 
 
 def test_unknown_votes_fill_the_window_and_unobserved_frames_do_not():
-    tr = FaceTracker(NAMES)
+    tr = paper_tracker(NAMES)
     for v in [2, 2, -1, -1, -1]:
         u = tr.update([box(0)], votes=[v])
     assert u.track(0).observations == 5 and u.track(0).identity == "Bill"
@@ -287,7 +353,7 @@ def test_unknown_votes_fill_the_window_and_unobserved_frames_do_not():
 
 
 def test_confidence_rows_are_summed_over_the_window():
-    tr = FaceTracker(NAMES, window=2)
+    tr = paper_tracker(NAMES, window=2)
     u = tr.update([box(0), box(100)], confidences=[[0.9, 0.1, 0.0], [0.6, 0.3, 0.1]])
     assert [t.identity for t in u] == ["Mary", "Andy"]  # 0.9 + 0.3 > 0.6 + 0.1
     u = tr.update([box(0), box(100)], confidences=[[0.2, 0.1, 0.0], [0.9, 0.0, 0.1]])
@@ -298,19 +364,19 @@ def test_confidence_rows_are_summed_over_the_window():
 
 
 def test_a_track_without_evidence_never_takes_an_identity():
-    tr = FaceTracker(NAMES)
+    tr = paper_tracker(NAMES)
     u = tr.update([box(0), box(100)], votes=[0, -1])
     assert [t.identity for t in u] == ["Mary", None]
 
 
 def test_min_identity_confidence_and_hysteresis():
-    tr = FaceTracker(NAMES, min_identity_confidence=1.0)
+    tr = paper_tracker(NAMES, min_identity_confidence=1.0)
     u = tr.update([box(0)], votes=[0])
     assert u.track(0).identity is None  # one vote is not more than 1
     u = tr.update([box(0)], votes=[0])
     assert u.track(0).identity == "Mary"
     # a tie after a tie: with hysteresis the previous identity holds
-    t2 = FaceTracker(NAMES, identity_hysteresis=0.5)
+    t2 = paper_tracker(NAMES, identity_hysteresis=0.5)
     for v, expected in zip([0, 1, 1, 0], ["Mary", "Mary", "Andy", "Andy"]):
         u = t2.update([box(0)], votes=[v])
         assert u.track(0).identity == expected
@@ -323,7 +389,7 @@ def test_min_identity_confidence_and_hysteresis():
 
 
 def test_identity_passes_on_when_its_track_is_removed():
-    tr = FaceTracker(NAMES)
+    tr = paper_tracker(NAMES)
     for _ in range(5):
         tr.update([box(0), box(100)], votes=[0, 0])
     u = tr.update([box(0), box(100)], votes=[0, 0])
