@@ -3,13 +3,15 @@
 * association: brute force over every partial matching (most continued tracks, then the
   least total cost);
 * identity matching: brute force over every partial injection of tracks into identities;
-* lifecycle and identity windows: a bookkeeping model written from the paper's rules,
+* lifecycle and identity windows: a bookkeeping model written from the paper's rules (and
+  gazesel's size gate and identity confidence floor),
   fed with the association the tracker reports;
 * invariants: no identity held twice, ids never reused, each detection used exactly once.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections import deque
 
@@ -17,7 +19,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazesel.tracking import FaceTracker, association_cost, associate, match_identities
+from gazesel.methods import PAPER
+from gazesel.tracking import FaceTracker, TrackerConfig, association_cost, associate, match_identities
 
 K = 3
 
@@ -107,9 +110,17 @@ frames = st.lists(
     st.integers(1, 5),  # window
     st.integers(1, 5),  # confirm_after
     st.integers(1, 4),  # remove_after
+    st.booleans(),  # gazesel's gates: the size gate and the identity confidence floor
 )
-def test_replayed_sequences_follow_the_papers_rules(seq, window, confirm_after, remove_after):
-    tr = FaceTracker(K, window=window, confirm_after=confirm_after, remove_after=remove_after)
+def test_replayed_sequences_follow_the_papers_rules(seq, window, confirm_after, remove_after, gates):
+    # the paper's tracker (no size gate, any evidence, no hysteresis, raw poses); with
+    # ``gates`` gazesel's size gate and confidence floor on top (TrackerConfig's defaults)
+    config = PAPER.tracker
+    if gates:
+        config = dataclasses.replace(config, max_size_ratio=TrackerConfig().max_size_ratio,
+                                     min_identity_confidence=TrackerConfig().min_identity_confidence)
+    ratio, floor = config.max_size_ratio, config.min_identity_confidence
+    tr = FaceTracker(K, config, smoothing=None, window=window, confirm_after=confirm_after, remove_after=remove_after)
     model: dict[int, dict] = {}  # the reference bookkeeping of live tracks
     seen_ids: set[int] = set()
     removed_ids: set[int] = set()
@@ -142,6 +153,8 @@ def test_replayed_sequences_follow_the_papers_rules(seq, window, confirm_after, 
                 half = last[2:] - last[:2]
                 c = (boxes[d, :2] + boxes[d, 2:]) / 2
                 assert np.all(np.abs(c - c_last) <= half + 1e-12)
+                width = (boxes[d, 2] - boxes[d, 0]) / (last[2] - last[0])
+                assert 1.0 / ratio <= width <= ratio
         # reference lifecycle
         used = {tid: d for d, tid in enumerate(u.detection_track.tolist())}
         next_model = {}
@@ -178,6 +191,6 @@ def test_replayed_sequences_follow_the_papers_rules(seq, window, confirm_after, 
         # identities: never held twice, only with evidence, and an optimal total
         held = [t.identity for t in u.tracks if t.identity is not None]
         assert len(held) == len(set(held))
-        assert all(t.confidences[t.identity_index] > 0 for t in u.tracks if t.identity is not None)
+        assert all(t.confidences[t.identity_index] > floor for t in u.tracks if t.identity is not None)
         total = sum(t.identity_confidence for t in u.tracks)
-        assert abs(total - brute_force_identities(u.confidence, 0.0)) < 1e-9
+        assert abs(total - brute_force_identities(u.confidence, floor)) < 1e-9
