@@ -52,7 +52,7 @@ from gazesel.fleet.messages import ScoreReport, _trusted, decode_selection, enco
 from gazesel.fleet.report_files import JsonReport, combine_reports  # noqa: E402
 from gazesel.scoring import aggregate  # noqa: E402
 from gazesel.fleet.server import SelectionServer  # noqa: E402
-from gazesel.fleet.nodes import ServerNode
+from gazesel.fleet.nodes import ReportGate, ServerNode
 
 FLEET = "bench"
 
@@ -124,7 +124,7 @@ def role_server(port: int, cpus: set[int] | None = None) -> None:
     node = ServerNode(srv, ep)
     node.open()
     admit = collections.deque(maxlen=100_000)
-    receive = srv.receive
+    receive = node.gate.receive
 
     def timed_receive(*a, **kw):
         t = time.perf_counter()
@@ -133,7 +133,7 @@ def role_server(port: int, cpus: set[int] | None = None) -> None:
         finally:
             admit.append(time.perf_counter() - t)
 
-    srv.receive = timed_receive  # type: ignore[method-assign]
+    node.gate.receive = timed_receive  # type: ignore[method-assign]
     trace = os.environ.get("GAZESEL_BENCH_TRACE")
     events: list = []
     if trace:
@@ -465,8 +465,10 @@ def compute_table(n: int, updates: int) -> list[dict]:
     frames = {}
     rng = np.random.default_rng(7)
     for label, kw, vary in (("incremental (default)", {}, False), ("incremental, scores vary", {}, True),
+                            ("incremental, numpy reference", {"compiled": False}, False),
                             ("exact rebuild", {"resync_every": 1}, False)):
         srv = SelectionServer(FLEET, max_age=float("inf"), **kw)
+        gate = ReportGate(srv)
         seq = collections.Counter()
 
         def rep(i, mat):
@@ -485,7 +487,7 @@ def compute_table(n: int, updates: int) -> list[dict]:
             frame = encode_report(rep(i, mat))
             frames[i] = frame
             t = time.perf_counter()
-            srv.receive(frame, defer=True)
+            gate.receive(frame, defer=True)
             admit.append((time.perf_counter() - t) * 1e3)
             srv.flush()
         ct = np.array(srv.counters.compute_recent_s) * 1e3
