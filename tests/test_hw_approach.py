@@ -11,9 +11,11 @@ from gazesel.geometry import bearing, relative_position
 from gazesel.hw.approach import ApproachConfig, ApproachController, ApproachState
 from gazesel.hw.pose import SimPoseSource
 from gazesel.hw.twin import CREATE_LIKE_LIMITS, SimRobot
+from gazesel.methods import PAPER
 
 FOV = math.radians(60.0)  # the paper's camera
 FACE_RANGE = 2.0  # m: the paper's "working distance" of the face detector
+PAPER_APPROACH = PAPER.approach  # Fig. 10: stop when deselected, nothing added
 
 
 def seen_face(robot_pose, person):
@@ -87,8 +89,20 @@ def test_reaches_the_person_from_many_start_poses(dt):
         assert t < 40.0
 
 
+def test_the_default_approach_is_gazesels_and_the_papers_only_stops():
+    assert ApproachController().config == ApproachConfig()
+    d = ApproachConfig()
+    assert (d.return_home, d.return_delay, d.engage_hold, d.switch_hold, d.engage_margin) == (True, 2.0, 8.0, 0.0, 0.15)
+    p = PAPER_APPROACH
+    assert (p.return_home, p.engage_hold, p.switch_hold, p.engage_margin) == (False, 0.0, None, 0.0)
+    # the paper's numbers (35 cm, +-10 degrees) are the same in both
+    for cfg in (d, p):
+        assert (cfg.stop_distance, cfg.center_tolerance, cfg.search_tolerance) == (
+            0.35, pytest.approx(math.radians(10.0)), pytest.approx(math.radians(10.0)))
+
+
 def test_paper_rule_unseen_person_turn_first_then_drive():
-    ctl = ApproachController()
+    ctl = ApproachController(PAPER_APPROACH)
     pose = np.array([0.0, 0.0, 0.0])
     left = ctl.update(pose, person=(0.0, 2.0))  # alpha = +90 degrees
     assert left.source == "world" and left.state is ApproachState.TURNING
@@ -102,7 +116,7 @@ def test_paper_rule_unseen_person_turn_first_then_drive():
 
 
 def test_paper_rule_face_in_view_is_used_and_centred():
-    ctl = ApproachController()
+    ctl = ApproachController(PAPER_APPROACH)
     pose = np.array([0.0, 0.0, 0.0])
     cmd = ctl.update(pose, face=(1.5, 0.0), person=(0.0, 3.0))  # the face wins over a stale world position
     assert cmd.source == "face" and cmd.omega == 0.0 and cmd.v > 0
@@ -113,7 +127,7 @@ def test_paper_rule_face_in_view_is_used_and_centred():
 
 
 def test_stops_when_deselected_or_bumped():
-    ctl = ApproachController()
+    ctl = ApproachController(PAPER_APPROACH)
     pose = (0.0, 0.0, 0.0)
     assert ctl.update(pose, face=(1.0, 0.0)).v > 0
     idle = ctl.update(pose, face=(1.0, 0.0), selected=False)
@@ -225,13 +239,26 @@ def test_a_deselected_robot_goes_back_to_where_it_was_selected(start, person):
 def test_without_return_home_a_deselected_robot_stops_where_it_is():
     robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
     robot.connect()
-    ctl = ApproachController()
+    ctl = ApproachController(PAPER_APPROACH)
     _drive(robot, ctl, 60, person=(2.0, 0.0), selected=True)
     assert set(_drive(robot, ctl, 20, selected=False)) == {ApproachState.IDLE}  # it brakes (acceleration limit)
     here = robot.pose_array().copy()
     assert here[0] > 0.5
     assert set(_drive(robot, ctl, 40, selected=False)) == {ApproachState.IDLE}
     assert np.allclose(robot.pose_array(), here)
+
+
+def test_by_default_a_deselected_robot_waits_then_goes_back():
+    robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
+    robot.connect()
+    ctl = ApproachController()  # gazesel's: return_home after return_delay (2 s)
+    _drive(robot, ctl, 60, person=(2.0, 0.0), selected=True)
+    assert robot.pose_array()[0] > 0.5
+    states = _drive(robot, ctl, 39, selected=False)  # 1.95 s of the 2 s delay
+    assert set(states) == {ApproachState.WAITING}
+    states = _drive(robot, ctl, 600, selected=False)
+    assert ApproachState.RETURNING in states and states[-1] is ApproachState.IDLE
+    assert math.hypot(*robot.pose_array()[:2]) <= ApproachConfig().home_tolerance + 1e-9
 
 
 def test_a_new_selection_interrupts_the_return_and_a_bump_ends_it():
