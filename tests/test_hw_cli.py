@@ -8,9 +8,11 @@ import math
 import pytest
 
 from gazesel.cli import hw_options as cli
+from gazesel.hw.approach import ApproachConfig
 from gazesel.hw.create import CreateRobot
 from gazesel.hw.pose import SimPoseSource, StaticPoseSource, ZenohPoseSource
 from gazesel.hw.twin import SimRobot
+from gazesel.methods import GAZESEL, PAPER
 
 
 def parse(*argv):
@@ -78,26 +80,30 @@ def test_controller_and_speaker_options():
 
 
 def test_return_home_and_engage_hold_options():
-    cfg = cli.build_controller(parse()).config
-    assert (cfg.return_home, cfg.return_delay, cfg.engage_hold) == (False, 2.0, 0.0)  # the paper's behaviour
-    assert cfg.switch_hold is None
-    cfg = cli.build_controller(parse("--return-home", "--return-delay", "0.5", "--engage-hold", "3")).config
+    cfg = cli.build_controller(parse()).config  # no options: the method's, by default gazesel's
+    assert cfg == ApproachConfig()
+    assert (cfg.return_home, cfg.return_delay, cfg.engage_hold, cfg.switch_hold) == (True, 2.0, 8.0, 0.0)
+    cfg = cli.build_controller(parse(), PAPER.approach).config  # --method paper: the paper's behaviour
+    assert cfg == PAPER.approach
+    assert (cfg.return_home, cfg.return_delay, cfg.engage_hold, cfg.switch_hold) == (False, 2.0, 0.0, None)
+    cfg = cli.build_controller(parse("--return-home", "--return-delay", "0.5", "--engage-hold", "3"), PAPER.approach).config
     assert (cfg.return_home, cfg.return_delay, cfg.engage_hold) == (True, 0.5, 3.0)
-    assert cli.build_controller(parse("--engage-hold", "8", "--switch-hold", "0")).config.switch_hold == 0.0
+    assert cli.build_controller(parse("--engage-hold", "8", "--switch-hold", "0"), PAPER.approach).config.switch_hold == 0.0
 
 
-def test_the_gazesel_approach_preset_and_its_overrides():
-    from gazesel.hw.approach import GAZESEL_APPROACH
-
+def test_the_methods_approach_and_its_overrides():
     fields = ("return_home", "return_delay", "engage_hold", "switch_hold", "engage_margin")
-    cfg = cli.build_controller(parse("--approach", "gazesel")).config
+    cfg = cli.build_controller(parse(), GAZESEL.approach).config
     assert [getattr(cfg, f) for f in fields] == [True, 2.0, 8.0, 0.0, 0.15]
-    assert [getattr(GAZESEL_APPROACH, f) for f in fields] == [True, 2.0, 8.0, 0.0, 0.15]
-    assert cfg.stop_distance == 0.35  # the preset touches the behaviour only
-    cfg = cli.build_controller(parse("--approach", "gazesel", "--no-return-home", "--engage-margin", "0")).config
+    assert cfg.stop_distance == 0.35  # the paper's geometry in both methods
+    cfg = cli.build_controller(parse("--no-return-home", "--engage-margin", "0"), GAZESEL.approach).config
     assert [getattr(cfg, f) for f in fields] == [False, 2.0, 8.0, 0.0, 0.0]
-    cfg = cli.build_controller(parse("--engage-margin", "0.1")).config  # on the paper's behaviour
+    cfg = cli.build_controller(parse("--engage-margin", "0.1"), PAPER.approach).config  # on the paper's behaviour
     assert [getattr(cfg, f) for f in fields] == [False, 2.0, 0.0, None, 0.1]
+    # the geometry options are in SI / degrees on any base; the base is not modified
+    cfg = cli.build_controller(parse("--stop-distance", "0.5", "--center-tolerance-deg", "5"), PAPER.approach).config
+    assert (cfg.stop_distance, cfg.center_tolerance, cfg.return_home) == (0.5, pytest.approx(math.radians(5)), False)
+    assert PAPER.approach.stop_distance == 0.35
 
 
 @pytest.mark.parametrize("argv, message", [
