@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import shutil
 import wave
@@ -9,9 +10,10 @@ import wave
 import numpy as np
 import pytest
 
-from gazesel.hw.approach import ApproachState
+from gazesel.hw.approach import ApproachConfig, ApproachController, ApproachState
 from gazesel.hw.feedback import SELECTED_COLOR_BGR, SelectionFeedback, Speaker, draw_selection
 from gazesel.hw.twin import CREATE_LIKE_LIMITS, SimRobot
+from gazesel.methods import PAPER
 
 HAVE_ESPEAK = shutil.which("espeak-ng") is not None
 HAVE_PYTTSX3 = importlib.util.find_spec("pyttsx3") is not None
@@ -135,7 +137,8 @@ def test_draw_selection_bad_inputs(bad, err):
 def test_selection_feedback_speaks_once_approaches_and_stops():
     robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
     robot.connect()
-    fb = SelectionFeedback(robot, speaker=Speaker("silent"), names={"p1": "Alice", "p2": "Bob"})
+    fb = SelectionFeedback(robot, speaker=Speaker("silent"), names={"p1": "Alice", "p2": "Bob"},
+                           controller=ApproachController(PAPER.approach))  # the paper's: stop when deselected
     person = (1.5, 0.0)
     said = []
     for _ in range(120):
@@ -175,11 +178,9 @@ def _drive(fb, robot, identity, person, seconds, t0, dt=0.1):
 
 
 def test_selection_feedback_return_home_goes_back_after_the_delay():
-    from gazesel.hw.approach import ApproachConfig, ApproachController
-
     robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
     robot.connect()
-    ctl = ApproachController(ApproachConfig(return_home=True, return_delay=2.0))
+    ctl = ApproachController(dataclasses.replace(PAPER.approach, return_home=True, return_delay=2.0))
     fb = SelectionFeedback(robot, speaker=Speaker("silent"), controller=ctl)
     steps, t = _drive(fb, robot, "p1", (1.5, 0.0), 12.0, 0.0)
     assert steps[-1].approach.state is ApproachState.ARRIVED and robot.pose_array()[0] > 1.0
@@ -192,11 +193,10 @@ def test_selection_feedback_return_home_goes_back_after_the_delay():
 
 
 def test_selection_feedback_engaged_robot_holds_then_follows_the_change():
-    from gazesel.hw.approach import ApproachConfig, ApproachController
-
     robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
     robot.connect()
-    ctl = ApproachController(ApproachConfig(engage_hold=2.0))
+    # engage_hold alone (switch_hold None: a change to another person is held as long)
+    ctl = ApproachController(dataclasses.replace(PAPER.approach, engage_hold=2.0))
     fb = SelectionFeedback(robot, speaker=Speaker("silent"), controller=ctl, names={"p1": "Alice", "p2": "Bob"})
     steps, t = _drive(fb, robot, "p1", (1.5, 0.0), 12.0, 0.0)
     assert steps[-1].approach.state is ApproachState.ARRIVED and ctl.engaged == "p1"
@@ -211,9 +211,25 @@ def test_selection_feedback_engaged_robot_holds_then_follows_the_change():
     assert [h.text for h in fb.speaker.history] == ["Alice", "Bob"]
 
 
-def test_selection_feedback_halt_stops_even_when_the_controller_would_go_home():
-    from gazesel.hw.approach import ApproachConfig, ApproachController
+def test_selection_feedback_by_default_holds_the_engagement_then_goes_home():
+    robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
+    robot.connect()
+    fb = SelectionFeedback(robot, speaker=Speaker("silent"))
+    assert fb.controller.config == ApproachConfig()  # gazesel's: engage_hold 8 s, return_home after 2 s
+    steps, t = _drive(fb, robot, "p1", (1.5, 0.0), 12.0, 0.0)
+    assert steps[-1].approach.state is ApproachState.ARRIVED and fb.controller.engaged == "p1"
+    at = robot.pose_array().copy()
+    steps, t = _drive(fb, robot, None, None, 7.5, t)  # withdrawn for less than engage_hold: stays
+    assert {s.approach.state for s in steps} == {ApproachState.HOLDING} and np.allclose(robot.pose_array(), at)
+    steps, t = _drive(fb, robot, None, None, 15.0, t)  # the withdrawal held (and return_delay within it)
+    assert steps[0].approach.state is ApproachState.HOLDING
+    assert ApproachState.WAITING not in {s.approach.state for s in steps}
+    assert ApproachState.RETURNING in {s.approach.state for s in steps}
+    assert steps[-1].approach.state is ApproachState.IDLE
+    assert np.hypot(*robot.pose_array()[:2]) < 0.06  # home, within home_tolerance (+ a step)
 
+
+def test_selection_feedback_halt_stops_even_when_the_controller_would_go_home():
     robot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
     robot.connect()
     fb = SelectionFeedback(robot, speaker=Speaker("silent"),
