@@ -2,18 +2,25 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from gazesel.fleet.reporter import GAZESEL_REPORTING, PAPER_REPORTING, ReportingConfig, ScoreReporter
+from gazesel.fleet.reporter import ReportingConfig, ScoreReporter
+from gazesel.methods import GAZESEL, PAPER
 from gazesel.scoring import score_rows
 from gazesel.tracking import FaceTracker
 
 FLEET = np.array([[0.0, 0.45, 0.0], [0.0, 0.0, 0.0], [0.0, -0.45, 0.0]])
 IDS = ("Mary", "Andy", "Bill")
+
+
+def paper_reporting(**changes) -> ReportingConfig:
+    """The paper's reporting (``PAPER.reporting``: each frame's poses as they are) with ``changes``."""
+    return dataclasses.replace(PAPER.reporting, **changes)
 
 
 def track(tid, pose, *, identity="Mary", detected=True, confirmed=True):
@@ -26,7 +33,7 @@ def upd(*tracks, removed=()):
 
 
 def test_paper_config_scores_each_frames_pose_and_marks_untracked_columns():
-    rep = ScoreReporter(IDS)
+    rep = ScoreReporter(IDS, PAPER.reporting)
     a, b = [1.6, 0.0, math.pi], [1.6, -0.45, math.pi - 0.2]
     out = rep.update(upd(track(4, a, identity="Andy"), track(7, b, identity="Bill"),
                          track(9, [1.0, 1.0, 0.0], identity="Mary", confirmed=False),
@@ -57,7 +64,7 @@ def test_scores_equal_the_perception_path_on_a_real_tracker():
 
 
 def test_hold_missed_reports_the_last_detected_pose():
-    rep = ScoreReporter(IDS, ReportingConfig(hold_missed=True))
+    rep = ScoreReporter(IDS, paper_reporting(hold_missed=True))
     rep.update(upd(track(1, [1.6, 0.0, 3.0])), FLEET, 0.0)
     out = rep.update(upd(track(1, [1.9, 0.3, 2.0], detected=False)), FLEET, 0.1)
     np.testing.assert_array_equal(out.poses["Mary"], [1.6, 0.0, 3.0])
@@ -73,7 +80,7 @@ def test_hold_missed_reports_the_last_detected_pose():
 
 @pytest.mark.parametrize("frames", [1, 2, 3, 5])
 def test_a_jump_is_ignored_until_it_held_for_jump_frames(frames):
-    rep = ScoreReporter(IDS, ReportingConfig(hold_missed=True, max_jump=0.5, jump_frames=frames))
+    rep = ScoreReporter(IDS, paper_reporting(hold_missed=True, max_jump=0.5, jump_frames=frames))
     rep.update(upd(track(1, [1.6, 0.0, 3.0])), FLEET, 0.0)
     got = []
     for k in range(1, 7):
@@ -87,7 +94,7 @@ def test_a_jump_is_ignored_until_it_held_for_jump_frames(frames):
 
 
 def test_the_jump_check_needs_hold_missed():
-    rep = ScoreReporter(IDS, ReportingConfig(hold_missed=False, max_jump=0.5))
+    rep = ScoreReporter(IDS, paper_reporting(hold_missed=False, max_jump=0.5))
     rep.update(upd(track(1, [1.6, 0.0, 3.0])), FLEET, 0.0)
     out = rep.update(upd(track(1, [1.6, 1.0, 3.0])), FLEET, 0.1)
     assert float(out.poses["Mary"][1]) == 1.0
@@ -95,7 +102,7 @@ def test_the_jump_check_needs_hold_missed():
 
 def test_pose_average_is_the_normalised_exponentially_weighted_mean():
     tau = 2.0
-    rep = ScoreReporter(IDS, ReportingConfig(pose_average=tau, average_reset=1.0))
+    rep = ScoreReporter(IDS, paper_reporting(pose_average=tau, average_reset=1.0))
     samples = [(0.0, 1.0, 0.0, 3.0), (0.5, 2.0, 0.2, 2.8), (1.0, 1.5, -0.2, -3.0), (1.5, 1.2, 0.1, 3.1)]
     for k, (t, x, y, yaw) in enumerate(samples):
         out = rep.update(upd(track(k, [x, y, yaw])), FLEET, t)  # a new track each frame: the mean is per identity
@@ -124,11 +131,22 @@ def test_no_fleet_poses_gives_no_rows_but_poses():
     assert out.scores.shape == (0, 3) and out.positions == {"Mary": (1.0, 2.0)}
 
 
-def test_gazesel_reporting_is_the_sims_gazesel_method():
-    from gazesel.sim import GAZESEL_METHOD, PAPER_METHOD
-
-    assert GAZESEL_METHOD.reporting == GAZESEL_REPORTING
-    assert PAPER_METHOD.reporting == PAPER_REPORTING
+def test_the_default_reporting_is_gazesels_and_the_papers_is_raw():
+    fields = ("hold_missed", "max_jump", "jump_frames", "pose_average", "average_reset")
+    assert ReportingConfig() == GAZESEL.reporting
+    assert [getattr(ReportingConfig(), f) for f in fields] == [True, 0.6, 3, 3.0, 1.0]
+    assert [getattr(PAPER.reporting, f) for f in fields[:2]] + [PAPER.reporting.pose_average] == [False, math.inf, 0.0]
+    # the default reporter holds a missed track's last detected pose and rejects a one-frame
+    # jump; the paper's reports the (predicted) pose and the jump as they are
+    default, paper = ScoreReporter(IDS), ScoreReporter(IDS, PAPER.reporting)
+    for rep in (default, paper):
+        rep.update(upd(track(1, [1.6, 0.0, 3.0])), FLEET, 0.0)
+    missed = upd(track(1, [1.7, 0.1, 3.0], detected=False))
+    np.testing.assert_array_equal(default.update(missed, FLEET, 0.1).poses["Mary"], [1.6, 0.0, 3.0])
+    np.testing.assert_array_equal(paper.update(missed, FLEET, 0.1).poses["Mary"], [1.7, 0.1, 3.0])
+    jumped = upd(track(1, [1.6, 1.0, 3.0]))
+    assert default.update(jumped, FLEET, 0.2).poses["Mary"][1] == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_array_equal(paper.update(jumped, FLEET, 0.2).poses["Mary"], [1.6, 1.0, 3.0])
 
 
 @pytest.mark.parametrize(
