@@ -12,7 +12,7 @@ from gazesel.assign import DEFAULT_THRESHOLD
 from gazesel.cli import main
 from gazesel.fleet.messages import ScoreReport
 from gazesel.fleet.recording import Recorder, RecordingError, read_recording, replay
-from gazesel.fleet.server import SelectionServer
+from gazesel.fleet.server import SelectionServer, ServerConfig
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III
 
 
@@ -104,6 +104,54 @@ def test_overrides_and_tampering_show_as_differences(tmp_path):
                 r._write("selection", t, d)
     res = replay(forged)
     assert not res.ok and any("Mary" in d for d in res.differences)
+
+
+def record_hysteresis_run(path, config, drop_settings=()):
+    """Robot a's reports score a and b for Ann, crossing over: a run whose selections depend on
+    the hysteresis (tests/test_server.py: 0 points and 10 points give different selections).
+    ``drop_settings`` leaves settings out of the file, as a recording of an older server."""
+    clock = Clock()
+    srv = SelectionServer("lab", config, clock=clock, epoch=9)
+    if drop_settings:
+        full = srv.settings
+        srv.settings = lambda: {k: v for k, v in full().items() if k not in drop_settings}  # type: ignore[method-assign]
+    updates = []
+    srv.add_listener(updates.append)
+    with Recorder(path, srv):
+        for k, (sa, sb) in enumerate([(80, 70), (74, 76), (72, 78), (70, 81), (56, 45), (45, 40)], start=1):
+            clock.t = 500.0 + 0.1 * k
+            srv.submit(ScoreReport("lab", "b", k, clock.t, (), (), np.zeros((0, 0))))
+            srv.submit(ScoreReport("lab", "a", k, clock.t, ("a", "b"), ("Ann",), [[sa], [sb]]))
+    return [u.as_dict() for u in updates]
+
+
+@pytest.mark.parametrize("config", [ServerConfig(threshold=50.0), ServerConfig(order="paper", threshold=50.0, hysteresis=0.0),
+                                    ServerConfig(threshold=50.0, hysteresis=25.0)], ids=["gazesel", "paper", "h25"])
+def test_the_recorded_server_config_is_rebuilt(tmp_path, config):
+    path = tmp_path / "run.mcap"
+    record_hysteresis_run(path, config)
+    meta = read_recording(path).config
+    assert (meta["order"], meta["threshold"], meta["hysteresis"]) == (config.order, config.threshold, config.hysteresis)
+    res = replay(path)
+    assert res.ok and res.recorded_updates >= 2, res.differences
+    assert (res.config["order"], res.config["threshold"], res.config["hysteresis"]) == (
+        config.order, config.threshold, config.hysteresis)
+    if not config.hysteresis:  # at the memory-less run's update times, hysteresis would hold the pair
+        assert not replay(path, hysteresis=10.0).ok
+
+
+def test_a_recording_without_the_selection_settings_replays_as_the_memoryless_server_that_made_it(tmp_path):
+    """Recordings carry order, threshold and hysteresis; one without them (an older server's)
+    is rebuilt with that server's values (mask, 80, no hysteresis), not today's default of 10."""
+    path = tmp_path / "old.mcap"
+    memoryless = record_hysteresis_run(path, ServerConfig(hysteresis=0.0), drop_settings=("hysteresis", "order", "threshold"))
+    hysteresis = record_hysteresis_run(tmp_path / "new.mcap", ServerConfig())
+    assert memoryless != hysteresis  # today's default would select otherwise on these reports
+    assert not {"hysteresis", "order", "threshold"} & set(read_recording(path).config)
+    res = replay(path)
+    assert res.ok and res.recorded_updates == len(memoryless) >= 2, res.differences
+    assert (res.config["order"], res.config["threshold"], res.config["hysteresis"]) == ("mask", 80.0, 0.0)
+    assert not replay(path, hysteresis=10.0).ok
 
 
 def test_not_a_recording(tmp_path):
