@@ -484,3 +484,12 @@ def test_public_handle_and_tokens_for_lock_step_callers():
     assert srv.selection.seq == 0  # deferred until the node steps
     (upd,) = node.step(0)
     assert upd.as_dict() == {"robot_0": "Mary"}
+
+
+def test_gazesel_serve_flags_default_to_the_server_config():
+    from gazesel.cli import build_parser
+
+    args = build_parser().parse_args(["serve"])
+    assert ServerConfig(args.order, args.threshold, args.hysteresis) == ServerConfig()
+    args = build_parser().parse_args(["serve", "--order", "paper", "--hysteresis", "0"])
+    assert ServerConfig(args.order, args.threshold, args.hysteresis) == ServerConfig(order="paper", hysteresis=0.0)
