@@ -305,6 +305,8 @@ def test_the_server_config_defaults_are_gazesels_method_and_frozen():
         c.hysteresis = 0.0  # type: ignore[misc]
     with pytest.raises(AttributeError):
         srv.threshold = 50.0  # type: ignore[misc]
+    with pytest.raises(AttributeError):
+        srv.config = ServerConfig(hysteresis=0.0)  # type: ignore[misc]
 
 
 @pytest.mark.parametrize("kw, words", [(dict(secret=b"short"), "secret: expected at least 16 bytes, got 5"),

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import assign as _assign
-from .._validate import check_count
+from .._validate import check_count, check_int
 from ..assign import ORDERS, select
 from ..scoring import MAX_SCORE
 from .messages import ScoreReport
@@ -101,8 +101,8 @@ class ScoreAggregator:
         use = compiled if compiled is not None else _assign.BACKEND == "native"
         self._arith = _ARITH if use else None
         self.max_cells = check_count(max_cells, "max_cells")
-        self.exact_cells = int(exact_cells)
-        self.resync_every = int(resync_every)
+        self.exact_cells = check_int(exact_cells, "exact_cells", low=0)
+        self.resync_every = check_count(resync_every, "resync_every")
         self._entries: dict[str, _Entry] = {}
         self._rref: dict[str, int] = {}  # robot -> stored reports that score it
         self._cref: dict[str, int] = {}  # identity -> stored reports that list it

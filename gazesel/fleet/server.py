@@ -212,7 +212,7 @@ class SelectionServer:
         self.fleet = check_name(fleet, "fleet")
         if not isinstance(config, (ServerConfig, type(None))):
             raise TypeError(f"config: expected a ServerConfig or None, got {type(config).__name__}")
-        self.config = ServerConfig() if config is None else config
+        self._config = ServerConfig() if config is None else config
         self.ttl = check_number(ttl, "ttl", allow_inf=True, unit="seconds")
         self.max_age = self.ttl if max_age is None else check_number(max_age, "max_age", allow_inf=True, unit="seconds")
         if not callable(clock):
@@ -243,9 +243,10 @@ class SelectionServer:
         self._pairs: tuple[Any, ...] | None = None  # the last computation (see _recompute)
         self._stale = False
 
-    threshold = property(lambda self: self.config.threshold, doc="``config.threshold`` (read-only).")
-    order = property(lambda self: self.config.order, doc="``config.order`` (read-only).")
-    hysteresis = property(lambda self: self.config.hysteresis, doc="``config.hysteresis`` (read-only).")
+    config = property(lambda self: self._config, doc="How the server selects (:class:`ServerConfig`, read-only).")
+    threshold = property(lambda self: self._config.threshold, doc="``config.threshold`` (read-only).")
+    order = property(lambda self: self._config.order, doc="``config.order`` (read-only).")
+    hysteresis = property(lambda self: self._config.hysteresis, doc="``config.hysteresis`` (read-only).")
     max_cells = property(lambda self: self.aggregator.max_cells, doc="``aggregator.max_cells`` (read-only).")
 
     def add_listener(self, fn: Callable[[SelectionUpdate], None]) -> None:
