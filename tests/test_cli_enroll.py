@@ -113,7 +113,7 @@ def test_nothing_usable_leaves_the_gallery_alone(tmp_path, capsys) -> None:
         (lambda t: ["--gallery", str(t), "Ann", "x.jpg"], "is a directory, expected a gallery file"),
         (lambda t: ["--gallery", str(t / "no" / "g.npz"), "Ann", "x.jpg"], "does not exist"),
         (lambda t: ["--gallery", str(t / "g.npz"), " Ann", "x.jpg"], "NAME: expected an identity name (1-256 characters"),
-        (lambda t: ["--gallery", str(t / "g.npz"), "--jitter", "-2", "Ann", "x.jpg"], "--jitter: expected an int >= 0"),
+        (lambda t: ["--gallery", str(t / "g.npz"), "--jitter", "-2", "Ann", "x.jpg"], "--jitter: expected an integer >= 0, got -2"),
     ],
 )
 def test_usage_errors_are_one_line_with_status_2(tmp_path, capsys, make_args, message) -> None:

@@ -215,5 +215,7 @@ def test_namespaces_frames_and_ids_follow_the_one_id_rule():
                       ({"camera_pose": (0, 0, 0)}, "camera_pose:"), ({"session": "XYZ1"}, "session:")):
         with pytest.raises(ValueError, match=words):
             Rep155Publisher(None, "robot_0", (640, 480), **kw)
-    with pytest.raises(ValueError, match="image_size:"):
+    with pytest.raises(ValueError, match=r"image_size\[0\]: expected an integer >= 1, got 0"):
         Rep155Publisher(None, "robot_0", (0, 480))
+    with pytest.raises(TypeError, match=r"image_size: expected \(width, height\) in pixels, got 640"):
+        Rep155Publisher(None, "robot_0", 640)

@@ -114,9 +114,10 @@ def test_face_detector_is_abstract_and_roi_is_shifted():
     assert f.seen == [(50, 80, 3), (30, 30, 3)]
 
 
-@pytest.mark.parametrize("upsample", [-1, 5, 1.5, True, "1"])
-def test_upsample_is_checked(upsample):
-    with pytest.raises(ValueError, match="upsample"):
+@pytest.mark.parametrize("upsample, error", [(-1, ValueError), (5, ValueError), (1.5, ValueError),
+                                             (True, TypeError), ("1", TypeError)])
+def test_upsample_is_checked(upsample, error):
+    with pytest.raises(error, match=r"upsample: expected an integer in \[0, 4\], got"):
         HogFaceDetector(upsample)
 
 

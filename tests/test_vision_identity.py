@@ -163,11 +163,11 @@ def test_queries_are_checked(two_people: IdentityGallery, query) -> None:
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
-    [({"threshold": 0}, "threshold: expected a finite number > 0"),
+    [({"threshold": 0}, "threshold: expected a positive finite number, got 0"),
      ({"threshold": -0.5}, "threshold"),
      ({"threshold": float("nan")}, "threshold"),
      ({"confidence_scale": 0.0}, "confidence_scale"),
-     ({"threshold": "0.5"}, "threshold: expected a positive number, got str")],
+     ({"threshold": "0.5"}, "threshold: expected a number, got str")],
 )
 def test_gallery_parameters_are_checked(kwargs, match) -> None:
     with pytest.raises((TypeError, ValueError), match=match):
@@ -290,7 +290,7 @@ def test_votes_agree_with_identify(two_people: IdentityGallery) -> None:
 
 
 def test_parameters_stay_checked_after_construction(two_people: IdentityGallery) -> None:
-    with pytest.raises(ValueError, match="threshold: expected a finite number > 0"):
+    with pytest.raises(ValueError, match="threshold: expected a positive finite number, got -1.0"):
         two_people.threshold = -1.0
     two_people.threshold = 0.3
     assert two_people.threshold == 0.3

@@ -123,9 +123,9 @@ def test_landmarks68_are_checked(embedder: FaceEmbedder) -> None:
 
 @pytest.mark.parametrize(
     ("kwargs", "error", "match"),
-    [({"jitter": -1}, ValueError, "jitter: expected an int >= 0, got -1"),
-     ({"jitter": 1.5}, TypeError, "jitter"),
-     ({"jitter": True}, TypeError, "jitter"),
+    [({"jitter": -1}, ValueError, "jitter: expected an integer >= 0, got -1"),
+     ({"jitter": 1.5}, ValueError, "jitter: expected an integer >= 0, got 1.5"),
+     ({"jitter": True}, TypeError, "jitter: expected an integer >= 0, got bool"),
      ({"min_face_px": 0}, ValueError, "min_face_px"),
      ({"model_path": "/nonexistent/model.dat"}, FileNotFoundError, "model_path: model file")],
 )

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from .._validate import check_identity, check_int
 from ._common import CommandError
 
 
@@ -58,16 +59,14 @@ def run(args: argparse.Namespace) -> int:
         FaceEmbedder,
         GalleryFormatError,
         IdentityGallery,
-        _check_name,
         embed_single_face,
     )
 
     try:
-        name = _check_name(args.name)
+        name = check_identity(args.name, "NAME")
+        check_int(args.jitter, "--jitter", low=0)
     except (TypeError, ValueError) as exc:
-        raise CommandError(f"NAME: {exc}".replace("NAME: name: ", "NAME: ")) from None
-    if args.jitter < 0:
-        raise CommandError(f"--jitter: expected an int >= 0, got {args.jitter}")
+        raise CommandError(str(exc)) from None
     gallery_path = Path(args.gallery)
     if gallery_path.is_dir():
         raise CommandError(f"--gallery: {args.gallery} is a directory, expected a gallery file")

@@ -180,12 +180,11 @@ class SimPoseSource(PoseSource):
 
 
 # -- the network source --------------------------------------------------------------
-_check_name = check_robot_id  # fleet and robot ids: the one rule (one Zenoh key chunk each)
 
 
 def pose_key(fleet: str, robot: str) -> str:
     """The Zenoh key of a robot's pose: ``gazesel/<fleet>/pose/<robot>``."""
-    return f"gazesel/{_check_name(fleet, 'fleet')}/pose/{_check_name(robot, 'robot')}"
+    return f"gazesel/{check_robot_id(fleet, 'fleet')}/pose/{check_robot_id(robot, 'robot')}"
 
 
 MAX_POSE_PAYLOAD = 4096
@@ -209,7 +208,7 @@ def encode_pose_payload(pose: Any, stamp: float | None = None, *, secret: bytes 
         return body
     if stamp is None:
         raise ValueError("stamp: a signed pose needs the publisher's stamp (seconds)")
-    return body + b"\n" + _pose_tag(secret, _check_name(robot, "robot"), body)
+    return body + b"\n" + _pose_tag(secret, check_robot_id(robot, "robot"), body)
 
 
 def decode_pose_payload(payload: bytes, *, secret: bytes | None = None,
@@ -223,7 +222,7 @@ def decode_pose_payload(payload: bytes, *, secret: bytes | None = None,
         raise ValueError(f"pose payload: expected at most {MAX_POSE_PAYLOAD} bytes, got {len(payload)}")
     if secret is not None:
         body, _nl, tag = payload.rpartition(b"\n")
-        if not _nl or not hmac.compare_digest(tag, _pose_tag(secret, _check_name(robot, "robot"), body)):
+        if not _nl or not hmac.compare_digest(tag, _pose_tag(secret, check_robot_id(robot, "robot"), body)):
             raise ValueError("pose payload: unauthenticated (no valid HMAC tag for the fleet secret)")
         payload = body
     obj = parse_json(payload, "pose payload")
@@ -309,8 +308,8 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
                  session: Any = None, config: Any = None, clock: Callable[[], float] = time.monotonic,
                  secret: bytes | None = None, max_robots: int = 1024) -> None:
         super().__init__(session, config)
-        self.fleet = _check_name(fleet, "fleet")
-        self.robots = None if robots is None else [_check_name(r, "robots[]") for r in robots]
+        self.fleet = check_robot_id(fleet, "fleet")
+        self.robots = None if robots is None else [check_robot_id(r, "robots[]") for r in robots]
         self._secret = check_secret(secret)
         self.max_robots = check_count(max_robots, "max_robots")
         self.max_age = check_number(max_age, "max_age", allow_inf=True, unit="seconds")
@@ -360,7 +359,7 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
 
     def _take(self, robot: str, payload: Any) -> None:
         if not robot_ids_ok((robot,)):
-            _check_name(robot, "robot")  # raises, naming the rule
+            check_robot_id(robot, "robot")  # raises, naming the rule
         if len(payload) > MAX_POSE_PAYLOAD:  # before any copy
             raise ValueError(f"pose payload: expected at most {MAX_POSE_PAYLOAD} bytes, got {len(payload)}")
         data = payload.to_bytes() if hasattr(payload, "to_bytes") else bytes(payload)

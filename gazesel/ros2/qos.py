@@ -17,6 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from .._validate import check_int
+
 __all__ = ["QosProfile", "DEFAULT", "SENSOR_DATA", "LATCHED"]
 
 
@@ -34,8 +36,7 @@ class QosProfile:
             raise ValueError(f"reliability: expected 'reliable' or 'best_effort', got {self.reliability!r}")
         if self.durability not in ("volatile", "transient_local"):
             raise ValueError(f"durability: expected 'volatile' or 'transient_local', got {self.durability!r}")
-        if isinstance(self.depth, bool) or not isinstance(self.depth, int) or not 1 <= self.depth <= 10000:
-            raise ValueError(f"depth: expected an integer in [1, 10000], got {self.depth!r}")
+        object.__setattr__(self, "depth", check_int(self.depth, "depth", 1, 10000))
 
     def to_dds(self) -> Any:
         """The ``cyclonedds.core.Qos`` of this profile (needs the ``ros2`` extra)."""

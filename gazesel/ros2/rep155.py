@@ -38,6 +38,7 @@ import os
 import time
 from typing import Any, Sequence
 
+from .._validate import check_count
 from ..geometry import wrap_angle
 from .names import check_namespace, join_topic, ros_id
 from .qos import DEFAULT, LATCHED, SENSOR_DATA
@@ -87,10 +88,9 @@ class Rep155Publisher:
         self.robot = robot
         self.namespace = check_namespace("/" + ros_id(robot, "robot") if namespace is None else namespace, "namespace")
         self.prefix = frame_prefix(self.namespace)
-        w, h = image_size
-        if not (isinstance(w, int) and isinstance(h, int) and w > 0 and h > 0):
-            raise ValueError(f"image_size: expected (width, height) positive pixels, got {image_size!r}")
-        self.image_size = (w, h)
+        if not isinstance(image_size, (tuple, list)) or len(image_size) != 2:
+            raise TypeError(f"image_size: expected (width, height) in pixels, got {image_size!r}"[:160])
+        self.image_size = (check_count(image_size[0], "image_size[0]"), check_count(image_size[1], "image_size[1]"))
         for name, fr in (("camera_frame", camera_frame), ("base_frame", base_frame)):
             if not isinstance(fr, str) or not fr or fr.startswith("/") or any(c.isspace() for c in fr):
                 raise ValueError(f"{name}: expected a tf frame name (no leading '/', no spaces), got {fr!r}")

@@ -19,31 +19,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite
+from .._validate import as_real_array, check_finite, check_number, check_real
 
 __all__ = ["PinholeCamera"]
 
 _DIST_LENGTHS = (0, 4, 5, 8, 12, 14)
 
 
-def _positive(value: Any, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name}: expected a positive number, got {type(value).__name__} {value!r}") from None
-    if isinstance(value, bool) or not math.isfinite(v) or v <= 0:
-        raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
-    return v
-
-
-def _finite(value: Any, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name}: expected a finite number, got {type(value).__name__} {value!r}") from None
-    if isinstance(value, bool) or not math.isfinite(v):
-        raise ValueError(f"{name}: expected a finite number, got {value!r}")
-    return v
+def _pixels(value: Any, name: str) -> int:
+    """A positive whole number of pixels (``640`` or ``640.0``, as calibration files write it)."""
+    v = check_number(value, name, unit="pixels")
+    if not v.is_integer():
+        raise ValueError(f"{name}: expected a positive whole number of pixels, got {value!r}")
+    return int(v)
 
 
 def _parser_detail(exc: BaseException) -> str:
@@ -79,10 +67,10 @@ class PinholeCamera:
     height: int | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "fx", _positive(self.fx, "fx"))
-        object.__setattr__(self, "fy", _positive(self.fy, "fy"))
-        object.__setattr__(self, "cx", _finite(self.cx, "cx"))
-        object.__setattr__(self, "cy", _finite(self.cy, "cy"))
+        object.__setattr__(self, "fx", check_number(self.fx, "fx", unit="pixels"))
+        object.__setattr__(self, "fy", check_number(self.fy, "fy", unit="pixels"))
+        object.__setattr__(self, "cx", check_real(self.cx, "cx", unit="pixels"))
+        object.__setattr__(self, "cy", check_real(self.cy, "cy", unit="pixels"))
         d = self.distortion
         d = np.zeros(0) if d is None else check_finite(as_real_array(d, "distortion"), "distortion").ravel()
         if d.size not in _DIST_LENGTHS:
@@ -93,11 +81,8 @@ class PinholeCamera:
         object.__setattr__(self, "distortion", d)
         for name in ("width", "height"):
             v = getattr(self, name)
-            if v is None:
-                continue
-            if isinstance(v, bool) or not float(v).is_integer() or v <= 0:
-                raise ValueError(f"{name}: expected a positive whole number of pixels or None, got {v!r}")
-            object.__setattr__(self, name, int(v))
+            if v is not None:
+                object.__setattr__(self, name, _pixels(v, name))
 
     # -- construction ---------------------------------------------------------------
     @classmethod
@@ -107,13 +92,13 @@ class PinholeCamera:
         Square pixels, principal point at the image centre ``((w - 1) / 2, (h - 1) / 2)``,
         ``fx = fy = (w / 2) / tan(hfov / 2)``.
         """
-        w = _positive(width, "width")
-        h = _positive(height, "height")
-        fov = _positive(hfov, "hfov")
+        w = _pixels(width, "width")
+        h = _pixels(height, "height")
+        fov = check_number(hfov, "hfov", unit="radians")
         if fov >= math.pi:
             raise ValueError(f"hfov: expected radians in (0, pi) for a pinhole camera, got {hfov!r}")
         f = (w / 2.0) / math.tan(fov / 2.0)
-        return cls(f, f, (w - 1) / 2.0, (h - 1) / 2.0, distortion, int(w), int(h))
+        return cls(f, f, (w - 1) / 2.0, (h - 1) / 2.0, distortion, w, h)
 
     @classmethod
     def from_matrix(cls, matrix: Any, distortion: Any = None, width: int | None = None,
@@ -198,7 +183,7 @@ class PinholeCamera:
 
     def scaled(self, factor: float) -> "PinholeCamera":
         """The same camera for images resized by ``factor`` (e.g. 0.5 for half size)."""
-        s = _positive(factor, "factor")
+        s = check_number(factor, "factor")
         w = None if self.width is None else int(round(self.width * s))
         h = None if self.height is None else int(round(self.height * s))
         # pixel centres: x' + 0.5 = s * (x + 0.5)

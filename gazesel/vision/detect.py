@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite
+from .._validate import as_real_array, check_finite, check_int, check_number, check_real
 
 __all__ = [
     "Detections",
@@ -131,11 +131,12 @@ class Detections:
 
     def shifted(self, dx: float, dy: float) -> "Detections":
         """The boxes moved by ``(dx, dy)`` pixels (e.g. from a crop back to the full frame)."""
+        dx, dy = check_real(dx, "dx"), check_real(dy, "dy")
         return Detections(self.xyxy + np.array([dx, dy, dx, dy], dtype=np.float64), self.scores)
 
     def scaled(self, factor: float) -> "Detections":
         """Boxes for the image resized by ``factor`` (pixel edges scale exactly)."""
-        return Detections(self.xyxy * float(factor), self.scores)
+        return Detections(self.xyxy * check_number(factor, "factor"), self.scores)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Detections):
@@ -163,12 +164,6 @@ def box_iou(a: Any, b: Any) -> NDArray[np.float64]:
 
 
 __all__.append("box_iou")
-
-
-def _check_upsample(upsample: Any) -> int:
-    if isinstance(upsample, bool) or not isinstance(upsample, (int, np.integer)) or not 0 <= upsample <= 4:
-        raise ValueError(f"upsample: expected a whole number of 2x upsamplings in 0..4, got {upsample!r}")
-    return int(upsample)
 
 
 class FaceDetector(abc.ABC):
@@ -228,11 +223,8 @@ class HogFaceDetector(FaceDetector):
     def __init__(self, upsample: int = 1, threshold: float = 0.0) -> None:
         from ._models import import_dlib
 
-        self.upsample = _check_upsample(upsample)
-        t = float(threshold)
-        if not np.isfinite(t):
-            raise ValueError(f"threshold: expected a finite number, got {threshold!r}")
-        self.threshold = t
+        self.upsample = check_int(upsample, "upsample", 0, 4)  # 2x upsamplings
+        self.threshold = check_real(threshold, "threshold")
         self._detector = import_dlib().get_frontal_face_detector()
 
     def _detect(self, image: NDArray[np.uint8]) -> Detections:
@@ -258,7 +250,7 @@ class CnnFaceDetector(FaceDetector):
     def __init__(self, upsample: int = 0) -> None:
         from ._models import import_dlib, model_path
 
-        self.upsample = _check_upsample(upsample)
+        self.upsample = check_int(upsample, "upsample", 0, 4)  # 2x upsamplings
         self._detector = import_dlib().cnn_face_detection_model_v1(str(model_path("cnn_face_detector")))
 
     def _detect(self, image: NDArray[np.uint8]) -> Detections:

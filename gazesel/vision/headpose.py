@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite
+from .._validate import as_real_array, check_finite, check_number, check_real
 from ..geometry import wrap_angle
 from .camera import PinholeCamera
 from .landmarks import MIRROR_68, PAPER_POINT_INDICES, PAPER_POINTS, check_landmarks68
@@ -407,9 +407,8 @@ def rotation_from_euler(yaw: float, pitch: float, roll: float) -> NDArray[np.flo
         c, s = math.cos(a), math.sin(a)
         return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
 
-    for name, v in (("yaw", yaw), ("pitch", pitch), ("roll", roll)):
-        if not math.isfinite(float(v)):
-            raise ValueError(f"{name}: expected a finite angle in radians, got {v!r}")
+    yaw, pitch, roll = (check_real(v, name, unit="radians") for name, v in (("yaw", yaw), ("pitch", pitch),
+                                                                            ("roll", roll)))
     r_view = rx(-pitch) @ ry(-yaw) @ rz(-roll)
     return _D @ r_view @ _G.T
 
@@ -614,9 +613,7 @@ class HeadPoseEstimator:
             raise ValueError(f"theta: expected 'exact' or 'paper', got {theta!r}")
         if angles not in ("sight", "camera"):
             raise ValueError(f"angles: expected 'sight' or 'camera', got {angles!r}")
-        e = float(max_reprojection_error)
-        if not (e > 0 and math.isfinite(e)):
-            raise ValueError(f"max_reprojection_error: expected a positive number, got {max_reprojection_error!r}")
+        e = check_number(max_reprojection_error, "max_reprojection_error")
         self.camera = camera
         self.model = model
         self.solver = solver

@@ -47,7 +47,7 @@ from typing import Any, Iterable
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite, check_identity
+from .._validate import as_real_array, check_finite, check_identity, check_int, check_number
 
 __all__ = [
     "EMBEDDING_SIZE",
@@ -155,20 +155,6 @@ def _check_embeddings(value: Any, name: str = "embeddings") -> NDArray[np.float6
     return check_finite(arr, name)
 
 
-def _check_name(name: Any, what: str = "name") -> str:
-    """An identity name: the one rule of :func:`gazesel._validate.check_identity`."""
-    return check_identity(name, what)
-
-
-def _positive(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name}: expected a positive number, got {type(value).__name__} {value!r}")
-    v = float(value)
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
-    return v
-
-
 # ---------------------------------------------------------------------------------------
 # embedding
 
@@ -202,12 +188,8 @@ class FaceEmbedder:
         model_path: str | os.PathLike[str] | None = None,
         landmarks_path: str | os.PathLike[str] | None = None,
     ) -> None:
-        if isinstance(jitter, bool) or not isinstance(jitter, (int, np.integer)):
-            raise TypeError(f"jitter: expected an int >= 0, got {type(jitter).__name__} {jitter!r}")
-        if jitter < 0:
-            raise ValueError(f"jitter: expected an int >= 0, got {jitter}")
-        self.jitter = int(jitter)
-        self.min_face_px = None if min_face_px is None else _positive(min_face_px, "min_face_px")
+        self.jitter = check_int(jitter, "jitter", low=0)
+        self.min_face_px = None if min_face_px is None else check_number(min_face_px, "min_face_px", unit="pixels")
         dlib = _dlib()
         model_path, landmarks_path = _model_files(model_path, landmarks_path)
         for label, path in (("model_path", model_path), ("landmarks_path", landmarks_path)):
@@ -476,7 +458,7 @@ class IdentityGallery:
 
     @threshold.setter
     def threshold(self, value: float) -> None:
-        self._threshold = _positive(value, "threshold")
+        self._threshold = check_number(value, "threshold")
 
     @property
     def confidence_scale(self) -> float:
@@ -486,7 +468,7 @@ class IdentityGallery:
 
     @confidence_scale.setter
     def confidence_scale(self, value: float) -> None:
-        self._confidence_scale = _positive(value, "confidence_scale")
+        self._confidence_scale = check_number(value, "confidence_scale")
 
     def __repr__(self) -> str:
         n = sum(len(s) for s in self._samples.values())
@@ -519,7 +501,7 @@ class IdentityGallery:
 
         Enrolling an existing name adds to its samples. The caller's array is copied.
         """
-        name = _check_name(name)
+        name = check_identity(name, "name")
         emb = _check_embeddings(embeddings)
         if emb.shape[0] == 0:
             raise ValueError(f"embeddings: expected at least one embedding for {name!r}, got shape {emb.shape}")
@@ -548,7 +530,7 @@ class IdentityGallery:
         nothing is enrolled; with ``True`` bad images are reported in the result and the
         good ones enrolled. Raises ``ValueError`` when no image was usable.
         """
-        name = _check_name(name)
+        name = check_identity(name, "name")
         if isinstance(images, (str, os.PathLike, np.ndarray)):
             images = [images]
         if detector is None:

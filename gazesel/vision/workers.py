@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from .._validate import check_count, check_int, check_number
+
 __all__ = ["PerceptionWorkers", "WorkerResult", "WorkerError", "START_METHODS"]
 
 START_METHODS = ("spawn", "forkserver")
@@ -190,20 +192,18 @@ class PerceptionWorkers:
 
     def __init__(self, n: int, detector: Any, embedder: Any = None, *, start_method: str = "spawn",
                  nice: int = 10, ready_timeout: float = 120.0, join_timeout: float = 5.0) -> None:
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ValueError(f"n: expected a number of worker processes >= 1, got {n!r}")
+        n = check_count(n, "n")  # worker processes
         if start_method not in START_METHODS:
             raise ValueError(f"start_method: expected one of {START_METHODS} (never fork: the parent may run "
                              f"threads), got {start_method!r}")
-        if isinstance(nice, bool) or not isinstance(nice, (int, np.integer)) or not 0 <= nice <= 19:
-            raise ValueError(f"nice: expected a niceness increment in 0..19, got {nice!r}")
+        nice = check_int(nice, "nice", 0, 19)  # a niceness increment
         if detector is None:
             raise ValueError("detector: the search worker needs a detector, got None")
-        self.n = int(n)
+        self.n = n
         self.start_method = start_method
-        self.nice = int(nice)
-        self.ready_timeout = float(ready_timeout)
-        self.join_timeout = float(join_timeout)
+        self.nice = nice
+        self.ready_timeout = check_number(ready_timeout, "ready_timeout", unit="seconds")
+        self.join_timeout = check_number(join_timeout, "join_timeout", unit="seconds")
         self._detector_spec = _spec(detector)
         self._embedder_spec = _spec(embedder)
         self._workers: list[_Worker] = []
