@@ -23,7 +23,8 @@ from gazesel.hw.feedback import SelectionFeedback, Speaker
 from gazesel.hw.pose import PoseUnavailableError, SimPoseSource, StaticPoseSource
 from gazesel.hw.twin import SimRobot
 from gazesel.fleet.robot_loop import FleetPoseSource, RobotLoop, load_fleet_poses
-from gazesel.fleet.reporter import GAZESEL_REPORTING, PAPER_REPORTING
+from gazesel.fleet.reporter import ReportingConfig
+from gazesel.methods import GAZESEL, PAPER
 from gazesel.fleet.server import SelectionServer
 from gazesel.fleet.nodes import RobotNode, ServerNode
 from gazesel.fleet.transport import InProcessBus
@@ -97,12 +98,14 @@ class Fleet:
     """Robots running RobotLoop, the server on the same in-process bus, one shared clock."""
 
     def __init__(self, world: World, starts: dict[str, tuple[float, float, float]], *, feedback: bool = True,
-                 reporting=None) -> None:
+                 reporting=None, method=None) -> None:
+        """``method``: a :class:`~gazesel.methods.Method` whose tracker, smoothing, reporting,
+        server and approach every part uses (``None``: each part's defaults, gazesel's)."""
         self.t = [0.0]
         clock = lambda: self.t[0]  # noqa: E731
         self.world = world
         self.bus = InProcessBus()
-        self.server = SelectionServer("lab", clock=clock, liveliness=True)
+        self.server = SelectionServer("lab", None if method is None else method.server, clock=clock, liveliness=True)
         self.server_node = ServerNode(self.server, self.bus.server("lab"), republish=None)
         self.server_node.open()
         self.sims = {r: SimRobot(p, name=r) for r, p in starts.items()}
@@ -115,9 +118,13 @@ class Fleet:
             node = RobotNode(r, self.bus.robot("lab", r), fleet="lab", clock=clock, epoch=i + 1)
             node.open()
             cam = StandInCamera(world, self.sims[r])
+            parts = {} if method is None else dict(tracker=method.tracker, smoothing=method.smoothing)
             perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1), detector=cam,
-                                    roi_detector=cam, landmarks=cam, headpose=cam, embedder=cam)
-            fb = SelectionFeedback(self.sims[r], speaker=Speaker("silent")) if feedback else None
+                                    roi_detector=cam, landmarks=cam, headpose=cam, embedder=cam, **parts)
+            controller = None if method is None else method.build_controller()
+            fb = SelectionFeedback(self.sims[r], speaker=Speaker("silent"), controller=controller) if feedback else None
+            if method is not None and reporting is None:
+                reporting = method.reporting
             self.loops[r] = RobotLoop(node, perception, poses, robots=list(starts), feedback=fb,
                                       sim=self.sims[r], clock=clock, reporting=reporting)
 
@@ -206,30 +213,37 @@ def test_a_robot_that_cannot_see_its_person_turns_to_the_forwarded_position_and_
         fleet.close()
 
 
-@pytest.mark.parametrize("reporting, back_within", [(PAPER_REPORTING, 10), (None, 45)])
-def test_deselection_stops_the_robot_and_a_new_selection_speaks_again(reporting, back_within):
-    # the default reporting (GAZESEL_REPORTING) averages each identity's pose over ~3 s: a
-    # gaze that turns back by 90 degrees is followed after about 2 s (38 frames of 50 ms), the
-    # paper's per-frame poses within 0.5 s
+@pytest.mark.parametrize("method, deselected, back_within, goes_home", [(PAPER, ApproachState.IDLE, 10, False),
+                                                                         (None, ApproachState.WAITING, 200, True)],
+                         ids=["paper", "default"])
+def test_deselection_stops_the_robot_and_a_new_selection_speaks_again(method, deselected, back_within, goes_home):
+    # the paper's robot stops where it is (IDLE) and, with per-frame poses, is selected again
+    # within 0.5 s of her looking back. gazesel's (the defaults) stands still for return_delay
+    # (2 s, WAITING) before it drives home; its reporting averages each identity's pose over
+    # ~3 s, so a gaze that turns back by 90 degrees 1 s into the wait is followed only after
+    # about 2 s (38 frames of 50 ms): by then the robot is on its way home, and it is selected
+    # again once it has turned back toward her (about 7.5 s)
     world = World({"Mary": (3.0, 0.0, math.pi)})
-    fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0)}, reporting=reporting)
+    fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0)}, method=method)
     try:
         fleet.run_until(lambda: fleet.steps["robot_0"] and fleet.steps["robot_0"][-1].feedback.approach.v > 0.2, 100)
         fleet.tick(5)
         assert fleet.sims["robot_0"].velocity[0] > 0.1
         world.people["Mary"][2] = math.pi / 2  # she looks away: 90 degrees off, score 10, below the threshold
         fleet.run_until(lambda: fleet.steps["robot_0"][-1].identity is None, 10)
-        assert fleet.steps["robot_0"][-1].feedback.approach.state == ApproachState.IDLE
+        assert fleet.steps["robot_0"][-1].feedback.approach.state == deselected
         assert fleet.steps["robot_0"][-1].feedback.applied.is_stop
         fleet.tick(10)  # 0.5 s: the acceleration limit has brought it to rest
         assert fleet.sims["robot_0"].velocity == (0.0, 0.0)
         here = fleet.sims["robot_0"].pose_array()
         fleet.tick(10)
         np.testing.assert_array_equal(fleet.sims["robot_0"].pose_array(), here)
+        assert {s.feedback.approach.state for s in fleet.steps["robot_0"][-20:]} == {deselected}
         assert fleet.distance("robot_0", "Mary") > 1.0
         world.people["Mary"][2] = math.pi  # she looks back
-        took = fleet.run_until(lambda: fleet.steps["robot_0"][-1].identity == "Mary", 100)
-        assert took <= back_within
+        took = fleet.run_until(lambda: fleet.steps["robot_0"][-1].identity == "Mary", back_within)
+        between = {s.feedback.approach.state for s in fleet.steps["robot_0"][-took - 1:]}
+        assert (ApproachState.RETURNING in between) is goes_home
         assert fleet.spoken("robot_0") == ["Mary", "Mary"]
     finally:
         fleet.close()
@@ -385,7 +399,7 @@ def test_the_loop_reports_through_its_score_reporter():
     fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0)}, feedback=False)
     try:
         loop = fleet.loops["robot_0"]
-        assert loop.reporting == GAZESEL_REPORTING
+        assert loop.reporting == ReportingConfig() == GAZESEL.reporting
         fleet.run_until(lambda: fleet.steps["robot_0"] and "Mary" in (fleet.steps["robot_0"][-1].report.positions or {}), 20)
         st = fleet.steps["robot_0"][-1]
         assert st.report.positions["Mary"] == pytest.approx((2.0, 0.0), abs=1e-9)
