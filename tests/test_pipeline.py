@@ -17,8 +17,9 @@ import pytest
 
 from gazesel.fleet.report_files import JsonReport
 from gazesel.geometry import face_world_pose
+from gazesel.methods import PAPER
 from gazesel.scoring import score_rows
-from gazesel.tracking import TrackerConfig
+from gazesel.tracking import KalmanFilterFactory, NoFilterFactory, SmoothingConfig, TrackerConfig
 from gazesel.vision.pipeline import Perception, PerceptionConfig, PerceptionFrame
 
 cv2 = pytest.importorskip("cv2")
@@ -127,10 +128,11 @@ def make(config=None, **kw):
 
 
 THREE = [("Mary", 150, 200, 60), ("Andy", 320, 230, 60), ("Bill", 490, 260, 60)]  # track ids follow rows
+PAPER_TRACKING = dict(tracker=PAPER.tracker, smoothing=None)  # the paper's tracker: windows of 5, raw poses
 
 
 def test_the_paper_configuration_detects_and_embeds_every_face_every_frame():
-    p, det, roi, emb = make(PerceptionConfig.paper())
+    p, det, roi, emb = make(PAPER.perception, **PAPER_TRACKING)
     for f in range(12):
         out = p.process(frame_with(*[(n, x + f, y, s) for n, x, y, s in THREE]))
         assert out.full_detection and out.embedded == 3
@@ -138,16 +140,18 @@ def test_the_paper_configuration_detects_and_embeds_every_face_every_frame():
     assert [(x.track, x.identity, x.confirmed) for x in out.faces] == [(0, "Mary", True), (1, "Andy", True), (2, "Bill", True)]
 
 
-def test_default_redetects_in_regions_and_embeds_only_while_windows_fill():
+@pytest.mark.parametrize("tracking, window", [({}, 15), (PAPER_TRACKING, 5)], ids=["default", "paper-tracker"])
+def test_default_redetects_in_regions_and_embeds_only_while_windows_fill(tracking, window):
     cfg = PerceptionConfig(detect_every=10, reverify_every=0)
-    p, det, roi, emb = make(cfg)
+    p, det, roi, emb = make(cfg, **tracking)
+    assert p.tracker.config.window == window
     embedded = []
     for f in range(25):
         out = p.process(frame_with(*[(n, x + 2 * f, y, s) for n, x, y, s in THREE]))
         assert out.full_detection == (f % 10 == 0)
         embedded.append(out.embedded)
         assert len(out.faces) == 3
-    assert embedded == [3] * 5 + [0] * 20  # the identity window holds 5 observations
+    assert embedded == [3] * window + [0] * (25 - window)  # until the identity window is full
     assert len(det.calls) == 3  # frames 0, 10 and 20
     assert len(roi.calls) == 22 * 3  # one region per track on the other frames
     # regions are resized so the face is about roi_face_px wide
@@ -160,7 +164,7 @@ def test_default_redetects_in_regions_and_embeds_only_while_windows_fill():
 
 def test_periodic_reverification_is_spread_one_face_per_frame():
     cfg = PerceptionConfig(detect_every=1000, reverify_every=10, reverify_jump=None)
-    p, det, roi, emb = make(cfg)
+    p, det, roi, emb = make(cfg, **PAPER_TRACKING)
     embedded = [p.process(frame_with(*THREE)).embedded for _ in range(30)]
     assert embedded[:5] == [3] * 5
     # windows full after frame 4; each track is due 10 frames after its last embedding
@@ -170,7 +174,7 @@ def test_periodic_reverification_is_spread_one_face_per_frame():
 
 def test_a_jump_triggers_an_embedding_at_once():
     cfg = PerceptionConfig(detect_every=1, reverify_every=0, reverify_jump=0.5)
-    p, *_ = make(cfg)
+    p, *_ = make(cfg, **PAPER_TRACKING)  # the window of 5 is full after 5 frames
     for _ in range(6):
         p.process(frame_with(("Mary", 200, 200, 60)))
     assert p.process(frame_with(("Mary", 220, 200, 60))).embedded == 0  # 20 px < 30 px
@@ -178,7 +182,7 @@ def test_a_jump_triggers_an_embedding_at_once():
 
 
 def test_a_new_person_is_found_at_the_next_full_detection():
-    p, *_ = make(PerceptionConfig(detect_every=4))
+    p, *_ = make(PerceptionConfig(detect_every=4), **PAPER_TRACKING)  # any vote names a track
     for f in range(3):
         out = p.process(frame_with(("Mary", 150, 200, 60)))
     out = p.process(frame_with(("Mary", 150, 200, 60), ("Bill", 450, 200, 60)))  # frame 3: regions only
@@ -197,11 +201,12 @@ def test_a_frame_without_tracks_always_gets_a_full_detection():
 
 def test_confidences_mode_and_unknown_faces():
     # the stranger's grey level (120) is 30 from Bill's: confidence 0.4, below min_confidence
-    p, *_ = make(PerceptionConfig(identity_mode="confidences"))
+    # the paper's tracker: any evidence names a track (gazesel's needs a window sum above 2)
+    p, *_ = make(PerceptionConfig(identity_mode="confidences"), **PAPER_TRACKING)
     for _ in range(5):
         out = p.process(frame_with(("Mary", 150, 200, 60), ("Stranger", 450, 200, 60)))
     assert [(x.identity, round(x.confidence, 3)) for x in out.faces] == [("Mary", 1.0), (None, 0.0)]
-    p, *_ = make(PerceptionConfig(identity_mode="confidences", min_confidence=0.3))
+    p, *_ = make(PerceptionConfig(identity_mode="confidences", min_confidence=0.3), **PAPER_TRACKING)
     for _ in range(5):
         out = p.process(frame_with(("Mary", 150, 200, 60), ("Stranger", 450, 200, 60)))
     assert [(x.identity, round(x.confidence, 3)) for x in out.faces] == [("Mary", 1.0), ("Bill", 0.4)]
@@ -213,7 +218,7 @@ def test_confidences_mode_and_unknown_faces():
 
 
 def test_world_poses_and_the_score_report_follow_eqs_1_to_6():
-    p, *_ = make()
+    p, *_ = make(**PAPER_TRACKING)  # raw poses: each frame's Eqs 1-3 exactly
     own = np.array([1.0, 2.0, 0.5])
     fleet = np.array([own, [3.0, 0.0, math.pi], [0.0, -2.0, 1.0]])
     for f in range(5):
@@ -263,21 +268,47 @@ def test_without_gallery_or_camera_faces_are_tracked_only():
         JsonReport.from_frame(out, "r0")
 
 
-def test_the_default_tracker_has_the_size_gate_and_the_paper_pipeline_not():
-    import math
-
-    assert PerceptionConfig().tracker == TrackerConfig(max_size_ratio=2.0)
-    assert PerceptionConfig.paper().tracker == TrackerConfig() and TrackerConfig().max_size_ratio == math.inf
+def test_the_default_tracker_is_gazesels_and_the_paper_pipeline_is_explicit():
+    p, *_ = make()
+    assert p.tracker.config == TrackerConfig() and TrackerConfig().max_size_ratio == 2.0
+    assert isinstance(p.tracker.filter_factory, KalmanFilterFactory)
+    assert p.tracker.filter_factory.config == SmoothingConfig()
+    assert PerceptionConfig().detect_every == 10 and PerceptionConfig().reverify_every > 0
+    p, *_ = make(PAPER.perception, **PAPER_TRACKING)
+    assert p.tracker.config == PAPER.tracker and PAPER.tracker.max_size_ratio == math.inf
+    assert isinstance(p.tracker.filter_factory, NoFilterFactory)
+    cfg = PAPER.perception
+    assert (cfg.detect_every, cfg.reverify_every, cfg.reverify_jump) == (1, 1, None)
 
 
 def test_tracker_configuration_and_smoothing_pass_through():
-    from gazesel.tracking import KalmanFilterFactory
-
-    cfg = PerceptionConfig(tracker=TrackerConfig(confirm_after=2))
-    p, *_ = make(cfg, filter_factory=KalmanFilterFactory())
+    p, *_ = make(PerceptionConfig(), tracker=TrackerConfig(confirm_after=2), filter_factory=KalmanFilterFactory())
     p.process(frame_with(("Mary", 150, 200, 60)), robot_pose=(0, 0, 0))
     out = p.process(frame_with(("Mary", 150, 200, 60)), robot_pose=(0, 0, 0))
     assert out.faces[0].confirmed and isinstance(p.tracker.filter_factory, KalmanFilterFactory)
+    assert p.tracker.config == TrackerConfig(confirm_after=2)
+    smooth = SmoothingConfig(position_std=0.3)
+    p, *_ = make(smoothing=smooth)
+    assert p.tracker.filter_factory.config == smooth
+
+
+def test_the_scores_are_the_eqs_of_the_smoothed_track_poses():
+    # gazesel's default: the tracks' poses are Kalman-filtered; the frame's scores (computed
+    # when read) score those poses, not the frame's raw measurements
+    p, *_ = make()
+    own = np.array([1.0, 2.0, 0.5])
+    fleet = np.array([own, [3.0, 0.0, math.pi]])
+    for f in range(6):
+        out = p.process(frame_with(("Mary", 150 + 6 * f, 200 + 4 * f, 60)), robot_pose=own, fleet_poses=fleet,
+                        robots=["r0", "r1"])
+    (face,) = out.faces
+    (track,) = out.update.tracks
+    assert face.confirmed and face.identity == "Mary"
+    np.testing.assert_array_equal(face.world_pose, track.pose)
+    raw = HeadPose().estimate(Landmarks().locate(None, face.box[None])[0])
+    assert np.abs(face_world_pose(own, raw.dx, raw.dy, raw.theta) - track.pose).max() > 1e-6  # filtered
+    np.testing.assert_allclose(out.scores[:, 0], score_rows(track.pose[None], fleet)[:, 0])
+    assert np.all(out.scores[:, 1:] == -1)
 
 
 @pytest.mark.parametrize(
@@ -313,7 +344,9 @@ def test_bad_images_and_configuration_are_rejected():
         with pytest.raises(ValueError, match=match):
             PerceptionConfig(**kw)
     with pytest.raises(TypeError, match=r"tracker: expected a TrackerConfig"):
-        PerceptionConfig(tracker={"window": 5})
+        Perception(tracker={"window": 5}, detector=SquareDetector(), roi_detector=SquareDetector())
+    with pytest.raises(TypeError, match=r"smoothing: expected a SmoothingConfig"):
+        Perception(smoothing={"position_std": 0.1}, detector=SquareDetector(), roi_detector=SquareDetector())
     with pytest.raises(TypeError, match=r"detector: expected an object with a detect\(\) method"):
         Perception(detector=object(), roi_detector=SquareDetector())
     with pytest.raises(TypeError, match=r"config: expected a PerceptionConfig"):

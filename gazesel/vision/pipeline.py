@@ -353,6 +353,8 @@ class Perception:
             config = PerceptionConfig()
         elif not isinstance(config, PerceptionConfig):
             raise TypeError(f"config: expected a PerceptionConfig, got {type(config).__name__}")
+        if tracker is not None and not isinstance(tracker, TrackerConfig):
+            raise TypeError(f"tracker: expected a TrackerConfig or None, got {type(tracker).__name__}")
         self.config = config
         self.camera = camera
         self.gallery = gallery
