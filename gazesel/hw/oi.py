@@ -198,6 +198,7 @@ STATE_PACKETS: tuple[int, ...] = (7, 9, 10, 11, 12, 21, 22, 23, 24, 25, 26, 35)
 
 
 def get_model(model: Any) -> OIModel:
+    """The :class:`OIModel` named ``model`` (``"create"`` or ``"create2"``), or ``model`` itself."""
     if isinstance(model, OIModel):
         return model
     if not isinstance(model, str) or model not in MODELS:
@@ -216,14 +217,17 @@ def _from_s16(hi: int, lo: int) -> int:
 
 
 def encode_start() -> bytes:
+    """Start (128): open the OI; the robot enters Passive mode."""
     return bytes([Opcode.START])
 
 
 def encode_safe() -> bytes:
+    """Safe (131): motors allowed; a cliff, a wheel drop or the charger returns the robot to Passive."""
     return bytes([Opcode.SAFE])
 
 
 def encode_full() -> bytes:
+    """Full (132): motors allowed with the safety reflexes off."""
     return bytes([Opcode.FULL])
 
 
@@ -282,12 +286,14 @@ def _check_ids(ids: Iterable[Any], model: OIModel, name: str) -> list[int]:
 
 
 def encode_sensors(packet_id: int, model: Any = "create") -> bytes:
+    """Sensors (142): ask once for one packet (an id ``model`` can decode)."""
     m = get_model(model)
     (pid,) = _check_ids([packet_id], m, "packet_id")
     return bytes([Opcode.SENSORS, pid])
 
 
 def encode_query_list(ids: Sequence[int], model: Any = "create") -> bytes:
+    """Query List (149): ask once for 1..255 packets, answered in the order of ``ids``."""
     m = get_model(model)
     lst = _check_ids(ids, m, "ids")
     if not 1 <= len(lst) <= 255:
@@ -380,6 +386,7 @@ def drive_to_twist(velocity_mm_s: int, radius_mm: int, wheel_base: float) -> tup
 
 # -- sensor packets -----------------------------------------------------------------
 def encode_packet_value(spec: PacketSpec, value: int) -> bytes:
+    """``value`` as the data bytes of packet ``spec`` (big-endian, in the packet's range)."""
     v = check_int(value, spec.name, spec.lo, spec.hi)
     return (v & ((1 << (8 * spec.size)) - 1)).to_bytes(spec.size, "big")
 
