@@ -119,7 +119,8 @@ class PerceptionConfig:
     * ``reverify_jump`` — embed at once when a track's box centre moved more than this
       fraction of its width since its previous box (``None``: never for this reason).
     * ``identity_mode`` — ``"votes"`` (the gallery's top identity per face, the paper's
-      counts) or ``"confidences"`` (the gallery's confidence per identity).
+      counts) or ``"confidences"`` (the gallery's confidence per identity; in neither
+      preset: no better on the identity benchmark, docs/accuracy.md "Identity").
     * ``min_confidence`` — with ``"confidences"``, a gallery confidence at or below this
       counts as 0 (0.5: the gallery's own acceptance), so a stranger's faint similarity to
       everyone never earns them a leftover identity.
@@ -132,7 +133,11 @@ class PerceptionConfig:
       when the check fails (and for the ``occluder_roi_scale`` regions) is the region
       re-detected as with ``"detect"``. The landmarks of the fit are the face's landmarks for
       head pose and identity, so a followed face costs one landmark fit and a small HOG pass.
-    * ``workers`` — 0 (default): everything runs in this process, in order, deterministically.
+      (In neither preset: faster, within noise in process, docs/performance.md "Per-robot
+      pipeline".)
+    * ``workers`` — 0 (default and both presets: with workers new faces and identities come
+      a search late, docs/performance.md "Per-robot pipeline"): everything runs in this
+      process, in order, deterministically.
       ``n >= 1``: ``n`` worker processes (:class:`~gazesel.vision.workers.PerceptionWorkers`,
       started with ``worker_start``, niceness ``worker_nice``) run the full-frame search and
       the embeddings while the frames go on; the search runs whenever its worker is free
