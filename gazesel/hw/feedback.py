@@ -40,7 +40,9 @@ __all__ = [
 ]
 
 ENGINES = ("espeak-ng", "pyttsx3", "silent")
+"""The speech engines a :class:`Speaker` can use, besides ``"auto"``."""
 SELECTED_COLOR_BGR = (0, 255, 0)
+"""Colour (OpenCV BGR) of the selected person's box in :func:`draw_selection`."""
 
 
 @dataclass(frozen=True)

@@ -95,6 +95,8 @@ __all__ = [
 
 
 class Opcode(IntEnum):
+    """The Open Interface command opcodes gazesel sends."""
+
     START = 128
     BAUD = 129
     SAFE = 131
@@ -122,12 +124,19 @@ class OIProtocolError(ValueError):
 
 
 STREAM_HEADER = 19
+"""The first byte of every sensor stream frame."""
 MAX_VELOCITY_MM_S = 500
+"""Largest wheel or drive velocity the OI accepts, mm/s (either sign)."""
 MAX_RADIUS_MM = 2000
-RADIUS_STRAIGHT = 0x8000  # sent as the bytes 0x80 0x00 (-32768 as a signed value)
+"""Largest turn radius of Drive (137), mm (either sign), besides the special radii."""
+RADIUS_STRAIGHT = 0x8000
+"""Drive's special radius for "straight" (the bytes 0x80 0x00, -32768 as a signed value)."""
 RADIUS_STRAIGHT_ALT = 0x7FFF
-RADIUS_TURN_CW = -1  # 0xFFFF
-RADIUS_TURN_CCW = 1  # 0x0001
+"""Drive's other "straight" radius (0x7FFF)."""
+RADIUS_TURN_CW = -1
+"""Drive's special radius for turning in place clockwise (0xFFFF)."""
+RADIUS_TURN_CCW = 1
+"""Drive's special radius for turning in place counter-clockwise (0x0001)."""
 
 
 @dataclass(frozen=True)
@@ -192,6 +201,7 @@ MODELS: dict[str, OIModel] = {
     "create": OIModel("create", 57600, 0.258, 42, True, _packets(31)),
     "create2": OIModel("create2", 115200, 0.235, 58, False, _packets(15), has_stop_opcode=True),
 }
+"""The supported robots by name: the original iRobot Create and the Create 2."""
 
 STATE_PACKETS: tuple[int, ...] = (7, 9, 10, 11, 12, 21, 22, 23, 24, 25, 26, 35)
 """The packets :func:`sensor_state` reads: bumps, wheel drops, cliffs, battery, OI mode."""

@@ -56,24 +56,28 @@ def _zeros36() -> "list[float]":
 # -- builtin_interfaces, std_msgs ------------------------------------------------------
 @dataclass
 class Time(IdlStruct, typename=dds_type("builtin_interfaces/msg/Time")):
+    """The ROS 2 message ``builtin_interfaces/msg/Time``."""
     sec: _t.int32 = 0
     nanosec: _t.uint32 = 0
 
 
 @dataclass
 class Header(IdlStruct, typename=dds_type("std_msgs/msg/Header")):
+    """The ROS 2 message ``std_msgs/msg/Header``."""
     stamp: Time = field(default_factory=Time)
     frame_id: str = ""
 
 
 @dataclass
 class String(IdlStruct, typename=dds_type("std_msgs/msg/String")):
+    """The ROS 2 message ``std_msgs/msg/String``."""
     data: str = ""
 
 
 # -- geometry_msgs, nav_msgs, tf2_msgs ------------------------------------------------
 @dataclass
 class Vector3(IdlStruct, typename=dds_type("geometry_msgs/msg/Vector3")):
+    """The ROS 2 message ``geometry_msgs/msg/Vector3``."""
     x: _f64 = 0.0
     y: _f64 = 0.0
     z: _f64 = 0.0
@@ -81,18 +85,21 @@ class Vector3(IdlStruct, typename=dds_type("geometry_msgs/msg/Vector3")):
 
 @dataclass
 class Twist(IdlStruct, typename=dds_type("geometry_msgs/msg/Twist")):
+    """The ROS 2 message ``geometry_msgs/msg/Twist``."""
     linear: Vector3 = field(default_factory=Vector3)
     angular: Vector3 = field(default_factory=Vector3)
 
 
 @dataclass
 class TwistStamped(IdlStruct, typename=dds_type("geometry_msgs/msg/TwistStamped")):
+    """The ROS 2 message ``geometry_msgs/msg/TwistStamped``."""
     header: Header = field(default_factory=Header)
     twist: Twist = field(default_factory=Twist)
 
 
 @dataclass
 class Point(IdlStruct, typename=dds_type("geometry_msgs/msg/Point")):
+    """The ROS 2 message ``geometry_msgs/msg/Point``."""
     x: _f64 = 0.0
     y: _f64 = 0.0
     z: _f64 = 0.0
@@ -100,6 +107,7 @@ class Point(IdlStruct, typename=dds_type("geometry_msgs/msg/Point")):
 
 @dataclass
 class Quaternion(IdlStruct, typename=dds_type("geometry_msgs/msg/Quaternion")):
+    """The ROS 2 message ``geometry_msgs/msg/Quaternion``."""
     x: _f64 = 0.0
     y: _f64 = 0.0
     z: _f64 = 0.0
@@ -108,24 +116,28 @@ class Quaternion(IdlStruct, typename=dds_type("geometry_msgs/msg/Quaternion")):
 
 @dataclass
 class Pose(IdlStruct, typename=dds_type("geometry_msgs/msg/Pose")):
+    """The ROS 2 message ``geometry_msgs/msg/Pose``."""
     position: Point = field(default_factory=Point)
     orientation: Quaternion = field(default_factory=Quaternion)
 
 
 @dataclass
 class PoseWithCovariance(IdlStruct, typename=dds_type("geometry_msgs/msg/PoseWithCovariance")):
+    """The ROS 2 message ``geometry_msgs/msg/PoseWithCovariance``."""
     pose: Pose = field(default_factory=Pose)
     covariance: _t.array[_f64, 36] = field(default_factory=_zeros36)
 
 
 @dataclass
 class TwistWithCovariance(IdlStruct, typename=dds_type("geometry_msgs/msg/TwistWithCovariance")):
+    """The ROS 2 message ``geometry_msgs/msg/TwistWithCovariance``."""
     twist: Twist = field(default_factory=Twist)
     covariance: _t.array[_f64, 36] = field(default_factory=_zeros36)
 
 
 @dataclass
 class Odometry(IdlStruct, typename=dds_type("nav_msgs/msg/Odometry")):
+    """The ROS 2 message ``nav_msgs/msg/Odometry``."""
     header: Header = field(default_factory=Header)
     child_frame_id: str = ""
     pose: PoseWithCovariance = field(default_factory=PoseWithCovariance)
@@ -134,12 +146,14 @@ class Odometry(IdlStruct, typename=dds_type("nav_msgs/msg/Odometry")):
 
 @dataclass
 class Transform(IdlStruct, typename=dds_type("geometry_msgs/msg/Transform")):
+    """The ROS 2 message ``geometry_msgs/msg/Transform``."""
     translation: Vector3 = field(default_factory=Vector3)
     rotation: Quaternion = field(default_factory=Quaternion)
 
 
 @dataclass
 class TransformStamped(IdlStruct, typename=dds_type("geometry_msgs/msg/TransformStamped")):
+    """The ROS 2 message ``geometry_msgs/msg/TransformStamped``."""
     header: Header = field(default_factory=Header)
     child_frame_id: str = ""
     transform: Transform = field(default_factory=Transform)
@@ -147,18 +161,21 @@ class TransformStamped(IdlStruct, typename=dds_type("geometry_msgs/msg/Transform
 
 @dataclass
 class TFMessage(IdlStruct, typename=dds_type("tf2_msgs/msg/TFMessage")):
+    """The ROS 2 message ``tf2_msgs/msg/TFMessage``."""
     transforms: _t.sequence[TransformStamped] = field(default_factory=list)
 
 
 # -- hri_msgs 2.x (ROS4HRI, REP-155) ---------------------------------------------------
 @dataclass
 class IdsList(IdlStruct, typename=dds_type("hri_msgs/msg/IdsList")):
+    """The ROS 2 message ``hri_msgs/msg/IdsList``."""
     header: Header = field(default_factory=Header)
     ids: _t.sequence[str] = field(default_factory=list)
 
 
 @dataclass
 class IdsMatch(IdlStruct, typename=dds_type("hri_msgs/msg/IdsMatch")):
+    """The ROS 2 message ``hri_msgs/msg/IdsMatch``."""
     # the .msg constants of id1_type / id2_type (int8); class attributes, not fields
     UNSET = 0
     PERSON = 1
@@ -175,6 +192,7 @@ class IdsMatch(IdlStruct, typename=dds_type("hri_msgs/msg/IdsMatch")):
 
 @dataclass
 class NormalizedRegionOfInterest2D(IdlStruct, typename=dds_type("hri_msgs/msg/NormalizedRegionOfInterest2D")):
+    """The ROS 2 message ``hri_msgs/msg/NormalizedRegionOfInterest2D``."""
     header: Header = field(default_factory=Header)
     xmin: _f32 = 0.0
     ymin: _f32 = 0.0
@@ -186,6 +204,7 @@ class NormalizedRegionOfInterest2D(IdlStruct, typename=dds_type("hri_msgs/msg/No
 # -- gazesel_msgs (ros2/gazesel_msgs/msg/*.msg) -----------------------------------------
 @dataclass
 class Assignment(IdlStruct, typename=dds_type("gazesel_msgs/msg/Assignment")):
+    """The ROS 2 message ``gazesel_msgs/msg/Assignment``."""
     robot: str = ""
     selected: bool = False
     identity: str = ""
@@ -197,6 +216,7 @@ class Assignment(IdlStruct, typename=dds_type("gazesel_msgs/msg/Assignment")):
 
 @dataclass
 class Selection(IdlStruct, typename=dds_type("gazesel_msgs/msg/Selection")):
+    """The ROS 2 message ``gazesel_msgs/msg/Selection``."""
     header: Header = field(default_factory=Header)
     fleet: str = ""
     epoch: _t.uint64 = 0
@@ -207,6 +227,7 @@ class Selection(IdlStruct, typename=dds_type("gazesel_msgs/msg/Selection")):
 
 @dataclass
 class AssignmentStamped(IdlStruct, typename=dds_type("gazesel_msgs/msg/AssignmentStamped")):
+    """The ROS 2 message ``gazesel_msgs/msg/AssignmentStamped``."""
     header: Header = field(default_factory=Header)
     fleet: str = ""
     epoch: _t.uint64 = 0

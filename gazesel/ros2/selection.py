@@ -22,6 +22,7 @@ from .qos import LATCHED
 __all__ = ["SelectionPublisher", "SELECTION_TOPIC", "assignment_topic"]
 
 SELECTION_TOPIC = "/gazesel/selection"
+"""The topic of the fleet's whole selection (``gazesel_msgs/msg/Selection``, latched)."""
 
 
 def assignment_topic(robot: str) -> str:

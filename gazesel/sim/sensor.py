@@ -176,6 +176,7 @@ identities right through the tracker) follows from it with :func:`identity_frame
 the location error is still a documented placeholder."""
 
 NOISE_PRESETS = {"paper": PAPER, "measured": MEASURED}
+"""The noise presets by name (what :func:`get_noise` accepts)."""
 
 
 def get_noise(noise: "str | NoiseModel") -> NoiseModel:

@@ -129,6 +129,7 @@ GAZR_MODEL = HeadModel.from_indices(
     [PAPER_POINT_INDICES[n] for n in PAPER_POINTS],
     "the paper's 8 points against the attention-tracker (gazr) head model",
 )
+"""The paper's 8 landmarks against the attention-tracker (gazr) head model, mm."""
 
 # Mean 3-D face, 68 points in mm (head frame, origin at the sellion 27), fitted by
 # benchmarks/accuracy.py (``fit_mean_face``, printed by ``--write-model``) on the 26 faces of
@@ -245,6 +246,7 @@ def mean_face_model(mean68: Any, name: str = "meanface", indices: Any = MEAN_FAC
 
 
 MEAN_FACE_MODEL = mean_face_model(_MEAN_FACE_68)
+"""Landmarks against the mean 3-D face fitted on AFLW2000-3D faces (see the comment above), mm."""
 
 # Mean 3-D face "sfm68", 68 points in mm (head frame, origin at the sellion 27), made from
 # INDEPENDENT data by benchmarks/fit_meanface.py (which prints this table): rigid structure from
@@ -351,10 +353,11 @@ def tilt_head_up(points_mm: Any, angle: float) -> NDArray[np.float64]:
 
 
 SFM_FACE_68 = tilt_head_up(_SFM_FACE_68, math.radians(SFM_PITCH_TILT_DEG))
-SFM_FACE_68.setflags(write=False)
 """The "sfm68" 68-point face as used (the fitted shape turned by :data:`SFM_PITCH_TILT_DEG`), mm."""
+SFM_FACE_68.setflags(write=False)
 
 SFM_FACE_MODEL = mean_face_model(SFM_FACE_68, name="sfm68", indices=SFM_FACE_INDICES)
+"""Landmarks :data:`SFM_FACE_INDICES` against the "sfm68" face :data:`SFM_FACE_68`, mm."""
 
 HEAD_MODELS = {"gazr8": GAZR_MODEL, "meanface": MEAN_FACE_MODEL, "sfm68": SFM_FACE_MODEL}
 """Built-in head models by name."""

@@ -88,6 +88,7 @@ Measured on the Johns and the deepface clusters scaled to 45 px faces: no upsamp
 96.7 %, 100 px 98.4 %, 150 px 100 % accepted on deepface (``docs/accuracy.md``)."""
 
 GALLERY_FORMAT = "gazesel-identity-gallery"
+"""The format name stored in every gallery file (what :meth:`IdentityGallery.load` checks)."""
 GALLERY_VERSION = 1
 """Version of the gallery file written by :meth:`IdentityGallery.save`."""
 

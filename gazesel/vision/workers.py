@@ -45,6 +45,7 @@ from .._validate import check_count, check_int, check_number
 __all__ = ["PerceptionWorkers", "WorkerResult", "WorkerError", "START_METHODS"]
 
 START_METHODS = ("spawn", "forkserver")
+"""The multiprocessing start methods a :class:`PerceptionWorkers` pool may use (never fork)."""
 
 
 class WorkerError(RuntimeError):
