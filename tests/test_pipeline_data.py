@@ -38,6 +38,7 @@ def world():
 def test_people_entering_crossing_and_leaving_keep_their_identities(world):
     import math
 
+    from gazesel.tracking import TrackerConfig
     from gazesel.vision import PinholeCamera
     from gazesel.vision.pipeline import Perception
 
@@ -51,19 +52,23 @@ def test_people_entering_crossing_and_leaving_keep_their_identities(world):
     assert score.settled_success / score.settled_frames >= 0.95  # the target
     # confirmed with the right identity 5 frames after entering (0-based: frame 4)
     assert score.confirm_frames == [4, 4, 4]
-    # dropped after 3 missed frames; counted from when less than 80% of the face is in view,
-    # so detection may stop a little earlier; at worst a full-detection period later
-    assert len(score.drop_frames) == 1 and 1 <= score.drop_frames[0] <= 3 + 10
+    # dropped after remove_after (gazesel's 10) missed frames; counted from when less than 80%
+    # of the face is in view, so detection may stop a little earlier; at worst a full-detection
+    # period (10 frames) later
+    remove_after = TrackerConfig().remove_after
+    assert remove_after == 10
+    assert len(score.drop_frames) == 1 and remove_after - 2 <= score.drop_frames[0] <= remove_after + 10
 
 
 def test_the_naive_paper_pipeline_agrees_on_a_short_sequence(world):
-    from gazesel.vision.pipeline import Perception, PerceptionConfig
+    from gazesel.methods import PAPER
+    from gazesel.vision.pipeline import Perception
 
     bench, people, bg, embedder, gallery = world
     actors, _ = bench.scenario("swap", people, probe=9)
     frames = list(bench.render(actors, bg, 12))
-    fast = bench.evaluate(Perception(None, gallery, embedder=embedder), iter(frames))
-    naive = bench.evaluate(Perception(None, gallery, PerceptionConfig.paper(), embedder=embedder), iter(frames))
+    fast = bench.evaluate(Perception(None, gallery, embedder=embedder), iter(frames))  # gazesel's
+    naive = bench.evaluate(PAPER.build_perception(None, gallery, embedder=embedder), iter(frames))
     assert fast.success == naive.success == 12 - 4  # everyone confirmed from frame 4 on
     assert fast.switches == naive.switches == 0
 
