@@ -488,10 +488,15 @@ def test_public_handle_and_tokens_for_lock_step_callers():
     assert upd.as_dict() == {"robot_0": "Mary"}
 
 
-def test_gazesel_serve_flags_default_to_the_server_config():
+def test_gazesel_serve_flags_default_to_the_methods_server_config():
     from gazesel.cli import build_parser
+    from gazesel.cli.serve_cmd import effective_method
+    from gazesel.methods import PAPER
 
     args = build_parser().parse_args(["serve"])
-    assert ServerConfig(args.order, args.threshold, args.hysteresis) == ServerConfig()
+    assert effective_method(args).server == ServerConfig()
     args = build_parser().parse_args(["serve", "--order", "paper", "--hysteresis", "0"])
-    assert ServerConfig(args.order, args.threshold, args.hysteresis) == ServerConfig(order="paper", hysteresis=0.0)
+    assert effective_method(args).server == ServerConfig(order="paper", hysteresis=0.0)
+    args = build_parser().parse_args(["serve", "--method", "paper", "--threshold", "70"])
+    assert effective_method(args).server == ServerConfig(order="paper", threshold=70.0, hysteresis=0.0)
+    assert effective_method(build_parser().parse_args(["serve", "--method", "paper"])).server == PAPER.server

@@ -49,9 +49,8 @@ def install_stop_handlers(stop: threading.Event) -> Any:
 
 
 def register(sub: Any) -> None:
-    from ..fleet.server import DEFAULT_MAX_IDENTITIES, DEFAULT_MAX_ROBOTS, DEFAULT_TTL, ServerConfig
-
-    selection = ServerConfig()  # the flags' defaults are the server's own
+    from ..fleet.server import DEFAULT_MAX_IDENTITIES, DEFAULT_MAX_ROBOTS, DEFAULT_TTL
+    from .method_options import add_method_arguments
 
     p = sub.add_parser(
         "serve",
@@ -68,13 +67,15 @@ def register(sub: Any) -> None:
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to (e.g. a router)")
     p.add_argument("--ttl", type=float, default=DEFAULT_TTL, metavar="S",
                    help="a robot's report expires after S seconds (default: %(default)g)")
-    p.add_argument("--threshold", type=float, default=selection.threshold, metavar="T",
-                   help="minimum score of a selected pair, 0..100 (default: %(default)g)")
-    p.add_argument("--order", choices=("mask", "paper"), default=selection.order,
+    add_method_arguments(p)
+    p.add_argument("--threshold", type=float, default=None, metavar="T",
+                   help="minimum score of a selected pair, 0..100 (default: the method's, 80)")
+    p.add_argument("--order", choices=("mask", "paper"), default=None,
                    help="mask: drop sub-threshold pairs before solving; paper: solve, then reject "
-                        "(default: %(default)s)")
-    p.add_argument("--hysteresis", type=float, default=selection.hysteresis, metavar="H",
-                   help="favour the current selection by H score points, 0: off (default: %(default)g)")
+                        "(default: the method's; gazesel: mask, paper: paper)")
+    p.add_argument("--hysteresis", type=float, default=None, metavar="H",
+                   help="favour the current selection by H score points, 0: off (default: the method's; "
+                        "gazesel: 10, paper: 0)")
     p.add_argument("--max-age", type=float, default=None, metavar="S",
                    help="reject reports whose stamp is more than S s from the server clock (default: the TTL; 'inf' = off)")
     p.add_argument("--secret-file", metavar="K", help="shared secret: only reports with a valid HMAC tag are accepted")
@@ -140,23 +141,39 @@ def update_json(upd: Any) -> str:
     })
 
 
+def effective_method(args: argparse.Namespace) -> Any:
+    """``--method`` with ``--order``, ``--threshold`` and ``--hysteresis`` applied."""
+    import dataclasses
+
+    from .method_options import method_from_args
+
+    method = method_from_args(args)
+    changes = {k: v for k, v in (("order", args.order), ("threshold", args.threshold),
+                                 ("hysteresis", args.hysteresis)) if v is not None}
+    try:
+        return method.replace(server=dataclasses.replace(method.server, **changes)) if changes else method
+    except (TypeError, ValueError) as exc:  # the message starts with the field: name its flag
+        raise argument_error(f"--{str(exc).split(':', 1)[0]}", exc) from None
+
+
 def run(args: argparse.Namespace) -> int:
     from ..fleet.messages import check_name
     from ..fleet.recording import Recorder, RecordingError
-    from ..fleet.server import SelectionServer, ServerConfig
+    from ..fleet.server import SelectionServer
     from ..fleet.nodes import ServerNode
     from ..fleet.transport.base import NotConnected
     from ..fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
+    from .method_options import print_and_exit
 
+    method = effective_method(args)
+    if print_and_exit(args, method):
+        return 0
     secret = load_secret_arg(args.secret_file)
     ros_domain = _ros2_domain(args)
     for flag, n in (("--max-identities", args.max_identities), ("--max-robots", args.max_robots)):
         if n < 1:
             raise CommandError(f"{flag}: expected a positive integer, got {n}")
-    try:
-        selection = ServerConfig(order=args.order, threshold=args.threshold, hysteresis=args.hysteresis)
-    except (TypeError, ValueError) as exc:  # the message starts with the field: name its flag
-        raise argument_error(f"--{str(exc).split(':', 1)[0]}", exc) from None
+    selection = method.server
     try:
         check_name(args.fleet, "--fleet")
         server = SelectionServer(
