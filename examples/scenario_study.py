@@ -9,7 +9,8 @@ import math
 import os
 from pathlib import Path
 
-from gazesel.sim import GAZESEL_METHOD, PAPER_METHOD, Person, Scenario, run
+from gazesel.methods import GAZESEL, PAPER
+from gazesel.sim import Person, Scenario, run
 from gazesel.sim.plot import plot_run, plot_summary
 
 out = Path(os.environ.get("GAZESEL_EXAMPLE_OUT", "scenario_study_out"))
@@ -31,7 +32,7 @@ print("unseen (robot, person) pairs:", study.unseen_targets())
 
 # %%
 seeds = range(2)
-results = {m.name: {"study": [run(study, seed=s, method=m) for s in seeds]} for m in (PAPER_METHOD, GAZESEL_METHOD)}
+results = {m.name: {"study": [run(study, seed=s, method=m) for s in seeds]} for m in (PAPER, GAZESEL)}
 print("expected selection:", results["gazesel"]["study"][0].expected)
 for name, per in results.items():
     runs = per["study"]
