@@ -1,4 +1,5 @@
-"""FaceTracker.move_boxes: ego-motion compensation, an option (the paper's tracker is unchanged)."""
+"""FaceTracker.move_boxes: ego-motion compensation (``TrackerConfig.ego_motion``: on in gazesel's
+tracker, applied by the perception that knows the camera; the paper's tracker has none)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from gazesel.methods import PAPER as PAPER_METHOD
 from gazesel.sim import PAPER, SensorModel
 from gazesel.tracking import FaceTracker
 
@@ -93,7 +95,7 @@ def test_rotate_boxes_tracks_the_sensor_through_a_fast_turn():
     restarts = {}
     for comp in (False, True):
         s = SensorModel(nz, 1, 1, fov=FOV, detection_range=2.0, seed=0)
-        tr = FaceTracker(["Mary"])
+        tr = FaceTracker(["Mary"], PAPER_METHOD.tracker, smoothing=None)
         prev = None
         for k in range(6):
             yaw = -0.15 * k  # turning clockwise at 1.5 rad/s

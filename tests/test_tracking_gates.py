@@ -1,8 +1,8 @@
 """The tracker's option beyond the paper: the association's size gate (``max_size_ratio``).
 
 Exact sequences for the failure it removes (seen in the simulation), a brute-force reference
-for the gated association on random inputs, and: off by default, where the tracker is the
-paper's.
+for the gated association on random inputs, and where it is on: in gazesel's tracker (the
+default, ratio 2), not in the paper's (``PAPER.tracker``) nor in :func:`associate` by default.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gazesel.methods import PAPER
 from gazesel.tracking import FaceTracker, association_cost, associate
 from test_tracking_properties import box_lists, brute_force_association
 
@@ -51,6 +52,16 @@ def test_the_size_gate_in_the_tracker_keeps_the_face_on_its_track():
         u = tr.update([box(331.0, size=134.0), FP], votes=[0, -1])
         assert u.track(face_track).detection == 0, ratio
         assert u.track(face_track).identity == name
+
+
+def test_the_gate_is_on_in_the_default_tracker_and_off_in_the_papers():
+    assert FaceTracker(NAMES).config.max_size_ratio == 2.0
+    assert PAPER.tracker.max_size_ratio == math.inf
+    t, _ = associate([box(0.0, size=10.0)], [box(0.0, size=25.0)])  # associate: no gate unless asked
+    assert t.tolist() == [0]
+    for tr, created in ((FaceTracker(NAMES), (1,)), (FaceTracker(NAMES, PAPER.tracker, smoothing=None), ())):
+        tr.update([box(0.0, size=10.0)])
+        assert tr.update([box(0.0, size=25.0)]).created == created
 
 
 def test_the_size_gate_bounds_are_inclusive_and_validated():
