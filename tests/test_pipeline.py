@@ -118,10 +118,10 @@ def frame_with(*faces, size=(480, 640)):
     return img
 
 
-def make(config=None, **kw):
+def make(config=None, camera=None, **kw):
     det, roi, emb = SquareDetector(), SquareDetector(), Embedder()
     p = Perception(
-        camera=None, gallery=Gallery(), config=config or PerceptionConfig(),
+        camera=camera, gallery=Gallery(), config=config or PerceptionConfig(),
         detector=det, roi_detector=roi, landmarks=Landmarks(), headpose=HeadPose(), embedder=emb, **kw,
     )
     return p, det, roi, emb
@@ -309,6 +309,30 @@ def test_the_scores_are_the_eqs_of_the_smoothed_track_poses():
     assert np.abs(face_world_pose(own, raw.dx, raw.dy, raw.theta) - track.pose).max() > 1e-6  # filtered
     np.testing.assert_allclose(out.scores[:, 0], score_rows(track.pose[None], fleet)[:, 0])
     assert np.all(out.scores[:, 1:] == -1)
+
+
+@pytest.mark.parametrize("tracking, tracks", [({}, [0]), (PAPER_TRACKING, [5])], ids=["default", "paper-tracker"])
+def test_the_robots_turn_moves_the_tracks_with_ego_motion(tracking, tracks):
+    # a robot turning left 0.14 rad per frame moves a face ~80 px across the image, past the
+    # search area (+-60 px for a 60 px face): the default tracker (ego_motion) moves the
+    # tracks' boxes by the turn first and keeps one track; the paper's starts one per frame
+    from gazesel.vision import PinholeCamera
+
+    camera = PinholeCamera.from_fov(640, 480, math.radians(60.0))
+    p, *_ = make(PerceptionConfig(detect_every=1), camera, **tracking)
+    bearing = math.radians(20.0)
+    for k in range(6):
+        yaw = 0.14 * k
+        u = camera.cx - camera.fx * math.tan(bearing - yaw)
+        out = p.process(frame_with(("Mary", u, 240, 60)), robot_pose=(0.0, 0.0, yaw))
+        assert len(out.faces) == 1
+    assert [f.track for f in out.faces] == tracks
+    # without a camera (no focal length) nothing is moved, whatever the config says
+    p, *_ = make(PerceptionConfig(detect_every=1))
+    for k in range(6):
+        u = 320.0 - 554.0 * math.tan(bearing - 0.14 * k)
+        out = p.process(frame_with(("Mary", u, 240, 60)), robot_pose=(0.0, 0.0, 0.14 * k))
+    assert [f.track for f in out.faces] == [5]
 
 
 @pytest.mark.parametrize(
