@@ -16,7 +16,7 @@ Stages (``--stages``): one run at 640x480 with 3 faces (enrolled face crops comp
 without people, moving a little every frame) times, in steady state (every track confirmed
 and its identity window full), the default ``Perception``, the paper-style naive pipeline
 (full-frame detection and an embedding for every face every frame,
-the paper method's perception) and each stage alone, and prints medians side by side.
+``gazesel.methods.PAPER``) and each stage alone, and prints medians side by side.
 
     .venv/bin/python benchmarks/pipeline.py --stages [--frames 200] [--naive-frames 20]
 
@@ -376,16 +376,19 @@ def evaluate(perception: Any, frames: Iterator[tuple[np.ndarray, dict[str, tuple
 # ----------------------------------------------------------------------------- speed
 
 
-def _paper_perception() -> Any:
-    """The paper's per-frame perception settings (full-frame detection and an embedding every frame)."""
-    try:
-        from gazesel.methods import PAPER
+def _method(perception: dict[str, Any] | None = None, tracker: dict[str, Any] | None = None,
+            base: str = "gazesel") -> Any:
+    """A preset of :mod:`gazesel.methods` (``base``) with these perception / tracker fields changed."""
+    import dataclasses
 
-        return PAPER.perception
-    except ImportError:
-        from gazesel.vision.pipeline import PerceptionConfig
+    from gazesel.methods import PRESETS
 
-        return PerceptionConfig.paper()
+    m = PRESETS[base]
+    if perception:
+        m = m.replace(perception=dataclasses.replace(m.perception, **perception))
+    if tracker:
+        m = m.replace(tracker=dataclasses.replace(m.tracker, **tracker))
+    return m
 
 
 def _median_ms(values: Sequence[float]) -> float:
@@ -396,7 +399,6 @@ def run_speed(frames: int, naive_frames: int, data: Path) -> None:
     from gazesel.vision import HogFaceDetector, LandmarkDetector, PinholeCamera
     from gazesel.vision.headpose import HeadPoseEstimator
     from gazesel.vision.identity import FaceEmbedder
-    from gazesel.vision.pipeline import Perception, PerceptionConfig
 
     people = load_people(data)
     bg = load_background(data)
@@ -410,8 +412,8 @@ def run_speed(frames: int, naive_frames: int, data: Path) -> None:
     fleet = [[0.0, 0.0, 0.0], [1.5, 2.0, -math.pi / 2], [3.0, 0.0, math.pi]]
 
     results = {}
-    for label, cfg, n in (("default", PerceptionConfig(), frames), ("naive (paper)", _paper_perception(), naive_frames)):
-        p = Perception(camera, gallery, cfg, embedder=embedder)
+    for label, method, n in (("default", _method(), frames), ("naive (paper)", _method(base="paper"), naive_frames)):
+        p = method.build_perception(camera, gallery, embedder=embedder)
         per_frame, cpu, stages = [], [], {}
         faces = []
         for i, img in enumerate(imgs[: warm + n]):
@@ -632,7 +634,6 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
 
     from gazesel.vision import PinholeCamera
     from gazesel.vision.identity import FaceEmbedder
-    from gazesel.vision.pipeline import Perception, PerceptionConfig
 
     people = load_people(data)
     bg = load_background(data)
@@ -645,7 +646,8 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
     robot_paper = _cli_paper_flag(exe, "robot") if robot else None
     print(f"Throughput at {WIDTH}x{HEIGHT}, 3 moving faces, {frames} frames per clip (frame times in ms, after the "
           f"first {skip}; fps = frames / their summed time; naive = this row's fps over the naive row's above it "
-          f"(library rows: the library's naive row; command-line rows: gazesel track's naive row); load = "
+          f"(library rows: the library's; gazesel track rows: gazesel track's; gazesel robot rows: gazesel robot's, "
+          f"else gazesel track's); load = "
           f"os.getloadavg() 1-min before-after each run; {os.cpu_count()} cores)")
     if robot:
         print("gazesel robot rows: --video CLIP --rate 0 (unpaced) reporting over Zenoh on 127.0.0.1 to a local "
@@ -661,17 +663,18 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
             print(f"faces {size} px wide")
             print(_HEADER)
             for rep_i in range(repeat):
+                fast = {"follow": "refit", "workers": 2}
                 library = [
-                    ("library: naive (paper), gallery", _paper_perception(), gallery, naive_frames),
-                    ("library: in-process, detect, gallery", PerceptionConfig(), gallery, frames),
-                    ("library: in-process, refit, gallery", PerceptionConfig(follow="refit"), gallery, frames),
-                    ("library: 2 workers, refit, gallery", PerceptionConfig(follow="refit", workers=2), gallery, frames),
-                    ("library: 2 workers, refit, no gallery", PerceptionConfig(follow="refit", workers=2), None, frames),
+                    ("library: naive (paper), gallery", _method(base="paper"), gallery, naive_frames),
+                    ("library: in-process, detect, gallery", _method(), gallery, frames),
+                    ("library: in-process, refit, gallery", _method({"follow": "refit"}), gallery, frames),
+                    ("library: 2 workers, refit, gallery", _method(fast), gallery, frames),
+                    ("library: 2 workers, refit, no gallery", _method(fast), None, frames),
                 ]
                 naive_fps = None
-                for label, cfg, g, n in library:
+                for label, method, g, n in library:
                     load0 = os.getloadavg()[0]
-                    p = Perception(camera, g, cfg, embedder=embedder if g is not None else None)
+                    p = method.build_perception(camera, g, embedder=embedder if g is not None else None)
                     ms, tracks, faces = [], set(), 0
                     with p:
                         for i, img in enumerate(imgs[: skip + n]):
@@ -716,11 +719,21 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
                     ("gazesel robot --rate 0 + serve (default)", [], frames),
                     ("  same, --gallery", ["--gallery", str(gpath)], frames),
                 ]
+                if robot_paper == ["--method", "paper"]:
+                    # the variant of `gazesel track --workers 2 --follow refit FILE` as a method file
+                    fast = Path(tmp) / "workers2-refit.json"
+                    fast.write_text('{"name": "workers2-refit", "perception": '
+                                    '{"workers": 2, "follow": "refit", "first_wait": 1.0}}')
+                    rows += [
+                        ("gazesel robot --method (2 workers, refit)", ["--method", str(fast)], frames),
+                        ("  same, --gallery", ["--method", str(fast), "--gallery", str(gpath)], frames),
+                    ]
                 for label, extra, n in rows:
                     load0 = os.getloadavg()[0]
                     ms, what = _robot_frame_times(exe, clip, n, extra, skip, Path(tmp))
-                    print(_stats_row(label, ms, (load0, os.getloadavg()[0]), what, naive_fps))
-                    if "(naive)" in label:
+                    naive_row = "(naive)" in label
+                    print(_stats_row(label, ms, (load0, os.getloadavg()[0]), what, None if naive_row else naive_fps))
+                    if naive_row:
                         naive_fps = frame_stats(ms)["fps"]
 
 
@@ -732,50 +745,44 @@ def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = 
                  videos: bool = True, paced: float | None = None) -> None:
     from gazesel.vision import PinholeCamera
     from gazesel.vision.identity import FaceEmbedder
-    from gazesel.vision.pipeline import Perception, PerceptionConfig
 
     people = load_people(data)
     bg = load_background(data)
     embedder = FaceEmbedder()
     gallery = build_gallery(people, bg, enroll=range(0, 6), embedder=embedder)
     camera = PinholeCamera.from_fov(WIDTH, HEIGHT, math.radians(60.0))
-    configs = [("default", PerceptionConfig())]
+    configs = [("default", _method())]
     variant = _variant(tracker_sets, perception_sets)
     if variant is not None:
         configs.append(variant)
     if naive:
-        configs.append(("naive (paper)", _paper_perception()))
+        configs.append(("naive (paper)", _method(base="paper")))
     cols = None
     print("Synthetic sequences (dlib 'johns' crops 6-10 unseen at enrolment, over dogs.jpg), 640x480")
     for sc_name in scenarios:
         for probe in (6, 8, 10):
             actors, n = scenario(sc_name, people, probe=probe)
-            for label, cfg in configs:
+            for label, method in configs:
                 if label == "naive (paper)" and probe != 10:
                     continue  # the naive pipeline is slow: one probe per scenario
-                with Perception(camera, gallery, cfg, embedder=embedder) as p:
+                with method.build_perception(camera, gallery, embedder=embedder) as p:
                     row = evaluate(p, render(actors, bg, n), paced=paced).row()
                 if cols is None:
                     cols = list(row)
                     print(f"{'scenario':<20}{'probe':>6}{'pipeline':>15}" + "".join(f"{c[:18]:>20}" for c in cols))
                 print(f"{sc_name:<20}{probe:>6}{label:>15}" + "".join(f"{row[c]:>20.1f}" for c in cols))
     if videos:
-        run_videos(data, embedder, [("default", PerceptionConfig())] + ([variant] if variant else []), paced=paced)
+        run_videos(data, embedder, [("default", _method())] + ([variant] if variant else []), paced=paced)
 
 
 def _variant(tracker_sets: dict[str, Any] | None, perception_sets: dict[str, Any] | None = None
              ) -> tuple[str, Any] | None:
-    """``("+FIELD=VALUE...", PerceptionConfig with those TrackerConfig and PerceptionConfig fields)``, or ``None``."""
-    import dataclasses
-
-    from gazesel.vision.pipeline import PerceptionConfig
-
+    """``("+FIELD=VALUE...", GAZESEL with those TrackerConfig and PerceptionConfig fields)``, or ``None``."""
     if not tracker_sets and not perception_sets:
         return None
-    cfg = dataclasses.replace(PerceptionConfig(), **(perception_sets or {}))
     both = {**(perception_sets or {}), **(tracker_sets or {})}
     label = "+" + ",".join(f"{k}={v}" for k, v in both.items())
-    return label, dataclasses.replace(cfg, tracker=dataclasses.replace(cfg.tracker, **(tracker_sets or {})))
+    return label, _method(perception_sets, tracker_sets)
 
 
 VIDEOS = (
@@ -811,9 +818,7 @@ def video_gallery(data: Path, embedder: Any) -> Any:
 
 def run_videos(data: Path, embedder: Any, configs: list[tuple[str, Any]] | None = None,
                paced: float | None = None) -> None:
-    from gazesel.vision.pipeline import Perception, PerceptionConfig
-
-    configs = configs or [("default", PerceptionConfig())]
+    configs = configs or [("default", _method())]
 
     cv2 = _cv2()
     gallery = video_gallery(data, embedder)
@@ -821,10 +826,10 @@ def run_videos(data: Path, embedder: Any, configs: list[tuple[str, Any]] | None 
     print(f"Real videos (no labels). Gallery: {', '.join(gallery.names)}")
     print(f"{'video':<44}{'pipeline':>10}{'frames':>7}{'tracks':>7}{'confirmed':>10}{'id switches':>12}"
           f"{'longest track':>14}  identities held by confirmed tracks (frames)")
-    for (rel, _), (label, cfg) in ((v, c) for v in VIDEOS for c in configs):
+    for (rel, _), (label, method) in ((v, c) for v in VIDEOS for c in configs):
         path = data / rel
         cap = cv2.VideoCapture(str(path))
-        p = Perception(None, gallery, cfg, embedder=embedder).start()
+        p = method.build_perception(None, gallery, embedder=embedder).start()
         next_t = time.perf_counter()
         ids: dict[int, list[Any]] = {}
         confirmed_tracks: set[int] = set()
@@ -915,7 +920,6 @@ def run_head_pose(data: Path, sizes: Sequence[int], frames: int) -> None:
     cv2 = _cv2()
     from gazesel.vision import HogFaceDetector, LandmarkDetector, PinholeCamera
     from gazesel.vision.headpose import HeadPoseEstimator
-    from gazesel.vision.pipeline import Perception, PerceptionConfig
 
     people = load_people(data)
     bg = load_background(data)
@@ -954,7 +958,7 @@ def run_head_pose(data: Path, sizes: Sequence[int], frames: int) -> None:
         for size in sizes:
             actors = working_actors(people, size, frames=frames)
             errors, widths, seen, found, posed = [], [], 0, 0, 0
-            p = Perception(camera, None, PerceptionConfig(follow=follow))
+            p = _method({"follow": follow}).build_perception(camera, None)
             with p:
                 for img, truth in render(actors, bg, frames):
                     out = p.process(img)
