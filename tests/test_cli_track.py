@@ -98,7 +98,7 @@ def test_json_lines_and_annotated_video(synthetic, tmp_path, capsys):
             if x0 <= cx <= x1 and y0 <= cy <= y1:
                 got[name] = face["identity"]
     assert got == {name: name for name in truth}  # every face, its own identity
-    # the confirmation comes after exactly 5 frames (the paper's effective tracker)
+    # the confirmation comes after exactly 5 frames (confirm_after 5: the paper's "effective", in both methods)
     assert all(not face["confirmed"] for face in frames[3]["faces"])
     assert len(frames[4]["faces"]) == 3 and all(face["confirmed"] for face in frames[4]["faces"])
     import cv2
@@ -113,6 +113,27 @@ def test_json_lines_and_annotated_video(synthetic, tmp_path, capsys):
         assert img.shape == (480, 640, 3)
     cap.release()
     assert n == 24
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_the_papers_method_tracks_the_same_faces(synthetic, capsys):
+    # --method paper: a full-frame detection and an embedding of every face every frame,
+    # windows of 5, no smoothing; on three still faces the same tracks and identities
+    gpath, vpath, truth = synthetic
+    assert main(["track", str(vpath), "--gallery", str(gpath), "--method", "paper", "--json", "--max-frames", "6",
+                 "--quiet"]) == 0
+    frames = [json.loads(x) for x in capsys.readouterr().out.strip().splitlines()]
+    assert [f["frame"] for f in frames] == list(range(6))
+    assert all(not face["confirmed"] for face in frames[3]["faces"])
+    last = frames[5]["faces"]
+    assert sorted(face["track"] for face in last) == [0, 1, 2] and all(face["confirmed"] for face in last)
+    got = {}
+    for face in last:
+        cx, cy = (face["box"][0] + face["box"][2]) / 2, (face["box"][1] + face["box"][3]) / 2
+        got.update({name: face["identity"] for name, (x0, y0, x1, y1) in truth.items()
+                    if x0 <= cx <= x1 and y0 <= cy <= y1})
+    assert got == {name: name for name in truth}
 
 
 @pytest.mark.data
