@@ -32,6 +32,9 @@ Data: ``../shared/data`` relative to the repository root (see its SOURCES.md). T
 5. Landmark error (mean over 68 points / outer-eye-corner distance) against manual 68-point
    annotations: 3DDFA's re-annotated AFLW2000 (the 32 images), 300-W and 300-VW samples; dlib's
    landmarks as they are and flip-averaged (``LandmarkDetector(flip_average=True)``).
+
+Head pose by face size (yaw error and detection at 90 and 52 px faces, synthetic and AFLW scaled
+down): ``benchmarks/pipeline.py --head-pose``.
 """
 
 from __future__ import annotations
@@ -66,8 +69,6 @@ from gazesel.vision.headpose import (  # noqa: E402
     _SFM_FACE_68,
     build_mean_face,
     mean_face_model,
-    euler_from_rotation,
-    line_of_sight_rotation,
     rotation_from_euler,
     tilt_head_up,
 )
