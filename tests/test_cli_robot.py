@@ -58,6 +58,7 @@ def test_perception_options_are_checked_in_one_line(tmp_path, poses, capsys):
         (["--video", str(video), "--driver", "create"], "--port", 2),
         (["--video", str(video)], "--video: source: cannot open video", 1),
         (["--camera", "-1"], "--camera: expected a camera index >= 0", 2),
+        (["--video", str(video), "--method", "nope"], "--method: method: expected gazesel or paper or a method file", 2),
         # approach numbers are checked before anything is opened, with every source of scores
         (["--video", str(video), "--center-tolerance-deg", "200"], "--center-tolerance-deg: expected", 2),
         (["--video", str(video), "--max-turn-rate", "nan"], "--max-turn-rate: expected", 2),
