@@ -148,6 +148,12 @@ class Method:
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{source}: {exc}") from None
 
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write :meth:`to_dict` to ``path`` as JSON (read back with :func:`load_method`); returns the path."""
+        p = Path(path)
+        p.write_text(json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        return p
+
     # ------------------------------------------------------------------ factories
     def build_tracker(self, identities: Sequence[Hashable] | int) -> Any:
         """A :class:`~gazesel.tracking.FaceTracker` with this method's tracker and smoothing."""
@@ -165,9 +171,11 @@ class Method:
 
     def build_server(self, fleet: str = "default", **options: Any) -> Any:
         """A :class:`~gazesel.fleet.server.SelectionServer` with this method's server config
-        (``options``: the server's other arguments, e.g. ``secret=``, ``clock=``)."""
+        (``options``: the server's other arguments, e.g. ``clock=``; ``liveliness`` defaults to
+        ``True``, as a :class:`~gazesel.fleet.nodes.ServerNode` on a transport needs)."""
         from .fleet.server import SelectionServer
 
+        options.setdefault("liveliness", True)  # both transports track the robots' liveliness tokens
         return SelectionServer(fleet, self.server, **options)
 
     def build_controller(self) -> Any:

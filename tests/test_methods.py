@@ -80,6 +80,8 @@ def test_load_method_json_and_toml(tmp_path):
     off.write_text('{"name": "raw", "smoothing": null}')
     assert load_method(off).smoothing is None
     assert resolve_method(str(j)) == load_method(j) and resolve_method("paper") is PAPER
+    saved = PAPER.replace(name="saved").save(tmp_path / "saved.json")
+    assert load_method(saved) == PAPER.replace(name="saved")
 
 
 @pytest.mark.parametrize("doc, fault", [

@@ -65,7 +65,7 @@ def _observation(sensor, robot):
 def _run(method, frames):
     clock = _Clock()
     bus = InProcessBus()
-    server = method.build_server("t", clock=clock, liveliness=True)
+    server = method.build_server("t", clock=clock)
     snode = ServerNode(server, bus.server("t"), republish=None)
     snode.open()
     sensor = SensorModel("paper", 2, 1, fov=math.radians(60.0), detection_range=4.0, seed=0)
@@ -75,7 +75,7 @@ def _run(method, frames):
         node.open()
         bot = SimRobot(POSES[r], name=r)
         bot.connect()
-        loops.append(method.build_robot_loop(node, SensorPerception(sensor, ["Mary"], method.tracker, method.smoothing),
+        loops.append(method.build_robot_loop(node, SensorPerception(sensor, ["Mary"], method),
                                              _Poses(), robot=bot, speaker=Speaker("silent"), robots=ROBOTS,
                                              clock=clock))
     steps = []

@@ -19,7 +19,7 @@ import numpy as np
 
 from .._validate import check_pose
 from ..geometry import face_world_pose, wrap_angle
-from ..tracking import FaceTracker, SmoothingConfig, TrackerConfig
+from ..methods import GAZESEL, Method
 from ..tracking.egomotion import turn_boxes
 from ..vision.pipeline import PerceptionFrame, TrackedFace
 from .sensor import Observation, SensorModel
@@ -34,15 +34,17 @@ class SensorPerception:
 
     ``sensor`` is the run's :class:`~gazesel.sim.sensor.SensorModel` (its camera model places
     the boxes for ego-motion), ``identities`` the tracker's identity labels (the votes index
-    them), ``tracker`` and ``smoothing`` the method's configs (defaults gazesel's).
+    them), ``method`` the :class:`~gazesel.methods.Method` whose tracker and smoothing it runs
+    (:meth:`~gazesel.methods.Method.build_tracker`; default :data:`~gazesel.methods.GAZESEL`).
     """
 
-    def __init__(self, sensor: SensorModel, identities: Sequence[Hashable], tracker: TrackerConfig | None = None,
-                 smoothing: SmoothingConfig | None = SmoothingConfig()) -> None:
+    def __init__(self, sensor: SensorModel, identities: Sequence[Hashable], method: Method = GAZESEL) -> None:
         if not isinstance(sensor, SensorModel):
             raise TypeError(f"sensor: expected a gazesel.sim.SensorModel, got {type(sensor).__name__}")
+        if not isinstance(method, Method):
+            raise TypeError(f"method: expected a gazesel.methods.Method, got {type(method).__name__}")
         self.sensor = sensor
-        self.tracker = FaceTracker(identities, tracker, smoothing=smoothing)
+        self.tracker = method.build_tracker(identities)
         self._frame = 0
         self._last_yaw: float | None = None
 

@@ -363,7 +363,7 @@ def run(
     try:
         speaker = Speaker("silent")
         loops = [
-            m.build_robot_loop(net.nodes[i], SensorPerception(sensor, ids, m.tracker, m.smoothing), known,
+            m.build_robot_loop(net.nodes[i], SensorPerception(sensor, ids, m), known,
                                robot=bots[i], speaker=speaker, robots=names, clock=clock)
             for i in range(n_r)
         ]
