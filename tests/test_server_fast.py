@@ -410,6 +410,31 @@ def test_the_reference_aggregator_is_scoring_aggregate_and_select(ops, threshold
     want = aggregate(stack) if counted else np.full((0, len(identities)), -1.0)
     np.testing.assert_array_equal(mean, want)
     _h, pi, pj, pm = agg.select(robots, threshold, order)
-    expected = select(want, threshold=threshold, order=order) if counted else None
     got = sorted(zip(pi.tolist(), pj.tolist(), pm.tolist()))
-    assert got == (sorted((p.robot, p.identity, p.score) for p in expected.pairs) if expected else [])
+    if not counted:
+        assert got == []
+        return
+    expected = sorted((p.robot, p.identity, p.score) for p in select(want, threshold=threshold, order=order).pairs)
+    assert len({i for i, _j, _m in got}) == len(got) == len({j for _i, j, _m in got})  # a matching
+    assert all(m > 0.0 and m >= threshold and m == want[i, j] for i, j, m in got)  # of admissible pairs
+    cand = (want > 0.0) if order == "paper" else (want > 0.0) & (want >= threshold)
+    n_rows = int(np.count_nonzero(cand.any(axis=1)))
+    if cand.sum() <= n_rows * n_rows or cand.sum(axis=1).max(initial=0) <= n_rows:
+        assert got == expected  # no robot's candidates were pruned: select()'s own pairs
+    elif order == "mask":  # pruned to each robot's R best: the same optimal total
+        assert sum(m for *_ij, m in got) == pytest.approx(sum(m for *_ij, m in expected), abs=1e-9)
+
+
+@needs_native
+def test_a_tie_among_pruned_candidates_is_broken_alike_on_both_paths():
+    """Two robots, three people all at 100 for both: more candidates than 2 x 2, so each robot
+    keeps its 2 best and every selection of two pairs is optimal; both paths pick the same."""
+    ids = ("h0", "h1", "h2")
+    picks = []
+    for compiled in (True, False):
+        agg = ScoreAggregator(compiled=compiled)
+        for r in ("r0", "r1"):
+            agg.put(ScoreReport("lab", r, 1, 0.0, ("r0", "r1"), ids, np.full((2, 3), 100.0)), True)
+        _h, pi, pj, pm = agg.select(("r0", "r1"), 80.0, "mask")
+        picks.append((pi.tolist(), pj.tolist(), pm.tolist()))
+    assert picks[0] == picks[1] and len(picks[0][0]) == 2 and picks[0][2] == [100.0, 100.0]

@@ -10,8 +10,9 @@ selects on the mean.
 
 Two paths compute the same numbers. numpy is the reference; the compiled extension
 ``gazesel.fleet._arith`` (``gazesel/fleet/_arith.cpp``) performs the same IEEE operations in
-the same order and finds the selection's candidate pairs without building the dense mean.
-They agree bit for bit (``tests/test_server_fast.py``). ``compiled=None`` takes the compiled
+the same order and finds the selection's candidate pairs without building the dense mean;
+both select on those candidates alike. They agree bit for bit: sums, means and selections
+(``tests/test_server_fast.py``). ``compiled=None`` takes the compiled
 path when it is built and the compiled assignment backend is in use (so
 ``GAZESEL_ASSIGN_BACKEND=scipy`` runs everything on its reference path).
 
@@ -365,49 +366,55 @@ class ScoreAggregator:
         scaled by ``c = 100 / (100 + hysteresis)`` and the ``held`` pairs (robot -> identity,
         the current selection) get ``(mean + hysteresis) * c`` (so a held pair stays admissible
         down to ``threshold - hysteresis`` and a challenger must beat it by more than
-        ``hysteresis`` in total). Returns :data:`Pairs`."""
+        ``hysteresis`` in total). Returns :data:`Pairs`.
+
+        Both paths find the candidate pairs (those :func:`select` would consider: weight > 0,
+        and >= the threshold in the mask order), the reference from the dense mean, the
+        compiled path from the sums without building it, and then select on the candidates
+        alone (:meth:`_solve`)."""
         if order not in ORDERS:
             raise ValueError(f"order: expected one of {ORDERS}, got {order!r}")
         brow, bcol = self._held(robots, held or {}) if hysteresis > 0.0 else (_NO_INDEX, _NO_INDEX)
         c = MAX_SCORE / (MAX_SCORE + hysteresis) if hysteresis > 0.0 else 0.0
         t = threshold * c if hysteresis > 0.0 else threshold
         if self._arith is not None:
-            return self._select_compiled(robots, t, order, c, hysteresis, brow, bcol)
-        identities, mean = self.mean(robots)
+            cols, names, _ = self._columns()
+            disjoint, ci, cj, cm, cw, adm = self._arith.fleet_candidates(
+                self._wsum, self._wtot, self._rows(robots), cols, t, order == "paper", c, hysteresis, brow, bcol)
+            return (names, *self._solve(ci, cj, cm, cw, adm, disjoint, t, order))
+        names, mean = self.mean(robots)
         weights = mean
         if c and mean.size:
             weights = np.where(mean >= 0.0, mean * c, mean)
             boost = mean[brow, bcol] > 0.0
             weights[brow[boost], bcol[boost]] = (mean[brow[boost], bcol[boost]] + hysteresis) * c
             np.minimum(weights, MAX_SCORE, out=weights)
-        sel = select(weights, threshold=t, order=order)
-        pi = np.array([p.robot for p in sel.pairs], dtype=np.intp)
-        pj = np.array([p.identity for p in sel.pairs], dtype=np.intp)
-        return identities, pi, pj, mean[pi, pj]
+        admissible = (weights > 0.0) & (weights >= t)
+        ci, cj = np.nonzero((weights > 0.0) if order == "paper" else admissible)
+        disjoint = np.unique(ci).size == ci.size and np.unique(cj).size == cj.size
+        return (names, *self._solve(ci, cj, mean[ci, cj], weights[ci, cj], admissible[ci, cj], disjoint, t, order))
 
-    def _select_compiled(self, robots: Sequence[str], t: float, order: str, c: float, h: float,
-                         brow: NDArray[np.intp], bcol: NDArray[np.intp]) -> Pairs:
-        """The reference's selection without the dense mean: the extension computes the mean
-        and the weight of every cell from the sums (the same arithmetic) and returns the
-        candidate pairs only. When no robot and no identity has two (the common case), the
-        admissible candidates are the selection, as in :func:`select`; otherwise :func:`select`
-        solves the matrix of the candidates alone, which has the same candidates, in the same
-        relative order, with the same weights, so it takes the same branch and the same pairs."""
-        cols, names, _ = self._columns()
-        rows = self._rows(robots)
-        disjoint, ci, cj, cm, cw, adm = self._arith.fleet_candidates(  # type: ignore[union-attr]
-            self._wsum, self._wtot, rows, cols, t, order == "paper", c, h, brow, bcol)
+    @staticmethod
+    def _solve(ci: NDArray[np.intp], cj: NDArray[np.intp], cm: NDArray[np.float64], cw: NDArray[np.float64],
+               adm: NDArray[np.bool_], disjoint: bool, t: float, order: str) -> tuple[Any, Any, Any]:
+        """The selection among the candidate cells ``(ci, cj)`` (row-major order) with means
+        ``cm``, weights ``cw`` and admissibility ``adm``: ``(rows, columns, means)``. When no row
+        and no column has two (the common case) the admissible candidates are the selection, as
+        in :func:`select`; otherwise :func:`select` solves the matrix of the candidates alone,
+        which has the same candidates, in the same relative order, with the same weights as the
+        dense matrix, so it takes the same branch and returns the same pairs. A robot with more
+        candidates than there are robots keeps its R best (R robots): an optimal selection takes
+        a robot's pair among them (at most R - 1 are another robot's), so a robot that lists
+        thousands of identities costs the solver R of them, not thousands (the optimal total is
+        the same; a tie among optimal selections may be broken otherwise)."""
         if disjoint:
-            return names, ci[adm], cj[adm], cm[adm]
+            return ci[adm], cj[adm], cm[adm]
         ur, ri = np.unique(ci, return_inverse=True)
         if ci.size > ur.size * ur.size:
-            # With R rows, a row's pair in an optimal selection can be taken among its R best
-            # candidates (at most R - 1 of them are another row's): a robot that lists
-            # thousands of identities costs the solver R of them, not thousands.
-            keep_order = np.lexsort((cj, -cw, ri))
-            rs = ri[keep_order]
+            by_row = np.lexsort((cj, -cw, ri))
+            rs = ri[by_row]
             rank = np.arange(rs.size) - np.searchsorted(rs, rs, side="left")
-            keep = np.sort(keep_order[rank < ur.size])
+            keep = np.sort(by_row[rank < ur.size])
             ci, cj, cm, cw = ci[keep], cj[keep], cm[keep], cw[keep]
             ur, ri = np.unique(ci, return_inverse=True)
         uc, rj = np.unique(cj, return_inverse=True)
@@ -418,4 +425,4 @@ class ScoreAggregator:
         sel = select(w, threshold=t, order=order)
         pi = np.array([ur[p.robot] for p in sel.pairs], dtype=np.intp)
         pj = np.array([uc[p.identity] for p in sel.pairs], dtype=np.intp)
-        return names, pi, pj, np.array([m[p.robot, p.identity] for p in sel.pairs], dtype=np.float64)
+        return pi, pj, np.array([m[p.robot, p.identity] for p in sel.pairs], dtype=np.float64)
