@@ -451,10 +451,12 @@ def identity_frame_success(
     One robot sees three people (the layout of :func:`~gazesel.sim.paper_scenarios`
     scenario a, seen by the middle robot) who keep turning their heads within +-40
     degrees of the camera; the real :class:`~gazesel.tracking.FaceTracker` with the paper's
-    settings tracks them at the paper's frame rate (151 ms a frame, Table VI). A frame
+    settings (:data:`gazesel.methods.PAPER`'s tracker, no smoothing) tracks them at the
+    paper's frame rate (151 ms a frame, Table VI). A frame
     counts as a success when every person has a confirmed track on their detection this
     frame holding their identity. Returns the fraction over ``rounds`` rounds of ``seconds``.
     """
+    from ..methods import PAPER as PAPER_METHOD
     from ..tracking import FaceTracker
     from .world import PEOPLE_NAMES, PEOPLE_X, ROBOT_Y
 
@@ -467,7 +469,7 @@ def identity_frame_success(
     ok = total = 0
     for _ in range(rounds):
         sensor = SensorModel(nz, 1, 3, fov=math.radians(60.0), detection_range=2.0, seed=rng)
-        tracker = FaceTracker(list(PEOPLE_NAMES))
+        tracker = FaceTracker(list(PEOPLE_NAMES), PAPER_METHOD.tracker, smoothing=None)
         phase = rng.uniform(0, 2 * math.pi, size=3)
         freq = rng.uniform(0.05, 0.2, size=3)
         for k in range(n_frames):
