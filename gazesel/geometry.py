@@ -78,12 +78,11 @@ def wrap_angle(a: Any) -> Any:
     """Wrap angles (radians) to ``(-pi, pi]``, for any number of turns (Eq 6).
 
     ``-pi`` maps to ``pi``; values already inside the interval are returned unchanged
-    (bit for bit), the others become ``pi - ((pi - a) mod 2 pi)`` (exact but for rounding
-    ``pi - a`` and the period being float(2 pi): ``k`` turns out costs ``k * 2.5e-16`` rad
-    at most). A scalar gives a
-    ``numpy.float64`` (a ``float``), an array a new float64 array of the same shape; the
-    input is never modified. Raises ``ValueError`` on NaN or inf, ``TypeError`` on
-    anything that is not real numbers.
+    (bit for bit), the others become ``pi - ((pi - a) mod 2 pi)``, exact but for rounding
+    ``pi - a`` and the period being float(2 pi) (``k`` turns out: at most ``k * 2.5e-16``
+    rad). A scalar gives a ``numpy.float64`` (a ``float``), an array a new float64 array of
+    the same shape; the input is never modified. Raises ``ValueError`` on NaN or inf,
+    ``TypeError`` on anything that is not real numbers.
     """
     if isinstance(a, float) and -math.pi < a <= math.pi:  # the common scalar case, fast
         return np.float64(a)
