@@ -157,9 +157,9 @@ def test_the_default_reporting_is_gazesels_and_the_papers_is_raw():
         ({"max_jump": float("nan")}, "max_jump"),
         ({"jump_frames": 0}, "jump_frames: expected an integer >= 1"),
         ({"jump_frames": 2.0}, "jump_frames"),
-        ({"pose_average": -1.0}, "pose_average: expected a finite number of seconds >= 0"),
+        ({"pose_average": -1.0}, "pose_average: expected a non-negative finite number of seconds, got -1.0"),
         ({"pose_average": math.inf}, "pose_average"),
-        ({"average_reset": 0.0}, "average_reset: expected a finite number of seconds > 0"),
+        ({"average_reset": 0.0}, "average_reset: expected a positive finite number of seconds, got 0.0"),
     ],
 )
 def test_config_rejects_bad_values(kwargs, match):

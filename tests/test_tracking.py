@@ -472,7 +472,7 @@ def test_timestamps_must_increase_and_be_given_always_or_never():
     [
         (dict(window=0), ValueError, r"window: expected an integer >= 1, got 0"),
         (dict(window=True), TypeError, r"window: expected an integer"),
-        (dict(confirm_after=2.0), TypeError, r"confirm_after: expected an integer"),
+        (dict(confirm_after=2.0), ValueError, r"confirm_after: expected an integer >= 1, got 2.0"),
         (dict(remove_after=0), ValueError, r"remove_after: expected an integer >= 1"),
         (dict(search_scale=0), ValueError, r"search_scale: expected a positive"),
         (dict(search_scale="2"), TypeError, r"search_scale"),

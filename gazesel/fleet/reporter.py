@@ -35,14 +35,9 @@ from typing import Any, Hashable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import check_int, check_number
+
 __all__ = ["ReportingConfig", "ReportFrame", "ScoreReporter"]
-
-
-def _seconds(name: str, v: Any, *, positive: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0.0 or (positive and v == 0):
-        want = "> 0" if positive else ">= 0 (0: off)"
-        raise ValueError(f"{name}: expected a finite number of seconds {want}, got {v!r}")
-    return float(v)
 
 
 @dataclass(frozen=True)
@@ -68,11 +63,9 @@ class ReportingConfig:
         mj = self.max_jump
         if isinstance(mj, bool) or not isinstance(mj, (int, float)) or math.isnan(mj) or mj <= 0.0:
             raise ValueError(f"max_jump: expected a distance in metres > 0 (inf: no check), got {mj!r}")
-        jf = self.jump_frames
-        if isinstance(jf, bool) or not isinstance(jf, (int, np.integer)) or jf < 1:
-            raise ValueError(f"jump_frames: expected an integer >= 1, got {jf!r}")
-        _seconds("pose_average", self.pose_average)
-        _seconds("average_reset", self.average_reset, positive=True)
+        check_int(self.jump_frames, "jump_frames", low=1)
+        check_number(self.pose_average, "pose_average", allow_zero=True, unit="seconds")
+        check_number(self.average_reset, "average_reset", unit="seconds")
 
 
 @dataclass(frozen=True, eq=False)

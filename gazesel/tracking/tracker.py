@@ -35,7 +35,7 @@ from typing import Any, Hashable, Iterator, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite, check_label_list
+from .._validate import as_real_array, check_finite, check_int, check_label_list, check_number
 from .association import _check_scale, as_boxes, associate, check_size_ratio
 from .identity import IdentityWindow, match_identities
 from .smoothing import FilterFactory, NoFilterFactory, PoseFilter, SmoothingConfig
@@ -44,23 +44,6 @@ __all__ = ["TrackerConfig", "Track", "TrackUpdate", "FaceTracker"]
 
 _POSE_ANGULAR = (False, False, True)
 _THETA_ANGULAR = (True,)
-
-
-def _int_at_least(value: Any, name: str, low: int) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name}: expected an integer >= {low}, got {type(value).__name__} {value!r}")
-    if int(value) < low:
-        raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
-    return int(value)
-
-
-def _nonneg_number(value: Any, name: str) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name}: expected a non-negative number, got {type(value).__name__}")
-    v = float(value)
-    if not math.isfinite(v) or v < 0.0:
-        raise ValueError(f"{name}: expected a non-negative finite number, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -103,13 +86,13 @@ class TrackerConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "search_scale", _check_scale(self.search_scale))
         object.__setattr__(self, "max_size_ratio", check_size_ratio(self.max_size_ratio))
-        object.__setattr__(self, "window", _int_at_least(self.window, "window", 1))
-        object.__setattr__(self, "confirm_after", _int_at_least(self.confirm_after, "confirm_after", 1))
-        object.__setattr__(self, "remove_after", _int_at_least(self.remove_after, "remove_after", 1))
+        object.__setattr__(self, "window", check_int(self.window, "window", low=1))
+        object.__setattr__(self, "confirm_after", check_int(self.confirm_after, "confirm_after", low=1))
+        object.__setattr__(self, "remove_after", check_int(self.remove_after, "remove_after", low=1))
         object.__setattr__(
-            self, "min_identity_confidence", _nonneg_number(self.min_identity_confidence, "min_identity_confidence")
+            self, "min_identity_confidence", check_number(self.min_identity_confidence, "min_identity_confidence", allow_zero=True)
         )
-        object.__setattr__(self, "identity_hysteresis", _nonneg_number(self.identity_hysteresis, "identity_hysteresis"))
+        object.__setattr__(self, "identity_hysteresis", check_number(self.identity_hysteresis, "identity_hysteresis", allow_zero=True))
         if not isinstance(self.ego_motion, (bool, np.bool_)):
             raise TypeError(f"ego_motion: expected a bool, got {type(self.ego_motion).__name__} {self.ego_motion!r}")
         object.__setattr__(self, "ego_motion", bool(self.ego_motion))
@@ -254,7 +237,7 @@ class FaceTracker:
         if isinstance(identities, (bool, np.bool_)):
             raise TypeError("identities: expected a sequence of labels or a count, got a bool")
         if isinstance(identities, (int, np.integer)):
-            n = _int_at_least(identities, "identities", 0)
+            n = check_int(identities, "identities", low=0)
             labels: list[Hashable] = list(range(n))
         else:
             try:

@@ -51,7 +51,7 @@ from typing import Any, Hashable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import check_label_list, check_pose
+from .._validate import check_int, check_label_list, check_number, check_pose
 from ..tracking import FaceTracker, SmoothingConfig, TrackerConfig, TrackUpdate
 from ..tracking.egomotion import turn_boxes
 from ..tracking.smoothing import FilterFactory
@@ -68,23 +68,10 @@ STAGES = ("detect", "roi_detect", "refit", "track", "landmarks", "headpose", "em
 _CHECK_FACE_PX = 80.0  # the window of dlib's HOG detector: a check region is searched at one scale
 
 
-def _int_at_least(value: Any, name: str, low: int) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name}: expected an integer >= {low}, got {type(value).__name__} {value!r}")
-    if int(value) < low:
-        raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
-    return int(value)
-
-
 def _number(value: Any, name: str, *, positive: bool, allow_none: bool = False) -> float | None:
     if value is None and allow_none:
         return None
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name}: expected a number, got {type(value).__name__}")
-    v = float(value)
-    if not math.isfinite(v) or (v <= 0.0 if positive else v < 0.0):
-        raise ValueError(f"{name}: expected a {'positive' if positive else 'non-negative'} finite number, got {value!r}")
-    return v
+    return check_number(value, name, allow_zero=not positive)
 
 
 @dataclass(frozen=True)
@@ -174,7 +161,7 @@ class PerceptionConfig:
     first_wait: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "detect_every", _int_at_least(self.detect_every, "detect_every", 1))
+        object.__setattr__(self, "detect_every", check_int(self.detect_every, "detect_every", low=1))
         object.__setattr__(self, "roi_scale", _number(self.roi_scale, "roi_scale", positive=True))
         object.__setattr__(self, "roi_face_px", _number(self.roi_face_px, "roi_face_px", positive=True, allow_none=True))
         iou = _number(self.roi_nms_iou, "roi_nms_iou", positive=True)
@@ -185,10 +172,10 @@ class PerceptionConfig:
             self, "occluder_roi_scale", _number(self.occluder_roi_scale, "occluder_roi_scale", positive=True,
                                                 allow_none=True)
         )
-        object.__setattr__(self, "occluder_frames", _int_at_least(self.occluder_frames, "occluder_frames", 0))
-        object.__setattr__(self, "reverify_every", _int_at_least(self.reverify_every, "reverify_every", 0))
+        object.__setattr__(self, "occluder_frames", check_int(self.occluder_frames, "occluder_frames", low=0))
+        object.__setattr__(self, "reverify_every", check_int(self.reverify_every, "reverify_every", low=0))
         object.__setattr__(
-            self, "max_reverify_per_frame", _int_at_least(self.max_reverify_per_frame, "max_reverify_per_frame", 0)
+            self, "max_reverify_per_frame", check_int(self.max_reverify_per_frame, "max_reverify_per_frame", low=0)
         )
         object.__setattr__(
             self, "reverify_jump", _number(self.reverify_jump, "reverify_jump", positive=True, allow_none=True)
@@ -212,12 +199,12 @@ class PerceptionConfig:
                 self.refit_check_threshold):
             raise ValueError(f"refit_check_threshold: expected a finite number, got {self.refit_check_threshold!r}")
         object.__setattr__(self, "refit_check_threshold", float(self.refit_check_threshold))
-        object.__setattr__(self, "workers", _int_at_least(self.workers, "workers", 0))
+        object.__setattr__(self, "workers", check_int(self.workers, "workers", low=0))
         from .workers import START_METHODS
 
         if self.worker_start not in START_METHODS:
             raise ValueError(f"worker_start: expected one of {START_METHODS}, got {self.worker_start!r}")
-        nice = _int_at_least(self.worker_nice, "worker_nice", 0)
+        nice = check_int(self.worker_nice, "worker_nice", low=0)
         if nice > 19:
             raise ValueError(f"worker_nice: expected a niceness increment in 0..19, got {self.worker_nice!r}")
         object.__setattr__(self, "worker_nice", nice)
