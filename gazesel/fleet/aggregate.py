@@ -250,6 +250,7 @@ class ScoreAggregator:
         self._since_resync = 0
         self._col_cache: tuple[NDArray[np.intp], list[str], dict[str, int]] | None = None
         self._rows_cache: tuple[tuple[str, ...], NDArray[np.intp]] | None = None
+        self._held_cache: tuple[Any, ...] | None = None
 
     def _index(self, names: Sequence[str], table: dict[str, int]) -> NDArray[np.intp]:
         grew = False
@@ -352,12 +353,18 @@ class ScoreAggregator:
         return {h: (a[0] / a[2], a[1] / a[2]) for h, a in sums.items()}
 
     def _held(self, robots: Sequence[str], held: Mapping[str, str]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """The cells (row and column positions) of the pairs in ``held`` (robot -> identity)."""
-        hpos = self._columns()[2]
+        """The cells (row and column positions) of the pairs in ``held`` (robot -> identity);
+        kept while ``robots``, ``held`` and the columns are the same objects."""
+        columns = self._columns()
+        cache = self._held_cache
+        if cache is not None and cache[0] is robots and cache[1] is held and cache[2] is columns:
+            return cache[3], cache[4]
+        hpos = columns[2]
         cells = [(i, hpos[h]) for i, r in enumerate(robots) if (h := held.get(r)) is not None and h in hpos]
-        if not cells:
-            return _NO_INDEX, _NO_INDEX
-        return np.array([c[0] for c in cells], dtype=np.intp), np.array([c[1] for c in cells], dtype=np.intp)
+        brow = np.array([c[0] for c in cells], dtype=np.intp) if cells else _NO_INDEX
+        bcol = np.array([c[1] for c in cells], dtype=np.intp) if cells else _NO_INDEX
+        self._held_cache = (robots, held, columns, brow, bcol)
+        return brow, bcol
 
     def select(self, robots: Sequence[str], threshold: float, order: str, hysteresis: float = 0.0,
                held: Mapping[str, str] | None = None) -> Pairs:
@@ -366,7 +373,8 @@ class ScoreAggregator:
         scaled by ``c = 100 / (100 + hysteresis)`` and the ``held`` pairs (robot -> identity,
         the current selection) get ``(mean + hysteresis) * c`` (so a held pair stays admissible
         down to ``threshold - hysteresis`` and a challenger must beat it by more than
-        ``hysteresis`` in total). Returns :data:`Pairs`.
+        ``hysteresis`` in total). Returns :data:`Pairs`. ``held`` is read, never changed; pass
+        a new mapping when the selection changes (its cells are kept while it is the same object).
 
         Both paths find the candidate pairs (those :func:`select` would consider: weight > 0,
         and >= the threshold in the mask order), the reference from the dense mean, the
