@@ -37,6 +37,7 @@ __all__ = [
     "check_real",
     "check_number",
     "check_fraction",
+    "check_points",
     "check_int",
     "check_count",
 ]
@@ -96,6 +97,16 @@ def check_fraction(value: Any, name: str, open_top: bool = False) -> float:
     v = check_number(value, name, allow_zero=True)
     if v > 1.0 or (open_top and v >= 1.0):
         raise ValueError(f"{name}: expected a fraction in [0, 1{')' if open_top else ']'}, got {value!r}")
+    return v
+
+
+def check_points(value: Any, name: str) -> float:
+    """Score points in ``[0, 100]`` (Eq 4's range: a threshold, a hysteresis) as ``float``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name}: expected score points in [0, 100], got {_got(value)}")
+    v = float(value)
+    if not 0.0 <= v <= 100.0:  # also NaN
+        raise ValueError(f"{name}: expected score points in [0, 100], got {value!r}")
     return v
 
 

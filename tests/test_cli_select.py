@@ -63,7 +63,7 @@ def test_threshold_and_order_flags(capsys):
     for bad in ("-5", "nan", "inf"):
         status, out, err = run(capsys, "select", "--threshold", bad, *FILES)
         assert status == 2 and out == ""
-        assert err.strip().splitlines() == [f"gazesel select: error: --threshold: expected a number in [0, 100], "
+        assert err.strip().splitlines() == [f"gazesel select: error: --threshold: expected score points in [0, 100], "
                                             f"got {float(bad)}"]
 
 

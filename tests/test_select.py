@@ -143,7 +143,7 @@ def test_selection_properties(s, threshold, order):
         (dict(scores=np.zeros(3)), ValueError, r"scores: expected a 2-D array .* got shape \(3,\)"),
         (dict(scores=[[101.0]]), ValueError, "scores: scores must be at most 100"),
         (dict(scores=[[np.nan]]), ValueError, "scores: expected finite numbers"),
-        (dict(scores=[[50.0]], threshold=-1), ValueError, r"threshold: expected a number in \[0, 100\]"),
+        (dict(scores=[[50.0]], threshold=-1), ValueError, r"threshold: expected score points in \[0, 100\], got -1"),
         (dict(scores=[[50.0]], threshold=float("nan")), ValueError, "threshold"),
         (dict(scores=[[50.0]], threshold="60"), TypeError, "threshold"),
         (dict(scores=[[50.0]], order="greedy"), ValueError, "order: expected one of"),

@@ -286,8 +286,8 @@ def test_bad_settings_are_named(kw, words):
     [(dict(threshold=101), r"threshold: expected score points in \[0, 100\], got 101"),
      (dict(threshold=-1), r"threshold: expected score points in \[0, 100\], got -1"),
      (dict(threshold=math.nan), r"threshold: expected score points in \[0, 100\], got nan"),
-     (dict(threshold="80"), "threshold: expected a real number, got str '80'"),
-     (dict(hysteresis=-1), r"hysteresis: expected score points in \[0, 100\], got -1"), (dict(hysteresis=True), "hysteresis: expected a real number, got bool True"),
+     (dict(threshold="80"), r"threshold: expected score points in \[0, 100\], got str '80'"),
+     (dict(hysteresis=-1), r"hysteresis: expected score points in \[0, 100\], got -1"), (dict(hysteresis=True), r"hysteresis: expected score points in \[0, 100\], got bool True"),
      (dict(order="x"), r"order: expected one of \('mask', 'paper'\), got 'x'")],
 )
 def test_a_bad_server_config_is_named(kw, words):

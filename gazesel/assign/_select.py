@@ -8,7 +8,6 @@ graph of candidate pairs is split into connected components, each solved alone.
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 from typing import Any, Hashable, Iterator, NamedTuple, Sequence
 
@@ -16,8 +15,8 @@ import numpy as np
 
 from numpy.typing import NDArray
 
-from .._validate import check_label_list
-from ..scoring import MAX_SCORE, check_scores
+from .._validate import check_label_list, check_points
+from ..scoring import check_scores
 
 __all__ = ["DEFAULT_THRESHOLD", "ORDERS", "Pair", "Selection", "select", "select_sparse", "max_weight_matching"]
 
@@ -86,12 +85,7 @@ class Selection:
 
 
 def _check_threshold(threshold: Any) -> float:
-    if isinstance(threshold, (bool, np.bool_)) or not isinstance(threshold, (int, float, np.integer, np.floating)):
-        raise TypeError(f"threshold: expected a number in [0, {MAX_SCORE:g}], got {type(threshold).__name__}")
-    t = float(threshold)
-    if not math.isfinite(t) or not 0.0 <= t <= MAX_SCORE:
-        raise ValueError(f"threshold: expected a number in [0, {MAX_SCORE:g}], got {threshold!r}")
-    return t
+    return check_points(threshold, "threshold")
 
 
 def select(

@@ -29,7 +29,6 @@ In process, with simulated time (what :mod:`gazesel.sim` does)::
 from __future__ import annotations
 
 import math
-import numbers
 import os
 import time
 from collections import deque
@@ -38,9 +37,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .._validate import check_count, check_number, check_real
+from .._validate import check_count, check_number, check_points
 from ..assign import DEFAULT_THRESHOLD, ORDERS
-from ..scoring import MAX_SCORE
 from .aggregate import DEFAULT_MAX_CELLS, ScoreAggregator
 from .messages import DECODE_REASONS, Assignment, ScoreReport, SelectionUpdate, _trusted, check_name
 
@@ -89,14 +87,6 @@ def new_epoch() -> int:
     return int.from_bytes(os.urandom(8), "little") >> 1
 
 
-def _points(value: Any, name: str) -> float:
-    """Score points in ``[0, 100]`` as ``float`` (a non-number: :func:`check_real`'s TypeError)."""
-    v = float(value) if isinstance(value, numbers.Real) and not isinstance(value, bool) else check_real(value, name)
-    if not 0.0 <= v <= MAX_SCORE:  # also NaN
-        raise ValueError(f"{name}: expected score points in [0, {MAX_SCORE:g}], got {value!r}")
-    return v
-
-
 @dataclass(frozen=True)
 class ServerConfig:
     """How the server selects. The defaults are gazesel's method; the paper's is
@@ -112,8 +102,8 @@ class ServerConfig:
     def __post_init__(self) -> None:
         if self.order not in ORDERS:
             raise ValueError(f"order: expected one of {ORDERS}, got {self.order!r}")
-        object.__setattr__(self, "threshold", _points(self.threshold, "threshold"))
-        object.__setattr__(self, "hysteresis", _points(self.hysteresis, "hysteresis"))
+        object.__setattr__(self, "threshold", check_points(self.threshold, "threshold"))
+        object.__setattr__(self, "hysteresis", check_points(self.hysteresis, "hysteresis"))
 
 
 @dataclass

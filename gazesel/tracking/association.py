@@ -37,7 +37,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite
+from .._validate import as_real_array, check_finite, check_number
 
 __all__ = ["as_boxes", "box_centres", "search_area", "in_search_area", "association_cost", "associate"]
 
@@ -68,14 +68,7 @@ def as_boxes(value: Any, name: str = "boxes") -> NDArray[np.float64]:
 
 
 def _check_scale(search_scale: Any) -> float:
-    if isinstance(search_scale, (bool, np.bool_)) or not isinstance(
-        search_scale, (int, float, np.integer, np.floating)
-    ):
-        raise TypeError(f"search_scale: expected a positive number, got {type(search_scale).__name__}")
-    s = float(search_scale)
-    if not np.isfinite(s) or s <= 0.0:
-        raise ValueError(f"search_scale: expected a positive finite number, got {search_scale!r}")
-    return s
+    return check_number(search_scale, "search_scale")
 
 
 def box_centres(boxes: Any) -> NDArray[np.float64]:

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite
+from .._validate import as_real_array, check_finite, check_number
 
 __all__ = ["IdentityWindow", "match_identities", "check_confidence_matrix"]
 
@@ -95,8 +95,8 @@ def match_identities(
 
     c = check_confidence_matrix(confidence)
     n_t, n_k = c.shape
-    mc = _nonneg(min_confidence, "min_confidence")
-    h = _nonneg(hysteresis, "hysteresis")
+    mc = check_number(min_confidence, "min_confidence", allow_zero=True)
+    h = check_number(hysteresis, "hysteresis", allow_zero=True)
     out = np.full(n_t, -1, dtype=np.int64)
     admissible = c > mc
     if not admissible.any():
@@ -122,10 +122,3 @@ def match_identities(
     return out
 
 
-def _nonneg(value: Any, name: str) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name}: expected a non-negative number, got {type(value).__name__}")
-    v = float(value)
-    if not np.isfinite(v) or v < 0.0:
-        raise ValueError(f"{name}: expected a non-negative finite number, got {value!r}")
-    return v
