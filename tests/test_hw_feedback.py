@@ -238,3 +238,29 @@ def test_selection_feedback_halt_stops_even_when_the_controller_would_go_home():
     assert robot.pose_array()[0] > 0.1
     step = fb.halt()
     assert step.applied.is_stop and step.identity is None and fb.identity is None
+
+
+def test_a_robot_going_home_stops_where_it_bumps():
+    """The bumper is read while deselected too: on its way home (gazesel's default approach)
+    a robot that runs into someone stops there instead of pushing on."""
+    bot = SimRobot((0.0, 0.0, 0.0), CREATE_LIKE_LIMITS)
+    bot.connect()
+    fb = SelectionFeedback(bot, speaker=Speaker("silent"), controller=ApproachController(ApproachConfig()))
+    dt, t = 0.05, 0.0
+    for _ in range(200):  # selected by a person 1.5 m ahead: drive up to her
+        pose = bot.pose_array()
+        fb.update("Mary", robot_pose=pose, face=(1.5 - pose[0], 0.0), now=t)
+        bot.step(dt)
+        t += dt
+    assert bot.pose_array()[0] > 1.0
+    bot.obstacles.append((0.6, 0.0, 0.15))  # someone steps between the robot and its start
+    states = []
+    for _ in range(400):  # withdrawn: after return_delay it turns and drives home
+        step = fb.update(None, robot_pose=bot.pose_array(), now=t)
+        states.append(step.approach.state)
+        bot.step(dt)
+        t += dt
+    assert ApproachState.RETURNING in states and bot.read_sensors().bumped
+    x = bot.pose_array()[0]
+    assert x > 0.6 + 0.15 and states[-1] is ApproachState.IDLE  # it stopped at the obstacle, short of home
+    assert bot.velocity == (0.0, 0.0)

@@ -284,7 +284,8 @@ class SelectionFeedback:
         ``face`` is the person's face ``(dx, dy)`` in the robot frame (m, x forward, y left)
         when in view, ``person`` their world ``(x, y)`` (m) and ``robot_pose`` this robot's
         world ``(x, y, yaw)`` (m, m, rad), needed when the face is not in view (Eq 7).
-        ``bumped`` defaults to the robot's bumper sensors while selected. ``now`` (s, a
+        ``bumped`` defaults to the robot's bumper sensors (read every step: a robot that goes
+        home after a withdrawal stops where it bumps). ``now`` (s, a
         monotonic clock; default :func:`time.monotonic`) times the controller's
         ``return_delay`` and ``engage_hold``.
         """
@@ -292,7 +293,7 @@ class SelectionFeedback:
         if identity != self.identity and self.controller.engaged is None:
             self.controller.reset()  # a new person (or none): a new approach, bump and arrival cleared
         if bumped is None:
-            bumped = self.robot.read_sensors().bumped if identity is not None else False
+            bumped = self.robot.read_sensors().bumped  # also deselected: a robot going home stops on a bump
         cmd = self.controller.update(robot_pose, face=face, person=person, selected=identity is not None,
                                      identity=identity, bumped=bool(bumped), now=t)
         speech = None
