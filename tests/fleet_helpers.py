@@ -30,6 +30,19 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def zenoh_loopback_problem() -> str | None:
+    """Why Zenoh cannot open a session on 127.0.0.1 here (no zenoh, no loopback sockets), or ``None``."""
+    try:
+        from gazesel.fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
+
+        t = ZenohTransport(ZenohConfig.for_server(f"tcp/127.0.0.1:{free_port()}"))
+        t.open(wait=2.0)
+        t.close()
+    except Exception as exc:  # the reason goes into the skip message
+        return f"zenoh cannot open a loopback session here: {type(exc).__name__}: {exc}"
+    return None
+
+
 def endpoint(port: int) -> str:
     return f"tcp/{LOOPBACK}:{port}"
 

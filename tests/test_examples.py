@@ -8,26 +8,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from fleet_helpers import zenoh_loopback_problem
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SCRIPTS = sorted(p.name for p in EXAMPLES.glob("*.py"))
-
-
-def _zenoh_loopback_problem() -> str | None:
-    try:
-        import socket
-
-        from gazesel.fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
-
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        t = ZenohTransport(ZenohConfig.for_server(f"tcp/127.0.0.1:{port}"))
-        t.open(wait=2.0)
-        t.close()
-    except Exception as exc:
-        return f"zenoh cannot open a loopback session here: {type(exc).__name__}: {exc}"
-    return None
 
 
 def test_every_example_is_a_notebook_as_script():
@@ -39,7 +23,7 @@ def test_every_example_is_a_notebook_as_script():
 @pytest.mark.parametrize("name", SCRIPTS)
 def test_example_runs_headless(name, tmp_path):
     if "zenoh" in name:
-        why = _zenoh_loopback_problem()
+        why = zenoh_loopback_problem()
         if why:
             pytest.skip(why)
     env = dict(os.environ, MPLBACKEND="Agg", GAZESEL_EXAMPLE_OUT=str(tmp_path / "out"))

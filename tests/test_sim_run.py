@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
-
-import dataclasses
+from fleet_helpers import zenoh_loopback_problem
 
 from gazesel.methods import GAZESEL as GAZESEL_METHOD
 from gazesel.methods import PAPER as PAPER_METHOD
@@ -128,22 +128,9 @@ def test_run_rejects_bad_arguments(scenarios):
         run(sc, duration=-1.0)
 
 
-def _zenoh_loopback_available() -> str | None:
-    try:
-        from gazesel.fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
-        from gazesel.sim.run import _free_loopback_port
-
-        t = ZenohTransport(ZenohConfig.for_server(f"tcp/127.0.0.1:{_free_loopback_port()}"))
-        t.open(wait=2.0)
-        t.close()
-    except Exception as exc:  # no zenoh, or no loopback sockets in this sandbox
-        return f"zenoh cannot open a loopback session here: {type(exc).__name__}: {exc}"
-    return None
-
-
 @pytest.mark.network
 def test_zenoh_on_loopback_gives_the_same_outcome_as_in_process(scenarios):
-    why = _zenoh_loopback_available()
+    why = zenoh_loopback_problem()
     if why:
         pytest.skip(why)
     sc = scenarios["e"]

@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from fleet_helpers import zenoh_loopback_problem
 
 REPO = Path(__file__).resolve().parents[1]
 TUTORIAL = REPO / "docs" / "tutorial.md"
@@ -66,23 +67,6 @@ def _run(sections: tuple[int, ...], cwd: Path) -> str:
     return proc.stdout
 
 
-def _zenoh_loopback_problem() -> str | None:
-    try:
-        import socket
-
-        from gazesel.fleet.transport import ZenohConfig, ZenohTransport
-
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        t = ZenohTransport(ZenohConfig.for_server(f"tcp/127.0.0.1:{port}"))
-        t.open(wait=2.0)
-        t.close()
-    except Exception as exc:  # no zenoh, or no loopback sockets in this sandbox
-        return f"zenoh cannot open a loopback session here: {type(exc).__name__}: {exc}"
-    return None
-
-
 def test_the_tutorial_has_four_sections_each_with_one_program():
     found = _sections()
     assert sorted(found) == [1, 2, 3, 4]
@@ -123,7 +107,7 @@ def test_sections_2_and_4_in_process_fleet_and_a_method_file(tmp_path):
 
 @pytest.mark.network
 def test_section_3_the_same_fleet_over_zenoh(tmp_path):
-    why = _zenoh_loopback_problem()
+    why = zenoh_loopback_problem()
     if why:
         pytest.skip(why)
     out = _run((2, 3), _workdir(tmp_path))
