@@ -70,15 +70,15 @@ def run(args: argparse.Namespace) -> int:
     specs_m = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not specs_m:
         raise CommandError(f"--methods: expected paper, gazesel or method files, comma-separated, got {args.methods!r}")
-    resolved = {}
+    resolved: dict[str, Any] = {}
     for spec in specs_m:
         try:
-            m = resolve_method(spec)
+            chosen = resolve_method(spec)
         except (ValueError, OSError) as exc:
             raise CommandError(f"--methods: {exc}") from None
-        if m.name in resolved:
-            raise CommandError(f"--methods: expected methods with distinct names, got {m.name!r} twice")
-        resolved[m.name] = m
+        if chosen.name in resolved:
+            raise CommandError(f"--methods: expected methods with distinct names, got {chosen.name!r} twice")
+        resolved[chosen.name] = chosen
     if args.print_method:
         print_method(list(resolved.values())[-1])
         return 0
@@ -115,8 +115,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         if jobs_n == 1:
             done = (_one(spec) for spec in specs)
-            for (m, k, *_), o in zip(specs, done):
-                results[m.name][k].append(o)
+            for (spec_m, k, *_), o in zip(specs, done):
+                results[spec_m.name][k].append(o)
                 if bar is not None:
                     bar.update(1)
         else:
@@ -132,8 +132,8 @@ def run(args: argparse.Namespace) -> int:
                     outs.append(f.result())
                     if bar is not None:
                         bar.update(1)
-            for (m, k, *_), o in zip(specs, outs):
-                results[m.name][k].append(o)
+            for (spec_m, k, *_), o in zip(specs, outs):
+                results[spec_m.name][k].append(o)
     except ImportError as exc:
         raise CommandError(str(exc), 1) from None
     except (TimeoutError, ConnectionError) as exc:

@@ -24,7 +24,7 @@ __all__ = ["plot_run", "plot_summary", "PAPER_SUCCESS", "PAPER_TIMES"]
 PAPER_SUCCESS = {"a": 5, "b": 4, "c": 4, "d": 4, "e": 5, "f": 3}
 """Table X: successes out of 5 trials per scenario."""
 
-PAPER_TIMES = {
+PAPER_TIMES: dict[str, list[int | None]] = {
     "a": [35, 32, 37, 38, 33],
     "b": [36, None, 45, 40, 43],
     "c": [34, 36, None, 31, 48],
