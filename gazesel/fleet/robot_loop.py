@@ -50,18 +50,114 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Any, Callable, Hashable, Iterable, Iterator, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "PerceptionSource",
+    "ReportingNode",
+    "FleetPoses",
+    "Feedback",
+    "NameSpeaker",
+    "ClockedRobot",
+    "PosePublisher",
+    "StepPublisher",
     "RobotStep",
     "RobotLoop",
     "FleetPoseSource",
     "CaptureFrames",
     "load_fleet_poses",
 ]
+
+
+@runtime_checkable
+class PerceptionSource(Protocol):
+    """What :class:`RobotLoop` needs of a perception: :class:`~gazesel.vision.pipeline.Perception`
+    (camera frames) or :class:`~gazesel.sim.SensorPerception` (the sensor model's observations)."""
+
+    def process(self, frame: Any, *, robot_pose: Any = None, fleet_poses: Any = None,
+                robots: Sequence[Hashable] | None = None, timestamp: float | None = None) -> Any:
+        """One frame's :class:`~gazesel.vision.pipeline.PerceptionFrame` (``update``,
+        ``identities``, ``faces``)."""
+        ...
+
+
+@runtime_checkable
+class ReportingNode(Protocol):
+    """What :class:`RobotLoop` needs of its fleet node (:class:`~gazesel.fleet.nodes.RobotNode`)."""
+
+    robot: str
+
+    def report(self, robots: Sequence[str], identities: Sequence[str], scores: Any, pose: Any = None,
+               stamp: float | None = None, positions: Any = None) -> Any:
+        """Send one score report; returns the :class:`~gazesel.fleet.messages.ScoreReport`."""
+        ...
+
+    def poll(self, timeout: float = 0.0) -> Sequence[Any]:
+        """The selection messages received since the last poll (``assignment`` holds the latest)."""
+        ...
+
+
+@runtime_checkable
+class FleetPoses(Protocol):
+    """A pose source: ``get(robot)`` is a stamped pose (``as_array()``) or an ``(x, y, yaw)``
+    array, raising ``LookupError`` when unknown or stale (:class:`~gazesel.hw.pose.PoseSource`)."""
+
+    def get(self, robot: str) -> Any:
+        """The pose of ``robot``."""
+        ...
+
+
+@runtime_checkable
+class Feedback(Protocol):
+    """Speech and approach of the robot (:class:`~gazesel.hw.feedback.SelectionFeedback`)."""
+
+    def update(self, identity: Hashable | None, *, robot_pose: Any = None, face: Any = None, person: Any = None,
+               bumped: bool | None = None, now: float | None = None) -> Any:
+        """One control step for the selection held; returns a :class:`~gazesel.hw.feedback.FeedbackStep`."""
+        ...
+
+    def halt(self) -> Any:
+        """Stop the robot now."""
+        ...
+
+
+@runtime_checkable
+class NameSpeaker(Protocol):
+    """Says a name (:class:`~gazesel.hw.feedback.Speaker`)."""
+
+    def say(self, text: str) -> Any:
+        """Say ``text``; returns a :class:`~gazesel.hw.feedback.SpeechResult`."""
+        ...
+
+
+@runtime_checkable
+class ClockedRobot(Protocol):
+    """A simulated robot advanced to the loop's clock (:class:`~gazesel.hw.twin.SimRobot`)."""
+
+    def step_to(self, t: float) -> Any:
+        """Advance the simulation to ``t`` seconds."""
+        ...
+
+
+@runtime_checkable
+class PosePublisher(Protocol):
+    """Publishes this robot's pose for the fleet (:class:`~gazesel.hw.pose.ZenohPosePublisher`)."""
+
+    def publish(self, pose: Any, stamp: float) -> Any:
+        """Publish ``pose`` ``(x, y, yaw)`` measured at ``stamp``."""
+        ...
+
+
+@runtime_checkable
+class StepPublisher(Protocol):
+    """Publishes every :class:`RobotStep` (:class:`~gazesel.ros2.rep155.Rep155Publisher`)."""
+
+    def publish(self, step: "RobotStep") -> Any:
+        """Publish what ``step`` saw and did."""
+        ...
 
 
 def load_fleet_poses(path: str | Path) -> dict[str, tuple[float, float, float]]:
@@ -190,7 +286,7 @@ class CaptureFrames:
     def open(self) -> None:
         if self._cap is not None:
             return
-        if not self.is_camera and not Path(self.source).is_file():
+        if not isinstance(self.source, int) and not Path(self.source).is_file():
             raise FileNotFoundError(f"source: no such video file {str(self.source)!r}")
         from ..vision._models import import_cv2
 
@@ -304,18 +400,18 @@ class RobotLoop:
 
     def __init__(
         self,
-        node: Any,
-        perception: Any,
-        poses: Any,
+        node: ReportingNode,
+        perception: PerceptionSource,
+        poses: FleetPoses,
         *,
         robots: Sequence[str] | None = None,
-        feedback: Any = None,
-        speaker: Any = None,
-        sim: Any = None,
+        feedback: Feedback | None = None,
+        speaker: NameSpeaker | None = None,
+        sim: ClockedRobot | None = None,
         clock: Callable[[], float] = time.monotonic,
-        publisher: Any = None,
+        publisher: PosePublisher | None = None,
         reporting: Any = None,
-        ros2: Any = None,
+        ros2: StepPublisher | None = None,
     ) -> None:
         from .reporter import ReportingConfig
 

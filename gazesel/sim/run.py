@@ -147,6 +147,8 @@ class _Fleet:
         self.kind = kind
         self.timeout = timeout
         self._closers: list[Any] = []
+        server_ep: Any
+        robot_eps: list[Any]
         if kind == "inproc":
             from ..fleet.transport import InProcessBus
 
@@ -325,7 +327,7 @@ def run(
 
     sc = scenario
     n_r, n_p = sc.n_robots, len(sc.people)
-    names = list(sc.robot_names)
+    names = list(sc.robot_names or ())  # a Scenario always fills them in
     ids = list(sc.identities)
     dt = 1.0 / float(fps)
     # the noise depends on the trial (seed and scenario), never on the method: see streams.py
