@@ -51,8 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenarios", default="abcdef")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--jsonl", metavar="OUT", help="write one JSON line per trial")
-    ap.add_argument("--against", nargs="+", metavar=("FILE", "LABEL"),
-                    help="pair with the trials of an earlier --jsonl (and call them LABEL)")
+    ap.add_argument("--against", nargs="+", metavar="FILE [LABEL [METHOD]]",
+                    help="pair with the trials of METHOD (default gazesel) in an earlier --jsonl, called LABEL")
     args = ap.parse_args(argv)
     from gazesel.sim.stats import format_rate, paired_sign_test
 
@@ -77,11 +77,12 @@ def main(argv: list[str] | None = None) -> int:
         by.setdefault(r["spec"], {})[(r["scenario"], r["seed"])] = r
     if args.against:
         label = args.against[1] if len(args.against) > 1 else "earlier"
+        wanted = args.against[2] if len(args.against) > 2 else "gazesel"
         with open(args.against[0]) as f:
             old = [json.loads(line) for line in f if line.strip()]
         keys = set(next(iter(by.values())))
         by[label] = {(r["scenario"], r["seed"]): r for r in old if (r["scenario"], r["seed"]) in keys
-                     and r["noise"] == args.noise}
+                     and r["noise"] == args.noise and r["method"] == wanted}
         if set(by[label]) != keys:
             raise SystemExit(f"--against: {args.against[0]} lacks {len(keys - set(by[label]))} of these trials")
     keys = sorted(next(iter(by.values())))
