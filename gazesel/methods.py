@@ -60,6 +60,12 @@ _PARTS: dict[str, type] = {
     "approach": ApproachConfig,
 }
 
+class _Keep:
+    """The default of :meth:`Method.replace`'s ``smoothing``: keep it (``None`` turns it off)."""
+
+
+_KEEP = _Keep()
+
 MAX_METHOD_BYTES = 1 << 20
 """The largest method file :func:`load_method` reads (1 MiB; a method is about 2 KB)."""
 
@@ -90,8 +96,17 @@ class Method:
             if not isinstance(value, cls):
                 raise TypeError(f"{part}: expected a {cls.__name__}, got {type(value).__name__}")
 
-    def replace(self, **changes: Any) -> "Method":
-        """A copy with whole parts (or ``name``) replaced: ``PAPER.replace(name="x", smoothing=SmoothingConfig())``."""
+    def replace(self, *, name: str | None = None, perception: PerceptionConfig | None = None,
+                tracker: TrackerConfig | None = None, smoothing: SmoothingConfig | None | _Keep = _KEEP,
+                reporting: ReportingConfig | None = None, server: ServerConfig | None = None,
+                approach: ApproachConfig | None = None) -> "Method":
+        """A copy with whole parts (or ``name``) replaced, e.g.
+        ``PAPER.replace(name="x", smoothing=SmoothingConfig())`` (``smoothing=None``: off)."""
+        changes: dict[str, Any] = {k: v for k, v in (("name", name), ("perception", perception), ("tracker", tracker),
+                                                      ("reporting", reporting), ("server", server),
+                                                      ("approach", approach)) if v is not None}
+        if not isinstance(smoothing, _Keep):
+            changes["smoothing"] = smoothing
         return dataclasses.replace(self, **changes)
 
     # ------------------------------------------------------------------ files
@@ -144,7 +159,7 @@ class Method:
                 current = cfg_cls()
             parts[part] = _config(cfg_cls, current, given, where)
         try:
-            return cls(name=name, **{p: getattr(base, p) for p in _PARTS}).replace(**parts)
+            return dataclasses.replace(cls(name=name, **{p: getattr(base, p) for p in _PARTS}), **parts)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{source}: {exc}") from None
 
