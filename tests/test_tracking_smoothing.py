@@ -1,12 +1,24 @@
-"""Smoothing of each track's world face pose and theta: off is the paper, Kalman is optional."""
+"""Smoothing of each track's world face pose and theta: off is the paper, Kalman is optional.
+
+The Kalman filter is checked against ``filterpy.kalman.KalmanFilter`` (a dev dependency, the
+reference) set up as one 2d-state filter over all components.
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import subprocess
+import sys
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from filterpy_reference import FilterpyReference
 from gazesel.geometry import wrap_angle
-from gazesel.tracking import FaceTracker, KalmanFilterFactory, NoFilterFactory
+from gazesel.tracking import FaceTracker, KalmanFilterFactory, NoFilterFactory, SmoothingConfig
 
 NAMES = ["Mary", "Andy"]
 BOX = [[0.0, 0.0, 10.0, 10.0]]
@@ -18,8 +30,7 @@ def circular_error(a, b):
 
 def test_without_a_filter_the_track_reports_each_measurement_exactly():
     rng = np.random.default_rng(0)
-    tr = FaceTracker(NAMES)
-    assert isinstance(tr.filter_factory, NoFilterFactory)
+    tr = FaceTracker(NAMES, filter_factory=NoFilterFactory())
     for _ in range(10):
         pose = rng.uniform(-3, 3, 3)
         theta = rng.uniform(-3, 3)
@@ -120,9 +131,214 @@ def test_the_filter_factory_is_swappable():
 
 
 def test_kalman_factory_rejects_bad_numbers():
-    with pytest.raises(ValueError, match=r"position_std: expected a positive"):
-        KalmanFilterFactory(position_std=0)
-    with pytest.raises(TypeError, match=r"dt: expected a positive number"):
+    with pytest.raises(TypeError, match=r"dt: expected a number, got str"):
         KalmanFilterFactory(dt="1")
+    with pytest.raises(ValueError, match=r"position_std: expected a positive finite number of metres, got 0"):
+        KalmanFilterFactory(position_std=0)
     with pytest.raises(ValueError, match=r"angular: expected 3 flags"):
         KalmanFilterFactory().create_filter(np.zeros(3), [True])
+    with pytest.raises(TypeError, match=r"position_sd: not a smoothing parameter; expected one of position_std, "):
+        KalmanFilterFactory(position_sd=0.1)
+    with pytest.raises(TypeError, match=r"config: expected a SmoothingConfig or None, got dict"):
+        KalmanFilterFactory({"dt": 0.1})
+    with pytest.raises(ValueError, match=r"z0: expected finite numbers"):
+        KalmanFilterFactory().create_filter(np.array([0.0, np.nan]), [False, False])
+    with pytest.raises(ValueError, match=r"z0: expected at least one component"):
+        KalmanFilterFactory().create_filter(np.zeros(0), [])
+    f = KalmanFilterFactory().create_filter(np.zeros(3), [False, False, True])
+    with pytest.raises(ValueError, match=r"z: expected 3 components to match the filter, got 2"):
+        f.update(np.zeros(2))
+    with pytest.raises(ValueError, match=r"z: expected finite numbers"):
+        f.update(np.array([0.0, np.inf, 0.0]))
+    with pytest.raises(ValueError, match=r"dt: expected a non-negative finite number of seconds, got -0.1"):
+        f.predict(-0.1)
+    np.testing.assert_array_equal(f.estimate, np.zeros(3))  # refused input left the filter as it was
+
+
+# ------------------------------------------------------------------------- SmoothingConfig
+
+FIELDS = [f.name for f in dataclasses.fields(SmoothingConfig)]
+
+
+def test_smoothing_config_defaults_are_gazesels_numbers_in_si_units():
+    c = SmoothingConfig()
+    assert dataclasses.asdict(c) == {
+        "position_std": 0.10,
+        "angle_std": math.radians(3.9),
+        "acceleration_std": 2.0,
+        "angular_acceleration_std": 0.3,
+        "initial_speed_std": 1.0,
+        "initial_angular_speed_std": 2.0,
+        "dt": 1.0 / 30.0,
+    }
+    assert KalmanFilterFactory().config == c
+
+
+UNITS = {
+    "position_std": "metres",
+    "angle_std": "radians",
+    "acceleration_std": "m/s\\^2",
+    "angular_acceleration_std": "rad/s\\^2",
+    "initial_speed_std": "m/s",
+    "initial_angular_speed_std": "rad/s",
+    "dt": "seconds",
+}
+
+
+@pytest.mark.parametrize("name", FIELDS)
+@pytest.mark.parametrize("bad", [0, -1.5, float("nan"), float("inf"), -float("inf")])
+def test_smoothing_config_refuses_each_bad_number_by_name(name, bad):
+    message = f"^{name}: expected a positive finite number of {UNITS[name]}, got {bad!r}$"
+    with pytest.raises(ValueError, match=message):
+        SmoothingConfig(**{name: bad})
+    with pytest.raises(ValueError, match=message):
+        KalmanFilterFactory(**{name: bad})
+
+
+@pytest.mark.parametrize("name", FIELDS)
+@pytest.mark.parametrize("bad", [True, np.bool_(False), "0.1", None, 1j, [0.1]])
+def test_smoothing_config_refuses_each_non_number_by_name(name, bad):
+    with pytest.raises(TypeError, match=f"^{name}: expected a number, got "):
+        SmoothingConfig(**{name: bad})
+
+
+def test_smoothing_config_stores_plain_floats_and_round_trips_through_the_factory():
+    c = SmoothingConfig(position_std=1, dt=np.float32(0.5), angle_std=np.int64(2))
+    assert all(type(getattr(c, n)) is float for n in FIELDS)
+    assert (c.position_std, c.dt, c.angle_std) == (1.0, 0.5, 2.0)
+    assert SmoothingConfig(**dataclasses.asdict(c)) == c
+    f = c.factory()
+    assert isinstance(f, KalmanFilterFactory) and f.config is c
+    assert f == KalmanFilterFactory(c) and hash(f) == hash(KalmanFilterFactory(c))
+    assert f != KalmanFilterFactory()
+    g = KalmanFilterFactory(c, dt=0.25)
+    assert g.config == dataclasses.replace(c, dt=0.25) and c.dt == 0.5
+    assert KalmanFilterFactory(angle_std=0.05).config == SmoothingConfig(angle_std=0.05)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.dt = 1.0  # type: ignore[misc]
+    assert "SmoothingConfig(position_std=1.0" in repr(f)
+
+
+def test_the_default_step_is_the_configs_dt():
+    f = KalmanFilterFactory(dt=0.5).create_filter(np.array([0.0]), [False])
+    f.predict(0.5)
+    f.update(np.array([1.0]))  # the first predict correlated position and speed
+    v = float(f.velocity[0])
+    assert v > 0
+    before = float(f.estimate[0])
+    f.predict(None)
+    assert float(f.estimate[0]) == pytest.approx(before + 0.5 * v, rel=1e-15)
+
+
+def test_the_filter_runs_without_filterpy():
+    # filterpy is the tests' reference, not a dependency of the library: block its import.
+    code = (
+        "import sys; sys.modules['filterpy'] = None; sys.modules['filterpy.kalman'] = None\n"
+        "import numpy as np\n"
+        "from gazesel.tracking import FaceTracker, KalmanFilterFactory\n"
+        "tr = FaceTracker(['a'], filter_factory=KalmanFilterFactory())\n"
+        "for i in range(5):\n"
+        "    u = tr.update([[0, 0, 10, 10]], poses=[[1.0, 2.0, 3.1]], thetas=[0.2])\n"
+        "assert np.allclose(u.track(0).pose, [1.0, 2.0, 3.1])\n"
+        "assert 'filterpy' not in sys.modules or sys.modules['filterpy'] is None\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+
+
+# ------------------------------------------------------------------ reference: filterpy
+
+def _near_seam():
+    # angles a hair either side of +-pi, exactly +-pi, and any angle (also beyond one turn)
+    hair = st.floats(-1e-9, 1e-9, allow_nan=False)
+    return st.one_of(
+        st.builds(lambda e: math.pi + e, hair),
+        st.builds(lambda e: -math.pi + e, hair),
+        st.sampled_from([math.pi, -math.pi, 0.0]),
+        st.floats(-3 * math.pi, 3 * math.pi, allow_nan=False),
+        st.builds(lambda s, e: s * (math.pi - e), st.sampled_from([-1.0, 1.0]), st.floats(0.0, 0.3)),
+    )
+
+
+@st.composite
+def sequences(draw, low=0.01, high=10.0):
+    d = draw(st.integers(1, 4))
+    angular = draw(st.lists(st.booleans(), min_size=d, max_size=d))
+    numbers = st.floats(low, high, allow_nan=False, allow_infinity=False)
+    config = SmoothingConfig(**{n: draw(numbers) for n in FIELDS if n != "dt"}, dt=draw(st.floats(1e-3, 1.0)))
+
+    def measurement():
+        return [draw(_near_seam()) if a else draw(st.floats(-50.0, 50.0)) for a in angular]
+
+    z0 = measurement()
+    steps = []
+    for _ in range(draw(st.integers(1, 40))):
+        dt = draw(st.one_of(st.none(), st.floats(1e-3, 2.0)))
+        steps.append((dt, measurement() if draw(st.floats(0, 1)) < 0.85 else None))  # None: a missed frame
+    return config, z0, angular, steps
+
+
+AGREEMENT = 1e-11
+"""Largest difference allowed from filterpy, relative to the largest magnitude the quantity
+(estimate, or velocity) has had so far in the sequence: both filters round differently
+(filterpy's BLAS products may fuse multiply and add), and the Joseph form's ``I - KH``
+amplifies rounding when a measurement is much more precise than the prediction."""
+
+
+class Agreement:
+    """Checks one filter against the reference at every step of a sequence."""
+
+    def __init__(self, ours, ref, angular):
+        self.ours, self.ref, self.angular = ours, ref, np.asarray(angular, bool)
+        self.estimate_scale = self.velocity_scale = 1.0
+        self.check()
+
+    def saw(self, z):
+        self.estimate_scale = max(self.estimate_scale, 1.0 + float(np.max(np.abs(z))))
+
+    def check(self):
+        ours, ref, angular = self.ours, self.ref, self.angular
+        self.saw(ref.estimate)
+        self.velocity_scale = max(self.velocity_scale, 1.0 + float(np.max(np.abs(ref.velocity))))
+        diff = ours.estimate - ref.estimate
+        diff[angular] = wrap_angle(diff[angular])  # +pi and -pi are one angle
+        assert np.max(np.abs(diff)) <= AGREEMENT * self.estimate_scale, (ours.estimate, ref.estimate)
+        dv = np.max(np.abs(ours.velocity - ref.velocity))
+        assert dv <= AGREEMENT * self.velocity_scale, (ours.velocity, ref.velocity)
+        assert np.all(ours.estimate[angular] > -np.pi) and np.all(ours.estimate[angular] <= np.pi)
+
+
+@settings(max_examples=300, deadline=None)
+@given(sequences())
+def test_kalman_filter_agrees_with_filterpy(seq):
+    pytest.importorskip("filterpy.kalman", reason="filterpy (the dev extra) is the reference of this test")
+    config, z0, angular, steps = seq
+    ours = config.factory().create_filter(np.array(z0), angular)
+    agreement = Agreement(ours, FilterpyReference(config, z0, angular), angular)
+    for dt, z in steps:
+        ours.predict(dt)
+        agreement.ref.predict(dt)
+        agreement.check()
+        if z is not None:
+            agreement.saw(z)
+            ours.update(np.array(z))
+            agreement.ref.update(z)
+            agreement.check()
+
+
+def test_the_agreement_check_catches_a_wrong_filter():
+    # the check is not vacuous: a filter whose measurement noise is 1 % off is caught
+    pytest.importorskip("filterpy.kalman", reason="filterpy (the dev extra) is the reference of this test")
+    config = SmoothingConfig()
+    z0 = [1.0, 2.0, 3.0]
+    wrong = dataclasses.replace(config, position_std=config.position_std * 1.01)
+    ours = wrong.factory().create_filter(np.array(z0), [False, False, True])
+    agreement = Agreement(ours, FilterpyReference(config, z0, [False, False, True]), [False, False, True])
+    ours.predict(None)
+    agreement.ref.predict(None)
+    with pytest.raises(AssertionError):
+        ours.update(np.array([1.5, 2.5, -3.0]))
+        agreement.ref.update([1.5, 2.5, -3.0])
+        agreement.check()

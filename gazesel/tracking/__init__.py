@@ -4,17 +4,17 @@
 observations, world poses, gaze offsets and payloads) into tracks with ids that persist,
 a confirmed ("effective") flag, and identities matched optimally so that no identity is
 held by two tracks. Optional smoothing of each track's pose and gaze offset is swappable
-(:class:`NoFilterFactory`, the paper's behaviour, or :class:`KalmanFilterFactory`).
+(:class:`NoFilterFactory`, the paper's behaviour, or :class:`KalmanFilterFactory`, whose
+numbers are a :class:`SmoothingConfig`).
 
-Only numpy and the assignment solver are needed; filterpy is imported when a
-:class:`KalmanFilterFactory` is built.
+Only numpy and the assignment solver are needed.
 """
 
 from __future__ import annotations
 
 from .association import as_boxes, associate, association_cost, box_centres, in_search_area, search_area
 from .identity import IdentityWindow, check_confidence_matrix, match_identities
-from .smoothing import FilterFactory, KalmanFilterFactory, NoFilter, NoFilterFactory, PoseFilter
+from .smoothing import FilterFactory, KalmanFilterFactory, NoFilter, NoFilterFactory, PoseFilter, SmoothingConfig
 from .tracker import FaceTracker, Track, TrackerConfig, TrackUpdate
 
 __all__ = [
@@ -25,6 +25,7 @@ __all__ = [
     "NoFilter",
     "NoFilterFactory",
     "PoseFilter",
+    "SmoothingConfig",
     "Track",
     "TrackUpdate",
     "TrackerConfig",

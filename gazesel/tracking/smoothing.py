@@ -13,22 +13,35 @@ builds one filter per track and per vector::
 :func:`gazesel.geometry.wrap_angle` before the update, and their estimate is wrapped after
 every step, so a yaw crossing +-pi is smoothed through the seam, not the long way round.
 
-:class:`NoFilterFactory` (the default of :class:`~gazesel.tracking.FaceTracker`) reports
-the last measurement unchanged: the paper's behaviour. :class:`KalmanFilterFactory` runs a
-constant-velocity Kalman filter per component with :mod:`filterpy` (the ``vision`` extra),
-imported when the factory is built, never at import.
+:class:`NoFilterFactory` reports the last measurement unchanged: the paper's behaviour. :class:`KalmanFilterFactory` runs a
+constant-velocity Kalman filter per component, its numbers held by a
+:class:`SmoothingConfig`. The filter needs numpy only. Components are independent (diagonal
+measurement and process noise, one position-velocity block per component), so each is a
+2x2 filter; predict is ``x = Fx, P = FPF' + Q`` and update uses the Joseph form
+``P = (I - KH) P (I - KH)' + KRK'``, the equations of ``filterpy.kalman.KalmanFilter``, which
+``tests/test_tracking_smoothing.py`` checks it against.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from typing import Any, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import as_real_array, check_finite, check_number
 from ..geometry import wrap_angle
 
-__all__ = ["PoseFilter", "FilterFactory", "NoFilter", "NoFilterFactory", "KalmanFilterFactory"]
+__all__ = [
+    "PoseFilter",
+    "FilterFactory",
+    "NoFilter",
+    "NoFilterFactory",
+    "SmoothingConfig",
+    "KalmanFilterFactory",
+]
 
 
 @runtime_checkable
@@ -87,123 +100,178 @@ class NoFilterFactory:
         return "NoFilterFactory()"
 
 
-def _positive(value: Any, name: str) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name}: expected a positive number, got {type(value).__name__}")
-    v = float(value)
-    if not np.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
-    return v
+@dataclasses.dataclass(frozen=True)
+class SmoothingConfig:
+    """The numbers of the constant-velocity track filter (SI units, angles in radians).
+
+    Every field is a positive finite number, stored as ``float``; the defaults are
+    gazesel's, fixed numbers that never depend on a simulation's true noise.
+
+    * ``position_std`` — measurement noise of a linear component (m): gazesel's measured
+      face location accuracy (docs/accuracy.md).
+    * ``angle_std`` — measurement noise of an angular component (rad): gazesel's measured
+      head-pose yaw accuracy, 3.9 degrees (docs/accuracy.md).
+    * ``acceleration_std`` — process noise of a linear component (m/s^2): walking people.
+    * ``angular_acceleration_std`` — process noise of an angular component (rad/s^2): a gaze
+      held on one robot for seconds.
+    * ``initial_speed_std`` — prior on a new track's linear speed (m/s).
+    * ``initial_angular_speed_std`` — prior on a new track's angular speed (rad/s).
+    * ``dt`` — the step (s) used when the tracker is updated without timestamps: one frame
+      of a 30 fps camera.
+    """
+
+    position_std: float = 0.10
+    angle_std: float = math.radians(3.9)
+    acceleration_std: float = 2.0
+    angular_acceleration_std: float = 0.3
+    initial_speed_std: float = 1.0
+    initial_angular_speed_std: float = 2.0
+    dt: float = 1.0 / 30.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, check_number(getattr(self, f.name), f.name, unit=_UNITS[f.name]))
+
+    def factory(self) -> "KalmanFilterFactory":
+        """The :class:`KalmanFilterFactory` that builds filters with these numbers."""
+        return KalmanFilterFactory(self)
+
+
+_FIELDS = tuple(f.name for f in dataclasses.fields(SmoothingConfig))
+_UNITS = {
+    "position_std": "metres",
+    "angle_std": "radians",
+    "acceleration_std": "m/s^2",
+    "angular_acceleration_std": "rad/s^2",
+    "initial_speed_std": "m/s",
+    "initial_angular_speed_std": "rad/s",
+    "dt": "seconds",
+}
 
 
 class _KalmanFilter:
-    """A constant-velocity filter over ``d`` components: state ``[z_0..z_{d-1}, v_0..v_{d-1}]``."""
+    """A constant-velocity filter over ``d`` independent components, each a 2x2 filter.
 
-    def __init__(self, factory: "KalmanFilterFactory", z0: NDArray[np.float64], angular: NDArray[np.bool_]) -> None:
-        from filterpy.kalman import KalmanFilter
+    Component ``i`` has the state ``(x_i, v_i)`` and the covariance ``[[a, b], [c, e]]``
+    (kept whole, as a general-matrix filter keeps it). The arithmetic is on Python floats:
+    for the one to three components of a track this is faster than numpy's per-call cost.
+    """
 
+    __slots__ = ("_d", "_angular", "_dt", "_x", "_v", "_p", "_r", "_q")
+
+    def __init__(self, config: SmoothingConfig, z0: NDArray[np.float64], angular: NDArray[np.bool_]) -> None:
         d = z0.shape[0]
         self._d = d
-        self._angular = angular
-        self._factory = factory
-        kf = KalmanFilter(dim_x=2 * d, dim_z=d)
-        kf.x = np.concatenate([_wrap_where(z0, angular), np.zeros(d)]).reshape(-1, 1)
-        kf.H = np.hstack([np.eye(d), np.zeros((d, d))])
-        meas_std = np.where(angular, factory.angle_std, factory.position_std)
-        vel_std = np.where(angular, factory.initial_angular_speed_std, factory.initial_speed_std)
-        kf.R = np.diag(meas_std**2)
-        kf.P = np.diag(np.concatenate([meas_std**2, vel_std**2]))
-        self._accel_var = np.where(angular, factory.angular_acceleration_std, factory.acceleration_std) ** 2
-        self._kf = kf
+        self._angular = [i for i in range(d) if angular[i]]
+        self._dt = config.dt
+        meas_var = [(config.angle_std if a else config.position_std) ** 2 for a in angular.tolist()]
+        vel_var = [(config.initial_angular_speed_std if a else config.initial_speed_std) ** 2 for a in angular.tolist()]
+        self._r = meas_var
+        self._q = [(config.angular_acceleration_std if a else config.acceleration_std) ** 2 for a in angular.tolist()]
+        self._x = _wrap_where(z0, angular).tolist()
+        self._v = [0.0] * d
+        self._p = [[meas_var[i], 0.0, 0.0, vel_var[i]] for i in range(d)]
 
     def predict(self, dt: float | None) -> None:
-        step = self._factory.dt if dt is None else float(dt)
-        d = self._d
-        f = np.eye(2 * d)
-        f[:d, d:] = np.eye(d) * step
-        # Piecewise-constant white acceleration, per component.
-        q = np.zeros((2 * d, 2 * d))
-        q[:d, :d] = np.diag(self._accel_var * step**4 / 4.0)
-        q[:d, d:] = q[d:, :d] = np.diag(self._accel_var * step**3 / 2.0)
-        q[d:, d:] = np.diag(self._accel_var * step**2)
-        self._kf.predict(F=f, Q=q)
+        step = self._dt if dt is None else check_number(dt, "dt", allow_zero=True, unit="seconds")
+        # x = F x, P = F P F' + Q with F = [[1, dt], [0, 1]] and piecewise-constant white
+        # acceleration: Q = q [[dt^4/4, dt^3/2], [dt^3/2, dt^2]].
+        q4, q3, q2 = step**4 / 4.0, step**3 / 2.0, step**2
+        x, v, p = self._x, self._v, self._p
+        for i in range(self._d):
+            x[i] = x[i] + step * v[i]
+            a, b, c, e = p[i]
+            q = self._q[i]
+            fp0, fp1 = a + step * c, b + step * e
+            p[i] = [fp0 + fp1 * step + q * q4, fp1 + q * q3, c + e * step + q * q3, e + q * q2]
         self._wrap_state()
 
     def update(self, z: NDArray[np.float64]) -> None:
-        z = np.asarray(z, dtype=np.float64)
-        hx = self._kf.x[: self._d, 0]
-        innovation = z - hx
-        if self._angular.any():
-            innovation[self._angular] = wrap_angle(innovation[self._angular])
-        # filterpy forms z - Hx itself: hand it the measurement whose innovation is wrapped.
-        self._kf.update((hx + innovation).reshape(-1, 1))
+        zs = np.asarray(z, dtype=np.float64).reshape(-1).tolist()
+        if len(zs) != self._d:
+            raise ValueError(f"z: expected {self._d} components to match the filter, got {len(zs)}")
+        if not all(map(math.isfinite, zs)):
+            raise ValueError(f"z: expected finite numbers, got {zs!r}")
+        x, v, p = self._x, self._v, self._p
+        y = [zs[i] - x[i] for i in range(self._d)]
+        self._wrap(y)
+        for i in range(self._d):
+            a, b, c, e = p[i]
+            r = self._r[i]
+            si = 1.0 / (a + r)
+            k0, k1 = a * si, c * si
+            x[i] = x[i] + k0 * y[i]
+            v[i] = v[i] + k1 * y[i]
+            # Joseph form: (I - KH) P (I - KH)' + K R K', with I - KH = [[1 - k0, 0], [-k1, 1]].
+            m = 1.0 - k0
+            ma, mb = m * a, m * b
+            n0, n1 = c - k1 * a, e - k1 * b
+            kr0, kr1 = k0 * r, k1 * r
+            p[i] = [ma * m + kr0 * k0, ma * -k1 + mb + kr0 * k1, n0 * m + kr1 * k0, n0 * -k1 + n1 + kr1 * k1]
         self._wrap_state()
 
+    def _wrap(self, values: list[float]) -> None:
+        """Wrap the angular entries of *values* in place (those inside (-pi, pi] are kept as is)."""
+        out = [i for i in self._angular if not (-math.pi < values[i] <= math.pi)]
+        if out:
+            wrapped = wrap_angle(np.array([values[i] for i in out])).tolist()
+            for i, w in zip(out, wrapped):
+                values[i] = w
+
     def _wrap_state(self) -> None:
-        if self._angular.any():
-            head = self._kf.x[: self._d, 0]
-            head[self._angular] = wrap_angle(head[self._angular])
-            self._kf.x[: self._d, 0] = head
+        self._wrap(self._x)
 
     @property
     def estimate(self) -> NDArray[np.float64]:
-        return np.array(self._kf.x[: self._d, 0], dtype=np.float64, copy=True)
+        return np.array(self._x, dtype=np.float64)
 
     @property
     def velocity(self) -> NDArray[np.float64]:
-        return np.array(self._kf.x[self._d :, 0], dtype=np.float64, copy=True)
+        """The velocity estimate (units per second), one entry per component."""
+        return np.array(self._v, dtype=np.float64)
 
 
 class KalmanFilterFactory:
-    """Constant-velocity Kalman filters (filterpy), one per track and measurement vector.
+    """Constant-velocity Kalman filters, one per track and measurement vector.
 
-    Every number is in SI units: ``position_std`` (m) and ``angle_std`` (rad) are the
-    measurement noise of linear and angular components (defaults: the paper's mean face
-    location error, 17.68 cm, and mean pose error, 12 degrees, section IV-B);
-    ``acceleration_std`` (m/s^2) and ``angular_acceleration_std`` (rad/s^2) the process
-    noise; ``initial_speed_std`` (m/s) and ``initial_angular_speed_std`` (rad/s) the prior
-    on the velocity of a new track; ``dt`` (s) the step used when the tracker is updated
-    without timestamps (default 1/30 s, one frame of a 30 fps camera).
-
-    Raises ``ImportError`` naming the extra to install when filterpy is missing.
+    Built from a :class:`SmoothingConfig` (default: gazesel's numbers), with keyword
+    overrides of its fields: ``KalmanFilterFactory(angle_std=0.05)`` or
+    ``KalmanFilterFactory(config, dt=0.1)``; :attr:`config` gives the numbers back.
     """
 
-    def __init__(
-        self,
-        *,
-        position_std: float = 0.1768,
-        angle_std: float = float(np.deg2rad(12.0)),
-        acceleration_std: float = 2.0,
-        angular_acceleration_std: float = 8.0,
-        initial_speed_std: float = 1.0,
-        initial_angular_speed_std: float = 2.0,
-        dt: float = 1.0 / 30.0,
-    ) -> None:
-        try:
-            import filterpy.kalman  # noqa: F401
-        except ImportError as exc:  # pragma: no cover - filterpy is in the vision extra
-            raise ImportError(
-                "KalmanFilterFactory needs filterpy: install gazesel with the 'vision' extra "
-                "(pip install 'gazesel[vision]')"
-            ) from exc
-        self.position_std = _positive(position_std, "position_std")
-        self.angle_std = _positive(angle_std, "angle_std")
-        self.acceleration_std = _positive(acceleration_std, "acceleration_std")
-        self.angular_acceleration_std = _positive(angular_acceleration_std, "angular_acceleration_std")
-        self.initial_speed_std = _positive(initial_speed_std, "initial_speed_std")
-        self.initial_angular_speed_std = _positive(initial_angular_speed_std, "initial_angular_speed_std")
-        self.dt = _positive(dt, "dt")
+    __slots__ = ("_config",)
+
+    def __init__(self, config: SmoothingConfig | None = None, /, **numbers: float) -> None:
+        if config is None:
+            config = SmoothingConfig()
+        elif not isinstance(config, SmoothingConfig):
+            raise TypeError(f"config: expected a SmoothingConfig or None, got {type(config).__name__}")
+        unknown = sorted(set(numbers) - set(_FIELDS))
+        if unknown:
+            raise TypeError(f"{unknown[0]}: not a smoothing parameter; expected one of {', '.join(_FIELDS)}")
+        self._config = dataclasses.replace(config, **numbers) if numbers else config
+
+    @property
+    def config(self) -> SmoothingConfig:
+        """The numbers of the filters this factory builds."""
+        return self._config
 
     def create_filter(self, z0: NDArray[np.float64], angular: Sequence[bool]) -> _KalmanFilter:
-        z = np.asarray(z0, dtype=np.float64).reshape(-1)
+        z = check_finite(as_real_array(z0, "z0"), "z0").reshape(-1)
+        if z.shape[0] == 0:
+            raise ValueError("z0: expected at least one component, got none")
         a = np.asarray(angular, dtype=bool).reshape(-1)
         if a.shape != z.shape:
             raise ValueError(f"angular: expected {z.shape[0]} flags to match z0, got {a.shape[0]}")
-        return _KalmanFilter(self, z, a)
+        return _KalmanFilter(self._config, z, a)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, KalmanFilterFactory):
+            return NotImplemented
+        return self._config == other._config
+
+    def __hash__(self) -> int:
+        return hash(self._config)
 
     def __repr__(self) -> str:
-        return (
-            f"KalmanFilterFactory(position_std={self.position_std:g}, angle_std={self.angle_std:g}, "
-            f"acceleration_std={self.acceleration_std:g}, angular_acceleration_std={self.angular_acceleration_std:g}, "
-            f"dt={self.dt:g})"
-        )
+        return f"KalmanFilterFactory({self._config!r})"
