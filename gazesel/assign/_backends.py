@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -175,10 +175,10 @@ def available_backends() -> list[str]:
     return names
 
 
-def choose_backend(env: dict[str, str] | None = None) -> Backend:
+def choose_backend(env: Mapping[str, str] | None = None) -> Backend:
     """The backend picked by ``GAZESEL_ASSIGN_BACKEND`` (see the module docstring)."""
-    env = os.environ if env is None else env
-    want = env.get(ENV_VAR, "auto").strip().lower() or "auto"
+    source: Mapping[str, str] = os.environ if env is None else env
+    want = source.get(ENV_VAR, "auto").strip().lower() or "auto"
     if want == "auto":
         for name in PREFERENCE:
             try:

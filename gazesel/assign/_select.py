@@ -119,8 +119,9 @@ def select(
     if order not in ORDERS:
         raise ValueError(f"order: expected one of {ORDERS}, got {order!r}")
     n_r, n_h = s.shape
-    r_labels = list(range(n_r)) if robots is None else check_label_list(robots, n_r, "robots")
-    h_labels = list(range(n_h)) if identities is None else check_label_list(identities, n_h, "identities")
+    r_labels: list[Hashable] = list(range(n_r)) if robots is None else check_label_list(robots, n_r, "robots")
+    h_labels: list[Hashable] = (list(range(n_h)) if identities is None
+                                else check_label_list(identities, n_h, "identities"))
 
     admissible = (s > 0.0) & (s >= t)
     candidate = admissible if order == "mask" else (s > 0.0)  # a tracked 0 never adds to the total
@@ -187,8 +188,9 @@ def select_sparse(
     t = _check_threshold(threshold)
     if order not in ORDERS:
         raise ValueError(f"order: expected one of {ORDERS}, got {order!r}")
-    r_labels = list(range(n_r)) if robots is None else check_label_list(robots, n_r, "robots")
-    h_labels = list(range(n_h)) if identities is None else check_label_list(identities, n_h, "identities")
+    r_labels: list[Hashable] = list(range(n_r)) if robots is None else check_label_list(robots, n_r, "robots")
+    h_labels: list[Hashable] = (list(range(n_h)) if identities is None
+                                else check_label_list(identities, n_h, "identities"))
     if r.size > 1:
         _check_unique_pairs(r, c, n_r, n_h)
     admissible = (s > 0.0) & (s >= t)
@@ -321,9 +323,9 @@ def max_weight_matching(
     used_r, r_i = np.unique(rows, return_inverse=True)
     used_c, c_i = np.unique(cols, return_inverse=True)
     nr, nc = used_r.size, used_c.size
-    components = getattr(backend, "bipartite_components", None)
-    if components is None:  # scipy's (a backend without its own)
-        from ._backends import scipy_bipartite_components as components
+    from ._backends import scipy_bipartite_components
+
+    components = getattr(backend, "bipartite_components", None) or scipy_bipartite_components  # scipy's by default
     n_comp, label = components(nr, nc, r_i, c_i)
     comp = label[r_i]
     robots_in = np.bincount(label[:nr], minlength=n_comp)

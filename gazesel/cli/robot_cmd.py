@@ -126,9 +126,9 @@ def _format(robot: str, upd: Any, as_json: bool) -> str:
         if position is not None:
             out["position"] = [float(position[0]), float(position[1])]
         return json.dumps(out)
-    if identity is None:
+    if e is None or e.identity is None:
         return f"seq {upd.seq}: {robot} is not selected"
-    return f"seq {upd.seq}: {robot} is selected by {identity} ({format_number(score)})"
+    return f"seq {upd.seq}: {robot} is selected by {e.identity} ({format_number(e.score)})"
 
 
 def _driver_name(args: argparse.Namespace) -> str | None:

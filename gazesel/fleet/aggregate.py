@@ -23,7 +23,7 @@ names the stored reports larger than a new one that must go (largest first) for 
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -431,6 +431,7 @@ class ScoreAggregator:
         m = np.full((ur.size, uc.size), -1.0)
         m[ri, rj] = cm
         sel = select(w, threshold=t, order=order)
-        pi = np.array([ur[p.robot] for p in sel.pairs], dtype=np.intp)
-        pj = np.array([uc[p.identity] for p in sel.pairs], dtype=np.intp)
-        return pi, pj, np.array([m[p.robot, p.identity] for p in sel.pairs], dtype=np.float64)
+        # no labels were given: each pair's robot and identity are its integer indices
+        si = np.array([cast(int, p.robot) for p in sel.pairs], dtype=np.intp)
+        sj = np.array([cast(int, p.identity) for p in sel.pairs], dtype=np.intp)
+        return ur[si].astype(np.intp), uc[sj].astype(np.intp), m[si, sj].astype(np.float64)

@@ -466,7 +466,7 @@ def _entry_dict(e: Assignment) -> dict[str, Any]:
 def _trusted(cls: type, **fields: Any) -> Any:
     """Build a frozen message from values the caller already validated (the server's own
     output: ids from accepted reports, scores from its mean), skipping ``__post_init__``."""
-    obj = object.__new__(cls)
+    obj: Any = object.__new__(cls)
     obj.__dict__.update(fields)  # the frozen dataclasses keep their fields in __dict__ (no slots)
     return obj
 
@@ -626,7 +626,7 @@ def encode_report(report: ScoreReport, secret: bytes | None = None) -> bytes:
     parts = [frame_head, head, scores, tail]
     if key is not None:
         tag = hmac.new(key, b"gazesel/report\x00", hashlib.sha256)
-        for part in (head, scores, tail):
+        for part in (head, scores.data, tail):
             tag.update(part)
         parts.append(pack("hmac") + pack(tag.digest()))
     return b"".join(parts)

@@ -36,6 +36,14 @@ from .server import MAX_SEQ_JUMP, REJECT_REASONS, RESYNC_AFTER, SelectionServer,
 __all__ = ["ReportGate", "ServerNode", "RobotNode"]
 
 
+
+def _pose3(pose: Any) -> tuple[float, float, float]:
+    """``(x, y, yaw)`` of a pose given as any 3 numbers (the report checks them)."""
+    v = np.asarray(pose, dtype=float).reshape(-1)
+    if v.shape != (3,):
+        raise ValueError(f"pose: expected (x, y, yaw), got {v.size} numbers")
+    return float(v[0]), float(v[1]), float(v[2])
+
 class ReportGate:
     """Where report frames enter a :class:`SelectionServer`: decoded, authenticated, matched to
     the robot whose key they came on, then admitted.
@@ -171,7 +179,10 @@ class ServerNode:
         if not cur.seq or not n:
             self._credit = 0.0
             return
-        self._credit = min(self._credit + n * elapsed / self.republish, float(n))
+        period = self.republish
+        if period is None:  # pragma: no cover - the caller checks; kept for the type checker
+            return
+        self._credit = min(self._credit + n * elapsed / period, float(n))
         if self._credit < max(1.0, n / 20.0):
             return
         cur = self.server.selection
@@ -299,7 +310,7 @@ class RobotNode:
             fleet=self.fleet, robot=self.robot, seq=self.seq, epoch=self.epoch,
             stamp=float(self._clock()) if stamp is None else stamp,
             robots=tuple(robots), identities=tuple(identities), scores=scores,
-            pose=None if pose is None else tuple(float(v) for v in np.asarray(pose, dtype=float).reshape(-1)),
+            pose=None if pose is None else _pose3(pose),
             positions=positions,
         )
 

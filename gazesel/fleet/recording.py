@@ -424,7 +424,7 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
         # summary and footer (the writer never finished) are read the same way
         meta, rows, err = _read_stream(fh)
     truncated, note = err is not None, ""
-    if truncated:
+    if err is not None:
         if meta is None:
             why = _break(err)
             if why.startswith("it ends"):

@@ -148,7 +148,7 @@ class ScoreReporter:
         fleet = np.zeros((0, 3)) if fleet_poses is None else np.asarray(fleet_poses, dtype=np.float64)
         if fleet.ndim != 2 or fleet.shape[1] != 3 or not np.all(np.isfinite(fleet)):
             raise ValueError(f"fleet_poses: expected finite (R, 3) robot poses (x, y, yaw), got shape {fleet.shape}")
-        labels = tuple(range(fleet.shape[0])) if robots is None else tuple(robots)
+        labels: tuple[Hashable, ...] = tuple(range(fleet.shape[0])) if robots is None else tuple(robots)
         if len(labels) != fleet.shape[0]:
             raise ValueError(f"robots: expected {fleet.shape[0]} labels (one per fleet pose), got {len(labels)}")
         self._last_t = tt

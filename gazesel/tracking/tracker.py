@@ -241,7 +241,7 @@ class FaceTracker:
             labels: list[Hashable] = list(range(n))
         else:
             try:
-                n_given = len(identities)  # type: ignore[arg-type]
+                n_given = len(identities)
             except TypeError:
                 raise TypeError(
                     f"identities: expected a sequence of labels or a count, got {type(identities).__name__}"
@@ -453,14 +453,14 @@ class FaceTracker:
                 continue
             if tr.hit_streak >= self._config.confirm_after:
                 tr.confirmed = True
-            if obs_mask is not None and obs_mask[di]:
+            if obs_mask is not None and obs_rows is not None and obs_mask[di]:
                 tr.window.add_confidences(obs_rows[di])
-            if pose_arr is not None and pose_ok[di]:
+            if pose_arr is not None and pose_ok is not None and pose_ok[di]:
                 if tr.pose_filter is None:
                     tr.pose_filter = self._factory.create_filter(pose_arr[di], _POSE_ANGULAR)
                 else:
                     tr.pose_filter.update(pose_arr[di])
-            if theta_arr is not None and theta_ok[di]:
+            if theta_arr is not None and theta_ok is not None and theta_ok[di]:
                 z = theta_arr[di : di + 1]
                 if tr.theta_filter is None:
                     tr.theta_filter = self._factory.create_filter(z, _THETA_ANGULAR)

@@ -570,7 +570,7 @@ class Perception:
             return False
         det = self._check_detector
         use_rgb = rgb is not None and hasattr(det, "detect_rgb")
-        region = (rgb if use_rgb else img)[ry0:ry1, rx0:rx1]
+        region = (rgb if rgb is not None and use_rgb else img)[ry0:ry1, rx0:rx1]
         f = _CHECK_FACE_PX / max(x1 - x0, 1.0)
         cv2 = self._cv2_module()
         size = (max(1, int(round(region.shape[1] * f))), max(1, int(round(region.shape[0] * f))))
@@ -682,7 +682,7 @@ class Perception:
         if tracks is None:
             tracks = self.tracker.tracks
         use_rgb = rgb is not None and hasattr(self.roi_detector, "detect_rgb")
-        source = rgb if use_rgb else image
+        source = rgb if rgb is not None and use_rgb else image
         for i, t in enumerate(tracks):
             x0, y0, x1, y1 = t.box if around is None else around[i]
             k = max(s, wide) if (wide is not None and t is not None
@@ -903,8 +903,8 @@ class Perception:
                 votes = v
             else:
                 c = np.zeros((n, k))
-                got = np.asarray(self.gallery.confidences(emb), dtype=np.float64).reshape(len(idx), k)
-                c[idx] = np.where(got > cfg.min_confidence, got, 0.0)
+                rows = np.asarray(self.gallery.confidences(emb), dtype=np.float64).reshape(len(idx), k)
+                c[idx] = np.where(rows > cfg.min_confidence, rows, 0.0)
                 confidences = c
             timings["identify"] = time.perf_counter() - t0
 

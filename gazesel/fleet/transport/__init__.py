@@ -15,6 +15,8 @@ Both hand out endpoints: ``transport.server(fleet)`` for the selection server an
 
 from __future__ import annotations
 
+from typing import Any
+
 from .base import (
     Event,
     NotConnected,
@@ -42,7 +44,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str):  # the Zenoh module is loaded on first use only
+def __getattr__(name: str) -> Any:  # the Zenoh module is loaded on first use only
     if name in ("ZenohConfig", "ZenohTransport"):
         from . import zenoh_transport
 
