@@ -33,10 +33,10 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 
-from filterpy_reference import FilterpyReference  # noqa: E402
-
 from gazesel.geometry import wrap_angle  # noqa: E402
 from gazesel.tracking import SmoothingConfig  # noqa: E402
+
+from filterpy_reference import FilterpyReference  # noqa: E402
 
 SIZES = {3: [False, False, True], 1: [True]}
 
@@ -63,7 +63,7 @@ def _difference(a, b, flags) -> float:
 def _time(f, dts, meas) -> np.ndarray:
     out = np.empty(len(dts))
     clock = time.perf_counter_ns
-    for i, (dt, z) in enumerate(zip(dts, meas)):
+    for i, (dt, z) in enumerate(zip(dts, meas, strict=True)):
         t0 = clock()
         f.predict(dt)
         if z is not None:
@@ -92,7 +92,7 @@ def main() -> None:
             dts, meas = _sequence(rng, angular, 500)
             z0 = meas[0] if meas[0] is not None else np.zeros(d)
             ours, ref = factory.create_filter(np.asarray(z0), angular), FilterpyReference(config, z0, angular)
-            for dt, z in zip(dts, meas):
+            for dt, z in zip(dts, meas, strict=True):
                 ours.predict(dt)
                 ref.predict(dt)
                 if z is not None:
@@ -111,8 +111,8 @@ def main() -> None:
             dts, meas = _sequence(rng, angular, n)
             z0 = np.where(angular, 3.0, 1.0)
             build = {
-                "gazesel": lambda: factory.create_filter(z0, angular),
-                "filterpy": lambda: FilterpyReference(config, z0, angular),
+                "gazesel": lambda z0=z0, angular=angular: factory.create_filter(z0, angular),
+                "filterpy": lambda z0=z0, angular=angular: FilterpyReference(config, z0, angular),
             }
             order = list(build) if r % 2 == 0 else list(build)[::-1]
             for name in order:

@@ -16,9 +16,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from filterpy_reference import FilterpyReference
 from gazesel.geometry import wrap_angle
 from gazesel.tracking import FaceTracker, KalmanFilterFactory, NoFilterFactory, SmoothingConfig
+
+from filterpy_reference import FilterpyReference
 
 NAMES = ["Mary", "Andy"]
 BOX = [[0.0, 0.0, 10.0, 10.0]]

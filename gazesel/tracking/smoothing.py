@@ -13,20 +13,21 @@ builds one filter per track and per vector::
 :func:`gazesel.geometry.wrap_angle` before the update, and their estimate is wrapped after
 every step, so a yaw crossing +-pi is smoothed through the seam, not the long way round.
 
-:class:`NoFilterFactory` reports the last measurement unchanged: the paper's behaviour. :class:`KalmanFilterFactory` runs a
-constant-velocity Kalman filter per component, its numbers held by a
-:class:`SmoothingConfig`. The filter needs numpy only. Components are independent (diagonal
-measurement and process noise, one position-velocity block per component), so each is a
-2x2 filter; predict is ``x = Fx, P = FPF' + Q`` and update uses the Joseph form
-``P = (I - KH) P (I - KH)' + KRK'``, the equations of ``filterpy.kalman.KalmanFilter``, which
-``tests/test_tracking_smoothing.py`` checks it against.
+:class:`NoFilterFactory` reports the last measurement unchanged: the paper's behaviour.
+:class:`KalmanFilterFactory` runs a constant-velocity Kalman filter per component, its
+numbers held by a :class:`SmoothingConfig`. The filter needs numpy only. Components are
+independent (diagonal measurement and process noise, one position-velocity block per
+component), so each is a 2x2 filter; predict is ``x = Fx, P = FPF' + Q`` and update uses
+the Joseph form ``P = (I - KH) P (I - KH)' + KRK'``: the equations of
+``filterpy.kalman.KalmanFilter``, which ``tests/test_tracking_smoothing.py`` checks it against.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Protocol, Sequence, runtime_checkable
+from collections.abc import Sequence
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -132,7 +133,7 @@ class SmoothingConfig:
         for f in dataclasses.fields(self):
             object.__setattr__(self, f.name, check_number(getattr(self, f.name), f.name, unit=_UNITS[f.name]))
 
-    def factory(self) -> "KalmanFilterFactory":
+    def factory(self) -> KalmanFilterFactory:
         """The :class:`KalmanFilterFactory` that builds filters with these numbers."""
         return KalmanFilterFactory(self)
 
@@ -215,7 +216,7 @@ class _KalmanFilter:
         out = [i for i in self._angular if not (-math.pi < values[i] <= math.pi)]
         if out:
             wrapped = wrap_angle(np.array([values[i] for i in out])).tolist()
-            for i, w in zip(out, wrapped):
+            for i, w in zip(out, wrapped, strict=True):
                 values[i] = w
 
     def _wrap_state(self) -> None:
