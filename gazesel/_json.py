@@ -141,8 +141,8 @@ def _json5_too_deep(text: str) -> bool:
         i = m.start()
         ch = text[i]
         if ch == '"' or ch == "'":
-            m = (_DQ_END if ch == '"' else _SQ_END).match(text, i + 1)
-            i = m.end() - 1  # the closing quote (or the last character of an unterminated string)
+            end = (_DQ_END if ch == '"' else _SQ_END).match(text, i + 1)
+            i = (len(text) if end is None else end.end()) - 1  # the closing quote (or the last character of an unterminated string)
         elif ch == "/" and text.startswith("//", i):
             i = text.find("\n", i)
             i = n if i < 0 else i

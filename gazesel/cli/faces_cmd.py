@@ -161,9 +161,10 @@ def run(args: argparse.Namespace) -> int:
         dets = detector_for(image).detect(image)
         landmarks = landmarker.locate(image, dets)
         poses = [estimator.estimate(lm) for lm in landmarks]
-        matches = gallery.identify(embedder.embed(image, dets.xyxy)) if gallery is not None and len(dets) else []
+        matches = (gallery.identify(embedder.embed(image, dets.xyxy))
+                   if gallery is not None and embedder is not None and len(dets) else [])
 
-        faces = []
+        faces: list[dict[str, Any]] = []
         for i in range(len(dets)):
             pose = poses[i]
             m = matches[i] if matches else None

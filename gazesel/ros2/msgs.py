@@ -25,7 +25,7 @@ A ``float64[36]`` is a fixed array and ``T[]`` an unbounded sequence, as in ROS 
 
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 try:
     import cyclonedds.idl.types as _t
@@ -47,6 +47,12 @@ __all__ = [
 
 _f64 = _t.float64
 _f32 = _t.float32
+if TYPE_CHECKING:  # what the IDL annotations hold, for a type checker (cyclonedds reads them at run time)
+    _seq = list
+    _Cov36 = list[float]
+else:
+    _seq = _t.sequence
+    _Cov36 = _t.array[_f64, 36]
 
 
 def _zeros36() -> "list[float]":
@@ -125,14 +131,14 @@ class Pose(IdlStruct, typename=dds_type("geometry_msgs/msg/Pose")):
 class PoseWithCovariance(IdlStruct, typename=dds_type("geometry_msgs/msg/PoseWithCovariance")):
     """The ROS 2 message ``geometry_msgs/msg/PoseWithCovariance``."""
     pose: Pose = field(default_factory=Pose)
-    covariance: _t.array[_f64, 36] = field(default_factory=_zeros36)
+    covariance: _Cov36 = field(default_factory=_zeros36)
 
 
 @dataclass
 class TwistWithCovariance(IdlStruct, typename=dds_type("geometry_msgs/msg/TwistWithCovariance")):
     """The ROS 2 message ``geometry_msgs/msg/TwistWithCovariance``."""
     twist: Twist = field(default_factory=Twist)
-    covariance: _t.array[_f64, 36] = field(default_factory=_zeros36)
+    covariance: _Cov36 = field(default_factory=_zeros36)
 
 
 @dataclass
@@ -162,7 +168,7 @@ class TransformStamped(IdlStruct, typename=dds_type("geometry_msgs/msg/Transform
 @dataclass
 class TFMessage(IdlStruct, typename=dds_type("tf2_msgs/msg/TFMessage")):
     """The ROS 2 message ``tf2_msgs/msg/TFMessage``."""
-    transforms: _t.sequence[TransformStamped] = field(default_factory=list)
+    transforms: _seq[TransformStamped] = field(default_factory=list)
 
 
 # -- hri_msgs 2.x (ROS4HRI, REP-155) ---------------------------------------------------
@@ -170,7 +176,7 @@ class TFMessage(IdlStruct, typename=dds_type("tf2_msgs/msg/TFMessage")):
 class IdsList(IdlStruct, typename=dds_type("hri_msgs/msg/IdsList")):
     """The ROS 2 message ``hri_msgs/msg/IdsList``."""
     header: Header = field(default_factory=Header)
-    ids: _t.sequence[str] = field(default_factory=list)
+    ids: _seq[str] = field(default_factory=list)
 
 
 @dataclass
@@ -221,8 +227,8 @@ class Selection(IdlStruct, typename=dds_type("gazesel_msgs/msg/Selection")):
     fleet: str = ""
     epoch: _t.uint64 = 0
     seq: _t.uint64 = 0
-    alive: _t.sequence[str] = field(default_factory=list)
-    entries: _t.sequence[Assignment] = field(default_factory=list)
+    alive: _seq[str] = field(default_factory=list)
+    entries: _seq[Assignment] = field(default_factory=list)
 
 
 @dataclass

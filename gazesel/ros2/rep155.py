@@ -171,10 +171,9 @@ class Rep155Publisher:
             fid = self.face_id(f.track)
             face_ids.append(fid)
             x0, y0, x1, y1 = (float(v) for v in f.box)
+            xmin, ymin, xmax, ymax = (min(max(v, 0.0), 1.0) for v in (x0 / w, y0 / h, x1 / w, y1 / h))
             roi = msgs.NormalizedRegionOfInterest2D(
-                msgs.Header(stamp, self.prefix + self.camera_frame),
-                *(min(max(v, 0.0), 1.0) for v in (x0 / w, y0 / h, x1 / w, y1 / h)),
-                float(f.confidence))
+                msgs.Header(stamp, self.prefix + self.camera_frame), xmin, ymin, xmax, ymax, float(f.confidence))
             pub = self._roi.get(fid)
             if pub is None:
                 pub = self._roi[fid] = self._dp.publisher(self.topic("humans", "faces", fid, "roi"),

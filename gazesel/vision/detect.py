@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -111,7 +111,7 @@ class Detections:
             index = [int(index)]
         return Detections(self.xyxy[index], self.scores[index])
 
-    def __iter__(self):  # one-row Detections, like supervision
+    def __iter__(self) -> Iterator["Detections"]:  # one-row Detections, like supervision
         return (self[i] for i in range(len(self)))
 
     @property

@@ -129,6 +129,7 @@ def _worker_main(conn: Any, detector_spec: Any, embedder_spec: Any, nice: int) -
             return
         kind, frame, job, payload = msg
         try:
+            value: Any
             if kind == "search":
                 det = detector.detect(payload)
                 value = (np.array(det.xyxy, dtype=np.float64).reshape(-1, 4),
