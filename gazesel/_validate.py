@@ -60,9 +60,8 @@ def check_real(value: Any, name: str, *, unit: str | None = None) -> float:
     ``unit`` (e.g. ``"seconds"``) only words the message. Bools, strings, ``None`` and complex
     numbers raise ``TypeError``; NaN and inf ``ValueError``.
     """
-    if type(value) is not float:
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-            raise TypeError(f"{name}: expected a real number, got {_got(value)}")
+    if type(value) is not float and (isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real)):
+        raise TypeError(f"{name}: expected a real number, got {_got(value)}")
     v = float(value)
     if not math.isfinite(v):
         raise ValueError(f"{name}: expected a finite number{_of(unit)}, got {value!r}")
@@ -81,9 +80,8 @@ def check_number(value: Any, name: str, allow_zero: bool = False, *, allow_inf: 
     ``TypeError``; NaN, a negative number, zero (unless allowed) or inf (unless allowed)
     ``ValueError``.
     """
-    if type(value) is not float:
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-            raise TypeError(f"{name}: expected a number, got {_got(value)}")
+    if type(value) is not float and (isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real)):
+        raise TypeError(f"{name}: expected a number, got {_got(value)}")
     v = float(value)
     if not (v > 0.0 or (allow_zero and v == 0.0)) or (v == math.inf and not allow_inf):
         sign = "non-negative" if allow_zero else "positive"

@@ -16,8 +16,9 @@ rules (the last axis is the coordinate axis and is not broadcast). Faces of shap
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -191,12 +192,12 @@ class Pose2D:
         object.__setattr__(self, "yaw", float(arr[2]))
 
     @classmethod
-    def from_degrees(cls, x: float, y: float, yaw_deg: float) -> "Pose2D":
+    def from_degrees(cls, x: float, y: float, yaw_deg: float) -> Pose2D:
         """A pose whose yaw is given in degrees (the unit is in the name)."""
         return cls(x, y, float(np.deg2rad(yaw_deg)))
 
     @classmethod
-    def from_array(cls, pose: Any) -> "Pose2D":
+    def from_array(cls, pose: Any) -> Pose2D:
         arr = check_pose(pose, "pose")
         if arr.shape != (3,):
             raise ValueError(f"pose: expected one pose of shape (3,), got shape {arr.shape}")

@@ -39,9 +39,10 @@ import dataclasses
 import json
 import math
 import os
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Hashable, Sequence
+from typing import Any
 
 from .fleet.reporter import ReportingConfig
 from .fleet.server import ServerConfig
@@ -99,7 +100,7 @@ class Method:
     def replace(self, *, name: str | None = None, perception: PerceptionConfig | None = None,
                 tracker: TrackerConfig | None = None, smoothing: SmoothingConfig | None | _Keep = _KEEP,
                 reporting: ReportingConfig | None = None, server: ServerConfig | None = None,
-                approach: ApproachConfig | None = None) -> "Method":
+                approach: ApproachConfig | None = None) -> Method:
         """A copy with whole parts (or ``name``) replaced, e.g.
         ``PAPER.replace(name="x", smoothing=SmoothingConfig())`` (``smoothing=None``: off)."""
         changes: dict[str, Any] = {k: v for k, v in (("name", name), ("perception", perception), ("tracker", tracker),
@@ -121,7 +122,7 @@ class Method:
         return out
 
     @classmethod
-    def from_dict(cls, obj: Any, source: str = "method") -> "Method":
+    def from_dict(cls, obj: Any, source: str = "method") -> Method:
         """The method ``obj`` describes (the form of :meth:`to_dict`; parts and fields left out
         keep the values of ``obj["base"]``, ``"gazesel"`` by default, or ``"paper"``).
 
@@ -292,7 +293,7 @@ def load_method(path: str | os.PathLike[str]) -> Method:
     return Method.from_dict(obj, str(p))
 
 
-def resolve_method(spec: "str | os.PathLike[str] | Method") -> Method:
+def resolve_method(spec: str | os.PathLike[str] | Method) -> Method:
     """A :class:`Method` from a preset name (``"paper"``, ``"gazesel"``), a file path or a
     :class:`Method` (returned as is): the value of the command line's ``--method``."""
     if isinstance(spec, Method):

@@ -24,7 +24,14 @@ import time
 
 import numpy as np
 
-from gazesel.fleet.messages import Assignment, ScoreReport, SelectionUpdate, decode_selection, encode_report, encode_selection
+from gazesel.fleet.messages import (
+    Assignment,
+    ScoreReport,
+    SelectionUpdate,
+    decode_selection,
+    encode_report,
+    encode_selection,
+)
 from gazesel.fleet.transport import ZenohConfig, ZenohTransport
 
 

@@ -86,7 +86,7 @@ class OIEmulator:
         self._closed = False
 
     # -- life cycle ---------------------------------------------------------------------
-    def __enter__(self) -> "OIEmulator":
+    def __enter__(self) -> OIEmulator:
         self._thread.start()
         return self
 

@@ -106,13 +106,13 @@ class RawEndpoint:
         self.dds_topic = Topic(dp, "rt" + topic, idl_class(ts, rostype), qos=qos)
         self.dp = dp
 
-    def writer(self) -> "RawEndpoint":
+    def writer(self) -> RawEndpoint:
         from cyclonedds.pub import DataWriter
 
         self.w = DataWriter(self.dp, self.dds_topic, qos=self.qos)
         return self
 
-    def reader(self) -> "RawEndpoint":
+    def reader(self) -> RawEndpoint:
         from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
         from cyclonedds.sub import DataReader
 

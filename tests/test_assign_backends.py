@@ -367,7 +367,7 @@ def test_public_functions_are_the_live_backends():
     live = load_backend(assign.BACKEND)
     assert assign.linear_sum_assignment is live.linear_sum_assignment
     assert assign.linear_sum_assignment_batch is live.linear_sum_assignment_batch
-    assert assign.BACKEND == choose_backend().name
+    assert choose_backend().name == assign.BACKEND
 
 
 def test_forced_fallback_in_a_fresh_interpreter():

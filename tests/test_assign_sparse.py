@@ -114,7 +114,7 @@ def test_components_through_each_backend():
     r = np.concatenate([p[0] for p in parts])
     c = np.concatenate([p[1] for p in parts])
     w = np.concatenate([p[2] for p in parts])
-    assert 90 * 90 > DENSE_LIMIT
+    assert DENSE_LIMIT < 90 * 90
     want = dense_optimum(offset_r, offset_c, r, c, w)
     for name in BACKENDS:
         e = max_weight_matching(offset_r, offset_c, r, c, w, backend=load_backend(name))

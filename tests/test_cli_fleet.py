@@ -7,8 +7,9 @@ import signal
 
 import pytest
 
-from fleet_helpers import Procs, endpoint, free_port, json_lines, write_table_iii
 from gazesel.cli import main
+
+from fleet_helpers import Procs, endpoint, free_port, json_lines, write_table_iii
 
 
 @pytest.fixture

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from fleet_helpers import Procs, endpoint, free_port, json_lines
 from gazesel.assign import DEFAULT_THRESHOLD
 from gazesel.cli import main
+
+from fleet_helpers import Procs, endpoint, free_port, json_lines
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 VIDEO = DATA / "3ddfa" / "demo@obama" / "obama.mp4"
@@ -89,8 +90,8 @@ def gallery_file(tmp_path_factory):
 @pytest.mark.data
 def test_a_video_robot_over_zenoh_is_selected_and_scores_a_robot_whose_pose_comes_from_the_network(
         gallery_file, tmp_path):
-    from gazesel.hw.pose import ZenohPosePublisher, loopback_config
     from gazesel.fleet.recording import read_recording
+    from gazesel.hw.pose import ZenohPosePublisher, loopback_config
 
     video = _need(VIDEO)
     only_me = tmp_path / "me.json"
@@ -181,9 +182,10 @@ def test_a_video_robot_at_rate_0_runs_every_frame_unpaced_and_rejects_bad_rates(
     import cv2
     import numpy as np
 
-    from fleet_helpers import REPO
     from gazesel.fleet.recording import read_recording
     from gazesel.fleet.robot_loop import CaptureFrames
+
+    from fleet_helpers import REPO
 
     # a short synthetic clip whose container says 0.5 fps: paced, its 12 frames would take 22 s
     n_frames, fps = 12, 0.5

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from fleet_helpers import zenoh_loopback_problem
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

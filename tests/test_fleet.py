@@ -15,10 +15,11 @@ import msgpack
 import numpy as np
 import pytest
 
-from fleet_helpers import endpoint, free_port, json_lines, write_table_iii
 from gazesel.fleet.messages import ScoreReport, encode_report
 from gazesel.fleet.server import SelectionServer
 from gazesel.fleet.transport import ZenohConfig, ZenohTransport
+
+from fleet_helpers import endpoint, free_port, json_lines, write_table_iii
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III, TABLE_V
 
 pytestmark = [pytest.mark.network, pytest.mark.slow]

@@ -8,8 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from gazesel.fleet.messages import (Assignment, MessageError, ScoreReport, SelectionUpdate, decode_report,
-                              decode_selection, encode_report, encode_selection)
+from gazesel.fleet.messages import (
+    Assignment,
+    MessageError,
+    ScoreReport,
+    SelectionUpdate,
+    decode_report,
+    decode_selection,
+    encode_report,
+    encode_selection,
+)
 from gazesel.fleet.server import SelectionServer
 
 import paper_reference as ref

@@ -22,6 +22,7 @@ from gazesel.cli import main
 from gazesel.fleet.messages import ScoreReport
 from gazesel.fleet.report_files import ReportError, load_report
 from gazesel.fleet.server import SelectionServer
+
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III
 
 REPO = Path(__file__).resolve().parents[1]
@@ -307,9 +308,7 @@ def test_robot_poses_file_refuses_hostile_json(tmp_path, capsys, text, fault):
 
 
 def test_pose_payloads_refuse_hostile_json():
-    from gazesel.hw.pose import decode_pose_payload
-
-    from gazesel.hw.pose import MAX_POSE_PAYLOAD
+    from gazesel.hw.pose import MAX_POSE_PAYLOAD, decode_pose_payload
 
     deep_enough = "[" * 1000 + "]" * 1000  # within the payload's size limit, past the depth limit
     for payload, fault in ((b'{"x": ' + BIG.encode() + b', "y": 0, "yaw": 0}', BIG_FAULT),

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from oi_emulator import OIEmulator  # noqa: E402
-
 from gazesel.hw import oi  # noqa: E402
 from gazesel.hw.base import NotConnectedError, RobotConnectionError  # noqa: E402
 from gazesel.hw.create import CreateRobot, CreateSerialError, SafetyStopError  # noqa: E402
+
+from oi_emulator import OIEmulator  # noqa: E402
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs Linux pseudo-terminals")
 

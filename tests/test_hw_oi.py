@@ -20,7 +20,7 @@ B2 = oi.MODELS["create2"].wheel_base
 def test_model_constants_from_the_specs():
     assert oi.MODELS["create"].baudrate == 57600
     assert oi.MODELS["create2"].baudrate == 115200
-    assert B1 == pytest.approx(0.258) and B2 == pytest.approx(0.235)
+    assert pytest.approx(0.258) == B1 and pytest.approx(0.235) == B2
     assert oi.Opcode.START == 128 and oi.Opcode.SAFE == 131 and oi.Opcode.FULL == 132
     assert oi.Opcode.DRIVE == 137 and oi.Opcode.DRIVE_DIRECT == 145
     assert oi.Opcode.SENSORS == 142 and oi.Opcode.STREAM == 148 and oi.Opcode.QUERY_LIST == 149

@@ -28,6 +28,7 @@ from gazesel.fleet.messages import (
     encode_selection,
     load_secret,
 )
+
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III
 
 SECRET = b"0123456789abcdef-fleet-secret"

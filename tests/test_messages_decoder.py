@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gazesel.fleet.messages import MessageError, ReportDecoder, ScoreReport, decode_report, encode_report
+
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III
 
 SECRET = b"0123456789abcdef-fleet-secret"

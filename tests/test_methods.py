@@ -22,7 +22,7 @@ from gazesel.vision.pipeline import PerceptionConfig
 
 
 def test_gazesel_is_every_configs_defaults():
-    assert GAZESEL == Method() and GAZESEL.name == "gazesel"
+    assert Method() == GAZESEL and GAZESEL.name == "gazesel"
     assert GAZESEL.perception == PerceptionConfig() and GAZESEL.tracker == TrackerConfig()
     assert GAZESEL.smoothing == SmoothingConfig() and GAZESEL.reporting == ReportingConfig()
     assert GAZESEL.server == ServerConfig() and GAZESEL.approach == ApproachConfig()

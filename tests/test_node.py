@@ -17,17 +17,17 @@ import threading
 import numpy as np
 import pytest
 
+from gazesel.fleet.nodes import RobotNode, ServerNode
+from gazesel.fleet.reporter import ReportingConfig
+from gazesel.fleet.robot_loop import FleetPoseSource, RobotLoop, load_fleet_poses
+from gazesel.fleet.server import SelectionServer
+from gazesel.fleet.transport import InProcessBus
 from gazesel.geometry import gaze_offset
 from gazesel.hw.approach import ApproachState
 from gazesel.hw.feedback import SelectionFeedback, Speaker
 from gazesel.hw.pose import PoseUnavailableError, SimPoseSource, StaticPoseSource
 from gazesel.hw.twin import SimRobot
-from gazesel.fleet.robot_loop import FleetPoseSource, RobotLoop, load_fleet_poses
-from gazesel.fleet.reporter import ReportingConfig
 from gazesel.methods import GAZESEL, PAPER
-from gazesel.fleet.server import SelectionServer
-from gazesel.fleet.nodes import RobotNode, ServerNode
-from gazesel.fleet.transport import InProcessBus
 from gazesel.vision.detect import Detections
 from gazesel.vision.identity import IdentityGallery
 from gazesel.vision.pipeline import Perception, PerceptionConfig
@@ -42,7 +42,7 @@ DT = 0.05  # 20 Hz
 class StandInCamera:
     """detector + landmarks + head pose + embedder of one robot, from the world's truth."""
 
-    def __init__(self, world: "World", robot: SimRobot) -> None:
+    def __init__(self, world: World, robot: SimRobot) -> None:
         self.world, self.robot = world, robot
         self._seen: list[tuple[str, float, float, float]] = []
 

@@ -39,14 +39,14 @@ def gallery_and_embedder():
 
 
 def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approaches(gallery_and_embedder):
+    from gazesel.fleet.nodes import RobotNode, ServerNode
+    from gazesel.fleet.robot_loop import CaptureFrames, FleetPoseSource, RobotLoop
+    from gazesel.fleet.server import SelectionServer
+    from gazesel.fleet.transport import InProcessBus
     from gazesel.hw.approach import ApproachState
     from gazesel.hw.feedback import SelectionFeedback, Speaker
     from gazesel.hw.pose import SimPoseSource, StaticPoseSource
     from gazesel.hw.twin import SimRobot
-    from gazesel.fleet.robot_loop import CaptureFrames, FleetPoseSource, RobotLoop
-    from gazesel.fleet.server import SelectionServer
-    from gazesel.fleet.nodes import RobotNode, ServerNode
-    from gazesel.fleet.transport import InProcessBus
     from gazesel.vision.camera import PinholeCamera
     from gazesel.vision.pipeline import Perception
 

@@ -25,6 +25,7 @@ def world():
     if not (DATA / "dlib" / "examples" / "johns").is_dir():
         pytest.skip(f"real data not found at {DATA} (../shared/data relative to the repository root)")
     import pipeline as bench
+
     from gazesel.vision.identity import FaceEmbedder
 
     people = bench.load_people(DATA)
@@ -75,8 +76,8 @@ def test_the_naive_paper_pipeline_agrees_on_a_short_sequence(world):
 
 def test_a_single_person_video_is_one_track_with_one_identity(world):
     import cv2
-
     import pipeline as bench
+
     from gazesel.vision.pipeline import Perception
 
     path = DATA / "3ddfa" / "demo@obama" / "obama.mp4"

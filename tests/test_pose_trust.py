@@ -15,7 +15,6 @@ import time
 
 import pytest
 
-from fleet_helpers import endpoint, free_port
 from gazesel.geometry import Pose2D
 from gazesel.hw.pose import (
     MAX_POSE_PAYLOAD,
@@ -27,6 +26,8 @@ from gazesel.hw.pose import (
     loopback_config,
     pose_key,
 )
+
+from fleet_helpers import endpoint, free_port
 
 SECRET = b"fleet-test-secret-0123456789"
 

@@ -14,10 +14,11 @@ import time
 
 import pytest
 
-from fleet_helpers import REPO, Procs, endpoint, free_port, write_table_iii
 from gazesel.fleet.messages import ScoreReport
 from gazesel.fleet.recording import DEFAULT_FLUSH_INTERVAL, Recorder, read_recording, replay
 from gazesel.fleet.server import SelectionServer
+
+from fleet_helpers import REPO, Procs, endpoint, free_port, write_table_iii
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III
 
 RATE = 20.0  # reports per second and robot

@@ -17,6 +17,7 @@ pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is 
 from gazesel.hw import Limits, Ros2Base, Ros2BaseError  # noqa: E402
 from gazesel.hw.pose import PoseUnavailableError, StalePoseError  # noqa: E402
 from gazesel.ros2 import msgs  # noqa: E402
+
 from ros2_helpers import LOOPBACK_URI, Peer, fresh_domain  # noqa: E402
 
 pytestmark = pytest.mark.network

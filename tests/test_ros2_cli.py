@@ -86,8 +86,8 @@ def test_ros2_options_are_checked_in_one_line(extra, words, tmp_path, capsys):
 def test_the_odom_pose_source_needs_the_ros2_driver_and_is_its_odometry():
     import argparse
 
-    from gazesel.hw import Ros2Base
     from gazesel.cli.hw_options import add_driver_arguments, build_pose_source, build_robot
+    from gazesel.hw import Ros2Base
 
     parser = argparse.ArgumentParser()
     add_driver_arguments(parser)

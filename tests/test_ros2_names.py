@@ -95,9 +95,9 @@ def test_domain_id_comes_from_the_override_then_ros_domain_id_then_zero():
 
 
 def test_qos_profiles_are_ros2s():
-    assert DEFAULT == QosProfile("reliable", "volatile", 10)
-    assert SENSOR_DATA == QosProfile("best_effort", "volatile", 5)
-    assert LATCHED == QosProfile("reliable", "transient_local", 1)
+    assert QosProfile("reliable", "volatile", 10) == DEFAULT
+    assert QosProfile("best_effort", "volatile", 5) == SENSOR_DATA
+    assert QosProfile("reliable", "transient_local", 1) == LATCHED
     with pytest.raises(ValueError, match="reliability"):
         QosProfile("sometimes")
     with pytest.raises(ValueError, match="depth"):

@@ -20,6 +20,7 @@ from gazesel.ros2 import Ros2Participant  # noqa: E402
 from gazesel.ros2.rep155 import OPTICAL_FROM_BODY, Rep155Publisher  # noqa: E402
 from gazesel.ros2.selection import SelectionPublisher  # noqa: E402
 from gazesel.vision.pipeline import TrackedFace  # noqa: E402
+
 from ros2_helpers import LOOPBACK_URI, Peer, fresh_domain  # noqa: E402
 from ros2_peer import make_typestore  # noqa: E402
 

@@ -26,6 +26,7 @@ from cyclonedds.idl._type_normalize import get_extended_type_hints  # noqa: E402
 from rosbags.typesys.store import Nodetype  # noqa: E402
 
 from gazesel.ros2 import dds_type, msgs  # noqa: E402
+
 from ros2_peer import MSG_DIRS, make_typestore  # noqa: E402
 
 STORES = ["ROS2_HUMBLE", "ROS2_JAZZY"]

@@ -51,7 +51,7 @@ def test_threshold_and_zero_scores():
     s = np.array([[59.9, 0.0], [60.0, 0.0]])
     assert select(s, threshold=60).pairs == (Pair(1, 0, 60.0),)  # at least the threshold
     assert select(np.zeros((2, 2)), threshold=0).pairs == ()  # a zero is never admissible
-    assert DEFAULT_THRESHOLD == select(s).threshold
+    assert select(s).threshold == DEFAULT_THRESHOLD
 
 
 def test_drops_untracked_rows_and_columns_and_handles_rectangles():

@@ -13,14 +13,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazesel.assign import select
+from gazesel.assign import DEFAULT_THRESHOLD, select
 from gazesel.fleet.messages import ScoreReport, SelectionUpdate, encode_report
-from gazesel.fleet.report_files import JsonReport, combine_reports
-from gazesel.scoring import aggregate
-from gazesel.assign import DEFAULT_THRESHOLD
-from gazesel.fleet.server import REJECT_REASONS, SelectionServer, ServerConfig
 from gazesel.fleet.nodes import ReportGate, RobotNode, ServerNode
+from gazesel.fleet.report_files import JsonReport, combine_reports
+from gazesel.fleet.server import REJECT_REASONS, SelectionServer, ServerConfig
 from gazesel.fleet.transport import InProcessBus
+from gazesel.scoring import aggregate
+
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III, TABLE_IV, TABLE_V
 
 SECRET = b"a-shared-secret-for-the-tests"

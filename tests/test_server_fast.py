@@ -324,7 +324,7 @@ def test_the_path_is_a_public_choice():
         # the default takes it when the compiled assignment backend is in use too
         # (GAZESEL_ASSIGN_BACKEND=scipy: the reference everywhere)
         assert SelectionServer("lab").aggregator.compiled == (assign.BACKEND == "native")
-    assert aggregate_mod.COMPILED_AVAILABLE == (NATIVE is not None)
+    assert (NATIVE is not None) == aggregate_mod.COMPILED_AVAILABLE
 
 
 # ---------------------------------------------------------------------------- the aggregator alone

@@ -14,10 +14,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gazesel import aggregate, select
-from gazesel.fleet.messages import Assignment, ScoreReport, SelectionUpdate, encode_selection
 from gazesel.fleet.aggregate import _COMPACT_FLOOR
-from gazesel.fleet.server import MAX_SEQ_JUMP, RESYNC_AFTER, SelectionServer, ServerConfig
+from gazesel.fleet.messages import Assignment, ScoreReport, SelectionUpdate, encode_selection
 from gazesel.fleet.nodes import RobotNode
+from gazesel.fleet.server import MAX_SEQ_JUMP, RESYNC_AFTER, SelectionServer, ServerConfig
 from gazesel.fleet.transport.base import Event
 
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from gazesel.assign import DEFAULT_THRESHOLD
-
 from gazesel.cli import main
 from gazesel.fleet.messages import ScoreReport
 from gazesel.fleet.recording import Recorder, RecordingError, read_recording, replay
 from gazesel.fleet.server import SelectionServer, ServerConfig
+
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III
 
 

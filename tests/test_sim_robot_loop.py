@@ -14,7 +14,6 @@ import math
 import numpy as np
 import pytest
 
-import paper_reference as ref
 from gazesel.fleet.nodes import RobotNode, ServerNode
 from gazesel.fleet.transport import InProcessBus
 from gazesel.hw.feedback import Speaker
@@ -22,6 +21,8 @@ from gazesel.hw.twin import SimRobot
 from gazesel.methods import GAZESEL, PAPER
 from gazesel.sim import SensorModel, SensorPerception
 from gazesel.sim.sensor import Observation
+
+import paper_reference as ref
 
 ROBOTS = ("robot_0", "robot_1")
 POSES = {"robot_0": (0.0, 0.0, 0.0), "robot_1": (2.0, 0.0, math.pi)}

@@ -7,11 +7,12 @@ import math
 
 import numpy as np
 import pytest
-from fleet_helpers import zenoh_loopback_problem
 
 from gazesel.methods import GAZESEL as GAZESEL_METHOD
 from gazesel.methods import PAPER as PAPER_METHOD
 from gazesel.sim import PAPER, Person, Scenario, paper_scenarios, run
+
+from fleet_helpers import zenoh_loopback_problem
 
 NOISE_FREE = PAPER.with_(
     name="none", location_error=0.0, angle_error=0.0, vote_accuracy=1.0, vote_unknown=0.0, p_miss=0.0,

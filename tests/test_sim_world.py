@@ -15,7 +15,6 @@ from gazesel.scoring import score_rows
 from gazesel.sim import Person, Scenario, paper_scenarios, visible
 from gazesel.sim.world import NOT_LOOKING_OFFSET, PAPER_DETECTION_RANGE, PAPER_FOV
 
-
 # ------------------------------------------------------------------ visibility
 
 

@@ -5,8 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gazesel.methods import PAPER
 from gazesel.tracking import (
     FaceTracker,
+    KalmanFilterFactory,
+    NoFilterFactory,
     TrackerConfig,
     as_boxes,
     associate,
@@ -14,8 +17,6 @@ from gazesel.tracking import (
     match_identities,
     search_area,
 )
-from gazesel.methods import PAPER
-from gazesel.tracking import KalmanFilterFactory, NoFilterFactory, SmoothingConfig
 
 NAMES = ["Mary", "Andy", "Bill"]
 

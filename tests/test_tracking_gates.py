@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_tracking_properties import box_lists, brute_force_association
 
 from gazesel.methods import PAPER
-from gazesel.tracking import FaceTracker, association_cost, associate
-from test_tracking_properties import box_lists, brute_force_association
+from gazesel.tracking import FaceTracker, associate, association_cost
 
 NAMES = ["Mary", "Andy", "Bill"]
 

@@ -20,7 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gazesel.methods import PAPER
-from gazesel.tracking import FaceTracker, TrackerConfig, association_cost, associate, match_identities
+from gazesel.tracking import FaceTracker, TrackerConfig, associate, association_cost, match_identities
 
 K = 3
 

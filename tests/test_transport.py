@@ -6,10 +6,9 @@ import time
 
 import pytest
 
-from fleet_helpers import endpoint, free_port
 from gazesel.fleet.messages import DEFAULT_MAX_BYTES
-from gazesel.fleet.server import SelectionServer
 from gazesel.fleet.nodes import RobotNode, ServerNode
+from gazesel.fleet.server import SelectionServer
 from gazesel.fleet.transport import (
     InProcessBus,
     NotConnected,
@@ -20,6 +19,8 @@ from gazesel.fleet.transport import (
     scores_key,
     selection_key,
 )
+
+from fleet_helpers import endpoint, free_port
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III, TABLE_V
 
 
@@ -68,9 +69,8 @@ def test_in_process_endpoints_must_be_open_and_close_is_idempotent():
         ep.send_report(b"x")
     with pytest.raises(NotConnected):
         ep.recv(0)
-    with ep:
-        with pytest.raises(NotConnected, match="already"):
-            bus.robot("lab", "r1").open()
+    with ep, pytest.raises(NotConnected, match="already"):
+        bus.robot("lab", "r1").open()
     ep.close()
     ep.close()
     assert not ep.is_open

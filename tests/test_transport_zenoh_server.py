@@ -6,8 +6,9 @@ import time
 
 import pytest
 
-from fleet_helpers import endpoint, free_port
 from gazesel.fleet.transport import ZenohConfig, ZenohTransport
+
+from fleet_helpers import endpoint, free_port
 
 
 @pytest.mark.network

@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from fleet_helpers import zenoh_loopback_problem
 
 REPO = Path(__file__).resolve().parents[1]

@@ -3,7 +3,6 @@ and accuracy on real labelled faces (AFLW2000-3D, BIWI)."""
 
 from __future__ import annotations
 
-import csv
 import importlib.util
 import math
 import sys
@@ -16,6 +15,7 @@ from hypothesis import strategies as st
 from gazesel.geometry import face_world_pose
 from gazesel.vision.camera import PinholeCamera
 from gazesel.vision.headpose import (
+    _SFM_FACE_68,
     DEFAULT_MODEL,
     GAZR_MODEL,
     HEAD_MODELS,
@@ -31,7 +31,6 @@ from gazesel.vision.headpose import (
     HeadPoseEstimator,
     HeadPoseFailure,
     build_mean_face,
-    _SFM_FACE_68,
     euler_from_rotation,
     line_of_sight_rotation,
     rotation_from_euler,

@@ -190,6 +190,7 @@ def world():
     if not (DATA / "dlib" / "examples" / "johns").is_dir():
         pytest.skip(f"real data not found at {DATA} (../shared/data relative to the repository root)")
     import pipeline as bench
+
     from gazesel.vision.identity import FaceEmbedder
 
     people = bench.load_people(DATA)

@@ -13,8 +13,9 @@ fallback; naming one that cannot be loaded raises ``ImportError``).
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 

@@ -8,11 +8,11 @@ graph of candidate pairs is split into connected components, each solved alone.
 from __future__ import annotations
 
 import functools
+from collections.abc import Hashable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any, Hashable, Iterator, NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
-
 from numpy.typing import NDArray
 
 from .._validate import check_label_list, check_points

@@ -65,9 +65,9 @@ def _num(x: float | None, digits: int = 1) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..vision import _models
-
     import numpy as np
+
+    from ..vision import _models
 
     try:
         cv2 = _models.import_cv2()

@@ -34,7 +34,8 @@ from __future__ import annotations
 import argparse
 import math
 import re
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 __all__ = [
     "add_driver_arguments",
@@ -193,8 +194,8 @@ def _build_ros2_base(args: argparse.Namespace, watchdog: float | None) -> Any:
         require_cyclonedds()
     except ImportError as exc:
         raise ValueError(f"--driver ros2: {exc}") from None
-    from ..ros2.names import check_topic
     from ..hw.ros2_base import Ros2Base
+    from ..ros2.names import check_topic
 
     check_topic(args.cmd_vel, "--cmd-vel")
     check_topic(args.odom, "--odom")

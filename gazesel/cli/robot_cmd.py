@@ -300,8 +300,8 @@ def _rep155_options(args: argparse.Namespace) -> dict[str, Any] | None:
 
 # ---------------------------------------------------------------------- --replay
 def _run_replay(args: argparse.Namespace) -> int:
-    from ..fleet.report_files import ReportError, load_report
     from ..fleet.nodes import RobotNode
+    from ..fleet.report_files import ReportError, load_report
     from ..fleet.transport.zenoh_transport import ZenohTransport
     from .serve_cmd import install_stop_handlers
 
@@ -397,8 +397,8 @@ class _Paced:
 
 
 def _run_perception(args: argparse.Namespace) -> int:
-    from ..fleet.robot_loop import CaptureFrames, FleetPoseSource, RobotLoop, load_fleet_poses
     from ..fleet.nodes import RobotNode
+    from ..fleet.robot_loop import CaptureFrames, FleetPoseSource, RobotLoop, load_fleet_poses
     from ..fleet.transport.zenoh_transport import ZenohTransport
     from .serve_cmd import install_stop_handlers
 

@@ -158,9 +158,9 @@ def effective_method(args: argparse.Namespace) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from ..fleet.messages import check_name
+    from ..fleet.nodes import ServerNode
     from ..fleet.recording import Recorder, RecordingError
     from ..fleet.server import SelectionServer
-    from ..fleet.nodes import ServerNode
     from ..fleet.transport.base import NotConnected
     from ..fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
     from .method_options import print_and_exit

@@ -23,9 +23,18 @@ network connection at import; msgpack and Zenoh are imported when first used.
 
 from __future__ import annotations
 
-from .messages import Assignment, MessageError, ScoreReport, SelectionUpdate, decode_report, decode_selection
-from .messages import encode_report, encode_selection, load_secret
 from .aggregate import ScoreAggregator
+from .messages import (
+    Assignment,
+    MessageError,
+    ScoreReport,
+    SelectionUpdate,
+    decode_report,
+    decode_selection,
+    encode_report,
+    encode_selection,
+    load_secret,
+)
 from .nodes import ReportGate, RobotNode, ServerNode
 from .reporter import ReportingConfig, ScoreReporter
 from .robot_loop import FleetPoseSource, RobotLoop, RobotStep, load_fleet_poses

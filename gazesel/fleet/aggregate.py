@@ -23,7 +23,8 @@ names the stored reports larger than a new one that must go (largest first) for 
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence, cast
+from collections.abc import Mapping, Sequence
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray

@@ -17,9 +17,10 @@ import hashlib
 import hmac
 import math
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -239,7 +240,7 @@ class ScoreReport:
         }
 
     @classmethod
-    def from_dict(cls, obj: Mapping[str, Any]) -> "ScoreReport":
+    def from_dict(cls, obj: Mapping[str, Any]) -> ScoreReport:
         if not isinstance(obj, Mapping):
             raise TypeError(f"report: expected a mapping, got {type(obj).__name__}")
         unknown = sorted(set(obj) - _REPORT_KEYS)
@@ -400,7 +401,7 @@ class SelectionUpdate:
         """``{robot: identity}`` of the selected robots."""
         return {e.robot: e.identity for e in self.entries if e.identity is not None}
 
-    def for_robot(self, robot: str, ack: tuple[int, int] | None = None) -> "SelectionUpdate":
+    def for_robot(self, robot: str, ack: tuple[int, int] | None = None) -> SelectionUpdate:
         """The message sent to one robot: only its entry (``identity None`` if it has none),
         acknowledging ``ack`` = ``(epoch, seq)`` of the robot's latest accepted report."""
         e = self.entry(robot)
@@ -428,7 +429,7 @@ class SelectionUpdate:
         return out
 
     @classmethod
-    def from_dict(cls, obj: Mapping[str, Any]) -> "SelectionUpdate":
+    def from_dict(cls, obj: Mapping[str, Any]) -> SelectionUpdate:
         if not isinstance(obj, Mapping):
             raise TypeError(f"selection: expected a mapping, got {type(obj).__name__}")
         unknown = sorted(set(obj) - {"fleet", "epoch", "seq", "stamp", "selection", "alive", "ack"})

@@ -14,7 +14,8 @@ import math
 import threading
 import time
 from collections import deque
-from typing import Any, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -113,7 +114,7 @@ class ServerNode:
         if getattr(endpoint, "tracks_liveliness", False) and not server.liveliness:
             raise ValueError("server: the endpoint tracks liveliness tokens; build the SelectionServer with liveliness=True")
 
-    def __enter__(self) -> "ServerNode":
+    def __enter__(self) -> ServerNode:
         self.open()
         return self
 
@@ -289,7 +290,7 @@ class RobotNode:
         self.rejected = 0
         self.unfresh = 0
 
-    def __enter__(self) -> "RobotNode":
+    def __enter__(self) -> RobotNode:
         self.open()
         return self
 

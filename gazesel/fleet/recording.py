@@ -254,7 +254,7 @@ class Recorder:
                 self._fh.close()
         self._raise_failure()
 
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         self.open()
         return self
 

@@ -18,8 +18,9 @@ from __future__ import annotations
 import json
 import os
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,7 +55,7 @@ class JsonReport:
         }
 
     @classmethod
-    def from_frame(cls, frame: Any, robot: str) -> "JsonReport":
+    def from_frame(cls, frame: Any, robot: str) -> JsonReport:
         """One perception frame's scores (a :class:`gazesel.vision.pipeline.PerceptionFrame`, or any
         value with ``robots``, ``identities`` and ``scores``) as ``robot``'s report."""
         if frame.scores is None:

@@ -48,9 +48,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Hashable, Iterable, Iterator, Protocol, Sequence, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -155,7 +156,7 @@ class PosePublisher(Protocol):
 class StepPublisher(Protocol):
     """Publishes every :class:`RobotStep` (:class:`~gazesel.ros2.rep155.Rep155Publisher`)."""
 
-    def publish(self, step: "RobotStep") -> Any:
+    def publish(self, step: RobotStep) -> Any:
         """Publish what ``step`` saw and did."""
         ...
 
@@ -237,7 +238,7 @@ class FleetPoseSource:
             if callable(getattr(s, "close", None)):
                 s.close()
 
-    def __enter__(self) -> "FleetPoseSource":
+    def __enter__(self) -> FleetPoseSource:
         self.open()
         return self
 
@@ -310,7 +311,7 @@ class CaptureFrames:
             self._cap.release()
         self._cap, self._first = None, None
 
-    def __enter__(self) -> "CaptureFrames":
+    def __enter__(self) -> CaptureFrames:
         self.open()
         return self
 

@@ -45,8 +45,8 @@ from .pose import (
     ZenohPoseSource,
     pose_key,
 )
-from .twin import CREATE_LIKE_LIMITS, SimRobot
 from .ros2_base import OdomPoseSource, Ros2Base, Ros2BaseError  # cyclonedds loads at connect()
+from .twin import CREATE_LIKE_LIMITS, SimRobot
 
 __all__ = [
     "ApproachCommand",

@@ -60,12 +60,13 @@ sleeps, so the simulation can run it at any simulated rate.
 from __future__ import annotations
 
 import math
+from collections.abc import Hashable
 from dataclasses import dataclass, fields
 from enum import Enum
-from typing import Any, Hashable
+from typing import Any
 
-from ..geometry import bearing, relative_position
 from .._validate import check_point, check_pose
+from ..geometry import bearing, relative_position
 from .base import check_speed
 
 __all__ = ["ApproachConfig", "ApproachState", "ApproachCommand", "ApproachController"]
@@ -148,7 +149,7 @@ selection has been withdrawn for ``return_delay`` seconds (0: at once). ``engage
 
     @classmethod
     def from_degrees(cls, center_tolerance_deg: float = 10.0, search_tolerance_deg: float = 10.0,
-                     **kwargs: Any) -> "ApproachConfig":
+                     **kwargs: Any) -> ApproachConfig:
         """The tolerances in degrees (the unit is in the name), the rest in SI."""
         return cls(center_tolerance=math.radians(center_tolerance_deg),
                    search_tolerance=math.radians(search_tolerance_deg), **kwargs)

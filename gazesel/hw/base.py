@@ -214,7 +214,7 @@ class Robot(ABC):
     def close(self) -> None:
         """Stop the motors and release the link; safe to call any number of times."""
 
-    def __enter__(self) -> "Robot":
+    def __enter__(self) -> Robot:
         self.connect()
         return self
 

@@ -19,9 +19,10 @@ import shutil
 import subprocess
 import time
 import wave
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Hashable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -171,7 +172,7 @@ class Speaker:
                 p.kill()
         self._procs = []
 
-    def __enter__(self) -> "Speaker":
+    def __enter__(self) -> Speaker:
         return self
 
     def __exit__(self, *exc: Any) -> None:

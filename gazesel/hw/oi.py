@@ -46,9 +46,10 @@ names (``twist_to_drive``, ``twist_to_wheels``) and take metres and radians.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 from .._validate import check_int, check_number
 from .base import SensorState

@@ -46,15 +46,22 @@ import math
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from ..geometry import Pose2D, wrap_angle
 from .._validate import (
-    check_count, check_number, check_pose, check_real, check_robot_id, check_secret, robot_ids_ok,
+    check_count,
+    check_number,
+    check_pose,
+    check_real,
+    check_robot_id,
+    check_secret,
+    robot_ids_ok,
 )
+from ..geometry import Pose2D, wrap_angle
 
 __all__ = [
     "StampedPose",
@@ -111,7 +118,7 @@ class PoseSource(ABC):
     def close(self) -> None:
         """Stop receiving; idempotent."""
 
-    def __enter__(self) -> "PoseSource":
+    def __enter__(self) -> PoseSource:
         self.open()
         return self
 
@@ -434,7 +441,7 @@ class ZenohPosePublisher(_ZenohUser):
             self._pub = None
         self._close_session()
 
-    def __enter__(self) -> "ZenohPosePublisher":
+    def __enter__(self) -> ZenohPosePublisher:
         self.open()
         return self
 

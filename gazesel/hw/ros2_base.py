@@ -33,7 +33,8 @@ from __future__ import annotations
 import math
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from .._validate import check_number
 from ..geometry import Pose2D, wrap_angle
@@ -293,7 +294,7 @@ class Ros2Base(Robot):
             raise StalePoseError(f"odometry on {self.odom} is {age:.3f} s old (max_age {max_age:g} s)")
         return StampedPose(pose, stamp, age)
 
-    def pose_source(self, name: str, origin: Any = (0.0, 0.0, 0.0), max_age: float = 0.5) -> "OdomPoseSource":
+    def pose_source(self, name: str, origin: Any = (0.0, 0.0, 0.0), max_age: float = 0.5) -> OdomPoseSource:
         """A pose source giving robot *name*'s world pose from this base's odometry."""
         return OdomPoseSource(self, name, origin=origin, max_age=max_age)
 

@@ -18,12 +18,13 @@ other robots) make the bumper fire and block motion into them.
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
-from ..geometry import Pose2D, wrap_angle
 from .._validate import check_number, check_pose, check_real
+from ..geometry import Pose2D, wrap_angle
 from .base import Limits, Robot, SensorState
 
 __all__ = ["SimRobot", "CREATE_LIKE_LIMITS"]

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import os
 import threading
-from typing import Any, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 from .names import dds_topic
 from .qos import DEFAULT, QosProfile
@@ -291,7 +292,7 @@ class Ros2Participant:
         except Exception:
             pass
 
-    def __enter__(self) -> "Ros2Participant":
+    def __enter__(self) -> Ros2Participant:
         self.open()
         return self
 

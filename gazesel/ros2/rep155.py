@@ -36,7 +36,8 @@ from __future__ import annotations
 import math
 import os
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from .._validate import check_count
 from ..geometry import wrap_angle

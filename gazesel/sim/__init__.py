@@ -18,10 +18,10 @@
 
 from __future__ import annotations
 
-from .sensor import MEASURED, NOISE_PRESETS, PAPER, NoiseModel, Observation, SensorModel, get_noise
-from .world import Person, Scenario, paper_scenarios, visible
 from .perception import SensorPerception
 from .run import Outcome, Trace, run
+from .sensor import MEASURED, NOISE_PRESETS, PAPER, NoiseModel, Observation, SensorModel, get_noise
+from .world import Person, Scenario, paper_scenarios, visible
 
 __all__ = [
     "MEASURED",

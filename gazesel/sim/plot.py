@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -47,13 +48,13 @@ def _mpl() -> Any:
     return Figure, FigureCanvasAgg, Wedge
 
 
-def _save(fig: Any, canvas_cls: Any, path: "str | os.PathLike[str] | None") -> None:
+def _save(fig: Any, canvas_cls: Any, path: str | os.PathLike[str] | None) -> None:
     canvas_cls(fig)
     if path is not None:
         fig.savefig(os.fspath(path), dpi=110)
 
 
-def plot_run(scenario: Any, outcome: Any, path: "str | os.PathLike[str] | None" = None, *, title: str | None = None) -> Any:
+def plot_run(scenario: Any, outcome: Any, path: str | os.PathLike[str] | None = None, *, title: str | None = None) -> Any:
     """A top-down figure of one run; saved as PNG to ``path`` when given. Returns the Figure.
 
     ``outcome`` must carry a trace (``run(..., record=True)``, the default).
@@ -110,7 +111,7 @@ def plot_run(scenario: Any, outcome: Any, path: "str | os.PathLike[str] | None" 
     return fig
 
 
-def plot_summary(results: Mapping[str, Mapping[str, Sequence[Any]]], path: "str | os.PathLike[str] | None" = None,
+def plot_summary(results: Mapping[str, Mapping[str, Sequence[Any]]], path: str | os.PathLike[str] | None = None,
                  *, noise: str = "") -> Any:
     """Success rate and time to approach per scenario: each method beside the paper.
 

@@ -35,8 +35,9 @@ from __future__ import annotations
 
 import math
 import socket
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -267,8 +268,8 @@ class _Poses:
 def run(
     scenario: Scenario,
     seed: int = 0,
-    noise: "str | NoiseModel" = "paper",
-    method: "str | Method" = GAZESEL,
+    noise: str | NoiseModel = "paper",
+    method: str | Method = GAZESEL,
     *,
     transport: str = "inproc",
     fps: float = 10.0,
@@ -306,7 +307,6 @@ def run(
     ``observations`` and its :class:`~gazesel.fleet.robot_loop.RobotStep` (``steps``), for
     studies and debugging; it must not change them.
     """
-    from ..fleet.robot_loop import RobotLoop
     from ..hw.approach import ApproachState
     from ..hw.feedback import Speaker
     from ..hw.twin import SimRobot
@@ -404,10 +404,7 @@ def run(
                 for i in range(n_r)
             ]
             final_ok = oks
-            if all(oks):
-                ok_since = t if ok_since is None else ok_since
-            else:
-                ok_since = None
+            ok_since = (t if ok_since is None else ok_since) if all(oks) else None
             if record:
                 times.append(t)
                 robot_tr.append(poses)

@@ -137,7 +137,7 @@ class NoiseModel:
         """Head-yaw error standard deviation (rad): ``angle_error * sqrt(pi / 2)``."""
         return self.angle_error * _SQRT_HALF_PI
 
-    def with_(self, **changes: Any) -> "NoiseModel":
+    def with_(self, **changes: Any) -> NoiseModel:
         """A copy with some fields replaced (validated again)."""
         return replace(self, **changes)
 
@@ -179,7 +179,7 @@ NOISE_PRESETS = {"paper": PAPER, "measured": MEASURED}
 """The noise presets by name (what :func:`get_noise` accepts)."""
 
 
-def get_noise(noise: "str | NoiseModel") -> NoiseModel:
+def get_noise(noise: str | NoiseModel) -> NoiseModel:
     """A preset by name (``"paper"``, ``"measured"``) or a :class:`NoiseModel` as is."""
     if isinstance(noise, NoiseModel):
         return noise
@@ -259,13 +259,13 @@ class SensorModel:
 
     def __init__(
         self,
-        noise: "str | NoiseModel",
+        noise: str | NoiseModel,
         n_robots: int,
         n_people: int,
         *,
         fov: float,
         detection_range: float,
-        seed: "int | np.random.SeedSequence | np.random.Generator | None" = 0,
+        seed: int | np.random.SeedSequence | np.random.Generator | None = 0,
         image_size: tuple[int, int] = (640, 480),
         face_width: float = 0.16,
     ) -> None:
@@ -439,7 +439,7 @@ class SensorModel:
 
 
 def identity_frame_success(
-    noise: "str | NoiseModel",
+    noise: str | NoiseModel,
     *,
     seconds: float = 120.0,
     fps: float = 1.0 / 0.151,
@@ -489,7 +489,7 @@ def identity_frame_success(
     return ok / total
 
 
-def calibrate_vote_accuracy(noise: "str | NoiseModel", target: float | None = None, *, seed: int = 0,
+def calibrate_vote_accuracy(noise: str | NoiseModel, target: float | None = None, *, seed: int = 0,
                             iterations: int = 12, **kwargs: Any) -> float:
     """The ``vote_accuracy`` at which :func:`identity_frame_success` equals ``target``.
 

@@ -20,10 +20,11 @@ Only the standard library and numpy: the simulation, the CLI and ``benchmarks/``
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from statistics import NormalDist
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

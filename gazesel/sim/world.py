@@ -14,14 +14,22 @@ docstring): robots at ``x = 0``, ``y in {+0.45, 0, -0.45}``, people 1.6 m in fro
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import (
-    as_real_array, check_finite, check_fraction, check_int, check_number, check_point, check_pose, check_real,
+    as_real_array,
+    check_finite,
+    check_fraction,
+    check_int,
+    check_number,
+    check_point,
+    check_pose,
+    check_real,
 )
 from ..geometry import wrap_angle
 

@@ -30,9 +30,8 @@ area holds the face's centre.
 
 from __future__ import annotations
 
-from typing import Any
-
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray

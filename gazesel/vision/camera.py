@@ -86,7 +86,7 @@ class PinholeCamera:
 
     # -- construction ---------------------------------------------------------------
     @classmethod
-    def from_fov(cls, width: int, height: int, hfov: float, distortion: Any = None) -> "PinholeCamera":
+    def from_fov(cls, width: int, height: int, hfov: float, distortion: Any = None) -> PinholeCamera:
         """A camera of ``width`` x ``height`` pixels with horizontal field of view ``hfov`` (radians).
 
         Square pixels, principal point at the image centre ``((w - 1) / 2, (h - 1) / 2)``,
@@ -102,7 +102,7 @@ class PinholeCamera:
 
     @classmethod
     def from_matrix(cls, matrix: Any, distortion: Any = None, width: int | None = None,
-                    height: int | None = None) -> "PinholeCamera":
+                    height: int | None = None) -> PinholeCamera:
         """From a 3x3 OpenCV camera matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` (no skew)."""
         k = check_finite(as_real_array(matrix, "matrix"), "matrix")
         if k.shape != (3, 3):
@@ -112,7 +112,7 @@ class PinholeCamera:
         return cls(k[0, 0], k[1, 1], k[0, 2], k[1, 2], distortion, width, height)
 
     @classmethod
-    def load(cls, path: str | Path) -> "PinholeCamera":
+    def load(cls, path: str | Path) -> PinholeCamera:
         """Read an OpenCV calibration file (YAML/XML/JSON ``FileStorage``).
 
         Expects ``camera_matrix`` (3x3) and optionally ``distortion_coefficients``,
@@ -181,7 +181,7 @@ class PinholeCamera:
             raise ValueError("hfov: this camera has no width")
         return 2.0 * math.atan((self.width / 2.0) / self.fx)
 
-    def scaled(self, factor: float) -> "PinholeCamera":
+    def scaled(self, factor: float) -> PinholeCamera:
         """The same camera for images resized by ``factor`` (e.g. 0.5 for half size)."""
         s = check_number(factor, "factor")
         w = None if self.width is None else int(round(self.width * s))

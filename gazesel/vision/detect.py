@@ -15,8 +15,9 @@ tracked face as in paper section III-A, and returns boxes in full-image coordina
 from __future__ import annotations
 
 import abc
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -95,14 +96,14 @@ class Detections:
         object.__setattr__(self, "scores", _frozen(scores))
 
     @classmethod
-    def empty(cls) -> "Detections":
+    def empty(cls) -> Detections:
         """No faces: ``xyxy`` of shape ``(0, 4)``, ``scores`` of shape ``(0,)``."""
         return cls(np.zeros((0, 4)), np.zeros(0))
 
     def __len__(self) -> int:
         return int(self.xyxy.shape[0])
 
-    def __getitem__(self, index: Any) -> "Detections":
+    def __getitem__(self, index: Any) -> Detections:
         """Index with an int, a slice, an index array or a boolean mask; always a ``Detections``."""
         if isinstance(index, (int, np.integer)):
             n = len(self)
@@ -111,7 +112,7 @@ class Detections:
             index = [int(index)]
         return Detections(self.xyxy[index], self.scores[index])
 
-    def __iter__(self) -> Iterator["Detections"]:  # one-row Detections, like supervision
+    def __iter__(self) -> Iterator[Detections]:  # one-row Detections, like supervision
         return (self[i] for i in range(len(self)))
 
     @property
@@ -129,12 +130,12 @@ class Detections:
         """``(n, 2)`` box centres (x, y)."""
         return np.stack([(self.xyxy[:, 0] + self.xyxy[:, 2]) / 2, (self.xyxy[:, 1] + self.xyxy[:, 3]) / 2], axis=1)
 
-    def shifted(self, dx: float, dy: float) -> "Detections":
+    def shifted(self, dx: float, dy: float) -> Detections:
         """The boxes moved by ``(dx, dy)`` pixels (e.g. from a crop back to the full frame)."""
         dx, dy = check_real(dx, "dx"), check_real(dy, "dy")
         return Detections(self.xyxy + np.array([dx, dy, dx, dy], dtype=np.float64), self.scores)
 
-    def scaled(self, factor: float) -> "Detections":
+    def scaled(self, factor: float) -> Detections:
         """Boxes for the image resized by ``factor`` (pixel edges scale exactly)."""
         return Detections(self.xyxy * check_number(factor, "factor"), self.scores)
 

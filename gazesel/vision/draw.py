@@ -6,7 +6,8 @@ z (up, blue) projected from the sellion under the estimated pose (OpenCV colours
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray

@@ -94,7 +94,7 @@ class HeadModel:
         object.__setattr__(self, "weights", w)
 
     @classmethod
-    def from_indices(cls, name: str, points: Any, indices: Any, description: str = "") -> "HeadModel":
+    def from_indices(cls, name: str, points: Any, indices: Any, description: str = "") -> HeadModel:
         """A model whose point ``i`` is the mean of the landmarks ``indices[i]`` (an int or a tuple)."""
         rows = []
         for idx in indices:

@@ -40,9 +40,10 @@ import math
 import os
 import tempfile
 import zipfile
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -681,7 +682,7 @@ class IdentityGallery:
             raise
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> "IdentityGallery":
+    def load(cls, path: str | os.PathLike[str]) -> IdentityGallery:
         """Read a gallery written by :meth:`save`; every field is checked."""
         p = Path(path)
         if p.is_dir():

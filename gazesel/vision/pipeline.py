@@ -44,9 +44,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Hashable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -431,7 +432,7 @@ class Perception:
         """How many full-frame searches have joined the tracker so far."""
         return self._searches
 
-    def start(self) -> "Perception":
+    def start(self) -> Perception:
         """Start the worker processes (``config.workers >= 1``) and wait until their models are loaded.
 
         :meth:`process` starts them itself on the first frame; calling this first keeps that
@@ -455,7 +456,7 @@ class Perception:
         self._inflight.clear()
         self._stale.clear()
 
-    def __enter__(self) -> "Perception":
+    def __enter__(self) -> Perception:
         return self.start()
 
     def __exit__(self, *exc: Any) -> None:

@@ -216,7 +216,7 @@ class PerceptionWorkers:
     def started(self) -> bool:
         return bool(self._workers)
 
-    def start(self) -> "PerceptionWorkers":
+    def start(self) -> PerceptionWorkers:
         """Launch the workers and wait until each is ready; idempotent."""
         if self._closed:
             raise WorkerError("the perception workers were closed; build new ones")
@@ -262,7 +262,7 @@ class PerceptionWorkers:
                 w.process.join(1.0)
             w.conn.close()
 
-    def __enter__(self) -> "PerceptionWorkers":
+    def __enter__(self) -> PerceptionWorkers:
         return self.start()
 
     def __exit__(self, *exc: Any) -> None:
@@ -283,10 +283,7 @@ class PerceptionWorkers:
     def _free(self, kind: str) -> _Worker | None:
         if not self._workers:
             raise WorkerError("the perception workers are not running (call start(); close() stops them)")
-        if kind == "search":
-            pool = self._workers[:1]
-        else:
-            pool = self._workers[1:] if self.n > 1 else self._workers
+        pool = self._workers[:1] if kind == "search" else self._workers[1:] if self.n > 1 else self._workers
         for w in pool:
             if not w.busy:
                 return w

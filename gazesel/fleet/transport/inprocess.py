@@ -28,10 +28,10 @@ class InProcessBus:
         self.fleet_messages: list[tuple[str, bytes]] = []  # (fleet, frame) on the fleet-wide key
         self.keep_fleet_messages = False
 
-    def server(self, fleet: str = "default") -> "InProcessServerEndpoint":
+    def server(self, fleet: str = "default") -> InProcessServerEndpoint:
         return InProcessServerEndpoint(self, fleet, self.max_bytes)
 
-    def robot(self, fleet: str, robot: str) -> "InProcessRobotEndpoint":
+    def robot(self, fleet: str, robot: str) -> InProcessRobotEndpoint:
         return InProcessRobotEndpoint(self, fleet, robot, self.max_bytes)
 
     # used by the endpoints
@@ -50,7 +50,7 @@ class InProcessBus:
         for ep in list(self._servers) + list(self._robots.values()):
             ep.close()
 
-    def __enter__(self) -> "InProcessBus":
+    def __enter__(self) -> InProcessBus:
         return self
 
     def __exit__(self, *exc: Any) -> None:

@@ -103,11 +103,11 @@ class ZenohConfig:
         object.__setattr__(self, "extra", tuple((str(k), str(v)) for k, v in self.extra))
 
     @classmethod
-    def for_server(cls, listen: Any = "tcp/127.0.0.1:7447", **kw: Any) -> "ZenohConfig":
+    def for_server(cls, listen: Any = "tcp/127.0.0.1:7447", **kw: Any) -> ZenohConfig:
         return cls(mode="peer", listen=_endpoints(listen, "listen"), **kw)
 
     @classmethod
-    def for_robot(cls, connect: Any, **kw: Any) -> "ZenohConfig":
+    def for_robot(cls, connect: Any, **kw: Any) -> ZenohConfig:
         return cls(mode="client", connect=_endpoints(connect, "connect"), **kw)
 
     def items(self) -> list[tuple[str, str]]:
@@ -214,20 +214,20 @@ class ZenohTransport:
             except Exception:  # closing twice or while Zenoh shuts down
                 pass
 
-    def __enter__(self) -> "ZenohTransport":
+    def __enter__(self) -> ZenohTransport:
         self.open()
         return self
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
 
-    def server(self, fleet: str = "default", *, capacity: int = 256, poll: float = 0.0005) -> "ZenohServerEndpoint":
+    def server(self, fleet: str = "default", *, capacity: int = 256, poll: float = 0.0005) -> ZenohServerEndpoint:
         """The server's endpoint; ``capacity`` and ``poll`` as :class:`ZenohServerEndpoint`."""
         ep = ZenohServerEndpoint(self, fleet, self.max_bytes, capacity=capacity, poll=poll)
         self._endpoints.append(ep)
         return ep
 
-    def robot(self, fleet: str, robot: str) -> "ZenohRobotEndpoint":
+    def robot(self, fleet: str, robot: str) -> ZenohRobotEndpoint:
         ep = ZenohRobotEndpoint(self, fleet, robot, self.max_bytes)
         self._endpoints.append(ep)
         return ep
