@@ -396,26 +396,12 @@ class SensorModel:
         )
 
     def rotate_boxes(self, boxes: Any, dyaw: float) -> NDArray[np.float64]:
-        """Where faces boxed in ``boxes`` ``(n, 4)`` appear after the camera turns by ``dyaw`` rad.
+        """Where faces boxed in ``boxes`` ``(n, 4)`` appear after the camera turns by ``dyaw`` rad:
+        :func:`gazesel.tracking.egomotion.turn_boxes` with this model's pinhole camera
+        (``u = width / 2 - focal * tan(bearing)``), as a robot's perception applies it."""
+        from ..tracking.egomotion import turn_boxes
 
-        The pinhole camera of this model (``u = width / 2 - focal * tan(bearing)``): each
-        box centre's bearing decreases by ``dyaw`` (yaw counter-clockwise), and its size
-        scales with the change of the face's forward distance (``cos`` of the bearing). A
-        face turned past the image plane keeps its box. For
-        :meth:`gazesel.tracking.FaceTracker.move_boxes`; the input is not modified.
-        """
-        b = np.array(boxes, dtype=np.float64, copy=True).reshape(-1, 4)
-        d = check_real(dyaw, "dyaw", unit="radians")
-        if b.shape[0] == 0 or d == 0.0:
-            return b
-        cu, cv = (b[:, 0] + b[:, 2]) * 0.5, (b[:, 1] + b[:, 3]) * 0.5
-        hw, hh = (b[:, 2] - b[:, 0]) * 0.5, (b[:, 3] - b[:, 1]) * 0.5
-        brg = np.arctan((self.width / 2.0 - cu) / self.focal)
-        new = brg - d
-        ok = np.abs(new) < math.radians(85.0)
-        scale = np.where(ok, np.cos(brg) / np.cos(np.where(ok, new, 0.0)), 1.0)
-        u = np.where(ok, self.width / 2.0 - self.focal * np.tan(np.where(ok, new, 0.0)), cu)
-        return np.column_stack([u - hw * scale, cv - hh * scale, u + hw * scale, cv + hh * scale])
+        return turn_boxes(boxes, dyaw, focal=self.focal, centre=self.width / 2.0)
 
     def _false_positives(self, robot: int) -> list[list[float]]:
         nz, rng = self.noise, self._streams[robot].false_positives
