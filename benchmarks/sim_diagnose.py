@@ -1,8 +1,9 @@
 """Diagnose the simulated experiments: why a trial fails and why a selection changes after correct.
 
 Runs ``gazesel.sim.run`` on the paper's scenarios a-f x ``--seeds`` seeds (default 15: the
-90 trials of docs/experiments/simulation.md) for one method (``--method paper|gazesel`` plus
-``--set field=value`` overrides of :class:`gazesel.sim.Method`) and classifies, from each
+90 trials of docs/experiments/simulation.md) for one method (``--method paper|gazesel|FILE`` plus
+``--set part.field=value`` overrides of its :class:`gazesel.methods.Method`, e.g.
+``--set server.hysteresis=5``) and classifies, from each
 trial's trace and the ground truth (evaluation only):
 
 trial classes (each failing trial gets exactly one):
@@ -37,7 +38,7 @@ duration, so that a success cannot come from the trial ending early.
 Usage (heavy: run niced)::
 
     nice -n 10 .venv/bin/python benchmarks/sim_diagnose.py --method gazesel --jobs 2
-    nice -n 10 .venv/bin/python benchmarks/sim_diagnose.py --method gazesel --set server_hysteresis=5 --json out.json
+    nice -n 10 .venv/bin/python benchmarks/sim_diagnose.py --method gazesel --set server.hysteresis=5 --json out.json
 
 Prints the summary (successes per scenario with their 95 % Wilson intervals, the dispersion of
 the per-seed success counts against independent scenarios (``gazesel.sim.stats.dispersion``),
@@ -52,9 +53,7 @@ from __future__ import annotations
 
 import argparse
 import ast
-import dataclasses
 import json
-import math
 import statistics
 import sys
 import time
@@ -69,10 +68,20 @@ ID_RADIUS = 0.6  # m: a confirmed track this close to a person is that person's 
 
 
 def _method(name: str, sets: dict[str, Any]) -> Any:
-    from gazesel.sim import METHODS
+    """The method ``name`` (a preset or a file) with ``part.field`` overrides."""
+    from gazesel.methods import Method, resolve_method
 
-    m = METHODS[name]
-    return dataclasses.replace(m, **sets) if sets else m
+    m = resolve_method(name)
+    if not sets:
+        return m
+    d = m.to_dict()
+    for key, value in sets.items():
+        part, _, fld = key.partition(".")
+        if not fld or not isinstance(d.get(part), dict):
+            raise ValueError(f"--set: expected part.field=value (e.g. server.hysteresis=5), got {key!r}")
+        d[part][fld] = value
+    d["name"] = m.name + "+" + ",".join(f"{k}={v}" for k, v in sets.items())
+    return Method.from_dict(d, "--set")
 
 
 def trial(args: tuple[str, int, str, str, dict[str, Any]]) -> dict[str, Any]:
@@ -314,9 +323,9 @@ def _pairs(items: list[str], flag: str, ap: argparse.ArgumentParser) -> list[tup
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
-    ap.add_argument("--method", default="gazesel", choices=["paper", "gazesel"])
-    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="override a gazesel.sim.Method field (Python literal), repeatable")
+    ap.add_argument("--method", default="gazesel", help="paper, gazesel or a method file (gazesel.methods)")
+    ap.add_argument("--set", action="append", default=[], metavar="PART.FIELD=VALUE",
+                    help="override a field of the method's part (Python literal), e.g. server.hysteresis=5; repeatable")
     ap.add_argument("--noise", default="paper", choices=["paper", "measured"])
     ap.add_argument("--noise-set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a field of the noise preset (gazesel.sim.sensor.NoiseModel; radians), repeatable")
@@ -341,7 +350,10 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, ValueError, KeyError, TypeError) as exc:
             ap.error(f"--compare: expected a --json file of sim_diagnose.py, could not read {a.compare}: {exc}")
     sets = dict(_pairs(a.set, "--set", ap))
-    _method(a.method, sets)  # validate before forking
+    try:
+        _method(a.method, sets)  # validate before forking
+    except (ValueError, OSError) as exc:
+        ap.error(str(exc))
     noise: Any = a.noise
     if a.noise_set:
         from gazesel.sim.sensor import get_noise
