@@ -227,7 +227,8 @@ def _check_unique_pairs(r: NDArray[np.int64], c: NDArray[np.int64], n_r: int, n_
 def _check_shape(shape: Any) -> tuple[int, int]:
     try:
         n_r, n_h = shape
-        ok = all(isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_)) and x >= 0 for x in (n_r, n_h))
+        ok = all(isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_)) and x >= 0
+                 for x in (n_r, n_h))
     except (TypeError, ValueError):
         ok = False
     if not ok:
@@ -271,7 +272,7 @@ def _selection(score: NDArray[np.float64], r: NDArray[np.integer], h: NDArray[np
     r, h, score = r[by_robot], h[by_robot], score[by_robot]
     rl = r.tolist() if r_default else [r_labels[a] for a in r.tolist()]
     hl = h.tolist() if h_default else [h_labels[b] for b in h.tolist()]
-    pairs = tuple(map(_new_pair, zip(rl, hl, score.tolist())))
+    pairs = tuple(map(_new_pair, zip(rl, hl, score.tolist(), strict=True)))
     free_r = np.ones(n_r, dtype=bool)
     free_r[r] = False
     free_h = np.ones(n_h, dtype=bool)

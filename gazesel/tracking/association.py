@@ -85,8 +85,10 @@ def search_area(boxes: Any, search_scale: float = 2.0) -> NDArray[np.float64]:
     return np.concatenate([c - half, c + half], axis=1)
 
 
-def _normalised_offsets(track_boxes: NDArray[np.float64], det_boxes: NDArray[np.float64], s: float) -> NDArray[np.float64]:
-    tc = np.stack([(track_boxes[:, 0] + track_boxes[:, 2]) * 0.5, (track_boxes[:, 1] + track_boxes[:, 3]) * 0.5], axis=1)
+def _normalised_offsets(track_boxes: NDArray[np.float64], det_boxes: NDArray[np.float64],
+                        s: float) -> NDArray[np.float64]:
+    tc = np.stack([(track_boxes[:, 0] + track_boxes[:, 2]) * 0.5, (track_boxes[:, 1] + track_boxes[:, 3]) * 0.5],
+                  axis=1)
     dc = np.stack([(det_boxes[:, 0] + det_boxes[:, 2]) * 0.5, (det_boxes[:, 1] + det_boxes[:, 3]) * 0.5], axis=1)
     half = (track_boxes[:, 2:] - track_boxes[:, :2]) * (0.5 * s)  # (T, 2)
     return (dc[None, :, :] - tc[:, None, :]) / half[:, None, :]  # (T, n, 2)

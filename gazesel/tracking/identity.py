@@ -106,7 +106,8 @@ def match_identities(
         prev = as_real_array(previous, "previous")
         if prev.shape != (n_t,) or np.any(prev != np.round(prev)) or np.any((prev < -1) | (prev >= n_k)):
             raise ValueError(
-                f"previous: expected {n_t} identity indices in [-1, {n_k - 1}], got {np.asarray(previous).tolist()!r}"[:200]
+                (f"previous: expected {n_t} identity indices in [-1, {n_k - 1}], "
+                 f"got {np.asarray(previous).tolist()!r}")[:200]
             )
         prev_i = prev.astype(np.int64)
         rows = np.flatnonzero(prev_i >= 0)

@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import Protocol, runtime_checkable
+from typing import Final, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -149,6 +149,9 @@ _UNITS = {
     "dt": "seconds",
 }
 
+DEFAULT_SMOOTHING: Final = SmoothingConfig()
+"""gazesel's numbers, one shared instance: the default of every ``smoothing=`` argument (frozen, so sharing is safe)."""
+
 
 class _KalmanFilter:
     """A constant-velocity filter over ``d`` independent components, each a 2x2 filter.
@@ -244,7 +247,7 @@ class KalmanFilterFactory:
 
     def __init__(self, config: SmoothingConfig | None = None, /, **numbers: float) -> None:
         if config is None:
-            config = SmoothingConfig()
+            config = DEFAULT_SMOOTHING
         elif not isinstance(config, SmoothingConfig):
             raise TypeError(f"config: expected a SmoothingConfig or None, got {type(config).__name__}")
         unknown = sorted(set(numbers) - set(_FIELDS))

@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from .._validate import as_real_array, check_finite, check_int, check_label_list, check_number
 from .association import _check_scale, as_boxes, associate, check_size_ratio
 from .identity import IdentityWindow, match_identities
-from .smoothing import FilterFactory, NoFilterFactory, PoseFilter, SmoothingConfig
+from .smoothing import DEFAULT_SMOOTHING, FilterFactory, NoFilterFactory, PoseFilter, SmoothingConfig
 
 __all__ = ["TrackerConfig", "Track", "TrackUpdate", "FaceTracker"]
 
@@ -90,10 +90,8 @@ class TrackerConfig:
         object.__setattr__(self, "window", check_int(self.window, "window", low=1))
         object.__setattr__(self, "confirm_after", check_int(self.confirm_after, "confirm_after", low=1))
         object.__setattr__(self, "remove_after", check_int(self.remove_after, "remove_after", low=1))
-        object.__setattr__(
-            self, "min_identity_confidence", check_number(self.min_identity_confidence, "min_identity_confidence", allow_zero=True)
-        )
-        object.__setattr__(self, "identity_hysteresis", check_number(self.identity_hysteresis, "identity_hysteresis", allow_zero=True))
+        for name in ("min_identity_confidence", "identity_hysteresis"):
+            object.__setattr__(self, name, check_number(getattr(self, name), name, allow_zero=True))
         if not isinstance(self.ego_motion, (bool, np.bool_)):
             raise TypeError(f"ego_motion: expected a bool, got {type(self.ego_motion).__name__} {self.ego_motion!r}")
         object.__setattr__(self, "ego_motion", bool(self.ego_motion))
@@ -231,7 +229,7 @@ class FaceTracker:
         identities: Sequence[Hashable] | int,
         config: TrackerConfig | None = None,
         *,
-        smoothing: SmoothingConfig | None = SmoothingConfig(),
+        smoothing: SmoothingConfig | None = DEFAULT_SMOOTHING,
         filter_factory: FilterFactory | None = None,
         **overrides: Any,
     ) -> None:
@@ -264,7 +262,8 @@ class FaceTracker:
             filter_factory = NoFilterFactory() if smoothing is None else smoothing.factory()
         elif not callable(getattr(filter_factory, "create_filter", None)):
             raise TypeError(
-                f"filter_factory: expected an object with create_filter(z0, angular), got {type(filter_factory).__name__}"
+                "filter_factory: expected an object with create_filter(z0, angular), "
+                f"got {type(filter_factory).__name__}"
             )
         self._labels: tuple[Hashable, ...] = tuple(labels)
         self._config = config
@@ -348,7 +347,7 @@ class FaceTracker:
         new = as_boxes(motion(old.copy()), "motion(boxes)")
         if new.shape != old.shape:
             raise ValueError(f"motion(boxes): expected shape {old.shape} (one box per live track), got {new.shape}")
-        for t, b in zip(self._tracks, new):
+        for t, b in zip(self._tracks, new, strict=True):
             t.box = np.array(b, dtype=np.float64, copy=True)
 
     # ------------------------------------------------------------------ update
@@ -405,7 +404,7 @@ class FaceTracker:
         if self._tracks and n:
             t_idx, d_idx = associate(np.stack([t.box for t in self._tracks]), boxes, self._config.search_scale,
                                      self._config.max_size_ratio)
-            for ti, di in zip(t_idx.tolist(), d_idx.tolist()):
+            for ti, di in zip(t_idx.tolist(), d_idx.tolist(), strict=True):
                 tr = self._tracks[ti]
                 tr.detection = di
                 tr.box = boxes[di].copy()
@@ -480,7 +479,7 @@ class FaceTracker:
             previous=previous,
             hysteresis=cfg.identity_hysteresis,
         )
-        for tr, k in zip(self._tracks, ident.tolist()):
+        for tr, k in zip(self._tracks, ident.tolist(), strict=True):
             tr.identity_index = int(k)
         self._last_confidence = conf
 
