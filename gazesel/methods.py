@@ -134,7 +134,8 @@ class Method:
                              f"got {type(obj).__name__}")
         unknown = sorted(set(obj) - set(_PARTS) - {"name", "base"})
         if unknown:
-            raise ValueError(f"{source}: unknown key(s) {unknown}; expected name, base and the parts {list(_PARTS)}"[:300])
+            raise ValueError((f"{source}: unknown key(s) {unknown}; "
+                              f"expected name, base and the parts {list(_PARTS)}")[:300])
         base_name = obj.get("base", "gazesel")
         if base_name not in PRESETS:
             raise ValueError(f"{source}: base: expected one of {sorted(PRESETS)}, got {base_name!r}"[:200])
@@ -154,7 +155,8 @@ class Method:
                 parts[part] = None
                 continue
             if not isinstance(given, dict):
-                raise ValueError(f"{where}: expected an object of {cfg_cls.__name__} fields, got {type(given).__name__}")
+                raise ValueError(f"{where}: expected an object of {cfg_cls.__name__} fields, "
+                                 f"got {type(given).__name__}")
             current = getattr(base, part)
             if current is None:
                 current = cfg_cls()

@@ -54,7 +54,8 @@ def _save(fig: Any, canvas_cls: Any, path: str | os.PathLike[str] | None) -> Non
         fig.savefig(os.fspath(path), dpi=110)
 
 
-def plot_run(scenario: Any, outcome: Any, path: str | os.PathLike[str] | None = None, *, title: str | None = None) -> Any:
+def plot_run(scenario: Any, outcome: Any, path: str | os.PathLike[str] | None = None, *,
+             title: str | None = None) -> Any:
     """A top-down figure of one run; saved as PNG to ``path`` when given. Returns the Figure.
 
     ``outcome`` must carry a trace (``run(..., record=True)``, the default).
@@ -136,7 +137,8 @@ def plot_summary(results: Mapping[str, Mapping[str, Sequence[Any]]], path: str |
     ax1.set_ylabel("success rate")
     ax1.set_title(f"success per scenario{f' ({noise} noise)' if noise else ''}", fontsize=9)
     ax1.legend(fontsize=7, loc="lower left")
-    ptimes = [np.mean([t for t in PAPER_TIMES.get(k, []) if t is not None]) if k in PAPER_TIMES else np.nan for k in scen]
+    ptimes = [np.mean([t for t in PAPER_TIMES[k] if t is not None]) if k in PAPER_TIMES else np.nan
+              for k in scen]
     ax2.bar(x, ptimes, width, label="paper (Table IX)", color="0.6")
     for mi, m in enumerate(methods):
         times = []

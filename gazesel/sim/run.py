@@ -176,7 +176,8 @@ class _Fleet:
         # republish=None: a lost message cannot happen in lock-step; the change messages suffice
         self.server_node = ServerNode(server, server_ep, republish=None)
         self.server_node.open()
-        self.nodes = [RobotNode(r, ep, fleet=fleet, clock=clock, epoch=i + 1) for i, (r, ep) in enumerate(zip(robots, robot_eps))]
+        self.nodes = [RobotNode(r, ep, fleet=fleet, clock=clock, epoch=i + 1)
+                      for i, (r, ep) in enumerate(zip(robots, robot_eps, strict=True))]
         for n in self.nodes:
             n.open()
         self.server = server
@@ -222,7 +223,8 @@ class _Fleet:
             n.poll(0.0)
             while (None if n.assignment is None else n.assignment.identity) != want:
                 if time.monotonic() > deadline:
-                    raise TimeoutError(f"zenoh transport: the selection did not reach {n.robot} within {self.timeout:g} s")
+                    raise TimeoutError(f"zenoh transport: the selection did not reach {n.robot} "
+                                       f"within {self.timeout:g} s")
                 n.poll(0.005)
 
     def close(self) -> None:
@@ -416,8 +418,8 @@ def run(
                 on_frame({"t": t, "server": server, "trackers": [lp.perception.tracker for lp in loops],
                           "robots": bots, "selection": sel, "commands": cmds, "poses": poses, "faces": faces,
                           "observations": seen, "steps": steps})
-            quiet = changes > 0 and sel == prev_sel and all(
-                s in (ApproachState.ARRIVED.value, ApproachState.IDLE.value, ApproachState.BUMPED.value) for s in states)
+            done = (ApproachState.ARRIVED.value, ApproachState.IDLE.value, ApproachState.BUMPED.value)
+            quiet = changes > 0 and sel == prev_sel and all(s in done for s in states)
             settled_since = (t if settled_since is None else settled_since) if quiet else None
             prev_sel = sel
             if settled_since is not None and t - settled_since >= settle:

@@ -108,7 +108,8 @@ class NoiseModel:
             raise TypeError(f"name: expected a non-empty string, got {self.name!r}")
         for n in ("location_error", "angle_error", "reference_distance", "depth_ratio", "correlation_time",
                   "frontal_angle", "max_face_angle"):
-            object.__setattr__(self, n, check_number(getattr(self, n), n, allow_zero=n in ("location_error", "angle_error")))
+            zero_ok = n in ("location_error", "angle_error")
+            object.__setattr__(self, n, check_number(getattr(self, n), n, allow_zero=zero_ok))
         for n in ("false_positive_rate", "identity_drift", "pixel_jitter"):
             object.__setattr__(self, n, check_number(getattr(self, n), n, allow_zero=True))
         for n in ("identity_success", "vote_accuracy", "correlated_fraction", "vote_unknown", "lookalike"):
@@ -277,7 +278,8 @@ class SensorModel:
         self.detection_range = check_number(detection_range, "detection_range")
         if not isinstance(image_size, (tuple, list)) or len(image_size) != 2:
             raise TypeError(f"image_size: expected (width, height) in pixels, got {image_size!r}"[:160])
-        self.width, self.height = check_count(image_size[0], "image_size[0]"), check_count(image_size[1], "image_size[1]")
+        self.width = check_count(image_size[0], "image_size[0]")
+        self.height = check_count(image_size[1], "image_size[1]")
         self.focal = (self.width / 2.0) / math.tan(self.fov / 2.0)
         self.face_width = check_number(face_width, "face_width")
         self.seed_sequence = as_seed_sequence(seed)
@@ -379,7 +381,8 @@ class SensorModel:
             arr = np.array(fp)
             fu, fw, ratio, fth = arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3]
             fx = self.focal * self.face_width / fw
-            boxes.append(np.column_stack([fu - fw / 2, self.height / 2 - fw / 2, fu + fw / 2, self.height / 2 + fw / 2]))
+            v0 = self.height / 2
+            boxes.append(np.column_stack([fu - fw / 2, v0 - fw / 2, fu + fw / 2, v0 + fw / 2]))
             dxs.append(fx)
             dys.append(fx * ratio)
             ths.append(fth)

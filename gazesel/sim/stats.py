@@ -153,9 +153,9 @@ def paired_sign_test(a: Sequence[bool], b: Sequence[bool]) -> SignTest:
     xa, xb = _outcomes(a, "a"), _outcomes(b, "b")
     if len(xa) != len(xb):
         raise ValueError(f"b: expected one outcome per trial of a ({len(xa)}), got {len(xb)}")
-    a_only = sum(x and not y for x, y in zip(xa, xb))
-    b_only = sum(y and not x for x, y in zip(xa, xb))
-    both = sum(x and y for x, y in zip(xa, xb))
+    a_only = sum(x and not y for x, y in zip(xa, xb, strict=True))
+    b_only = sum(y and not x for x, y in zip(xa, xb, strict=True))
+    both = sum(x and y for x, y in zip(xa, xb, strict=True))
     return SignTest(a_only, b_only, both, len(xa) - a_only - b_only - both, sign_test(a_only, b_only))
 
 

@@ -80,4 +80,5 @@ def as_seed_sequence(seed: Any) -> np.random.SeedSequence:
         return np.random.SeedSequence()
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
         return np.random.SeedSequence(check_int(seed, "seed", low=0))
-    raise TypeError(f"seed: expected an integer >= 0, a SeedSequence or a Generator, got {type(seed).__name__} {seed!r}"[:160])
+    raise TypeError(("seed: expected an integer >= 0, a SeedSequence or a Generator, "
+                     f"got {type(seed).__name__} {seed!r}")[:160])

@@ -150,7 +150,8 @@ class Scenario:
     def __post_init__(self) -> None:
         poses = check_pose(self.robots, "robots")
         if poses.ndim != 2 or poses.shape[0] == 0:
-            raise ValueError(f"robots: expected a list of poses (x, y, yaw), shape (R, 3) with R >= 1, got {poses.shape}")
+            raise ValueError("robots: expected a list of poses (x, y, yaw), shape (R, 3) with R >= 1, "
+                             f"got {poses.shape}")
         poses = poses.copy()
         poses[:, 2] = wrap_angle(poses[:, 2])
         poses.setflags(write=False)
@@ -302,7 +303,7 @@ def paper_scenarios(duration: float = 20.0) -> dict[str, Scenario]:
 
     def people(targets: Sequence[int | None]) -> list[Person]:
         out = []
-        for j, (name, tgt) in enumerate(zip(PEOPLE_NAMES, targets)):
+        for j, (name, tgt) in enumerate(zip(PEOPLE_NAMES, targets, strict=True)):
             if tgt is None:
                 # outward: Mary (y > 0) turns toward +y (clockwise from -x), Bill and Andy toward -y
                 heading = _away(xy[j], rxy[j], -1.0 if xy[j][1] > 0 else 1.0)
@@ -433,7 +434,7 @@ def random_scenario(
             continue
         free = list(rng.permutation(n_r))
         targets: list[int | None] = []
-        for j in range(n_p):
+        for _ in range(n_p):
             if not free or rng.random() < p_not_looking:
                 targets.append(None)
             else:
@@ -450,7 +451,8 @@ def random_scenario(
                 nearest = dirs[int(np.argmin(np.hypot(*(robots[:, :2] - people_xy[j]).T)))]
                 heading = None
                 for _h in range(50):
-                    cand = float(nearest + rng.choice([-1.0, 1.0]) * rng.uniform(NOT_LOOKING_OFFSET, math.radians(90.0)))
+                    side = rng.choice([-1.0, 1.0])  # drawn before the offset, as the seeded scenarios were
+                    cand = float(nearest + side * rng.uniform(NOT_LOOKING_OFFSET, math.radians(90.0)))
                     if np.all(np.abs(wrap_angle(dirs - cand)) >= NOT_LOOKING_OFFSET - 1e-9):
                         heading = cand
                         break
@@ -463,7 +465,8 @@ def random_scenario(
                 if others.size and np.min(np.abs(wrap_angle(others - dirs[tgt]))) < sep:
                     ok = False
                     break
-                if n_p > 1 and np.min(_segment_distance(robots[tgt, :2], people_xy[j], np.delete(people_xy, j, 0))) < clear:
+                bystanders = np.delete(people_xy, j, 0)
+                if n_p > 1 and np.min(_segment_distance(robots[tgt, :2], people_xy[j], bystanders)) < clear:
                     ok = False  # another person stands in the robot's straight path (the paper has no path planner)
                     break
                 people.append(Person(name, xy, looks_at=tgt))
