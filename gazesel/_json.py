@@ -142,7 +142,8 @@ def _json5_too_deep(text: str) -> bool:
         ch = text[i]
         if ch == '"' or ch == "'":
             end = (_DQ_END if ch == '"' else _SQ_END).match(text, i + 1)
-            i = (len(text) if end is None else end.end()) - 1  # the closing quote (or the last character of an unterminated string)
+            # the closing quote (or the last character of an unterminated string)
+            i = (len(text) if end is None else end.end()) - 1
         elif ch == "/" and text.startswith("//", i):
             i = text.find("\n", i)
             i = n if i < 0 else i

@@ -165,7 +165,8 @@ def _check_score_values(arr: NDArray[np.float64], name: str) -> None:
         raise ValueError(f"{name}: expected finite scores, got {arr[where]} at index {where}")
     if arr.size and arr.max() > MAX_SCORE:
         where = tuple(int(i) for i in np.unravel_index(int(np.argmax(arr)), arr.shape))
-        raise ValueError(f"{name}: scores must be at most {MAX_SCORE:g} (negative = not tracked), got {arr[where]:g} at {where}")
+        raise ValueError(f"{name}: scores must be at most {MAX_SCORE:g} (negative = not tracked), "
+                         f"got {arr[where]:g} at {where}")
 
 
 # ---------------------------------------------------------------------------- values
@@ -217,8 +218,8 @@ class ScoreReport:
         return (
             (self.fleet, self.robot, self.seq, self.epoch, self.stamp, self.robots, self.identities, self.pose,
              self.positions)
-            == (other.fleet, other.robot, other.seq, other.epoch, other.stamp, other.robots, other.identities, other.pose,
-                other.positions)
+            == (other.fleet, other.robot, other.seq, other.epoch, other.stamp, other.robots, other.identities,
+                other.pose, other.positions)
             and np.array_equal(self.scores, other.scores)
         )
 
@@ -262,7 +263,8 @@ class ScoreReport:
 
 def _rows(value: Any, n_r: int, n_h: int) -> Any:
     if not isinstance(value, (list, tuple)) or len(value) != n_r or not all(
-        isinstance(r, (list, tuple)) and len(r) == n_h and all(not isinstance(v, bool) and isinstance(v, (int, float)) for v in r)
+        isinstance(r, (list, tuple)) and len(r) == n_h
+        and all(not isinstance(v, bool) and isinstance(v, (int, float)) for v in r)
         for r in value
     ):
         raise ValueError(f"scores: expected {n_r} rows of {n_h} numbers")
@@ -442,7 +444,8 @@ class SelectionUpdate:
             entries = []
             for i, r in enumerate(rows):
                 if not isinstance(r, Mapping) or not {"robot", "identity", "score"} <= set(r) <= _ENTRY_KEYS:
-                    raise ValueError(f"selection[{i}]: expected {{robot, identity, score[, position]}}, got {r!r}"[:200])
+                    raise ValueError((f"selection[{i}]: expected {{robot, identity, score[, position]}}, "
+                                      f"got {r!r}")[:200])
                 entries.append(Assignment(r["robot"], r["identity"], r["score"], r.get("position")))
             alive = obj.get("alive", [])
             if not isinstance(alive, (list, tuple)):
@@ -516,7 +519,8 @@ def _frame_prefix(n: int, kind: str) -> bytes:
     """The first bytes of a frame as :func:`_frame` and :func:`encode_report` write it, up to the
     body's bin header: a map of ``n`` entries, ``v``, ``kind``, then the key ``body``."""
     mp = _msgpack()
-    return _map_header(n) + mp.packb("v") + mp.packb(SCHEMA_VERSION) + mp.packb("kind") + mp.packb(kind) + mp.packb("body")
+    return (_map_header(n) + mp.packb("v") + mp.packb(SCHEMA_VERSION) + mp.packb("kind") + mp.packb(kind)
+            + mp.packb("body"))
 
 
 _PREFIXES: dict[str, tuple[bytes, bytes]] = {}
@@ -691,7 +695,8 @@ def _decode_report(body: dict[str, Any], cache: dict[str, Any] | None, max_robot
         if not isinstance(robots, list) or not isinstance(identities, list):
             raise TypeError("'robots' and 'identities' must be arrays of strings")
         if not (isinstance(shape, list) and shape == [len(robots), len(identities)]):
-            raise ValueError(f"shape: expected [{len(robots)}, {len(identities)}] = (robots, identities), got {shape!r}"[:200])
+            raise ValueError((f"shape: expected [{len(robots)}, {len(identities)}] = (robots, identities), "
+                              f"got {shape!r}")[:200])
         n_r, n_h = len(robots), len(identities)
         raw = body["scores"]
         if not isinstance(raw, bytes) or len(raw) != 8 * n_r * n_h:

@@ -112,7 +112,8 @@ class ServerNode:
         self.published = 0
         server.add_listener(self._pending.append)
         if getattr(endpoint, "tracks_liveliness", False) and not server.liveliness:
-            raise ValueError("server: the endpoint tracks liveliness tokens; build the SelectionServer with liveliness=True")
+            raise ValueError("server: the endpoint tracks liveliness tokens; "
+                             "build the SelectionServer with liveliness=True")
 
     def __enter__(self) -> ServerNode:
         self.open()

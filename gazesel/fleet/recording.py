@@ -140,7 +140,7 @@ class Recorder:
         from .. import __version__
 
         try:
-            self._fh = open(self.path, "wb")
+            self._fh = open(self.path, "wb")  # noqa: SIM115  held until close(): the writer appends to it
         except OSError as exc:
             raise RecordingError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
         w = Writer(self._fh, chunk_size=256 * 1024)
@@ -416,7 +416,7 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
     """
     source = os.fspath(path)
     try:
-        fh = open(path, "rb")
+        fh = open(path, "rb")  # noqa: SIM115  closed by the `with fh:` below; only open()'s OSError is "cannot read"
     except OSError as exc:
         raise RecordingError(f"{source}: cannot read: {exc.strerror or exc}") from None
     with fh:

@@ -273,7 +273,8 @@ class CaptureFrames:
             raise TypeError(f"source: expected a camera index (int) or a video path, got {type(source).__name__}")
         if isinstance(source, int) and source < 0:
             raise ValueError(f"source: expected a camera index >= 0, got {source}")
-        if max_frames is not None and (isinstance(max_frames, bool) or not isinstance(max_frames, int) or max_frames < 1):
+        if max_frames is not None and (isinstance(max_frames, bool) or not isinstance(max_frames, int)
+                                       or max_frames < 1):
             raise ValueError(f"max_frames: expected a positive integer or None, got {max_frames!r}")
         self.source = source
         self.is_camera = isinstance(source, int)
@@ -432,7 +433,8 @@ class RobotLoop:
             if len(set(names)) != len(names):
                 raise ValueError(f"robots: expected distinct names, got {list(names)}")
             if self.robot not in names:
-                raise ValueError(f"robots: expected this robot {self.robot!r} among the fleet's robots, got {list(names)}")
+                raise ValueError(f"robots: expected this robot {self.robot!r} among the fleet's robots, "
+                                 f"got {list(names)}")
         if feedback is not None and not callable(getattr(feedback, "update", None)):
             raise TypeError(f"feedback: expected a SelectionFeedback with update(), got {type(feedback).__name__}")
         if speaker is not None and not callable(getattr(speaker, "say", None)):
@@ -448,7 +450,8 @@ class RobotLoop:
         if reporting is None:
             reporting = ReportingConfig()
         elif not isinstance(reporting, ReportingConfig):
-            raise TypeError(f"reporting: expected a gazesel.fleet.reporter.ReportingConfig, got {type(reporting).__name__}")
+            raise TypeError("reporting: expected a gazesel.fleet.reporter.ReportingConfig, "
+                            f"got {type(reporting).__name__}")
         self.reporting = reporting
         self.reporter: Any = None  # a ScoreReporter, made at the first step for the perception's identities
         self.node = node

@@ -504,7 +504,8 @@ class SelectionServer:
         if same and alive == self._current.alive:
             self._stale = True
             return None
-        return self._announce({alive[i]: identities[j] for i, j in zip(pi.tolist(), pj.tolist())}, now, alive)
+        ids = {alive[i]: identities[j] for i, j in zip(pi.tolist(), pj.tolist(), strict=True)}
+        return self._announce(ids, now, alive)
 
     def _announce(self, ids: dict[str, str], now: float, robots: tuple[str, ...]) -> SelectionUpdate | None:
         """Publish the selection ``ids`` over the live ``robots`` unless it is the current one
@@ -528,7 +529,7 @@ class SelectionServer:
         chosen: dict[str, tuple[str, float, tuple[float, float] | None]] = {}
         if self._pairs is not None:
             robots, identities, pi, pj, pm, where = self._pairs
-            for i, j, m in zip(pi.tolist(), pj.tolist(), pm.tolist()):
+            for i, j, m in zip(pi.tolist(), pj.tolist(), pm.tolist(), strict=True):
                 chosen[robots[i]] = (identities[j], m, where.get(identities[j]))
         prev = {e.robot: e for e in self._current.entries}
         entries = []

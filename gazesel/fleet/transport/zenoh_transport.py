@@ -18,6 +18,7 @@ that stall, not the server's work, was most of the report -> selection latency.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import threading
@@ -209,10 +210,8 @@ class ZenohTransport:
         self._endpoints.clear()
         if self._session is not None:
             s, self._session = self._session, None
-            try:
+            with contextlib.suppress(Exception):  # closing twice or while Zenoh shuts down
                 s.close()
-            except Exception:  # closing twice or while Zenoh shuts down
-                pass
 
     def __enter__(self) -> ZenohTransport:
         self.open()
@@ -236,10 +235,8 @@ class ZenohTransport:
 def _undeclare(*objs: Any) -> None:
     for o in objs:
         if o is not None:
-            try:
+            with contextlib.suppress(Exception):  # the session may be closed already
                 o.undeclare()
-            except Exception:  # the session may be closed already
-                pass
 
 
 class ZenohServerEndpoint(ServerEndpoint):
