@@ -323,7 +323,8 @@ class ApproachController:
             r = check_pose(robot_pose, "robot_pose")
             q = check_point(person, "person")
             if r.shape != (3,) or q.shape != (2,):
-                raise ValueError(f"robot_pose, person: expected one pose (3,) and one point (2,), got {r.shape}, {q.shape}")
+                raise ValueError("robot_pose, person: expected one pose (3,) and one point (2,), "
+                                 f"got {r.shape}, {q.shape}")
             ex, ey = relative_position(r, q)
             distance = math.hypot(float(ex), float(ey))
             if distance == 0.0:

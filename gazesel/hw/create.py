@@ -21,6 +21,7 @@ Nothing happens at construction: the port opens in :meth:`CreateRobot.connect`.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -197,10 +198,8 @@ class CreateRobot(Robot):
                 self._stream = None
                 self._ser = None
                 self._moving = False
-                try:
+                with contextlib.suppress(Exception):
                     ser.close()
-                except Exception:
-                    pass
 
     # -- serial I/O ---------------------------------------------------------------------
     def _fail(self, what: str, exc: BaseException | None) -> CreateSerialError:
@@ -208,22 +207,19 @@ class CreateRobot(Robot):
         with self._lock:
             ser = self._ser
             if ser is not None and not self._passive:
-                try:
+                with contextlib.suppress(Exception):
                     ser.write(oi.encode_drive_direct(left_mm_s=0, right_mm_s=0))
-                except Exception:
-                    pass
             self._stop_event.set()
             self._stream = None
             self._ser = None
             self._moving = False
             if ser is not None:
-                try:
+                with contextlib.suppress(Exception):
                     ser.close()
-                except Exception:
-                    pass
         detail = f": {exc}" if exc is not None else ""
         return CreateSerialError(
-            f"CreateRobot({self.port!r}): {what}{detail}; a stop was sent if the link allowed it, and the robot is closed"
+            f"CreateRobot({self.port!r}): {what}{detail}; "
+            "a stop was sent if the link allowed it, and the robot is closed"
         )
 
     def _write(self, data: bytes) -> None:
@@ -391,7 +387,8 @@ class CreateRobot(Robot):
             if frames:
                 with self._lock:
                     return self._note_mode(frames[-1])
-        raise self._fail(f"no good stream frame within {limit:g} s ({parser.bad_frames} bad: {parser.last_error})", None)
+        raise self._fail(f"no good stream frame within {limit:g} s "
+                         f"({parser.bad_frames} bad: {parser.last_error})", None)
 
     @property
     def stream_errors(self) -> int:

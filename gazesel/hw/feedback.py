@@ -183,7 +183,8 @@ def _check_frame(frame: Any, name: str) -> np.ndarray:
     if not isinstance(frame, np.ndarray):
         raise TypeError(f"{name}: expected a numpy array (H, W, 3) uint8 BGR, got {type(frame).__name__}")
     if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
-        raise ValueError(f"{name}: expected an array (H, W, 3) of uint8 (BGR), got dtype {frame.dtype} shape {frame.shape}")
+        raise ValueError(f"{name}: expected an array (H, W, 3) of uint8 (BGR), "
+                         f"got dtype {frame.dtype} shape {frame.shape}")
     return frame
 
 

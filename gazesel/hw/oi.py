@@ -19,8 +19,8 @@ Sources (every opcode, byte layout, range and rate below is taken from these):
   9-12 (cliff left, front left, front right, right: 0-1), 13 (virtual wall), 21 (charging
   state 0-5), 22 (voltage, mV, unsigned 16), 23 (current, mA, signed 16), 24 (battery
   temperature, degrees C, signed 8), 25 (charge, mAh, unsigned 16), 26 (capacity, mAh,
-  unsigned 16), 28-31 (cliff signals, unsigned 16, 0-4095), 35 (OI mode 0-3); packet ids 0-42. Read via the manual's pages 5-24
-  (manualslib.com/manual/396738, pages 9, 13, 14, 17-19, 22).
+  unsigned 16), 28-31 (cliff signals, unsigned 16, 0-4095), 35 (OI mode 0-3); packet ids 0-42.
+  Read via the manual's pages 5-24 (manualslib.com/manual/396738, pages 9, 13, 14, 17-19, 22).
 * *iRobot Create 2 Open Interface (OI) Specification based on the iRobot Roomba 600*
   (2015/2016): 115200 baud; the same opcodes and layouts for the commands above, Stop
   (173); packet 7 has no caster bit (range 0-15); packet ids 0-58 and 100-107; the stream
@@ -405,7 +405,8 @@ def encode_packet_value(spec: PacketSpec, value: int) -> bytes:
 def _decode_value(spec: PacketSpec, raw: bytes) -> int:
     v = int.from_bytes(raw, "big", signed=spec.signed)
     if not spec.lo <= v <= spec.hi:
-        raise OIProtocolError(f"packet {spec.id} ({spec.name}): value {v} outside the spec's range [{spec.lo}, {spec.hi}]")
+        raise OIProtocolError(f"packet {spec.id} ({spec.name}): value {v} outside the spec's range "
+                              f"[{spec.lo}, {spec.hi}]")
     return v
 
 

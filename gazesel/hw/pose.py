@@ -39,6 +39,7 @@ construction; :meth:`ZenohPoseSource.open` does.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
 import json
@@ -112,10 +113,10 @@ def _as_pose2d(pose: Any, name: str) -> Pose2D:
 class PoseSource(ABC):
     """World poses of robots by name."""
 
-    def open(self) -> None:
+    def open(self) -> None:  # noqa: B027  a deliberate no-op default: only network sources override it
         """Start receiving (network sources); a no-op for local sources."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027  a deliberate no-op default: only network sources override it
         """Stop receiving; idempotent."""
 
     def __enter__(self) -> PoseSource:
@@ -199,7 +200,8 @@ MAX_POSE_PAYLOAD = 4096
 
 
 def _pose_tag(secret: bytes, robot: str, body: bytes) -> bytes:
-    return hmac.new(secret, b"gazesel/pose\x00" + robot.encode("utf-8") + b"\x00" + body, hashlib.sha256).hexdigest().encode()
+    message = b"gazesel/pose\x00" + robot.encode("utf-8") + b"\x00" + body
+    return hmac.new(secret, message, hashlib.sha256).hexdigest().encode()
 
 
 def encode_pose_payload(pose: Any, stamp: float | None = None, *, secret: bytes | None = None,
@@ -244,7 +246,8 @@ def decode_pose_payload(payload: bytes, *, secret: bytes | None = None,
             raise ValueError(f"pose payload: {k} must be a finite number, got {v!r}")
         vals.append(float(v))
     stamp = obj.get("stamp")
-    if stamp is not None and (isinstance(stamp, bool) or not isinstance(stamp, (int, float)) or not math.isfinite(stamp)):
+    if stamp is not None and (isinstance(stamp, bool) or not isinstance(stamp, (int, float))
+                              or not math.isfinite(stamp)):
         raise ValueError(f"pose payload: stamp must be a finite number of seconds, got {stamp!r}")
     if stamp is None and secret is not None:
         raise ValueError("pose payload: a signed pose must carry its stamp")
@@ -290,10 +293,8 @@ class _ZenohUser:
 
     def _close_session(self) -> None:
         if self._session is not None and self._own_session:
-            try:
+            with contextlib.suppress(Exception):
                 self._session.close()
-            except Exception:
-                pass
         self._session = None
         self._own_session = False
 
@@ -347,10 +348,8 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
     def close(self) -> None:
         """Undeclare the subscriptions and close a session this source opened; idempotent."""
         for s in self._subs:
-            try:
+            with contextlib.suppress(Exception):
                 s.undeclare()
-            except Exception:
-                pass
         self._subs = []
         self._close_session()
 
@@ -434,10 +433,8 @@ class ZenohPosePublisher(_ZenohUser):
     def close(self) -> None:
         """Undeclare the publisher and close a session this publisher opened; idempotent."""
         if self._pub is not None:
-            try:
+            with contextlib.suppress(Exception):
                 self._pub.undeclare()
-            except Exception:
-                pass
             self._pub = None
         self._close_session()
 

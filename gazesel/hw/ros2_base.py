@@ -53,7 +53,9 @@ class Ros2BaseError(RobotConnectionError):
 
 
 def yaw_of_quaternion(x: float, y: float, z: float, w: float) -> float:
-    """The yaw (rad, about +z, REP-103) of a quaternion, normalised first; ``ValueError`` for a zero or non-finite one."""
+    """The yaw (rad, about +z, REP-103) of a quaternion, normalised first.
+
+    ``ValueError`` for a zero or non-finite one."""
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if not math.isfinite(n) or n < 1e-9:
         raise ValueError(f"orientation: expected a finite non-zero quaternion, got ({x}, {y}, {z}, {w})")

@@ -5,7 +5,8 @@
     x' = v cos(yaw),  y' = v sin(yaw),  yaw' = omega
 
 integrated exactly (arc by arc) for piecewise-constant velocities, with speed limits
-(:class:`~gazesel.hw.base.Limits`, clipped at :meth:`drive` as on the real robot) and acceleration limits (the actual ``(v, omega)`` ramps toward the command
+(:class:`~gazesel.hw.base.Limits`, clipped at :meth:`drive` as on the real robot) and
+acceleration limits (the actual ``(v, omega)`` ramps toward the command
 at most ``max_accel`` m/s^2 and ``max_alpha`` rad/s^2). Time is simulated: nothing moves
 until :meth:`SimRobot.step` advances the robot's own clock by ``dt`` seconds; there is no
 wall-clock sleep anywhere, so runs are deterministic and as fast as the CPU allows.
