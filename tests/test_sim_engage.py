@@ -169,7 +169,7 @@ def test_a_bump_ends_the_hold_at_once():
 def test_engage_hold_is_checked():
     for bad in (-1.0, math.inf, math.nan, "2"):
         with pytest.raises((ValueError, TypeError), match="engage_hold"):
-            ApproachConfig(engage_hold=bad)
+            ApproachConfig(engage_hold=bad)  # type: ignore[arg-type]  # the wrong type is the point of the test
     ctl = ApproachController(_approach(engage_hold=1.0))
     ctl.update(face=(0.36, 0.0), identity="A", now=0.0)
     with pytest.raises(ValueError, match="now"):
@@ -225,6 +225,7 @@ def test_in_the_simulation_a_perfect_camera_gives_the_same_run_with_or_without_t
     held = run(sc, seed=0, noise=NOISE_FREE,
                method=GAZESEL.replace(name="held", approach=dataclasses.replace(GAZESEL.approach, engage_hold=3.0)))
     assert base.success and held.to_dict() == {**base.to_dict(), "method": held.method}
+    assert base.trace is not None and held.trace is not None
     assert np.array_equal(base.trace.robots, held.trace.robots)
 
 
@@ -238,6 +239,7 @@ def test_in_the_simulation_an_arrived_robot_holds_through_a_dropout():
     held = []
     for seed in range(20):
         o = run(sc, seed=seed, noise="paper", method=m, settle=math.inf)
+        assert o.trace is not None
         st_ = np.array(o.trace.states)
         if (st_ == "holding").any():
             held.append((seed, o))
@@ -245,6 +247,7 @@ def test_in_the_simulation_an_arrived_robot_holds_through_a_dropout():
     assert held, "no dropout after arrival in 20 seeds"
     seed, o = held[0]
     tr = o.trace
+    assert tr is not None
     st_ = np.array(tr.states)
     for r in range(st_.shape[1]):
         runs = np.flatnonzero(st_[:, r] == "holding")
@@ -282,13 +285,13 @@ def test_switch_hold_sets_the_hold_for_a_change_to_another_person():
     assert b.ctl.engaged == "A" and b.step(None, 1) == [ApproachState.IDLE]
     for bad in (-1.0, math.inf, math.nan, "2"):
         with pytest.raises((ValueError, TypeError), match="switch_hold"):
-            ApproachConfig(switch_hold=bad)
+            ApproachConfig(switch_hold=bad)  # type: ignore[arg-type]  # the wrong type is the point of the test
     assert PAPER_METHOD.approach.switch_hold is None and GAZESEL.approach.switch_hold == 0.0
 
 
 def test_engage_margin_engages_a_robot_in_its_last_centimetres():
     b = Bench(engage_hold=2.0, engage_margin=0.15)
-    states = []
+    states: list[ApproachState] = []
     while not states or states[-1] is not ApproachState.HOLDING:
         d = math.dist(b.pose[:2], A)
         states += b.step("A" if d - 0.35 > 0.1 else None)  # withdrawn 0.1 m before its stopping distance

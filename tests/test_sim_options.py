@@ -24,7 +24,7 @@ def _averager(tau):
 
     def feed(state, identities, pose, t, _tau):
         tracks = [SimpleNamespace(id=next(ids), detected=True, confirmed=True, identity=h, pose=p)
-                  for h, p in zip(identities, pose)]
+                  for h, p in zip(identities, pose, strict=True)]
         out = rep.update(SimpleNamespace(tracks=tuple(tracks), removed=()), None, t)
         return np.stack([out.poses[h] for h in identities])
 
@@ -92,11 +92,11 @@ def test_pose_average_wraps_through_pi_and_restarts_after_a_gap():
 def test_the_options_are_validated_by_their_configs():
     for bad in (-1.0, math.inf, math.nan, True, "2"):
         with pytest.raises(ValueError, match="pose_average"):
-            ReportingConfig(pose_average=bad)
+            ReportingConfig(pose_average=bad)  # type: ignore[arg-type]  # the wrong type is the point of the test
     from gazesel.tracking import TrackerConfig
 
     with pytest.raises(TypeError, match="ego_motion"):
-        TrackerConfig(ego_motion=1)
+        TrackerConfig(ego_motion=1)  # type: ignore[arg-type]  # the wrong type is the point of the test
     assert (GAZESEL.reporting.pose_average, GAZESEL.tracker.ego_motion) == (3.0, True)
 
 

@@ -32,11 +32,12 @@ def test_with_a_perfect_camera_gazesel_succeeds_in_every_scenario(scenarios, key
     assert o.selection == o.expected
     assert o.time_to_first_correct is not None and o.time_to_first_correct <= 1.0
     assert o.flicker == 0 and o.selection_changes == 1
-    for i, d in enumerate(o.final_distances):
+    for d in o.final_distances:
         if d is not None:  # selected robots end at the stopping distance (0.35 m + a frame's travel)
             assert 0.30 <= d <= 0.40
     # robots nobody looks at did not move
     tr = o.trace
+    assert tr is not None
     for i, name in enumerate(scenarios[key].robot_names):
         if o.expected[name] is None:
             assert np.allclose(tr.robots[-1, i], scenarios[key].robots[i])
@@ -45,7 +46,8 @@ def test_with_a_perfect_camera_gazesel_succeeds_in_every_scenario(scenarios, key
 def test_robots_that_cannot_see_their_person_turn_to_the_position_the_fleet_reports(scenarios):
     """d: robot_2 is turned away (yaw -90 deg) and is selected by Bill, whom only the others see."""
     sc = scenarios["d"]
-    told: list[tuple[float, object]] = []  # what the server tells robot_2, frame by frame
+    # what the server tells robot_2, frame by frame: (t, (identity, position) or None)
+    told: list[tuple[float, tuple[str | None, tuple[float, float] | None] | None]] = []
 
     def watch(frame):
         e = frame["server"].selection.entry("robot_2")
@@ -61,6 +63,7 @@ def test_robots_that_cannot_see_their_person_turn_to_the_position_the_fleet_repo
     assert math.dist(early[0][1], bill) < 0.05
     # it first turned toward Bill (Eq 7) without seeing him, then approached
     tr = o.trace
+    assert tr is not None
     assert tr.states[int(round(0.5 * 10))][2] in ("turning", "approaching")
     assert tr.robots[-1, 2, 2] == pytest.approx(0.0, abs=math.radians(15))  # facing Bill at the end
 
@@ -82,12 +85,14 @@ def test_same_seed_same_outcome_and_seeds_differ(scenarios):
     b = run(scenarios["b"], seed=3, duration=6)
     c = run(scenarios["b"], seed=4, duration=6)
     assert a.to_dict() == b.to_dict()
+    assert a.trace is not None and b.trace is not None and c.trace is not None
     assert np.array_equal(a.trace.robots, b.trace.robots)
     assert not np.array_equal(a.trace.robots, c.trace.robots)
 
 
 def test_outcome_fields_and_trace_shapes(scenarios):
     o = run(scenarios["a"], seed=0, duration=3)
+    assert o.trace is not None
     assert o.frames == len(o.trace.times) == 31
     assert o.trace.robots.shape == (31, 3, 3)
     assert o.trace.people.shape == (31, 3, 3)
@@ -114,7 +119,7 @@ def test_a_custom_scenario_with_more_robots_than_people():
 def test_run_rejects_bad_arguments(scenarios):
     sc = scenarios["a"]
     with pytest.raises(TypeError, match="scenario"):
-        run("a")
+        run("a")  # type: ignore[arg-type]  # the wrong type is the point of the test
     with pytest.raises(ValueError, match="seed"):
         run(sc, seed=-1)
     with pytest.raises(ValueError, match="fps"):
@@ -138,6 +143,7 @@ def test_zenoh_on_loopback_gives_the_same_outcome_as_in_process(scenarios):
     z = run(sc, seed=1, transport="zenoh", duration=4, timeout=5.0)
     i = run(sc, seed=1, transport="inproc", duration=4)
     assert z.to_dict() == i.to_dict()
+    assert z.trace is not None and i.trace is not None
     assert np.array_equal(z.trace.robots, i.trace.robots)
 
 
@@ -207,5 +213,6 @@ def test_a_selection_is_lost_when_the_only_robot_that_sees_the_person_turns_away
     assert o.time_to_first_correct is not None and o.time_to_first_correct <= 1.0  # it was selected at first
     assert o.selection["robot_5"] is None and o.expected["robot_5"] == "p0"
     assert [ok for ok in o.robot_ok] == [True, True, True, True, True, False]
+    assert o.trace is not None
     final = o.trace.robots[-1]
     assert not sc.visibility(final)[:, 0].any()  # nobody sees p0 at the end

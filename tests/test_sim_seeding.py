@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import subprocess
@@ -55,9 +56,15 @@ def test_two_scenarios_with_the_same_seed_draw_independent_noise(scenarios):
     assert np.std(ea) == pytest.approx(np.std(eb), rel=0.15)
 
 
+def _entropy(root: np.random.SeedSequence) -> tuple[int, ...]:
+    """The entropy of a root built from a list of ints, as :func:`trial_seed` builds them."""
+    assert isinstance(root.entropy, list), root.entropy
+    return tuple(root.entropy)
+
+
 def test_the_key_is_the_seed_and_a_stable_hash_of_the_scenario_name():
     assert trial_seed("a", 3).entropy == trial_seed("a", 3).entropy
-    keys = {tuple(trial_seed(k, s).entropy) for k in "abcdef" for s in range(5)}
+    keys = {_entropy(trial_seed(k, s)) for k in "abcdef" for s in range(5)}
     assert len(keys) == 30
     # random scenarios are keyed by their name, which carries their generating seed
     assert random_scenario(4).name == "random-4"
@@ -70,8 +77,8 @@ def test_the_key_is_the_seed_and_a_stable_hash_of_the_scenario_name():
         outs.add(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                                 timeout=60, check=True).stdout)
     assert outs == {f"{scenario_key('a')} {scenario_key('random-17')}\n"}
-    assert scenario_key("a") == (int.from_bytes(__import__("hashlib").blake2b(b"a", digest_size=8).digest()[:4], "little"),
-                                 int.from_bytes(__import__("hashlib").blake2b(b"a", digest_size=8).digest()[4:], "little"))
+    digest = hashlib.blake2b(b"a", digest_size=8).digest()
+    assert scenario_key("a") == (int.from_bytes(digest[:4], "little"), int.from_bytes(digest[4:], "little"))
     with pytest.raises(ValueError, match="seed"):
         trial_seed("a", -1)
     with pytest.raises(TypeError, match="scenario"):
@@ -111,8 +118,9 @@ def test_false_positives_do_not_shift_the_true_detections_noise():
     """A false positive costs a random number of draws; it has a stream of its own."""
     faces = np.array([[1.6, 0.3, math.pi], [1.6, -0.3, math.pi]])
     root = trial_seed("x", 1)
-    quiet = SensorModel(PAPER.with_(false_positive_rate=0.0), 1, 2, fov=math.radians(60), detection_range=2.0, seed=root)
-    busy = SensorModel(PAPER.with_(false_positive_rate=0.8), 1, 2, fov=math.radians(60), detection_range=2.0, seed=root)
+    fov = math.radians(60)
+    quiet = SensorModel(PAPER.with_(false_positive_rate=0.0), 1, 2, fov=fov, detection_range=2.0, seed=root)
+    busy = SensorModel(PAPER.with_(false_positive_rate=0.8), 1, 2, fov=fov, detection_range=2.0, seed=root)
     n_fp = 0
     for k in range(50):
         a, b = quiet.observe(0, [0, 0, 0], faces, 0.1 * k), busy.observe(0, [0, 0, 0], faces, 0.1 * k)
@@ -147,7 +155,7 @@ def test_both_methods_see_the_same_noise_in_a_trial(scenarios):
         assert _same(paper[0][i], expected) and _same(gazesel[0][i], expected)
     # a different scenario with the same seed and the same geometry sees other noise
     other = _observations(scenarios["a"], 4, PAPER_METHOD)
-    assert not all(_same(x, y) for x, y in zip(other[0], paper[0]))
+    assert not all(_same(x, y) for x, y in zip(other[0], paper[0], strict=True))
 
 
 def test_both_methods_see_the_same_noise_in_every_frame_when_no_robot_moves():
@@ -164,7 +172,7 @@ def test_both_methods_see_the_same_noise_in_every_frame_when_no_robot_moves():
     nz = PAPER.with_(angle_error=0.0, false_positive_rate=0.0)
     paper, gazesel = _observations(sc, 2, PAPER_METHOD, nz), _observations(sc, 2, GAZESEL_METHOD, nz)
     assert len(paper) == len(gazesel) == 31
-    assert all(_same(x, y) for fa, fb in zip(paper, gazesel) for x, y in zip(fa, fb))
+    assert all(_same(x, y) for fa, fb in zip(paper, gazesel, strict=True) for x, y in zip(fa, fb, strict=True))
     assert sum(len(o) for f in paper for o in f) > 60  # they did see the people
 
 
@@ -172,4 +180,5 @@ def test_same_seed_and_scenario_reproduce_the_run(scenarios):
     a = run(scenarios["c"], seed=11, noise="paper", method=GAZESEL_METHOD)
     b = run(scenarios["c"], seed=11, noise="paper", method=GAZESEL_METHOD)
     assert a.to_dict() == b.to_dict()
+    assert a.trace is not None and b.trace is not None
     assert np.array_equal(a.trace.robots, b.trace.robots) and np.array_equal(a.trace.selection, b.trace.selection)

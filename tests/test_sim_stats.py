@@ -90,7 +90,7 @@ def test_sign_test_exact_values():
     with pytest.raises(ValueError, match="b_only"):
         sign_test(1, -1)
     with pytest.raises(ValueError, match="a_only: expected an integer >= 0, got 1.5"):
-        sign_test(1.5, 1)
+        sign_test(1.5, 1)  # type: ignore[arg-type]  # the wrong type is the point of the test
 
 
 @settings(max_examples=300, deadline=None)
@@ -119,7 +119,7 @@ def test_paired_sign_test_counts_only_the_discordant_trials():
     with pytest.raises(ValueError, match="one outcome per trial"):
         paired_sign_test([True], [True, False])
     with pytest.raises(TypeError, match=r"b\[0\]: expected a bool"):
-        paired_sign_test([True], [1])
+        paired_sign_test([True], [1])  # type: ignore[list-item]  # the wrong type is the point of the test
 
 
 def test_dispersion_is_about_one_for_independent_scenarios_and_k_for_identical_ones():

@@ -82,13 +82,13 @@ def test_person_requires_a_heading_exactly_when_looking_at_no_robot():
     with pytest.raises(ValueError, match="only with looks_at=None"):
         Person("Mary", (1, 0), looks_at=0, heading=0.0)
     with pytest.raises(TypeError, match="looks_at"):
-        Person("Mary", (1, 0), looks_at=1.5)
+        Person("Mary", (1, 0), looks_at=1.5)  # type: ignore[arg-type]  # the wrong type is the point of the test
     with pytest.raises(TypeError, match="looks_at"):
         Person("Mary", (1, 0), looks_at=True)
     with pytest.raises(ValueError, match="looks_at"):
         Person("Mary", (1, 0), looks_at=-1)
     with pytest.raises(ValueError, match="position"):
-        Person("Mary", (1, 0, 0), looks_at=0)
+        Person("Mary", (1, 0, 0), looks_at=0)  # type: ignore[arg-type]  # the wrong type is the point of the test
     with pytest.raises(TypeError, match="name"):
         Person("", (1, 0), looks_at=0)
     p = Person("Mary", (1, 0), heading=3 * math.pi)
@@ -104,7 +104,8 @@ def test_scenario_validates_robots_people_and_targets():
     with pytest.raises(ValueError, match="ambiguous"):
         Scenario(robots=[(0, 0, 0)], people=[Person("Mary", (1, 0), looks_at=0), Person("Andy", (1, 1), looks_at=0)])
     with pytest.raises(ValueError, match="distinct"):
-        Scenario(robots=[(0, 0, 0), (0, 1, 0)], people=[Person("Mary", (1, 0), looks_at=0), Person("Mary", (1, 1), looks_at=1)])
+        Scenario(robots=[(0, 0, 0), (0, 1, 0)],
+                 people=[Person("Mary", (1, 0), looks_at=0), Person("Mary", (1, 1), looks_at=1)])
     with pytest.raises(ValueError, match="fov"):
         Scenario(robots=[(0, 0, 0)], people=people, fov=0)
     with pytest.raises(ValueError, match="detection_range"):
@@ -112,7 +113,7 @@ def test_scenario_validates_robots_people_and_targets():
     with pytest.raises(ValueError, match="people"):
         Scenario(robots=[(0, 0, 0)], people=[])
     with pytest.raises(TypeError, match="people"):
-        Scenario(robots=[(0, 0, 0)], people=[("Mary", (1, 0))])
+        Scenario(robots=[(0, 0, 0)], people=[("Mary", (1, 0))])  # type: ignore[list-item]  # the wrong type is the point of the test
 
 
 def test_scenario_does_not_keep_a_reference_to_the_callers_array():
@@ -189,7 +190,7 @@ def test_the_gaze_targets_follow_the_text(scenarios):
 def test_scores_of_the_paper_scenarios_without_noise(scenarios):
     # The person looking at a robot scores 100 for it; the one looking at no robot stays
     # NOT_LOOKING_OFFSET away from every robot: below the default threshold.
-    for k, sc in scenarios.items():
+    for sc in scenarios.values():
         faces = sc.people_poses(sc.robots)
         s = score_rows(faces, sc.robots)  # (R, P)
         for j, p in enumerate(sc.people):
