@@ -67,17 +67,27 @@ def test_drops_untracked_rows_and_columns_and_handles_rectangles():
     assert wide.pairs == (Pair(0, 2, 90.0),) and wide.unselected_identities == (0, 1)
 
 
+def _indices(pairs: tuple[Pair, ...]) -> list[tuple[int, int]]:
+    """The ``(robot, identity)`` of each pair of a selection made without labels (they are indices)."""
+    out = []
+    for p in pairs:
+        assert type(p.robot) is int and type(p.identity) is int, p
+        out.append((p.robot, p.identity))
+    return out
+
+
 def brute_force_mask(s, threshold):
     n, m = s.shape
     adm = (s > 0) & (s >= threshold)
-    best, best_pairs = 0.0, frozenset()
+    best = 0.0
+    best_pairs: frozenset[tuple[int, int]] = frozenset()
     for k in range(min(n, m) + 1):
         for rows in itertools.combinations(range(n), k):
             for cols in itertools.permutations(range(m), k):
-                if all(adm[r, c] for r, c in zip(rows, cols)):
-                    total = sum(s[r, c] for r, c in zip(rows, cols))
+                if all(adm[r, c] for r, c in zip(rows, cols, strict=True)):
+                    total = sum(s[r, c] for r, c in zip(rows, cols, strict=True))
                     if total > best + 1e-12:
-                        best, best_pairs = total, frozenset(zip(rows, cols))
+                        best, best_pairs = total, frozenset(zip(rows, cols, strict=True))
     return best, best_pairs
 
 
@@ -87,13 +97,14 @@ def brute_force_paper(s, threshold):
     rows_k = [r for r in range(n) if tracked[r].any()]
     cols_k = [c for c in range(m) if tracked[:, c].any()]
     w = np.where(tracked, s, 0.0)
-    best, best_pairs = -1.0, frozenset()
+    best = -1.0
+    best_pairs: frozenset[tuple[int, int]] = frozenset()
     k = min(len(rows_k), len(cols_k))
     for rows in itertools.combinations(rows_k, k):
         for cols in itertools.permutations(cols_k, k):
-            total = sum(w[r, c] for r, c in zip(rows, cols))
+            total = sum(w[r, c] for r, c in zip(rows, cols, strict=True))
             if total > best + 1e-12:
-                best, best_pairs = total, frozenset(zip(rows, cols))
+                best, best_pairs = total, frozenset(zip(rows, cols, strict=True))
     return frozenset((r, c) for r, c in best_pairs if s[r, c] > 0 and s[r, c] >= threshold)
 
 
@@ -124,8 +135,8 @@ def test_selection_properties(s, threshold, order):
     before = s.copy()
     sel = select(s, threshold=threshold, order=order)
     np.testing.assert_array_equal(s, before)
-    robots = [p.robot for p in sel.pairs]
-    ids = [p.identity for p in sel.pairs]
+    robots = [r for r, _ in _indices(sel.pairs)]
+    ids = [c for _, c in _indices(sel.pairs)]
     assert robots == sorted(robots) and len(set(robots)) == len(robots) and len(set(ids)) == len(ids)
     for p in sel.pairs:
         assert p.score == s[p.robot, p.identity] and p.score > 0 and p.score >= threshold
@@ -165,7 +176,7 @@ def solver_selection(s, threshold, order):
     cand = adm if order == "mask" else (s > 0)
     w = np.where(cand, s, 0.0)
     r, c = scipy.optimize.linear_sum_assignment(w, maximize=True)
-    return {(int(a), int(b)) for a, b in zip(r, c) if adm[a, b]}
+    return {(int(a), int(b)) for a, b in zip(r, c, strict=True) if adm[a, b]}
 
 
 @settings(max_examples=100, deadline=None)
@@ -187,6 +198,7 @@ def test_when_no_robot_or_identity_has_two_candidates_the_candidates_are_the_sel
         s[low] = rng.uniform(0.0, 79.0, int(low.sum()))
     sel = select(s, threshold=80.0, order=order)
     assert {(p.robot, p.identity) for p in sel.pairs} == solver_selection(s, 80.0, order)
-    assert [p.robot for p in sel.pairs] == sorted(p.robot for p in sel.pairs)
-    assert all(p.score == s[p.robot, p.identity] and type(p) is Pair for p in sel.pairs)
+    ij = _indices(sel.pairs)
+    assert [r for r, _ in ij] == sorted(r for r, _ in ij)
+    assert all(p.score == s[r, c] and type(p) is Pair for p, (r, c) in zip(sel.pairs, ij, strict=True))
     assert len(sel.pairs) == int((s >= 80.0).sum())

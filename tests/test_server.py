@@ -287,7 +287,8 @@ def test_bad_settings_are_named(kw, words):
      (dict(threshold=-1), r"threshold: expected score points in \[0, 100\], got -1"),
      (dict(threshold=math.nan), r"threshold: expected score points in \[0, 100\], got nan"),
      (dict(threshold="80"), r"threshold: expected score points in \[0, 100\], got str '80'"),
-     (dict(hysteresis=-1), r"hysteresis: expected score points in \[0, 100\], got -1"), (dict(hysteresis=True), r"hysteresis: expected score points in \[0, 100\], got bool True"),
+     (dict(hysteresis=-1), r"hysteresis: expected score points in \[0, 100\], got -1"),
+     (dict(hysteresis=True), r"hysteresis: expected score points in \[0, 100\], got bool True"),
      (dict(order="x"), r"order: expected one of \('mask', 'paper'\), got 'x'")],
 )
 def test_a_bad_server_config_is_named(kw, words):
@@ -302,11 +303,11 @@ def test_the_server_config_defaults_are_gazesels_method_and_frozen():
     srv = SelectionServer("lab")
     assert srv.config == c and (srv.order, srv.threshold, srv.hysteresis) == ("mask", DEFAULT_THRESHOLD, 10.0)
     with pytest.raises(AttributeError):
-        c.hysteresis = 0.0  # type: ignore[misc]
+        c.hysteresis = 0.0  # type: ignore[misc]  # assigning to a frozen config is what is tested
     with pytest.raises(AttributeError):
-        srv.threshold = 50.0  # type: ignore[misc]
+        srv.threshold = 50.0  # type: ignore[misc]  # a read-only property: assigning it is what is tested
     with pytest.raises(AttributeError):
-        srv.config = ServerConfig(hysteresis=0.0)  # type: ignore[misc]
+        srv.config = ServerConfig(hysteresis=0.0)  # type: ignore[misc]  # a read-only property: assigning it is what is tested
 
 
 @pytest.mark.parametrize("kw, words", [(dict(secret=b"short"), "secret: expected at least 16 bytes, got 5"),
@@ -317,7 +318,7 @@ def test_bad_gate_settings_are_named(kw, words):
     with pytest.raises((ValueError, TypeError), match=words):
         ServerNode(server(), InProcessBus().server("lab"), **kw)
     with pytest.raises(TypeError, match="server: expected a SelectionServer, got str"):
-        ReportGate("lab")
+        ReportGate("lab")  # type: ignore[arg-type]  # the wrong type is the point of the test
 
 
 def test_counters_record_compute_time_and_the_input_is_not_mutated():
@@ -395,7 +396,7 @@ def test_a_restarted_server_is_followed_by_the_robots():
     for r, n in robots.items():
         n.report(ROBOTS, IDENTITIES, TABLE_III[r])
     node2.step(0)
-    for r, n in robots.items():
+    for n in robots.values():
         msgs = n.poll()
         assert msgs and msgs[-1].epoch == 8  # seq restarted at 1 under a new epoch and was taken
     assert {h: r for r, h in srv2.selection.as_dict().items()} == TABLE_V
@@ -423,7 +424,8 @@ def test_signed_fleet_and_an_unsigned_intruder():
 
     forged = SelectionUpdate("lab", 99, clock.t, (Assignment("robot_1", "Mallory", 99.0),), (), srv.epoch)
     node.endpoint.publish_selection("robot_1", encode_selection(forged))
-    assert good.poll() == [] and good.rejected == 1 and good.assignment.identity == "Bill"
+    assert good.poll() == [] and good.rejected == 1
+    assert good.assignment is not None and good.assignment.identity == "Bill"
 
 
 def test_deferred_reports_are_computed_once_per_burst():

@@ -51,15 +51,15 @@ def test_frames_through_the_fast_path_equal_the_exact_rebuild(stream):
 
 def test_a_robot_that_stops_tracking_someone_no_longer_counts_for_them():
     srv = SelectionServer("lab", clock=lambda: 0.0, exact_cells=0, resync_every=10**9)
-    a = ScoreReport("lab", "r0", 1, 0.0, ("r0", "r1"), ("Mary",), [[90.0], [40.0]])
-    b = ScoreReport("lab", "r1", 1, 0.0, ("r0", "r1"), ("Mary",), [[70.0], [20.0]])
+    a = ScoreReport("lab", "r0", 1, 0.0, ("r0", "r1"), ("Mary",), np.array([[90.0], [40.0]]))
+    b = ScoreReport("lab", "r1", 1, 0.0, ("r0", "r1"), ("Mary",), np.array([[70.0], [20.0]]))
     gate = ReportGate(srv)
     gate.receive(encode_report(a))
     gate.receive(encode_report(b))
     assert srv.aggregated()[2].tolist() == [[80.0], [30.0]]
-    gate.receive(encode_report(ScoreReport("lab", "r0", 2, 0.0, ("r0", "r1"), ("Mary",), [[-1.0], [50.0]])))
+    gate.receive(encode_report(ScoreReport("lab", "r0", 2, 0.0, ("r0", "r1"), ("Mary",), np.array([[-1.0], [50.0]]))))
     assert srv.aggregated()[2].tolist() == [[70.0], [35.0]]
-    gate.receive(encode_report(ScoreReport("lab", "r1", 2, 0.0, ("r0", "r1"), ("Mary",), [[-1.0], [-1.0]])))
+    gate.receive(encode_report(ScoreReport("lab", "r1", 2, 0.0, ("r0", "r1"), ("Mary",), np.array([[-1.0], [-1.0]]))))
     assert srv.aggregated()[2].tolist() == [[-1.0], [50.0]]
 
 
@@ -91,7 +91,11 @@ def test_heartbeats_are_spread_over_the_period_and_reach_every_robot_once():
     assert max(per_step) <= 40 // 20 + 1  # in slices, never the whole fleet at once
     for rn in robots:
         rn.poll()
-    assert [rn.assignment.identity for rn in robots] == ["h0"] + [None] * 39
+    ids = []
+    for rn in robots:
+        assert rn.assignment is not None, rn  # every robot has heard the selection
+        ids.append(rn.assignment.identity)
+    assert ids == ["h0"] + [None] * 39
 
 
 def test_tokens_that_go_together_cost_one_computation():

@@ -11,6 +11,7 @@ itself is checked against :func:`gazesel.scoring.aggregate` and :func:`gazesel.a
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -21,13 +22,14 @@ import gazesel.assign as assign
 from gazesel.assign import select
 from gazesel.fleet import aggregate as aggregate_mod
 from gazesel.fleet.aggregate import ScoreAggregator
-from gazesel.fleet.messages import ScoreReport, encode_report
+from gazesel.fleet.messages import ScoreReport, SelectionUpdate, encode_report
 from gazesel.fleet.nodes import ReportGate
 from gazesel.fleet.server import SelectionServer, ServerConfig
 from gazesel.scoring import aggregate
 
 NATIVE = aggregate_mod._ARITH
-needs_native = pytest.mark.skipif(NATIVE is None, reason="the compiled fleet arithmetic gazesel.fleet._arith is not built")
+needs_native = pytest.mark.skipif(NATIVE is None,
+                                  reason="the compiled fleet arithmetic gazesel.fleet._arith is not built")
 
 ROBOTS = [f"r{i}" for i in range(5)]
 IDS = [f"h{j}" for j in range(6)]
@@ -62,7 +64,7 @@ scores_value = st.one_of(st.sampled_from(EDGE), st.floats(0.0, 100.0), st.intege
 
 @st.composite
 def operations(draw):
-    ops = []
+    ops: list[tuple[Any, ...]] = []  # (kind, *arguments)
     for _ in range(draw(st.integers(1, 40))):
         kind = draw(st.sampled_from(["report"] * 6 + ["time", "alive", "gone", "resync", "tick"]))
         if kind == "report":
@@ -91,7 +93,7 @@ def test_the_compiled_path_equals_the_numpy_path_bit_for_bit(ops, threshold, ord
     fast, ref = pair(clock=lambda: t[0], threshold=threshold, order=order, hysteresis=hysteresis,
                      liveliness=liveliness, exact_cells=exact_cells, resync_every=resync_every, max_age=math.inf)
     gates = ReportGate(fast), ReportGate(ref)
-    got = {id(fast): [], id(ref): []}
+    got: dict[int, list[SelectionUpdate]] = {id(fast): [], id(ref): []}
     fast.add_listener(got[id(fast)].append)
     ref.add_listener(got[id(ref)].append)
     seq = dict.fromkeys(ROBOTS, 0)
@@ -252,9 +254,9 @@ def test_fleet_candidates_equal_the_dense_mean_and_selects_candidates(seed, thre
         k = min(rows.size, cols.size)
         brow = rng.permutation(rows.size)[:k].astype(np.intp)
         bcol = rng.permutation(cols.size)[:k].astype(np.intp)
-        for a, b in zip(brow, bcol):
-            if mean[a, b] > 0.0:
-                weights[a, b] = (mean[a, b] + hysteresis) * c_
+        for bi, bj in zip(brow, bcol, strict=True):
+            if mean[bi, bj] > 0.0:
+                weights[bi, bj] = (mean[bi, bj] + hysteresis) * c_
         np.minimum(weights, 100.0, out=weights)
     adm = (weights > 0.0) & (weights >= t)
     cand = (weights > 0.0) if paper else adm
@@ -273,7 +275,11 @@ def test_fleet_candidates_equal_the_dense_mean_and_selects_candidates(seed, thre
             w = np.full((ur.size, uc.size), -1.0)
             w[ri, rj] = cw
             part = select(w, threshold=t, order="paper" if paper else "mask")
-            assert [(int(ur[p.robot]), int(uc[p.identity]), p.score) for p in part.pairs] == list(full.pairs)
+            got = []
+            for p in part.pairs:
+                assert type(p.robot) is int and type(p.identity) is int, p  # no labels: indices
+                got.append((int(ur[p.robot]), int(uc[p.identity]), p.score))
+            assert got == list(full.pairs)
         else:
             assert full.pairs == ()
 
@@ -314,9 +320,10 @@ def test_fleet_functions_reject_bad_arguments():
 def test_the_path_is_a_public_choice():
     assert not SelectionServer("lab", compiled=False).aggregator.compiled
     with pytest.raises(TypeError, match="compiled: expected None, True or False"):
-        SelectionServer("lab", compiled="yes")
+        SelectionServer("lab", compiled="yes")  # type: ignore[arg-type]  # the wrong type is the point of the test
     if NATIVE is None:  # not built here: no compiled fleet arithmetic to ask for
-        with pytest.raises(ValueError, match=r"compiled: expected None or False here: .*gazesel.fleet._arith.* not built"):
+        not_built = r"compiled: expected None or False here: .*gazesel.fleet._arith.* not built"
+        with pytest.raises(ValueError, match=not_built):
             SelectionServer("lab", compiled=True)
         assert not SelectionServer("lab").aggregator.compiled
     else:
@@ -333,7 +340,7 @@ def test_the_path_is_a_public_choice():
 @st.composite
 def report_sets(draw):
     """Random sets of reports (and drops and late counts) of up to 5 robots over 6 identities."""
-    ops = []
+    ops: list[tuple[Any, ...]] = []  # (kind, *arguments)
     for k in range(draw(st.integers(1, 25))):
         sender = draw(st.sampled_from(ROBOTS))
         kind = draw(st.sampled_from(["put"] * 5 + ["drop", "include"]))
@@ -344,14 +351,21 @@ def report_sets(draw):
         ids = draw(st.lists(st.sampled_from(IDS), min_size=0, max_size=6, unique=True))
         vals = draw(st.lists(scores_value, min_size=len(robots) * len(ids), max_size=len(robots) * len(ids)))
         scores = np.array(vals, dtype=float).reshape(len(robots), len(ids))
-        ops.append((kind, ScoreReport("lab", sender, k + 1, 0.0, tuple(robots), tuple(ids), scores), draw(st.booleans())))
+        report = ScoreReport("lab", sender, k + 1, 0.0, tuple(robots), tuple(ids), scores)
+        ops.append((kind, report, draw(st.booleans())))
     return ops
+
+
+def _selected_pairs(sel):
+    """The (robot, identity, score) triples of an aggregator's selection, in a canonical order."""
+    return sorted(zip(sel[1].tolist(), sel[2].tolist(), sel[3].tolist(), strict=True))
 
 
 @needs_native
 @settings(max_examples=300, deadline=None)
 @given(ops=report_sets(), exact_cells=st.sampled_from([0, 4096]), threshold=st.sampled_from([0.0, 50.0, 80.0]),
-       order=st.sampled_from(["mask", "paper"]), hysteresis=st.sampled_from([0.0, 10.0]), seed=st.integers(0, 2**32 - 1))
+       order=st.sampled_from(["mask", "paper"]), hysteresis=st.sampled_from([0.0, 10.0]),
+       seed=st.integers(0, 2**32 - 1))
 def test_the_compiled_aggregator_equals_the_reference_on_random_report_sets(ops, exact_cells, threshold, order,
                                                                             hysteresis, seed):
     fast = ScoreAggregator(compiled=True, exact_cells=exact_cells, resync_every=10**9)
@@ -375,8 +389,7 @@ def test_the_compiled_aggregator_equals_the_reference_on_random_report_sets(ops,
         f_sel = fast.select(robots, threshold, order, hysteresis, held)
         r_sel = ref.select(robots, threshold, order, hysteresis, held)
         assert f_sel[0] == r_sel[0]
-        pairs = lambda sel: sorted(zip(sel[1].tolist(), sel[2].tolist(), sel[3].tolist()))  # noqa: E731
-        assert pairs(f_sel) == pairs(r_sel)
+        assert _selected_pairs(f_sel) == _selected_pairs(r_sel)
 
 
 @settings(max_examples=200, deadline=None)
@@ -410,7 +423,7 @@ def test_the_reference_aggregator_is_scoring_aggregate_and_select(ops, threshold
     want = aggregate(stack) if counted else np.full((0, len(identities)), -1.0)
     np.testing.assert_array_equal(mean, want)
     _h, pi, pj, pm = agg.select(robots, threshold, order)
-    got = sorted(zip(pi.tolist(), pj.tolist(), pm.tolist()))
+    got = sorted(zip(pi.tolist(), pj.tolist(), pm.tolist(), strict=True))
     if not counted:
         assert got == []
         return

@@ -93,6 +93,7 @@ def test_the_tables_stay_within_the_limit_and_what_is_live_and_the_mean_is_the_r
         rpos = {r: i for i, r in enumerate(robots_alive)}
         hpos = {h: j for j, h in enumerate(identities)}
         for k, rep in enumerate(stored):
+            assert rep is not None  # every live robot's report is stored
             for i, r in enumerate(rep.robots):
                 if r in rpos:
                     for j, h in enumerate(rep.identities):
@@ -109,7 +110,7 @@ def test_a_wide_selection_is_the_full_solvers_one(n_robots, per_robot, seed):
     srv = SelectionServer("lab", ServerConfig(hysteresis=0.0), clock=lambda: 0.0, exact_cells=0)
     ids = [f"p{j}" for j in range(n_robots * per_robot)]
     robots = [f"r{i}" for i in range(n_robots)]
-    for i, r in enumerate(robots):
+    for r in robots:
         srv.submit(report(r, ids, robots=robots, scores=rng.uniform(0, 100, (n_robots, len(ids)))))
     live, identities, mean = srv.aggregated()
     want = select(mean, threshold=srv.threshold, robots=list(live), identities=identities).as_dict()
@@ -137,6 +138,12 @@ def robot(now):
     return node, inbox
 
 
+def _identity(node: RobotNode) -> str | None:
+    """The identity of the selection ``node`` follows (it must follow one)."""
+    assert node.assignment is not None, node
+    return node.assignment.identity
+
+
 def frame(identity, seq, epoch=11, ack=None):
     entry = Assignment("r0", identity, None if identity is None else 90.0)
     return encode_selection(SelectionUpdate("lab", seq, 0.0, (entry,), (), epoch, ack))
@@ -152,7 +159,7 @@ def test_a_robot_takes_only_selections_that_acknowledge_a_recent_report_of_its_o
     assert [u.as_dict() for u in node.poll()] == [{"r0": "Mary"}]
     now[0] += 3.5  # the report it acknowledges is older than ack_window
     inbox.frames.append(frame("Bill", 2, ack=(5, 1)))
-    assert node.poll() == [] and node.assignment.identity == "Mary"
+    assert node.poll() == [] and _identity(node) == "Mary"
 
 
 def test_another_server_run_is_taken_only_if_it_heard_from_the_robot_since():
@@ -180,7 +187,7 @@ def test_a_forged_sequence_number_is_refused_or_healed_by_the_re_sends():
     assert node.poll() == [] and node.assignment.identity == "Mary"
     inbox.frames.append(frame("Mallory", 7 + MAX_SEQ_JUMP, ack=(5, 1)))  # within the window: taken
     assert node.poll()[0].as_dict() == {"r0": "Mallory"}
-    for k in range(4):  # the server's re-sends of seq 7, once a second
+    for _ in range(4):  # the server's re-sends of seq 7, once a second
         now[0] += 1.0
         node.report((), (), np.zeros((0, 0)))
         inbox.frames.append(frame("Mary", 7, ack=(5, node.seq)))
@@ -199,12 +206,15 @@ def test_limits_are_positive_integers(kw):
 def test_one_forged_report_sequence_number_does_not_lock_a_robot_out():
     t = [100.0]
     srv = SelectionServer("lab", clock=lambda: t[0], ttl=1.0, max_age=10.0)
-    honest = lambda seq: ScoreReport("lab", "r0", seq, t[0], ("r0",), ("Mary",), [[95.0]], epoch=3)  # noqa: E731
+
+    def honest(seq):
+        return ScoreReport("lab", "r0", seq, t[0], ("r0",), ("Mary",), np.array([[95.0]]), epoch=3)
+
     assert srv.submit(honest(1)) == "accepted"
-    forged = ScoreReport("lab", "r0", 2**64 - 1, t[0], ("r0",), ("Mallory",), [[99.0]], epoch=3)
+    forged = ScoreReport("lab", "r0", 2**64 - 1, t[0], ("r0",), ("Mallory",), np.array([[99.0]]), epoch=3)
     assert srv.submit(forged) == "out_of_order"  # a jump over MAX_SEQ_JUMP
     t[0] += 0.1
-    forged = ScoreReport("lab", "r0", 1 + MAX_SEQ_JUMP, t[0], ("r0",), ("Mallory",), [[99.0]], epoch=3)
+    forged = ScoreReport("lab", "r0", 1 + MAX_SEQ_JUMP, t[0], ("r0",), ("Mallory",), np.array([[99.0]]), epoch=3)
     assert srv.submit(forged) == "accepted" and srv.selection.as_dict() == {"r0": "Mallory"}
     results, sent = [], {}
     for seq in range(2, 40):  # the robot goes on with its own numbering, 10 reports a second

@@ -9,7 +9,7 @@ import pytest
 
 from gazesel.assign import DEFAULT_THRESHOLD
 from gazesel.cli import main
-from gazesel.fleet.messages import ScoreReport
+from gazesel.fleet.messages import ScoreReport, SelectionUpdate
 from gazesel.fleet.recording import Recorder, RecordingError, read_recording, replay
 from gazesel.fleet.server import SelectionServer, ServerConfig
 
@@ -27,7 +27,7 @@ def record_run(path, **kw):
     """A scripted run with liveliness, arrivals, an expiry and a re-join; returns the updates."""
     clock = Clock()
     srv = SelectionServer("lab", clock=clock, liveliness=True, epoch=42, **kw)
-    updates = []
+    updates: list[SelectionUpdate] = []
     srv.add_listener(updates.append)
     with Recorder(path, srv):
         seq = 0
@@ -39,7 +39,8 @@ def record_run(path, **kw):
             for r in ROBOTS:
                 if r == "robot_2" and 3 <= step < 9:
                     continue  # robot_2 falls silent: its report expires after the TTL
-                noisy = np.clip(np.array(TABLE_III[r], float) + np.where(np.array(TABLE_III[r]) >= 0, step % 3, 0), -1, 100)
+                table = np.array(TABLE_III[r], float)
+                noisy = np.clip(table + np.where(table >= 0, step % 3, 0), -1, 100)
                 srv.submit(ScoreReport("lab", r, seq, clock.t, tuple(ROBOTS), tuple(IDENTITIES), noisy, epoch=1))
             srv.tick()
         srv.set_alive("robot_1", False)
@@ -65,6 +66,7 @@ def test_the_file_is_json_schema_mcap(tmp_path):
     with open(path, "rb") as fh:
         reader = make_reader(fh)
         summary = reader.get_summary()
+        assert summary is not None
         topics = {c.topic: c for c in summary.channels.values()}
         assert set(topics) == {"/gazesel/lab/reports", "/gazesel/lab/alive", "/gazesel/lab/selection"}
         for ch in topics.values():
@@ -73,7 +75,7 @@ def test_the_file_is_json_schema_mcap(tmp_path):
             assert schema.encoding == "jsonschema" and json.loads(schema.data)["type"] == "object"
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         assert json.loads(meta["gazesel.server"]["threshold"]) == DEFAULT_THRESHOLD
-        for _s, ch, msg in reader.iter_messages(topics=["/gazesel/lab/selection"]):
+        for _s, _ch, msg in reader.iter_messages(topics=["/gazesel/lab/selection"]):
             obj = json.loads(msg.data)
             assert set(obj) == {"fleet", "epoch", "seq", "stamp", "selection", "alive"}
             break
@@ -114,18 +116,20 @@ def record_hysteresis_run(path, config, drop_settings=()):
     srv = SelectionServer("lab", config, clock=clock, epoch=9)
     if drop_settings:
         full = srv.settings
+        # an older server's recording: replace the method on this instance to leave the settings out
         srv.settings = lambda: {k: v for k, v in full().items() if k not in drop_settings}  # type: ignore[method-assign]
-    updates = []
+    updates: list[SelectionUpdate] = []
     srv.add_listener(updates.append)
     with Recorder(path, srv):
         for k, (sa, sb) in enumerate([(80, 70), (74, 76), (72, 78), (70, 81), (56, 45), (45, 40)], start=1):
             clock.t = 500.0 + 0.1 * k
             srv.submit(ScoreReport("lab", "b", k, clock.t, (), (), np.zeros((0, 0))))
-            srv.submit(ScoreReport("lab", "a", k, clock.t, ("a", "b"), ("Ann",), [[sa], [sb]]))
+            srv.submit(ScoreReport("lab", "a", k, clock.t, ("a", "b"), ("Ann",), np.array([[sa], [sb]], float)))
     return [u.as_dict() for u in updates]
 
 
-@pytest.mark.parametrize("config", [ServerConfig(threshold=50.0), ServerConfig(order="paper", threshold=50.0, hysteresis=0.0),
+@pytest.mark.parametrize("config", [ServerConfig(threshold=50.0),
+                                    ServerConfig(order="paper", threshold=50.0, hysteresis=0.0),
                                     ServerConfig(threshold=50.0, hysteresis=25.0)], ids=["gazesel", "paper", "h25"])
 def test_the_recorded_server_config_is_rebuilt(tmp_path, config):
     path = tmp_path / "run.mcap"
@@ -144,7 +148,8 @@ def test_a_recording_without_the_selection_settings_replays_as_the_memoryless_se
     """Recordings carry order, threshold and hysteresis; one without them (an older server's)
     is rebuilt with that server's values (mask, 80, no hysteresis), not today's default of 10."""
     path = tmp_path / "old.mcap"
-    memoryless = record_hysteresis_run(path, ServerConfig(hysteresis=0.0), drop_settings=("hysteresis", "order", "threshold"))
+    memoryless = record_hysteresis_run(path, ServerConfig(hysteresis=0.0),
+                                       drop_settings=("hysteresis", "order", "threshold"))
     hysteresis = record_hysteresis_run(tmp_path / "new.mcap", ServerConfig())
     assert memoryless != hysteresis  # today's default would select otherwise on these reports
     assert not {"hysteresis", "order", "threshold"} & set(read_recording(path).config)

@@ -44,7 +44,8 @@ def test_in_process_delivery_order_liveliness_and_history():
     other = bus.server("elsewhere")
     srv.open()
     other.open()
-    assert srv.recv(0).kind == "alive"  # the token that was there before the server (history)
+    ev = srv.recv(0)
+    assert ev is not None and ev.kind == "alive"  # the token that was there before the server (history)
     r2 = bus.robot("lab", "r2")
     r2.open()
     r1.send_report(b"a")
@@ -59,7 +60,8 @@ def test_in_process_delivery_order_liveliness_and_history():
     assert other.recv(0) is None  # another fleet hears nothing
     srv.publish_selection("r1", b"sel")
     srv.publish_selection("r2", b"lost")  # r2 is gone: dropped
-    assert r1.recv(0).payload == b"sel" and r1.recv(0) is None
+    sel = r1.recv(0)
+    assert sel is not None and sel.payload == b"sel" and r1.recv(0) is None
 
 
 def test_in_process_endpoints_must_be_open_and_close_is_idempotent():
@@ -84,7 +86,7 @@ def test_in_process_oversized_frames_are_dropped_unread():
     srv.recv(0)
     r.send_report(b"x" * 101)
     ev = srv.recv(0)
-    assert (ev.kind, ev.payload, ev.size) == ("oversized", b"", 101)
+    assert ev is not None and (ev.kind, ev.payload, ev.size) == ("oversized", b"", 101)
 
 
 # ---------------------------------------------------------------------------- Zenoh configuration
@@ -150,7 +152,7 @@ def test_zenoh_fleet_on_loopback_gives_table_v_and_notices_a_robot_leaving():
         node = ServerNode(srv, server_t.server("lab"))
         node.open()
         robots = {}
-        for r, t in zip(ROBOTS, robot_ts):
+        for r, t in zip(ROBOTS, robot_ts, strict=True):
             t.open(wait=5)
             robots[r] = RobotNode(r, t.robot("lab", r), fleet="lab")
             robots[r].open()
@@ -165,7 +167,7 @@ def test_zenoh_fleet_on_loopback_gives_table_v_and_notices_a_robot_leaving():
         assert {h: r for r, h in srv.selection.as_dict().items()} == TABLE_V
         assert _wait(lambda: all(n.poll() is not None and n.assignment is not None for n in robots.values()), 5.0, step)
         for r, n in robots.items():
-            assert n.assignment.identity == {v: k for k, v in TABLE_V.items()}[r]
+            assert n.assignment is not None and n.assignment.identity == {v: k for k, v in TABLE_V.items()}[r]
         # a robot that closes its session drops its token: it leaves at once, not after the TTL
         robot_ts[2].close()
         t0 = time.monotonic()

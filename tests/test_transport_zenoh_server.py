@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from gazesel.fleet.transport import ZenohConfig, ZenohTransport
+from gazesel.fleet.transport import Event, ZenohConfig, ZenohTransport
 
 from fleet_helpers import endpoint, free_port
 
@@ -23,7 +23,7 @@ def test_reports_arrive_in_order_and_an_empty_wait_is_bounded():
         robot_t.open(wait=5)
         rob = robot_t.robot("lab", "r1")
         rob.open()
-        events = []
+        events: list[Event] = []
         deadline = time.monotonic() + 5.0
         while not any(e.kind == "alive" for e in events) and time.monotonic() < deadline:
             ev = srv.recv(0.05)
@@ -32,7 +32,7 @@ def test_reports_arrive_in_order_and_an_empty_wait_is_bounded():
         assert [e.kind for e in events] == ["alive"] and events[0].robot == "r1"
         for k in range(20):
             rob.send_report(bytes([k]) * 100)
-        got = []
+        got: list[Event] = []
         deadline = time.monotonic() + 5.0
         while len(got) < 20 and time.monotonic() < deadline:
             ev = srv.recv(0.05)
