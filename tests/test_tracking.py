@@ -81,7 +81,7 @@ def test_among_full_associations_the_closer_one_wins():
     tracks = np.array([box(0), box(12)])
     dets = np.array([box(11), box(1)])
     t, d = associate(tracks, dets)
-    assert list(zip(t.tolist(), d.tolist())) == [(0, 1), (1, 0)]
+    assert list(zip(t.tolist(), d.tolist(), strict=True)) == [(0, 1), (1, 0)]
 
 
 def test_two_detections_in_one_area_nearest_continues_the_other_starts_a_track():
@@ -100,7 +100,8 @@ def test_match_peeks_without_changing_the_tracker():
     peek = tr.match([box(101), box(300), box(2)])
     assert peek.tolist() == [1, -1, 0]
     after = tr.tracks
-    assert [(t.id, t.age, t.hits, t.box.tolist()) for t in before] == [(t.id, t.age, t.hits, t.box.tolist()) for t in after]
+    assert [(t.id, t.age, t.hits, t.box.tolist()) for t in before] == [
+        (t.id, t.age, t.hits, t.box.tolist()) for t in after]
     assert tr.frame_count == 1
     u = tr.update([box(101), box(300), box(2)])
     assert u.detection_track.tolist() == [1, 2, 0]
@@ -140,7 +141,8 @@ def test_the_default_tracker_is_gazesels():
     cfg = FaceTracker(NAMES).config
     assert cfg == TrackerConfig()
     assert (cfg.search_scale, cfg.max_size_ratio, cfg.window, cfg.confirm_after, cfg.remove_after,
-            cfg.min_identity_confidence, cfg.identity_hysteresis, cfg.ego_motion) == (2.0, 2.0, 15, 5, 10, 2.0, 5.0, True)
+            cfg.min_identity_confidence, cfg.identity_hysteresis, cfg.ego_motion) == (
+        2.0, 2.0, 15, 5, 10, 2.0, 5.0, True)
     assert isinstance(FaceTracker(NAMES).filter_factory, KalmanFilterFactory)  # smoothed by default
     assert isinstance(paper_tracker().filter_factory, NoFilterFactory)
     assert PAPER.tracker == TrackerConfig(max_size_ratio=float("inf"), window=5, remove_after=3,
@@ -149,7 +151,7 @@ def test_the_default_tracker_is_gazesels():
 
 def test_the_default_tracker_keeps_a_track_ten_misses_and_smooths_its_pose():
     tr = FaceTracker(NAMES)
-    for f in range(5):
+    for _ in range(5):
         u = tr.update([box(50)], poses=[[1.0, 2.0, 0.5]])
     assert u.track(0).confirmed
     for misses in range(1, 10):
@@ -162,10 +164,12 @@ def test_the_default_tracker_keeps_a_track_ten_misses_and_smooths_its_pose():
     for t in (smooth, raw):
         t.update([box(50)], poses=[[1.0, 2.0, 0.0]])
         u = t.update([box(50)], poses=[[1.5, 2.0, 0.0]])
+        pose = u.track(0).pose
+        assert pose is not None
         if t is raw:
-            assert u.track(0).pose.tolist() == [1.5, 2.0, 0.0]
+            assert pose.tolist() == [1.5, 2.0, 0.0]
         else:
-            assert 1.0 < u.track(0).pose[0] < 1.5
+            assert 1.0 < pose[0] < 1.5
 
 
 def test_the_default_identity_needs_three_votes_and_holds_through_a_contrary_run():
@@ -265,10 +269,13 @@ def test_detections_are_duck_typed_by_xyxy():
 def test_payloads_poses_and_thetas_stay_with_their_tracks():
     tr = paper_tracker(NAMES)
     u = tr.update([box(0), box(100)], payloads=["a", "b"], poses=[[1, 2, 0.5], [3, 4, -0.5]], thetas=[0.1, -0.2])
-    assert [(t.payload, t.pose.tolist(), t.theta) for t in u] == [("a", [1, 2, 0.5], 0.1), ("b", [3, 4, -0.5], -0.2)]
+    got = [(t.payload, None if t.pose is None else t.pose.tolist(), t.theta) for t in u]
+    assert got == [("a", [1, 2, 0.5], 0.1), ("b", [3, 4, -0.5], -0.2)]
     u = tr.update([box(101), box(1)], payloads=["B", "A"], poses=[[3, 5, 3.5], [1, 3, 0.6]], thetas=[0.3, 0.2])
     assert [(t.payload, t.theta) for t in u] == [("A", 0.2), ("B", 0.3)]
-    np.testing.assert_allclose(u.track(1).pose, [3, 5, 3.5 - 2 * np.pi])  # yaw wrapped to (-pi, pi]
+    pose = u.track(1).pose
+    assert pose is not None
+    np.testing.assert_allclose(pose, [3, 5, 3.5 - 2 * np.pi])  # yaw wrapped to (-pi, pi]
     u = tr.update([box(2)])
     assert u.track(1).payload == "B" and u.track(1).detection is None and u.track(1).theta == 0.3
 
@@ -284,7 +291,7 @@ def test_inputs_are_not_modified():
         u = tr.update(boxes, votes=votes, poses=poses, thetas=thetas)
         u.tracks[0].box[:] = -1  # snapshots own their arrays
         u.confidence[:] = 99
-    for a, c in zip((boxes, votes, poses, thetas), copies):
+    for a, c in zip((boxes, votes, poses, thetas), copies, strict=True):
         np.testing.assert_array_equal(a, c)
     assert tr.tracks[0].box.tolist() == box(0)
     assert tr.confidence_matrix()[1].tolist() == [[3, 0, 0], [0, 3, 0]]
@@ -378,7 +385,7 @@ def test_min_identity_confidence_and_hysteresis():
     assert u.track(0).identity == "Mary"
     # a tie after a tie: with hysteresis the previous identity holds
     t2 = paper_tracker(NAMES, identity_hysteresis=0.5)
-    for v, expected in zip([0, 1, 1, 0], ["Mary", "Mary", "Andy", "Andy"]):
+    for v, expected in zip([0, 1, 1, 0], ["Mary", "Mary", "Andy", "Andy"], strict=True):
         u = t2.update([box(0)], votes=[v])
         assert u.track(0).identity == expected
     assert u.track(0).confidences.tolist() == [2, 2, 0]
@@ -491,13 +498,13 @@ def test_bad_identities_and_factories():
     with pytest.raises(ValueError, match=r"identities: labels must be distinct, 'Mary'"):
         FaceTracker(["Mary", "Mary"])
     with pytest.raises(TypeError, match=r"identities: expected a sequence of labels or a count"):
-        FaceTracker(None)  # type: ignore[arg-type]
+        FaceTracker(None)  # type: ignore[arg-type]  # the wrong type is the point of the test
     with pytest.raises(ValueError, match=r"identities: expected an integer >= 0"):
         FaceTracker(-1)
     with pytest.raises(TypeError, match=r"filter_factory: expected an object with create_filter"):
-        FaceTracker(NAMES, filter_factory=object())  # type: ignore[arg-type]
+        FaceTracker(NAMES, filter_factory=object())  # type: ignore[arg-type]  # the wrong type is the point of the test
     with pytest.raises(TypeError, match=r"config: expected a TrackerConfig"):
-        FaceTracker(NAMES, {"window": 5})  # type: ignore[arg-type]
+        FaceTracker(NAMES, {"window": 5})  # type: ignore[arg-type]  # the wrong type is the point of the test
 
 
 def test_bad_confidence_matrix_for_matching():
@@ -521,9 +528,10 @@ def test_poses_and_thetas_may_be_missing_for_some_detections():
     tr = FaceTracker(NAMES)
     u = tr.update([box(0), box(100)], poses=[None, [3, 4, 0.5]], thetas=(0.25, None))
     assert u.track(0).pose is None and u.track(0).theta == 0.25
-    assert u.track(1).pose.tolist() == [3, 4, 0.5] and u.track(1).theta is None
+    assert (p1 := u.track(1).pose) is not None and p1.tolist() == [3, 4, 0.5] and u.track(1).theta is None
     u = tr.update([box(0), box(100)], poses=[[1, 2, 0.1], None], thetas=[None, None])
-    assert u.track(0).pose.tolist() == [1, 2, 0.1] and u.track(1).pose.tolist() == [3, 4, 0.5]
+    assert (p0 := u.track(0).pose) is not None and p0.tolist() == [1, 2, 0.1]
+    assert (p1 := u.track(1).pose) is not None and p1.tolist() == [3, 4, 0.5]
     with pytest.raises(ValueError, match=r"poses: expected 2 entries"):
         tr.update([box(0), box(100)], poses=[None])
     with pytest.raises(ValueError, match=r"poses: expected entries of shape \(3,\)"):

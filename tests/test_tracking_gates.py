@@ -36,9 +36,9 @@ FP = box(300.0, size=21.0)  # a new small false positive inside the face's box
 def test_without_the_size_gate_a_false_positive_swaps_with_a_near_face():
     # most continued tracks first: the face's track takes the small box, the stale one the face
     t, d = associate([FACE, STALE], [box(331.0, size=134.0), FP])
-    assert dict(zip(t.tolist(), d.tolist())) == {0: 1, 1: 0}
+    assert dict(zip(t.tolist(), d.tolist(), strict=True)) == {0: 1, 1: 0}
     t, d = associate([FACE, STALE], [box(331.0, size=134.0), FP], max_size_ratio=2.0)
-    assert dict(zip(t.tolist(), d.tolist())) == {0: 0}
+    assert dict(zip(t.tolist(), d.tolist(), strict=True)) == {0: 0}
 
 
 def test_the_size_gate_in_the_tracker_keeps_the_face_on_its_track():
@@ -75,7 +75,7 @@ def test_the_size_gate_bounds_are_inclusive_and_validated():
         with pytest.raises(exc, match="max_size_ratio"):
             FaceTracker(NAMES, max_size_ratio=bad)
         with pytest.raises(exc, match="max_size_ratio"):
-            associate([box(0.0)], [box(0.0)], max_size_ratio=bad)
+            associate([box(0.0)], [box(0.0)], max_size_ratio=bad)  # type: ignore[arg-type]  # the wrong type is the point of the test
 
 
 @settings(max_examples=150)
@@ -89,7 +89,7 @@ def test_gated_association_is_a_maximum_matching_of_least_cost(tracks, dets, rat
         wd = dets[:, 2] - dets[:, 0]
         r = wd[None, :] / wt[:, None]
         np.testing.assert_array_equal(gate, gate0 & (r <= ratio) & (r >= 1.0 / ratio))
-    assert all(gate[i, j] for i, j in zip(t.tolist(), d.tolist()))
+    assert all(gate[i, j] for i, j in zip(t.tolist(), d.tolist(), strict=True))
     k, c = brute_force_association(cost, gate)
     assert len(t) == k
-    assert abs(sum(cost[i, j] for i, j in zip(t.tolist(), d.tolist())) - c) < 1e-9
+    assert abs(sum(cost[i, j] for i, j in zip(t.tolist(), d.tolist(), strict=True)) - c) < 1e-9

@@ -10,6 +10,7 @@ import dataclasses
 import math
 import subprocess
 import sys
+from typing import Any
 
 import numpy as np
 import pytest
@@ -52,11 +53,15 @@ def test_kalman_reduces_the_error_of_a_still_face():
         th = 0.1 + rng.normal(0.0, 0.2)
         u = tr.update(BOX, poses=[z], thetas=[th])
         raw_err.append(np.hypot(*(z[:2] - truth[:2])))
-        kf_err.append(np.hypot(*(u.track(0).pose[:2] - truth[:2])))
+        t = u.track(0)
+        assert t.pose is not None and t.theta is not None
+        kf_err.append(np.hypot(*(t.pose[:2] - truth[:2])))
     # after convergence, the filtered error is well below the raw one
     assert np.median(kf_err[30:]) < 0.5 * np.median(raw_err[30:])
-    assert circular_error(u.track(0).pose[2], truth[2]) < 0.15
-    assert abs(u.track(0).theta - 0.1) < 0.15
+    final = u.track(0)
+    assert final.pose is not None and final.theta is not None
+    assert circular_error(final.pose[2], truth[2]) < 0.15
+    assert abs(final.theta - 0.1) < 0.15
 
 
 @pytest.mark.parametrize("centre", [np.pi, -np.pi + 0.05, np.pi - 0.05])
@@ -70,6 +75,7 @@ def test_yaw_and_theta_are_smoothed_through_the_pi_seam(centre):
         yaw = float(wrap_angle(centre + rng.normal(0.0, 0.15)))
         u = tr.update(BOX, poses=[[1.0, 0.0, yaw]], thetas=[yaw])
         t = u.track(0)
+        assert t.pose is not None and t.theta is not None
         assert -np.pi < t.pose[2] <= np.pi and -np.pi < t.theta <= np.pi
         errs.append(max(circular_error(t.pose[2], centre), circular_error(t.theta, centre)))
     assert max(errs) < 0.5
@@ -85,17 +91,21 @@ def test_kalman_follows_a_face_turning_through_pi_with_timestamps():
         u = tr.update(BOX, poses=[[2.0, 0.5 * t, yaw]], timestamp=100.0 + t)
     truth_yaw = float(wrap_angle(np.pi - 1.0 + rate * 59 * 0.05))
     assert truth_yaw < 0  # it did cross the seam
-    assert circular_error(u.track(0).pose[2], truth_yaw) < 0.05
-    assert abs(u.track(0).pose[1] - 0.5 * 59 * 0.05) < 0.05
+    pose = u.track(0).pose
+    assert pose is not None
+    assert circular_error(pose[2], truth_yaw) < 0.05
+    assert abs(pose[1] - 0.5 * 59 * 0.05) < 0.05
     # a missed frame predicts along the motion instead of freezing
-    before = u.track(0).pose.copy()
+    before = pose.copy()
     u = tr.update([], timestamp=100.0 + 60 * 0.05)
-    assert u.track(0).pose[1] > before[1]
-    assert wrap_angle(u.track(0).pose[2] - before[2]) > 0
+    pose = u.track(0).pose
+    assert pose is not None
+    assert pose[1] > before[1]
+    assert wrap_angle(pose[2] - before[2]) > 0
 
 
 def test_the_filter_factory_is_swappable():
-    calls = []
+    calls: list[tuple[Any, ...]] = []  # (what, *arguments)
 
     class Recorder:
         def __init__(self, z0, angular):
@@ -128,12 +138,13 @@ def test_the_filter_factory_is_swappable():
         ("update", (1, 2, 3.1)),
         ("update", (0.6,)),
     ]
-    assert u.track(0).pose.tolist() == [7, 7, 7] and u.track(0).theta == 7.0
+    pose = u.track(0).pose
+    assert pose is not None and pose.tolist() == [7, 7, 7] and u.track(0).theta == 7.0
 
 
 def test_kalman_factory_rejects_bad_numbers():
     with pytest.raises(TypeError, match=r"dt: expected a number, got str"):
-        KalmanFilterFactory(dt="1")
+        KalmanFilterFactory(dt="1")  # type: ignore[arg-type]  # the wrong type is the point of the test
     with pytest.raises(ValueError, match=r"position_std: expected a positive finite number of metres, got 0"):
         KalmanFilterFactory(position_std=0)
     with pytest.raises(ValueError, match=r"angular: expected 3 flags"):
@@ -141,7 +152,7 @@ def test_kalman_factory_rejects_bad_numbers():
     with pytest.raises(TypeError, match=r"position_sd: not a smoothing parameter; expected one of position_std, "):
         KalmanFilterFactory(position_sd=0.1)
     with pytest.raises(TypeError, match=r"config: expected a SmoothingConfig or None, got dict"):
-        KalmanFilterFactory({"dt": 0.1})
+        KalmanFilterFactory({"dt": 0.1})  # type: ignore[arg-type]  # the wrong type is the point of the test
     with pytest.raises(ValueError, match=r"z0: expected finite numbers"):
         KalmanFilterFactory().create_filter(np.array([0.0, np.nan]), [False, False])
     with pytest.raises(ValueError, match=r"z0: expected at least one component"):
@@ -204,7 +215,8 @@ def test_smoothing_config_refuses_each_non_number_by_name(name, bad):
 
 
 def test_smoothing_config_stores_plain_floats_and_round_trips_through_the_factory():
-    c = SmoothingConfig(position_std=1, dt=np.float32(0.5), angle_std=np.int64(2))
+    # numpy scalars, stored as plain floats, are the point of the test
+    c = SmoothingConfig(position_std=1, dt=np.float32(0.5), angle_std=np.int64(2))  # type: ignore[arg-type]
     assert all(type(getattr(c, n)) is float for n in FIELDS)
     assert (c.position_std, c.dt, c.angle_std) == (1.0, 0.5, 2.0)
     assert SmoothingConfig(**dataclasses.asdict(c)) == c
@@ -216,7 +228,7 @@ def test_smoothing_config_stores_plain_floats_and_round_trips_through_the_factor
     assert g.config == dataclasses.replace(c, dt=0.25) and c.dt == 0.5
     assert KalmanFilterFactory(angle_std=0.05).config == SmoothingConfig(angle_std=0.05)
     with pytest.raises(dataclasses.FrozenInstanceError):
-        c.dt = 1.0  # type: ignore[misc]
+        c.dt = 1.0  # type: ignore[misc]  # assigning to a frozen config is what is tested
     assert "SmoothingConfig(position_std=1.0" in repr(f)
 
 
