@@ -22,6 +22,7 @@ import numpy as np
 __all__ = ["Backend", "PREFERENCE", "ENV_VAR", "load_backend", "available_backends", "choose_backend"]
 
 ENV_VAR = "GAZESEL_ASSIGN_BACKEND"
+"""The environment variable that picks the backend at import (``auto`` or a backend name)."""
 
 LSA = Callable[..., tuple[np.ndarray, np.ndarray]]
 

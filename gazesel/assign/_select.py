@@ -31,6 +31,7 @@ than 80. Fleets whose robots stand further apart can lower it.
 """
 
 ORDERS = ("mask", "paper")
+"""The threshold orders of :func:`select`: mask sub-threshold pairs, then solve; or solve, then reject."""
 
 
 class Pair(NamedTuple):

@@ -22,6 +22,7 @@ COMMANDS = ("select", "faces", "enroll", "track", "serve", "robot", "replay", "d
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``gazesel`` argument parser with one sub-command per module of :data:`COMMANDS`."""
     from .. import __version__
 
     parser = argparse.ArgumentParser(

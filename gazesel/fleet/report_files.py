@@ -40,6 +40,8 @@ class ReportError(ValueError):
 
 @dataclass(frozen=True)
 class JsonReport:
+    """One robot's score report file (the format above): ``scores[robot, identity]`` by name."""
+
     robot: str
     robots: tuple[str, ...]
     identities: tuple[str, ...]

@@ -49,18 +49,22 @@ class Event:
 
 
 def scores_key(fleet: str, robot: str) -> str:
+    """The key ``robot`` sends its score reports on: ``gazesel/<fleet>/robot/<robot>/scores``."""
     return f"gazesel/{check_name(fleet, 'fleet')}/robot/{check_name(robot, 'robot')}/scores"
 
 
 def selection_key(fleet: str, robot: str) -> str:
+    """The key the server sends ``robot`` its selection on: ``gazesel/<fleet>/robot/<robot>/selection``."""
     return f"gazesel/{check_name(fleet, 'fleet')}/robot/{check_name(robot, 'robot')}/selection"
 
 
 def fleet_selection_key(fleet: str) -> str:
+    """The key of the whole fleet's selection: ``gazesel/<fleet>/selection``."""
     return f"gazesel/{check_name(fleet, 'fleet')}/selection"
 
 
 def alive_key(fleet: str, robot: str) -> str:
+    """The liveliness token of ``robot``: ``gazesel/<fleet>/alive/<robot>``."""
     return f"gazesel/{check_name(fleet, 'fleet')}/alive/{check_name(robot, 'robot')}"
 
 

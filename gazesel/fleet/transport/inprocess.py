@@ -58,6 +58,8 @@ class InProcessBus:
 
 
 class InProcessServerEndpoint(ServerEndpoint):
+    """The server's end on an :class:`InProcessBus`."""
+
     tracks_liveliness = True
 
     def __init__(self, bus: InProcessBus, fleet: str, max_bytes: int) -> None:
@@ -91,6 +93,8 @@ class InProcessServerEndpoint(ServerEndpoint):
 
 
 class InProcessRobotEndpoint(RobotEndpoint):
+    """A robot's end on an :class:`InProcessBus`."""
+
     def __init__(self, bus: InProcessBus, fleet: str, robot: str, max_bytes: int) -> None:
         super().__init__(fleet, robot, max_bytes)
         self._bus = bus

@@ -360,6 +360,8 @@ class ZenohServerEndpoint(ServerEndpoint):
 
 
 class ZenohRobotEndpoint(RobotEndpoint):
+    """A robot's end over Zenoh (its session is the :class:`ZenohTransport`'s)."""
+
     def __init__(self, transport: ZenohTransport, fleet: str, robot: str, max_bytes: int) -> None:
         super().__init__(fleet, robot, max_bytes)
         self._t = transport
