@@ -337,8 +337,8 @@ SFM_PITCH_TILT_DEG = 12.3
 direction of the AFLW2000-3D labels; the model is turned head-up by this angle about its left axis
 (y), the median pitch error (2 rounds; pitch as seen along the line of sight, the default
 ``angles="sight"``) of the 26 detected faces of ../shared/data/aflw2000_subset with |yaw| <= 60 deg
-at f = image width (``benchmarks/accuracy.py --write-model`` prints it). Its accuracy is reported with this constant refitted
-leave-one-out (docs/accuracy.md, "Head pose")."""
+at f = image width (``benchmarks/accuracy.py --write-model`` prints it). Its accuracy is reported
+with this constant refitted leave-one-out (docs/accuracy.md, "Head pose")."""
 
 
 def tilt_head_up(points_mm: Any, angle: float) -> NDArray[np.float64]:
@@ -683,13 +683,17 @@ class HeadPoseEstimator:
 
     def project(self, pose: HeadPose, points_mm: Any = None) -> NDArray[np.float64]:
         """Pixels of head-frame points (mm; default the model's) under ``pose``."""
-        pts = self.model.points if points_mm is None else check_finite(as_real_array(points_mm, "points_mm"), "points_mm")
+        if points_mm is None:
+            pts = self.model.points
+        else:
+            pts = check_finite(as_real_array(points_mm, "points_mm"), "points_mm")
         px, _ = self._cv2.projectPoints(np.asarray(pts, dtype=np.float64).reshape(-1, 3) / 1000.0,
                                         pose.rvec, pose.translation, self._k, self._dist)
         return px.reshape(-1, 2)
 
     # -- internals ----------------------------------------------------------------------
-    def _seed(self, img: NDArray[np.float64], k: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _seed(self, img: NDArray[np.float64],
+              k: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """A frontal pose at the depth the face's image size implies."""
         rot = rotation_from_euler(0.0, 0.0, 0.0)
         rvec, _ = self._cv2.Rodrigues(rot)

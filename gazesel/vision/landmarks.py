@@ -216,8 +216,10 @@ class LandmarkDetector:
         import cv2
 
         # (cvtColor = img[:, :, ::-1], 20x faster)
-        rgb: NDArray[np.uint8] = (img if is_rgb else
-                                  np.asarray(cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2RGB), dtype=np.uint8))
+        rgb: NDArray[np.uint8] = (
+            img if is_rgb
+            else np.asarray(cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2RGB), dtype=np.uint8)
+        )
         mirrored = np.asarray(cv2.flip(rgb, 1), dtype=np.uint8) if mirror else None  # = rgb[:, ::-1]
         last = img.shape[1] - 1
         for i, (x0, y0, x1, y1) in enumerate(boxes):

@@ -55,13 +55,15 @@ from numpy.typing import NDArray
 from .._validate import check_int, check_label_list, check_number, check_pose
 from ..tracking import FaceTracker, SmoothingConfig, TrackerConfig, TrackUpdate
 from ..tracking.egomotion import turn_boxes
-from ..tracking.smoothing import FilterFactory
+from ..tracking.smoothing import DEFAULT_SMOOTHING, FilterFactory
 
 __all__ = ["PerceptionConfig", "TrackedFace", "PerceptionFrame", "Perception", "IDENTITY_MODES", "FOLLOW_MODES",
            "STAGES"]
 
 IDENTITY_MODES = ("votes", "confidences")
+"""The values of :attr:`PerceptionConfig.identity_mode`."""
 FOLLOW_MODES = ("detect", "refit")
+"""The values of :attr:`PerceptionConfig.follow`."""
 STAGES = ("detect", "roi_detect", "refit", "track", "landmarks", "headpose", "embed", "identify")
 """Names of the per-stage timings in :attr:`PerceptionFrame.timings` (seconds). With workers,
 ``detect`` and ``embed`` count only the main process's share (sending a job, taking a result)."""
@@ -164,7 +166,8 @@ class PerceptionConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "detect_every", check_int(self.detect_every, "detect_every", low=1))
         object.__setattr__(self, "roi_scale", _number(self.roi_scale, "roi_scale", positive=True))
-        object.__setattr__(self, "roi_face_px", _number(self.roi_face_px, "roi_face_px", positive=True, allow_none=True))
+        object.__setattr__(self, "roi_face_px",
+                           _number(self.roi_face_px, "roi_face_px", positive=True, allow_none=True))
         iou = _number(self.roi_nms_iou, "roi_nms_iou", positive=True)
         if iou is not None and iou > 1.0:
             raise ValueError(f"roi_nms_iou: expected a number in (0, 1], got {self.roi_nms_iou!r}")
@@ -339,7 +342,7 @@ class Perception:
         headpose: Any = None,
         embedder: Any = None,
         tracker: TrackerConfig | None = None,
-        smoothing: SmoothingConfig | None = SmoothingConfig(),
+        smoothing: SmoothingConfig | None = DEFAULT_SMOOTHING,
         filter_factory: FilterFactory | None = None,
     ) -> None:
         if config is None:
@@ -525,7 +528,7 @@ class Perception:
         else:
             got = np.asarray(self.gallery.confidences(emb), dtype=np.float64).reshape(len(keep), k)
             obs = list(np.where(got > self.config.min_confidence, got, 0.0))
-        for i, o in zip(keep, obs):
+        for i, o in zip(keep, obs, strict=True):
             self._arrived[tids[i]] = (at, o)
 
     def _submit_embeddings(self, frame: int, img: NDArray[np.uint8], xyxy: NDArray[np.float64],
@@ -787,7 +790,10 @@ class Perception:
             full = (frame % cfg.detect_every == 0) or not self.tracker.track_ids
             if full:
                 self._anchors.clear()
-                det = self.detector.detect_rgb(rgb) if hasattr(self.detector, "detect_rgb") else self.detector.detect(img)
+                if hasattr(self.detector, "detect_rgb"):
+                    det = self.detector.detect_rgb(rgb)
+                else:
+                    det = self.detector.detect(img)
                 xyxy = np.array(det.xyxy, dtype=np.float64).reshape(-1, 4)
                 self._searches += 1
                 timings["detect"] = time.perf_counter() - t0
@@ -898,7 +904,7 @@ class Perception:
             if cfg.identity_mode == "votes":
                 index = {name: i for i, name in enumerate(self.identities)}
                 v = np.full(n, -1, dtype=np.int64)
-                for d, match in zip(idx.tolist(), self.gallery.identify(emb)):
+                for d, match in zip(idx.tolist(), self.gallery.identify(emb), strict=True):
                     if match.identity is not None:
                         v[d] = index[match.identity]
                 votes = v

@@ -28,6 +28,7 @@ by pickling it (it must then be picklable, e.g. a module-level class).
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import pickle
@@ -109,10 +110,8 @@ def _worker_main(conn: Any, detector_spec: Any, embedder_spec: Any, nice: int) -
     """A worker's loop: build the components, then run jobs until told to stop or the pipe ends."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the workers
     if nice:
-        try:
+        with contextlib.suppress(OSError):
             os.nice(nice)
-        except OSError:
-            pass
     try:
         detector = _build(detector_spec)
         embedder = _build(embedder_spec)
@@ -177,10 +176,8 @@ class _Worker:
         self._outbox.put_nowait(msg)  # at most one job in flight: the box is always empty here
 
     def stop(self) -> None:
-        try:
+        with contextlib.suppress(queue.Full):
             self._outbox.put(None, timeout=1.0)
-        except queue.Full:
-            pass
 
 
 class PerceptionWorkers:
@@ -269,7 +266,7 @@ class PerceptionWorkers:
         self.close()
 
     def __del__(self) -> None:  # a pool dropped without close() still stops its processes
-        try:
+        try:  # noqa: SIM105  at interpreter shutdown module globals such as contextlib may already be gone
             self.close()
         except Exception:  # noqa: BLE001 - interpreter shutdown
             pass
@@ -318,7 +315,7 @@ class PerceptionWorkers:
             return False
         faces = [(np.array(img, copy=True), np.array(b, dtype=np.float64).reshape(1, 4),
                   None if lm is None else np.array(lm, dtype=np.float64).reshape(1, 68, 2))
-                 for img, b, lm in zip(images, boxes, landmarks)]
+                 for img, b, lm in zip(images, boxes, landmarks, strict=True)]
         w.submit(("embed", int(frame), job, faces))
         return True
 
