@@ -48,7 +48,7 @@ def format_table(header: Sequence[Any], rows: Sequence[Sequence[Any]], align_rig
     lines = []
     for r in cells:
         parts = [
-            c.ljust(w) if i < align_right_from else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))
+            c.ljust(w) if i < align_right_from else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True))
         ]
         lines.append("  ".join(parts).rstrip())
     return "\n".join(lines)

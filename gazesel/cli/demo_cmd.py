@@ -26,8 +26,10 @@ def register(sub: Any) -> None:
             "beside the paper's numbers."
         ),
     )
-    p.add_argument("--trials", type=int, default=5, metavar="N", help="trials per scenario and method (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the first trial; trial t uses S + t (default: %(default)s)")
+    p.add_argument("--trials", type=int, default=5, metavar="N",
+                   help="trials per scenario and method (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="seed of the first trial; trial t uses S + t (default: %(default)s)")
     p.add_argument("--noise", choices=("paper", "measured"), default="paper",
                    help="sensor noise: the paper's measured accuracy, or gazesel's own (docs/accuracy.md)")
     p.add_argument("--transport", choices=("inproc", "zenoh"), default="inproc",
@@ -114,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         if jobs_n == 1:
             done = (_one(spec) for spec in specs)
-            for (spec_m, k, *_), o in zip(specs, done):
+            for (spec_m, k, *_), o in zip(specs, done, strict=True):
                 results[spec_m.name][k].append(o)
                 if bar is not None:
                     bar.update(1)
@@ -131,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
                     outs.append(f.result())
                     if bar is not None:
                         bar.update(1)
-            for (spec_m, k, *_), o in zip(specs, outs):
+            for (spec_m, k, *_), o in zip(specs, outs, strict=True):
                 results[spec_m.name][k].append(o)
     except ImportError as exc:
         raise CommandError(str(exc), 1) from None
@@ -189,8 +191,10 @@ def run(args: argparse.Namespace) -> int:
     header = ["", "method"] + list(keys) + ["all"]
     rows = []
     paper_ok = sum(PAPER_SUCCESS[k] for k in keys)
-    rows.append(["success", "paper (real robots)"] + [f"{PAPER_SUCCESS[k]}/5" for k in keys] + [f"{paper_ok}/{5 * len(keys)}"])
-    rows.append(["", _CI] + [format_interval(PAPER_SUCCESS[k], 5) for k in keys] + [format_interval(paper_ok, 5 * len(keys))])
+    rows.append(["success", "paper (real robots)"] + [f"{PAPER_SUCCESS[k]}/5" for k in keys]
+                + [f"{paper_ok}/{5 * len(keys)}"])
+    rows.append(["", _CI] + [format_interval(PAPER_SUCCESS[k], 5) for k in keys]
+                + [format_interval(paper_ok, 5 * len(keys))])
     for field, label in (("successes", ""), ("strict_successes", "strict *")):
         for mi, m in enumerate(methods):
             s = summary[m]
@@ -203,8 +207,8 @@ def run(args: argparse.Namespace) -> int:
         f"{sum(v for v in PAPER_TIMES[k] if v) / sum(1 for v in PAPER_TIMES[k] if v):.0f}s" for k in keys] + [""])
     for m in methods:
         s = summary[m]
-        rows.append(["", f"{m} (sim)"] + [_fmt_time(s["scenarios"][k]["mean_time_to_approach"]) if
-                                          s["scenarios"][k]["mean_time_to_approach"] is not None else "-" for k in keys] + [""])
+        times = [s["scenarios"][k]["mean_time_to_approach"] for k in keys]
+        rows.append(["", f"{m} (sim)"] + [_fmt_time(t) if t is not None else "-" for t in times] + [""])
     print(format_table(header, rows, align_right_from=2))
     print("* strict: also every robot nobody looks at ended within 0.25 m of its start")
     if comparisons:
@@ -291,7 +295,8 @@ def _comparisons(results: dict[str, dict[str, list[Any]]], keys: list[str], meth
     out = []
     for i, b in enumerate(methods):
         for a in methods[i + 1:]:
-            pairs = [(oa.success, ob.success) for k in keys for oa, ob in zip(results[a][k], results[b][k], strict=True)]
+            pairs = [(oa.success, ob.success)
+                     for k in keys for oa, ob in zip(results[a][k], results[b][k], strict=True)]
             test = paired_sign_test([x for x, _ in pairs], [y for _, y in pairs])
             out.append({"a": a, "b": b, **test.to_dict(), "line": test.describe(a, b)})
     return out

@@ -139,7 +139,7 @@ def _look_alikes(gallery: Any, name: str, paths: list[Path], vectors: list[Any])
     d = gallery.distances(np.stack(vectors))
     cols = [gallery.names.index(n) for n in others]
     lines = []
-    for path, row in zip(paths, d[:, cols]):
+    for path, row in zip(paths, d[:, cols], strict=True):
         k = int(np.argmin(row))
         if row[k] <= gallery.threshold:
             lines.append(f"{path}: the face is within the gallery's threshold ({gallery.threshold:g}) of "

@@ -35,7 +35,8 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..fleet.recording import RecordingError, replay
 
-    overrides = {k: getattr(args, k) for k in ("threshold", "order", "hysteresis", "ttl") if getattr(args, k) is not None}
+    overrides = {k: getattr(args, k) for k in ("threshold", "order", "hysteresis", "ttl")
+                 if getattr(args, k) is not None}
     _check_mcap(args.recording)
     try:
         res = replay(args.recording, **overrides)

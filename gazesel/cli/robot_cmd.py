@@ -10,6 +10,7 @@ the library's; this module only parses options, builds the parts and owns their 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import json
 import math
@@ -104,16 +105,15 @@ def register(sub: Any) -> None:
                         "/ puts them at the root, where ROS4HRI tools look)")
     r.add_argument("--camera-frame", default="camera", metavar="FRAME",
                    help="the camera's tf frame, parent of the face frames (default %(default)s)")
-    r.add_argument("--base-frame", default="base_link", metavar="FRAME", help="the robot's base frame (default %(default)s)")
+    r.add_argument("--base-frame", default="base_link", metavar="FRAME",
+                   help="the robot's base frame (default %(default)s)")
     r.add_argument("--camera-pose", default="0,0,0,0", metavar="X,Y,Z,YAW_DEG",
                    help="the camera in the base frame, published on /tf_static (m, m, m, degrees; default %(default)s)")
     add_zenoh_arguments(p)
     hw = _hw_cli()
     if hw is not None:
-        try:
+        with contextlib.suppress(Exception):  # depends on the robot module
             hw.add_driver_arguments(p)
-        except Exception:  # pragma: no cover - depends on the robot module
-            pass
     p.set_defaults(func=run)
 
 
@@ -279,7 +279,8 @@ def _rep155_options(args: argparse.Namespace) -> dict[str, Any] | None:
         if not all(math.isfinite(v) for v in (x, y, z, yaw_deg)):
             raise ValueError
     except ValueError:
-        raise CommandError(f"--camera-pose: expected four finite numbers X,Y,Z,YAW_DEG, got {args.camera_pose!r}") from None
+        raise CommandError("--camera-pose: expected four finite numbers X,Y,Z,YAW_DEG, "
+                           f"got {args.camera_pose!r}") from None
     opts = {"namespace": args.ros_namespace, "camera_frame": args.camera_frame, "base_frame": args.base_frame,
             "camera_pose": (x, y, z, math.radians(yaw_deg))}
     from ..ros2.rep155 import Rep155Publisher
@@ -371,7 +372,8 @@ def _fleet_robots(args: argparse.Namespace, static: dict[str, Any]) -> list[str]
         if len(set(names)) != len(names):
             raise CommandError(f"--robots: expected distinct robot names, got {args.robots!r}")
         if args.id not in names:
-            raise CommandError(f"--robots: expected this robot {args.id!r} among the fleet's robots, got {args.robots!r}")
+            raise CommandError(f"--robots: expected this robot {args.id!r} among the fleet's robots, "
+                               f"got {args.robots!r}")
         return names
     return sorted(set(static) | {args.id})
 

@@ -17,7 +17,8 @@ DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
 
 def add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--zenoh-config", metavar="FILE", help="a full Zenoh JSON5 configuration (e.g. TLS); the options here override it")
+    p.add_argument("--zenoh-config", metavar="FILE",
+                   help="a full Zenoh JSON5 configuration (e.g. TLS); the options here override it")
     p.add_argument("--lease-ms", type=int, default=1000, metavar="MS",
                    help="Zenoh link lease: a silent peer is dropped after this long (default: %(default)s)")
     p.add_argument("--multicast", action="store_true", help="enable Zenoh multicast scouting (off by default)")
@@ -64,7 +65,8 @@ def register(sub: Any) -> None:
     p.add_argument("--fleet", default="default", help="fleet id (default: %(default)s)")
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
                    help=f"Zenoh endpoint to listen on, repeatable (default: {DEFAULT_LISTEN})")
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to (e.g. a router)")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to connect to (e.g. a router)")
     p.add_argument("--ttl", type=float, default=DEFAULT_TTL, metavar="S",
                    help="a robot's report expires after S seconds (default: %(default)g)")
     add_method_arguments(p)
@@ -77,10 +79,12 @@ def register(sub: Any) -> None:
                    help="favour the current selection by H score points, 0: off (default: the method's; "
                         "gazesel: 10, paper: 0)")
     p.add_argument("--max-age", type=float, default=None, metavar="S",
-                   help="reject reports whose stamp is more than S s from the server clock (default: the TTL; 'inf' = off)")
+                   help="reject reports whose stamp is more than S s from the server clock "
+                        "(default: the TTL; 'inf' = off)")
     p.add_argument("--secret-file", metavar="K", help="shared secret: only reports with a valid HMAC tag are accepted")
     p.add_argument("--record", metavar="RUN.mcap", help="record accepted reports and selections to an MCAP file")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: run until a signal)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds (default: run until a signal)")
     p.add_argument("--json", action="store_true", help="print one JSON line per change")
     p.add_argument("--stats", type=float, default=5.0, metavar="S",
                    help="with --json, print the counters (rejections by reason) as a 'stats' line every S seconds "
@@ -218,7 +222,8 @@ def run(args: argparse.Namespace) -> int:
             sel_pub.open()
         node = ServerNode(server, transport.server(args.fleet), secret=secret)
         node.open()
-        print(f"gazesel serve: fleet {args.fleet!r} listening on {', '.join(config.listen)}", file=sys.stderr, flush=True)
+        print(f"gazesel serve: fleet {args.fleet!r} listening on {', '.join(config.listen)}",
+              file=sys.stderr, flush=True)
         deadline = None if args.duration is None else time.monotonic() + args.duration
         every = args.stats if args.json and args.stats > 0 else math.inf
         next_stats = time.monotonic() + every

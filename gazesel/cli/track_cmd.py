@@ -92,7 +92,8 @@ def _annotate(cv2: Any, image: Any, faces: Any) -> Any:
 def _open(cv2: Any, source: str) -> tuple[Any, bool]:
     is_camera = source.isdigit()
     if not is_camera and Path(source).is_dir():
-        raise CommandError(f"VIDEO_OR_CAMERA_INDEX: {source!r} is a directory; expected a video file or a camera index (e.g. 0)")
+        raise CommandError(f"VIDEO_OR_CAMERA_INDEX: {source!r} is a directory; "
+                           "expected a video file or a camera index (e.g. 0)")
     if not is_camera and not Path(source).is_file():
         raise CommandError(f"VIDEO_OR_CAMERA_INDEX: no such file {source!r} (a camera is given by its index, e.g. 0)")
     cap = cv2.VideoCapture(int(source) if is_camera else source)
