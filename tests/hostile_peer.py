@@ -21,6 +21,7 @@ import struct
 import sys
 import threading
 import time
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +40,8 @@ def say(event: str, **kw: object) -> None:
     print(json.dumps({"event": event, **kw}), flush=True)
 
 
-def session(args: argparse.Namespace) -> tuple[ZenohTransport, object]:
+def session(args: argparse.Namespace) -> tuple[ZenohTransport, Any]:
+    """The transport and its Zenoh session (zenoh has no type information: Any)."""
     t = ZenohTransport(ZenohConfig.for_robot(args.connect))
     t.open(wait=10)
     return t, t.session
@@ -69,7 +71,7 @@ def flood(args: argparse.Namespace) -> None:
     sent = 0
     while time.monotonic() < deadline:
         seq += 1
-        for k, (n, pub) in enumerate(zip(names, pubs)):
+        for k, (n, pub) in enumerate(zip(names, pubs, strict=True)):
             tag = seq if args.churn else 0
             ids = tuple(f"p{k}_{tag}_{j}" for j in range(args.identities))
             rep = ScoreReport(args.fleet, n, seq, time.time(), (n,), ids, np.full((1, len(ids)), 95.0), epoch=7)
@@ -109,7 +111,7 @@ def capture(args: argparse.Namespace) -> None:
 
     def keep(sample: object) -> None:
         with lock:
-            frames.append(sample.payload.to_bytes())  # type: ignore[attr-defined]
+            frames.append(sample.payload.to_bytes())  # type: ignore[attr-defined]  # a zenoh.Sample (zenoh has no stubs)
 
     sub = s.declare_subscriber(f"gazesel/{args.fleet}/robot/{args.robot}/selection", keep)
     say("capturing")
@@ -161,7 +163,7 @@ def forge(args: argparse.Namespace) -> None:
 
     def learn(sample: object) -> None:
         if not ready.is_set():
-            got.append(decode_selection(sample.payload.to_bytes()))  # type: ignore[attr-defined]
+            got.append(decode_selection(sample.payload.to_bytes()))  # type: ignore[attr-defined]  # a zenoh.Sample
             ready.set()
 
     key = f"gazesel/{args.fleet}/robot/{args.robot}/selection"
@@ -201,7 +203,8 @@ def main() -> None:
     p.add_argument("--jump", type=int, default=(1 << 64))
     p.add_argument("--identity", default="Mallory")
     args = p.parse_args()
-    {"tokens": tokens, "flood": flood, "junk": junk, "capture": capture, "replay": replay, "forge": forge}[args.mode](args)
+    modes = {"tokens": tokens, "flood": flood, "junk": junk, "capture": capture, "replay": replay, "forge": forge}
+    modes[args.mode](args)
 
 
 if __name__ == "__main__":

@@ -55,6 +55,7 @@ class Peer:
         threading.Thread(target=wait_ready, daemon=True).start()
         if not ready.wait(timeout):
             self.stop()
+            assert self.popen.stderr is not None
             raise RuntimeError(f"ros2 peer did not start within {timeout} s: {self.popen.stderr.read()[-2000:]}")
 
     def records(self) -> list[dict[str, Any]]:

@@ -65,7 +65,7 @@ def idl_class(ts: Any, rostype: str, _cache: dict | None = None) -> type:
     """A cyclonedds IDL struct for *rostype*, built from rosbags' field definitions."""
     import cyclonedds.idl.types as t
     from cyclonedds.idl import make_idl_struct
-    from rosbags.typesys.store import Nodetype  # type: ignore[attr-defined]
+    from rosbags.interfaces import Nodetype
 
     cache = {} if _cache is None else _cache
     if rostype in cache:
@@ -79,9 +79,12 @@ def idl_class(ts: Any, rostype: str, _cache: dict | None = None) -> type:
         if kind == Nodetype.NAME:
             return idl_class(ts, spec, cache)
         sub, n = spec
+        # array and sequence build their annotation in __class_getitem__ at run time, which mypy does not model
+        array: Any = t.array
+        sequence: Any = t.sequence
         if kind == Nodetype.ARRAY:
-            return t.array[conv(sub), n]
-        return t.sequence[conv(sub)] if not n else t.sequence[conv(sub), n]
+            return array[conv(sub), n]
+        return sequence[conv(sub)] if not n else sequence[conv(sub), n]
 
     _consts, fields = ts.fielddefs[rostype]
     cls = make_idl_struct(rostype.replace("/", "__"), dds_name(rostype), {n: conv(f) for n, f in fields})
@@ -103,7 +106,7 @@ class RawEndpoint:
                   Policy.Durability.TransientLocal if transient_local else Policy.Durability.Volatile,
                   Policy.History.KeepLast(depth), Policy.DataRepresentation(use_cdrv0_representation=True))
         self.qos = qos
-        self.dds_topic = Topic(dp, "rt" + topic, idl_class(ts, rostype), qos=qos)
+        self.dds_topic: Topic[Any] = Topic(dp, "rt" + topic, idl_class(ts, rostype), qos=qos)
         self.dp = dp
 
     def writer(self) -> RawEndpoint:
@@ -132,7 +135,7 @@ class RawEndpoint:
 
     def write_raw(self, raw: bytes) -> bytes:
         """Write *raw* CDR bytes as they are (padded to 4 bytes, as Cyclone DDS expects)."""
-        from cyclonedds._clayer import ddspy_write
+        from cyclonedds._clayer import ddspy_write  # type: ignore[import-not-found]  # C extension, no stub
 
         raw = raw.ljust((len(raw) + 3) & ~3, b"\0")
         if ddspy_write(self.w._ref, raw) < 0:

@@ -104,7 +104,7 @@ def test_reference_table(backend, cost, maximize, expected, total):
     check_assignment(c, rows, cols)
     assert float(c[rows, cols].sum()) == total
     if expected is not None:
-        assert dict(zip(rows.tolist(), cols.tolist())) == expected
+        assert dict(zip(rows.tolist(), cols.tolist(), strict=True)) == expected
 
 
 @pytest.mark.parametrize("cost, maximize, expected, total", REFERENCE)
@@ -260,6 +260,7 @@ def any_problem(draw):
     kind = draw(st.sampled_from(["uniform", "integer", "ties", "constant", "huge", "negative", "forbidden"]))
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
+    c: np.ndarray  # float, int64 for the "integer" problems
     if kind == "uniform":
         c = rng.random((n, m))
     elif kind == "integer":
@@ -287,9 +288,9 @@ def test_scipy_oracle(backend, problem):
     try:
         r2, c2 = scipy.optimize.linear_sum_assignment(cost, maximize=maximize)
     except ValueError as exc:
-        with pytest.raises(ValueError) as ours:
+        with pytest.raises(ValueError) as raised:
             backend.linear_sum_assignment(cost, maximize=maximize)
-        assert str(ours.value) == str(exc)
+        assert str(raised.value) == str(exc)
         return
     rows, cols = backend.linear_sum_assignment(cost, maximize=maximize)
     check_assignment(cost, rows, cols)

@@ -53,7 +53,7 @@ def check_matching(n, m, r, c, w, col_of_row) -> float:
     assert col_of_row.dtype == np.int64 and col_of_row.shape == (n,)
     used = col_of_row[col_of_row >= 0]
     assert len(set(used.tolist())) == used.size
-    weight = {(int(a), int(b)): float(x) for a, b, x in zip(r, c, w)}
+    weight = {(int(a), int(b)): float(x) for a, b, x in zip(r, c, w, strict=True)}
     total = 0.0
     for i, j in enumerate(col_of_row.tolist()):
         if j >= 0:
@@ -70,7 +70,7 @@ def test_backend_sparse_matching_against_dense(backend, n, m, density, integer, 
     indptr, idx, ww = csr(n, r, c, w)
     before = (indptr.copy(), idx.copy(), ww.copy())
     col_of_row = backend.sparse_max_weight_matching(n, m, indptr, idx, ww)
-    for a, b in zip(before, (indptr, idx, ww)):
+    for a, b in zip(before, (indptr, idx, ww), strict=True):
         np.testing.assert_array_equal(a, b)
     total = check_matching(n, m, r, c, w, col_of_row)
     assert total == pytest.approx(dense_optimum(n, m, r, c, w), rel=1e-12)
@@ -128,6 +128,13 @@ def dense_and_sparse(s):
     return r, c, s[r, c]
 
 
+def positions(labels) -> list[int]:
+    """The robots or identities of a selection without labels: their int positions."""
+    out = list(labels)
+    assert all(isinstance(x, int) for x in out)
+    return out
+
+
 @settings(max_examples=120, deadline=None)
 @given(st.integers(1, 80), st.integers(1, 80), st.floats(0.0, 1.0), st.floats(0, 100), st.booleans(),
        st.integers(0, 2**32 - 1))
@@ -140,12 +147,13 @@ def test_select_sparse_equals_select(n, m, tracked, threshold, integer, seed):
         dense = select(s, threshold=threshold, order=order)
         sparse = select_sparse(r, c, v, s.shape, threshold=threshold, order=order)
         for sel in (dense, sparse):
-            robots = [p.robot for p in sel.pairs]
-            ids = [p.identity for p in sel.pairs]
+            robots = positions(p.robot for p in sel.pairs)
+            ids = positions(p.identity for p in sel.pairs)
             assert robots == sorted(robots) and len(set(ids)) == len(ids)
-            assert all(p.score == s[p.robot, p.identity] and p.score >= threshold and p.score > 0 for p in sel.pairs)
-            assert sorted(robots + list(sel.unselected_robots)) == list(range(n))
-            assert sorted(ids + list(sel.unselected_identities)) == list(range(m))
+            assert all(p.score == s[r, i] and p.score >= threshold and p.score > 0
+                       for p, r, i in zip(sel.pairs, robots, ids, strict=True))
+            assert sorted(robots + positions(sel.unselected_robots)) == list(range(n))
+            assert sorted(ids + positions(sel.unselected_identities)) == list(range(m))
         if order == "mask" or not integer:  # the paper's order depends on ties before rejection
             assert sum(p.score for p in sparse.pairs) == pytest.approx(sum(p.score for p in dense.pairs), rel=1e-12)
         if order == "mask":
@@ -170,7 +178,7 @@ def test_large_dense_select_uses_components_and_is_optimal():
     n = 300
     s = np.full((n, n), -1.0)
     people = np.arange(n)
-    for k in range(3):  # each person tracked by three robots, scores 40..100
+    for _ in range(3):  # each person tracked by three robots, scores 40..100
         s[rng.integers(0, n, n), people] = rng.uniform(40, 100, n)
     sel = select(s, threshold=60)
     adm = np.where(s >= 60, s, 0.0)
@@ -195,7 +203,7 @@ def test_select_sparse_never_mutates():
     r, c, v = np.array([0, 1]), np.array([1, 0]), np.array([90.0, 70.0])
     copies = r.copy(), c.copy(), v.copy()
     select_sparse(r, c, v, (2, 2))
-    for a, b in zip(copies, (r, c, v)):
+    for a, b in zip(copies, (r, c, v), strict=True):
         np.testing.assert_array_equal(a, b)
 
 
@@ -268,7 +276,9 @@ def test_bipartite_components_label_like_scipy(n, m, seed, density):
     r, c = r[order], c[order]
     want_n, want = scipy_labels(n, m, r, c)
     for name in BACKENDS:
-        got_n, got = load_backend(name).bipartite_components(n, m, r, c)
+        components = load_backend(name).bipartite_components
+        assert components is not None
+        got_n, got = components(n, m, r, c)
         assert got_n == want_n
         assert got.dtype == np.int64 and got.tolist() == want.tolist()
 
@@ -281,13 +291,16 @@ def test_bipartite_components_chain_and_stars():
     want_n, want = scipy_labels(n + 30, n + 30, r, c)
     assert want_n == 31
     for name in BACKENDS:
-        got_n, got = load_backend(name).bipartite_components(n + 30, n + 30, r, c)
+        components = load_backend(name).bipartite_components
+        assert components is not None
+        got_n, got = components(n + 30, n + 30, r, c)
         assert (got_n, got.tolist()) == (want_n, want.tolist())
 
 
 @pytest.mark.skipif("native" not in BACKENDS, reason="gazesel.assign._native is not built")
 def test_native_bipartite_components_rejects_bad_input():
     f = load_backend("native").bipartite_components
+    assert f is not None
     with pytest.raises(ValueError, match=r"rows, cols: expected indices in \[0, 2\) x \[0, 3\), got \(2, 0\)"):
         f(2, 3, np.array([2]), np.array([0]))
     with pytest.raises(ValueError, match=r"got \(0, -1\)"):

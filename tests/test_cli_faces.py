@@ -81,7 +81,7 @@ def test_json_matches_the_library(three, capsys):
     dets = HogFaceDetector(1).detect(img)
     lms = LandmarkDetector().locate(img, dets)
     est = HeadPoseEstimator(PinholeCamera.from_fov(img.shape[1], img.shape[0], math.radians(55)))
-    for face, box, lm in zip(record["faces"], dets.xyxy, lms):
+    for face, box, lm in zip(record["faces"], dets.xyxy, lms, strict=True):
         assert list(face) == KEYS
         assert face["box"] == pytest.approx(box.tolist(), abs=0.05)
         assert face["identity"] is None and face["confidence"] is None
@@ -119,13 +119,13 @@ def test_calibration_file(shared_data, tmp_path, capsys):
 
     frame = shared_data / "biwi_sample" / "kinect_head_pose_db" / "hpdb" / "01" / "frame_00003_rgb.png"
     cal = tmp_path / "biwi.yaml"
-    PinholeCamera(517.679, 517.679, 320.0, 240.5, None, 640, 480).save(cal)
+    PinholeCamera(517.679, 517.679, 320.0, 240.5, width=640, height=480).save(cal)
     assert main(["faces", "--json", "--calibration", str(cal), str(frame)]) == 0
     (face,) = _json_lines(capsys.readouterr().out)[0]["faces"]
     assert 0.75 < face["distance_m"] < 1.0  # the head centre is labelled 0.87 m away
     assert abs(face["yaw_deg"] - 3.29) < 3 and abs(face["roll_deg"] + 1.57) < 2
     # a calibration of another size and aspect ratio: one line, exit 1
-    PinholeCamera(500.0, 500.0, 200.0, 200.0, None, 400, 400).save(cal)
+    PinholeCamera(500.0, 500.0, 200.0, 200.0, width=400, height=400).save(cal)
     assert main(["faces", "--calibration", str(cal), str(frame)]) == 1
     assert "the calibration is for 400x400 images, this one is 640x480" in capsys.readouterr().err
 
@@ -163,7 +163,8 @@ def test_option_errors_name_the_flag_once(tmp_path, blank, capsys):
     note = tmp_path / "note.txt"
     note.write_text("hello")
     for argv, line in [
-        (["--upsample", "7"], "gazesel faces: error: --upsample: expected a whole number of 2x upsamplings in 0..4, got 7"),
+        (["--upsample", "7"],
+         "gazesel faces: error: --upsample: expected a whole number of 2x upsamplings in 0..4, got 7"),
         (["--annotate", str(note)],
          f"gazesel faces: error: --annotate: expected a directory for the annotated images, got the file {note}"),
         (["--gallery", str(tmp_path)],

@@ -59,7 +59,8 @@ def test_perception_options_are_checked_in_one_line(tmp_path, poses, capsys):
         (["--video", str(video), "--driver", "create"], "--port", 2),
         (["--video", str(video)], "--video: source: cannot open video", 1),
         (["--camera", "-1"], "--camera: expected a camera index >= 0", 2),
-        (["--video", str(video), "--method", "nope"], "--method: method: expected gazesel or paper or a method file", 2),
+        (["--video", str(video), "--method", "nope"],
+         "--method: method: expected gazesel or paper or a method file", 2),
         # approach numbers are checked before anything is opened, with every source of scores
         (["--video", str(video), "--center-tolerance-deg", "200"], "--center-tolerance-deg: expected", 2),
         (["--video", str(video), "--max-turn-rate", "nan"], "--max-turn-rate: expected", 2),
@@ -190,7 +191,7 @@ def test_a_video_robot_at_rate_0_runs_every_frame_unpaced_and_rejects_bad_rates(
     # a short synthetic clip whose container says 0.5 fps: paced, its 12 frames would take 22 s
     n_frames, fps = 12, 0.5
     video = tmp_path / "slow.avi"
-    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), fps, (160, 120))
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), fps, (160, 120))
     rng = np.random.default_rng(0)
     for _ in range(n_frames):
         writer.write(rng.integers(0, 256, (120, 160, 3), dtype=np.uint8))

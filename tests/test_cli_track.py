@@ -56,7 +56,7 @@ def synthetic(tmp_path_factory):
     if not (DATA / "dlib" / "examples" / "johns").is_dir():
         pytest.skip(f"real data not found at {DATA} (../shared/data relative to the repository root)")
     import cv2
-    import pipeline as bench  # benchmarks/pipeline.py: the synthetic sequences
+    import pipeline as bench  # type: ignore[import-not-found]  # benchmarks/pipeline.py: the synthetic sequences
 
     people = bench.load_people(DATA)
     bg = bench.load_background(DATA)
@@ -66,10 +66,11 @@ def synthetic(tmp_path_factory):
     gallery.save(gpath)
     actors, _ = bench.scenario("static3", people, probe=-1, frames=24)
     vpath = root / "three.mp4"
-    w = cv2.VideoWriter(str(vpath), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, (bench.WIDTH, bench.HEIGHT))
-    truth = None
-    for img, truth in bench.render(actors, bg, 24):
+    w = cv2.VideoWriter(str(vpath), cv2.VideoWriter.fourcc(*"mp4v"), 25.0, (bench.WIDTH, bench.HEIGHT))
+    truth = None  # the last frame's
+    for img, frame_truth in bench.render(actors, bg, 24):
         w.write(img)
+        truth = frame_truth
     w.release()
     return gpath, vpath, truth
 

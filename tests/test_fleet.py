@@ -39,8 +39,8 @@ def table_v_line(line: str) -> bool:
 
 def in_process_table_v() -> list[dict]:
     srv = SelectionServer("lab")
-    for i, r in enumerate(ROBOTS):
-        srv.submit(ScoreReport("lab", r, 1, time.time(), tuple(ROBOTS), tuple(IDENTITIES), TABLE_III[r]))
+    for r in ROBOTS:
+        srv.submit(ScoreReport("lab", r, 1, time.time(), tuple(ROBOTS), tuple(IDENTITIES), np.array(TABLE_III[r])))
     return [{"robot": e.robot, "identity": e.identity, "score": e.score} for e in srv.selection.entries if e.identity]
 
 

@@ -23,6 +23,12 @@ from gazesel.fleet.server import SelectionServer
 import paper_reference as ref
 
 
+def position(entry: Assignment | None) -> tuple[float, float] | None:
+    """The position an assignment carries; the assignment must be there."""
+    assert entry is not None
+    return entry.position
+
+
 def report(robot, scores, positions=None, seq=1, stamp=0.0):
     return ScoreReport(fleet="lab", robot=robot, seq=seq, stamp=stamp, robots=tuple(ref.ROBOTS),
                        identities=tuple(ref.IDENTITIES), scores=np.array(scores, float), positions=positions)
@@ -31,6 +37,7 @@ def report(robot, scores, positions=None, seq=1, stamp=0.0):
 def test_positions_round_trip_on_the_wire_and_as_dicts():
     rep = report("robot_1", ref.TABLE_III["robot_1"], {"Mary": (1.5, -0.25), "Bill": [2.0, 0.5]})
     back = decode_report(encode_report(rep))
+    assert back.positions is not None
     assert back == rep and dict(back.positions) == {"Mary": (1.5, -0.25), "Bill": (2.0, 0.5)}
     assert ScoreReport.from_dict(rep.to_dict()) == rep
     plain = report("robot_2", ref.TABLE_III["robot_2"])
@@ -85,7 +92,7 @@ def test_the_server_forwards_the_mean_position_of_the_selecting_person():
     now[0] = 0.1
     server.submit(report("robot_0", ref.TABLE_III["robot_0"], {"Mary": (3.0, 0.0), "Andy": (2.0, 1.0)},
                          seq=2, stamp=0.1))
-    assert server.selection.entry("robot_0").position == pytest.approx((2.6, 0.1))
+    assert position(server.selection.entry("robot_0")) == pytest.approx((2.6, 0.1))
     # when the robot that reported a position expires (robot_2, TTL 1 s), it no longer counts
     now[0] = 1.15
     server.submit(report("robot_0", ref.TABLE_III["robot_0"], {"Mary": (3.0, 0.0)}, seq=3, stamp=1.15))
@@ -93,8 +100,8 @@ def test_the_server_forwards_the_mean_position_of_the_selecting_person():
     sel = server.selection
     assert sel.alive == ("robot_0", "robot_1")
     assert sel.as_dict() == {"robot_0": "Mary", "robot_1": "Bill"}
-    assert sel.entry("robot_1").position == pytest.approx((1.8, 3.0))
-    assert sel.entry("robot_0").position == pytest.approx((3.0, 0.0))
+    assert position(sel.entry("robot_1")) == pytest.approx((1.8, 3.0))
+    assert position(sel.entry("robot_0")) == pytest.approx((3.0, 0.0))
 
 
 class _Inbox:
@@ -124,8 +131,8 @@ def test_a_robot_keeps_the_latest_position_of_a_re_sent_selection():
                                                 ack=(node.epoch, node.seq)))
 
     inbox.frames.append(sel(1, (2.0, 0.0)))
-    assert len(node.poll()) == 1 and node.assignment.position == (2.0, 0.0)
+    assert len(node.poll()) == 1 and position(node.assignment) == (2.0, 0.0)
     inbox.frames.append(sel(1, (2.5, 0.5)))  # the server's periodic re-send: same seq, the person moved
-    assert node.poll() == [] and node.assignment.position == (2.5, 0.5)
+    assert node.poll() == [] and position(node.assignment) == (2.5, 0.5)
     inbox.frames.append(sel(0, (9.0, 9.0)))  # an older seq is still ignored
-    assert node.poll() == [] and node.assignment.position == (2.5, 0.5)
+    assert node.poll() == [] and position(node.assignment) == (2.5, 0.5)

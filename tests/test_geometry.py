@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from decimal import Decimal
 from fractions import Fraction
+from typing import Any
 
 import numpy as np
 import pytest
@@ -45,13 +47,14 @@ def ulp_bound(a):
 
 # The two ways in: a Python or numpy float takes a scalar path, everything else the array
 # path; both must give the same bits.
-PATHS = [
-    pytest.param(lambda a: wrap_angle(float(a)), id="float"),
-    pytest.param(lambda a: wrap_angle(np.float64(a)), id="np.float64"),
-    pytest.param(lambda a: wrap_angle(np.array(a)), id="0-d array"),
-    pytest.param(lambda a: wrap_angle(np.array([a]))[0], id="(1,) array"),
-    pytest.param(lambda a: wrap_angle([[a]])[0, 0], id="nested list"),
+WRAPS: list[tuple[str, Callable[[float], Any]]] = [
+    ("float", lambda a: wrap_angle(float(a))),
+    ("np.float64", lambda a: wrap_angle(np.float64(a))),
+    ("0-d array", lambda a: wrap_angle(np.array(a))),
+    ("(1,) array", lambda a: wrap_angle(np.array([a]))[0]),
+    ("nested list", lambda a: wrap_angle([[a]])[0, 0]),
 ]
+PATHS = [pytest.param(wrap, id=name) for name, wrap in WRAPS]
 any_float = st.floats(-1e300, 1e300, allow_nan=False, allow_infinity=False)
 near_odd_pi = st.builds(lambda k, e: (2 * k + 1) * math.pi + e,
                         st.integers(-10**6, 10**6), st.floats(-1e-9, 1e-9))
@@ -98,13 +101,13 @@ def test_wrap_in_interval_and_exact_to_the_ulp(a):
 
 @given(st.floats(-np.pi, np.pi, allow_nan=False, exclude_min=True))
 def test_wrap_identity_inside(a):
-    for wrap in PATHS:
-        assert wrap.values[0](a) == a
+    for _, wrap in WRAPS:
+        assert wrap(a) == a
 
 
-@given(st.one_of(any_float, near_odd_pi), st.sampled_from(range(len(PATHS))))
+@given(st.one_of(any_float, near_odd_pi), st.sampled_from(range(len(WRAPS))))
 def test_wrap_scalar_and_array_paths_agree_bit_for_bit(a, i):
-    assert PATHS[i].values[0](a).tobytes() == wrap_angle(np.array([a])).tobytes()
+    assert WRAPS[i][1](a).tobytes() == wrap_angle(np.array([a])).tobytes()
 
 
 @given(st.lists(st.one_of(any_float, near_odd_pi), min_size=1, max_size=30))

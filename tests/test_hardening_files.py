@@ -274,7 +274,8 @@ def test_a_damaged_chunk_ends_the_reading_with_a_warning(tmp_path, capsys):
     with Recorder(p, srv, flush_interval=3600) as rec:
         for i in range(3):
             t[0] = 10.0 + i
-            srv.submit(ScoreReport("lab", "robot_0", i + 1, t[0], ("robot_0",), ("Mary",), [[90.0]]), now=t[0])
+            report = ScoreReport("lab", "robot_0", i + 1, t[0], ("robot_0",), ("Mary",), np.array([[90.0]]))
+            srv.submit(report, now=t[0])
             rec.flush()  # one chunk per report
     data = bytearray(p.read_bytes())
     frames = [i for i in range(len(data)) if data[i:i + 4] == b"\x28\xb5\x2f\xfd"]

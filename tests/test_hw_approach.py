@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from itertools import pairwise
+from typing import Any
 
 import numpy as np
 import pytest
@@ -32,7 +34,7 @@ def run(start, person, *, dt, config=None, noise=(0.0, 0.0), seed=0, t_max=60.0)
     ctl = ApproachController(config)
     src = SimPoseSource({"r": robot}, noise_xy=noise[0], noise_yaw=noise[1], seed=seed)
     person = np.asarray(person, dtype=float)
-    log = {"d": [], "omega": [], "v": [], "state": [], "source": []}
+    log: dict[str, list[Any]] = {"d": [], "omega": [], "v": [], "state": [], "source": []}
     t = 0.0
     while t < t_max:
         est = src.get("r").as_array()
@@ -56,7 +58,7 @@ def run(start, person, *, dt, config=None, noise=(0.0, 0.0), seed=0, t_max=60.0)
 
 def sign_flips(values, eps=0.02):
     signs = [math.copysign(1.0, w) for w in values if abs(w) > eps]
-    return sum(1 for a, b in zip(signs, signs[1:]) if a != b)
+    return sum(1 for a, b in pairwise(signs) if a != b)
 
 
 def start_poses(n, seed):
@@ -66,7 +68,8 @@ def start_poses(n, seed):
     for _ in range(n):
         ang = rng.uniform(-math.pi, math.pi)
         d = rng.uniform(0.6, 3.5)
-        out.append(((person[0] + d * math.cos(ang), person[1] + d * math.sin(ang), rng.uniform(-math.pi, math.pi)), person))
+        start = (person[0] + d * math.cos(ang), person[1] + d * math.sin(ang), rng.uniform(-math.pi, math.pi))
+        out.append((start, person))
     # the hard cases: facing straight away, exactly aligned, just outside the stop distance
     out += [((2.0 + 2.0, 1.0, 0.0), person), ((2.0 - 2.5, 1.0, 0.0), person), ((2.0, 1.0 - 0.5, math.pi / 2), person),
             ((2.0 + 3.0, 1.0, math.pi), person), ((2.0, 1.0 + 1.0, -math.pi / 2 + 0.17), person)]
@@ -295,7 +298,7 @@ def test_a_robot_selected_without_moving_has_nothing_to_return_to():
 
 def test_return_home_options_are_checked():
     with pytest.raises(TypeError, match="return_home"):
-        ApproachConfig(return_home=1)
+        ApproachConfig(return_home=1)  # type: ignore[arg-type]  # the wrong type is the point of the test
     with pytest.raises(ValueError, match="home_tolerance"):
         ApproachConfig(home_tolerance=0.0)
     with pytest.raises(ValueError, match="return_delay"):

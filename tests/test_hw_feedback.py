@@ -6,6 +6,7 @@ import dataclasses
 import importlib.util
 import shutil
 import wave
+from typing import Any
 
 import numpy as np
 import pytest
@@ -61,7 +62,7 @@ def test_speaker_bad_arguments():
     with pytest.raises(ValueError, match="rate_wpm"):
         Speaker(rate_wpm=5)
     with pytest.raises(TypeError, match="text"):
-        Speaker("silent").say(42)  # type: ignore[arg-type]
+        Speaker("silent").say(42)  # type: ignore[arg-type]  # the wrong type is the point of the test
 
 
 # -- the overlay -----------------------------------------------------------------------------
@@ -127,7 +128,7 @@ def test_draw_selection_out():
     (dict(out=np.zeros((40, 80, 3), np.uint8)[:, ::2]), ValueError),
 ])
 def test_draw_selection_bad_inputs(bad, err):
-    kw = dict(frame=np.zeros((40, 40, 3), np.uint8), box=(1, 1, 20, 20), name="A")
+    kw: dict[str, Any] = dict(frame=np.zeros((40, 40, 3), np.uint8), box=(1, 1, 20, 20), name="A")
     kw.update(bad)
     with pytest.raises(err):
         draw_selection(kw.pop("frame"), kw.pop("box"), kw.pop("name"), **kw)
@@ -151,7 +152,7 @@ def test_selection_feedback_speaks_once_approaches_and_stops():
     step = fb.update(None, robot_pose=robot.pose_array(), person=person)
     assert step.applied.is_stop and step.approach.state is ApproachState.IDLE
     step = fb.update("p2", robot_pose=robot.pose_array(), person=(0.0, 2.0))
-    assert step.speech.text == "Bob" and step.approach.omega > 0
+    assert step.speech is not None and step.speech.text == "Bob" and step.approach.omega > 0
     img = fb.overlay(frame(), (10, 20, 60, 90))
     assert is_green(img[20, 30])
 

@@ -65,7 +65,8 @@ def test_drive_refuses_floats_even_whole_ones(bad):
 
 
 def test_drive_accepts_numpy_integers():
-    assert oi.encode_drive(np.int16(-200), np.int64(500)) == bytes([137, 255, 56, 1, 244])
+    # numpy integers are accepted at run time (the point of the test); encode_drive is annotated int
+    assert oi.encode_drive(np.int16(-200), np.int64(500)) == bytes([137, 255, 56, 1, 244])  # type: ignore[arg-type]
 
 
 # -- Drive Direct (145) -------------------------------------------------------------
@@ -77,7 +78,7 @@ def test_drive_direct_wire_order_is_right_then_left():
 
 def test_drive_direct_is_keyword_only():
     with pytest.raises(TypeError):
-        oi.encode_drive_direct(100, 200)  # type: ignore[misc]
+        oi.encode_drive_direct(100, 200)  # type: ignore[misc]  # positional arguments on purpose: they must be refused
     with pytest.raises(ValueError, match="left_mm_s"):
         oi.encode_drive_direct(left_mm_s=501, right_mm_s=0)
     with pytest.raises(ValueError, match="right_mm_s"):
@@ -204,7 +205,8 @@ def test_stream_checksum_other_reading():
 
 @settings(max_examples=100, deadline=None)
 @given(
-    values=st.lists(st.tuples(st.integers(0, 31), st.integers(-32768, 32767), st.integers(0, 1)), min_size=1, max_size=6),
+    values=st.lists(st.tuples(st.integers(0, 31), st.integers(-32768, 32767), st.integers(0, 1)),
+                    min_size=1, max_size=6),
     junk=st.binary(max_size=12),
     cuts=st.lists(st.integers(1, 7), max_size=40),
 )

@@ -69,7 +69,7 @@ def test_pose_key_and_names():
         with pytest.raises(ValueError, match="robot: expected a robot id"):
             pose_key("lab", bad)
     with pytest.raises(TypeError, match="robot: expected a robot id"):
-        pose_key("lab", None)
+        pose_key("lab", None)  # type: ignore[arg-type]  # the wrong type is the point of the test
 
 
 def test_payload_round_trip_and_rejections():
@@ -141,7 +141,7 @@ def test_zenoh_loopback_poses_and_staleness():
         deadline = time.monotonic() + 5.0
         while src.rejected == 0 and time.monotonic() < deadline:
             time.sleep(0.02)
-        assert src.rejected == 1 and "missing key 'y'" in src.last_error
+        assert src.rejected == 1 and src.last_error is not None and "missing key 'y'" in src.last_error
         clock.t -= 0.6
         assert src.get("r1").pose == Pose2D(1.0, 2.0, 0.25)
     src.close()  # idempotent

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -16,7 +19,7 @@ scalars = st.one_of(
     st.none(), st.booleans(), st.integers(-10**20, 10**20), st.floats(allow_nan=True, allow_infinity=True),
     st.text(max_size=5), st.binary(max_size=5), st.complex_numbers(max_magnitude=10),
 )
-arrays = hnp.arrays(
+arrays: st.SearchStrategy[np.ndarray] = hnp.arrays(
     dtype=st.sampled_from([np.float64, np.float32, np.int64, np.uint8, np.bool_, np.complex128]),
     shape=hnp.array_shapes(min_dims=0, max_dims=4, min_side=0, max_side=4),
     elements=None,
@@ -29,7 +32,7 @@ junk = st.one_of(
     st.dictionaries(st.text(max_size=3), scalars, max_size=3),
 )
 
-PUBLIC = {
+PUBLIC: dict[str, tuple[Callable[..., object], int]] = {
     "wrap_angle": (geometry.wrap_angle, 1),
     "face_world_pose": (geometry.face_world_pose, 4),
     "gaze_offset": (geometry.gaze_offset, 2),
@@ -63,7 +66,5 @@ def test_every_public_function_is_covered():
 def test_junk_raises_only_value_or_type_errors(name, data):
     fn, arity = PUBLIC[name]
     args = [data.draw(junk, label=f"arg{i}") for i in range(arity)]
-    try:
+    with contextlib.suppress(ValueError, TypeError):
         fn(*args)
-    except (ValueError, TypeError):
-        pass

@@ -74,7 +74,7 @@ def _graph() -> dict[str, set[str]]:
     for p in PACKAGE.rglob("*.py"):
         mod = _module_name(p)
         pkg = mod if p.name == "__init__.py" else mod.rsplit(".", 1)[0]
-        deps = set()
+        deps: set[str] = set()
         for node in ast.walk(ast.parse(p.read_text())):
             if isinstance(node, ast.ImportFrom):
                 if node.level:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+from typing import Any
 
 import msgpack
 import numpy as np
@@ -35,7 +36,7 @@ SECRET = b"0123456789abcdef-fleet-secret"
 
 
 def table_report(robot: str = "robot_1", seq: int = 7, **kw) -> ScoreReport:
-    args = dict(fleet="lab", robot=robot, seq=seq, stamp=1234.5, robots=ROBOTS, identities=IDENTITIES,
+    args: dict[str, Any] = dict(fleet="lab", robot=robot, seq=seq, stamp=1234.5, robots=ROBOTS, identities=IDENTITIES,
                 scores=TABLE_III.get(robot, TABLE_III["robot_1"]), pose=(1.0, -2.0, 0.5), epoch=99)
     args.update(kw)
     return ScoreReport(**args)
@@ -266,7 +267,8 @@ def test_selection_round_trip_and_per_robot_view():
         (lambda: Assignment("r", "Mary", 120.0), "score"),
         (lambda: SelectionUpdate("f", 1, 0.0, (Assignment("a", "M", 1.0), Assignment("b", "M", 2.0))), "identity"),
         (lambda: SelectionUpdate("f", 1, 0.0, (Assignment("a", "M", 1.0), Assignment("a", None, None))), "robot"),
-        (lambda: SelectionUpdate("f", 1, 0.0, ("a",)), "Assignment"),
+        # the wrong type is the point of this case:
+        (lambda: SelectionUpdate("f", 1, 0.0, ("a",)), "Assignment"),  # type: ignore[arg-type]
     ],
 )
 def test_bad_selections_are_refused(make, words):

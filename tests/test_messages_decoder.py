@@ -21,7 +21,7 @@ SECRET = b"0123456789abcdef-fleet-secret"
 
 def rep(robot="robot_1", seq=1, robots=ROBOTS, identities=IDENTITIES, scores=None, **kw) -> ScoreReport:
     return ScoreReport("lab", robot, seq, 10.0, tuple(robots), tuple(identities),
-                       TABLE_III["robot_1"] if scores is None else scores, **kw)
+                       np.array(TABLE_III["robot_1"]) if scores is None else scores, **kw)
 
 
 def frame_of(body: dict) -> bytes:
@@ -46,6 +46,7 @@ def test_round_trip_and_the_scores_are_a_read_only_float64_view():
         back = dec.decode(encode_report(r))
         assert back == r == decode_report(encode_report(r))
     assert back.scores.dtype == np.float64 and back.scores.tolist() == TABLE_III["robot_1"]
+    assert back.positions is not None
     assert back.pose == (1.0, 2.0, 0.5) and dict(back.positions) == {"Mary": (1.0, 2.0)}
     with pytest.raises(ValueError):
         back.scores[0, 0] = 1.0

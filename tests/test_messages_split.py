@@ -53,16 +53,17 @@ def test_where_the_splitter_answers_it_is_what_unpacking_gives(data, edits, cut)
     raw = bytearray(data)
     for pos, val in edits:  # mostly in the header, where the splitter looks
         raw[pos % min(len(raw), 40)] = val
-    raw = bytes(raw[: len(raw) + cut] if cut < 0 else raw + bytes(cut))
-    got = _split_frame(raw, "report")
+    edited = bytes(raw[: len(raw) + cut] if cut < 0 else raw + bytes(cut))
+    got = _split_frame(edited, "report")
     if got is not None:
-        assert as_plain(got) == unpacked(raw)
+        assert as_plain(got) == unpacked(edited)
 
 
 def test_the_view_is_the_frames_own_bytes_and_other_layouts_are_left_to_msgpack():
-    rep = ScoreReport("lab", "r0", 1, 0.0, ("r0",), ("Mary",), [[90.0]])
+    rep = ScoreReport("lab", "r0", 1, 0.0, ("r0",), ("Mary",), np.array([[90.0]]))
     data = encode_report(rep)
     got = _split_frame(data, "report")
+    assert got is not None
     assert isinstance(got["body"], memoryview) and got["body"].obj is data
     # the same map with its keys in another order, or a frame of another kind: not split
     other = msgpack.packb({"kind": "report", "v": 1, "body": bytes(got["body"])}, use_bin_type=True)

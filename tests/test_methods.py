@@ -17,7 +17,7 @@ from gazesel.fleet.reporter import ReportingConfig, ScoreReporter
 from gazesel.fleet.server import SelectionServer, ServerConfig
 from gazesel.hw.approach import ApproachConfig, ApproachController
 from gazesel.methods import GAZESEL, PAPER, PRESETS, Method, load_method, resolve_method
-from gazesel.tracking import FaceTracker, SmoothingConfig, TrackerConfig
+from gazesel.tracking import FaceTracker, KalmanFilterFactory, SmoothingConfig, TrackerConfig
 from gazesel.vision.pipeline import PerceptionConfig
 
 
@@ -30,7 +30,8 @@ def test_gazesel_is_every_configs_defaults():
 
 def test_library_objects_built_without_a_method_behave_as_gazesel():
     assert FaceTracker(["a"]).config == GAZESEL.tracker
-    assert FaceTracker(["a"]).filter_factory.config == GAZESEL.smoothing
+    factory = FaceTracker(["a"]).filter_factory
+    assert isinstance(factory, KalmanFilterFactory) and factory.config == GAZESEL.smoothing
     assert ScoreReporter(["a"]).config == GAZESEL.reporting
     assert ApproachController().config == GAZESEL.approach
     s = SelectionServer("f")
@@ -46,7 +47,8 @@ def test_paper_preset_holds_the_papers_numbers():
     assert (p.perception.detect_every, p.perception.reverify_every, p.perception.reverify_jump) == (1, 1, None)
     t = p.tracker
     assert (t.window, t.confirm_after, t.remove_after, t.search_scale) == (5, 5, 3, 2.0)
-    assert (t.max_size_ratio, t.min_identity_confidence, t.identity_hysteresis, t.ego_motion) == (math.inf, 0.0, 0.0, False)
+    assert (t.max_size_ratio, t.min_identity_confidence, t.identity_hysteresis, t.ego_motion) == (
+        math.inf, 0.0, 0.0, False)
     assert p.smoothing is None
     r = p.reporting
     assert (r.hold_missed, r.max_jump, r.pose_average) == (False, math.inf, 0.0)
@@ -122,7 +124,8 @@ def test_missing_or_unparsable_files(tmp_path):
 
 @settings(max_examples=40, deadline=None)
 @given(window=st.integers(1, 60), remove=st.integers(1, 60), hyst=st.floats(0, 100), thr=st.floats(0, 100),
-       order=st.sampled_from(["mask", "paper"]), pos=st.floats(1e-3, 1.0), jump=st.one_of(st.just(math.inf), st.floats(0.01, 5)),
+       order=st.sampled_from(["mask", "paper"]), pos=st.floats(1e-3, 1.0),
+       jump=st.one_of(st.just(math.inf), st.floats(0.01, 5)),
        hold=st.one_of(st.none(), st.floats(0, 30)), base=st.sampled_from([PAPER, GAZESEL]))
 def test_every_variant_round_trips_through_json(window, remove, hyst, thr, order, pos, jump, hold, base):
     m = base.replace(name="v", tracker=dataclasses.replace(base.tracker, window=window, remove_after=remove),
@@ -135,9 +138,9 @@ def test_every_variant_round_trips_through_json(window, remove, hyst, thr, order
 
 def test_parts_must_be_configs():
     with pytest.raises(TypeError, match="tracker: expected a TrackerConfig"):
-        Method("x", tracker={"window": 5})  # type: ignore[arg-type]
+        Method("x", tracker={"window": 5})  # type: ignore[arg-type]  # the wrong type is the point of the test
     with pytest.raises(TypeError, match="server: expected a ServerConfig"):
-        Method("x", server=None)  # type: ignore[arg-type]
+        Method("x", server=None)  # type: ignore[arg-type]  # the wrong type is the point of the test
 
 
 def test_factories_compose_with_the_methods_parts():

@@ -57,7 +57,7 @@ def test_a_bad_robot_id_is_refused_with_one_message_everywhere(bad, capsys, tmp_
 @pytest.mark.parametrize("good", GOOD_IDS)
 def test_a_good_robot_id_passes_every_entry(good):
     assert check_robot_id(good, "robot") == good
-    rep = ScoreReport("lab", good, 1, 0.0, (good,), ("Mary",), [[50.0]])
+    rep = ScoreReport("lab", good, 1, 0.0, (good,), ("Mary",), np.array([[50.0]]))
     assert decode_report(encode_report(rep)) == rep
     assert parse_report(_report(robot=good, robots=(good,)), "f.json").robot == good
     assert pose_key("lab", good).endswith("/" + good)
@@ -69,7 +69,7 @@ def test_a_bad_identity_name_is_refused_with_one_message_everywhere(bad, capsys,
 
     words = f"expected an identity name ({IDENTITY_RULE})"
     for fn in (lambda: check_identity(bad, "name"),
-               lambda: ScoreReport("lab", "r0", 1, 0.0, ("r0",), (bad,), [[1.0]]),
+               lambda: ScoreReport("lab", "r0", 1, 0.0, ("r0",), (bad,), np.array([[1.0]])),
                lambda: IdentityGallery().enroll(bad, np.eye(128)[0])):
         with pytest.raises(ValueError) as e:
             fn()
@@ -90,7 +90,7 @@ def test_a_bad_identity_name_is_refused_with_one_message_everywhere(bad, capsys,
 def test_a_good_identity_name_passes_every_entry(good):
     from gazesel.vision.identity import IdentityGallery
 
-    rep = ScoreReport("lab", "r0", 1, 0.0, ("r0",), (good,), [[50.0]])
+    rep = ScoreReport("lab", "r0", 1, 0.0, ("r0",), (good,), np.array([[50.0]]))
     assert decode_report(encode_report(rep)) == rep
     assert parse_report(_report(identities=(good,)), "f.json").identities == (good,)
     g = IdentityGallery()

@@ -182,7 +182,7 @@ def _kernel_sets(native_module) -> list[str]:
 
 
 def _module():
-    from gazesel.assign import _native  # type: ignore[attr-defined]
+    from gazesel.assign import _native  # type: ignore[attr-defined]  # the compiled extension has no stubs
 
     return _native
 
@@ -226,6 +226,7 @@ def dense_problems(draw):
     m = draw(st.sampled_from([n, n, draw(size)]))
     kind = draw(st.sampled_from(["uniform", "integer", "ties", "forbidden", "tiny-differences", "huge", "negative"]))
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    c: np.ndarray  # float, int64 for the "integer" problems
     if kind == "uniform":
         c = rng.random((n, m))
     elif kind == "integer":

@@ -65,7 +65,7 @@ class StandInCamera:
         return _HeadPose(dx, dy, theta)
 
     def embed(self, image, boxes, landmarks68):
-        return np.stack([self.world.vectors[self._seen[int(l[0, 0])][0]] for l in landmarks68])
+        return np.stack([self.world.vectors[self._seen[int(lm[0, 0])][0]] for lm in landmarks68])
 
 
 class _HeadPose:  # truthy, with the fields Perception reads
@@ -102,7 +102,10 @@ class Fleet:
         """``method``: a :class:`~gazesel.methods.Method` whose tracker, smoothing, reporting,
         server and approach every part uses (``None``: each part's defaults, gazesel's)."""
         self.t = [0.0]
-        clock = lambda: self.t[0]  # noqa: E731
+
+        def clock() -> float:
+            return self.t[0]
+
         self.world = world
         self.bus = InProcessBus()
         self.server = SelectionServer("lab", None if method is None else method.server, clock=clock, liveliness=True)
@@ -113,16 +116,21 @@ class Fleet:
             s.connect()
         poses = SimPoseSource(self.sims)
         self.loops: dict[str, RobotLoop] = {}
+        self.nodes: dict[str, RobotNode] = {}
+        self.feedbacks: dict[str, SelectionFeedback] = {}
         self.steps: dict[str, list] = {r: [] for r in starts}
         for i, r in enumerate(starts):
             node = RobotNode(r, self.bus.robot("lab", r), fleet="lab", clock=clock, epoch=i + 1)
             node.open()
+            self.nodes[r] = node
             cam = StandInCamera(world, self.sims[r])
             parts = {} if method is None else dict(tracker=method.tracker, smoothing=method.smoothing)
             perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1), detector=cam,
                                     roi_detector=cam, landmarks=cam, headpose=cam, embedder=cam, **parts)
             controller = None if method is None else method.build_controller()
             fb = SelectionFeedback(self.sims[r], speaker=Speaker("silent"), controller=controller) if feedback else None
+            if fb is not None:
+                self.feedbacks[r] = fb
             if method is not None and reporting is None:
                 reporting = method.reporting
             self.loops[r] = RobotLoop(node, perception, poses, robots=list(starts), feedback=fb,
@@ -147,11 +155,11 @@ class Fleet:
         return float(math.hypot(*(self.world.people[person][:2] - p[:2])))
 
     def spoken(self, robot: str) -> list[str]:
-        return [s.text for s in self.loops[robot].feedback.speaker.history]
+        return [s.text for s in self.feedbacks[robot].speaker.history]
 
     def close(self) -> None:
-        for loop in self.loops.values():
-            loop.node.close()
+        for node in self.nodes.values():
+            node.close()
         self.server_node.close()
 
 
@@ -330,11 +338,11 @@ def test_bad_arguments_name_themselves():
     loop = fleet.loops["robot_0"]
     try:
         with pytest.raises(TypeError, match="node"):
-            RobotLoop(object(), loop.perception, loop.poses)
+            RobotLoop(object(), loop.perception, loop.poses)  # type: ignore[arg-type]  # the wrong type is the point of the test
         with pytest.raises(TypeError, match="perception"):
-            RobotLoop(loop.node, object(), loop.poses)
+            RobotLoop(loop.node, object(), loop.poses)  # type: ignore[arg-type]  # the wrong type is the point of the test
         with pytest.raises(TypeError, match="poses"):
-            RobotLoop(loop.node, loop.perception, object())
+            RobotLoop(loop.node, loop.perception, object())  # type: ignore[arg-type]  # the wrong type is the point of the test
         with pytest.raises(ValueError, match="robots: expected this robot 'robot_0'"):
             RobotLoop(loop.node, loop.perception, loop.poses, robots=["robot_1"])
         with pytest.raises(ValueError, match="distinct"):
@@ -342,13 +350,13 @@ def test_bad_arguments_name_themselves():
         with pytest.raises(TypeError, match="robots"):
             RobotLoop(loop.node, loop.perception, loop.poses, robots="robot_0")
         with pytest.raises(TypeError, match="feedback"):
-            RobotLoop(loop.node, loop.perception, loop.poses, feedback=object())
+            RobotLoop(loop.node, loop.perception, loop.poses, feedback=object())  # type: ignore[arg-type]  # the wrong type is the point of the test
         with pytest.raises(TypeError, match="sim"):
-            RobotLoop(loop.node, loop.perception, loop.poses, sim=object())
+            RobotLoop(loop.node, loop.perception, loop.poses, sim=object())  # type: ignore[arg-type]  # the wrong type is the point of the test
         with pytest.raises(TypeError, match="clock"):
-            RobotLoop(loop.node, loop.perception, loop.poses, clock=1.0)
+            RobotLoop(loop.node, loop.perception, loop.poses, clock=1.0)  # type: ignore[arg-type]  # the wrong type is the point of the test
         with pytest.raises(TypeError, match="ros2: expected a REP-155 publisher"):
-            RobotLoop(loop.node, loop.perception, loop.poses, ros2=object())
+            RobotLoop(loop.node, loop.perception, loop.poses, ros2=object())  # type: ignore[arg-type]  # the wrong type is the point of the test
     finally:
         fleet.close()
 
@@ -400,7 +408,8 @@ def test_the_loop_reports_through_its_score_reporter():
     try:
         loop = fleet.loops["robot_0"]
         assert loop.reporting == ReportingConfig() == GAZESEL.reporting
-        fleet.run_until(lambda: fleet.steps["robot_0"] and "Mary" in (fleet.steps["robot_0"][-1].report.positions or {}), 20)
+        fleet.run_until(
+            lambda: fleet.steps["robot_0"] and "Mary" in (fleet.steps["robot_0"][-1].report.positions or {}), 20)
         st = fleet.steps["robot_0"][-1]
         assert st.report.positions["Mary"] == pytest.approx((2.0, 0.0), abs=1e-9)
         assert loop.reporter.identities == tuple(world.gallery.names)

@@ -6,6 +6,7 @@ real SelectionServer, a SimRobot with the real feedback. Needs ``../shared/data`
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -53,9 +54,13 @@ def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approac
     gallery, emb = gallery_and_embedder
     frames = CaptureFrames(_need(VIDEO), max_frames=80)
     frames.open()
+    assert frames.size is not None  # known once open
     w, h = frames.size
     t = [0.0]
-    clock = lambda: t[0]  # noqa: E731
+
+    def clock() -> float:
+        return t[0]
+
     bus = InProcessBus()
     server = SelectionServer("lab", clock=clock, liveliness=True)
     srv = ServerNode(server, bus.server("lab"), republish=None)
@@ -91,7 +96,8 @@ def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approac
         assert set(r.positions) == {"obama"}
         x, y = r.positions["obama"]  # a talking head about an arm's length in front of the camera
         assert 0.3 < x < 2.0 and abs(y) < 0.3, (x, y)
-    # selected by obama whenever he looks at this camera enough (score >= the server's threshold), through the real server
+    # selected by obama whenever he looks at this camera enough (score >= the server's threshold),
+    # through the real server
     chosen = [s for s in steps if s.identity == "obama"]
     assert chosen, "obama never selected robot_0"
     for s in chosen:
@@ -100,6 +106,7 @@ def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approac
         assert s.feedback.approach.state in (ApproachState.APPROACHING, ApproachState.TURNING)
     assert any(s.feedback.approach.v > 0 for s in chosen)
     assert speaker.history and all(r.text == "obama" for r in speaker.history)
-    news = sum(1 for a, b in zip([None] + steps[:-1], steps) if b.identity == "obama" and (a is None or a.identity != "obama"))
+    news = sum(1 for a, b in pairwise([None, *steps])
+               if b is not None and b.identity == "obama" and (a is None or a.identity != "obama"))
     assert len(speaker.history) == news  # once per new selection
     assert sim.command == (0.0, 0.0)  # halted

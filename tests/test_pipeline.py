@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pytest
@@ -55,7 +56,8 @@ class Landmarks:
     def locate(self, image, boxes):
         b = np.asarray(boxes, float).reshape(-1, 4)
         t = np.linspace(0, 1, 68)
-        return np.stack([np.stack([x0 + (x1 - x0) * t, y0 + (y1 - y0) * t], axis=1) for x0, y0, x1, y1 in b]).reshape(-1, 68, 2)
+        lines = [np.stack([x0 + (x1 - x0) * t, y0 + (y1 - y0) * t], axis=1) for x0, y0, x1, y1 in b]
+        return np.stack(lines).reshape(-1, 68, 2)
 
 
 @dataclass
@@ -137,7 +139,8 @@ def test_the_paper_configuration_detects_and_embeds_every_face_every_frame():
         out = p.process(frame_with(*[(n, x + f, y, s) for n, x, y, s in THREE]))
         assert out.full_detection and out.embedded == 3
     assert len(det.calls) == 12 and roi.calls == [] and emb.faces == 36
-    assert [(x.track, x.identity, x.confirmed) for x in out.faces] == [(0, "Mary", True), (1, "Andy", True), (2, "Bill", True)]
+    assert [(x.track, x.identity, x.confirmed) for x in out.faces] == [
+        (0, "Mary", True), (1, "Andy", True), (2, "Bill", True)]
 
 
 @pytest.mark.parametrize("tracking, window", [({}, 15), (PAPER_TRACKING, 5)], ids=["default", "paper-tracker"])
@@ -183,7 +186,7 @@ def test_a_jump_triggers_an_embedding_at_once():
 
 def test_a_new_person_is_found_at_the_next_full_detection():
     p, *_ = make(PerceptionConfig(detect_every=4), **PAPER_TRACKING)  # any vote names a track
-    for f in range(3):
+    for _ in range(3):
         out = p.process(frame_with(("Mary", 150, 200, 60)))
     out = p.process(frame_with(("Mary", 150, 200, 60), ("Bill", 450, 200, 60)))  # frame 3: regions only
     assert [x.track for x in out.faces] == [0]
@@ -358,23 +361,27 @@ def test_bad_images_and_configuration_are_rejected():
         p.process(np.zeros((10, 10, 3)))
     with pytest.raises(ValueError, match=r"image: expected shape \(H, W, 3\)"):
         p.process(np.zeros((10, 10), np.uint8))
-    for kw, match in [
+    bad_configs: list[tuple[dict[str, Any], str]] = [
         (dict(detect_every=0), r"detect_every: expected an integer >= 1"),
         (dict(roi_scale=-1.0), r"roi_scale: expected a positive"),
         (dict(roi_nms_iou=1.5), r"roi_nms_iou: expected a number in \(0, 1\]"),
         (dict(identity_mode="argmax"), r"identity_mode: expected one of"),
         (dict(reverify_every=-1), r"reverify_every: expected an integer >= 0"),
-    ]:
+    ]
+    for kw, match in bad_configs:
         with pytest.raises(ValueError, match=match):
             PerceptionConfig(**kw)
     with pytest.raises(TypeError, match=r"tracker: expected a TrackerConfig"):
-        Perception(tracker={"window": 5}, detector=SquareDetector(), roi_detector=SquareDetector())
+        Perception(tracker={"window": 5},  # type: ignore[arg-type]  # the wrong type is the point of the test
+                   detector=SquareDetector(), roi_detector=SquareDetector())
     with pytest.raises(TypeError, match=r"smoothing: expected a SmoothingConfig"):
-        Perception(smoothing={"position_std": 0.1}, detector=SquareDetector(), roi_detector=SquareDetector())
+        Perception(smoothing={"position_std": 0.1},  # type: ignore[arg-type]  # the wrong type is the point of the test
+                   detector=SquareDetector(), roi_detector=SquareDetector())
     with pytest.raises(TypeError, match=r"detector: expected an object with a detect\(\) method"):
         Perception(detector=object(), roi_detector=SquareDetector())
     with pytest.raises(TypeError, match=r"config: expected a PerceptionConfig"):
-        Perception(config={}, detector=SquareDetector(), roi_detector=SquareDetector())
+        Perception(config={},  # type: ignore[arg-type]  # the wrong type is the point of the test
+                   detector=SquareDetector(), roi_detector=SquareDetector())
 
 
 def test_process_does_not_modify_the_frame():
@@ -415,7 +422,7 @@ def _occlusion_run(cfg):
     # Bill walks behind Mary (Mary drawn in front) and comes out on her other side
     bill = [300, 288, 276, 264, 252, 240, 228, 200, 150]  # steps small enough for its 1.5x region
     mary = [200] * 5 + [205] * 4
-    script = [((b, 200), (m, 200)) for b, m in zip(bill, mary)]
+    script = [((b, 200), (m, 200)) for b, m in zip(bill, mary, strict=True)]
     for (bx, by), (mx, my) in script:
         img = frame_with(("Bill", bx, by, 60), ("Mary", mx, my, 60))  # later squares are in front
         out = p.process(img)

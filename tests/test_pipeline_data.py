@@ -24,7 +24,7 @@ pytestmark = [pytest.mark.data, pytest.mark.slow]
 def world():
     if not (DATA / "dlib" / "examples" / "johns").is_dir():
         pytest.skip(f"real data not found at {DATA} (../shared/data relative to the repository root)")
-    import pipeline as bench
+    import pipeline as bench  # type: ignore[import-not-found]  # benchmarks/, on sys.path only at run time
 
     from gazesel.vision.identity import FaceEmbedder
 

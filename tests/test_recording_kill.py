@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from gazesel.fleet.messages import ScoreReport
@@ -95,7 +96,7 @@ def test_a_recording_server_killed_with_sigkill_loses_at_most_its_last_second(tm
 
 
 def _report(robot, seq, t):
-    return ScoreReport("lab", robot, seq, t, tuple(ROBOTS), tuple(IDENTITIES), TABLE_III[robot])
+    return ScoreReport("lab", robot, seq, t, tuple(ROBOTS), tuple(IDENTITIES), np.array(TABLE_III[robot]))
 
 
 def test_the_recorder_flushes_a_quiet_chunk_by_itself(tmp_path):
@@ -130,4 +131,5 @@ def test_the_recorder_checks_its_flush_interval(tmp_path):
     srv = SelectionServer("lab")
     for bad in (0, -1.0, float("nan"), float("inf"), True, "1"):
         with pytest.raises(ValueError, match="flush_interval"):
-            Recorder(tmp_path / "r.mcap", srv, flush_interval=bad)
+            # the wrong type (True, "1") is the point of the test
+            Recorder(tmp_path / "r.mcap", srv, flush_interval=bad)  # type: ignore[arg-type]

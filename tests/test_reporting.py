@@ -121,7 +121,9 @@ def test_pose_average_is_the_normalised_exponentially_weighted_mean():
 def test_face_is_the_reported_pose_in_the_robot_frame():
     rep = ScoreReporter(IDS)
     out = rep.update(upd(track(1, [1.0, 2.0, 0.0])), FLEET, 0.0)
-    fx, fy = out.face("Mary", (1.0, 1.0, math.pi / 2))
+    face = out.face("Mary", (1.0, 1.0, math.pi / 2))
+    assert face is not None
+    fx, fy = face
     assert fx == pytest.approx(1.0) and fy == pytest.approx(0.0, abs=1e-12)
     assert out.face("Andy", (0.0, 0.0, 0.0)) is None
 
@@ -173,7 +175,7 @@ def test_reporter_rejects_bad_input():
     with pytest.raises(ValueError, match="distinct"):
         ScoreReporter(["a", "a"])
     with pytest.raises(TypeError, match="config: expected a ReportingConfig"):
-        ScoreReporter(IDS, {"hold_missed": True})
+        ScoreReporter(IDS, {"hold_missed": True})  # type: ignore[arg-type]  # the wrong type is the point of the test
     rep = ScoreReporter(IDS)
     with pytest.raises(ValueError, match=r"fleet_poses: expected finite \(R, 3\)"):
         rep.update(upd(), np.zeros((2, 2)), 0.0)

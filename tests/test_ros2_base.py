@@ -11,14 +11,16 @@ import time
 import numpy as np
 import pytest
 
+from gazesel.hw import Limits, Ros2Base, Ros2BaseError
+from gazesel.hw.pose import PoseUnavailableError, StalePoseError
+
+from ros2_helpers import LOOPBACK_URI, Peer, fresh_domain
+
 pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
 pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is not installed")
 
-from gazesel.hw import Limits, Ros2Base, Ros2BaseError  # noqa: E402
-from gazesel.hw.pose import PoseUnavailableError, StalePoseError  # noqa: E402
-from gazesel.ros2 import msgs  # noqa: E402
-
-from ros2_helpers import LOOPBACK_URI, Peer, fresh_domain  # noqa: E402
+# the message types import cyclonedds, so they follow the importorskip
+from gazesel.ros2 import msgs  # noqa: E402 - after the importorskip
 
 pytestmark = pytest.mark.network
 
@@ -33,7 +35,7 @@ def domain(monkeypatch):
 
 @pytest.fixture
 def peer_factory(tmp_path, domain):
-    peers = []
+    peers: list[Peer] = []
 
     def start(*args: str) -> Peer:
         p = Peer(tmp_path / f"peer{len(peers)}.log", domain, *args)
@@ -201,6 +203,7 @@ def test_after_sigkill_no_stop_is_sent_only_the_bases_own_timeout_can_stop_it(pe
             "while True:\n    b.drive(0.2, 0.0)\n    time.sleep(0.05)\n")
     robot = subprocess.Popen([sys.executable, "-c", code], env=dds_env(domain), stdout=subprocess.DEVNULL,
                              stderr=subprocess.PIPE)
+    assert robot.stderr is not None
     try:
         peer.wait_for(lambda c: len(c) >= 5, 30)
         robot.send_signal(signal.SIGKILL)

@@ -12,17 +12,18 @@ import time
 import numpy as np
 import pytest
 
+from gazesel.fleet.messages import Assignment, SelectionUpdate
+from gazesel.ros2 import Ros2Participant
+from gazesel.ros2.rep155 import OPTICAL_FROM_BODY, Rep155Publisher
+from gazesel.ros2.selection import SelectionPublisher
+from gazesel.vision.pipeline import TrackedFace
+
+from ros2_helpers import LOOPBACK_URI, Peer, fresh_domain
+from ros2_peer import make_typestore
+
+# the modules above import cyclonedds only when a participant opens: the module skips here
 pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
 pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is not installed")
-
-from gazesel.fleet.messages import Assignment, SelectionUpdate  # noqa: E402
-from gazesel.ros2 import Ros2Participant  # noqa: E402
-from gazesel.ros2.rep155 import OPTICAL_FROM_BODY, Rep155Publisher  # noqa: E402
-from gazesel.ros2.selection import SelectionPublisher  # noqa: E402
-from gazesel.vision.pipeline import TrackedFace  # noqa: E402
-
-from ros2_helpers import LOOPBACK_URI, Peer, fresh_domain  # noqa: E402
-from ros2_peer import make_typestore  # noqa: E402
 
 pytestmark = pytest.mark.network
 
@@ -219,4 +220,4 @@ def test_namespaces_frames_and_ids_follow_the_one_id_rule():
     with pytest.raises(ValueError, match=r"image_size\[0\]: expected an integer >= 1, got 0"):
         Rep155Publisher(None, "robot_0", (0, 480))
     with pytest.raises(TypeError, match=r"image_size: expected \(width, height\) in pixels, got 640"):
-        Rep155Publisher(None, "robot_0", 640)
+        Rep155Publisher(None, "robot_0", 640)  # type: ignore[arg-type]  # the wrong type is the point of the test

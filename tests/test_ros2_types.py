@@ -13,21 +13,23 @@ and decode back to them.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
 
+from ros2_peer import MSG_DIRS, make_typestore
+
 pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
 pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is not installed")
 
-from cyclonedds.idl import IdlStruct  # noqa: E402
-from cyclonedds.idl import types as t  # noqa: E402
-from cyclonedds.idl._type_normalize import get_extended_type_hints  # noqa: E402
-from rosbags.typesys.store import Nodetype  # noqa: E402
+# these import cyclonedds or rosbags, so they follow the importorskip
+from cyclonedds.idl import IdlStruct  # noqa: E402 - after the importorskip
+from cyclonedds.idl import types as t  # noqa: E402 - after the importorskip
+from cyclonedds.idl._type_normalize import get_extended_type_hints  # noqa: E402 - after the importorskip
+from rosbags.interfaces import Nodetype  # noqa: E402 - after the importorskip
 
-from gazesel.ros2 import dds_type, msgs  # noqa: E402
-
-from ros2_peer import MSG_DIRS, make_typestore  # noqa: E402
+from gazesel.ros2 import dds_type, msgs  # noqa: E402 - after the importorskip
 
 STORES = ["ROS2_HUMBLE", "ROS2_JAZZY"]
 
@@ -90,6 +92,7 @@ def test_fields_types_names_and_constants_match_the_msg_definitions(name, typest
     consts, fields = typestore.fielddefs[name]
     ours = [(k, _py_type(v)) for k, v in get_extended_type_hints(cls).items()]
     assert ours == [(k, _ref_type(v)) for k, v in fields]
+    assert issubclass(cls, IdlStruct)
     assert cls.__idl_typename__ == dds_type(name) == "{}::{}::dds_::{}_".format(*name.split("/"))
     assert msgs.ros_type(cls) == name
     for cname, ctype, value in consts:
@@ -137,11 +140,12 @@ def _to_rosbags(obj, typestore):
         name = msgs.ros_type(obj)
         cls = typestore.types[name]
         _consts, fields = typestore.fielddefs[name]
-        kw = {}
+        kw: dict[str, Any] = {}
         for fname, node in fields:
             v = getattr(obj, fname)
             kind, spec = node
-            if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE) and spec[0][0] == Nodetype.BASE and spec[0][1][0] != "string":
+            numeric_array = spec[0][0] == Nodetype.BASE and spec[0][1][0] != "string"
+            if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE) and numeric_array:
                 kw[fname] = np.array(v, dtype={"float64": np.float64, "float32": np.float32}.get(spec[0][1][0]))
             elif isinstance(v, list):
                 kw[fname] = [_to_rosbags(x, typestore) for x in v]
@@ -157,7 +161,7 @@ def _same(ours, ref) -> None:
             _same(getattr(ours, k), getattr(ref, k))
     elif isinstance(ours, list):
         assert len(ours) == len(ref)
-        for a, b in zip(ours, ref):
+        for a, b in zip(ours, ref, strict=True):
             _same(a, b)
     elif isinstance(ours, float):
         assert math.isclose(ours, float(ref), rel_tol=0, abs_tol=0) or ours == float(ref)
