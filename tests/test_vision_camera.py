@@ -26,7 +26,7 @@ def test_lazy_identity_exports_resolve():
 
     assert "IdentityGallery" in v.__all__ and "FaceEmbedder" in dir(v)
     with pytest.raises(AttributeError, match="no attribute 'Nope'"):
-        v.Nope  # noqa: B018
+        v.Nope  # noqa: B018 - the attribute access itself must raise
 
 
 def test_from_fov_focal_length_and_round_trip():
@@ -63,7 +63,7 @@ def test_constructor_rejects_bad_numbers(kwargs, match):
 
 def test_constructor_rejects_non_numbers():
     with pytest.raises(TypeError, match="fx"):
-        PinholeCamera("a", 1, 0, 0)  # type: ignore[arg-type]
+        PinholeCamera("a", 1, 0, 0)  # type: ignore[arg-type]  # the wrong type is the point of the test
 
 
 def test_project_principal_point_and_pinhole_formula():
@@ -77,7 +77,7 @@ def test_project_principal_point_and_pinhole_formula():
 
 
 def test_undistort_inverts_the_distortion_of_project():
-    cam = PinholeCamera(600.0, 600.0, 320.0, 240.0, [-0.25, 0.08, 0.001, -0.0005, 0.0])
+    cam = PinholeCamera(600.0, 600.0, 320.0, 240.0, np.array([-0.25, 0.08, 0.001, -0.0005, 0.0]))
     ideal = PinholeCamera(600.0, 600.0, 320.0, 240.0)
     rng = np.random.default_rng(1)
     pts = np.column_stack([rng.uniform(-0.4, 0.4, 50), rng.uniform(-0.3, 0.3, 50), np.ones(50)])
@@ -103,7 +103,7 @@ def test_check_image_size():
 
 @pytest.mark.parametrize("suffix", [".yaml", ".xml", ".json"])
 def test_save_load_round_trip(tmp_path, suffix):
-    cam = PinholeCamera(517.7, 519.1, 320.0, 240.5, [0.1, -0.2, 0.001, 0.002, 0.05], 640, 480)
+    cam = PinholeCamera(517.7, 519.1, 320.0, 240.5, np.array([0.1, -0.2, 0.001, 0.002, 0.05]), 640, 480)
     path = tmp_path / f"cal{suffix}"
     cam.save(path)
     assert PinholeCamera.load(path) == cam

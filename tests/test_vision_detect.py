@@ -29,17 +29,17 @@ def test_detections_validation_messages():
     with pytest.raises(ValueError, match=r"scores: expected shape \(2,\) to match xyxy, got \(3,\)"):
         Detections(np.zeros((2, 4)), np.zeros(3))
     with pytest.raises(ValueError, match="xyxy: expected finite"):
-        Detections([[0, 0, np.nan, 1]], [1.0])
+        Detections(np.array([[0, 0, np.nan, 1]]), np.array([1.0]))
     with pytest.raises(ValueError, match=r"x0 <= x1 and y0 <= y1, got \[5.0, 0.0, 1.0, 1.0\] at row 0"):
-        Detections([[5, 0, 1, 1]], [1.0])
+        Detections(np.array([[5.0, 0, 1, 1]]), np.array([1.0]))
     with pytest.raises(TypeError, match="xyxy: expected real numbers"):
-        Detections("boxes", [1.0])  # type: ignore[arg-type]
+        Detections("boxes", [1.0])  # type: ignore[arg-type]  # the wrong type is the point of the test
 
 
 def test_detections_copy_freeze_and_index():
     boxes = np.array([[0, 0, 10, 10], [5, 5, 20, 25], [1, 2, 3, 4]], dtype=np.float32)
     scores = np.array([0.5, 2.0, -0.1])
-    d = Detections(boxes, scores)
+    d = Detections(boxes, scores)  # type: ignore[arg-type]  # float32 boxes, stored as float64, are the point of the test
     boxes[0, 0] = 99  # the caller's array is not shared
     assert d.xyxy[0, 0] == 0 and d.xyxy.dtype == np.float64 and d.scores.dtype == np.float64
     with pytest.raises(ValueError):
@@ -62,7 +62,8 @@ def test_detections_copy_freeze_and_index():
 
 
 def test_empty_detections():
-    for d in (Detections(), Detections.empty(), Detections(np.zeros((0, 4)), []), Detections([], [])):
+    empties = (Detections(np.zeros((0, 4)), []), Detections([], []))  # type: ignore[arg-type]  # lists are the point of the test
+    for d in (Detections(), Detections.empty(), *empties):
         assert len(d) == 0 and d.xyxy.shape == (0, 4) and d.scores.shape == (0,)
     assert Detections() == Detections.empty()
 
@@ -97,7 +98,7 @@ def test_check_image_and_roi():
 
 def test_face_detector_is_abstract_and_roi_is_shifted():
     with pytest.raises(TypeError):
-        FaceDetector()  # type: ignore[abstract]
+        FaceDetector()  # type: ignore[abstract]  # instantiating the abstract class is what is tested
 
     class Fixed(FaceDetector):
         def __init__(self):
@@ -105,7 +106,7 @@ def test_face_detector_is_abstract_and_roi_is_shifted():
 
         def _detect(self, image):
             self.seen.append(image.shape)
-            return Detections([[1, 2, 3, 4]], [1.0])
+            return Detections(np.array([[1.0, 2, 3, 4]]), np.array([1.0]))
 
     f = Fixed()
     img = np.zeros((50, 80, 3), np.uint8)
@@ -131,9 +132,9 @@ def test_blank_frame_has_no_faces():
 def _truth(xml, name):
     for img in ET.parse(xml).getroot().iter("image"):
         if img.get("file") == name:
-            return np.array([[float(b.get("left")), float(b.get("top")),
-                              float(b.get("left")) + float(b.get("width")),
-                              float(b.get("top")) + float(b.get("height"))] for b in img.iter("box")])
+            return np.array([[float(b.attrib["left"]), float(b.attrib["top"]),
+                              float(b.attrib["left"]) + float(b.attrib["width"]),
+                              float(b.attrib["top"]) + float(b.attrib["height"])] for b in img.iter("box")])
     raise KeyError(name)
 
 

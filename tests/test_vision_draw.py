@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from gazesel.vision import Detections, HeadPoseEstimator, PinholeCamera, rotation_from_euler
+from gazesel.vision.draw import draw_faces
 from gazesel.vision.headpose import MEAN_FACE_MODEL, HeadPoseFailure
 
-pytest.importorskip("cv2")
-from gazesel.vision.draw import draw_faces  # noqa: E402
+pytest.importorskip("cv2")  # draw_faces imports OpenCV when it draws
 
 
 def _pose(est, t):
@@ -27,7 +27,7 @@ def test_draws_boxes_labels_and_axes_on_a_copy():
     est = HeadPoseEstimator(cam)
     pose = _pose(est, np.array([0.0, 0.0, 1.0]))
     img = np.zeros((240, 320, 3), np.uint8)
-    dets = Detections([[130, 90, 190, 150], [10, 10, 40, 40]], [1.0, 0.5])
+    dets = Detections(np.array([[130.0, 90, 190, 150], [10, 10, 40, 40]]), np.array([1.0, 0.5]))
     out = draw_faces(img, dets, ["alice", ""], [pose, HeadPoseFailure("x")], est)
     assert not img.any()  # the caller's frame is untouched
     assert out.shape == img.shape and out.dtype == np.uint8
@@ -41,6 +41,6 @@ def test_draws_boxes_labels_and_axes_on_a_copy():
 def test_checks_lengths_and_types():
     img = np.zeros((20, 20, 3), np.uint8)
     with pytest.raises(ValueError, match="labels: expected 1 entries"):
-        draw_faces(img, Detections([[0, 0, 5, 5]], [1.0]), ["a", "b"])
+        draw_faces(img, Detections(np.array([[0.0, 0, 5, 5]]), np.array([1.0])), ["a", "b"])
     with pytest.raises(TypeError, match="detections: expected Detections"):
-        draw_faces(img, [[0, 0, 5, 5]])  # type: ignore[arg-type]
+        draw_faces(img, [[0, 0, 5, 5]])  # type: ignore[arg-type]  # the wrong type is the point of the test

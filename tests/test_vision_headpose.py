@@ -91,7 +91,7 @@ def test_builtin_models():
     np.testing.assert_array_equal(GAZR_MODEL.points[7], [10, 0, -75])  # stomion
     assert GAZR_MODEL.weights[7, 62] == GAZR_MODEL.weights[7, 66] == 0.5
     assert len(MEAN_FACE_MODEL) == len(MEAN_FACE_INDICES) == 34
-    p = dict(zip(MEAN_FACE_INDICES, MEAN_FACE_MODEL.points))
+    p = dict(zip(MEAN_FACE_INDICES, MEAN_FACE_MODEL.points, strict=True))
     np.testing.assert_allclose(np.linalg.norm(p[45] - p[36]), 90.0, atol=0.5)  # eye corners ~90 mm apart
     np.testing.assert_allclose(p[36] * [1, -1, 1], p[45], atol=0.15)  # left-right symmetric
     assert p[30][0] > 0 > p[36][0] and p[8][2] < p[30][2] < p[27][2]  # nose forward, chin lowest
@@ -249,6 +249,7 @@ def test_paper_theta_matches_exact_on_axis_and_errs_off_axis():
     off = est.estimate(_landmarks(MEAN_FACE_MODEL, rot, t))
     assert off.theta_exact == pytest.approx(_truth_theta(rot, t), abs=1e-6)
     # re-centring is a small-angle approximation: it keeps most of the off-axis angle
+    assert off.theta_paper is not None
     assert abs(off.theta_paper - _truth_theta(rot, t)) < math.radians(10)
     assert abs(off.theta_paper - off.theta_exact) > math.radians(0.5)
 
@@ -273,7 +274,7 @@ def test_robot_from_camera_extrinsics():
 
 
 def test_distortion_is_modelled():
-    cam = PinholeCamera(500.0, 500.0, 320.0, 240.0, [-0.3, 0.1, 0.0, 0.0, 0.0], 640, 480)
+    cam = PinholeCamera(500.0, 500.0, 320.0, 240.0, np.array([-0.3, 0.1, 0.0, 0.0, 0.0]), 640, 480)
     rot, t = rotation_from_euler(0.3, -0.1, 0.05), np.array([0.35, -0.15, 1.2])
     pose = HeadPoseEstimator(cam).estimate(_landmarks(MEAN_FACE_MODEL, rot, t, cam=cam))
     np.testing.assert_allclose(pose.translation, t, atol=1e-4)
@@ -311,7 +312,7 @@ def test_failure_is_falsy_and_has_no_numbers():
     pose = est.estimate(lm)
     assert not pose and isinstance(pose, HeadPoseFailure) and pose.reason
     with pytest.raises(AttributeError, match="a failed head-pose estimate has no 'yaw'"):
-        pose.yaw  # noqa: B018
+        pose.yaw  # noqa: B018 - the attribute access itself must raise
     degenerate = est.estimate(np.full((68, 2), 100.0))
     assert not degenerate
 
@@ -320,16 +321,17 @@ def test_iterative_is_seeded_by_the_previous_pose():
     est = HeadPoseEstimator(CAM, solver="iterative")
     rot, t = rotation_from_euler(0.5, 0.1, 0.0), np.array([0.1, 0.0, 1.0])
     first = est.estimate(_landmarks(MEAN_FACE_MODEL, rot, t))
+    assert isinstance(first, HeadPose), first
     rot2 = rotation_from_euler(0.55, 0.1, 0.0)
     second = est.estimate(_landmarks(MEAN_FACE_MODEL, rot2, t), previous=first)
     np.testing.assert_allclose(second.rotation, rot2, atol=1e-5)
     with pytest.raises(TypeError, match="previous"):
-        est.estimate(_landmarks(MEAN_FACE_MODEL, rot2, t), previous="x")
+        est.estimate(_landmarks(MEAN_FACE_MODEL, rot2, t), previous="x")  # type: ignore[arg-type]  # the wrong type is the point of the test
 
 
 def test_input_checks():
     with pytest.raises(TypeError, match="camera: expected a PinholeCamera"):
-        HeadPoseEstimator("cam")  # type: ignore[arg-type]
+        HeadPoseEstimator("cam")  # type: ignore[arg-type]  # the wrong type is the point of the test
     with pytest.raises(ValueError, match="model: expected a HeadModel or one of"):
         HeadPoseEstimator(CAM, "nope")
     with pytest.raises(ValueError, match="solver"):
@@ -356,6 +358,7 @@ def _benchmark():
 
     path = Path(__file__).resolve().parents[1] / "benchmarks" / "accuracy.py"
     spec = importlib.util.spec_from_file_location("gazesel_accuracy_benchmark", path)
+    assert spec is not None and spec.loader is not None, path
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod  # dataclasses look their module up
     spec.loader.exec_module(mod)
@@ -425,6 +428,7 @@ def test_fit_meanface_regenerates_the_shipped_sfm68(shared_data):
 
     path = Path(__file__).resolve().parents[1] / "benchmarks" / "fit_meanface.py"
     spec = importlib.util.spec_from_file_location("gazesel_fit_meanface", path)
+    assert spec is not None and spec.loader is not None, path
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     res = mod.fit(shared_data)
@@ -445,9 +449,9 @@ def test_aflw_label_signs(aflw):
         p = HeadPoseEstimator(PinholeCamera(w, w, (w - 1) / 2, (h - 1) / 2)).estimate(f.landmarks)
         est.append([p.yaw_deg, p.pitch_deg, p.roll_deg])
         lab.append(f.labels)
-    est, lab = np.array(est), np.array(lab)
+    est_a, lab_a = np.array(est), np.array(lab)
     for k in range(3):
-        assert np.corrcoef(est[:, k], lab[:, k])[0, 1] > 0.6  # 0.73 to 0.97 here; a flipped sign gives < 0
+        assert np.corrcoef(est_a[:, k], lab_a[:, k])[0, 1] > 0.6  # 0.73 to 0.97 here; a flipped sign gives < 0
 
 
 @pytest.mark.data
@@ -474,6 +478,7 @@ def test_headpose_docstring_documents_every_field_and_its_unit():
     from gazesel.vision.headpose import HeadPose
 
     doc = inspect.getdoc(HeadPose)
+    assert doc is not None
     for f in dataclasses.fields(HeadPose):
         if f.name in ("angles", "line_of_sight", "theta_exact", "theta_paper"):
             assert f.name in doc, f.name
@@ -482,4 +487,5 @@ def test_headpose_docstring_documents_every_field_and_its_unit():
     for unit in ("(m)", "(rad", "pixels", "REP-103", "counter-clockwise"):
         assert unit in doc, unit
     for name in ("yaw_deg", "pitch_deg", "roll_deg", "theta_deg"):
-        assert "degrees" in inspect.getdoc(getattr(HeadPose, name)), name
+        prop_doc = inspect.getdoc(getattr(HeadPose, name))
+        assert prop_doc is not None and "degrees" in prop_doc, name

@@ -309,9 +309,9 @@ def test_distances_and_decisions_match_a_brute_force_reference(seed: int, k: int
     for r in range(0, n, 2):  # every other query near an enrolled sample (accepted), the rest far
         s = samples[f"p{int(rng.integers(k))}"]
         q[r] = s[int(rng.integers(len(s)))] + rng.normal(size=EMBEDDING_SIZE) * 0.02
-    ref = np.array([[min(np.linalg.norm(x - s) for s in samples[name]) for name in g.names] for x in q])
+    ref = np.array([[min(float(np.linalg.norm(x - s)) for s in samples[name]) for name in g.names] for x in q])
     np.testing.assert_allclose(g.distances(q), ref.reshape(n, k), rtol=1e-12, atol=1e-12)
-    for row, m in zip(ref, g.identify(q)):
+    for row, m in zip(ref, g.identify(q), strict=True):
         j = int(np.argmin(row))
         assert m.best_identity == f"p{j}"
         assert m.identity == (f"p{j}" if row[j] <= g.threshold else None)

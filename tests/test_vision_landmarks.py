@@ -123,7 +123,7 @@ def test_locate_accepts_detections_boxes_and_empty(shared_data):
     img = cv2.imread(str(shared_data / "aflw2000_subset" / "data" / "JPEG" / "image00002.jpg"))
     lmd = LandmarkDetector()
     box = np.array([150.0, 160.0, 310.0, 330.0])
-    a = lmd.locate(img, Detections(box[None], [1.0]))
+    a = lmd.locate(img, Detections(box[None], np.array([1.0])))
     b = lmd.locate(img, box)
     c = lmd.locate(img, [box, box])
     np.testing.assert_array_equal(a, b)
@@ -164,7 +164,7 @@ def test_flip_average_is_mirror_equivariant_and_between_the_two_passes(shared_da
     assert flip.locate(img, np.zeros((0, 4))).shape == (0, 68, 2)
     assert repr(flip) == "LandmarkDetector(flip_average=True)" and repr(plain) == "LandmarkDetector()"
     with pytest.raises(TypeError, match="flip_average: expected a bool, got str"):
-        LandmarkDetector(flip_average="yes")
+        LandmarkDetector(flip_average="yes")  # type: ignore[arg-type]  # the wrong type is the point of the test
 
 
 @pytest.mark.data

@@ -114,7 +114,7 @@ def test_workers_reject_bad_arguments():
 def frame90():
     if not (DATA / "dlib" / "examples" / "johns").is_dir():
         pytest.skip(f"real data not found at {DATA} (../shared/data relative to the repository root)")
-    import pipeline as bench
+    import pipeline as bench  # type: ignore[import-not-found]  # benchmarks/, on sys.path only at run time
 
     people = bench.load_people(DATA)
     bg = bench.load_background(DATA)
@@ -235,7 +235,7 @@ def test_the_worker_variant_finds_the_same_tracks_on_a_recorded_sequence(world):
     for workers in (0, 1):
         p = Perception(_camera(), gallery, PerceptionConfig(follow="refit", workers=workers, first_wait=5.0),
                        embedder=embedder)
-        pids = ()
+        pids: tuple[int, ...] = ()
         with p:
             if p.workers is not None:
                 pids = p.workers.pids
@@ -254,7 +254,7 @@ def test_the_worker_variant_finds_the_same_tracks_on_a_recorded_sequence(world):
             for w, t in found.items()}
     names = sorted(a.name for a in actors)
     assert [n for n, _ in last[0]] == [n for n, _ in last[1]] == names  # the same identities, all right
-    for (_, b0), (_, b1) in zip(last[0], last[1]):
+    for (_, b0), (_, b1) in zip(last[0], last[1], strict=True):
         assert np.abs(np.array(b0) - np.array(b1)).max() <= 20  # the same faces at the end
 
 
@@ -271,6 +271,7 @@ def test_gazesel_track_with_workers_stops_them_on_sigterm(tmp_path, world):
     exe = Path(sys.executable).with_name("gazesel")
     proc = subprocess.Popen([str(exe), "track", str(clip), "--json", "--quiet", "--workers", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    assert proc.stdout is not None
     try:
         first = proc.stdout.readline()  # the workers are running once frames come out
         assert first.startswith(b'{"frame": 0')
