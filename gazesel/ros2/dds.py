@@ -15,6 +15,7 @@ to its callback (on a Cyclone DDS thread); a sample that does not decode is coun
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 from collections.abc import Callable, Mapping, Sequence
@@ -144,10 +145,8 @@ class Ros2Subscription:
         self.rejected += 1
         self.last_error = f"{self.topic}: {type(exc).__name__}: {exc}"[:300]
         if self._on_error is not None:
-            try:
+            with contextlib.suppress(Exception):  # a failing error handler must not stop the reader
                 self._on_error(self.last_error)
-            except Exception:
-                pass
 
     def _on_data(self, reader: Any) -> None:
         from cyclonedds.core import DDSException
@@ -240,19 +239,15 @@ class Ros2Participant:
         if pub in self._publishers:
             self._publishers.remove(pub)
         writer = pub._writer
-        try:
+        with contextlib.suppress(Exception):
             writer.__del__()  # dds_delete of the writer, now
-        except Exception:
-            pass
         name = dds_topic(pub.topic)
         if not any(p.topic == pub.topic for p in self._publishers) and \
                 not any(s.topic == pub.topic for s in self._subscriptions):
             t = self._topics.pop(name, None)
             if t is not None:
-                try:
+                with contextlib.suppress(Exception):
                     t.__del__()
-                except Exception:
-                    pass
 
     def subscribe(self, topic: str, msg_type: type, callback: Callable[[Any], None],
                   qos: QosProfile = DEFAULT, on_error: Callable[[str], None] | None = None) -> Ros2Subscription:
@@ -287,10 +282,8 @@ class Ros2Participant:
         self._topics.clear()
         self._keep.clear()
         self._dp = None
-        try:
+        with contextlib.suppress(Exception):
             dp.__del__()  # deletes the participant and its readers, writers and topics now
-        except Exception:
-            pass
 
     def __enter__(self) -> Ros2Participant:
         self.open()

@@ -33,6 +33,7 @@ z, yaw)`` (m, m, m, rad) of the camera in the base frame (REP-103 body axes, not
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
@@ -47,7 +48,8 @@ from .qos import DEFAULT, LATCHED, SENSOR_DATA
 __all__ = ["Rep155Publisher", "frame_prefix", "yaw_quaternion", "OPTICAL_FROM_BODY"]
 
 OPTICAL_FROM_BODY = (-0.5, 0.5, -0.5, 0.5)
-"""The rotation ``(x, y, z, w)`` from a body frame (x forward, z up) to its optical frame (z forward, x right, y down)."""
+"""The rotation ``(x, y, z, w)`` from a body frame (x forward, z up) to its optical frame
+(z forward, x right, y down)."""
 
 
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
@@ -153,7 +155,9 @@ class Rep155Publisher:
 
     # -- one step --------------------------------------------------------------------------------
     def publish(self, step: Any) -> None:
-        """Publish what one :class:`~gazesel.fleet.robot_loop.RobotStep` saw (usable as ``RobotLoop.run(on_step=...)``)."""
+        """Publish what one :class:`~gazesel.fleet.robot_loop.RobotStep` saw.
+
+        Usable as ``RobotLoop.run(on_step=...)``."""
         from . import msgs
 
         perception = getattr(step, "perception", step)
@@ -203,12 +207,15 @@ class Rep155Publisher:
         for fid, (pid, conf) in matches.items():
             old = self._matches.get(fid)
             if old is not None and old[0] != pid:
-                self._send(self._pubs["matches"], msgs.IdsMatch(fid, msgs.IdsMatch.FACE, old[0], msgs.IdsMatch.PERSON, 0.0))
+                self._send(self._pubs["matches"],
+                           msgs.IdsMatch(fid, msgs.IdsMatch.FACE, old[0], msgs.IdsMatch.PERSON, 0.0))
             if old is None or old[0] != pid or abs(old[1] - conf) > 1e-6:
-                self._send(self._pubs["matches"], msgs.IdsMatch(fid, msgs.IdsMatch.FACE, pid, msgs.IdsMatch.PERSON, conf))
+                self._send(self._pubs["matches"],
+                           msgs.IdsMatch(fid, msgs.IdsMatch.FACE, pid, msgs.IdsMatch.PERSON, conf))
         for fid, (pid, _conf) in self._matches.items():
             if fid not in matches:
-                self._send(self._pubs["matches"], msgs.IdsMatch(fid, msgs.IdsMatch.FACE, pid, msgs.IdsMatch.PERSON, 0.0))
+                self._send(self._pubs["matches"],
+                           msgs.IdsMatch(fid, msgs.IdsMatch.FACE, pid, msgs.IdsMatch.PERSON, 0.0))
         self._matches = matches
         # each person's face id, latched, on change
         for pid in set(self._face_of) | set(persons):
@@ -225,9 +232,7 @@ class Rep155Publisher:
     def close(self) -> None:
         """Delete this publisher's writers (the participant stays open); idempotent."""
         for p in list(self._roi.values()) + list(self._pubs.values()):
-            try:
+            with contextlib.suppress(Exception):
                 p.close()
-            except Exception:
-                pass
         self._roi.clear()
         self._pubs.clear()

@@ -13,6 +13,7 @@ server's alone.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from typing import Any
 
@@ -103,10 +104,8 @@ class SelectionPublisher:
         """Delete the writers (the participant stays open); idempotent."""
         for p in [self._selection, *self._robots.values()]:
             if p is not None:
-                try:
+                with contextlib.suppress(Exception):
                     p.close()
-                except Exception:
-                    pass
         self._selection = None
         self._robots.clear()
         self._live = set()
