@@ -61,7 +61,7 @@ def test_bad_files_are_reported_and_the_rest_processed(tmp_path, blank, capsys):
     (["--upsample", "9"], "--upsample"),
     (["--calibration", "/nonexistent/cal.yaml"], "--calibration: calibration file not found"),
     (["--gallery", "/nonexistent/g.npz"], "--gallery:"),
-    (["--upsample", "-1"], "--upsample: expected a whole number of 2x upsamplings in 0..4, got -1"),
+    (["--upsample", "-1"], "--upsample: expected an integer in [0, 4], got -1"),
     (["--hfov-deg", "nan"], "--hfov: expected degrees in (0, 180), got nan"),
 ])
 def test_bad_options_end_with_one_line(argv, match, blank, capsys):
@@ -164,7 +164,7 @@ def test_option_errors_name_the_flag_once(tmp_path, blank, capsys):
     note.write_text("hello")
     for argv, line in [
         (["--upsample", "7"],
-         "gazesel faces: error: --upsample: expected a whole number of 2x upsamplings in 0..4, got 7"),
+         "gazesel faces: error: --upsample: expected an integer in [0, 4], got 7"),
         (["--annotate", str(note)],
          f"gazesel faces: error: --annotate: expected a directory for the annotated images, got the file {note}"),
         (["--gallery", str(tmp_path)],

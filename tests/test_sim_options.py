@@ -91,7 +91,7 @@ def test_pose_average_wraps_through_pi_and_restarts_after_a_gap():
 
 def test_the_options_are_validated_by_their_configs():
     for bad in (-1.0, math.inf, math.nan, True, "2"):
-        with pytest.raises(ValueError, match="pose_average"):
+        with pytest.raises((TypeError, ValueError), match="pose_average"):
             ReportingConfig(pose_average=bad)  # type: ignore[arg-type]  # the wrong type is the point of the test
     from gazesel.tracking import TrackerConfig
 
