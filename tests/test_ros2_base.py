@@ -181,7 +181,7 @@ def test_bad_odometry_is_counted_and_never_used(peer_factory):
                     base.odometry()
             time.sleep(0.01)
         assert base.odom_rejected == 9
-        assert "UnicodeDecodeError" in base.odom_last_error  # the last bad one does not even decode
+        assert base.odom_last_error is not None and "UnicodeDecodeError" in base.odom_last_error  # no decode
         got = base.odometry(max_age=1.0).pose
         assert (got.x, got.y, got.yaw) == (0.0, 0.0, 0.0)  # the good ones: a base at rest at the origin
     assert any(r.get("bad_odom") == 9 for r in peer.records())

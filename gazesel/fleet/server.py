@@ -164,23 +164,18 @@ class SelectionServer:
     fleet: the fleet id; reports of another fleet are rejected (``wrong_fleet``).
     config: how to select (:class:`ServerConfig`; ``None``: gazesel's defaults).
     ttl: seconds after which a robot's last report expires (default 1 s).
-    max_age: a report whose stamp differs from the server's clock by more than this many
-        seconds is rejected as ``stale`` (older) or ``future`` (newer); ``None`` means
-        ``ttl``; ``math.inf`` disables the check (robots without synchronised clocks).
+    max_age: a report stamped more than this many seconds before or after the server's clock
+        is rejected (``stale``, ``future``); ``None``: ``ttl``; ``math.inf``: no check.
     clock: seconds, by default :func:`time.time`; a simulation injects its own.
     liveliness: ``True`` when the transport reports robots' liveliness tokens
         (:meth:`set_alive`); a robot is then alive only while its token is present.
     epoch: this run's epoch in every update (default: a random one, :func:`new_epoch`).
-    max_identities, max_robots, max_cells: what one peer can cost (see
-        ``docs/protocol.md``, trust model). A report that lists more than ``max_identities``
-        identities or scores more than ``max_robots`` robots is rejected (``over_limit``),
-        never truncated; so is a report of a new robot, or a new token, while ``max_robots``
-        robots are held. A report that would grow the accumulators (robots x identities named
-        by the stored reports) past ``max_cells`` first evicts the stored reports larger than
-        itself, largest first (``Counters.evicted``), and is rejected if that is not enough.
-    exact_cells, resync_every, compiled: the aggregation's
-        (:class:`~gazesel.fleet.aggregate.ScoreAggregator`); ``compiled`` picks the compiled
-        arithmetic (``None``: when available) or numpy, the reference (``False``).
+    max_identities, max_robots, max_cells: what one peer can cost (docs/protocol.md, trust
+        model): a report over a limit, or of a new robot while ``max_robots`` are held, is
+        rejected (``over_limit``), never truncated; one that would grow the accumulators past
+        ``max_cells`` first evicts the larger stored reports, largest first (``evicted``).
+    exact_cells, resync_every, compiled: :class:`~gazesel.fleet.aggregate.ScoreAggregator`'s; ``compiled``
+        picks the compiled arithmetic (``None``: when available) or numpy, the reference (``False``).
     """
 
     def __init__(
@@ -234,11 +229,30 @@ class SelectionServer:
         self._pairs: tuple[Any, ...] | None = None  # the last computation (see _recompute)
         self._stale = False
 
-    config = property(lambda self: self._config, doc="How the server selects (:class:`ServerConfig`, read-only).")
-    threshold = property(lambda self: self._config.threshold, doc="``config.threshold`` (read-only).")
-    order = property(lambda self: self._config.order, doc="``config.order`` (read-only).")
-    hysteresis = property(lambda self: self._config.hysteresis, doc="``config.hysteresis`` (read-only).")
-    max_cells = property(lambda self: self.aggregator.max_cells, doc="``aggregator.max_cells`` (read-only).")
+    @property
+    def config(self) -> ServerConfig:
+        """How the server selects (:class:`ServerConfig`, read-only)."""
+        return self._config
+
+    @property
+    def threshold(self) -> float:
+        """``config.threshold`` (read-only)."""
+        return self._config.threshold
+
+    @property
+    def order(self) -> str:
+        """``config.order`` (read-only)."""
+        return self._config.order
+
+    @property
+    def hysteresis(self) -> float:
+        """``config.hysteresis`` (read-only)."""
+        return self._config.hysteresis
+
+    @property
+    def max_cells(self) -> int:
+        """``aggregator.max_cells`` (read-only)."""
+        return int(self.aggregator.max_cells)
 
     def add_listener(self, fn: Callable[[SelectionUpdate], None]) -> None:
         """Call ``fn(update)`` on every change of the selection (or of the live robots)."""

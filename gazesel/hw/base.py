@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Self
 
 from .._validate import check_number, check_real
 
@@ -214,7 +214,7 @@ class Robot(ABC):
     def close(self) -> None:
         """Stop the motors and release the link; safe to call any number of times."""
 
-    def __enter__(self) -> Robot:
+    def __enter__(self) -> Self:
         self.connect()
         return self
 

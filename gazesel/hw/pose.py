@@ -49,7 +49,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -119,7 +119,7 @@ class PoseSource(ABC):
     def close(self) -> None:  # noqa: B027  a deliberate no-op default: only network sources override it
         """Stop receiving; idempotent."""
 
-    def __enter__(self) -> PoseSource:
+    def __enter__(self) -> Self:
         self.open()
         return self
 
