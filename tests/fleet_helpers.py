@@ -6,6 +6,7 @@ here is killed by :meth:`Procs.close` (used from a fixture's ``finally``).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
@@ -99,7 +100,8 @@ class Proc:
                 if self.popen.poll() is not None and self.lines.empty():
                     time.sleep(0.05)  # let the readers finish
                     if self.lines.empty():
-                        raise AssertionError(f"{self.args[:3]} exited {self.popen.returncode}; stderr: {self.err[-5:]}")
+                        raise AssertionError(
+                            f"{self.args[:3]} exited {self.popen.returncode}; stderr: {self.err[-5:]}") from None
                 continue
             self.out.append((t, line))
             if pred(line):
@@ -147,15 +149,11 @@ class Proc:
 
     def kill(self) -> None:
         if self.popen.poll() is None:
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 self.popen.send_signal(signal.SIGCONT)  # a stopped process must be able to die
-            except ProcessLookupError:
-                pass
             self.popen.kill()
-        try:
+        with contextlib.suppress(subprocess.TimeoutExpired):  # pragma: no cover
             self.popen.wait(5)
-        except subprocess.TimeoutExpired:  # pragma: no cover
-            pass
         self._close_pipes()
 
 
@@ -178,8 +176,6 @@ class Procs:
 def json_lines(lines: list[str]) -> list[dict[str, Any]]:
     out = []
     for line in lines:
-        try:
+        with contextlib.suppress(json.JSONDecodeError):
             out.append(json.loads(line))
-        except json.JSONDecodeError:
-            pass
     return out

@@ -22,6 +22,7 @@ bytes, header included, sum to 0 mod 256).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import termios
@@ -100,10 +101,8 @@ class OIEmulator:
         if not self._closed:
             self._closed = True
             for fd in (self._master, self._slave):
-                try:
+                with contextlib.suppress(OSError):
                     os.close(fd)
-                except OSError:
-                    pass
 
     def hang_up(self) -> None:
         """Close both ends: the driver's next write or read fails (a pulled cable)."""
