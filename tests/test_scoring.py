@@ -98,7 +98,8 @@ def test_aggregate_matches_a_loop(stack):
 @pytest.mark.parametrize(
     "bad, match",
     [
-        (np.zeros((2, 3)), r"matrices: expected a 3-D array of shape \(reports, robots, identities\), got shape \(2, 3\)"),
+        (np.zeros((2, 3)),
+         r"matrices: expected a 3-D array of shape \(reports, robots, identities\), got shape \(2, 3\)"),
         (np.full((1, 1, 1), 101.0), r"matrices: scores must be at most 100 .* got 101 at index \(0, 0, 0\)"),
         (np.array([[[1.0, np.nan]]]), r"matrices: expected finite numbers, got nan at index \(0, 0, 1\)"),
     ],

@@ -100,7 +100,7 @@ def test_rotate_boxes_tracks_the_sensor_through_a_fast_turn():
         for k in range(6):
             yaw = -0.15 * k  # turning clockwise at 1.5 rad/s
             if comp and prev is not None:
-                tr.move_boxes(lambda b, d=yaw - prev: s.rotate_boxes(b, d))
+                tr.move_boxes(lambda b, d=yaw - prev, sensor=s: sensor.rotate_boxes(b, d))
             o = s.observe(0, [0.0, 0.0, yaw], face, 0.1 * k)
             tr.update(o.boxes, votes=o.votes, timestamp=0.1 * k)
             prev = yaw

@@ -46,8 +46,8 @@ def brute_force_association(cost, gate):
         found = None
         for ts in itertools.combinations(range(n_t), k):
             for ds in itertools.permutations(range(n_d), k):
-                if all(gate[t, d] for t, d in zip(ts, ds)):
-                    c = sum(cost[t, d] for t, d in zip(ts, ds))
+                if all(gate[t, d] for t, d in zip(ts, ds, strict=True)):
+                    c = sum(cost[t, d] for t, d in zip(ts, ds, strict=True))
                     found = c if found is None else min(found, c)
         if found is not None:
             return (k, found)
@@ -60,10 +60,10 @@ def test_association_is_a_maximum_matching_of_least_cost(tracks, dets):
     t, d = associate(tracks, dets)
     cost, gate = association_cost(tracks, dets)
     assert len(set(t.tolist())) == len(t) and len(set(d.tolist())) == len(d)
-    assert all(gate[i, j] for i, j in zip(t.tolist(), d.tolist()))
+    assert all(gate[i, j] for i, j in zip(t.tolist(), d.tolist(), strict=True))
     k, c = brute_force_association(cost, gate)
     assert len(t) == k
-    assert abs(sum(cost[i, j] for i, j in zip(t.tolist(), d.tolist())) - c) < 1e-9
+    assert abs(sum(cost[i, j] for i, j in zip(t.tolist(), d.tolist(), strict=True)) - c) < 1e-9
 
 
 def brute_force_identities(conf, min_conf):
@@ -72,8 +72,8 @@ def brute_force_identities(conf, min_conf):
     for k in range(1, min(n_t, n_k) + 1):
         for ts in itertools.combinations(range(n_t), k):
             for ks in itertools.permutations(range(n_k), k):
-                if all(conf[t, j] > min_conf for t, j in zip(ts, ks)):
-                    best = max(best, sum(conf[t, j] for t, j in zip(ts, ks)))
+                if all(conf[t, j] > min_conf for t, j in zip(ts, ks, strict=True)):
+                    best = max(best, sum(conf[t, j] for t, j in zip(ts, ks, strict=True)))
     return best
 
 
@@ -98,7 +98,8 @@ def test_identity_matching_is_optimal_and_injective(conf, min_conf):
 
 
 frames = st.lists(
-    box_lists().flatmap(lambda b: st.tuples(st.just(b), st.lists(st.integers(-1, K - 1), min_size=len(b), max_size=len(b)))),
+    box_lists().flatmap(
+        lambda b: st.tuples(st.just(b), st.lists(st.integers(-1, K - 1), min_size=len(b), max_size=len(b)))),
     min_size=1,
     max_size=14,
 )
