@@ -59,7 +59,8 @@ def test_demo_json_has_every_run_and_a_summary_per_method(capsys):
 
 
 def test_demo_is_deterministic_for_a_seed(capsys):
-    argv = ["demo", "--trials", "1", "--scenarios", "b", "--json", "--no-progress", "--seed", "7", "--methods", "gazesel"]
+    argv = ["demo", "--trials", "1", "--scenarios", "b", "--json", "--no-progress", "--seed", "7",
+            "--methods", "gazesel"]
     main(argv)
     a = json.loads(capsys.readouterr().out)["runs"]
     main(argv)

@@ -7,11 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gazesel.cli import main
+from gazesel.vision.identity import IdentityGallery
+
+# gazesel imports OpenCV and dlib only when a detector or embedder is made: the module skips here
 cv2 = pytest.importorskip("cv2")
 pytest.importorskip("dlib")
-
-from gazesel.cli import main  # noqa: E402
-from gazesel.vision.identity import IdentityGallery  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 JOHNS = DATA / "dlib" / "examples" / "johns"
@@ -109,11 +110,14 @@ def test_nothing_usable_leaves_the_gallery_alone(tmp_path, capsys) -> None:
 @pytest.mark.parametrize(
     ("make_args", "message"),
     [
-        (lambda t: ["--gallery", str(t / "notes.npz"), "Ann", "x.jpg"], "not a gazesel identity gallery (not an .npz file)"),
+        (lambda t: ["--gallery", str(t / "notes.npz"), "Ann", "x.jpg"],
+         "not a gazesel identity gallery (not an .npz file)"),
         (lambda t: ["--gallery", str(t), "Ann", "x.jpg"], "is a directory, expected a gallery file"),
         (lambda t: ["--gallery", str(t / "no" / "g.npz"), "Ann", "x.jpg"], "does not exist"),
-        (lambda t: ["--gallery", str(t / "g.npz"), " Ann", "x.jpg"], "NAME: expected an identity name (1-256 characters"),
-        (lambda t: ["--gallery", str(t / "g.npz"), "--jitter", "-2", "Ann", "x.jpg"], "--jitter: expected an integer >= 0, got -2"),
+        (lambda t: ["--gallery", str(t / "g.npz"), " Ann", "x.jpg"],
+         "NAME: expected an identity name (1-256 characters"),
+        (lambda t: ["--gallery", str(t / "g.npz"), "--jitter", "-2", "Ann", "x.jpg"],
+         "--jitter: expected an integer >= 0, got -2"),
     ],
 )
 def test_usage_errors_are_one_line_with_status_2(tmp_path, capsys, make_args, message) -> None:
@@ -145,7 +149,7 @@ def test_a_face_that_matches_someone_else_is_enrolled_with_a_warning(tmp_path, c
     assert status == 0 and out.startswith("enrolled Johnny: 2 image(s) added")
     lines = err.strip().splitlines()
     assert len(lines) == 2
-    for path, line in zip(simm[2:], lines):
+    for path, line in zip(simm[2:], lines, strict=True):
         assert line.startswith(f"gazesel enroll: warning: {path}: the face is within the gallery's threshold (0.5) "
                                "of 'John Simm' (distance 0.")
         assert line.endswith("the same person under two names, or the wrong photo?")

@@ -34,7 +34,8 @@ def test_example_runs_headless(name, tmp_path):
     assert proc.stdout.strip(), "an example should show its results"
     if name == "scenario_study.py":
         # the study says what was expected and how each run ended, in readable numbers
-        assert "expected selection: {'robot_0': 'Ann', 'robot_1': None, 'robot_2': None, 'robot_3': 'Cat'}" in proc.stdout
+        expected = "expected selection: {'robot_0': 'Ann', 'robot_1': None, 'robot_2': None, 'robot_3': 'Cat'}"
+        assert expected in proc.stdout
         assert sum(line.startswith("  seed ") for line in proc.stdout.splitlines()) == 4
         assert "00000000" not in proc.stdout
         assert sorted(p.name for p in (tmp_path / "out").glob("*.png")) == ["study_gazesel.png", "study_summary.png"]

@@ -8,12 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-cv2 = pytest.importorskip("cv2")
-dlib = pytest.importorskip("dlib")
-
-from gazesel.vision._models import model_path  # noqa: E402
-from gazesel.vision.detect import HogFaceDetector  # noqa: E402
-from gazesel.vision.identity import (  # noqa: E402
+from gazesel.vision._models import model_path
+from gazesel.vision.detect import HogFaceDetector
+from gazesel.vision.identity import (
     EMBEDDING_SIZE,
     EnrollmentDetector,
     EnrollmentError,
@@ -21,6 +18,10 @@ from gazesel.vision.identity import (  # noqa: E402
     IdentityGallery,
     embed_single_face,
 )
+
+# gazesel imports OpenCV and dlib only when a detector or embedder is made: the module skips here
+cv2 = pytest.importorskip("cv2")
+dlib = pytest.importorskip("dlib")
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 JOHNS = DATA / "dlib" / "examples" / "johns"
