@@ -86,9 +86,11 @@ def test_return_home_and_engage_hold_options():
     cfg = cli.build_controller(parse(), PAPER.approach).config  # --method paper: the paper's behaviour
     assert cfg == PAPER.approach
     assert (cfg.return_home, cfg.return_delay, cfg.engage_hold, cfg.switch_hold) == (False, 2.0, 0.0, None)
-    cfg = cli.build_controller(parse("--return-home", "--return-delay", "0.5", "--engage-hold", "3"), PAPER.approach).config
+    args = parse("--return-home", "--return-delay", "0.5", "--engage-hold", "3")
+    cfg = cli.build_controller(args, PAPER.approach).config
     assert (cfg.return_home, cfg.return_delay, cfg.engage_hold) == (True, 0.5, 3.0)
-    assert cli.build_controller(parse("--engage-hold", "8", "--switch-hold", "0"), PAPER.approach).config.switch_hold == 0.0
+    cfg = cli.build_controller(parse("--engage-hold", "8", "--switch-hold", "0"), PAPER.approach).config
+    assert cfg.switch_hold == 0.0
 
 
 def test_the_methods_approach_and_its_overrides():

@@ -5,17 +5,15 @@ from __future__ import annotations
 import math
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from gazesel.hw import oi  # noqa: E402
-from gazesel.hw.base import NotConnectedError, RobotConnectionError  # noqa: E402
-from gazesel.hw.create import CreateRobot, CreateSerialError, SafetyStopError  # noqa: E402
+from gazesel.hw import oi
+from gazesel.hw.base import NotConnectedError, RobotConnectionError
+from gazesel.hw.create import CreateRobot, CreateSerialError, SafetyStopError
 
-from oi_emulator import OIEmulator  # noqa: E402
+from oi_emulator import OIEmulator  # tests/ is on sys.path (conftest.py)
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs Linux pseudo-terminals")
 
@@ -119,7 +117,7 @@ def test_random_commands_agree_with_the_emulators_reading_of_the_bytes(emu, comm
             v, omega = rng.uniform(-0.6, 0.6), rng.uniform(-4.0, 4.0) * rng.integers(0, 2)
             n = len(emu.drives)
             cmd = r.drive(v, omega)
-            assert wait_for(lambda: len(emu.drives) > n)
+            assert wait_for(lambda n=n: len(emu.drives) > n)
             ev, eo = emu.wheel_twist()
             assert ev == pytest.approx(cmd.v, abs=1.5e-3) and eo == pytest.approx(cmd.omega, abs=0.02)
             assert max(abs(emu.left_mm_s), abs(emu.right_mm_s)) <= 500

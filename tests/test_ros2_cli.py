@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -128,7 +129,7 @@ def gallery_file(tmp_path_factory):
 def _watchdog_stops(cmds: list) -> int:
     """Stops that came at least the 0.2 s watchdog time-out after a moving command: a silence of the
     loop ended by a stop (the watchdog's; tests/test_ros2_base.py tells the two apart in process)."""
-    return sum(1 for a, b in zip(cmds, cmds[1:]) if (a["v"], a["omega"]) != (0.0, 0.0)
+    return sum(1 for a, b in pairwise(cmds) if (a["v"], a["omega"]) != (0.0, 0.0)
                and (b["v"], b["omega"]) == (0.0, 0.0) and b["src"] - a["src"] >= 0.2)
 
 

@@ -82,7 +82,7 @@ def _run(method, frames):
     steps = []
     for k in range(frames):
         clock.now = 0.1 * k
-        steps.append([lp.step(_observation(sensor, r)) for lp, r in zip(loops, ROBOTS)])
+        steps.append([lp.step(_observation(sensor, r)) for lp, r in zip(loops, ROBOTS, strict=True)])
         snode.step(0.0)  # the server answers after every robot has reported; the answer arrives next frame
     return steps
 

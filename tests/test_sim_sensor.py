@@ -162,7 +162,8 @@ def test_identity_votes_match_the_papers_83_percent_frame_success_through_the_re
 
 @pytest.mark.slow
 def test_the_measured_preset_is_calibrated_the_same_way():
-    assert identity_frame_success(MEASURED, seed=0, rounds=2, seconds=60) == pytest.approx(MEASURED.identity_success, abs=0.03)
+    success = identity_frame_success(MEASURED, seed=0, rounds=2, seconds=60)
+    assert success == pytest.approx(MEASURED.identity_success, abs=0.03)
 
 
 def test_same_seed_same_frames_and_inputs_are_not_modified():
