@@ -280,6 +280,16 @@ def check_point(value: Any, name: str) -> NDArray[np.float64]:
     return check_finite(arr[..., :2], name)
 
 
+def first_duplicate(values: Any) -> Any:
+    """The first value of ``values`` (hashable) that appeared before it, or ``None``."""
+    seen: set[Any] = set()
+    for v in values:
+        if v in seen:
+            return v
+        seen.add(v)
+    return None
+
+
 def check_label_list(labels: Any, n: int, name: str) -> list[Any]:
     """Labels for *n* rows or columns: a sequence of *n* distinct hashable items."""
     if isinstance(labels, (str, bytes)):
@@ -295,7 +305,5 @@ def check_label_list(labels: Any, n: int, name: str) -> list[Any]:
     except TypeError:
         raise TypeError(f"{name}: labels must be hashable, got {out!r}"[:200]) from None
     if not distinct:
-        seen: set[Any] = set()
-        dup = next(x for x in out if x in seen or seen.add(x))  # type: ignore[func-returns-value]
-        raise ValueError(f"{name}: labels must be distinct, {dup!r} appears more than once")
+        raise ValueError(f"{name}: labels must be distinct, {first_duplicate(out)!r} appears more than once")
     return out

@@ -135,7 +135,7 @@ def _load_scipy() -> Backend:
 
 def _load_native() -> Backend:
     # The compiled extension is optional: building it is part of the package's own build.
-    from . import _native  # type: ignore[attr-defined]
+    from . import _native  # type: ignore[attr-defined]  # a compiled extension: no source for mypy to read
 
     return Backend(
         "native",

@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise CommandError(f"--out: cannot create {args.out}: {exc.strerror or exc}", 1) from None
         try:
-            import matplotlib  # noqa: F401
+            import matplotlib  # noqa: F401  imported only to check that the sim extra is installed
         except ImportError:
             raise CommandError("--out: plots need matplotlib: pip install 'gazesel[sim]'", 1) from None
 

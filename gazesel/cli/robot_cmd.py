@@ -469,7 +469,8 @@ def _run_perception(args: argparse.Namespace) -> int:
             rate = frames.fps
         from ..vision.camera import PinholeCamera
 
-        w, h = frames.size  # type: ignore[misc]
+        assert frames.size is not None  # known once the capture is open
+        w, h = frames.size
         camera = calibrated or PinholeCamera.from_fov(w, h, math.radians(args.hfov_deg))
         if calibrated is not None:
             try:

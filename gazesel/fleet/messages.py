@@ -25,7 +25,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import MIN_SECRET_BYTES, check_identity, check_robot_id, check_secret, identities_ok, robot_ids_ok
+from .._validate import (
+    MIN_SECRET_BYTES,
+    check_identity,
+    check_robot_id,
+    check_secret,
+    first_duplicate,
+    identities_ok,
+    robot_ids_ok,
+)
 from ..scoring import MAX_SCORE
 
 __all__ = [
@@ -131,9 +139,7 @@ def _check_names(values: Any, name: str, ids: bool) -> tuple[str, ...]:
         for i, v in enumerate(out):
             check_name(v, f"{name}[{i}]") if ids else check_identity(v, f"{name}[{i}]")
     if len(set(out)) != len(out):
-        seen: set[str] = set()
-        dup = next(x for x in out if x in seen or seen.add(x))  # type: ignore[func-returns-value]
-        raise ValueError(f"{name}: {dup!r} appears more than once")
+        raise ValueError(f"{name}: {first_duplicate(out)!r} appears more than once")
     return out
 
 

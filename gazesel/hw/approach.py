@@ -354,7 +354,8 @@ class ApproachController:
     def _go_home(self, here: Any) -> ApproachCommand:
         """One step back to :attr:`home`: turn toward it, drive there, turn to its heading."""
         cfg = self.config
-        hx, hy, hyaw = self._home  # type: ignore[misc]
+        assert self._home is not None  # set whenever a selection starts (see _step)
+        hx, hy, hyaw = self._home
         ex, ey = relative_position(here, (hx, hy))
         distance = math.hypot(float(ex), float(ey))
         if distance <= cfg.home_tolerance:

@@ -375,7 +375,8 @@ class ZenohPoseSource(_ZenohUser, PoseSource):
             last = self._latest.get(robot)
             if last is None and len(self._latest) >= self.max_robots:
                 raise ValueError(f"pose of robot {robot!r}: already holding the poses of {self.max_robots} robots")
-            if self._secret is not None and last is not None and not stamp > last[1]:  # type: ignore[operator]
+            if self._secret is not None and last is not None and stamp is not None and last[1] is not None \
+                    and not stamp > last[1]:
                 raise ValueError(f"pose of robot {robot!r}: stamp {stamp} is not newer than the last one taken "
                                  f"({last[1]}): a replayed pose")
             self._latest[robot] = (pose, stamp, now)

@@ -34,7 +34,7 @@ MAX_DOMAIN_ID = 232
 def require_cyclonedds() -> None:
     """Raise ``ImportError`` naming the extra when ``cyclonedds`` is not installed."""
     try:
-        import cyclonedds.domain  # noqa: F401
+        import cyclonedds.domain  # noqa: F401  imported only to check that the ros2 extra is installed
     except ImportError as exc:
         raise ImportError("ROS 2 support needs the 'ros2' extra (cyclonedds): pip install 'gazesel[ros2]'") from exc
 

@@ -237,4 +237,4 @@ class PinholeCamera:
             and np.array_equal(self.distortion_coefficients, other.distortion_coefficients)
         )
 
-    __hash__ = None  # type: ignore[assignment]
+    __hash__ = None  # type: ignore[assignment]  # unhashable on purpose: equality compares arrays

@@ -144,7 +144,7 @@ class Detections:
             return NotImplemented
         return np.array_equal(self.xyxy, other.xyxy) and np.array_equal(self.scores, other.scores)
 
-    __hash__ = None  # type: ignore[assignment]
+    __hash__ = None  # type: ignore[assignment]  # unhashable on purpose: equality compares arrays
 
     def __repr__(self) -> str:
         return f"Detections(n={len(self)}, xyxy={self.xyxy.tolist()}, scores={self.scores.tolist()})"

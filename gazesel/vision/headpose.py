@@ -668,7 +668,7 @@ class HeadPoseEstimator:
         return HeadPose(
             rotation=rot, translation=tvec, yaw=yaw, pitch=pitch, roll=roll,
             dx=float(p_r[0]), dy=float(p_r[1]),
-            theta=theta_exact if self.theta_method == "exact" else float(theta_paper),  # type: ignore[arg-type]
+            theta=theta_exact if self.theta_method == "exact" or theta_paper is None else float(theta_paper),
             theta_exact=theta_exact, theta_paper=theta_paper,
             reprojection_error=err, model=self.model.name, rvec=rvec,
             angles=self.angles, line_of_sight=sight,

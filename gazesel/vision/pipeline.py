@@ -947,7 +947,8 @@ class Perception:
             if votes is not None:
                 top = int(votes[d])
             else:
-                row = confidences[d]  # type: ignore[index]
+                assert confidences is not None  # an embedding gave votes or confidences
+                row = confidences[d]
                 top = int(np.argmax(row)) if row.size and row.max() > 0 else -1
             if top == held[tid] or not cfg.reverify_disputed:
                 self._disputed.pop(tid, None)
