@@ -66,7 +66,7 @@ def test_drive_refuses_floats_even_whole_ones(bad):
 
 def test_drive_accepts_numpy_integers():
     # numpy integers are accepted at run time (the point of the test); encode_drive is annotated int
-    assert oi.encode_drive(np.int16(-200), np.int64(500)) == bytes([137, 255, 56, 1, 244])  # type: ignore[arg-type]
+    assert oi.encode_drive(np.int16(-200), np.int64(500)) == bytes([137, 255, 56, 1, 244])
 
 
 # -- Drive Direct (145) -------------------------------------------------------------

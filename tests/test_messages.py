@@ -267,8 +267,7 @@ def test_selection_round_trip_and_per_robot_view():
         (lambda: Assignment("r", "Mary", 120.0), "score"),
         (lambda: SelectionUpdate("f", 1, 0.0, (Assignment("a", "M", 1.0), Assignment("b", "M", 2.0))), "identity"),
         (lambda: SelectionUpdate("f", 1, 0.0, (Assignment("a", "M", 1.0), Assignment("a", None, None))), "robot"),
-        # the wrong type is the point of this case:
-        (lambda: SelectionUpdate("f", 1, 0.0, ("a",)), "Assignment"),  # type: ignore[arg-type]
+        (lambda: SelectionUpdate("f", 1, 0.0, ("a",)), "Assignment"),  # type: ignore[arg-type]  # the wrong type is the point
     ],
 )
 def test_bad_selections_are_refused(make, words):

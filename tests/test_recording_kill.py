@@ -132,4 +132,4 @@ def test_the_recorder_checks_its_flush_interval(tmp_path):
     for bad in (0, -1.0, float("nan"), float("inf"), True, "1"):
         with pytest.raises(ValueError, match="flush_interval"):
             # the wrong type (True, "1") is the point of the test
-            Recorder(tmp_path / "r.mcap", srv, flush_interval=bad)  # type: ignore[arg-type]
+            Recorder(tmp_path / "r.mcap", srv, flush_interval=bad)  # type: ignore[arg-type]  # the point of the test

@@ -117,7 +117,10 @@ def record_hysteresis_run(path, config, drop_settings=()):
     if drop_settings:
         full = srv.settings
         # an older server's recording: replace the method on this instance to leave the settings out
-        srv.settings = lambda: {k: v for k, v in full().items() if k not in drop_settings}  # type: ignore[method-assign]
+        def older() -> dict:
+            return {k: v for k, v in full().items() if k not in drop_settings}
+
+        srv.settings = older  # type: ignore[method-assign]  # the server plays an older one
     updates: list[SelectionUpdate] = []
     srv.add_listener(updates.append)
     with Recorder(path, srv):

@@ -216,7 +216,8 @@ def test_smoothing_config_refuses_each_non_number_by_name(name, bad):
 
 def test_smoothing_config_stores_plain_floats_and_round_trips_through_the_factory():
     # numpy scalars, stored as plain floats, are the point of the test
-    c = SmoothingConfig(position_std=1, dt=np.float32(0.5), angle_std=np.int64(2))  # type: ignore[arg-type]
+    # numpy scalars are accepted and stored as floats:
+    c = SmoothingConfig(position_std=1, dt=np.float32(0.5), angle_std=np.int64(2))  # type: ignore[arg-type]  # ditto
     assert all(type(getattr(c, n)) is float for n in FIELDS)
     assert (c.position_std, c.dt, c.angle_std) == (1.0, 0.5, 2.0)
     assert SmoothingConfig(**dataclasses.asdict(c)) == c

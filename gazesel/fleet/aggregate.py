@@ -47,7 +47,7 @@ _NO_INDEX = np.zeros(0, dtype=np.intp)
 
 def _load_arith() -> Any:
     try:
-        from . import _arith  # type: ignore[attr-defined]
+        from . import _arith  # type: ignore[attr-defined]  # a compiled extension: no source for mypy to read
     except ImportError:
         return None
     return _arith
@@ -183,8 +183,8 @@ class ScoreAggregator:
             _ref(report.identities, self._cref, +1)
             if old is not None:
                 _ref(old.report.identities, self._cref, -1)
-        rows = old.rows if same_r else self._index(report.robots, self._rix)  # type: ignore[union-attr]
-        cols = old.cols if same_c else self._index(report.identities, self._cix)  # type: ignore[union-attr]
+        rows = old.rows if same_r and old is not None else self._index(report.robots, self._rix)
+        cols = old.cols if same_c and old is not None else self._index(report.identities, self._cix)
         new = _Entry(report, rows, cols)
         self._n_positions += bool(report.positions) - (old is not None and bool(old.report.positions))
         if old is not None and old.counted and count and same_r and same_c:
@@ -345,8 +345,10 @@ class ScoreAggregator:
         for r in robots:
             e = self._entries.get(r)
             where = None if e is None else e.report.positions
-            for h in identities.intersection(where or ()):
-                x, y = where[h]  # type: ignore[index]
+            if not where:
+                continue
+            for h in identities.intersection(where):
+                x, y = where[h]
                 acc = sums.setdefault(h, [0.0, 0.0, 0.0])
                 acc[0] += x
                 acc[1] += y

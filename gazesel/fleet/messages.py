@@ -229,7 +229,7 @@ class ScoreReport:
             and np.array_equal(self.scores, other.scores)
         )
 
-    __hash__ = None  # type: ignore[assignment]
+    __hash__ = None  # type: ignore[assignment]  # unhashable on purpose: equality compares arrays
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-able dict (scores as nested lists): the recording format."""
@@ -286,7 +286,8 @@ def _check_pose(value: Any) -> tuple[float, float, float] | None:
         return None
     if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)) or len(value) != 3:
         raise ValueError(f"pose: expected (x, y, yaw) in metres and radians or None, got {value!r}"[:200])
-    return tuple(_check_real(v, f"pose[{i}]") for i, v in enumerate(value))  # type: ignore[return-value]
+    x, y, yaw = (_check_real(v, f"pose[{i}]") for i, v in enumerate(value))
+    return x, y, yaw
 
 
 def _check_xy(value: Any, name: str) -> tuple[float, float]:

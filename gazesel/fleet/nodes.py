@@ -38,6 +38,13 @@ __all__ = ["ReportGate", "ServerNode", "RobotNode"]
 
 
 
+def _acked(upd: SelectionUpdate) -> int:
+    """The seq of the report a fresh selection acknowledges (``RobotNode._fresh`` took only acked ones)."""
+    if upd.ack is None:  # pragma: no cover - _fresh refuses a selection without an ack
+        raise ValueError("selection: expected an ack of this robot's report")
+    return int(upd.ack[1])
+
+
 def _pose3(pose: Any) -> tuple[float, float, float]:
     """``(x, y, yaw)`` of a pose given as any 3 numbers (the report checks them)."""
     v = np.asarray(pose, dtype=float).reshape(-1)
@@ -359,14 +366,14 @@ class RobotNode:
                     elif self._is_new(upd, now):
                         self._last = (upd.epoch, upd.seq)
                         self._last_time = now
-                        self._last_ack = max(self._last_ack, upd.ack[1])  # type: ignore[index]
+                        self._last_ack = max(self._last_ack, _acked(upd))
                         self.assignment = upd.entry(self.robot) or Assignment(self.robot, None, None)
                         out.append(upd)
                     elif self._last == (upd.epoch, upd.seq):
                         # a re-sent selection (same seq): the same identity, but the selecting
                         # person's position may have moved since; keep the latest one
                         self._last_time = now
-                        self._last_ack = max(self._last_ack, upd.ack[1])  # type: ignore[index]
+                        self._last_ack = max(self._last_ack, _acked(upd))
                         e = upd.entry(self.robot)
                         if e is not None and self.assignment is not None and e.identity == self.assignment.identity:
                             self.assignment = e
@@ -378,7 +385,7 @@ class RobotNode:
             return True
         epoch, seq = self._last
         if upd.epoch != epoch:  # another server run: only one that has heard from us since
-            return upd.ack[1] > self._last_ack  # type: ignore[index]
+            return _acked(upd) > self._last_ack
         if seq < upd.seq <= seq + MAX_SEQ_JUMP:
             return True
         return upd.seq < seq and now - self._last_time >= self.resync_after

@@ -499,8 +499,10 @@ def _same(a: SelectionUpdate, b: SelectionUpdate) -> str | None:
         ib = eb.identity if eb else None
         if ia != ib:
             return f"seq {a.seq}: {r} selected by {ia!r} recorded, by {ib!r} recomputed"
-        if ia is not None and not math.isclose(ea.score, eb.score, rel_tol=0, abs_tol=1e-9):  # type: ignore[union-attr,arg-type]
-            return f"seq {a.seq}: {r} score {ea.score} recorded, {eb.score} recomputed"  # type: ignore[union-attr]
+        sa = None if ea is None else ea.score
+        sb = None if eb is None else eb.score
+        if ia is not None and sa is not None and sb is not None and not math.isclose(sa, sb, rel_tol=0, abs_tol=1e-9):
+            return f"seq {a.seq}: {r} score {sa} recorded, {sb} recomputed"
     return None
 
 

@@ -330,9 +330,10 @@ class CaptureFrames:
                 ok, frame = self._cap.read()
                 if not ok:
                     return
-            if (frame.shape[1], frame.shape[0]) != self.size:
+            size = self.size
+            if size is not None and (frame.shape[1], frame.shape[0]) != size:
                 raise ValueError(f"source: frame {self.frames_read} is {frame.shape[1]}x{frame.shape[0]}, "
-                                 f"the first was {self.size[0]}x{self.size[1]}")  # type: ignore[index]
+                                 f"the first was {size[0]}x{size[1]}")
             self.frames_read += 1
             yield frame
 

@@ -49,7 +49,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Any
+from typing import Any, SupportsIndex
 
 from .._validate import check_int, check_number
 from .base import SensorState
@@ -247,7 +247,7 @@ def encode_stop_oi() -> bytes:
     return bytes([Opcode.STOP])
 
 
-def encode_drive(velocity_mm_s: int, radius_mm: int) -> bytes:
+def encode_drive(velocity_mm_s: SupportsIndex, radius_mm: SupportsIndex) -> bytes:
     """Drive (137): ``velocity_mm_s`` in -500..500, ``radius_mm`` in -2000..2000 or special.
 
     Special radii: :data:`RADIUS_STRAIGHT` (0x8000) or :data:`RADIUS_STRAIGHT_ALT`
@@ -275,7 +275,7 @@ def decode_drive(data: bytes) -> tuple[int, int]:
     return _from_s16(data[0], data[1]), _from_s16(data[2], data[3])
 
 
-def encode_drive_direct(*, left_mm_s: int, right_mm_s: int) -> bytes:
+def encode_drive_direct(*, left_mm_s: SupportsIndex, right_mm_s: SupportsIndex) -> bytes:
     """Drive Direct (145). Keyword-only: the wire order is RIGHT wheel, then LEFT."""
     left = check_int(left_mm_s, "left_mm_s", -MAX_VELOCITY_MM_S, MAX_VELOCITY_MM_S)
     right = check_int(right_mm_s, "right_mm_s", -MAX_VELOCITY_MM_S, MAX_VELOCITY_MM_S)
