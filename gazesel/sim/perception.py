@@ -19,9 +19,8 @@ from typing import Any
 import numpy as np
 
 from .._validate import check_pose
-from ..geometry import face_world_pose, wrap_angle
+from ..geometry import face_world_pose
 from ..methods import GAZESEL, Method
-from ..tracking.egomotion import turn_boxes
 from ..vision.pipeline import PerceptionFrame, TrackedFace
 from .sensor import Observation, SensorModel
 
@@ -47,7 +46,6 @@ class SensorPerception:
         self.sensor = sensor
         self.tracker = method.build_tracker(identities)
         self._frame = 0
-        self._last_yaw: float | None = None
 
     @property
     def identities(self) -> tuple[Hashable, ...]:
@@ -63,13 +61,7 @@ class SensorPerception:
         fleet = None
         if own is not None:
             fleet = own[None, :] if fleet_poses is None else check_pose(fleet_poses, "fleet_poses").reshape(-1, 3)
-            last, self._last_yaw = self._last_yaw, float(own[2])
-            if self.tracker.config.ego_motion and last is not None:
-                dyaw = float(wrap_angle(own[2] - last))
-                if dyaw != 0.0:
-                    sensor = self.sensor
-                    self.tracker.move_boxes(
-                        lambda b: turn_boxes(b, dyaw, focal=sensor.focal, centre=sensor.width / 2.0))
+            self.tracker.follow_turn(float(own[2]), focal=self.sensor.focal, centre=self.sensor.width / 2.0)
         obs = observation
         world = None
         if own is not None:

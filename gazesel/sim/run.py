@@ -253,20 +253,6 @@ def _robot_ok(pose: NDArray[np.float64], start: NDArray[np.float64], target: NDA
     return bool(d <= reach and abs(float(bearing(pose, target))) <= facing)
 
 
-class _Poses:
-    """The fleet's true poses this frame (the paper assumes every robot knows them)."""
-
-    def __init__(self, names: Sequence[str]) -> None:
-        self._index = {r: i for i, r in enumerate(names)}
-        self.poses = np.zeros((len(names), 3))
-
-    def get(self, robot: str) -> NDArray[np.float64]:
-        i = self._index.get(robot)
-        if i is None:
-            raise LookupError(f"no pose for robot {robot!r}")
-        return self.poses[i]
-
-
 def run(
     scenario: Scenario,
     seed: int = 0,
@@ -311,6 +297,7 @@ def run(
     """
     from ..hw.approach import ApproachState
     from ..hw.feedback import Speaker
+    from ..hw.pose import SimPoseSource
     from ..hw.twin import SimRobot
 
     if not isinstance(scenario, Scenario):
@@ -360,7 +347,7 @@ def run(
     prev_sel: dict[str, str | None] | None = None
     frames = 0
     final_ok: list[bool] = [False] * n_r
-    known = _Poses(names)
+    known = SimPoseSource(dict(zip(names, bots, strict=True)))  # the paper: every robot knows every pose
     for b in bots:
         b.connect()
     net = _Fleet(transport, fleet, names, server, clock, timeout)
@@ -375,7 +362,6 @@ def run(
             t = k * dt
             clock.now = t
             poses = np.array([b.pose_array() for b in bots])
-            known.poses = poses
             faces = sc.people_poses(poses, t)
             seen = []
             steps = []

@@ -274,6 +274,7 @@ class FaceTracker:
         self._last_timestamp: float | None = None
         self._timed: bool | None = None
         self._last_confidence = np.zeros((0, len(labels)))
+        self._last_yaw: float | None = None
 
     # ------------------------------------------------------------------ properties
     @property
@@ -329,6 +330,21 @@ class FaceTracker:
         return out
 
     # ------------------------------------------------------------------ ego-motion
+    def follow_turn(self, yaw: float, *, focal: float, centre: float) -> None:
+        """With :attr:`TrackerConfig.ego_motion`, move the boxes by the camera's turn since the
+        previous call: the robot's yaw ``yaw`` (rad) now, a pinhole camera of ``focal`` and
+        principal column ``centre`` (pixels; :func:`~gazesel.tracking.egomotion.turn_boxes`).
+        The first call only remembers the yaw."""
+        from ..geometry import wrap_angle
+        from .egomotion import turn_boxes
+
+        last, self._last_yaw = self._last_yaw, float(yaw)
+        if last is None or not self._config.ego_motion:
+            return
+        dyaw = float(wrap_angle(self._last_yaw - last))
+        if dyaw != 0.0:
+            self.move_boxes(lambda b: turn_boxes(b, dyaw, focal=focal, centre=centre))
+
     def move_boxes(self, motion: Any) -> None:
         """Move every live track's last box by the camera's own motion before the next update.
 

@@ -54,7 +54,6 @@ from numpy.typing import NDArray
 
 from .._validate import check_int, check_label_list, check_number, check_pose
 from ..tracking import FaceTracker, SmoothingConfig, TrackerConfig, TrackUpdate
-from ..tracking.egomotion import turn_boxes
 from ..tracking.smoothing import DEFAULT_SMOOTHING, FilterFactory
 
 __all__ = ["PerceptionConfig", "TrackedFace", "PerceptionFrame", "Perception", "IDENTITY_MODES", "FOLLOW_MODES",
@@ -398,7 +397,6 @@ class Perception:
                              "landmarks component")
         self._check_detector = roi_detector if check_detector is None else check_detector
         self.tracker = FaceTracker(identities, tracker, smoothing=smoothing, filter_factory=filter_factory)
-        self._last_yaw: float | None = None
         self._workers: Any = None
         self._history: dict[int, dict[int, NDArray[np.float64]]] = {}  # frame -> {track: box} (with workers)
         self._anchors: dict[int, NDArray[np.float64]] = {}  # track -> box correction from a search
@@ -1016,17 +1014,8 @@ class Perception:
 
     def _turn(self, own: NDArray[np.float64] | None) -> None:
         """Move the tracks' boxes by the robot's turn since the previous frame (``ego_motion``)."""
-        if own is None:
-            return
-        last, self._last_yaw = self._last_yaw, float(own[2])
-        cam = self.camera
-        if last is None or cam is None or not self.tracker.config.ego_motion:
-            return
-        from ..geometry import wrap_angle
-
-        dyaw = float(wrap_angle(own[2] - last))
-        if dyaw != 0.0:
-            self.tracker.move_boxes(lambda b: turn_boxes(b, dyaw, focal=float(cam.fx), centre=float(cam.cx)))
+        if own is not None and self.camera is not None:
+            self.tracker.follow_turn(float(own[2]), focal=float(self.camera.fx), centre=float(self.camera.cx))
 
     def __repr__(self) -> str:
         return f"Perception(config={self.config!r}, identities={len(self.identities)})"
