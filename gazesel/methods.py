@@ -39,7 +39,7 @@ import dataclasses
 import json
 import math
 import os
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -311,13 +311,9 @@ def resolve_method(spec: str | os.PathLike[str] | Method) -> Method:
     raise TypeError(f"method: expected a preset name, a file path or a Method, got {type(spec).__name__}")
 
 
-def print_method(method: Method, write: Callable[[str], Any] | None = None) -> None:
-    """Write ``method.to_dict()`` as one JSON object and a newline (``--print-method``)."""
-    text = json.dumps(method.to_dict(), sort_keys=False, allow_nan=False)
-    if write is None:
-        print(text, flush=True)
-    else:
-        write(text + "\n")
+def print_method(method: Method) -> None:
+    """Print ``method.to_dict()`` as one JSON object on a line (``--print-method``)."""
+    print(json.dumps(method.to_dict(), allow_nan=False), flush=True)
 
 
 GAZESEL = Method("gazesel")

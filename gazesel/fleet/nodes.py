@@ -15,7 +15,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -52,6 +52,25 @@ def _pose3(pose: Any) -> tuple[float, float, float]:
         raise ValueError(f"pose: expected (x, y, yaw), got {v.size} numbers")
     return float(v[0]), float(v[1]), float(v[2])
 
+class _OnEndpoint:
+    """A node on one transport endpoint: ``open``/``close`` (idempotent) and ``with`` open it."""
+
+    endpoint: Any
+
+    def __enter__(self) -> Self:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def open(self) -> None:
+        self.endpoint.open()
+
+    def close(self) -> None:
+        self.endpoint.close()
+
+
 class ReportGate:
     """Where report frames enter a :class:`SelectionServer`: decoded, authenticated, matched to
     the robot whose key they came on, then admitted.
@@ -87,7 +106,7 @@ class ReportGate:
         return self.server.submit(report, now, defer=defer)
 
 
-class ServerNode:
+class ServerNode(_OnEndpoint):
     """A :class:`SelectionServer` on a transport endpoint (:mod:`gazesel.fleet.transport`).
 
     :meth:`step` handles the pending events (reports, liveliness), expires old reports and
@@ -121,19 +140,6 @@ class ServerNode:
         if getattr(endpoint, "tracks_liveliness", False) and not server.liveliness:
             raise ValueError("server: the endpoint tracks liveliness tokens; "
                              "build the SelectionServer with liveliness=True")
-
-    def __enter__(self) -> ServerNode:
-        self.open()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
-    def open(self) -> None:
-        self.endpoint.open()
-
-    def close(self) -> None:
-        self.endpoint.close()
 
     def step(self, timeout: float = 0.05, max_events: int = 10_000,
              max_batch_bytes: int = 8 << 20) -> list[SelectionUpdate]:
@@ -249,7 +255,7 @@ class ServerNode:
                     on_update(upd)
 
 
-class RobotNode:
+class RobotNode(_OnEndpoint):
     """The robot's side: numbers, signs and sends its score reports, receives its selection.
 
     ``endpoint`` is a robot endpoint of a transport. :meth:`report` sends one report;
@@ -297,19 +303,6 @@ class RobotNode:
         self._sent: deque[tuple[float, int]] = deque(maxlen=1 << 16)  # (time, seq) of recent reports
         self.rejected = 0
         self.unfresh = 0
-
-    def __enter__(self) -> RobotNode:
-        self.open()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
-    def open(self) -> None:
-        self.endpoint.open()
-
-    def close(self) -> None:
-        self.endpoint.close()
 
     def make_report(self, robots: Sequence[str], identities: Sequence[str], scores: Any,
                     pose: Any = None, stamp: float | None = None,
