@@ -142,6 +142,30 @@ def test_a_search_in_a_worker_gives_the_in_process_detections(frame90):
     assert all(_gone(p) for p in pids)
 
 
+def test_workers_start_from_a_script_without_a_main_guard(tmp_path):
+    """A worker never runs the parent's ``__main__`` again: an unguarded script's top-level code
+    (which builds the pool) would otherwise run in every worker, and fail there."""
+    script = tmp_path / "unguarded.py"
+    marker = tmp_path / "imports.txt"
+    script.write_text(
+        "import numpy as np\n"
+        "from gazesel.vision import HogFaceDetector\n"
+        "from gazesel.vision.workers import PerceptionWorkers\n"
+        f"with open({str(marker)!r}, 'a') as f:\n"
+        "    f.write('x')\n"
+        "with PerceptionWorkers(1, HogFaceDetector(upsample=0)) as pool:\n"
+        "    assert pool.submit_search(3, np.zeros((120, 160, 3), np.uint8))\n"
+        "    results = pool.drain(timeout=60.0)\n"
+        "print([(r.kind, r.frame, len(r.value[0])) for r in results])\n"
+        "print(__spec__, '__file__' in globals())\n"
+    )
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == ["[('search', 3, 0)]", "None True"]  # __main__ is restored
+    assert marker.read_text() == "x"  # the script's top level ran once, in the parent only
+
+
 def test_closing_stops_the_workers_and_is_idempotent(frame90):
     from gazesel.vision import HogFaceDetector
 

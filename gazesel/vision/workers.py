@@ -19,6 +19,11 @@ since the parent may run Zenoh or other threads.
   or dies (their pipe ends), and :meth:`~PerceptionWorkers.close` is idempotent: it asks
   each worker to stop, waits ``join_timeout`` seconds, then terminates it.
 
+The workers never re-import the parent's ``__main__`` module (multiprocessing's ``spawn`` and
+``forkserver`` would, running a script's top-level code again in every worker), so a script
+that builds a :class:`~gazesel.vision.pipeline.Perception` with workers needs no
+``if __name__ == "__main__":`` guard: the worker's code lives in this module.
+
 The detector and the embedder are sent to the workers as build specifications (dlib
 models are not picklable): :class:`~gazesel.vision.detect.HogFaceDetector`,
 :class:`~gazesel.vision.detect.CnnFaceDetector` and
@@ -34,8 +39,10 @@ import os
 import pickle
 import queue
 import signal
+import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -146,13 +153,39 @@ def _worker_main(conn: Any, detector_spec: Any, embedder_spec: Any, nice: int) -
                 return
 
 
+@contextlib.contextmanager
+def _main_not_reimported() -> Iterator[None]:
+    """While it is held, a process started with ``spawn``/``forkserver`` does not import ``__main__``.
+
+    multiprocessing records ``__main__.__spec__`` / ``__file__`` when a process starts and the
+    child runs that module again (as ``__mp_main__``) so that functions defined there can be
+    unpickled. A worker's target and arguments live in gazesel, so that import is not needed, and
+    it would run an unguarded script's top-level code again (building another pipeline, which
+    fails in a child that is still starting)."""
+    main = sys.modules.get("__main__")
+    saved = {k: main.__dict__[k] for k in ("__spec__", "__file__") if main is not None and k in main.__dict__}
+    try:
+        if main is not None:
+            main.__dict__["__spec__"] = None
+            main.__dict__.pop("__file__", None)
+        yield
+    finally:
+        if main is not None:
+            for k in ("__spec__", "__file__"):
+                if k in saved:
+                    main.__dict__[k] = saved[k]
+                else:
+                    main.__dict__.pop(k, None)
+
+
 class _Worker:
     def __init__(self, ctx: Any, index: int, detector_spec: Any, embedder_spec: Any, nice: int) -> None:
         self.index = index
         self.conn, child = ctx.Pipe(duplex=True)
         self.process = ctx.Process(target=_worker_main, args=(child, detector_spec, embedder_spec, nice),
                                    name=f"gazesel-perception-{index}", daemon=True)
-        self.process.start()
+        with _main_not_reimported():
+            self.process.start()
         child.close()
         self.busy = False
         self.jobs = 0
