@@ -1,12 +1,13 @@
-"""Build of gazesel's two compiled extensions.
+"""Build of gazesel's three compiled extensions.
 
 - ``gazesel.assign._native``: the assignment solver;
-- ``gazesel.fleet._arith``: the selection server's per-report arithmetic.
+- ``gazesel.fleet._arith``: the selection server's per-report arithmetic;
+- ``gazesel.vision._shape``: dlib's 68-point shape predictor on dlib's model file.
 
 Everything else about the package is in ``pyproject.toml``. The extensions are C++17 and
-need only a C++ compiler and numpy's headers (a build requirement). Both are optional:
+need only a C++ compiler and numpy's headers (a build requirement). All are optional:
 if one cannot be compiled, the package still installs and falls back to its reference
-path (``gazesel.assign.BACKEND == "scipy"``; the server's numpy arithmetic).
+path (``gazesel.assign.BACKEND == "scipy"``; the server's numpy arithmetic; dlib's predictor).
 """
 
 from __future__ import annotations
@@ -50,4 +51,5 @@ def _extension(name: str, source: str) -> Extension:
 setup(ext_modules=[
     _extension("gazesel.assign._native", "gazesel/assign/_native.cpp"),
     _extension("gazesel.fleet._arith", "gazesel/fleet/_arith.cpp"),
+    _extension("gazesel.vision._shape", "gazesel/vision/_shape.cpp"),
 ])

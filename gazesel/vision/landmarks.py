@@ -151,30 +151,65 @@ class LandmarkDetector:
     """dlib's 68-point shape predictor (Kazemi and Sullivan, the paper's [10]).
 
     The model (``shape_predictor_68_face_landmarks.dat`` of ``face-recognition-models``)
-    loads when the object is built.
+    loads when the object is built, into one of two backends that give the same points:
+
+    - ``"native"``: gazesel's compiled predictor (``gazesel.vision._shape``), which reads
+      dlib's model file itself and runs dlib's algorithm with dlib's arithmetic, 3-5x faster
+      than dlib's own (it fetches the regression trees' leaves from memory in parallel instead
+      of one after the other) and without holding the GIL; tests/test_vision_shape.py checks
+      its points against dlib's;
+    - ``"dlib"``: ``dlib.shape_predictor`` itself.
+
+    ``backend=None`` (the default) takes the native one when the extension is built, dlib's
+    otherwise; ``"native"`` raises ImportError when it is not built. :attr:`backend` says which
+    one runs. The native backend never loads dlib's predictor.
 
     ``flip_average``: also run the predictor on the left-right mirrored image (mirrored box),
     map that result back (``x -> W - 1 - x`` and :data:`MIRROR_68`) and return the mean of the
     two. dlib's regression trees are not mirror-symmetric, so their errors on a face and on
     its mirror image are partly independent and partly cancel (test-time augmentation). It
-    costs one more predictor call per face (about 1 ms) and one mirrored copy of the image per
-    call of :meth:`locate`. Off by default; docs/accuracy.md "Face detection and landmarks"
-    gives its effect on landmark error and head pose.
+    costs one more predictor call per face and one mirrored copy of the image per call of
+    :meth:`locate`. Off by default; docs/accuracy.md "Face detection and landmarks" gives its
+    effect on landmark error and head pose.
     """
 
-    def __init__(self, *, flip_average: bool = False) -> None:
-        from ._models import import_dlib, model_path
+    def __init__(self, *, flip_average: bool = False, backend: str | None = None) -> None:
+        from ._models import model_path
 
         if not isinstance(flip_average, (bool, np.bool_)):
             raise TypeError(f"flip_average: expected a bool, got {type(flip_average).__name__}")
+        if backend not in (None, "native", "dlib"):
+            raise ValueError(f"backend: expected None, 'native' or 'dlib', got {backend!r}")
         self.flip_average = bool(flip_average)
-        self._dlib = import_dlib()
-        self._predictor = self._dlib.shape_predictor(str(model_path("shape_predictor_68")))
+        self._requested = backend
+        native = _native_module() if backend != "dlib" else None
+        if backend == "native" and native is None:
+            raise ImportError("backend='native': gazesel's compiled shape predictor (gazesel.vision._shape) is not "
+                              "built; reinstall gazesel with a C++ compiler, or use backend='dlib'")
+        path = str(model_path("shape_predictor_68"))
+        self._native: Any = None
+        self._predictor: Any = None
+        if native is not None:
+            self._native = native.ShapePredictor(path)
+            self.backend = "native"
+        else:
+            from ._models import import_dlib
 
-    def _predict(self, rgb: NDArray[np.uint8], left: int, top: int, right: int, bottom: int) -> NDArray[np.float64]:
-        """dlib's 68 points for the inclusive pixel rectangle ``left..right``, ``top..bottom``."""
-        shape = self._predictor(rgb, self._dlib.rectangle(left, top, right, bottom))
-        return np.array([(p.x, p.y) for p in shape.parts()], dtype=np.float64)
+            self._dlib = import_dlib()
+            self._predictor = self._dlib.shape_predictor(path)
+            self.backend = "dlib"
+
+    def _predict(self, rgb: NDArray[np.uint8], rects: NDArray[np.int64]) -> NDArray[np.float64]:
+        """The 68 points ``(n, 68, 2)`` of each inclusive pixel rectangle ``left, top, right, bottom``
+        (a row of ``rects``) in the RGB image."""
+        if self._native is not None:
+            out: NDArray[np.float64] = self._native.predict(np.ascontiguousarray(rgb), rects)
+            return out
+        pts = np.zeros((rects.shape[0], 68, 2))
+        for i, (left, top, right, bottom) in enumerate(rects.tolist()):
+            shape = self._predictor(rgb, self._dlib.rectangle(left, top, right, bottom))
+            pts[i] = [(p.x, p.y) for p in shape.parts()]
+        return pts
 
     def locate(self, image: Any, detections_or_boxes: Any) -> NDArray[np.float64]:
         """The 68 landmarks ``(n, 68, 2)`` (pixels) of each face box in ``image`` (BGR)."""
@@ -209,6 +244,8 @@ class LandmarkDetector:
             if x1 <= 0 or y1 <= 0 or x0 >= w or y0 >= h:  # dlib would return made-up points
                 raise ValueError(f"detections_or_boxes: box {i} = {boxes[i].tolist()} lies outside the "
                                  f"{w} x {h} image: no pixels to locate landmarks in")
+            if max(abs(x0), abs(y0), abs(x1), abs(y1)) >= 2.0**31:
+                raise ValueError(f"detections_or_boxes: box {i} = {boxes[i].tolist()} reaches beyond +-2^31 pixels")
         out = np.zeros((boxes.shape[0], 68, 2))
         apart = np.zeros(boxes.shape[0])
         if boxes.shape[0] == 0:
@@ -222,17 +259,23 @@ class LandmarkDetector:
         )
         mirrored = np.asarray(cv2.flip(rgb, 1), dtype=np.uint8) if mirror else None  # = rgb[:, ::-1]
         last = img.shape[1] - 1
-        for i, (x0, y0, x1, y1) in enumerate(boxes):
-            left, top, right, bottom = int(round(x0)), int(round(y0)), int(round(x1)) - 1, int(round(y1)) - 1
-            out[i] = self._predict(rgb, left, top, right, bottom)
-            if mirrored is not None:
-                back = self._predict(mirrored, last - right, top, last - left, bottom)
-                back[:, 0] = last - back[:, 0]
-                back = back[list(MIRROR_68)]
-                if spread:
-                    apart[i] = np.linalg.norm(out[i] - back, axis=1).mean()
-                if self.flip_average:
-                    out[i] = 0.5 * (out[i] + back)
+        rects = np.empty((boxes.shape[0], 4), np.int64)  # dlib's inclusive rectangles
+        rects[:, :2] = np.round(boxes[:, :2])
+        rects[:, 2:] = np.round(boxes[:, 2:]) - 1
+        thin = np.flatnonzero((rects[:, 2] < rects[:, 0]) | (rects[:, 3] < rects[:, 1]))
+        if thin.size:
+            raise ValueError(f"detections_or_boxes: box {thin[0]} = {boxes[thin[0]].tolist()} is less than one "
+                             "pixel wide or high once rounded to whole pixels: no rectangle to locate landmarks in")
+        out = self._predict(rgb, rects)
+        if mirrored is not None:
+            mrects = np.stack([last - rects[:, 2], rects[:, 1], last - rects[:, 0], rects[:, 3]], axis=1)
+            back = self._predict(mirrored, mrects)
+            back[..., 0] = last - back[..., 0]
+            back = back[:, list(MIRROR_68)]
+            if spread:
+                apart = np.linalg.norm(out - back, axis=-1).mean(axis=-1)
+            if self.flip_average:
+                out = 0.5 * (out + back)
         if spread:
             apart /= np.maximum(interocular_distance(out), 1e-9)
         return out, apart
@@ -240,4 +283,16 @@ class LandmarkDetector:
     __call__ = locate
 
     def __repr__(self) -> str:
-        return f"LandmarkDetector(flip_average={self.flip_average})" if self.flip_average else "LandmarkDetector()"
+        args = ["flip_average=True"] if self.flip_average else []
+        if self._requested is not None:
+            args.append(f"backend={self._requested!r}")
+        return f"LandmarkDetector({', '.join(args)})"
+
+
+def _native_module() -> Any:
+    """gazesel's compiled shape predictor module, or None when it is not built."""
+    try:
+        from . import _shape  # a compiled extension (typed Any through the package's __getattr__)
+    except ImportError:
+        return None
+    return _shape
