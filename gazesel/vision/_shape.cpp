@@ -26,8 +26,9 @@
 //     vector is added to the shape in tree order, in float32.
 // Where it differs from dlib is the order of memory accesses: per cascade it first walks all the
 // trees (their splits are small and stored compactly, 8 bytes each), then adds the leaves while
-// prefetching those several trees ahead, so the ~65 MB of leaves (far beyond any cache) stream in
-// parallel instead of one cache miss at a time. Prediction touches no Python object and runs
+// prefetching those several trees ahead, so the ~65 MB of leaves (far beyond any cache; kept in 2 MB
+// pages where Linux offers them, so that the reads do not miss the TLB too) stream in parallel
+// instead of one cache miss at a time. Prediction touches no Python object and runs
 // without the GIL.
 
 #define PY_SSIZE_T_CLEAN
@@ -46,6 +47,10 @@
 #include <string>
 #include <vector>
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
 // dlib's arithmetic has no fused multiply-adds (the dlib-bin wheel is built without them): keep the
 // compiler from contracting a * b + c here too, whatever -march the build uses.
 #if defined(__clang__)
@@ -57,7 +62,11 @@
 namespace {
 
 constexpr size_t kLeafAlign = 64;  // a cache line
-constexpr size_t kPrefetchAhead = 6;  // trees whose leaves are in flight while one is added
+constexpr size_t kHugePage = size_t(2) << 20;
+#ifndef GAZESEL_SHAPE_PREFETCH
+#define GAZESEL_SHAPE_PREFETCH 10
+#endif
+constexpr size_t kPrefetchAhead = GAZESEL_SHAPE_PREFETCH;  // trees whose leaves are in flight while one is added
 constexpr uint64_t kMaxFeatures = 65535;  // split indices are stored as uint16
 
 // ------------------------------------------------------------------------------------------
@@ -294,9 +303,15 @@ void parse_model(const unsigned char* data, size_t size, Model* m) {
         }
     }
 
-    const size_t bytes = (leaves.size() * sizeof(float) + kLeafAlign - 1) / kLeafAlign * kLeafAlign;
-    m->leaves.data = static_cast<float*>(std::aligned_alloc(kLeafAlign, bytes ? bytes : kLeafAlign));
+    // The leaves in 2 MB pages where the kernel offers them (Linux transparent huge pages): the
+    // prediction reads one leaf in each of thousands of places, and with 4 kB pages nearly every
+    // read would also miss the TLB.
+    const size_t bytes = (leaves.size() * sizeof(float) + kHugePage - 1) / kHugePage * kHugePage;
+    m->leaves.data = static_cast<float*>(std::aligned_alloc(kHugePage, bytes ? bytes : kHugePage));
     if (!m->leaves.data) throw std::bad_alloc();
+#ifdef MADV_HUGEPAGE
+    madvise(m->leaves.data, bytes ? bytes : kHugePage, MADV_HUGEPAGE);  // advice only: failure changes nothing
+#endif
     if (!leaves.empty()) std::memcpy(m->leaves.data, leaves.data(), leaves.size() * sizeof(float));
 }
 
