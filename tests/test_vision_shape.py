@@ -136,7 +136,7 @@ def test_dlib_points_exactly_on_every_detected_face(predictors, faces):
         total += got.shape[0] * 68
         worst = max(worst, float(np.abs(got - want).max()))
     assert total >= 20 * 68
-    # measured: every point identical (e.g. 2312 of 2312 on the 34 faces here); not a tolerance
+    # measured: every point identical (2652 of 2652 on the 39 faces of these 22 photos); no tolerance
     assert (same, worst) == (total, 0.0)
 
 
