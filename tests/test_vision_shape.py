@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import struct
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -183,6 +184,32 @@ def test_boxes_in_one_call_equal_boxes_one_by_one_and_threads_agree(predictors, 
         t.join(timeout=60)
     assert len(results) == 3 and all(np.array_equal(r, alone) for r in results)
     assert native.predict(rgb, np.zeros((0, 4), np.int64)).shape == (0, 68, 2)
+
+
+def test_prediction_releases_the_gil(predictors):
+    """Another Python thread runs while predict works: main-thread ticks land in the middle third
+    of the predict call (with the GIL held, none could: only before the call, in one switch
+    interval at most). Not a timing target: whether the thread runs at all."""
+    native, _ = predictors
+    rgb = np.random.default_rng(0).integers(0, 256, (200, 200, 3), dtype=np.uint8)
+    rects = np.tile([[20, 20, 120, 120]], (1500, 1))
+    window: list[float] = []
+
+    def work() -> None:
+        window.append(time.perf_counter())
+        native.predict(rgb, rects)
+        window.append(time.perf_counter())
+
+    ticks = []
+    t = threading.Thread(target=work)
+    t.start()
+    while t.is_alive():
+        ticks.append(time.perf_counter())
+    t.join()
+    start, end = window
+    third = (end - start) / 3
+    assert end - start > 0.1  # long enough to tell (about 1 s)
+    assert any(start + third < x < end - third for x in ticks)
 
 
 @pytest.mark.data
