@@ -47,8 +47,11 @@
 #include <string>
 #include <vector>
 
-#if defined(__linux__)
+#if defined(__unix__) || defined(__APPLE__)
+#include <fcntl.h>
 #include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
 #endif
 
 // dlib's arithmetic has no fused multiply-adds (the dlib-bin wheel is built without them): keep the
@@ -139,8 +142,8 @@ public:
         return static_cast<size_t>(n);
     }
 
-    // A matrix<float,0,1>: returns its number of rows, its entries appended to `out`.
-    size_t column(const char* name, std::vector<float>* out) {
+    // The dimensions of a matrix<float,0,1>: its number of rows (its entries follow).
+    size_t column_rows(const char* name) {
         const int64_t nr = signed_int(name, 8, -(INT64_C(1) << 40), INT64_C(1) << 40);
         const int64_t nc = signed_int(name, 8, -(INT64_C(1) << 40), INT64_C(1) << 40);
         const int64_t r = nr < 0 ? -nr : nr, c = nc < 0 ? -nc : nc;
@@ -148,8 +151,14 @@ public:
                                                 ", got " + std::to_string(r) + " x " + std::to_string(c));
         if (static_cast<uint64_t>(r) > remaining() / 4) fail(std::string("size of ") + name +
                                                             " exceeds what the rest of the file can hold");
-        for (int64_t i = 0; i < r; ++i) out->push_back(real(name));
         return static_cast<size_t>(r);
+    }
+
+    // A matrix<float,0,1>: returns its number of rows, its entries appended to `out`.
+    size_t column(const char* name, std::vector<float>* out) {
+        const size_t r = column_rows(name);
+        for (size_t i = 0; i < r; ++i) out->push_back(real(name));
+        return r;
     }
 
 private:
@@ -221,8 +230,18 @@ void parse_model(const unsigned char* data, size_t size, Model* m) {
         if (!(s > 0)) in.fail("initial_shape has all its points at one place");
     }
 
-    // forests: the leaves are gathered in one vector first (their count is known only at the end)
-    std::vector<float> leaves;
+    // The leaves go straight into their buffer, sized by how many leaves the file could hold at
+    // most (a serialized leaf takes at least 4 bytes per entry and 4 for its dimensions); only the
+    // pages written take memory. They are in 2 MB pages where the kernel offers them (Linux
+    // transparent huge pages): the prediction reads one leaf in each of thousands of places, and
+    // with 4 kB pages nearly every read would also miss the TLB.
+    const size_t max_leaves = size / (4 * m->dim + 4);
+    const size_t bytes = std::max((max_leaves * m->stride * sizeof(float) + kHugePage - 1) / kHugePage, size_t(1)) * kHugePage;
+    m->leaves.data = static_cast<float*>(std::aligned_alloc(kHugePage, bytes));
+    if (!m->leaves.data) throw std::bad_alloc();
+#ifdef MADV_HUGEPAGE
+    madvise(m->leaves.data, bytes, MADV_HUGEPAGE);  // advice only: failure changes nothing
+#endif
     const size_t num_cascades = in.size("forests", 1);
     m->cascades.resize(num_cascades);
     for (size_t c = 0; c < num_cascades; ++c) {
@@ -248,10 +267,13 @@ void parse_model(const unsigned char* data, size_t size, Model* m) {
                         " leaves (expected " + std::to_string(tree.num_splits + 1) + ")");
             tree.first_leaf = m->num_leaves * m->stride;
             for (size_t l = 0; l < num_leaf; ++l) {
-                const size_t rows = in.column("a leaf value", &leaves);
+                const size_t rows = in.column_rows("a leaf value");
                 if (rows != m->dim)
                     in.fail("a leaf value has " + std::to_string(rows) + " entries (expected " + std::to_string(m->dim) + ")");
-                leaves.resize(leaves.size() + (m->stride - m->dim), 0.0f);
+                if (m->num_leaves >= max_leaves) in.fail("more leaves than the file can hold");  // (cannot happen)
+                float* dst = m->leaves.data + m->num_leaves * m->stride;
+                for (size_t k = 0; k < m->dim; ++k) dst[k] = in.real("a leaf value");
+                std::fill(dst + m->dim, dst + m->stride, 0.0f);
                 ++m->num_leaves;
             }
             m->trees.push_back(tree);
@@ -302,17 +324,6 @@ void parse_model(const unsigned char* data, size_t size, Model* m) {
             }
         }
     }
-
-    // The leaves in 2 MB pages where the kernel offers them (Linux transparent huge pages): the
-    // prediction reads one leaf in each of thousands of places, and with 4 kB pages nearly every
-    // read would also miss the TLB.
-    const size_t bytes = (leaves.size() * sizeof(float) + kHugePage - 1) / kHugePage * kHugePage;
-    m->leaves.data = static_cast<float*>(std::aligned_alloc(kHugePage, bytes ? bytes : kHugePage));
-    if (!m->leaves.data) throw std::bad_alloc();
-#ifdef MADV_HUGEPAGE
-    madvise(m->leaves.data, bytes ? bytes : kHugePage, MADV_HUGEPAGE);  // advice only: failure changes nothing
-#endif
-    if (!leaves.empty()) std::memcpy(m->leaves.data, leaves.data(), leaves.size() * sizeof(float));
 }
 
 // ------------------------------------------------------------------------------------------
@@ -426,23 +437,68 @@ void predictor_dealloc(PyObject* self) {
     Py_DECREF(type);  // a heap type: its instances hold a reference to it
 }
 
-bool read_file(const char* path, std::vector<unsigned char>* bytes, std::string* error) {
-    FILE* f = std::fopen(path, "rb");
-    if (!f) {
-        *error = std::strerror(errno);
-        return false;
+// A model file's bytes: mapped read-only where POSIX allows (the page cache, no copy), else read.
+class FileBytes {
+public:
+    ~FileBytes() {
+#if defined(__unix__) || defined(__APPLE__)
+        if (map_) munmap(map_, size_);
+#endif
     }
-    bool ok = std::fseek(f, 0, SEEK_END) == 0;
-    const long size = ok ? std::ftell(f) : -1;
-    ok = ok && size >= 0 && std::fseek(f, 0, SEEK_SET) == 0;
-    if (ok) {
-        bytes->resize(static_cast<size_t>(size));
-        ok = size == 0 || std::fread(bytes->data(), 1, static_cast<size_t>(size), f) == static_cast<size_t>(size);
+
+    bool open(const char* path, std::string* error) {
+#if defined(__unix__) || defined(__APPLE__)
+        const int fd = ::open(path, O_RDONLY | O_CLOEXEC);
+        if (fd < 0) {
+            *error = std::strerror(errno);
+            return false;
+        }
+        struct stat st;
+        bool ok = fstat(fd, &st) == 0;
+        if (ok && !S_ISREG(st.st_mode)) {
+            *error = "not a regular file";
+            ok = false;
+        } else if (!ok) {
+            *error = std::strerror(errno);
+        } else if (st.st_size > 0) {
+            size_ = static_cast<size_t>(st.st_size);
+            void* p = mmap(nullptr, size_, PROT_READ, MAP_PRIVATE, fd, 0);
+            if (p == MAP_FAILED) {
+                *error = std::strerror(errno);
+                size_ = 0;
+                ok = false;
+            } else {
+                map_ = p;
+                madvise(map_, size_, MADV_SEQUENTIAL);
+            }
+        }
+        ::close(fd);
+        return ok;
+#else
+        FILE* f = std::fopen(path, "rb");
+        if (!f) {
+            *error = std::strerror(errno);
+            return false;
+        }
+        unsigned char chunk[1 << 16];
+        size_t got;
+        while ((got = std::fread(chunk, 1, sizeof chunk, f)) > 0) buf_.insert(buf_.end(), chunk, chunk + got);
+        const bool ok = !std::ferror(f);
+        if (!ok) *error = "could not read the file";
+        std::fclose(f);
+        size_ = buf_.size();
+        return ok;
+#endif
     }
-    if (!ok) *error = "could not read the file";
-    std::fclose(f);
-    return ok;
-}
+
+    const unsigned char* data() const { return map_ ? static_cast<const unsigned char*>(map_) : buf_.data(); }
+    size_t size() const { return size_; }
+
+private:
+    void* map_ = nullptr;
+    size_t size_ = 0;
+    std::vector<unsigned char> buf_;
+};
 
 int predictor_init(PyObject* self, PyObject* args, PyObject* kwds) {
     static const char* kwlist[] = {"path", nullptr};
@@ -458,8 +514,8 @@ int predictor_init(PyObject* self, PyObject* args, PyObject* kwds) {
     bool no_memory = false;
     Py_BEGIN_ALLOW_THREADS
     try {
-        std::vector<unsigned char> bytes;
-        if (read_file(path.c_str(), &bytes, &io_error)) {
+        FileBytes bytes;
+        if (bytes.open(path.c_str(), &io_error)) {
             model = new Model();
             try {
                 parse_model(bytes.data(), bytes.size(), model);
