@@ -179,6 +179,12 @@ class Method:
 
         return FaceTracker(identities, self.tracker, smoothing=self.smoothing)
 
+    def for_file(self) -> Method:
+        """This method for frames read from a video file (faster than a camera):
+        :meth:`~gazesel.vision.pipeline.PerceptionConfig.for_file` applied to its perception."""
+        perception = self.perception.for_file()
+        return self if perception is self.perception else self.replace(perception=perception)
+
     def build_perception(self, camera: Any = None, gallery: Any = None, **components: Any) -> Any:
         """A :class:`~gazesel.vision.pipeline.Perception` with this method's perception, tracker
         and smoothing (``components``: the backends to replace, e.g. ``detector=``)."""
@@ -321,7 +327,8 @@ GAZESEL = Method("gazesel")
 
 PAPER = Method(
     "paper",
-    perception=PerceptionConfig(detect_every=1, reverify_every=1, max_reverify_per_frame=10**9, reverify_jump=None),
+    perception=PerceptionConfig(detect_every=1, reverify_every=1, max_reverify_per_frame=10**9, reverify_jump=None,
+                                follow="detect", workers=0),
     tracker=TrackerConfig(max_size_ratio=math.inf, window=5, remove_after=3, min_identity_confidence=0.0,
                           identity_hysteresis=0.0, ego_motion=False),
     smoothing=None,

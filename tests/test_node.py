@@ -125,7 +125,7 @@ class Fleet:
             self.nodes[r] = node
             cam = StandInCamera(world, self.sims[r])
             parts = {} if method is None else dict(tracker=method.tracker, smoothing=method.smoothing)
-            perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1), detector=cam,
+            perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1, workers=0), detector=cam,
                                     roi_detector=cam, landmarks=cam, headpose=cam, embedder=cam, **parts)
             controller = None if method is None else method.build_controller()
             fb = SelectionFeedback(self.sims[r], speaker=Speaker("silent"), controller=controller) if feedback else None
@@ -302,8 +302,8 @@ def test_without_its_own_pose_the_robot_reports_nothing_tracked_and_stands_still
     node = RobotNode("robot_0", bus.robot("lab", "robot_0"), fleet="lab", clock=lambda: 0.0)
     node.open()
     cam = StandInCamera(world, sim)
-    perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1), detector=cam, roi_detector=cam,
-                            landmarks=cam, headpose=cam, embedder=cam)
+    perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1, workers=0), detector=cam,
+                            roi_detector=cam, landmarks=cam, headpose=cam, embedder=cam)
     loop = RobotLoop(node, perception, StaticPoseSource({"robot_1": (1, 1, 0)}), robots=["robot_0", "robot_1"],
                      feedback=SelectionFeedback(sim, speaker=Speaker("silent")), clock=lambda: 0.0)
     for _ in range(8):

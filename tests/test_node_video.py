@@ -49,7 +49,7 @@ def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approac
     from gazesel.hw.pose import SimPoseSource, StaticPoseSource
     from gazesel.hw.twin import SimRobot
     from gazesel.vision.camera import PinholeCamera
-    from gazesel.vision.pipeline import Perception
+    from gazesel.vision.pipeline import Perception, PerceptionConfig
 
     gallery, emb = gallery_and_embedder
     frames = CaptureFrames(_need(VIDEO), max_frames=80)
@@ -72,7 +72,10 @@ def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approac
     # this robot's pose from the simulation, robot_1's from a static file
     poses = FleetPoseSource(SimPoseSource({"robot_0": sim}), StaticPoseSource({"robot_1": (0.0, 1.5, -math.pi / 2)}))
     speaker = Speaker("silent")
-    loop = RobotLoop(node, Perception(PinholeCamera.from_fov(w, h, math.radians(60)), gallery, embedder=emb),
+    # in process (workers=0): the frames go by the test's own clock, each with its own answer
+    perception = Perception(PinholeCamera.from_fov(w, h, math.radians(60)), gallery, PerceptionConfig(workers=0),
+                            embedder=emb)
+    loop = RobotLoop(node, perception,
                      poses, robots=["robot_0", "robot_1"], feedback=SelectionFeedback(sim, speaker=speaker),
                      sim=sim, clock=clock)
     steps = []

@@ -120,10 +120,16 @@ def frame_with(*faces, size=(480, 640)):
     return img
 
 
+def in_process(**kw):
+    """gazesel's perception with these fields changed, in this process (``workers=0``, deterministic)
+    and following faces by region detection (the fakes' landmarks cannot refit a box)."""
+    return PerceptionConfig(workers=0, follow="detect", **kw)
+
+
 def make(config=None, camera=None, **kw):
     det, roi, emb = SquareDetector(), SquareDetector(), Embedder()
     p = Perception(
-        camera=camera, gallery=Gallery(), config=config or PerceptionConfig(),
+        camera=camera, gallery=Gallery(), config=config or in_process(),
         detector=det, roi_detector=roi, landmarks=Landmarks(), headpose=HeadPose(), embedder=emb, **kw,
     )
     return p, det, roi, emb
@@ -145,7 +151,7 @@ def test_the_paper_configuration_detects_and_embeds_every_face_every_frame():
 
 @pytest.mark.parametrize("tracking, window", [({}, 15), (PAPER_TRACKING, 5)], ids=["default", "paper-tracker"])
 def test_default_redetects_in_regions_and_embeds_only_while_windows_fill(tracking, window):
-    cfg = PerceptionConfig(detect_every=10, reverify_every=0)
+    cfg = in_process(detect_every=10, reverify_every=0)
     p, det, roi, emb = make(cfg, **tracking)
     assert p.tracker.config.window == window
     embedded = []
@@ -166,7 +172,7 @@ def test_default_redetects_in_regions_and_embeds_only_while_windows_fill(trackin
 
 
 def test_periodic_reverification_is_spread_one_face_per_frame():
-    cfg = PerceptionConfig(detect_every=1000, reverify_every=10, reverify_jump=None)
+    cfg = in_process(detect_every=1000, reverify_every=10, reverify_jump=None)
     p, det, roi, emb = make(cfg, **PAPER_TRACKING)
     embedded = [p.process(frame_with(*THREE)).embedded for _ in range(30)]
     assert embedded[:5] == [3] * 5
@@ -176,7 +182,7 @@ def test_periodic_reverification_is_spread_one_face_per_frame():
 
 
 def test_a_jump_triggers_an_embedding_at_once():
-    cfg = PerceptionConfig(detect_every=1, reverify_every=0, reverify_jump=0.5)
+    cfg = in_process(detect_every=1, reverify_every=0, reverify_jump=0.5)
     p, *_ = make(cfg, **PAPER_TRACKING)  # the window of 5 is full after 5 frames
     for _ in range(6):
         p.process(frame_with(("Mary", 200, 200, 60)))
@@ -185,7 +191,7 @@ def test_a_jump_triggers_an_embedding_at_once():
 
 
 def test_a_new_person_is_found_at_the_next_full_detection():
-    p, *_ = make(PerceptionConfig(detect_every=4), **PAPER_TRACKING)  # any vote names a track
+    p, *_ = make(in_process(detect_every=4), **PAPER_TRACKING)  # any vote names a track
     for _ in range(3):
         out = p.process(frame_with(("Mary", 150, 200, 60)))
     out = p.process(frame_with(("Mary", 150, 200, 60), ("Bill", 450, 200, 60)))  # frame 3: regions only
@@ -196,7 +202,7 @@ def test_a_new_person_is_found_at_the_next_full_detection():
 
 
 def test_a_frame_without_tracks_always_gets_a_full_detection():
-    p, det, roi, _ = make(PerceptionConfig(detect_every=100))
+    p, det, roi, _ = make(in_process(detect_every=100))
     for _ in range(3):
         assert p.process(frame_with()).full_detection
     assert len(det.calls) == 3 and roi.calls == []
@@ -205,11 +211,11 @@ def test_a_frame_without_tracks_always_gets_a_full_detection():
 def test_confidences_mode_and_unknown_faces():
     # the stranger's grey level (120) is 30 from Bill's: confidence 0.4, below min_confidence
     # the paper's tracker: any evidence names a track (gazesel's needs a window sum above 2)
-    p, *_ = make(PerceptionConfig(identity_mode="confidences"), **PAPER_TRACKING)
+    p, *_ = make(in_process(identity_mode="confidences"), **PAPER_TRACKING)
     for _ in range(5):
         out = p.process(frame_with(("Mary", 150, 200, 60), ("Stranger", 450, 200, 60)))
     assert [(x.identity, round(x.confidence, 3)) for x in out.faces] == [("Mary", 1.0), (None, 0.0)]
-    p, *_ = make(PerceptionConfig(identity_mode="confidences", min_confidence=0.3), **PAPER_TRACKING)
+    p, *_ = make(in_process(identity_mode="confidences", min_confidence=0.3), **PAPER_TRACKING)
     for _ in range(5):
         out = p.process(frame_with(("Mary", 150, 200, 60), ("Stranger", 450, 200, 60)))
     assert [(x.identity, round(x.confidence, 3)) for x in out.faces] == [("Mary", 1.0), ("Bill", 0.4)]
@@ -263,7 +269,8 @@ def test_json_lines_have_the_documented_form():
 
 
 def test_without_gallery_or_camera_faces_are_tracked_only():
-    p = Perception(camera=None, gallery=None, detector=SquareDetector(), roi_detector=SquareDetector())
+    p = Perception(camera=None, gallery=None, detector=SquareDetector(), roi_detector=SquareDetector(),
+                   config=in_process())
     out = p.process(frame_with(("Mary", 150, 200, 60)))
     assert p.identities == () and out.faces[0].identity is None and out.faces[0].theta is None
     assert out.scores is None
@@ -277,6 +284,8 @@ def test_the_default_tracker_is_gazesels_and_the_paper_pipeline_is_explicit():
     assert isinstance(p.tracker.filter_factory, KalmanFilterFactory)
     assert p.tracker.filter_factory.config == SmoothingConfig()
     assert PerceptionConfig().detect_every == 10 and PerceptionConfig().reverify_every > 0
+    assert (PerceptionConfig().workers, PerceptionConfig().follow) == (2, "refit")  # a camera's every frame
+    assert (PAPER.perception.workers, PAPER.perception.follow) == (0, "detect")  # the paper: every frame in order
     p, *_ = make(PAPER.perception, **PAPER_TRACKING)
     assert p.tracker.config == PAPER.tracker and PAPER.tracker.max_size_ratio == math.inf
     assert isinstance(p.tracker.filter_factory, NoFilterFactory)
@@ -285,7 +294,7 @@ def test_the_default_tracker_is_gazesels_and_the_paper_pipeline_is_explicit():
 
 
 def test_tracker_configuration_and_smoothing_pass_through():
-    p, *_ = make(PerceptionConfig(), tracker=TrackerConfig(confirm_after=2), filter_factory=KalmanFilterFactory())
+    p, *_ = make(in_process(), tracker=TrackerConfig(confirm_after=2), filter_factory=KalmanFilterFactory())
     p.process(frame_with(("Mary", 150, 200, 60)), robot_pose=(0, 0, 0))
     out = p.process(frame_with(("Mary", 150, 200, 60)), robot_pose=(0, 0, 0))
     assert out.faces[0].confirmed and isinstance(p.tracker.filter_factory, KalmanFilterFactory)
@@ -322,7 +331,7 @@ def test_the_robots_turn_moves_the_tracks_with_ego_motion(tracking, tracks):
     from gazesel.vision import PinholeCamera
 
     camera = PinholeCamera.from_fov(640, 480, math.radians(60.0))
-    p, *_ = make(PerceptionConfig(detect_every=1), camera, **tracking)
+    p, *_ = make(in_process(detect_every=1), camera, **tracking)
     bearing = math.radians(20.0)
     for k in range(6):
         yaw = 0.14 * k
@@ -331,7 +340,7 @@ def test_the_robots_turn_moves_the_tracks_with_ego_motion(tracking, tracks):
         assert len(out.faces) == 1
     assert [f.track for f in out.faces] == tracks
     # without a camera (no focal length) nothing is moved, whatever the config says
-    p, *_ = make(PerceptionConfig(detect_every=1))
+    p, *_ = make(in_process(detect_every=1))
     for k in range(6):
         u = 320.0 - 554.0 * math.tan(bearing - 0.14 * k)
         out = p.process(frame_with(("Mary", u, 240, 60)), robot_pose=(0.0, 0.0, 0.14 * k))
@@ -404,14 +413,14 @@ def _swap_run(cfg, n):
 
 
 def test_a_disputed_identity_is_reverified_until_it_is_corrected():
-    cfg = PerceptionConfig(detect_every=1000, reverify_every=10, reverify_jump=None)
+    cfg = in_process(detect_every=1000, reverify_every=10, reverify_jump=None)
     held = _swap_run(cfg, 22)
     assert held[6] == ("Mary", "Bill") and held[13] == ("Mary", "Bill")  # nothing checked yet
     # frame 14 re-verifies track 0 (both overdue, one per frame), frame 15 track 1; the
     # disagreeing tracks are then embedded every frame until their windows outvote the past
     fixed = next(f for f in range(14, 22) if held[f] == ("Bill", "Mary"))
     assert fixed <= 14 + 5 and all(h == ("Bill", "Mary") for h in held[fixed:])
-    slow = _swap_run(PerceptionConfig(detect_every=1000, reverify_every=10, reverify_jump=None,
+    slow = _swap_run(in_process(detect_every=1000, reverify_every=10, reverify_jump=None,
                                       reverify_disputed=False), 22)
     assert slow[21] == ("Mary", "Bill")  # one vote per 10 frames cannot outvote a full window
 
@@ -431,9 +440,9 @@ def _occlusion_run(cfg):
 
 
 def test_a_face_coming_out_from_behind_another_is_found_in_the_widened_region():
-    cfg = PerceptionConfig(detect_every=1000)
+    cfg = in_process(detect_every=1000)
     counts, out = _occlusion_run(cfg)
     assert counts == [2] * 5 + [1, 1, 1, 2]  # hidden in frames 5-7, found again in frame 8
     assert not out.full_detection and sorted(x.identity for x in out.faces) == ["Bill", "Mary"]
-    counts, _ = _occlusion_run(PerceptionConfig(detect_every=1000, occluder_roi_scale=None))
+    counts, _ = _occlusion_run(in_process(detect_every=1000, occluder_roi_scale=None))
     assert counts == [2] * 5 + [1, 1, 1, 1]  # only the next full-frame detection would find Bill

@@ -80,20 +80,37 @@ def test_box_from_landmarks_takes_batches_and_rejects_bad_shapes():
     ("worker_nice", 20, "worker_nice: expected a niceness increment"),
     ("refit_check_scale", 0.9, "refit_check_scale: expected a number >= 1"),
     ("refit_check_threshold", math.nan, "refit_check_threshold: expected a finite number"),
-    ("first_wait", -1.0, "first_wait: expected a non-negative"),
+    ("file_wait", -1.0, "file_wait: expected a non-negative"),
 ])
 def test_config_rejects_bad_values_naming_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):
         PerceptionConfig(**{field: value})
 
 
-def test_refit_needs_landmarks():
-    class Nothing:
-        def detect(self, image, roi=None):
-            raise AssertionError("not called")
+def test_without_landmarks_refit_follows_faces_by_region_detection():
+    """Nothing to refit without a camera, gallery or landmarks component: the regions are re-detected."""
+    from gazesel.vision.detect import Detections
 
-    with pytest.raises(ValueError, match="follow='refit'"):
-        Perception(None, None, PerceptionConfig(follow="refit"), detector=Nothing(), roi_detector=Nothing())
+    class Square:
+        def __init__(self) -> None:
+            self.calls: list[tuple[int, ...]] = []
+
+        def detect(self, image, roi=None):
+            self.calls.append(image.shape[:2])
+            ys, xs = np.nonzero(image[:, :, 0] > 100)
+            if not len(xs):
+                return Detections(np.zeros((0, 4)), np.zeros(0))
+            return Detections(np.array([[xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]], float), np.ones(1))
+
+    img = np.zeros((240, 320, 3), np.uint8)
+    img[100:140, 150:190] = 200
+    full, roi = Square(), Square()
+    p = Perception(None, None, PerceptionConfig(follow="refit", workers=0, roi_face_px=None), detector=full,
+                   roi_detector=roi)
+    assert p.landmarks is None
+    boxes = [p.process(img).faces[0].box for _ in range(3)]
+    assert full.calls[0] == (240, 320) and len(roi.calls) >= 2  # frames 1 and 2 re-detected their region
+    assert all(np.allclose(b, [150, 100, 190, 140]) for b in boxes)
 
 
 def test_workers_reject_bad_arguments():
@@ -240,7 +257,7 @@ def test_following_by_landmarks_scores_like_region_detection(world, face_px):
     frames = list(bench.render(actors, bg, 80))
     scores = {}
     for follow in ("detect", "refit"):
-        p = Perception(_camera(), gallery, PerceptionConfig(follow=follow), embedder=embedder)
+        p = Perception(_camera(), gallery, PerceptionConfig(follow=follow, workers=0), embedder=embedder)
         scores[follow] = bench.evaluate(p, iter(frames))
     for s in scores.values():
         assert s.switches == 0 and s.fragments == 0 and s.false_faces == 0
@@ -257,7 +274,7 @@ def test_the_worker_variant_finds_the_same_tracks_on_a_recorded_sequence(world):
     frames = [img for img, _ in bench.render(actors, bg, 60)]
     found = {}
     for workers in (0, 1):
-        p = Perception(_camera(), gallery, PerceptionConfig(follow="refit", workers=workers, first_wait=5.0),
+        p = Perception(_camera(), gallery, PerceptionConfig(follow="refit", workers=workers, file_wait=5.0),
                        embedder=embedder)
         pids: tuple[int, ...] = ()
         with p:

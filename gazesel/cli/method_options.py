@@ -13,7 +13,8 @@ from typing import Any
 
 from ._common import CommandError
 
-__all__ = ["add_method_arguments", "method_from_args", "print_and_exit"]
+__all__ = ["add_method_arguments", "add_perception_arguments", "apply_perception_arguments", "method_from_args",
+           "print_and_exit"]
 
 
 def add_method_arguments(parser: Any) -> None:
@@ -23,6 +24,35 @@ def add_method_arguments(parser: Any) -> None:
                              "(.json/.toml, see gazesel.methods); the flags below override its fields")
     parser.add_argument("--print-method", action="store_true",
                         help="print the effective method (after the flags) as one JSON object and exit")
+
+
+def add_perception_arguments(parser: Any) -> None:
+    """Add ``--detect-every``, ``--workers`` and ``--follow`` (the perception's run-time choices)."""
+    parser.add_argument("--detect-every", type=int, default=None, metavar="N",
+                        help="with --workers 0: a full-frame detection every N frames (default: the method's, 10 "
+                             "for gazesel's, 1 for the paper's); with workers the search runs whenever its worker is "
+                             "free")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="worker processes for the full-frame search and the embeddings, so that no frame waits "
+                             "for them (default: the method's, 2 for gazesel's); 0: everything in this process, in "
+                             "order, each frame holding its own search and embeddings (deterministic; for "
+                             "frame-exact offline runs, see docs/performance.md)")
+    parser.add_argument("--follow", choices=("detect", "refit"), default=None,
+                        help="follow a face between searches by refitting its landmarks (gazesel's) or by "
+                             "re-detecting it in its region every frame (default: the method's)")
+
+
+def apply_perception_arguments(args: argparse.Namespace, method: Any) -> Any:
+    """``method`` with ``--detect-every``, ``--workers`` and ``--follow`` applied (clear errors for bad values)."""
+    from dataclasses import replace
+
+    if args.detect_every is not None and args.detect_every < 1:
+        raise CommandError(f"--detect-every: expected a positive number, got {args.detect_every}")
+    if args.workers is not None and not 0 <= args.workers <= 16:
+        raise CommandError(f"--workers: expected a number of worker processes in 0..16, got {args.workers}")
+    changes = {k: v for k, v in (("detect_every", args.detect_every), ("workers", args.workers),
+                                 ("follow", args.follow)) if v is not None}
+    return method.replace(perception=replace(method.perception, **changes)) if changes else method
 
 
 def method_from_args(args: argparse.Namespace) -> Any:

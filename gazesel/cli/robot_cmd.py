@@ -37,7 +37,7 @@ def _hw_cli() -> Any:
 
 
 def register(sub: Any) -> None:
-    from .method_options import add_method_arguments
+    from .method_options import add_method_arguments, add_perception_arguments
     from .serve_cmd import add_zenoh_arguments
 
     p = sub.add_parser(
@@ -92,8 +92,7 @@ def register(sub: Any) -> None:
     v.add_argument("--calibration", metavar="CALIB", help="camera calibration file (OpenCV YAML/JSON)")
     v.add_argument("--hfov-deg", type=float, default=60.0, metavar="DEG",
                    help="horizontal field of view without --calibration (default: %(default)g)")
-    v.add_argument("--detect-every", type=int, default=None, metavar="N",
-                   help="full-frame face detection every N frames (default: the library's)")
+    add_perception_arguments(v)
     v.add_argument("--speak", action=argparse.BooleanOptionalAction, default=None,
                    help="say the selecting person's name (default: on with a --driver, off without)")
     r = p.add_argument_group("ROS 2 output (--camera / --video; the 'ros2' extra; see docs/ros2.md)")
@@ -223,16 +222,11 @@ def _connect_driver(driver: Any, args: argparse.Namespace) -> None:
 
 
 def effective_method(args: argparse.Namespace) -> Any:
-    """``--method`` with this command's flags applied (``--detect-every``, the approach options)."""
-    from dataclasses import replace
+    """``--method`` with this command's flags applied (``--detect-every``, ``--workers``, ``--follow``, the
+    approach options)."""
+    from .method_options import apply_perception_arguments, method_from_args
 
-    from .method_options import method_from_args
-
-    method = method_from_args(args)
-    if args.detect_every is not None:
-        if args.detect_every < 1:
-            raise CommandError(f"--detect-every: expected a positive number, got {args.detect_every}")
-        method = method.replace(perception=replace(method.perception, detect_every=args.detect_every))
+    method = apply_perception_arguments(args, method_from_args(args))
     hw = _hw_cli()
     if hw is not None and hasattr(hw, "approach_config") and hasattr(args, "stop_distance"):
         # every approach number is checked before any connection is waited for, also with
@@ -457,7 +451,7 @@ def _run_perception(args: argparse.Namespace) -> int:
     stop = threading.Event()
     restore = install_stop_handlers(stop)
     transport = ZenohTransport(config)
-    poses = node = publisher = None
+    poses = node = publisher = perception = None
     ros_dp = rep = None
     steps = [0]
     try:
@@ -479,7 +473,15 @@ def _run_perception(args: argparse.Namespace) -> int:
                 camera.check_image(np.zeros((h, w, 3), dtype=np.uint8), flag)
             except ValueError as exc:
                 raise CommandError(f"--calibration: {exc}") from None
+        if args.video is not None and rate == 0:
+            method = method.for_file()  # unpaced: read faster than a camera (paced, it is one)
         perception = method.build_perception(camera, gallery)
+        from ..vision.workers import WorkerError
+
+        try:
+            perception.start()  # the workers load their models before the first frame
+        except WorkerError as exc:
+            raise CommandError(f"{flag}: the perception workers did not start: {exc}", 1) from None
 
         _connect_driver(driver, args)
         if not _open_transport(transport, args, stop):
@@ -546,6 +548,8 @@ def _run_perception(args: argparse.Namespace) -> int:
         for upd in node.poll(0.2):
             print(_format(args.id, upd, args.json), flush=True)
     finally:
+        if perception is not None:
+            perception.close()
         if node is not None:
             node.close()
         if rep is not None:

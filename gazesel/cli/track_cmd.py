@@ -14,7 +14,7 @@ from ._common import CommandError
 
 
 def register(sub: Any) -> None:
-    from .method_options import add_method_arguments
+    from .method_options import add_method_arguments, add_perception_arguments
 
     p = sub.add_parser(
         "track",
@@ -40,16 +40,7 @@ def register(sub: Any) -> None:
     p.add_argument("--hfov-deg", type=float, default=60.0, metavar="DEG",
                    help="horizontal field of view when no --camera is given (default: %(default)g, a typical webcam)")
     add_method_arguments(p)
-    p.add_argument("--detect-every", type=int, default=None, metavar="N",
-                   help="full-frame detection every N frames, in this process (default: the method's, 10 for "
-                        "gazesel's, 1 for the paper's; with workers the search runs whenever its worker is free)")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes for the full-frame search and the embeddings, so that no frame waits for "
-                        "them (e.g. 2; faster, but new faces and their identities come some frames later, see "
-                        "docs/performance.md); default: the method's, 0: everything in this process, in order")
-    p.add_argument("--follow", choices=("detect", "refit"), default=None,
-                   help="follow a face between searches by re-detecting it in its region every frame (the "
-                        "method's default) or by refitting its landmarks (with --workers, the faster choice)")
+    add_perception_arguments(p)
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N frames")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -106,18 +97,9 @@ def _open(cv2: Any, source: str) -> tuple[Any, bool]:
 
 def effective_method(args: argparse.Namespace) -> Any:
     """``--method`` with ``--detect-every``, ``--workers`` and ``--follow`` applied."""
-    from dataclasses import replace
+    from .method_options import apply_perception_arguments, method_from_args
 
-    from .method_options import method_from_args
-
-    method = method_from_args(args)
-    if args.detect_every is not None and args.detect_every < 1:
-        raise CommandError(f"--detect-every: expected a positive number, got {args.detect_every}")
-    if args.workers is not None and not 0 <= args.workers <= 16:
-        raise CommandError(f"--workers: expected a number of worker processes in 0..16, got {args.workers}")
-    changes = {k: v for k, v in (("detect_every", args.detect_every), ("workers", args.workers),
-                                 ("follow", args.follow)) if v is not None}
-    return method.replace(perception=replace(method.perception, **changes)) if changes else method
+    return apply_perception_arguments(args, method_from_args(args))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -166,11 +148,8 @@ def run(args: argparse.Namespace) -> int:
                 camera.check_image(frame, "VIDEO_OR_CAMERA_INDEX")
             except ValueError as exc:
                 raise CommandError(f"--calibration: {exc}") from None
-        from dataclasses import replace
-
-        if method.perception.workers and not is_camera and method.perception.first_wait == 0.0:
-            # a file is read faster than a camera: its frames wait for the first search and first embeddings
-            method = method.replace(perception=replace(method.perception, first_wait=1.0))
+        if not is_camera:
+            method = method.for_file()  # read faster than a camera: wait for the first search and embeddings
         perception = method.build_perception(camera, gallery)
         from ..vision.workers import WorkerError
 

@@ -113,33 +113,42 @@ class PerceptionConfig:
     * ``min_confidence`` — with ``"confidences"``, a gallery confidence at or below this
       counts as 0 (0.5: the gallery's own acceptance), so a stranger's faint similarity to
       everyone never earns them a leftover identity.
-    * ``follow`` — how a tracked face is found between full-frame detections: ``"detect"``
-      (default) re-detects it in its region every frame; ``"refit"`` fits the 68 landmarks in
-      its last box (moved by the latest search, see ``workers``), takes the box those
-      landmarks give (:func:`~gazesel.vision.landmarks.box_from_landmarks`) and checks that
-      a face is there with one HOG pass over that box scaled by ``refit_check_scale``, resized
-      so the face is 80 px wide (the detector's window), at ``refit_check_threshold``; only
-      when the check fails (and for the ``occluder_roi_scale`` regions) is the region
-      re-detected as with ``"detect"``. The landmarks of the fit are the face's landmarks for
-      head pose and identity, so a followed face costs one landmark fit and a small HOG pass.
-      (In neither preset: faster, within noise in process, docs/performance.md "Per-robot
-      pipeline".)
-    * ``workers`` — 0 (default and both presets: with workers new faces and identities come
-      a search late, docs/performance.md "Per-robot pipeline"): everything runs in this
-      process, in order, deterministically.
-      ``n >= 1``: ``n`` worker processes (:class:`~gazesel.vision.workers.PerceptionWorkers`,
-      started with ``worker_start``, niceness ``worker_nice``) run the full-frame search and
-      the embeddings while the frames go on; the search runs whenever its worker is free
-      (``detect_every`` is then unused), its boxes join the tracker when they arrive, moved to
-      the current frame (a box that matches a track as it was in the searched frame corrects
-      that track's box by the same amount; any other is a new face, refitted in the current
-      frame); an embedding's identity observation joins its track when it arrives. No frame
-      waits for a worker: a job is submitted only when a worker is free, except that with
-      ``first_wait`` > 0 a frame waits up to that many seconds for a *first* result: the
-      search in flight while nobody is tracked, and the first embedding of a track that has
-      no identity observation yet. That is for a video file, read faster than a camera: its
-      first frames would otherwise go by before the first results come back (0, default:
-      never).
+    * ``follow`` — how a tracked face is found between full-frame detections: ``"refit"``
+      (default) fits the 68 landmarks in its last box (moved by the latest search, see
+      ``workers``), takes the box those landmarks give
+      (:func:`~gazesel.vision.landmarks.box_from_landmarks`) and checks that a face is there
+      with one HOG pass over that box scaled by ``refit_check_scale``, resized so the face is
+      80 px wide (the detector's window), at ``refit_check_threshold``; only when the check
+      fails (and for the ``occluder_roi_scale`` regions) is the region re-detected as with
+      ``"detect"``, which re-detects every face in its region every frame. The landmarks of
+      the fit are the face's landmarks for head pose and identity, so a followed face costs
+      one landmark fit and a small HOG pass. Without landmarks (no camera, gallery or
+      landmarks component) there is nothing to refit and faces are followed by ``"detect"``.
+    * ``workers`` — ``n >= 1`` (default 2): ``n`` worker processes
+      (:class:`~gazesel.vision.workers.PerceptionWorkers`, started with ``worker_start``,
+      niceness ``worker_nice``, the search worker 5 more) run the full-frame search and the
+      embeddings while the frames go on; the search runs whenever its worker is free,
+      its boxes join the tracker when they arrive, moved to the current frame (a box that
+      matches a track as it was in the searched frame corrects that track's box by the same
+      amount; any other is a new face, refitted in the current frame); an embedding's
+      identity observation joins its track when it arrives. No frame waits for a worker: a
+      job is submitted only when a worker is free, so a frame's new faces and identities are
+      those of searches and embeddings that finished before it (the first frames of a run have
+      no faces yet), except with ``file_wait``.
+      ``0``: everything runs in this process, in order, deterministically (one frame holds
+      its full-frame search and its embeddings); the paper's preset and the tests use it,
+      and so should a run that needs each frame's answer for that frame (a single image, an
+      offline evaluation in frames). On a live camera the workers are what keeps every frame
+      at camera rate, with the same or better frame success by the camera's clock
+      (docs/performance.md "Accuracy").
+    * ``file_wait`` — for frames read from a file, faster than a camera gives them (0, default:
+      a camera's frames, never wait; :meth:`for_file` and ``gazesel track FILE`` set 1): with
+      workers, a frame waits (at most this many seconds) for the search in flight while nobody
+      is tracked or when it was sent ``2 * detect_every`` or more frames ago, and for the
+      embeddings of tracks that hold no identity yet while their window fills. So a file gets
+      its new faces at most a few searches' frames later than in process and its new
+      identities about when the in-process pipeline has them, while the frames in between (and
+      the periodic re-verifications) run meanwhile.
     """
 
     detect_every: int = 10
@@ -154,13 +163,13 @@ class PerceptionConfig:
     reverify_disputed: bool = True
     identity_mode: str = "votes"
     min_confidence: float = 0.5
-    follow: str = "detect"
+    follow: str = "refit"
     refit_check_scale: float = 1.25
     refit_check_threshold: float = 0.0
-    workers: int = 0
+    workers: int = 2
     worker_start: str = "spawn"
     worker_nice: int = 5
-    first_wait: float = 0.0
+    file_wait: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "detect_every", check_int(self.detect_every, "detect_every", low=1))
@@ -211,7 +220,17 @@ class PerceptionConfig:
         if nice > 19:
             raise ValueError(f"worker_nice: expected a niceness increment in 0..19, got {self.worker_nice!r}")
         object.__setattr__(self, "worker_nice", nice)
-        object.__setattr__(self, "first_wait", _number(self.first_wait, "first_wait", positive=False))
+        object.__setattr__(self, "file_wait", _number(self.file_wait, "file_wait", positive=False))
+
+
+    def for_file(self) -> PerceptionConfig:
+        """These choices for frames read from a file, faster than a camera gives them: with workers
+        and no ``file_wait`` set, ``file_wait=1`` (see the field); otherwise unchanged."""
+        if self.workers and self.file_wait == 0.0:
+            from dataclasses import replace
+
+            return replace(self, file_wait=1.0)
+        return self
 
 
 @dataclass(frozen=True, eq=False)
@@ -363,8 +382,7 @@ class Perception:
             from .detect import HogFaceDetector
 
             roi_detector = HogFaceDetector(upsample=0 if config.roi_face_px is not None else 1)
-            if config.follow == "refit":
-                check_detector = HogFaceDetector(upsample=0, threshold=config.refit_check_threshold)
+            check_detector = HogFaceDetector(upsample=0, threshold=config.refit_check_threshold)
         need_landmarks = camera is not None or headpose is not None or gallery is not None
         if landmarks is None and need_landmarks:
             from .landmarks import LandmarkDetector
@@ -392,9 +410,8 @@ class Perception:
         self.landmarks = landmarks
         self.headpose = headpose
         self.embedder = embedder
-        if config.follow == "refit" and landmarks is None:
-            raise ValueError("config: follow='refit' follows faces by their landmarks; give a camera, a gallery or a "
-                             "landmarks component")
+        # without landmarks (no camera, gallery or landmarks component) there is nothing to refit
+        self._refitting = config.follow == "refit" and landmarks is not None
         self._check_detector = roi_detector if check_detector is None else check_detector
         self.tracker = FaceTracker(identities, tracker, smoothing=smoothing, filter_factory=filter_factory)
         self._workers: Any = None
@@ -404,6 +421,7 @@ class Perception:
         self._arrived: dict[int, tuple[int, Any]] = {}  # track -> (frame embedded, observation)
         self._inflight: set[int] = set()  # tracks with an embedding job in a worker
         self._searches = 0
+        self._search_sent = -1  # the frame of the search in flight (-1: none)
         self._embed_waiting = False  # faces wanted an embedding and no worker was free
         self._frame = 0
         self._last_embedded: dict[int, int] = {}
@@ -456,6 +474,7 @@ class Perception:
             workers.close()
         self._inflight.clear()
         self._stale.clear()
+        self._search_sent = -1
 
     def __enter__(self) -> Perception:
         return self.start()
@@ -466,11 +485,10 @@ class Perception:
     def _collect(self, frame: int) -> bool:
         """Take the workers' finished jobs; ``True`` when a search joined this frame.
 
-        With ``first_wait`` > 0 this waits (at most that long) while nobody is tracked and a
-        search is in flight, or while a track without any identity observation waits for its
-        first embedding."""
+        With ``file_wait`` > 0 this waits (at most that long in all) while :meth:`_late` says a
+        result this frame should have is still in flight."""
         searched = False
-        wait = self.config.first_wait
+        wait = self.config.file_wait
         deadline = time.perf_counter() + wait
         results = self._workers.results()
         while True:
@@ -478,20 +496,29 @@ class Perception:
                 if r.kind == "search":
                     searched = True
                     self._searches += 1
+                    self._search_sent = -1
                     self._join_search(r.frame, *r.value)
                 else:
                     self._join_embeddings(r.frame, r.job, r.value)
-            if wait <= 0 or time.perf_counter() >= deadline or not self._waiting_first():
+            if wait <= 0 or time.perf_counter() >= deadline or not self._late(frame):
                 return searched
             results = self._workers.results(wait=min(0.01, max(deadline - time.perf_counter(), 0.0)))
 
-    def _waiting_first(self) -> bool:
-        if not self.tracker.track_ids and not self._stale:
-            return not self._workers.search_free()
+    def _late(self, frame: int) -> bool:
+        """Whether a result that frame ``frame`` of a file should have is still in flight: the
+        search while nobody is tracked, or sent ``2 * detect_every`` or more frames ago; an embedding
+        of a track that holds no identity yet while its window fills (as the in-process pipeline
+        has them, but the search and the other frames run meanwhile)."""
+        if self._search_sent >= 0:
+            if not self.tracker.track_ids and not self._stale:
+                return True
+            if frame - self._search_sent >= 2 * self.config.detect_every:
+                return True
         if not self._inflight:
             return False
-        return any(t.id in self._inflight and t.observations == 0 and t.id not in self._arrived
-                   for t in self.tracker.tracks)
+        window = self.tracker.config.window
+        return any(t.id in self._inflight and t.id not in self._arrived and t.identity is None
+                   and t.observations < window for t in self.tracker.tracks)
 
     def _join_search(self, at: int, xyxy: NDArray[np.float64], scores: NDArray[np.float64]) -> None:
         from .detect import box_iou
@@ -618,7 +645,7 @@ class Perception:
         cfg = self.config
         tracks = self.tracker.tracks
         cands: list[tuple[NDArray[np.float64], NDArray[np.float64] | None]] = []
-        if cfg.follow == "refit" and tracks:
+        if self._refitting and tracks:
             prior = np.stack([t.box + self._anchors.pop(t.id, np.zeros(4)) for t in tracks])
             ok, fitted, lms = self._refit(img, rgb, prior)
             good = np.flatnonzero(ok)
@@ -773,12 +800,13 @@ class Perception:
         t0 = time.perf_counter()
         rgb = self._cv2_module().cvtColor(np.ascontiguousarray(img), self._cv2.COLOR_BGR2RGB)
         known_lm = None  # landmarks already fitted while following (NaN rows: none yet)
-        follow_stage = "refit" if cfg.follow == "refit" else "roi_detect"
+        follow_stage = "refit" if self._refitting else "roi_detect"
         if cfg.workers:
             self.start()
             # one worker for both: embeddings that wait go first (else a search would always take it)
-            if self._workers.search_free() and not (cfg.workers == 1 and self._embed_waiting):
-                self._workers.submit_search(frame, img)
+            if (self._workers.search_free() and not (cfg.workers == 1 and self._embed_waiting)
+                    and self._workers.submit_search(frame, img)):
+                self._search_sent = frame
             full = self._collect(frame)
             timings["detect"] = time.perf_counter() - t0
             t0 = time.perf_counter()
@@ -795,7 +823,7 @@ class Perception:
                 xyxy = np.array(det.xyxy, dtype=np.float64).reshape(-1, 4)
                 self._searches += 1
                 timings["detect"] = time.perf_counter() - t0
-            elif cfg.follow == "detect":
+            elif not self._refitting:
                 xyxy, _ = self._roi_boxes(img, rgb)
                 timings["roi_detect"] = time.perf_counter() - t0
             else:

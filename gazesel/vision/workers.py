@@ -52,6 +52,9 @@ from .._validate import check_count, check_int, check_number
 
 __all__ = ["PerceptionWorkers", "WorkerResult", "WorkerError", "START_METHODS"]
 
+SEARCH_NICE_OFFSET = 5
+"""With two or more workers, the search worker's niceness is the embedding workers' plus this (at most 19)."""
+
 START_METHODS = ("spawn", "forkserver")
 """The multiprocessing start methods a :class:`PerceptionWorkers` pool may use (never fork)."""
 
@@ -90,7 +93,8 @@ def _spec(component: Any) -> Any:
         return ("pickle", pickle.dumps(component))
     except Exception as exc:  # noqa: BLE001 - any pickling failure means the same thing here
         raise TypeError(f"{type(component).__name__} cannot be sent to a worker process: it is not one of "
-                        f"gazesel's backends and it cannot be pickled ({exc})") from None
+                        f"gazesel's backends and it cannot be pickled ({exc}); make it picklable or run the "
+                        f"pipeline in process (PerceptionConfig(workers=0))") from None
 
 
 def _build(spec: Any) -> Any:
@@ -217,7 +221,10 @@ class PerceptionWorkers:
     """``n`` worker processes for the full-frame search (``detector``) and the embeddings (``embedder``).
 
     ``start_method``: ``"spawn"`` (default) or ``"forkserver"``. ``nice``: the workers'
-    niceness increment (10: the frame loop comes first on a shared machine; 0: none).
+    niceness increment (10: the frame loop comes first on a shared machine; 0: none). With two
+    or more workers the search worker runs :data:`SEARCH_NICE_OFFSET` steps nicer still, so
+    where the workers share a core (two cores: the frame loop has the other) the embeddings of
+    new tracks, which their identities wait for, come before the next search.
     :meth:`start` launches them and waits up to ``ready_timeout`` seconds until every
     worker has built its models (a start-up cost, not a frame's). A context manager.
     """
@@ -257,7 +264,8 @@ class PerceptionWorkers:
             for i in range(self.n):
                 embedder = self._embedder_spec if (i > 0 or self.n == 1) else None
                 detector = self._detector_spec if i == 0 else None
-                self._workers.append(_Worker(ctx, i, detector, embedder, self.nice))
+                nice = min(self.nice + SEARCH_NICE_OFFSET, 19) if (i == 0 and self.n > 1) else self.nice
+                self._workers.append(_Worker(ctx, i, detector, embedder, nice))
             deadline = time.monotonic() + self.ready_timeout
             for w in self._workers:
                 left = deadline - time.monotonic()
