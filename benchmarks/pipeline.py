@@ -50,7 +50,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -287,6 +287,7 @@ class Score:
     false_faces: int = 0
     ms_per_frame: list[float] | None = None
     ok_frames: list[bool] | None = None
+    dropped: int | None = None
 
     def row(self) -> dict[str, Any]:
         med = lambda v: statistics.median(v) if v else float("nan")  # noqa: E731
@@ -299,11 +300,75 @@ class Score:
             "frames to drop (median)": med(self.drop_frames or []),
             "false faces": self.false_faces,
             "ms/frame (median)": med(self.ms_per_frame or []),
+            **({} if self.dropped is None else {"frames dropped": self.dropped}),
         }
 
 
+class _Scorer:
+    """The scoring of :func:`evaluate`, one frame at a time: ``add(f, truth, out)`` scores the
+    output ``out`` (a ``PerceptionFrame`` or ``None``: nothing known yet) against frame ``f``'s truth."""
+
+    def __init__(self, settle: int) -> None:
+        self.sc = Score(confirm_frames=[], drop_frames=[], ms_per_frame=[], ok_frames=[])
+        self.settle = settle
+        self.visible_since: dict[str, int] = {}
+        self.last_identity: dict[str, Any] = {}
+        self.track_of: dict[str, int] = {}
+        self.confirmed_at: set[str] = set()
+        self.left_at: dict[int, int] = {}  # track id -> frame its person left
+        self.seen_removed: set[int] = set()  # outputs already counted (a live camera repeats them)
+
+    def add(self, f: int, truth: dict[str, tuple], out: Any) -> None:
+        sc = self.sc
+        for name in list(self.visible_since):
+            if name not in truth:
+                del self.visible_since[name]
+                self.confirmed_at.discard(name)
+                if name in self.track_of:
+                    self.left_at[self.track_of.pop(name)] = f
+        for name in truth:
+            self.visible_since.setdefault(name, f)
+        faces = () if out is None else out.faces
+        if out is not None and id(out) not in self.seen_removed:
+            self.seen_removed.add(id(out))
+            for t in out.update.removed:
+                if t.id in self.left_at:
+                    sc.drop_frames.append(f - self.left_at.pop(t.id))
+        ok = True
+        used: set[int] = set()
+        for name, box in truth.items():
+            mine = [x for x in faces if x.confirmed and _inside(x.box, box)]
+            right = [x for x in mine if x.identity == name]
+            if len(right) != 1 or len(mine) != 1:
+                ok = False
+            if mine:
+                x = mine[0]
+                used.add(x.track)
+                if name in self.track_of and self.track_of[name] != x.track:
+                    sc.fragments += 1
+                self.track_of[name] = x.track
+                if x.identity is not None:
+                    if name in self.last_identity and self.last_identity[name] != x.identity:
+                        sc.switches += 1
+                    self.last_identity[name] = x.identity
+                if x.identity == name and name not in self.confirmed_at:
+                    self.confirmed_at.add(name)
+                    sc.confirm_frames.append(f - self.visible_since[name])
+        for x in faces:
+            if x.confirmed and x.track not in used:
+                sc.false_faces += 1
+                if x.identity is not None:
+                    ok = False
+        sc.frames += 1
+        sc.success += ok
+        sc.ok_frames.append(bool(ok))
+        if all(f - s >= self.settle for s in self.visible_since.values()):
+            sc.settled_frames += 1
+            sc.settled_success += ok
+
+
 def evaluate(perception: Any, frames: Iterator[tuple[np.ndarray, dict[str, tuple]]], settle: int = 10,
-             paced: float | None = None) -> Score:
+             paced: float | None = None, camera: float | None = None) -> Score:
     """Score a pipeline on frames with ground truth (the Table VIII protocol and more).
 
     A frame succeeds when every visible person is reported by exactly one confirmed face
@@ -313,13 +378,18 @@ def evaluate(perception: Any, frames: Iterator[tuple[np.ndarray, dict[str, tuple
     of the identity reported for a person (ignoring frames without one); a fragment is a
     new track id for a person already tracked in the same visible stretch. ``paced`` (fps):
     give the frames no faster than a camera at that rate would (for pipelines with workers).
+
+    ``camera`` (fps): a live camera in wall-clock time, as a robot has it. Frame ``f`` is
+    captured at ``f / camera`` s; whenever the pipeline is free it takes the newest frame
+    captured (the frames it was too slow for are dropped, as a camera driver drops them), and
+    every captured frame is scored by the newest output finished by its capture time (what
+    the robot knows, and reports, at that moment; nothing before the first output). Both an
+    in-process pipeline, which holds frames while it searches and embeds, and a worker
+    pipeline, whose results come later, are judged by the same clock.
     """
-    sc = Score(confirm_frames=[], drop_frames=[], ms_per_frame=[], ok_frames=[])
-    visible_since: dict[str, int] = {}
-    last_identity: dict[str, Any] = {}
-    track_of: dict[str, int] = {}
-    confirmed_at: set[str] = set()
-    left_at: dict[int, int] = {}  # track id -> frame its person left
+    if camera:
+        return _evaluate_live(perception, list(frames), settle, camera)
+    score = _Scorer(settle)
     next_t = time.perf_counter()
     for f, (img, truth) in enumerate(frames):
         if paced:
@@ -327,50 +397,57 @@ def evaluate(perception: Any, frames: Iterator[tuple[np.ndarray, dict[str, tuple
             next_t = max(next_t + 1.0 / paced, time.perf_counter() - 1.0)
         t0 = time.perf_counter()
         out = perception.process(img)
-        sc.ms_per_frame.append(1e3 * (time.perf_counter() - t0))
-        for name in list(visible_since):
-            if name not in truth:
-                del visible_since[name]
-                confirmed_at.discard(name)
-                if name in track_of:
-                    left_at[track_of.pop(name)] = f
-        for name in truth:
-            visible_since.setdefault(name, f)
-        for t in out.update.removed:
-            if t.id in left_at:
-                sc.drop_frames.append(f - left_at.pop(t.id))
-        ok = True
-        used: set[int] = set()
-        for name, box in truth.items():
-            mine = [x for x in out.faces if x.confirmed and _inside(x.box, box)]
-            right = [x for x in mine if x.identity == name]
-            if len(right) != 1 or len(mine) != 1:
-                ok = False
-            if mine:
-                x = mine[0]
-                used.add(x.track)
-                if name in track_of and track_of[name] != x.track:
-                    sc.fragments += 1
-                track_of[name] = x.track
-                if x.identity is not None:
-                    if name in last_identity and last_identity[name] != x.identity:
-                        sc.switches += 1
-                    last_identity[name] = x.identity
-                if x.identity == name and name not in confirmed_at:
-                    confirmed_at.add(name)
-                    sc.confirm_frames.append(f - visible_since[name])
-        for x in out.faces:
-            if x.confirmed and x.track not in used:
-                sc.false_faces += 1
-                if x.identity is not None:
-                    ok = False
-        sc.frames += 1
-        sc.success += ok
-        sc.ok_frames.append(bool(ok))
-        if all(f - s >= settle for s in visible_since.values()):
-            sc.settled_frames += 1
-            sc.settled_success += ok
-    return sc
+        assert score.sc.ms_per_frame is not None
+        score.sc.ms_per_frame.append(1e3 * (time.perf_counter() - t0))
+        score.add(f, truth, out)
+    return score.sc
+
+
+def live_outputs(perception: Any, images: Sequence[np.ndarray], fps: float
+                 ) -> tuple[list[Any], list[float], int]:
+    """Run ``perception`` on ``images`` as a live camera at ``fps`` gives them (wall clock).
+
+    Frame ``f`` is captured at ``f / fps`` s after the start; whenever the pipeline is free it
+    takes the newest frame captured, dropping those it was too slow for. Returns, for every
+    captured frame, the newest output finished by its capture time (``None`` before the
+    first), the milliseconds of every ``process`` call, and how many frames were dropped."""
+    finished: list[tuple[float, Any]] = []  # (time the output was ready, output), in order
+    ms: list[float] = []
+    dropped = 0
+    start = time.perf_counter()
+    taken = -1
+    while taken < len(images) - 1:
+        now = time.perf_counter() - start
+        newest = min(int(now * fps), len(images) - 1)
+        if newest <= taken:
+            time.sleep(max(0.0, (taken + 1) / fps - now))
+            continue
+        dropped += newest - taken - 1
+        taken = newest
+        t0 = time.perf_counter()
+        out = perception.process(images[newest])
+        t1 = time.perf_counter()
+        ms.append(1e3 * (t1 - t0))
+        finished.append((t1 - start, out))
+    known: list[Any] = []
+    k = -1
+    for f in range(len(images)):
+        while k + 1 < len(finished) and finished[k + 1][0] <= f / fps:
+            k += 1
+        known.append(finished[k][1] if k >= 0 else None)
+    return known, ms, dropped
+
+
+def _evaluate_live(perception: Any, frames: list[tuple[np.ndarray, dict[str, tuple]]], settle: int,
+                   fps: float) -> Score:
+    """:func:`evaluate` with ``camera=fps``."""
+    known, ms, dropped = live_outputs(perception, [img for img, _ in frames], fps)
+    score = _Scorer(settle)
+    for f, ((_, truth), out) in enumerate(zip(frames, known, strict=True)):
+        score.add(f, truth, out)
+    score.sc.ms_per_frame = ms
+    score.sc.dropped = dropped
+    return score.sc
 
 
 # ----------------------------------------------------------------------------- speed
@@ -412,7 +489,9 @@ def run_speed(frames: int, naive_frames: int, data: Path) -> None:
     fleet = [[0.0, 0.0, 0.0], [1.5, 2.0, -math.pi / 2], [3.0, 0.0, math.pi]]
 
     results = {}
-    for label, method, n in (("default", _method(), frames), ("naive (paper)", _method(base="paper"), naive_frames)):
+    # in process (workers=0): every stage's time is this process's
+    for label, method, n in (("default", _method({"workers": 0}), frames),
+                             ("naive (paper)", _method(base="paper"), naive_frames)):
         p = method.build_perception(camera, gallery, embedder=embedder)
         per_frame, cpu, stages = [], [], {}
         faces = []
@@ -663,13 +742,13 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
             print(f"faces {size} px wide")
             print(_HEADER)
             for rep_i in range(repeat):
-                fast = {"follow": "refit", "workers": 2}
+                inproc = {"follow": "detect", "workers": 0}
                 library = [
                     ("library: naive (paper), gallery", _method(base="paper"), gallery, naive_frames),
-                    ("library: in-process, detect, gallery", _method(), gallery, frames),
-                    ("library: in-process, refit, gallery", _method({"follow": "refit"}), gallery, frames),
-                    ("library: 2 workers, refit, gallery", _method(fast), gallery, frames),
-                    ("library: 2 workers, refit, no gallery", _method(fast), None, frames),
+                    ("library: default (2 workers, refit), gallery", _method(), gallery, frames),
+                    ("library: default, no gallery", _method(), None, frames),
+                    ("library: in process (workers 0), detect, gallery", _method(inproc), gallery, frames),
+                    ("library: in process, refit, gallery", _method({"workers": 0}), gallery, frames),
                 ]
                 naive_fps = None
                 for label, method, g, n in library:
@@ -695,11 +774,12 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
                 if track_paper is not None:
                     cli.append((f"gazesel track {' '.join(track_paper)} --gallery (naive)",
                                 [*track_paper, "--gallery", str(gpath), "--max-frames", str(skip + 1 + naive_frames)]))
+                inproc_flags = ["--workers", "0", "--follow", "detect"]
                 cli += [
-                    ("gazesel track (default: in process, detect)", []),
+                    ("gazesel track (default: 2 workers, refit)", []),
                     ("  same, --gallery", ["--gallery", str(gpath)]),
-                    ("gazesel track --workers 2 --follow refit", ["--workers", "2", "--follow", "refit"]),
-                    ("  same, --gallery", ["--workers", "2", "--follow", "refit", "--gallery", str(gpath)]),
+                    ("gazesel track --workers 0 --follow detect", inproc_flags),
+                    ("  same, --gallery", [*inproc_flags, "--gallery", str(gpath)]),
                 ]
                 naive_fps = None
                 for label, extra in cli:
@@ -718,16 +798,9 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
                 rows += [
                     ("gazesel robot --rate 0 + serve (default)", [], frames),
                     ("  same, --gallery", ["--gallery", str(gpath)], frames),
+                    ("gazesel robot --rate 0 --workers 0 --follow detect", inproc_flags, frames),
+                    ("  same, --gallery", [*inproc_flags, "--gallery", str(gpath)], frames),
                 ]
-                if robot_paper == ["--method", "paper"]:
-                    # the variant of `gazesel track --workers 2 --follow refit FILE` as a method file
-                    fast = Path(tmp) / "workers2-refit.json"
-                    fast.write_text('{"name": "workers2-refit", "perception": '
-                                    '{"workers": 2, "follow": "refit", "first_wait": 1.0}}')
-                    rows += [
-                        ("gazesel robot --method (2 workers, refit)", ["--method", str(fast)], frames),
-                        ("  same, --gallery", ["--method", str(fast), "--gallery", str(gpath)], frames),
-                    ]
                 for label, extra, n in rows:
                     load0 = os.getloadavg()[0]
                     ms, what = _robot_frame_times(exe, clip, n, extra, skip, Path(tmp))
@@ -742,7 +815,8 @@ def run_throughput(data: Path, frames: int, naive_frames: int, sizes: Sequence[i
 
 def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = None,
                  perception_sets: dict[str, Any] | None = None, scenarios: Sequence[str] = SCENARIOS,
-                 videos: bool = True, paced: float | None = None) -> None:
+                 videos: bool = True, paced: float | None = None, live: float | None = None,
+                 file: bool = False) -> None:
     from gazesel.vision import PinholeCamera
     from gazesel.vision.identity import FaceEmbedder
 
@@ -751,12 +825,16 @@ def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = 
     embedder = FaceEmbedder()
     gallery = build_gallery(people, bg, enroll=range(0, 6), embedder=embedder)
     camera = PinholeCamera.from_fov(WIDTH, HEIGHT, math.radians(60.0))
-    configs = [("default", _method())]
+    # counted in frames (neither --camera nor --file), each frame's answer must be that frame's:
+    # gazesel's method in process; on a live camera or a file, the default as it runs
+    configs = [("default", _method())] if (live or file) else [("in process", _method({"workers": 0}))]
     variant = _variant(tracker_sets, perception_sets)
     if variant is not None:
         configs.append(variant)
     if naive:
         configs.append(("naive (paper)", _method(base="paper")))
+    if file:  # as `gazesel track FILE` runs them: frames read faster than a camera gives them
+        configs = [(label, m.for_file()) for label, m in configs]
     cols = None
     print("Synthetic sequences (dlib 'johns' crops 6-10 unseen at enrolment, over dogs.jpg), 640x480")
     for sc_name in scenarios:
@@ -766,13 +844,14 @@ def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = 
                 if label == "naive (paper)" and probe != 10:
                     continue  # the naive pipeline is slow: one probe per scenario
                 with method.build_perception(camera, gallery, embedder=embedder) as p:
-                    row = evaluate(p, render(actors, bg, n), paced=paced).row()
+                    row = evaluate(p, render(actors, bg, n), paced=paced, camera=live).row()
                 if cols is None:
                     cols = list(row)
                     print(f"{'scenario':<20}{'probe':>6}{'pipeline':>15}" + "".join(f"{c[:18]:>20}" for c in cols))
                 print(f"{sc_name:<20}{probe:>6}{label:>15}" + "".join(f"{row[c]:>20.1f}" for c in cols))
     if videos:
-        run_videos(data, embedder, [("default", _method())] + ([variant] if variant else []), paced=paced)
+        run_videos(data, embedder, [c for c in configs if c[0] != "naive (paper)"], paced=paced,
+                   camera=live)
 
 
 def _variant(tracker_sets: dict[str, Any] | None, perception_sets: dict[str, Any] | None = None
@@ -816,8 +895,17 @@ def video_gallery(data: Path, embedder: Any) -> Any:
     return g
 
 
+def _paced_outputs(p: Any, images: Sequence[np.ndarray], paced: float | None) -> Iterator[Any]:
+    next_t = time.perf_counter()
+    for frame in images:
+        if paced:
+            time.sleep(max(0.0, next_t - time.perf_counter()))
+            next_t = max(next_t + 1.0 / paced, time.perf_counter() - 1.0)
+        yield p.process(frame)
+
+
 def run_videos(data: Path, embedder: Any, configs: list[tuple[str, Any]] | None = None,
-               paced: float | None = None) -> None:
+               paced: float | None = None, camera: float | None = None) -> None:
     configs = configs or [("default", _method())]
 
     cv2 = _cv2()
@@ -830,24 +918,26 @@ def run_videos(data: Path, embedder: Any, configs: list[tuple[str, Any]] | None 
         path = data / rel
         cap = cv2.VideoCapture(str(path))
         p = method.build_perception(None, gallery, embedder=embedder).start()
-        next_t = time.perf_counter()
         ids: dict[int, list[Any]] = {}
         confirmed_tracks: set[int] = set()
         lengths: dict[int, int] = {}
         held: dict[str, int] = {}
-        n = 0
+        images = []
         while True:
             ok, frame = cap.read()
             if not ok:
                 break
             if frame.shape[1] > 960:
                 frame = cv2.resize(frame, (frame.shape[1] // 2, frame.shape[0] // 2), interpolation=cv2.INTER_AREA)
-            if paced:
-                time.sleep(max(0.0, next_t - time.perf_counter()))
-                next_t = max(next_t + 1.0 / paced, time.perf_counter() - 1.0)
-            out = p.process(frame)
+            images.append(frame)
+        if camera:
+            outputs: Iterable[Any] = live_outputs(p, images, camera)[0]
+        else:
+            outputs = _paced_outputs(p, images, paced)
+        n = 0
+        for out in outputs:
             n += 1
-            for x in out.faces:
+            for x in () if out is None else out.faces:
                 lengths[x.track] = lengths.get(x.track, 0) + 1
                 if x.confirmed:
                     confirmed_tracks.add(x.track)
@@ -1089,6 +1179,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-videos", action="store_true", help="with --accuracy: skip the real videos")
     ap.add_argument("--paced", type=float, default=None, metavar="FPS",
                     help="with --accuracy: give the frames no faster than a camera at FPS (for workers)")
+    ap.add_argument("--file", action="store_true",
+                    help="with --accuracy: run every pipeline as for a video file (Method.for_file(), what "
+                         "gazesel track FILE does: with workers, frames wait for late searches and new identities)")
+    ap.add_argument("--camera", type=float, default=None, metavar="FPS",
+                    help="with --accuracy: run every pipeline as on a live camera at FPS, in wall-clock time "
+                         "(frames it is too slow for are dropped; every frame is scored by the newest output "
+                         "ready at its capture time)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="with --accuracy: also run the default pipeline with this PerceptionConfig field changed "
                          "(e.g. follow='refit'; Python literal, repeatable), side by side (with --tracker-set: "
@@ -1117,7 +1214,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if args.accuracy:
         run_accuracy(args.data, naive=not args.no_naive, tracker_sets=sets, perception_sets=psets,
-                     scenarios=args.scenarios, videos=not args.no_videos, paced=args.paced)
+                     scenarios=args.scenarios, videos=not args.no_videos, paced=args.paced,
+                     live=args.camera, file=args.file)
     elif args.head_pose:
         run_head_pose(args.data, args.sizes, args.frames)
     elif args.stages:
