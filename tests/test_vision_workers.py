@@ -331,3 +331,48 @@ def test_gazesel_track_with_workers_stops_them_on_sigterm(tmp_path, world):
     assert all(line.startswith(b'{"frame": ') and line.endswith(b"]}") for line in lines if line.strip())
     assert b"Traceback" not in err
     assert all(_gone(c) for c in children)
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_on_a_file_the_workers_find_new_faces_and_identities_within_frames(world):
+    """``for_file()`` (what ``gazesel track FILE`` runs): frames read as fast as they go still get
+    each new face within two search periods and its identity as its window fills, whatever the
+    machine's speed (the frames wait for late results, at most ``file_wait`` s)."""
+    from gazesel.methods import GAZESEL
+    from gazesel.tracking import TrackerConfig
+
+    bench, people, bg, embedder, gallery = world
+    method = GAZESEL.for_file()
+    assert method.perception.workers == 2 and method.perception.file_wait == 1.0
+    assert GAZESEL.perception.file_wait == 0.0 and GAZESEL.replace(perception=PerceptionConfig(workers=0)).for_file(
+        ).perception.file_wait == 0.0  # in process there is nothing to wait for
+    actors, n = bench.scenario("enter_cross_leave", people, probe=7)
+    with method.build_perception(_camera(), gallery, embedder=embedder) as p:
+        score = bench.evaluate(p, bench.render(actors, bg, n))
+    assert score.switches == 0 and score.fragments == 0 and score.false_faces == 0
+    bound = 2 * method.perception.detect_every + TrackerConfig().confirm_after + 5
+    assert len(score.confirm_frames) == 3 and max(score.confirm_frames) <= bound, score.confirm_frames
+
+
+def test_an_embedding_job_is_shared_out_among_the_free_embedding_workers(frame90):
+    from gazesel.vision import HogFaceDetector, LandmarkDetector
+    from gazesel.vision.identity import FaceEmbedder
+
+    img, truth = frame90
+    boxes = np.array(HogFaceDetector(upsample=1).detect(img).xyxy, dtype=np.float64)
+    assert len(boxes) == 3
+    lms = LandmarkDetector().locate(img, boxes)
+    embedder = FaceEmbedder()
+    gallery = _gallery_of(embedder.embed(img, boxes, lms))
+    p = Perception(None, gallery, PerceptionConfig(workers=3), embedder=embedder)
+    with p:
+        assert p.workers.embed_free_count() == 2
+        assert p._submit_embeddings(5, img, boxes, lms, [0, 1, 2], [10, 11, 12])
+        assert p.workers.embed_free_count() == 0  # two jobs: faces (0, 2) and (1,)
+        results = p.workers.drain(timeout=60.0)
+    jobs = sorted((r.job, r.value.shape) for r in results if r.kind == "embed")
+    assert jobs == [([10, 12], (2, 128)), ([11], (1, 128))]
+    here = embedder.embed(img, boxes, lms)
+    got = {t: v for r in results if r.kind == "embed" for t, v in zip(r.job, r.value, strict=True)}
+    np.testing.assert_allclose(np.stack([got[10], got[11], got[12]]), here, atol=1e-6)

@@ -144,11 +144,11 @@ class PerceptionConfig:
     * ``file_wait`` — for frames read from a file, faster than a camera gives them (0, default:
       a camera's frames, never wait; :meth:`for_file` and ``gazesel track FILE`` set 1): with
       workers, a frame waits (at most this many seconds) for the search in flight while nobody
-      is tracked or when it was sent ``2 * detect_every`` or more frames ago, and for the
+      is tracked or when it was sent ``detect_every`` or more frames ago, and for the
       embeddings of tracks that hold no identity yet while their window fills. So a file gets
-      its new faces at most a few searches' frames later than in process and its new
-      identities about when the in-process pipeline has them, while the frames in between (and
-      the periodic re-verifications) run meanwhile.
+      a new face at most about ``2 * detect_every`` frames after it appears (in process: at
+      the next full-frame detection) and its identity about as soon as in process, while the
+      frames in between (and the periodic re-verifications) run meanwhile.
     """
 
     detect_every: int = 10
@@ -506,13 +506,13 @@ class Perception:
 
     def _late(self, frame: int) -> bool:
         """Whether a result that frame ``frame`` of a file should have is still in flight: the
-        search while nobody is tracked, or sent ``2 * detect_every`` or more frames ago; an embedding
+        search while nobody is tracked, or sent ``detect_every`` or more frames ago; an embedding
         of a track that holds no identity yet while its window fills (as the in-process pipeline
         has them, but the search and the other frames run meanwhile)."""
         if self._search_sent >= 0:
             if not self.tracker.track_ids and not self._stale:
                 return True
-            if frame - self._search_sent >= 2 * self.config.detect_every:
+            if frame - self._search_sent >= self.config.detect_every:
                 return True
         if not self._inflight:
             return False
@@ -558,8 +558,10 @@ class Perception:
 
     def _submit_embeddings(self, frame: int, img: NDArray[np.uint8], xyxy: NDArray[np.float64],
                            lm: NDArray[np.float64] | None, dets: list[int], tids: list[int]) -> bool:
-        """Send the faces ``dets`` (of tracks ``tids``) to the embedding worker, each cut out with a margin."""
-        if not dets or not self._workers.embed_free():
+        """Send the faces ``dets`` (of tracks ``tids``) to the free embedding workers, each cut out
+        with a margin; the faces are shared out among the free workers, which embed them side by side."""
+        free = self._workers.embed_free_count()
+        if not dets or not free:
             return False
         h, w = img.shape[:2]
         crops, boxes, lms = [], [], []
@@ -571,11 +573,16 @@ class Perception:
             crops.append(img[oy:ey, ox:ex])
             boxes.append(xyxy[d] - np.array([ox, oy, ox, oy], dtype=np.float64))
             lms.append(None if lm is None else lm[d] - np.array([ox, oy], dtype=np.float64))
-        if not self._workers.submit_embed(frame, list(tids), crops, boxes, lms):
-            return False
-        self._inflight.update(tids)
-        for t in tids:
-            self._last_embedded[t] = frame
+        parts = min(free, len(dets))
+        for k in range(parts):
+            idx = list(range(k, len(dets), parts))
+            job = [tids[i] for i in idx]
+            if not self._workers.submit_embed(frame, job, [crops[i] for i in idx], [boxes[i] for i in idx],
+                                              [lms[i] for i in idx]):
+                return False
+            self._inflight.update(job)
+            for t in job:
+                self._last_embedded[t] = frame
         return True
 
     # ------------------------------------------------------------------ following faces

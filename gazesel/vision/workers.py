@@ -335,6 +335,13 @@ class PerceptionWorkers:
         """Whether an embedding job can be submitted now."""
         return self._free("embed") is not None
 
+    def embed_free_count(self) -> int:
+        """How many embedding jobs can be submitted now (one per free embedding worker)."""
+        if not self._workers:
+            raise WorkerError("the perception workers are not running (call start(); close() stops them)")
+        pool = self._workers[1:] if self.n > 1 else self._workers
+        return sum(not w.busy for w in pool)
+
     def submit_search(self, frame: int, image: np.ndarray) -> bool:
         """Search ``image`` (BGR, copied) for faces; ``False`` (nothing sent) when the search worker is busy."""
         w = self._free("search")
