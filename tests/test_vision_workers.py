@@ -335,24 +335,27 @@ def test_gazesel_track_with_workers_stops_them_on_sigterm(tmp_path, world):
 
 @pytest.mark.data
 @pytest.mark.slow
-def test_on_a_file_the_workers_find_new_faces_and_identities_within_frames(world):
-    """``for_file()`` (what ``gazesel track FILE`` runs): frames read as fast as they go still get
-    each new face within two search periods and its identity as its window fills, whatever the
-    machine's speed (the frames wait for late results, at most ``file_wait`` s)."""
+def test_on_a_file_the_first_faces_and_new_identities_come_as_in_process(world):
+    """``for_file()`` (what ``gazesel track FILE`` runs): frames read as fast as they go wait for
+    the first search and for a new face's identity, so the first person is confirmed with their
+    identity on the same frame as in process, whatever the machine's speed; the people who enter
+    later are found a search later (a number of frames that depends on the machine)."""
     from gazesel.methods import GAZESEL
-    from gazesel.tracking import TrackerConfig
 
     bench, people, bg, embedder, gallery = world
     method = GAZESEL.for_file()
     assert method.perception.workers == 2 and method.perception.file_wait == 1.0
-    assert GAZESEL.perception.file_wait == 0.0 and GAZESEL.replace(perception=PerceptionConfig(workers=0)).for_file(
-        ).perception.file_wait == 0.0  # in process there is nothing to wait for
+    in_process = GAZESEL.replace(perception=PerceptionConfig(workers=0))
+    assert GAZESEL.perception.file_wait == 0.0 and in_process.for_file() == in_process  # nothing to wait for
     actors, n = bench.scenario("enter_cross_leave", people, probe=7)
-    with method.build_perception(_camera(), gallery, embedder=embedder) as p:
-        score = bench.evaluate(p, bench.render(actors, bg, n))
-    assert score.switches == 0 and score.fragments == 0 and score.false_faces == 0
-    bound = 2 * method.perception.detect_every + TrackerConfig().confirm_after + 5
-    assert len(score.confirm_frames) == 3 and max(score.confirm_frames) <= bound, score.confirm_frames
+    scores = {}
+    for label, m in (("workers", method), ("in process", in_process)):
+        with m.build_perception(_camera(), gallery, embedder=embedder) as p:
+            scores[label] = bench.evaluate(p, bench.render(actors, bg, n))
+    for score in scores.values():
+        assert score.switches == 0 and score.fragments == 0 and score.false_faces == 0
+        assert len(score.confirm_frames) == 3  # everyone, with their own identity
+    assert scores["workers"].confirm_frames[0] == scores["in process"].confirm_frames[0] == 4
 
 
 def test_an_embedding_job_is_shared_out_among_the_free_embedding_workers(frame90):

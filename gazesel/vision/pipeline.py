@@ -139,16 +139,16 @@ class PerceptionConfig:
       its full-frame search and its embeddings); the paper's preset and the tests use it,
       and so should a run that needs each frame's answer for that frame (a single image, an
       offline evaluation in frames). On a live camera the workers are what keeps every frame
-      at camera rate, with the same or better frame success by the camera's clock
-      (docs/performance.md "Accuracy").
+      at camera rate, with frame success by the camera's clock within the noise of the
+      in-process pipeline's (docs/performance.md "Accuracy").
     * ``file_wait`` — for frames read from a file, faster than a camera gives them (0, default:
       a camera's frames, never wait; :meth:`for_file` and ``gazesel track FILE`` set 1): with
       workers, a frame waits (at most this many seconds) for the search in flight while nobody
-      is tracked or when it was sent ``detect_every`` or more frames ago, and for the
-      embeddings of tracks that hold no identity yet while their window fills. So a file gets
-      a new face at most about ``2 * detect_every`` frames after it appears (in process: at
-      the next full-frame detection) and its identity about as soon as in process, while the
-      frames in between (and the periodic re-verifications) run meanwhile.
+      is tracked, and for the embeddings of tracks that hold no identity yet while their window
+      fills, so a clip's first faces and a new face's identity come about as many frames after
+      they appear as in process. A face that enters while others are tracked is found one
+      search later, which on a file read faster than a camera is more frames than in process
+      (docs/performance.md "Accuracy"); the periodic re-verifications never wait.
     """
 
     detect_every: int = 10
@@ -500,20 +500,17 @@ class Perception:
                     self._join_search(r.frame, *r.value)
                 else:
                     self._join_embeddings(r.frame, r.job, r.value)
-            if wait <= 0 or time.perf_counter() >= deadline or not self._late(frame):
+            if wait <= 0 or time.perf_counter() >= deadline or not self._late():
                 return searched
             results = self._workers.results(wait=min(0.01, max(deadline - time.perf_counter(), 0.0)))
 
-    def _late(self, frame: int) -> bool:
-        """Whether a result that frame ``frame`` of a file should have is still in flight: the
-        search while nobody is tracked, or sent ``detect_every`` or more frames ago; an embedding
-        of a track that holds no identity yet while its window fills (as the in-process pipeline
-        has them, but the search and the other frames run meanwhile)."""
-        if self._search_sent >= 0:
-            if not self.tracker.track_ids and not self._stale:
-                return True
-            if frame - self._search_sent >= self.config.detect_every:
-                return True
+    def _late(self) -> bool:
+        """Whether a result that this frame of a file should have is still in flight: the
+        search while nobody is tracked; an embedding of a track that holds no identity yet while
+        its window fills (as the in-process pipeline has them, but the search and the other
+        frames run meanwhile)."""
+        if self._search_sent >= 0 and not self.tracker.track_ids and not self._stale:
+            return True
         if not self._inflight:
             return False
         window = self.tracker.config.window
