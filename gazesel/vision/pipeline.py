@@ -140,7 +140,7 @@ class PerceptionConfig:
       and so should a run that needs each frame's answer for that frame (a single image, an
       offline evaluation in frames). On a live camera the workers are what keeps every frame
       at camera rate, with frame success by the camera's clock within the noise of the
-      in-process pipeline's (docs/performance.md "Accuracy").
+      in-process pipeline's (docs/performance.md "Accuracy: by a live camera's clock").
     * ``file_wait`` — for frames read from a file, faster than a camera gives them (0, default:
       a camera's frames, never wait; :meth:`for_file` and ``gazesel track FILE`` set 1): with
       workers, a frame waits (at most this many seconds) for the search in flight while nobody
