@@ -186,8 +186,24 @@ def test_print_method_shows_the_flags_applied(capsys):
     assert got["tracker"] == PAPER.to_dict()["tracker"]
     got = _printed(capsys, "serve", "--print-method", "--hysteresis", "3")
     assert got["server"]["hysteresis"] == 3.0 and got["server"]["order"] == "mask"
-    got = _printed(capsys, "track", "--print-method", "--workers", "2", "--follow", "refit")
-    assert (got["perception"]["workers"], got["perception"]["follow"]) == (2, "refit")
+    got = _printed(capsys, "track", "--print-method", "--workers", "0", "--follow", "detect")
+    assert (got["perception"]["workers"], got["perception"]["follow"]) == (0, "detect")
+    got = _printed(capsys, "robot", "--print-method", "--workers", "3", "--follow", "detect")
+    assert (got["perception"]["workers"], got["perception"]["follow"]) == (3, "detect")
+    got = _printed(capsys, "robot", "--print-method", "--method", "paper")
+    assert (got["perception"]["workers"], got["perception"]["follow"]) == (0, "detect")  # the paper's: in process
+
+
+@pytest.mark.parametrize("command", ["robot", "track"])
+def test_bad_perception_flags_are_one_line_exit_2(command):
+    for args, fault in ((["--workers", "17"], "--workers: expected a number of worker processes in 0..16, got 17"),
+                        (["--workers", "-1"], "--workers: expected"),
+                        (["--detect-every", "0"], "--detect-every: expected a positive number, got 0")):
+        r = subprocess.run([sys.executable, "-m", "gazesel", command, "--print-method", *args],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and r.stdout == "", r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and fault in lines[0] and "Traceback" not in r.stderr, r.stderr
 
 
 @pytest.mark.parametrize("command", ["robot", "serve", "track", "demo"])

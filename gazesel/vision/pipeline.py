@@ -222,7 +222,6 @@ class PerceptionConfig:
         object.__setattr__(self, "worker_nice", nice)
         object.__setattr__(self, "file_wait", _number(self.file_wait, "file_wait", positive=False))
 
-
     def for_file(self) -> PerceptionConfig:
         """These choices for frames read from a file, faster than a camera gives them: with workers
         and no ``file_wait`` set, ``file_wait=1`` (see the field); otherwise unchanged."""
