@@ -120,7 +120,7 @@ def _build(spec: Any) -> Any:
 def _worker_main(conn: Any, detector_spec: Any, embedder_spec: Any, nice: int) -> None:
     """A worker's loop: build the components, then run jobs until told to stop or the pipe ends."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the workers
-    if nice:
+    if nice and hasattr(os, "nice"):  # POSIX; elsewhere the workers run at the parent's priority
         with contextlib.suppress(OSError):
             os.nice(nice)
     try:
