@@ -183,6 +183,25 @@ def test_workers_start_from_a_script_without_a_main_guard(tmp_path):
     assert marker.read_text() == "x"  # the script's top level ran once, in the parent only
 
 
+def test_the_search_worker_runs_nicer_than_the_embedding_worker():
+    """Where the two workers share a core, new tracks' embeddings come before the next search."""
+    from gazesel.vision import HogFaceDetector
+    from gazesel.vision.workers import SEARCH_NICE_OFFSET
+
+    def niceness(pid: int) -> int:
+        with open(f"/proc/{pid}/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[16])  # field 19 of proc(5)
+
+    base = os.nice(0)
+    with PerceptionWorkers(2, HogFaceDetector(upsample=0), None, nice=3) as pool:
+        search, embed = pool.pids
+        assert niceness(embed) == min(base + 3, 19)
+        assert niceness(search) == min(base + 3 + SEARCH_NICE_OFFSET, 19)
+        assert base + 3 >= 19 or niceness(search) > niceness(embed)
+    with PerceptionWorkers(1, HogFaceDetector(upsample=0), None, nice=3) as pool:  # one worker does both
+        assert niceness(pool.pids[0]) == min(base + 3, 19)
+
+
 def test_closing_stops_the_workers_and_is_idempotent(frame90):
     from gazesel.vision import HogFaceDetector
 
