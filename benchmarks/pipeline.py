@@ -489,13 +489,16 @@ def run_speed(frames: int, naive_frames: int, data: Path) -> None:
     fleet = [[0.0, 0.0, 0.0], [1.5, 2.0, -math.pi / 2], [3.0, 0.0, math.pi]]
 
     results = {}
-    # in process (workers=0): every stage's time is this process's
-    for label, method, n in (("default", _method({"workers": 0}), frames),
+    # the default (its workers' stages count only this process's share: sending a job, taking a
+    # result), the same method in process (every stage's time is this process's), the paper's
+    for label, method, n in (("default", _method(), frames), ("in process", _method({"workers": 0}), frames),
                              ("naive (paper)", _method(base="paper"), naive_frames)):
-        p = method.build_perception(camera, gallery, embedder=embedder)
+        p = method.build_perception(camera, gallery, embedder=embedder).start()
         per_frame, cpu, stages = [], [], {}
         faces = []
         for i, img in enumerate(imgs[: warm + n]):
+            if i < warm:
+                time.sleep(1 / 30)  # a camera's first frames: the workers' first results come back
             c0 = time.process_time()
             t0 = time.perf_counter()
             out = p.process(img, robot_pose=pose, fleet_poses=fleet)
@@ -507,6 +510,7 @@ def run_speed(frames: int, naive_frames: int, data: Path) -> None:
                 faces.append(sum(x.confirmed and x.identity is not None for x in out.faces))
                 for k, v in out.timings.items():
                     stages.setdefault(k, []).append(v)
+        p.close()
         results[label] = (per_frame, stages, faces, cpu)
 
     # each stage alone, on the same frames
@@ -539,16 +543,18 @@ def run_speed(frames: int, naive_frames: int, data: Path) -> None:
     c_d = _median_ms(results["default"][3])
     c_n = _median_ms(results["naive (paper)"][3])
     print(f"speed-up of default over naive (medians): {n_ms / d_ms:.1f}x wall-clock, {c_n / c_d:.1f}x CPU time")
-    print("(CPU time: time.process_time of this process, all its threads; wall-clock includes waiting for a "
-          "core on a shared machine)")
+    print("(CPU time: time.process_time of this process, all its threads (not the workers'); wall-clock includes "
+          "waiting for a core on a shared machine)")
     print()
-    print(f"{'stage inside the pipeline (median ms/frame)':<46}{'default':>10}{'naive':>10}")
+    print(f"{'stage inside the pipeline (ms/frame: median, mean)':<52}" + "".join(f"{k:>22}" for k in results))
     from gazesel.vision.pipeline import STAGES
 
     for k in STAGES:
-        a = _median_ms(results["default"][1].get(k, []))
-        b = _median_ms(results["naive (paper)"][1].get(k, []))
-        print(f"{k:<46}{a:>10.2f}{b:>10.2f}")
+        cells = []
+        for label in results:
+            v = results[label][1].get(k, [])
+            cells.append(f"{_median_ms(v):>11.2f}{(1e3 * float(np.mean(v)) if v else float('nan')):>11.2f}")
+        print(f"{k:<52}" + "".join(cells))
     print()
     print(f"{'stage alone (median ms)':<46}{'ms':>10}")
     for k, v in alone.items():
