@@ -95,7 +95,8 @@ def test_unconnected_robot_raises_a_connection_error(emu):
 @pytest.mark.parametrize("command", ["drive_direct", "drive"])
 @pytest.mark.parametrize("v,omega", [(0.2, 0.0), (0.0, 1.0), (0.0, -1.0), (0.2, 0.5), (-0.15, 0.3), (0.1, -0.8)])
 def test_applied_command_matches_what_the_robot_does(emu, command, v, omega):
-    with robot_for(emu, command=command) as r:
+    # no watchdog: on a loaded machine it may stop the wheels before the reading (it has its own tests)
+    with robot_for(emu, command=command, watchdog_timeout=None) as r:
         cmd = r.drive(v, omega)
         assert wait_for(lambda: len(emu.drives) >= 3)  # Start, Safe, then the command
         ev, eo = emu.wheel_twist()
@@ -112,7 +113,9 @@ def test_applied_command_matches_what_the_robot_does(emu, command, v, omega):
 def test_random_commands_agree_with_the_emulators_reading_of_the_bytes(emu, command):
     """The emulator decodes the bytes with its own tables; the returned command must be what it does."""
     rng = np.random.default_rng(5)
-    with robot_for(emu, command=command) as r:
+    # no watchdog: a loaded machine can take longer than its 0.5 s between a command and its reading,
+    # and its stop would then be what the emulator reads (the watchdog has its own tests)
+    with robot_for(emu, command=command, watchdog_timeout=None) as r:
         for _ in range(25):
             v, omega = rng.uniform(-0.6, 0.6), rng.uniform(-4.0, 4.0) * rng.integers(0, 2)
             n = len(emu.drives)
