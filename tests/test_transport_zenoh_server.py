@@ -32,6 +32,7 @@ def test_reports_arrive_in_order_and_an_empty_wait_is_bounded():
         assert [e.kind for e in events] == ["alive"] and events[0].robot == "r1"
         for k in range(20):
             rob.send_report(bytes([k]) * 100)
+            time.sleep(0.005)  # 200 Hz, above any robot's report rate; a burst may be dropped whole when starved
         got: list[Event] = []
         deadline = time.monotonic() + 5.0
         while len(got) < 20 and time.monotonic() < deadline:
