@@ -420,7 +420,6 @@ class Perception:
         self._arrived: dict[int, tuple[int, Any]] = {}  # track -> (frame embedded, observation)
         self._inflight: set[int] = set()  # tracks with an embedding job in a worker
         self._searches = 0
-        self._search_sent = -1  # the frame of the search in flight (-1: none)
         self._embed_waiting = False  # faces wanted an embedding and no worker was free
         self._frame = 0
         self._last_embedded: dict[int, int] = {}
@@ -473,7 +472,6 @@ class Perception:
             workers.close()
         self._inflight.clear()
         self._stale.clear()
-        self._search_sent = -1
 
     def __enter__(self) -> Perception:
         return self.start()
@@ -495,7 +493,6 @@ class Perception:
                 if r.kind == "search":
                     searched = True
                     self._searches += 1
-                    self._search_sent = -1
                     self._join_search(r.frame, *r.value)
                 else:
                     self._join_embeddings(r.frame, r.job, r.value)
@@ -508,7 +505,7 @@ class Perception:
         search while nobody is tracked; an embedding of a track that holds no identity yet while
         its window fills (as the in-process pipeline has them, but the search and the other
         frames run meanwhile)."""
-        if self._search_sent >= 0 and not self.tracker.track_ids and not self._stale:
+        if not self.tracker.track_ids and not self._stale and not self._workers.search_free():
             return True
         if not self._inflight:
             return False
@@ -807,9 +804,8 @@ class Perception:
         if cfg.workers:
             self.start()
             # one worker for both: embeddings that wait go first (else a search would always take it)
-            if (self._workers.search_free() and not (cfg.workers == 1 and self._embed_waiting)
-                    and self._workers.submit_search(frame, img)):
-                self._search_sent = frame
+            if self._workers.search_free() and not (cfg.workers == 1 and self._embed_waiting):
+                self._workers.submit_search(frame, img)
             full = self._collect(frame)
             timings["detect"] = time.perf_counter() - t0
             t0 = time.perf_counter()

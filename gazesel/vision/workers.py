@@ -318,14 +318,15 @@ class PerceptionWorkers:
         return tuple(int(w.process.pid) for w in self._workers)
 
     # ------------------------------------------------------------------ jobs
-    def _free(self, kind: str) -> _Worker | None:
+    def _pool(self, kind: str) -> list[_Worker]:
+        """The workers that run jobs of ``kind``: worker 0 the searches, the others the embeddings
+        (with one worker, it runs both)."""
         if not self._workers:
             raise WorkerError("the perception workers are not running (call start(); close() stops them)")
-        pool = self._workers[:1] if kind == "search" else self._workers[1:] if self.n > 1 else self._workers
-        for w in pool:
-            if not w.busy:
-                return w
-        return None
+        return self._workers[:1] if kind == "search" else self._workers[1:] if self.n > 1 else self._workers
+
+    def _free(self, kind: str) -> _Worker | None:
+        return next((w for w in self._pool(kind) if not w.busy), None)
 
     def search_free(self) -> bool:
         """Whether a search can be submitted now."""
@@ -337,10 +338,7 @@ class PerceptionWorkers:
 
     def embed_free_count(self) -> int:
         """How many embedding jobs can be submitted now (one per free embedding worker)."""
-        if not self._workers:
-            raise WorkerError("the perception workers are not running (call start(); close() stops them)")
-        pool = self._workers[1:] if self.n > 1 else self._workers
-        return sum(not w.busy for w in pool)
+        return sum(not w.busy for w in self._pool("embed"))
 
     def submit_search(self, frame: int, image: np.ndarray) -> bool:
         """Search ``image`` (BGR, copied) for faces; ``False`` (nothing sent) when the search worker is busy."""
