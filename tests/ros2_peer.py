@@ -242,6 +242,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bad-first", type=int, default=0, metavar="N",
                     help="once a reader matches /odom: N odometry samples with a NaN position, N with a zero "
                          "quaternion and N whose frame_id is not UTF-8, before the good ones")
+    ap.add_argument("--huge-odom", action="store_true",
+                    help="every odometry sample is finite but huge: x = y = +-1.7e308 (the sign alternates), "
+                         "with a valid quaternion (yaw 1 rad)")
     ap.add_argument("--listen", action="append", default=[], metavar="PREFIX",
                     help="instead of playing a base: log every sample of the DDS topics starting with PREFIX "
                          "(e.g. rt/humans/), found by discovery")
@@ -304,8 +307,13 @@ def main(argv: list[str] | None = None) -> int:
             y += v * math.sin(yaw) * dt
             yaw = math.atan2(math.sin(yaw + omega * dt), math.cos(yaw + omega * dt))
             if now >= next_odom:
-                odom.write(odometry(ts, x, y, yaw, v, omega, time.time()))
-                log.write(json.dumps({"t": time.time(), "odom": [x, y, yaw]}) + "\n")
+                if args.huge_odom:
+                    huge = 1.7e308 if int(now / period) % 2 else -1.7e308
+                    odom.write(odometry(ts, huge, huge, 1.0, 0.0, 0.0, time.time()))
+                    log.write(json.dumps({"t": time.time(), "huge_odom": huge}) + "\n")
+                else:
+                    odom.write(odometry(ts, x, y, yaw, v, omega, time.time()))
+                    log.write(json.dumps({"t": time.time(), "odom": [x, y, yaw]}) + "\n")
                 next_odom += period
             cmd.wait(min(0.05, max(0.0, next_odom - time.monotonic())))
     return 0

@@ -314,6 +314,58 @@ def test_without_its_own_pose_the_robot_reports_nothing_tracked_and_stands_still
     node.close()
 
 
+class _HostilePoses:
+    """A pose source gone bad: every other reading of this robot's pose is finite but beyond any
+    world, and the other robot's source raises a plain ValueError (as a rotated huge odometry did)."""
+
+    class _Huge:
+        def as_array(self):
+            return np.array([1.7e308, -1.7e308, 0.5])
+
+    def __init__(self) -> None:
+        self.own_calls = 0
+        self.good = StaticPoseSource({"robot_0": (0.0, 0.0, 0.0)})
+
+    def get(self, robot):
+        if robot == "robot_1":
+            raise ValueError("a pose source that failed")
+        self.own_calls += 1
+        return self.good.get(robot) if self.own_calls % 2 else self._Huge()
+
+
+def test_a_bad_pose_is_a_skipped_step_not_the_end_of_the_robot(caplog):
+    """Huge finite poses and a source that raises ValueError make a pose unknown for that step:
+    the loop goes on, counts each refusal, warns once per robot, and never lets a non-finite
+    number into the faces or the report."""
+    world = World({"Mary": (2.0, 0.0, math.pi)})
+    bus = InProcessBus()
+    sim = SimRobot((0.0, 0.0, 0.0), name="robot_0")
+    sim.connect()
+    node = RobotNode("robot_0", bus.robot("lab", "robot_0"), fleet="lab", clock=lambda: 0.0)
+    node.open()
+    cam = StandInCamera(world, sim)
+    perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1, workers=0), detector=cam,
+                            roi_detector=cam, landmarks=cam, headpose=cam, embedder=cam)
+    t = [0.0]
+    loop = RobotLoop(node, perception, _HostilePoses(), robots=["robot_0", "robot_1"], clock=lambda: t[0])
+    with caplog.at_level("WARNING", logger="gazesel.fleet.robot_loop"):
+        steps = []
+        for _ in range(12):
+            t[0] += DT
+            steps.append(loop.step(FRAME))
+    assert loop.steps == 12
+    assert loop.pose_errors == 6 + 6  # ours at every other step, robot_1's at each step with a pose of our own
+    warned = [r.getMessage() for r in caplog.records]
+    assert len(warned) == 2 and any("robot_0" in m and "at most 100000 m" in m for m in warned), warned
+    good = [st for st in steps if st.pose is not None]
+    assert len(good) == 6 and all(st.robots == ("robot_0",) for st in good)
+    assert all(st.pose is None and st.robots == () for st in steps if st not in good)
+    for st in steps:
+        assert np.all(np.isfinite(st.report.scores))
+        assert all(np.all(np.isfinite(p)) for p in (st.report.positions or {}).values())
+    node.close()
+
+
 def test_run_stops_on_the_event_and_at_max_steps_and_halts_the_robot():
     world = World({"Mary": (2.0, 0.0, math.pi)})
     fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0)})

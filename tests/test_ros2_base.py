@@ -216,3 +216,29 @@ def test_after_sigkill_no_stop_is_sent_only_the_bases_own_timeout_can_stop_it(pe
     time.sleep(1.0)  # three watchdog time-outs: a live process would have sent its stop by now
     cmds = peer.commands()
     assert len(cmds) >= 5 and all((c["v"], c["omega"]) == (0.2, 0.0) for c in cmds)
+
+
+def test_huge_finite_odometry_is_refused_and_counted_and_the_world_pose_stays_unknown(peer_factory):
+    """A hostile /odom publisher sends finite but huge positions (+-1.7e308, valid quaternion): each
+    is refused at the pose boundary and counted like a NaN sample, so the odometry stays unknown and
+    the world pose through a rotated origin is 'unavailable', never a ValueError or a NaN."""
+    from gazesel.hw.pose import MAX_POSE_COORDINATE
+
+    peer_factory("--huge-odom", "--rate", "50")
+    with Ros2Base() as base:
+        source = base.pose_source("robot_0", origin=(1.0, 2.0, math.radians(45.0)))
+        deadline = time.monotonic() + 10
+        while base.odom_rejected < 5 and time.monotonic() < deadline:
+            with pytest.raises(PoseUnavailableError):
+                source.get("robot_0")
+            time.sleep(0.01)
+        assert base.odom_rejected >= 5 and base.odom_received == 0
+        assert base.odom_last_error is not None and f"at most {MAX_POSE_COORDINATE:g} m" in base.odom_last_error
+        with pytest.raises(PoseUnavailableError):
+            base.odometry()
+
+
+def test_the_odometry_bound_is_the_bases_setting():
+    assert Ros2Base(odom_limit=10.0).odom_limit == 10.0
+    with pytest.raises(ValueError, match="odom_limit"):
+        Ros2Base(odom_limit=math.nan)

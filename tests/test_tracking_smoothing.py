@@ -356,3 +356,31 @@ def test_the_agreement_check_catches_a_wrong_filter():
         ours.update(np.array([1.5, 2.5, -3.0]))
         agreement.ref.update([1.5, 2.5, -3.0])
         agreement.check()
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(poses=st.lists(st.tuples(finite, finite, finite), min_size=1, max_size=8),
+       thetas=st.lists(finite, min_size=8, max_size=8),
+       gaps=st.lists(st.floats(min_value=1e-6, max_value=1e300), min_size=8, max_size=8))
+def test_finite_input_never_gives_a_non_finite_pose(poses, thetas, gaps):
+    """Whatever finite measurements and time steps come (jumps from -1.7e308 to 1.7e308, steps
+    of 1e300 s), every track's smoothed pose and theta stay finite."""
+    tr = FaceTracker(NAMES, smoothing=SmoothingConfig())
+    t = 0.0
+    for pose, theta, gap in zip(poses, thetas, gaps, strict=False):
+        t = max(t + gap, math.nextafter(t, math.inf))  # strictly increasing, as the tracker requires
+        u = tr.update(BOX, poses=[pose], thetas=[theta], timestamp=t)
+        for track in u:
+            assert track.pose is not None and np.all(np.isfinite(track.pose)), (track.pose, pose)
+            assert track.theta is not None and math.isfinite(track.theta), (track.theta, theta)
+
+
+def test_a_jump_past_the_float_range_restarts_the_filter_at_the_measurement():
+    tr = FaceTracker(NAMES, smoothing=SmoothingConfig())
+    tr.update(BOX, poses=[(-1.7e308, 0.0, 0.0)], thetas=[0.0], timestamp=0.0)
+    u = tr.update(BOX, poses=[(1.7e308, 1.0, 0.5)], thetas=[0.1], timestamp=0.1)
+    assert u.track(0).pose[0] == 1.7e308  # the overflowing component starts afresh where it was measured
+    assert np.all(np.isfinite(u.track(0).pose))

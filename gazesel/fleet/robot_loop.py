@@ -46,6 +46,7 @@ none of them at module load.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
@@ -55,6 +56,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
+
+from ..hw.pose import InvalidPoseError, bounded_pose
 
 __all__ = [
     "PerceptionSource",
@@ -71,6 +74,8 @@ __all__ = [
     "CaptureFrames",
     "load_fleet_poses",
 ]
+
+_log = logging.getLogger(__name__)
 
 
 @runtime_checkable
@@ -378,7 +383,12 @@ class RobotLoop:
         :class:`~gazesel.vision.pipeline.PerceptionFrame`, e.g. the simulation's
         :class:`~gazesel.sim.SensorPerception`).
     poses: a pose source (``get(robot)`` -> a stamped pose with ``as_array()``, raising
-        ``LookupError`` when unknown or stale), e.g. :class:`FleetPoseSource`.
+        ``LookupError`` when unknown or stale), e.g. :class:`FleetPoseSource`. Every pose
+        read passes :func:`~gazesel.hw.pose.bounded_pose`: a pose that is not three finite
+        numbers within :data:`~gazesel.hw.pose.MAX_POSE_COORDINATE`, or a source that raises
+        ``ValueError`` or ``ArithmeticError``, makes that robot's pose unknown for the step
+        (counted in ``pose_errors``, the first of each robot logged as a warning); the
+        loop goes on.
     robots: the fleet's robot names to score, this robot included (default: this robot
         alone). A robot whose pose is unknown at a step is left out of that step's report.
     feedback: a :class:`~gazesel.hw.feedback.SelectionFeedback` (speech + approach of the
@@ -466,6 +476,9 @@ class RobotLoop:
         self.publisher = publisher
         self.ros2 = ros2
         self.steps = 0
+        self.pose_errors = 0
+        """Poses refused at the boundary or sources that failed (see ``poses`` above)."""
+        self._pose_warned: set[str] = set()
         self._t0: float | None = None
         self._said: str | None = None
         self._last_stamp: float | None = None
@@ -473,13 +486,22 @@ class RobotLoop:
     # ------------------------------------------------------------------ one frame
     def _pose(self, robot: str) -> NDArray[np.float64] | None:
         try:
-            p = self.poses.get(robot)
-        except LookupError:  # PoseUnavailableError / StalePoseError
-            return None
-        arr = np.asarray(p.as_array() if hasattr(p, "as_array") else p, dtype=np.float64).reshape(-1)
-        if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-            raise ValueError(f"poses: the pose of {robot!r} must be 3 finite numbers (x, y, yaw), got {arr!r}")
-        return arr
+            return bounded_pose(self.poses.get(robot), f"poses: the pose of {robot!r}").as_array()
+        except InvalidPoseError as exc:
+            self._pose_failed(robot, exc)
+        except LookupError:  # PoseUnavailableError / StalePoseError: not known now
+            pass
+        except (ValueError, ArithmeticError) as exc:  # a pose source that failed in this step
+            self._pose_failed(robot, exc)
+        return None
+
+    def _pose_failed(self, robot: str, exc: Exception) -> None:
+        self.pose_errors += 1
+        if robot not in self._pose_warned:
+            self._pose_warned.add(robot)
+            _log.warning("robot %s: the pose of %r is refused and left out of this step (%s: %s); further "
+                         "refusals are counted in RobotLoop.pose_errors", self.robot, robot, type(exc).__name__,
+                         str(exc)[:200])
 
     def step(self, frame: Any) -> RobotStep:
         """Process one frame (what the perception takes) and act on the selection; see the module docstring."""

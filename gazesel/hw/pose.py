@@ -6,6 +6,12 @@ yaw0)``; any localisation system can take its place. A :class:`PoseSource` answe
 :class:`PoseUnavailableError` (nothing known about that robot) or
 :class:`StalePoseError` (the newest pose is older than ``max_age`` seconds).
 
+Every pose a robot uses passes one boundary, :func:`bounded_pose`: three finite numbers whose
+``|x|`` and ``|y|`` are at most :data:`MAX_POSE_COORDINATE` (100 km). A pose beyond it
+(e.g. a hostile ``/odom`` publisher's ``1.7e308``, finite but meaningless) raises
+:class:`InvalidPoseError`, a :class:`PoseUnavailableError`: the robot is treated as one whose
+pose is not known in that step, never as a place in the world.
+
 Sources:
 
 * :class:`StaticPoseSource` - fixed poses (a robot that does not move, tests);
@@ -62,12 +68,16 @@ from .._validate import (
     check_secret,
     robot_ids_ok,
 )
+from .._zenoh import error_text
 from ..geometry import Pose2D, wrap_angle
 
 __all__ = [
     "StampedPose",
     "PoseUnavailableError",
     "StalePoseError",
+    "InvalidPoseError",
+    "MAX_POSE_COORDINATE",
+    "bounded_pose",
     "PoseSource",
     "StaticPoseSource",
     "SimPoseSource",
@@ -101,13 +111,51 @@ class StalePoseError(PoseUnavailableError):
     """The newest pose of the robot is older than the source's ``max_age``."""
 
 
+class InvalidPoseError(PoseUnavailableError, ValueError):
+    """A pose came, but it is no usable world pose: not three finite numbers, or ``|x|`` or
+    ``|y|`` beyond the bound (:func:`bounded_pose`). Also a ``ValueError``, as bad input is."""
+
+
+MAX_POSE_COORDINATE = 1e5
+"""The default bound (m) on ``|x|`` and ``|y|`` of a world or odometry pose: 100 km, far past
+any room or campus a fleet shares, and small enough that the face and score arithmetic built
+on a pose (squares, rotations, Kalman innovations) stays finite."""
+
+
+def bounded_pose(pose: Any, name: str, limit: float = MAX_POSE_COORDINATE) -> Pose2D:
+    """``pose`` (a :class:`~gazesel.geometry.Pose2D`, a :class:`StampedPose` or three numbers
+    ``(x, y, yaw)``) as a :class:`~gazesel.geometry.Pose2D` (``yaw`` as given).
+
+    Raises :class:`InvalidPoseError` naming ``name``, the bound and the value when it is not
+    three finite numbers or ``|x|`` or ``|y|`` exceeds ``limit`` (m)."""
+    if isinstance(pose, StampedPose):
+        pose = pose.pose
+    try:
+        if isinstance(pose, Pose2D):
+            x, y, yaw = pose.x, pose.y, pose.yaw
+        else:
+            arr = np.asarray(pose.as_array() if hasattr(pose, "as_array") else pose, dtype=np.float64).reshape(-1)
+            if arr.shape != (3,):
+                raise InvalidPoseError(f"{name}: expected one pose (x, y, yaw), got shape {arr.shape}")
+            x, y, yaw = (float(v) for v in arr)
+    except (TypeError, ValueError, OverflowError) as exc:
+        if isinstance(exc, InvalidPoseError):
+            raise
+        raise InvalidPoseError(f"{name}: expected three numbers (x, y, yaw), got {pose!r}"[:200]) from None
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
+        raise InvalidPoseError(f"{name}: expected finite numbers (x, y, yaw), got ({x!r}, {y!r}, {yaw!r})")
+    if abs(x) > limit or abs(y) > limit:
+        raise InvalidPoseError(f"{name}: expected |x| and |y| at most {limit:g} m, got ({x:.6g}, {y:.6g})")
+    return Pose2D(x, y, yaw)
+
+
 def _as_pose2d(pose: Any, name: str) -> Pose2D:
     if isinstance(pose, Pose2D):
-        return pose
+        return bounded_pose(pose, name)
     p = check_pose(pose, name)
     if p.shape != (3,):
         raise ValueError(f"{name}: expected one pose (x, y, yaw), got shape {p.shape}")
-    return Pose2D(float(p[0]), float(p[1]), float(p[2]))
+    return bounded_pose(p, name)
 
 
 class PoseSource(ABC):
@@ -251,7 +299,7 @@ def decode_pose_payload(payload: bytes, *, secret: bytes | None = None,
         raise ValueError(f"pose payload: stamp must be a finite number of seconds, got {stamp!r}")
     if stamp is None and secret is not None:
         raise ValueError("pose payload: a signed pose must carry its stamp")
-    return Pose2D(*vals), None if stamp is None else float(stamp)
+    return bounded_pose(vals, "pose payload"), None if stamp is None else float(stamp)
 
 
 def loopback_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> Any:
@@ -288,8 +336,12 @@ class _ZenohUser:
         if self._given_session is not None:
             return self._given_session
         zenoh = _zenoh()
+        try:
+            session = zenoh.open(self._config if self._config is not None else loopback_config())
+        except zenoh.ZError as exc:
+            raise ConnectionError(f"cannot open a Zenoh session for the poses: {error_text(exc)}") from None
         self._own_session = True
-        return zenoh.open(self._config if self._config is not None else loopback_config())
+        return session
 
     def _close_session(self) -> None:
         if self._session is not None and self._own_session:

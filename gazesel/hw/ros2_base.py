@@ -39,7 +39,15 @@ from typing import Any
 from .._validate import check_number
 from ..geometry import Pose2D, wrap_angle
 from .base import Limits, Robot, RobotConnectionError, SensorState
-from .pose import PoseSource, PoseUnavailableError, StalePoseError, StampedPose, _as_pose2d
+from .pose import (
+    MAX_POSE_COORDINATE,
+    PoseSource,
+    PoseUnavailableError,
+    StalePoseError,
+    StampedPose,
+    _as_pose2d,
+    bounded_pose,
+)
 
 __all__ = ["Ros2Base", "Ros2BaseError", "OdomPoseSource", "ROS2_BASE_LIMITS", "yaw_of_quaternion"]
 
@@ -77,6 +85,8 @@ class Ros2Base(Robot):
     ``cmd_vel`` and ``odom`` are absolute ROS 2 topic names (``odom=None``: no odometry).
     ``domain_id`` overrides ``ROS_DOMAIN_ID``. ``frame_id`` is the ``TwistStamped`` header's
     frame. ``participant`` shares an open :class:`~gazesel.ros2.Ros2Participant` (not closed here).
+    ``odom_limit`` (m) bounds ``|x|`` and ``|y|`` of an ``/odom`` sample: one beyond it is
+    rejected and counted in ``odom_rejected``, as a non-finite one is.
     """
 
     def __init__(
@@ -93,6 +103,7 @@ class Ros2Base(Robot):
         domain_id: int | None = None,
         participant: Any = None,
         clock: Callable[[], float] = time.monotonic,
+        odom_limit: float = MAX_POSE_COORDINATE,
     ) -> None:
         from ..ros2.dds import domain_id as _domain
         from ..ros2.names import check_topic
@@ -112,6 +123,7 @@ class Ros2Base(Robot):
         self.connect_timeout = check_number(connect_timeout, "connect_timeout", allow_zero=True, unit="seconds")
         self.ack_timeout = check_number(ack_timeout, "ack_timeout", allow_zero=True, unit="seconds")
         self.domain_id = _domain(domain_id)
+        self.odom_limit = check_number(odom_limit, "odom_limit", unit="metres")
         self._given = participant
         self._clock = clock
         self._dp: Any = None
@@ -261,18 +273,16 @@ class Ros2Base(Robot):
         now = self._clock()
         try:
             p = msg.pose.pose
-            x, y = float(p.position.x), float(p.position.y)
-            if not (math.isfinite(x) and math.isfinite(y)):
-                raise ValueError(f"position: expected finite numbers, got ({x}, {y})")
             q = p.orientation
-            yaw = yaw_of_quaternion(q.x, q.y, q.z, q.w)
+            pose = bounded_pose((float(p.position.x), float(p.position.y), yaw_of_quaternion(q.x, q.y, q.z, q.w)),
+                                "position", self.odom_limit)
             st = msg.header.stamp
             stamp = st.sec + st.nanosec * 1e-9
-        except (ValueError, TypeError, AttributeError) as exc:
+        except (ValueError, TypeError, AttributeError, OverflowError) as exc:
             self._odom_error(f"{self.odom}: {exc}")
             return
         with self._odom_lock:
-            self._odom = (Pose2D(x, y, yaw), stamp, now)
+            self._odom = (pose, stamp, now)
             self.odom_received += 1
 
     def _odom_error(self, message: str) -> None:
@@ -329,6 +339,6 @@ class OdomPoseSource(PoseSource):
         od = self.base.odometry(self.max_age)
         o, p = self.origin, od.pose
         c, s = math.cos(o.yaw), math.sin(o.yaw)
-        yaw = o.yaw + p.yaw
-        world = Pose2D(o.x + c * p.x - s * p.y, o.y + s * p.x + c * p.y, float(wrap_angle(yaw)))
+        world = bounded_pose((o.x + c * p.x - s * p.y, o.y + s * p.x + c * p.y, float(wrap_angle(o.yaw + p.yaw))),
+                             f"world pose of {self.name!r} (odometry {self.base.odom} composed with origin)")
         return StampedPose(world, od.stamp, od.age)

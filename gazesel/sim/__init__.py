@@ -1,7 +1,7 @@
 """Simulated experiments: the paper's section IV-E with only the camera simulated.
 
-* :mod:`gazesel.sim.world` — :class:`Person`, :class:`Scenario`, :func:`paper_scenarios`,
-  :func:`visible`;
+* :mod:`gazesel.sim.world` — :class:`Person`, :class:`GazeChange` (a person's gaze over
+  time), :class:`Scenario`, :func:`paper_scenarios`, :func:`visible`;
 * :mod:`gazesel.sim.sensor` — the camera's sensor model and its noise presets
   (:data:`PAPER`, :data:`MEASURED`);
 * :mod:`gazesel.sim.perception` — :class:`SensorPerception`: the sensor model's
@@ -9,6 +9,7 @@
 * :mod:`gazesel.sim.run` — :func:`run` one experiment: every robot is the real
   :class:`~gazesel.fleet.robot_loop.RobotLoop` composed by a :class:`gazesel.methods.Method`
   (default :data:`gazesel.methods.GAZESEL`), with a real fleet transport and selection server;
+  :func:`count_flicker` and :func:`switch_latency` measure a selection over time;
 * :mod:`gazesel.sim.streams` — where a trial's noise comes from (its seed and scenario,
   never the method: :func:`~gazesel.sim.streams.trial_seed`);
 * :mod:`gazesel.sim.stats` — Wilson intervals, the exact sign test on paired trials and the
@@ -19,9 +20,9 @@
 from __future__ import annotations
 
 from .perception import SensorPerception
-from .run import Outcome, Trace, run
+from .run import Outcome, Trace, count_flicker, run, switch_latency
 from .sensor import MEASURED, NOISE_PRESETS, PAPER, NoiseModel, Observation, SensorModel, get_noise
-from .world import Person, Scenario, paper_scenarios, visible
+from .world import GazeChange, Person, Scenario, paper_scenarios, visible
 
 __all__ = [
     "MEASURED",
@@ -31,6 +32,7 @@ __all__ = [
     "Observation",
     "SensorModel",
     "get_noise",
+    "GazeChange",
     "Person",
     "Scenario",
     "paper_scenarios",
@@ -39,5 +41,7 @@ __all__ = [
     "Outcome",
     "Trace",
     "run",
+    "count_flicker",
+    "switch_latency",
 ]
 

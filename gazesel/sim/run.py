@@ -25,19 +25,25 @@ the person who selected it (``Assignment.position``). Only the robots' own estim
 no ground truth.
 
 The outcome follows the paper's count (IV-E): a trial succeeds when every robot ended at
-the right person: each selected robot within ``stop_distance + success_tolerance`` of the
+the right person for the final intent (a person's gaze may change over time:
+:class:`~gazesel.sim.world.GazeChange`): each selected robot within ``stop_distance + success_tolerance`` of the
 person who looks at it and facing them (within ``facing_tolerance``), and each robot nobody
 looks at approaching nobody (not within that reach of anyone, nor more than half-way to
 anyone). ``strict_success`` also asks that those robots did not move from their start.
+
+How the selection behaved over time is measured by two pure functions of the trace of
+``(time, selection)`` and the intents (:meth:`~gazesel.sim.world.Scenario.intents`):
+:func:`count_flicker` (selection changes that no change of intent explains) and
+:func:`switch_latency` (from the last change of intent to the selection first matching it).
 """
 
 from __future__ import annotations
 
 import math
 import socket
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,7 +55,7 @@ from .sensor import NoiseModel, SensorModel, get_noise
 from .streams import trial_seed
 from .world import Scenario
 
-__all__ = ["Trace", "Outcome", "run"]
+__all__ = ["Trace", "Outcome", "run", "count_flicker", "switch_latency"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,7 +64,9 @@ class Trace:
 
     ``times`` ``(T,)`` s; ``robots`` ``(T, R, 3)`` poses; ``people`` ``(T, P, 3)`` face poses;
     ``selection`` ``(T, R)`` the index of the person who selected each robot on the server
-    (``-1`` none); ``states`` ``(T, R)`` the approach controllers' state names.
+    (``-1`` none); ``states`` ``(T, R)`` the approach controllers' state names; ``intent``
+    ``(T, R)`` the correct selection at each frame, coded as ``selection`` (the scenario's
+    :meth:`~gazesel.sim.world.Scenario.expected` at that time).
     """
 
     times: NDArray[np.float64]
@@ -66,22 +74,34 @@ class Trace:
     people: NDArray[np.float64]
     selection: NDArray[np.int64]
     states: tuple[tuple[str, ...], ...]
+    intent: NDArray[np.int64] | None = None
 
 
 @dataclass(frozen=True, eq=False)
 class Outcome:
     """The result of one :func:`run`.
 
-    * ``success`` — every robot ended at the right person (the paper's count, IV-E);
-      ``robot_ok`` per robot.
-    * ``selection`` / ``expected`` — the server's final selection and the correct one,
-      ``{robot name: identity or None}``.
+    * ``success`` — every robot ended at the right person for the final intent (the
+      paper's count, IV-E, against the correct selection at the end); ``robot_ok`` per robot.
+    * ``selection`` / ``expected`` — the server's final selection and the correct one at the
+      end (the final intent), ``{robot name: identity or None}``.
     * ``time_to_first_correct`` — seconds from the start of gazing (t = 0) to the first
-      frame in which the server's selection was entirely correct (``None``: never).
+      frame in which the server's selection was entirely correct (for the intent of that
+      time; ``None``: never).
     * ``time_to_approach`` — seconds until the success condition held for good (``None``:
       not at the end), the analogue of Table IX's times.
     * ``selection_changes`` — how often the server's selection changed (the first
-      selection counts); ``flicker`` — how often it changed after first being correct.
+      selection counts).
+    * ``flicker`` — the number of frames in which the server's selection changed in a way
+      that no change of intent explains (:func:`count_flicker`, whose docstring has the
+      rule): until the selection is first entirely correct every change is explained; after
+      that, a change counts unless it is a robot *switching* after a change of intent moving
+      toward the new intent (taking the person who now looks at it, or letting go of one who
+      no longer does), until the selection is entirely correct again. In a world without
+      changes: how often the selection changed after first being entirely correct.
+    * ``switch_latency`` — seconds from the last change of intent to the first frame in
+      which the server's selection equals the final intent (:func:`switch_latency`;
+      ``None`` without a change of intent, or when it never does).
     * ``duration`` — simulated seconds run; ``frames`` — frames run.
     * ``final_distances`` — each selected robot's final distance to its person (``None``
       for robots nobody looks at); ``idle_moved`` — the farthest a robot nobody looks at
@@ -106,6 +126,7 @@ class Outcome:
     final_distances: tuple[float | None, ...]
     idle_moved: float = 0.0
     strict_success: bool = False
+    switch_latency: float | None = None
     trace: Trace | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
@@ -117,8 +138,128 @@ class Outcome:
             "time_to_approach": self.time_to_approach, "selection_changes": self.selection_changes,
             "flicker": self.flicker, "duration": self.duration, "frames": self.frames,
             "final_distances": list(self.final_distances), "idle_moved": self.idle_moved,
-            "strict_success": self.strict_success,
+            "strict_success": self.strict_success, "switch_latency": self.switch_latency,
         }
+
+
+# ---------------------------------------------------------------------------- measures over time
+
+_K = TypeVar("_K", bound=Hashable)
+_V = TypeVar("_V", bound=Hashable)
+Selection = Mapping[Any, Any]
+"""A selection or an intent: ``{robot: person or None}`` for every robot."""
+
+
+def _check_timeline(seq: Any, name: str, keys: frozenset[Hashable] | None) -> list[tuple[float, Selection]]:
+    if isinstance(seq, (str, bytes)) or not isinstance(seq, Sequence):
+        raise ValueError(f"{name}: expected a sequence of (time, {{robot: person or None}}), got "
+                         f"{type(seq).__name__}")
+    out: list[tuple[float, Selection]] = []
+    prev = -math.inf
+    for i, item in enumerate(seq):
+        if not isinstance(item, (tuple, list)) or len(item) != 2 or not isinstance(item[1], Mapping):
+            raise ValueError(f"{name}[{i}]: expected a pair (time, {{robot: person or None}}), got {item!r}"[:200])
+        t, m = item
+        if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)) or not math.isfinite(t):
+            raise ValueError(f"{name}[{i}][0]: expected a finite time (seconds), got {t!r}"[:200])
+        if t <= prev:
+            raise ValueError(f"{name}[{i}][0]: expected a time after {name}[{i - 1}][0] = {prev!r} "
+                             f"(strictly increasing), got {t!r}")
+        if keys is not None and frozenset(m) != keys:
+            raise ValueError(f"{name}[{i}][1]: expected the robots {sorted(map(str, keys))}, got "
+                             f"{sorted(map(str, m))}"[:200])
+        prev = float(t)
+        out.append((float(t), m))
+    return out
+
+
+def _timelines(trace: Any, intents: Any) -> tuple[list[tuple[float, Selection]], list[tuple[float, Selection]]]:
+    ints = _check_timeline(intents, "intents", None)
+    if not ints:
+        raise ValueError("intents: expected at least one (time, intent), the intent from the start, got none")
+    keys = frozenset(ints[0][1])
+    ints = _check_timeline(intents, "intents", keys)
+    tr = _check_timeline(trace, "trace", keys)
+    if tr and tr[0][0] < ints[0][0]:
+        raise ValueError(f"intents[0][0]: expected a time <= the trace's first time {tr[0][0]!r}, "
+                         f"got {ints[0][0]!r}")
+    return tr, ints
+
+
+def count_flicker(trace: Sequence[tuple[float, Mapping[_K, _V | None]]],
+                  intents: Sequence[tuple[float, Mapping[_K, _V | None]]]) -> int:
+    """The number of frames in which the selection changed in a way no change of intent explains.
+
+    ``trace`` is the server's selection frame by frame, ``(time, {robot: person or None})``
+    with strictly increasing times; ``intents`` the correct selection over time,
+    ``(time, {robot: person or None})`` with strictly increasing times, each holding from its
+    time until the next, the first at or before the trace's start (what
+    :meth:`~gazesel.sim.world.Scenario.intents` gives). Both name the same robots.
+
+    The rule. A frame's selection *changed* when it differs from the previous frame's (the
+    first frame: from "nobody selected"). Every change is explained until the first frame in
+    which the selection equals the intent (the decision being made: its cost is the time to
+    the first correct selection, as it always was). A change of intent (the intent at a
+    frame differs from the one at the previous frame's time, or changed and changed back in
+    between) makes the robots whose correct person it changes *switching* until the next
+    frame in which the selection equals the intent. A change of a switching robot's selection
+    is explained when it moves toward the intent: the robot takes the person who now looks at
+    it, or it lets go of a person who does not (selects nobody where it had someone other than
+    its intended person). Every other change of a robot's selection is unexplained, and a
+    frame with at least one unexplained change counts as one flicker. So a robot that goes
+    back to someone who looked away, a release or a swap of a robot whose intent did not
+    change, or a robot taken by a wrong person while switching, all count.
+
+    With a single intent (a world without changes) this is exactly the number of frames in
+    which the selection changed after it was first entirely correct.
+    """
+    tr, ints = _timelines(trace, intents)
+    robots = list(ints[0][1])
+    prev: Selection = {r: None for r in robots}
+    initial = True
+    switching: set[Hashable] = set()
+    j = 0
+    flicker = 0
+    for t, sel in tr:
+        while j + 1 < len(ints) and ints[j + 1][0] <= t:
+            old, new = ints[j][1], ints[j + 1][1]
+            switching.update(r for r in robots if old[r] != new[r])
+            j += 1
+        want = ints[j][1]
+        if not initial:
+            for r in robots:
+                if sel[r] == prev[r]:
+                    continue
+                toward = sel[r] == want[r] or (sel[r] is None and prev[r] != want[r])
+                if r not in switching or not toward:
+                    flicker += 1
+                    break
+        if all(sel[r] == want[r] for r in robots):
+            initial = False
+            switching.clear()
+        prev = sel
+    return flicker
+
+
+def switch_latency(trace: Sequence[tuple[float, Mapping[_K, _V | None]]],
+                   intents: Sequence[tuple[float, Mapping[_K, _V | None]]]) -> float | None:
+    """Seconds from the last change of intent to the first frame at or after it whose
+    selection equals the final intent; ``None`` when the intent never changed or the selection
+    never matched it after its last change. ``trace`` and ``intents`` are as in
+    :func:`count_flicker`; intents after the trace's last frame do not count (they never
+    happened in it), and an entry equal to the one before it is no change."""
+    tr, ints = _timelines(trace, intents)
+    if tr:
+        ints = [e for e in ints if e[0] <= tr[-1][0]] or ints[:1]
+    changes = [ints[k][0] for k in range(1, len(ints)) if dict(ints[k][1]) != dict(ints[k - 1][1])]
+    if not changes:
+        return None
+    last, final = changes[-1], ints[-1][1]
+    robots = list(final)
+    for t, sel in tr:
+        if t >= last and all(sel[r] == final[r] for r in robots):
+            return t - last
+    return None
 
 
 # ---------------------------------------------------------------------------- transports
@@ -285,10 +426,12 @@ def run(
     wait, in wall-clock seconds). ``fps`` is the camera and control rate. The run lasts
     ``duration`` simulated seconds (default the scenario's) or ends early once every robot
     has been settled (arrived or idle, and the selection unchanged) for ``settle`` seconds.
-    ``record`` keeps a :class:`Trace`. People are obstacles for the robots' bumpers (a bump
-    stops a robot's approach, as the real controller does). Robots pass through each other
-    unless ``robot_collisions`` is true: the paper drives straight at the person and leaves
-    navigation to future work (section VI), so crossings are not held against the selection.
+    A scenario whose people change their gaze (:class:`~gazesel.sim.world.GazeChange`) does
+    not end early before its last change of intent. ``record`` keeps a :class:`Trace`.
+    People are obstacles for the robots' bumpers (a bump stops a robot's approach, as the
+    real controller does). Robots pass through each other unless ``robot_collisions`` is true:
+    the paper drives straight at the person and leaves navigation to future work (section VI),
+    so crossings are not held against the selection.
     ``on_frame(info)`` is called after every frame with a dict of the frame's ``t``, the
     ``server``, the ``trackers``, the ``robots`` (``SimRobot``), the ``selection``, the
     controllers' ``commands``, the robots' ``poses``, the true ``faces``, each robot's sensor
@@ -326,22 +469,31 @@ def run(
     clock = _SimClock()
     server = m.build_server(fleet, clock=clock, liveliness=True, epoch=seed + 1)
 
-    expected_idx = sc.expected()
-    expected = {names[r]: (None if j is None else ids[j]) for r, j in expected_idx.items()}
+    n_frames = int(math.floor(total * fps + 1e-9)) + 1
+    # the intent over the run: (time, {robot index: person index or None}), one entry per change
+    intents_idx = sc.intents(until=(n_frames - 1) * dt + 1e-9)
+    last_change = intents_idx[-1][0]
+
+    def named(e: Mapping[int, int | None]) -> dict[str, str | None]:
+        return {names[r]: (None if j is None else ids[j]) for r, j in e.items()}
+
+    intents = [(t_i, named(e)) for t_i, e in intents_idx]
     starts = np.array([b.pose_array() for b in bots])
     reach = m.approach.stop_distance + success_tolerance
 
-    n_frames = int(math.floor(total * fps + 1e-9)) + 1
     times: list[float] = []
     robot_tr: list[NDArray[np.float64]] = []
     people_tr: list[NDArray[np.float64]] = []
     sel_tr: list[list[int]] = []
     state_tr: list[tuple[str, ...]] = []
+    intent_tr: list[list[int]] = []
+    sel_frames: list[tuple[float, dict[str, str | None]]] = []  # for count_flicker / switch_latency
+    cur_intent = 0
     id_index = {h: j for j, h in enumerate(ids)}
 
     first_correct: float | None = None
     ok_since: float | None = None
-    changes = flicker = 0
+    changes = 0
     last_sel: dict[str, str | None] | None = None
     settled_since: float | None = None
     prev_sel: dict[str, str | None] | None = None
@@ -361,6 +513,11 @@ def run(
         for k in range(n_frames):
             t = k * dt
             clock.now = t
+            # the intent changes at the frame where the people's gaze does (Person.target_at(t))
+            while cur_intent + 1 < len(intents) and intents[cur_intent + 1][0] <= t:
+                cur_intent += 1
+            expected_idx = intents_idx[cur_intent][1]
+            expected = intents[cur_intent][1]
             poses = np.array([b.pose_array() for b in bots])
             faces = sc.people_poses(poses, t)
             seen = []
@@ -376,9 +533,8 @@ def run(
             sel = {r: cur.identity_of(r) for r in names}
             if sel != last_sel and (last_sel is not None or any(v is not None for v in sel.values())):
                 changes += 1
-                if first_correct is not None:
-                    flicker += 1
             last_sel = sel
+            sel_frames.append((t, sel))
             if first_correct is None and sel == expected:
                 first_correct = t
             cmds = [st.feedback.approach for st in steps]
@@ -399,13 +555,14 @@ def run(
                 people_tr.append(faces)
                 sel_tr.append([-1 if sel[r] is None else id_index[sel[r]] for r in names])
                 state_tr.append(tuple(states))
+                intent_tr.append([-1 if (e := expected_idx[i]) is None else e for i in range(n_r)])
             frames = k + 1
             if on_frame is not None:
                 on_frame({"t": t, "server": server, "trackers": [lp.perception.tracker for lp in loops],
                           "robots": bots, "selection": sel, "commands": cmds, "poses": poses, "faces": faces,
                           "observations": seen, "steps": steps})
             done = (ApproachState.ARRIVED.value, ApproachState.IDLE.value, ApproachState.BUMPED.value)
-            quiet = changes > 0 and sel == prev_sel and all(s in done for s in states)
+            quiet = changes > 0 and sel == prev_sel and all(s in done for s in states) and t >= last_change
             settled_since = (t if settled_since is None else settled_since) if quiet else None
             prev_sel = sel
             if settled_since is not None and t - settled_since >= settle:
@@ -420,6 +577,9 @@ def run(
             b.close()
 
     final_pose = np.array([b.pose_array() for b in bots])
+    # the final intent: the run reached the last change of intent (it does not end early before it)
+    expected_idx, expected = intents_idx[cur_intent][1], intents[cur_intent][1]
+    intents_at = intents[:cur_intent + 1]
     pp = sc.people_positions((frames - 1) * dt)
     dists = tuple(
         None if expected_idx[i] is None else float(math.hypot(*(pp[expected_idx[i]] - final_pose[i, :2])))
@@ -433,13 +593,14 @@ def run(
         trace = Trace(
             times=np.array(times), robots=np.array(robot_tr).reshape(-1, n_r, 3),
             people=np.array(people_tr).reshape(-1, n_p, 3), selection=np.array(sel_tr, dtype=np.int64).reshape(-1, n_r),
-            states=tuple(state_tr),
+            states=tuple(state_tr), intent=np.array(intent_tr, dtype=np.int64).reshape(-1, n_r),
         )
     return Outcome(
         scenario=sc.name, method=m.name, noise=nz.name, seed=int(seed), success=success, robot_ok=tuple(final_ok),
         selection=dict(last_sel or {r: None for r in names}), expected=expected,
         time_to_first_correct=first_correct, time_to_approach=ok_since if success else None,
-        selection_changes=changes, flicker=flicker, duration=(frames - 1) * dt, frames=frames,
-        final_distances=dists, idle_moved=idle_moved,
-        strict_success=success and idle_moved <= success_tolerance, trace=trace,
+        selection_changes=changes, flicker=count_flicker(sel_frames, intents_at),
+        duration=(frames - 1) * dt, frames=frames, final_distances=dists, idle_moved=idle_moved,
+        strict_success=success and idle_moved <= success_tolerance,
+        switch_latency=switch_latency(sel_frames, intents_at), trace=trace,
     )

@@ -4,18 +4,25 @@ Everything is in the world frame of REP-103 (metres, radians, x forward, y left,
 counter-clockwise). A :class:`Scenario` holds the robots' start poses, the people, and
 the cameras' field of view and detection range. A :class:`Person` looks at a robot
 (their heading follows that robot as it moves) or at no robot (then an explicit
-``heading`` is required); they may walk at a constant ``velocity``.
+``heading`` is required); they may walk at a constant ``velocity``. Their gaze may change
+over time: a :class:`GazeChange` in ``Person.changes`` gives a new target from its time
+``at`` on (:meth:`Person.target_at`), and :meth:`Scenario.expected` / :meth:`Scenario.intents`
+give the correct selection over time (the *intent*).
 
 :func:`paper_scenarios` builds the six scenarios a-f of section IV-E. Fig. 16 is not in
 our copy of the paper, so the geometry is derived from the text (see the function's
 docstring): robots at ``x = 0``, ``y in {+0.45, 0, -0.45}``, people 1.6 m in front of them.
+:func:`glance_away`, :func:`change_of_target`, :func:`swap_targets` and :func:`late_look` build
+worlds that change over time from the same geometry.
 """
 
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from numbers import Real
 from typing import Any
 
 import numpy as np
@@ -34,6 +41,7 @@ from .._validate import (
 from ..geometry import wrap_angle
 
 __all__ = [
+    "GazeChange",
     "Person",
     "Scenario",
     "paper_scenarios",
@@ -44,6 +52,11 @@ __all__ = [
     "random_scenario",
     "random_scenarios",
     "RANDOM_NAMES",
+    "with_gaze_changes",
+    "glance_away",
+    "change_of_target",
+    "swap_targets",
+    "late_look",
 ]
 
 PAPER_FOV = math.radians(60.0)
@@ -73,6 +86,47 @@ def _point(value: Any, name: str) -> tuple[float, float]:
     return float(arr[0]), float(arr[1])
 
 
+def _robot_index(value: Any, field: str) -> int:
+    """A robot index >= 0 (its upper end is checked by the :class:`Scenario`, which knows the count)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{field}: expected a robot index or None, got {value!r}")
+    if value < 0:
+        raise ValueError(f"{field}: expected a robot index >= 0 or None, got {value}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class GazeChange:
+    """From time ``at`` (s, finite, >= 0) on, a person gazes at robot ``looks_at`` (an index),
+    or, with ``looks_at=None``, in the world direction ``heading`` (rad, wrapped to
+    ``(-pi, pi]``): exactly one of the two, as in :class:`Person`. Its place in
+    :attr:`Person.changes` says whose gaze changes; the robot index is checked against the
+    robot count by the :class:`Scenario`.
+    """
+
+    at: float
+    looks_at: int | None = None
+    heading: float | None = None
+
+    def __post_init__(self) -> None:
+        if type(self.at) is not float and (isinstance(self.at, (bool, np.bool_)) or not isinstance(self.at, Real)):
+            raise ValueError(f"GazeChange.at: expected a finite time >= 0 (seconds), got {self.at!r}"[:200])
+        at = float(self.at)
+        if not (math.isfinite(at) and at >= 0.0):
+            raise ValueError(f"GazeChange.at: expected a finite time >= 0 (seconds), got {self.at!r}")
+        object.__setattr__(self, "at", at)
+        if self.looks_at is not None:
+            if self.heading is not None:
+                raise ValueError(f"GazeChange: expected exactly one of looks_at (a robot index) or heading "
+                                 f"(radians), got both (looks_at={self.looks_at!r}, heading={self.heading!r})"[:200])
+            object.__setattr__(self, "looks_at", _robot_index(self.looks_at, "GazeChange.looks_at"))
+        else:
+            if self.heading is None:
+                raise ValueError("GazeChange: expected exactly one of looks_at (a robot index) or heading (radians), "
+                                 "got neither")
+            object.__setattr__(self, "heading", float(wrap_angle(check_real(self.heading, "GazeChange.heading"))))
+
+
 @dataclass(frozen=True)
 class Person:
     """A person in the world.
@@ -86,6 +140,10 @@ class Person:
       required then, and must be ``None`` otherwise.
     * ``velocity`` — ``(vx, vy)`` in m/s, a constant walk (default standing still).
     * ``radius`` — the body radius (m) robots bump into.
+    * ``changes`` — :class:`GazeChange` values with strictly increasing ``at`` (the first
+      after 0): ``looks_at`` / ``heading`` hold from time 0 until the first change's ``at``,
+      each change's target from its ``at`` (included) until the next one's.
+      :meth:`target_at` is the one place that reads them.
     """
 
     name: str
@@ -94,6 +152,7 @@ class Person:
     heading: float | None = None
     velocity: tuple[float, float] = (0.0, 0.0)
     radius: float = 0.15
+    changes: Sequence[GazeChange] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -101,11 +160,7 @@ class Person:
         object.__setattr__(self, "position", _point(self.position, f"{self.name}: position"))
         object.__setattr__(self, "velocity", _point(self.velocity, f"{self.name}: velocity"))
         if self.looks_at is not None:
-            if isinstance(self.looks_at, (bool, np.bool_)) or not isinstance(self.looks_at, (int, np.integer)):
-                raise TypeError(f"{self.name}: looks_at: expected a robot index or None, got {self.looks_at!r}")
-            if self.looks_at < 0:
-                raise ValueError(f"{self.name}: looks_at: expected a robot index >= 0 or None, got {self.looks_at}")
-            object.__setattr__(self, "looks_at", int(self.looks_at))
+            object.__setattr__(self, "looks_at", _robot_index(self.looks_at, f"{self.name}: looks_at"))
             if self.heading is not None:
                 raise ValueError(
                     f"{self.name}: heading: a person who looks at robot {self.looks_at} faces it; "
@@ -119,6 +174,41 @@ class Person:
             object.__setattr__(self, "heading", float(wrap_angle(check_real(self.heading, f"{self.name}: heading"))))
         object.__setattr__(self, "radius", check_number(self.radius, f"{self.name}: radius", allow_zero=True,
                                                         unit="metres"))
+        object.__setattr__(self, "changes", self._checked_changes(self.changes))
+
+    def _checked_changes(self, changes: Any) -> tuple[GazeChange, ...]:
+        where = f"{self.name}: changes"
+        if isinstance(changes, (GazeChange, str, bytes, Mapping)) or not isinstance(changes, Sequence):
+            raise ValueError(f"{where}: expected a sequence of GazeChange (e.g. a tuple), got "
+                             f"{type(changes).__name__} {changes!r}"[:200])
+        out = tuple(changes)
+        prev = 0.0
+        for i, c in enumerate(out):
+            if not isinstance(c, GazeChange):
+                raise ValueError(f"{where}[{i}]: expected a GazeChange, got {type(c).__name__} {c!r}"[:200])
+            if c.at <= prev:
+                if i == 0:
+                    raise ValueError(f"{where}[0].at: expected a time > 0 s (looks_at/heading hold from 0 until the "
+                                     f"first change), got {c.at!r}")
+                raise ValueError(f"{where}[{i}].at: expected a time after {where}[{i - 1}].at = {prev!r} s "
+                                 f"(strictly increasing), got {c.at!r}")
+            prev = c.at
+        return out
+
+    def target_at(self, t: float) -> tuple[int | None, float | None]:
+        """``(looks_at, heading)`` at simulated time ``t`` (s): the initial target before the
+        first change's ``at``, then the target of the last change whose ``at <= t``. Exactly
+        one of the two is ``None``."""
+        k = bisect_right([c.at for c in self.changes], t)
+        if k == 0:
+            return self.looks_at, self.heading
+        c = self.changes[k - 1]
+        return c.looks_at, c.heading
+
+    @property
+    def change_times(self) -> tuple[float, ...]:
+        """The ``at`` of every change, in order."""
+        return tuple(c.at for c in self.changes)
 
     def position_at(self, t: float) -> NDArray[np.float64]:
         """``(x, y)`` at simulated time ``t`` seconds."""
@@ -134,8 +224,9 @@ class Scenario:
     and ``detection_range`` (m) the distance up to which the face detector works; the camera
     looks along the robot's heading. ``duration`` (s) is the longest a run lasts.
 
-    A robot may be looked at by at most one person, so the correct selection is well
-    defined (:meth:`expected`).
+    A robot may be looked at by at most one person at any time (people's
+    :attr:`Person.changes` included), so the correct selection is well defined at every time
+    (:meth:`expected`, :meth:`intents`).
     """
 
     robots: Any
@@ -167,18 +258,26 @@ class Scenario:
             dup = next(n for n in names if names.count(n) > 1)
             raise ValueError(f"people: names must be distinct, {dup!r} appears more than once")
         n_r = poses.shape[0]
-        targets: dict[int, str] = {}
         for p in people:
-            if p.looks_at is None:
-                continue
-            if p.looks_at >= n_r:
+            if p.looks_at is not None and p.looks_at >= n_r:
                 raise ValueError(f"{p.name}: looks_at: expected a robot index in [0, {n_r - 1}], got {p.looks_at}")
-            if p.looks_at in targets:
-                raise ValueError(
-                    f"people: {targets[p.looks_at]!r} and {p.name!r} both look at robot {p.looks_at}; "
-                    "the correct selection would be ambiguous"
-                )
-            targets[p.looks_at] = p.name
+            for i, c in enumerate(p.changes):
+                if c.looks_at is not None and c.looks_at >= n_r:
+                    raise ValueError(f"{p.name}: changes[{i}].looks_at: expected a robot index in [0, {n_r - 1}], "
+                                     f"got {c.looks_at}")
+        for t in sorted({0.0, *(at for p in people for at in p.change_times)}):
+            targets: dict[int, str] = {}
+            for p in people:
+                r, _ = p.target_at(t)
+                if r is None:
+                    continue
+                if r in targets:
+                    when = "" if t == 0.0 else f" from t = {t:g} s"
+                    raise ValueError(
+                        f"people: {targets[r]!r} and {p.name!r} both look at robot {r}{when}; "
+                        "the correct selection would be ambiguous"
+                    )
+                targets[r] = p.name
         object.__setattr__(self, "people", people)
         fov, rng = _view(self.fov, self.detection_range)
         object.__setattr__(self, "fov", fov)
@@ -201,13 +300,40 @@ class Scenario:
     def identities(self) -> tuple[str, ...]:
         return tuple(p.name for p in self.people)
 
-    def expected(self) -> dict[int, int | None]:
-        """The correct selection: ``{robot index: person index or None}`` for every robot."""
+    def expected(self, t: float = 0.0) -> dict[int, int | None]:
+        """The correct selection at time ``t`` (s; default the start), the *intent*:
+        ``{robot index: person index or None}`` for every robot."""
         out: dict[int, int | None] = {r: None for r in range(self.n_robots)}
         for j, p in enumerate(self.people):
-            if p.looks_at is not None:
-                out[p.looks_at] = j
+            r, _ = p.target_at(t)
+            if r is not None:
+                out[r] = j
         return out
+
+    def intents(self, until: float = math.inf) -> tuple[tuple[float, dict[int, int | None]], ...]:
+        """The intent over time: ``((0.0, expected(0)), (t1, expected(t1)), ...)``, one entry per
+        change of intent up to ``until`` (s, included), each holding from its time until the
+        next. A change of intent is a time at which :meth:`expected` changes; a
+        :class:`GazeChange` that leaves it as it was (a new heading at no robot, the same robot
+        again) is none. A world without changes has the one entry at 0."""
+        out = [(0.0, self.expected(0.0))]
+        for t in sorted({at for p in self.people for at in p.change_times}):
+            if t > until:
+                break
+            e = self.expected(t)
+            if e != out[-1][1]:
+                out.append((t, e))
+        return tuple(out)
+
+    @property
+    def has_changes(self) -> bool:
+        """Whether any person's gaze changes over time."""
+        return any(p.changes for p in self.people)
+
+    def without_changes(self) -> Scenario:
+        """The same scenario (the same name, hence the same noise in a trial,
+        :func:`~gazesel.sim.streams.trial_seed`) with every person's gaze fixed at its start."""
+        return replace(self, people=[replace(p, changes=()) for p in self.people])
 
     def people_positions(self, t: float = 0.0) -> NDArray[np.float64]:
         """``(P, 2)`` positions at time ``t``."""
@@ -219,10 +345,12 @@ class Scenario:
         pos = self.people_positions(t)
         out = np.empty(len(self.people))
         for j, p in enumerate(self.people):
-            if p.looks_at is None:
-                out[j] = p.heading
+            looks_at, heading = p.target_at(t)
+            if looks_at is None:
+                assert heading is not None  # a Person always has one of the two
+                out[j] = heading
             else:
-                d = r[p.looks_at, :2] - pos[j]
+                d = r[looks_at, :2] - pos[j]
                 out[j] = math.atan2(d[1], d[0]) if np.any(d != 0.0) else 0.0
         return out
 
@@ -327,6 +455,97 @@ def paper_scenarios(duration: float = 20.0) -> dict[str, Scenario]:
         key: Scenario(robots=r, people=people(t), name=key, description=desc, duration=duration)
         for key, (r, t, desc) in spec.items()
     }
+
+
+# ---------------------------------------------------------------------------- changes over time
+
+
+def with_gaze_changes(scenario: Scenario, changes: Mapping[str, Sequence[GazeChange]], *, name: str | None = None,
+                      description: str | None = None, duration: float | None = None) -> Scenario:
+    """``scenario`` with the gaze of the people named in ``changes`` changing over time
+    (``{person name: (GazeChange, ...)}``, replacing their changes); ``name``,
+    ``description`` and ``duration`` replace the scenario's when given. A new name gives new
+    noise in a trial (:func:`~gazesel.sim.streams.trial_seed`); keep the name to pair the
+    trials with the unchanged scenario's."""
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario: expected a gazesel.sim.Scenario, got {type(scenario).__name__}")
+    if not isinstance(changes, Mapping):
+        raise ValueError(f"changes: expected a mapping {{person name: (GazeChange, ...)}}, got "
+                         f"{type(changes).__name__}")
+    known = scenario.identities
+    for k in changes:
+        if k not in known:
+            raise ValueError(f"changes: expected the names of people in scenario {scenario.name!r} "
+                             f"({', '.join(known)}), got {k!r}"[:200])
+    people = [replace(p, changes=tuple(changes[p.name])) if p.name in changes else p for p in scenario.people]
+    return replace(scenario, people=people, name=scenario.name if name is None else name,
+                   description=scenario.description if description is None else description,
+                   duration=scenario.duration if duration is None else duration)
+
+
+def _looking_away(scenario: Scenario, person: str) -> tuple[int, float]:
+    """The person's index and the heading ``NOT_LOOKING_OFFSET`` outward (away from the
+    middle ``y = 0``) from the start position of the robot they look at first."""
+    j = scenario.identities.index(person)
+    p = scenario.people[j]
+    if p.looks_at is None:
+        raise ValueError(f"person: expected someone who looks at a robot at the start, {person!r} looks at none")
+    rxy = (float(scenario.robots[p.looks_at, 0]), float(scenario.robots[p.looks_at, 1]))
+    return j, _away(p.position, rxy, -1.0 if p.position[1] > 0 else 1.0)
+
+
+def glance_away(away: float = 1.0, at: float = 3.0, *, person: str = "Mary", duration: float = 20.0) -> Scenario:
+    """Paper scenario a in which ``person`` (looking at the robot in front of them) looks
+    away for ``away`` seconds from time ``at`` (by default mid-approach: their robot drives
+    from about 0.6 s to 5-6 s), then back at their robot.
+
+    Looking away is facing ``NOT_LOOKING_OFFSET`` (60 degrees) outward from that robot, as a
+    person who looks at no robot does in :func:`paper_scenarios`: the face stays in view and
+    scores 40 for it. Named ``glance-<away>s``; its :meth:`Scenario.without_changes` is the
+    same trial without the glance.
+    """
+    a = paper_scenarios(duration)["a"]
+    away = check_number(away, "away", unit="seconds")
+    j, heading = _looking_away(a, person)
+    back = a.people[j].looks_at
+    return with_gaze_changes(
+        a, {person: (GazeChange(at, heading=heading), GazeChange(at + away, looks_at=back))},
+        name=f"glance-{away:g}s",
+        description=f"as a; {person} looks away for {away:g} s from t = {at:g} s, then back at robot_{back}",
+    )
+
+
+def change_of_target(at: float = 2.0, *, duration: float = 20.0) -> Scenario:
+    """Paper scenario b (Mary -> robot_1, Andy -> robot_2, Bill at no robot) in which Mary
+    changes her mind at ``at`` (s) and looks at robot_0, the free robot in front of her,
+    from then on: robot_1 must let her go and robot_0 come to her."""
+    b = paper_scenarios(duration)["b"]
+    return with_gaze_changes(
+        b, {"Mary": (GazeChange(at, looks_at=0),)}, name="change-of-target",
+        description=f"as b; Mary switches from robot_1 to robot_0 at t = {at:g} s",
+    )
+
+
+def swap_targets(at: float = 2.0, *, duration: float = 20.0) -> Scenario:
+    """Paper scenario a in which Mary and Andy swap robots at ``at`` (s): Mary looks at
+    robot_1 and Andy at robot_0 from then on (their robots' paths cross; robots pass
+    through each other unless ``run(..., robot_collisions=True)``)."""
+    a = paper_scenarios(duration)["a"]
+    return with_gaze_changes(
+        a, {"Mary": (GazeChange(at, looks_at=1),), "Andy": (GazeChange(at, looks_at=0),)}, name="swap",
+        description=f"as a; Mary and Andy swap robots (0 <-> 1) at t = {at:g} s",
+    )
+
+
+def late_look(at: float = 3.0, *, duration: float = 20.0) -> Scenario:
+    """Paper scenario a in which Bill starts looking late: until ``at`` (s) he looks at no
+    robot (``NOT_LOOKING_OFFSET`` outward from robot_2, as in b), from then on at robot_2."""
+    a = paper_scenarios(duration)["a"]
+    j, heading = _looking_away(a, "Bill")
+    bill = replace(a.people[j], looks_at=None, heading=heading, changes=(GazeChange(at, looks_at=2),))
+    people = [bill if k == j else p for k, p in enumerate(a.people)]
+    return replace(a, people=people, name="late-look",
+                   description=f"as a; Bill looks at no robot until t = {at:g} s, then at robot_2")
 
 
 # ---------------------------------------------------------------------------- random

@@ -159,9 +159,13 @@ class _KalmanFilter:
     Component ``i`` has the state ``(x_i, v_i)`` and the covariance ``[[a, b], [c, e]]``
     (kept whole, as a general-matrix filter keeps it). The arithmetic is on Python floats:
     for the one to three components of a track this is faster than numpy's per-call cost.
+
+    Finite input gives a finite estimate: a component whose step overflows (e.g. a jump from
+    -1e308 to 1e308, or a velocity carried over a huge ``dt``) starts afresh, at the
+    measurement (update) or where it stood (predict), at rest, with its initial covariance.
     """
 
-    __slots__ = ("_d", "_angular", "_dt", "_x", "_v", "_p", "_r", "_q")
+    __slots__ = ("_d", "_angular", "_dt", "_x", "_v", "_p", "_r", "_q", "_v0")
 
     def __init__(self, config: SmoothingConfig, z0: NDArray[np.float64], angular: NDArray[np.bool_]) -> None:
         d = z0.shape[0]
@@ -175,19 +179,24 @@ class _KalmanFilter:
         self._x = _wrap_where(z0, angular).tolist()
         self._v = [0.0] * d
         self._p = [[meas_var[i], 0.0, 0.0, vel_var[i]] for i in range(d)]
+        self._v0 = vel_var
 
     def predict(self, dt: float | None) -> None:
         step = self._dt if dt is None else check_number(dt, "dt", allow_zero=True, unit="seconds")
         # x = F x, P = F P F' + Q with F = [[1, dt], [0, 1]] and piecewise-constant white
         # acceleration: Q = q [[dt^4/4, dt^3/2], [dt^3/2, dt^2]].
-        q4, q3, q2 = step**4 / 4.0, step**3 / 2.0, step**2
+        q2 = step * step  # products, not powers: a huge step gives inf (restarted below), not OverflowError
+        q4, q3 = q2 * q2 / 4.0, q2 * step / 2.0
         x, v, p = self._x, self._v, self._p
         for i in range(self._d):
-            x[i] = x[i] + step * v[i]
             a, b, c, e = p[i]
             q = self._q[i]
             fp0, fp1 = a + step * c, b + step * e
+            x0 = x[i]
+            x[i] = x0 + step * v[i]
             p[i] = [fp0 + fp1 * step + q * q4, fp1 + q * q3, c + e * step + q * q3, e + q * q2]
+            if not math.isfinite(x[i] + sum(p[i])):
+                self._restart(i, x0)
         self._wrap_state()
 
     def update(self, z: NDArray[np.float64]) -> None:
@@ -212,7 +221,15 @@ class _KalmanFilter:
             n0, n1 = c - k1 * a, e - k1 * b
             kr0, kr1 = k0 * r, k1 * r
             p[i] = [ma * m + kr0 * k0, ma * -k1 + mb + kr0 * k1, n0 * m + kr1 * k0, n0 * -k1 + n1 + kr1 * k1]
+            if not math.isfinite(x[i] + v[i] + sum(p[i])):
+                self._restart(i, zs[i])
         self._wrap_state()
+
+    def _restart(self, i: int, at: float) -> None:
+        """Component ``i`` starts afresh at ``at`` (finite), at rest, with its initial covariance."""
+        self._x[i] = at
+        self._v[i] = 0.0
+        self._p[i] = [self._r[i], 0.0, 0.0, self._v0[i]]
 
     def _wrap(self, values: list[float]) -> None:
         """Wrap the angular entries of *values* in place (those inside (-pi, pi] are kept as is)."""
