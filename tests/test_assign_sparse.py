@@ -321,3 +321,17 @@ def test_max_weight_matching_without_backend_components_uses_scipy():
         bare = replace(b, bipartite_components=None)
         assert max_weight_matching(80, 90, r, c, w, backend=bare).tolist() == \
             max_weight_matching(80, 90, r, c, w, backend=b).tolist()
+
+
+@pytest.mark.parametrize(("args", "words"), [
+    ((2, 2, [0, 1], [0, 1], [5.0, np.nan]), "weights: expected finite positive weights, got nan"),
+    ((2, 2, [0, 1], [0, 1], [5.0, np.inf]), "weights: expected finite positive weights, got inf"),
+    ((2, 2, [0, 1], [0, 1], [5.0, -1.0]), "weights: expected finite positive weights, got -1.0"),
+    ((2, 2, [0, 2], [0, 1], [5.0, 1.0]), r"rows: expected integer indices in range\(2\)"),
+    ((2, 2, [0, 1], [-1, 1], [5.0, 1.0]), r"cols: expected integer indices in range\(2\)"),
+    ((2, 2, [0, 1], [0, 1], [5.0]), "weights: expected a 1-D array of"),
+])
+def test_max_weight_matching_refuses_bad_edges_by_name(args, words):
+    n, m, r, c, w = args
+    with pytest.raises(ValueError, match=words):
+        max_weight_matching(n, m, np.array(r), np.array(c), np.array(w))

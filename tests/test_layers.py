@@ -15,7 +15,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "gazesel"
 
 # bottom to top, as in docs/architecture.md; a module may import its own layer and those below
 LAYERS = {
-    "geometry": 0, "scoring": 0, "assign": 0, "_validate": 0, "_json": 0,
+    "geometry": 0, "scoring": 0, "assign": 0, "_validate": 0, "_json": 0, "_zenoh": 0,
     "ros2": 1,
     "vision": 2, "tracking": 2,
     "hw": 3,

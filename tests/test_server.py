@@ -502,3 +502,17 @@ def test_gazesel_serve_flags_default_to_the_methods_server_config():
     args = build_parser().parse_args(["serve", "--method", "paper", "--threshold", "70"])
     assert effective_method(args).server == ServerConfig(order="paper", threshold=70.0, hysteresis=0.0)
     assert effective_method(build_parser().parse_args(["serve", "--method", "paper"])).server == PAPER.server
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_now_is_refused_by_name_and_admits_nothing(bad):
+    srv = server()
+    with pytest.raises(ValueError, match="^now: expected a finite"):
+        srv.submit(report("robot_0", TABLE_III["robot_0"]), now=bad)
+    gate = ReportGate(srv)
+    with pytest.raises(ValueError, match="^now: expected a finite"):
+        gate.receive(encode_report(report("robot_0", TABLE_III["robot_0"])), now=bad)
+    assert srv.counters.accepted == 0 and srv.aggregated(1000.0)[0] == []
+    clock = Clock(bad)
+    with pytest.raises(ValueError, match="clock"):
+        server(clock).submit(report("robot_0", TABLE_III["robot_0"]))

@@ -222,3 +222,28 @@ def test_a_zenoh_config_file_is_read_and_the_explicit_settings_go_over_it(tmp_pa
         ZenohConfig(mode="peer", config_file=str(bad)).to_zenoh()
     with pytest.raises(ValueError, match="config_file"):
         ZenohConfig(mode="peer", config_file=str(tmp_path / "missing.json5")).to_zenoh()
+
+
+def test_zenoh_errors_are_one_line_without_the_rust_source_location():
+    """A connection error names what failed and where it connected, not a path in Zenoh's build."""
+    pytest.importorskip("zenoh", reason="the 'fleet' extra (eclipse-zenoh) is not installed")
+    from gazesel.fleet.transport.zenoh_transport import NotConnected, ZenohConfig, ZenohTransport
+
+    t = ZenohTransport(ZenohConfig(mode="peer", listen=("tcp/127.0.0.1:notaport",)))
+    with pytest.raises(NotConnected) as info:
+        t.open(wait=0.2)
+    text = str(info.value)
+    assert text.startswith("cannot open a Zenoh peer session (tcp/127.0.0.1:notaport): ") and "port" in text
+    assert ".rs:" not in text and ".cargo" not in text and "\n" not in text
+    with pytest.raises(ValueError) as bad_file:
+        ZenohConfig(config_file="/nonexistent/zenoh.json5").to_zenoh()
+    assert ".rs:" not in str(bad_file.value)
+
+
+def test_error_text_drops_every_rust_location_and_keeps_the_message():
+    from gazesel._zenoh import error_text
+
+    exc = RuntimeError("Unable to connect. Timeout! at /root/.cargo/git/x/zenoh/src/net/orchestrator.rs:388.")
+    assert error_text(exc) == "Unable to connect. Timeout!"
+    assert error_text(RuntimeError("a at /a/b.rs:1:2 b at c.rs:9")) == "a b"
+    assert error_text(RuntimeError("plain text")) == "plain text"

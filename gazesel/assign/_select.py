@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import check_label_list, check_points
+from .._validate import check_int, check_label_list, check_points
 from ..scoring import check_scores
 
 __all__ = ["DEFAULT_THRESHOLD", "ORDERS", "Pair", "Selection", "select", "select_sparse", "max_weight_matching"]
@@ -141,7 +141,7 @@ def select(
         chosen_r, chosen_h = _solve_dense(s, candidate, keep_r, keep_h)
     else:
         rows, cols = np.nonzero(candidate)
-        e = max_weight_matching(n_r, n_h, rows, cols, s[rows, cols])
+        e = _matching(n_r, n_h, rows, cols, s[rows, cols])
         chosen_r, chosen_h = rows[e], cols[e]
     ok = admissible[chosen_r, chosen_h]
     return _selection(s[chosen_r[ok], chosen_h[ok]], chosen_r[ok], chosen_h[ok], n_r, n_h, r_labels, h_labels, t,
@@ -196,7 +196,7 @@ def select_sparse(
         _check_unique_pairs(r, c, n_r, n_h)
     admissible = (s > 0.0) & (s >= t)
     candidate = np.flatnonzero(admissible if order == "mask" else (s > 0.0))
-    e = candidate[max_weight_matching(n_r, n_h, r[candidate], c[candidate], s[candidate])]
+    e = candidate[_matching(n_r, n_h, r[candidate], c[candidate], s[candidate])]
     e = e[admissible[e]]
     return _selection(s[e], r[e], c[e], n_r, n_h, r_labels, h_labels, t, order, robots is None, identities is None)
 
@@ -317,7 +317,33 @@ def max_weight_matching(
     (the compiled one solves them all in one call: its searches never leave a component)
     or, on the scipy fallback, one dense assignment per small component and scipy's sparse
     LAPJVsp for large ones. Returns the chosen edge indices, sorted.
+
+    Raises ``ValueError`` naming the argument for edges of different lengths, an index out of
+    ``range(n_robots)`` or ``range(n_identities)``, or a weight that is not finite and positive.
     """
+    n_robots = check_int(n_robots, "n_robots", low=0)
+    n_identities = check_int(n_identities, "n_identities", low=0)
+    rows, cols = np.asarray(rows), np.asarray(cols)
+    weights = np.asarray(weights, dtype=np.float64)
+    for name, arr in (("rows", rows), ("cols", cols), ("weights", weights)):
+        if arr.ndim != 1 or arr.shape != rows.shape[:1]:
+            raise ValueError(f"{name}: expected a 1-D array of {rows.shape[:1]} edges, got shape {arr.shape}")
+    for name, arr, n in (("rows", rows, n_robots), ("cols", cols, n_identities)):
+        if arr.size and (arr.dtype.kind not in "iu" or arr.min() < 0 or arr.max() >= n):
+            raise ValueError(f"{name}: expected integer indices in range({n}), got {arr.dtype} "
+                             f"in [{arr.min()}, {arr.max()}]")
+    if weights.size and not (np.all(np.isfinite(weights)) and weights.min() > 0):
+        bad = float(weights[~(np.isfinite(weights) & (weights > 0))][0])
+        raise ValueError(f"weights: expected finite positive weights, got {bad!r}")
+    return _matching(n_robots, n_identities, rows.astype(np.int64, copy=False), cols.astype(np.int64, copy=False),
+                     weights, backend)
+
+
+def _matching(
+    n_robots: int, n_identities: int, rows: NDArray[np.int64], cols: NDArray[np.int64], weights: NDArray[np.float64],
+    backend: Any = None,
+) -> NDArray[np.int64]:
+    """:func:`max_weight_matching` on edges already checked (the selection's own path)."""
     if backend is None:
         from . import _backend as backend
     if rows.size == 0:

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import check_count, check_number, check_points
+from .._validate import check_count, check_number, check_points, check_real
 from ..assign import DEFAULT_THRESHOLD, ORDERS
 from .aggregate import DEFAULT_MAX_CELLS, ScoreAggregator
 from .messages import DECODE_REASONS, Assignment, ScoreReport, SelectionUpdate, _trusted, check_name
@@ -306,8 +306,11 @@ class SelectionServer:
         return None if last is None else (last[0], last[1])
 
     def now(self, now: float | None = None) -> float:
-        """``now``, or the server's clock when it is ``None``."""
-        return float(self._clock()) if now is None else float(now)
+        """``now``, or the server's clock when it is ``None``: finite seconds (``ValueError``
+        naming ``now``, or the clock, for NaN or an infinite time)."""
+        if now is None:
+            return check_real(self._clock(), "clock() (the server's clock)", unit="seconds")
+        return check_real(now, "now", unit="seconds")
 
     def _is_alive(self, robot: str, now: float) -> bool:
         at = self._received.get(robot)

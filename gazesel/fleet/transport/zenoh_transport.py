@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..._zenoh import error_text
 from ..messages import DEFAULT_MAX_BYTES
 from .base import (
     Event,
@@ -145,14 +146,14 @@ class ZenohConfig:
             try:
                 conf = zenoh.Config.from_file(self.config_file)
             except Exception as exc:  # ZError for a missing file or bad JSON5
-                raise ValueError(f"config_file: cannot use {self.config_file}: {exc}") from None
+                raise ValueError(f"config_file: cannot use {self.config_file}: {error_text(exc)}") from None
         else:
             conf = zenoh.Config()
         for key, value in self.items():
             try:
                 conf.insert_json5(key, value)
             except Exception as exc:
-                raise ValueError(f"Zenoh configuration {key} = {value}: {exc}") from None
+                raise ValueError(f"Zenoh configuration {key} = {value}: {error_text(exc)}") from None
         return conf
 
 
@@ -198,7 +199,8 @@ class ZenohTransport:
             except zenoh.ZError as exc:
                 if self.config.mode != "client" or (deadline is not None and time.monotonic() >= deadline):
                     where = ", ".join(self.config.connect or self.config.listen) or "-"
-                    raise NotConnected(f"cannot open a Zenoh {self.config.mode} session ({where}): {exc}") from None
+                    raise NotConnected(f"cannot open a Zenoh {self.config.mode} session ({where}): "
+                                       f"{error_text(exc)}") from None
                 if stop is not None and stop.wait(0.1):
                     raise NotConnected("stopped while waiting for the Zenoh server") from None
                 if stop is None:
