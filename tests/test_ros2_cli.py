@@ -296,3 +296,40 @@ def test_driver_ros2_without_a_base_ends_with_one_line_naming_the_topic(tmp_path
     err = [e for e in robot.err if e.strip()]
     assert len(err) == 1 and err[0].startswith("gazesel robot: error: --driver ros2:"), err
     assert f"no ROS 2 base subscribes to /nobody/cmd_vel on domain {domain} within 0.5 s" in err[0]
+
+
+@pytest.mark.network
+def test_a_hostile_odom_publisher_of_huge_finite_poses_never_ends_the_robot(tmp_path):
+    """A DDS peer publishes finite but huge odometry (+-1.7e308, valid quaternion) on the robot's
+    /odom, with a rotated --odom-origin: the robot keeps reporting (without a pose) and keeps being
+    selected, and stops cleanly on SIGTERM, never with a traceback."""
+    pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
+    pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is not installed")
+    from ros2_helpers import Peer, dds_env, fresh_domain
+
+    domain = fresh_domain()
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps({"robot": "robot_0", "robots": ["robot_0"], "identities": ["alice"],
+                                  "scores": [[90.0]]}))
+    peer = Peer(tmp_path / "odom.log", domain, "--huge-odom", "--rate", "100")
+    procs = Procs()
+    try:
+        port = free_port()
+        server = procs.start("serve", "--fleet", "lab", "--listen", endpoint(port), "--json")
+        server.wait_stderr("listening", 20)
+        robot = procs.start("robot", "--fleet", "lab", "--id", "robot_0", "--connect", endpoint(port),
+                            "--replay", str(report), "--rate", "20", "--json", "--driver", "ros2",
+                            "--odom-origin", "1,2,45", "--watchdog", "0.2", env=dds_env(domain))
+        robot.wait_line(lambda s: json.loads(s).get("identity") == "alice", 30)
+        t_end = time.monotonic() + 3.0  # 300 hostile samples at 100 Hz
+        while time.monotonic() < t_end:
+            assert robot.popen.poll() is None, robot.err
+            time.sleep(0.1)
+        assert sum(1 for r in peer.records() if "huge_odom" in r) >= 100
+        robot.signal(signal.SIGTERM)
+        assert robot.popen.wait(15) == 0
+        assert not any("Traceback" in e for e in robot.err), robot.err
+        assert server.stop() == 0
+    finally:
+        procs.close()
+        peer.stop()
