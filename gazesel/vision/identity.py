@@ -40,6 +40,7 @@ import math
 import os
 import tempfile
 import zipfile
+import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,7 +49,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite, check_identity, check_int, check_number
+from .._validate import MAX_IDENTITY, as_real_array, check_finite, check_identity, check_int, check_number
 
 __all__ = [
     "EMBEDDING_SIZE",
@@ -65,6 +66,7 @@ __all__ = [
     "EnrollmentReport",
     "GalleryFormatError",
     "IMAGE_SUFFIXES",
+    "MAX_GALLERY_EMBEDDINGS",
     "embed_single_face",
 ]
 
@@ -99,6 +101,177 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".p
 _EMBEDDER_NAME = "dlib_face_recognition_resnet_model_v1"
 _CHIP_SIZE = 150
 _CHIP_PADDING = 0.25
+
+
+# ---------------------------------------------------------------------------------------
+# the gallery file: one bounded reader
+
+MAX_GALLERY_EMBEDDINGS = 100_000
+"""Most embeddings (and so most identities) a gallery file may hold: 98 MiB of float64
+embeddings. Every member of a gallery file is checked against its declared size and these
+bounds before any of its data is read (:meth:`IdentityGallery.load`)."""
+
+_MAX_MEMBERS = 64  # zip members of a gallery file (gazesel writes 8); the others are ignored unread
+_MAX_CENTRAL_DIRECTORY = 1 << 20  # bytes of the zip's central directory (8 members take < 1 KB)
+_MAX_NPY_HEADER = 4096  # bytes of a member's .npy header (numpy writes 64-128)
+_NPY_MAGIC = b"\x93NUMPY"
+_NPY_KEYS = {"descr", "fortran_order", "shape"}
+_SCALAR_BYTES = 4 * 1024  # a scalar field: a number, or a short string
+# member -> (most elements, largest item in bytes); members not named here are never read
+_MEMBERS: dict[str, tuple[int, int]] = {
+    "format": (1, _SCALAR_BYTES),
+    "version": (1, 8),
+    "embedder": (1, _SCALAR_BYTES),
+    "threshold": (1, 16),
+    "confidence_scale": (1, 16),
+    "names": (MAX_GALLERY_EMBEDDINGS, 4 * MAX_IDENTITY),
+    "labels": (MAX_GALLERY_EMBEDDINGS, 8),
+    "embeddings": (MAX_GALLERY_EMBEDDINGS * EMBEDDING_SIZE, 16),
+}
+
+
+class _OverLimit(ValueError):
+    """A gallery member larger than the reader's bounds (a gallery, but too large to load)."""
+
+
+def _line(text: object, limit: int = 160) -> str:
+    """``text`` on one line, cut to ``limit`` characters (what an error message may quote)."""
+    s = " ".join(str(text).split())
+    return s if len(s) <= limit else s[: limit - 3] + "..."
+
+
+def _zip_directory_size(fh: Any, size: int) -> int:
+    """The central directory size that the end record of the zip ``fh`` declares.
+
+    Found as :mod:`zipfile` finds it (the record at the very end, else the last one in the
+    final 64 KiB); a zip64 end record (only needed past 65,535 members or 4 GiB) is refused.
+    """
+    import struct
+
+    window = min(size, (1 << 16) + 22)  # where zipfile looks for the end record
+    before = min(20, size - window)  # and the 20 bytes before it, for a zip64 locator
+    fh.seek(size - window - before)
+    data = fh.read(window + before)
+    if len(data) != window + before:
+        raise ValueError("not a zip archive (cut short)")
+    if data[-22:-18] == b"PK\x05\x06" and data[-2:] == b"\x00\x00":
+        pos = len(data) - 22
+    else:
+        pos = data.rfind(b"PK\x05\x06", before)
+    if pos < 0 or len(data) - pos < 22:
+        raise ValueError("not a zip archive (no end of central directory record)")
+    if pos >= 20 and data[pos - 20:pos - 16] == b"PK\x06\x07":
+        raise ValueError("a zip64 archive (more than 65,535 members or 4 GiB), not a gallery")
+    return int(struct.unpack("<L", data[pos + 12:pos + 16])[0])
+
+
+def _npy_header(fh: Any, member: str) -> tuple[tuple[int, ...], bool, np.dtype[Any], int]:
+    """Read a ``.npy`` header from ``fh`` and nothing more: ``(shape, fortran, dtype, bytes read)``."""
+    import ast
+    import struct
+
+    magic = fh.read(8)
+    if len(magic) != 8 or magic[:6] != _NPY_MAGIC:
+        raise ValueError(f"member {member!r}: not a .npy array")
+    version = (magic[6], magic[7])
+    if version == (1, 0):
+        fmt, encoding = "<H", "latin1"
+    elif version in ((2, 0), (3, 0)):
+        fmt, encoding = "<I", "latin1" if version == (2, 0) else "utf8"
+    else:
+        raise ValueError(f"member {member!r}: unknown .npy format version {version[0]}.{version[1]}")
+    raw = fh.read(struct.calcsize(fmt))
+    if len(raw) != struct.calcsize(fmt):
+        raise ValueError(f"member {member!r}: .npy header cut short")
+    length = struct.unpack(fmt, raw)[0]
+    if length > _MAX_NPY_HEADER:
+        raise ValueError(f"member {member!r}: .npy header of {length} bytes, expected at most {_MAX_NPY_HEADER}")
+    text = fh.read(length)
+    if len(text) != length:
+        raise ValueError(f"member {member!r}: .npy header cut short")
+    try:
+        d = ast.literal_eval(text.decode(encoding))
+    except (SyntaxError, ValueError, TypeError, MemoryError, RecursionError, UnicodeDecodeError):
+        raise ValueError(f"member {member!r}: unreadable .npy header") from None
+    if not isinstance(d, dict) or set(d) != _NPY_KEYS:
+        raise ValueError(f"member {member!r}: .npy header is not a dict of {sorted(_NPY_KEYS)}")
+    shape, fortran, descr = d["shape"], d["fortran_order"], d["descr"]
+    if (not isinstance(shape, tuple) or len(shape) > 8
+            or not all(type(n) is int and n >= 0 for n in shape)):
+        raise ValueError(f"member {member!r}: bad .npy shape {_line(repr(shape), 60)}")
+    if not isinstance(fortran, bool):
+        raise ValueError(f"member {member!r}: bad .npy fortran_order {_line(repr(fortran), 60)}")
+    # a plain number or string type only: no objects (pickles), records or sub-arrays
+    if not isinstance(descr, str) or len(descr) > 16:
+        raise ValueError(f"member {member!r}: unsupported .npy dtype {_line(repr(descr), 60)}")
+    try:
+        dtype = np.dtype(descr)
+    except (TypeError, ValueError, OverflowError, SyntaxError):
+        raise ValueError(f"member {member!r}: unsupported .npy dtype {_line(repr(descr), 60)}") from None
+    if dtype.kind not in "biufU" or dtype.hasobject or dtype.fields is not None or dtype.shape != ():
+        raise ValueError(f"member {member!r}: unsupported .npy dtype {dtype.str}")
+    return shape, fortran, dtype, 8 + struct.calcsize(fmt) + length
+
+
+def _read_gallery_members(path: Path) -> dict[str, NDArray[Any]]:
+    """The known members of the gallery file ``path``, each read only after its zip entry's
+    declared size and its ``.npy`` header (shape, dtype) were checked against the bounds of
+    :data:`_MEMBERS`; members of other names are never read. Raises ``ValueError`` (one line,
+    without the path) for anything else: the caller names the file."""
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        cd_size = _zip_directory_size(fh, size)
+        if cd_size > _MAX_CENTRAL_DIRECTORY:
+            raise ValueError(f"zip central directory of {cd_size} bytes, expected at most {_MAX_CENTRAL_DIRECTORY}")
+        fh.seek(0)
+        with zipfile.ZipFile(fh) as zf:
+            infos = zf.infolist()
+            if len(infos) > _MAX_MEMBERS:
+                raise ValueError(f"{len(infos)} zip members, expected at most {_MAX_MEMBERS}")
+            found: dict[str, zipfile.ZipInfo] = {}
+            for info in infos:
+                key = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+                if key not in _MEMBERS:
+                    continue  # not a gallery field: ignored, unread
+                if key in found:
+                    raise ValueError(f"member {key!r}: appears twice")
+                found[key] = info
+            out: dict[str, NDArray[Any]] = {}
+            for key, info in found.items():
+                out[key] = _read_member(zf, info, key)
+    return out
+
+
+def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, key: str) -> NDArray[Any]:
+    most, itemsize = _MEMBERS[key]
+    if info.flag_bits & 0x1:
+        raise ValueError(f"member {key!r}: encrypted")
+    if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+        raise ValueError(f"member {key!r}: compression method {info.compress_type}, expected stored or deflated")
+    limit = _MAX_NPY_HEADER + 12 + most * itemsize
+    bound = f"{most} items of at most {itemsize} bytes"
+    if info.file_size > limit:
+        raise _OverLimit(f"member {key!r}: declares {info.file_size} bytes, expected at most {limit} ({bound})")
+    with zf.open(info) as fh:
+        shape, fortran, dtype, head = _npy_header(fh, key)
+        count = math.prod(shape)
+        if count > most or dtype.itemsize > itemsize or dtype.itemsize == 0:
+            raise _OverLimit(f"member {key!r}: a {dtype.str} array of shape {shape} is over the limit ({bound})")
+        nbytes = count * dtype.itemsize
+        if head + nbytes != info.file_size:
+            raise ValueError(f"member {key!r}: its .npy header gives {head + nbytes} bytes, the zip "
+                             f"directory {info.file_size}")
+        data = fh.read(nbytes)
+        if len(data) != nbytes or fh.read(1):
+            raise ValueError(f"member {key!r}: holds {len(data)} bytes of data, expected {nbytes}")
+    flat = np.frombuffer(data, dtype=dtype, count=count)
+    if dtype.kind == "U":  # numpy turns a code point past U+10FFFF into a SystemError, later
+        cp = flat.view(dtype.byteorder.replace("|", "=") + "u4")
+        if cp.size and (cp.max() > 0x10FFFF or np.any((cp >= 0xD800) & (cp <= 0xDFFF))):
+            raise ValueError(f"member {key!r}: text that is not valid Unicode")
+    if fortran:
+        return flat.reshape(shape[::-1]).transpose()
+    return flat.reshape(shape)
 
 
 # ---------------------------------------------------------------------------------------
@@ -451,6 +624,7 @@ class IdentityGallery:
         self.threshold = threshold
         self.confidence_scale = confidence_scale
         self._samples: dict[str, NDArray[np.float64]] = {}
+        self._count = 0  # embeddings in all (at most MAX_GALLERY_EMBEDDINGS)
 
     @property
     def threshold(self) -> float:
@@ -507,15 +681,20 @@ class IdentityGallery:
         emb = _check_embeddings(embeddings)
         if emb.shape[0] == 0:
             raise ValueError(f"embeddings: expected at least one embedding for {name!r}, got shape {emb.shape}")
+        total = self._count + emb.shape[0]
+        if total > MAX_GALLERY_EMBEDDINGS:
+            raise ValueError(f"embeddings: a gallery holds at most {MAX_GALLERY_EMBEDDINGS} embeddings "
+                             f"(MAX_GALLERY_EMBEDDINGS), these {emb.shape[0]} would make {total}")
         old = self._samples.get(name)
         self._samples[name] = emb if old is None else np.concatenate([old, emb])
+        self._count = total
         return emb.shape[0]
 
     def remove(self, name: str) -> None:
         """Forget ``name`` and all its embeddings."""
         if name not in self._samples:
             raise KeyError(f"name: {name!r} is not enrolled")
-        del self._samples[name]
+        self._count -= len(self._samples.pop(name))
 
     def enroll_images(
         self,
@@ -692,14 +871,12 @@ class IdentityGallery:
         if not zipfile.is_zipfile(p):
             raise GalleryFormatError(f"{str(path)}: not a gazesel identity gallery (not an .npz file)")
         try:
-            with np.load(p, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        except Exception as exc:  # not a zip / npz, or pickled objects
-            raise GalleryFormatError(
-                f"{str(path)}: not a gazesel identity gallery ({type(exc).__name__}: {exc})"
-            ) from None
-        if not all(isinstance(v, np.ndarray) for v in data.values()):  # zip members that are not .npy
-            raise GalleryFormatError(f"{str(path)}: not a gazesel identity gallery (not an .npz of arrays)")
+            data = _read_gallery_members(p)
+        except _OverLimit as exc:
+            raise GalleryFormatError(f"{str(path)}: {exc}") from None
+        except (ValueError, OSError, EOFError, RuntimeError, NotImplementedError, zipfile.BadZipFile,
+                zipfile.LargeZipFile, zlib.error) as exc:  # never MemoryError: the reader is bounded
+            raise GalleryFormatError(f"{str(path)}: not a gazesel identity gallery ({_line(exc)})") from None
 
         def need(key: str) -> NDArray[Any]:
             if key not in data:
@@ -722,7 +899,7 @@ class IdentityGallery:
         embedder = need("embedder")
         if str(embedder) != _EMBEDDER_NAME:
             raise GalleryFormatError(
-                f"{str(path)}: embeddings come from {str(embedder)!r}, expected {_EMBEDDER_NAME!r}"
+                f"{str(path)}: embeddings come from {_line(repr(str(embedder)), 80)}, expected {_EMBEDDER_NAME!r}"
             )
         names, labels, emb = need("names"), need("labels"), need("embeddings")
         if names.ndim != 1 or names.dtype.kind != "U" or names.size == 0:
@@ -739,18 +916,29 @@ class IdentityGallery:
             )
         if labels.size and (labels.min() < 0 or labels.max() >= names.size):
             raise GalleryFormatError(f"{str(path)}: 'labels' index outside the {names.size} names")
+        params = []
+        for key in ("threshold", "confidence_scale"):
+            v = need(key)
+            if v.shape != () or v.dtype.kind not in "iuf":
+                raise GalleryFormatError(f"{str(path)}: {key!r} must be one number, got {v.dtype} {v.shape}")
+            params.append(float(v))
         try:
-            gallery = cls(float(need("threshold")), float(need("confidence_scale")))
+            gallery = cls(*params)
         except (TypeError, ValueError) as exc:
             raise GalleryFormatError(f"{str(path)}: {exc}") from None
-        if len(set(names.tolist())) != names.size:
+        name_list = names.tolist()
+        if len(set(name_list)) != names.size:
             raise GalleryFormatError(f"{str(path)}: 'names' has duplicates")
-        for k, name in enumerate(names.tolist()):
-            rows = emb[labels == k]
-            if rows.shape[0] == 0:
-                raise GalleryFormatError(f"{str(path)}: identity {name!r} has no embeddings")
+        # each identity's rows in file order, in one pass (not one scan of the labels per name)
+        label_index = labels.astype(np.intp)
+        counts = np.bincount(label_index, minlength=names.size)
+        if counts.min() == 0:
+            raise GalleryFormatError(f"{str(path)}: identity {name_list[int(np.argmin(counts))]!r} has no embeddings")
+        order = np.argsort(label_index, kind="stable")
+        groups = np.split(emb[order].astype(np.float64), np.cumsum(counts)[:-1])
+        for name, rows in zip(name_list, groups, strict=True):
             try:
-                gallery.enroll(name, rows.astype(np.float64))
+                gallery.enroll(name, rows)
             except (TypeError, ValueError) as exc:
                 raise GalleryFormatError(f"{str(path)}: {exc}") from None
         return gallery
