@@ -494,10 +494,10 @@ def _looking_away(scenario: Scenario, person: str) -> tuple[int, float]:
     return j, _away(p.position, rxy, -1.0 if p.position[1] > 0 else 1.0)
 
 
-def glance_away(away: float = 1.0, at: float = 3.0, *, person: str = "Mary", duration: float = 20.0) -> Scenario:
+def glance_away(away: float = 1.0, at: float = 2.0, *, person: str = "Mary", duration: float = 20.0) -> Scenario:
     """Paper scenario a in which ``person`` (looking at the robot in front of them) looks
-    away for ``away`` seconds from time ``at`` (by default mid-approach: their robot drives
-    from about 0.6 s to 5-6 s), then back at their robot.
+    away for ``away`` seconds from time ``at`` (by default mid-approach: without noise their
+    robot drives from 0.5 s to 4 s), then back at their robot.
 
     Looking away is facing ``NOT_LOOKING_OFFSET`` (60 degrees) outward from that robot, as a
     person who looks at no robot does in :func:`paper_scenarios`: the face stays in view and
