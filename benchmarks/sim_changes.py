@@ -1,0 +1,149 @@
+"""Decisions over time: people who look away, change their mind, swap robots or look late.
+
+Runs N seeds of each family of scenarios whose people change their gaze
+(``gazesel.sim.world``: :func:`glance_away` for 0.5, 1 and 2 s mid-approach,
+:func:`change_of_target`, :func:`swap_targets`, :func:`late_look`) for one method and one
+noise, and prints per family:
+
+* success — the final intent served (the paper's count against the final intent), with its
+  95 % Wilson interval;
+* flicker — the share of trials whose ``Outcome.flicker`` (selection changes no change of
+  intent explains, ``gazesel.sim.run.count_flicker``) is not zero, with its interval;
+* followed — the trials in which the server's selection came to equal the final intent after
+  its last change (``switch_latency`` not None), and the median of ``switch_latency``;
+* for glance-away: the approach delay, ``time_to_approach`` minus that of the same seed
+  without the glance (``Scenario.without_changes``: the same name, hence the same noise),
+  median and max over the seeds where both arrived, and how many of the glance trials arrived.
+  The issue's target (measured noise, 1 s): every trial arrives, median delay <= 1.5 s.
+
+    nice -n 5 .venv/bin/python benchmarks/sim_changes.py --method gazesel --noise measured \\
+        --trials 20 --seed 24000
+
+``--method`` takes ``paper``, ``gazesel`` or a method file (``gazesel.methods.resolve_method``),
+``--noise`` ``paper`` or ``measured`` (as ``gazesel demo``). Trials run in ``--jobs`` processes
+(at most 2). ``--jsonl`` writes one line per trial.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+FAMILIES = ("glance-0.5s", "glance-1s", "glance-2s", "change-of-target", "swap", "late-look")
+
+
+def build(family: str, baseline: bool = False) -> Any:
+    """The scenario of ``family`` (one of :data:`FAMILIES`); ``baseline``: without its changes."""
+    from gazesel.sim.world import change_of_target, glance_away, late_look, swap_targets
+
+    makers: dict[str, Callable[[], Any]] = {
+        "glance-0.5s": lambda: glance_away(0.5), "glance-1s": lambda: glance_away(1.0),
+        "glance-2s": lambda: glance_away(2.0), "change-of-target": change_of_target, "swap": swap_targets,
+        "late-look": late_look,
+    }
+    sc = makers[family]()
+    return sc.without_changes() if baseline else sc
+
+
+def _one(spec: tuple[str, str, bool, int, str]) -> dict[str, Any]:
+    from gazesel.sim import run
+
+    method, family, baseline, seed, noise = spec
+    o = run(build(family, baseline), seed=seed, noise=noise, method=method, record=False)
+    return {"method": o.method, "spec": method, "family": family, "baseline": baseline, "scenario": o.scenario,
+            "seed": seed, "noise": noise, "success": bool(o.success), "flicker": int(o.flicker),
+            "changes": int(o.selection_changes), "first_correct": o.time_to_first_correct,
+            "approach": o.time_to_approach, "switch_latency": o.switch_latency, "duration": o.duration}
+
+
+def _median(xs: list[float]) -> str:
+    return f"{statistics.median(xs):.1f}" if xs else "-"
+
+
+def table(rows: list[dict[str, Any]]) -> list[str]:
+    """The printed table (one line per family) from the rows of :func:`_one`."""
+    from gazesel.sim.stats import format_rate
+
+    head = (f"{'family':<17} {'success (95% CI)':<27} {'trials with flicker':<27} {'followed':<8} "
+            f"{'latency med':<11} {'approach delay med/max (n), arrived':<}")
+    out = [head]
+    for fam in FAMILIES:
+        rs = [r for r in rows if r["family"] == fam and not r["baseline"]]
+        if not rs:
+            continue
+        n = len(rs)
+        ok = sum(r["success"] for r in rs)
+        fl = sum(r["flicker"] > 0 for r in rs)
+        lat = [r["switch_latency"] for r in rs if r["switch_latency"] is not None]
+        delay = "-"
+        if fam.startswith("glance"):
+            base = {r["seed"]: r for r in rows if r["family"] == fam and r["baseline"]}
+            ds = [r["approach"] - base[r["seed"]]["approach"] for r in rs
+                  if r["approach"] is not None and r["seed"] in base and base[r["seed"]]["approach"] is not None]
+            arrived = sum(r["approach"] is not None for r in rs)
+            worst = f"{max(ds):.1f}" if ds else "-"
+            delay = f"{_median(ds)} / {worst} s ({len(ds)}), {arrived}/{n}"
+        out.append(f"{fam:<17} {format_rate(ok, n):<27} {format_rate(fl, n):<27} {f'{len(lat)}/{n}':<8} "
+                   f"{_median(lat) + ' s':<11} {delay}")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--method", default="gazesel", help="paper, gazesel or a method file (default %(default)s)")
+    ap.add_argument("--noise", default="paper", choices=("paper", "measured"))
+    ap.add_argument("--trials", type=int, default=20, help="seeds per family (default %(default)s)")
+    ap.add_argument("--seed", type=int, default=24000, help="the first seed (default %(default)s)")
+    ap.add_argument("--families", default=",".join(FAMILIES), help="comma-separated (default all)")
+    ap.add_argument("--jobs", type=int, default=2, help="processes, 1 or 2 (default %(default)s)")
+    ap.add_argument("--jsonl", metavar="OUT", help="write one JSON line per trial")
+    args = ap.parse_args(argv)
+    if args.trials < 1:
+        raise SystemExit(f"--trials: expected a count >= 1, got {args.trials}")
+    if args.seed < 0:
+        raise SystemExit(f"--seed: expected an integer >= 0, got {args.seed}")
+    if args.jobs not in (1, 2):
+        raise SystemExit(f"--jobs: expected 1 or 2 (two shared cores), got {args.jobs}")
+    fams = [f.strip() for f in args.families.split(",") if f.strip()]
+    bad = [f for f in fams if f not in FAMILIES]
+    if bad or not fams:
+        raise SystemExit(f"--families: expected some of {', '.join(FAMILIES)}, got {args.families!r}")
+    from gazesel.methods import resolve_method
+
+    try:
+        name = resolve_method(args.method).name
+    except (ValueError, TypeError) as e:
+        raise SystemExit(f"--method: {e}") from None
+    seeds = range(args.seed, args.seed + args.trials)
+    specs = [(args.method, f, b, s, args.noise) for f in fams for b in ((False, True) if f.startswith("glance")
+                                                                        else (False,)) for s in seeds]
+    t0 = time.perf_counter()
+    if args.jobs > 1:
+        import multiprocessing
+
+        with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            rows = list(pool.map(_one, specs, chunksize=4))
+    else:
+        rows = [_one(s) for s in specs]
+    elapsed = time.perf_counter() - t0
+    if args.jsonl:
+        with open(args.jsonl, "w") as f:
+            for r in rows:
+                f.write(json.dumps(r) + "\n")
+    print(f"method {name} ({args.method}), {args.noise} noise, seeds {args.seed}-{args.seed + args.trials - 1} "
+          f"per family; {len(rows)} runs in {elapsed:.0f} s on {args.jobs} process(es), "
+          f"load {os.getloadavg()[0]:.1f}")
+    for line in table(rows):
+        print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
