@@ -254,18 +254,23 @@ def test_a_chunk_that_decompresses_beyond_the_limit_is_refused_before_decompress
     frame = b"".join(comp.compress(zeros) for _ in range(size >> 20)) + comp.flush()
     assert len(frame) < 100_000 and zstandard.frame_content_size(frame) == size
     builder = RecordBuilder()
-    for declared in (size, 1000):  # the chunk's own field, then the frame's header alone says it
+    faults = {size: f"it declares {size} bytes decompressed, more than {MAX_CHUNK_BYTES} (the recorder writes "
+                    "chunks of about 256 KiB)",
+              1000: f"its zstd frame holds {size} bytes, the chunk declares 1000"}
+    for declared, fault in faults.items():  # the chunk's own field, then the frame's header alone says it
         Chunk(compression="zstd", data=frame, message_end_time=0, message_start_time=0, uncompressed_crc=0,
               uncompressed_size=declared).write(builder)
         p.write_bytes(start + builder.end())
-        assert main(["replay", str(p)]) == 0  # nothing recorded before the break: nothing differs
+        assert main(["replay", str(p)]) == 3  # a damaged chunk, skipped (then the file ends: cut short)
         out, err = capsys.readouterr()
-        assert err.strip() == (f"gazesel replay: warning: {p}: the recording is cut short (a chunk of {size} bytes "
-                               f"decompressed, more than {MAX_CHUNK_BYTES} (the recorder writes 256 KiB chunks)); "
-                               "read up to the break: 0 messages were recovered")
+        assert err.strip().splitlines() == [
+            f"gazesel replay: error: {p}: chunk 1 (at byte {len(start)}) is damaged: {fault}; its messages were "
+            "skipped, the reading went on after it",
+            f"gazesel replay: warning: {p}: the recording is cut short (it ends without its summary and footer: the "
+            "recorder never closed it, e.g. it was killed); read up to the break: 0 messages were recovered"]
 
 
-def test_a_damaged_chunk_ends_the_reading_with_a_warning(tmp_path, capsys):
+def test_a_damaged_last_chunk_is_named_and_the_exit_status_says_so(tmp_path, capsys):
     from gazesel.fleet.recording import Recorder
 
     p = tmp_path / "run.mcap"
@@ -284,9 +289,11 @@ def test_a_damaged_chunk_ends_the_reading_with_a_warning(tmp_path, capsys):
     p.write_bytes(bytes(data))
     status = main(["replay", "--json", str(p)])
     out, err = capsys.readouterr()
-    assert "Traceback" not in err and status == 0
+    assert "Traceback" not in err and status == 3  # the file is complete: a damaged chunk, not a cut
     doc = json.loads(out)
-    assert doc["truncated"] is True and doc["reports"] == 2 and "a damaged chunk" in doc["note"]
+    assert doc["truncated"] is False and doc["reports"] == 2 and doc["identical"] is True
+    assert len(doc["damaged"]) == 1 and doc["damaged"][0].startswith(f"{p}: chunk 3 (at byte ")
+    assert err.strip() == f"gazesel replay: error: {doc['damaged'][0]}"
 
 
 # ---------------------------------------------------------------------- --poses and pose payloads

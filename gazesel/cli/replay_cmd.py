@@ -20,7 +20,10 @@ def register(sub: Any) -> None:
         description=(
             "Feed the accepted reports and liveliness changes of an MCAP recording, at their "
             "recorded times, to a fresh server with the recorded settings (or the ones given "
-            "here) and compare its selections with the recorded ones. Exit 0 if identical, 1 if not."
+            "here) and compare its selections with the recorded ones. Exit status: 0 if identical, 1 if "
+            "not, 2 if the file is not a readable recording (or an option is bad), 3 if parts of it "
+            "were damaged and skipped (each is named on stderr; the rest was compared). A recording "
+            "cut short (its server was killed) is compared up to the break, with a warning."
         ),
     )
     p.add_argument("recording", metavar="RUN.mcap", help="a recording of gazesel serve --record")
@@ -46,35 +49,49 @@ def run(args: argparse.Namespace) -> int:
         name = str(exc).split(":", 1)[0]
         if name in overrides:  # an override given here: name its flag
             raise argument_error(f"--{name}", exc) from None
-        raise CommandError(f"recorded settings: {exc}", 2) from None
+        raise CommandError(_cut(f"recorded settings: {exc}"), 2) from None
     except (OSError, struct.error, EOFError) as exc:  # the MCAP reader on a damaged file
         raise CommandError(
             f"{args.recording}: not a readable MCAP recording ({type(exc).__name__}: {exc})", 2) from None
     truncated = bool(getattr(res, "truncated", False))
     note = str(getattr(res, "note", "") or "")
+    damaged = list(getattr(res, "damaged", []))
+    for line in damaged:  # one line per damaged part that was skipped
+        print(f"gazesel replay: error: {line}", file=sys.stderr)
     if truncated:  # a recording cut short: say so, whatever the comparison found
         print(f"gazesel replay: warning: {note or 'the recording is cut short'}", file=sys.stderr)
+    count = max(res.difference_count, len(res.differences))
     if args.json:
         print(json.dumps({
             "reports": res.reports, "recorded_updates": res.recorded_updates,
             "replayed_updates": res.replayed_updates, "identical": res.ok, "differences": res.differences,
-            "truncated": truncated, "note": note, "messages": res.messages,
+            "difference_count": count, "truncated": truncated, "note": note, "damaged": damaged,
+            "messages": res.messages,
         }))
     else:
         print(f"{res.messages} messages read: {res.reports} reports, {res.recorded_updates} recorded updates; "
               f"{res.replayed_updates} updates recomputed")
         upto = " up to the break" if truncated else ""
+        if damaged:
+            upto += " in the parts that could be read"
         if res.ok and res.recorded_updates == 0:
             print(f"nothing to compare: no selection was recorded{upto}")
         elif res.ok:
             print(f"identical{upto}: every recorded selection was reproduced")
         else:
-            print(f"{len(res.differences)} difference(s):")
+            print(f"{count} difference(s){upto}:")
             for d in res.differences[:50]:
                 print(f"  {d}")
-            if len(res.differences) > 50:
-                print(f"  ... and {len(res.differences) - 50} more")
+            if count > 50:
+                print(f"  ... and {count - 50} more")
+    if damaged:
+        return 3
     return 0 if res.ok else 1
+
+
+def _cut(text: str, limit: int = 300) -> str:
+    """An error line with any long value in it cut (a recorded setting can be 100 KB)."""
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _check_mcap(path: str) -> None:
