@@ -306,6 +306,7 @@ _METADATA, _DATA_END = 0x0C, 0x0F
 _KINDS = ("reports", "alive", "selection")
 _BLOCK = 1 << 20
 _HEAD = struct.Struct("<BQ")
+_HEAD_CID = struct.Struct("<BQH")  # a record's opcode and length, and a message's channel id
 _MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, uncompressed crc, compression length
 
@@ -630,7 +631,14 @@ class _Reader:
             buf, at = buf[at:] + block, 0
             return True
 
+        skip = {cid for cid, (kind, _topic) in outer.items() if kind is None}  # other tools' channels
         while True:
+            if len(buf) - at >= 11:  # the quick path: a message on another tool's channel, whole in the buffer
+                op, n, cid = _HEAD_CID.unpack_from(buf, at)
+                if op == _MESSAGE and cid in skip and n >= _MSG.size and at + 9 + n <= len(buf):
+                    number += 1
+                    at += 9 + n
+                    continue
             if len(buf) - at < 9:
                 if not more():
                     if len(buf) - at:
@@ -674,6 +682,10 @@ class _Reader:
             if op == _CHANNEL:
                 cid, topic = _channel(body)
                 self._note_channel(cid, topic, kinds)
+                if kinds[cid][0] is None:
+                    skip.add(cid)
+                else:
+                    skip.discard(cid)
             elif op == _MESSAGE:
                 _cid, _seq, log_time, _pub = _MSG.unpack_from(body, 0)
                 kind, topic = known  # type: ignore[misc]  # known is a gazesel channel here
