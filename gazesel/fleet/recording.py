@@ -14,7 +14,9 @@ the metadata record ``gazesel.server``. The recorder ends its
 chunk and hands it to the operating system every ``flush_interval`` seconds (0.5 s by
 default) while messages arrive, so a recording server killed outright (SIGKILL) loses at
 most about that much; :func:`read_recording` reads such a file, which has no summary and
-no footer, up to its last complete record and says so. :func:`replay` feeds
+no footer, up to its last complete record and says so. Files are read by one bounded reader
+(:class:`_Reader`: chunks streamed and checked, other channels skipped unread, damaged chunks
+named and skipped, the chunks after them read; docs/protocol.md gives the limits). :func:`replay` feeds
 the recorded reports and liveliness changes, at their recorded server times, to a fresh
 server with the same settings (or with overrides, to ask "what if") and compares its
 selections with the recorded ones, update by update. Reports are admitted deferred and the
