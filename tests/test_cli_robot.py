@@ -145,8 +145,10 @@ def test_a_video_robot_over_zenoh_is_selected_and_scores_a_robot_whose_pose_come
     assert max(r.pose[0] for r in reports) > 0.01 and all(abs(r.pose[1]) < 0.1 for r in reports)
     both = [r for r in reports if r.robots == ("robot_0", "robot_1")]
     assert len(both) >= len(reports) // 2  # robot_1 scored once its pose arrived over the network
-    tracked = [r for r in both if r.scores[0, 0] >= 0]
-    assert tracked and all(r.scores[1, 0] >= 0 for r in tracked) and all(r.scores[0, 1] < 0 for r in tracked)
+    tracked = [r for r in both if r.identities]
+    # a report lists the identities the robot tracks: obama, never the other enrolled name
+    assert tracked and all(r.identities == ("obama",) for r in tracked)
+    assert all(r.scores[0, 0] >= 0 and r.scores[1, 0] >= 0 for r in tracked)
     assert all(set(r.positions) == {"obama"} for r in tracked)
 
 

@@ -176,8 +176,10 @@ def test_a_robot_that_sees_a_person_looking_at_it_is_selected_and_drives_up_to_3
         assert rep.robots == ("robot_0", "robot_1") and rep.identities == ("Mary",)
         np.testing.assert_allclose(rep.scores[:, 0], [100.0, 55.0], atol=1e-6)  # theta 0 and 45 degrees
         np.testing.assert_allclose(rep.positions["Mary"], (2.0, 0.0), atol=1e-9)
-        assert fleet.steps["robot_1"][-1].report.scores.shape == (2, 1)
-        assert np.all(fleet.steps["robot_1"][-1].report.scores < 0)  # robot_1 sees nobody
+        # robot_1 sees nobody: its report lists nobody (an identity it does not track is left out,
+        # as good as its -1; issue 28 row 12)
+        assert fleet.steps["robot_1"][-1].report.identities == ()
+        assert fleet.steps["robot_1"][-1].report.scores.shape == (2, 0)
         fleet.run_until(lambda: fleet.steps["robot_0"][-1].feedback.approach.state == ApproachState.ARRIVED, 400)
         fleet.tick(20)  # it stays there
         d = fleet.distance("robot_0", "Mary")
@@ -308,7 +310,7 @@ def test_without_its_own_pose_the_robot_reports_nothing_tracked_and_stands_still
                      feedback=SelectionFeedback(sim, speaker=Speaker("silent")), clock=lambda: 0.0)
     for _ in range(8):
         st = loop.step(FRAME)
-    assert st.pose is None and st.robots == () and st.report.scores.shape == (0, 1)
+    assert st.pose is None and st.robots == () and st.report.identities == () and st.report.scores.shape == (0, 0)
     assert st.perception.faces and st.perception.faces[0].confirmed  # still tracking
     assert st.feedback.approach.state == ApproachState.IDLE
     node.close()

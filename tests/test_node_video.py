@@ -9,7 +9,6 @@ import math
 from itertools import pairwise
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 pytestmark = pytest.mark.data
@@ -91,9 +90,11 @@ def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approac
         srv.close()
     assert len(steps) >= 50
     reports = [s.report for s in steps]
-    assert all(r.identities == ("obama", "biden") and r.robots == ("robot_0", "robot_1") for r in reports)
-    assert all(np.all(r.scores[:, 1] < 0) for r in reports)  # biden is never in the video
-    tracked = [r for r in reports if r.scores[0, 0] >= 0]
+    assert all(r.robots == ("robot_0", "robot_1") for r in reports)
+    # a report lists the identities tracked: obama once confirmed, never biden (enrolled, never in
+    # the video), who is as good as -1 for the server (issue 28 row 12)
+    assert all(r.identities in ((), ("obama",)) for r in reports)
+    tracked = [r for r in reports if r.identities and r.scores[0, 0] >= 0]
     assert len(tracked) >= len(reports) - 10  # obama confirmed within a few frames, then every frame
     for r in tracked:
         assert set(r.positions) == {"obama"}

@@ -100,13 +100,14 @@ def test_paper_method_reports_the_papers_scores_and_drives_the_unseeing_robot_by
     assert expected[1] == pytest.approx(100.0 - OFFSET_DEG) and expected[0] < 80.0
     for k, (s0, s1) in enumerate(steps):
         rep = s0.report
-        assert rep.robots == ROBOTS and rep.identities == ("Mary",)
-        if k < PAPER.tracker.confirm_after - 1:  # not yet effective: nothing reported
-            assert np.all(rep.scores == -1.0)
+        assert rep.robots == ROBOTS
+        if k < PAPER.tracker.confirm_after - 1:  # not yet effective: nothing reported, nobody listed
+            assert rep.identities == () and rep.scores.shape == (2, 0)
         else:
+            assert rep.identities == ("Mary",)
             assert rep.scores[:, 0] == pytest.approx(expected, abs=1e-9)
             assert rep.positions["Mary"] == pytest.approx(FACE, abs=1e-12)
-        assert np.all(s1.report.scores == -1.0)  # robot_1 sees nobody
+        assert s1.report.identities == ()  # robot_1 sees nobody: it lists nobody (as good as -1)
     first = PAPER.tracker.confirm_after  # the frame after the first effective report
     for k, (s0, s1) in enumerate(steps):
         assert s0.identity is None and s0.feedback.approach.v == 0.0 and s0.feedback.approach.omega == 0.0

@@ -22,7 +22,8 @@ def register(sub: Any) -> None:
             "face or more than one face, are reported one line each and skipped; the others "
             "are still enrolled and the exit status is then 1. A face the gallery would already "
             "take for someone else is enrolled with a warning (one person under two names, or the "
-            "wrong photo)."
+            "wrong photo), and so is a gallery of more identities than a default server takes in one "
+            "report (a robot reports only the people it tracks; the limit bounds those)."
         ),
     )
     p.add_argument("--gallery", required=True, metavar="G", help="gallery file (.npz), created if missing")
@@ -119,10 +120,30 @@ def run(args: argparse.Namespace) -> int:
         f"enrolled {name}: {len(vectors)} image(s) added, {len(gallery.samples(name))} in all "
         f"(gallery {args.gallery}: {len(gallery)} identities, {total} embeddings)"
     )
+    over = _over_report_limit(len(gallery))
+    if over:
+        print(f"gazesel enroll: warning: {over}", file=sys.stderr)
     if failures:
         print(f"gazesel enroll: {len(failures)} image(s) skipped", file=sys.stderr)
         return 1
     return 0
+
+
+def _over_report_limit(identities: int) -> str | None:
+    """What to say of a gallery with more identities than a default server takes in one report.
+
+    A robot's report lists only the identities it tracks (``RobotNode.make_report``), so a larger
+    gallery works; the server's limit (:data:`gazesel.fleet.server.DEFAULT_MAX_IDENTITIES`,
+    ``gazesel serve --max-identities``) then bounds how many people one robot may track at once.
+    """
+    from ..fleet.server import DEFAULT_MAX_IDENTITIES
+
+    if identities <= DEFAULT_MAX_IDENTITIES:
+        return None
+    return (f"the gallery holds {identities} identities, more than the {DEFAULT_MAX_IDENTITIES} identities "
+            f"a default server takes in one report (gazesel serve --max-identities); robots report only "
+            f"the people they track, so only a report of more than {DEFAULT_MAX_IDENTITIES} tracked at once "
+            f"is refused")
 
 
 def _look_alikes(gallery: Any, name: str, paths: list[Path], vectors: list[Any]) -> list[str]:

@@ -10,6 +10,7 @@ takes only the fresh selections of the server run it talks to (``docs/protocol.m
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -255,6 +256,17 @@ class ServerNode(_OnEndpoint):
                     on_update(upd)
 
 
+def _with_evidence(rep: ScoreReport) -> ScoreReport:
+    """``rep`` without the identities no robot has a score ``>= 0`` for and that have no position."""
+    keep = (rep.scores >= 0.0).any(axis=0)
+    if rep.positions:
+        keep |= np.fromiter((h in rep.positions for h in rep.identities), bool, len(rep.identities))
+    if keep.all():
+        return rep
+    cols = np.flatnonzero(keep)
+    return dataclasses.replace(rep, identities=tuple(rep.identities[j] for j in cols), scores=rep.scores[:, cols])
+
+
 class RobotNode(_OnEndpoint):
     """The robot's side: numbers, signs and sends its score reports, receives its selection.
 
@@ -307,14 +319,23 @@ class RobotNode(_OnEndpoint):
     def make_report(self, robots: Sequence[str], identities: Sequence[str], scores: Any,
                     pose: Any = None, stamp: float | None = None,
                     positions: Mapping[str, Any] | None = None) -> ScoreReport:
+        """The next report (``seq`` + 1), listing only the identities it has evidence for.
+
+        An identity with no score ``>= 0`` from any robot and no position is left out: the
+        report says nothing of it, exactly as its ``-1`` column said (paper III-C: the server
+        averages the non-negative scores, an absent identity is one nobody tracks). So a robot
+        with a large gallery reports the people it tracks, not every enrolled name, and stays
+        within the server's ``max_identities`` per report.
+        """
         self.seq += 1
-        return ScoreReport(
+        rep = ScoreReport(
             fleet=self.fleet, robot=self.robot, seq=self.seq, epoch=self.epoch,
             stamp=float(self._clock()) if stamp is None else stamp,
             robots=tuple(robots), identities=tuple(identities), scores=scores,
             pose=None if pose is None else _pose3(pose),
             positions=positions,
         )
+        return _with_evidence(rep)
 
     def report(self, robots: Sequence[str], identities: Sequence[str], scores: Any,
                pose: Any = None, stamp: float | None = None,
