@@ -71,7 +71,7 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
     """The printed table (one line per family) from the rows of :func:`_one`."""
     from gazesel.sim.stats import format_rate
 
-    head = (f"{'family':<17} {'success (95% CI)':<27} {'trials with flicker':<27} {'followed':<8} "
+    head = (f"{'family':<17} {'success (95% CI)':<30} {'trials with flicker':<30} {'followed':<8} "
             f"{'latency med':<11} {'approach delay med/max (n), arrived':<}")
     out = [head]
     for fam in FAMILIES:
@@ -90,7 +90,7 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
             arrived = sum(r["approach"] is not None for r in rs)
             worst = f"{max(ds):.1f}" if ds else "-"
             delay = f"{_median(ds)} / {worst} s ({len(ds)}), {arrived}/{n}"
-        out.append(f"{fam:<17} {format_rate(ok, n):<27} {format_rate(fl, n):<27} {f'{len(lat)}/{n}':<8} "
+        out.append(f"{fam:<17} {format_rate(ok, n):<30} {format_rate(fl, n):<30} {f'{len(lat)}/{n}':<8} "
                    f"{_median(lat) + ' s':<11} {delay}")
     return out
 
