@@ -8,11 +8,13 @@ caller's array untouched.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 import operator
 import re
 import warnings
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -40,6 +42,11 @@ __all__ = [
     "check_points",
     "check_int",
     "check_count",
+    "show_value",
+    "Range",
+    "ranged",
+    "field_range",
+    "check_ranges",
 ]
 
 
@@ -138,6 +145,116 @@ def check_int(value: Any, name: str, low: int | None = None, high: int | None = 
 def check_count(value: Any, name: str) -> int:
     """A positive integer (a count or a size) as ``int``: :func:`check_int` with ``low=1``."""
     return check_int(value, name, low=1)
+
+
+def show_value(value: Any, limit: int = 80) -> str:
+    """``repr(value)`` for an error message, cut to about ``limit`` characters.
+
+    A long string or list is cut with its length said (``'aaaa'... (900000 characters)``), and
+    an integer too long to print (Python refuses more than 4300 digits) is described by its
+    size, so no message ever echoes a hostile value whole.
+    """
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 128:
+        return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
+    if isinstance(value, str) and len(value) > limit:
+        return f"{value[:limit - 20]!r}... ({len(value)} characters)"
+    try:
+        text = repr(value)
+    except ValueError:  # e.g. an integer inside a container with more than 4300 digits
+        return f"a {type(value).__name__}"
+    if len(text) > limit:
+        size = f"{len(value)} items, " if isinstance(value, (list, tuple, dict, set)) else ""
+        return f"{text[:limit - 20]}... ({size}{len(text)} characters)"
+    return text
+
+
+# ---------------------------------------------------------------------------- config ranges
+# One definition of each configuration field's valid values: a Range in the field's metadata
+# (``x: float = ranged(0.1, Range(1e-6, 1e3, unit="metres"))``). The config's __post_init__
+# checks every ranged field with check_ranges(self); the method-file loader goes through that
+# constructor, and a command-line flag for the field checks field_range(Config, "x").
+
+
+def _num(x: float) -> str:
+    return f"{x:g}" if isinstance(x, float) else str(x)
+
+
+@dataclass(frozen=True)
+class Range:
+    """The valid values of one number: ``[low, high]`` (``low_open``/``high_open``: that end
+    excluded), an integer when ``integer``; ``inf`` also accepts ``math.inf`` and ``none``
+    also ``None`` (each meaning "off", as the field's docstring says). ``unit`` words the
+    message: ``window: expected an integer in [1, 10000], got 0``.
+
+    :meth:`check` returns the value as ``int`` or ``float`` (or ``None``); a value that is not
+    a number at all raises ``TypeError``, a number outside the range ``ValueError``.
+    """
+
+    low: float
+    high: float
+    integer: bool = False
+    low_open: bool = False
+    high_open: bool = False
+    inf: bool = False
+    none: bool = False
+    unit: str | None = None
+
+    def describe(self) -> str:
+        """``"an integer in [1, 10000]"``, ``"a number of metres in (0, 1000] (inf: off)"``."""
+        what = f"an integer{_of(self.unit)}" if self.integer else f"a number{_of(self.unit)}"
+        interval = (f"{'(' if self.low_open else '['}{_num(self.low)}, "
+                    f"{_num(self.high)}{')' if self.high_open else ']'}")
+        off = [w for w, on in (("inf", self.inf), ("null", self.none)) if on]
+        return f"{what} in {interval}" + (f" ({' or '.join(off)}: off)" if off else "")
+
+    def check(self, value: Any, name: str) -> Any:
+        """``value`` as ``int``/``float`` (``None`` when allowed), or an error naming ``name``."""
+        if value is None and self.none:
+            return None
+        if isinstance(value, (bool, np.bool_)) or (
+                self.integer and isinstance(value, (float, np.floating))) or not isinstance(value, numbers.Real):
+            kind = ValueError if isinstance(value, (float, np.floating)) else TypeError
+            raise kind(f"{name}: expected {self.describe()}, got {show_value(value)}")
+        v: float
+        try:
+            v = operator.index(value) if self.integer else float(value)
+        except TypeError:  # a Real that is not an integer (a Fraction)
+            raise ValueError(f"{name}: expected {self.describe()}, got {show_value(value)}") from None
+        except OverflowError:  # an integer beyond the largest float: out of every range
+            raise ValueError(f"{name}: expected {self.describe()}, got {show_value(value)}") from None
+        if v == math.inf and self.inf:
+            return v
+        if not (self.low < v if self.low_open else self.low <= v) or not (
+                v < self.high if self.high_open else v <= self.high):  # NaN fails both
+            raise ValueError(f"{name}: expected {self.describe()}, got {show_value(value)}")
+        return v
+
+
+RANGE_KEY = "gazesel.range"
+"""The key of a field's :class:`Range` in its ``dataclasses.field`` metadata."""
+
+
+def ranged(default: Any, valid: Range) -> Any:
+    """A dataclass field with ``default`` whose valid values are ``valid`` (see :class:`Range`)."""
+    return dataclasses.field(default=default, metadata={RANGE_KEY: valid})
+
+
+def field_range(cls: Any, name: str) -> Range:
+    """The :class:`Range` of field ``name`` of the config class ``cls`` (``KeyError`` if none)."""
+    for f in dataclasses.fields(cls):
+        if f.name == name and RANGE_KEY in f.metadata:
+            valid: Range = f.metadata[RANGE_KEY]
+            return valid
+    raise KeyError(f"{cls.__name__}.{name}: not a field with a range")
+
+
+def check_ranges(obj: Any, prefix: str = "") -> None:
+    """Check every ranged field of the frozen dataclass ``obj`` (its ``__post_init__`` calls
+    this) and store each as its :meth:`Range.check` value; errors name ``prefix + field``."""
+    for f in dataclasses.fields(obj):
+        valid = f.metadata.get(RANGE_KEY)
+        if valid is not None:
+            object.__setattr__(obj, f.name, valid.check(getattr(obj, f.name), prefix + f.name))
 
 
 MIN_SECRET_BYTES = 16
