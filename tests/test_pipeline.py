@@ -371,11 +371,12 @@ def test_bad_images_and_configuration_are_rejected():
     with pytest.raises(ValueError, match=r"image: expected shape \(H, W, 3\)"):
         p.process(np.zeros((10, 10), np.uint8))
     bad_configs: list[tuple[dict[str, Any], str]] = [
-        (dict(detect_every=0), r"detect_every: expected an integer >= 1"),
-        (dict(roi_scale=-1.0), r"roi_scale: expected a positive"),
+        (dict(detect_every=0), r"detect_every: expected an integer in \[1, 1000000\], got 0"),
+        (dict(roi_scale=-1.0), r"roi_scale: expected a number in \(0, 20\]"),
+        (dict(roi_face_px=1e308), r"roi_face_px: expected a number of pixels in \[16, 1024\] \(null: off\)"),
         (dict(roi_nms_iou=1.5), r"roi_nms_iou: expected a number in \(0, 1\]"),
         (dict(identity_mode="argmax"), r"identity_mode: expected one of"),
-        (dict(reverify_every=-1), r"reverify_every: expected an integer >= 0"),
+        (dict(reverify_every=-1), r"reverify_every: expected an integer in \[0, 1000000\]"),
     ]
     for kw, match in bad_configs:
         with pytest.raises(ValueError, match=match):

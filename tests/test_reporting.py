@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -155,17 +156,19 @@ def test_the_default_reporting_is_gazesels_and_the_papers_is_raw():
     "kwargs, match",
     [
         ({"hold_missed": 1}, "hold_missed: expected a bool"),
-        ({"max_jump": 0.0}, "max_jump: expected a distance"),
+        ({"max_jump": 0.0}, "max_jump: expected a number of metres in (0, 1000] (inf: off), got 0.0"),
+        ({"max_jump": 1e308}, "max_jump: expected a number of metres in (0, 1000]"),
         ({"max_jump": float("nan")}, "max_jump"),
-        ({"jump_frames": 0}, "jump_frames: expected an integer >= 1"),
+        ({"jump_frames": 0}, "jump_frames: expected an integer in [1, 1000000], got 0"),
+        ({"jump_frames": 2**63}, "jump_frames: expected an integer in [1, 1000000]"),
         ({"jump_frames": 2.0}, "jump_frames"),
-        ({"pose_average": -1.0}, "pose_average: expected a non-negative finite number of seconds, got -1.0"),
+        ({"pose_average": -1.0}, "pose_average: expected a number of seconds in [0, 3600], got -1.0"),
         ({"pose_average": math.inf}, "pose_average"),
-        ({"average_reset": 0.0}, "average_reset: expected a positive finite number of seconds, got 0.0"),
+        ({"average_reset": 0.0}, "average_reset: expected a number of seconds in (0, 3600], got 0.0"),
     ],
 )
 def test_config_rejects_bad_values(kwargs, match):
-    with pytest.raises((TypeError, ValueError), match=match):
+    with pytest.raises((TypeError, ValueError), match=re.escape(match)):
         ReportingConfig(**kwargs)
 
 

@@ -478,11 +478,13 @@ def test_timestamps_must_increase_and_be_given_always_or_never():
 @pytest.mark.parametrize(
     "kwargs, exc, match",
     [
-        (dict(window=0), ValueError, r"window: expected an integer >= 1, got 0"),
+        (dict(window=0), ValueError, r"window: expected an integer in \[1, 10000\], got 0"),
+        (dict(window=2**63), ValueError, r"window: expected an integer in \[1, 10000\], got 9223372036854775808"),
         (dict(window=True), TypeError, r"window: expected an integer"),
-        (dict(confirm_after=2.0), ValueError, r"confirm_after: expected an integer >= 1, got 2.0"),
-        (dict(remove_after=0), ValueError, r"remove_after: expected an integer >= 1"),
-        (dict(search_scale=0), ValueError, r"search_scale: expected a positive"),
+        (dict(confirm_after=2.0), ValueError, r"confirm_after: expected an integer in \[1, 1000000\], got 2.0"),
+        (dict(remove_after=0), ValueError, r"remove_after: expected an integer in \[1, 1000000\]"),
+        (dict(search_scale=0), ValueError, r"search_scale: expected a number in \(0, 100\]"),
+        (dict(search_scale=1e308), ValueError, r"search_scale: expected a number in \(0, 100\], got 1e\+308"),
         (dict(search_scale="2"), TypeError, r"search_scale"),
         (dict(min_identity_confidence=-1), ValueError, r"min_identity_confidence"),
         (dict(identity_hysteresis=float("inf")), ValueError, r"identity_hysteresis"),

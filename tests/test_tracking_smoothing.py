@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import subprocess
 import sys
 from typing import Any
@@ -143,9 +144,9 @@ def test_the_filter_factory_is_swappable():
 
 
 def test_kalman_factory_rejects_bad_numbers():
-    with pytest.raises(TypeError, match=r"dt: expected a number, got str"):
+    with pytest.raises(TypeError, match=r"dt: expected a number of seconds in \(0, 10\], got '1'"):
         KalmanFilterFactory(dt="1")  # type: ignore[arg-type]  # the wrong type is the point of the test
-    with pytest.raises(ValueError, match=r"position_std: expected a positive finite number of metres, got 0"):
+    with pytest.raises(ValueError, match=r"position_std: expected a number of metres in \[1e-06, 1000\], got 0"):
         KalmanFilterFactory(position_std=0)
     with pytest.raises(ValueError, match=r"angular: expected 3 flags"):
         KalmanFilterFactory().create_filter(np.zeros(3), [True])
@@ -198,9 +199,12 @@ UNITS = {
 
 
 @pytest.mark.parametrize("name", FIELDS)
-@pytest.mark.parametrize("bad", [0, -1.5, float("nan"), float("inf"), -float("inf")])
+@pytest.mark.parametrize("bad", [0, -1.5, float("nan"), float("inf"), -float("inf"), 1e300, 10**400])
 def test_smoothing_config_refuses_each_bad_number_by_name(name, bad):
-    message = f"^{name}: expected a positive finite number of {UNITS[name]}, got {bad!r}$"
+    """Each number has one range (issue 28: 1e300 was accepted and the filter then overflowed)."""
+    interval = r"\(0, 10\]" if name == "dt" else r"\[1e-06, 1000\]"
+    shown = "an integer of about 401 digits" if isinstance(bad, int) and bad > 1 else re.escape(repr(bad))
+    message = f"^{name}: expected a number of {UNITS[name]} in {interval}, got {shown}$"
     with pytest.raises(ValueError, match=message):
         SmoothingConfig(**{name: bad})
     with pytest.raises(ValueError, match=message):
@@ -210,7 +214,7 @@ def test_smoothing_config_refuses_each_bad_number_by_name(name, bad):
 @pytest.mark.parametrize("name", FIELDS)
 @pytest.mark.parametrize("bad", [True, np.bool_(False), "0.1", None, 1j, [0.1]])
 def test_smoothing_config_refuses_each_non_number_by_name(name, bad):
-    with pytest.raises(TypeError, match=f"^{name}: expected a number, got "):
+    with pytest.raises(TypeError, match=f"^{name}: expected a number of {UNITS[name]} in "):
         SmoothingConfig(**{name: bad})
 
 

@@ -75,12 +75,14 @@ def test_box_from_landmarks_takes_batches_and_rejects_bad_shapes():
 
 @pytest.mark.parametrize("field, value, message", [
     ("follow", "track", "follow: expected one of"),
-    ("workers", -1, "workers: expected an integer >= 0"),
+    ("workers", -1, r"workers: expected an integer in \[0, 16\], got -1"),
+    ("workers", 1000, r"workers: expected an integer in \[0, 16\], got 1000"),
     ("worker_start", "fork", "worker_start: expected one of"),
-    ("worker_nice", 20, "worker_nice: expected a niceness increment"),
-    ("refit_check_scale", 0.9, "refit_check_scale: expected a number >= 1"),
-    ("refit_check_threshold", math.nan, "refit_check_threshold: expected a finite number"),
-    ("file_wait", -1.0, "file_wait: expected a non-negative"),
+    ("worker_nice", 20, r"worker_nice: expected an integer in \[0, 19\]"),
+    ("refit_check_scale", 0.9, r"refit_check_scale: expected a number in \[1, 20\]"),
+    ("refit_check_scale", 1e308, r"refit_check_scale: expected a number in \[1, 20\], got 1e\+308"),
+    ("refit_check_threshold", math.nan, r"refit_check_threshold: expected a number in \[-100, 100\], got nan"),
+    ("file_wait", -1.0, r"file_wait: expected a number of seconds in \[0, 3600\]"),
 ])
 def test_config_rejects_bad_values_naming_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):

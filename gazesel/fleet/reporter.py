@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import check_int, check_number
+from .._validate import Range, check_ranges, ranged
 
 __all__ = ["ReportingConfig", "ReportFrame", "ScoreReporter"]
 
@@ -50,23 +50,20 @@ class ReportingConfig:
     ``inf``: no jump check; used only with ``hold_missed``); ``jump_frames`` detections a
     jump must hold to be accepted (3); ``pose_average`` seconds (3; 0: off, the paper);
     ``average_reset`` seconds without a report of an identity after which its mean restarts.
+    Ranges (one each, declared on the field): ``max_jump`` (0, 1000] m or ``inf``,
+    ``jump_frames`` 1 to 1,000,000, ``pose_average`` [0, 3600] s, ``average_reset`` (0, 3600] s.
     """
 
     hold_missed: bool = True
-    max_jump: float = 0.6
-    jump_frames: int = 3
-    pose_average: float = 3.0
-    average_reset: float = 1.0
+    max_jump: float = ranged(0.6, Range(0.0, 1000.0, low_open=True, inf=True, unit="metres"))
+    jump_frames: int = ranged(3, Range(1, 1_000_000, integer=True))
+    pose_average: float = ranged(3.0, Range(0.0, 3600.0, unit="seconds"))
+    average_reset: float = ranged(1.0, Range(0.0, 3600.0, low_open=True, unit="seconds"))
 
     def __post_init__(self) -> None:
         if not isinstance(self.hold_missed, bool):
             raise TypeError(f"hold_missed: expected a bool, got {type(self.hold_missed).__name__}")
-        mj = self.max_jump
-        if isinstance(mj, bool) or not isinstance(mj, (int, float)) or math.isnan(mj) or mj <= 0.0:
-            raise ValueError(f"max_jump: expected a distance in metres > 0 (inf: no check), got {mj!r}")
-        check_int(self.jump_frames, "jump_frames", low=1)
-        check_number(self.pose_average, "pose_average", allow_zero=True, unit="seconds")
-        check_number(self.average_reset, "average_reset", unit="seconds")
+        check_ranges(self)
 
 
 @dataclass(frozen=True, eq=False)

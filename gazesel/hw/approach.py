@@ -61,11 +61,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Hashable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
-from .._validate import check_point, check_pose
+from .._validate import Range, check_point, check_pose, check_ranges, ranged
 from ..geometry import bearing, relative_position
 from .base import check_speed
 
@@ -88,6 +88,12 @@ class ApproachState(str, Enum):
     HOLDING = "holding"  # engaged (arrived); its selection changed less than engage_hold ago (engage_hold)
 
 
+_METRES = Range(0.0, 100.0, low_open=True, unit="metres")
+_TOLERANCE = Range(0.0, math.pi, low_open=True, high_open=True, unit="radians")
+_GAIN = Range(0.0, 1000.0, low_open=True)
+_HOLD = Range(0.0, 86_400.0, unit="seconds")
+
+
 @dataclass(frozen=True)
 class ApproachConfig:
     """Every number of the behaviour (SI units; angles in radians); the defaults are gazesel's.
@@ -102,50 +108,35 @@ selection has been withdrawn for ``return_delay`` seconds (0: at once). ``engage
     ``switch_hold`` (s, ``None``: ``engage_hold``) is that time for a change to another person;
     ``engage_margin`` (m, 0: at arrival only) engages it once it is within that distance of
     its stopping distance.
+
+    Each number has one range, declared on its field and checked here (so also for a method
+    file and the command line): distances in (0, 100] m (``arrive_tolerance`` and
+    ``engage_margin`` from 0), the tolerances in (0, pi) rad, speeds in (0, 100], gains and
+    accelerations in (0, 1000], times in [0, 86400] s.
     """
 
-    stop_distance: float = 0.35
-    center_tolerance: float = math.radians(10.0)
-    search_tolerance: float = math.radians(10.0)
-    max_v: float = 0.3
-    max_omega: float = 1.5
-    k_v: float = 1.0
-    k_omega: float = 2.0
-    max_accel: float = 0.5
-    max_alpha: float = 3.0
-    arrive_tolerance: float = 0.02
-    rearm_distance: float = 0.15
+    stop_distance: float = ranged(0.35, _METRES)
+    center_tolerance: float = ranged(math.radians(10.0), _TOLERANCE)
+    search_tolerance: float = ranged(math.radians(10.0), _TOLERANCE)
+    max_v: float = ranged(0.3, Range(0.0, 100.0, low_open=True, unit="m/s"))
+    max_omega: float = ranged(1.5, Range(0.0, 100.0, low_open=True, unit="rad/s"))
+    k_v: float = ranged(1.0, _GAIN)
+    k_omega: float = ranged(2.0, _GAIN)
+    max_accel: float = ranged(0.5, Range(0.0, 1000.0, low_open=True, unit="m/s^2"))
+    max_alpha: float = ranged(3.0, Range(0.0, 1000.0, low_open=True, unit="rad/s^2"))
+    arrive_tolerance: float = ranged(0.02, Range(0.0, 100.0, unit="metres"))
+    rearm_distance: float = ranged(0.15, _METRES)
     return_home: bool = True
-    home_tolerance: float = 0.05
-    return_delay: float = 2.0
-    engage_hold: float = 8.0
-    switch_hold: float | None = 0.0
-    engage_margin: float = 0.15
+    home_tolerance: float = ranged(0.05, _METRES)
+    return_delay: float = ranged(2.0, _HOLD)
+    engage_hold: float = ranged(8.0, _HOLD)
+    switch_hold: float | None = ranged(0.0, Range(0.0, 86_400.0, none=True, unit="seconds"))
+    engage_margin: float = ranged(0.15, Range(0.0, 100.0, unit="metres"))
 
     def __post_init__(self) -> None:
         if not isinstance(self.return_home, bool):
             raise TypeError(f"ApproachConfig.return_home: expected a bool, got {type(self.return_home).__name__}")
-        for f in fields(self):
-            if f.name == "return_home":
-                continue
-            if f.name == "switch_hold" and self.switch_hold is None:
-                continue
-            if f.name in ("return_delay", "engage_hold", "switch_hold", "engage_margin"):
-                raw = getattr(self, f.name)
-                d = check_speed(raw, f"ApproachConfig.{f.name}")
-                if d < 0:
-                    unit = "metres" if f.name == "engage_margin" else "seconds"
-                    raise ValueError(f"ApproachConfig.{f.name}: expected {unit} >= 0 (0: off), got {raw!r}")
-                object.__setattr__(self, f.name, d)
-                continue
-            v = getattr(self, f.name)
-            val = check_speed(v, f"ApproachConfig.{f.name}")
-            if val <= 0 and f.name != "arrive_tolerance" or val < 0:
-                raise ValueError(f"ApproachConfig.{f.name}: expected a positive number, got {v!r}")
-            object.__setattr__(self, f.name, val)
-        for name in ("center_tolerance", "search_tolerance"):
-            if getattr(self, name) >= math.pi:
-                raise ValueError(f"ApproachConfig.{name}: expected radians in (0, pi), got {getattr(self, name)}")
+        check_ranges(self, "ApproachConfig.")
 
     @classmethod
     def from_degrees(cls, center_tolerance_deg: float = 10.0, search_tolerance_deg: float = 10.0,

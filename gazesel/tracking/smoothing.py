@@ -32,7 +32,7 @@ from typing import Final, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite, check_number
+from .._validate import Range, as_real_array, check_finite, check_number, check_ranges, ranged
 from ..geometry import wrap_angle
 
 __all__ = [
@@ -101,12 +101,19 @@ class NoFilterFactory:
         return "NoFilterFactory()"
 
 
+def _std(unit: str) -> Range:
+    """The range of a standard deviation of :class:`SmoothingConfig` (in ``unit``)."""
+    return Range(1e-6, 1e3, unit=unit)
+
+
 @dataclasses.dataclass(frozen=True)
 class SmoothingConfig:
     """The numbers of the constant-velocity track filter (SI units, angles in radians).
 
-    Every field is a positive finite number, stored as ``float``; the defaults are
-    gazesel's, fixed numbers that never depend on a simulation's true noise.
+    Every field is a finite number in its range (below), stored as ``float``; the defaults
+    are gazesel's, fixed numbers that never depend on a simulation's true noise. Each standard
+    deviation lies in [1e-6, 1000] of its unit (its square, a variance, stays a normal float,
+    so the filter's arithmetic never overflows or divides by zero) and ``dt`` in (0, 10] s.
 
     * ``position_std`` — measurement noise of a linear component (m): gazesel's measured
       face location accuracy (docs/accuracy.md).
@@ -121,17 +128,16 @@ class SmoothingConfig:
       of a 30 fps camera.
     """
 
-    position_std: float = 0.10
-    angle_std: float = math.radians(3.9)
-    acceleration_std: float = 2.0
-    angular_acceleration_std: float = 0.3
-    initial_speed_std: float = 1.0
-    initial_angular_speed_std: float = 2.0
-    dt: float = 1.0 / 30.0
+    position_std: float = ranged(0.10, _std("metres"))
+    angle_std: float = ranged(math.radians(3.9), _std("radians"))
+    acceleration_std: float = ranged(2.0, _std("m/s^2"))
+    angular_acceleration_std: float = ranged(0.3, _std("rad/s^2"))
+    initial_speed_std: float = ranged(1.0, _std("m/s"))
+    initial_angular_speed_std: float = ranged(2.0, _std("rad/s"))
+    dt: float = ranged(1.0 / 30.0, Range(0.0, 10.0, low_open=True, unit="seconds"))
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, check_number(getattr(self, f.name), f.name, unit=_UNITS[f.name]))
+        check_ranges(self)
 
     def factory(self) -> KalmanFilterFactory:
         """The :class:`KalmanFilterFactory` that builds filters with these numbers."""
@@ -139,15 +145,6 @@ class SmoothingConfig:
 
 
 _FIELDS = tuple(f.name for f in dataclasses.fields(SmoothingConfig))
-_UNITS = {
-    "position_std": "metres",
-    "angle_std": "radians",
-    "acceleration_std": "m/s^2",
-    "angular_acceleration_std": "rad/s^2",
-    "initial_speed_std": "m/s",
-    "initial_angular_speed_std": "rad/s",
-    "dt": "seconds",
-}
 
 DEFAULT_SMOOTHING: Final = SmoothingConfig()
 """gazesel's numbers, one shared instance: the default of every ``smoothing=`` argument (frozen, so sharing is safe)."""

@@ -36,8 +36,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import as_real_array, check_finite, check_int, check_label_list, check_number
-from .association import _check_scale, as_boxes, associate, check_size_ratio
+from .._validate import Range, as_real_array, check_finite, check_int, check_label_list, check_ranges, ranged
+from .association import as_boxes, associate
 from .identity import IdentityWindow, match_identities
 from .smoothing import DEFAULT_SMOOTHING, FilterFactory, NoFilterFactory, PoseFilter, SmoothingConfig
 
@@ -54,19 +54,22 @@ class TrackerConfig:
     confidence floor, no hysteresis).
 
     * ``search_scale`` — a detection continues a track when its centre lies in the track's
-      last box scaled by this factor about its centre (2: twice the face size, the paper's).
+      last box scaled by this factor about its centre (2: twice the face size, the paper's;
+      in (0, 100]).
     * ``max_size_ratio`` — and, when finite, when its width is within this factor of the
       track's last box (2: a false positive inside a near face's box cannot take over the
       face's track; ``inf``: the paper's search area only; see
-      :mod:`gazesel.tracking.association`).
-    * ``window`` — identity observations buffered per track (15; the paper: 5).
-    * ``confirm_after`` — consecutive detected frames after which a track is effective (5).
+      :mod:`gazesel.tracking.association`; in [1, 100] or ``inf``).
+    * ``window`` — identity observations buffered per track (15; the paper: 5; 1 to 10,000).
+    * ``confirm_after`` — consecutive detected frames after which a track is effective (5;
+      1 to 1,000,000).
     * ``remove_after`` — consecutive missed frames after which a track is removed (10; the
-      paper: 3).
+      paper: 3; 1 to 1,000,000).
     * ``min_identity_confidence`` — a track can hold an identity only when its window's
-      confidence in it exceeds this (2: at least 3 votes; the paper: 0, any evidence).
+      confidence in it exceeds this (2: at least 3 votes; the paper: 0, any evidence; in
+      [0, 1e6]).
     * ``identity_hysteresis`` — bonus for a track's previous identity in the matching
-      (5 votes; the paper: 0, plain Hungarian matching every frame).
+      (5 votes; the paper: 0, plain Hungarian matching every frame; in [0, 1e6]).
     * ``ego_motion`` — before each update, move every track's box by the image shift of the
       robot's own turn since the previous frame (:func:`turn_boxes`; the perception that
       owns the tracker knows the camera and the robot's pose), so a robot turning fast keeps
@@ -75,23 +78,17 @@ class TrackerConfig:
     Measured: docs/results.md (each choice's effect on the simulated experiments).
     """
 
-    search_scale: float = 2.0
-    max_size_ratio: float = 2.0
-    window: int = 15
-    confirm_after: int = 5
-    remove_after: int = 10
-    min_identity_confidence: float = 2.0
-    identity_hysteresis: float = 5.0
+    search_scale: float = ranged(2.0, Range(0.0, 100.0, low_open=True))
+    max_size_ratio: float = ranged(2.0, Range(1.0, 100.0, inf=True))
+    window: int = ranged(15, Range(1, 10_000, integer=True))
+    confirm_after: int = ranged(5, Range(1, 1_000_000, integer=True))
+    remove_after: int = ranged(10, Range(1, 1_000_000, integer=True))
+    min_identity_confidence: float = ranged(2.0, Range(0.0, 1e6))
+    identity_hysteresis: float = ranged(5.0, Range(0.0, 1e6))
     ego_motion: bool = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "search_scale", _check_scale(self.search_scale))
-        object.__setattr__(self, "max_size_ratio", check_size_ratio(self.max_size_ratio))
-        object.__setattr__(self, "window", check_int(self.window, "window", low=1))
-        object.__setattr__(self, "confirm_after", check_int(self.confirm_after, "confirm_after", low=1))
-        object.__setattr__(self, "remove_after", check_int(self.remove_after, "remove_after", low=1))
-        for name in ("min_identity_confidence", "identity_hysteresis"):
-            object.__setattr__(self, name, check_number(getattr(self, name), name, allow_zero=True))
+        check_ranges(self)
         if not isinstance(self.ego_motion, (bool, np.bool_)):
             raise TypeError(f"ego_motion: expected a bool, got {type(self.ego_motion).__name__} {self.ego_motion!r}")
         object.__setattr__(self, "ego_motion", bool(self.ego_motion))

@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import check_int, check_label_list, check_number, check_pose
+from .._validate import Range, check_label_list, check_pose, check_ranges, ranged, show_value
 from ..tracking import FaceTracker, SmoothingConfig, TrackerConfig, TrackUpdate
 from ..tracking.smoothing import DEFAULT_SMOOTHING, FilterFactory
 
@@ -70,15 +70,24 @@ STAGES = ("detect", "roi_detect", "refit", "track", "landmarks", "headpose", "em
 _CHECK_FACE_PX = 80.0  # the window of dlib's HOG detector: a check region is searched at one scale
 
 
-def _number(value: Any, name: str, *, positive: bool, allow_none: bool = False) -> float | None:
-    if value is None and allow_none:
-        return None
-    return check_number(value, name, allow_zero=not positive)
+MAX_WORKERS = 16
+"""Most worker processes a :class:`PerceptionConfig` (``workers``) runs: the bound of every
+way of setting it (the constructor, a method file, ``--workers``)."""
+
+_FRAMES = Range(1, 1_000_000, integer=True)  # a number of frames (at 30 fps, about 9 hours)
+_SCALE = Range(0.0, 20.0, low_open=True)  # a region scaled about a face's box (its image grows as the square)
 
 
 @dataclass(frozen=True)
 class PerceptionConfig:
     """Every choice of the per-robot pipeline.
+
+    Each number has one valid range, declared on its field and checked by the constructor (so
+    also for a method file and the command line's flags): counts of frames in [1, 1,000,000]
+    (``detect_every``; ``occluder_frames`` and ``reverify_every`` from 0), region scales in
+    (0, 20], ``roi_face_px`` in [16, 1024] pixels, ``reverify_jump`` in (0, 1000] box widths,
+    ``refit_check_scale`` in [1, 20], ``refit_check_threshold`` in [-100, 100], ``workers``
+    in [0, :data:`MAX_WORKERS`], ``worker_nice`` in [0, 19], ``file_wait`` in [0, 3600] s.
 
     * ``detect_every`` — full-frame detection every this many frames (1: every frame, the
       paper); in between, faces are re-detected around their tracks only. A frame with
@@ -151,76 +160,38 @@ class PerceptionConfig:
       (docs/performance.md "Accuracy"); the periodic re-verifications never wait.
     """
 
-    detect_every: int = 10
-    roi_scale: float = 1.5
-    roi_face_px: float | None = 85.0
-    roi_nms_iou: float = 0.3
-    occluder_roi_scale: float | None = 3.0
-    occluder_frames: int = 60
-    reverify_every: int = 30
-    max_reverify_per_frame: int = 1
-    reverify_jump: float | None = 0.5
+    detect_every: int = ranged(10, _FRAMES)
+    roi_scale: float = ranged(1.5, _SCALE)
+    roi_face_px: float | None = ranged(85.0, Range(16.0, 1024.0, none=True, unit="pixels"))
+    roi_nms_iou: float = ranged(0.3, Range(0.0, 1.0, low_open=True))
+    occluder_roi_scale: float | None = ranged(3.0, Range(0.0, 20.0, low_open=True, none=True))
+    occluder_frames: int = ranged(60, Range(0, 1_000_000, integer=True))
+    reverify_every: int = ranged(30, Range(0, 1_000_000, integer=True))
+    max_reverify_per_frame: int = ranged(1, Range(0, 10**9, integer=True))
+    reverify_jump: float | None = ranged(0.5, Range(0.0, 1000.0, low_open=True, none=True))
     reverify_disputed: bool = True
     identity_mode: str = "votes"
-    min_confidence: float = 0.5
+    min_confidence: float = ranged(0.5, Range(0.0, 1.0, high_open=True))
     follow: str = "refit"
-    refit_check_scale: float = 1.25
-    refit_check_threshold: float = 0.0
-    workers: int = 2
+    refit_check_scale: float = ranged(1.25, Range(1.0, 20.0))
+    refit_check_threshold: float = ranged(0.0, Range(-100.0, 100.0))
+    workers: int = ranged(2, Range(0, MAX_WORKERS, integer=True))
     worker_start: str = "spawn"
-    worker_nice: int = 5
-    file_wait: float = 0.0
+    worker_nice: int = ranged(5, Range(0, 19, integer=True))
+    file_wait: float = ranged(0.0, Range(0.0, 3600.0, unit="seconds"))
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "detect_every", check_int(self.detect_every, "detect_every", low=1))
-        object.__setattr__(self, "roi_scale", _number(self.roi_scale, "roi_scale", positive=True))
-        object.__setattr__(self, "roi_face_px",
-                           _number(self.roi_face_px, "roi_face_px", positive=True, allow_none=True))
-        iou = _number(self.roi_nms_iou, "roi_nms_iou", positive=True)
-        if iou is not None and iou > 1.0:
-            raise ValueError(f"roi_nms_iou: expected a number in (0, 1], got {self.roi_nms_iou!r}")
-        object.__setattr__(self, "roi_nms_iou", iou)
-        object.__setattr__(
-            self, "occluder_roi_scale", _number(self.occluder_roi_scale, "occluder_roi_scale", positive=True,
-                                                allow_none=True)
-        )
-        object.__setattr__(self, "occluder_frames", check_int(self.occluder_frames, "occluder_frames", low=0))
-        object.__setattr__(self, "reverify_every", check_int(self.reverify_every, "reverify_every", low=0))
-        object.__setattr__(
-            self, "max_reverify_per_frame", check_int(self.max_reverify_per_frame, "max_reverify_per_frame", low=0)
-        )
-        object.__setattr__(
-            self, "reverify_jump", _number(self.reverify_jump, "reverify_jump", positive=True, allow_none=True)
-        )
-        mc = _number(self.min_confidence, "min_confidence", positive=False)
-        if mc is not None and mc >= 1.0:
-            raise ValueError(f"min_confidence: expected a number in [0, 1), got {self.min_confidence!r}")
-        object.__setattr__(self, "min_confidence", mc)
+        check_ranges(self)
         if not isinstance(self.reverify_disputed, (bool, np.bool_)):
             raise TypeError(f"reverify_disputed: expected a bool, got {type(self.reverify_disputed).__name__}")
         if self.identity_mode not in IDENTITY_MODES:
-            raise ValueError(f"identity_mode: expected one of {IDENTITY_MODES}, got {self.identity_mode!r}")
+            raise ValueError(f"identity_mode: expected one of {IDENTITY_MODES}, got {show_value(self.identity_mode)}")
         if self.follow not in FOLLOW_MODES:
-            raise ValueError(f"follow: expected one of {FOLLOW_MODES}, got {self.follow!r}")
-        scale = _number(self.refit_check_scale, "refit_check_scale", positive=True)
-        if scale is not None and scale < 1.0:
-            raise ValueError(f"refit_check_scale: expected a number >= 1, got {self.refit_check_scale!r}")
-        object.__setattr__(self, "refit_check_scale", scale)
-        if isinstance(self.refit_check_threshold, (bool, np.bool_)) or not isinstance(
-                self.refit_check_threshold, (int, float, np.integer, np.floating)) or not math.isfinite(
-                self.refit_check_threshold):
-            raise ValueError(f"refit_check_threshold: expected a finite number, got {self.refit_check_threshold!r}")
-        object.__setattr__(self, "refit_check_threshold", float(self.refit_check_threshold))
-        object.__setattr__(self, "workers", check_int(self.workers, "workers", low=0))
+            raise ValueError(f"follow: expected one of {FOLLOW_MODES}, got {show_value(self.follow)}")
         from .workers import START_METHODS
 
         if self.worker_start not in START_METHODS:
-            raise ValueError(f"worker_start: expected one of {START_METHODS}, got {self.worker_start!r}")
-        nice = check_int(self.worker_nice, "worker_nice", low=0)
-        if nice > 19:
-            raise ValueError(f"worker_nice: expected a niceness increment in 0..19, got {self.worker_nice!r}")
-        object.__setattr__(self, "worker_nice", nice)
-        object.__setattr__(self, "file_wait", _number(self.file_wait, "file_wait", positive=False))
+            raise ValueError(f"worker_start: expected one of {START_METHODS}, got {show_value(self.worker_start)}")
 
     def for_file(self) -> PerceptionConfig:
         """These choices for frames read from a file, faster than a camera gives them: with workers
