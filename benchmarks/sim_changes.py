@@ -13,15 +13,18 @@ noise, and prints per family:
   its last change (``switch_latency`` not None), and the median of ``switch_latency``;
 * for glance-away: the approach delay, ``time_to_approach`` minus that of the same seed
   without the glance (``Scenario.without_changes``: the same name, hence the same noise),
-  median and max over the seeds where both arrived, and how many of the glance trials arrived.
-  The issue's target (measured noise, 1 s): every trial arrives, median delay <= 1.5 s.
+  median and max over the seeds where both succeeded (``time_to_approach`` is the time from
+  which every robot was at its person for good), and how many trials succeeded with and
+  without the glance. The issue's target (measured noise, 1 s): the robot arrives in every
+  trial, median delay <= 1.5 s.
 
     nice -n 5 .venv/bin/python benchmarks/sim_changes.py --method gazesel --noise measured \\
         --trials 20 --seed 24000
 
 ``--method`` takes ``paper``, ``gazesel`` or a method file (``gazesel.methods.resolve_method``),
 ``--noise`` ``paper`` or ``measured`` (as ``gazesel demo``). Trials run in ``--jobs`` processes
-(at most 2). ``--jsonl`` writes one line per trial.
+(at most 2). ``--jsonl`` writes one line per trial; ``--table FILE`` reprints the table of an
+earlier ``--jsonl FILE``.
 """
 
 from __future__ import annotations
@@ -60,7 +63,8 @@ def _one(spec: tuple[str, str, bool, int, str]) -> dict[str, Any]:
     return {"method": o.method, "spec": method, "family": family, "baseline": baseline, "scenario": o.scenario,
             "seed": seed, "noise": noise, "success": bool(o.success), "flicker": int(o.flicker),
             "changes": int(o.selection_changes), "first_correct": o.time_to_first_correct,
-            "approach": o.time_to_approach, "switch_latency": o.switch_latency, "duration": o.duration}
+            "approach": o.time_to_approach, "robot_ok": list(o.robot_ok), "switch_latency": o.switch_latency,
+            "duration": o.duration}
 
 
 def _median(xs: list[float]) -> str:
@@ -72,7 +76,7 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
     from gazesel.sim.stats import format_rate
 
     head = (f"{'family':<17} {'success (95% CI)':<30} {'trials with flicker':<30} {'followed':<8} "
-            f"{'latency med':<11} {'approach delay med/max (n), arrived':<}")
+            f"{'latency med':<11} {'approach delay med / max (pairs), ok, ok without the glance':<}")
     out = [head]
     for fam in FAMILIES:
         rs = [r for r in rows if r["family"] == fam and not r["baseline"]]
@@ -88,8 +92,9 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
             ds = [r["approach"] - base[r["seed"]]["approach"] for r in rs
                   if r["approach"] is not None and r["seed"] in base and base[r["seed"]]["approach"] is not None]
             arrived = sum(r["approach"] is not None for r in rs)
+            without = sum(b["approach"] is not None for b in base.values())
             worst = f"{max(ds):.1f}" if ds else "-"
-            delay = f"{_median(ds)} / {worst} s ({len(ds)}), {arrived}/{n}"
+            delay = f"{_median(ds)} / {worst} s ({len(ds)}), {arrived}/{n}, {without}/{len(base)}"
         out.append(f"{fam:<17} {format_rate(ok, n):<30} {format_rate(fl, n):<30} {f'{len(lat)}/{n}':<8} "
                    f"{_median(lat) + ' s':<11} {delay}")
     return out
@@ -104,7 +109,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--families", default=",".join(FAMILIES), help="comma-separated (default all)")
     ap.add_argument("--jobs", type=int, default=2, help="processes, 1 or 2 (default %(default)s)")
     ap.add_argument("--jsonl", metavar="OUT", help="write one JSON line per trial")
+    ap.add_argument("--table", metavar="IN", help="only print the table of an earlier --jsonl file")
     args = ap.parse_args(argv)
+    if args.table:
+        with open(args.table) as f:
+            for line in table([json.loads(x) for x in f if x.strip()]):
+                print(line)
+        return 0
     if args.trials < 1:
         raise SystemExit(f"--trials: expected a count >= 1, got {args.trials}")
     if args.seed < 0:
