@@ -36,14 +36,17 @@ imports it.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
+import typing
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ._validate import show_value
 from .fleet.reporter import ReportingConfig
 from .fleet.server import ServerConfig
 from .hw.approach import ApproachConfig
@@ -67,8 +70,9 @@ class _Keep:
 
 _KEEP = _Keep()
 
-MAX_METHOD_BYTES = 1 << 20
-"""The largest method file :func:`load_method` reads (1 MiB; a method is about 2 KB)."""
+MAX_METHOD_BYTES = 64 * 1024
+"""The largest method file :func:`load_method` reads (64 KiB, JSON or TOML; a method is about
+2 KB, and a hostile TOML file's parse time grows faster than its size)."""
 
 
 @dataclass(frozen=True)
@@ -89,7 +93,7 @@ class Method:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or len(self.name) > 64 or not self.name.isprintable():
-            raise ValueError(f"name: expected a printable name of 1-64 characters, got {self.name!r}"[:200])
+            raise ValueError(f"name: expected a printable name of 1-64 characters, got {show_value(self.name)}")
         for part, cls in _PARTS.items():
             value = getattr(self, part)
             if value is None and part == "smoothing":
@@ -132,24 +136,24 @@ class Method:
         if not isinstance(obj, dict):
             raise ValueError(f"{source}: expected an object {{\"name\": .., \"tracker\": {{..}}, ..}}, "
                              f"got {type(obj).__name__}")
-        unknown = sorted(set(obj) - set(_PARTS) - {"name", "base"})
+        unknown = set(obj) - set(_PARTS) - {"name", "base"}
         if unknown:
-            raise ValueError((f"{source}: unknown key(s) {unknown}; "
-                              f"expected name, base and the parts {list(_PARTS)}")[:300])
+            raise ValueError(f"{source}: unknown key(s) {_names(unknown)}; "
+                             f"expected name, base and the parts {list(_PARTS)}")
         base_name = obj.get("base", "gazesel")
-        if base_name not in PRESETS:
-            raise ValueError(f"{source}: base: expected one of {sorted(PRESETS)}, got {base_name!r}"[:200])
+        if not isinstance(base_name, str) or base_name not in PRESETS:
+            raise ValueError(f"{source}: base: expected one of {sorted(PRESETS)}, got {show_value(base_name)}")
         base = PRESETS[base_name]
         name = obj.get("name", base.name if "base" in obj or len(obj) <= 1 else "custom")
         if not isinstance(name, str):
-            raise ValueError(f"{source}: name: expected a string, got {type(name).__name__}")
+            raise ValueError(f"{source}: name: expected a string, got {show_value(name)}")
         parts: dict[str, Any] = {}
         for part, cfg_cls in _PARTS.items():
             if part not in obj:
                 continue
             given = obj[part]
             where = f"{source}: {part}"
-            if given is None or (part == "smoothing" and given in (False, "none")):
+            if given is None or (part == "smoothing" and (given is False or given == "none")):
                 if part != "smoothing":
                     raise ValueError(f"{where}: expected an object of {cfg_cls.__name__} fields, got null")
                 parts[part] = None
@@ -164,7 +168,7 @@ class Method:
         try:
             return dataclasses.replace(cls(name=name, **{p: getattr(base, p) for p in _PARTS}), **parts)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"{source}: {exc}") from None
+            raise ValueError(_cut(f"{source}: {exc}")) from None
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write :meth:`to_dict` to ``path`` as JSON (read back with :func:`load_method`); returns the path."""
@@ -234,70 +238,96 @@ def _plain(value: Any) -> Any:
     return value
 
 
+@functools.cache
+def _field_types(cls: type) -> dict[str, tuple[type, bool]]:
+    """``{field: (type, optional)}`` of the config class ``cls``, from its resolved type hints
+    (``float | None`` -> ``(float, True)``)."""
+    out: dict[str, tuple[type, bool]] = {}
+    for name, hint in typing.get_type_hints(cls).items():
+        args = typing.get_args(hint)
+        optional = type(None) in args
+        kinds = [a for a in args if a is not type(None)] if args else [hint]
+        if len(kinds) != 1 or not isinstance(kinds[0], type):
+            raise TypeError(f"{cls.__name__}.{name}: a field of type {hint} cannot be read from a file")
+        out[name] = (kinds[0], optional)
+    return out
+
+
+_EXPECTED = {bool: "true or false", int: "an integer", float: 'a number (or "inf")', str: "a string"}
+
+
+def _field_value(kind: type, value: Any, what: str) -> Any:
+    """``value`` of a file as a value of the field type ``kind`` (an int for a float field as
+    a float), or a ``ValueError`` naming ``what``; the field's range is its config's to check."""
+    if kind is float and value in ("inf", "-inf"):
+        return float(value)
+    ok = isinstance(value, kind) and not (kind is not bool and isinstance(value, bool))
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        try:
+            return float(value)
+        except OverflowError:
+            ok = False
+    if not ok:
+        raise ValueError(f"{what}: expected {_EXPECTED.get(kind, kind.__name__)}, got {show_value(value)}")
+    return value
+
+
 def _config(cls: type, current: Any, given: dict[str, Any], where: str) -> Any:
-    """``current`` with the fields of ``given`` replaced, each checked for its type."""
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(given) - set(fields))
+    """``current`` with the fields of ``given`` replaced, each checked for its type (from the
+    class's type hints), then for its range by the config's own constructor."""
+    types = _field_types(cls)
+    unknown = set(given) - set(types)
     if unknown:
-        raise ValueError(f"{where}: unknown field(s) {unknown}; {cls.__name__} has {sorted(fields)}"[:400])
+        raise ValueError(_cut(f"{where}: unknown field(s) {_names(unknown)}; {cls.__name__} has {sorted(types)}",
+                              1000))
     changes: dict[str, Any] = {}
     for key, value in given.items():
-        default = getattr(current, key)
-        annotation = str(fields[key].type)
-        optional = "None" in annotation
+        kind, optional = types[key]
         what = f"{where}.{key}"
         if value is None or (optional and value == "none"):
             if not optional:
-                raise ValueError(f"{what}: expected a value ({annotation}), got null")
+                raise ValueError(f"{what}: expected {_EXPECTED.get(kind, kind.__name__)}, got null")
             changes[key] = None
             continue
-        if "bool" in annotation:
-            if not isinstance(value, bool):
-                raise ValueError(f"{what}: expected true or false, got {value!r}"[:200])
-        elif "int" in annotation and "float" not in annotation:
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ValueError(f"{what}: expected an integer, got {value!r}"[:200])
-        elif "float" in annotation:
-            if value in ("inf", "-inf"):
-                value = float(value)
-            elif isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"{what}: expected a number (or \"inf\"), got {value!r}"[:200])
-            else:
-                value = float(value)
-        elif "str" in annotation:
-            if not isinstance(value, str):
-                raise ValueError(f"{what}: expected a string, got {value!r}"[:200])
-        elif not isinstance(value, type(default)):
-            raise ValueError(f"{what}: expected {annotation}, got {value!r}"[:200])
-        changes[key] = value
+        changes[key] = _field_value(kind, value, what)
     try:
         return dataclasses.replace(current, **changes)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{where}: {exc}") from None
+        message = str(exc).removeprefix(f"{cls.__name__}.")
+        field_name = message.split(":", 1)[0]  # a config's message starts with its field's name
+        at = f"{where}.{message}" if field_name in types else f"{where}: {message}"
+        raise ValueError(_cut(at)) from None
+
+
+def _names(keys: set[Any]) -> str:
+    """The first few of ``keys`` for a message, sorted, each cut: ``['trackr']``."""
+    shown = sorted(map(str, keys))
+    listed = ", ".join(show_value(k, 40) for k in shown[:5])
+    return f"[{listed}]" if len(shown) <= 5 else f"[{listed}, ... ({len(shown)} in all)]"
+
+
+def _cut(message: str, limit: int = 600) -> str:
+    """``message`` cut to ``limit`` characters (each value in it is cut already; this holds the line)."""
+    return message if len(message) <= limit else message[:limit - 25] + f"... ({len(message)} characters)"
 
 
 def load_method(path: str | os.PathLike[str]) -> Method:
     """The method saved in ``path``: JSON (``.json``) or TOML (``.toml``), in the form of
     :meth:`Method.to_dict` (or a part of it, see :meth:`Method.from_dict`).
 
-    Raises ``ValueError`` naming the file and the fault (``FileNotFoundError`` when absent).
+    Both formats are read by gazesel's bounded readers (:mod:`gazesel._json`): at most
+    :data:`MAX_METHOD_BYTES`, nesting at most 64 levels (TOML: arrays, inline tables, table
+    headers and dotted keys alike, refused by a linear scan before parsing), integers of at
+    most 40 digits. Raises ``ValueError`` with one line naming the file and the fault
+    (``FileNotFoundError`` when absent).
     """
+    from ._json import read_json_file, read_toml_file
+
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"method file: no such file {str(p)!r}")
-    if p.suffix.lower() == ".toml":
-        import tomllib
-
-        if p.stat().st_size > MAX_METHOD_BYTES:
-            raise ValueError(f"{p}: a method file of {p.stat().st_size} bytes (at most {MAX_METHOD_BYTES})")
-        try:
-            obj: Any = tomllib.loads(p.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise ValueError(f"{p}: not a TOML document ({exc})") from None
-    else:
-        from ._json import read_json_file
-
-        obj = read_json_file(p, ValueError, what="method file", max_bytes=MAX_METHOD_BYTES)
+    read = read_toml_file if p.suffix.lower() == ".toml" else read_json_file
+    obj = read(p, ValueError, what="method file", max_bytes=MAX_METHOD_BYTES)
     return Method.from_dict(obj, str(p))
 
 

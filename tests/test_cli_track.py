@@ -29,7 +29,7 @@ def test_a_missing_video_is_a_one_line_error(capsys):
     "extra, message",
     [
         (["--max-frames", "0"], "--max-frames: expected a positive number, got 0"),
-        (["--detect-every", "0"], "--detect-every: expected a positive number, got 0"),
+        (["--detect-every", "0"], "--detect-every: expected an integer in [1, 1000000], got 0"),
         (["--hfov-deg", "180"], "--hfov-deg: expected degrees in (0, 180), got 180"),
     ],
 )

@@ -92,7 +92,7 @@ def test_load_method_json_and_toml(tmp_path):
     ('{"tracker": {"windw": 5}}', "tracker: unknown field(s) ['windw']"),
     ('{"tracker": {"window": 5.5}}', "tracker.window: expected an integer, got 5.5"),
     ('{"tracker": {"window": true}}', "tracker.window: expected an integer, got True"),
-    ('{"tracker": {"window": 0}}', "window: expected an integer >= 1"),
+    ('{"tracker": {"window": 0}}', "tracker.window: expected an integer in [1, 10000], got 0"),
     ('{"tracker": {"ego_motion": 1}}', "tracker.ego_motion: expected true or false"),
     ('{"server": {"order": "best"}}', "order: expected one of"),
     ('{"server": {"threshold": "high"}}', "server.threshold: expected a number"),
@@ -196,9 +196,9 @@ def test_print_method_shows_the_flags_applied(capsys):
 
 @pytest.mark.parametrize("command", ["robot", "track"])
 def test_bad_perception_flags_are_one_line_exit_2(command):
-    for args, fault in ((["--workers", "17"], "--workers: expected a number of worker processes in 0..16, got 17"),
+    for args, fault in ((["--workers", "17"], "--workers: expected an integer in [0, 16], got 17"),
                         (["--workers", "-1"], "--workers: expected"),
-                        (["--detect-every", "0"], "--detect-every: expected a positive number, got 0")):
+                        (["--detect-every", "0"], "--detect-every: expected an integer in [1, 1000000], got 0")):
         r = subprocess.run([sys.executable, "-m", "gazesel", command, "--print-method", *args],
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and r.stdout == "", r.stderr

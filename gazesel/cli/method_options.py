@@ -46,12 +46,19 @@ def apply_perception_arguments(args: argparse.Namespace, method: Any) -> Any:
     """``method`` with ``--detect-every``, ``--workers`` and ``--follow`` applied (clear errors for bad values)."""
     from dataclasses import replace
 
-    if args.detect_every is not None and args.detect_every < 1:
-        raise CommandError(f"--detect-every: expected a positive number, got {args.detect_every}")
-    if args.workers is not None and not 0 <= args.workers <= 16:
-        raise CommandError(f"--workers: expected a number of worker processes in 0..16, got {args.workers}")
-    changes = {k: v for k, v in (("detect_every", args.detect_every), ("workers", args.workers),
-                                 ("follow", args.follow)) if v is not None}
+    from .._validate import field_range
+    from ..vision.pipeline import PerceptionConfig
+
+    changes: dict[str, Any] = {}
+    for flag, key in (("--detect-every", "detect_every"), ("--workers", "workers")):
+        value = getattr(args, key)
+        if value is not None:  # the field's own range (the one the constructor and method files check)
+            try:
+                changes[key] = field_range(PerceptionConfig, key).check(value, flag)
+            except (TypeError, ValueError) as exc:
+                raise CommandError(str(exc)) from None
+    if args.follow is not None:
+        changes["follow"] = args.follow
     return method.replace(perception=replace(method.perception, **changes)) if changes else method
 
 

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import check_count, check_number, check_points, check_real
+from .._validate import check_count, check_number, check_points, check_real, show_value
 from ..assign import DEFAULT_THRESHOLD, ORDERS
 from .aggregate import DEFAULT_MAX_CELLS, ScoreAggregator
 from .messages import DECODE_REASONS, Assignment, ScoreReport, SelectionUpdate, _trusted, check_name
@@ -102,7 +102,7 @@ class ServerConfig:
 
     def __post_init__(self) -> None:
         if self.order not in ORDERS:
-            raise ValueError(f"order: expected one of {ORDERS}, got {self.order!r}")
+            raise ValueError(f"order: expected one of {ORDERS}, got {show_value(self.order)}")
         object.__setattr__(self, "threshold", check_points(self.threshold, "threshold"))
         object.__setattr__(self, "hysteresis", check_points(self.hysteresis, "hysteresis"))
 
