@@ -42,24 +42,28 @@ from typing import Any
 FAMILIES = ("glance-0.5s", "glance-1s", "glance-2s", "change-of-target", "swap", "late-look")
 
 
-def build(family: str, baseline: bool = False) -> Any:
-    """The scenario of ``family`` (one of :data:`FAMILIES`); ``baseline``: without its changes."""
+def build(family: str, baseline: bool = False, glance_offset: float = 60.0) -> Any:
+    """The scenario of ``family`` (one of :data:`FAMILIES`); ``baseline``: without its changes;
+    ``glance_offset``: how far (degrees) the glance turns from the robot."""
+    import math
+
     from gazesel.sim.world import change_of_target, glance_away, late_look, swap_targets
 
+    off = math.radians(glance_offset)
     makers: dict[str, Callable[[], Any]] = {
-        "glance-0.5s": lambda: glance_away(0.5), "glance-1s": lambda: glance_away(1.0),
-        "glance-2s": lambda: glance_away(2.0), "change-of-target": change_of_target, "swap": swap_targets,
+        "glance-0.5s": lambda: glance_away(0.5, offset=off), "glance-1s": lambda: glance_away(1.0, offset=off),
+        "glance-2s": lambda: glance_away(2.0, offset=off), "change-of-target": change_of_target, "swap": swap_targets,
         "late-look": late_look,
     }
     sc = makers[family]()
     return sc.without_changes() if baseline else sc
 
 
-def _one(spec: tuple[str, str, bool, int, str]) -> dict[str, Any]:
+def _one(spec: tuple[str, str, bool, int, str, float]) -> dict[str, Any]:
     from gazesel.sim import run
 
-    method, family, baseline, seed, noise = spec
-    o = run(build(family, baseline), seed=seed, noise=noise, method=method, record=False)
+    method, family, baseline, seed, noise, offset = spec
+    o = run(build(family, baseline, offset), seed=seed, noise=noise, method=method, record=False)
     return {"method": o.method, "spec": method, "family": family, "baseline": baseline, "scenario": o.scenario,
             "seed": seed, "noise": noise, "success": bool(o.success), "flicker": int(o.flicker),
             "changes": int(o.selection_changes), "first_correct": o.time_to_first_correct,
@@ -108,6 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=24000, help="the first seed (default %(default)s)")
     ap.add_argument("--families", default=",".join(FAMILIES), help="comma-separated (default all)")
     ap.add_argument("--jobs", type=int, default=2, help="processes, 1 or 2 (default %(default)s)")
+    ap.add_argument("--glance-offset", type=float, default=60.0, metavar="DEG",
+                    help="how far the glance turns from the robot (default %(default)s, the paper scenarios' "
+                         "'no robot'; 90 and more: a profile the detector misses)")
     ap.add_argument("--jsonl", metavar="OUT", help="write one JSON line per trial")
     ap.add_argument("--table", metavar="IN", help="only print the table of an earlier --jsonl file")
     args = ap.parse_args(argv)
@@ -133,8 +140,10 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError) as e:
         raise SystemExit(f"--method: {e}") from None
     seeds = range(args.seed, args.seed + args.trials)
-    specs = [(args.method, f, b, s, args.noise) for f in fams for b in ((False, True) if f.startswith("glance")
-                                                                        else (False,)) for s in seeds]
+    if not 0.0 < args.glance_offset <= 180.0:
+        raise SystemExit(f"--glance-offset: expected degrees in (0, 180], got {args.glance_offset}")
+    specs = [(args.method, f, b, s, args.noise, args.glance_offset)
+             for f in fams for b in ((False, True) if f.startswith("glance") else (False,)) for s in seeds]
     t0 = time.perf_counter()
     if args.jobs > 1:
         import multiprocessing
@@ -148,9 +157,9 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.jsonl, "w") as f:
             for r in rows:
                 f.write(json.dumps(r) + "\n")
-    print(f"method {name} ({args.method}), {args.noise} noise, seeds {args.seed}-{args.seed + args.trials - 1} "
-          f"per family; {len(rows)} runs in {elapsed:.0f} s on {args.jobs} process(es), "
-          f"load {os.getloadavg()[0]:.1f}")
+    print(f"method {name} ({args.method}), {args.noise} noise, glances {args.glance_offset:g} deg, "
+          f"seeds {args.seed}-{args.seed + args.trials - 1} per family; {len(rows)} runs in {elapsed:.0f} s "
+          f"on {args.jobs} process(es), load {os.getloadavg()[0]:.1f}")
     for line in table(rows):
         print(line)
     return 0

@@ -483,34 +483,42 @@ def with_gaze_changes(scenario: Scenario, changes: Mapping[str, Sequence[GazeCha
                    duration=scenario.duration if duration is None else duration)
 
 
-def _looking_away(scenario: Scenario, person: str) -> tuple[int, float]:
-    """The person's index and the heading ``NOT_LOOKING_OFFSET`` outward (away from the
-    middle ``y = 0``) from the start position of the robot they look at first."""
+def _looking_away(scenario: Scenario, person: str, offset: float = NOT_LOOKING_OFFSET) -> tuple[int, float]:
+    """The person's index and the heading ``offset`` (rad) outward (away from the middle
+    ``y = 0``) from the start position of the robot they look at first."""
     j = scenario.identities.index(person)
     p = scenario.people[j]
     if p.looks_at is None:
         raise ValueError(f"person: expected someone who looks at a robot at the start, {person!r} looks at none")
     rxy = (float(scenario.robots[p.looks_at, 0]), float(scenario.robots[p.looks_at, 1]))
-    return j, _away(p.position, rxy, -1.0 if p.position[1] > 0 else 1.0)
+    d = math.atan2(rxy[1] - p.position[1], rxy[0] - p.position[0])
+    return j, float(wrap_angle(d + (-1.0 if p.position[1] > 0 else 1.0) * offset))
 
 
-def glance_away(away: float = 1.0, at: float = 2.0, *, person: str = "Mary", duration: float = 20.0) -> Scenario:
+def glance_away(away: float = 1.0, at: float = 2.0, *, person: str = "Mary", offset: float = NOT_LOOKING_OFFSET,
+                duration: float = 20.0) -> Scenario:
     """Paper scenario a in which ``person`` (looking at the robot in front of them) looks
     away for ``away`` seconds from time ``at`` (by default mid-approach: without noise their
     robot drives from 0.5 s to 4 s), then back at their robot.
 
-    Looking away is facing ``NOT_LOOKING_OFFSET`` (60 degrees) outward from that robot, as a
-    person who looks at no robot does in :func:`paper_scenarios`: the face stays in view and
-    scores 40 for it. Named ``glance-<away>s``; its :meth:`Scenario.without_changes` is the
-    same trial without the glance.
+    Looking away is facing ``offset`` (rad; default ``NOT_LOOKING_OFFSET``, 60 degrees)
+    outward from that robot, as a person who looks at no robot does in
+    :func:`paper_scenarios`: the face stays in view and scores 40 for it. At 90 degrees and
+    more the cameras see a profile or the back of the head, which the sensor model's detector
+    misses (``NoiseModel.max_face_angle``), so the tracks are lost. Named ``glance-<away>s``
+    (``glance-<away>s-<offset in degrees>deg`` with another offset); its
+    :meth:`Scenario.without_changes` is the same trial without the glance.
     """
     a = paper_scenarios(duration)["a"]
     away = check_number(away, "away", unit="seconds")
-    j, heading = _looking_away(a, person)
+    off = check_real(offset, "offset")
+    if not 0.0 < off <= math.pi:
+        raise ValueError(f"offset: expected radians in (0, pi], got {offset!r}")
+    j, heading = _looking_away(a, person, off)
     back = a.people[j].looks_at
     return with_gaze_changes(
         a, {person: (GazeChange(at, heading=heading), GazeChange(at + away, looks_at=back))},
-        name=f"glance-{away:g}s",
+        name=f"glance-{away:g}s" if off == NOT_LOOKING_OFFSET else f"glance-{away:g}s-{math.degrees(off):g}deg",
         description=f"as a; {person} looks away for {away:g} s from t = {at:g} s, then back at robot_{back}",
     )
 
