@@ -14,9 +14,9 @@ noise, and prints per family:
 * for glance-away: the approach delay, ``time_to_approach`` minus that of the same seed
   without the glance (``Scenario.without_changes``: the same name, hence the same noise),
   median and max over the seeds where both succeeded (``time_to_approach`` is the time from
-  which every robot was at its person for good), and how many trials succeeded with and
-  without the glance. The issue's target (measured noise, 1 s): the robot arrives in every
-  trial, median delay <= 1.5 s.
+  which every robot was at its person for good), how many trials succeeded with the glance,
+  and how many succeeded and how many flickered without it. The issue's target (measured
+  noise, 1 s): the robot arrives in every trial, median delay <= 1.5 s.
 
     nice -n 5 .venv/bin/python benchmarks/sim_changes.py --method gazesel --noise measured \\
         --trials 20 --seed 24000
@@ -80,7 +80,7 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
     from gazesel.sim.stats import format_rate
 
     head = (f"{'family':<17} {'success (95% CI)':<30} {'trials with flicker':<30} {'followed':<8} "
-            f"{'latency med':<11} {'approach delay med / max (pairs), ok, ok without the glance':<}")
+            f"{'latency med':<11} {'glance: approach delay med / max (pairs), ok, without the glance: ok, flicker':<}")
     out = [head]
     for fam in FAMILIES:
         rs = [r for r in rows if r["family"] == fam and not r["baseline"]]
@@ -97,8 +97,9 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
                   if r["approach"] is not None and r["seed"] in base and base[r["seed"]]["approach"] is not None]
             arrived = sum(r["approach"] is not None for r in rs)
             without = sum(b["approach"] is not None for b in base.values())
+            flick = sum(b["flicker"] > 0 for b in base.values())
             worst = f"{max(ds):.1f}" if ds else "-"
-            delay = f"{_median(ds)} / {worst} s ({len(ds)}), {arrived}/{n}, {without}/{len(base)}"
+            delay = f"{_median(ds)} / {worst} s ({len(ds)}), {arrived}/{n}, {without}/{len(base)}, {flick}/{len(base)}"
         out.append(f"{fam:<17} {format_rate(ok, n):<30} {format_rate(fl, n):<30} {f'{len(lat)}/{n}':<8} "
                    f"{_median(lat) + ' s':<11} {delay}")
     return out
