@@ -57,8 +57,9 @@ EXPORTS = {
         "loopback_config", "QosProfile", "require_cyclonedds", "Ros2Participant", "ros_id", "SENSOR_DATA",
     },
     "gazesel.sim": {
-        "get_noise", "MEASURED", "NOISE_PRESETS", "NoiseModel", "Observation", "Outcome", "PAPER",
-        "paper_scenarios", "Person", "run", "Scenario", "SensorModel", "SensorPerception", "Trace", "visible",
+        "count_flicker", "GazeChange", "get_noise", "MEASURED", "NOISE_PRESETS", "NoiseModel", "Observation",
+        "Outcome", "PAPER", "paper_scenarios", "Person", "run", "Scenario", "SensorModel", "SensorPerception",
+        "switch_latency", "Trace", "visible",
     },
     "gazesel.tracking": {
         "as_boxes", "associate", "association_cost", "box_centres", "check_confidence_matrix", "FaceTracker",
