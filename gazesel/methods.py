@@ -363,7 +363,7 @@ PAPER = Method(
                           identity_hysteresis=0.0, ego_motion=False),
     smoothing=None,
     reporting=ReportingConfig(hold_missed=False, max_jump=math.inf, pose_average=0.0),
-    server=ServerConfig(order="paper", hysteresis=0.0),
+    server=ServerConfig(decision="score", order="paper", hysteresis=0.0),
     approach=ApproachConfig(return_home=False, engage_hold=0.0, switch_hold=None, engage_margin=0.0),
 )
 """The paper's method (section III): a full-frame detection and an embedding for every face

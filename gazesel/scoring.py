@@ -23,6 +23,10 @@ __all__ = [
     "score_rows",
     "aggregate",
     "check_scores",
+    "observation_std",
+    "HEAD_STD_FRONTAL",
+    "HEAD_STD_ANGLE",
+    "HEAD_STD_SIZE",
 ]
 
 MAX_SCORE = 100.0
@@ -93,3 +97,39 @@ def aggregate(matrices: Any) -> NDArray[np.float64]:
     out = np.full(m.shape[1:], NOT_TRACKED, dtype=np.float64)
     np.divide(total, count, out=out, where=count > 0)
     return out
+
+
+# ---------------------------------------------------------------------------- uncertainty
+# How far a face score's angle can be trusted, from gazesel's measurements on real data
+# (docs/accuracy.md, "Head pose": `benchmarks/accuracy.py --head-pose-only`, AFLW2000-3D subset,
+# meanface held-out, line of sight; "At working distance": `benchmarks/pipeline.py --head-pose
+# --sizes 90 52`). The yaw error's mean is 1.13 deg on faces within 15 deg of frontal (19 faces),
+# 3.05 deg at 15-30 deg (6 faces) and 10.75 deg at 30-60 deg (1 face); at 52 px it is 2.16
+# deg against 1.56 at 90 px (25 paired faces).
+
+HEAD_STD_FRONTAL = float(np.radians(1.13) * np.sqrt(np.pi / 2.0))
+"""Sigma (rad) of the head-yaw estimate of a frontal face of 90 px or more (1.13 deg mean error)."""
+
+HEAD_STD_ANGLE = float(np.radians(14.4))
+"""The off-axis angle (rad) at which the head-yaw sigma has doubled: sigma grows as
+``1 + (angle / HEAD_STD_ANGLE)**2`` (fitted to the 0-15 and 15-30 deg bins: ratio 2.7; it
+predicts 8.5 at 45 deg, where the one face measured gives 9.5)."""
+
+HEAD_STD_SIZE = 0.527
+"""Growth of the head-yaw sigma with small faces: ``1 + HEAD_STD_SIZE * max(0, 90 / px - 1)``
+(1.385 at 52 px, as measured)."""
+
+
+def observation_std(theta: Any, face_px: Any, gaze_std: float, bearing_std: Any = 0.0) -> NDArray[np.float64]:
+    """The standard deviation (rad, at most pi) of a face score's angle: the head-yaw estimate's
+    (growing with the face's off-axis angle ``|theta|`` to the camera that sees it, rad, and with
+    small faces, ``face_px`` wide; constants above), the error of the head's direction as where
+    the person looks (``gaze_std``, rad), and the bearing's from the face's position error
+    (``bearing_std``, rad, e.g. position sigma / distance to the robot scored), as independent
+    errors: ``sqrt(gaze^2 + head^2 + bearing^2)``. Broadcasts over its arguments."""
+    a = np.abs(np.asarray(theta, dtype=np.float64))
+    px = np.maximum(np.asarray(face_px, dtype=np.float64), 1.0)
+    small = 1.0 + HEAD_STD_SIZE * np.maximum(0.0, 90.0 / px - 1.0)
+    head = HEAD_STD_FRONTAL * (1.0 + (a / HEAD_STD_ANGLE) ** 2) * small
+    total = np.sqrt(gaze_std**2 + head**2 + np.asarray(bearing_std, dtype=np.float64) ** 2)
+    return np.minimum(total, np.pi)

@@ -93,7 +93,7 @@ def test_serve_human_output(files):
     procs = Procs()
     try:
         port = free_port()
-        server = procs.start("serve", "--listen", endpoint(port), "--duration", "20")
+        server = procs.start("serve", "--listen", endpoint(port), "--duration", "20", "--decision", "score")
         server.wait_stderr("listening", 20)
         procs.start("robot", "--id", "robot_0", "--connect", endpoint(port), "--replay", str(files["robot_0"]),
                     "--count", "5", "--rate", "20")

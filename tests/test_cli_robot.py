@@ -103,8 +103,8 @@ def test_a_video_robot_over_zenoh_is_selected_and_scores_a_robot_whose_pose_come
     pub_thread = None
     try:
         port = free_port()
-        server = procs.start("serve", "--fleet", "lab", "--listen", endpoint(port), "--json", "--record", str(run),
-                             "--ttl", "2")
+        server = procs.start("serve", "--fleet", "lab", "--listen", endpoint(port), "--json", "--decision", "score",
+                             "--record", str(run), "--ttl", "2")
         server.wait_stderr("listening", 20)
         # robot_1's pose (a motion-capture bridge, say) on gazesel/lab/pose/robot_1
         pub = ZenohPosePublisher("lab", "robot_1", config=loopback_config(connect=[endpoint(port)]))

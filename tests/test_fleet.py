@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from gazesel.fleet.messages import ScoreReport, encode_report
-from gazesel.fleet.server import SelectionServer
+from gazesel.fleet.server import SelectionServer, ServerConfig
 from gazesel.fleet.transport import ZenohConfig, ZenohTransport
 
 from fleet_helpers import endpoint, free_port, json_lines, write_table_iii
@@ -38,7 +38,8 @@ def table_v_line(line: str) -> bool:
 
 
 def in_process_table_v() -> list[dict]:
-    srv = SelectionServer("lab")
+    """Table V with the mean scores of Table IV (the pairs and scores do not depend on the decision)."""
+    srv = SelectionServer("lab", ServerConfig(decision="score"))
     for r in ROBOTS:
         srv.submit(ScoreReport("lab", r, 1, time.time(), tuple(ROBOTS), tuple(IDENTITIES), np.array(TABLE_III[r])))
     return [{"robot": e.robot, "identity": e.identity, "score": e.score} for e in srv.selection.entries if e.identity]
@@ -85,7 +86,7 @@ def test_three_robot_processes_give_table_v_and_a_killed_robot_leaves_within_the
     from gazesel.cli import main
 
     assert main(["replay", str(run)]) == 0
-    assert main(["replay", str(run), "--threshold", "95"]) == 1  # another threshold: other selections
+    assert main(["replay", str(run), "--level", "0.999"]) == 1  # another level: other selections
 
 
 def test_a_stopped_robot_leaves_within_the_lease_and_rejoins(procs, tmp_path):

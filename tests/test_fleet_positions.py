@@ -18,7 +18,7 @@ from gazesel.fleet.messages import (
     encode_report,
     encode_selection,
 )
-from gazesel.fleet.server import SelectionServer
+from gazesel.fleet.server import SelectionServer, ServerConfig
 
 import paper_reference as ref
 
@@ -76,7 +76,7 @@ def test_bad_positions_on_the_wire_are_a_message_error():
 
 def test_the_server_forwards_the_mean_position_of_the_selecting_person():
     now = [0.0]
-    server = SelectionServer("lab", clock=lambda: now[0])
+    server = SelectionServer("lab", ServerConfig(decision="score"), clock=lambda: now[0])  # selects at once
     # robot_0 and robot_1 see Mary and Andy, robot_1 and robot_2 see Bill (Table III)
     server.submit(report("robot_0", ref.TABLE_III["robot_0"], {"Mary": (2.0, 0.0), "Andy": (2.0, 1.0)}))
     server.submit(report("robot_1", ref.TABLE_III["robot_1"],

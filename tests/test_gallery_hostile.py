@@ -335,7 +335,7 @@ def test_unsafe_or_oversized_dtypes_are_refused_from_the_header(tmp_path, descr,
 def test_pickled_names_written_by_numpy_stay_refused(tmp_path) -> None:
     path = tmp_path / "pickle.npz"
     with open(path, "wb") as fh:
-        np.savez(fh, **fields(names=np.array(["ann", "bob"], dtype=object)))
+        np.savez(fh, **fields(names=np.array(["ann", "bob"], dtype=object)))  # type: ignore[arg-type]  # numpy's stub types savez's keywords as its bool option
     with pytest.raises(GalleryFormatError, match=r"member 'names': unsupported .npy dtype \|O"):
         IdentityGallery.load(path)
 

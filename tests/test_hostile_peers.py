@@ -175,9 +175,9 @@ def test_a_signed_selection_from_an_earlier_server_run_is_refused(procs, tmp_pat
     captured = Peer("capture", "--connect", endpoint(port), "--seconds", "2.5", "--out", str(frames)).stop()
     assert captured[-1]["frames"] >= 1
 
-    # a new server run that selects nobody (threshold 99); the captured frames say "Mary"
+    # a new server run that selects nobody (the score decision at threshold 99); the captured frames say "Mary"
     assert server.stop() == 0
-    server = start_server(procs, port, "--secret-file", str(key), "--threshold", "99")
+    server = start_server(procs, port, "--secret-file", str(key), "--decision", "score", "--threshold", "99")
     _t, line = robot.wait_line(lambda s: json.loads(s).get("epoch") != first_epoch, 20)
     assert json.loads(line)["identity"] is None
     seen = len(robot.drain())

@@ -55,7 +55,7 @@ def test_wire_layout_is_the_documented_one():
     rep = table_report()
     frame = msgpack.unpackb(encode_report(rep, SECRET), raw=False)
     assert set(frame) == {"v", "kind", "body", "hmac"}
-    assert frame["v"] == SCHEMA_VERSION == 1 and frame["kind"] == "report"
+    assert frame["v"] == 1 and SCHEMA_VERSION == 2 and frame["kind"] == "report"  # no uncertainty: version 1
     expected = hmac.new(SECRET, b"gazesel/report\x00" + frame["body"], hashlib.sha256).digest()
     assert frame["hmac"] == expected
     body = msgpack.unpackb(frame["body"], raw=False)
@@ -152,10 +152,15 @@ def test_oversized_frames_are_refused_before_parsing():
 
 def test_wrong_version_is_its_own_reason():
     frame = msgpack.unpackb(encode_report(table_report()), raw=False)
-    frame["v"] = 2
-    with pytest.raises(VersionMismatch, match="version 2") as info:
-        decode_report(msgpack.packb(frame, use_bin_type=True))
-    assert info.value.reason == "version"
+    for v in (3, 0, True, "1"):
+        frame["v"] = v
+        with pytest.raises(VersionMismatch, match="schema version") as info:
+            decode_report(msgpack.packb(frame, use_bin_type=True))
+        assert info.value.reason == "version"
+    sel = msgpack.unpackb(encode_selection(SelectionUpdate("lab", 1, 0.0, ())), raw=False)
+    sel["v"] = 2  # a selection has only version 1
+    with pytest.raises(VersionMismatch, match="reads 1"):
+        decode_selection(msgpack.packb(sel, use_bin_type=True))
 
 
 def test_hmac_is_required_and_checked_with_a_secret():

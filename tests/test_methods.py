@@ -70,7 +70,7 @@ def test_load_method_json_and_toml(tmp_path):
     j = tmp_path / "v.json"
     j.write_text(json.dumps({"name": "paper+hyst", "base": "paper", "server": {"hysteresis": 10}}))
     m = load_method(j)
-    assert m == PAPER.replace(name="paper+hyst", server=ServerConfig(order="paper", hysteresis=10.0))
+    assert m == PAPER.replace(name="paper+hyst", server=ServerConfig(order="paper", hysteresis=10.0, decision="score"))
     t = tmp_path / "v.toml"
     t.write_text('name = "slow"\n[tracker]\nwindow = 9\nmax_size_ratio = "inf"\n[smoothing]\nangle_std = 0.1\n'
                  '[approach]\nswitch_hold = "none"\n')

@@ -170,7 +170,7 @@ def test_a_robot_that_sees_a_person_looking_at_it_is_selected_and_drives_up_to_3
     try:
         fleet.tick(5)
         assert all(s.identity is None for s in fleet.steps["robot_0"])  # the tracker confirms after 5 frames
-        fleet.run_until(lambda: fleet.steps["robot_0"][-1].identity == "Mary", 20)
+        fleet.run_until(lambda: fleet.steps["robot_0"][-1].identity == "Mary", 80)  # the belief: 2-3 s
         # what robot_0 reported: both robots scored (Eqs 4-6), Mary's world position (Eqs 1-2)
         rep = fleet.steps["robot_0"][-1].report
         assert rep.robots == ("robot_0", "robot_1") and rep.identities == ("Mary",)
@@ -201,7 +201,8 @@ def test_a_robot_that_cannot_see_its_person_turns_to_the_forwarded_position_and_
     world = World({"Mary": (1.5, 0.0, -math.pi / 2)})
     fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0), "robot_1": (1.5, -1.5, -math.pi / 2)})
     try:
-        fleet.run_until(lambda: fleet.steps["robot_1"] and fleet.steps["robot_1"][-1].identity == "Mary", 30)
+        # robot_0 sees her face 90 degrees off its axis: a vague observation (observation_std), ~6 s
+        fleet.run_until(lambda: fleet.steps["robot_1"] and fleet.steps["robot_1"][-1].identity == "Mary", 240)
         first = fleet.steps["robot_1"][-1]
         assert first.face is None and first.position == pytest.approx((1.5, 0.0), abs=1e-9)
         assert first.feedback.approach.source == "world"
@@ -223,10 +224,11 @@ def test_a_robot_that_cannot_see_its_person_turns_to_the_forwarded_position_and_
         fleet.close()
 
 
-@pytest.mark.parametrize("method, deselected, back_within, goes_home", [(PAPER, ApproachState.IDLE, 10, False),
-                                                                         (None, ApproachState.WAITING, 200, True)],
+@pytest.mark.parametrize("method, deselected, released_within, back_within, goes_home",
+                         [(PAPER, ApproachState.IDLE, 10, 10, False), (None, ApproachState.WAITING, 200, 300, True)],
                          ids=["paper", "default"])
-def test_deselection_stops_the_robot_and_a_new_selection_speaks_again(method, deselected, back_within, goes_home):
+def test_deselection_stops_the_robot_and_a_new_selection_speaks_again(method, deselected, released_within, back_within,
+                                                                      goes_home):
     # the paper's robot stops where it is (IDLE) and, with per-frame poses, is selected again
     # within 0.5 s of her looking back. gazesel's (the defaults) stands still for return_delay
     # (2 s, WAITING) before it drives home; its reporting averages each identity's pose over
@@ -240,7 +242,7 @@ def test_deselection_stops_the_robot_and_a_new_selection_speaks_again(method, de
         fleet.tick(5)
         assert fleet.sims["robot_0"].velocity[0] > 0.1
         world.people["Mary"][2] = math.pi / 2  # she looks away: 90 degrees off, score 10, below the threshold
-        fleet.run_until(lambda: fleet.steps["robot_0"][-1].identity is None, 10)
+        fleet.run_until(lambda: fleet.steps["robot_0"][-1].identity is None, released_within)
         assert fleet.steps["robot_0"][-1].feedback.approach.state == deselected
         assert fleet.steps["robot_0"][-1].feedback.applied.is_stop
         fleet.tick(10)  # 0.5 s: the acceleration limit has brought it to rest
@@ -263,7 +265,7 @@ def test_without_feedback_the_loop_only_reports_and_receives():
     world = World({"Mary": (2.0, 0.0, math.pi)})
     fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0)}, feedback=False)
     try:
-        fleet.run_until(lambda: fleet.steps["robot_0"] and fleet.steps["robot_0"][-1].identity == "Mary", 20)
+        fleet.run_until(lambda: fleet.steps["robot_0"] and fleet.steps["robot_0"][-1].identity == "Mary", 80)
         got = [u for s in fleet.steps["robot_0"] for u in s.updates]
         assert [u.entry("robot_0").identity for u in got] == [None, "Mary"]  # alive, then selected
         fleet.tick(20)
@@ -288,7 +290,7 @@ def test_a_speaker_without_a_robot_says_each_new_selection_once():
     said = _Said()
     fleet.loops["robot_0"].speaker = said
     try:
-        fleet.run_until(lambda: fleet.steps["robot_0"] and fleet.steps["robot_0"][-1].identity == "Mary", 20)
+        fleet.run_until(lambda: fleet.steps["robot_0"] and fleet.steps["robot_0"][-1].identity == "Mary", 80)
         fleet.tick(10)
         assert said.said == ["Mary"]
         assert fleet.steps["robot_0"][-11].spoken == "Mary"

@@ -41,7 +41,7 @@ def gallery_and_embedder():
 def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approaches(gallery_and_embedder):
     from gazesel.fleet.nodes import RobotNode, ServerNode
     from gazesel.fleet.robot_loop import CaptureFrames, FleetPoseSource, RobotLoop
-    from gazesel.fleet.server import SelectionServer
+    from gazesel.fleet.server import SelectionServer, ServerConfig
     from gazesel.fleet.transport import InProcessBus
     from gazesel.hw.approach import ApproachState
     from gazesel.hw.feedback import SelectionFeedback, Speaker
@@ -61,7 +61,8 @@ def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approac
         return t[0]
 
     bus = InProcessBus()
-    server = SelectionServer("lab", clock=clock, liveliness=True)
+    # the score decision (the paper's way): selected at every frame he looks at the camera enough
+    server = SelectionServer("lab", ServerConfig(decision="score"), clock=clock, liveliness=True)
     srv = ServerNode(server, bus.server("lab"), republish=None)
     srv.open()
     node = RobotNode("robot_0", bus.robot("lab", "robot_0"), fleet="lab", clock=clock)

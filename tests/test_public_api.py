@@ -38,7 +38,7 @@ EXPORTS = {
         "Assignment", "Counters", "decode_report", "decode_selection", "encode_report", "encode_selection",
         "FleetPoseSource", "load_fleet_poses", "load_secret", "MessageError", "ReportGate", "ReportingConfig",
         "RobotLoop", "RobotNode", "RobotStep", "ScoreAggregator", "ScoreReport", "ScoreReporter",
-        "SelectionServer", "SelectionUpdate", "ServerConfig", "ServerNode",
+        "SelectionServer", "SelectionUpdate", "ServerConfig", "ServerNode", "BeliefTable", "gaze_evidence",
     },
     "gazesel.fleet.transport": {
         "alive_key", "Event", "fleet_selection_key", "InProcessBus", "NotConnected", "RobotEndpoint",
@@ -82,7 +82,8 @@ EXPORTS = {
         "GAZESEL", "load_method", "Method", "PAPER", "PRESETS", "resolve_method",
     },
     "gazesel.scoring": {
-        "aggregate", "check_scores", "face_score", "MAX_SCORE", "NOT_TRACKED", "score_rows",
+        "aggregate", "check_scores", "face_score", "MAX_SCORE", "NOT_TRACKED", "score_rows", "observation_std",
+        "HEAD_STD_FRONTAL", "HEAD_STD_ANGLE", "HEAD_STD_SIZE",
     },
 }
 

@@ -17,7 +17,7 @@ import pytest
 
 from gazesel.fleet.messages import ScoreReport
 from gazesel.fleet.recording import DEFAULT_FLUSH_INTERVAL, Recorder, read_recording, replay
-from gazesel.fleet.server import SelectionServer
+from gazesel.fleet.server import SelectionServer, ServerConfig
 
 from fleet_helpers import REPO, Procs, endpoint, free_port, write_table_iii
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III
@@ -103,7 +103,7 @@ def test_the_recorder_flushes_a_quiet_chunk_by_itself(tmp_path):
     """Messages followed by silence reach the file within the interval, without close()."""
     path = tmp_path / "run.mcap"
     t = [100.0]
-    srv = SelectionServer("lab", clock=lambda: t[0], liveliness=True)
+    srv = SelectionServer("lab", ServerConfig(decision="score"), clock=lambda: t[0], liveliness=True)  # at once
     rec = Recorder(path, srv, flush_interval=0.05)
     rec.open()
     try:

@@ -18,7 +18,7 @@ from test_node import Fleet, World
 
 from gazesel.cli import main
 from gazesel.fleet import RobotNode, ScoreReport, SelectionServer
-from gazesel.fleet.server import DEFAULT_MAX_IDENTITIES
+from gazesel.fleet.server import DEFAULT_MAX_IDENTITIES, ServerConfig
 from gazesel.fleet.transport import InProcessBus
 from gazesel.vision import identity as identity_mod
 from gazesel.vision.identity import EMBEDDING_SIZE, IdentityGallery
@@ -40,7 +40,7 @@ def test_a_node_reports_only_the_identities_with_a_score_or_a_position() -> None
     rep = node.report(("r0", "r1"), names, scores, positions={"p5": (1.0, 2.0), "p700": (3.0, 0.0)})
     assert rep.identities == ("p5", "p9", "p700")  # the gallery's order
     np.testing.assert_array_equal(rep.scores, [[80.0, -1.0, -1.0], [0.0, 0.0, -1.0]])
-    assert dict(rep.positions) == {"p5": (1.0, 2.0), "p700": (3.0, 0.0)}
+    assert rep.positions is not None and dict(rep.positions) == {"p5": (1.0, 2.0), "p700": (3.0, 0.0)}
     # nobody tracked: nobody listed
     none = node.report(("r0", "r1"), names, np.full((2, len(names)), -1.0))
     assert none.identities == () and none.scores.shape == (2, 0) and none.seq == rep.seq + 1
@@ -62,7 +62,7 @@ def test_an_identity_left_out_aggregates_exactly_like_minus_one() -> None:
     ]
     out = []
     for reports in (full, short):
-        srv = SelectionServer("lab", clock=lambda: 0.0)
+        srv = SelectionServer("lab", ServerConfig(decision="score"), clock=lambda: 0.0)  # the paper's mean, at once
         for r in reports:
             assert srv.submit(r) == "accepted"
         robots, ids, mean = srv.aggregated()
@@ -95,7 +95,7 @@ def test_a_robot_with_a_gallery_beyond_the_servers_limit_is_still_selected() -> 
     assert len(world.gallery) == 1_100 > DEFAULT_MAX_IDENTITIES
     fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0), "robot_1": (0.0, 2.0, math.pi / 2)}, feedback=False)
     try:
-        fleet.run_until(lambda: bool(fleet.steps["robot_0"]) and fleet.steps["robot_0"][-1].identity == "Mary", 40)
+        fleet.run_until(lambda: bool(fleet.steps["robot_0"]) and fleet.steps["robot_0"][-1].identity == "Mary", 120)
         rep = fleet.steps["robot_0"][-1].report
         assert rep.identities == ("Mary",)
         assert fleet.steps["robot_1"][-1].report.identities == ()  # robot_1 sees nobody

@@ -25,8 +25,11 @@ def paper_reporting(**changes) -> ReportingConfig:
 
 
 def track(tid, pose, *, identity="Mary", detected=True, confirmed=True):
+    """What the reporter reads of a Track (its uncertainty: a frontal 90 px face, 5 of 5 votes)."""
     return SimpleNamespace(id=tid, detected=detected, confirmed=confirmed, identity=identity,
-                           pose=None if pose is None else np.asarray(pose, dtype=float))
+                           pose=None if pose is None else np.asarray(pose, dtype=float), theta=0.0,
+                           box=np.array([0.0, 0.0, 90.0, 90.0]), confidences=np.array([5.0, 0.0, 0.0]),
+                           identity_index=0)
 
 
 def upd(*tracks, removed=()):

@@ -23,6 +23,8 @@ from gazesel.scoring import aggregate
 
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III, TABLE_IV, TABLE_V
 
+SCORE = ServerConfig(decision="score")  # the score decision, whose mechanics these tests pin (belief: test_belief)
+
 SECRET = b"a-shared-secret-for-the-tests"
 
 
@@ -39,13 +41,14 @@ def report(robot, scores, seq=1, stamp=1000.0, robots=ROBOTS, identities=IDENTIT
 
 
 def server(clock=None, order="mask", threshold=DEFAULT_THRESHOLD, hysteresis=0.0, **kw):
-    return SelectionServer("lab", ServerConfig(order, threshold, hysteresis), clock=clock or Clock(), **kw)
+    return SelectionServer("lab", ServerConfig(order, threshold, hysteresis, decision="score"), clock=clock or Clock(),
+                           **kw)
 
 
 # ---------------------------------------------------------------------------- the paper
 
 
-@pytest.mark.parametrize("config", [ServerConfig(), ServerConfig(order="paper", hysteresis=0.0)],
+@pytest.mark.parametrize("config", [SCORE, ServerConfig(order="paper", hysteresis=0.0, decision="score")],
                          ids=["gazesel", "paper"])
 @pytest.mark.parametrize("order", list(itertools.permutations(ROBOTS)))
 def test_table_iii_gives_table_iv_and_table_v_in_any_arrival_order(order, config):
@@ -293,21 +296,21 @@ def test_bad_settings_are_named(kw, words):
 )
 def test_a_bad_server_config_is_named(kw, words):
     with pytest.raises((ValueError, TypeError), match=words):
-        ServerConfig(**kw)
+        ServerConfig(**kw, decision="score")
 
 
 def test_the_server_config_defaults_are_gazesels_method_and_frozen():
-    c = ServerConfig()
+    c = ServerConfig(decision="score")
     assert (c.order, c.threshold, c.hysteresis) == ("mask", DEFAULT_THRESHOLD, 10.0)
     assert ServerConfig(threshold=50).threshold == 50.0 and type(ServerConfig(threshold=50).threshold) is float
-    srv = SelectionServer("lab")
+    srv = SelectionServer("lab", SCORE)
     assert srv.config == c and (srv.order, srv.threshold, srv.hysteresis) == ("mask", DEFAULT_THRESHOLD, 10.0)
     with pytest.raises(AttributeError):
         c.hysteresis = 0.0  # type: ignore[misc]  # assigning to a frozen config is what is tested
     with pytest.raises(AttributeError):
         srv.threshold = 50.0  # type: ignore[misc]  # a read-only property: assigning it is what is tested
     with pytest.raises(AttributeError):
-        srv.config = ServerConfig(hysteresis=0.0)  # type: ignore[misc]  # a read-only property: assigning it is what is tested
+        srv.config = ServerConfig(hysteresis=0.0, decision="score")  # type: ignore[misc]  # a read-only property: assigning it is what is tested
 
 
 @pytest.mark.parametrize("kw, words", [(dict(secret=b"short"), "secret: expected at least 16 bytes, got 5"),
@@ -337,7 +340,7 @@ def test_counters_record_compute_time_and_the_input_is_not_mutated():
 def run_fleet(epoch: int = 7):
     clock = Clock()
     bus = InProcessBus()
-    srv = SelectionServer("lab", clock=clock, liveliness=True, epoch=epoch)
+    srv = SelectionServer("lab", SCORE, clock=clock, liveliness=True, epoch=epoch)
     node = ServerNode(srv, bus.server("lab"))
     node.open()
     robots = {r: RobotNode(r, bus.robot("lab", r), fleet="lab", clock=clock, epoch=i) for i, r in enumerate(ROBOTS)}
@@ -390,7 +393,7 @@ def test_a_restarted_server_is_followed_by_the_robots():
     for n in robots.values():
         n.poll()
     node.close()
-    srv2 = SelectionServer("lab", clock=clock, liveliness=True, epoch=8)
+    srv2 = SelectionServer("lab", SCORE, clock=clock, liveliness=True, epoch=8)
     node2 = ServerNode(srv2, bus.server("lab"))
     node2.open()  # learns the live robots from the tokens (history)
     for r, n in robots.items():
@@ -405,7 +408,7 @@ def test_a_restarted_server_is_followed_by_the_robots():
 def test_signed_fleet_and_an_unsigned_intruder():
     clock = Clock()
     bus = InProcessBus()
-    srv = SelectionServer("lab", clock=clock, liveliness=True)
+    srv = SelectionServer("lab", SCORE, clock=clock, liveliness=True)
     node = ServerNode(srv, bus.server("lab"), secret=SECRET)
     node.open()
     good = RobotNode("robot_1", bus.robot("lab", "robot_1"), fleet="lab", clock=clock, secret=SECRET)
@@ -441,7 +444,7 @@ def test_deferred_reports_are_computed_once_per_burst():
 def test_under_overload_only_the_newest_frame_of_each_robot_is_read():
     clock = Clock()
     bus = InProcessBus()
-    srv = SelectionServer("lab", clock=clock, liveliness=True)
+    srv = SelectionServer("lab", SCORE, clock=clock, liveliness=True)
     node = ServerNode(srv, bus.server("lab"), shed_above=4)
     node.open()
     robots = {r: RobotNode(r, bus.robot("lab", r), fleet="lab", clock=clock) for r in ROBOTS}
@@ -476,7 +479,7 @@ def test_sequence_state_of_long_gone_robots_is_forgotten_without_reopening_repla
 def test_public_handle_and_tokens_for_lock_step_callers():
     clock = Clock()
     bus = InProcessBus()
-    srv = SelectionServer("lab", clock=clock, liveliness=True)
+    srv = SelectionServer("lab", SCORE, clock=clock, liveliness=True)
     node = ServerNode(srv, bus.server("lab"))
     node.open()
     r = RobotNode("robot_0", bus.robot("lab", "robot_0"), fleet="lab", clock=clock)
@@ -497,10 +500,13 @@ def test_gazesel_serve_flags_default_to_the_methods_server_config():
 
     args = build_parser().parse_args(["serve"])
     assert effective_method(args).server == ServerConfig()
-    args = build_parser().parse_args(["serve", "--order", "paper", "--hysteresis", "0"])
-    assert effective_method(args).server == ServerConfig(order="paper", hysteresis=0.0)
+    args = build_parser().parse_args(["serve", "--order", "paper", "--hysteresis", "0", "--decision", "score"])
+    assert effective_method(args).server == ServerConfig(order="paper", hysteresis=0.0, decision="score")
+    args = build_parser().parse_args(["serve", "--level", "0.99"])
+    assert effective_method(args).server == ServerConfig(level=0.99)
     args = build_parser().parse_args(["serve", "--method", "paper", "--threshold", "70"])
-    assert effective_method(args).server == ServerConfig(order="paper", threshold=70.0, hysteresis=0.0)
+    assert effective_method(args).server == ServerConfig(order="paper", threshold=70.0, hysteresis=0.0,
+                                                         decision="score")
     assert effective_method(build_parser().parse_args(["serve", "--method", "paper"])).server == PAPER.server
 
 

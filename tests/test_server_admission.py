@@ -10,7 +10,9 @@ from hypothesis import strategies as st
 
 from gazesel.fleet.messages import ScoreReport, encode_report
 from gazesel.fleet.nodes import ReportGate
-from gazesel.fleet.server import SelectionServer
+from gazesel.fleet.server import SelectionServer, ServerConfig
+
+SCORE = ServerConfig(decision="score")  # the score decision, whose mechanics these tests pin (belief: test_belief)
 
 ROBOTS = [f"r{i}" for i in range(4)]
 IDS = [f"h{j}" for j in range(5)]
@@ -32,8 +34,8 @@ def streams(draw):
 @given(stream=streams())
 def test_frames_through_the_fast_path_equal_the_exact_rebuild(stream):
     """Integer scores keep every sum exact: the incremental server must agree bit for bit."""
-    fast = SelectionServer("lab", clock=lambda: 0.0, exact_cells=0, resync_every=10**9)
-    exact = SelectionServer("lab", clock=lambda: 0.0, exact_cells=10**6)
+    fast = SelectionServer("lab", SCORE, clock=lambda: 0.0, exact_cells=0, resync_every=10**9)
+    exact = SelectionServer("lab", SCORE, clock=lambda: 0.0, exact_cells=10**6)
     gate = ReportGate(fast)
     seq = dict.fromkeys(ROBOTS, 0)
     for sender, robots, ids, scores in stream:
@@ -50,7 +52,7 @@ def test_frames_through_the_fast_path_equal_the_exact_rebuild(stream):
 
 
 def test_a_robot_that_stops_tracking_someone_no_longer_counts_for_them():
-    srv = SelectionServer("lab", clock=lambda: 0.0, exact_cells=0, resync_every=10**9)
+    srv = SelectionServer("lab", SCORE, clock=lambda: 0.0, exact_cells=0, resync_every=10**9)
     a = ScoreReport("lab", "r0", 1, 0.0, ("r0", "r1"), ("Mary",), np.array([[90.0], [40.0]]))
     b = ScoreReport("lab", "r1", 1, 0.0, ("r0", "r1"), ("Mary",), np.array([[70.0], [20.0]]))
     gate = ReportGate(srv)
@@ -69,7 +71,7 @@ def test_heartbeats_are_spread_over_the_period_and_reach_every_robot_once():
 
     t = [0.0]
     bus = InProcessBus()
-    srv = SelectionServer("lab", clock=lambda: t[0], ttl=100.0, max_age=float("inf"), liveliness=True)
+    srv = SelectionServer("lab", SCORE, clock=lambda: t[0], ttl=100.0, max_age=float("inf"), liveliness=True)
     node = ServerNode(srv, bus.server("lab"), republish=1.0)
     node.open()
     names = [f"r{i:02d}" for i in range(40)]
@@ -103,7 +105,7 @@ def test_tokens_that_go_together_cost_one_computation():
     from gazesel.fleet.transport import InProcessBus
 
     bus = InProcessBus()
-    srv = SelectionServer("lab", clock=lambda: 0.0, ttl=100.0, max_age=float("inf"), liveliness=True)
+    srv = SelectionServer("lab", SCORE, clock=lambda: 0.0, ttl=100.0, max_age=float("inf"), liveliness=True)
     node = ServerNode(srv, bus.server("lab"), republish=None)
     node.open()
     names = [f"r{i:02d}" for i in range(30)]

@@ -27,6 +27,8 @@ from gazesel.fleet.nodes import ReportGate
 from gazesel.fleet.server import SelectionServer, ServerConfig
 from gazesel.scoring import aggregate
 
+SCORE = ServerConfig(decision="score")  # the score decision, whose mechanics these tests pin (belief: test_belief)
+
 NATIVE = aggregate_mod._ARITH
 needs_native = pytest.mark.skipif(NATIVE is None,
                                   reason="the compiled fleet arithmetic gazesel.fleet._arith is not built")
@@ -39,7 +41,7 @@ EDGE = [-1.0, -0.0, 0.0, 0.5, 40.0, 79.99999999999999, 80.0, 80.00000000000001, 
 
 def pair(order="mask", threshold=80.0, hysteresis=0.0, **kw):
     """The same server twice: compiled path and numpy path."""
-    config = ServerConfig(order, threshold, hysteresis)
+    config = ServerConfig(order, threshold, hysteresis, decision="score")
     fast = SelectionServer("lab", config, epoch=7, compiled=True, **kw)
     ref = SelectionServer("lab", config, epoch=7, compiled=False, **kw)
     return fast, ref
@@ -318,19 +320,19 @@ def test_fleet_functions_reject_bad_arguments():
 
 
 def test_the_path_is_a_public_choice():
-    assert not SelectionServer("lab", compiled=False).aggregator.compiled
+    assert not SelectionServer("lab", SCORE, compiled=False).aggregator.compiled
     with pytest.raises(TypeError, match="compiled: expected None, True or False"):
-        SelectionServer("lab", compiled="yes")  # type: ignore[arg-type]  # the wrong type is the point of the test
+        SelectionServer("lab", SCORE, compiled="yes")  # type: ignore[arg-type]  # the wrong type is the point of the test
     if NATIVE is None:  # not built here: no compiled fleet arithmetic to ask for
         not_built = r"compiled: expected None or False here: .*gazesel.fleet._arith.* not built"
         with pytest.raises(ValueError, match=not_built):
-            SelectionServer("lab", compiled=True)
-        assert not SelectionServer("lab").aggregator.compiled
+            SelectionServer("lab", SCORE, compiled=True)
+        assert not SelectionServer("lab", SCORE).aggregator.compiled
     else:
-        assert SelectionServer("lab", compiled=True).aggregator.compiled
+        assert SelectionServer("lab", SCORE, compiled=True).aggregator.compiled
         # the default takes it when the compiled assignment backend is in use too
         # (GAZESEL_ASSIGN_BACKEND=scipy: the reference everywhere)
-        assert SelectionServer("lab").aggregator.compiled == (assign.BACKEND == "native")
+        assert SelectionServer("lab", SCORE).aggregator.compiled == (assign.BACKEND == "native")
     assert (NATIVE is not None) == aggregate_mod.COMPILED_AVAILABLE
 
 

@@ -20,6 +20,8 @@ from gazesel.fleet.nodes import RobotNode
 from gazesel.fleet.server import MAX_SEQ_JUMP, RESYNC_AFTER, SelectionServer, ServerConfig
 from gazesel.fleet.transport.base import Event
 
+SCORE = ServerConfig(decision="score")  # the score decision, whose mechanics these tests pin (belief: test_belief)
+
 
 def report(robot, identities, robots=None, seq=1, t=0.0, value=90.0, scores=None):
     robots = (robot,) if robots is None else tuple(robots)
@@ -28,7 +30,7 @@ def report(robot, identities, robots=None, seq=1, t=0.0, value=90.0, scores=None
 
 
 def test_a_report_over_the_identity_or_robot_limit_is_rejected_whole_and_counted():
-    srv = SelectionServer("lab", clock=lambda: 0.0, max_identities=10, max_robots=3)
+    srv = SelectionServer("lab", SCORE, clock=lambda: 0.0, max_identities=10, max_robots=3)
     assert srv.submit(report("r0", [f"p{j}" for j in range(11)])) == "over_limit"
     assert srv.submit(report("r0", ["a"], robots=["r0", "r1", "r2", "r3"])) == "over_limit"
     assert srv.counters.rejected["over_limit"] == 2 and srv.counters.accepted == 0
@@ -37,7 +39,7 @@ def test_a_report_over_the_identity_or_robot_limit_is_rejected_whole_and_counted
 
 
 def test_new_robots_and_tokens_beyond_max_robots_are_refused_while_the_held_ones_stay():
-    srv = SelectionServer("lab", clock=lambda: 0.0, max_robots=2, liveliness=True)
+    srv = SelectionServer("lab", SCORE, clock=lambda: 0.0, max_robots=2, liveliness=True)
     for r in ("r0", "r1"):
         srv.set_alive(r, True)
         assert srv.submit(report(r, [f"{r}_p"])) == "accepted"
@@ -49,7 +51,7 @@ def test_new_robots_and_tokens_beyond_max_robots_are_refused_while_the_held_ones
 
 
 def test_a_flood_evicts_the_largest_reports_first_and_an_honest_robot_stays():
-    srv = SelectionServer("lab", clock=lambda: 0.0, max_cells=400)
+    srv = SelectionServer("lab", SCORE, clock=lambda: 0.0, max_cells=400)
     assert srv.submit(report("ghost", [f"g{j}" for j in range(300)])) == "accepted"
     # 2 robots x 301 identities would be 602 cells: the larger ghost report goes
     assert srv.submit(report("honest", ["Mary"])) == "accepted"
@@ -70,7 +72,7 @@ people = st.lists(st.sampled_from([f"p{i}" for i in range(40)]), min_size=0, max
 def test_the_tables_stay_within_the_limit_and_what_is_live_and_the_mean_is_the_reference(steps, max_cells, seed):
     rng = np.random.default_rng(seed)
     t = [0.0]
-    srv = SelectionServer("lab", clock=lambda: t[0], ttl=1.0, max_cells=max_cells, exact_cells=0)
+    srv = SelectionServer("lab", SCORE, clock=lambda: t[0], ttl=1.0, max_cells=max_cells, exact_cells=0)
     seq = 0
     for robot, ids, robots, dt in steps:
         t[0] += dt
@@ -107,7 +109,7 @@ def test_the_tables_stay_within_the_limit_and_what_is_live_and_the_mean_is_the_r
 def test_a_wide_selection_is_the_full_solvers_one(n_robots, per_robot, seed):
     """Robots that list many identities each: the server's selection equals select() on the mean."""
     rng = np.random.default_rng(seed)
-    srv = SelectionServer("lab", ServerConfig(hysteresis=0.0), clock=lambda: 0.0, exact_cells=0)
+    srv = SelectionServer("lab", ServerConfig(hysteresis=0.0, decision="score"), clock=lambda: 0.0, exact_cells=0)
     ids = [f"p{j}" for j in range(n_robots * per_robot)]
     robots = [f"r{i}" for i in range(n_robots)]
     for r in robots:
@@ -205,7 +207,7 @@ def test_limits_are_positive_integers(kw):
 
 def test_one_forged_report_sequence_number_does_not_lock_a_robot_out():
     t = [100.0]
-    srv = SelectionServer("lab", clock=lambda: t[0], ttl=1.0, max_age=10.0)
+    srv = SelectionServer("lab", SCORE, clock=lambda: t[0], ttl=1.0, max_age=10.0)
 
     def honest(seq):
         return ScoreReport("lab", "r0", seq, t[0], ("r0",), ("Mary",), np.array([[95.0]]), epoch=3)

@@ -15,6 +15,8 @@ from gazesel.fleet.server import SelectionServer, ServerConfig
 
 from paper_reference import IDENTITIES, ROBOTS, TABLE_III
 
+SCORE = ServerConfig(decision="score")  # the score decision, whose mechanics these tests pin (belief: test_belief)
+
 
 class Clock:
     t = 500.0
@@ -26,7 +28,7 @@ class Clock:
 def record_run(path, **kw):
     """A scripted run with liveliness, arrivals, an expiry and a re-join; returns the updates."""
     clock = Clock()
-    srv = SelectionServer("lab", clock=clock, liveliness=True, epoch=42, **kw)
+    srv = SelectionServer("lab", SCORE, clock=clock, liveliness=True, epoch=42, **kw)
     updates: list[SelectionUpdate] = []
     srv.add_listener(updates.append)
     with Recorder(path, srv):
@@ -89,7 +91,7 @@ def test_overrides_and_tampering_show_as_differences(tmp_path):
     # a recording whose selections were edited no longer matches its reports
     rec = read_recording(path)
     clock = Clock()
-    srv = SelectionServer("lab", clock=clock, liveliness=True, epoch=42)
+    srv = SelectionServer("lab", SCORE, clock=clock, liveliness=True, epoch=42)
     forged = tmp_path / "forged.mcap"
     with Recorder(forged, srv) as r:
         for kind, t, value in rec.events:
@@ -131,9 +133,10 @@ def record_hysteresis_run(path, config, drop_settings=()):
     return [u.as_dict() for u in updates]
 
 
-@pytest.mark.parametrize("config", [ServerConfig(threshold=50.0),
-                                    ServerConfig(order="paper", threshold=50.0, hysteresis=0.0),
-                                    ServerConfig(threshold=50.0, hysteresis=25.0)], ids=["gazesel", "paper", "h25"])
+@pytest.mark.parametrize("config", [ServerConfig(threshold=50.0, decision="score"),
+                                    ServerConfig(order="paper", threshold=50.0, hysteresis=0.0, decision="score"),
+                                    ServerConfig(threshold=50.0, hysteresis=25.0, decision="score")],
+                         ids=["gazesel", "paper", "h25"])
 def test_the_recorded_server_config_is_rebuilt(tmp_path, config):
     path = tmp_path / "run.mcap"
     record_hysteresis_run(path, config)
@@ -151,9 +154,9 @@ def test_a_recording_without_the_selection_settings_replays_as_the_memoryless_se
     """Recordings carry order, threshold and hysteresis; one without them (an older server's)
     is rebuilt with that server's values (mask, 80, no hysteresis), not today's default of 10."""
     path = tmp_path / "old.mcap"
-    memoryless = record_hysteresis_run(path, ServerConfig(hysteresis=0.0),
+    memoryless = record_hysteresis_run(path, ServerConfig(hysteresis=0.0, decision="score"),
                                        drop_settings=("hysteresis", "order", "threshold"))
-    hysteresis = record_hysteresis_run(tmp_path / "new.mcap", ServerConfig())
+    hysteresis = record_hysteresis_run(tmp_path / "new.mcap", ServerConfig(decision="score"))
     assert memoryless != hysteresis  # today's default would select otherwise on these reports
     assert not {"hysteresis", "order", "threshold"} & set(read_recording(path).config)
     res = replay(path)

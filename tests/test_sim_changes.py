@@ -233,8 +233,8 @@ def test_a_selection_that_follows_the_intent_does_not_flicker(periods, lag):
 
 
 def test_flicker_examples():
-    a = {"r0": "M", "r1": "A"}
-    glance = {"r0": None, "r1": "A"}
+    a: dict[str, str | None] = {"r0": "M", "r1": "A"}
+    glance: dict[str, str | None] = {"r0": None, "r1": "A"}
     intents = [(0.0, a), (1.0, glance), (2.0, a)]
 
     def count(*sels, intents=intents):
@@ -265,9 +265,10 @@ def test_flicker_examples():
 
 
 def test_switch_latency_examples():
-    a = {"r0": "M", "r1": None}
-    b = {"r0": None, "r1": "M"}
-    trace = [(0.5 * k, s) for k, s in enumerate([a, a, a, a, {"r0": None, "r1": None}, b, b])]
+    a: dict[str, str | None] = {"r0": "M", "r1": None}
+    b: dict[str, str | None] = {"r0": None, "r1": "M"}
+    nobody: dict[str, str | None] = {"r0": None, "r1": None}
+    trace = [(0.5 * k, s) for k, s in enumerate([a, a, a, a, nobody, b, b])]
     assert switch_latency(trace, [(0.0, a)]) is None  # no change of intent
     assert switch_latency(trace, [(0.0, a), (1.5, b)]) == pytest.approx(1.0)  # 1.5 s -> 2.5 s
     assert switch_latency(trace, [(0.0, a), (2.5, b)]) == 0.0  # matched at the frame of the change

@@ -19,7 +19,7 @@ from gazesel.tracking.egomotion import turn_boxes
 
 def _averager(tau):
     """The robots' pose average (gazesel.fleet.reporter), fed one identity's pose at a time."""
-    rep = ScoreReporter(["Mary", "A"], ReportingConfig(pose_average=tau))
+    rep = ScoreReporter(["Mary", "A"], ReportingConfig(pose_average=tau, uncertainty=False))  # the poses alone
     ids = iter(range(10**6))
 
     def feed(state, identities, pose, t, _tau):
@@ -124,4 +124,4 @@ def test_with_a_perfect_camera_every_option_still_succeeds_without_flicker(key):
     m = GAZESEL.replace(name="all", reporting=dataclasses.replace(GAZESEL.reporting, pose_average=5.0))
     o = run(sc, seed=0, noise=NOISE_FREE, method=m)
     assert o.success and o.flicker == 0 and o.selection_changes == 1
-    assert o.time_to_first_correct is not None and o.time_to_first_correct <= 1.0
+    assert o.time_to_first_correct is not None and o.time_to_first_correct <= 8.0  # the belief's time to be sure

@@ -128,7 +128,7 @@ def test_paper_method_reports_the_papers_scores_and_drives_the_unseeing_robot_by
 
 
 def test_gazesel_method_reports_the_same_person_after_its_longer_confirmation():
-    steps = _run(GAZESEL, 12)
+    steps = _run(GAZESEL, 60)
     yaw1 = _gaze_deg()
     expected = [ref.score(ref.theta_deg(*FACE, yaw1, *POSES[r][:2])) for r in ROBOTS]
     scored = [k for k, (s0, _) in enumerate(steps) if np.any(s0.report.scores >= 0)]
@@ -136,4 +136,6 @@ def test_gazesel_method_reports_the_same_person_after_its_longer_confirmation():
     # exact measurements of a still face: the filter and the mean stay on them
     for k in scored:
         assert steps[k][0].report.scores[:, 0] == pytest.approx(expected, abs=1e-6)
-    assert all(s1.identity == "Mary" for _, s1 in steps[scored[0] + 1:])
+    # the belief server selects once sure of her, and holds the selection from then on
+    told = [k for k, (_, s1) in enumerate(steps) if s1.identity == "Mary"]
+    assert told and told[0] > scored[0] and all(s1.identity == "Mary" for _, s1 in steps[told[0]:])

@@ -386,5 +386,6 @@ def test_a_jump_past_the_float_range_restarts_the_filter_at_the_measurement():
     tr = FaceTracker(NAMES, smoothing=SmoothingConfig())
     tr.update(BOX, poses=[(-1.7e308, 0.0, 0.0)], thetas=[0.0], timestamp=0.0)
     u = tr.update(BOX, poses=[(1.7e308, 1.0, 0.5)], thetas=[0.1], timestamp=0.1)
-    assert u.track(0).pose[0] == 1.7e308  # the overflowing component starts afresh where it was measured
-    assert np.all(np.isfinite(u.track(0).pose))
+    pose = u.track(0).pose
+    assert pose is not None and pose[0] == 1.7e308  # the overflowing component starts afresh where measured
+    assert np.all(np.isfinite(pose))

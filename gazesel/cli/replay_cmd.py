@@ -27,6 +27,8 @@ def register(sub: Any) -> None:
         ),
     )
     p.add_argument("recording", metavar="RUN.mcap", help="a recording of gazesel serve --record")
+    p.add_argument("--decision", choices=("belief", "score"), default=None, help="override the recorded decision")
+    p.add_argument("--level", type=float, default=None, metavar="P", help="override the recorded belief level")
     p.add_argument("--threshold", type=float, default=None, metavar="T", help="override the recorded threshold")
     p.add_argument("--order", choices=("mask", "paper"), default=None, help="override the recorded order")
     p.add_argument("--hysteresis", type=float, default=None, metavar="H", help="override the recorded hysteresis")
@@ -38,7 +40,7 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..fleet.recording import RecordingError, replay
 
-    overrides = {k: getattr(args, k) for k in ("threshold", "order", "hysteresis", "ttl")
+    overrides = {k: getattr(args, k) for k in ("decision", "level", "threshold", "order", "hysteresis", "ttl")
                  if getattr(args, k) is not None}
     _check_mcap(args.recording)
     try:

@@ -70,14 +70,21 @@ def register(sub: Any) -> None:
     p.add_argument("--ttl", type=float, default=DEFAULT_TTL, metavar="S",
                    help="a robot's report expires after S seconds (default: %(default)g)")
     add_method_arguments(p)
+    p.add_argument("--decision", choices=("belief", "score"), default=None,
+                   help="belief: accumulate each person's evidence over time and select at --level; score: "
+                        "select on each step's mean score and --threshold (default: the method's; gazesel: "
+                        "belief, paper: score)")
+    p.add_argument("--level", type=float, default=None, metavar="P",
+                   help="with --decision belief: the probability, in (0.5, 1), at which a pair is selected "
+                        "(default: the method's)")
     p.add_argument("--threshold", type=float, default=None, metavar="T",
-                   help="minimum score of a selected pair, 0..100 (default: the method's, 80)")
+                   help="with --decision score: minimum score of a selected pair, 0..100 (default: the method's, 80)")
     p.add_argument("--order", choices=("mask", "paper"), default=None,
-                   help="mask: drop sub-threshold pairs before solving; paper: solve, then reject "
-                        "(default: the method's; gazesel: mask, paper: paper)")
+                   help="with --decision score: mask: drop sub-threshold pairs before solving; paper: solve, "
+                        "then reject (default: the method's; gazesel: mask, paper: paper)")
     p.add_argument("--hysteresis", type=float, default=None, metavar="H",
-                   help="favour the current selection by H score points, 0: off (default: the method's; "
-                        "gazesel: 10, paper: 0)")
+                   help="with --decision score: favour the current selection by H score points, 0: off "
+                        "(default: the method's; gazesel: 10, paper: 0)")
     p.add_argument("--max-age", type=float, default=None, metavar="S",
                    help="reject reports whose stamp is more than S s from the server clock "
                         "(default: the TTL; 'inf' = off)")
@@ -146,14 +153,14 @@ def update_json(upd: Any) -> str:
 
 
 def effective_method(args: argparse.Namespace) -> Any:
-    """``--method`` with ``--order``, ``--threshold`` and ``--hysteresis`` applied."""
+    """``--method`` with ``--decision``, ``--level``, ``--order``, ``--threshold`` and ``--hysteresis`` applied."""
     import dataclasses
 
     from .method_options import method_from_args
 
     method = method_from_args(args)
-    changes = {k: v for k, v in (("order", args.order), ("threshold", args.threshold),
-                                 ("hysteresis", args.hysteresis)) if v is not None}
+    changes = {k: v for k, v in (("decision", args.decision), ("level", args.level), ("order", args.order),
+                                 ("threshold", args.threshold), ("hysteresis", args.hysteresis)) if v is not None}
     try:
         return method.replace(server=dataclasses.replace(method.server, **changes)) if changes else method
     except (TypeError, ValueError) as exc:  # the message starts with the field: name its flag

@@ -7,8 +7,10 @@ Modules (bottom to top):
 - :mod:`~gazesel.fleet.transport`: endpoints that move frames (in process, Zenoh);
 - :mod:`~gazesel.fleet.aggregate`: :class:`ScoreAggregator`, the server's per-robot score
   accumulators and their mean (numpy reference, compiled fast path ``_arith``);
+- :mod:`~gazesel.fleet.belief`: the decision over time (:func:`gaze_evidence` of a report's
+  scores, :class:`BeliefTable`: each person's belief over the robots and "none");
 - :mod:`~gazesel.fleet.server`: :class:`SelectionServer` and :class:`ServerConfig` (latest
-  reports -> mean -> optimal selection with hysteresis, no I/O);
+  reports -> evidence and belief, or the paper's mean and threshold -> optimal selection, no I/O);
 - :mod:`~gazesel.fleet.nodes`: :class:`ServerNode` (with its :class:`ReportGate`: decoding and
   authentication) and :class:`RobotNode`, the two ends on a transport;
 - :mod:`~gazesel.fleet.reporter`: :class:`ScoreReporter`, what a robot reports of its tracks;
@@ -24,6 +26,7 @@ network connection at import; msgpack and Zenoh are imported when first used.
 from __future__ import annotations
 
 from .aggregate import ScoreAggregator
+from .belief import BeliefTable, gaze_evidence
 from .messages import (
     Assignment,
     MessageError,
@@ -42,6 +45,7 @@ from .server import Counters, SelectionServer, ServerConfig
 
 __all__ = [
     "Assignment",
+    "BeliefTable",
     "Counters",
     "FleetPoseSource",
     "MessageError",
@@ -61,6 +65,7 @@ __all__ = [
     "decode_selection",
     "encode_report",
     "encode_selection",
+    "gaze_evidence",
     "load_fleet_poses",
     "load_secret",
 ]

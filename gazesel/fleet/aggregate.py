@@ -23,7 +23,7 @@ names the stored reports larger than a new one that must go (largest first) for 
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, cast
 
 import numpy as np
@@ -62,13 +62,16 @@ Pairs = tuple[list[str], NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]
 
 
 class _Entry:
-    """A stored report and where its robots (rows) and identities (columns) sit in the tables."""
+    """A stored report, where its robots (rows) and identities (columns) sit in the tables,
+    and its evidence (when the aggregator sums evidence)."""
 
-    __slots__ = ("report", "rows", "cols", "counted")
+    __slots__ = ("report", "rows", "cols", "counted", "evidence")
 
-    def __init__(self, report: ScoreReport, rows: NDArray[np.intp], cols: NDArray[np.intp]) -> None:
+    def __init__(self, report: ScoreReport, rows: NDArray[np.intp], cols: NDArray[np.intp],
+                 evidence: NDArray[np.float64] | None = None) -> None:
         self.report, self.rows, self.cols = report, rows, cols
         self.counted = False  # its scores are in the sums
+        self.evidence = evidence
 
 
 def _ref(names: Sequence[str], refs: dict[str, int], k: int) -> None:
@@ -91,10 +94,14 @@ class ScoreAggregator:
     incrementally and rebuilt every ``resync_every`` changes (:meth:`maybe_resync`).
     ``compiled``: ``None`` (default) the compiled path when available (see the module
     docstring), ``False`` numpy (the reference), ``True`` the compiled path or ``ValueError``.
+    ``evidence``: a function of a report giving one number per cell (robots x identities, e.g.
+    :func:`gazesel.fleet.belief.gaze_evidence` of its scores); when given, the counted
+    reports' evidence is summed per cell as well (:meth:`evidence`).
     """
 
     def __init__(self, *, max_cells: int = DEFAULT_MAX_CELLS, exact_cells: int = 4096,
-                 resync_every: int = 20_000, compiled: bool | None = None) -> None:
+                 resync_every: int = 20_000, compiled: bool | None = None,
+                 evidence: Callable[[ScoreReport], NDArray[np.float64]] | None = None) -> None:
         if compiled not in (None, True, False):
             raise TypeError(f"compiled: expected None, True or False, got {compiled!r}")
         if compiled and _ARITH is None:
@@ -109,6 +116,7 @@ class ScoreAggregator:
         self._rref: dict[str, int] = {}  # robot -> stored reports that score it
         self._cref: dict[str, int] = {}  # identity -> stored reports that list it
         self._n_positions = 0  # stored reports that carry positions
+        self._evidence_of = evidence
         self._reset()
 
     @property
@@ -185,11 +193,12 @@ class ScoreAggregator:
                 _ref(old.report.identities, self._cref, -1)
         rows = old.rows if same_r and old is not None else self._index(report.robots, self._rix)
         cols = old.cols if same_c and old is not None else self._index(report.identities, self._cix)
-        new = _Entry(report, rows, cols)
+        new = _Entry(report, rows, cols, None if self._evidence_of is None else self._evidence_of(report))
         self._n_positions += bool(report.positions) - (old is not None and bool(old.report.positions))
         if old is not None and old.counted and count and same_r and same_c:
             # the common case: the same robots and identities as last time -> add the difference
             self._accumulate(new, old.report.scores, 1.0)
+            self._accumulate_evidence(new, old.evidence, 1.0)
             new.counted = True
         else:
             if old is not None and old.counted:
@@ -220,6 +229,14 @@ class ScoreAggregator:
         e.counted = sign > 0
         self._cells += int(sign) * e.report.scores.size
         self._accumulate(e, None, sign)
+        self._accumulate_evidence(e, None, sign)
+
+    def _accumulate_evidence(self, e: _Entry, old: NDArray[np.float64] | None, sign: float) -> None:
+        """Add ``sign`` times the entry's evidence to its sums, or (``old`` given) the difference."""
+        if e.evidence is None or not (e.rows.size and e.cols.size):
+            return
+        d = e.evidence if old is None else e.evidence - old
+        self._lsum[np.ix_(e.rows, e.cols)] += d if sign > 0 else -d
 
     def _accumulate(self, e: _Entry, old: NDArray[np.float64] | None, sign: float) -> None:
         """Add ``sign`` times the entry's non-negative scores and tracked cells to the sums, or
@@ -247,6 +264,7 @@ class ScoreAggregator:
         self._cix: dict[str, int] = {}
         self._wsum = np.zeros((0, 0))
         self._wtot = np.zeros((0, 0))
+        self._lsum = np.zeros((0, 0))
         self._cells = 0  # counted scores
         self._since_resync = 0
         self._col_cache: tuple[NDArray[np.intp], list[str], dict[str, int]] | None = None
@@ -275,7 +293,7 @@ class ScoreAggregator:
             nr = max(need_r, min(nr, self.max_cells // max(need_c, 1)))
             nc = max(need_c, min(nc, self.max_cells // nr))
         kr, kc = min(r, nr), min(c, nc)  # rows and columns past the needed ones are unused zeros
-        for name in ("_wsum", "_wtot"):
+        for name in ("_wsum", "_wtot", "_lsum"):
             new = np.zeros((nr, nc))
             new[:kr, :kc] = getattr(self, name)[:kr, :kc]
             setattr(self, name, new)
@@ -335,6 +353,19 @@ class ScoreAggregator:
             np.minimum(sub, MAX_SCORE, out=sub)  # rounding of the incremental sums only
             out[known] = sub
         return list(names), out
+
+    def evidence(self, robots: Sequence[str]) -> NDArray[np.float64]:
+        """The summed evidence of the counted reports for ``robots`` (rows) and the identities of
+        :meth:`mean` (columns, sorted), 0 where none; ``ValueError`` without an ``evidence`` function."""
+        if self._evidence_of is None:
+            raise ValueError("evidence: this aggregator was made without an evidence function")
+        cols, _, _ = self._columns()
+        rows = self._rows(robots)
+        known = rows >= 0
+        out = np.zeros((len(robots), cols.size))
+        if known.any() and cols.size:
+            out[known] = self._lsum[np.ix_(rows[known], cols)]
+        return out
 
     def positions(self, identities: set[str], robots: Sequence[str]) -> dict[str, tuple[float, float]]:
         """The mean world position of each of ``identities`` over the stored reports of ``robots``

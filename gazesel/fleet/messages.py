@@ -20,7 +20,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,11 +33,13 @@ from .._validate import (
     first_duplicate,
     identities_ok,
     robot_ids_ok,
+    show_value,
 )
 from ..scoring import MAX_SCORE
 
 __all__ = [
     "SCHEMA_VERSION",
+    "SCHEMA_VERSIONS",
     "DEFAULT_MAX_BYTES",
     "DECODE_REASONS",
     "MessageError",
@@ -57,8 +59,13 @@ __all__ = [
     "MIN_SECRET_BYTES",
 ]
 
-SCHEMA_VERSION = 1
-"""The version written into every frame; a frame of another version is rejected."""
+SCHEMA_VERSION = 2
+"""The newest schema version: a report that carries its uncertainty (``gaze_std``,
+``identity_confidence``) is a version-2 frame; every other frame is written as version 1, byte
+for byte as before, so older servers and recordings read it. Both versions are read."""
+
+SCHEMA_VERSIONS = (1, 2)
+"""The versions a frame may carry; any other is rejected (reason ``version``)."""
 
 DEFAULT_MAX_BYTES = 1 << 20
 """Default size cap of one frame (1 MiB: a 350 x 350 score matrix fits)."""
@@ -68,6 +75,9 @@ DECODE_REASONS = ("oversized", "malformed", "version", "unauthenticated")
 """The ``reason`` of a :class:`MessageError`."""
 
 KINDS = ("report", "selection")
+
+_VERSIONS = {"report": (1, 2), "selection": (1,)}
+"""The schema versions each kind of frame may carry (a selection has only version 1)."""
 
 _U64 = (1 << 64) - 1
 
@@ -191,7 +201,13 @@ class ScoreReport:
     ``positions`` maps an identity the robot tracks to that person's estimated world
     ``(x, y)`` in metres (Eqs 1-2), so that a robot that cannot see the person who selected
     it can still turn toward them (Eq 7); identities without an entry have no estimate.
-    The constructor validates everything and keeps a read-only copy of ``scores``.
+    The uncertainty of the observations (optional; both or neither): ``gaze_std[i, j]`` the
+    standard deviation (rad, in (0, pi]) of the gaze angle behind ``scores[i, j]`` (any value
+    in that range where the score is negative), and ``identity_confidence[j]`` the probability
+    (in [0, 1]) that the track named ``identities[j]`` is that person
+    (:class:`gazesel.fleet.reporter.ReportingConfig`); the belief server weighs each
+    observation by them (:mod:`gazesel.fleet.belief`).
+    The constructor validates everything and keeps read-only copies of the arrays.
     """
 
     fleet: str
@@ -204,6 +220,8 @@ class ScoreReport:
     pose: tuple[float, float, float] | None = None
     epoch: int = 0
     positions: Mapping[str, tuple[float, float]] | None = None
+    gaze_std: NDArray[np.float64] | None = None
+    identity_confidence: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -217,6 +235,9 @@ class ScoreReport:
         s(self, "scores", _check_score_matrix(self.scores, (len(self.robots), len(self.identities)), "scores"))
         s(self, "pose", _check_pose(self.pose))
         s(self, "positions", _check_positions(self.positions, self.identities))
+        std, conf = _check_uncertainty(self.gaze_std, self.identity_confidence, self.scores.shape)
+        s(self, "gaze_std", std)
+        s(self, "identity_confidence", conf)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ScoreReport):
@@ -227,6 +248,7 @@ class ScoreReport:
             == (other.fleet, other.robot, other.seq, other.epoch, other.stamp, other.robots, other.identities,
                 other.pose, other.positions)
             and np.array_equal(self.scores, other.scores)
+            and _same(self.gaze_std, other.gaze_std) and _same(self.identity_confidence, other.identity_confidence)
         )
 
     __hash__ = None  # type: ignore[assignment]  # unhashable on purpose: equality compares arrays
@@ -244,6 +266,8 @@ class ScoreReport:
             "identities": list(self.identities),
             "scores": self.scores.tolist(),
             **({} if self.positions is None else {"positions": {h: list(p) for h, p in self.positions.items()}}),
+            **({} if self.gaze_std is None or self.identity_confidence is None else {
+                "gaze_std": self.gaze_std.tolist(), "identity_confidence": self.identity_confidence.tolist()}),
         }
 
     @classmethod
@@ -264,21 +288,61 @@ class ScoreReport:
             fleet=obj["fleet"], robot=obj["robot"], seq=obj["seq"], stamp=obj["stamp"], robots=tuple(robots),
             identities=tuple(identities), scores=_rows(obj["scores"], len(robots), len(identities)),
             pose=obj.get("pose"), epoch=obj.get("epoch", 0), positions=obj.get("positions"),
+            gaze_std=None if obj.get("gaze_std") is None else _rows(obj["gaze_std"], len(robots), len(identities),
+                                                                     "gaze_std"),
+            identity_confidence=obj.get("identity_confidence"),
         )
 
 
-def _rows(value: Any, n_r: int, n_h: int) -> Any:
+def _rows(value: Any, n_r: int, n_h: int, name: str = "scores") -> Any:
     if not isinstance(value, (list, tuple)) or len(value) != n_r or not all(
         isinstance(r, (list, tuple)) and len(r) == n_h
         and all(not isinstance(v, bool) and isinstance(v, (int, float)) for v in r)
         for r in value
     ):
-        raise ValueError(f"scores: expected {n_r} rows of {n_h} numbers")
+        raise ValueError(f"{name}: expected {n_r} rows of {n_h} numbers")
     return np.array(value, dtype=np.float64).reshape(n_r, n_h)
 
 
-_REPORT_KEYS = {"fleet", "robot", "epoch", "seq", "stamp", "pose", "robots", "identities", "scores", "positions"}
-_REPORT_REQUIRED = _REPORT_KEYS - {"pose", "epoch", "positions"}
+_REPORT_KEYS = {"fleet", "robot", "epoch", "seq", "stamp", "pose", "robots", "identities", "scores", "positions",
+                "gaze_std", "identity_confidence"}
+_REPORT_REQUIRED = _REPORT_KEYS - {"pose", "epoch", "positions", "gaze_std", "identity_confidence"}
+
+
+def _same(a: NDArray[np.float64] | None, b: NDArray[np.float64] | None) -> bool:
+    return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+
+
+def _check_uncertainty(std: Any, conf: Any, shape: tuple[int, ...]
+                       ) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
+    """``gaze_std`` (``shape``, each in (0, pi]) and ``identity_confidence`` (``(shape[1],)``, each
+    in [0, 1]) as read-only float64 arrays, both or neither (``ValueError`` naming the field)."""
+    if std is None and conf is None:
+        return None, None
+    if std is None or conf is None:
+        raise ValueError("gaze_std, identity_confidence: expected both or neither, got "
+                         f"{'gaze_std' if conf is None else 'identity_confidence'} alone")
+    out = []
+    for name, value, want, lo, hi, lo_open in (("gaze_std", std, shape, 0.0, math.pi, True),
+                                               ("identity_confidence", conf, shape[1:], 0.0, 1.0, False)):
+        if isinstance(value, (str, bytes)):
+            raise TypeError(f"{name}: expected an array of shape {want}, got {type(value).__name__}")
+        try:
+            arr = np.array(value, dtype=np.float64, copy=True)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name}: expected an array of shape {want} of numbers ({exc})"[:200]) from None
+        if arr.size == 0 and 0 in want:
+            arr = arr.reshape(want)
+        if arr.shape != want:
+            raise ValueError(f"{name}: expected shape {want}, got {arr.shape}")
+        if arr.size:
+            low, high = float(arr.min()), float(arr.max())
+            if not (low > lo if lo_open else low >= lo) or not high <= hi:  # NaN fails too
+                bad = arr[~((arr > lo if lo_open else arr >= lo) & (arr <= hi))].flat[0]
+                raise ValueError(f"{name}: expected values in {'(' if lo_open else '['}{lo:g}, {hi:.6g}], got {bad!r}")
+        arr.setflags(write=False)
+        out.append(arr)
+    return out[0], out[1]
 
 
 def _check_pose(value: Any) -> tuple[float, float, float] | None:
@@ -501,7 +565,7 @@ def _frame(kind: str, body: dict[str, Any], secret: bytes | None) -> bytes:
     mp = _msgpack()
     key = check_secret(secret)
     payload = mp.packb(body, use_bin_type=True)
-    frame: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": kind, "body": payload}
+    frame: dict[str, Any] = {"v": 1, "kind": kind, "body": payload}  # selections: version 1
     if key is not None:
         frame["hmac"] = _tag(key, kind, payload)
     return mp.packb(frame, use_bin_type=True)
@@ -522,15 +586,15 @@ def _open_frame(data: Any, kind: str, secret: bytes | None, max_bytes: int) -> d
     return _open_body(frame, kind, key, mp)
 
 
-def _frame_prefix(n: int, kind: str) -> bytes:
+def _frame_prefix(n: int, kind: str, version: int = 1) -> bytes:
     """The first bytes of a frame as :func:`_frame` and :func:`encode_report` write it, up to the
     body's bin header: a map of ``n`` entries, ``v``, ``kind``, then the key ``body``."""
     mp = _msgpack()
-    return (_map_header(n) + mp.packb("v") + mp.packb(SCHEMA_VERSION) + mp.packb("kind") + mp.packb(kind)
+    return (_map_header(n) + mp.packb("v") + mp.packb(version) + mp.packb("kind") + mp.packb(kind)
             + mp.packb("body"))
 
 
-_PREFIXES: dict[str, tuple[bytes, bytes]] = {}
+_PREFIXES: dict[str, tuple[tuple[bytes, bool, int], ...]] = {}
 _HMAC_KEY = b"\xa4hmac\xc4\x20"  # "hmac": bin 8 of 32 bytes (an HMAC-SHA256 tag)
 
 
@@ -541,16 +605,13 @@ def _split_frame(data: bytes, kind: str) -> dict[str, Any] | None:
     these values, and nothing else); any other layout returns ``None`` and is unpacked in full."""
     pre = _PREFIXES.get(kind)
     if pre is None:
-        pre = _PREFIXES[kind] = (_frame_prefix(3, kind), _frame_prefix(4, kind))
-    p3, p4 = pre
-    n = len(p3)
-    head = data[:n]
-    if head == p3:
-        signed = False
-    elif head == p4:
-        signed = True
-    else:
+        pre = _PREFIXES[kind] = tuple((_frame_prefix(3 + signed, kind, v), bool(signed), v)
+                                      for v in _VERSIONS[kind] for signed in (0, 1))
+    found = next((p for p in pre if data.startswith(p[0])), None)
+    if found is None:
         return None
+    prefix, signed, version = found
+    n = len(prefix)
     code = data[n:n + 1]
     if code == b"\xc6":
         size, off = int.from_bytes(data[n + 1:n + 5], "big"), n + 5
@@ -563,7 +624,7 @@ def _split_frame(data: bytes, kind: str) -> dict[str, Any] | None:
     end = off + size
     if size < 0 or end + (len(_HMAC_KEY) + 32 if signed else 0) != len(data):
         return None
-    frame: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": kind, "body": memoryview(data)[off:end]}
+    frame: dict[str, Any] = {"v": version, "kind": kind, "body": memoryview(data)[off:end]}
     if signed:
         if data[end:end + len(_HMAC_KEY)] != _HMAC_KEY:
             return None
@@ -584,8 +645,9 @@ def _unpack_frame(mp: Any, data: Any, kind: str) -> dict[str, Any]:
 def _open_body(frame: dict[str, Any], kind: str, key: bytes | None, mp: Any) -> dict[str, Any]:
     """The checks of a frame map (version, keys, kind, tag) and its unpacked body."""
     version = frame.get("v")
-    if version != SCHEMA_VERSION:
-        raise VersionMismatch(f"{kind} frame: schema version {version!r}, this gazesel speaks {SCHEMA_VERSION}")
+    if isinstance(version, bool) or version not in _VERSIONS.get(kind, ()):
+        raise VersionMismatch(f"{kind} frame: schema version {show_value(version)}, this gazesel reads "
+                              f"{' and '.join(map(str, _VERSIONS.get(kind, ())))}")
     unknown = sorted(map(str, set(frame) - {"v", "kind", "body", "hmac"}))
     if unknown:
         raise MessageError(f"{kind} frame: unknown key(s) {unknown}")
@@ -608,6 +670,8 @@ def _open_body(frame: dict[str, Any], kind: str, key: bytes | None, mp: Any) -> 
         raise MessageError(f"{kind} body is not valid msgpack ({type(exc).__name__})") from None
     if not isinstance(out, dict):
         raise MessageError(f"{kind} body: expected a msgpack map, got {type(out).__name__}")
+    if version == 1 and ("gaze_std" in out or "identity_confidence" in out):
+        raise MessageError(f"{kind} body: a version-1 frame carries no gaze_std or identity_confidence")
     return out
 
 
@@ -629,11 +693,17 @@ def encode_report(report: ScoreReport, secret: bytes | None = None) -> bytes:
         ("stamp", report.stamp), ("pose", None if report.pose is None else list(report.pose)),
         ("robots", list(report.robots)), ("identities", list(report.identities)), ("shape", list(scores.shape)),
     )
-    head = b"".join([_map_header(len(fields) + 1 + (report.positions is not None))]
+    sure = report.gaze_std is not None and report.identity_confidence is not None
+    head = b"".join([_map_header(len(fields) + 1 + (report.positions is not None) + 2 * sure)]
                     + [pack(k) + pack(v) for k, v in fields] + [pack("scores"), _bin_header(scores.nbytes)])
     tail = b"" if report.positions is None else (
         pack("positions") + pack({h: list(xy) for h, xy in report.positions.items()}))
-    frame_head = (_map_header(3 if key is None else 4) + pack("v") + pack(SCHEMA_VERSION) + pack("kind")
+    if sure:  # a version-2 report: its observations' uncertainty, as little-endian float64
+        std = np.ascontiguousarray(report.gaze_std, dtype="<f8").tobytes()
+        conf = np.ascontiguousarray(report.identity_confidence, dtype="<f8").tobytes()
+        tail += (pack("gaze_std") + _bin_header(len(std)) + std + pack("identity_confidence")
+                 + _bin_header(len(conf)) + conf)
+    frame_head = (_map_header(3 if key is None else 4) + pack("v") + pack(2 if sure else 1) + pack("kind")
                   + pack("report") + pack("body") + _bin_header(len(head) + scores.nbytes + len(tail)))
     parts = [frame_head, head, scores, tail]
     if key is not None:
@@ -693,6 +763,8 @@ _BODY_KEYS = frozenset({"fleet", "robot", "epoch", "seq", "stamp", "pose", "robo
 def _decode_report(body: dict[str, Any], cache: dict[str, Any] | None, max_robots: int = 0) -> ScoreReport:
     keys = set(body)
     keys.discard("positions")
+    keys.discard("gaze_std")
+    keys.discard("identity_confidence")
     if keys != _BODY_KEYS:
         missing, extra = sorted(map(str, _BODY_KEYS - set(body))), sorted(map(str, set(body) - _BODY_KEYS))
         raise MessageError(f"report body: missing key(s) {missing}, unknown key(s) {extra}")
@@ -735,6 +807,15 @@ def _decode_report(body: dict[str, Any], cache: dict[str, Any] | None, max_robot
         _check_score_values(scores, "scores")
         pose_t = _check_pose(pose)
         positions = _check_positions(body.get("positions"), ids_t)
+        std = conf = None
+        if "gaze_std" in body or "identity_confidence" in body:
+            raw_std, raw_conf = body.get("gaze_std"), body.get("identity_confidence")
+            for name, raw_v, n in (("gaze_std", raw_std, n_r * n_h), ("identity_confidence", raw_conf, n_h)):
+                if not isinstance(raw_v, bytes) or len(raw_v) != 8 * n:
+                    got = f"{len(raw_v)} bytes" if isinstance(raw_v, bytes) else type(raw_v).__name__
+                    raise ValueError(f"{name}: expected {8 * n} bytes of little-endian float64, got {got}")
+            std, conf = _check_uncertainty(np.frombuffer(cast(bytes, raw_std), dtype="<f8").reshape(n_r, n_h),
+                                           np.frombuffer(cast(bytes, raw_conf), dtype="<f8"), (n_r, n_h))
     except (TypeError, ValueError) as exc:
         raise MessageError(f"report body: {exc}") from None
     if cache is not None and (known is None or known[1] is not robots_t or known[3] is not ids_t):
@@ -742,7 +823,8 @@ def _decode_report(body: dict[str, Any], cache: dict[str, Any] | None, max_robot
             cache.clear()  # a flood of made-up robot ids: forget, never grow without bound
         cache[robot] = (robots, robots_t, identities, ids_t)
     return _trusted(ScoreReport, fleet=fleet, robot=robot, seq=seq, stamp=stamp, robots=robots_t, identities=ids_t,
-                    scores=scores, pose=pose_t, epoch=epoch, positions=positions)
+                    scores=scores, pose=pose_t, epoch=epoch, positions=positions, gaze_std=std,
+                    identity_confidence=conf)
 
 
 def encode_selection(update: SelectionUpdate, secret: bytes | None = None) -> bytes:

@@ -264,7 +264,10 @@ def _with_evidence(rep: ScoreReport) -> ScoreReport:
     if keep.all():
         return rep
     cols = np.flatnonzero(keep)
-    return dataclasses.replace(rep, identities=tuple(rep.identities[j] for j in cols), scores=rep.scores[:, cols])
+    return dataclasses.replace(rep, identities=tuple(rep.identities[j] for j in cols), scores=rep.scores[:, cols],
+                               gaze_std=None if rep.gaze_std is None else rep.gaze_std[:, cols],
+                               identity_confidence=None if rep.identity_confidence is None
+                               else rep.identity_confidence[cols])
 
 
 class RobotNode(_OnEndpoint):
@@ -318,7 +321,8 @@ class RobotNode(_OnEndpoint):
 
     def make_report(self, robots: Sequence[str], identities: Sequence[str], scores: Any,
                     pose: Any = None, stamp: float | None = None,
-                    positions: Mapping[str, Any] | None = None) -> ScoreReport:
+                    positions: Mapping[str, Any] | None = None, *, gaze_std: Any = None,
+                    identity_confidence: Any = None) -> ScoreReport:
         """The next report (``seq`` + 1), listing only the identities it has evidence for.
 
         An identity with no score ``>= 0`` from any robot and no position is left out: the
@@ -333,18 +337,22 @@ class RobotNode(_OnEndpoint):
             stamp=float(self._clock()) if stamp is None else stamp,
             robots=tuple(robots), identities=tuple(identities), scores=scores,
             pose=None if pose is None else _pose3(pose),
-            positions=positions,
+            positions=positions, gaze_std=gaze_std, identity_confidence=identity_confidence,
         )
         return _with_evidence(rep)
 
     def report(self, robots: Sequence[str], identities: Sequence[str], scores: Any,
                pose: Any = None, stamp: float | None = None,
-               positions: Mapping[str, Any] | None = None) -> ScoreReport:
+               positions: Mapping[str, Any] | None = None, *, gaze_std: Any = None,
+               identity_confidence: Any = None) -> ScoreReport:
         """Build the next report (``seq`` + 1), send it and return it.
 
         ``positions`` optionally maps the identities this robot tracks to their world
-        ``(x, y)``; the server forwards the mean to the robot each person selected."""
-        rep = self.make_report(robots, identities, scores, pose, stamp, positions)
+        ``(x, y)``; the server forwards the mean to the robot each person selected.
+        ``gaze_std`` and ``identity_confidence``: the observations' uncertainty (both or
+        neither, see :class:`~gazesel.fleet.messages.ScoreReport`)."""
+        rep = self.make_report(robots, identities, scores, pose, stamp, positions, gaze_std=gaze_std,
+                               identity_confidence=identity_confidence)
         self.endpoint.send_report(encode_report(rep, self._secret))
         self._sent.append((float(self._clock()), rep.seq))
         return rep

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .._json import parse_json
+from .belief import DEFAULT_GAZE_STD, DEFAULT_IDENTITY_CONFIDENCE
 from .messages import ScoreReport, SelectionUpdate, check_name
 
 __all__ = ["Recorder", "Recording", "ReplayResult", "read_recording", "replay", "RecordingError",
@@ -941,10 +942,13 @@ def _same(a: SelectionUpdate, b: SelectionUpdate, offset: int = 0) -> str | None
 _RETIRED_SETTINGS = {"dwell": 0.0, "first_dwell": 0.0, "release_dwell": 0.0, "self_weight": 1.0}
 """Server settings that recordings of earlier versions carry, with the value that means 'off'."""
 
-_SELECTION_SETTINGS = {"order": "mask", "threshold": 80.0, "hysteresis": 0.0}
+_SELECTION_SETTINGS = {"order": "mask", "threshold": 80.0, "hysteresis": 0.0, "decision": "score",
+                       "level": 0.9, "hazard": 0.01, "evidence_time": 1.5, "gaze_std": DEFAULT_GAZE_STD,
+                       "identity_confidence": DEFAULT_IDENTITY_CONFIDENCE, "memory": 5.0}
 """The :class:`~gazesel.fleet.server.ServerConfig` fields of a recording, and the value a
-recording without one was made with (the server's default before ``ServerConfig``: no
-hysteresis; every recording so far carries all three)."""
+recording without one was made with: no hysteresis (the server before ``ServerConfig``), and
+the score decision (every server before the belief decision; the belief's numbers then do not
+act). A recording made since carries them all."""
 
 _BOOLEAN_SETTINGS = ("liveliness",)
 """Recorded settings that are JSON booleans: anything else (``"no"``, ``0``) is refused, never

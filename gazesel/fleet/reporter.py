@@ -37,8 +37,32 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import Range, check_ranges, ranged
+from .belief import DEFAULT_GAZE_STD
 
-__all__ = ["ReportingConfig", "ReportFrame", "ScoreReporter"]
+__all__ = ["ReportingConfig", "ReportFrame", "ScoreReporter", "identity_confidence", "VOTE_ACCURACY",
+           "MAX_IDENTITY_CONFIDENCE"]
+
+VOTE_ACCURACY = 0.966
+"""The probability that one frame's identity vote names the person: gazesel's measured accuracy
+on held-out 45 px faces (docs/accuracy.md, "Identity"; 100 % on native faces)."""
+
+MAX_IDENTITY_CONFIDENCE = 0.9
+"""The most a track's window of votes makes its identity sure: what the window cannot show (two
+tracks' faces swapped, a look-alike that wins its votes) keeps at least 10 % doubt."""
+
+
+def identity_confidence(votes: Any, index: int) -> float:
+    """The probability that a track holds the right identity, from its window's votes (``votes``:
+    the window's sum per identity, ``index``: the identity held, -1 none): each vote names the
+    person with :data:`VOTE_ACCURACY` and someone else otherwise, so the log odds against the
+    runner-up grow by ``log(VOTE_ACCURACY / (1 - VOTE_ACCURACY))`` per vote of lead, capped at
+    :data:`MAX_IDENTITY_CONFIDENCE` (an even window: 1/2; none held: 0)."""
+    if index < 0:
+        return 0.0
+    v = np.asarray(votes, dtype=np.float64)
+    lead = float(v[index]) - (float(np.delete(v, index).max()) if v.size > 1 else 0.0)
+    odds = lead * math.log(VOTE_ACCURACY / (1.0 - VOTE_ACCURACY))
+    return min(MAX_IDENTITY_CONFIDENCE, 1.0 / (1.0 + math.exp(-max(min(odds, 50.0), -50.0))))
 
 
 @dataclass(frozen=True)
@@ -59,10 +83,24 @@ class ReportingConfig:
     jump_frames: int = ranged(3, Range(1, 1_000_000, integer=True))
     pose_average: float = ranged(3.0, Range(0.0, 3600.0, unit="seconds"))
     average_reset: float = ranged(1.0, Range(0.0, 3600.0, low_open=True, unit="seconds"))
+    uncertainty: bool = False
+    """Report each observation's uncertainty (:func:`gazesel.scoring.observation_std` per score,
+    and :func:`identity_confidence` per identity): version-2 reports, weighed by a belief server.
+    Off (the default, and the paper's): version-1 reports, and the server uses its own numbers
+    (``ServerConfig.gaze_std``, ``identity_confidence``). Off measures better in the simulation,
+    whose sensor does not make faces seen off-axis less accurate, as real data shows
+    (docs/experiments/decisions-over-time.md)."""
+    gaze_std: float = ranged(DEFAULT_GAZE_STD, Range(1e-3, math.pi, unit="radians"))
+    """Sigma (rad) of the head's direction as where a person looks, the part of the error no image
+    measurement shows: the paper's measured 12 deg mean error (IV-B) as a normal's sigma."""
+    position_std: float = ranged(0.10, Range(0.0, 10.0, unit="metres"))
+    """Sigma (m) of a face's world position (gazesel's measured location error, docs/accuracy.md):
+    a robot's bearing from the face is uncertain by this over their distance."""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.hold_missed, bool):
-            raise TypeError(f"hold_missed: expected a bool, got {type(self.hold_missed).__name__}")
+        for name in ("hold_missed", "uncertainty"):
+            if not isinstance(getattr(self, name), bool):
+                raise TypeError(f"{name}: expected a bool, got {type(getattr(self, name)).__name__}")
         check_ranges(self)
 
 
@@ -74,13 +112,17 @@ class ReportFrame:
     ``(len(robots), len(identities))`` (Eqs 4-6; ``-1`` for an identity not tracked);
     ``poses``: the reported world face pose ``(x, y, yaw)`` of each tracked identity (after
     the corrections), by identity; ``positions``: their ``(x, y)``, the ``ScoreReport``'s
-    ``positions`` field.
+    ``positions`` field. With ``ReportingConfig.uncertainty``: ``gaze_std`` (the shape of
+    ``scores``, rad; pi where not tracked) and ``identity_confidence`` (per identity; 0 where
+    not tracked), the report's fields of the same names; else ``None``.
     """
 
     robots: tuple[Hashable, ...]
     identities: tuple[Hashable, ...]
     scores: NDArray[np.float64]
     poses: dict[Hashable, NDArray[np.float64]] = field(default_factory=dict)
+    gaze_std: NDArray[np.float64] | None = None
+    identity_confidence: NDArray[np.float64] | None = None
 
     @property
     def positions(self) -> dict[str, tuple[float, float]]:
@@ -176,6 +218,10 @@ class ScoreReporter:
                            else tr.pose for tr in held]).astype(np.float64)
             if cfg.pose_average > 0.0:
                 fp = self._average(ids, fp, tt)
+        std = conf = None
+        if cfg.uncertainty:
+            std = np.full(scores.shape, math.pi)
+            conf = np.zeros(len(self.identities))
         if ids:
             if fleet.shape[0]:
                 from ..scoring import score_rows
@@ -183,9 +229,25 @@ class ScoreReporter:
                 rows = score_rows(fp, fleet)
                 for c, h in enumerate(ids):
                     scores[:, self._column[h]] = rows[:, c]
+                if std is not None:
+                    std[:, [self._column[h] for h in ids]] = self._std(held, fp, fleet)
             for c, h in enumerate(ids):
                 poses[h] = fp[c]
-        return ReportFrame(labels, self.identities, scores, poses)
+            if conf is not None:
+                for tr in held:
+                    conf[self._column[tr.identity]] = identity_confidence(tr.confidences, tr.identity_index)
+        return ReportFrame(labels, self.identities, scores, poses, std, conf)
+
+    def _std(self, held: Sequence[Any], fp: NDArray[np.float64], fleet: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:func:`~gazesel.scoring.observation_std` of each robot (rows) and held track (columns):
+        its off-axis angle to this camera and face width, the bearing from the face to the robot."""
+        from ..scoring import observation_std
+
+        theta = np.array([0.0 if tr.theta is None else float(tr.theta) for tr in held])
+        px = np.array([float(tr.box[2] - tr.box[0]) for tr in held])
+        dist = np.hypot(fleet[:, None, 0] - fp[None, :, 0], fleet[:, None, 1] - fp[None, :, 1])
+        bearing = self.config.position_std / np.maximum(dist, 0.3)
+        return observation_std(theta[None, :], px[None, :], self.config.gaze_std, bearing)
 
     def _average(self, identities: Sequence[Hashable], poses: NDArray[np.float64], t: float) -> NDArray[np.float64]:
         """Per identity, the exponentially weighted mean (time constant ``pose_average``)."""

@@ -97,8 +97,11 @@ class ReportingNode(Protocol):
     robot: str
 
     def report(self, robots: Sequence[str], identities: Sequence[str], scores: Any, pose: Any = None,
-               stamp: float | None = None, positions: Any = None) -> Any:
-        """Send one score report; returns the :class:`~gazesel.fleet.messages.ScoreReport`."""
+               stamp: float | None = None, positions: Any = None, *, gaze_std: Any = None,
+               identity_confidence: Any = None) -> Any:
+        """Send one score report; returns the :class:`~gazesel.fleet.messages.ScoreReport`. The
+        loop passes ``gaze_std`` and ``identity_confidence`` only when its reporting carries them
+        (``ReportingConfig.uncertainty``)."""
         ...
 
     def poll(self, timeout: float = 0.0) -> Sequence[Any]:
@@ -536,7 +539,10 @@ class RobotLoop:
         identities = tuple(str(h) for h in out.identities)
         scores = rep.scores
         positions = rep.positions if own is not None else {}
-        report = self.node.report(tuple(known), identities, scores, pose=own, positions=positions or None)
+        sure: dict[str, Any] = {}
+        if own is not None and rep.gaze_std is not None:
+            sure = {"gaze_std": rep.gaze_std, "identity_confidence": rep.identity_confidence}
+        report = self.node.report(tuple(known), identities, scores, pose=own, positions=positions or None, **sure)
         if self.publisher is not None and own is not None:
             self.publisher.publish(own, now)
 

@@ -34,13 +34,16 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from .._validate import check_count, check_number, check_points, check_real, show_value
+from .._validate import Range, check_count, check_number, check_points, check_ranges, check_real, ranged, show_value
 from ..assign import DEFAULT_THRESHOLD, ORDERS
+from ..assign._select import _matching
+from ..scoring import MAX_SCORE
 from .aggregate import DEFAULT_MAX_CELLS, ScoreAggregator
+from .belief import DEFAULT_GAZE_STD, DEFAULT_IDENTITY_CONFIDENCE, BeliefTable, gaze_evidence
 from .messages import DECODE_REASONS, Assignment, ScoreReport, SelectionUpdate, _trusted, check_name
 
 __all__ = [
@@ -49,6 +52,7 @@ __all__ = [
     "Counters",
     "SelectionServer",
     "ServerConfig",
+    "DECISIONS",
     "new_epoch",
     "MAX_SEQ_JUMP",
     "RESYNC_AFTER",
@@ -82,16 +86,46 @@ RESYNC_AFTER = 2.0
 
 ACCEPTED = "accepted"
 
+BELIEF_STEP = 0.05
+"""Seconds between two steps of the belief decision (``decision="belief"``): the server's
+selections change at most this often, on multiples of it of the server's clock."""
+
+_MAX_STEPS = 1200  # after a silence, the last 60 s of steps are taken one by one, the earlier ones as one
+_STEP_CELLS = 20_000  # belief cells one step covers (about a millisecond); a larger table steps less often
+
+
+def _assigned(n_robots: int, n_identities: int, ci: np.ndarray, cj: np.ndarray, weight: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The candidate pairs ``(ci, cj)`` made one-to-one by the largest total ``weight``."""
+    if np.unique(ci).size != ci.size or np.unique(cj).size != cj.size:  # a robot or a person twice
+        keep = _matching(n_robots, n_identities, ci, cj, weight)
+        return ci[keep], cj[keep]
+    return ci, cj
+
 
 def new_epoch() -> int:
     """A random 63-bit epoch for a node that starts (distinguishes restarts from replays)."""
     return int.from_bytes(os.urandom(8), "little") >> 1
 
 
+DECISIONS = ("belief", "score")
+"""How a server decides: ``"belief"`` accumulates evidence over time (:mod:`gazesel.fleet.belief`);
+``"score"`` selects on each step's mean score and the threshold (the paper's way)."""
+
+
+_BELIEF_FIELDS = ("decision", "level", "hazard", "evidence_time", "gaze_std", "identity_confidence", "memory")
+
+
 @dataclass(frozen=True)
 class ServerConfig:
     """How the server selects. The defaults are gazesel's method; the paper's is
-    ``ServerConfig(order="paper", threshold=80.0, hysteresis=0.0)``."""
+    ``ServerConfig(decision="score", order="paper", threshold=80.0, hysteresis=0.0)``.
+
+    With ``decision="belief"`` (:mod:`gazesel.fleet.belief`) the fields that decide are
+    ``level``, ``hazard``, ``evidence_time`` and the defaults for reports that carry no
+    uncertainty (``gaze_std``, ``identity_confidence``); ``order``, ``threshold`` and
+    ``hysteresis`` act only with ``decision="score"``.
+    """
 
     order: str = "mask"
     """``"mask"``: drop sub-threshold pairs, then solve; ``"paper"``: solve, then reject them."""
@@ -99,12 +133,36 @@ class ServerConfig:
     """Lowest mean score (points, 0-100) of a selected pair (:func:`gazesel.assign.select`)."""
     hysteresis: float = 10.0
     """Score points by which a selected pair is held against challengers (0: memory-less)."""
+    decision: str = "belief"
+    """``"belief"`` (gazesel) or ``"score"`` (the paper): see :data:`DECISIONS`."""
+    level: float = ranged(0.9, Range(0.5, 1.0, low_open=True, high_open=True))
+    """The belief (a probability) at which a person's pair with a robot is selected; it is
+    released when the belief falls below 1/2. Higher: fewer wrong and flickering
+    selections, later ones (docs/results.md has the curve)."""
+    hazard: float = ranged(0.01, Range(0.0, 100.0, low_open=True, unit="per second"))
+    """How often (1/s) the belief expects a person to change target: the floor under every
+    alternative, so a new target can take over."""
+    evidence_time: float = ranged(1.5, Range(0.01, 60.0, unit="seconds"))
+    """Seconds of reports that count as one independent observation (how long an estimate's
+    error persists)."""
+    gaze_std: float = ranged(DEFAULT_GAZE_STD, Range(1e-3, math.pi, unit="radians"))
+    """Sigma (rad) of a gaze estimate whose report carries no ``gaze_std`` (the paper's 12 deg
+    mean error as a normal's sigma)."""
+    identity_confidence: float = ranged(DEFAULT_IDENTITY_CONFIDENCE, Range(0.0, 1.0))
+    """The probability that a tracked identity is right, for a report that carries none."""
+    memory: float = ranged(5.0, Range(0.0, 600.0, unit="seconds"))
+    """Seconds the belief of a person whom no live report lists is kept (moved by the hazard
+    alone) before it is forgotten: a selection outlasts a moment in which no camera sees the
+    person (the selected robot drives toward their last reported position)."""
 
     def __post_init__(self) -> None:
         if self.order not in ORDERS:
             raise ValueError(f"order: expected one of {ORDERS}, got {show_value(self.order)}")
+        if self.decision not in DECISIONS:
+            raise ValueError(f"decision: expected one of {DECISIONS}, got {show_value(self.decision)}")
         object.__setattr__(self, "threshold", check_points(self.threshold, "threshold"))
         object.__setattr__(self, "hysteresis", check_points(self.hysteresis, "hysteresis"))
+        check_ranges(self)
 
 
 @dataclass
@@ -208,8 +266,20 @@ class SelectionServer:
         self.epoch = new_epoch() if epoch is None else int(epoch)
         self.max_identities = check_count(max_identities, "max_identities")
         self.max_robots = check_count(max_robots, "max_robots")
+        cfg = self._config
+        evidence = None
+        if cfg.decision == "belief":
+            std, conf = cfg.gaze_std, cfg.identity_confidence
+
+            def evidence(report: ScoreReport) -> np.ndarray:
+                if report.gaze_std is not None and report.identity_confidence is not None:
+                    return gaze_evidence(report.scores, report.gaze_std, report.identity_confidence)
+                return gaze_evidence(report.scores, std, conf)
+
         self.aggregator = ScoreAggregator(max_cells=max_cells, exact_cells=exact_cells,
-                                          resync_every=resync_every, compiled=compiled)
+                                          resync_every=resync_every, compiled=compiled, evidence=evidence)
+        self.belief = BeliefTable(cfg.hazard, cfg.evidence_time) if cfg.decision == "belief" else None
+        """Each identity's belief over the robots (``decision="belief"``; ``None`` otherwise)."""
         self.counters = Counters()
         self._received: dict[str, float] = {}  # robot -> when its stored report came (in age order)
         self._last: dict[str, tuple[int, int, float, float]] = {}  # robot -> (epoch, seq, stamp, accepted at)
@@ -227,6 +297,9 @@ class SelectionServer:
         self._current = SelectionUpdate(self.fleet, 0, 0.0, (), (), self.epoch)
         self._ids: dict[str, str] = {}  # robot -> identity of the current selection
         self._pairs: tuple[Any, ...] | None = None  # the last computation (see _recompute)
+        self._step_k: int | None = None  # the belief's last step, in BELIEF_STEPs of the clock (see _advance)
+        self._seen: dict[str, float] = {}  # identity -> the last step a live report listed it (belief)
+        self._where: dict[str, tuple[float, float]] = {}  # identity -> its last reported position (belief)
         self._stale = False
 
     @property
@@ -270,7 +343,7 @@ class SelectionServer:
         """The settings that decide selections, as plain values (written into recordings)."""
         return {
             "fleet": self.fleet, "ttl": self.ttl, "threshold": self.threshold, "order": self.order,
-            "hysteresis": self.hysteresis,
+            "hysteresis": self.hysteresis, **{k: getattr(self._config, k) for k in _BELIEF_FIELDS},
             "max_age": None if math.isinf(self.max_age) else self.max_age, "liveliness": self.liveliness,
             "max_identities": self.max_identities, "max_robots": self.max_robots, "max_cells": self.max_cells,
         }
@@ -375,6 +448,8 @@ class SelectionServer:
                     return self._reject("out_of_order")
             elif report.stamp < stamp:  # a late frame of an earlier run of the robot
                 return self._reject("out_of_order")
+        if self.belief is not None:
+            self._advance(now)  # the belief up to now, on the evidence before this report
         self._expire(now)
         victims = self.aggregator.fit(report)
         if victims is None:
@@ -432,6 +507,8 @@ class SelectionServer:
             return None
         for hook in self._alive_hooks:
             hook(robot, alive, t)
+        if self.belief is not None:
+            self._advance(t)
         self._expire(t)
         if alive:
             self._tokens.add(robot)
@@ -452,7 +529,96 @@ class SelectionServer:
         if self._expire(t):
             self.aggregator.maybe_resync()
             return self._recompute(t)
+        if self.belief is not None:  # the belief moves with time, reports or not
+            return self._recompute(t)
         return self.flush(t)
+
+    def _advance(self, now: float) -> SelectionUpdate | None:
+        """The belief decision's clock: at every multiple of :data:`BELIEF_STEP` seconds of the
+        server's time up to ``now``, expire the reports older than ``ttl``, fold the evidence in
+        effect into the belief, decide, and announce a change (stamped with that step's time). A
+        step's evidence is that of the reports stored at its time, so the decisions do not depend
+        on when the server is asked (ticks, report arrivals): a replay of the same reports makes
+        the same selections. Returns the last update announced, if any."""
+        table = cast(BeliefTable, self.belief)
+        target = math.floor(now / BELIEF_STEP + 1e-9)
+        if self._step_k is None:
+            self._step_k = target
+        steps = target - self._step_k
+        if steps <= 0:
+            return None
+        last: SelectionUpdate | None = None
+        if steps > _MAX_STEPS:  # a long silence: one step for all but the last ones (the evidence is gone by then)
+            k = target - _MAX_STEPS
+            self._step(table, k, (k - self._step_k) * BELIEF_STEP)
+        while self._step_k < target:
+            # a step costs the table's cells: a table made huge (a flood of identities) is stepped
+            # less often, by whole steps, so the server keeps up and the steps stay a function of
+            # the reports alone
+            stride = max(1, -(-table.belief.size // _STEP_CELLS))
+            k = self._step_k + stride
+            if k > target:
+                break
+            last = self._step(table, k, stride * BELIEF_STEP) or last
+        return last
+
+    def _remembered(self, t: float, identities: list[str], mean: np.ndarray, evidence: np.ndarray
+                    ) -> tuple[list[str], np.ndarray, np.ndarray]:
+        """The identities of the live reports and those the belief holds that no report has listed
+        for at most ``ServerConfig.memory`` seconds (a person whom no camera sees for a moment, as
+        when the only robot that saw them drives away; their belief then moves by the hazard
+        alone), with their columns of mean scores (-1) and evidence (0)."""
+        seen, memory = self._seen, self._config.memory
+        for h in identities:
+            seen[h] = t
+        listed = set(identities)
+        kept = [h for h in cast(BeliefTable, self.belief).identities if h not in listed and t - seen[h] <= memory]
+        for h in [h for h, at in seen.items() if t - at > memory]:
+            del seen[h]
+            self._where.pop(h, None)
+        if not kept:
+            return identities, mean, evidence
+        names = sorted(listed.union(kept))
+        cols = [identities.index(h) if h in listed else -1 for h in names]
+        pick = np.array([max(c, 0) for c in cols], dtype=np.intp)
+        new = np.array([c < 0 for c in cols])
+        m = mean[:, pick] if mean.shape[1] else np.full((mean.shape[0], len(names)), -1.0)
+        e = evidence[:, pick] if evidence.shape[1] else np.zeros((evidence.shape[0], len(names)))
+        m[:, new], e[:, new] = -1.0, 0.0
+        return names, m, e
+
+    def _step(self, table: BeliefTable, k: int, dt: float) -> SelectionUpdate | None:
+        """One step of the belief decision, to the time ``k * BELIEF_STEP`` (``dt`` after the last)."""
+        t = k * BELIEF_STEP
+        self._step_k = k
+        agg = self.aggregator
+        if self._expire(t):
+            agg.maybe_resync()
+        alive = self._alive_now(t)
+        identities, mean = agg.mean(alive)
+        evidence = agg.evidence(alive)
+        identities, mean, evidence = self._remembered(t, identities, mean, evidence)
+        table.update(alive, identities, evidence, t, dt)
+        level, held = self._config.level, self._ids
+        ci, cj = _assigned(len(alive), len(identities), *table.candidates(level, held))
+        free = np.ones(len(alive), dtype=bool)
+        free[ci] = False
+        if free.any() and cj.size < len(identities):  # what is left, to those who are left
+            ri, rj, rb = table.candidates(level, held, free)
+            rest = ~np.isin(rj, cj)
+            ri, rj = _assigned(len(alive), len(identities), ri[rest], rj[rest], rb[rest])
+            ci, cj = np.concatenate([ci, ri]), np.concatenate([cj, rj])
+        ids = {alive[i]: identities[j] for i, j in zip(ci.tolist(), cj.tolist(), strict=True)}
+        changed = ids != self._ids or alive != self._current.alive
+        where = agg.positions(set(ids.values()), alive) if agg.has_positions else {}
+        self._where.update(where)
+        if changed:
+            where = {h: xy for h in ids.values() if (xy := where.get(h, self._where.get(h))) is not None}
+        self._pairs = (alive, identities, ci, cj, np.clip(mean[ci, cj], 0.0, MAX_SCORE), where)
+        if not changed:
+            self._stale = True
+            return None
+        return self._announce(ids, t, alive)
 
     def flush(self, now: float | None = None) -> SelectionUpdate | None:
         """Recompute if reports were admitted with ``defer=True``; returns the update if it changed."""
@@ -507,6 +673,10 @@ class SelectionServer:
     def _recompute(self, now: float) -> SelectionUpdate | None:
         self._dirty = False
         t0 = time.perf_counter()
+        if self.belief is not None:
+            upd = self._advance(now)
+            self.counters.count_compute(t0)
+            return upd
         alive = self._alive_now(now)
         agg = self.aggregator
         identities, pi, pj, pm = agg.select(alive, self.threshold, self.order, self.hysteresis, self._ids)
