@@ -508,6 +508,50 @@ def compute_table(n: int, updates: int) -> list[dict]:
     return rows
 
 
+def decision_table(n_robots: int = 100, n_people: int = 30, steps: int = 400) -> list[dict]:
+    """The two decisions' cost on one fleet: ``n_robots`` robots each reporting every robot x
+    ``n_people`` (each person seen by 10 robots, looking at one): the belief's step (every
+    BELIEF_STEP of the clock, whatever the report rate) and the score decision's computation per
+    report, side by side in one process. Each row: throughput (mean), p99, max, median (ms)."""
+    from gazesel.fleet.server import BELIEF_STEP, ServerConfig
+
+    robots = tuple(f"r{i:03d}" for i in range(n_robots))
+    ids = tuple(f"p{j:02d}" for j in range(n_people))
+    rng = np.random.default_rng(3)
+    mats = []
+    for i in range(n_robots):
+        m = np.full((n_robots, n_people), -1.0)
+        seen = [j for j in range(n_people) if (j * 7 + i) % n_robots < 10]  # 10 robots see each person
+        for j in seen:
+            m[:, j] = np.clip(rng.normal(40.0, 20.0, n_robots), 0.0, 100.0)
+            m[(j * 3) % n_robots, j] = 90.0 + rng.uniform(0, 5)
+        mats.append(m)
+    rows = []
+    for label, cfg in (("belief: one step", ServerConfig()),
+                       ("score: one computation", ServerConfig(decision="score"))):
+        t = [1000.0]
+        srv = SelectionServer(FLEET, cfg, clock=lambda t=t: t[0], max_age=float("inf"), ttl=1e9)
+        for i in range(n_robots):
+            srv.submit(ScoreReport(FLEET, robots[i], 1, 0.0, robots, ids, mats[i]))
+        times = []
+        for k in range(steps):
+            i = k % n_robots
+            if cfg.decision == "belief":
+                t[0] += BELIEF_STEP
+                t0 = time.perf_counter()
+                srv.tick()
+            else:
+                rep = ScoreReport(FLEET, robots[i], 2 + k, 0.0, robots, ids, mats[i])
+                srv.submit(rep, defer=True)
+                t0 = time.perf_counter()
+                srv.flush()
+            times.append((time.perf_counter() - t0) * 1e3)
+        a = np.array(times)
+        rows.append({"decision": label, "robots": n_robots, "people": n_people, "mean_ms": float(a.mean()),
+                     "p99_ms": pct(a, 99), "max_ms": float(a.max()), "median_ms": pct(a, 50)})
+    return rows
+
+
 def fmt(v, d=3):
     return "-" if v != v else f"{v:.{d}f}"
 
@@ -524,7 +568,7 @@ def main() -> None:
                          "with --only zenoh100 the varying rows are run after the constant ones, interleaved")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--rate", type=float, default=30.0)
-    ap.add_argument("--only", choices=("latency", "compute", "zenoh100"), help="run one part")
+    ap.add_argument("--only", choices=("latency", "compute", "zenoh100", "decision"), help="run one part")
     ap.add_argument("--dump", help="with --only zenoh100: write [[send time s, latency ms], ...] to this JSON file "
                                    "(with --pin both: FILE.unpinned.json and FILE.pinned.json)")
     ap.add_argument("--pin", choices=("off", "on", "both"), default="both",
@@ -546,6 +590,16 @@ def main() -> None:
     pins = {"off": (False,), "on": (True,), "both": (False, True)}[args.pin]
     secs_small, secs_big = (2.0, 4.0) if args.quick else (5.0, 10.0)
     print(f"# gazesel fleet benchmark - {os.cpu_count()} CPUs, {time.strftime('%Y-%m-%d %H:%M:%S')}")
+    if args.only == "decision":
+        print("\n## The decision's cost, in process: 100 robots x 30 people (ms)")
+        print("| decision | robots x people | mean | p99 | max | median | ratio of means |")
+        print("|---|---|---|---|---|---|---|")
+        rows = decision_table()
+        base = rows[-1]["mean_ms"]
+        for r in rows:
+            print(f"| {r['decision']} | {r['robots']} x {r['people']} | {fmt(r['mean_ms'])} | {fmt(r['p99_ms'])} | "
+                  f"{fmt(r['max_ms'])} | {fmt(r['median_ms'])} | {r['mean_ms'] / base:.1f}x |")
+        return
     print("\n## Report -> selection latency (probe reports; ms)")
     if args.only == "zenoh100":
         rows = []

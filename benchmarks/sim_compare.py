@@ -9,6 +9,9 @@ them succeeded.
         --seeds 7000:7050 --jsonl /tmp/new.jsonl
 
 ``--methods`` takes preset names or method files (``gazesel.methods.load_method``).
+``--scenarios random`` runs ``gazesel.sim.random_scenario(seed)`` (one random well-posed scene per
+seed) instead of the paper's a-f. Beside success and flicker it prints the time to the first
+correct selection (median and 90th percentile over the trials that had one).
 ``--jsonl`` writes one line per trial; ``--against FILE.jsonl [LABEL]`` pairs the trials with
 those of an earlier run (e.g. of an older tree, run with ``PYTHONPATH=<that tree>`` and this
 script, which only uses ``gazesel.sim.run`` with a method name and ``paper_scenarios``).
@@ -18,7 +21,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import statistics
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -29,7 +34,13 @@ def _one(spec: tuple[str, str, int, str]) -> dict[str, Any]:
     from gazesel.sim import paper_scenarios, run
 
     method, key, seed, noise = spec
-    o = run(paper_scenarios()[key], seed=seed, noise=noise, method=method, record=False)
+    if key == "random":
+        from gazesel.sim import random_scenario
+
+        scenario = random_scenario(seed)
+    else:
+        scenario = paper_scenarios()[key]
+    o = run(scenario, seed=seed, noise=noise, method=method, record=False)
     return {"method": o.method, "spec": method, "scenario": key, "seed": seed, "noise": noise,
             "success": bool(o.success), "strict": bool(o.strict_success), "flicker": int(o.flicker),
             "first_correct": o.time_to_first_correct, "approach": o.time_to_approach}
@@ -58,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     seeds = _seeds(args.seeds)
-    specs = [(m, k, s, args.noise) for k in args.scenarios for s in seeds for m in methods]
+    keys_of = ["random"] if args.scenarios == "random" else list(args.scenarios)
+    specs = [(m, k, s, args.noise) for k in keys_of for s in seeds for m in methods]
     t0 = time.perf_counter()
     if args.jobs > 1:
         import multiprocessing
@@ -89,16 +101,21 @@ def main(argv: list[str] | None = None) -> int:
     load = os.getloadavg()[0]
     print(f"{len(keys)} trials (scenarios {args.scenarios} x seeds {args.seeds}), {args.noise} noise, "
           f"{elapsed:.0f} s on {args.jobs} process(es), load {load:.1f}")
-    print(f"{'method':<22} {'success (95% CI)':<26} {'strict':<26} {'trials with flicker':<26}")
+    print(f"{'method':<22} {'success (95% CI)':<26} {'strict':<26} {'trials with flicker':<26} "
+          f"first correct median / p90 (n)")
     for name, res in by.items():
         n = len(keys)
         ok = sum(res[k]["success"] for k in keys)
         strict = sum(res[k]["strict"] for k in keys)
         fl = sum(res[k]["flicker"] > 0 for k in keys)
-        print(f"{name:<22} {format_rate(ok, n):<26} {format_rate(strict, n):<26} {format_rate(fl, n):<26}")
-        per = " ".join(f"{s}:{sum(res[k]['success'] for k in keys if k[0] == s)}/"
-                       f"{sum(1 for k in keys if k[0] == s)}" for s in args.scenarios)
-        print(f"{'':<22} per scenario {per}")
+        first = sorted(res[k]["first_correct"] for k in keys if res[k]["first_correct"] is not None)
+        p90 = first[max(0, math.ceil(0.9 * len(first)) - 1)] if first else 0.0  # nearest rank
+        times = f"{statistics.median(first):.1f} / {p90:.1f} s ({len(first)})" if first else "-"
+        print(f"{name:<22} {format_rate(ok, n):<26} {format_rate(strict, n):<26} {format_rate(fl, n):<26} {times}")
+        if len(keys_of) > 1:
+            per = " ".join(f"{s}:{sum(res[k]['success'] for k in keys if k[0] == s)}/"
+                           f"{sum(1 for k in keys if k[0] == s)}" for s in keys_of)
+            print(f"{'':<22} per scenario {per}")
     names = list(by)
     for i, a in enumerate(names):
         for b in names[i + 1:]:
