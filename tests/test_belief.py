@@ -156,3 +156,35 @@ def test_decision_settings_are_checked_by_name():
                       ({"identity_confidence": 1.5}, "identity_confidence")):
         with pytest.raises(ValueError, match=words):
             ServerConfig(**kw)
+
+
+def test_a_person_no_report_lists_keeps_the_selection_and_last_position_for_the_memory():
+    """The only robot that saw Mary stops listing her (it drove away): her selection and her last
+    reported position stay for ServerConfig.memory seconds, then she is forgotten."""
+    t = [0.0]
+    srv = SelectionServer("lab", ServerConfig(memory=3.0), clock=lambda: t[0], ttl=1.0)
+    seq = 0
+
+    def send(scores, positions):
+        nonlocal seq
+        seq += 1
+        for r in ("robot_0", "robot_1"):  # both report; only robot_0 sees her
+            ids = ("Mary",) if r == "robot_0" and scores is not None else ()
+            mat = np.array(scores if ids else np.zeros((2, 0)), dtype=float).reshape(2, len(ids))
+            srv.submit(ScoreReport("lab", r, seq, t[0], ("robot_0", "robot_1"), ids, mat,
+                                   positions=positions if ids else None))
+
+    while srv.selection.as_dict().get("robot_1") != "Mary" and t[0] < 10.0:
+        t[0] = round(t[0] + 0.05, 2)
+        send([[30.0], [98.0]], {"Mary": (1.5, 0.2)})
+    assert srv.selection.as_dict()["robot_1"] == "Mary"
+    lost = t[0]
+    while t[0] < lost + 2.5:  # nobody lists her: held, her position forwarded
+        t[0] = round(t[0] + 0.05, 2)
+        send(None, None)
+        entry = srv.selection.entry("robot_1")
+        assert entry is not None and entry.identity == "Mary" and entry.position == pytest.approx((1.5, 0.2))
+    while t[0] < lost + 4.0:  # past the memory: forgotten
+        t[0] = round(t[0] + 0.05, 2)
+        send(None, None)
+    assert srv.selection.as_dict().get("robot_1") is None

@@ -610,10 +610,9 @@ class SelectionServer:
             ci, cj = np.concatenate([ci, ri]), np.concatenate([cj, rj])
         ids = {alive[i]: identities[j] for i, j in zip(ci.tolist(), cj.tolist(), strict=True)}
         changed = ids != self._ids or alive != self._current.alive
-        where = agg.positions(set(ids.values()), alive) if agg.has_positions else {}
-        self._where.update(where)
-        if changed:
-            where = {h: xy for h in ids.values() if (xy := where.get(h, self._where.get(h))) is not None}
+        live = agg.positions(set(ids.values()), alive) if agg.has_positions else {}
+        self._where.update(live)
+        where = {h: xy for h in ids.values() if (xy := live.get(h, self._where.get(h))) is not None}
         self._pairs = (alive, identities, ci, cj, np.clip(mean[ci, cj], 0.0, MAX_SCORE), where)
         if not changed:
             self._stale = True
