@@ -188,3 +188,27 @@ def test_a_person_no_report_lists_keeps_the_selection_and_last_position_for_the_
         t[0] = round(t[0] + 0.05, 2)
         send(None, None)
     assert srv.selection.as_dict().get("robot_1") is None
+
+
+def test_a_report_that_expires_between_ticks_counts_until_its_expiry_step_as_in_a_replay():
+    """A tick long after the last report steps through the time between with the reports as they
+    were at each step (they expire at their own step), so a live server that ticks and a replay
+    that does not make the same selections."""
+    def run(tick_every: int) -> list[tuple]:
+        t = [0.0]
+        srv = SelectionServer("lab", ServerConfig(), clock=lambda: t[0], ttl=1.0)
+        ups: list = []
+        srv.add_listener(ups.append)
+        for k in range(1, 61):  # 3 s of Table III, then silence
+            t[0] = k * 0.05
+            for rep in _paper_reports(t[0], k):
+                srv.submit(rep)
+        for k in range(61, 200):
+            t[0] = k * 0.05
+            if tick_every and k % tick_every == 0:
+                srv.tick()
+        t[0] = 10.0
+        srv.tick()
+        return [(u.seq, u.stamp, u.as_dict()) for u in ups]
+
+    assert run(1) == run(0) == run(37)

@@ -526,10 +526,10 @@ class SelectionServer:
     def tick(self, now: float | None = None) -> SelectionUpdate | None:
         """Expire old reports and compute deferred reports; returns the update if the selection changed."""
         t = self.now(now)
+        if self.belief is not None:  # the belief moves with time, reports or not; its steps expire
+            return self._recompute(t)  # the reports at their own times (not all at t first)
         if self._expire(t):
             self.aggregator.maybe_resync()
-            return self._recompute(t)
-        if self.belief is not None:  # the belief moves with time, reports or not
             return self._recompute(t)
         return self.flush(t)
 
