@@ -9,7 +9,7 @@ them succeeded.
         --seeds 7000:7050 --jsonl /tmp/new.jsonl
 
 ``--methods`` takes preset names or method files (``gazesel.methods.load_method``).
-``--scenarios random`` runs ``gazesel.sim.random_scenario(seed)`` (one random well-posed scene per
+``--scenarios random`` runs ``gazesel.sim.world.random_scenario(seed)`` (one random well-posed scene per
 seed) instead of the paper's a-f. Beside success and flicker it prints the time to the first
 correct selection (median and 90th percentile over the trials that had one).
 ``--jsonl`` writes one line per trial; ``--against FILE.jsonl [LABEL]`` pairs the trials with
@@ -35,7 +35,7 @@ def _one(spec: tuple[str, str, int, str]) -> dict[str, Any]:
 
     method, key, seed, noise = spec
     if key == "random":
-        from gazesel.sim import random_scenario
+        from gazesel.sim.world import random_scenario
 
         scenario = random_scenario(seed)
     else:

@@ -32,6 +32,8 @@ def test_demo_prints_table_ix_and_x_analogues_beside_the_papers_numbers(capsys):
     assert lines[end + 1].startswith("paired trials (the same scenario and seed, so the same noise)")
     comparison = [x for x in lines if x.startswith("  gazesel vs paper: gazesel alone ")]
     assert len(comparison) == 1 and " of 2 paired trials; p = " in comparison[0]
+    steady = [x for x in lines if x.startswith("  no flicker, gazesel vs paper: gazesel alone ")]
+    assert len(steady) == 1 and " of 2 paired trials; p = " in steady[0]
 
 
 def test_demo_json_has_every_run_and_a_summary_per_method(capsys):

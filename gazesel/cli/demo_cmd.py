@@ -160,11 +160,13 @@ def run(args: argparse.Namespace) -> int:
 
     summary = _summary(results, keys)
     comparisons = _comparisons(results, keys, methods)
+    steady = _comparisons(results, keys, methods, lambda o: o.flicker == 0)
     if args.json:
         print(json.dumps({
             "noise": args.noise, "transport": args.transport, "trials": args.trials, "seed": args.seed,
             "elapsed_s": elapsed, "summary": summary,
             "comparisons": [{k: v for k, v in c.items() if k != "line"} for c in comparisons],
+            "comparisons_no_flicker": [{k: v for k, v in c.items() if k != "line"} for c in steady],
             "paper": {"success": {k: PAPER_SUCCESS[k] for k in keys}, "times": {k: PAPER_TIMES[k] for k in keys}},
             "runs": [o.to_dict() for m in methods for k in keys for o in results[m][k]],
             "pictures": pictures,
@@ -226,6 +228,10 @@ def run(args: argparse.Namespace) -> int:
                      _fmt_time(s["first_correct_max"]) if s["first_correct_max"] is not None else "-",
                      str(s["never_correct"]), f"{s['trials_with_flicker']}/{s['trials']}", str(s["flicker_total"])])
     print(format_table(header, rows, align_right_from=1))
+    if steady:
+        print("paired trials, exact sign test on those that one method alone went through without flicker:")
+        for c in steady:
+            print(f"  no flicker, {c['a']} vs {c['b']}: {c['line']}")
     if pictures:
         print()
         print(f"wrote {len(pictures)} PNG file(s) to {out_dir}")
@@ -283,8 +289,10 @@ def _summary(results: dict[str, dict[str, list[Any]]], keys: list[str]) -> dict[
     return out
 
 
-def _comparisons(results: dict[str, dict[str, list[Any]]], keys: list[str], methods: list[str]) -> list[dict[str, Any]]:
-    """The exact sign test of every later method against every earlier one, on paired trials.
+def _comparisons(results: dict[str, dict[str, list[Any]]], keys: list[str], methods: list[str],
+                 measure: Any = None) -> list[dict[str, Any]]:
+    """The exact sign test of every later method against every earlier one, on paired trials,
+    of ``measure`` (a function of an outcome; default its ``success``).
 
     Trial ``t`` of scenario ``k`` ran every method with the same seed, hence the same noise
     (``gazesel.sim.streams``), so the outcomes pair up; only the trials where one method
@@ -295,7 +303,8 @@ def _comparisons(results: dict[str, dict[str, list[Any]]], keys: list[str], meth
     out = []
     for i, b in enumerate(methods):
         for a in methods[i + 1:]:
-            pairs = [(oa.success, ob.success)
+            good = measure or (lambda o: o.success)
+            pairs = [(bool(good(oa)), bool(good(ob)))
                      for k in keys for oa, ob in zip(results[a][k], results[b][k], strict=True)]
             test = paired_sign_test([x for x, _ in pairs], [y for _, y in pairs])
             out.append({"a": a, "b": b, **test.to_dict(), "line": test.describe(a, b)})
