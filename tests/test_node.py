@@ -298,16 +298,21 @@ def test_a_speaker_without_a_robot_says_each_new_selection_once():
         fleet.close()
 
 
-def test_without_its_own_pose_the_robot_reports_nothing_tracked_and_stands_still():
+def _one_robot():
+    """robot_0 alone on an in-process bus, with the stand-in camera of a world where Mary looks at it."""
     world = World({"Mary": (2.0, 0.0, math.pi)})
-    bus = InProcessBus()
     sim = SimRobot((0.0, 0.0, 0.0), name="robot_0")
     sim.connect()
-    node = RobotNode("robot_0", bus.robot("lab", "robot_0"), fleet="lab", clock=lambda: 0.0)
+    node = RobotNode("robot_0", InProcessBus().robot("lab", "robot_0"), fleet="lab", clock=lambda: 0.0)
     node.open()
     cam = StandInCamera(world, sim)
     perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1, workers=0), detector=cam,
                             roi_detector=cam, landmarks=cam, headpose=cam, embedder=cam)
+    return node, sim, perception
+
+
+def test_without_its_own_pose_the_robot_reports_nothing_tracked_and_stands_still():
+    node, sim, perception = _one_robot()
     loop = RobotLoop(node, perception, StaticPoseSource({"robot_1": (1, 1, 0)}), robots=["robot_0", "robot_1"],
                      feedback=SelectionFeedback(sim, speaker=Speaker("silent")), clock=lambda: 0.0)
     for _ in range(8):
@@ -341,15 +346,7 @@ def test_a_bad_pose_is_a_skipped_step_not_the_end_of_the_robot(caplog):
     """Huge finite poses and a source that raises ValueError make a pose unknown for that step:
     the loop goes on, counts each refusal, warns once per robot, and never lets a non-finite
     number into the faces or the report."""
-    world = World({"Mary": (2.0, 0.0, math.pi)})
-    bus = InProcessBus()
-    sim = SimRobot((0.0, 0.0, 0.0), name="robot_0")
-    sim.connect()
-    node = RobotNode("robot_0", bus.robot("lab", "robot_0"), fleet="lab", clock=lambda: 0.0)
-    node.open()
-    cam = StandInCamera(world, sim)
-    perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1, workers=0), detector=cam,
-                            roi_detector=cam, landmarks=cam, headpose=cam, embedder=cam)
+    node, sim, perception = _one_robot()
     t = [0.0]
     loop = RobotLoop(node, perception, _HostilePoses(), robots=["robot_0", "robot_1"], clock=lambda: t[0])
     with caplog.at_level("WARNING", logger="gazesel.fleet.robot_loop"):

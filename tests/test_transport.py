@@ -165,9 +165,13 @@ def test_zenoh_fleet_on_loopback_gives_table_v_and_notices_a_robot_leaving():
 
         assert _wait(lambda: len(srv.selection.as_dict()) == 3, 10.0, step), srv.counters.as_dict()
         assert {h: r for r, h in srv.selection.as_dict().items()} == TABLE_V
-        assert _wait(lambda: all(n.poll() is not None and n.assignment is not None for n in robots.values()), 5.0, step)
+        want = {v: k for k, v in TABLE_V.items()}
+        # each robot's own message: the belief server may have told a robot "nobody" before (the
+        # live robots changed while it was still gathering evidence), so wait for the selection
+        assert _wait(lambda: all(n.poll() is not None and n.assignment is not None and n.assignment.identity == want[r]
+                                 for r, n in robots.items()), 5.0, step)
         for r, n in robots.items():
-            assert n.assignment is not None and n.assignment.identity == {v: k for k, v in TABLE_V.items()}[r]
+            assert n.assignment is not None and n.assignment.identity == want[r]
         # a robot that closes its session drops its token: it leaves at once, not after the TTL
         robot_ts[2].close()
         t0 = time.monotonic()
