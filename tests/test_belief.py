@@ -212,3 +212,10 @@ def test_a_report_that_expires_between_ticks_counts_until_its_expiry_step_as_in_
         return [(u.seq, u.stamp, u.as_dict()) for u in ups]
 
     assert run(1) == run(0) == run(37)
+
+
+def test_a_belief_table_checks_its_numbers_by_name():
+    for kw, words in (({"hazard": 0.0, "evidence_time": 1.0}, "hazard"), ({"hazard": 0.1, "evidence_time": -1.0},
+                                                                          "evidence_time")):
+        with pytest.raises(ValueError, match=words):
+            BeliefTable(**kw)

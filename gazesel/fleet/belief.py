@@ -50,6 +50,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import check_number
 from ..scoring import MAX_SCORE
 
 __all__ = ["gaze_evidence", "BeliefTable", "DEFAULT_GAZE_STD", "DEFAULT_IDENTITY_CONFIDENCE"]
@@ -96,8 +97,8 @@ class BeliefTable:
     """
 
     def __init__(self, hazard: float, evidence_time: float) -> None:
-        self.hazard = float(hazard)
-        self.evidence_time = float(evidence_time)
+        self.hazard = check_number(hazard, "hazard", unit="per second")
+        self.evidence_time = check_number(evidence_time, "evidence_time", unit="seconds")
         self.robots: tuple[str, ...] = ()
         self.identities: tuple[str, ...] = ()
         self.belief = np.ones((1, 0))  # (robots + 1) x identities, columns sum to 1
