@@ -579,7 +579,8 @@ class SelectionServer:
         if not kept:
             return identities, mean, evidence
         names = sorted(listed.union(kept))
-        cols = [identities.index(h) if h in listed else -1 for h in names]
+        at = {h: j for j, h in enumerate(identities)}
+        cols = [at.get(h, -1) for h in names]
         pick = np.array([max(c, 0) for c in cols], dtype=np.intp)
         new = np.array([c < 0 for c in cols])
         m = mean[:, pick] if mean.shape[1] else np.full((mean.shape[0], len(names)), -1.0)
