@@ -68,7 +68,7 @@ class _Entry:
     __slots__ = ("report", "rows", "cols", "counted", "evidence")
 
     def __init__(self, report: ScoreReport, rows: NDArray[np.intp], cols: NDArray[np.intp],
-                 evidence: NDArray[np.float64] | None = None) -> None:
+                 evidence: NDArray[np.float32] | None = None) -> None:
         self.report, self.rows, self.cols = report, rows, cols
         self.counted = False  # its scores are in the sums
         self.evidence = evidence
@@ -193,7 +193,10 @@ class ScoreAggregator:
                 _ref(old.report.identities, self._cref, -1)
         rows = old.rows if same_r and old is not None else self._index(report.robots, self._rix)
         cols = old.cols if same_c and old is not None else self._index(report.identities, self._cix)
-        new = _Entry(report, rows, cols, None if self._evidence_of is None else self._evidence_of(report))
+        # float32: half the memory of a stored report's evidence; the float64 sums add and take
+        # back exactly the same (widened) values
+        ev = None if self._evidence_of is None else self._evidence_of(report).astype(np.float32)
+        new = _Entry(report, rows, cols, ev)
         self._n_positions += bool(report.positions) - (old is not None and bool(old.report.positions))
         if old is not None and old.counted and count and same_r and same_c:
             # the common case: the same robots and identities as last time -> add the difference
@@ -231,11 +234,13 @@ class ScoreAggregator:
         self._accumulate(e, None, sign)
         self._accumulate_evidence(e, None, sign)
 
-    def _accumulate_evidence(self, e: _Entry, old: NDArray[np.float64] | None, sign: float) -> None:
+    def _accumulate_evidence(self, e: _Entry, old: NDArray[np.float32] | None, sign: float) -> None:
         """Add ``sign`` times the entry's evidence to its sums, or (``old`` given) the difference."""
         if e.evidence is None or not (e.rows.size and e.cols.size):
             return
-        d = e.evidence if old is None else e.evidence - old
+        d = e.evidence.astype(np.float64)
+        if old is not None:
+            d -= old
         self._lsum[np.ix_(e.rows, e.cols)] += d if sign > 0 else -d
 
     def _accumulate(self, e: _Entry, old: NDArray[np.float64] | None, sign: float) -> None:
@@ -353,6 +358,28 @@ class ScoreAggregator:
             np.minimum(sub, MAX_SCORE, out=sub)  # rounding of the incremental sums only
             out[known] = sub
         return list(names), out
+
+    def identities(self) -> list[str]:
+        """The identities any stored report lists, sorted: the columns of :meth:`mean` and
+        :meth:`evidence` (the same list object while they stay the same)."""
+        return self._columns()[1]
+
+    def mean_at(self, robots: Sequence[str], identities: Sequence[str], rows: NDArray[np.intp],
+                cols: NDArray[np.intp]) -> NDArray[np.float64]:
+        """:meth:`mean` at the cells ``(robots[rows[k]], identities[cols[k]])`` alone (-1 where no
+        counted report tracks the pair, or the identity is not in the tables)."""
+        out = np.full(rows.size, -1.0)
+        if not rows.size:
+            return out
+        r = self._rows(robots)[rows]
+        c = np.fromiter((self._cix.get(identities[j], -1) for j in cols.tolist()), np.intp, cols.size)
+        ok = (r >= 0) & (c >= 0)
+        if ok.any():
+            tot, tsum = self._wtot[r[ok], c[ok]], self._wsum[r[ok], c[ok]]
+            sub = np.full(tot.shape, -1.0)
+            np.divide(tsum, tot, out=sub, where=tot > 1e-9)
+            out[ok] = np.minimum(sub, MAX_SCORE)
+        return out
 
     def evidence(self, robots: Sequence[str]) -> NDArray[np.float64]:
         """The summed evidence of the counted reports for ``robots`` (rows) and the identities of

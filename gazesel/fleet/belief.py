@@ -134,17 +134,16 @@ class BeliefTable:
         self._follow(tuple(robots), tuple(identities))
         self.time = now
         b = self.belief
-        if dt > 0.0 and b.size:
+        if dt > 0.0 and b.size:  # in place: a table of a million cells makes no copies
             n = b.shape[0]
             p = -math.expm1(-self.hazard * dt)  # a change of target within dt
-            prior = (1.0 - p) * b + p / n
-            weight = dt / self.evidence_time
-            logb = np.log(prior)
-            logb[:-1] += weight * evidence
-            logb -= logb.max(axis=0, keepdims=True)
-            b = np.exp(logb)
+            b *= 1.0 - p
+            b += p / n
+            np.log(b, out=b)
+            b[:-1] += np.multiply(evidence, dt / self.evidence_time)
+            b -= b.max(axis=0, keepdims=True)
+            np.exp(b, out=b)
             b /= b.sum(axis=0, keepdims=True)
-            self.belief = b
         view = self.belief.view()
         view.setflags(write=False)
         return view

@@ -562,12 +562,11 @@ class SelectionServer:
             last = self._step(table, k, stride * BELIEF_STEP) or last
         return last
 
-    def _remembered(self, t: float, identities: list[str], mean: np.ndarray, evidence: np.ndarray
-                    ) -> tuple[list[str], np.ndarray, np.ndarray]:
+    def _remembered(self, t: float, identities: list[str], evidence: np.ndarray) -> tuple[list[str], np.ndarray]:
         """The identities of the live reports and those the belief holds that no report has listed
         for at most ``ServerConfig.memory`` seconds (a person whom no camera sees for a moment, as
         when the only robot that saw them drives away; their belief then moves by the hazard
-        alone), with their columns of mean scores (-1) and evidence (0)."""
+        alone), with their columns of evidence (0)."""
         seen, memory = self._seen, self._config.memory
         for h in identities:
             seen[h] = t
@@ -577,16 +576,15 @@ class SelectionServer:
             del seen[h]
             self._where.pop(h, None)
         if not kept:
-            return identities, mean, evidence
+            return identities, evidence
         names = sorted(listed.union(kept))
         at = {h: j for j, h in enumerate(identities)}
         cols = [at.get(h, -1) for h in names]
         pick = np.array([max(c, 0) for c in cols], dtype=np.intp)
         new = np.array([c < 0 for c in cols])
-        m = mean[:, pick] if mean.shape[1] else np.full((mean.shape[0], len(names)), -1.0)
         e = evidence[:, pick] if evidence.shape[1] else np.zeros((evidence.shape[0], len(names)))
-        m[:, new], e[:, new] = -1.0, 0.0
-        return names, m, e
+        e[:, new] = 0.0
+        return names, e
 
     def _step(self, table: BeliefTable, k: int, dt: float) -> SelectionUpdate | None:
         """One step of the belief decision, to the time ``k * BELIEF_STEP`` (``dt`` after the last)."""
@@ -596,9 +594,7 @@ class SelectionServer:
         if self._expire(t):
             agg.maybe_resync()
         alive = self._alive_now(t)
-        identities, mean = agg.mean(alive)
-        evidence = agg.evidence(alive)
-        identities, mean, evidence = self._remembered(t, identities, mean, evidence)
+        identities, evidence = self._remembered(t, agg.identities(), agg.evidence(alive))
         table.update(alive, identities, evidence, t, dt)
         level, held = self._config.level, self._ids
         ci, cj = _assigned(len(alive), len(identities), *table.candidates(level, held))
@@ -614,7 +610,8 @@ class SelectionServer:
         live = agg.positions(set(ids.values()), alive) if agg.has_positions else {}
         self._where.update(live)
         where = {h: xy for h in ids.values() if (xy := live.get(h, self._where.get(h))) is not None}
-        self._pairs = (alive, identities, ci, cj, np.clip(mean[ci, cj], 0.0, MAX_SCORE), where)
+        mean = np.clip(agg.mean_at(alive, identities, ci, cj), 0.0, MAX_SCORE)  # a remembered pair's: 0
+        self._pairs = (alive, identities, ci, cj, mean, where)
         if not changed:
             self._stale = True
             return None
