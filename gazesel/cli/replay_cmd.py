@@ -14,6 +14,8 @@ _MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def register(sub: Any) -> None:
+    from ..fleet.server import DECISIONS
+
     p = sub.add_parser(
         "replay",
         help="recompute the selections of a recorded run (gazesel serve --record) and report differences",
@@ -27,7 +29,7 @@ def register(sub: Any) -> None:
         ),
     )
     p.add_argument("recording", metavar="RUN.mcap", help="a recording of gazesel serve --record")
-    p.add_argument("--decision", choices=("belief", "score"), default=None, help="override the recorded decision")
+    p.add_argument("--decision", choices=DECISIONS, default=None, help="override the recorded decision")
     p.add_argument("--level", type=float, default=None, metavar="P", help="override the recorded belief level")
     p.add_argument("--threshold", type=float, default=None, metavar="T", help="override the recorded threshold")
     p.add_argument("--order", choices=("mask", "paper"), default=None, help="override the recorded order")

@@ -50,7 +50,7 @@ def install_stop_handlers(stop: threading.Event) -> Any:
 
 
 def register(sub: Any) -> None:
-    from ..fleet.server import DEFAULT_MAX_IDENTITIES, DEFAULT_MAX_ROBOTS, DEFAULT_TTL
+    from ..fleet.server import DECISIONS, DEFAULT_MAX_IDENTITIES, DEFAULT_MAX_ROBOTS, DEFAULT_TTL
     from .method_options import add_method_arguments
 
     p = sub.add_parser(
@@ -70,7 +70,7 @@ def register(sub: Any) -> None:
     p.add_argument("--ttl", type=float, default=DEFAULT_TTL, metavar="S",
                    help="a robot's report expires after S seconds (default: %(default)g)")
     add_method_arguments(p)
-    p.add_argument("--decision", choices=("belief", "score"), default=None,
+    p.add_argument("--decision", choices=DECISIONS, default=None,
                    help="belief: accumulate each person's evidence over time and select at --level; score: "
                         "select on each step's mean score and --threshold (default: the method's; gazesel: "
                         "belief, paper: score)")
