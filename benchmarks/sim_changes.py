@@ -34,9 +34,7 @@ import json
 import os
 import statistics
 import sys
-import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 FAMILIES = ("glance-0.5s", "glance-1s", "glance-2s", "change-of-target", "swap", "late-look")
@@ -145,19 +143,9 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--glance-offset: expected degrees in (0, 180], got {args.glance_offset}")
     specs = [(args.method, f, b, s, args.noise, args.glance_offset)
              for f in fams for b in ((False, True) if f.startswith("glance") else (False,)) for s in seeds]
-    t0 = time.perf_counter()
-    if args.jobs > 1:
-        import multiprocessing
+    from sim_compare import run_trials  # beside this script
 
-        with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            rows = list(pool.map(_one, specs, chunksize=4))
-    else:
-        rows = [_one(s) for s in specs]
-    elapsed = time.perf_counter() - t0
-    if args.jsonl:
-        with open(args.jsonl, "w") as f:
-            for r in rows:
-                f.write(json.dumps(r) + "\n")
+    rows, elapsed = run_trials(_one, specs, args.jobs, args.jsonl)
     print(f"method {name} ({args.method}), {args.noise} noise, glances {args.glance_offset:g} deg, "
           f"seeds {args.seed}-{args.seed + args.trials - 1} per family; {len(rows)} runs in {elapsed:.0f} s "
           f"on {args.jobs} process(es), load {os.getloadavg()[0]:.1f}")

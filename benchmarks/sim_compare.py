@@ -46,6 +46,25 @@ def _one(spec: tuple[str, str, int, str]) -> dict[str, Any]:
             "first_correct": o.time_to_first_correct, "approach": o.time_to_approach}
 
 
+def run_trials(one: Any, specs: list[Any], jobs: int, jsonl: str | None = None) -> tuple[list[Any], float]:
+    """``[one(spec) for spec in specs]`` in ``jobs`` spawned processes (in this one for 1), each
+    row written as a JSON line to ``jsonl`` when given; returns the rows and the wall seconds."""
+    t0 = time.perf_counter()
+    if jobs > 1:
+        import multiprocessing
+
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            rows = list(pool.map(one, specs, chunksize=4))
+    else:
+        rows = [one(s) for s in specs]
+    elapsed = time.perf_counter() - t0
+    if jsonl:
+        with open(jsonl, "w") as f:
+            for r in rows:
+                f.write(json.dumps(r) + "\n")
+    return rows, elapsed
+
+
 def _seeds(text: str) -> list[int]:
     a, _, b = text.partition(":")
     lo, hi = int(a), int(b)
@@ -71,19 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = _seeds(args.seeds)
     keys_of = ["random"] if args.scenarios == "random" else list(args.scenarios)
     specs = [(m, k, s, args.noise) for k in keys_of for s in seeds for m in methods]
-    t0 = time.perf_counter()
-    if args.jobs > 1:
-        import multiprocessing
-
-        with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            rows = list(pool.map(_one, specs, chunksize=4))
-    else:
-        rows = [_one(s) for s in specs]
-    elapsed = time.perf_counter() - t0
-    if args.jsonl:
-        with open(args.jsonl, "w") as f:
-            for r in rows:
-                f.write(json.dumps(r) + "\n")
+    rows, elapsed = run_trials(_one, specs, args.jobs, args.jsonl)
     by: dict[str, dict[tuple[str, int], dict[str, Any]]] = {}
     for r in rows:
         by.setdefault(r["spec"], {})[(r["scenario"], r["seed"])] = r

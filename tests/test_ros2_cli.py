@@ -215,15 +215,21 @@ def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm_and_p
 
 
 @pytest.mark.network
+def _alice_report(tmp_path: Path) -> Path:
+    """robot_0's report file: alice looks at it (score 90)."""
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps({"robot": "robot_0", "robots": ["robot_0"], "identities": ["alice"],
+                                  "scores": [[90.0]]}))
+    return report
+
+
 def test_serve_ros2_latches_the_selection_for_a_late_ros2_subscriber(tmp_path):
     pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
     pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is not installed")
     from ros2_helpers import Peer, dds_env, fresh_domain
 
     domain = fresh_domain()
-    report = tmp_path / "r.json"
-    report.write_text(json.dumps({"robot": "robot_0", "robots": ["robot_0"], "identities": ["alice"],
-                                  "scores": [[90.0]]}))
+    report = _alice_report(tmp_path)
     procs = Procs()
     tool = None
     try:
@@ -308,9 +314,7 @@ def test_a_hostile_odom_publisher_of_huge_finite_poses_never_ends_the_robot(tmp_
     from ros2_helpers import Peer, dds_env, fresh_domain
 
     domain = fresh_domain()
-    report = tmp_path / "r.json"
-    report.write_text(json.dumps({"robot": "robot_0", "robots": ["robot_0"], "identities": ["alice"],
-                                  "scores": [[90.0]]}))
+    report = _alice_report(tmp_path)
     peer = Peer(tmp_path / "odom.log", domain, "--huge-odom", "--rate", "100")
     procs = Procs()
     try:

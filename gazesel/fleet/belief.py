@@ -93,7 +93,8 @@ class BeliefTable:
     :meth:`update` folds in the evidence of a step; :meth:`candidates` gives the pairs the
     decision rule admits. Columns are identities, rows the robots then "none" (the last row);
     the table follows the robots and identities it is given, keeping what it knew of those
-    that stay (a robot or identity that comes starts from the prior).
+    that stay (a robot or identity that comes starts from the prior). ``time``: the ``now`` of the
+    last update (s), ``None`` before the first.
     """
 
     def __init__(self, hazard: float, evidence_time: float) -> None:
