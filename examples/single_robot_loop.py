@@ -13,7 +13,7 @@ import numpy as np
 
 from gazesel.geometry import face_world_pose
 from gazesel.scoring import score_rows
-from gazesel.sim import PAPER, SensorModel, paper_scenarios
+from gazesel.sim import PAPER_NOISE, SensorModel, paper_scenarios
 from gazesel.tracking import FaceTracker
 
 scenario = paper_scenarios()["a"]
@@ -25,7 +25,7 @@ fps = 10.0
 def look(seed, show=False):
     """Three seconds of this robot's camera (the paper's noise, ``seed``) through its tracker;
     the confirmed tracks that hold an identity at the end, by identity."""
-    camera = SensorModel(PAPER, scenario.n_robots, len(scenario.people), fov=scenario.fov,
+    camera = SensorModel(PAPER_NOISE, scenario.n_robots, len(scenario.people), fov=scenario.fov,
                          detection_range=scenario.detection_range, seed=seed)
     # gazesel's tracker and Kalman smoothing (FaceTracker's defaults; the paper's:
     # FaceTracker(ids, gazesel.methods.PAPER.tracker, smoothing=None))

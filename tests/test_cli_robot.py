@@ -186,7 +186,7 @@ def test_a_video_robot_at_rate_0_runs_every_frame_unpaced_and_rejects_bad_rates(
     import numpy as np
 
     from gazesel.fleet.recording import read_recording
-    from gazesel.fleet.robot_loop import CaptureFrames
+    from gazesel.vision.capture import CaptureFrames
 
     from fleet_helpers import REPO
 

@@ -20,9 +20,10 @@ LAYERS = {
     "vision": 2, "tracking": 2,
     "hw": 3,
     "fleet": 4,
-    "methods": 5,
-    "sim": 6,
-    "cli": 7, "__main__": 7,
+    "robot": 5,
+    "methods": 6,
+    "sim": 7,
+    "cli": 8, "__main__": 8,
 }
 
 

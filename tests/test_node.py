@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from gazesel.fleet.nodes import RobotNode, ServerNode
-from gazesel.fleet.reporter import ReportingConfig
-from gazesel.fleet.robot_loop import FleetPoseSource, RobotLoop, load_fleet_poses
+from gazesel.robot.reporter import ReportingConfig
+from gazesel.robot import FleetPoseSource, RobotLoop, load_fleet_poses
 from gazesel.fleet.server import SelectionServer
 from gazesel.fleet.transport import InProcessBus
 from gazesel.geometry import gaze_offset
@@ -349,7 +349,7 @@ def test_a_bad_pose_is_a_skipped_step_not_the_end_of_the_robot(caplog):
     node, sim, perception = _one_robot()
     t = [0.0]
     loop = RobotLoop(node, perception, _HostilePoses(), robots=["robot_0", "robot_1"], clock=lambda: t[0])
-    with caplog.at_level("WARNING", logger="gazesel.fleet.robot_loop"):
+    with caplog.at_level("WARNING", logger="gazesel.robot.loop"):
         steps = []
         for _ in range(12):
             t[0] += DT
@@ -468,7 +468,7 @@ def test_the_loop_reports_through_its_score_reporter():
         assert loop.reporter.identities == tuple(world.gallery.names)
     finally:
         fleet.close()
-    with pytest.raises(TypeError, match="reporting: expected a gazesel.fleet.reporter.ReportingConfig"):
+    with pytest.raises(TypeError, match="reporting: expected a gazesel.robot.reporter.ReportingConfig"):
         RobotLoop(loop.node, loop.perception, loop.poses, reporting={"hold_missed": True})
 
 

@@ -1,4 +1,4 @@
-"""gazesel.fleet.reporter: a tracker update into one robot's score rows, poses and positions."""
+"""gazesel.robot.reporter: a tracker update into one robot's score rows, poses and positions."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from gazesel.fleet.reporter import ReportingConfig, ScoreReporter
+from gazesel.robot.reporter import ReportingConfig, ScoreReporter
 from gazesel.methods import GAZESEL, PAPER
 from gazesel.scoring import score_rows
 from gazesel.tracking import FaceTracker

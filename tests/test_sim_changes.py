@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from gazesel.methods import GAZESEL as GAZESEL_METHOD
 from gazesel.methods import PAPER as PAPER_METHOD
-from gazesel.sim import PAPER, GazeChange, Person, Scenario, count_flicker, paper_scenarios, run, switch_latency
+from gazesel.sim import PAPER_NOISE, GazeChange, Person, Scenario, count_flicker, paper_scenarios, run, switch_latency
 from gazesel.sim.world import (
     NOT_LOOKING_OFFSET,
     change_of_target,
@@ -22,7 +22,7 @@ from gazesel.sim.world import (
     with_gaze_changes,
 )
 
-NOISE_FREE = PAPER.with_(
+NOISE_FREE = PAPER_NOISE.with_(
     name="none", location_error=0.0, angle_error=0.0, vote_accuracy=1.0, vote_unknown=0.0, p_miss=0.0,
     false_positive_rate=0.0, pixel_jitter=0.0,
 )

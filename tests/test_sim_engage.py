@@ -16,13 +16,13 @@ from gazesel.hw.approach import ApproachConfig, ApproachController, ApproachStat
 from gazesel.hw.twin import CREATE_LIKE_LIMITS, SimRobot
 from gazesel.methods import GAZESEL
 from gazesel.methods import PAPER as PAPER_METHOD
-from gazesel.sim import PAPER, paper_scenarios, run
+from gazesel.sim import PAPER_NOISE, paper_scenarios, run
 
 DT = 0.05
 A = (2.0, 0.0)  # person A, straight ahead of a robot at the origin
 B = (0.0, 2.0)  # person B, to its left
 
-NOISE_FREE = PAPER.with_(
+NOISE_FREE = PAPER_NOISE.with_(
     name="none", location_error=0.0, angle_error=0.0, vote_accuracy=1.0, vote_unknown=0.0, p_miss=0.0,
     false_positive_rate=0.0, pixel_jitter=0.0,
 )

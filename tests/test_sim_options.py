@@ -1,4 +1,4 @@
-"""The robots' pose averaging (fleet.reporter) and ego-motion (tracking.egomotion), alone and in the simulation."""
+"""The robots' pose averaging (robot.reporter) and ego-motion (tracking.egomotion), alone and in the simulation."""
 
 from __future__ import annotations
 
@@ -11,14 +11,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazesel.fleet.reporter import ReportingConfig, ScoreReporter
 from gazesel.methods import GAZESEL
-from gazesel.sim import PAPER, SensorModel, paper_scenarios, run
+from gazesel.robot.reporter import ReportingConfig, ScoreReporter
+from gazesel.sim import PAPER_NOISE, SensorModel, paper_scenarios, run
 from gazesel.tracking.egomotion import turn_boxes
 
 
 def _averager(tau):
-    """The robots' pose average (gazesel.fleet.reporter), fed one identity's pose at a time."""
+    """The robots' pose average (gazesel.robot.reporter), fed one identity's pose at a time."""
     rep = ScoreReporter(["Mary", "A"], ReportingConfig(pose_average=tau, uncertainty=False))  # the poses alone
     ids = iter(range(10**6))
 
@@ -30,7 +30,7 @@ def _averager(tau):
 
     return feed
 
-NOISE_FREE = PAPER.with_(
+NOISE_FREE = PAPER_NOISE.with_(
     name="none", location_error=0.0, angle_error=0.0, vote_accuracy=1.0, vote_unknown=0.0, p_miss=0.0,
     false_positive_rate=0.0, pixel_jitter=0.0,
 )

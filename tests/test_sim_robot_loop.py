@@ -1,6 +1,6 @@
 """One robot composition: a scripted measurement sequence through the real RobotLoop.
 
-The simulation's robots are :class:`gazesel.fleet.robot_loop.RobotLoop` with the sensor-model
+The simulation's robots are :class:`gazesel.robot.loop.RobotLoop` with the sensor-model
 seam (:class:`gazesel.sim.SensorPerception`). Here the measurements are written by hand (no
 noise), the loops run over the in-process transport against a real server, and every report
 and drive command is checked against values computed independently: the scores with the

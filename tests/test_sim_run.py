@@ -10,11 +10,11 @@ import pytest
 
 from gazesel.methods import GAZESEL as GAZESEL_METHOD
 from gazesel.methods import PAPER as PAPER_METHOD
-from gazesel.sim import PAPER, Person, Scenario, paper_scenarios, run
+from gazesel.sim import PAPER_NOISE, Person, Scenario, paper_scenarios, run
 
 from fleet_helpers import zenoh_loopback_problem
 
-NOISE_FREE = PAPER.with_(
+NOISE_FREE = PAPER_NOISE.with_(
     name="none", location_error=0.0, angle_error=0.0, vote_accuracy=1.0, vote_unknown=0.0, p_miss=0.0,
     false_positive_rate=0.0, pixel_jitter=0.0,
 )

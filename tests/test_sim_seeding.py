@@ -13,7 +13,7 @@ import pytest
 
 from gazesel.methods import GAZESEL as GAZESEL_METHOD
 from gazesel.methods import PAPER as PAPER_METHOD
-from gazesel.sim import PAPER, Person, Scenario, SensorModel, paper_scenarios, run
+from gazesel.sim import PAPER_NOISE, Person, Scenario, SensorModel, paper_scenarios, run
 from gazesel.sim.streams import as_seed_sequence, child, scenario_key, trial_seed
 from gazesel.sim.world import random_scenario
 
@@ -26,7 +26,7 @@ def scenarios():
 def _errors(sc: Scenario, seed: int, robot: int = 1, frames: int = 1) -> np.ndarray:
     """The x-measurement errors (m, robot frame) of every person over ``frames`` frames of
     ``robot`` at its start pose, with the trial's streams (no misses: every person seen)."""
-    nz = PAPER.with_(p_miss=0.0, false_positive_rate=0.0)
+    nz = PAPER_NOISE.with_(p_miss=0.0, false_positive_rate=0.0)
     s = SensorModel(nz, sc.n_robots, len(sc.people), fov=sc.fov, detection_range=sc.detection_range,
                     seed=trial_seed(sc, seed))
     pose = np.asarray(sc.robots[robot])
@@ -104,8 +104,8 @@ def test_adding_a_robot_does_not_shift_the_other_robots_draws():
     faces = np.array([[1.6, 0.45, math.pi], [1.6, 0.0, math.pi], [1.6, -0.45, math.pi]])
     poses = np.array([[0.0, y, 0.0] for y in (0.45, 0.0, -0.45, 0.9)])
     root = trial_seed("a", 7)
-    three = SensorModel(PAPER, 3, 3, fov=math.radians(60), detection_range=2.0, seed=root)
-    four = SensorModel(PAPER, 4, 3, fov=math.radians(60), detection_range=2.0, seed=root)
+    three = SensorModel(PAPER_NOISE, 3, 3, fov=math.radians(60), detection_range=2.0, seed=root)
+    four = SensorModel(PAPER_NOISE, 4, 3, fov=math.radians(60), detection_range=2.0, seed=root)
     for k in range(30):
         for i in range(3):
             a, b = three.observe(i, poses[i], faces, 0.1 * k), four.observe(i, poses[i], faces, 0.1 * k)
@@ -119,8 +119,8 @@ def test_false_positives_do_not_shift_the_true_detections_noise():
     faces = np.array([[1.6, 0.3, math.pi], [1.6, -0.3, math.pi]])
     root = trial_seed("x", 1)
     fov = math.radians(60)
-    quiet = SensorModel(PAPER.with_(false_positive_rate=0.0), 1, 2, fov=fov, detection_range=2.0, seed=root)
-    busy = SensorModel(PAPER.with_(false_positive_rate=0.8), 1, 2, fov=fov, detection_range=2.0, seed=root)
+    quiet = SensorModel(PAPER_NOISE.with_(false_positive_rate=0.0), 1, 2, fov=fov, detection_range=2.0, seed=root)
+    busy = SensorModel(PAPER_NOISE.with_(false_positive_rate=0.8), 1, 2, fov=fov, detection_range=2.0, seed=root)
     n_fp = 0
     for k in range(50):
         a, b = quiet.observe(0, [0, 0, 0], faces, 0.1 * k), busy.observe(0, [0, 0, 0], faces, 0.1 * k)
@@ -169,7 +169,7 @@ def test_both_methods_see_the_same_noise_in_every_frame_when_no_robot_moves():
         to_robot = math.atan2(math.copysign(0.45, y) - y, -1.6)
         people.append(Person(n, (1.6, y), looks_at=None, heading=to_robot + math.copysign(math.radians(50.0), -y)))
     sc = Scenario(robots=[(0.0, 0.45, 0.0), (0.0, -0.45, 0.0)], people=people, name="away", duration=3.0)
-    nz = PAPER.with_(angle_error=0.0, false_positive_rate=0.0)
+    nz = PAPER_NOISE.with_(angle_error=0.0, false_positive_rate=0.0)
     paper, gazesel = _observations(sc, 2, PAPER_METHOD, nz), _observations(sc, 2, GAZESEL_METHOD, nz)
     assert len(paper) == len(gazesel) == 31
     assert all(_same(x, y) for fa, fb in zip(paper, gazesel, strict=True) for x, y in zip(fa, fb, strict=True))

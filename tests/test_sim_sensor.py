@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gazesel.geometry import face_world_pose, wrap_angle
-from gazesel.sim import MEASURED, PAPER, NoiseModel, SensorModel, get_noise
+from gazesel.sim import MEASURED_NOISE, PAPER_NOISE, NoiseModel, SensorModel, get_noise
 from gazesel.sim.sensor import identity_frame_success, mean_radial_error
 
 FOV = math.radians(60.0)
@@ -48,7 +48,7 @@ def test_mean_radial_error_formula():
     assert mean_radial_error(0.7, 2.0) == mean_radial_error(2.0, 0.7)
 
 
-@pytest.mark.parametrize("noise", [PAPER, MEASURED], ids=["paper", "measured"])
+@pytest.mark.parametrize("noise", [PAPER_NOISE, MEASURED_NOISE], ids=["paper", "measured"])
 def test_location_and_angle_errors_match_the_calibration(noise):
     pos, yaw, _ = _collect(noise)
     assert pos.size > 8000
@@ -59,18 +59,18 @@ def test_location_and_angle_errors_match_the_calibration(noise):
 
 
 def test_the_paper_preset_has_the_papers_numbers():
-    assert PAPER.location_error == pytest.approx(0.1768)
-    assert math.degrees(PAPER.angle_error) == pytest.approx(12.0)
-    assert PAPER.identity_success == pytest.approx(0.83)
-    assert "PLACEHOLDER" in MEASURED.source  # docs/accuracy.md had no numbers yet
-    assert get_noise("paper") is PAPER and get_noise("measured") is MEASURED
+    assert PAPER_NOISE.location_error == pytest.approx(0.1768)
+    assert math.degrees(PAPER_NOISE.angle_error) == pytest.approx(12.0)
+    assert PAPER_NOISE.identity_success == pytest.approx(0.83)
+    assert "PLACEHOLDER" in MEASURED_NOISE.source  # docs/accuracy.md had no numbers yet
+    assert get_noise("paper") is PAPER_NOISE and get_noise("measured") is MEASURED_NOISE
     with pytest.raises(ValueError, match="noise"):
         get_noise("perfect")
 
 
 def test_position_error_grows_with_distance():
-    near, _, _ = _collect(PAPER, n_r=4, n_p=4, frames=120, distance=0.75)
-    far, _, _ = _collect(PAPER, n_r=4, n_p=4, frames=120, distance=1.5)
+    near, _, _ = _collect(PAPER_NOISE, n_r=4, n_p=4, frames=120, distance=0.75)
+    far, _, _ = _collect(PAPER_NOISE, n_r=4, n_p=4, frames=120, distance=1.5)
     assert near.mean() == pytest.approx(far.mean() / 2, rel=0.08)
 
 
@@ -82,7 +82,7 @@ def _ar1_mean_var(phi: float, n: int) -> float:
 def test_errors_are_correlated_in_time_so_averaging_frames_does_not_remove_them():
     """A camera's error drifts: the mean of 10 s of frames keeps the AR(1) bias."""
     dt, n = 0.1, 100
-    nz = PAPER.with_(p_miss=0.0, false_positive_rate=0.0)
+    nz = PAPER_NOISE.with_(p_miss=0.0, false_positive_rate=0.0)
     n_r, n_p = 5, 10
     s = SensorModel(nz, n_r, n_p, fov=FOV, detection_range=2.0, seed=3)
     faces = _ring(n_p)
@@ -106,7 +106,7 @@ def test_errors_are_correlated_in_time_so_averaging_frames_does_not_remove_them(
 
 
 def test_detection_follows_field_of_view_range_and_face_angle():
-    nz = PAPER.with_(false_positive_rate=0.0)
+    nz = PAPER_NOISE.with_(false_positive_rate=0.0)
     s = SensorModel(nz, 1, 4, fov=FOV, detection_range=2.0, seed=0)
     faces = np.array([
         [1.0, 0.0, math.pi],  # in front, facing the camera: detected 98% of frames
@@ -124,7 +124,7 @@ def test_detection_follows_field_of_view_range_and_face_angle():
 
 
 def test_false_positives_appear_at_the_configured_rate_and_are_marked():
-    nz = PAPER.with_(false_positive_rate=0.2)
+    nz = PAPER_NOISE.with_(false_positive_rate=0.2)
     s = SensorModel(nz, 1, 1, fov=FOV, detection_range=2.0, seed=0)
     far = np.array([[10.0, 0.0, math.pi]])  # nobody in view
     n_fp = 0
@@ -140,7 +140,7 @@ def test_false_positives_appear_at_the_configured_rate_and_are_marked():
 
 
 def test_boxes_follow_the_pinhole_camera():
-    nz = PAPER.with_(pixel_jitter=0.0, p_miss=0.0, false_positive_rate=0.0)
+    nz = PAPER_NOISE.with_(pixel_jitter=0.0, p_miss=0.0, false_positive_rate=0.0)
     s = SensorModel(nz, 1, 2, fov=FOV, detection_range=3.0, seed=0)
     faces = np.array([[2.0, 0.0, math.pi], [1.0, 0.5, math.pi]])
     o = s.observe(0, [0, 0, 0], faces, 0.0)
@@ -156,14 +156,14 @@ def test_boxes_follow_the_pinhole_camera():
 def test_identity_votes_match_the_papers_83_percent_frame_success_through_the_real_tracker():
     # Table VIII: all three identities right in 83% of the frames (the tracker's output),
     # three rounds of two minutes as in IV-D
-    assert identity_frame_success(PAPER, seed=0) == pytest.approx(0.83, abs=0.02)
-    assert identity_frame_success(PAPER, seed=5, rounds=1, seconds=60) == pytest.approx(0.83, abs=0.04)
+    assert identity_frame_success(PAPER_NOISE, seed=0) == pytest.approx(0.83, abs=0.02)
+    assert identity_frame_success(PAPER_NOISE, seed=5, rounds=1, seconds=60) == pytest.approx(0.83, abs=0.04)
 
 
 @pytest.mark.slow
 def test_the_measured_preset_is_calibrated_the_same_way():
-    success = identity_frame_success(MEASURED, seed=0, rounds=2, seconds=60)
-    assert success == pytest.approx(MEASURED.identity_success, abs=0.03)
+    success = identity_frame_success(MEASURED_NOISE, seed=0, rounds=2, seconds=60)
+    assert success == pytest.approx(MEASURED_NOISE.identity_success, abs=0.03)
 
 
 def test_same_seed_same_frames_and_inputs_are_not_modified():
@@ -204,20 +204,20 @@ def test_observe_rejects_bad_input():
 
 def test_noise_model_validates_its_numbers():
     with pytest.raises(ValueError, match="p_miss"):
-        PAPER.with_(p_miss=1.0)
+        PAPER_NOISE.with_(p_miss=1.0)
     with pytest.raises(ValueError, match="vote_accuracy"):
-        PAPER.with_(vote_accuracy=1.5)
+        PAPER_NOISE.with_(vote_accuracy=1.5)
     with pytest.raises(ValueError, match="location_error"):
-        PAPER.with_(location_error=-0.1)
+        PAPER_NOISE.with_(location_error=-0.1)
     with pytest.raises(ValueError, match="max_face_angle"):
-        PAPER.with_(max_face_angle=0.1)
+        PAPER_NOISE.with_(max_face_angle=0.1)
     with pytest.raises(TypeError, match="correlation_time"):
-        PAPER.with_(correlation_time="3")
-    assert isinstance(PAPER.with_(p_miss=0.0), NoiseModel)
+        PAPER_NOISE.with_(correlation_time="3")
+    assert isinstance(PAPER_NOISE.with_(p_miss=0.0), NoiseModel)
 
 
 def test_a_noise_free_camera_reports_the_truth():
-    nz = PAPER.with_(location_error=0.0, angle_error=0.0, vote_accuracy=1.0, vote_unknown=0.0, p_miss=0.0,
+    nz = PAPER_NOISE.with_(location_error=0.0, angle_error=0.0, vote_accuracy=1.0, vote_unknown=0.0, p_miss=0.0,
                      false_positive_rate=0.0, pixel_jitter=0.0)
     s = SensorModel(nz, 1, 3, fov=FOV, detection_range=2.0)
     faces = _ring(3) + np.array([0.0, 0.0, 0.2])  # not quite facing the camera

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gazesel.methods import PAPER as PAPER_METHOD
-from gazesel.sim import PAPER, SensorModel
+from gazesel.sim import PAPER_NOISE, SensorModel
 from gazesel.tracking import FaceTracker
 
 FOV = math.radians(60.0)
@@ -68,7 +68,7 @@ def test_move_boxes_passes_a_copy_changes_only_boxes_and_validates_the_result():
 
 def test_rotate_boxes_is_the_pinhole_image_of_a_yaw_change():
     """A face at bearing b appears at u = 320 - f tan(b); after turning by d, at 320 - f tan(b - d)."""
-    s = SensorModel(PAPER, 1, 1, fov=FOV, detection_range=2.0, seed=0)
+    s = SensorModel(PAPER_NOISE, 1, 1, fov=FOV, detection_range=2.0, seed=0)
     f = 320.0 / math.tan(FOV / 2)
     b = math.radians(10.0)
     u = 320.0 - f * math.tan(b)
@@ -89,7 +89,7 @@ def test_rotate_boxes_is_the_pinhole_image_of_a_yaw_change():
 def test_rotate_boxes_tracks_the_sensor_through_a_fast_turn():
     """One frame of a 1.5 rad/s turn at 10 fps moves a face ~ 83 px: the paper's tracker
     restarts the track, the compensated one keeps it."""
-    nz = PAPER.with_(location_error=0.0, angle_error=0.0, pixel_jitter=0.0, p_miss=0.0, false_positive_rate=0.0,
+    nz = PAPER_NOISE.with_(location_error=0.0, angle_error=0.0, pixel_jitter=0.0, p_miss=0.0, false_positive_rate=0.0,
                      vote_accuracy=1.0, vote_unknown=0.0)
     face = np.array([[1.6, -0.45, math.pi]])  # bearing -15.7 deg, +27.3 deg after 5 frames
     restarts = {}

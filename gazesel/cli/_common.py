@@ -52,3 +52,10 @@ def format_table(header: Sequence[Any], rows: Sequence[Sequence[Any]], align_rig
         ]
         lines.append("  ".join(parts).rstrip())
     return "\n".join(lines)
+
+
+def add_command(sub: Any, name: str, summary: str, description: str) -> Any:
+    """Add the sub-command ``name`` to ``sub`` (argparse's sub-parsers): ``summary`` is its line in
+    ``gazesel --help``, ``description`` (a module's ``DESCRIPTION``, any line breaks) its
+    ``gazesel NAME --help`` text, wrapped by argparse. Returns the new parser."""
+    return sub.add_parser(name, help=summary, description=" ".join(description.split()))

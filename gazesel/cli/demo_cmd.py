@@ -9,23 +9,25 @@ import sys
 import time
 from typing import Any
 
-from ._common import CommandError, format_table
+from ._common import CommandError, add_command, format_table
 
 SCENARIO_KEYS = "abcdef"
 _CI = "  95% interval"
 
 
+SUMMARY = "run the paper's six multi-human multi-robot experiments in simulation"
+"""``gazesel --help``: the command in one line."""
+
+DESCRIPTION = """\
+Run the paper's scenarios a-f (section IV-E) with a simulated camera and gazesel's real tracker,
+scoring, fleet transport, selection server and approach controller; compare the paper's method with
+gazesel's settings in the same run and print Table IX/X analogues beside the paper's numbers.
+"""
+"""``gazesel demo --help``: what the command does."""
+
+
 def register(sub: Any) -> None:
-    p = sub.add_parser(
-        "demo",
-        help="run the paper's six multi-human multi-robot experiments in simulation",
-        description=(
-            "Run the paper's scenarios a-f (section IV-E) with a simulated camera and gazesel's real "
-            "tracker, scoring, fleet transport, selection server and approach controller; compare the "
-            "paper's method with gazesel's settings in the same run and print Table IX/X analogues "
-            "beside the paper's numbers."
-        ),
-    )
+    p = add_command(sub, "demo", SUMMARY, DESCRIPTION)
     p.add_argument("--trials", type=int, default=5, metavar="N",
                    help="trials per scenario and method (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, metavar="S",

@@ -8,24 +8,25 @@ from pathlib import Path
 from typing import Any
 
 from .._validate import check_identity, check_int
-from ._common import CommandError
+from ._common import CommandError, add_command
+
+SUMMARY = "enrol a person into an identity gallery from photos of their face"
+"""``gazesel --help``: the command in one line."""
+
+DESCRIPTION = """\
+Embed the one face in each image (dlib HOG + ResNet) and add the embeddings to the identity gallery
+G under NAME, creating G if needed. A directory adds the images inside it (not recursively). Images
+that cannot be read, or that show no face or more than one face, are reported one line each and
+skipped; the others are still enrolled and the exit status is then 1. A face the gallery would
+already take for someone else is enrolled with a warning (one person under two names, or the wrong
+photo), and so is a gallery of more identities than a default server takes in one report (a robot
+reports only the people it tracks; the limit bounds those).
+"""
+"""``gazesel enroll --help``: what the command does."""
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser(
-        "enroll",
-        help="enrol a person into an identity gallery from photos of their face",
-        description=(
-            "Embed the one face in each image (dlib HOG + ResNet) and add the embeddings to "
-            "the identity gallery G under NAME, creating G if needed. A directory adds the "
-            "images inside it (not recursively). Images that cannot be read, or that show no "
-            "face or more than one face, are reported one line each and skipped; the others "
-            "are still enrolled and the exit status is then 1. A face the gallery would already "
-            "take for someone else is enrolled with a warning (one person under two names, or the "
-            "wrong photo), and so is a gallery of more identities than a default server takes in one "
-            "report (a robot reports only the people it tracks; the limit bounds those)."
-        ),
-    )
+    p = add_command(sub, "enroll", SUMMARY, DESCRIPTION)
     p.add_argument("--gallery", required=True, metavar="G", help="gallery file (.npz), created if missing")
     p.add_argument("name", metavar="NAME", help="the person's identity name")
     p.add_argument("images", nargs="+", metavar="IMAGE_OR_DIR", help="face images, or directories of them")

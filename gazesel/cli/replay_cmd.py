@@ -8,26 +8,29 @@ import struct
 import sys
 from typing import Any
 
-from ._common import CommandError, argument_error
+from ._common import CommandError, add_command, argument_error
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+SUMMARY = "recompute the selections of a recorded run (gazesel serve --record) and report differences"
+"""``gazesel --help``: the command in one line."""
+
+DESCRIPTION = """\
+Feed the accepted reports and liveliness changes of an MCAP recording, at their recorded times, to a
+fresh server with the recorded settings (or the ones given here) and compare its selections with the
+recorded ones. Exit status: 0 if identical, 1 if not, 2 if the file is not a readable recording (or
+an option is bad), 3 if parts of it were damaged and skipped (each is named on stderr; the rest was
+compared). A recording cut short (its server was killed) is compared up to the break, with a
+warning.
+"""
+"""``gazesel replay --help``: what the command does."""
 
 
 def register(sub: Any) -> None:
     from ..fleet.server import DECISIONS
 
-    p = sub.add_parser(
-        "replay",
-        help="recompute the selections of a recorded run (gazesel serve --record) and report differences",
-        description=(
-            "Feed the accepted reports and liveliness changes of an MCAP recording, at their "
-            "recorded times, to a fresh server with the recorded settings (or the ones given "
-            "here) and compare its selections with the recorded ones. Exit status: 0 if identical, 1 if "
-            "not, 2 if the file is not a readable recording (or an option is bad), 3 if parts of it "
-            "were damaged and skipped (each is named on stderr; the rest was compared). A recording "
-            "cut short (its server was killed) is compared up to the break, with a warning."
-        ),
-    )
+    p = add_command(sub, "replay", SUMMARY, DESCRIPTION)
     p.add_argument("recording", metavar="RUN.mcap", help="a recording of gazesel serve --record")
     p.add_argument("--decision", choices=DECISIONS, default=None, help="override the recorded decision")
     p.add_argument("--level", type=float, default=None, metavar="P", help="override the recorded belief level")

@@ -6,19 +6,21 @@ import argparse
 import json
 from typing import Any
 
-from ._common import CommandError, argument_error, format_number, format_table
+from ._common import CommandError, add_command, argument_error, format_number, format_table
+
+SUMMARY = "aggregate score reports (one per robot) and make the optimal selection"
+"""``gazesel --help``: the command in one line."""
+
+DESCRIPTION = """\
+Read one score report per robot, average the non-negative scores of each (robot, identity) pair as
+the paper's server does, and select robots by identities with the Hungarian algorithm and a
+threshold.
+"""
+"""``gazesel select --help``: what the command does."""
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser(
-        "select",
-        help="aggregate score reports (one per robot) and make the optimal selection",
-        description=(
-            "Read one score report per robot, average the non-negative scores of each "
-            "(robot, identity) pair as the paper's server does, and select robots by "
-            "identities with the Hungarian algorithm and a threshold."
-        ),
-    )
+    p = add_command(sub, "select", SUMMARY, DESCRIPTION)
     p.add_argument("reports", nargs="+", metavar="REPORT.json", help="score report files, one per robot")
     from ..assign import DEFAULT_THRESHOLD
 

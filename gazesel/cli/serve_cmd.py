@@ -11,7 +11,7 @@ import threading
 import time
 from typing import Any
 
-from ._common import CommandError, argument_error, format_number
+from ._common import CommandError, add_command, argument_error, format_number
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
@@ -49,19 +49,22 @@ def install_stop_handlers(stop: threading.Event) -> Any:
     return restore
 
 
+SUMMARY = "run the central selection server (Zenoh)"
+"""``gazesel --help``: the command in one line."""
+
+DESCRIPTION = """\
+Receive the robots' score reports over Zenoh, average them, select robots by identities (Hungarian
+algorithm with a threshold) and tell each robot who selected it. Prints each change of the selection
+and a counters summary at exit (SIGINT/SIGTERM).
+"""
+"""``gazesel serve --help``: what the command does."""
+
+
 def register(sub: Any) -> None:
     from ..fleet.server import DECISIONS, DEFAULT_MAX_IDENTITIES, DEFAULT_MAX_ROBOTS, DEFAULT_TTL
     from .method_options import add_method_arguments
 
-    p = sub.add_parser(
-        "serve",
-        help="run the central selection server (Zenoh)",
-        description=(
-            "Receive the robots' score reports over Zenoh, average them, select robots by "
-            "identities (Hungarian algorithm with a threshold) and tell each robot who selected it. "
-            "Prints each change of the selection and a counters summary at exit (SIGINT/SIGTERM)."
-        ),
-    )
+    p = add_command(sub, "serve", SUMMARY, DESCRIPTION)
     p.add_argument("--fleet", default="default", help="fleet id (default: %(default)s)")
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
                    help=f"Zenoh endpoint to listen on, repeatable (default: {DEFAULT_LISTEN})")

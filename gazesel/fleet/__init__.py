@@ -13,12 +13,10 @@ Modules (bottom to top):
   reports -> evidence and belief, or the paper's mean and threshold -> optimal selection, no I/O);
 - :mod:`~gazesel.fleet.nodes`: :class:`ServerNode` (with its :class:`ReportGate`: decoding and
   authentication) and :class:`RobotNode`, the two ends on a transport;
-- :mod:`~gazesel.fleet.reporter`: :class:`ScoreReporter`, what a robot reports of its tracks;
-- :mod:`~gazesel.fleet.robot_loop`: :class:`RobotLoop`, one robot's frame -> perception ->
-  report -> selection -> feedback loop;
 - :mod:`~gazesel.fleet.recording`: recording a server's run to MCAP and replaying it;
 - :mod:`~gazesel.fleet.report_files`: the JSON score-report files of ``gazesel select``.
 
+A robot's own step (its loop, its reporter) is :mod:`gazesel.robot`, one layer up.
 The wire format and the trust model are in ``docs/protocol.md``. Nothing here opens a
 network connection at import; msgpack and Zenoh are imported when first used.
 """
@@ -39,24 +37,17 @@ from .messages import (
     load_secret,
 )
 from .nodes import ReportGate, RobotNode, ServerNode
-from .reporter import ReportingConfig, ScoreReporter
-from .robot_loop import FleetPoseSource, RobotLoop, RobotStep, load_fleet_poses
 from .server import Counters, SelectionServer, ServerConfig
 
 __all__ = [
     "Assignment",
     "BeliefTable",
     "Counters",
-    "FleetPoseSource",
     "MessageError",
     "ReportGate",
-    "ReportingConfig",
-    "RobotLoop",
     "RobotNode",
-    "RobotStep",
     "ScoreAggregator",
     "ScoreReport",
-    "ScoreReporter",
     "SelectionServer",
     "SelectionUpdate",
     "ServerConfig",
@@ -66,6 +57,5 @@ __all__ = [
     "encode_report",
     "encode_selection",
     "gaze_evidence",
-    "load_fleet_poses",
     "load_secret",
 ]

@@ -1,6 +1,6 @@
 """REP-155 (ROS4HRI) topics from a robot's perception, and its face and gaze frames on ``/tf``.
 
-:class:`Rep155Publisher` turns each :class:`~gazesel.fleet.robot_loop.RobotStep` (its
+:class:`Rep155Publisher` turns each :class:`~gazesel.robot.loop.RobotStep` (its
 :class:`~gazesel.vision.pipeline.PerceptionFrame`) into, under the robot's namespace
 ``<ns>`` (``/`` + :func:`~gazesel.ros2.names.ros_id` of the robot id by default; ``/`` puts a
 single robot at the root, where ROS4HRI tools look):
@@ -155,7 +155,7 @@ class Rep155Publisher:
 
     # -- one step --------------------------------------------------------------------------------
     def publish(self, step: Any) -> None:
-        """Publish what one :class:`~gazesel.fleet.robot_loop.RobotStep` saw.
+        """Publish what one :class:`~gazesel.robot.loop.RobotStep` saw.
 
         Usable as ``RobotLoop.run(on_step=...)``."""
         from . import msgs

@@ -3,11 +3,11 @@
 * :mod:`gazesel.sim.world` — :class:`Person`, :class:`GazeChange` (a person's gaze over
   time), :class:`Scenario`, :func:`paper_scenarios`, :func:`visible`;
 * :mod:`gazesel.sim.sensor` — the camera's sensor model and its noise presets
-  (:data:`PAPER`, :data:`MEASURED`);
+  (:data:`PAPER_NOISE`, :data:`MEASURED_NOISE`);
 * :mod:`gazesel.sim.perception` — :class:`SensorPerception`: the sensor model's
   observations as a robot's perception (the seam where a real robot has its camera);
 * :mod:`gazesel.sim.run` — :func:`run` one experiment: every robot is the real
-  :class:`~gazesel.fleet.robot_loop.RobotLoop` composed by a :class:`gazesel.methods.Method`
+  :class:`~gazesel.robot.loop.RobotLoop` composed by a :class:`gazesel.methods.Method`
   (default :data:`gazesel.methods.GAZESEL`), with a real fleet transport and selection server;
   :func:`count_flicker` and :func:`switch_latency` measure a selection over time;
 * :mod:`gazesel.sim.streams` — where a trial's noise comes from (its seed and scenario,
@@ -21,13 +21,13 @@ from __future__ import annotations
 
 from .perception import SensorPerception
 from .run import Outcome, Trace, count_flicker, run, switch_latency
-from .sensor import MEASURED, NOISE_PRESETS, PAPER, NoiseModel, Observation, SensorModel, get_noise
+from .sensor import MEASURED_NOISE, NOISE_PRESETS, PAPER_NOISE, NoiseModel, Observation, SensorModel, get_noise
 from .world import GazeChange, Person, Scenario, paper_scenarios, visible
 
 __all__ = [
-    "MEASURED",
+    "MEASURED_NOISE",
     "NOISE_PRESETS",
-    "PAPER",
+    "PAPER_NOISE",
     "NoiseModel",
     "Observation",
     "SensorModel",

@@ -7,7 +7,7 @@ votes and head poses (detection, landmarks, head pose, embeddings); here the sen
 :class:`~gazesel.sim.sensor.Observation` per frame. What follows is the robot's own code, the
 same as on a real robot: ego-motion (:func:`~gazesel.tracking.egomotion.turn_boxes` with the
 sensor's pinhole camera), the :class:`~gazesel.tracking.FaceTracker` with its smoothing, and
-the :class:`~gazesel.vision.pipeline.PerceptionFrame` that :class:`~gazesel.fleet.robot_loop.RobotLoop`
+the :class:`~gazesel.vision.pipeline.PerceptionFrame` that :class:`~gazesel.robot.loop.RobotLoop`
 reports from.
 """
 
@@ -52,15 +52,13 @@ class SensorPerception:
         """The identities the tracker can assign, in score-column order."""
         return self.tracker.identities
 
-    def process(self, observation: Observation, *, robot_pose: Any = None, fleet_poses: Any = None,
-                robots: Sequence[Hashable] | None = None, timestamp: float | None = None) -> PerceptionFrame:
+    def process(self, observation: Observation, *, robot_pose: Any = None,
+                timestamp: float | None = None) -> PerceptionFrame:
         """Track one frame's observations; see :meth:`gazesel.vision.pipeline.Perception.process`."""
         if not isinstance(observation, Observation):
             raise TypeError(f"observation: expected a gazesel.sim.sensor.Observation, got {type(observation).__name__}")
         own = None if robot_pose is None else check_pose(robot_pose, "robot_pose").reshape(3)
-        fleet = None
         if own is not None:
-            fleet = own[None, :] if fleet_poses is None else check_pose(fleet_poses, "fleet_poses").reshape(-1, 3)
             self.tracker.follow_turn(float(own[2]), focal=self.sensor.focal, centre=self.sensor.width / 2.0)
         obs = observation
         world = None
@@ -77,14 +75,10 @@ class SensorPerception:
             faces.append(TrackedFace(track=t.id, identity=t.identity, confidence=conf, confirmed=t.confirmed, box=t.box,
                                      dx=float(obs.dx[d]), dy=float(obs.dy[d]), theta=t.theta,
                                      world_pose=t.pose if own is not None else None))
-        labels: tuple[Hashable, ...] = ()
-        if fleet is not None:
-            labels = tuple(range(fleet.shape[0])) if robots is None else tuple(robots)
         frame = self._frame
         self._frame += 1
-        return PerceptionFrame(frame=frame, faces=tuple(faces), update=update, robots=labels,
-                               identities=self.identities, full_detection=True, embedded=0,
-                               timings={}, fleet_poses=fleet)
+        return PerceptionFrame(frame=frame, faces=tuple(faces), update=update, robots=(),
+                               identities=self.identities, full_detection=True, embedded=0, timings={})
 
     def __repr__(self) -> str:
         return f"SensorPerception(identities={len(self.identities)}, tracker={self.tracker.config!r})"

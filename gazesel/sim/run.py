@@ -1,13 +1,13 @@
 """One simulated experiment: only the camera is simulated, everything else is gazesel's.
 
-Every simulated robot is the :class:`~gazesel.fleet.robot_loop.RobotLoop` that ``gazesel
+Every simulated robot is the :class:`~gazesel.robot.loop.RobotLoop` that ``gazesel
 robot`` runs, composed by the same :class:`~gazesel.methods.Method`, with one seam: its
 perception is a :class:`~gazesel.sim.perception.SensorPerception`, which takes the sensor
 model's observations (face boxes, identity votes, head poses with the noise of
 :class:`~gazesel.sim.sensor.NoiseModel`) where a real robot's
 :class:`~gazesel.vision.pipeline.Perception` takes camera frames. After that seam it is one
 code path: ego-motion, the tracker and its smoothing, the
-:class:`~gazesel.fleet.reporter.ScoreReporter`, a real :class:`~gazesel.fleet.nodes.RobotNode`
+:class:`~gazesel.robot.reporter.ScoreReporter`, a real :class:`~gazesel.fleet.nodes.RobotNode`
 on a real transport (in-process, or Zenoh on 127.0.0.1), the selection feedback and the
 :class:`~gazesel.hw.approach.ApproachController` driving a :class:`~gazesel.hw.twin.SimRobot`.
 A real :class:`~gazesel.fleet.server.SelectionServer` behind a
@@ -435,7 +435,7 @@ def run(
     ``on_frame(info)`` is called after every frame with a dict of the frame's ``t``, the
     ``server``, the ``trackers``, the ``robots`` (``SimRobot``), the ``selection``, the
     controllers' ``commands``, the robots' ``poses``, the true ``faces``, each robot's sensor
-    ``observations`` and its :class:`~gazesel.fleet.robot_loop.RobotStep` (``steps``), for
+    ``observations`` and its :class:`~gazesel.robot.loop.RobotStep` (``steps``), for
     studies and debugging; it must not change them.
     """
     from ..hw.approach import ApproachState

@@ -6,7 +6,7 @@ is gazesel's real code. Per robot and frame, :meth:`SensorModel.observe` returns
 ``(dx, dy)`` in the robot frame (m), its gaze offset ``theta`` (rad, as in Fig. 7) and the
 identity classifier's vote; plus false positives, and missing faces that were missed.
 
-Noise model (a :class:`NoiseModel` holds every number; :data:`PAPER` and :data:`MEASURED`
+Noise model (a :class:`NoiseModel` holds every number; :data:`PAPER_NOISE` and :data:`MEASURED_NOISE`
 are the presets):
 
 * **Position.** The face-location error lies along the camera ray (depth, the larger part
@@ -52,8 +52,8 @@ from .streams import as_seed_sequence, child
 
 __all__ = [
     "NoiseModel",
-    "PAPER",
-    "MEASURED",
+    "PAPER_NOISE",
+    "MEASURED_NOISE",
     "NOISE_PRESETS",
     "get_noise",
     "Observation",
@@ -143,7 +143,7 @@ class NoiseModel:
         return replace(self, **changes)
 
 
-PAPER = NoiseModel(
+PAPER_NOISE = NoiseModel(
     name="paper",
     location_error=0.1768,
     angle_error=math.radians(12.0),
@@ -156,7 +156,7 @@ calibrated with :func:`calibrate_vote_accuracy` (seed 0) to give 83% frame succe
 per-robot, per-component streams of :class:`SensorModel`, :func:`identity_frame_success`
 gives 83.7 % over seeds 0-7 (standard error 0.5 %; seed 0 alone 81.3 %)."""
 
-MEASURED = NoiseModel(
+MEASURED_NOISE = NoiseModel(
     name="measured",
     location_error=0.10,
     angle_error=math.radians(3.9),
@@ -176,7 +176,7 @@ identity vote is the measured number and ``identity_success`` (92% of frames wit
 identities right through the tracker) follows from it with :func:`identity_frame_success`;
 the location error is still a documented placeholder."""
 
-NOISE_PRESETS = {"paper": PAPER, "measured": MEASURED}
+NOISE_PRESETS = {"paper": PAPER_NOISE, "measured": MEASURED_NOISE}
 """The noise presets by name (what :func:`get_noise` accepts)."""
 
 

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from gazesel.fleet import ServerConfig
 from gazesel.fleet.nodes import RobotNode, ServerNode
-from gazesel.fleet.robot_loop import FleetPoses, PerceptionSource, ReportingNode, RobotLoop, RobotStep
+from gazesel.robot import FleetPoses, PerceptionSource, ReportingNode, RobotLoop, RobotStep
 from gazesel.fleet.transport import InProcessBus
 from gazesel.hw.feedback import Speaker
 from gazesel.hw.twin import SimRobot

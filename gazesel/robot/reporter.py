@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import Range, check_ranges, ranged
-from .belief import DEFAULT_GAZE_STD
+from ..fleet.belief import DEFAULT_GAZE_STD
 
 __all__ = ["ReportingConfig", "ReportFrame", "ScoreReporter", "identity_confidence", "VOTE_ACCURACY",
            "MAX_IDENTITY_CONFIDENCE"]
