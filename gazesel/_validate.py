@@ -14,6 +14,7 @@ import numbers
 import operator
 import re
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,6 +42,9 @@ __all__ = [
     "check_fraction",
     "check_points",
     "check_int",
+    "check_uint64",
+    "MAX_UINT64",
+    "check_reals",
     "check_count",
     "show_value",
     "Range",
@@ -140,6 +144,34 @@ def check_int(value: Any, name: str, low: int | None = None, high: int | None = 
     if (low is not None and v < low) or (high is not None and v > high):
         raise ValueError(f"{name}: expected {what}, got {value!r}")
     return v
+
+
+MAX_UINT64 = (1 << 64) - 1
+"""The largest unsigned 64-bit integer (a frame's ``seq`` and ``epoch``)."""
+
+
+def check_uint64(value: Any, name: str) -> int:
+    """An integer in ``[0, 2**64)`` (``int`` or a numpy integer) as ``int``: a wire counter.
+
+    Anything that is not an integer (a bool, a float, a string) raises ``TypeError``; an
+    integer out of range ``ValueError``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name}: expected an integer in [0, 2**64), got {type(value).__name__}")
+    v = int(value)
+    if not 0 <= v <= MAX_UINT64:
+        raise ValueError(f"{name}: expected an integer in [0, 2**64), got {v}")
+    return v
+
+
+def check_reals(value: Any, n: int, name: str, expected: str) -> tuple[float, ...]:
+    """A sequence (or 1-d array) of ``n`` finite real numbers as a tuple of floats.
+
+    ``expected`` words the message of a value of another kind or length, e.g. ``"(x, y) in
+    metres"``: ``"<name>: expected <expected>, got <value>"`` (``ValueError``); each item is
+    :func:`check_real`'s, named ``<name>[i]``."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)) or len(value) != n:
+        raise ValueError(f"{name}: expected {expected}, got {value!r}"[:200])
+    return tuple(check_real(v, f"{name}[{i}]") for i, v in enumerate(value))
 
 
 def check_count(value: Any, name: str) -> int:

@@ -1,6 +1,7 @@
-"""Fleet messages: score reports (robot -> server) and selection updates (server -> robots).
+"""Fleet messages: score reports (robot -> server), selection updates (server -> robots) and
+robots' world poses (a robot or a motion-capture bridge -> the robots).
 
-Both travel as msgpack *frames* with a schema version and an optional HMAC-SHA256 tag;
+All three travel as msgpack *frames* with a schema version and an optional HMAC-SHA256 tag;
 ``docs/protocol.md`` is the normative description of the wire format, so that other stacks
 can speak it. Decoding checks, in this order: the size cap (an oversized frame is dropped
 unread), the frame (msgpack, version, kind), the tag when a secret is configured, and then
@@ -27,14 +28,19 @@ from numpy.typing import NDArray
 
 from .._validate import (
     MIN_SECRET_BYTES,
+    check_count,
     check_identity,
+    check_real,
+    check_reals,
     check_robot_id,
     check_secret,
+    check_uint64,
     first_duplicate,
     identities_ok,
     robot_ids_ok,
     show_value,
 )
+from ..hw.pose import bounded_pose
 from ..scoring import MAX_SCORE
 
 __all__ = [
@@ -55,6 +61,10 @@ __all__ = [
     "ReportDecoder",
     "encode_selection",
     "decode_selection",
+    "PoseMessage",
+    "MAX_POSE_BYTES",
+    "encode_pose",
+    "decode_pose",
     "load_secret",
     "MIN_SECRET_BYTES",
 ]
@@ -74,12 +84,14 @@ DEFAULT_MAX_BYTES = 1 << 20
 DECODE_REASONS = ("oversized", "malformed", "version", "unauthenticated")
 """The ``reason`` of a :class:`MessageError`."""
 
-KINDS = ("report", "selection")
+KINDS = ("report", "selection", "pose")
 
-_VERSIONS = {"report": (1, 2), "selection": (1,)}
-"""The schema versions each kind of frame may carry (a selection has only version 1)."""
+_VERSIONS = {"report": (1, 2), "selection": (1,), "pose": (1,)}
+"""The schema versions each kind of frame may carry (a selection and a pose have only version 1)."""
 
-_U64 = (1 << 64) - 1
+MAX_POSE_BYTES = 4096
+"""Default size cap of one pose frame, in bytes (a pose frame takes under 200)."""
+
 
 
 class MessageError(ValueError):
@@ -116,24 +128,6 @@ class Unauthenticated(MessageError):
 
 check_name = check_robot_id
 """A fleet or robot id (:data:`gazesel._validate.ROBOT_ID_RULE`): the one rule, re-exported."""
-
-
-def _check_uint(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name}: expected an integer in [0, 2**64), got {type(value).__name__}")
-    v = int(value)
-    if not 0 <= v <= _U64:
-        raise ValueError(f"{name}: expected an integer in [0, 2**64), got {v}")
-    return v
-
-
-def _check_real(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name}: expected a real number, got {type(value).__name__}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name}: expected a finite number, got {v}")
-    return v
 
 
 def _names_ok(values: tuple[Any, ...], ids: bool) -> bool:
@@ -205,7 +199,7 @@ class ScoreReport:
     standard deviation (rad, in (0, pi]) of the gaze angle behind ``scores[i, j]`` (any value
     in that range where the score is negative), and ``identity_confidence[j]`` the probability
     (in [0, 1]) that the track named ``identities[j]`` is that person
-    (:class:`gazesel.fleet.reporter.ReportingConfig`); the belief server weighs each
+    (:class:`gazesel.robot.reporter.ReportingConfig`); the belief server weighs each
     observation by them (:mod:`gazesel.fleet.belief`).
     The constructor validates everything and keeps read-only copies of the arrays.
     """
@@ -227,9 +221,9 @@ class ScoreReport:
         s = object.__setattr__
         s(self, "fleet", check_name(self.fleet, "fleet"))
         s(self, "robot", check_name(self.robot, "robot"))
-        s(self, "seq", _check_uint(self.seq, "seq"))
-        s(self, "epoch", _check_uint(self.epoch, "epoch"))
-        s(self, "stamp", _check_real(self.stamp, "stamp"))
+        s(self, "seq", check_uint64(self.seq, "seq"))
+        s(self, "epoch", check_uint64(self.epoch, "epoch"))
+        s(self, "stamp", check_real(self.stamp, "stamp"))
         s(self, "robots", _check_names(self.robots, "robots", ids=True))
         s(self, "identities", _check_names(self.identities, "identities", ids=False))
         s(self, "scores", _check_score_matrix(self.scores, (len(self.robots), len(self.identities)), "scores"))
@@ -348,16 +342,11 @@ def _check_uncertainty(std: Any, conf: Any, shape: tuple[int, ...]
 def _check_pose(value: Any) -> tuple[float, float, float] | None:
     if value is None:
         return None
-    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)) or len(value) != 3:
-        raise ValueError(f"pose: expected (x, y, yaw) in metres and radians or None, got {value!r}"[:200])
-    x, y, yaw = (_check_real(v, f"pose[{i}]") for i, v in enumerate(value))
-    return x, y, yaw
+    return cast(tuple[float, float, float], check_reals(value, 3, "pose", "(x, y, yaw) in metres and radians or None"))
 
 
 def _check_xy(value: Any, name: str) -> tuple[float, float]:
-    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)) or len(value) != 2:
-        raise ValueError(f"{name}: expected a world position (x, y) in metres, got {value!r}"[:200])
-    return (_check_real(value[0], f"{name}[0]"), _check_real(value[1], f"{name}[1]"))
+    return cast(tuple[float, float], check_reals(value, 2, name, "a world position (x, y) in metres"))
 
 
 def _check_positions(value: Any, identities: tuple[str, ...]) -> Mapping[str, tuple[float, float]] | None:
@@ -396,7 +385,7 @@ class Assignment:
                              f"got identity={self.identity!r}, score={self.score!r}")
         if self.identity is not None:
             check_identity(self.identity, "identity")
-            sc = _check_real(self.score, "score")
+            sc = check_real(self.score, "score")
             if not 0.0 <= sc <= MAX_SCORE:
                 raise ValueError(f"score: expected a number in [0, {MAX_SCORE:g}], got {sc:g}")
             object.__setattr__(self, "score", sc)
@@ -431,9 +420,9 @@ class SelectionUpdate:
     def __post_init__(self) -> None:
         s = object.__setattr__
         s(self, "fleet", check_name(self.fleet, "fleet"))
-        s(self, "seq", _check_uint(self.seq, "seq"))
-        s(self, "epoch", _check_uint(self.epoch, "epoch"))
-        s(self, "stamp", _check_real(self.stamp, "stamp"))
+        s(self, "seq", check_uint64(self.seq, "seq"))
+        s(self, "epoch", check_uint64(self.epoch, "epoch"))
+        s(self, "stamp", check_real(self.stamp, "stamp"))
         entries = tuple(self.entries)
         for i, e in enumerate(entries):
             if not isinstance(e, Assignment):
@@ -450,7 +439,7 @@ class SelectionUpdate:
             ack = self.ack
             if isinstance(ack, (str, bytes)) or not isinstance(ack, Sequence) or len(ack) != 2:
                 raise ValueError(f"ack: expected (report epoch, report seq), got {ack!r}"[:200])
-            s(self, "ack", (_check_uint(ack[0], "ack epoch"), _check_uint(ack[1], "ack seq")))
+            s(self, "ack", (check_uint64(ack[0], "ack epoch"), check_uint64(ack[1], "ack seq")))
 
     def _by_robot(self) -> dict[str, Assignment]:
         """``robot -> entry`` (the first entry of each robot), built once per update: a server
@@ -482,7 +471,7 @@ class SelectionUpdate:
             return SelectionUpdate(self.fleet, self.seq, self.stamp, (Assignment(robot, None, None),), (), self.epoch,
                                    ack)
         if ack is not None:
-            ack = (_check_uint(ack[0], "ack epoch"), _check_uint(ack[1], "ack seq"))
+            ack = (check_uint64(ack[0], "ack epoch"), check_uint64(ack[1], "ack seq"))
         # the values of this (valid) update: no need to check them again
         return _trusted(SelectionUpdate, fleet=self.fleet, seq=self.seq, stamp=self.stamp, entries=(e,), alive=(),
                         epoch=self.epoch, ack=ack)
@@ -526,6 +515,42 @@ class SelectionUpdate:
                        None if ack is None else tuple(ack))
         except KeyError as exc:
             raise ValueError(f"selection: missing key {exc.args[0]!r}") from None
+
+
+@dataclass(frozen=True)
+class PoseMessage:
+    """One robot's world pose for the fleet, numbered like its reports.
+
+    ``pose`` is ``(x, y, yaw)`` in metres and radians (REP-103 world frame): three finite
+    numbers with ``|x|`` and ``|y|`` at most :data:`~gazesel.hw.pose.MAX_POSE_COORDINATE`
+    (:func:`~gazesel.hw.pose.bounded_pose`). ``epoch`` (drawn when the publisher starts) and
+    ``seq`` (+1 per pose within an epoch) let a receiver refuse a replayed pose by the rule it
+    refuses a replayed report with (``docs/protocol.md``); ``stamp`` is the publisher's clock
+    when the pose was measured, in seconds. ``robot`` is the robot whose pose it is (a
+    motion-capture bridge publishes for many). The constructor validates everything.
+    """
+
+    fleet: str
+    robot: str
+    seq: int
+    stamp: float
+    pose: tuple[float, float, float]
+    epoch: int = 0
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "fleet", check_name(self.fleet, "fleet"))
+        s(self, "robot", check_name(self.robot, "robot"))
+        s(self, "seq", check_uint64(self.seq, "seq"))
+        s(self, "epoch", check_uint64(self.epoch, "epoch"))
+        s(self, "stamp", check_real(self.stamp, "stamp"))
+        p = bounded_pose(check_reals(self.pose, 3, "pose", "(x, y, yaw) in metres and radians"), "pose")
+        s(self, "pose", (p.x, p.y, p.yaw))
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-able dict (the body's fields)."""
+        return {"fleet": self.fleet, "robot": self.robot, "epoch": self.epoch, "seq": self.seq, "stamp": self.stamp,
+                "pose": list(self.pose)}
 
 
 _ENTRY_KEYS = {"robot", "identity", "score", "position"}
@@ -574,8 +599,8 @@ def _frame(kind: str, body: dict[str, Any], secret: bytes | None) -> bytes:
 def _open_frame(data: Any, kind: str, secret: bytes | None, max_bytes: int) -> dict[str, Any]:
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise TypeError(f"data: expected bytes, got {type(data).__name__}")
-    if isinstance(max_bytes, bool) or not isinstance(max_bytes, int) or max_bytes <= 0:
-        raise ValueError(f"max_bytes: expected a positive integer, got {max_bytes!r}")
+    if type(max_bytes) is not int or max_bytes <= 0:  # the common case without a call
+        max_bytes = check_count(max_bytes, "max_bytes")
     if len(data) > max_bytes:
         raise OversizedMessage(f"{kind} frame of {len(data)} bytes is over the size cap of {max_bytes} bytes")
     key = check_secret(secret)
@@ -744,12 +769,8 @@ class ReportDecoder:
     def __init__(self, secret: bytes | None = None, max_bytes: int = DEFAULT_MAX_BYTES, *,
                  max_robots: int = 4096) -> None:
         self._secret = check_secret(secret)
-        if isinstance(max_bytes, bool) or not isinstance(max_bytes, int) or max_bytes <= 0:
-            raise ValueError(f"max_bytes: expected a positive integer, got {max_bytes!r}")
-        if isinstance(max_robots, bool) or not isinstance(max_robots, int) or max_robots < 1:
-            raise ValueError(f"max_robots: expected a positive integer, got {max_robots!r}")
-        self.max_bytes = max_bytes
-        self.max_robots = max_robots
+        self.max_bytes = check_count(max_bytes, "max_bytes")
+        self.max_robots = check_count(max_robots, "max_robots")
         self._names: dict[str, tuple[list[Any], tuple[str, ...], list[Any], tuple[str, ...]]] = {}
 
     def decode(self, data: Any) -> ScoreReport:
@@ -787,9 +808,9 @@ def _decode_report(body: dict[str, Any], cache: dict[str, Any] | None, max_robot
         # the checks of ScoreReport.__post_init__, in its order
         fleet = check_name(body["fleet"], "fleet")
         robot = check_name(body["robot"], "robot")
-        seq = _check_uint(body["seq"], "seq")
-        epoch = _check_uint(body["epoch"], "epoch")
-        stamp = _check_real(body["stamp"], "stamp")
+        seq = check_uint64(body["seq"], "seq")
+        epoch = check_uint64(body["epoch"], "epoch")
+        stamp = check_real(body["stamp"], "stamp")
         known = None if cache is None else cache.get(robot)
         if known is not None and known[0] == robots:
             robots_t = known[1]
@@ -871,6 +892,32 @@ def decode_selection(data: Any, secret: bytes | None = None, max_bytes: int = DE
                                None if ack is None else tuple(ack))
     except (TypeError, ValueError) as exc:
         raise MessageError(f"selection body: {exc}") from None
+
+
+def encode_pose(message: PoseMessage, secret: bytes | None = None) -> bytes:
+    """A pose frame; with a ``secret`` it carries an HMAC-SHA256 tag over its body (the one
+    signing scheme of every frame, ``docs/protocol.md``)."""
+    if not isinstance(message, PoseMessage):
+        raise TypeError(f"message: expected a PoseMessage, got {type(message).__name__}")
+    return _frame("pose", message.to_dict(), secret)
+
+
+_POSE_KEYS = frozenset({"fleet", "robot", "epoch", "seq", "stamp", "pose"})
+
+
+def decode_pose(data: Any, secret: bytes | None = None, max_bytes: int = MAX_POSE_BYTES) -> PoseMessage:
+    """Validate and decode a pose frame; :class:`MessageError` (with a ``reason``) if it is bad.
+
+    The order of the checks is a report's: size (``max_bytes``, default
+    :data:`MAX_POSE_BYTES`), frame, tag (with a ``secret``), then every field."""
+    body = _open_frame(data, "pose", secret, max_bytes)
+    if set(body) != _POSE_KEYS:
+        missing, extra = sorted(map(str, _POSE_KEYS - set(body))), sorted(map(str, set(body) - _POSE_KEYS))
+        raise MessageError(f"pose body: missing key(s) {missing}, unknown key(s) {extra}")
+    try:
+        return PoseMessage(body["fleet"], body["robot"], body["seq"], body["stamp"], body["pose"], body["epoch"])
+    except (TypeError, ValueError) as exc:
+        raise MessageError(f"pose body: {exc}") from None
 
 
 def load_secret(path: str | os.PathLike[str]) -> bytes:

@@ -20,23 +20,28 @@ from typing import Any, Self
 
 import numpy as np
 
-from .._validate import check_count, check_number, check_secret, robot_ids_ok
+from .._validate import check_count, check_number, check_robot_id, check_secret, robot_ids_ok
+from ..geometry import Pose2D
+from ..hw.pose import PoseSource, PoseUnavailableError, StalePoseError, StampedPose
 from .messages import (
     DEFAULT_MAX_BYTES,
     Assignment,
     MessageError,
+    PoseMessage,
     ReportDecoder,
     ScoreReport,
     SelectionUpdate,
     check_name,
+    decode_pose,
     decode_selection,
+    encode_pose,
     encode_report,
     encode_selection,
 )
 from .server import MAX_SEQ_JUMP, REJECT_REASONS, RESYNC_AFTER, SelectionServer, new_epoch
+from .transport.base import Event, pose_key
 
-__all__ = ["ReportGate", "ServerNode", "RobotNode"]
-
+__all__ = ["ReportGate", "ServerNode", "RobotNode", "PosePublisher", "NetworkPoseSource", "replay_verdict"]
 
 
 def _acked(upd: SelectionUpdate) -> int:
@@ -52,6 +57,34 @@ def _pose3(pose: Any) -> tuple[float, float, float]:
     if v.shape != (3,):
         raise ValueError(f"pose: expected (x, y, yaw), got {v.size} numbers")
     return float(v[0]), float(v[1]), float(v[2])
+
+
+def replay_verdict(last: tuple[int, int, float, float] | None, epoch: int, seq: int, stamp: float,
+                   now: float) -> str | None:
+    """Whether a numbered frame may follow the last one taken of its sender: ``None`` (take
+    it), ``"duplicate"`` or ``"out_of_order"`` (a replay, or a forged or late frame).
+
+    ``last`` is ``(epoch, seq, stamp, taken at)`` of the sender's last frame taken (``None``:
+    none yet), ``now`` the receiver's clock. The rule of reports (``docs/protocol.md``, the
+    server): within an epoch ``seq`` must rise, by at most
+    :data:`~gazesel.fleet.server.MAX_SEQ_JUMP`; a lower ``seq`` is taken only when nothing was
+    taken for :data:`~gazesel.fleet.server.RESYNC_AFTER` s and its ``stamp`` is newer (the
+    sender's own numbering after a forged ``seq`` took its place); another epoch must not be
+    older by its ``stamp`` (a late frame of an earlier run)."""
+    if last is None:
+        return None
+    l_epoch, l_seq, l_stamp, at = last
+    if epoch == l_epoch:
+        if seq == l_seq:
+            return "duplicate"
+        if seq > l_seq + MAX_SEQ_JUMP:
+            return "out_of_order"
+        if seq < l_seq and not (now - at >= RESYNC_AFTER and stamp > l_stamp):
+            return "out_of_order"
+    elif stamp < l_stamp:
+        return "out_of_order"
+    return None
+
 
 class _OnEndpoint:
     """A node on one transport endpoint: ``open``/``close`` (idempotent) and ``with`` open it."""
@@ -411,3 +444,153 @@ class RobotNode(_OnEndpoint):
         if seq < upd.seq <= seq + MAX_SEQ_JUMP:
             return True
         return upd.seq < seq and now - self._last_time >= self.resync_after
+
+
+class PosePublisher(_OnEndpoint):
+    """Publishes one robot's world pose on ``gazesel/<fleet>/pose/<robot>``: numbered, stamped and,
+    with the fleet ``secret``, signed (:class:`~gazesel.fleet.messages.PoseMessage`).
+
+    ``endpoint`` is a pose endpoint (``transport.poses(fleet, ())`` sends only); the fleet is
+    the endpoint's. ``clock`` stamps a pose published without a stamp (default ``time.time``);
+    ``epoch`` as a :class:`RobotNode`'s (default: a random one). A motion-capture bridge makes
+    one publisher per robot on one endpoint (each with its own numbering).
+    """
+
+    def __init__(self, robot: str, endpoint: Any, *, secret: bytes | None = None,
+                 clock: Callable[[], float] = time.time, epoch: int | None = None) -> None:
+        self.robot = check_name(robot, "robot")
+        self.endpoint = endpoint
+        self.fleet = check_name(endpoint.fleet, "endpoint.fleet")
+        self.key = pose_key(self.fleet, self.robot)
+        self._secret = check_secret(secret)
+        self._clock = clock
+        self.epoch = new_epoch() if epoch is None else int(epoch)
+        self.seq = 0
+
+    def publish(self, pose: Any, stamp: float | None = None) -> PoseMessage:
+        """Publish ``pose`` ``(x, y, yaw)`` (m, m, rad; or a :class:`~gazesel.geometry.Pose2D`)
+        measured at ``stamp`` (s, this publisher's clock when not given); returns the message.
+        Bad input raises ``ValueError`` naming it (nothing is sent); an endpoint that is not
+        open raises :class:`~gazesel.fleet.transport.NotConnected` (a ``ConnectionError``)."""
+        xyz = (pose.x, pose.y, pose.yaw) if isinstance(pose, Pose2D) else _pose3(pose)
+        msg = PoseMessage(self.fleet, self.robot, self.seq + 1, float(self._clock()) if stamp is None else stamp,
+                          xyz, self.epoch)
+        self.endpoint.send_pose(self.robot, encode_pose(msg, self._secret))
+        self.seq += 1
+        return msg
+
+
+class NetworkPoseSource(PoseSource):
+    """The robots' world poses as received on a pose endpoint: a
+    :class:`~gazesel.hw.pose.PoseSource` of the poses on ``gazesel/<fleet>/pose/<robot>``.
+
+    ``endpoint`` is a pose endpoint (``transport.poses(fleet)`` for every robot,
+    ``transport.poses(fleet, robots)`` for some); :meth:`open` opens it and takes its events
+    as they arrive (in the transport's thread). A frame is taken when it decodes
+    (:func:`~gazesel.fleet.messages.decode_pose`: size, frame, with ``secret`` the tag, then
+    the fields, the pose within :func:`~gazesel.hw.pose.bounded_pose`), is of the endpoint's
+    fleet and of the robot of the key it came on, and follows that robot's last pose taken by
+    :func:`replay_verdict` (a replayed pose is refused); at most ``max_robots`` robots are
+    held. Everything refused is counted in :attr:`rejected` (the last reason in
+    :attr:`last_error`) and never stored.
+
+    Ages are this side's ``clock`` (monotonic) since a pose arrived, so the clocks of
+    different machines need not agree: :meth:`get` raises
+    :class:`~gazesel.hw.pose.StalePoseError` for a pose older than ``max_age`` seconds
+    (default 0.5 s; the paper's loop runs above 6 Hz) and
+    :class:`~gazesel.hw.pose.PoseUnavailableError` for a robot never heard.
+    """
+
+    def __init__(self, endpoint: Any, *, max_age: float = 0.5, secret: bytes | None = None,
+                 clock: Callable[[], float] = time.monotonic, max_robots: int = 1024) -> None:
+        self.endpoint = endpoint
+        self.fleet = check_name(endpoint.fleet, "endpoint.fleet")
+        self._secret = check_secret(secret)
+        self.max_robots = check_count(max_robots, "max_robots")
+        self.max_age = check_number(max_age, "max_age", allow_inf=True, unit="seconds")
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._latest: dict[str, tuple[Pose2D, float, float]] = {}  # robot -> (pose, stamp, arrived)
+        self._order: dict[str, tuple[int, int, float, float]] = {}  # robot -> (epoch, seq, stamp, taken at)
+        self.rejected = 0
+        self.last_error: str | None = None
+
+    @property
+    def robots(self) -> tuple[str, ...] | None:
+        """The robots received (the endpoint's; ``None``: every robot of the fleet)."""
+        robots: tuple[str, ...] | None = self.endpoint.robots
+        return robots
+
+    @property
+    def is_open(self) -> bool:
+        """True while the endpoint is open."""
+        return bool(self.endpoint.is_open)
+
+    def open(self) -> None:
+        """Open the endpoint and take its pose events as they arrive; idempotent."""
+        self.endpoint.handler = self._on_event
+        self.endpoint.open()
+
+    def close(self) -> None:
+        """Close the endpoint; idempotent."""
+        self.endpoint.close()
+
+    def _on_event(self, ev: Event) -> None:
+        """The endpoint's handler (the transport's thread): never raises; what it refuses it counts."""
+        try:
+            if ev.kind == "oversized":
+                raise MessageError(f"pose frame of {ev.size} bytes is over the size cap of "
+                                   f"{self.endpoint.max_bytes} bytes", "oversized")
+            if ev.kind != "pose":
+                raise ValueError(f"expected a pose event, got {ev.kind!r}")
+            self._take(ev.robot, ev.payload)
+        except ValueError as exc:
+            with self._lock:
+                self.rejected += 1
+                self.last_error = f"gazesel/{self.fleet}/pose/{ev.robot}: {exc}"[:300]
+
+    def _take(self, robot: str, frame: bytes) -> None:
+        if not robot_ids_ok((robot,)):
+            check_robot_id(robot, "robot")  # raises, naming the rule
+        msg = decode_pose(frame, self._secret, self.endpoint.max_bytes)
+        if msg.fleet != self.fleet:
+            raise ValueError(f"pose of robot {robot!r}: of fleet {msg.fleet!r}, not {self.fleet!r}")
+        if msg.robot != robot:
+            raise ValueError(f"pose frame on the key of {robot!r} names robot {msg.robot!r}")
+        now = self._clock()
+        with self._lock:
+            if robot not in self._latest and len(self._latest) >= self.max_robots:
+                raise ValueError(f"pose of robot {robot!r}: already holding the poses of {self.max_robots} robots")
+            verdict = replay_verdict(self._order.get(robot), msg.epoch, msg.seq, msg.stamp, now)
+            if verdict is not None:
+                raise ValueError(f"pose of robot {robot!r}: epoch {msg.epoch} seq {msg.seq} (stamp {msg.stamp}) "
+                                 f"after seq {self._order[robot][1]}: {verdict.replace('_', ' ')}, a replayed pose")
+            self._order[robot] = (msg.epoch, msg.seq, msg.stamp, now)
+            self._latest[robot] = (Pose2D(*msg.pose), msg.stamp, now)
+
+    def feed(self, robot: str, frame: bytes) -> None:
+        """Take a pose frame as if it had arrived now on ``robot``'s key (for bridges that get
+        frames another way); ``ValueError`` (a :class:`~gazesel.fleet.messages.MessageError`
+        when it does not decode) when it would be refused from the network."""
+        if len(frame) > self.endpoint.max_bytes:  # before any copy
+            raise MessageError(f"pose frame of {len(frame)} bytes is over the size cap of "
+                               f"{self.endpoint.max_bytes} bytes", "oversized")
+        self._take(robot, bytes(frame))
+
+    def known_robots(self) -> list[str]:
+        """The robots a pose has been taken from so far (sorted), stale or not."""
+        with self._lock:
+            return sorted(self._latest)
+
+    def get(self, robot: str) -> StampedPose:
+        """The newest pose of ``robot``; ``PoseUnavailableError`` or ``StalePoseError``."""
+        with self._lock:
+            entry = self._latest.get(robot)
+        if entry is None:
+            raise PoseUnavailableError(f"no pose received for robot {robot!r} on gazesel/{self.fleet}/pose/{robot}"
+                                       [:300])
+        pose, stamp, received = entry
+        age = self._clock() - received
+        if age > self.max_age:
+            raise StalePoseError(f"pose of robot {robot!r} is {age:.3f} s old (max_age {self.max_age:g} s)")
+        return StampedPose(pose, stamp, age)

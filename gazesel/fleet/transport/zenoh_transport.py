@@ -23,24 +23,27 @@ import json
 import re
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
 from ..._zenoh import error_text
-from ..messages import DEFAULT_MAX_BYTES
+from ..messages import DEFAULT_MAX_BYTES, MAX_POSE_BYTES
 from .base import (
     Event,
     NotConnected,
+    PoseEndpoint,
     ReportInbox,
     RobotEndpoint,
     ServerEndpoint,
     alive_key,
     fleet_selection_key,
+    pose_key,
     scores_key,
     selection_key,
 )
 
-__all__ = ["ZenohConfig", "ZenohTransport", "ZenohServerEndpoint", "ZenohRobotEndpoint"]
+__all__ = ["ZenohConfig", "ZenohTransport", "ZenohServerEndpoint", "ZenohRobotEndpoint", "ZenohPoseEndpoint"]
 
 _ENDPOINT_RE = re.compile(r"[a-z][a-z0-9]*/\S+")
 MODES = ("peer", "client", "router")
@@ -229,7 +232,16 @@ class ZenohTransport:
         return ep
 
     def robot(self, fleet: str, robot: str) -> ZenohRobotEndpoint:
+        """``robot``'s endpoint in ``fleet`` (its liveliness token, reports, its selections)."""
         ep = ZenohRobotEndpoint(self, fleet, robot, self.max_bytes)
+        self._endpoints.append(ep)
+        return ep
+
+    def poses(self, fleet: str, robots: Iterable[str] | None = None, *,
+              max_bytes: int = MAX_POSE_BYTES) -> ZenohPoseEndpoint:
+        """A pose endpoint of ``fleet`` on this session, receiving the poses of ``robots``
+        (``None``: every robot, ``()``: none: an endpoint that only sends)."""
+        ep = ZenohPoseEndpoint(self, fleet, robots, max_bytes)
         self._endpoints.append(ep)
         return ep
 
@@ -276,11 +288,8 @@ class ZenohServerEndpoint(ServerEndpoint):
         """Report frames dropped unread by the inbox's bounds."""
         return self._reports.dropped
 
-    def open(self) -> None:
-        if self._open:
-            return
+    def do_open(self) -> None:
         s = self._t.session
-        self._open = True
         zenoh = _zenoh()
         self._fifo = s.declare_subscriber(f"gazesel/{self.fleet}/robot/*/scores",
                                           zenoh.handlers.FifoChannel(self.capacity))
@@ -289,10 +298,9 @@ class ZenohServerEndpoint(ServerEndpoint):
             s.liveliness().declare_subscriber(f"gazesel/{self.fleet}/alive/*", self._on_alive, history=True)
         )
 
-    def recv(self, timeout: float | None = 0.0) -> Any:
+    def do_recv(self, timeout: float | None) -> Event | None:
         """The next event (liveliness first, then reports, one robot's at a time), waiting up
         to ``timeout`` seconds (``None``: forever); ``None`` if there is none."""
-        self._check_open()
         deadline = None if timeout is None else time.monotonic() + max(0.0, float(timeout))
         pause = 5e-5
         while True:
@@ -335,30 +343,23 @@ class ZenohServerEndpoint(ServerEndpoint):
             self._reports.put(Event("report", robot, payload.to_bytes(), n))
 
     def _on_alive(self, sample: Any) -> None:
-        if self._open:
-            zenoh = _zenoh()
-            robot = str(sample.key_expr).rsplit("/", 1)[-1]
-            kind = "gone" if sample.kind == zenoh.SampleKind.DELETE else "alive"
-            self._inbox.put(Event(kind, robot))
+        zenoh = _zenoh()
+        robot = str(sample.key_expr).rsplit("/", 1)[-1]
+        self.deliver("gone" if sample.kind == zenoh.SampleKind.DELETE else "alive", robot)
 
-    def publish_selection(self, robot: str | None, payload: bytes) -> None:
-        self._check_open()
+    def do_publish_selection(self, robot: str | None, payload: bytes) -> None:
         pub = self._pubs.get(robot)
         if pub is None:
             key = fleet_selection_key(self.fleet) if robot is None else selection_key(self.fleet, robot)
             pub = self._pubs[robot] = self._t.session.declare_publisher(key, express=True)
         pub.put(payload)
 
-    def close(self) -> None:
-        if not self._open:
-            return
-        self._open = False
+    def do_close(self) -> None:
         _undeclare(*self._subs, *self._pubs.values())
         self._subs.clear()
         self._pubs.clear()
         self._fifo = None
         self._reports.clear()
-        self._inbox.clear()
 
 
 class ZenohRobotEndpoint(RobotEndpoint):
@@ -371,31 +372,72 @@ class ZenohRobotEndpoint(RobotEndpoint):
         self._sub: Any = None
         self._pub: Any = None
 
-    def open(self) -> None:
-        if self._open:
-            return
+    def do_open(self) -> None:
         s = self._t.session
-        self._open = True
         self._sub = s.declare_subscriber(selection_key(self.fleet, self.robot), self._on_selection)
         self._pub = s.declare_publisher(scores_key(self.fleet, self.robot), express=True)
         self._token = s.liveliness().declare_token(alive_key(self.fleet, self.robot))
 
     def _on_selection(self, sample: Any) -> None:
-        if self._open:
-            n = len(sample.payload)
-            if n > self.max_bytes:
-                self._inbox.put(Event("oversized", self.robot, b"", n))
-            else:
-                self._inbox.put(Event("selection", self.robot, sample.payload.to_bytes(), n))
+        _deliver_sample(self, "selection", self.robot, sample.payload)
 
-    def send_report(self, payload: bytes) -> None:
-        self._check_open()
+    def do_send_report(self, payload: bytes) -> None:
         self._pub.put(payload)
 
-    def close(self) -> None:
-        if not self._open:
-            return
-        self._open = False
+    def do_close(self) -> None:
         _undeclare(self._token, self._sub, self._pub)
         self._token = self._sub = self._pub = None
-        self._inbox.clear()
+
+
+class ZenohPoseEndpoint(PoseEndpoint):
+    """A pose endpoint over Zenoh: subscribes to :func:`~gazesel.fleet.transport.base.pose_key`
+    of each of ``robots`` (or ``gazesel/<fleet>/pose/*`` for all) and publishes pose frames
+    on the key of the robot they are for. A sample's size is checked before its bytes are
+    copied; a key whose last segment breaks the id rule is passed on as it is (the receiver
+    refuses it, naming the rule)."""
+
+    def __init__(self, transport: ZenohTransport, fleet: str, robots: Iterable[str] | None, max_bytes: int) -> None:
+        super().__init__(fleet, robots, max_bytes)
+        self._t = transport
+        self._subs: list[Any] = []
+        self._pubs: dict[str, Any] = {}
+
+    def do_open(self) -> None:
+        s = self._t.session
+        robots = self.robots
+        keys = [f"gazesel/{self.fleet}/pose/*"] if robots is None else [pose_key(self.fleet, r) for r in robots]
+        for k in keys:
+            self._subs.append(s.declare_subscriber(k, self._on_pose))
+
+    def _on_pose(self, sample: Any) -> None:
+        _deliver_sample(self, "pose", str(sample.key_expr).rsplit("/", 1)[-1], sample.payload)
+
+    def do_send_pose(self, robot: str, payload: bytes) -> None:
+        pub = self._pubs.get(robot)
+        if pub is None:
+            if len(self._pubs) >= 4096:  # a bridge of many robots: publishers are declared anew
+                _undeclare(*self._pubs.values())
+                self._pubs.clear()
+            pub = self._pubs[robot] = self._t.session.declare_publisher(pose_key(self.fleet, robot), express=True)
+        pub.put(payload)
+
+    def do_close(self) -> None:
+        _undeclare(*self._subs, *self._pubs.values())
+        self._subs.clear()
+        self._pubs.clear()
+
+
+def _deliver_sample(ep: Any, kind: str, robot: str, payload: Any) -> None:
+    """A Zenoh sample's payload to ``ep.deliver``: an oversized one without copying its bytes."""
+    n = len(payload)
+    ep.deliver(kind, robot, _Unread(n) if n > ep.max_bytes else payload.to_bytes())
+
+
+class _Unread:
+    """Stands for a payload too large to copy: only its length is read."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def __len__(self) -> int:
+        return self.n
