@@ -6,7 +6,9 @@ connected or opened** (the command owns the life cycle, ideally with ``with``):
 
 * :func:`build_robot` - ``--driver create --port /dev/ttyUSB0 [--model create2]`` or
   ``--driver sim [--start-pose X,Y,YAW_DEG]`` or ``--driver ros2 [--cmd-vel T] [--odom T]
-  [--ros-domain N]`` (``--driver none``, the default: no robot);
+  [--ros-domain N]``, or any other driver of the registry (:mod:`gazesel.hw.drivers`: a
+  registered or entry-point name, or ``--driver module:Class``) with ``--driver-option
+  KEY=VALUE`` (``--driver none``, the default: no robot);
 * :func:`build_pose_source` - ``--pose-source {auto,static,sim,zenoh,odom}``;
 * :func:`build_controller` and :func:`build_speaker` - the approach behaviour's numbers
   and the speech engine; :func:`build_feedback` - both tied to the robot
@@ -32,6 +34,8 @@ transport endpoints): those are passed to :func:`build_pose_source` as arguments
 from __future__ import annotations
 
 import argparse
+import inspect
+import json
 import math
 import re
 from collections.abc import Sequence
@@ -89,10 +93,15 @@ def add_driver_arguments(parser: argparse.ArgumentParser) -> None:
     if hasattr(parser, "_negative_number_matcher"):
         parser._negative_number_matcher = _NEGATIVE_VALUE
     g = parser.add_argument_group("robot driver")
-    g.add_argument("--driver", choices=("none", "sim", "create", "ros2"), default=None,
-                   help="drive a robot: sim (a simulated robot), create (an iRobot Create over serial) or ros2 "
-                        "(any ROS 2 base: /cmd_vel out, /odom in; the 'ros2' extra); "
+    g.add_argument("--driver", default=None, metavar="{none,sim,create,ros2}|MODULE:CLASS",
+                   help="drive a robot: sim (a simulated robot), create (an iRobot Create over serial), ros2 "
+                        "(any ROS 2 base: /cmd_vel out, /odom in; the 'ros2' extra), another driver registered "
+                        "in gazesel.hw.drivers (or an entry point of the group gazesel.drivers), or "
+                        "MODULE:CLASS, a gazesel.hw.Robot subclass (see docs/hardware.md); "
                         "none (the default): no robot driver, only print")
+    g.add_argument("--driver-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="a keyword argument for a driver other than sim, create and ros2 (repeatable); VALUE is "
+                        "read as JSON when it parses (1.5, true, \"text\"), else as text")
     g.add_argument("--port", metavar="DEVICE", help="serial device or pyserial URL of the Create, e.g. /dev/ttyUSB0")
     g.add_argument("--model", choices=("create", "create2"), default="create",
                    help="Create model: create (57600 baud, the paper's robot) or create2 (115200 baud)")
@@ -163,28 +172,85 @@ def add_driver_arguments(parser: argparse.ArgumentParser) -> None:
                    help="speech engine for saying the selected person's name (default %(default)s)")
 
 
-def build_robot(args: argparse.Namespace, name: str = "robot") -> Any:
-    """The robot chosen by ``--driver``; not connected. ``name`` names a simulated robot."""
-    if getattr(args, "driver", None) in (None, "none"):
-        raise ValueError("--driver: no robot driver chosen (use --driver sim or --driver create --port DEVICE)")
+def build_robot(args: argparse.Namespace, name: str = "robot", registry: Any = None) -> Any:
+    """The robot chosen by ``--driver``; not connected. ``name`` (the robot's id) names a simulated robot.
+
+    ``registry`` is a :class:`~gazesel.hw.drivers.DriverRegistry` (default
+    :data:`~gazesel.hw.drivers.DRIVERS`). ``sim``, ``create`` and ``ros2`` are built from their
+    options above; any other driver (a registered name or ``module:Class``) as
+    ``cls(**config, **options)`` with the ``--driver-option`` values, plus ``watchdog_timeout``
+    (``--watchdog``) and ``name`` when its constructor has parameters of those names. A driver
+    that cannot be found or imported, or is not a :class:`~gazesel.hw.base.Robot`, is a one-line
+    ``ValueError`` naming ``--driver``.
+    """
+    from ..hw.drivers import DRIVERS
+
+    driver = getattr(args, "driver", None)
+    if driver in (None, "none"):
+        raise ValueError("--driver: no robot driver chosen (use --driver sim, --driver create --port DEVICE, "
+                         "--driver ros2 or --driver MODULE:CLASS)")
+    if not isinstance(driver, str) or not driver.strip():
+        raise ValueError(f"--driver: expected a driver name or MODULE:CLASS, got {driver!r}")
     watchdog = None if args.watchdog is None or args.watchdog == 0 else float(args.watchdog)
     if watchdog is not None and (not math.isfinite(watchdog) or watchdog < 0):
         raise ValueError(f"--watchdog: expected a number of seconds >= 0, got {args.watchdog!r}")
-    if args.driver == "create":
-        from ..hw.create import CreateRobot
+    reg = DRIVERS if registry is None else registry
+    options = _driver_options(getattr(args, "driver_option", None) or [])
+    if driver in _BUILT_FROM_OPTIONS and driver in reg and reg.get(driver).reference == _BUILT_FROM_OPTIONS[driver]:
+        if options:
+            raise ValueError(f"--driver-option: --driver {driver} takes its own options, not --driver-option")
+        return _build_builtin(args, driver, reg.load(driver), name, watchdog)
+    try:
+        cls = reg.load(driver)
+        spec_config = {} if ":" in driver else dict(reg.get(driver).config)
+        params = inspect.signature(cls).parameters
+        extra: dict[str, Any] = {}
+        if "watchdog_timeout" in params and "watchdog_timeout" not in options:
+            extra["watchdog_timeout"] = watchdog
+        if "name" in params and "name" not in options:
+            extra["name"] = name
+        return cls(**{**spec_config, **extra, **options})
+    except (ValueError, TypeError) as exc:
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if message.startswith("driver "):  # the registry's errors name the driver already
+            raise ValueError(f"--driver: {message}") from None
+        raise ValueError(f"--driver {driver}: {message}") from None
 
+
+_BUILT_FROM_OPTIONS = {  # drivers with options of their own above -> the class they expect
+    "create": "gazesel.hw.create:CreateRobot",
+    "sim": "gazesel.hw.twin:SimRobot",
+    "ros2": "gazesel.hw.ros2_base:Ros2Base",
+}
+
+
+def _driver_options(items: Sequence[str]) -> dict[str, Any]:
+    """``["KEY=VALUE", ...]`` -> keyword arguments; a VALUE that parses as JSON is that value."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = str(item).partition("=")
+        key = key.strip()
+        if not sep or not key.isidentifier():
+            raise ValueError(f"--driver-option: expected KEY=VALUE with KEY a keyword name, got {item!r}")
+        if key in out:
+            raise ValueError(f"--driver-option: {key} given twice")
+        try:
+            out[key] = json.loads(text)
+        except ValueError:
+            out[key] = text
+    return out
+
+
+def _build_builtin(args: argparse.Namespace, driver: str, cls: Any, name: str, watchdog: float | None) -> Any:
+    if driver == "create":
         if not args.port:
             raise ValueError("--port: --driver create needs the serial device, e.g. --port /dev/ttyUSB0")
-        return CreateRobot(args.port, args.model, baudrate=args.baud, mode=args.oi_mode,
-                           command=args.drive_command, watchdog_timeout=watchdog)
-    if args.driver == "sim":
-        from ..hw.twin import SimRobot
-
+        return cls(args.port, args.model, baudrate=args.baud, mode=args.oi_mode,
+                   command=args.drive_command, watchdog_timeout=watchdog)
+    if driver == "sim":
         pose = parse_pose_deg(args.start_pose, "--start-pose")
-        return SimRobot(pose, name=name, watchdog_timeout=watchdog)
-    if args.driver == "ros2":
-        return _build_ros2_base(args, watchdog)
-    raise ValueError(f"--driver: expected sim, create or ros2, got {args.driver!r}")
+        return cls(pose, name=name, watchdog_timeout=watchdog)
+    return _build_ros2_base(args, watchdog)
 
 
 def _build_ros2_base(args: argparse.Namespace, watchdog: float | None) -> Any:

@@ -5,8 +5,11 @@ Layer: ``hw`` imports only the mathematics (:mod:`gazesel.geometry`) and the sta
 library at import; pyserial, Zenoh and OpenCV load when an object that needs them is
 used (``pip install 'gazesel[hw]'`` / ``'gazesel[fleet]'`` / ``'gazesel[vision]'``).
 
-* :mod:`gazesel.hw.base` - :class:`Robot`, :class:`Limits`, :class:`DriveCommand`,
-  :class:`SensorState` and the errors;
+* :mod:`gazesel.hw.base` - :class:`Robot` (its public hooks and the command watchdog),
+  :class:`Limits`, :class:`DriveCommand`, :class:`SensorState` and the errors;
+* :mod:`gazesel.hw.drivers` - the driver registry (imported on its own):
+  :func:`~gazesel.hw.drivers.register_driver`, :func:`~gazesel.hw.drivers.make_driver`,
+  :func:`~gazesel.hw.drivers.load_driver` (a name, or ``"module:Class"``);
 * :mod:`gazesel.hw.oi` - Open Interface bytes (pure functions);
 * :mod:`gazesel.hw.create` - :class:`CreateRobot` (original Create and Create 2);
 * :mod:`gazesel.hw.twin` - :class:`SimRobot`, the simulated twin of the drivers;

@@ -11,13 +11,24 @@ After python-can's ``BusABC`` and lerobot's robots:
   silent;
 * using a robot that is not connected raises :class:`NotConnectedError`, a subclass of
   the built-in ``ConnectionError`` (as python-can's errors subclass built-ins); a broken
-  link raises :class:`RobotConnectionError` (also a ``ConnectionError``).
+  link raises :class:`RobotConnectionError` (also a ``ConnectionError``);
+* a driver implements public hooks that the base class's methods call (as python-can's
+  ``send`` and its documented hook): :meth:`Robot.open_link`, :meth:`Robot.apply_velocity`,
+  :meth:`Robot.close_link` and :meth:`Robot.read_sensors`; the life cycle, the clipping, the
+  errors and the command **watchdog** live in :class:`Robot`, once, for every driver.
+
+:mod:`gazesel.hw.drivers` finds drivers by name (``"create"``, ``"ros2"``, ``"sim"``, a
+registered one, or ``"module:Class"``); docs/hardware.md shows a driver in a few lines.
 """
 
 from __future__ import annotations
 
+import logging
 import math
+import threading
+import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Self
 
@@ -32,6 +43,8 @@ __all__ = [
     "SensorState",
     "Robot",
 ]
+
+_log = logging.getLogger(__name__)
 
 
 class RobotError(Exception):
@@ -191,28 +204,142 @@ class SensorState:
 
 
 class Robot(ABC):
-    """A differential-drive robot: connect, drive ``(v, omega)``, stop, read sensors, close."""
+    """A differential-drive robot: connect, drive ``(v, omega)``, stop, read sensors, close.
+
+    A driver subclasses it and implements four public hooks; the base class runs the life
+    cycle, the limits, the errors and the watchdog around them::
+
+        class LabBase(Robot):
+            def __init__(self, host: str, watchdog_timeout: float | None = 0.5) -> None:
+                super().__init__(Limits(max_v=0.4, max_omega=2.0), watchdog_timeout=watchdog_timeout)
+                self.host = host
+                self.api = None
+
+            def open_link(self) -> None:            # called by connect()
+                self.api = lab.connect(self.host)
+
+            def apply_velocity(self, v: float, omega: float) -> None:   # called by drive()
+                self.api.set_velocity(v, omega)     # None: it does what it was told
+
+            def close_link(self) -> None:           # called by close(): stop, then release
+                if self.api is not None:
+                    self.api.set_velocity(0.0, 0.0)
+                    self.api.shutdown()
+                    self.api = None
+
+            def read_sensors(self) -> SensorState:
+                return SensorState(bump_left=self.api.bumper())
+
+    Templates and their hooks:
+
+    ==========================  =========================================================
+    template (do not override)  hook (the driver implements it)
+    ==========================  =========================================================
+    :meth:`connect`             :meth:`open_link` (open the port, start the base)
+    :meth:`drive`, :meth:`stop` :meth:`apply_velocity` (send a command inside the limits)
+    :meth:`close`               :meth:`close_link` (stop the motors, release the link)
+    (none)                      :meth:`read_sensors` (bumps, wheel drops, cliffs, battery)
+    ==========================  =========================================================
+
+    :attr:`is_connected` is True between a successful :meth:`connect` and :meth:`close`; a
+    driver whose link can break on its own (a serial error) overrides it to say so.
+
+    **Watchdog.** With ``watchdog_timeout`` seconds (default 0.5 s; ``None`` disables it) a
+    background thread started by :meth:`connect` checks every ``min(0.05, timeout / 4)`` s
+    and, when the last applied command moves the wheels and no command has come for longer
+    than the timeout, applies a stop (``apply_velocity(0.0, 0.0)``), counts it in
+    :attr:`watchdog_stops` and stops checking until the next moving command. Commands and
+    the watchdog's stop are serialised (one lock), so a stop never overtakes a newer command.
+    A driver on simulated time passes its own ``clock`` and ``watchdog_thread=False`` and
+    calls :meth:`check_watchdog` as its time advances (:class:`~gazesel.hw.twin.SimRobot`).
+
+    **Errors.** A hook raises :class:`RobotConnectionError` (or a subclass) when the link
+    breaks; :meth:`drive` then closes the robot (:meth:`close`, so :meth:`close_link` tries
+    to stop the motors) and re-raises it, and the watchdog does the same.
+    """
 
     limits: Limits
+    """The speed limits :meth:`drive` clips every command to."""
+    watchdog_timeout: float | None
+    """Seconds without a command after which a moving robot is stopped (``None``: no watchdog)."""
+    watchdog_stops: int
+    """How many times the watchdog has stopped the motors."""
 
-    def __init__(self, limits: Limits) -> None:
+    def __init__(
+        self,
+        limits: Limits,
+        *,
+        watchdog_timeout: float | None = 0.5,
+        clock: Callable[[], float] = time.monotonic,
+        watchdog_thread: bool = True,
+    ) -> None:
         if not isinstance(limits, Limits):
             raise TypeError(f"limits: expected a gazesel.hw.Limits, got {type(limits).__name__}")
+        if watchdog_timeout is not None:
+            watchdog_timeout = check_number(watchdog_timeout, "watchdog_timeout", unit="seconds")
+        if not callable(clock):
+            raise TypeError(f"clock: expected a callable returning seconds, got {type(clock).__name__}")
+        if not isinstance(watchdog_thread, bool):
+            raise TypeError(f"watchdog_thread: expected a bool, got {type(watchdog_thread).__name__}")
         self.limits = limits
+        self.watchdog_timeout = watchdog_timeout
+        self.watchdog_stops = 0
+        self._robot_clock = clock
+        self._robot_watchdog_thread = watchdog_thread
+        self._robot_lock = threading.RLock()  # commands, the watchdog's stop, connect and close
+        self._robot_wake = threading.Event()
+        self._robot_watchdog: threading.Thread | None = None
+        self._robot_linked = False
+        self._robot_moving = False
+        self._robot_last_command = 0.0
 
     # -- life cycle -------------------------------------------------------------
     @property
-    @abstractmethod
     def is_connected(self) -> bool:
-        """True between :meth:`connect` and :meth:`close`."""
+        """True between a successful :meth:`connect` and :meth:`close`."""
+        return self._robot_linked
 
-    @abstractmethod
     def connect(self) -> None:
-        """Open the link and make the robot ready to drive; a no-op when connected."""
+        """Open the link and make the robot ready to drive; a no-op when connected.
+
+        Calls :meth:`open_link`, then starts the watchdog. An error of :meth:`open_link`
+        propagates and the robot stays unconnected.
+        """
+        with self._robot_lock:
+            if self.is_connected:
+                return
+            self.open_link()
+            self._robot_linked = True
+            self._robot_last_command = self._robot_clock()
+            self._robot_moving = False
+        self._start_watchdog()
+
+    def close(self) -> None:
+        """Stop the watchdog, then the motors, and release the link; safe to call any number of times.
+
+        Calls :meth:`close_link` (also for a robot that is not connected: the hook is idempotent).
+        """
+        self._stop_watchdog()
+        with self._robot_lock:
+            self._robot_moving = False
+            self._robot_linked = False
+            self.close_link()
 
     @abstractmethod
-    def close(self) -> None:
-        """Stop the motors and release the link; safe to call any number of times."""
+    def open_link(self) -> None:
+        """Hook of :meth:`connect`: open the link and make the robot ready to drive.
+
+        Called only when :attr:`is_connected` is false, never at construction. Raise
+        :class:`RobotConnectionError` (or a ``ConnectionError``) when the robot cannot be reached.
+        """
+
+    @abstractmethod
+    def close_link(self) -> None:
+        """Hook of :meth:`close`: stop the motors, then release the link.
+
+        Called on every :meth:`close`, also when nothing is open (do nothing then), so it
+        must be idempotent; best effort: a failing stop should not keep the link from closing.
+        """
 
     def __enter__(self) -> Self:
         self.connect()
@@ -227,22 +354,120 @@ class Robot(ABC):
 
     # -- motion -----------------------------------------------------------------
     def drive(self, v: float, omega: float) -> DriveCommand:
-        """Drive at ``v`` m/s and ``omega`` rad/s; returns the command actually applied."""
+        """Drive at ``v`` m/s and ``omega`` rad/s; returns the command actually applied.
+
+        The request is clipped to :attr:`limits` (:meth:`Limits.clip`) and handed to
+        :meth:`apply_velocity`; its answer is the applied part of the returned
+        :class:`DriveCommand`. A :class:`RobotConnectionError` of the hook closes the robot
+        and propagates.
+        """
         rv = check_real(v, "v")
         ro = check_real(omega, "omega")
         self._require_connected()
         cv, co = self.limits.clip(rv, ro)
-        av, ao = self._apply(cv, co)
+        try:
+            with self._robot_lock:
+                self._require_connected()
+                av, ao = self._applied(self.apply_velocity(cv, co), cv, co)
+                self._robot_last_command = self._robot_clock()
+                self._robot_moving = (av, ao) != (0.0, 0.0)
+        except RobotConnectionError:
+            self.close()
+            raise
         return DriveCommand(av, ao, rv, ro)
 
+    def _applied(self, answer: Any, v: float, omega: float) -> tuple[float, float]:
+        if answer is None:
+            return v, omega
+        if isinstance(answer, tuple) and len(answer) == 2:
+            av, ao = answer
+            if all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in answer):
+                return float(av), float(ao)
+        raise TypeError(f"{type(self).__name__}.apply_velocity: expected None or a tuple (v, omega) of two "
+                        f"finite numbers, got {answer!r}")
+
     def stop(self) -> DriveCommand:
-        """Stop both wheels."""
+        """Stop both wheels (``drive(0.0, 0.0)``)."""
         return self.drive(0.0, 0.0)
 
     @abstractmethod
-    def _apply(self, v: float, omega: float) -> tuple[float, float]:
-        """Send a command already inside the limits; return what the robot will do."""
+    def apply_velocity(self, v: float, omega: float) -> tuple[float, float] | None:
+        """Hook of :meth:`drive` and the watchdog: send ``(v, omega)`` (m/s, rad/s), already inside the limits.
 
+        Called with the robot connected and the command lock held (never at the same time
+        as another command). Return what the robot will do, ``(v, omega)`` after any
+        quantisation of the wire protocol, or ``None`` when it does exactly what it was
+        sent. Raise :class:`RobotConnectionError` when the link has broken (:meth:`drive`
+        then closes the robot; a hook must not call :meth:`close` itself).
+        """
+
+    @property
+    def moving(self) -> bool:
+        """Whether the last command applied (by :meth:`drive` or the watchdog) moves the wheels."""
+        return self._robot_moving
+
+    def note_stopped(self) -> None:
+        """Record that the wheels stopped without a command (the robot's own safety stop).
+
+        For drivers that learn of such a stop: the watchdog then has nothing to stop.
+        """
+        self._robot_moving = False
+
+    # -- watchdog ---------------------------------------------------------------
+    def check_watchdog(self) -> bool:
+        """Stop a robot that moves with no command for more than ``watchdog_timeout`` s; True when it did.
+
+        The watchdog thread calls it every period; a driver without the thread (simulated
+        time) calls it itself. Errors of :meth:`apply_velocity` propagate.
+        """
+        timeout = self.watchdog_timeout
+        if timeout is None or not self._robot_moving:
+            return False
+        with self._robot_lock:
+            if not (self._robot_moving and self.is_connected
+                    and self._robot_clock() - self._robot_last_command > timeout):
+                return False
+            self.apply_velocity(0.0, 0.0)
+            self._robot_moving = False
+            self.watchdog_stops += 1
+            return True
+
+    def _start_watchdog(self) -> None:
+        if self.watchdog_timeout is None or not self._robot_watchdog_thread:
+            return
+        self._stop_watchdog()
+        self._robot_wake.clear()
+        thread = threading.Thread(target=self._watch, name=f"gazesel-watchdog-{type(self).__name__}", daemon=True)
+        self._robot_watchdog = thread
+        thread.start()
+
+    def _stop_watchdog(self) -> None:
+        self._robot_wake.set()
+        thread = self._robot_watchdog
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=5.0)
+        self._robot_watchdog = None
+
+    def _watch(self) -> None:
+        timeout = self.watchdog_timeout
+        assert timeout is not None
+        wake = self._robot_wake
+        period = min(0.05, timeout / 4.0)
+        while not wake.wait(period):
+            if not self.is_connected:
+                return
+            try:
+                self.check_watchdog()
+            except RobotConnectionError as exc:
+                _log.warning("%s: the watchdog's stop failed (%s); closing", type(self).__name__, exc)
+                self.close()
+                return
+            except Exception as exc:
+                _log.warning("%s: the watchdog's stop failed (%s); the watchdog ends", type(self).__name__, exc)
+                return
+
+    # -- sensors ----------------------------------------------------------------
     @abstractmethod
     def read_sensors(self) -> SensorState:
-        """The current bump, wheel-drop, cliff and battery state."""
+        """The current bump, wheel-drop, cliff and battery state (a field the robot does not
+        report keeps its default); raises :class:`NotConnectedError` when not connected."""

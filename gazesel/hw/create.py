@@ -5,10 +5,11 @@ speaks the same commands. Opcodes, layouts and sources: :mod:`gazesel.hw.oi`.
 
 Safety:
 
-* the motors are stopped on :meth:`CreateRobot.close`, by a **watchdog** when no drive
-  command has arrived for ``watchdog_timeout`` seconds (default 0.5 s; a background
-  thread that sleeps on an event, not a busy loop), and on any serial error, after which
-  the robot closes itself and raises :class:`CreateSerialError` (a ``ConnectionError``);
+* the motors are stopped on :meth:`CreateRobot.close`, by the base class's **watchdog**
+  (:class:`~gazesel.hw.base.Robot`) when no drive command has arrived for
+  ``watchdog_timeout`` seconds (default 0.5 s; a background thread that sleeps on an
+  event, not a busy loop), and on any serial error, after which the robot closes itself
+  and raises :class:`CreateSerialError` (a ``ConnectionError``);
 * Safe mode (the default) keeps the robot's own cliff, wheel-drop and charger safety:
   on such an event the robot stops and falls back to Passive mode, where it ignores
   drive commands. :meth:`CreateRobot.read_sensors` (or a stream with packet 35) reports
@@ -105,8 +106,6 @@ class CreateRobot(Robot):
             raise ValueError(f"command: expected 'drive_direct' or 'drive', got {command!r}")
         if baudrate is not None:
             check_count(baudrate, "baudrate")
-        if watchdog_timeout is not None:
-            check_number(watchdog_timeout, "watchdog_timeout", unit="seconds")
         for name, val in (("timeout", timeout), ("settle_time", settle_time)):
             check_number(val, name, allow_zero=True, unit="seconds")
         self.wheel_base = check_number(self.model.wheel_base if wheel_base is None else wheel_base,
@@ -115,25 +114,18 @@ class CreateRobot(Robot):
             wheel = oi.MAX_VELOCITY_MM_S / 1000.0
             limits = Limits(max_v=wheel, max_omega=wheel / (self.wheel_base / 2.0),
                             max_wheel_speed=wheel, wheel_base=self.wheel_base)
-        super().__init__(limits)
+        super().__init__(limits, watchdog_timeout=watchdog_timeout)
         self.port = port
         self.baudrate = int(baudrate or self.model.baudrate)
         self.mode = mode
         self.command = command
-        self.watchdog_timeout = None if watchdog_timeout is None else float(watchdog_timeout)
         self.timeout = float(timeout)
         self.settle_time = float(settle_time)
         self._serial_factory = serial_factory
         self._ser: Any = None
-        self._lock = threading.RLock()
-        self._stop_event = threading.Event()
-        self._watchdog: threading.Thread | None = None
-        self._last_command = 0.0
-        self._moving = False
+        self._lock = threading.RLock()  # the serial port (inside the base class's command lock)
         self._stream: oi.StreamParser | None = None
         self._passive = False  # the robot reported Passive mode (its own safety stop)
-        self.watchdog_stops = 0
-        """How many times the watchdog has stopped the motors."""
 
     # -- life cycle ---------------------------------------------------------------
     @property
@@ -141,7 +133,8 @@ class CreateRobot(Robot):
         """True while the serial port is open (between :meth:`connect` and :meth:`close`)."""
         return self._ser is not None
 
-    def connect(self) -> None:
+    def open_link(self) -> None:
+        """Open the port, send Start and Safe (or Full); :meth:`connect` calls it."""
         with self._lock:
             if self._ser is not None:
                 return
@@ -162,25 +155,15 @@ class CreateRobot(Robot):
             self._pause()
             self._write(oi.encode_safe() if self.mode == "safe" else oi.encode_full())
             self._pause()
-            self._last_command = time.monotonic()
-            self._moving = False
             self._passive = False
-        if self.watchdog_timeout is not None:
-            self._stop_event.clear()
-            self._watchdog = threading.Thread(target=self._watch, name=f"create-watchdog-{self.port}", daemon=True)
-            self._watchdog.start()
 
     def _pause(self) -> None:
         if self.settle_time > 0:
             time.sleep(self.settle_time)
 
-    def close(self) -> None:
-        """Stop the motors, stop any stream, return the OI to Passive and close the port."""
-        self._stop_event.set()
-        wd = self._watchdog
-        if wd is not None and wd is not threading.current_thread():
-            wd.join(timeout=5.0)
-        self._watchdog = None
+    def close_link(self) -> None:
+        """Stop the motors, stop any stream, return the OI to Passive and close the port
+        (:meth:`close` calls it after stopping the watchdog)."""
         with self._lock:
             ser = self._ser
             if ser is None:
@@ -197,7 +180,7 @@ class CreateRobot(Robot):
             finally:
                 self._stream = None
                 self._ser = None
-                self._moving = False
+                self.note_stopped()
                 with contextlib.suppress(Exception):
                     ser.close()
 
@@ -209,10 +192,9 @@ class CreateRobot(Robot):
             if ser is not None and not self._passive:
                 with contextlib.suppress(Exception):
                     ser.write(oi.encode_drive_direct(left_mm_s=0, right_mm_s=0))
-            self._stop_event.set()
             self._stream = None
-            self._ser = None
-            self._moving = False
+            self._ser = None  # the watchdog thread sees it and ends
+            self.note_stopped()
             if ser is not None:
                 with contextlib.suppress(Exception):
                     ser.close()
@@ -250,7 +232,10 @@ class CreateRobot(Robot):
         return bytes(buf)
 
     # -- motion ---------------------------------------------------------------------------
-    def _apply(self, v: float, omega: float) -> tuple[float, float]:
+    def apply_velocity(self, v: float, omega: float) -> tuple[float, float]:
+        """Send Drive Direct (145) or Drive (137); returns the command after the protocol's
+        mm/s and mm rounding. In Passive mode a stop is a no-op and any other command raises
+        :class:`SafetyStopError`."""
         if self.command == "drive_direct":
             left, right = oi.twist_to_wheels(v, omega, self.wheel_base)
             data = oi.encode_drive_direct(left_mm_s=left, right_mm_s=right)
@@ -269,29 +254,7 @@ class CreateRobot(Robot):
                     "or charger) and ignores drive commands; clear the cause and call resume_safe()"
                 )
             self._write(data)
-            self._last_command = time.monotonic()
-            self._moving = applied != (0.0, 0.0)
         return applied
-
-    def _watch(self) -> None:
-        assert self.watchdog_timeout is not None
-        period = min(0.05, self.watchdog_timeout / 4.0)
-        while not self._stop_event.wait(period):
-            with self._lock:
-                if self._ser is None:
-                    return
-                if self._moving and not self._passive and time.monotonic() - self._last_command > self.watchdog_timeout:
-                    try:
-                        self._write(oi.encode_drive_direct(left_mm_s=0, right_mm_s=0))
-                    except CreateSerialError:
-                        return  # _fail already closed the robot; the next call raises
-                    self._moving = False
-                    self.watchdog_stops += 1
-
-    @property
-    def moving(self) -> bool:
-        """Whether the last command sent (by the caller or the watchdog) moves the wheels."""
-        return self._moving
 
     def resume_safe(self) -> None:
         """Send Safe (or Full) again, e.g. after a wheel drop put the robot in Passive mode."""
@@ -299,13 +262,13 @@ class CreateRobot(Robot):
             self._require_connected()
             self._write(oi.encode_safe() if self.mode == "safe" else oi.encode_full())
             self._passive = False
-            self._moving = False
+            self.note_stopped()
 
     def _note_mode(self, values: dict[int, int]) -> dict[int, int]:
         if 35 in values:
             passive = values[35] == oi.OIMode.PASSIVE
             if passive and not self._passive:
-                self._moving = False  # the robot stopped its wheels itself
+                self.note_stopped()  # the robot stopped its wheels itself
             self._passive = passive
         return values
 

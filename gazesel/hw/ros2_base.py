@@ -14,8 +14,9 @@ installation (the ``ros2`` extra: ``cyclonedds``; the wire layer is :mod:`gazese
   ``stamped=True`` as newer Nav2 set-ups use; ``linear.x`` = v m/s, ``angular.z`` = omega
   rad/s, REP-103) and returns it. A base that has gone (no subscription left) makes it
   raise :class:`Ros2BaseError` after a last stop, and the driver closes.
-* the **watchdog** thread publishes a zero command when the robot moves and no drive
-  command has come for ``watchdog_timeout`` s (default 0.5 s); :meth:`~Ros2Base.close`
+* the base class's **watchdog** (:class:`~gazesel.hw.base.Robot`) publishes a zero
+  command when the robot moves and no drive command has come for ``watchdog_timeout`` s
+  (default 0.5 s); :meth:`~Ros2Base.close`
   publishes a zero command and waits (bounded) for the base to acknowledge it. A process
   that ends by SIGKILL sends nothing: then only the base's own command time-out stops it.
 * odometry: :meth:`~Ros2Base.odometry` is the newest ``/odom`` pose in the odometry frame;
@@ -108,18 +109,15 @@ class Ros2Base(Robot):
         from ..ros2.dds import domain_id as _domain
         from ..ros2.names import check_topic
 
-        super().__init__(limits)
+        super().__init__(limits, watchdog_timeout=watchdog_timeout)
         self.cmd_vel = check_topic(cmd_vel, "cmd_vel")
         self.odom = None if odom is None else check_topic(odom, "odom")
         if not isinstance(stamped, bool):
             raise TypeError(f"stamped: expected a bool, got {type(stamped).__name__}")
         if not isinstance(frame_id, str):
             raise TypeError(f"frame_id: expected a string, got {type(frame_id).__name__}")
-        if watchdog_timeout is not None:
-            watchdog_timeout = check_number(watchdog_timeout, "watchdog_timeout", unit="seconds")
         self.stamped = stamped
         self.frame_id = frame_id
-        self.watchdog_timeout = watchdog_timeout
         self.connect_timeout = check_number(connect_timeout, "connect_timeout", allow_zero=True, unit="seconds")
         self.ack_timeout = check_number(ack_timeout, "ack_timeout", allow_zero=True, unit="seconds")
         self.domain_id = _domain(domain_id)
@@ -129,15 +127,9 @@ class Ros2Base(Robot):
         self._dp: Any = None
         self._pub: Any = None
         self._sub: Any = None
-        self._lock = threading.RLock()
-        self._stop_event = threading.Event()
-        self._watchdog: threading.Thread | None = None
-        self._last_command = 0.0
-        self._moving = False
+        self._lock = threading.RLock()  # the DDS entities (inside the base class's command lock)
         self._odom_lock = threading.Lock()
         self._odom: tuple[Pose2D, float | None, float] | None = None
-        self.watchdog_stops = 0
-        """How many times the watchdog has published a stop."""
         self.odom_received = 0
         self.odom_rejected = 0
         self.odom_last_error: str | None = None
@@ -148,8 +140,9 @@ class Ros2Base(Robot):
         """True between a successful :meth:`connect` and :meth:`close`."""
         return self._pub is not None
 
-    def connect(self) -> None:
-        """Open DDS, declare the topics and wait for the base's ``cmd_vel`` subscription."""
+    def open_link(self) -> None:
+        """Open DDS, declare the topics and wait for the base's ``cmd_vel`` subscription
+        (:meth:`connect` calls it)."""
         dds, msgs = _ros2()
         with self._lock:
             if self._pub is not None:
@@ -184,24 +177,13 @@ class Ros2Base(Robot):
                     f"(CYCLONEDDS_URI)?)"
                 )
             self._pub = pub
-            self._last_command = time.monotonic()
-            self._moving = False
-        if self.watchdog_timeout is not None:
-            self._stop_event.clear()
-            self._watchdog = threading.Thread(target=self._watch, name=f"ros2-watchdog-{self.cmd_vel}", daemon=True)
-            self._watchdog.start()
 
-    def close(self) -> None:
-        """Publish a stop, wait up to ``ack_timeout`` s for the base to acknowledge it, close DDS; idempotent."""
-        self._stop_event.set()
-        wd = self._watchdog
-        if wd is not None and wd is not threading.current_thread():
-            wd.join(timeout=5.0)
-        self._watchdog = None
+    def close_link(self) -> None:
+        """Publish a stop, wait up to ``ack_timeout`` s for the base to acknowledge it, close DDS;
+        idempotent (:meth:`close` calls it after stopping the watchdog)."""
         with self._lock:
             pub, dp = self._pub, self._dp
             self._pub = self._dp = self._sub = None
-            self._moving = False
             if pub is None:
                 return
             try:
@@ -223,40 +205,20 @@ class Ros2Base(Robot):
         header = msgs.Header(msgs.Time(sec, min(int((now - sec) * 1e9), 999_999_999)), self.frame_id)
         return msgs.TwistStamped(header, twist)
 
-    def _apply(self, v: float, omega: float) -> tuple[float, float]:
+    def apply_velocity(self, v: float, omega: float) -> tuple[float, float]:
+        """Publish ``(v, omega)`` on the command topic.
+
+        A base that no longer subscribes raises :class:`Ros2BaseError`, and :meth:`drive`
+        then closes the driver (:meth:`close_link` publishes a last stop)."""
         with self._lock:
             self._require_connected()
             pub = self._pub
             pub.publish(self._message(v, omega))
-            self._last_command = time.monotonic()
-            self._moving = (v, omega) != (0.0, 0.0)
             gone = pub.matched() == 0
         if gone:
-            self.close()  # outside the lock: close() joins the watchdog, which takes it
             raise Ros2BaseError(f"Ros2Base: the base no longer subscribes to {self.cmd_vel}; "
                                 f"a stop was sent, and the driver is closed")
         return v, omega
-
-    def _watch(self) -> None:
-        assert self.watchdog_timeout is not None
-        period = min(0.05, self.watchdog_timeout / 4.0)
-        while not self._stop_event.wait(period):
-            with self._lock:
-                pub = self._pub
-                if pub is None:
-                    return
-                if self._moving and time.monotonic() - self._last_command > self.watchdog_timeout:
-                    try:
-                        pub.publish(self._message(0.0, 0.0))
-                    except Exception:
-                        return
-                    self._moving = False
-                    self.watchdog_stops += 1
-
-    @property
-    def moving(self) -> bool:
-        """Whether the last command published (by the caller or the watchdog) moves the base."""
-        return self._moving
 
     def subscribers(self) -> int:
         """How many subscriptions the command topic reaches now (0 when closed)."""

@@ -11,8 +11,10 @@ at most ``max_accel`` m/s^2 and ``max_alpha`` rad/s^2). Time is simulated: nothi
 until :meth:`SimRobot.step` advances the robot's own clock by ``dt`` seconds; there is no
 wall-clock sleep anywhere, so runs are deterministic and as fast as the CPU allows.
 
-Like the Create driver it has a watchdog (in simulated time): when no command arrives
-for ``watchdog_timeout`` seconds the command falls to zero. Circular obstacles (people,
+It has the base class's watchdog (:class:`~gazesel.hw.base.Robot`), on simulated time:
+the robot's clock is its own :attr:`SimRobot.time`, no thread runs, and each integration
+substep of :meth:`SimRobot.step` calls :meth:`~gazesel.hw.base.Robot.check_watchdog`, so
+when no command arrives for ``watchdog_timeout`` seconds the command falls to zero. Circular obstacles (people,
 other robots) make the bumper fire and block motion into them.
 """
 
@@ -62,23 +64,18 @@ class SimRobot(Robot):
         obstacles: Iterable[Sequence[float]] = (),
         max_substep: float = 0.01,
     ) -> None:
-        super().__init__(limits)
+        super().__init__(limits, watchdog_timeout=watchdog_timeout, clock=self._sim_clock, watchdog_thread=False)
         p = check_pose(pose, "pose")
         if p.shape != (3,):
             raise ValueError(f"pose: expected one pose (x, y, yaw), got shape {p.shape}")
-        if watchdog_timeout is not None:
-            watchdog_timeout = check_number(watchdog_timeout, "watchdog_timeout", unit="seconds")
         self.radius = check_number(radius, "radius", allow_zero=True, unit="metres")
         self.max_substep = check_number(max_substep, "max_substep", unit="seconds")
         self.name = name
-        self.watchdog_timeout = watchdog_timeout
         self._pose = p.copy()
         self._v = 0.0
         self._omega = 0.0
         self._cmd = (0.0, 0.0)
         self._time = 0.0
-        self._last_command = 0.0
-        self._connected = False
         self._bump_left = False
         self._bump_right = False
         self.forced_sensors: dict[str, bool] = {}
@@ -86,24 +83,18 @@ class SimRobot(Robot):
         self.obstacles: list[tuple[float, float, float]] = []
         for ob in obstacles:
             self.add_obstacle(*ob)
-        self.watchdog_stops = 0
+
+    def _sim_clock(self) -> float:
+        return self._time
 
     # -- life cycle -------------------------------------------------------------------
-    @property
-    def is_connected(self) -> bool:
-        """True between :meth:`connect` and :meth:`close`."""
-        return self._connected
+    def open_link(self) -> None:
+        """Nothing to open: a simulated robot is ready at once (:meth:`connect` calls it)."""
 
-    def connect(self) -> None:
-        if not self._connected:
-            self._connected = True
-            self._last_command = self._time
-
-    def close(self) -> None:
-        """Stop (command and motion at once) and disconnect; idempotent."""
+    def close_link(self) -> None:
+        """Stop at once (command and motion); :meth:`close` calls it and then disconnects."""
         self._cmd = (0.0, 0.0)
         self._v = self._omega = 0.0
-        self._connected = False
 
     # -- state ----------------------------------------------------------------------------
     @property
@@ -143,9 +134,9 @@ class SimRobot(Robot):
         self.obstacles.append(ob)
 
     # -- motion ---------------------------------------------------------------------------
-    def _apply(self, v: float, omega: float) -> tuple[float, float]:
+    def apply_velocity(self, v: float, omega: float) -> tuple[float, float]:
+        """Take ``(v, omega)`` as the command that :meth:`step` ramps the motion toward."""
         self._cmd = (v, omega)
-        self._last_command = self._time
         return v, omega
 
     _CONTACT_TOL = 1e-4  # m: a body this close to an obstacle presses the bumper
@@ -175,14 +166,8 @@ class SimRobot(Robot):
         h = dt / n
         lim = self.limits
         for _ in range(n):
-            if (
-                self.watchdog_timeout is not None
-                and self._cmd != (0.0, 0.0)
-                and self._time - self._last_command > self.watchdog_timeout
-            ):
-                self._cmd = (0.0, 0.0)
-                self.watchdog_stops += 1
-            tv, to = self._cmd if self._connected else (0.0, 0.0)
+            self.check_watchdog()
+            tv, to = self._cmd if self.is_connected else (0.0, 0.0)
             self._v = _approach(self._v, tv, lim.max_accel * h)
             self._omega = _approach(self._omega, to, lim.max_alpha * h)
             x, y, yaw = self._pose
