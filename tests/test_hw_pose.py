@@ -1,29 +1,28 @@
-"""Pose sources: static, simulated (truth plus noise), Zenoh on loopback with staleness."""
+"""Pose sources: static, simulated (truth plus noise), and the fleet's network poses (pose
+frames on the fleet transport, in process and over Zenoh on 127.0.0.1) with staleness."""
 
 from __future__ import annotations
 
-import json
 import math
-import socket
 import time
 
 import numpy as np
 import pytest
 
+from gazesel.fleet.messages import PoseMessage, encode_pose
+from gazesel.fleet.nodes import NetworkPoseSource, PosePublisher
+from gazesel.fleet.transport import InProcessBus, NotConnected, pose_key
 from gazesel.geometry import Pose2D
 from gazesel.hw.pose import (
+    PoseSource,
     PoseUnavailableError,
     SimPoseSource,
     StalePoseError,
     StaticPoseSource,
-    ZenohPosePublisher,
-    ZenohPoseSource,
-    decode_pose_payload,
-    encode_pose_payload,
-    loopback_config,
-    pose_key,
 )
 from gazesel.hw.twin import SimRobot
+
+from fleet_helpers import endpoint, free_port
 
 
 class FakeClock:
@@ -72,26 +71,38 @@ def test_pose_key_and_names():
         pose_key("lab", None)  # type: ignore[arg-type]  # the wrong type is the point of the test
 
 
-def test_payload_round_trip_and_rejections():
-    payload = encode_pose_payload((1.25, -0.4, 1.5708), stamp=12.5)
-    assert json.loads(payload) == {"x": 1.25, "y": -0.4, "yaw": 1.5708, "stamp": 12.5}
-    assert decode_pose_payload(payload) == (Pose2D(1.25, -0.4, 1.5708), 12.5)
-    assert decode_pose_payload(b'{"x": 1, "y": 2, "yaw": 0}') == (Pose2D(1.0, 2.0, 0.0), None)
-    for bad, what in [(b"\xff", "UTF-8"), (b"[1, 2, 3]", "object"), (b'{"x": 1, "y": 2}', "yaw"),
-                      (b'{"x": "1", "y": 2, "yaw": 0}', "x"), (b'{"x": 1, "y": NaN, "yaw": 0}', "y"),
-                      (b'{"x": 1, "y": 2, "yaw": 0, "stamp": true}', "stamp")]:
-        with pytest.raises(ValueError, match=what):
-            decode_pose_payload(bad)
-    with pytest.raises(ValueError):
-        encode_pose_payload((0.0, math.nan, 0.0))
+def test_in_process_poses_reach_the_sources_that_receive_that_robot():
+    bus = InProcessBus()
+    everyone = NetworkPoseSource(bus.poses("lab"))
+    only_r2 = NetworkPoseSource(bus.poses("lab", ["r2"]))
+    other_fleet = NetworkPoseSource(bus.poses("elsewhere"))
+    pub = PosePublisher("r1", bus.poses("lab", ()), clock=lambda: 42.0, epoch=1)
+    assert isinstance(everyone, PoseSource) and everyone.robots is None and only_r2.robots == ("r2",)
+    with pytest.raises(NotConnected, match="call open\\(\\) first"):
+        pub.publish((0.0, 0.0, 0.0))
+    with everyone, only_r2, other_fleet, pub:
+        sent = pub.publish(Pose2D(1.0, 2.0, 0.25))
+        assert (sent.seq, sent.stamp, sent.pose) == (1, 42.0, (1.0, 2.0, 0.25))
+        got = everyone.get("r1")
+        assert got.pose == Pose2D(1.0, 2.0, 0.25) and got.stamp == 42.0 and got.age < 1.0
+        assert everyone.pose("r1") == Pose2D(1.0, 2.0, 0.25)
+        for src in (only_r2, other_fleet):
+            with pytest.raises(PoseUnavailableError, match="r1"):
+                src.get("r1")
+        assert everyone.known_robots() == ["r1"] and only_r2.known_robots() == []
+        with pytest.raises(ValueError, match="pose"):
+            pub.publish((0.0, math.nan, 0.0))
+        assert pub.seq == 1  # nothing was sent
+    assert not everyone.is_open
+    everyone.close()  # idempotent
 
 
 def test_staleness_with_a_fake_clock():
     clock = FakeClock()
-    src = ZenohPoseSource("lab", max_age=0.5, clock=clock)  # not opened: fed by hand
+    src = NetworkPoseSource(InProcessBus().poses("lab"), max_age=0.5, clock=clock)  # not opened: fed by hand
     with pytest.raises(PoseUnavailableError, match="r1"):
         src.get("r1")
-    src.feed("r1", encode_pose_payload((1.0, 2.0, 0.0), stamp=5.0))
+    src.feed("r1", encode_pose(PoseMessage("lab", "r1", 1, 5.0, (1.0, 2.0, 0.0))))
     clock.t += 0.5
     got = src.get("r1")
     assert got.age == pytest.approx(0.5) and got.stamp == 5.0
@@ -100,49 +111,51 @@ def test_staleness_with_a_fake_clock():
         src.get("r1")
     assert issubclass(StalePoseError, PoseUnavailableError)
     with pytest.raises(ValueError, match="max_age"):
-        ZenohPoseSource("lab", max_age=0)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+        NetworkPoseSource(InProcessBus().poses("lab"), max_age=0)
 
 
 @pytest.mark.network
 def test_zenoh_loopback_poses_and_staleness():
-    ep = f"tcp/127.0.0.1:{_free_port()}"
+    pytest.importorskip("zenoh")
+    from gazesel.fleet.transport import ZenohConfig, ZenohTransport
+
+    ep = endpoint(free_port())
     clock = FakeClock()
-    src = ZenohPoseSource("lab", max_age=0.5, config=loopback_config(listen=[ep]), clock=clock)
-    pub = ZenohPosePublisher("lab", "r1", config=loopback_config(connect=[ep]))
-    other = ZenohPosePublisher("otherfleet", "r1", config=loopback_config(connect=[ep]))
-    with pytest.raises(ConnectionError):
-        pub.publish((0, 0, 0))
-    with src, pub, other:
-        deadline = time.monotonic() + 10.0
-        got = None
-        while time.monotonic() < deadline:
-            pub.publish((1.0, 2.0, 0.25), stamp=7.0)
-            other.publish((9.0, 9.0, 0.0))
-            try:
-                got = src.get("r1")
-                break
-            except PoseUnavailableError:
-                time.sleep(0.05)
-        assert got is not None, "no pose arrived over loopback within 10 s"
-        assert got.pose == Pose2D(1.0, 2.0, 0.25) and got.stamp == 7.0
-        assert src.known_robots() == ["r1"]  # the other fleet's key is not ours
-        clock.t += 0.6
-        with pytest.raises(StalePoseError):
-            src.get("r1")
-        # a malformed sample is counted and does not replace the last good pose
-        session = pub._session
-        session.put(pose_key("lab", "r1"), b'{"x": 1}')
-        deadline = time.monotonic() + 5.0
-        while src.rejected == 0 and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert src.rejected == 1 and src.last_error is not None and "missing key 'y'" in src.last_error
-        clock.t -= 0.6
-        assert src.get("r1").pose == Pose2D(1.0, 2.0, 0.25)
-    src.close()  # idempotent
-    pub.close()
+    listener_t = ZenohTransport(ZenohConfig.for_server(ep))
+    robot_t = ZenohTransport(ZenohConfig.for_robot(ep))
+    try:
+        listener_t.open()
+        robot_t.open(wait=5)
+        src = NetworkPoseSource(listener_t.poses("lab"), max_age=0.5, clock=clock)
+        pub = PosePublisher("r1", robot_t.poses("lab", ()))
+        other = PosePublisher("r1", robot_t.poses("otherfleet", ()))
+        with src, pub, other:
+            deadline = time.monotonic() + 10.0
+            got = None
+            while time.monotonic() < deadline:
+                pub.publish((1.0, 2.0, 0.25), stamp=7.0 + pub.seq)
+                other.publish((9.0, 9.0, 0.0))
+                try:
+                    got = src.get("r1")
+                    break
+                except PoseUnavailableError:
+                    time.sleep(0.05)
+            assert got is not None, "no pose arrived over loopback within 10 s"
+            assert got.pose == Pose2D(1.0, 2.0, 0.25) and got.stamp is not None and got.stamp >= 7.0
+            assert src.known_robots() == ["r1"]  # the other fleet's key is not ours
+            clock.t += 0.6
+            with pytest.raises(StalePoseError):
+                src.get("r1")
+            # a malformed sample is counted and does not replace the last good pose
+            robot_t.session.put(pose_key("lab", "r1"), b'{"x": 1}')
+            deadline = time.monotonic() + 5.0
+            while src.rejected == 0 and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert src.rejected == 1 and src.last_error is not None and "msgpack" in src.last_error
+            clock.t -= 0.6
+            assert src.get("r1").pose == Pose2D(1.0, 2.0, 0.25)
+        src.close()  # idempotent
+        pub.close()
+    finally:
+        robot_t.close()
+        listener_t.close()

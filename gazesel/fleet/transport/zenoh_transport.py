@@ -27,6 +27,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..._validate import check_count
 from ..._zenoh import error_text
 from ..messages import DEFAULT_MAX_BYTES, MAX_POSE_BYTES
 from .base import (
@@ -68,12 +69,6 @@ def _endpoints(value: Any, name: str) -> tuple[str, ...]:
     return out
 
 
-def _positive_int(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise ValueError(f"{name}: expected a positive integer, got {value!r}")
-    return value
-
-
 @dataclass(frozen=True)
 class ZenohConfig:
     """The Zenoh session settings of one node.
@@ -102,7 +97,7 @@ class ZenohConfig:
         object.__setattr__(self, "listen", _endpoints(self.listen, "listen"))
         object.__setattr__(self, "connect", _endpoints(self.connect, "connect"))
         for name in ("lease_ms", "keep_alive", "retry_init_ms", "retry_max_ms", "connect_timeout_ms"):
-            _positive_int(getattr(self, name), name)
+            check_count(getattr(self, name), name)
         if self.mode == "client" and not self.connect:
             raise ValueError("connect: a client needs at least one endpoint to connect to (e.g. 'tcp/127.0.0.1:7447')")
         object.__setattr__(self, "extra", tuple((str(k), str(v)) for k, v in self.extra))
@@ -276,7 +271,7 @@ class ZenohServerEndpoint(ServerEndpoint):
         self._t = transport
         self._subs: list[Any] = []
         self._pubs: dict[str | None, Any] = {}
-        self.capacity = _positive_int(capacity, "capacity")
+        self.capacity = check_count(capacity, "capacity")
         if isinstance(poll, bool) or not isinstance(poll, (int, float)) or not 0.0 < poll <= 0.1:
             raise ValueError(f"poll: expected seconds in (0, 0.1], got {poll!r}")
         self.poll = float(poll)
