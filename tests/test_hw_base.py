@@ -2,13 +2,24 @@
 
 from __future__ import annotations
 
+import inspect
 import math
+import threading
+import time
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gazesel.hw.base import DriveCommand, Limits, NotConnectedError, RobotConnectionError, SensorState, check_speed
+from gazesel.hw.base import (
+    DriveCommand,
+    Limits,
+    NotConnectedError,
+    Robot,
+    RobotConnectionError,
+    SensorState,
+    check_speed,
+)
 
 LIM = Limits(max_v=0.5, max_omega=3.0, max_wheel_speed=0.5, wheel_base=0.258)
 
@@ -66,8 +77,6 @@ def test_check_speed(bad, err):
 
 
 def test_every_public_member_of_the_hw_api_is_documented():
-    import inspect
-
     import gazesel.hw as hw
 
     missing = []
@@ -82,3 +91,190 @@ def test_every_public_member_of_the_hw_api_is_documented():
             if callable(target) and not inspect.getdoc(target):
                 missing.append(f"{name}.{attr}")
     assert missing == []
+
+
+# -- the Robot base class: public hooks, the template methods and the watchdog -------------------
+
+
+class ManualClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class RecordingRobot(Robot):
+    """A user's driver: the four public hooks and nothing else."""
+
+    def __init__(self, watchdog_timeout=0.5, **kw):
+        super().__init__(Limits(max_v=1.0, max_omega=2.0), watchdog_timeout=watchdog_timeout, **kw)
+        self.sent: list[tuple[float, float, float]] = []  # (monotonic time, v, omega)
+        self.events: list[str] = []
+        self.answer = None
+        self.fail_with: Exception | None = None
+
+    def open_link(self):
+        self.events.append("open")
+
+    def apply_velocity(self, v, omega):
+        if self.fail_with is not None:
+            raise self.fail_with
+        self.sent.append((time.monotonic(), v, omega))
+        return self.answer
+
+    def close_link(self):
+        self.events.append("close")
+
+    def read_sensors(self):
+        self._require_connected()
+        return SensorState(bump_left=True)
+
+
+def test_every_abstract_method_of_robot_is_public_and_documented():
+    import pydoc
+
+    assert Robot.__abstractmethods__ == {"open_link", "apply_velocity", "close_link", "read_sensors"}
+    for name in Robot.__abstractmethods__:
+        assert inspect.getdoc(getattr(Robot, name)), name
+    text = pydoc.render_doc(Robot, renderer=pydoc.plaintext)  # type: ignore[attr-defined]
+    for name in ("open_link", "apply_velocity", "close_link", "read_sensors", "check_watchdog", "watchdog_timeout"):
+        assert name in text, name
+    assert "_apply" not in text.replace("apply_velocity", "")
+
+
+def test_a_driver_missing_a_hook_cannot_be_built_and_the_error_names_it():
+    class NoSensors(Robot):
+        def open_link(self): ...
+        def apply_velocity(self, v, omega): ...
+        def close_link(self): ...
+
+    with pytest.raises(TypeError, match="read_sensors"):
+        NoSensors(Limits(1.0, 1.0))  # type: ignore[abstract]
+
+
+def test_the_templates_call_the_hooks_clip_and_keep_the_life_cycle():
+    r = RecordingRobot(watchdog_timeout=None)
+    with pytest.raises(NotConnectedError, match="RecordingRobot: not connected"):
+        r.drive(0.1, 0.0)
+    with r:
+        r.connect()  # a no-op when connected
+        assert r.is_connected and r.events == ["open"]
+        cmd = r.drive(2.0, 0.0)  # None from the hook: it did what it was sent (after the limits)
+        assert (cmd.v, cmd.omega, cmd.clipped) == (1.0, 0.0, True) and r.moving
+        r.answer = (0.25, 0.5)  # the hook's answer is what the robot does
+        cmd = r.drive(0.3, 0.5)
+        assert (cmd.v, cmd.omega, cmd.requested_v) == (0.25, 0.5, 0.3)
+        assert r.stop().is_stop is False  # the hook still answers (0.25, 0.5): reported as is
+        r.answer = None
+        assert r.stop().is_stop and not r.moving
+        assert r.read_sensors().bump_left
+    assert not r.is_connected and r.events == ["open", "close"]
+    r.close()  # idempotent: the hook is called again and must be
+    assert r.events == ["open", "close", "close"]
+    with pytest.raises(NotConnectedError):
+        r.read_sensors()
+
+
+@pytest.mark.parametrize("answer", [(1.0,), (0.1, math.nan), ("0.1", 0.0), 0.1, [0.1, 0.0], (True, 0.0)])
+def test_a_hook_answer_that_is_not_a_command_is_a_type_error_naming_the_hook(answer):
+    with RecordingRobot(watchdog_timeout=None) as r:
+        r.answer = answer
+        with pytest.raises(TypeError, match=r"RecordingRobot.apply_velocity: expected None or a tuple"):
+            r.drive(0.1, 0.0)
+
+
+def test_a_broken_link_in_the_hook_closes_the_robot_and_propagates():
+    r = RecordingRobot(watchdog_timeout=None)
+    r.connect()
+    r.fail_with = RobotConnectionError("cable pulled")
+    with pytest.raises(RobotConnectionError, match="cable pulled"):
+        r.drive(0.1, 0.0)
+    assert not r.is_connected and r.events == ["open", "close"]
+    r2 = RecordingRobot(watchdog_timeout=None)
+    r2.connect()
+    r2.fail_with = ValueError("other")  # any other error leaves the robot connected
+    with pytest.raises(ValueError, match="other"):
+        r2.drive(0.1, 0.0)
+    assert r2.is_connected
+    r2.close()
+
+
+def test_watchdog_timeout_is_checked_by_the_base_class():
+    with pytest.raises(ValueError, match="watchdog_timeout"):
+        RecordingRobot(watchdog_timeout=-1)
+    with pytest.raises(ValueError, match="watchdog_timeout"):
+        RecordingRobot(watchdog_timeout=math.nan)
+    with pytest.raises(TypeError, match="clock"):
+        RecordingRobot(clock=3.0)
+    assert RecordingRobot().watchdog_timeout == 0.5  # a user driver has it by default
+
+
+def test_the_watchdog_on_a_clock_of_the_drivers_own():
+    clock = ManualClock()
+    r = RecordingRobot(watchdog_timeout=0.5, clock=clock, watchdog_thread=False)
+    r.connect()
+    assert not r.check_watchdog()  # not moving: nothing to stop
+    r.drive(0.2, 0.0)
+    clock.t = 0.5
+    assert not r.check_watchdog() and r.moving  # exactly the timeout: not yet
+    clock.t = 0.5001
+    assert r.check_watchdog() and not r.moving and r.watchdog_stops == 1
+    assert [(v, w) for _, v, w in r.sent] == [(0.2, 0.0), (0.0, 0.0)]
+    clock.t = 5.0
+    assert not r.check_watchdog() and r.watchdog_stops == 1  # one stop per silence
+    r.drive(0.0, 0.3)
+    clock.t = 5.4
+    r.drive(0.0, 0.3)  # a fresh command restarts the time-out
+    clock.t = 5.8
+    assert not r.check_watchdog()
+    r.note_stopped()  # the robot stopped itself: nothing left for the watchdog
+    clock.t = 10.0
+    assert not r.check_watchdog() and r.watchdog_stops == 1
+    r.close()
+    off = RecordingRobot(watchdog_timeout=None, clock=clock, watchdog_thread=False)
+    off.connect()
+    off.drive(0.2, 0.0)
+    clock.t = 100.0
+    assert not off.check_watchdog() and off.moving
+
+
+def _watchdog_threads():
+    return [t for t in threading.enumerate() if t.name.startswith("gazesel-watchdog-")]
+
+
+def test_a_user_driver_gets_the_watchdog_thread_without_writing_any_code():
+    before = len(_watchdog_threads())
+    r = RecordingRobot(watchdog_timeout=0.2)
+    with r:
+        assert len(_watchdog_threads()) == before + 1
+        for _ in range(6):  # commands keep coming: no stop
+            r.drive(0.2, 0.0)
+            time.sleep(0.05)
+        assert r.watchdog_stops == 0
+        t_last = r.sent[-1][0]
+        deadline = time.monotonic() + 3.0
+        while r.moving and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not r.moving and r.watchdog_stops == 1
+        t_stop, v, w = r.sent[-1]
+        assert (v, w) == (0.0, 0.0) and 0.2 <= t_stop - t_last <= 0.6
+        time.sleep(0.3)
+        assert r.watchdog_stops == 1 and len(r.sent) == 7  # one stop per silence
+    deadline = time.monotonic() + 2.0
+    while len(_watchdog_threads()) > before and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert len(_watchdog_threads()) == before  # close() ends the thread
+
+
+def test_a_broken_link_during_the_watchdogs_stop_closes_the_robot(caplog):
+    r = RecordingRobot(watchdog_timeout=0.1)
+    r.connect()
+    r.drive(0.2, 0.0)
+    r.fail_with = RobotConnectionError("gone")
+    deadline = time.monotonic() + 3.0
+    while r.is_connected and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not r.is_connected and r.events == ["open", "close"] and r.watchdog_stops == 0
+    assert "the watchdog's stop failed (gone); closing" in caplog.text
+    r.close()
