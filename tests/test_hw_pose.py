@@ -123,10 +123,11 @@ def test_zenoh_loopback_poses_and_staleness():
     clock = FakeClock()
     listener_t = ZenohTransport(ZenohConfig.for_server(ep))
     robot_t = ZenohTransport(ZenohConfig.for_robot(ep))
+    src = NetworkPoseSource(listener_t.poses("lab"), max_age=0.5, clock=clock, transport=listener_t)
     try:
-        listener_t.open()
+        src.open()  # opens its own transport, then its endpoint
+        assert listener_t.is_open
         robot_t.open(wait=5)
-        src = NetworkPoseSource(listener_t.poses("lab"), max_age=0.5, clock=clock)
         pub = PosePublisher("r1", robot_t.poses("lab", ()))
         other = PosePublisher("r1", robot_t.poses("otherfleet", ()))
         with src, pub, other:
@@ -154,6 +155,7 @@ def test_zenoh_loopback_poses_and_staleness():
             assert src.rejected == 1 and src.last_error is not None and "msgpack" in src.last_error
             clock.t -= 0.6
             assert src.get("r1").pose == Pose2D(1.0, 2.0, 0.25)
+        assert not listener_t.is_open  # closed with the source that owns it
         src.close()  # idempotent
         pub.close()
     finally:

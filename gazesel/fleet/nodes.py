@@ -453,13 +453,15 @@ class PosePublisher(_OnEndpoint):
     ``endpoint`` is a pose endpoint (``transport.poses(fleet, ())`` sends only); the fleet is
     the endpoint's. ``clock`` stamps a pose published without a stamp (default ``time.time``);
     ``epoch`` as a :class:`RobotNode`'s (default: a random one). A motion-capture bridge makes
-    one publisher per robot on one endpoint (each with its own numbering).
+    one publisher per robot on one endpoint (each with its own numbering). ``transport`` as
+    :class:`NetworkPoseSource`'s: opened and closed with the publisher when given.
     """
 
     def __init__(self, robot: str, endpoint: Any, *, secret: bytes | None = None,
-                 clock: Callable[[], float] = time.time, epoch: int | None = None) -> None:
+                 clock: Callable[[], float] = time.time, epoch: int | None = None, transport: Any = None) -> None:
         self.robot = check_name(robot, "robot")
         self.endpoint = endpoint
+        self.transport = transport
         self.fleet = check_name(endpoint.fleet, "endpoint.fleet")
         self.key = pose_key(self.fleet, self.robot)
         self._secret = check_secret(secret)
@@ -478,6 +480,22 @@ class PosePublisher(_OnEndpoint):
         self.endpoint.send_pose(self.robot, encode_pose(msg, self._secret))
         self.seq += 1
         return msg
+
+    def open(self) -> None:
+        """Open the endpoint (and ``transport``, if given); idempotent."""
+        if self.transport is not None:
+            self.transport.open()
+        try:
+            self.endpoint.open()
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        """Close the endpoint (and ``transport``, if given); idempotent."""
+        self.endpoint.close()
+        if self.transport is not None:
+            self.transport.close()
 
 
 class NetworkPoseSource(PoseSource):
@@ -499,11 +517,17 @@ class NetworkPoseSource(PoseSource):
     :class:`~gazesel.hw.pose.StalePoseError` for a pose older than ``max_age`` seconds
     (default 0.5 s; the paper's loop runs above 6 Hz) and
     :class:`~gazesel.hw.pose.PoseUnavailableError` for a robot never heard.
+
+    ``transport``: the transport of ``endpoint`` when this source is its only user (e.g. a
+    :class:`~gazesel.fleet.transport.ZenohTransport` of its own): opened before the endpoint
+    and closed after it. Without it, the transport is its owner's to open and close.
     """
 
     def __init__(self, endpoint: Any, *, max_age: float = 0.5, secret: bytes | None = None,
-                 clock: Callable[[], float] = time.monotonic, max_robots: int = 1024) -> None:
+                 clock: Callable[[], float] = time.monotonic, max_robots: int = 1024,
+                 transport: Any = None) -> None:
         self.endpoint = endpoint
+        self.transport = transport
         self.fleet = check_name(endpoint.fleet, "endpoint.fleet")
         self._secret = check_secret(secret)
         self.max_robots = check_count(max_robots, "max_robots")
@@ -527,13 +551,22 @@ class NetworkPoseSource(PoseSource):
         return bool(self.endpoint.is_open)
 
     def open(self) -> None:
-        """Open the endpoint and take its pose events as they arrive; idempotent."""
+        """Open the endpoint (and ``transport``, if given) and take its pose events as they
+        arrive; idempotent."""
         self.endpoint.handler = self._on_event
-        self.endpoint.open()
+        if self.transport is not None:
+            self.transport.open()
+        try:
+            self.endpoint.open()
+        except BaseException:
+            self.close()
+            raise
 
     def close(self) -> None:
-        """Close the endpoint; idempotent."""
+        """Close the endpoint (and ``transport``, if given); idempotent."""
         self.endpoint.close()
+        if self.transport is not None:
+            self.transport.close()
 
     def _on_event(self, ev: Event) -> None:
         """The endpoint's handler (the transport's thread): never raises; what it refuses it counts."""
