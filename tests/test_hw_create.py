@@ -188,6 +188,25 @@ def test_watchdog_does_not_fire_while_commands_arrive(emu):
         assert r.watchdog_stops == 0 and emu.left_mm_s == 100
 
 
+def test_watchdog_stops_with_the_drive_command_too(emu):
+    with robot_for(emu, command="drive", watchdog_timeout=0.2) as r:
+        r.drive(0.2, 0.0)
+        assert wait_for(lambda: emu.left_mm_s == 200 and emu.right_mm_s == 200)
+        assert wait_for(lambda: emu.left_mm_s == 0 and emu.right_mm_s == 0, timeout=2.0)
+        assert r.watchdog_stops == 1 and not r.moving
+
+
+def test_no_watchdog_stop_after_the_robots_own_safety_stop(emu):
+    with robot_for(emu, watchdog_timeout=0.2) as r:
+        r.drive(0.2, 0.0)
+        assert wait_for(lambda: emu.left_mm_s == 200)
+        emu.set_sensor(9, 1)  # cliff left: the robot stops and goes Passive
+        assert r.read_sensors().oi_mode == 1 and not r.moving  # the driver learns of the stop
+        n = len(emu.drives)
+        time.sleep(0.5)  # past the time-out: nothing is sent in Passive (the fixture checks for violations)
+        assert r.watchdog_stops == 0 and len(emu.drives) == n
+
+
 def test_read_sensors(emu):
     with robot_for(emu) as r:
         assert wait_for(lambda: emu.mode == 2)  # Safe has arrived
