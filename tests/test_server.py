@@ -232,8 +232,9 @@ def test_a_robot_that_is_not_alive_is_never_selected_even_when_others_score_it()
 def test_liveliness_tokens_gate_the_live_robots():
     clock = Clock()
     srv = server(clock, liveliness=True)
+    srv.set_alive("robot_2", True)  # the server follows tokens from the first one on
     srv.submit(report("robot_0", TABLE_III["robot_0"]))
-    assert srv.selection.seq == 0 and srv.alive() == ()  # a report before the token counts for nothing
+    assert srv.selection.seq == 0 and srv.alive() == ()  # a report before its token counts for nothing
     upd = srv.set_alive("robot_0", True)
     assert upd is not None and upd.as_dict() == {"robot_0": "Mary"}
     srv.set_alive("robot_1", True)
@@ -245,6 +246,28 @@ def test_liveliness_tokens_gate_the_live_robots():
     # its report is gone: the token coming back is not enough, it must report again
     srv.set_alive("robot_1", True)
     assert srv.alive() == ("robot_0",)
+
+
+def test_a_server_that_has_seen_no_token_counts_every_fresh_report():
+    """liveliness=True is the default of SelectionServer() and of Method.build_server(): fed by
+    hand (no token ever), every fresh report counts; the first token turns the tokens on, and
+    the reports stored until then wait for their robots' tokens."""
+    clock = Clock()
+    srv = server(clock)
+    assert srv.liveliness is True
+    srv.submit(report("robot_0", TABLE_III["robot_0"]))
+    srv.submit(report("robot_1", TABLE_III["robot_1"]))
+    assert srv.selection.as_dict() == {"robot_0": "Mary", "robot_1": "Bill"}
+    upd = srv.set_alive("robot_1", True)  # the first token: robot_0 has none
+    assert upd is not None and upd.alive == ("robot_1",) and srv.alive() == ("robot_1",)
+    robots, _, _ = srv.aggregated()
+    assert robots == ["robot_1"]
+    upd = srv.set_alive("robot_0", True)  # its stored report counts again
+    assert upd is not None and upd.as_dict() == {"robot_0": "Mary", "robot_1": "Bill"}
+    off = server(clock, liveliness=False)  # liveliness off: tokens never gate the reports
+    off.set_alive("robot_1", True)
+    off.submit(report("robot_0", TABLE_III["robot_0"]))
+    assert off.alive() == ("robot_0",)
 
 
 # ---------------------------------------------------------------------------- options

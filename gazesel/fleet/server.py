@@ -10,10 +10,11 @@ listeners on every change. The simulation drives it directly with simulated time
 endpoint (:mod:`gazesel.fleet.transport`) for it.
 
 Liveness (decision, see ``docs/protocol.md``): a robot is *alive* while it has a report
-received less than ``ttl`` seconds ago and, when the transport tracks liveliness tokens,
-while its token is present. Only reports of live robots are averaged and only live robots'
-rows enter the assignment: a robot that is not alive is never selected, even if other
-robots still report scores for it.
+received at most ``ttl`` seconds ago and, once the server has seen a liveliness token (the
+transport tracks them), while its token is present. Only reports of live robots are averaged
+and only live robots' rows enter the assignment: a robot that is not alive is never selected,
+even if other robots still report scores for it. A server that accepts reports but can
+select nobody, or rejects reports for a clock skew, logs why (see :class:`SelectionServer`).
 
 In process, with simulated time (what :mod:`gazesel.sim` does)::
 
@@ -28,6 +29,8 @@ In process, with simulated time (what :mod:`gazesel.sim` does)::
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import math
 import os
 import time
@@ -48,6 +51,7 @@ from .messages import DECODE_REASONS, Assignment, ScoreReport, SelectionUpdate, 
 
 __all__ = [
     "DEFAULT_TTL",
+    "NO_SELECTION_AFTER",
     "REJECT_REASONS",
     "Counters",
     "SelectionServer",
@@ -86,6 +90,14 @@ RESYNC_AFTER = 2.0
 
 ACCEPTED = "accepted"
 
+NO_SELECTION_AFTER = 2.0
+"""Seconds of the server's clock of accepted reports with no robot that can be selected after
+which a server warns once why (see :class:`SelectionServer`)."""
+
+_WATCH_EVERY = 0.25  # seconds of the server's clock between two looks at whether a robot can be selected
+
+_log = logging.getLogger(__name__)
+
 BELIEF_STEP = 0.05
 """Seconds between two steps of the belief decision (``decision="belief"``): the server's
 selections change at most this often, on multiples of it of the server's clock."""
@@ -101,6 +113,12 @@ def _assigned(n_robots: int, n_identities: int, ci: np.ndarray, cj: np.ndarray, 
         keep = _matching(n_robots, n_identities, ci, cj, weight)
         return ci[keep], cj[keep]
     return ci, cj
+
+
+def _few(names: list[str] | tuple[str, ...], n: int = 5) -> str:
+    """The first ``n`` of ``names`` for a message: ``['a', 'b', ... (12 in all)]``."""
+    shown = ", ".join(repr(x) for x in names[:n])
+    return f"[{shown}]" if len(names) <= n else f"[{shown}, ... ({len(names)} in all)]"
 
 
 def new_epoch() -> int:
@@ -154,6 +172,13 @@ class ServerConfig:
     """Seconds the belief of a person whom no live report lists is kept (moved by the hazard
     alone) before it is forgotten: a selection outlasts a moment in which no camera sees the
     person (the selected robot drives toward their last reported position)."""
+    ttl: float = DEFAULT_TTL
+    """Seconds after which a robot's last report expires, and with it the robot's being alive
+    (positive; ``math.inf``: never)."""
+    max_age: float | None = None
+    """Seconds a report's stamp may lie before or after the server's clock; an older one is
+    rejected as ``stale``, a newer one as ``future`` (positive; ``None``: ``ttl``; ``math.inf``:
+    no check)."""
 
     def __post_init__(self) -> None:
         if self.order not in ORDERS:
@@ -162,14 +187,18 @@ class ServerConfig:
             raise ValueError(f"decision: expected one of {DECISIONS}, got {show_value(self.decision)}")
         object.__setattr__(self, "threshold", check_points(self.threshold, "threshold"))
         object.__setattr__(self, "hysteresis", check_points(self.hysteresis, "hysteresis"))
+        object.__setattr__(self, "ttl", check_number(self.ttl, "ttl", allow_inf=True, unit="seconds"))
+        if self.max_age is not None:
+            object.__setattr__(self, "max_age", check_number(self.max_age, "max_age", allow_inf=True, unit="seconds"))
         check_ranges(self)
 
 
 @dataclass
 class Counters:
-    """What a server has done. ``compute_*`` is the wall time of aggregation + selection;
-    ``superseded`` counts frames skipped unread under overload because a newer frame of the
-    same robot was waiting (see :meth:`ServerNode.step`)."""
+    """What a server has done (:attr:`SelectionServer.counters`; every key of :meth:`as_dict`
+    is described in :class:`SelectionServer`'s docstring). ``compute_*`` is the wall time of
+    aggregation + selection; ``superseded`` counts frames skipped unread under overload because
+    a newer frame of the same robot was waiting (see :meth:`ServerNode.step`)."""
 
     received: int = 0
     accepted: int = 0
@@ -181,13 +210,15 @@ class Counters:
     computes: int = 0
     compute_total_s: float = 0.0
     compute_max_s: float = 0.0
-    compute_recent_s: deque = field(default_factory=lambda: deque(maxlen=4096))
+    compute_recent_s: deque[float] = field(default_factory=lambda: deque(maxlen=4096))
 
     @property
     def rejected_total(self) -> int:
+        """Every rejection, whatever its reason."""
         return sum(self.rejected.values())
 
     def compute_median_s(self) -> float:
+        """The median wall time of the last 4096 computations (seconds; 0 before the first)."""
         return float(np.median(self.compute_recent_s)) if self.compute_recent_s else 0.0
 
     def count_compute(self, t0: float) -> None:
@@ -199,6 +230,7 @@ class Counters:
         self.compute_recent_s.append(dt)
 
     def as_dict(self) -> dict[str, Any]:
+        """The counters as plain values (times in milliseconds): see :class:`SelectionServer`."""
         return {
             "received": self.received,
             "accepted": self.accepted,
@@ -220,13 +252,20 @@ class SelectionServer:
     Parameters
     ----------
     fleet: the fleet id; reports of another fleet are rejected (``wrong_fleet``).
-    config: how to select (:class:`ServerConfig`; ``None``: gazesel's defaults).
-    ttl: seconds after which a robot's last report expires (default 1 s).
-    max_age: a report stamped more than this many seconds before or after the server's clock
-        is rejected (``stale``, ``future``); ``None``: ``ttl``; ``math.inf``: no check.
+    config: how to select (:class:`ServerConfig`; ``None``: gazesel's defaults), including
+        ``ttl`` and ``max_age``.
+    ttl, max_age: when given, they replace the config's (:attr:`config` then holds them):
+        ``ttl`` seconds after which a robot's last report expires; a report stamped more than
+        ``max_age`` seconds before or after the server's clock is rejected (``stale``,
+        ``future``; ``math.inf``: no check; the config's ``None``: ``ttl``).
     clock: seconds, by default :func:`time.time`; a simulation injects its own.
-    liveliness: ``True`` when the transport reports robots' liveliness tokens
-        (:meth:`set_alive`); a robot is then alive only while its token is present.
+    liveliness: follow the robots' liveliness tokens (:meth:`set_alive`; default ``True``, as
+        :meth:`gazesel.methods.Method.build_server` has it). From the first token on, a robot
+        counts only while its token is present, and a token that goes drops its robot's
+        report at once; a server that has seen no token (fed by hand, with :meth:`submit`
+        alone) counts every fresh report. So the default is right over a transport that tracks
+        tokens (which :class:`~gazesel.fleet.nodes.ServerNode` requires) and by hand alike;
+        ``False`` ignores tokens for counting (a token that goes still drops the report).
     epoch: this run's epoch in every update (default: a random one, :func:`new_epoch`).
     max_identities, max_robots, max_cells: what one peer can cost (docs/protocol.md, trust
         model): a report over a limit, or of a new robot while ``max_robots`` are held, is
@@ -234,6 +273,34 @@ class SelectionServer:
         ``max_cells`` first evicts the larger stored reports, largest first (``evicted``).
     exact_cells, resync_every, compiled: :class:`~gazesel.fleet.aggregate.ScoreAggregator`'s; ``compiled``
         picks the compiled arithmetic (``None``: when available) or numpy, the reference (``False``).
+
+    Warnings (logger ``gazesel.fleet.server``), so that a server that selects nobody says why:
+
+    * reports accepted for :data:`NO_SELECTION_AFTER` (2 s) of the server's clock while no
+      robot can be selected: none of the reporting robots has a liveliness token, or the
+      reports score only robots that are not alive (a robot is alive while its own report is
+      fresh). Said once; again only after a robot could be selected and then no longer.
+    * the first report rejected as ``stale`` or ``future``: the robot and the clock skew (its
+      stamp minus the server's clock, in seconds). Later ones are counted quietly.
+
+    Attributes
+    ----------
+    counters: a :class:`Counters`, what the server has done since it was built;
+        ``counters.as_dict()`` (what ``gazesel serve`` prints) has the keys
+
+        * ``received``: reports submitted and frames refused before decoding
+          (:meth:`count_rejection`), each counted once;
+        * ``accepted``: reports admitted (stored as their robot's latest);
+        * ``rejected``: ``{reason: count}`` for every reason of :data:`REJECT_REASONS`
+          (``counters.rejected_total``: their sum); ``received = accepted + rejected_total``;
+        * ``updates``: selections published (a change of the pairs or of the live robots);
+        * ``expired``: stored reports dropped for being older than ``ttl``;
+        * ``superseded``: frames skipped unread under overload because a newer frame of the
+          same robot was waiting (:meth:`~gazesel.fleet.nodes.ServerNode.step`);
+        * ``evicted``: stored reports dropped to keep the accumulators within ``max_cells``;
+        * ``computes``: computations of the selection (aggregation + selection);
+        * ``compute_mean_ms``, ``compute_median_ms`` (of the last 4096), ``compute_max_ms``:
+          their wall time in milliseconds.
     """
 
     def __init__(
@@ -241,10 +308,10 @@ class SelectionServer:
         fleet: str = "default",
         config: ServerConfig | None = None,
         *,
-        ttl: float = DEFAULT_TTL,
+        ttl: float | None = None,
         max_age: float | None = None,
         clock: Callable[[], float] = time.time,
-        liveliness: bool = False,
+        liveliness: bool = True,
         epoch: int | None = None,
         max_identities: int = DEFAULT_MAX_IDENTITIES,
         max_robots: int = DEFAULT_MAX_ROBOTS,
@@ -256,17 +323,23 @@ class SelectionServer:
         self.fleet = check_name(fleet, "fleet")
         if not isinstance(config, (ServerConfig, type(None))):
             raise TypeError(f"config: expected a ServerConfig or None, got {type(config).__name__}")
-        self._config = ServerConfig() if config is None else config
-        self.ttl = check_number(ttl, "ttl", allow_inf=True, unit="seconds")
-        self.max_age = self.ttl if max_age is None else check_number(max_age, "max_age", allow_inf=True, unit="seconds")
+        cfg = ServerConfig() if config is None else config
+        if ttl is not None or max_age is not None:
+            cfg = dataclasses.replace(cfg, ttl=cfg.ttl if ttl is None else ttl,
+                                      max_age=cfg.max_age if max_age is None else max_age)
+        self._config = cfg
+        self.ttl = cfg.ttl
+        """Seconds after which a robot's last report expires (``config.ttl``)."""
+        self.max_age = cfg.ttl if cfg.max_age is None else cfg.max_age
+        """Seconds a report's stamp may lie from the server's clock (``config.max_age``, or ``ttl``)."""
         if not callable(clock):
             raise TypeError(f"clock: expected a callable returning seconds, got {type(clock).__name__}")
         self._clock = clock
         self.liveliness = bool(liveliness)
+        self._following = False  # liveliness on and a token seen: a robot counts only with its token
         self.epoch = new_epoch() if epoch is None else int(epoch)
         self.max_identities = check_count(max_identities, "max_identities")
         self.max_robots = check_count(max_robots, "max_robots")
-        cfg = self._config
         evidence = None
         if cfg.decision == "belief":
             std, conf = cfg.gaze_std, cfg.identity_confidence
@@ -301,6 +374,10 @@ class SelectionServer:
         self._seen: dict[str, float] = {}  # identity -> the last step a live report listed it (belief)
         self._where: dict[str, tuple[float, float]] = {}  # identity -> its last reported position (belief)
         self._stale = False
+        self._skew_warned = False  # the first stale or future report has been logged
+        self._watched_at = -math.inf  # the last look at whether a robot can be selected (_watch)
+        self._unselectable_since: float | None = None  # since when no robot could be selected
+        self._unselectable_warned = False
 
     @property
     def config(self) -> ServerConfig:
@@ -389,7 +466,7 @@ class SelectionServer:
         at = self._received.get(robot)
         if at is None or now - at > self.ttl:
             return False
-        return robot in self._tokens if self.liveliness else True
+        return robot in self._tokens if self._following else True
 
     def aggregated(self, now: float | None = None) -> tuple[list[str], list[str], np.ndarray]:
         """``(live robots, identities, mean scores)``: the server's Table IV (-1 = not tracked)."""
@@ -430,9 +507,9 @@ class SelectionServer:
             return self._reject("over_limit")
         age = now - report.stamp
         if age > self.max_age:
-            return self._reject("stale")
+            return self._reject_skew(report, now, "stale")
         if -age > self.max_age:
-            return self._reject("future")
+            return self._reject_skew(report, now, "future")
         last = self._last.get(report.robot)
         if last is not None:
             epoch, seq, stamp, at = last
@@ -469,11 +546,67 @@ class SelectionServer:
             self._dirty = True
         else:
             self._recompute(now)
+        self._watch(now)
         return ACCEPTED
+
+    def _reject_skew(self, report: ScoreReport, now: float, reason: str) -> str:
+        """Reject ``report`` as ``stale`` or ``future``; the first such rejection is logged with
+        the clock skew, the rest are counted quietly."""
+        if not self._skew_warned:
+            self._skew_warned = True
+            _log.warning("server %r: rejected a report of robot %r as %s: its stamp is %+.3f s from the "
+                         "server's clock (stamp minus server time; max_age %g s): the robot's clock and the "
+                         "server's disagree (synchronise them, or set max_age=math.inf); later stale and future "
+                         "reports are counted quietly in counters.rejected", self.fleet, report.robot, reason,
+                         report.stamp - now, self.max_age)
+        return self._reject(reason)
+
+    def _watch(self, now: float) -> None:
+        """After an accepted report: warn once when no robot could be selected for
+        :data:`NO_SELECTION_AFTER` seconds (looked at every ``_WATCH_EVERY`` s of the clock)."""
+        if 0.0 <= now - self._watched_at < _WATCH_EVERY:
+            return
+        self._watched_at = now
+        cause = self._unselectable(now)
+        if cause is None:
+            self._unselectable_since, self._unselectable_warned = None, False
+        elif self._unselectable_since is None or now < self._unselectable_since:
+            self._unselectable_since = now
+        elif not self._unselectable_warned and now - self._unselectable_since >= NO_SELECTION_AFTER:
+            self._unselectable_warned = True
+            _log.warning("server %r: nothing can be selected: reports were accepted for %g s, but %s",
+                         self.fleet, now - self._unselectable_since, cause)
+
+    def _unselectable(self, now: float) -> str | None:
+        """Why no robot can be selected now, or ``None`` when one can (a live robot that the live
+        reports score)."""
+        agg, alive = self.aggregator, self._alive_now(now)
+        for r in alive:  # the common case: a live robot scores itself
+            stored = agg.report(r)
+            if stored is not None and r in stored.robots:
+                return None
+        scored: set[str] = set()
+        for r in alive:
+            stored = agg.report(r)
+            if stored is not None:
+                scored.update(stored.robots)
+        if scored & set(alive):
+            return None
+        if alive:
+            return (f"the live robots {_few(alive)} report scores only for {_few(sorted(scored))}, which are not "
+                    f"alive: a robot is alive while its own report is younger than ttl={self.ttl:g} s, so each "
+                    f"robot that may be selected must report")
+        if self._following:
+            waiting = [r for r in self._received if r not in self._tokens]
+            return (f"none of the robots that report ({_few(sorted(waiting))}) has a liveliness token (present: "
+                    f"{_few(sorted(self._tokens))}): since the first token came, a robot counts only while its "
+                    f"token is present; declare each robot's token (a RobotNode does when it opens), or build "
+                    f"the server with liveliness=False")
+        return f"every report expired before it could count (ttl={self.ttl:g} s)"
 
     def _store(self, report: ScoreReport, now: float) -> None:
         robot, agg = report.robot, self.aggregator
-        count = robot in self._tokens if self.liveliness else True
+        count = robot in self._tokens if self._following else True
         if not (count and agg.counted(robot)):
             self._alive_cache = None  # the counted robots change
         agg.put(report, count)
@@ -511,6 +644,8 @@ class SelectionServer:
             self._advance(t)
         self._expire(t)
         if alive:
+            if self.liveliness and not self._following:
+                self._follow_tokens()
             self._tokens.add(robot)
             self.aggregator.include(robot)
             self._alive_cache = None
@@ -522,6 +657,17 @@ class SelectionServer:
             self._dirty = True
             return None
         return self._recompute(t)
+
+    def _follow_tokens(self) -> None:
+        """The first token came: from now on a robot counts only while its token is present (the
+        reports stored so far, all counted, are held aside until their robots' tokens come)."""
+        self._following = True
+        agg = self.aggregator
+        for robot in self._received:
+            stored = agg.report(robot)
+            if stored is not None and agg.counted(robot):
+                agg.put(stored, False)
+        self._alive_cache = None
 
     def tick(self, now: float | None = None) -> SelectionUpdate | None:
         """Expire old reports and compute deferred reports; returns the update if the selection changed."""
@@ -723,5 +869,6 @@ class SelectionServer:
             if e is None or e.identity != h or e.score != sc or e.position != xy:
                 e = _trusted(Assignment, robot=r, identity=h, score=sc, position=xy)
             entries.append(e)
-        return _trusted(SelectionUpdate, fleet=self.fleet, seq=seq, stamp=stamp, entries=tuple(entries),
-                        alive=alive, epoch=self.epoch)
+        update: SelectionUpdate = _trusted(SelectionUpdate, fleet=self.fleet, seq=seq, stamp=stamp,
+                                           entries=tuple(entries), alive=alive, epoch=self.epoch)
+        return update
