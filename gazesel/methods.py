@@ -8,8 +8,9 @@ A :class:`Method` is composed of the per-layer configs a robot and the server ru
   track lifetime, ego-motion);
 * ``smoothing`` — :class:`~gazesel.tracking.SmoothingConfig`, the Kalman filter on each
   track's pose and gaze (fixed numbers; ``None``: raw measurements);
-* ``reporting`` — :class:`~gazesel.fleet.reporter.ReportingConfig` (what a robot reports);
-* ``server`` — :class:`~gazesel.fleet.server.ServerConfig` (order, threshold, hysteresis);
+* ``reporting`` — :class:`~gazesel.robot.ReportingConfig` (what a robot reports);
+* ``server`` — :class:`~gazesel.fleet.server.ServerConfig` (the decision, its level or
+  threshold, order and hysteresis, a report's ``ttl`` and ``max_age``);
 * ``approach`` — :class:`~gazesel.hw.approach.ApproachConfig` (driving to the person).
 
 Each config's own defaults are gazesel's, so :data:`GAZESEL` is ``Method("gazesel")`` and
@@ -22,9 +23,14 @@ user runs.
 
 A study keeps its variant in a file: :meth:`Method.to_dict` / :meth:`Method.from_dict` and
 :func:`load_method` (JSON or TOML). A file holds ``name`` and any parts and fields to change;
-``"base": "paper"`` starts from :data:`PAPER` instead of :data:`GAZESEL`::
+``"base": "paper"`` starts from :data:`PAPER` instead of :data:`GAZESEL`; a file without a
+``name`` is named after itself (its stem), never after its base::
 
     {"name": "paper+hysteresis", "base": "paper", "server": {"hysteresis": 10.0}}
+
+The same change in code: ``PAPER.replace(name="paper+hysteresis", server={"hysteresis": 10.0})``
+(:meth:`Method.replace`: a mapping changes those fields alone, as a file does; a whole config
+is used as given).
 
 Angles are in radians and every number in SI units, as in the configs. An infinite number is
 written ``"inf"`` and a field that is off (``None``) ``null`` (TOML: ``"none"``).
@@ -41,15 +47,15 @@ import json
 import math
 import os
 import typing
-from collections.abc import Hashable, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ._validate import show_value
-from .fleet.reporter import ReportingConfig
 from .fleet.server import ServerConfig
 from .hw.approach import ApproachConfig
+from .robot.reporter import ReportingConfig
 from .tracking import SmoothingConfig, TrackerConfig
 from .vision.pipeline import PerceptionConfig
 
@@ -101,17 +107,29 @@ class Method:
             if not isinstance(value, cls):
                 raise TypeError(f"{part}: expected a {cls.__name__}, got {type(value).__name__}")
 
-    def replace(self, *, name: str | None = None, perception: PerceptionConfig | None = None,
-                tracker: TrackerConfig | None = None, smoothing: SmoothingConfig | None | _Keep = _KEEP,
-                reporting: ReportingConfig | None = None, server: ServerConfig | None = None,
-                approach: ApproachConfig | None = None) -> Method:
-        """A copy with whole parts (or ``name``) replaced, e.g.
-        ``PAPER.replace(name="x", smoothing=SmoothingConfig())`` (``smoothing=None``: off)."""
-        changes: dict[str, Any] = {k: v for k, v in (("name", name), ("perception", perception), ("tracker", tracker),
-                                                      ("reporting", reporting), ("server", server),
-                                                      ("approach", approach)) if v is not None}
-        if not isinstance(smoothing, _Keep):
-            changes["smoothing"] = smoothing
+    def replace(self, *, name: str | None = None, perception: PerceptionConfig | Mapping[str, Any] | None = None,
+                tracker: TrackerConfig | Mapping[str, Any] | None = None,
+                smoothing: SmoothingConfig | Mapping[str, Any] | None | _Keep = _KEEP,
+                reporting: ReportingConfig | Mapping[str, Any] | None = None,
+                server: ServerConfig | Mapping[str, Any] | None = None,
+                approach: ApproachConfig | Mapping[str, Any] | None = None) -> Method:
+        """A copy with ``name`` or parts changed. A part given as a config is used as given
+        (``PAPER.replace(smoothing=SmoothingConfig())``; ``smoothing=None``: off); a part given
+        as a mapping of fields changes those fields alone and keeps the others, as a method
+        file does: ``PAPER.replace(server={"threshold": 70})`` keeps the paper's order and
+        hysteresis. A mapping's fields are checked as a file's are (``ValueError`` naming
+        ``part.field``; an unknown field names the fields there are)."""
+        changes: dict[str, Any] = {} if name is None else {"name": name}
+        for part, given in (("perception", perception), ("tracker", tracker), ("smoothing", smoothing),
+                            ("reporting", reporting), ("server", server), ("approach", approach)):
+            if given is None and part != "smoothing" or isinstance(given, _Keep):
+                continue
+            if isinstance(given, Mapping):
+                cfg_cls = _PARTS[part]
+                current = getattr(self, part)
+                changes[part] = _config(cfg_cls, cfg_cls() if current is None else current, dict(given), part)
+            else:
+                changes[part] = given
         return dataclasses.replace(self, **changes)
 
     # ------------------------------------------------------------------ files
@@ -126,9 +144,14 @@ class Method:
         return out
 
     @classmethod
-    def from_dict(cls, obj: Any, source: str = "method") -> Method:
+    def from_dict(cls, obj: Any, source: str = "method", *, default_name: str | None = None) -> Method:
         """The method ``obj`` describes (the form of :meth:`to_dict`; parts and fields left out
         keep the values of ``obj["base"]``, ``"gazesel"`` by default, or ``"paper"``).
+
+        Without a ``"name"`` of its own the method is named ``default_name`` (:func:`load_method`
+        passes the file's stem); without that, a dict that changes no part is its base (and
+        keeps the base's name) and any other is named ``"custom"``: a variant never takes its
+        base's name.
 
         Raises ``ValueError`` naming ``source``, the field, what was expected and what came:
         an unknown part or field, a value of the wrong type, or one the config refuses.
@@ -144,7 +167,12 @@ class Method:
         if not isinstance(base_name, str) or base_name not in PRESETS:
             raise ValueError(f"{source}: base: expected one of {sorted(PRESETS)}, got {show_value(base_name)}")
         base = PRESETS[base_name]
-        name = obj.get("name", base.name if "base" in obj or len(obj) <= 1 else "custom")
+        if "name" in obj:
+            name = obj["name"]
+        elif default_name is not None:
+            name = default_name
+        else:
+            name = base.name if set(obj) <= {"base"} else "custom"
         if not isinstance(name, str):
             raise ValueError(f"{source}: name: expected a string, got {show_value(name)}")
         parts: dict[str, Any] = {}
@@ -198,12 +226,12 @@ class Method:
                           **components)
 
     def build_server(self, fleet: str = "default", **options: Any) -> Any:
-        """A :class:`~gazesel.fleet.server.SelectionServer` with this method's server config
-        (``options``: the server's other arguments, e.g. ``clock=``; ``liveliness`` defaults to
-        ``True``, as a :class:`~gazesel.fleet.nodes.ServerNode` on a transport needs)."""
+        """A :class:`~gazesel.fleet.server.SelectionServer` with this method's server config,
+        its ``ttl`` and ``max_age`` included (``options``: the server's other arguments, e.g.
+        ``clock=``, with the server's own defaults: ``SelectionServer(fleet, method.server)``
+        is the same server)."""
         from .fleet.server import SelectionServer
 
-        options.setdefault("liveliness", True)  # both transports track the robots' liveliness tokens
         return SelectionServer(fleet, self.server, **options)
 
     def build_controller(self) -> Any:
@@ -213,23 +241,22 @@ class Method:
         return ApproachController(self.approach)
 
     def build_feedback(self, robot: Any, *, speaker: Any = None, **options: Any) -> Any:
-        """A :class:`~gazesel.hw.feedback.SelectionFeedback` for ``robot`` driven by
-        :meth:`build_controller` (``speaker``: default ``Speaker("auto")``)."""
-        from .hw.feedback import SelectionFeedback
+        """A :class:`~gazesel.hw.feedback.SelectionFeedback` for ``robot`` driven by this method's
+        approach (:func:`gazesel.robot.build_feedback`; ``speaker``: default ``Speaker("auto")``)."""
+        from .robot.compose import build_feedback
 
-        return SelectionFeedback(robot, speaker=speaker, controller=self.build_controller(), **options)
+        return build_feedback(robot, self.approach, speaker=speaker, **options)
 
     def build_robot_loop(self, node: Any, perception: Any, poses: Any, *, robot: Any = None, speaker: Any = None,
                          **options: Any) -> Any:
-        """A :class:`~gazesel.fleet.robot_loop.RobotLoop` with this method's reporting and, when
-        ``robot`` (a :class:`~gazesel.hw.base.Robot`) is given, its :meth:`build_feedback`;
-        ``perception`` is e.g. :meth:`build_perception`'s, ``options`` the loop's other
-        arguments (``robots=``, ``clock=``, ...)."""
-        from .fleet.robot_loop import RobotLoop
+        """A :class:`~gazesel.robot.RobotLoop` with this method's reporting and approach: the one
+        composition, :func:`gazesel.robot.build_robot_loop` (``perception`` is e.g.
+        :meth:`build_perception`'s; ``options`` the loop's other arguments, ``robots=``,
+        ``clock=``, ...)."""
+        from .robot.compose import build_robot_loop
 
-        feedback = None if robot is None else self.build_feedback(robot, speaker=speaker)
-        return RobotLoop(node, perception, poses, reporting=self.reporting, feedback=feedback,
-                         speaker=None if robot is not None else speaker, **options)
+        return build_robot_loop(node, perception, poses, reporting=self.reporting, approach=self.approach,
+                                robot=robot, speaker=speaker, **options)
 
 
 def _plain(value: Any) -> Any:
@@ -318,8 +345,9 @@ def load_method(path: str | os.PathLike[str]) -> Method:
     Both formats are read by gazesel's bounded readers (:mod:`gazesel._json`): at most
     :data:`MAX_METHOD_BYTES`, nesting at most 64 levels (TOML: arrays, inline tables, table
     headers and dotted keys alike, refused by a linear scan before parsing), integers of at
-    most 40 digits. Raises ``ValueError`` with one line naming the file and the fault
-    (``FileNotFoundError`` when absent).
+    most 40 digits. A file without a ``name`` names its method after the file: its stem
+    (``slow-tracker.toml``: ``"slow-tracker"``), not its base. Raises ``ValueError`` with one
+    line naming the file and the fault (``FileNotFoundError`` when absent).
     """
     from ._json import read_json_file, read_toml_file
 
@@ -328,7 +356,14 @@ def load_method(path: str | os.PathLike[str]) -> Method:
         raise FileNotFoundError(f"method file: no such file {str(p)!r}")
     read = read_toml_file if p.suffix.lower() == ".toml" else read_json_file
     obj = read(p, ValueError, what="method file", max_bytes=MAX_METHOD_BYTES)
-    return Method.from_dict(obj, str(p))
+    return Method.from_dict(obj, str(p), default_name=_file_name(p))
+
+
+def _file_name(path: Path) -> str:
+    """The name of a method file's method when the file gives none: its stem (``study.json``:
+    ``"study"``), cut to 64 characters; ``"custom"`` when the stem is not a printable name."""
+    stem = path.stem[:64]
+    return stem if stem and stem.isprintable() else "custom"
 
 
 def resolve_method(spec: str | os.PathLike[str] | Method) -> Method:
@@ -358,7 +393,7 @@ GAZESEL = Method("gazesel")
 PAPER = Method(
     "paper",
     perception=PerceptionConfig(detect_every=1, reverify_every=1, max_reverify_per_frame=10**9, reverify_jump=None,
-                                follow="detect", workers=0),
+                                follow="detect"),
     tracker=TrackerConfig(max_size_ratio=math.inf, window=5, remove_after=3, min_identity_confidence=0.0,
                           identity_hysteresis=0.0, ego_motion=False),
     smoothing=None,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import subprocess
 import sys
 
@@ -13,10 +14,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gazesel.cli import main
-from gazesel.fleet.reporter import ReportingConfig, ScoreReporter
 from gazesel.fleet.server import SelectionServer, ServerConfig
 from gazesel.hw.approach import ApproachConfig, ApproachController
 from gazesel.methods import GAZESEL, PAPER, PRESETS, Method, load_method, resolve_method
+from gazesel.robot.reporter import ReportingConfig, ScoreReporter
 from gazesel.tracking import FaceTracker, KalmanFilterFactory, SmoothingConfig, TrackerConfig
 from gazesel.vision.pipeline import PerceptionConfig
 
@@ -217,3 +218,112 @@ def test_a_bad_method_is_one_line_exit_2(tmp_path, command):
         assert r.returncode == 2 and r.stdout == ""
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and fault in lines[0] and "Traceback" not in r.stderr, r.stderr
+
+
+# ---------------------------------------------------------------------------- replace, names, ttl
+
+
+def test_replace_with_a_dict_changes_those_fields_alone():
+    m = PAPER.replace(server={"threshold": 70})
+    assert m.server.threshold == 70.0
+    assert (m.server.order, m.server.hysteresis, m.server.decision) == ("paper", 0.0, "score")  # the paper's
+    assert m.name == "paper" and m.tracker == PAPER.tracker
+    whole = PAPER.replace(server=ServerConfig(threshold=70))  # a whole config is used as given
+    assert whole.server == ServerConfig(threshold=70) and whole.server.order == "mask"
+
+
+# one field of every part of Method, a value unlike both presets'
+_ONE_FIELD = {"perception": ("detect_every", 7), "tracker": ("window", 9), "smoothing": ("angle_std", 0.2),
+              "reporting": ("pose_average", 0.5), "server": ("threshold", 70.0), "approach": ("stop_distance", 0.6)}
+
+
+@pytest.mark.parametrize("base", ["paper", "gazesel"])
+@pytest.mark.parametrize("part", list(_ONE_FIELD))
+def test_the_dict_and_file_routes_give_equal_methods(tmp_path, base, part):
+    key, value = _ONE_FIELD[part]
+    preset = PRESETS[base]
+    f = tmp_path / "v.json"
+    f.write_text(json.dumps({"name": "v", "base": base, part: {key: value}}))
+    by_dict = preset.replace(name="v", **{part: {key: value}})
+    assert load_method(f) == by_dict
+    got, was = getattr(by_dict, part), getattr(preset, part)
+    assert getattr(got, key) == value
+    if was is not None:  # every other field is the base's
+        assert dataclasses.replace(got, **{key: getattr(was, key)}) == was
+    else:  # the paper has no smoothing: a dict starts from SmoothingConfig(), as a file does
+        assert got == SmoothingConfig(**{key: value})
+
+
+def test_replace_with_a_bad_dict_names_part_and_field():
+    with pytest.raises(ValueError, match=r"server\.threshold: expected a number"):
+        PAPER.replace(server={"threshold": "high"})
+    with pytest.raises(ValueError, match=r"server\.threshold: expected score points in \[0, 100\], got 170"):
+        PAPER.replace(server={"threshold": 170})
+    with pytest.raises(ValueError, match=r"tracker: unknown field\(s\) \['windw'\]"):
+        GAZESEL.replace(tracker={"windw": 3})
+
+
+def test_a_file_without_a_name_is_named_after_the_file(tmp_path):
+    f = tmp_path / "slow-tracker.toml"
+    f.write_text('base = "paper"\n[tracker]\nwindow = 9\n')
+    m = load_method(f)
+    assert m.name == "slow-tracker" and m.tracker.window == 9 and m.server == PAPER.server
+    g = tmp_path / "only-base.json"
+    g.write_text('{"base": "paper"}')
+    assert load_method(g).name == "only-base" and load_method(g).tracker == PAPER.tracker
+    named = tmp_path / "file.json"
+    named.write_text('{"name": "mine", "base": "paper"}')
+    assert load_method(named).name == "mine"  # a name of its own wins
+    long = tmp_path / ("x" * 100 + ".json")
+    long.write_text("{}")
+    assert load_method(long).name == "x" * 64
+    # from a dict, no file: a variant is "custom", never its base's name
+    assert Method.from_dict({"base": "paper", "tracker": {"window": 9}}).name == "custom"
+    assert Method.from_dict({"base": "paper"}) == PAPER
+
+
+def test_ttl_and_max_age_are_server_config_fields(tmp_path):
+    f = tmp_path / "slow.toml"
+    f.write_text('[server]\nttl = 3.0\nmax_age = "inf"\n')
+    m = load_method(f)
+    assert (m.server.ttl, m.server.max_age) == (3.0, math.inf)
+    s = m.build_server("f")
+    assert (s.ttl, s.max_age, s.config) == (3.0, math.inf, m.server)
+    d = GAZESEL.build_server("f")
+    assert (d.ttl, d.max_age) == (1.0, 1.0) and GAZESEL.server.max_age is None  # None: max_age = ttl
+    s = SelectionServer("f", ServerConfig(ttl=2.5))
+    assert (s.ttl, s.max_age) == (2.5, 2.5)
+    s = SelectionServer("f", ServerConfig(ttl=2.5), max_age=0.5)  # an argument replaces the config's field
+    assert (s.ttl, s.max_age, s.config.max_age, s.config.ttl) == (2.5, 0.5, 0.5, 2.5)
+    assert Method.from_dict(json.loads(json.dumps(m.to_dict()))) == m
+    for bad, error, fault in (({"ttl": 0}, ValueError, "ttl: expected a positive number of seconds (inf allowed)"),
+                              ({"max_age": -1.0}, ValueError, "max_age: expected a positive number"),
+                              ({"ttl": True}, TypeError, "ttl: expected a number")):
+        with pytest.raises(error, match=re.escape(fault)):
+            ServerConfig(**bad)
+        with pytest.raises(error, match=re.escape(fault)):
+            SelectionServer("f", **bad)
+    with pytest.raises(ValueError, match=re.escape("server.ttl: expected a positive number")):
+        Method.from_dict({"server": {"ttl": -1}}, "m")
+
+
+def test_build_server_and_a_server_built_by_hand_agree():
+    by_method, by_hand = GAZESEL.build_server("f", epoch=1), SelectionServer("f", epoch=1)
+    assert by_method.settings() == by_hand.settings() and by_hand.liveliness is True
+
+
+boolean_count = int  # a type alias whose name holds "bool": the loader reads the type, not the text
+
+
+@dataclasses.dataclass(frozen=True)
+class _Typed:
+    n: boolean_count = 1
+    flag: bool = False
+
+
+def test_fields_are_typed_from_the_resolved_annotations_not_their_text():
+    from gazesel.methods import _config
+
+    assert _config(_Typed, _Typed(), {"n": 3, "flag": True}, "x") == _Typed(3, True)
+    with pytest.raises(ValueError, match="x.n: expected an integer, got True"):
+        _config(_Typed, _Typed(), {"n": True}, "x")
