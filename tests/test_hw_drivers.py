@@ -225,3 +225,21 @@ def test_gazesel_robot_ends_with_exit_2_and_one_line_for_a_missing_driver(capsys
         assert main(base + ["--driver", ref]) == 2, ref
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("gazesel robot: error: --driver: ") and words in err[0], err
+
+
+def test_the_driver_in_docs_hardware_md_runs_and_prints_what_it_says():
+    import contextlib
+    import io
+    import re
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "hardware.md").read_text()
+    block = text.split("<!-- this block runs in tests/test_hw_drivers.py -->\n```python\n", 1)[1].split("```", 1)[0]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(block, "docs/hardware.md", "exec"), {"__name__": "hardware_md"})
+    printed = out.getvalue().splitlines()
+    said = [m.group(1) for m in re.finditer(r"print\(.*\)  # (.*?)(?::|$)", block, flags=re.M)]
+    assert printed == said == ["0.4 0.2 True", "1 False", "[(0.4, 0.2), (0.0, 0.0), (0.0, 0.0)]"]
+    for name in ("driver_names", "load_driver", "make_driver", "register_driver", "unregister_driver",
+                 "get_driver", "DriverRegistry", "DriverLoadError", "DRIVERS"):
+        assert name in text and hasattr(drivers, name), name
