@@ -57,10 +57,47 @@ def _fmt_time(v: float | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..methods import print_method, resolve_method
-    from ..sim import paper_scenarios
-    from ..sim.plot import PAPER_SUCCESS, PAPER_TIMES
-    from ..sim.stats import format_interval
+    from ..methods import print_method
+
+    keys, resolved = _checked(args)
+    if args.print_method:
+        print_method(list(resolved.values())[-1])
+        return 0
+    methods = list(resolved)
+    out_dir = _out_dir(args)
+    results, elapsed = _run_trials(args, resolved, keys, record_first=out_dir is not None)
+    pictures = [] if out_dir is None else _plot(args, results, keys, methods, out_dir)
+    summary = _summary(results, keys)
+    comparisons = _comparisons(results, keys, methods)
+    steady = _comparisons(results, keys, methods, lambda o: o.flicker == 0)
+    if args.json:
+        from ..sim.plot import PAPER_SUCCESS, PAPER_TIMES
+
+        print(json.dumps({
+            "noise": args.noise, "transport": args.transport, "trials": args.trials, "seed": args.seed,
+            "elapsed_s": elapsed, "summary": summary,
+            "comparisons": [{k: v for k, v in c.items() if k != "line"} for c in comparisons],
+            "comparisons_no_flicker": [{k: v for k, v in c.items() if k != "line"} for c in steady],
+            "paper": {"success": {k: PAPER_SUCCESS[k] for k in keys}, "times": {k: PAPER_TIMES[k] for k in keys}},
+            "runs": [o.to_dict() for m in methods for k in keys for o in results[m][k]],
+            "pictures": pictures,
+        }))
+        return 0
+    print(f"gazesel demo: scenarios {''.join(keys)} x {args.trials} trial(s), {args.noise} noise, "
+          f"{args.transport} transport, {elapsed:.1f} s wall clock")
+    print()
+    _print_times(results, keys, methods, args.trials)
+    _print_success(summary, keys, methods, comparisons)
+    _print_quality(summary, methods, steady)
+    if pictures:
+        print()
+        print(f"wrote {len(pictures)} PNG file(s) to {out_dir}")
+    return 0
+
+
+def _checked(args: argparse.Namespace) -> tuple[list[str], dict[str, Any]]:
+    """The scenario letters and the methods by name, each checked (exit 2 on bad input)."""
+    from ..methods import resolve_method
 
     if args.trials < 1 or args.trials > 1000:
         raise CommandError(f"--trials: expected a number of trials in [1, 1000], got {args.trials}")
@@ -82,10 +119,11 @@ def run(args: argparse.Namespace) -> int:
         if chosen.name in resolved:
             raise CommandError(f"--methods: expected methods with distinct names, got {chosen.name!r} twice")
         resolved[chosen.name] = chosen
-    if args.print_method:
-        print_method(list(resolved.values())[-1])
-        return 0
-    methods = list(resolved)
+    return keys, resolved
+
+
+def _out_dir(args: argparse.Namespace) -> str | None:
+    """``--out`` made and checked (matplotlib installed), or ``None`` without it."""
     out_dir = None
     if args.out:
         out_dir = os.path.abspath(args.out)
@@ -98,7 +136,17 @@ def run(args: argparse.Namespace) -> int:
         except ImportError:
             raise CommandError("--out: plots need matplotlib: pip install 'gazesel[sim]'", 1) from None
 
-    scenarios = paper_scenarios()
+    return out_dir
+
+
+def _run_trials(args: argparse.Namespace, resolved: dict[str, Any], keys: list[str],
+                record_first: bool) -> tuple[dict[str, dict[str, list[Any]]], float]:
+    """Every (method, scenario, trial), in one process or a pool; the outcomes by method and
+    scenario in trial order, and the wall-clock seconds taken."""
+    methods = list(resolved)
+    jobs_n = args.jobs if args.jobs is not None else (1 if args.transport == "zenoh" else min(2, os.cpu_count() or 1))
+    if jobs_n < 1 or jobs_n > 64:
+        raise CommandError(f"--jobs: expected a number of processes in [1, 64], got {jobs_n}")
     jobs = [(m, k, t) for k in keys for t in range(args.trials) for m in methods]
     results: dict[str, dict[str, list[Any]]] = {m: {k: [] for k in keys} for m in methods}
     started = time.perf_counter()
@@ -110,10 +158,7 @@ def run(args: argparse.Namespace) -> int:
             bar = tqdm(total=len(jobs), desc="gazesel demo", unit="run", file=sys.stderr, leave=False)
         except ImportError:  # pragma: no cover - tqdm is in the vision extra
             bar = None
-    jobs_n = args.jobs if args.jobs is not None else (1 if args.transport == "zenoh" else min(2, os.cpu_count() or 1))
-    if jobs_n < 1 or jobs_n > 64:
-        raise CommandError(f"--jobs: expected a number of processes in [1, 64], got {jobs_n}")
-    specs = [(resolved[m], k, args.seed + t, args.noise, args.transport, out_dir is not None and t == 0)
+    specs = [(resolved[m], k, args.seed + t, args.noise, args.transport, record_first and t == 0)
              for m, k, t in jobs]
     try:
         if jobs_n == 1:
@@ -144,41 +189,32 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    elapsed = time.perf_counter() - started
+    return results, time.perf_counter() - started
 
+
+def _plot(args: argparse.Namespace, results: dict[str, dict[str, list[Any]]], keys: list[str], methods: list[str],
+          out_dir: str) -> list[str]:
+    """The first trial of each scenario and method, and the summary, as PNG files; their paths."""
+    from ..sim import paper_scenarios
+    from ..sim.plot import plot_run, plot_summary
+
+    scenarios = paper_scenarios()
     pictures: list[str] = []
-    if out_dir is not None:
-        from ..sim.plot import plot_run, plot_summary
+    for k in keys:
+        for m in methods:
+            o = results[m][k][0]
+            p = os.path.join(out_dir, f"scenario_{k}_{m}.png")
+            plot_run(scenarios[k], o, p)
+            pictures.append(p)
+    p = os.path.join(out_dir, "summary.png")
+    plot_summary(results, p, noise=args.noise)
+    pictures.append(p)
+    return pictures
 
-        for k in keys:
-            for m in methods:
-                o = results[m][k][0]
-                p = os.path.join(out_dir, f"scenario_{k}_{m}.png")
-                plot_run(scenarios[k], o, p)
-                pictures.append(p)
-        p = os.path.join(out_dir, "summary.png")
-        plot_summary(results, p, noise=args.noise)
-        pictures.append(p)
 
-    summary = _summary(results, keys)
-    comparisons = _comparisons(results, keys, methods)
-    steady = _comparisons(results, keys, methods, lambda o: o.flicker == 0)
-    if args.json:
-        print(json.dumps({
-            "noise": args.noise, "transport": args.transport, "trials": args.trials, "seed": args.seed,
-            "elapsed_s": elapsed, "summary": summary,
-            "comparisons": [{k: v for k, v in c.items() if k != "line"} for c in comparisons],
-            "comparisons_no_flicker": [{k: v for k, v in c.items() if k != "line"} for c in steady],
-            "paper": {"success": {k: PAPER_SUCCESS[k] for k in keys}, "times": {k: PAPER_TIMES[k] for k in keys}},
-            "runs": [o.to_dict() for m in methods for k in keys for o in results[m][k]],
-            "pictures": pictures,
-        }))
-        return 0
+def _print_times(results: dict[str, dict[str, list[Any]]], keys: list[str], methods: list[str], n: int) -> None:
+    from ..sim.plot import PAPER_TIMES
 
-    n = args.trials
-    print(f"gazesel demo: scenarios {''.join(keys)} x {n} trial(s), {args.noise} noise, {args.transport} transport, "
-          f"{elapsed:.1f} s wall clock")
-    print()
     print("Table IX analogue: time to approach per trial (simulated seconds; the paper's in wall-clock seconds)")
     header = ["exp.", "method"] + [str(i + 1) for i in range(max(n, 5))]
     rows = []
@@ -190,6 +226,13 @@ def run(args: argparse.Namespace) -> int:
                         + [""] * (max(n, 5) - n))
     print(format_table(header, rows, align_right_from=2))
     print()
+
+
+def _print_success(summary: dict[str, Any], keys: list[str], methods: list[str],
+                   comparisons: list[dict[str, Any]]) -> None:
+    from ..sim.plot import PAPER_SUCCESS, PAPER_TIMES
+    from ..sim.stats import format_interval
+
     print("Table X analogue: success rate (95% Wilson interval under each count) and average time to approach "
           "of the successes")
     header = ["", "method"] + list(keys) + ["all"]
@@ -221,6 +264,9 @@ def run(args: argparse.Namespace) -> int:
         for c in comparisons:
             print(f"  {c['a']} vs {c['b']}: {c['line']}")
     print()
+
+
+def _print_quality(summary: dict[str, Any], methods: list[str], steady: list[dict[str, Any]]) -> None:
     print("Selection quality (server side): first correct selection after the start of gazing, and changes after it")
     header = ["method", "first correct: median", "max", "never", "flicker: trials with any", "total changes"]
     rows = []
@@ -234,10 +280,6 @@ def run(args: argparse.Namespace) -> int:
         print("paired trials, exact sign test on those that one method alone went through without flicker:")
         for c in steady:
             print(f"  no flicker, {c['a']} vs {c['b']}: {c['line']}")
-    if pictures:
-        print()
-        print(f"wrote {len(pictures)} PNG file(s) to {out_dir}")
-    return 0
 
 
 def _one(spec: tuple[Any, str, int, str, str, bool]) -> Any:

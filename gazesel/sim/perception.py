@@ -77,7 +77,7 @@ class SensorPerception:
                                      world_pose=t.pose if own is not None else None))
         frame = self._frame
         self._frame += 1
-        return PerceptionFrame(frame=frame, faces=tuple(faces), update=update, robots=(),
+        return PerceptionFrame(frame=frame, faces=tuple(faces), update=update,
                                identities=self.identities, full_detection=True, embedded=0, timings={})
 
     def __repr__(self) -> str:

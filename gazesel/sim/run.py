@@ -438,11 +438,6 @@ def run(
     ``observations`` and its :class:`~gazesel.robot.loop.RobotStep` (``steps``), for
     studies and debugging; it must not change them.
     """
-    from ..hw.approach import ApproachState
-    from ..hw.feedback import Speaker
-    from ..hw.pose import SimPoseSource
-    from ..hw.twin import SimRobot
-
     if not isinstance(scenario, Scenario):
         raise TypeError(f"scenario: expected a gazesel.sim.Scenario, got {type(scenario).__name__}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -456,151 +451,189 @@ def run(
         raise ValueError(f"duration: expected a positive number of seconds, got {duration!r}")
     if transport not in ("inproc", "zenoh"):
         raise ValueError(f"transport: expected 'inproc' or 'zenoh', got {transport!r}")
-
-    sc = scenario
-    n_r, n_p = sc.n_robots, len(sc.people)
-    names = list(sc.robot_names or ())  # a Scenario always fills them in
-    ids = list(sc.identities)
-    dt = 1.0 / float(fps)
-    # the noise depends on the trial (seed and scenario), never on the method: see streams.py
-    sensor = SensorModel(nz, n_r, n_p, fov=sc.fov, detection_range=sc.detection_range, seed=trial_seed(sc, seed))
-    obstacles = [(p.position[0], p.position[1], p.radius) for p in sc.people]
-    bots = [SimRobot(sc.robots[i], name=names[i], obstacles=obstacles, max_substep=min(0.02, dt)) for i in range(n_r)]
-    clock = _SimClock()
-    server = m.build_server(fleet, clock=clock, liveliness=True, epoch=seed + 1)
-
-    n_frames = int(math.floor(total * fps + 1e-9)) + 1
-    # the intent over the run: (time, {robot index: person index or None}), one entry per change
-    intents_idx = sc.intents(until=(n_frames - 1) * dt + 1e-9)
-    last_change = intents_idx[-1][0]
-
-    def named(e: Mapping[int, int | None]) -> dict[str, str | None]:
-        return {names[r]: (None if j is None else ids[j]) for r, j in e.items()}
-
-    intents = [(t_i, named(e)) for t_i, e in intents_idx]
-    starts = np.array([b.pose_array() for b in bots])
-    reach = m.approach.stop_distance + success_tolerance
-
-    times: list[float] = []
-    robot_tr: list[NDArray[np.float64]] = []
-    people_tr: list[NDArray[np.float64]] = []
-    sel_tr: list[list[int]] = []
-    state_tr: list[tuple[str, ...]] = []
-    intent_tr: list[list[int]] = []
-    sel_frames: list[tuple[float, dict[str, str | None]]] = []  # for count_flicker / switch_latency
-    cur_intent = 0
-    id_index = {h: j for j, h in enumerate(ids)}
-
-    first_correct: float | None = None
-    ok_since: float | None = None
-    changes = 0
-    last_sel: dict[str, str | None] | None = None
-    settled_since: float | None = None
-    prev_sel: dict[str, str | None] | None = None
-    frames = 0
-    final_ok: list[bool] = [False] * n_r
-    known = SimPoseSource(dict(zip(names, bots, strict=True)))  # the paper: every robot knows every pose
-    for b in bots:
-        b.connect()
-    net = _Fleet(transport, fleet, names, server, clock, timeout)
+    trial = _Trial(scenario, int(seed), nz, m, fps=float(fps), total=total, fleet=fleet,
+                   success_tolerance=success_tolerance, facing_tolerance=facing_tolerance, record=record,
+                   robot_collisions=robot_collisions)
+    net = _Fleet(transport, fleet, trial.names, trial.server, trial.clock, timeout)
     try:
-        speaker = Speaker("silent")
-        loops = [
-            m.build_robot_loop(net.nodes[i], SensorPerception(sensor, ids, m), known,
-                               robot=bots[i], speaker=speaker, robots=names, clock=clock)
-            for i in range(n_r)
-        ]
-        for k in range(n_frames):
-            t = k * dt
-            clock.now = t
-            # the intent changes at the frame where the people's gaze does (Person.target_at(t))
-            while cur_intent + 1 < len(intents) and intents[cur_intent + 1][0] <= t:
-                cur_intent += 1
-            expected_idx = intents_idx[cur_intent][1]
-            expected = intents[cur_intent][1]
-            poses = np.array([b.pose_array() for b in bots])
-            faces = sc.people_poses(poses, t)
-            seen = []
-            steps = []
-            net.expect(n_r)
-            for i in range(n_r):
-                obs = sensor.observe(i, poses[i], faces, t)
-                seen.append(obs)
-                steps.append(loops[i].step(obs))
-            net.exchange()
-
-            cur = server.selection
-            sel = {r: cur.identity_of(r) for r in names}
-            if sel != last_sel and (last_sel is not None or any(v is not None for v in sel.values())):
-                changes += 1
-            last_sel = sel
-            sel_frames.append((t, sel))
-            if first_correct is None and sel == expected:
-                first_correct = t
-            cmds = [st.feedback.approach for st in steps]
-            states = [c.state.value for c in cmds]
-
-            # evaluation (ground truth; never fed back)
-            pp = sc.people_positions(t)
-            oks = [
-                _robot_ok(poses[i], starts[i], None if expected_idx[i] is None else pp[expected_idx[i]], pp,
-                          reach, facing_tolerance)
-                for i in range(n_r)
-            ]
-            final_ok = oks
-            ok_since = (t if ok_since is None else ok_since) if all(oks) else None
-            if record:
-                times.append(t)
-                robot_tr.append(poses)
-                people_tr.append(faces)
-                sel_tr.append([-1 if sel[r] is None else id_index[sel[r]] for r in names])
-                state_tr.append(tuple(states))
-                intent_tr.append([-1 if (e := expected_idx[i]) is None else e for i in range(n_r)])
-            frames = k + 1
-            if on_frame is not None:
-                on_frame({"t": t, "server": server, "trackers": [lp.perception.tracker for lp in loops],
-                          "robots": bots, "selection": sel, "commands": cmds, "poses": poses, "faces": faces,
-                          "observations": seen, "steps": steps})
-            done = (ApproachState.ARRIVED.value, ApproachState.IDLE.value, ApproachState.BUMPED.value)
-            quiet = changes > 0 and sel == prev_sel and all(s in done for s in states) and t >= last_change
-            settled_since = (t if settled_since is None else settled_since) if quiet else None
-            prev_sel = sel
-            if settled_since is not None and t - settled_since >= settle:
+        loops = trial.robot_loops(net.nodes)
+        for k in range(trial.n_frames):
+            if trial.frame(k, loops, net, on_frame, settle):
                 break
-            for i, b in enumerate(bots):  # people (and, if asked, the other robots) are obstacles
-                if robot_collisions:
-                    b.obstacles = obstacles + [(poses[j, 0], poses[j, 1], bots[j].radius) for j in range(n_r) if j != i]
-                b.step(dt)
     finally:
         net.close()
-        for b in bots:
+        for b in trial.bots:
             b.close()
+    return trial.outcome()
 
-    final_pose = np.array([b.pose_array() for b in bots])
-    # the final intent: the run reached the last change of intent (it does not end early before it)
-    expected_idx, expected = intents_idx[cur_intent][1], intents[cur_intent][1]
-    intents_at = intents[:cur_intent + 1]
-    pp = sc.people_positions((frames - 1) * dt)
-    dists = tuple(
-        None if expected_idx[i] is None else float(math.hypot(*(pp[expected_idx[i]] - final_pose[i, :2])))
-        for i in range(n_r)
-    )
-    success = bool(all(final_ok))
-    moved = [float(math.hypot(*(final_pose[i, :2] - starts[i, :2]))) for i in range(n_r) if expected_idx[i] is None]
-    idle_moved = max(moved) if moved else 0.0
-    trace = None
-    if record:
-        trace = Trace(
-            times=np.array(times), robots=np.array(robot_tr).reshape(-1, n_r, 3),
-            people=np.array(people_tr).reshape(-1, n_p, 3), selection=np.array(sel_tr, dtype=np.int64).reshape(-1, n_r),
-            states=tuple(state_tr), intent=np.array(intent_tr, dtype=np.int64).reshape(-1, n_r),
+
+class _Trial:
+    """One experiment of :func:`run`: the world, the robots and the server, and what is measured
+    frame by frame (the ground truth is used only to evaluate, never fed back)."""
+
+    def __init__(self, sc: Scenario, seed: int, nz: NoiseModel, m: Method, *, fps: float, total: float, fleet: str,
+                 success_tolerance: float, facing_tolerance: float, record: bool, robot_collisions: bool) -> None:
+        from ..hw.pose import SimPoseSource
+        from ..hw.twin import SimRobot
+
+        self.sc, self.seed, self.nz, self.m = sc, seed, nz, m
+        self.n_r, self.n_p = sc.n_robots, len(sc.people)
+        self.names = list(sc.robot_names or ())  # a Scenario always fills them in
+        self.ids = list(sc.identities)
+        self.dt = 1.0 / fps
+        # the noise depends on the trial (seed and scenario), never on the method: see streams.py
+        self.sensor = SensorModel(nz, self.n_r, self.n_p, fov=sc.fov, detection_range=sc.detection_range,
+                                  seed=trial_seed(sc, seed))
+        self.obstacles = [(p.position[0], p.position[1], p.radius) for p in sc.people]
+        self.bots = [SimRobot(sc.robots[i], name=self.names[i], obstacles=self.obstacles,
+                              max_substep=min(0.02, self.dt)) for i in range(self.n_r)]
+        self.clock = _SimClock()
+        self.server = m.build_server(fleet, clock=self.clock, liveliness=True, epoch=seed + 1)
+        self.n_frames = int(math.floor(total * fps + 1e-9)) + 1
+        # the intent over the run: (time, {robot index: person index or None}), one entry per change
+        self.intents_idx = sc.intents(until=(self.n_frames - 1) * self.dt + 1e-9)
+        self.last_change = self.intents_idx[-1][0]
+        self.intents = [(t_i, self._named(e)) for t_i, e in self.intents_idx]
+        self.starts = np.array([b.pose_array() for b in self.bots])
+        self.reach = m.approach.stop_distance + success_tolerance
+        self.success_tolerance, self.facing_tolerance = success_tolerance, facing_tolerance
+        self.record, self.robot_collisions = record, robot_collisions
+        self.times: list[float] = []
+        self.robot_tr: list[NDArray[np.float64]] = []
+        self.people_tr: list[NDArray[np.float64]] = []
+        self.sel_tr: list[list[int]] = []
+        self.state_tr: list[tuple[str, ...]] = []
+        self.intent_tr: list[list[int]] = []
+        self.sel_frames: list[tuple[float, dict[str, str | None]]] = []  # for count_flicker / switch_latency
+        self.cur_intent = 0
+        self.id_index = {h: j for j, h in enumerate(self.ids)}
+        self.first_correct: float | None = None
+        self.ok_since: float | None = None
+        self.changes = 0
+        self.last_sel: dict[str, str | None] | None = None
+        self.settled_since: float | None = None
+        self.prev_sel: dict[str, str | None] | None = None
+        self.frames = 0
+        self.final_ok: list[bool] = [False] * self.n_r
+        self.known = SimPoseSource(dict(zip(self.names, self.bots, strict=True)))  # every robot knows every pose
+        for b in self.bots:
+            b.connect()
+
+    def _named(self, e: Mapping[int, int | None]) -> dict[str, str | None]:
+        return {self.names[r]: (None if j is None else self.ids[j]) for r, j in e.items()}
+
+    def robot_loops(self, nodes: Sequence[Any]) -> list[Any]:
+        """Every robot's :class:`~gazesel.robot.RobotLoop`, composed by the method as on a real robot."""
+        from ..hw.feedback import Speaker
+
+        speaker = Speaker("silent")
+        return [self.m.build_robot_loop(nodes[i], SensorPerception(self.sensor, self.ids, self.m), self.known,
+                                        robot=self.bots[i], speaker=speaker, robots=self.names, clock=self.clock)
+                for i in range(self.n_r)]
+
+    def frame(self, k: int, loops: Sequence[Any], net: Any, on_frame: Callable[[dict[str, Any]], None] | None,
+              settle: float) -> bool:
+        """Run frame ``k``: every robot's step, the server's answer, the evaluation; true when settled."""
+        from ..hw.approach import ApproachState
+
+        t = k * self.dt
+        self.clock.now = t
+        # the intent changes at the frame where the people's gaze does (Person.target_at(t))
+        while self.cur_intent + 1 < len(self.intents) and self.intents[self.cur_intent + 1][0] <= t:
+            self.cur_intent += 1
+        expected = self.intents[self.cur_intent][1]
+        poses = np.array([b.pose_array() for b in self.bots])
+        faces = self.sc.people_poses(poses, t)
+        seen = []
+        steps = []
+        net.expect(self.n_r)
+        for i in range(self.n_r):
+            obs = self.sensor.observe(i, poses[i], faces, t)
+            seen.append(obs)
+            steps.append(loops[i].step(obs))
+        net.exchange()
+
+        cur = self.server.selection
+        sel = {r: cur.identity_of(r) for r in self.names}
+        if sel != self.last_sel and (self.last_sel is not None or any(v is not None for v in sel.values())):
+            self.changes += 1
+        self.last_sel = sel
+        self.sel_frames.append((t, sel))
+        if self.first_correct is None and sel == expected:
+            self.first_correct = t
+        cmds = [st.feedback.approach for st in steps]
+        states = [c.state.value for c in cmds]
+        self._evaluate(t, poses, faces, sel, states)
+        self.frames = k + 1
+        if on_frame is not None:
+            on_frame({"t": t, "server": self.server, "trackers": [lp.perception.tracker for lp in loops],
+                      "robots": self.bots, "selection": sel, "commands": cmds, "poses": poses, "faces": faces,
+                      "observations": seen, "steps": steps})
+        done = (ApproachState.ARRIVED.value, ApproachState.IDLE.value, ApproachState.BUMPED.value)
+        quiet = self.changes > 0 and sel == self.prev_sel and all(s in done for s in states) and t >= self.last_change
+        self.settled_since = (t if self.settled_since is None else self.settled_since) if quiet else None
+        self.prev_sel = sel
+        if self.settled_since is not None and t - self.settled_since >= settle:
+            return True
+        for i, b in enumerate(self.bots):  # people (and, if asked, the other robots) are obstacles
+            if self.robot_collisions:
+                b.obstacles = self.obstacles + [(poses[j, 0], poses[j, 1], self.bots[j].radius)
+                                                for j in range(self.n_r) if j != i]
+            b.step(self.dt)
+        return False
+
+    def _evaluate(self, t: float, poses: NDArray[np.float64], faces: NDArray[np.float64],
+                  sel: dict[str, str | None], states: list[str]) -> None:
+        """Score the frame against the ground truth (never fed back) and keep the trace."""
+        expected_idx = self.intents_idx[self.cur_intent][1]
+        pp = self.sc.people_positions(t)
+        oks = [
+            _robot_ok(poses[i], self.starts[i], None if expected_idx[i] is None else pp[expected_idx[i]], pp,
+                      self.reach, self.facing_tolerance)
+            for i in range(self.n_r)
+        ]
+        self.final_ok = oks
+        self.ok_since = (t if self.ok_since is None else self.ok_since) if all(oks) else None
+        if self.record:
+            self.times.append(t)
+            self.robot_tr.append(poses)
+            self.people_tr.append(faces)
+            self.sel_tr.append([-1 if (h := sel[r]) is None else self.id_index[h] for r in self.names])
+            self.state_tr.append(tuple(states))
+            self.intent_tr.append([-1 if (e := expected_idx[i]) is None else e for i in range(self.n_r)])
+
+    def outcome(self) -> Outcome:
+        """The :class:`Outcome` of the frames run."""
+        n_r, dt, frames = self.n_r, self.dt, self.frames
+        final_pose = np.array([b.pose_array() for b in self.bots])
+        # the final intent: the run reached the last change of intent (it does not end early before it)
+        expected_idx, expected = self.intents_idx[self.cur_intent][1], self.intents[self.cur_intent][1]
+        intents_at = self.intents[:self.cur_intent + 1]
+        pp = self.sc.people_positions((frames - 1) * dt)
+        dists = tuple(
+            None if expected_idx[i] is None else float(math.hypot(*(pp[expected_idx[i]] - final_pose[i, :2])))
+            for i in range(n_r)
         )
-    return Outcome(
-        scenario=sc.name, method=m.name, noise=nz.name, seed=int(seed), success=success, robot_ok=tuple(final_ok),
-        selection=dict(last_sel or {r: None for r in names}), expected=expected,
-        time_to_first_correct=first_correct, time_to_approach=ok_since if success else None,
-        selection_changes=changes, flicker=count_flicker(sel_frames, intents_at),
-        duration=(frames - 1) * dt, frames=frames, final_distances=dists, idle_moved=idle_moved,
-        strict_success=success and idle_moved <= success_tolerance,
-        switch_latency=switch_latency(sel_frames, intents_at), trace=trace,
-    )
+        success = bool(all(self.final_ok))
+        moved = [float(math.hypot(*(final_pose[i, :2] - self.starts[i, :2]))) for i in range(n_r)
+                 if expected_idx[i] is None]
+        idle_moved = max(moved) if moved else 0.0
+        trace = None
+        if self.record:
+            trace = Trace(
+                times=np.array(self.times), robots=np.array(self.robot_tr).reshape(-1, n_r, 3),
+                people=np.array(self.people_tr).reshape(-1, self.n_p, 3),
+                selection=np.array(self.sel_tr, dtype=np.int64).reshape(-1, n_r),
+                states=tuple(self.state_tr), intent=np.array(self.intent_tr, dtype=np.int64).reshape(-1, n_r),
+            )
+        sel_frames = self.sel_frames
+        return Outcome(
+            scenario=self.sc.name, method=self.m.name, noise=self.nz.name, seed=self.seed, success=success,
+            robot_ok=tuple(self.final_ok), selection=dict(self.last_sel or {r: None for r in self.names}),
+            expected=expected, time_to_first_correct=self.first_correct,
+            time_to_approach=self.ok_since if success else None, selection_changes=self.changes,
+            flicker=count_flicker(sel_frames, intents_at), duration=(frames - 1) * dt, frames=frames,
+            final_distances=dists, idle_moved=idle_moved,
+            strict_success=success and idle_moved <= self.success_tolerance,
+            switch_latency=switch_latency(sel_frames, intents_at), trace=trace,
+        )

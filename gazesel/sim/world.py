@@ -628,32 +628,12 @@ def random_scenario(
     clear = check_number(path_clearance, "path_clearance", allow_zero=True, unit="metres")
 
     for _ in range(attempts):
-        gaps = rng.uniform(0.4, 0.7, n_r - 1)
-        ys = np.concatenate([[0.0], np.cumsum(gaps)])
-        ys -= ys.mean()
-        xs = rng.uniform(-0.15, 0.15, n_r)
-        yaws = rng.uniform(-math.radians(20.0), math.radians(20.0), n_r)
-        turned = rng.random(n_r) < p_turned
-        if turned.all():
+        drawn = _draw_robots(rng, n_r, p_turned)
+        if drawn is None:
             continue
-        for i in np.flatnonzero(turned):
-            off = rng.uniform(math.radians(60.0), math.radians(150.0))
-            yaws[i] = off if rng.random() < 0.5 else -off
-        robots = np.column_stack([xs, ys, yaws])
-        half = 0.5 * (ys.max() - ys.min()) + 0.4
-        people_xy = np.empty((n_p, 2))
-        placed = 0
-        for _try in range(200):
-            if placed == n_p:
-                break
-            p = np.array([rng.uniform(1.0, 1.9), rng.uniform(-half, half)])
-            if np.any(np.hypot(*(robots[:, :2] - p).T) < 0.6):
-                continue
-            if placed and np.any(np.hypot(*(people_xy[:placed] - p).T) < 0.5):
-                continue
-            people_xy[placed] = p
-            placed += 1
-        if placed < n_p:
+        robots, turned = drawn
+        people_xy = _draw_people(rng, robots, n_p)
+        if people_xy is None:
             continue
         vis = visible(robots, people_xy, fov, det)
         seen_by = vis.sum(axis=0)
@@ -668,36 +648,13 @@ def random_scenario(
                 targets.append(int(free.pop()))
         if all(t is None for t in targets):
             continue
-        ok = True
         people: list[Person] = []
         for j, tgt in enumerate(targets):
-            dirs = _bearing_from(people_xy[j], robots[:, :2])
-            name = RANDOM_NAMES[j]
-            xy = (float(people_xy[j, 0]), float(people_xy[j, 1]))
-            if tgt is None:
-                nearest = dirs[int(np.argmin(np.hypot(*(robots[:, :2] - people_xy[j]).T)))]
-                heading = None
-                for _h in range(50):
-                    side = rng.choice([-1.0, 1.0])  # drawn before the offset, as the seeded scenarios were
-                    cand = float(nearest + side * rng.uniform(NOT_LOOKING_OFFSET, math.radians(90.0)))
-                    if np.all(np.abs(wrap_angle(dirs - cand)) >= NOT_LOOKING_OFFSET - 1e-9):
-                        heading = cand
-                        break
-                if heading is None:
-                    ok = False
-                    break
-                people.append(Person(name, xy, looks_at=None, heading=heading))
-            else:
-                others = np.delete(dirs, tgt)
-                if others.size and np.min(np.abs(wrap_angle(others - dirs[tgt]))) < sep:
-                    ok = False
-                    break
-                bystanders = np.delete(people_xy, j, 0)
-                if n_p > 1 and np.min(_segment_distance(robots[tgt, :2], people_xy[j], bystanders)) < clear:
-                    ok = False  # another person stands in the robot's straight path (the paper has no path planner)
-                    break
-                people.append(Person(name, xy, looks_at=tgt))
-        if not ok:
+            person = _random_person(rng, j, tgt, robots, people_xy, sep, clear)
+            if person is None:
+                break
+            people.append(person)
+        if len(people) < n_p:
             continue
         looks = ", ".join(f"{p.name}->{'none' if p.looks_at is None else f'robot_{p.looks_at}'}" for p in people)
         return Scenario(
@@ -708,6 +665,66 @@ def random_scenario(
         f"random_scenario: no well-posed scenario with {n_r} robots and {n_p} people in {attempts} draws "
         f"(seed {seed}); relax min_separation, min_single_view or p_turned"
     )
+
+
+def _draw_robots(rng: np.random.Generator, n_r: int,
+                 p_turned: float) -> tuple[NDArray[np.float64], NDArray[np.bool_]] | None:
+    """A loose row of robots facing +x, some turned away (``None``: all turned, draw again)."""
+    gaps = rng.uniform(0.4, 0.7, n_r - 1)
+    ys = np.concatenate([[0.0], np.cumsum(gaps)])
+    ys -= ys.mean()
+    xs = rng.uniform(-0.15, 0.15, n_r)
+    yaws = rng.uniform(-math.radians(20.0), math.radians(20.0), n_r)
+    turned = rng.random(n_r) < p_turned
+    if turned.all():
+        return None
+    for i in np.flatnonzero(turned):
+        off = rng.uniform(math.radians(60.0), math.radians(150.0))
+        yaws[i] = off if rng.random() < 0.5 else -off
+    return np.column_stack([xs, ys, yaws]), turned
+
+
+def _draw_people(rng: np.random.Generator, robots: NDArray[np.float64], n_p: int) -> NDArray[np.float64] | None:
+    """``n_p`` people 1.0-1.9 m in front of the row, apart from each other and the robots (``None``:
+    not placed in 200 tries)."""
+    ys = robots[:, 1]
+    half = 0.5 * (ys.max() - ys.min()) + 0.4
+    people_xy = np.empty((n_p, 2))
+    placed = 0
+    for _try in range(200):
+        if placed == n_p:
+            break
+        p = np.array([rng.uniform(1.0, 1.9), rng.uniform(-half, half)])
+        if np.any(np.hypot(*(robots[:, :2] - p).T) < 0.6):
+            continue
+        if placed and np.any(np.hypot(*(people_xy[:placed] - p).T) < 0.5):
+            continue
+        people_xy[placed] = p
+        placed += 1
+    return people_xy if placed == n_p else None
+
+
+def _random_person(rng: np.random.Generator, j: int, tgt: int | None, robots: NDArray[np.float64],
+                   people_xy: NDArray[np.float64], sep: float, clear: float) -> Person | None:
+    """Person ``j`` looking at robot ``tgt`` (or at none), or ``None`` when that is not well posed."""
+    dirs = _bearing_from(people_xy[j], robots[:, :2])
+    name = RANDOM_NAMES[j]
+    xy = (float(people_xy[j, 0]), float(people_xy[j, 1]))
+    if tgt is None:
+        nearest = dirs[int(np.argmin(np.hypot(*(robots[:, :2] - people_xy[j]).T)))]
+        for _h in range(50):
+            side = rng.choice([-1.0, 1.0])  # drawn before the offset, as the seeded scenarios were
+            cand = float(nearest + side * rng.uniform(NOT_LOOKING_OFFSET, math.radians(90.0)))
+            if np.all(np.abs(wrap_angle(dirs - cand)) >= NOT_LOOKING_OFFSET - 1e-9):
+                return Person(name, xy, looks_at=None, heading=cand)
+        return None
+    others = np.delete(dirs, tgt)
+    if others.size and np.min(np.abs(wrap_angle(others - dirs[tgt]))) < sep:
+        return None
+    bystanders = np.delete(people_xy, j, 0)
+    if len(people_xy) > 1 and np.min(_segment_distance(robots[tgt, :2], people_xy[j], bystanders)) < clear:
+        return None  # another person stands in the robot's straight path (the paper has no path planner)
+    return Person(name, xy, looks_at=tgt)
 
 
 def random_scenarios(count: int, seed: int = 0, **options: Any) -> list[Scenario]:

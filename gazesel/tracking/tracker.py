@@ -410,8 +410,31 @@ class FaceTracker:
                 t.pose_filter.predict(dt)
             if t.theta_filter is not None:
                 t.theta_filter.predict(dt)
+        det_track, matched = self._associate(boxes, frame)
+        removed = self._age_unmatched(matched)  # before creating new tracks
+        created = self._create(boxes, det_track, frame)
+        self._measure(obs_rows, obs_mask, pose_arr, pose_ok, theta_arr, theta_ok, payload_list)
+        conf = self._identify()
 
-        # 2. associate
+        self._frame += 1
+        snaps = tuple(self._snapshot(t, i, conf) for i, t in enumerate(self._tracks))
+        removed_snaps = tuple(self._snapshot(t, None) for t in removed)
+        return TrackUpdate(
+            frame=frame,
+            timestamp=None if timestamp is None else float(timestamp),
+            tracks=snaps,
+            removed=removed_snaps,
+            created=tuple(created),
+            detection_track=det_track,
+            identities=self._labels,
+            confidence=conf.copy(),
+        )
+
+    # ------------------------------------------------------------------ the steps of update
+    def _associate(self, boxes: NDArray[np.float64], frame: int) -> tuple[NDArray[np.int64], set[int]]:
+        """Continue the tracks that a detection matches; the track id of each detection (-1:
+        none) and the ``id()`` of every track continued."""
+        n = boxes.shape[0]
         det_track = np.full(n, -1, dtype=np.int64)
         matched: set[int] = set()
         if self._tracks and n:
@@ -428,8 +451,10 @@ class FaceTracker:
                 tr.last_frame = frame
                 det_track[di] = tr.id
                 matched.add(id(tr))
+        return det_track, matched
 
-        # 4. lifecycle of the tracks not continued (before creating new ones)
+    def _age_unmatched(self, matched: set[int]) -> list[_TrackState]:
+        """Age the tracks not continued and drop those missed ``remove_after`` times; the dropped."""
         removed: list[_TrackState] = []
         kept: list[_TrackState] = []
         for tr in self._tracks:
@@ -441,8 +466,11 @@ class FaceTracker:
                     removed.append(tr)
                     continue
             kept.append(tr)
+        self._tracks = kept
+        return removed
 
-        # 3. create
+    def _create(self, boxes: NDArray[np.float64], det_track: NDArray[np.int64], frame: int) -> list[int]:
+        """A new track for every detection left unmatched (``det_track`` filled in); their ids."""
         created: list[int] = []
         for di in np.flatnonzero(det_track < 0).tolist():
             tr = _TrackState(
@@ -456,10 +484,12 @@ class FaceTracker:
             self._next_id += 1
             det_track[di] = tr.id
             created.append(tr.id)
-            kept.append(tr)
-        self._tracks = kept
+            self._tracks.append(tr)
+        return created
 
-        # measurements of the detected tracks
+    def _measure(self, obs_rows: Any, obs_mask: Any, pose_arr: Any, pose_ok: Any, theta_arr: Any, theta_ok: Any,
+                 payload_list: Sequence[Any] | None) -> None:
+        """Fold each detected track's measurements in: confirmation, identity window, filters, payload."""
         for tr in self._tracks:
             di = tr.detection
             if di is None:
@@ -482,7 +512,8 @@ class FaceTracker:
             if payload_list is not None:
                 tr.payload = payload_list[di]
 
-        # 5. identities: Hungarian on the windows of all live tracks
+    def _identify(self) -> NDArray[np.float64]:
+        """The Hungarian step on the windows of all live tracks (Tables I-II); the confidence matrix."""
         conf = self._confidence()
         previous = np.array([t.identity_index for t in self._tracks], dtype=np.int64)
         cfg = self._config
@@ -495,20 +526,7 @@ class FaceTracker:
         for tr, k in zip(self._tracks, ident.tolist(), strict=True):
             tr.identity_index = int(k)
         self._last_confidence = conf
-
-        self._frame += 1
-        snaps = tuple(self._snapshot(t, i, conf) for i, t in enumerate(self._tracks))
-        removed_snaps = tuple(self._snapshot(t, None) for t in removed)
-        return TrackUpdate(
-            frame=frame,
-            timestamp=None if timestamp is None else float(timestamp),
-            tracks=snaps,
-            removed=removed_snaps,
-            created=tuple(created),
-            detection_track=det_track,
-            identities=self._labels,
-            confidence=conf.copy(),
-        )
+        return conf
 
     # ------------------------------------------------------------------ helpers
     def _confidence(self) -> NDArray[np.float64]:
