@@ -11,7 +11,16 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gazesel._validate import check_count, check_fraction, check_int, check_number, check_real
+from gazesel._validate import (
+    MAX_UINT64,
+    check_count,
+    check_fraction,
+    check_int,
+    check_number,
+    check_real,
+    check_reals,
+    check_uint64,
+)
 
 NOT_NUMBERS = [True, False, np.bool_(True), "1.0", b"1", None, 1j, [1.0], object()]
 
@@ -131,3 +140,42 @@ def test_count_is_an_integer_of_at_least_one():
             check_count(bad, "size")
     with pytest.raises(TypeError, match=r"^size: expected an integer >= 1, got bool True"):
         check_count(True, "size")
+
+
+# ---------------------------------------------------------------- check_uint64 (wire counters)
+
+@given(st.integers(0, MAX_UINT64))
+def test_uint64_takes_every_counter(v):
+    assert check_uint64(v, "seq") == v and check_uint64(np.uint64(v), "seq") == v
+
+
+@pytest.mark.parametrize("bad", [-1, MAX_UINT64 + 1])
+def test_uint64_refuses_integers_out_of_range(bad):
+    with pytest.raises(ValueError, match=rf"^seq: expected an integer in \[0, 2\*\*64\), got {bad}$"):
+        check_uint64(bad, "seq")
+
+
+@pytest.mark.parametrize("bad", [True, 1.0, np.float64(2.0), "1", None])
+def test_uint64_refuses_what_is_not_an_integer(bad):
+    with pytest.raises(TypeError, match=rf"^seq: expected an integer in \[0, 2\*\*64\), got {type(bad).__name__}$"):
+        check_uint64(bad, "seq")
+
+
+# ---------------------------------------------------------------- check_reals (fixed-length tuples)
+
+def test_reals_returns_a_tuple_of_floats():
+    assert check_reals([1, np.float32(2.5)], 2, "xy", "(x, y)") == (1.0, 2.5)
+    assert check_reals(np.array([1.0, 2.0, 3.0]), 3, "pose", "(x, y, yaw)") == (1.0, 2.0, 3.0)
+
+
+@pytest.mark.parametrize("bad", [[1.0], [1.0, 2.0, 3.0], "12", b"12", 1.0, None, {1.0, 2.0}])
+def test_reals_refuses_another_kind_or_length_naming_what_it_expected(bad):
+    with pytest.raises(ValueError, match=r"^xy: expected a position \(x, y\), got "):
+        check_reals(bad, 2, "xy", "a position (x, y)")
+
+
+def test_reals_names_the_bad_item():
+    with pytest.raises(ValueError, match=r"^xy\[1\]: expected a finite number, got nan"):
+        check_reals([0.0, math.nan], 2, "xy", "(x, y)")
+    with pytest.raises(TypeError, match=r"^xy\[0\]: expected a real number, got bool True"):
+        check_reals([True, 0.0], 2, "xy", "(x, y)")

@@ -87,9 +87,12 @@ def replay_verdict(last: tuple[int, int, float, float] | None, epoch: int, seq: 
 
 
 class _OnEndpoint:
-    """A node on one transport endpoint: ``open``/``close`` (idempotent) and ``with`` open it."""
+    """A node on one transport endpoint: ``open``/``close`` (idempotent) and ``with`` open it;
+    a ``transport`` the node owns (``None``: its owner's) is opened before the endpoint and
+    closed after it."""
 
     endpoint: Any
+    transport: Any = None
 
     def __enter__(self) -> Self:
         self.open()
@@ -99,10 +102,20 @@ class _OnEndpoint:
         self.close()
 
     def open(self) -> None:
-        self.endpoint.open()
+        """Open the endpoint (and the node's own transport, if any); idempotent."""
+        if self.transport is not None:
+            self.transport.open()
+        try:
+            self.endpoint.open()
+        except BaseException:
+            self.close()
+            raise
 
     def close(self) -> None:
+        """Close the endpoint (and the node's own transport, if any); idempotent."""
         self.endpoint.close()
+        if self.transport is not None:
+            self.transport.close()
 
 
 class ReportGate:
@@ -481,24 +494,8 @@ class PosePublisher(_OnEndpoint):
         self.seq += 1
         return msg
 
-    def open(self) -> None:
-        """Open the endpoint (and ``transport``, if given); idempotent."""
-        if self.transport is not None:
-            self.transport.open()
-        try:
-            self.endpoint.open()
-        except BaseException:
-            self.close()
-            raise
 
-    def close(self) -> None:
-        """Close the endpoint (and ``transport``, if given); idempotent."""
-        self.endpoint.close()
-        if self.transport is not None:
-            self.transport.close()
-
-
-class NetworkPoseSource(PoseSource):
+class NetworkPoseSource(_OnEndpoint, PoseSource):
     """The robots' world poses as received on a pose endpoint: a
     :class:`~gazesel.hw.pose.PoseSource` of the poses on ``gazesel/<fleet>/pose/<robot>``.
 
@@ -554,19 +551,11 @@ class NetworkPoseSource(PoseSource):
         """Open the endpoint (and ``transport``, if given) and take its pose events as they
         arrive; idempotent."""
         self.endpoint.handler = self._on_event
-        if self.transport is not None:
-            self.transport.open()
-        try:
-            self.endpoint.open()
-        except BaseException:
-            self.close()
-            raise
+        super().open()
 
-    def close(self) -> None:
-        """Close the endpoint (and ``transport``, if given); idempotent."""
-        self.endpoint.close()
-        if self.transport is not None:
-            self.transport.close()
+    def __enter__(self) -> Self:  # one definition for both bases (they agree)
+        self.open()
+        return self
 
     def _on_event(self, ev: Event) -> None:
         """The endpoint's handler (the transport's thread): never raises; what it refuses it counts."""
