@@ -101,6 +101,26 @@ def test_watchdog_in_simulated_time():
     assert x == pytest.approx(0.2 * 0.5, abs=0.2 * 0.011)  # it moved only until the watchdog fired
 
 
+def test_the_watchdog_is_the_base_classs_on_simulated_time_without_a_thread():
+    import threading
+
+    r = SimRobot(limits=FREE, watchdog_timeout=0.2)
+    before = threading.active_count()
+    r.connect()
+    assert threading.active_count() == before  # no watchdog thread: simulated time only
+    r.drive(0.1, 0.0)
+    assert r.moving and not r.check_watchdog()  # 0 simulated seconds have passed
+    r.step(0.25)
+    assert not r.moving and r.command == (0.0, 0.0) and r.watchdog_stops == 1
+    r.drive(0.1, 0.0)
+    for _ in range(10):  # commands every 0.1 s: no stop
+        r.step(0.1)
+        r.drive(0.1, 0.0)
+    assert r.watchdog_stops == 1 and r.moving
+    r.close()
+    assert not r.moving and r.velocity == (0.0, 0.0)
+
+
 def test_deterministic():
     def run():
         r = SimRobot((0.1, -0.2, 0.3))
