@@ -179,6 +179,17 @@ def _check_score_values(arr: NDArray[np.float64], name: str) -> None:
                          f"got {arr[where]:g} at {where}")
 
 
+def _check_numbered(msg: Any) -> None:
+    """The numbered head of a robot's message (a report, a pose), checked in place and in this
+    order: ``fleet``, ``robot``, ``seq``, ``epoch``, ``stamp``."""
+    s = object.__setattr__
+    s(msg, "fleet", check_name(msg.fleet, "fleet"))
+    s(msg, "robot", check_name(msg.robot, "robot"))
+    s(msg, "seq", check_uint64(msg.seq, "seq"))
+    s(msg, "epoch", check_uint64(msg.epoch, "epoch"))
+    s(msg, "stamp", check_real(msg.stamp, "stamp"))
+
+
 # ---------------------------------------------------------------------------- values
 
 
@@ -219,11 +230,7 @@ class ScoreReport:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "fleet", check_name(self.fleet, "fleet"))
-        s(self, "robot", check_name(self.robot, "robot"))
-        s(self, "seq", check_uint64(self.seq, "seq"))
-        s(self, "epoch", check_uint64(self.epoch, "epoch"))
-        s(self, "stamp", check_real(self.stamp, "stamp"))
+        _check_numbered(self)
         s(self, "robots", _check_names(self.robots, "robots", ids=True))
         s(self, "identities", _check_names(self.identities, "identities", ids=False))
         s(self, "scores", _check_score_matrix(self.scores, (len(self.robots), len(self.identities)), "scores"))
@@ -539,11 +546,7 @@ class PoseMessage:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "fleet", check_name(self.fleet, "fleet"))
-        s(self, "robot", check_name(self.robot, "robot"))
-        s(self, "seq", check_uint64(self.seq, "seq"))
-        s(self, "epoch", check_uint64(self.epoch, "epoch"))
-        s(self, "stamp", check_real(self.stamp, "stamp"))
+        _check_numbered(self)
         p = bounded_pose(check_reals(self.pose, 3, "pose", "(x, y, yaw) in metres and radians"), "pose")
         s(self, "pose", (p.x, p.y, p.yaw))
 
