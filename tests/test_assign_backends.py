@@ -316,15 +316,28 @@ def test_batch_matches_single_calls(backend, b, n, m, maximize, seed):
 def test_batch_errors(backend):
     with pytest.raises(ValueError, match=r"expected a stack of matrices \(3-D array\), got a 2-D array"):
         backend.linear_sum_assignment_batch(np.zeros((3, 3)))
-    stack = np.zeros((4, 3, 3))
-    stack[2, 1, 1] = np.nan
-    with pytest.raises(ValueError, match="^matrix contains invalid numeric entries$"):
-        backend.linear_sum_assignment_batch(stack)
-    stack[2, 1, 1] = 0.0
-    stack[3, :, 0] = np.inf
-    with pytest.raises(ValueError, match="^cost matrix is infeasible$"):
-        backend.linear_sum_assignment_batch(stack)
-    assert stack[3, 0, 0] == np.inf and stack[2, 1, 1] == 0.0  # untouched
+    # the failing problem is named by its index, on the tiny (3 x 3) and the general path alike
+    for shape in ((4, 3, 3), (4, 5, 7)):
+        stack = np.zeros(shape)
+        stack[2, 1, 1] = np.nan
+        with pytest.raises(ValueError, match=r"^problems\[2\]: matrix contains invalid numeric entries$"):
+            backend.linear_sum_assignment_batch(stack)
+        stack[2, 1, 1] = 0.0
+        stack[3, :, 0] = np.inf
+        stack[3, 0, :] = np.inf
+        with pytest.raises(ValueError, match=r"^problems\[3\]: cost matrix is infeasible$"):
+            backend.linear_sum_assignment_batch(stack)
+        assert stack[3, 0, 0] == np.inf and stack[2, 1, 1] == 0.0  # untouched
+        stack[1, 0, 0] = -np.inf  # the first failing problem is the one named
+        with pytest.raises(ValueError, match=r"^problems\[1\]: matrix contains invalid numeric entries$"):
+            backend.linear_sum_assignment_batch(stack)
+
+
+def test_the_batch_function_is_public():
+    assert "linear_sum_assignment_batch" in assign.__all__
+    from gazesel.assign import linear_sum_assignment_batch
+
+    assert linear_sum_assignment_batch is assign.linear_sum_assignment_batch
 
 
 def test_larger_problems_against_scipy(backend):

@@ -334,3 +334,22 @@ def test_every_kernel_set_on_adversarial_matrices(kernels):
                 got.append(cols)
             for cols in got[1:]:
                 np.testing.assert_array_equal(cols, got[0], err_msg=label)
+
+
+def test_the_compiled_functions_have_text_signatures(native):
+    import inspect
+
+    from gazesel.assign import _native  # type: ignore[attr-defined]  # a compiled extension
+
+    lsa = inspect.signature(native.linear_sum_assignment)
+    assert str(lsa) == "(cost_matrix, maximize=False)"  # scipy's documented names and defaults
+    assert str(inspect.signature(native.linear_sum_assignment_batch)) == "(costs, maximize=False)"
+    assert str(inspect.signature(native.sparse_max_weight_matching)) == "(n_rows, n_cols, indptr, indices, weights, /)"
+    assert str(inspect.signature(_native.bipartite_components)) == "(n_rows, n_cols, rows, cols, /)"
+    assert str(inspect.signature(_native._simd)) == "()" and str(inspect.signature(_native._set_simd)) == "(name, /)"
+    # the signatures are true: the keywords they name are accepted
+    rows, cols = native.linear_sum_assignment(cost_matrix=[[1.0, 0.0], [0.0, 1.0]], maximize=True)
+    assert cols.tolist() == [0, 1]
+    rows, cols = native.linear_sum_assignment_batch(costs=np.eye(2)[None], maximize=False)
+    assert cols.tolist() == [[1, 0]]
+    assert "ties" in native.linear_sum_assignment.__doc__ and "--" not in native.linear_sum_assignment.__doc__

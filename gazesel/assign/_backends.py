@@ -1,6 +1,8 @@
 """The backend seam of :mod:`gazesel.assign`.
 
-A backend is a named set of solver functions with scipy's exact semantics. The public
+A backend is a named set of solver functions with scipy's semantics (arguments, return
+values, error messages; where several assignments are optimal, ties may be broken
+differently, at the same total cost). The public
 ``gazesel.assign.linear_sum_assignment`` *is* the chosen backend's function (no wrapper
 in between, so a compiled backend keeps its speed); each backend validates its own input
 exactly as ``scipy.optimize.linear_sum_assignment`` does.
@@ -36,9 +38,12 @@ Components = Callable[[int, int, Any, Any], tuple[int, np.ndarray]]
 class Backend:
     """One solver implementation.
 
-    ``linear_sum_assignment(cost, maximize=False)`` is a drop-in for scipy's.
+    ``linear_sum_assignment(cost, maximize=False)`` is a drop-in for scipy's (an optimal
+    assignment; among several optimal ones it may pick another than scipy).
     ``linear_sum_assignment_batch(costs, maximize=False)`` solves a stack ``(B, n, m)``
-    and returns ``(rows, cols)`` of shapes ``(B, k)`` with ``k = min(n, m)``.
+    and returns ``(rows, cols)`` of shapes ``(B, k)`` with ``k = min(n, m)``; a problem
+    that is infeasible or holds invalid numbers raises ``ValueError`` naming its index
+    (``"problems[3]: cost matrix is infeasible"``).
     ``sparse_max_weight_matching(n_rows, n_cols, indptr, indices, weights)`` finds a
     maximum-weight matching of a bipartite graph given in CSR form (int64 ``indptr`` and
     ``indices`` without repeated columns in a row, finite float64 ``weights``); rows may
@@ -69,7 +74,10 @@ def _scipy_batch(costs: Any, maximize: bool = False) -> tuple[np.ndarray, np.nda
     rows = np.empty((b, k), dtype=np.int64)
     cols = np.empty((b, k), dtype=np.int64)
     for i in range(b):
-        r, c = linear_sum_assignment(arr[i], maximize=maximize)
+        try:
+            r, c = linear_sum_assignment(arr[i], maximize=maximize)
+        except ValueError as exc:
+            raise ValueError(f"problems[{i}]: {exc}") from exc
         rows[i], cols[i] = r, c
     return rows, cols
 

@@ -1241,6 +1241,14 @@ int set_status_error(int st) {
     return -1;
 }
 
+// set_status_error's error for problem `p` of a batch: "problems[p]: <the message>".
+int set_batch_error(int st, npy_intp p) {
+    if (st == LSAP_NOMEM) return set_status_error(st);
+    const char* what = st == LSAP_INFEASIBLE ? "cost matrix is infeasible" : "matrix contains invalid numeric entries";
+    PyErr_Format(PyExc_ValueError, "problems[%zd]: %s", (Py_ssize_t)p, what);
+    return -1;
+}
+
 // Parse (cost_matrix, maximize=False) like PyArg_ParseTupleAndKeywords("O|p").
 int parse_args(PyObject* const* args, Py_ssize_t nargs, PyObject* kwnames, const char* first, PyObject** obj,
                int* maximize) {
@@ -1408,6 +1416,7 @@ PyObject* py_linear_sum_assignment_batch(PyObject*, PyObject* const* args, Py_ss
     int64_t* cp = static_cast<int64_t*>(PyArray_DATA(reinterpret_cast<PyArrayObject*>(b)));
     const npy_intp k = dims[1];
     int st = LSAP_OK;
+    npy_intp failed = -1;  // the problem that failed (its index names it in the error)
     Solver* s = new (std::nothrow) Solver();
     if (!s || !s->init((int)n, (int)m)) {
         st = LSAP_NOMEM;
@@ -1423,6 +1432,7 @@ PyObject* py_linear_sum_assignment_batch(PyObject*, PyObject* const* args, Py_ss
                 int cls = maximize ? classify_tiny<true>(9, cm) : classify_tiny<false>(9, cm);
                 if (cls == 2) {
                     st = LSAP_INVALID;
+                    failed = p;
                     break;
                 }
                 if (cls == 0) {
@@ -1433,11 +1443,13 @@ PyObject* py_linear_sum_assignment_batch(PyObject*, PyObject* const* args, Py_ss
                     q[0] = x[0]; q[1] = x[1]; q[2] = x[2];
                 } else {
                     st = s->run(cm, maximize != 0, rp + p * k, cp + p * k);
+                    if (st != LSAP_OK) failed = p;
                 }
             }
         } else {
             for (npy_intp p = 0; p < B && st == LSAP_OK; ++p) {
                 st = s->run(c + (size_t)p * stride, maximize != 0, rp + p * k, cp + p * k);
+                if (st != LSAP_OK) failed = p;
             }
         }
         if (ts) PyEval_RestoreThread(ts);
@@ -1445,7 +1457,7 @@ PyObject* py_linear_sum_assignment_batch(PyObject*, PyObject* const* args, Py_ss
     delete s;
     Py_DECREF(arr);
     if (st != LSAP_OK) {
-        set_status_error(st);
+        if (failed >= 0) set_batch_error(st, failed); else set_status_error(st);
         Py_DECREF(a);
         Py_DECREF(b);
         return nullptr;
@@ -1648,31 +1660,39 @@ PyObject* py_set_simd(PyObject*, PyObject* arg) {
 }
 
 PyMethodDef methods[] = {
+    // Each docstring starts with its text signature ("name($module, ...)\n--\n\n", CPython's
+    // __text_signature__ convention), so inspect.signature works on the compiled functions.
     {"_simd", py_simd, METH_NOARGS,
-     "_simd() -> the name of the dense solver's kernels in use ('avx512', 'avx2' or 'none')."},
+     "_simd($module, /)\n--\n\n"
+     "The name of the dense solver's kernels in use ('avx512', 'avx2' or 'none')."},
     {"_set_simd", py_set_simd, METH_O,
-     "_set_simd(name) -> previous name: use the 'none' (portable), 'avx2' or 'avx512' kernels (tests)."},
+     "_set_simd($module, name, /)\n--\n\n"
+     "Use the 'none' (portable), 'avx2' or 'avx512' kernels (tests); returns the previous name."},
     {"linear_sum_assignment", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(py_linear_sum_assignment)),
      METH_FASTCALL | METH_KEYWORDS,
-     "linear_sum_assignment(cost_matrix, maximize=False) -> (row_ind, col_ind)\n\n"
+     "linear_sum_assignment($module, /, cost_matrix, maximize=False)\n--\n\n"
      "Solve the (rectangular) linear sum assignment problem: a drop-in for\n"
-     "scipy.optimize.linear_sum_assignment with the same arguments, results (int64 arrays,\n"
-     "rows sorted) and error messages. +inf (or -inf when maximising) forbids a pair."},
+     "scipy.optimize.linear_sum_assignment with the same arguments, return values\n"
+     "(row_ind, col_ind: int64 arrays, rows sorted) and error messages. The assignment is\n"
+     "optimal; where several are (ties), it may be another one than scipy's, of the same\n"
+     "total cost. +inf (or -inf when maximising) forbids a pair."},
     {"linear_sum_assignment_batch",
      reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)(void)>(py_linear_sum_assignment_batch)),
      METH_FASTCALL | METH_KEYWORDS,
-     "linear_sum_assignment_batch(costs, maximize=False) -> (rows, cols)\n\n"
-     "Solve a stack costs[B, n, m] of problems in one call; rows and cols are int64 of\n"
-     "shape (B, min(n, m)), each row of them what linear_sum_assignment returns."},
+     "linear_sum_assignment_batch($module, /, costs, maximize=False)\n--\n\n"
+     "Solve a stack costs[B, n, m] of problems in one call; returns (rows, cols), int64 of\n"
+     "shape (B, min(n, m)), each row of them what linear_sum_assignment returns (ties: see\n"
+     "there). An infeasible or invalid problem raises ValueError naming it: 'problems[3]: ...'."},
     {"sparse_max_weight_matching", reinterpret_cast<PyCFunction>(py_sparse_max_weight_matching), METH_VARARGS,
-     "sparse_max_weight_matching(n_rows, n_cols, indptr, indices, weights) -> col_of_row\n\n"
+     "sparse_max_weight_matching($module, n_rows, n_cols, indptr, indices, weights, /)\n--\n\n"
      "Maximum-weight matching of a sparse bipartite graph in CSR form (rows may stay\n"
      "unmatched); returns the column of each row as int64, -1 for an unmatched row."},
     {"bipartite_components", reinterpret_cast<PyCFunction>(py_bipartite_components), METH_VARARGS,
-     "bipartite_components(n_rows, n_cols, rows, cols) -> (n_components, labels)\n\n"
-     "Connected components of the bipartite graph with edges (rows[e], cols[e]): labels[i]\n"
-     "for row i, labels[n_rows + j] for column j (int64), numbered in the order of each\n"
-     "component's smallest node, as scipy.sparse.csgraph.connected_components numbers them."},
+     "bipartite_components($module, n_rows, n_cols, rows, cols, /)\n--\n\n"
+     "Connected components of the bipartite graph with edges (rows[e], cols[e]); returns\n"
+     "(n_components, labels): labels[i] for row i, labels[n_rows + j] for column j (int64),\n"
+     "numbered in the order of each component's smallest node, as\n"
+     "scipy.sparse.csgraph.connected_components numbers them."},
     {nullptr, nullptr, 0, nullptr}};
 
 PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_native",

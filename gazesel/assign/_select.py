@@ -405,7 +405,8 @@ def _solve_sparse(backend: Any, edges: NDArray[np.int64], r_i: NDArray[np.int64]
     col_of_row = backend.sparse_max_weight_matching(nr, nc, indptr, ec, weights[edges])
     matched = np.flatnonzero(col_of_row >= 0)
     pos = np.searchsorted(key, matched.astype(np.int64) * np.int64(nc) + col_of_row[matched])
-    return edges[pos]
+    chosen: NDArray[np.int64] = edges[pos]
+    return chosen
 
 
 def _solve_by_component(backend: Any, edges: NDArray[np.int64], comp: NDArray[np.int64], r_i: NDArray[np.int64],
