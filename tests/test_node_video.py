@@ -40,15 +40,16 @@ def gallery_and_embedder():
 
 def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approaches(gallery_and_embedder):
     from gazesel.fleet.nodes import RobotNode, ServerNode
-    from gazesel.fleet.robot_loop import CaptureFrames, FleetPoseSource, RobotLoop
     from gazesel.fleet.server import SelectionServer, ServerConfig
     from gazesel.fleet.transport import InProcessBus
     from gazesel.hw.approach import ApproachState
     from gazesel.hw.feedback import SelectionFeedback, Speaker
     from gazesel.hw.pose import SimPoseSource, StaticPoseSource
     from gazesel.hw.twin import SimRobot
+    from gazesel.robot import FleetPoseSource, RobotLoop
     from gazesel.vision.camera import PinholeCamera
-    from gazesel.vision.pipeline import Perception, PerceptionConfig
+    from gazesel.vision.capture import CaptureFrames
+    from gazesel.vision.pipeline import IN_PROCESS, Perception
 
     gallery, emb = gallery_and_embedder
     frames = CaptureFrames(_need(VIDEO), max_frames=80)
@@ -73,7 +74,7 @@ def test_a_real_video_robot_reports_scores_and_positions_is_selected_and_approac
     poses = FleetPoseSource(SimPoseSource({"robot_0": sim}), StaticPoseSource({"robot_1": (0.0, 1.5, -math.pi / 2)}))
     speaker = Speaker("silent")
     # in process (workers=0): the frames go by the test's own clock, each with its own answer
-    perception = Perception(PinholeCamera.from_fov(w, h, math.radians(60)), gallery, PerceptionConfig(workers=0),
+    perception = Perception(PinholeCamera.from_fov(w, h, math.radians(60)), gallery, runtime=IN_PROCESS,
                             embedder=emb)
     loop = RobotLoop(node, perception,
                      poses, robots=["robot_0", "robot_1"], feedback=SelectionFeedback(sim, speaker=speaker),

@@ -16,12 +16,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gazesel.fleet.report_files import JsonReport
 from gazesel.geometry import face_world_pose
 from gazesel.methods import PAPER
-from gazesel.scoring import score_rows
 from gazesel.tracking import KalmanFilterFactory, NoFilterFactory, SmoothingConfig, TrackerConfig
-from gazesel.vision.pipeline import Perception, PerceptionConfig, PerceptionFrame
+from gazesel.vision.pipeline import IN_PROCESS, Perception, PerceptionConfig, PerceptionFrame, PerceptionRuntime
 
 cv2 = pytest.importorskip("cv2")
 
@@ -121,15 +119,15 @@ def frame_with(*faces, size=(480, 640)):
 
 
 def in_process(**kw):
-    """gazesel's perception with these fields changed, in this process (``workers=0``, deterministic)
-    and following faces by region detection (the fakes' landmarks cannot refit a box)."""
-    return PerceptionConfig(workers=0, follow="detect", **kw)
+    """gazesel's perception with these fields changed, following faces by region detection (the
+    fakes' landmarks cannot refit a box); :func:`make` runs it in this process (deterministic)."""
+    return PerceptionConfig(follow="detect", **kw)
 
 
 def make(config=None, camera=None, **kw):
     det, roi, emb = SquareDetector(), SquareDetector(), Embedder()
     p = Perception(
-        camera=camera, gallery=Gallery(), config=config or in_process(),
+        camera=camera, gallery=Gallery(), config=config or in_process(), runtime=IN_PROCESS,
         detector=det, roi_detector=roi, landmarks=Landmarks(), headpose=HeadPose(), embedder=emb, **kw,
     )
     return p, det, roi, emb
@@ -226,32 +224,29 @@ def test_confidences_mode_and_unknown_faces():
     assert [x.identity for x in out.faces] == ["Mary", None]
 
 
-def test_world_poses_and_the_score_report_follow_eqs_1_to_6():
+def test_world_poses_follow_eqs_1_to_3_and_the_frame_keeps_its_timestamp():
     p, *_ = make(**PAPER_TRACKING)  # raw poses: each frame's Eqs 1-3 exactly
     own = np.array([1.0, 2.0, 0.5])
-    fleet = np.array([own, [3.0, 0.0, math.pi], [0.0, -2.0, 1.0]])
     for f in range(5):
         out = p.process(frame_with(("Mary", 150, 200, 60), ("Bill", 450, 300, 50)), robot_pose=own,
-                        fleet_poses=fleet, robots=["r0", "r1", "r2"])
-        if f < 4:  # not yet confirmed: nothing reported
-            assert np.all(out.scores == -1)
+                        timestamp=10.0 + f / 30)
+        assert out.timestamp == pytest.approx(10.0 + f / 30) and out.update.timestamp == out.timestamp
+        assert [x.confirmed for x in out.faces] == [f >= 4] * 2  # the paper's window of 5
     mary, bill = out.faces
     hp = HeadPose()
-    expect = {}
-    for face, name in ((mary, "Mary"), (bill, "Bill")):
+    for face, track in zip((mary, bill), out.update.tracks, strict=True):
         pose = hp.estimate(Landmarks().locate(None, face.box[None])[0])
         assert (face.dx, face.dy, face.theta) == pytest.approx((pose.dx, pose.dy, pose.theta))
         wp = face_world_pose(own, pose.dx, pose.dy, pose.theta)
         np.testing.assert_allclose(face.world_pose, wp)
-        expect[name] = score_rows(wp[None], fleet)[:, 0]
-    assert out.robots == ("r0", "r1", "r2") and out.identities == ("Mary", "Andy", "Bill")
-    np.testing.assert_allclose(out.scores[:, 0], expect["Mary"])
-    np.testing.assert_allclose(out.scores[:, 2], expect["Bill"])
-    assert np.all(out.scores[:, 1] == -1)  # Andy is not tracked by this robot
-    rep = JsonReport.from_frame(out, "r0")
-    assert rep.identities == ("Mary", "Andy", "Bill") and rep.scores.shape == (3, 3)
-    # own score from theta alone (Eq 4) equals the row computed from the world pose
-    assert out.scores[0, 0] == pytest.approx(max(100 - abs(math.degrees(mary.theta)), 0))
+        np.testing.assert_array_equal(track.pose, face.world_pose)  # what a robot's reporter scores
+    assert out.identities == ("Mary", "Andy", "Bill") and [x.identity for x in out.faces] == ["Mary", "Bill"]
+    assert not hasattr(out, "scores") and not hasattr(out, "robots")  # scores are the reporter's (gazesel.robot)
+
+
+def test_a_frame_without_a_timestamp_has_none():
+    p, *_ = make()
+    assert p.process(frame_with(("Mary", 150, 200, 60))).timestamp is None
 
 
 def test_json_lines_have_the_documented_form():
@@ -270,12 +265,10 @@ def test_json_lines_have_the_documented_form():
 
 def test_without_gallery_or_camera_faces_are_tracked_only():
     p = Perception(camera=None, gallery=None, detector=SquareDetector(), roi_detector=SquareDetector(),
-                   config=in_process())
+                   config=in_process(), runtime=IN_PROCESS)
     out = p.process(frame_with(("Mary", 150, 200, 60)))
     assert p.identities == () and out.faces[0].identity is None and out.faces[0].theta is None
-    assert out.scores is None
-    with pytest.raises(ValueError, match="no robot pose"):
-        JsonReport.from_frame(out, "r0")
+    assert out.faces[0].world_pose is None and out.embedded == 0
 
 
 def test_the_default_tracker_is_gazesels_and_the_paper_pipeline_is_explicit():
@@ -284,8 +277,10 @@ def test_the_default_tracker_is_gazesels_and_the_paper_pipeline_is_explicit():
     assert isinstance(p.tracker.filter_factory, KalmanFilterFactory)
     assert p.tracker.filter_factory.config == SmoothingConfig()
     assert PerceptionConfig().detect_every == 10 and PerceptionConfig().reverify_every > 0
-    assert (PerceptionConfig().workers, PerceptionConfig().follow) == (2, "refit")  # a camera's every frame
-    assert (PAPER.perception.workers, PAPER.perception.follow) == (0, "detect")  # the paper: every frame in order
+    assert (PerceptionRuntime().workers, PerceptionConfig().follow) == (2, "refit")  # a camera's every frame
+    assert PerceptionRuntime.default_for(PerceptionConfig()) == PerceptionRuntime()
+    # the paper: a search every frame, in order
+    assert (PerceptionRuntime.default_for(PAPER.perception), PAPER.perception.follow) == (IN_PROCESS, "detect")
     p, *_ = make(PAPER.perception, **PAPER_TRACKING)
     assert p.tracker.config == PAPER.tracker and PAPER.tracker.max_size_ratio == math.inf
     assert isinstance(p.tracker.filter_factory, NoFilterFactory)
@@ -304,23 +299,19 @@ def test_tracker_configuration_and_smoothing_pass_through():
     assert p.tracker.filter_factory.config == smooth
 
 
-def test_the_scores_are_the_eqs_of_the_smoothed_track_poses():
-    # gazesel's default: the tracks' poses are Kalman-filtered; the frame's scores (computed
-    # when read) score those poses, not the frame's raw measurements
+def test_the_world_poses_are_the_smoothed_track_poses():
+    # gazesel's default: the tracks' poses are Kalman-filtered; a face's world pose is its
+    # track's (what a robot's reporter scores), not the frame's raw measurement
     p, *_ = make()
     own = np.array([1.0, 2.0, 0.5])
-    fleet = np.array([own, [3.0, 0.0, math.pi]])
     for f in range(6):
-        out = p.process(frame_with(("Mary", 150 + 6 * f, 200 + 4 * f, 60)), robot_pose=own, fleet_poses=fleet,
-                        robots=["r0", "r1"])
+        out = p.process(frame_with(("Mary", 150 + 6 * f, 200 + 4 * f, 60)), robot_pose=own)
     (face,) = out.faces
     (track,) = out.update.tracks
     assert face.confirmed and face.identity == "Mary"
     np.testing.assert_array_equal(face.world_pose, track.pose)
     raw = HeadPose().estimate(Landmarks().locate(None, face.box[None])[0])
     assert np.abs(face_world_pose(own, raw.dx, raw.dy, raw.theta) - track.pose).max() > 1e-6  # filtered
-    np.testing.assert_allclose(out.scores[:, 0], score_rows(track.pose[None], fleet)[:, 0])
-    assert np.all(out.scores[:, 1:] == -1)
 
 
 @pytest.mark.parametrize("tracking, tracks", [({}, [0]), (PAPER_TRACKING, [5])], ids=["default", "paper-tracker"])
@@ -352,10 +343,9 @@ def test_the_robots_turn_moves_the_tracks_with_ego_motion(tracking, tracks):
     [
         (dict(robot_pose=[0, 0]), ValueError, r"robot_pose: expected poses of shape \(\.\.\., 3\)"),
         (dict(robot_pose=[[0, 0, 0]]), ValueError, r"robot_pose: expected one pose"),
-        (dict(fleet_poses=[[0, 0, 0]]), ValueError, r"fleet_poses: given without robot_pose"),
-        (dict(robot_pose=[0, 0, 0], fleet_poses=[0, 0, 0]), ValueError, r"fleet_poses: expected shape \(R, 3\)"),
-        (dict(robot_pose=[0, 0, 0], robots=["a", "b"]), ValueError, r"robots: expected 1 labels"),
-        (dict(robots=["a"]), ValueError, r"robots: given without"),
+        (dict(fleet_poses=[[0, 0, 0]]), TypeError, r"fleet_poses"),  # scores are the reporter's
+        (dict(robots=["a"]), TypeError, r"robots"),
+        (dict(timestamp="now"), TypeError, r"timestamp: expected a number of seconds"),
     ],
 )
 def test_bad_poses_are_rejected(kwargs, exc, match):
@@ -392,6 +382,39 @@ def test_bad_images_and_configuration_are_rejected():
     with pytest.raises(TypeError, match=r"config: expected a PerceptionConfig"):
         Perception(config={},  # type: ignore[arg-type]  # the wrong type is the point of the test
                    detector=SquareDetector(), roi_detector=SquareDetector())
+
+
+def test_the_runtime_is_checked_and_holds_the_process_details():
+    assert PerceptionRuntime() == PerceptionRuntime(workers=2, worker_start="spawn", worker_nice=5, file_wait=0.0)
+    for kw, match in ((dict(workers=17), r"workers: expected an integer in \[0, 16\], got 17"),
+                      (dict(worker_nice=20), r"worker_nice: expected an integer in \[0, 19\]"),
+                      (dict(file_wait=-1.0), r"file_wait: expected a number of seconds in \[0, 3600\]"),
+                      (dict(worker_start="fork"), r"worker_start: expected one of \('spawn', 'forkserver'\)")):
+        with pytest.raises(ValueError, match=match):
+            PerceptionRuntime(**kw)
+    assert PerceptionRuntime().for_file() == PerceptionRuntime(file_wait=1.0)  # a file waits for its workers
+    assert IN_PROCESS.for_file() is IN_PROCESS  # in process nothing is in flight
+    assert PerceptionRuntime(file_wait=3.0).for_file().file_wait == 3.0
+    with pytest.raises(TypeError, match="workers"):  # not a choice of the algorithm any more
+        PerceptionConfig(workers=0)  # type: ignore[call-arg]  # the moved field is the point of the test
+    with pytest.raises(TypeError, match=r"runtime: expected a PerceptionRuntime or None, got dict"):
+        Perception(runtime={"workers": 0},  # type: ignore[arg-type]  # the wrong type is the point of the test
+                   detector=SquareDetector(), roi_detector=SquareDetector())
+    p, *_ = make()
+    assert p.runtime is IN_PROCESS and p.workers is None and p.start() is p  # nothing to start in process
+    p = Perception(detector=SquareDetector(), roi_detector=SquareDetector(), config=PAPER.perception)
+    assert p.runtime == IN_PROCESS  # the paper's search every frame runs in process by default
+
+
+def test_a_perception_field_that_moved_to_the_runtime_is_named_with_where_it_went():
+    from gazesel.vision.runtime import RUNTIME_FIELDS, check_no_runtime_fields
+
+    assert RUNTIME_FIELDS == ("workers", "worker_start", "worker_nice", "file_wait")
+    check_no_runtime_fields({"detect_every": 5}, "m.json: perception")  # nothing moved: no error
+    with pytest.raises(ValueError, match=r"^m\.json: perception\.file_wait: not a perception field: workers, "
+                                         r"worker_start, worker_nice, file_wait are process details of "
+                                         r"gazesel\.vision\.PerceptionRuntime"):
+        check_no_runtime_fields({"file_wait": 1, "workers": 0}, "m.json: perception")
 
 
 def test_process_does_not_modify_the_frame():

@@ -21,11 +21,11 @@ pytestmark = [pytest.mark.data, pytest.mark.slow]
 
 
 def in_process():
-    """gazesel's perception run in this process (``workers=0``): each frame's answer is for that
-    frame, so the frame counts below are exact (with workers they depend on the machine's speed)."""
-    from gazesel.vision.pipeline import PerceptionConfig
+    """The runtime of gazesel's perception in this process (``workers=0``): each frame's answer is
+    for that frame, so the frame counts below are exact (with workers they depend on the machine's speed)."""
+    from gazesel.vision.pipeline import IN_PROCESS
 
-    return PerceptionConfig(workers=0)
+    return IN_PROCESS
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +55,7 @@ def test_people_entering_crossing_and_leaving_keep_their_identities(world):
     camera = PinholeCamera.from_fov(bench.WIDTH, bench.HEIGHT, math.radians(60))
     actors, _ = bench.scenario("enter_cross_leave", people, probe=7)
     n = 215  # A has left (frame 200) and its track has been dropped; B is still in view
-    score = bench.evaluate(Perception(camera, gallery, in_process(), embedder=embedder),
+    score = bench.evaluate(Perception(camera, gallery, runtime=in_process(), embedder=embedder),
                            bench.render(actors, bg, n))
     assert score.frames == n
     assert score.switches == 0 and score.fragments == 0 and score.false_faces == 0
@@ -77,7 +77,8 @@ def test_the_naive_paper_pipeline_agrees_on_a_short_sequence(world):
     bench, people, bg, embedder, gallery = world
     actors, _ = bench.scenario("swap", people, probe=9)
     frames = list(bench.render(actors, bg, 12))
-    fast = bench.evaluate(Perception(None, gallery, in_process(), embedder=embedder), iter(frames))  # gazesel's
+    fast = bench.evaluate(Perception(None, gallery, runtime=in_process(), embedder=embedder),
+                          iter(frames))  # gazesel's
     naive = bench.evaluate(PAPER.build_perception(None, gallery, embedder=embedder), iter(frames))
     assert fast.success == naive.success == 12 - 4  # everyone confirmed from frame 4 on
     assert fast.switches == naive.switches == 0
@@ -95,7 +96,7 @@ def test_a_single_person_video_is_one_track_with_one_identity(world):
     _, _, _, embedder, _ = world
     gallery = bench.video_gallery(DATA, embedder)
     assert "obama" in gallery.names
-    p = Perception(None, gallery, in_process(), embedder=embedder)
+    p = Perception(None, gallery, runtime=in_process(), embedder=embedder)
     cap = cv2.VideoCapture(str(path))
     tracks, identities, frames, with_face = set(), [], 0, 0
     while True:

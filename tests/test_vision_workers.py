@@ -20,7 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gazesel.vision.landmarks import BOX_SHAPE_68, box_from_landmarks
-from gazesel.vision.pipeline import Perception, PerceptionConfig
+from gazesel.vision.pipeline import IN_PROCESS, Perception, PerceptionConfig, PerceptionRuntime
 from gazesel.vision.workers import PerceptionWorkers, WorkerError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -75,18 +75,25 @@ def test_box_from_landmarks_takes_batches_and_rejects_bad_shapes():
 
 @pytest.mark.parametrize("field, value, message", [
     ("follow", "track", "follow: expected one of"),
-    ("workers", -1, r"workers: expected an integer in \[0, 16\], got -1"),
-    ("workers", 1000, r"workers: expected an integer in \[0, 16\], got 1000"),
-    ("worker_start", "fork", "worker_start: expected one of"),
-    ("worker_nice", 20, r"worker_nice: expected an integer in \[0, 19\]"),
     ("refit_check_scale", 0.9, r"refit_check_scale: expected a number in \[1, 20\]"),
     ("refit_check_scale", 1e308, r"refit_check_scale: expected a number in \[1, 20\], got 1e\+308"),
     ("refit_check_threshold", math.nan, r"refit_check_threshold: expected a number in \[-100, 100\], got nan"),
-    ("file_wait", -1.0, r"file_wait: expected a number of seconds in \[0, 3600\]"),
 ])
 def test_config_rejects_bad_values_naming_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):
         PerceptionConfig(**{field: value})
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("workers", -1, r"workers: expected an integer in \[0, 16\], got -1"),
+    ("workers", 1000, r"workers: expected an integer in \[0, 16\], got 1000"),
+    ("worker_start", "fork", "worker_start: expected one of"),
+    ("worker_nice", 20, r"worker_nice: expected an integer in \[0, 19\]"),
+    ("file_wait", -1.0, r"file_wait: expected a number of seconds in \[0, 3600\]"),
+])
+def test_runtime_rejects_bad_values_naming_the_field(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        PerceptionRuntime(**{field: value})
 
 
 def test_without_landmarks_refit_follows_faces_by_region_detection():
@@ -107,7 +114,7 @@ def test_without_landmarks_refit_follows_faces_by_region_detection():
     img = np.zeros((240, 320, 3), np.uint8)
     img[100:140, 150:190] = 200
     full, roi = Square(), Square()
-    p = Perception(None, None, PerceptionConfig(follow="refit", workers=0, roi_face_px=None), detector=full,
+    p = Perception(None, None, PerceptionConfig(follow="refit", roi_face_px=None), runtime=IN_PROCESS, detector=full,
                    roi_detector=roi)
     assert p.landmarks is None
     boxes = [p.process(img).faces[0].box for _ in range(3)]
@@ -226,9 +233,9 @@ def test_an_embedding_in_a_worker_equals_the_in_process_one(frame90):
     lm = LandmarkDetector().locate(img, det)
     emb = FaceEmbedder()
     here = emb.embed(img, det.xyxy, lm)
-    p = Perception(None, _gallery_of(here), PerceptionConfig(workers=1), embedder=emb)
+    p = Perception(None, _gallery_of(here), runtime=PerceptionRuntime(workers=1), embedder=emb)
     with p:
-        assert p._submit_embeddings(3, img, det.xyxy, lm, [0, 1, 2], [10, 11, 12])
+        assert p._scheduler._submit(3, img, det.xyxy, lm, [0, 1, 2], [10, 11, 12])  # type: ignore[attr-defined]
         results = p.workers.drain(timeout=60.0)
     assert [(r.kind, r.frame, r.job) for r in results] == [("embed", 3, [10, 11, 12])]
     # the worker embeds a cut-out of each face with its margin: the same chips, the same vectors
@@ -278,7 +285,7 @@ def test_following_by_landmarks_scores_like_region_detection(world, face_px):
     frames = list(bench.render(actors, bg, 80))
     scores = {}
     for follow in ("detect", "refit"):
-        p = Perception(_camera(), gallery, PerceptionConfig(follow=follow, workers=0), embedder=embedder)
+        p = Perception(_camera(), gallery, PerceptionConfig(follow=follow), runtime=IN_PROCESS, embedder=embedder)
         scores[follow] = bench.evaluate(p, iter(frames))
     for s in scores.values():
         assert s.switches == 0 and s.fragments == 0 and s.false_faces == 0
@@ -295,8 +302,8 @@ def test_the_worker_variant_finds_the_same_tracks_on_a_recorded_sequence(world):
     frames = [img for img, _ in bench.render(actors, bg, 60)]
     found = {}
     for workers in (0, 1):
-        p = Perception(_camera(), gallery, PerceptionConfig(follow="refit", workers=workers, file_wait=5.0),
-                       embedder=embedder)
+        p = Perception(_camera(), gallery, PerceptionConfig(follow="refit"),
+                       runtime=PerceptionRuntime(workers=workers, file_wait=5.0), embedder=embedder)
         pids: tuple[int, ...] = ()
         with p:
             if p.workers is not None:
@@ -364,14 +371,14 @@ def test_on_a_file_the_first_faces_and_new_identities_come_as_in_process(world):
     from gazesel.methods import GAZESEL
 
     bench, people, bg, embedder, gallery = world
-    method = GAZESEL.for_file()
-    assert method.perception.workers == 2 and method.perception.file_wait == 1.0
-    in_process = GAZESEL.replace(perception=PerceptionConfig(workers=0))
-    assert GAZESEL.perception.file_wait == 0.0 and in_process.for_file() == in_process  # nothing to wait for
+    runtime = PerceptionRuntime().for_file()
+    assert runtime.workers == 2 and runtime.file_wait == 1.0 and PerceptionRuntime().file_wait == 0.0
+    assert IN_PROCESS.for_file() == IN_PROCESS  # nothing to wait for
     actors, n = bench.scenario("enter_cross_leave", people, probe=7)
     scores = {}
-    for label, m in (("workers", method), ("in process", in_process)):
-        with m.build_perception(_camera(), gallery, embedder=embedder) as p:
+    for label, r in (("workers", runtime), ("in process", IN_PROCESS)):
+        with Perception(_camera(), gallery, GAZESEL.perception, runtime=r, tracker=GAZESEL.tracker,
+                        smoothing=GAZESEL.smoothing, embedder=embedder) as p:
             scores[label] = bench.evaluate(p, bench.render(actors, bg, n))
     for score in scores.values():
         assert score.switches == 0 and score.fragments == 0 and score.false_faces == 0
@@ -389,10 +396,10 @@ def test_an_embedding_job_is_shared_out_among_the_free_embedding_workers(frame90
     lms = LandmarkDetector().locate(img, boxes)
     embedder = FaceEmbedder()
     gallery = _gallery_of(embedder.embed(img, boxes, lms))
-    p = Perception(None, gallery, PerceptionConfig(workers=3), embedder=embedder)
+    p = Perception(None, gallery, runtime=PerceptionRuntime(workers=3), embedder=embedder)
     with p:
         assert p.workers.embed_free_count() == 2
-        assert p._submit_embeddings(5, img, boxes, lms, [0, 1, 2], [10, 11, 12])
+        assert p._scheduler._submit(5, img, boxes, lms, [0, 1, 2], [10, 11, 12])  # type: ignore[attr-defined]
         assert p.workers.embed_free_count() == 0  # two jobs: faces (0, 2) and (1,)
         results = p.workers.drain(timeout=60.0)
     jobs = sorted((r.job, r.value.shape) for r in results if r.kind == "embed")

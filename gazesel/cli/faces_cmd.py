@@ -9,9 +9,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..vision.still import DEFAULT_HFOV_DEG
 from ._common import CommandError, argument_error, format_table
 
-DEFAULT_HFOV_DEG = 60.0
 _VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
 
 
@@ -56,10 +56,6 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _deg(x: float | None) -> float | None:
-    return None if x is None else round(math.degrees(x), 2)
-
-
 def _num(x: float | None, digits: int = 1) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
@@ -75,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         from ..vision.detect import CnnFaceDetector, HogFaceDetector
         from ..vision.headpose import DEFAULT_MODEL, HeadPoseEstimator
         from ..vision.landmarks import LandmarkDetector
+        from ..vision.still import faces_in_image
     except ImportError as exc:
         raise CommandError(str(exc), 1) from None
 
@@ -158,30 +155,9 @@ def run(args: argparse.Namespace) -> int:
             camera = PinholeCamera.from_fov(w, h, math.radians(hfov_deg))
         estimator = HeadPoseEstimator(camera, model, theta=args.theta)
 
-        dets = detector_for(image).detect(image)
-        landmarks = landmarker.locate(image, dets)
-        poses = [estimator.estimate(lm) for lm in landmarks]
-        matches = (gallery.identify(embedder.embed(image, dets.xyxy))
-                   if gallery is not None and embedder is not None and len(dets) else [])
-
-        faces: list[dict[str, Any]] = []
-        for i in range(len(dets)):
-            pose = poses[i]
-            m = matches[i] if matches else None
-            faces.append({
-                "box": [round(float(v), 1) for v in dets.xyxy[i]],
-                "identity": None if m is None else m.identity,
-                "confidence": None if m is None else round(float(m.confidence), 3),
-                "yaw_deg": _deg(pose.yaw) if pose else None,
-                "pitch_deg": _deg(pose.pitch) if pose else None,
-                "roll_deg": _deg(pose.roll) if pose else None,
-                "theta_deg": _deg(pose.theta) if pose else None,
-                "distance_m": round(pose.distance, 3) if pose else None,
-                # the face in the robot frame (REP-103; camera at the robot origin along +x):
-                # with theta, what a robot feeds to Eqs 1-3 (gazesel.face_world_pose)
-                "dx_m": round(pose.dx, 3) if pose else None,
-                "dy_m": round(pose.dy, 3) if pose else None,
-            })
+        found = faces_in_image(image, camera, gallery, detector=detector_for(image), landmarks=landmarker,
+                               headpose=estimator, embedder=embedder)
+        faces = [f.to_json() for f in found]
         if args.json:
             print(json.dumps({"image": path, "faces": faces}))
         else:
@@ -197,6 +173,7 @@ def run(args: argparse.Namespace) -> int:
                                    [["  " + r[0]] + r[1:] for r in rows], align_right_from=2))
         sys.stdout.flush()  # each image's result is out before the next is read (pipes, a killed run)
         if out_dir is not None:
+            from ..vision.detect import Detections
             from ..vision.draw import draw_faces
 
             labels = []
@@ -206,7 +183,8 @@ def run(args: argparse.Namespace) -> int:
                 if f["theta_deg"] is not None:
                     text = f"{text} theta {f['theta_deg']:.0f}".strip()
                 labels.append(text)
-            drawn = draw_faces(image, dets, labels, poses, estimator)
+            dets = Detections(np.array([f.box for f in found]).reshape(-1, 4), np.array([f.score for f in found]))
+            drawn = draw_faces(image, dets, labels, [f.head_pose for f in found], estimator)
             stem, suffix = Path(path).stem, Path(path).suffix.lower()
             if suffix not in (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"):
                 suffix = ".png"

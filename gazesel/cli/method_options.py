@@ -13,8 +13,8 @@ from typing import Any
 
 from ._common import CommandError
 
-__all__ = ["add_method_arguments", "add_perception_arguments", "apply_perception_arguments", "method_from_args",
-           "print_and_exit"]
+__all__ = ["add_method_arguments", "add_perception_arguments", "apply_perception_arguments", "perception_runtime",
+           "method_from_args", "print_and_exit"]
 
 
 def add_method_arguments(parser: Any) -> None:
@@ -34,32 +34,64 @@ def add_perception_arguments(parser: Any) -> None:
                              "free")
     parser.add_argument("--workers", type=int, default=None, metavar="N",
                         help="worker processes for the full-frame search and the embeddings, so that no frame waits "
-                             "for them (default: the method's, 2 for gazesel's); 0: everything in this process, in "
-                             "order, each frame holding its own search and embeddings (deterministic; for "
-                             "frame-exact offline runs, see docs/performance.md)")
+                             "for them (default: 2; 0 for a method with a full-frame detection every frame, such as "
+                             "the paper's); 0: everything in this process, in order, each frame holding its own "
+                             "search and embeddings (deterministic; for frame-exact offline runs, see "
+                             "docs/performance.md)")
     parser.add_argument("--follow", choices=("detect", "refit"), default=None,
                         help="follow a face between searches by refitting its landmarks (gazesel's) or by "
                              "re-detecting it in its region every frame (default: the method's)")
 
 
+def _workers(args: argparse.Namespace) -> int | None:
+    """``--workers`` checked against the range of ``PerceptionRuntime.workers`` (``None``: not given)."""
+    from .._validate import field_range
+    from ..vision.runtime import PerceptionRuntime
+
+    value = getattr(args, "workers", None)
+    if value is None:
+        return None
+    try:
+        checked: int = field_range(PerceptionRuntime, "workers").check(value, "--workers")
+    except (TypeError, ValueError) as exc:
+        raise CommandError(str(exc)) from None
+    return checked
+
+
 def apply_perception_arguments(args: argparse.Namespace, method: Any) -> Any:
-    """``method`` with ``--detect-every``, ``--workers`` and ``--follow`` applied (clear errors for bad values)."""
+    """``method`` with ``--detect-every`` and ``--follow`` applied (clear errors for bad values);
+    ``--workers`` is checked here too, and taken by :func:`perception_runtime`."""
     from dataclasses import replace
 
     from .._validate import field_range
-    from ..vision.pipeline import PerceptionConfig
+    from ..vision.config import PerceptionConfig
 
+    _workers(args)
     changes: dict[str, Any] = {}
-    for flag, key in (("--detect-every", "detect_every"), ("--workers", "workers")):
-        value = getattr(args, key)
-        if value is not None:  # the field's own range (the one the constructor and method files check)
-            try:
-                changes[key] = field_range(PerceptionConfig, key).check(value, flag)
-            except (TypeError, ValueError) as exc:
-                raise CommandError(str(exc)) from None
+    if args.detect_every is not None:  # the field's own range (the one the constructor and method files check)
+        try:
+            changes["detect_every"] = field_range(PerceptionConfig, "detect_every").check(args.detect_every,
+                                                                                         "--detect-every")
+        except (TypeError, ValueError) as exc:
+            raise CommandError(str(exc)) from None
     if args.follow is not None:
         changes["follow"] = args.follow
     return method.replace(perception=replace(method.perception, **changes)) if changes else method
+
+
+def perception_runtime(args: argparse.Namespace, method: Any, *, from_file: bool = False) -> Any:
+    """The :class:`~gazesel.vision.runtime.PerceptionRuntime` that ``--workers`` asks for (default:
+    :meth:`~gazesel.vision.runtime.PerceptionRuntime.default_for` ``method``'s perception), for frames
+    read from a file faster than a camera gives them when ``from_file`` (its ``for_file()``)."""
+    from dataclasses import replace
+
+    from ..vision.runtime import PerceptionRuntime
+
+    runtime = PerceptionRuntime.default_for(method.perception)
+    workers = _workers(args)
+    if workers is not None:
+        runtime = replace(runtime, workers=workers)
+    return runtime.for_file() if from_file else runtime
 
 
 def method_from_args(args: argparse.Namespace) -> Any:

@@ -96,7 +96,7 @@ def _open(cv2: Any, source: str) -> tuple[Any, bool]:
 
 
 def effective_method(args: argparse.Namespace) -> Any:
-    """``--method`` with ``--detect-every``, ``--workers`` and ``--follow`` applied."""
+    """``--method`` with ``--detect-every`` and ``--follow`` applied (``--workers`` checked)."""
     from .method_options import apply_perception_arguments, method_from_args
 
     return apply_perception_arguments(args, method_from_args(args))
@@ -148,9 +148,11 @@ def run(args: argparse.Namespace) -> int:
                 camera.check_image(frame, "VIDEO_OR_CAMERA_INDEX")
             except ValueError as exc:
                 raise CommandError(f"--calibration: {exc}") from None
-        if not is_camera:
-            method = method.for_file()  # read faster than a camera: wait for the first search and embeddings
-        perception = method.build_perception(camera, gallery)
+        from .method_options import perception_runtime
+
+        # a file is read faster than a camera: its frames wait for the first search and embeddings
+        runtime = perception_runtime(args, method, from_file=not is_camera)
+        perception = method.build_perception(camera, gallery, runtime=runtime)
         from ..vision.workers import WorkerError
 
         try:

@@ -16,8 +16,14 @@ object is built (``pip install "gazesel[vision]"``).
 - :mod:`~gazesel.vision.identity`: :class:`FaceEmbedder`, :class:`IdentityGallery`,
   :class:`IdentityMatch` (loaded lazily on first use);
 - :mod:`~gazesel.vision.pipeline`: :class:`Perception` composes all of them with the
-  face tracker into per-frame :class:`TrackedFace` values and the robot's score report
-  (loaded lazily on first use).
+  face tracker into per-frame :class:`PerceptionFrame` values (:class:`TrackedFace` per face),
+  configured by a :class:`PerceptionConfig` (the method's choices) and run as a
+  :class:`PerceptionRuntime` says (worker processes or in process); its parts are
+  :mod:`~gazesel.vision.scheduler` (where the search and the embeddings run),
+  :mod:`~gazesel.vision.follow` (following faces between searches) and
+  :mod:`~gazesel.vision.observe` (identity observations) (loaded lazily on first use);
+- :mod:`~gazesel.vision.still`: :func:`faces_in_image`, the faces of one photo with their head
+  poses and identities, without a tracker (loaded lazily on first use).
 """
 
 from __future__ import annotations
@@ -47,9 +53,12 @@ _LAZY = {
     "IdentityGallery": "identity",
     "IdentityMatch": "identity",
     "Perception": "pipeline",
-    "PerceptionConfig": "pipeline",
-    "PerceptionFrame": "pipeline",
-    "TrackedFace": "pipeline",
+    "PerceptionConfig": "config",
+    "PerceptionFrame": "results",
+    "PerceptionRuntime": "runtime",
+    "TrackedFace": "results",
+    "FaceInImage": "still",
+    "faces_in_image": "still",
 }
 
 __all__ = [
