@@ -63,11 +63,14 @@ def test_reports_arrive_in_order_and_an_empty_wait_is_bounded():
         server_t.close()
 
 
-@pytest.mark.parametrize("kw, words", [(dict(capacity=0), "capacity"), (dict(poll=0.0), "poll"),
-                                       (dict(poll=1.0), "poll"), (dict(capacity=True), "capacity")])
-def test_bad_channel_settings_are_named(kw, words):
+@pytest.mark.parametrize("kw, error, words", [
+    (dict(capacity=0), ValueError, "capacity: expected an integer >= 1, got 0"),
+    (dict(capacity=True), TypeError, "capacity: expected an integer >= 1, got bool"),
+    (dict(poll=0.0), ValueError, "poll"), (dict(poll=1.0), ValueError, "poll"),
+])
+def test_bad_channel_settings_are_named(kw, error, words):
     t = ZenohTransport(ZenohConfig.for_server(endpoint(free_port())))
-    with pytest.raises(ValueError, match=words):
+    with pytest.raises(error, match=words):
         t.server("lab", **kw)
 
 
