@@ -189,6 +189,10 @@ class Method:
             if not isinstance(given, dict):
                 raise ValueError(f"{where}: expected an object of {cfg_cls.__name__} fields, "
                                  f"got {type(given).__name__}")
+            if part == "perception":  # a process detail is the runtime's, not the method's: say where it went
+                from .vision.runtime import check_no_runtime_fields
+
+                check_no_runtime_fields(given, where)
             current = getattr(base, part)
             if current is None:
                 current = cfg_cls()
@@ -211,19 +215,25 @@ class Method:
 
         return FaceTracker(identities, self.tracker, smoothing=self.smoothing)
 
-    def for_file(self) -> Method:
-        """This method for frames read from a video file (faster than a camera):
-        :meth:`~gazesel.vision.pipeline.PerceptionConfig.for_file` applied to its perception."""
-        perception = self.perception.for_file()
-        return self if perception is self.perception else self.replace(perception=perception)
-
-    def build_perception(self, camera: Any = None, gallery: Any = None, **components: Any) -> Any:
+    def build_perception(self, camera: Any = None, gallery: Any = None, *, runtime: Any = None,
+                         for_file: bool = False, **components: Any) -> Any:
         """A :class:`~gazesel.vision.pipeline.Perception` with this method's perception, tracker
-        and smoothing (``components``: the backends to replace, e.g. ``detector=``)."""
-        from .vision.pipeline import Perception
+        and smoothing (``components``: the backends to replace, e.g. ``detector=``).
 
-        return Perception(camera, gallery, self.perception, tracker=self.tracker, smoothing=self.smoothing,
-                          **components)
+        ``runtime``: how it runs, a :class:`~gazesel.vision.runtime.PerceptionRuntime` (default:
+        :meth:`~gazesel.vision.runtime.PerceptionRuntime.default_for` this method's perception: 2
+        worker processes, in process for the paper's search every frame). ``for_file``: its frames
+        are read from a file, faster than a camera gives them (the runtime's ``for_file()``: with
+        workers, a frame waits for the first search and new faces' embeddings)."""
+        from .vision.pipeline import Perception
+        from .vision.runtime import PerceptionRuntime
+
+        if runtime is None:
+            runtime = PerceptionRuntime.default_for(self.perception)
+        elif not isinstance(runtime, PerceptionRuntime):
+            raise TypeError(f"runtime: expected a PerceptionRuntime or None, got {type(runtime).__name__}")
+        return Perception(camera, gallery, self.perception, runtime=runtime.for_file() if for_file else runtime,
+                          tracker=self.tracker, smoothing=self.smoothing, **components)
 
     def build_server(self, fleet: str = "default", **options: Any) -> Any:
         """A :class:`~gazesel.fleet.server.SelectionServer` with this method's server config,
