@@ -124,3 +124,10 @@ def test_the_constructor_is_the_boundary():
         _msg(stamp="now")
     with pytest.raises(TypeError, match="message: expected a PoseMessage"):
         encode_pose(_msg().to_dict())
+
+
+def test_deep_nesting_is_malformed_not_a_crash():
+    for data in (b"\x91" * 4000 + b"\xc0", _retagged(encode_pose(_msg()), body=b"\x91" * 3000 + b"\xc0")):
+        with pytest.raises(MessageError, match="not valid msgpack") as err:
+            decode_pose(data)
+        assert err.value.reason == "malformed"
