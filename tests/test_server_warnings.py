@@ -122,7 +122,19 @@ def test_a_future_report_names_a_positive_skew(caplog):
 
 def test_help_lists_the_counters_and_every_key():
     text = pydoc.plain(pydoc.render_doc(SelectionServer))
-    assert "counters" in text and "received = accepted + rejected_total" in text
+    assert "counters" in text and "received = accepted + rejected_total +" in text
     for key in make(Clock()).counters.as_dict():
         assert f"``{key}``" in text, key
     assert all(reason in REJECT_REASONS for reason in make(Clock()).counters.rejected)
+
+
+def test_received_is_accepted_plus_rejected_plus_superseded():
+    clock = Clock()
+    srv = make(clock)
+    assert srv.submit(rep("robot_0", 1, clock.t)) == "accepted"
+    assert srv.submit(rep("robot_0", 1, clock.t)) == "duplicate"
+    assert srv.submit(rep("robot_1", 1, clock.t - 50.0)) == "stale"
+    assert srv.count_rejection("malformed") == "malformed"
+    c = srv.counters.as_dict()
+    assert (c["received"], c["accepted"], srv.counters.rejected_total, c["superseded"]) == (4, 1, 3, 0)
+    assert c["rejected"]["duplicate"] == c["rejected"]["stale"] == c["rejected"]["malformed"] == 1

@@ -288,15 +288,17 @@ class SelectionServer:
     counters: a :class:`Counters`, what the server has done since it was built;
         ``counters.as_dict()`` (what ``gazesel serve`` prints) has the keys
 
-        * ``received``: reports submitted and frames refused before decoding
-          (:meth:`count_rejection`), each counted once;
+        * ``received``: reports submitted, frames refused before decoding and tokens refused
+          (:meth:`count_rejection`) and frames skipped unread (``superseded``), each once;
         * ``accepted``: reports admitted (stored as their robot's latest);
         * ``rejected``: ``{reason: count}`` for every reason of :data:`REJECT_REASONS`
-          (``counters.rejected_total``: their sum); ``received = accepted + rejected_total``;
+          (``counters.rejected_total``: their sum); ``received = accepted + rejected_total +
+          superseded``;
         * ``updates``: selections published (a change of the pairs or of the live robots);
         * ``expired``: stored reports dropped for being older than ``ttl``;
-        * ``superseded``: frames skipped unread under overload because a newer frame of the
-          same robot was waiting (:meth:`~gazesel.fleet.nodes.ServerNode.step`);
+        * ``superseded``: frames skipped unread: under overload because a newer frame of the
+          same robot was waiting (:meth:`~gazesel.fleet.nodes.ServerNode.step`), or dropped
+          by the endpoint's own bounds;
         * ``evicted``: stored reports dropped to keep the accumulators within ``max_cells``;
         * ``computes``: computations of the selection (aggregation + selection);
         * ``compute_mean_ms``, ``compute_median_ms`` (of the last 4096), ``compute_max_ms``:
