@@ -443,7 +443,8 @@ class SelectionServer:
 
     @property
     def tokens(self) -> frozenset[str]:
-        """The robots whose liveliness token is present (only tracked with ``liveliness=True``)."""
+        """The robots whose liveliness token is present (tracked whatever ``liveliness``; with it on
+        they decide, from the first token on, which robots count)."""
         return frozenset(self._tokens)
 
     def alive(self, now: float | None = None) -> tuple[str, ...]:
