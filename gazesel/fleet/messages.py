@@ -21,7 +21,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any, cast
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,6 +42,8 @@ from .._validate import (
 )
 from ..hw.pose import bounded_pose
 from ..scoring import MAX_SCORE
+
+_T = TypeVar("_T")
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -566,10 +568,10 @@ def _entry_dict(e: Assignment) -> dict[str, Any]:
     return d
 
 
-def _trusted(cls: type, **fields: Any) -> Any:
+def _trusted(cls: type[_T], **fields: Any) -> _T:
     """Build a frozen message from values the caller already validated (the server's own
     output: ids from accepted reports, scores from its mean), skipping ``__post_init__``."""
-    obj: Any = object.__new__(cls)
+    obj = object.__new__(cls)
     obj.__dict__.update(fields)  # the frozen dataclasses keep their fields in __dict__ (no slots)
     return obj
 
@@ -596,7 +598,7 @@ def _frame(kind: str, body: dict[str, Any], secret: bytes | None) -> bytes:
     frame: dict[str, Any] = {"v": 1, "kind": kind, "body": payload}  # selections: version 1
     if key is not None:
         frame["hmac"] = _tag(key, kind, payload)
-    return mp.packb(frame, use_bin_type=True)
+    return cast(bytes, mp.packb(frame, use_bin_type=True))
 
 
 def _open_frame(data: Any, kind: str, secret: bytes | None, max_bytes: int) -> dict[str, Any]:
@@ -618,8 +620,8 @@ def _frame_prefix(n: int, kind: str, version: int = 1) -> bytes:
     """The first bytes of a frame as :func:`_frame` and :func:`encode_report` write it, up to the
     body's bin header: a map of ``n`` entries, ``v``, ``kind``, then the key ``body``."""
     mp = _msgpack()
-    return (_map_header(n) + mp.packb("v") + mp.packb(version) + mp.packb("kind") + mp.packb(kind)
-            + mp.packb("body"))
+    return cast(bytes, _map_header(n) + mp.packb("v") + mp.packb(version) + mp.packb("kind") + mp.packb(kind)
+                + mp.packb("body"))
 
 
 _PREFIXES: dict[str, tuple[tuple[bytes, bool, int], ...]] = {}
