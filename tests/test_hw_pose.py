@@ -130,20 +130,26 @@ def test_zenoh_loopback_poses_and_staleness():
         robot_t.open(wait=5)
         pub = PosePublisher("r1", robot_t.poses("lab", ()))
         other = PosePublisher("r1", robot_t.poses("otherfleet", ()))
-        with src, pub, other:
+        r2 = PosePublisher("r2", robot_t.poses("lab", ()))
+        only_r2 = NetworkPoseSource(listener_t.poses("lab", ["r2"]), max_age=0.5, clock=clock)
+        with src, pub, other, r2, only_r2:
             deadline = time.monotonic() + 10.0
             got = None
             while time.monotonic() < deadline:
                 pub.publish((1.0, 2.0, 0.25), stamp=7.0 + pub.seq)
                 other.publish((9.0, 9.0, 0.0))
+                r2.publish((3.0, 3.0, 0.0))
                 try:
                     got = src.get("r1")
+                    src.get("r2")
+                    only_r2.get("r2")
                     break
                 except PoseUnavailableError:
                     time.sleep(0.05)
             assert got is not None, "no pose arrived over loopback within 10 s"
             assert got.pose == Pose2D(1.0, 2.0, 0.25) and got.stamp is not None and got.stamp >= 7.0
-            assert src.known_robots() == ["r1"]  # the other fleet's key is not ours
+            assert src.known_robots() == ["r1", "r2"]  # the other fleet's key is not ours
+            assert only_r2.known_robots() == ["r2"]  # subscribed to r2's key only
             clock.t += 0.6
             with pytest.raises(StalePoseError):
                 src.get("r1")
