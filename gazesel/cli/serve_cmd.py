@@ -70,8 +70,8 @@ def register(sub: Any) -> None:
                    help=f"Zenoh endpoint to listen on, repeatable (default: {DEFAULT_LISTEN})")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help="Zenoh endpoint to connect to (e.g. a router)")
-    p.add_argument("--ttl", type=float, default=DEFAULT_TTL, metavar="S",
-                   help="a robot's report expires after S seconds (default: %(default)g)")
+    p.add_argument("--ttl", type=float, default=None, metavar="S",
+                   help=f"a robot's report expires after S seconds (default: the method's server.ttl, {DEFAULT_TTL:g})")
     add_method_arguments(p)
     p.add_argument("--decision", choices=DECISIONS, default=None,
                    help="belief: accumulate each person's evidence over time and select at --level; score: "
@@ -90,7 +90,7 @@ def register(sub: Any) -> None:
                         "(default: the method's; gazesel: 10, paper: 0)")
     p.add_argument("--max-age", type=float, default=None, metavar="S",
                    help="reject reports whose stamp is more than S s from the server clock "
-                        "(default: the TTL; 'inf' = off)")
+                        "(default: the method's server.max_age, by default the TTL; 'inf' = off)")
     p.add_argument("--secret-file", metavar="K", help="shared secret: only reports with a valid HMAC tag are accepted")
     p.add_argument("--record", metavar="RUN.mcap", help="record accepted reports and selections to an MCAP file")
     p.add_argument("--duration", type=float, default=None, metavar="S",
@@ -156,18 +156,18 @@ def update_json(upd: Any) -> str:
 
 
 def effective_method(args: argparse.Namespace) -> Any:
-    """``--method`` with ``--decision``, ``--level``, ``--order``, ``--threshold`` and ``--hysteresis`` applied."""
-    import dataclasses
-
+    """``--method`` with ``--decision``, ``--level``, ``--order``, ``--threshold``, ``--hysteresis``,
+    ``--ttl`` and ``--max-age`` applied (so ``--print-method`` shows them)."""
     from .method_options import method_from_args
 
     method = method_from_args(args)
-    changes = {k: v for k, v in (("decision", args.decision), ("level", args.level), ("order", args.order),
-                                 ("threshold", args.threshold), ("hysteresis", args.hysteresis)) if v is not None}
+    flags = ("decision", "level", "order", "threshold", "hysteresis", "ttl", "max_age")
+    changes = {k: v for k in flags if (v := getattr(args, k, None)) is not None}
     try:
-        return method.replace(server=dataclasses.replace(method.server, **changes)) if changes else method
+        return method.replace(server=changes) if changes else method
     except (TypeError, ValueError) as exc:  # the message starts with the field: name its flag
-        raise argument_error(f"--{str(exc).split(':', 1)[0]}", exc) from None
+        field = str(exc).split(":", 1)[0].removeprefix("server.")
+        raise argument_error(f"--{field.replace('_', '-')}", exc, name=f"server.{field}") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -191,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         check_name(args.fleet, "--fleet")
         server = SelectionServer(
-            args.fleet, selection, ttl=args.ttl, max_age=args.max_age, liveliness=True,
+            args.fleet, selection, liveliness=True,
             max_identities=args.max_identities, max_robots=args.max_robots,
         )
         config = ZenohConfig(mode="peer", listen=tuple(args.listen or [DEFAULT_LISTEN]), connect=tuple(args.connect),
