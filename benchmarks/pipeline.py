@@ -453,19 +453,47 @@ def _evaluate_live(perception: Any, frames: list[tuple[np.ndarray, dict[str, tup
 # ----------------------------------------------------------------------------- speed
 
 
+@dataclass(frozen=True)
+class _Run:
+    """A method and the :class:`~gazesel.vision.runtime.PerceptionRuntime` its perception runs with
+    (``None``: the method's default), built like :meth:`gazesel.methods.Method.build_perception`."""
+
+    method: Any
+    runtime: Any = None
+
+    @property
+    def perception(self) -> Any:
+        return self.method.perception
+
+    def build_perception(self, camera: Any = None, gallery: Any = None, **components: Any) -> Any:
+        return self.method.build_perception(camera, gallery, runtime=self.runtime, **components)
+
+    def for_file(self) -> _Run:
+        """As ``gazesel track FILE`` runs it: the runtime's ``for_file()``."""
+        from gazesel.vision.runtime import PerceptionRuntime
+
+        runtime = self.runtime or PerceptionRuntime.default_for(self.method.perception)
+        return _Run(self.method, runtime.for_file())
+
+
 def _method(perception: dict[str, Any] | None = None, tracker: dict[str, Any] | None = None,
-            base: str = "gazesel") -> Any:
-    """A preset of :mod:`gazesel.methods` (``base``) with these perception / tracker fields changed."""
+            base: str = "gazesel") -> _Run:
+    """A preset of :mod:`gazesel.methods` (``base``) with these perception / tracker fields changed;
+    ``perception`` may also name :class:`~gazesel.vision.runtime.PerceptionRuntime` fields (``workers``, ...)."""
     import dataclasses
 
     from gazesel.methods import PRESETS
+    from gazesel.vision.runtime import RUNTIME_FIELDS, PerceptionRuntime
 
     m = PRESETS[base]
-    if perception:
-        m = m.replace(perception=dataclasses.replace(m.perception, **perception))
+    algorithm = {k: v for k, v in (perception or {}).items() if k not in RUNTIME_FIELDS}
+    process = {k: v for k, v in (perception or {}).items() if k in RUNTIME_FIELDS}
+    if algorithm:
+        m = m.replace(perception=dataclasses.replace(m.perception, **algorithm))
     if tracker:
         m = m.replace(tracker=dataclasses.replace(m.tracker, **tracker))
-    return m
+    runtime = dataclasses.replace(PerceptionRuntime.default_for(m.perception), **process) if process else None
+    return _Run(m, runtime)
 
 
 def _median_ms(values: Sequence[float]) -> float:
@@ -486,7 +514,6 @@ def run_speed(frames: int, naive_frames: int, data: Path) -> None:
     actors, _ = scenario("static3", people, probe=-1, frames=warm + frames)
     imgs = [img for img, _ in render(actors, bg, warm + frames)]
     pose = (0.0, 0.0, 0.0)
-    fleet = [[0.0, 0.0, 0.0], [1.5, 2.0, -math.pi / 2], [3.0, 0.0, math.pi]]
 
     results = {}
     # the default (its workers' stages count only this process's share: sending a job, taking a
@@ -501,7 +528,7 @@ def run_speed(frames: int, naive_frames: int, data: Path) -> None:
                 time.sleep(1 / 30)  # a camera's first frames: the workers' first results come back
             c0 = time.process_time()
             t0 = time.perf_counter()
-            out = p.process(img, robot_pose=pose, fleet_poses=fleet)
+            out = p.process(img, robot_pose=pose)
             dt = time.perf_counter() - t0
             dc = time.process_time() - c0
             if i >= warm:
@@ -862,7 +889,8 @@ def run_accuracy(data: Path, naive: bool, tracker_sets: dict[str, Any] | None = 
 
 def _variant(tracker_sets: dict[str, Any] | None, perception_sets: dict[str, Any] | None = None
              ) -> tuple[str, Any] | None:
-    """``("+FIELD=VALUE...", GAZESEL with those TrackerConfig and PerceptionConfig fields)``, or ``None``."""
+    """``("+FIELD=VALUE...", GAZESEL with those TrackerConfig and PerceptionConfig (or PerceptionRuntime)
+    fields)``, or ``None``."""
     if not tracker_sets and not perception_sets:
         return None
     both = {**(perception_sets or {}), **(tracker_sets or {})}
@@ -1186,7 +1214,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--paced", type=float, default=None, metavar="FPS",
                     help="with --accuracy: give the frames no faster than a camera at FPS (for workers)")
     ap.add_argument("--file", action="store_true",
-                    help="with --accuracy: run every pipeline as for a video file (Method.for_file(), what "
+                    help="with --accuracy: run every pipeline as for a video file (PerceptionRuntime.for_file(), what "
                          "gazesel track FILE does: with workers, frames wait for late searches and new identities)")
     ap.add_argument("--camera", type=float, default=None, metavar="FPS",
                     help="with --accuracy: run every pipeline as on a live camera at FPS, in wall-clock time "

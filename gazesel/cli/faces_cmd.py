@@ -60,6 +60,95 @@ def _num(x: float | None, digits: int = 1) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
 
+def _camera_for(path: str, image: Any, calibration: Any, hfov_deg: float) -> Any:
+    """The camera of ``image``: the calibration (scaled to its size), or one of ``hfov_deg``;
+    ``None`` (said on stderr) when the calibration is for another aspect ratio."""
+    from ..vision.camera import PinholeCamera
+
+    h, w = image.shape[:2]
+    if calibration is None:
+        return PinholeCamera.from_fov(w, h, math.radians(hfov_deg))
+    camera = calibration
+    if camera.width is not None and camera.height is not None and (camera.width, camera.height) != (w, h):
+        if abs(camera.width / camera.height - w / h) > 1e-3:
+            print(f"gazesel faces: {path}: the calibration is for {camera.width}x{camera.height} images, "
+                  f"this one is {w}x{h}", file=sys.stderr)
+            return None
+        camera = camera.scaled(w / camera.width)
+    return camera
+
+
+def _print_faces(path: str, faces: list[dict[str, Any]], named: bool, as_json: bool) -> None:
+    """One image's faces on stdout: a JSON line, or a table (``named``: a gallery was given)."""
+    if as_json:
+        print(json.dumps({"image": path, "faces": faces}))
+    else:
+        print(f"{path}: {len(faces)} face(s)")
+        if faces:
+            rows = []
+            for f in faces:
+                box = "[" + ", ".join(f"{v:.0f}" for v in f["box"]) + "]"
+                ident = (f["identity"] or "unknown") if named else "-"
+                rows.append([box, ident, _num(f["confidence"], 2), _num(f["yaw_deg"]), _num(f["pitch_deg"]),
+                             _num(f["roll_deg"]), _num(f["theta_deg"]), _num(f["distance_m"], 2)])
+            print(format_table(["  box", "identity", "confidence", "yaw", "pitch", "roll", "theta", "distance_m"],
+                               [["  " + r[0]] + r[1:] for r in rows], align_right_from=2))
+    sys.stdout.flush()  # each image's result is out before the next is read (pipes, a killed run)
+
+
+def _annotated(image: Any, found: Any, named: bool, estimator: Any) -> Any:
+    """``image`` with the faces ``found`` drawn: boxes, names (``named``) and theta, head axes."""
+    import numpy as np
+
+    from ..vision.detect import Detections
+    from ..vision.draw import draw_faces
+
+    labels = []
+    for f in found:
+        text = (f.identity or "unknown") if named else ""
+        pose = f.to_json()
+        if pose["theta_deg"] is not None:
+            text = f"{text} theta {pose['theta_deg']:.0f}".strip()
+        labels.append(text)
+    dets = Detections(np.array([f.box for f in found]).reshape(-1, 4), np.array([f.score for f in found]))
+    return draw_faces(image, dets, labels, [f.head_pose for f in found], estimator)
+
+
+def _out_name(path: str, written: set[str]) -> str:
+    """A file name for the annotated ``path``, not one of ``written`` (which it joins)."""
+    stem, suffix = Path(path).stem, Path(path).suffix.lower()
+    if suffix not in (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"):
+        suffix = ".png"
+    name, k = f"{stem}{suffix}", 1
+    while name in written:
+        k += 1
+        name = f"{stem}-{k}{suffix}"
+    written.add(name)
+    return name
+
+
+def _out_dir(args: argparse.Namespace) -> Path | None:
+    if args.annotate is None:
+        return None
+    out_dir = Path(args.annotate)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CommandError(f"--annotate: expected a directory for the annotated images, got the file {out_dir}")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CommandError(f"--annotate: cannot create {out_dir}: {exc}", 1) from None
+    return out_dir
+
+
+def _unreadable(path: str) -> str:
+    """Why ``path`` gave no image."""
+    why = "no such file" if not Path(path).exists() else (
+        "is a directory" if Path(path).is_dir() else "not a readable image")
+    if why == "not a readable image" and Path(path).suffix.lower() in _VIDEO_SUFFIXES:
+        why += " (a video? `gazesel track` reads videos)"
+    return why
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -115,16 +204,7 @@ def run(args: argparse.Namespace) -> int:
             raise argument_error("--upsample", exc) from None
     landmarker = LandmarkDetector()
     model = args.model or DEFAULT_MODEL
-
-    out_dir = None
-    if args.annotate is not None:
-        out_dir = Path(args.annotate)
-        if out_dir.exists() and not out_dir.is_dir():
-            raise CommandError(f"--annotate: expected a directory for the annotated images, got the file {out_dir}")
-        try:
-            out_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise CommandError(f"--annotate: cannot create {out_dir}: {exc}", 1) from None
+    out_dir = _out_dir(args)
     written: set[str] = set()
     if calibration is None and args.hfov is None:
         print(f"gazesel faces: note: no --calibration or --hfov, assuming a horizontal field of view of "
@@ -134,67 +214,20 @@ def run(args: argparse.Namespace) -> int:
     for path in args.images:
         image = cv2.imread(path, cv2.IMREAD_COLOR) if Path(path).is_file() else None
         if image is None:
-            why = "no such file" if not Path(path).exists() else (
-                "is a directory" if Path(path).is_dir() else "not a readable image")
-            if why == "not a readable image" and Path(path).suffix.lower() in _VIDEO_SUFFIXES:
-                why += " (a video? `gazesel track` reads videos)"
-            print(f"gazesel faces: {path}: {why}", file=sys.stderr)
+            print(f"gazesel faces: {path}: {_unreadable(path)}", file=sys.stderr)
             failures += 1
             continue
-        h, w = image.shape[:2]
-        if calibration is not None:
-            camera = calibration
-            if camera.width is not None and camera.height is not None and (camera.width, camera.height) != (w, h):
-                if abs(camera.width / camera.height - w / h) > 1e-3:
-                    print(f"gazesel faces: {path}: the calibration is for {camera.width}x{camera.height} images, "
-                          f"this one is {w}x{h}", file=sys.stderr)
-                    failures += 1
-                    continue
-                camera = camera.scaled(w / camera.width)
-        else:
-            camera = PinholeCamera.from_fov(w, h, math.radians(hfov_deg))
+        camera = _camera_for(path, image, calibration, hfov_deg)
+        if camera is None:
+            failures += 1
+            continue
         estimator = HeadPoseEstimator(camera, model, theta=args.theta)
-
         found = faces_in_image(image, camera, gallery, detector=detector_for(image), landmarks=landmarker,
                                headpose=estimator, embedder=embedder)
-        faces = [f.to_json() for f in found]
-        if args.json:
-            print(json.dumps({"image": path, "faces": faces}))
-        else:
-            print(f"{path}: {len(faces)} face(s)")
-            if faces:
-                rows = []
-                for f in faces:
-                    box = "[" + ", ".join(f"{v:.0f}" for v in f["box"]) + "]"
-                    ident = "-" if gallery is None else (f["identity"] or "unknown")
-                    rows.append([box, ident, _num(f["confidence"], 2), _num(f["yaw_deg"]), _num(f["pitch_deg"]),
-                                 _num(f["roll_deg"]), _num(f["theta_deg"]), _num(f["distance_m"], 2)])
-                print(format_table(["  box", "identity", "confidence", "yaw", "pitch", "roll", "theta", "distance_m"],
-                                   [["  " + r[0]] + r[1:] for r in rows], align_right_from=2))
-        sys.stdout.flush()  # each image's result is out before the next is read (pipes, a killed run)
+        _print_faces(path, [f.to_json() for f in found], gallery is not None, args.json)
         if out_dir is not None:
-            from ..vision.detect import Detections
-            from ..vision.draw import draw_faces
-
-            labels = []
-            for f in faces:
-                name = f["identity"] if gallery is not None else None
-                text = (name or ("unknown" if gallery is not None else ""))
-                if f["theta_deg"] is not None:
-                    text = f"{text} theta {f['theta_deg']:.0f}".strip()
-                labels.append(text)
-            dets = Detections(np.array([f.box for f in found]).reshape(-1, 4), np.array([f.score for f in found]))
-            drawn = draw_faces(image, dets, labels, [f.head_pose for f in found], estimator)
-            stem, suffix = Path(path).stem, Path(path).suffix.lower()
-            if suffix not in (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"):
-                suffix = ".png"
-            name, k = f"{stem}{suffix}", 1
-            while name in written:
-                k += 1
-                name = f"{stem}-{k}{suffix}"
-            written.add(name)
-            target = out_dir / name
-            if not cv2.imwrite(str(target), drawn):
+            target = out_dir / _out_name(path, written)
+            if not cv2.imwrite(str(target), _annotated(image, found, gallery is not None, estimator)):
                 print(f"gazesel faces: {path}: could not write {target}", file=sys.stderr)
                 failures += 1
     return 1 if failures else 0
