@@ -154,11 +154,11 @@ def test_zenoh_loopback_poses_and_staleness():
             with pytest.raises(StalePoseError):
                 src.get("r1")
             # a malformed sample is counted and does not replace the last good pose
-            robot_t.session.put(pose_key("lab", "r1"), b'{"x": 1}')
-            deadline = time.monotonic() + 5.0
-            while src.rejected == 0 and time.monotonic() < deadline:
-                time.sleep(0.02)
-            assert src.rejected == 1 and src.last_error is not None and "msgpack" in src.last_error
+            deadline = time.monotonic() + 10.0
+            while src.rejected == 0 and time.monotonic() < deadline:  # a put may be dropped under load
+                robot_t.session.put(pose_key("lab", "r1"), b'{"x": 1}')
+                time.sleep(0.05)
+            assert src.rejected >= 1 and src.last_error is not None and "msgpack" in src.last_error
             clock.t -= 0.6
             assert src.get("r1").pose == Pose2D(1.0, 2.0, 0.25)
         assert not listener_t.is_open  # closed with the source that owns it

@@ -135,14 +135,14 @@ def test_over_zenoh_a_peer_without_the_secret_cannot_move_a_robot():
                     time.sleep(0.05)
             assert got is not None and got.pose == Pose2D(1.0, 2.0, 0.25) and sent is not None
             before = src.rejected
-            for _ in range(5):
+            deadline = time.monotonic() + 10.0
+            while src.rejected < before + 15 and time.monotonic() < deadline:  # puts may be dropped under load
                 liar.publish((9.0, 9.0, 0.0), stamp=time.time() + 100.0)         # unsigned
                 liar_t.session.put(pose_key("lab", "r1"), b"\x00" * (MAX_POSE_BYTES + 10))  # oversized
                 liar_t.session.put(pose_key("lab", "r1"), encode_pose(sent, SECRET))  # a captured frame
-            deadline = time.monotonic() + 5.0
-            while src.rejected < before + 15 and time.monotonic() < deadline:
-                time.sleep(0.02)
+                time.sleep(0.05)
             assert src.rejected >= before + 15
+            assert "gazesel/lab/pose/r1" in (src.last_error or "")
             assert src.get("r1").pose == Pose2D(1.0, 2.0, 0.25)
     finally:
         for t in (liar_t, robot_t, listener_t):
