@@ -417,6 +417,14 @@ def test_a_perception_field_that_moved_to_the_runtime_is_named_with_where_it_wen
         check_no_runtime_fields({"file_wait": 1, "workers": 0}, "m.json: perception")
 
 
+def test_process_takes_the_image_and_only_the_robot_pose_and_time_by_keyword():
+    import inspect
+
+    params = inspect.signature(Perception.process).parameters
+    assert list(params) == ["self", "image", "robot_pose", "timestamp"]
+    assert all(params[k].kind is inspect.Parameter.KEYWORD_ONLY for k in ("robot_pose", "timestamp"))
+
+
 def test_process_does_not_modify_the_frame():
     p, *_ = make()
     img = frame_with(*THREE)

@@ -94,7 +94,7 @@ def _spec(component: Any) -> Any:
     except Exception as exc:  # noqa: BLE001 - any pickling failure means the same thing here
         raise TypeError(f"{type(component).__name__} cannot be sent to a worker process: it is not one of "
                         f"gazesel's backends and it cannot be pickled ({exc}); make it picklable or run the "
-                        f"pipeline in process (PerceptionConfig(workers=0))") from None
+                        f"pipeline in process (PerceptionRuntime(workers=0))") from None
 
 
 def _build(spec: Any) -> Any:
