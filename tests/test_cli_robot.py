@@ -91,8 +91,9 @@ def gallery_file(tmp_path_factory):
 @pytest.mark.data
 def test_a_video_robot_over_zenoh_is_selected_and_scores_a_robot_whose_pose_comes_from_the_network(
         gallery_file, tmp_path):
+    from gazesel.fleet.nodes import PosePublisher
     from gazesel.fleet.recording import read_recording
-    from gazesel.hw.pose import ZenohPosePublisher, loopback_config
+    from gazesel.fleet.transport import ZenohConfig, ZenohTransport
 
     video = _need(VIDEO)
     only_me = tmp_path / "me.json"
@@ -107,7 +108,8 @@ def test_a_video_robot_over_zenoh_is_selected_and_scores_a_robot_whose_pose_come
                              "--record", str(run), "--ttl", "2")
         server.wait_stderr("listening", 20)
         # robot_1's pose (a motion-capture bridge, say) on gazesel/lab/pose/robot_1
-        pub = ZenohPosePublisher("lab", "robot_1", config=loopback_config(connect=[endpoint(port)]))
+        bridge = ZenohTransport(ZenohConfig.for_robot(endpoint(port)))
+        pub = PosePublisher("robot_1", bridge.poses("lab", ()), transport=bridge)
 
         def publish() -> None:
             with pub:

@@ -315,17 +315,6 @@ def test_robot_poses_file_refuses_hostile_json(tmp_path, capsys, text, fault):
     assert _one_error_line(capsys, "robot") == f"gazesel robot: error: --poses: {poses}: {fault}"
 
 
-def test_pose_payloads_refuse_hostile_json():
-    from gazesel.hw.pose import MAX_POSE_PAYLOAD, decode_pose_payload
-
-    deep_enough = "[" * 1000 + "]" * 1000  # within the payload's size limit, past the depth limit
-    for payload, fault in ((b'{"x": ' + BIG.encode() + b', "y": 0, "yaw": 0}', BIG_FAULT),
-                           (deep_enough.encode(), DEEP_FAULT),
-                           (DEEP.encode(), f"expected at most {MAX_POSE_PAYLOAD} bytes, got {len(DEEP)}")):
-        with pytest.raises(ValueError, match=f"^pose payload: {re.escape(fault)}"):
-            decode_pose_payload(payload)
-
-
 def test_a_deeply_nested_zenoh_config_is_refused_before_zenoh_parses_it(tmp_path):
     """Zenoh's JSON5 parser dies with SIGSEGV at 100,000 levels; serve and robot refuse the file
     in one line (real processes: a regression must fail this test, not kill the test run)."""

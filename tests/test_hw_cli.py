@@ -8,9 +8,10 @@ import math
 import pytest
 
 from gazesel.cli import hw_options as cli
+from gazesel.fleet.nodes import NetworkPoseSource
 from gazesel.hw.approach import ApproachConfig
 from gazesel.hw.create import CreateRobot
-from gazesel.hw.pose import SimPoseSource, StaticPoseSource, ZenohPoseSource
+from gazesel.hw.pose import SimPoseSource, StaticPoseSource
 from gazesel.hw.twin import SimRobot
 from gazesel.methods import GAZESEL, PAPER
 
@@ -49,7 +50,8 @@ def test_other_pose_sources():
     assert isinstance(src, StaticPoseSource) and src.get("r9").pose.yaw == pytest.approx(math.pi)
     args = parse("--driver", "create", "--port", "x", "--pose-connect", "tcp/127.0.0.1:7447", "--pose-max-age", "0.2")
     src = cli.build_pose_source(args, fleet="lab")
-    assert isinstance(src, ZenohPoseSource) and not src.is_open and src.max_age == 0.2 and src.fleet == "lab"
+    assert isinstance(src, NetworkPoseSource) and not src.is_open and src.max_age == 0.2 and src.fleet == "lab"
+    assert src.transport is not None  # its own Zenoh session, opened and closed with it
     with pytest.raises(ValueError, match="--pose-connect"):
         cli.build_pose_source(parse("--driver", "create", "--port", "x"))
     with pytest.raises(ValueError, match="--pose"):

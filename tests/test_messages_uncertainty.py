@@ -21,7 +21,7 @@ from gazesel.fleet.messages import (
     decode_report,
     encode_report,
 )
-from gazesel.fleet.reporter import MAX_IDENTITY_CONFIDENCE, VOTE_ACCURACY, identity_confidence
+from gazesel.robot.reporter import MAX_IDENTITY_CONFIDENCE, VOTE_ACCURACY, identity_confidence
 from gazesel.scoring import HEAD_STD_FRONTAL, observation_std
 
 SECRET = b"0123456789abcdef-secret"
@@ -119,8 +119,8 @@ def test_the_reporter_gives_each_score_its_std_and_each_identity_its_confidence_
     from types import SimpleNamespace
 
     from gazesel.fleet.nodes import RobotNode
-    from gazesel.fleet.reporter import ReportingConfig, ScoreReporter
     from gazesel.fleet.transport import InProcessBus
+    from gazesel.robot.reporter import ReportingConfig, ScoreReporter
 
     fleet = np.array([[0.0, 0.45, 0.0], [0.0, 0.0, 0.0], [0.0, -0.45, 0.0]])
     face = np.array([1.6, 0.0, math.pi])

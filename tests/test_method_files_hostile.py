@@ -21,11 +21,12 @@ from hypothesis import strategies as st
 
 from gazesel._json import MAX_DEPTH, parse_json, parse_toml
 from gazesel._validate import field_range
-from gazesel.fleet.reporter import ReportingConfig
 from gazesel.hw.approach import ApproachConfig
 from gazesel.methods import GAZESEL, MAX_METHOD_BYTES, Method, load_method
+from gazesel.robot.reporter import ReportingConfig
 from gazesel.tracking import FaceTracker, SmoothingConfig, TrackerConfig
-from gazesel.vision.pipeline import MAX_WORKERS, PerceptionConfig
+from gazesel.vision.pipeline import PerceptionConfig
+from gazesel.vision.runtime import MAX_WORKERS, PerceptionRuntime
 
 COMMANDS = ["serve", "robot", "track", "demo"]
 
@@ -173,7 +174,6 @@ def test_a_base_that_is_not_a_name_is_one_line_naming_base_in_every_command(tmp_
     *[("smoothing", f.name, 1e308) for f in dataclasses.fields(SmoothingConfig)],
     ("perception", "refit_check_scale", 1e308),
     ("perception", "roi_face_px", 1e308),
-    ("perception", "file_wait", 1e308),
     ("reporting", "pose_average", 1e308),
     ("approach", "max_v", 1e308),
 ])
@@ -217,16 +217,19 @@ def test_a_tracker_at_the_top_of_every_smoothing_range_keeps_finite_poses():
 # ---------------------------------------------------------------------------- row 6
 
 
-def test_workers_has_one_bound_for_the_constructor_the_file_and_the_flag(tmp_path):
-    assert field_range(PerceptionConfig, "workers").high == MAX_WORKERS == 16
-    PerceptionConfig(workers=MAX_WORKERS)
+def test_workers_has_one_bound_for_the_runtime_and_the_flag_and_no_place_in_a_method_file(tmp_path):
+    assert field_range(PerceptionRuntime, "workers").high == MAX_WORKERS == 16
+    PerceptionRuntime(workers=MAX_WORKERS)
     with pytest.raises(ValueError, match=r"workers: expected an integer in \[0, 16\], got 1000"):
-        PerceptionConfig(workers=1000)
+        PerceptionRuntime(workers=1000)
+    with pytest.raises(ValueError, match=r"file_wait: expected"):
+        PerceptionRuntime(file_wait=1e308)
     p = tmp_path / "w.json"
-    p.write_text('{"perception": {"workers": 1000}}')
-    _refused(p, "perception.workers: expected an integer in [0, 16], got 1000")
+    p.write_text('{"perception": {"workers": 2}}')  # how a perception runs is not part of a method
+    _refused(p, "perception.workers: not a perception field: workers, worker_start, worker_nice, file_wait are "
+                "process details of gazesel.vision.PerceptionRuntime")
     for command in ("track", "robot"):
-        _one_line_exit_2(_cli(command, p), str(p), "perception.workers: expected an integer in [0, 16], got 1000")
+        _one_line_exit_2(_cli(command, p), str(p), "perception.workers: not a perception field")
         r = subprocess.run([sys.executable, "-m", "gazesel", command, "--print-method", "--workers", "1000"],
                            capture_output=True, text=True, timeout=120)
         _one_line_exit_2(r, "--workers: expected an integer in [0, 16], got 1000")

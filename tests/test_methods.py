@@ -188,11 +188,12 @@ def test_print_method_shows_the_flags_applied(capsys):
     got = _printed(capsys, "serve", "--print-method", "--hysteresis", "3")
     assert got["server"]["hysteresis"] == 3.0 and got["server"]["order"] == "mask"
     got = _printed(capsys, "track", "--print-method", "--workers", "0", "--follow", "detect")
-    assert (got["perception"]["workers"], got["perception"]["follow"]) == (0, "detect")
+    assert got["perception"]["follow"] == "detect"
+    assert "workers" not in got["perception"]  # how it runs (PerceptionRuntime) is not part of the method
     got = _printed(capsys, "robot", "--print-method", "--workers", "3", "--follow", "detect")
-    assert (got["perception"]["workers"], got["perception"]["follow"]) == (3, "detect")
+    assert got["perception"]["follow"] == "detect" and "workers" not in got["perception"]
     got = _printed(capsys, "robot", "--print-method", "--method", "paper")
-    assert (got["perception"]["workers"], got["perception"]["follow"]) == (0, "detect")  # the paper's: in process
+    assert got["perception"]["follow"] == "detect"
 
 
 @pytest.mark.parametrize("command", ["robot", "track"])

@@ -15,7 +15,7 @@ from gazesel._validate import IDENTITY_RULE, MAX_IDENTITY, ROBOT_ID_RULE, check_
 from gazesel.cli import main
 from gazesel.fleet.messages import ScoreReport, decode_report, encode_report
 from gazesel.fleet.report_files import ReportError, parse_report
-from gazesel.hw.pose import pose_key
+from gazesel.fleet.transport import pose_key
 
 BAD_IDS = ["robot 1", "-evil", ".hidden", "a/b", "r*", "", "r" * 65, "ro\nbot"]
 GOOD_IDS = ["robot_0", "r", "0", "create-2.lab", "R" * 64]

@@ -18,8 +18,6 @@ import numpy as np
 import pytest
 
 from gazesel.fleet.nodes import RobotNode, ServerNode
-from gazesel.robot.reporter import ReportingConfig
-from gazesel.robot import FleetPoseSource, RobotLoop, load_fleet_poses
 from gazesel.fleet.server import SelectionServer
 from gazesel.fleet.transport import InProcessBus
 from gazesel.geometry import gaze_offset
@@ -28,9 +26,12 @@ from gazesel.hw.feedback import SelectionFeedback, Speaker
 from gazesel.hw.pose import PoseUnavailableError, SimPoseSource, StaticPoseSource
 from gazesel.hw.twin import SimRobot
 from gazesel.methods import GAZESEL, PAPER
+from gazesel.robot import FleetPoseSource, ReportingNode, RobotLoop, check_port, load_fleet_poses, port_members
+from gazesel.robot.reporter import ReportingConfig
 from gazesel.vision.detect import Detections
 from gazesel.vision.identity import IdentityGallery
 from gazesel.vision.pipeline import Perception, PerceptionConfig
+from gazesel.vision.runtime import IN_PROCESS
 
 W, H = 320, 240
 HFOV = math.radians(60.0)
@@ -125,7 +126,8 @@ class Fleet:
             self.nodes[r] = node
             cam = StandInCamera(world, self.sims[r])
             parts = {} if method is None else dict(tracker=method.tracker, smoothing=method.smoothing)
-            perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1, workers=0), detector=cam,
+            perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1), runtime=IN_PROCESS,
+                                    detector=cam,
                                     roi_detector=cam, landmarks=cam, headpose=cam, embedder=cam, **parts)
             controller = None if method is None else method.build_controller()
             fb = SelectionFeedback(self.sims[r], speaker=Speaker("silent"), controller=controller) if feedback else None
@@ -306,7 +308,7 @@ def _one_robot():
     node = RobotNode("robot_0", InProcessBus().robot("lab", "robot_0"), fleet="lab", clock=lambda: 0.0)
     node.open()
     cam = StandInCamera(world, sim)
-    perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1, workers=0), detector=cam,
+    perception = Perception(None, world.gallery, PerceptionConfig(detect_every=1), runtime=IN_PROCESS, detector=cam,
                             roi_detector=cam, landmarks=cam, headpose=cam, embedder=cam)
     return node, sim, perception
 
@@ -408,8 +410,44 @@ def test_bad_arguments_name_themselves():
             RobotLoop(loop.node, loop.perception, loop.poses, sim=object())  # type: ignore[arg-type]  # the wrong type is the point of the test
         with pytest.raises(TypeError, match="clock"):
             RobotLoop(loop.node, loop.perception, loop.poses, clock=1.0)  # type: ignore[arg-type]  # the wrong type is the point of the test
-        with pytest.raises(TypeError, match="ros2: expected a REP-155 publisher"):
+        with pytest.raises(TypeError, match=r"ros2: expected a StepPublisher \(publish\(\)\), got object without "
+                                            r"publish\(\)$"):
             RobotLoop(loop.node, loop.perception, loop.poses, ros2=object())  # type: ignore[arg-type]  # the wrong type is the point of the test
+    finally:
+        fleet.close()
+
+
+def test_each_port_is_checked_once_at_construction_naming_what_is_missing():
+    """A part that lacks a member the loop reads fails when the loop is built, naming the member:
+    a node without ``assignment`` would otherwise tell the robot "nobody" at every step."""
+    world = World({"Mary": (2.0, 0.0, math.pi)})
+    fleet = Fleet(world, {"robot_0": (0.0, 0.0, 0.0)})
+    loop = fleet.loops["robot_0"]
+
+    class NodeWithoutAssignment:
+        robot = "robot_0"
+
+        def report(self, *a, **k):
+            return None
+
+        def poll(self, timeout=0.0):
+            return ()
+
+    class NotCallable:
+        get = 3
+
+    try:
+        with pytest.raises(TypeError, match=r"^node: expected a ReportingNode \(robot, assignment, report\(\), "
+                                            r"poll\(\)\), got NodeWithoutAssignment without assignment$"):
+            RobotLoop(NodeWithoutAssignment(), loop.perception, loop.poses)  # type: ignore[arg-type]  # the point
+        with pytest.raises(TypeError, match=r"^poses: .* got NotCallable without get\(\) \(not callable\)$"):
+            RobotLoop(loop.node, loop.perception, NotCallable())  # type: ignore[arg-type]  # the point
+        with pytest.raises(TypeError, match=r"^perception: expected a PerceptionSource \(process\(\)\)"):
+            RobotLoop(loop.node, object(), loop.poses)  # type: ignore[arg-type]  # the point
+        assert port_members(ReportingNode) == {"robot": False, "assignment": False, "report": True, "poll": True}
+        node = NodeWithoutAssignment()
+        node.assignment = None  # type: ignore[attr-defined]  # now it is a whole node
+        assert check_port(node, ReportingNode, "node") is node
     finally:
         fleet.close()
 
@@ -468,7 +506,7 @@ def test_the_loop_reports_through_its_score_reporter():
         assert loop.reporter.identities == tuple(world.gallery.names)
     finally:
         fleet.close()
-    with pytest.raises(TypeError, match="reporting: expected a gazesel.robot.reporter.ReportingConfig"):
+    with pytest.raises(TypeError, match="reporting: expected a gazesel.robot.ReportingConfig"):
         RobotLoop(loop.node, loop.perception, loop.poses, reporting={"hold_missed": True})
 
 

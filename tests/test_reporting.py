@@ -10,8 +10,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from gazesel.robot.reporter import ReportingConfig, ScoreReporter
 from gazesel.methods import GAZESEL, PAPER
+from gazesel.robot.reporter import ReportingConfig, ScoreReporter
 from gazesel.scoring import score_rows
 from gazesel.tracking import FaceTracker
 

@@ -280,14 +280,16 @@ def _build_ros2_base(args: argparse.Namespace, watchdog: float | None) -> Any:
 
 
 def build_pose_source(args: argparse.Namespace, robot: Any = None, *, name: str = "robot",
-                      fleet: str = "default", robots: Sequence[str] | None = None, session: Any = None,
+                      fleet: str = "default", robots: Sequence[str] | None = None, transport: Any = None,
                       secret: bytes | None = None) -> Any:
     """The pose source chosen by ``--pose-source``; not opened.
 
     ``robot`` (the object from :func:`build_robot`) is needed for ``sim``; ``name`` is
-    its name in the fleet, ``fleet`` the fleet name of the Zenoh keys, ``robots`` the
-    names to listen for (default: all), ``session`` an open Zenoh session to share and
-    ``secret`` the fleet secret that network poses must be signed with.
+    its name in the fleet, ``fleet`` the fleet name of the pose keys, ``robots`` the
+    names to listen for (default: all), ``transport`` the fleet's transport to share (a
+    :class:`~gazesel.fleet.transport.ZenohTransport`; without it ``--pose-connect`` /
+    ``--pose-listen`` make one that the source owns) and ``secret`` the fleet secret that
+    network poses must be signed with.
     """
     kind = args.pose_source
     if kind == "auto":
@@ -316,18 +318,21 @@ def build_pose_source(args: argparse.Namespace, robot: Any = None, *, name: str 
         xy, yaw_deg = _pair(args.pose_noise, "--pose-noise")
         return SimPoseSource({name: robot}, noise_xy=xy, noise_yaw=math.radians(yaw_deg), seed=args.pose_seed)
     if kind == "zenoh":
-        from ..hw.pose import ZenohPoseSource, loopback_config
+        from ..fleet.nodes import NetworkPoseSource
+        from ..fleet.transport.zenoh_transport import ZenohConfig, ZenohTransport
 
         if args.pose_max_age is None or not args.pose_max_age > 0:
             raise ValueError(f"--pose-max-age: expected a positive number of seconds, got {args.pose_max_age!r}")
-        config = None
-        if session is None:
+        owned = None
+        if transport is None:
             if not args.pose_connect and not args.pose_listen:
                 raise ValueError("--pose-connect/--pose-listen: a Zenoh pose source needs an endpoint, "
                                  "e.g. --pose-connect tcp/127.0.0.1:7447")
-            config = loopback_config(listen=args.pose_listen, connect=args.pose_connect)
-        return ZenohPoseSource(fleet, robots, max_age=args.pose_max_age, session=session, config=config,
-                               secret=secret)
+            owned = transport = ZenohTransport(ZenohConfig(
+                mode="peer", listen=tuple(args.pose_listen or ()), connect=tuple(args.pose_connect or ()),
+                extra=(("scouting/gossip/enabled", "false"),)))
+        return NetworkPoseSource(transport.poses(fleet, robots), max_age=args.pose_max_age, secret=secret,
+                                 transport=owned)
     raise ValueError(f"--pose-source: expected auto, static, sim, zenoh or odom, got {kind!r}")
 
 

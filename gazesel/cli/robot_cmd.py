@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ._common import CommandError, format_number
+from ._common import CommandError, add_command, format_number
 
 
 def _hw_cli() -> Any:
@@ -36,28 +36,29 @@ def _hw_cli() -> Any:
     return hw_cli
 
 
+SUMMARY = "run a robot node: perception or a replayed report -> the server; selections -> speech and approach"
+"""``gazesel --help``: the command in one line."""
+
+DESCRIPTION = """\
+Connect to the selection server over Zenoh and act as one robot of the fleet. With --camera N or
+--video FILE every frame goes through the perception pipeline: faces are tracked and identified
+(--gallery), every robot of the fleet is scored from the robots' poses (this robot's own from
+--pose-source or --poses, the others' from --poses FILE or the network key
+gazesel/<fleet>/pose/<robot>), and the scores and the tracked people's world positions are reported.
+On each selection received the robot says the name once and approaches the person (face in view:
+keep it centred, drive up to --stop-distance; not in view: turn toward the position the server
+forwards, Eq 7), and stops when deselected. --replay REPORT.json re-sends a fixed score report
+instead and only prints the selections it receives (it has no faces to approach, so it does not
+drive; a --driver still reports its pose). SIGINT/SIGTERM stop the robot and close everything.
+"""
+"""``gazesel robot --help``: what the command does."""
+
+
 def register(sub: Any) -> None:
     from .method_options import add_method_arguments, add_perception_arguments
     from .serve_cmd import add_zenoh_arguments
 
-    p = sub.add_parser(
-        "robot",
-        help="run a robot node: perception or a replayed report -> the server; selections -> speech and approach",
-        description=(
-            "Connect to the selection server over Zenoh and act as one robot of the fleet. With "
-            "--camera N or --video FILE every frame goes through the perception pipeline: faces are "
-            "tracked and identified (--gallery), every robot of the fleet is scored from the robots' "
-            "poses (this robot's own from --pose-source or --poses, the others' from --poses FILE or "
-            "the network key gazesel/<fleet>/pose/<robot>), and the scores and the tracked people's "
-            "world positions are reported. On each selection received the robot says the name once and "
-            "approaches the person (face in view: keep it centred, drive up to --stop-distance; not in "
-            "view: turn toward the position the server forwards, Eq 7), and stops when deselected. "
-            "--replay REPORT.json re-sends a fixed score report instead and only prints the selections "
-            "it receives (it has no faces to approach, so it does not drive; a --driver still reports "
-            "its pose). SIGINT/SIGTERM stop the robot "
-            "and close everything."
-        ),
-    )
+    p = add_command(sub, "robot", SUMMARY, DESCRIPTION)
     p.add_argument("--id", metavar="R", help="this robot's id (as in the reports; required)")
     p.add_argument("--fleet", default="default", help="fleet id (default: %(default)s)")
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
@@ -150,14 +151,14 @@ def _build_driver(args: argparse.Namespace) -> Any:
         raise CommandError(str(exc), 2) from None
 
 
-def _build_pose_source(args: argparse.Namespace, driver: Any, session: Any, robots: Any,
+def _build_pose_source(args: argparse.Namespace, driver: Any, transport: Any, robots: Any,
                        secret: bytes | None = None) -> Any:
     hw = _hw_cli()
     if hw is None or not _wants_hw(args) or not hasattr(hw, "build_pose_source"):
         return None
     try:
-        return hw.build_pose_source(args, driver, name=args.id, fleet=args.fleet, robots=robots, session=session,
-                                    secret=secret)
+        return hw.build_pose_source(args, driver, name=args.id, fleet=args.fleet, robots=robots,
+                                    transport=transport, secret=secret)
     except (ValueError, TypeError, OSError) as exc:
         raise CommandError(str(exc), 2) from None
 
@@ -318,7 +319,7 @@ def _run_replay(args: argparse.Namespace) -> int:
         _connect_driver(driver, args)
         if not _open_transport(transport, args, stop):
             return 0
-        poses = _build_pose_source(args, driver, transport.session, [args.id], secret)
+        poses = _build_pose_source(args, driver, transport, [args.id], secret)
         if poses is not None:
             poses.open()
         node = RobotNode(args.id, transport.robot(args.fleet, args.id), fleet=args.fleet, secret=secret)
@@ -393,14 +394,65 @@ class _Paced:
 
 
 def _run_perception(args: argparse.Namespace) -> int:
+    from contextlib import ExitStack
+
     from ..fleet.nodes import RobotNode
-    from ..fleet.robot_loop import CaptureFrames, FleetPoseSource, RobotLoop, load_fleet_poses
     from ..fleet.transport.zenoh_transport import ZenohTransport
+    from ..vision.capture import CaptureFrames
     from .serve_cmd import install_stop_handlers
 
     secret, config = _checked_common(args)
     method = args.method_resolved
     rep_opts = _rep155_options(args)
+    flag, static, robots, gallery, calibrated = _perception_inputs(args)
+    driver = _build_driver(args)
+    speaker = _speaker(args, driver)
+    frames = CaptureFrames(args.camera if args.camera is not None else args.video, max_frames=args.count)
+    stop = threading.Event()
+    with ExitStack() as stack:
+        stack.callback(install_stop_handlers(stop))
+        stack.callback(frames.close)
+        if speaker is not None and callable(getattr(speaker, "close", None)):
+            stack.callback(speaker.close)
+        if driver is not None:
+            stack.callback(driver.close)
+        try:
+            frames.open()
+        except (OSError, ValueError) as exc:
+            raise CommandError(f"{flag}: {exc}", 1) from None
+        rate = frames.fps if args.video is not None and args.rate is None else args.rate
+        perception = stack.enter_context(_started_perception(args, method, frames, gallery, calibrated, flag, rate))
+        _connect_driver(driver, args)
+        transport = ZenohTransport(config)
+        stack.callback(transport.close)
+        if not _open_transport(transport, args, stop):
+            return 0
+        poses = _fleet_pose_source(args, driver, transport, static, robots, secret)
+        stack.enter_context(poses)
+        publisher = None
+        if args.publish_pose:
+            from ..fleet.nodes import PosePublisher
+
+            publisher = stack.enter_context(PosePublisher(args.id, transport.poses(args.fleet, ()), secret=secret))
+        node = stack.enter_context(RobotNode(args.id, transport.robot(args.fleet, args.id), fleet=args.fleet,
+                                             secret=secret))
+        rep = None if rep_opts is None else _rep155_publisher(stack, args, rep_opts, frames)
+        from ..hw.twin import SimRobot
+
+        loop = method.build_robot_loop(node, perception, poses, robot=driver, speaker=speaker, robots=robots,
+                                       sim=driver if isinstance(driver, SimRobot) else None, publisher=publisher,
+                                       ros2=rep)
+        print(f"gazesel robot: {args.id} connected to {', '.join(config.connect)}; scoring {', '.join(robots)}",
+              file=sys.stderr, flush=True)
+        _drive_loop(args, loop, node, _Paced(frames, rate, stop), stop, flag)
+    return 0
+
+
+def _perception_inputs(args: argparse.Namespace) -> tuple[str, dict[str, Any], list[str], Any, Any]:
+    """The checked inputs of ``--camera``/``--video``: the flag, the ``--poses`` file's poses, the fleet's
+    robots, the ``--gallery`` and the ``--calibration`` camera (each bad one a one-line exit 2)."""
+    from ..robot import load_fleet_poses
+
     flag = "--camera" if args.camera is not None else "--video"
     if args.camera is not None and args.camera < 0:
         raise CommandError(f"--camera: expected a camera index >= 0, got {args.camera}")
@@ -431,147 +483,119 @@ def _run_perception(args: argparse.Namespace) -> int:
             calibrated = PinholeCamera.load(args.calibration)
         except (OSError, ValueError) as exc:
             raise CommandError(f"--calibration: {exc}") from None
-    driver = _build_driver(args)
+    return flag, static, robots, gallery, calibrated
+
+
+def _speaker(args: argparse.Namespace, driver: Any) -> Any:
+    """Who says the names: ``--speak`` (default: with a driver), silent for a driver told not to."""
     hw = _hw_cli()
     speak = hw is not None and (args.speak if args.speak is not None else driver is not None)
-    feedback = speaker = None
     try:
+        if speak:
+            return hw.build_speaker(args)
         if driver is not None:
-            from ..hw.feedback import SelectionFeedback, Speaker
+            from ..hw.feedback import Speaker
 
-            feedback = SelectionFeedback(driver, speaker=hw.build_speaker(args) if speak else Speaker("silent"),
-                                         controller=hw.build_controller(args, method.approach))
-        elif speak:
-            speaker = hw.build_speaker(args)
+            return Speaker("silent")
     except (ValueError, TypeError) as exc:
         raise CommandError(str(exc)) from None
-    rate = args.rate
+    return None
 
-    frames = CaptureFrames(args.camera if args.camera is not None else args.video, max_frames=args.count)
-    stop = threading.Event()
-    restore = install_stop_handlers(stop)
-    transport = ZenohTransport(config)
-    poses = node = publisher = perception = None
-    ros_dp = rep = None
-    steps = [0]
+
+def _started_perception(args: argparse.Namespace, method: Any, frames: Any, gallery: Any, calibrated: Any,
+                        flag: str, rate: float | None) -> Any:
+    """The method's perception for the opened ``frames``, its workers started (a context manager)."""
+    from ..vision.camera import PinholeCamera
+    from ..vision.workers import WorkerError
+    from .method_options import perception_runtime
+
+    assert frames.size is not None  # known once the capture is open
+    w, h = frames.size
+    camera = calibrated or PinholeCamera.from_fov(w, h, math.radians(args.hfov_deg))
+    if calibrated is not None:
+        import numpy as np
+
+        try:
+            camera.check_image(np.zeros((h, w, 3), dtype=np.uint8), flag)
+        except ValueError as exc:
+            raise CommandError(f"--calibration: {exc}") from None
+    # unpaced frames of a file are read faster than a camera gives them (paced, a file is one)
+    runtime = perception_runtime(args, method, from_file=args.video is not None and rate == 0)
+    perception = method.build_perception(camera, gallery, runtime=runtime)
     try:
-        try:
-            frames.open()
-        except (OSError, ValueError) as exc:
-            raise CommandError(f"{flag}: {exc}", 1) from None
-        if args.video is not None and rate is None:
-            rate = frames.fps
-        from ..vision.camera import PinholeCamera
+        perception.start()  # the workers load their models before the first frame
+    except WorkerError as exc:
+        perception.close()
+        raise CommandError(f"{flag}: the perception workers did not start: {exc}", 1) from None
+    return perception
 
-        assert frames.size is not None  # known once the capture is open
-        w, h = frames.size
-        camera = calibrated or PinholeCamera.from_fov(w, h, math.radians(args.hfov_deg))
-        if calibrated is not None:
-            try:
-                import numpy as np
 
-                camera.check_image(np.zeros((h, w, 3), dtype=np.uint8), flag)
-            except ValueError as exc:
-                raise CommandError(f"--calibration: {exc}") from None
-        if args.video is not None and rate == 0:
-            method = method.for_file()  # unpaced: read faster than a camera (paced, it is one)
-        perception = method.build_perception(camera, gallery)
-        from ..vision.workers import WorkerError
+def _fleet_pose_source(args: argparse.Namespace, driver: Any, transport: Any, static: dict[str, Any],
+                       robots: list[str], secret: bytes | None) -> Any:
+    """This robot's own pose source, then the ``--poses`` file, then the fleet's pose messages for
+    the robots that neither knows (not opened)."""
+    from ..hw.pose import StaticPoseSource
+    from ..robot import FleetPoseSource
 
-        try:
-            perception.start()  # the workers load their models before the first frame
-        except WorkerError as exc:
-            raise CommandError(f"{flag}: the perception workers did not start: {exc}", 1) from None
+    own = _build_pose_source(args, driver, transport, None, secret)
+    sources = [s for s in (own,) if s is not None]
+    if static:
+        sources.append(StaticPoseSource(static))
+    if not any(_listens_to_all(s) for s in sources):
+        from ..fleet.nodes import NetworkPoseSource
 
-        _connect_driver(driver, args)
-        if not _open_transport(transport, args, stop):
-            return 0
-        session = transport.session
-        own = _build_pose_source(args, driver, session, None, secret)
-        sources = [s for s in (own,) if s is not None]
-        if static:
-            from ..hw.pose import StaticPoseSource
+        missing = [r for r in robots if r not in static and not (own is not None and r == args.id)]
+        if missing:
+            sources.append(NetworkPoseSource(transport.poses(args.fleet, missing),
+                                             max_age=getattr(args, "pose_max_age", 0.5), secret=secret))
+    if not sources:  # pragma: no cover - robots always holds --id, so something is missing
+        raise CommandError(f"--poses: no pose for {args.id!r}")
+    return FleetPoseSource(*sources)
 
-            sources.append(StaticPoseSource(static))
-        if not any(_listens_to_all(s) for s in sources):
-            from ..hw.pose import ZenohPoseSource
 
-            missing = [r for r in robots if r not in static and not (own is not None and r == args.id)]
-            if missing:
-                sources.append(ZenohPoseSource(args.fleet, missing, max_age=getattr(args, "pose_max_age", 0.5),
-                                               session=session, secret=secret))
-        if not sources:  # pragma: no cover - robots always holds --id, so something is missing
-            raise CommandError(f"--poses: no pose for {args.id!r}")
-        poses = FleetPoseSource(*sources)
-        poses.open()
-        if args.publish_pose:
-            from ..hw.pose import ZenohPosePublisher
+def _rep155_publisher(stack: Any, args: argparse.Namespace, opts: dict[str, Any], frames: Any) -> Any:
+    """The ``--ros2`` REP-155 publisher on its own DDS participant, both closed by ``stack``."""
+    from ..ros2 import Ros2Participant
+    from ..ros2.rep155 import Rep155Publisher
 
-            publisher = ZenohPosePublisher(args.fleet, args.id, session=session, secret=secret)
-            publisher.open()
-        node = RobotNode(args.id, transport.robot(args.fleet, args.id), fleet=args.fleet, secret=secret)
-        node.open()
-        from ..hw.twin import SimRobot
+    ros_dp = Ros2Participant(opts.pop("domain"))
+    stack.callback(ros_dp.close)
+    try:
+        ros_dp.open()
+    except ConnectionError as exc:
+        raise CommandError(f"--ros2: {exc}", 1) from None
+    w, h = frames.size
+    rep = Rep155Publisher(ros_dp, args.id, (int(w), int(h)), **opts)
+    stack.callback(rep.close)
+    rep.open()
+    return rep
 
-        if rep_opts is not None:
-            from ..ros2 import Ros2Participant
-            from ..ros2.rep155 import Rep155Publisher
 
-            ros_dp = Ros2Participant(rep_opts.pop("domain"))
-            try:
-                ros_dp.open()
-            except ConnectionError as exc:
-                raise CommandError(f"--ros2: {exc}", 1) from None
-            rep = Rep155Publisher(ros_dp, args.id, (int(w), int(h)), **rep_opts)
-            rep.open()
-        loop = RobotLoop(node, perception, poses, robots=robots, feedback=feedback, speaker=speaker,
-                         sim=driver if isinstance(driver, SimRobot) else None, publisher=publisher, ros2=rep,
-                         reporting=method.reporting)
-        print(f"gazesel robot: {args.id} connected to {', '.join(config.connect)}; scoring {', '.join(robots)}",
-              file=sys.stderr, flush=True)
-        warned = [False]
+def _drive_loop(args: argparse.Namespace, loop: Any, node: Any, frames: Any, stop: threading.Event,
+                flag: str) -> None:
+    """Run the loop over the frames, printing every selection message (and once, the lack of a pose)."""
+    steps = [0]
+    warned = [False]
 
-        def on_step(st: Any) -> None:
-            steps[0] += 1
-            for upd in st.updates:
-                print(_format(args.id, upd, args.json), flush=True)
-            if st.pose is None and not warned[0] and steps[0] >= 20:
-                warned[0] = True
-                print(f"gazesel robot: no pose for {args.id} yet (nothing can be scored); see --poses, "
-                      f"--pose-source", file=sys.stderr, flush=True)
-
-        try:
-            loop.run(_Paced(frames, rate, stop), stop=stop, on_step=on_step)
-        except ValueError as exc:  # a frame of another size
-            raise CommandError(f"{flag}: {exc}", 1) from None
-        # a last look for the answer to the final report
-        for upd in node.poll(0.2):
+    def on_step(st: Any) -> None:
+        steps[0] += 1
+        for upd in st.updates:
             print(_format(args.id, upd, args.json), flush=True)
-    finally:
-        if perception is not None:
-            perception.close()
-        if node is not None:
-            node.close()
-        if rep is not None:
-            rep.close()
-        if ros_dp is not None:
-            ros_dp.close()
-        if publisher is not None:
-            publisher.close()
-        if poses is not None:
-            poses.close()
-        transport.close()
-        if driver is not None:
-            driver.close()
-        for s in (getattr(feedback, "speaker", None), speaker):
-            if s is not None and callable(getattr(s, "close", None)):
-                s.close()
-        frames.close()
-        restore()
-    return 0
+        if st.pose is None and not warned[0] and steps[0] >= 20:
+            warned[0] = True
+            print(f"gazesel robot: no pose for {args.id} yet (nothing can be scored); see --poses, "
+                  f"--pose-source", file=sys.stderr, flush=True)
+
+    try:
+        loop.run(frames, stop=stop, on_step=on_step)
+    except ValueError as exc:  # a frame of another size
+        raise CommandError(f"{flag}: {exc}", 1) from None
+    # a last look for the answer to the final report
+    for upd in node.poll(0.2):
+        print(_format(args.id, upd, args.json), flush=True)
 
 
 def _listens_to_all(source: Any) -> bool:
-    from ..hw.pose import ZenohPoseSource
+    from ..fleet.nodes import NetworkPoseSource
 
-    return isinstance(source, ZenohPoseSource) and source.robots is None
+    return isinstance(source, NetworkPoseSource) and source.robots is None

@@ -14,7 +14,8 @@ used (``pip install 'gazesel[hw]'`` / ``'gazesel[fleet]'`` / ``'gazesel[vision]'
 * :mod:`gazesel.hw.create` - :class:`CreateRobot` (original Create and Create 2);
 * :mod:`gazesel.hw.twin` - :class:`SimRobot`, the simulated twin of the drivers;
 * :mod:`gazesel.hw.ros2_base` - :class:`Ros2Base` (any ROS 2 base: ``/cmd_vel``, ``/odom``);
-* :mod:`gazesel.hw.pose` - :class:`PoseSource` and its static, simulated and Zenoh kinds;
+* :mod:`gazesel.hw.pose` - :class:`PoseSource` and its static and simulated kinds (the fleet's
+  network poses are :class:`gazesel.fleet.nodes.NetworkPoseSource`);
 * :mod:`gazesel.hw.approach` - :class:`ApproachController`;
 * :mod:`gazesel.hw.feedback` - :class:`Speaker`, :func:`draw_selection`,
   :class:`SelectionFeedback`.
@@ -44,9 +45,6 @@ from .pose import (
     StalePoseError,
     StampedPose,
     StaticPoseSource,
-    ZenohPosePublisher,
-    ZenohPoseSource,
-    pose_key,
 )
 from .ros2_base import OdomPoseSource, Ros2Base, Ros2BaseError  # cyclonedds loads at connect()
 from .twin import CREATE_LIKE_LIMITS, SimRobot
@@ -81,9 +79,6 @@ __all__ = [
     "StalePoseError",
     "StampedPose",
     "StaticPoseSource",
-    "ZenohPosePublisher",
-    "ZenohPoseSource",
     "create_limits",
     "draw_selection",
-    "pose_key",
 ]

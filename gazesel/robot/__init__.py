@@ -21,40 +21,21 @@ from __future__ import annotations
 
 from .compose import build_feedback, build_robot_loop
 from .loop import RobotLoop, RobotStep
-from .ports import (
-    ClockedRobot,
-    Feedback,
-    FleetPoses,
-    NameSpeaker,
-    PerceptionSource,
-    PosePublisher,
-    ReportingNode,
-    StepPublisher,
-    check_port,
-    port_members,
-)
+from .ports import *  # noqa: F403  (the ports, each listed in ports.__all__)
+from .ports import __all__ as _ports
 from .poses import FleetPoseSource, load_fleet_poses
 from .reporter import ReportFrame, ReportingConfig, ScoreReporter, identity_confidence
 
 __all__ = [
-    "ClockedRobot",
-    "Feedback",
-    "FleetPoseSource",
-    "FleetPoses",
-    "NameSpeaker",
-    "PerceptionSource",
-    "PosePublisher",
+    *_ports,
     "ReportFrame",
     "ReportingConfig",
-    "ReportingNode",
     "RobotLoop",
     "RobotStep",
     "ScoreReporter",
-    "StepPublisher",
+    "FleetPoseSource",
     "build_feedback",
     "build_robot_loop",
-    "check_port",
     "identity_confidence",
     "load_fleet_poses",
-    "port_members",
 ]

@@ -130,7 +130,7 @@ class RobotLoop:
         time counted from the first step) before each step.
     clock: seconds (default :func:`time.monotonic`); the perception's tracker timestamps.
     publisher: optional object with ``publish(pose, stamp)`` (a
-        :class:`~gazesel.hw.pose.ZenohPosePublisher`): this robot's pose is published at
+        :class:`~gazesel.fleet.nodes.PosePublisher`): this robot's pose is published at
         every step for the other robots of the fleet.
     reporting: the :class:`~gazesel.robot.reporter.ReportingConfig` of the robot's
         :class:`~gazesel.robot.reporter.ScoreReporter` (default gazesel's;
@@ -184,20 +184,13 @@ class RobotLoop:
         if reporting is None:
             reporting = ReportingConfig()
         elif not isinstance(reporting, ReportingConfig):
-            raise TypeError("reporting: expected a gazesel.fleet.reporter.ReportingConfig, "
+            raise TypeError("reporting: expected a gazesel.robot.ReportingConfig, "
                             f"got {type(reporting).__name__}")
         self.reporting = reporting
         self.reporter: Any = None  # a ScoreReporter, made at the first step for the perception's identities
-        self.node = node
-        self.perception = perception
-        self.poses = poses
-        self.robots = names
-        self.feedback = feedback
-        self.speaker = speaker
-        self.sim = sim
-        self.clock = clock
-        self.publisher = publisher
-        self.ros2 = ros2
+        self.node, self.perception, self.poses, self.robots = node, perception, poses, names
+        self.feedback, self.speaker, self.sim, self.clock = feedback, speaker, sim, clock
+        self.publisher, self.ros2 = publisher, ros2
         self.steps = 0
         self.pose_errors = 0
         """Poses refused at the boundary or sources that failed (see ``poses`` above)."""

@@ -13,11 +13,11 @@ from numpy.typing import NDArray
 
 from gazesel.fleet import ServerConfig
 from gazesel.fleet.nodes import RobotNode, ServerNode
-from gazesel.robot import FleetPoses, PerceptionSource, ReportingNode, RobotLoop, RobotStep
 from gazesel.fleet.transport import InProcessBus
 from gazesel.hw.feedback import Speaker
 from gazesel.hw.twin import SimRobot
 from gazesel.methods import GAZESEL, PAPER, Method, load_method
+from gazesel.robot import FleetPoses, PerceptionSource, ReportingNode, RobotLoop, RobotStep
 from gazesel.sim import SensorModel, SensorPerception, paper_scenarios
 from gazesel.sim.sensor import Observation
 from gazesel.tracking import SmoothingConfig, TrackerConfig
