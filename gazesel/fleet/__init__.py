@@ -12,7 +12,8 @@ Modules (bottom to top):
 - :mod:`~gazesel.fleet.server`: :class:`SelectionServer` and :class:`ServerConfig` (latest
   reports -> evidence and belief, or the paper's mean and threshold -> optimal selection, no I/O);
 - :mod:`~gazesel.fleet.nodes`: :class:`ServerNode` (with its :class:`ReportGate`: decoding and
-  authentication) and :class:`RobotNode`, the two ends on a transport;
+  authentication) and :class:`RobotNode`, the two ends on a transport, and the robots' poses on
+  it (:class:`PosePublisher`, :class:`NetworkPoseSource`);
 - :mod:`~gazesel.fleet.recording`: recording a server's run to MCAP and replaying it;
 - :mod:`~gazesel.fleet.report_files`: the JSON score-report files of ``gazesel select``.
 
@@ -28,15 +29,18 @@ from .belief import BeliefTable, gaze_evidence
 from .messages import (
     Assignment,
     MessageError,
+    PoseMessage,
     ScoreReport,
     SelectionUpdate,
+    decode_pose,
     decode_report,
     decode_selection,
+    encode_pose,
     encode_report,
     encode_selection,
     load_secret,
 )
-from .nodes import ReportGate, RobotNode, ServerNode
+from .nodes import NetworkPoseSource, PosePublisher, ReportGate, RobotNode, ServerNode
 from .server import Counters, SelectionServer, ServerConfig
 
 __all__ = [
@@ -58,4 +62,9 @@ __all__ = [
     "encode_selection",
     "gaze_evidence",
     "load_secret",
+    "PoseMessage",
+    "decode_pose",
+    "encode_pose",
+    "NetworkPoseSource",
+    "PosePublisher",
 ]

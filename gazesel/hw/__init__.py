@@ -7,7 +7,7 @@ used (``pip install 'gazesel[hw]'`` / ``'gazesel[fleet]'`` / ``'gazesel[vision]'
 
 * :mod:`gazesel.hw.base` - :class:`Robot` (its public hooks and the command watchdog),
   :class:`Limits`, :class:`DriveCommand`, :class:`SensorState` and the errors;
-* :mod:`gazesel.hw.drivers` - the driver registry (imported on its own):
+* :mod:`gazesel.hw.drivers` - the driver registry (a driver's module loads when it is made):
   :func:`~gazesel.hw.drivers.register_driver`, :func:`~gazesel.hw.drivers.make_driver`,
   :func:`~gazesel.hw.drivers.load_driver` (a name, or ``"module:Class"``);
 * :mod:`gazesel.hw.oi` - Open Interface bytes (pure functions);
@@ -37,6 +37,7 @@ from .base import (
     SensorState,
 )
 from .create import CreateRobot, CreateSerialError, SafetyStopError, create_limits
+from .drivers import DRIVERS, DriverLoadError, DriverRegistry, DriverSpec, load_driver, make_driver, register_driver
 from .feedback import FeedbackStep, SelectionFeedback, Speaker, SpeechResult, draw_selection
 from .pose import (
     PoseSource,
@@ -81,4 +82,11 @@ __all__ = [
     "StaticPoseSource",
     "create_limits",
     "draw_selection",
+    "DRIVERS",
+    "DriverLoadError",
+    "DriverRegistry",
+    "DriverSpec",
+    "load_driver",
+    "make_driver",
+    "register_driver",
 ]

@@ -61,8 +61,8 @@ from .ports import (
     Feedback,
     FleetPoses,
     NameSpeaker,
+    OwnPosePublisher,
     PerceptionSource,
-    PosePublisher,
     ReportingNode,
     StepPublisher,
     check_port,
@@ -153,7 +153,7 @@ class RobotLoop:
         speaker: NameSpeaker | None = None,
         sim: ClockedRobot | None = None,
         clock: Callable[[], float] = time.monotonic,
-        publisher: PosePublisher | None = None,
+        publisher: OwnPosePublisher | None = None,
         reporting: Any = None,
         ros2: StepPublisher | None = None,
     ) -> None:
@@ -175,7 +175,7 @@ class RobotLoop:
                 raise ValueError(f"robots: expected this robot {self.robot!r} among the fleet's robots, "
                                  f"got {list(names)}")
         for value, port, what in ((feedback, Feedback, "feedback"), (speaker, NameSpeaker, "speaker"),
-                                  (sim, ClockedRobot, "sim"), (publisher, PosePublisher, "publisher"),
+                                  (sim, ClockedRobot, "sim"), (publisher, OwnPosePublisher, "publisher"),
                                   (ros2, StepPublisher, "ros2")):
             if value is not None:
                 check_port(value, port, what)

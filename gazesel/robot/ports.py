@@ -6,20 +6,17 @@ is a ``TypeError`` naming the port, the part's type and the missing members, nev
 later in the middle of a step. A user's own camera pipeline, fleet bus, pose source, base or
 speaker plugs in by having these members; no subclassing is needed (docs/embedding.md).
 
-========================  ===============================================  ==============================
-port                      members                                          gazesel's own
-========================  ===============================================  ==============================
-:class:`PerceptionSource` ``process(frame, *, robot_pose, timestamp)``     ``vision.Perception``,
-                                                                           ``sim.SensorPerception``
-:class:`ReportingNode`    ``robot``, ``report(...)``, ``poll(timeout)``,   ``fleet.RobotNode``
-                          ``assignment``
-:class:`FleetPoses`       ``get(robot)``                                   ``robot.FleetPoseSource``
-:class:`Feedback`         ``update(identity, ...)``, ``halt()``            ``hw.feedback.SelectionFeedback``
-:class:`NameSpeaker`      ``say(text)``                                    ``hw.feedback.Speaker``
-:class:`ClockedRobot`     ``step_to(t)``                                   ``hw.twin.SimRobot``
-:class:`PosePublisher`    ``publish(pose, stamp)``                         the fleet's pose publisher
-:class:`StepPublisher`    ``publish(step)``                                ``ros2.rep155.Rep155Publisher``
-========================  ===============================================  ==============================
+- :class:`PerceptionSource`: ``process(frame, *, robot_pose, timestamp)``; gazesel's
+  :class:`~gazesel.vision.pipeline.Perception` and the simulation's :class:`~gazesel.sim.SensorPerception`;
+- :class:`ReportingNode`: ``robot``, ``assignment``, ``report(...)``, ``poll(timeout)``;
+  :class:`~gazesel.fleet.nodes.RobotNode`;
+- :class:`FleetPoses`: ``get(robot)``; :class:`~gazesel.robot.FleetPoseSource` and every
+  :class:`~gazesel.hw.pose.PoseSource`;
+- :class:`Feedback`: ``update(identity, ...)``, ``halt()``; :class:`~gazesel.hw.feedback.SelectionFeedback`;
+- :class:`NameSpeaker`: ``say(text)``; :class:`~gazesel.hw.feedback.Speaker`;
+- :class:`ClockedRobot`: ``step_to(t)``; :class:`~gazesel.hw.twin.SimRobot`;
+- :class:`OwnPosePublisher`: ``publish(pose, stamp)``; :class:`~gazesel.fleet.nodes.PosePublisher`;
+- :class:`StepPublisher`: ``publish(step)``; :class:`~gazesel.ros2.rep155.Rep155Publisher`.
 """
 
 from __future__ import annotations
@@ -34,7 +31,7 @@ __all__ = [
     "Feedback",
     "NameSpeaker",
     "ClockedRobot",
-    "PosePublisher",
+    "OwnPosePublisher",
     "StepPublisher",
     "port_members",
     "check_port",
@@ -125,8 +122,8 @@ class ClockedRobot(Protocol):
 
 
 @runtime_checkable
-class PosePublisher(Protocol):
-    """Publishes this robot's pose for the fleet."""
+class OwnPosePublisher(Protocol):
+    """Publishes this robot's own pose for the rest of the fleet (:class:`~gazesel.fleet.nodes.PosePublisher`)."""
 
     def publish(self, pose: Any, stamp: float) -> Any:
         """Publish ``pose`` ``(x, y, yaw)`` measured at ``stamp``."""

@@ -23,7 +23,9 @@ object is built (``pip install "gazesel[vision]"``).
   :mod:`~gazesel.vision.follow` (following faces between searches) and
   :mod:`~gazesel.vision.observe` (identity observations) (loaded lazily on first use);
 - :mod:`~gazesel.vision.still`: :func:`faces_in_image`, the faces of one photo with their head
-  poses and identities, without a tracker (loaded lazily on first use).
+  poses and identities, without a tracker (loaded lazily on first use);
+- :mod:`~gazesel.vision.capture`: :class:`CaptureFrames`, the frames of a camera or a video file
+  (OpenCV, opened on use).
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ _LAZY = {
     "TrackedFace": "results",
     "FaceInImage": "still",
     "faces_in_image": "still",
+    "CaptureFrames": "capture",
 }
 
 __all__ = [
