@@ -478,3 +478,78 @@ def test_a_face_coming_out_from_behind_another_is_found_in_the_widened_region():
     assert not out.full_detection and sorted(x.identity for x in out.faces) == ["Bill", "Mary"]
     counts, _ = _occlusion_run(in_process(detect_every=1000, occluder_roi_scale=None))
     assert counts == [2] * 5 + [1, 1, 1, 1]  # only the next full-frame detection would find Bill
+
+
+class _LaggingPool:
+    """A stand-in for PerceptionWorkers: one search worker and one embedding worker whose jobs
+    run at once in this process and come back ``lag`` calls of ``results()`` later."""
+
+    def __init__(self, n, detector, embedder=None, *, start_method="spawn", nice=10, lag=1):
+        from gazesel.vision.workers import WorkerResult
+
+        self.result = WorkerResult
+        self.detector, self.embedder, self.lag = detector, embedder, lag
+        self.calls, self.jobs, self.busy = 0, [], {"search": False, "embed": False}
+        self.embedded_frames: list[int] = []
+
+    def start(self):
+        return self
+
+    def close(self):
+        pass
+
+    def search_free(self):
+        return not self.busy["search"]
+
+    def embed_free_count(self):
+        return int(not self.busy["embed"])
+
+    def submit_search(self, frame, image):
+        found = self.detector.detect(image)
+        self.busy["search"] = True
+        self.jobs.append(("search", self.calls + self.lag, frame, None, (found.xyxy, found.scores)))
+        return True
+
+    def submit_embed(self, frame, job, images, boxes, landmarks):
+        value = np.concatenate([self.embedder.embed(img, np.reshape(b, (1, 4))) for img, b in
+                                zip(images, boxes, strict=True)])
+        self.busy["embed"] = True
+        self.embedded_frames.append(frame)
+        self.jobs.append(("embed", self.calls + self.lag, frame, job, value))
+        return True
+
+    def results(self, wait=0.0):
+        self.calls += 1
+        done = [j for j in self.jobs if j[1] <= self.calls]
+        self.jobs = [j for j in self.jobs if j[1] > self.calls]
+        for kind, *_ in done:
+            self.busy[kind] = False
+        return [self.result(kind, frame, job, value) for kind, _, frame, job, value in done]
+
+
+def test_with_workers_searches_and_embeddings_join_the_frames_after_they_were_sent(monkeypatch):
+    import gazesel.vision.workers as workers
+
+    pools: list[_LaggingPool] = []
+
+    def pool(*args, **kwargs):
+        pools.append(_LaggingPool(*args, **kwargs))
+        return pools[-1]
+
+    monkeypatch.setattr(workers, "PerceptionWorkers", pool)
+    det, roi, emb = SquareDetector(), SquareDetector(), Embedder()
+    p = Perception(gallery=Gallery(), config=in_process(), runtime=PerceptionRuntime(workers=2), detector=det,
+                   roi_detector=roi, landmarks=Landmarks(), headpose=HeadPose(), embedder=emb,
+                   tracker=PAPER.tracker, smoothing=None)
+    outs = [p.process(frame_with(("Mary", 150 + f, 200, 60), ("Bill", 450, 200, 60))) for f in range(8)]
+    (started,) = pools
+    assert p.workers is started
+    # each search is back at the next look (the same frame): its faces join the frame it searched
+    assert all(o.full_detection and len(o.faces) == 2 for o in outs) and p.searches == 8 == len(det.calls)
+    # the embeddings sent after a frame's update (one job, both faces) join the next frame; a track is
+    # sent while its identity window (5) is not full as the frame finds it: after frames 0-5
+    assert started.embedded_frames == [0, 1, 2, 3, 4, 5] and [o.embedded for o in outs] == [0, 2, 2, 2, 2, 2, 2, 0]
+    assert [f.embedded for f in outs[1].faces] == [True, True] and emb.faces == 2 * len(started.embedded_frames)
+    assert [(f.identity, f.confirmed) for f in outs[-1].faces] == [("Mary", True), ("Bill", True)]
+    p.close()
+    assert p.workers is None
