@@ -125,6 +125,10 @@ class Method:
             if given is None and part != "smoothing" or isinstance(given, _Keep):
                 continue
             if isinstance(given, Mapping):
+                if part == "perception":
+                    from .vision.runtime import check_no_runtime_fields
+
+                    check_no_runtime_fields(dict(given), part)  # how it runs is not part of a method
                 cfg_cls = _PARTS[part]
                 current = getattr(self, part)
                 changes[part] = _config(cfg_cls, cfg_cls() if current is None else current, dict(given), part)

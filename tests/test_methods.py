@@ -328,3 +328,9 @@ def test_fields_are_typed_from_the_resolved_annotations_not_their_text():
     assert _config(_Typed, _Typed(), {"n": 3, "flag": True}, "x") == _Typed(3, True)
     with pytest.raises(ValueError, match="x.n: expected an integer, got True"):
         _config(_Typed, _Typed(), {"n": True}, "x")
+
+
+def test_replace_says_where_a_process_detail_went():
+    with pytest.raises(ValueError, match=r"^perception.workers: not a perception field: .*PerceptionRuntime"):
+        GAZESEL.replace(perception={"workers": 0})
+    assert GAZESEL.replace(perception={"detect_every": 3}).perception.detect_every == 3

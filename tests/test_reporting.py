@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import re
 from types import SimpleNamespace
@@ -192,3 +193,18 @@ def test_reporter_rejects_bad_input():
         rep.update(upd(), FLEET, 1.0)
     rep.reset()
     rep.update(upd(), FLEET, 0.5)
+
+
+def test_a_report_frame_becomes_a_report_file_that_reads_back(tmp_path):
+    from gazesel.fleet.report_files import JsonReport, load_report
+
+    rep = ScoreReporter(IDS, PAPER.reporting)
+    out = rep.update(upd(track(4, [1.6, 0.0, math.pi], identity="Andy")), FLEET, 0.0, robots=("r0", "r1", "r2"))
+    jr = JsonReport.from_frame(out, "r1")
+    path = tmp_path / "r1.json"
+    path.write_text(json.dumps(jr.to_json()))
+    back = load_report(path)
+    assert (back.robot, back.robots, back.identities) == ("r1", ("r0", "r1", "r2"), IDS)
+    np.testing.assert_array_equal(back.scores, out.scores)
+    with pytest.raises(ValueError, match="from_frame: expected a report frame with scores"):
+        JsonReport.from_frame(SimpleNamespace(robots=(), identities=()), "r1")

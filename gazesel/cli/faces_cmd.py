@@ -10,29 +10,30 @@ from pathlib import Path
 from typing import Any
 
 from ..vision.still import DEFAULT_HFOV_DEG
-from ._common import CommandError, argument_error, format_table
+from ._common import CommandError, add_command, argument_error, format_table
 
 _VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
 
 
+SUMMARY = "find faces in images: box, identity, head pose (yaw/pitch/roll), theta and distance"
+"""``gazesel --help``: the command in one line."""
+
+DESCRIPTION = """\
+For each image, detect the faces (dlib), locate their landmarks, estimate each head's pose against a
+3-D head model and, with --gallery, who each face is. theta is the angle between the head's forward
+axis and the face-to-camera direction in the ground plane (0 = looking at the camera; positive =
+gaze counter-clockwise of it, seen from above); yaw/pitch/roll follow head-pose benchmarks (yaw + =
+face turned toward the image's left, pitch + = head up, roll + = clockwise in the image). Distances
+and theta depend on the camera: give --calibration, or --hfov (default 60 deg, a typical webcam,
+announced on stderr). With --gallery, identity is the matched name or unknown, and confidence (0..1)
+is the confidence of that outcome: of the name when matched, that the face is nobody in the gallery
+when unknown. Unreadable files are reported one line each and skipped; the exit status is then 1.
+"""
+"""``gazesel faces --help``: what the command does."""
+
+
 def register(sub: Any) -> None:
-    p = sub.add_parser(
-        "faces",
-        help="find faces in images: box, identity, head pose (yaw/pitch/roll), theta and distance",
-        description=(
-            "For each image, detect the faces (dlib), locate their landmarks, estimate each head's "
-            "pose against a 3-D head model and, with --gallery, who each face is. theta is the "
-            "angle between the head's forward axis and the face-to-camera direction in the ground "
-            "plane (0 = looking at the camera; positive = gaze counter-clockwise of it, seen from "
-            "above); yaw/pitch/roll follow head-pose benchmarks (yaw + = face turned toward the "
-            "image's left, pitch + = head up, roll + = clockwise in the image). Distances and theta "
-            "depend on the camera: give --calibration, or --hfov (default 60 deg, a typical webcam, "
-            "announced on stderr). With --gallery, identity is the matched name or unknown, and "
-            "confidence (0..1) is the confidence of that outcome: of the name when matched, that the "
-            "face is nobody in the gallery when unknown. Unreadable files are reported one line each "
-            "and skipped; the exit status is then 1."
-        ),
-    )
+    p = add_command(sub, "faces", SUMMARY, DESCRIPTION)
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (anything OpenCV reads)")
     p.add_argument("--gallery", metavar="G", help="identity gallery (from `gazesel enroll`) to name the faces")
     cam = p.add_mutually_exclusive_group()

@@ -10,26 +10,27 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from ._common import CommandError
+from ._common import CommandError, add_command
+
+SUMMARY = "track faces in a video or camera with stable identities and gaze angles"
+"""``gazesel --help``: the command in one line."""
+
+DESCRIPTION = """\
+Run one robot's perception (paper section III-A/B) on a video file or a camera: faces are detected,
+tracked, identified against the gallery G (optional) and their gaze angle theta estimated. --json
+prints one JSON line per frame: {"frame": I, "faces": [{"track": ID, "identity": NAME_OR_NULL,
+"confirmed": BOOL, "box": [x0, y0, x1, y1], "theta_deg": T}]}. --out writes a video with boxes,
+names and track ids drawn. A video file that stops decoding well before the frame count its
+container claims (damaged or cut short) is processed up to there and the command exits 1, saying how
+many frames were read of how many claimed.
+"""
+"""``gazesel track --help``: what the command does."""
 
 
 def register(sub: Any) -> None:
     from .method_options import add_method_arguments, add_perception_arguments
 
-    p = sub.add_parser(
-        "track",
-        help="track faces in a video or camera with stable identities and gaze angles",
-        description=(
-            "Run one robot's perception (paper section III-A/B) on a video file or a camera: "
-            "faces are detected, tracked, identified against the gallery G (optional) and their "
-            "gaze angle theta estimated. --json prints one JSON line per frame: "
-            '{"frame": I, "faces": [{"track": ID, "identity": NAME_OR_NULL, "confirmed": BOOL, '
-            '"box": [x0, y0, x1, y1], "theta_deg": T}]}. --out writes a video with boxes, names '
-            "and track ids drawn. A video file that stops decoding well before the frame count its "
-            "container claims (damaged or cut short) is processed up to there and the command exits 1, "
-            "saying how many frames were read of how many claimed."
-        ),
-    )
+    p = add_command(sub, "track", SUMMARY, DESCRIPTION)
     p.add_argument("source", metavar="VIDEO_OR_CAMERA_INDEX", nargs="?",
                    help="a video file, or a camera index such as 0 (required)")
     p.add_argument("--gallery", metavar="G", help="identity gallery file (.npz, from `gazesel enroll`)")

@@ -58,10 +58,12 @@ class JsonReport:
 
     @classmethod
     def from_frame(cls, frame: Any, robot: str) -> JsonReport:
-        """One perception frame's scores (a :class:`gazesel.vision.pipeline.PerceptionFrame`, or any
-        value with ``robots``, ``identities`` and ``scores``) as ``robot``'s report."""
-        if frame.scores is None:
-            raise ValueError("from_frame: no robot pose was given for this frame, so there are no scores")
+        """One frame's report as ``robot``'s report file: ``frame`` is what a robot's reporter made of
+        it (a :class:`gazesel.robot.ReportFrame`, ``RobotStep.report``, or any value with ``robots``,
+        ``identities`` and ``scores``)."""
+        if getattr(frame, "scores", None) is None:
+            raise ValueError("from_frame: expected a report frame with scores (gazesel.robot.ReportFrame), "
+                             f"got {type(frame).__name__}")
         return cls(robot, tuple(str(r) for r in frame.robots), tuple(str(i) for i in frame.identities),
                    np.array(frame.scores, dtype=np.float64))
 
