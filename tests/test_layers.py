@@ -116,3 +116,38 @@ def test_no_import_cycle_between_modules():
         if m not in state and m not in packages:
             visit(m, [m])
     assert not cycles, cycles
+
+
+MAX_FUNCTION_LINES = 120
+
+
+def _functions(path: Path) -> list[tuple[str, int]]:
+    """``(qualified name, lines)`` of every function and method in ``path``."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            out.append((node.name, (node.end_lineno or node.lineno) - node.lineno + 1))
+    return out
+
+
+def test_no_function_is_longer_than_120_lines():
+    """Long functions hide several steps in one; each step belongs in a function of its own."""
+    long = [(str(p.relative_to(PACKAGE)), name, n) for p in PACKAGE.rglob("*.py") for name, n in _functions(p)
+            if n > MAX_FUNCTION_LINES]
+    assert not long, long
+
+
+def test_the_length_check_can_fail(tmp_path):
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
+    f = tmp_path / "long.py"
+    f.write_text(f"def f():\n{body}\n")
+    assert _functions(f) == [("f", MAX_FUNCTION_LINES + 1)]
+
+
+def test_the_command_line_builds_no_robot_loop_by_hand():
+    """``gazesel robot`` composes its robot as everyone does (``Method.build_robot_loop``)."""
+    calls = [(str(p.relative_to(PACKAGE)), node.lineno) for p in (PACKAGE / "cli").rglob("*.py")
+             for node in ast.walk(ast.parse(p.read_text()))
+             if isinstance(node, ast.Call)
+             and getattr(node.func, "id", getattr(node.func, "attr", None)) == "RobotLoop"]
+    assert not calls, calls
