@@ -11,6 +11,17 @@ Topic names are ROS 2 names (``/cmd_vel``); they go on the wire as ``rt/cmd_vel`
 ROS 2 type names and QoS of :mod:`gazesel.ros2.qos`. A subscription hands every valid sample
 to its callback (on a Cyclone DDS thread); a sample that does not decode is counted in
 ``rejected`` and never delivered.
+
+Every participant is also a set of ROS 2 nodes, as the ``rmw`` layers make them
+(:mod:`gazesel.ros2.graph`): its user data is ``enclave=/;``, it publishes one
+``rmw_dds_common/msg/ParticipantEntitiesInfo`` on ``ros_discovery_info`` (reliable,
+transient-local, keep-last 1) listing its nodes with the GIDs (DDS GUIDs) of each node's
+readers and writers, and it publishes it again whenever a node or an endpoint comes or goes.
+:meth:`Ros2Participant.node` makes a node (:class:`Ros2Node`) whose ``publisher()`` and
+``subscribe()`` endpoints belong to it; the participant's own ``publisher()`` and
+``subscribe()`` belong to its default node (``node_name`` in ``node_namespace``, made at the
+first use). Closing the participant deletes its DDS participant, which unregisters and
+disposes its ``ros_discovery_info`` sample, so its nodes leave the graph.
 """
 
 from __future__ import annotations
@@ -21,11 +32,14 @@ import threading
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from .names import dds_topic
+from .names import check_namespace, check_node_name, dds_topic, node_fqn
 from .qos import DEFAULT, QosProfile
 
-__all__ = ["Ros2Participant", "Ros2Publisher", "Ros2Subscription", "domain_id", "loopback_config",
-           "require_cyclonedds", "MAX_DOMAIN_ID"]
+__all__ = ["Ros2Participant", "Ros2Node", "Ros2Publisher", "Ros2Subscription", "domain_id", "loopback_config",
+           "require_cyclonedds", "MAX_DOMAIN_ID", "DEFAULT_NODE_NAME"]
+
+DEFAULT_NODE_NAME = "gazesel"
+"""The name of a participant's default node (in ``/``) unless ``node_name`` says otherwise."""
 
 MAX_DOMAIN_ID = 232
 """The largest domain id Cyclone DDS can map to UDP ports (ROS 2 recommends 0-101)."""
@@ -87,6 +101,10 @@ class Ros2Publisher:
         self.topic = topic
         self.msg_type = msg_type
         self.qos = qos
+        self.gid: bytes = b""
+        """The writer's GID (its 16-byte DDS GUID), as ``ros_discovery_info`` lists it."""
+        self.node: str = ""
+        """The fully qualified name of the node this publisher belongs to."""
 
     def publish(self, msg: Any) -> None:
         """Write one message (of this publisher's type); raises ``ConnectionError`` once closed."""
@@ -134,7 +152,12 @@ class Ros2Subscription:
         self._callback = callback
         self._on_error = on_error
         self._reader: Any = None
+        self._owner: Any = None
         self._lock = threading.Lock()
+        self.gid: bytes = b""
+        """The reader's GID (its 16-byte DDS GUID), as ``ros_discovery_info`` lists it."""
+        self.node: str = ""
+        """The fully qualified name of the node this subscription belongs to."""
         self.received = 0
         self.rejected = 0
         self.last_error: str | None = None
@@ -176,43 +199,140 @@ class Ros2Subscription:
         r = self._reader
         return 0 if r is None else len(r.get_matched_publications())
 
+    def close(self) -> None:
+        """Delete this subscription's DDS reader now (no callback after it returns); idempotent."""
+        owner, self._owner = self._owner, None
+        if owner is not None and self._reader is not None:
+            owner._remove_subscription(self)
+        self._reader = None
+
     def _close(self) -> None:
         self._reader = None
 
 
-class Ros2Participant:
-    """One DDS domain participant speaking ROS 2 (see the module docstring)."""
+class Ros2Node:
+    """A ROS 2 node of a :class:`Ros2Participant` (made by :meth:`Ros2Participant.node`).
 
-    def __init__(self, domain: Any = None) -> None:
+    Its :meth:`publisher` and :meth:`subscribe` endpoints belong to it in the ROS 2 graph
+    (``ros_discovery_info``); :meth:`close` deletes them and takes the node out of the graph.
+    """
+
+    def __init__(self, participant: Ros2Participant, name: str, namespace: str) -> None:
+        self.participant = participant
+        self.name = name
+        self.namespace = namespace
+        self.fqn = node_fqn(namespace, name)
+        self._open = True
+
+    @property
+    def is_open(self) -> bool:
+        """True until :meth:`close` (or the participant's close)."""
+        return self._open and self.participant.is_open
+
+    def publisher(self, topic: str, msg_type: type, qos: QosProfile = DEFAULT) -> Ros2Publisher:
+        """A publisher of *msg_type* on the ROS 2 *topic* with *qos*, belonging to this node."""
+        return self.participant._publisher(self, topic, msg_type, qos)
+
+    def subscribe(self, topic: str, msg_type: type, callback: Callable[[Any], None],
+                  qos: QosProfile = DEFAULT, on_error: Callable[[str], None] | None = None) -> Ros2Subscription:
+        """As :meth:`Ros2Participant.subscribe`, the subscription belonging to this node."""
+        return self.participant._subscribe(self, topic, msg_type, callback, qos, on_error)
+
+    def close(self) -> None:
+        """Delete this node's publishers and subscriptions and take it out of the graph; idempotent."""
+        if self._open:
+            self._open = False
+            self.participant._remove_node(self)
+
+    def __repr__(self) -> str:
+        return f"Ros2Node({self.fqn!r}, {'open' if self.is_open else 'closed'})"
+
+
+class Ros2Participant:
+    """One DDS domain participant speaking ROS 2 (see the module docstring).
+
+    ``node_name`` in ``node_namespace`` names the default node, to which the participant's
+    own :meth:`publisher` and :meth:`subscribe` endpoints belong; ``enclave`` is the
+    security enclave written in the participant's user data (``/``, as ROS 2 without SROS 2).
+    """
+
+    def __init__(self, domain: Any = None, *, node_name: str = DEFAULT_NODE_NAME, node_namespace: str = "/",
+                 enclave: str = "/") -> None:
+        from .graph import participant_user_data
+
         self.domain = domain_id(domain)
+        self.node_name = check_node_name(node_name, "node_name")
+        self.node_namespace = check_namespace(node_namespace, "node_namespace")
+        self.enclave = enclave
+        self._user_data = participant_user_data(enclave)
         self._dp: Any = None
         self._topics: dict[str, Any] = {}
         self._publishers: list[Ros2Publisher] = []
         self._subscriptions: list[Ros2Subscription] = []
+        self._nodes: dict[str, Ros2Node] = {}
+        self._default_node: Ros2Node | None = None
+        self._graph: Any = None
+        self._info_writer: Any = None
+        self._info_topic: Any = None
+        self._lock = threading.RLock()  # the entities and the graph
         self._keep: list[Any] = []
+        self.graph_updates = 0
+        """How many ``ros_discovery_info`` samples this participant wrote."""
 
     @property
     def is_open(self) -> bool:
         """True between :meth:`open` and :meth:`close`."""
         return self._dp is not None
 
-    def open(self) -> None:
-        """Create the DDS participant; idempotent. Raises ``ConnectionError`` when Cyclone DDS refuses."""
-        if self._dp is not None:
-            return
-        require_cyclonedds()
-        from cyclonedds.core import DDSException
-        from cyclonedds.domain import DomainParticipant
+    @property
+    def gid(self) -> bytes:
+        """The participant's GID (its 16-byte DDS GUID); ``b""`` when closed."""
+        g = self._graph
+        return b"" if g is None else bytes(g.gid)
 
-        try:
-            self._dp = DomainParticipant(self.domain)
-        except DDSException as exc:
-            raise ConnectionError(f"DDS participant on domain {self.domain}: {exc} (check CYCLONEDDS_URI)") from None
+    def open(self) -> None:
+        """Create the DDS participant and its ``ros_discovery_info`` writer; idempotent.
+
+        Raises ``ConnectionError`` when Cyclone DDS refuses."""
+        with self._lock:
+            if self._dp is not None:
+                return
+            require_cyclonedds()
+            from cyclonedds.core import DDSException, Policy, Qos
+            from cyclonedds.domain import DomainParticipant
+            from cyclonedds.pub import DataWriter
+            from cyclonedds.topic import Topic
+
+            from .graph import DISCOVERY_QOS, DISCOVERY_TOPIC, NodeGraph, ParticipantEntitiesInfo, gid_bytes
+
+            try:
+                dp = DomainParticipant(self.domain, qos=Qos(Policy.Userdata(self._user_data)))
+            except DDSException as exc:
+                raise ConnectionError(f"DDS participant on domain {self.domain}: {exc} "
+                                      "(check CYCLONEDDS_URI)") from None
+            try:
+                graph = NodeGraph(gid_bytes(dp.guid))
+                self._info_topic = Topic(dp, DISCOVERY_TOPIC, ParticipantEntitiesInfo, qos=DISCOVERY_QOS.to_dds())
+                self._info_writer = DataWriter(dp, self._info_topic,
+                                               qos=_endpoint_qos(DISCOVERY_QOS, ParticipantEntitiesInfo))
+            except Exception:
+                self._info_writer = self._info_topic = None
+                with contextlib.suppress(Exception):
+                    dp.__del__()
+                raise
+            self._dp, self._graph = dp, graph
+            self._publish_graph()
 
     def _require(self) -> Any:
         if self._dp is None:
             raise ConnectionError("Ros2Participant: not open; call open() first")
         return self._dp
+
+    def _publish_graph(self) -> None:
+        w, g = self._info_writer, self._graph
+        if w is not None and g is not None:
+            w.write(g.message())
+            self.graph_updates += 1
 
     def _topic(self, topic: str, msg_type: type, qos: QosProfile) -> Any:
         from cyclonedds.topic import Topic
@@ -225,65 +345,163 @@ class Ros2Participant:
             raise ValueError(f"topic {topic}: already used with {t.data_type.__name__}, not {msg_type.__name__}")
         return t
 
+    # -- nodes --------------------------------------------------------------------------------
+    def node(self, name: str, namespace: str = "/") -> Ros2Node:
+        """A new ROS 2 node *name* in *namespace* on this (open) participant, announced at once.
+
+        ``ValueError`` for a bad name or one this participant holds already."""
+        with self._lock:
+            self._require()
+            fqn = self._graph.add_node(name, namespace)
+            node = self._nodes[fqn] = Ros2Node(self, name, check_namespace(namespace, "namespace"))
+            self._publish_graph()
+            return node
+
+    def nodes(self) -> list[Ros2Node]:
+        """The open nodes of this participant, in the order they were made."""
+        with self._lock:
+            return list(self._nodes.values())
+
+    @property
+    def default_node(self) -> Ros2Node:
+        """The default node (``node_name`` in ``node_namespace``), made at the first use."""
+        with self._lock:
+            n = self._default_node
+            if n is None or not n.is_open:
+                n = self._default_node = self.node(self.node_name, self.node_namespace)
+            return n
+
+    def _remove_node(self, node: Ros2Node) -> None:
+        with self._lock:
+            if self._nodes.get(node.fqn) is not node:
+                return
+            for p in [p for p in self._publishers if p.node == node.fqn]:
+                p.close()
+            for s in [s for s in self._subscriptions if s.node == node.fqn]:
+                s.close()
+            del self._nodes[node.fqn]
+            if self._graph is not None:
+                self._graph.remove_node(node.fqn)
+                self._publish_graph()
+
+    # -- endpoints ----------------------------------------------------------------------------
     def publisher(self, topic: str, msg_type: type, qos: QosProfile = DEFAULT) -> Ros2Publisher:
-        """A publisher of *msg_type* on the ROS 2 *topic* with *qos*."""
+        """A publisher of *msg_type* on the ROS 2 *topic* with *qos*, belonging to the default node."""
+        return self._publisher(self.default_node, topic, msg_type, qos)
+
+    def _publisher(self, node: Ros2Node, topic: str, msg_type: type, qos: QosProfile) -> Ros2Publisher:
         from cyclonedds.pub import DataWriter
 
-        t = self._topic(topic, msg_type, qos)
-        pub = Ros2Publisher(DataWriter(self._require(), t, qos=qos.to_dds()), topic, msg_type, qos)
-        pub._owner = self
-        self._publishers.append(pub)
-        return pub
+        from .graph import gid_bytes
 
-    def _remove_publisher(self, pub: Ros2Publisher) -> None:
-        if pub in self._publishers:
-            self._publishers.remove(pub)
-        writer = pub._writer
-        with contextlib.suppress(Exception):
-            writer.__del__()  # dds_delete of the writer, now
-        name = dds_topic(pub.topic)
-        if not any(p.topic == pub.topic for p in self._publishers) and \
-                not any(s.topic == pub.topic for s in self._subscriptions):
-            t = self._topics.pop(name, None)
+        with self._lock:
+            self._check_node(node)
+            t = self._topic(topic, msg_type, qos)
+            writer = DataWriter(self._require(), t, qos=_endpoint_qos(qos, msg_type))
+            pub = Ros2Publisher(writer, topic, msg_type, qos)
+            pub._owner = self
+            pub.gid = gid_bytes(writer.guid)
+            pub.node = node.fqn
+            self._publishers.append(pub)
+            self._graph.add_writer(node.fqn, pub.gid)
+            self._publish_graph()
+            return pub
+
+    def _check_node(self, node: Ros2Node) -> None:
+        self._require()
+        if self._nodes.get(node.fqn) is not node:
+            raise ConnectionError(f"node {node.fqn}: closed")
+
+    def _drop_topic(self, topic: str) -> None:
+        if not any(p.topic == topic for p in self._publishers) and \
+                not any(s.topic == topic for s in self._subscriptions):
+            t = self._topics.pop(dds_topic(topic), None)
             if t is not None:
                 with contextlib.suppress(Exception):
                     t.__del__()
+
+    def _remove_publisher(self, pub: Ros2Publisher) -> None:
+        with self._lock:
+            if pub in self._publishers:
+                self._publishers.remove(pub)
+            writer = pub._writer
+            with contextlib.suppress(Exception):
+                writer.__del__()  # dds_delete of the writer, now
+            self._drop_topic(pub.topic)
+            if self._graph is not None and self._graph.remove_endpoint(pub.gid):
+                self._publish_graph()
 
     def subscribe(self, topic: str, msg_type: type, callback: Callable[[Any], None],
                   qos: QosProfile = DEFAULT, on_error: Callable[[str], None] | None = None) -> Ros2Subscription:
         """Call ``callback(msg)`` for every *msg_type* received on *topic* (from a DDS thread).
 
-        A sample that does not decode, or whose callback raises, is counted in ``rejected``
-        and reported to ``on_error(message)`` if given.
+        The subscription belongs to the default node. A sample that does not decode, or
+        whose callback raises, is counted in ``rejected`` and reported to
+        ``on_error(message)`` if given.
         """
+        return self._subscribe(self.default_node, topic, msg_type, callback, qos, on_error)
+
+    def _subscribe(self, node: Ros2Node, topic: str, msg_type: type, callback: Callable[[Any], None],
+                   qos: QosProfile, on_error: Callable[[str], None] | None) -> Ros2Subscription:
         from cyclonedds.core import Listener
         from cyclonedds.sub import DataReader
 
-        t = self._topic(topic, msg_type, qos)
-        sub = Ros2Subscription(topic, msg_type, qos, callback, on_error)
-        listener = Listener(on_data_available=sub._on_data)
-        sub._reader = DataReader(self._require(), t, qos=qos.to_dds(), listener=listener)
-        self._keep.append(listener)
-        self._subscriptions.append(sub)
+        from .graph import gid_bytes
+
+        with self._lock:
+            self._check_node(node)
+            t = self._topic(topic, msg_type, qos)
+            sub = Ros2Subscription(topic, msg_type, qos, callback, on_error)
+            listener = Listener(on_data_available=sub._on_data)
+            sub._reader = DataReader(self._require(), t, qos=_endpoint_qos(qos, msg_type), listener=listener)
+            sub._owner = self
+            sub.gid = gid_bytes(sub._reader.guid)
+            sub.node = node.fqn
+            self._keep.append(listener)
+            self._subscriptions.append(sub)
+            self._graph.add_reader(node.fqn, sub.gid)
+            self._publish_graph()
         sub._on_data(sub._reader)  # anything that arrived (transient-local) before the listener
         return sub
 
+    def _remove_subscription(self, sub: Ros2Subscription) -> None:
+        with self._lock:
+            if sub in self._subscriptions:
+                self._subscriptions.remove(sub)
+            reader = sub._reader
+            with contextlib.suppress(Exception):
+                reader.__del__()  # dds_delete of the reader, now (it waits for a running callback)
+            self._drop_topic(sub.topic)
+            if self._graph is not None and self._graph.remove_endpoint(sub.gid):
+                self._publish_graph()
+
     def close(self) -> None:
-        """Delete the participant and everything made from it; idempotent."""
-        dp = self._dp
-        if dp is None:
-            return
-        for p in self._publishers:
-            p._close()
-        for s in self._subscriptions:
-            s._close()
-        self._publishers.clear()
-        self._subscriptions.clear()
-        self._topics.clear()
-        self._keep.clear()
-        self._dp = None
-        with contextlib.suppress(Exception):
-            dp.__del__()  # deletes the participant and its readers, writers and topics now
+        """Take the nodes out of the graph and delete the participant and everything made from it
+        (its ``ros_discovery_info`` sample is unregistered and disposed); idempotent."""
+        with self._lock:
+            dp = self._dp
+            if dp is None:
+                return
+            for fqn in list(self._nodes):
+                self._graph.remove_node(fqn)
+            if self._nodes:
+                with contextlib.suppress(Exception):  # the last word before the participant goes
+                    self._publish_graph()
+            for n in self._nodes.values():
+                n._open = False
+            for p in self._publishers:
+                p._close()
+            for s in self._subscriptions:
+                s._close()
+            self._publishers.clear()
+            self._subscriptions.clear()
+            self._nodes.clear()
+            self._default_node = None
+            self._topics.clear()
+            self._keep.clear()
+            self._dp = self._graph = self._info_writer = self._info_topic = None
+            with contextlib.suppress(Exception):
+                dp.__del__()  # deletes the participant and its readers, writers and topics now
 
     def __enter__(self) -> Ros2Participant:
         self.open()
@@ -291,3 +509,18 @@ class Ros2Participant:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+def _endpoint_qos(qos: QosProfile, msg_type: type) -> Any:
+    """The DDS QoS of a reader or writer: *qos*, with the endpoint's user data as rmw writes it."""
+    data = _endpoint_user_data(msg_type)
+    if data is None:
+        return qos.to_dds()
+    from cyclonedds.core import Policy, Qos
+
+    return Qos(Policy.Userdata(data), base=qos.to_dds())
+
+
+def _endpoint_user_data(msg_type: type) -> bytes | None:
+    """The user data of an endpoint of *msg_type* (none yet: the type hash is not computed)."""
+    return None

@@ -36,6 +36,9 @@ __all__ = [
     "check_topic",
     "join_topic",
     "check_namespace",
+    "check_node_name",
+    "node_fqn",
+    "MAX_NODE_NAME",
     "ros_id",
     "from_ros_id",
 ]
@@ -67,6 +70,27 @@ def check_namespace(ns: Any, name: str = "namespace") -> str:
     if ns == "/":
         return "/"
     return check_topic(ns, name)
+
+
+MAX_NODE_NAME = 255
+"""The longest node name ROS 2 accepts (``rmw_validate_node_name``)."""
+_NODE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def check_node_name(name: Any, what: str = "node name") -> str:
+    """A ROS 2 node name: one token ``[A-Za-z_][A-Za-z0-9_]*`` (no leading digit, no ``/``),
+    without ``__`` and at most 255 characters; raises ``ValueError`` naming *what*."""
+    if not isinstance(name, str) or not _NODE.match(name) or "__" in name or len(name) > MAX_NODE_NAME:
+        raise ValueError(f"{what}: expected a ROS 2 node name (letters, digits and single '_', not starting "
+                         f"with a digit, at most {MAX_NODE_NAME} characters), got {name!r}"[:200])
+    return name
+
+
+def node_fqn(namespace: str, name: str) -> str:
+    """The fully qualified name of a node: ``node_fqn("/robot_0", "gazesel_robot")`` ->
+    ``/robot_0/gazesel_robot``, ``node_fqn("/", "gazesel_server")`` -> ``/gazesel_server`` (checked)."""
+    ns = check_namespace(namespace)
+    return ("" if ns == "/" else ns) + "/" + check_node_name(name)
 
 
 def join_topic(namespace: str, *tokens: str) -> str:
