@@ -21,7 +21,9 @@ readers and writers, and it publishes it again whenever a node or an endpoint co
 ``subscribe()`` endpoints belong to it; the participant's own ``publisher()`` and
 ``subscribe()`` belong to its default node (``node_name`` in ``node_namespace``, made at the
 first use). Closing the participant deletes its DDS participant, which unregisters and
-disposes its ``ros_discovery_info`` sample, so its nodes leave the graph.
+disposes its ``ros_discovery_info`` sample, so its nodes leave the graph. Every reader's and
+writer's user data is ``typehash=RIHS01_<sha256>;``, the type's REP-2011 hash
+(:func:`gazesel.ros2.typehash.type_hash`), as ROS 2 Iron and later write it.
 """
 
 from __future__ import annotations
@@ -512,15 +514,11 @@ class Ros2Participant:
 
 
 def _endpoint_qos(qos: QosProfile, msg_type: type) -> Any:
-    """The DDS QoS of a reader or writer: *qos*, with the endpoint's user data as rmw writes it."""
-    data = _endpoint_user_data(msg_type)
-    if data is None:
-        return qos.to_dds()
+    """The DDS QoS of a reader or writer: *qos*, with the user data ``typehash=<type_hash(msg_type)>;``
+    as the rmw layers write it (a type with no ROS 2 type description raises ``TypeError``)."""
     from cyclonedds.core import Policy, Qos
 
-    return Qos(Policy.Userdata(data), base=qos.to_dds())
+    from .graph import endpoint_user_data
+    from .typehash import type_hash
 
-
-def _endpoint_user_data(msg_type: type) -> bytes | None:
-    """The user data of an endpoint of *msg_type* (none yet: the type hash is not computed)."""
-    return None
+    return Qos(Policy.Userdata(endpoint_user_data(type_hash(msg_type))), base=qos.to_dds())
