@@ -1,0 +1,279 @@
+"""gazesel against real ROS 2: rclpy from the Jazzy wheels on PyPI (Fast DDS), on loopback.
+
+The ROS side runs in its own interpreter (``GAZESEL_ROS_PYTHON``, default ``.venv-ros/bin/python``
+in the repo; ``.ci/run`` builds it) as ``tests/rclpy_peer.py``, one process per test, driven by
+JSON lines. Without that interpreter (or without rclpy in it) every test here is skipped with
+the reason; ``.ci/run`` builds it and fails loudly when it cannot.
+
+Discovery without multicast: gazesel's Cyclone DDS runs on ``lo`` with multicast off and
+``localhost`` as its peer (:data:`ros2_helpers.LOOPBACK_URI`), so it sends its participant
+announcements to the unicast discovery ports of participant indices 0-40 on 127.0.0.1, which
+is where Fast DDS listens (both use port 7400 + 250 domain + 10 + 2 index). rclpy runs with
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (Fast DDS on loopback, announcing to localhost),
+and a Fast DDS profile (:data:`FASTDDS_PROFILE`) that turns off type propagation: Fast DDS 3
+(Kilted) sends XTypes type objects that Cyclone DDS refuses ("invalid type object"), after
+which the endpoints of that type never match; Fast DDS 2 (Jazzy) ignores the property.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import queue
+import subprocess
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from ros2_helpers import REPO, dds_env, fresh_domain
+
+pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
+
+pytestmark = [pytest.mark.network, pytest.mark.ros2_real]
+
+PEER = REPO / "tests" / "rclpy_peer.py"
+ROS_PYTHON = Path(os.environ.get("GAZESEL_ROS_PYTHON", str(REPO / ".venv-ros" / "bin" / "python")))
+
+FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
+<dds xmlns="http://www.eprosima.com">
+  <profiles>
+    <participant profile_name="gazesel_tests" is_default_profile="true">
+      <rtps>
+        <propertiesPolicy><properties>
+          <property><name>fastdds.type_propagation</name><value>disabled</value></property>
+        </properties></propertiesPolicy>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+"""The rclpy side's Fast DDS profile (see the module docstring)."""
+
+
+def _ros_python_problem() -> str | None:
+    if not ROS_PYTHON.exists():
+        return f"no ROS 2 python at {ROS_PYTHON} (set GAZESEL_ROS_PYTHON; .ci/run builds .venv-ros)"
+    try:
+        out = subprocess.run([str(ROS_PYTHON), "-c", "import rclpy"], capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"{ROS_PYTHON}: {exc}"
+    if out.returncode != 0:
+        return f"{ROS_PYTHON} cannot import rclpy: {out.stderr.strip()[-300:]}"
+    return None
+
+
+_PROBLEM = _ros_python_problem()
+if _PROBLEM is not None:
+    pytest.skip(_PROBLEM, allow_module_level=True)
+
+from gazesel.hw import Ros2Base  # noqa: E402 - after the skips
+from gazesel.ros2 import msgs  # noqa: E402
+
+
+class RclpyPeer:
+    """``tests/rclpy_peer.py`` under the ROS python: requests in, JSON lines out (all waits bounded)."""
+
+    def __init__(self, tmp: Path, domain: int, node: str = "rclpy_peer", timeout: float = 30.0) -> None:
+        profile = tmp / "fastdds.xml"
+        profile.write_text(FASTDDS_PROFILE)
+        env = dds_env(domain)
+        env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", RMW_IMPLEMENTATION="rmw_fastrtps_cpp")
+        for k in ("ROS_STATIC_PEERS", "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+            env.pop(k, None)
+        env["GAZESEL_FASTDDS_PROFILE"] = str(profile)
+        self.stderr_path = tmp / f"{node}.stderr"
+        self._stderr = self.stderr_path.open("w")
+        self.popen = subprocess.Popen([str(ROS_PYTHON), str(PEER), "--node", node, "--duration", "120"],
+                                      env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr,
+                                      text=True)
+        self.lines: list[dict[str, Any]] = []
+        self._replies: queue.Queue[dict[str, Any]] = queue.Queue()
+        self._cond = threading.Condition()
+        self._ids = 0
+        threading.Thread(target=self._read, daemon=True).start()
+        try:
+            self.ready = self.wait_line(lambda r: "ready" in r, timeout)
+        except AssertionError:
+            self.stop()
+            raise RuntimeError(f"rclpy peer did not start within {timeout} s: {self.stderr()}") from None
+
+    def _read(self) -> None:
+        assert self.popen.stdout is not None
+        for line in self.popen.stdout:
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue
+            if "id" in rec:
+                self._replies.put(rec)
+            with self._cond:
+                self.lines.append(rec)
+                self._cond.notify_all()
+
+    def stderr(self) -> str:
+        self._stderr.flush()
+        return self.stderr_path.read_text()[-2000:]
+
+    def request(self, op: str, timeout: float = 20.0, **fields: Any) -> dict[str, Any]:
+        self._ids += 1
+        assert self.popen.stdin is not None
+        self.popen.stdin.write(json.dumps({"op": op, "id": self._ids, **fields}) + "\n")
+        self.popen.stdin.flush()
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                rep = self._replies.get(timeout=max(0.01, deadline - time.monotonic()))
+            except queue.Empty:
+                raise AssertionError(f"rclpy peer: no answer to {op} in {timeout} s: {self.stderr()}") from None
+            if rep.get("id") == self._ids:
+                assert "error" not in rep, rep["error"]
+                return rep
+
+    def records(self, key: str) -> list[Any]:
+        with self._cond:
+            return [r[key] for r in self.lines if key in r]
+
+    def wait_line(self, pred: Any, timeout: float) -> dict[str, Any]:
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                for r in self.lines:
+                    if pred(r):
+                        return r
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"rclpy peer: no such line within {timeout} s")
+                self._cond.wait(min(left, 0.05))
+
+    def wait(self, key: str, pred: Any, timeout: float) -> list[Any]:
+        deadline = time.monotonic() + timeout
+        while True:
+            got = self.records(key)
+            if pred(got):
+                return got
+            if time.monotonic() > deadline:
+                raise AssertionError(f"rclpy peer: {key} records did not show it within {timeout} s: {got[-5:]}")
+            time.sleep(0.01)
+
+    def graph(self, *topics: str) -> dict[str, Any]:
+        return self.request("graph", topics=list(topics))
+
+    def own_hash(self, rostype: str) -> str:
+        h = self.request("own_hash", type=rostype)["type_hash"]
+        assert isinstance(h, str) and h.startswith("RIHS01_"), h
+        return h
+
+    def stop(self) -> int:
+        if self.popen.poll() is None:
+            try:
+                assert self.popen.stdin is not None
+                self.popen.stdin.write('{"op": "quit"}\n')
+                self.popen.stdin.flush()
+                self.popen.wait(10)
+            except (OSError, subprocess.TimeoutExpired):
+                self.popen.terminate()
+                try:
+                    self.popen.wait(5)
+                except subprocess.TimeoutExpired:
+                    self.popen.kill()
+                    self.popen.wait(5)
+        for s in (self.popen.stdin, self.popen.stdout):
+            if s is not None:
+                try:
+                    s.close()
+                except OSError:
+                    pass
+        self._stderr.close()
+        return self.popen.returncode
+
+
+@pytest.fixture
+def domain(monkeypatch):
+    d = fresh_domain()
+    for k, v in dds_env(d).items():
+        if k in ("CYCLONEDDS_URI", "ROS_DOMAIN_ID"):
+            monkeypatch.setenv(k, v)
+    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    return d
+
+
+@pytest.fixture
+def rclpy_peer(tmp_path, domain):
+    peers: list[RclpyPeer] = []
+
+    def start(node: str = "rclpy_peer") -> RclpyPeer:
+        p = RclpyPeer(tmp_path, domain, node)
+        peers.append(p)
+        return p
+
+    yield start
+    for p in peers:
+        assert p.stop() == 0, p.stderr()
+
+
+def _percentile(xs: list[float], q: float) -> float:
+    s = sorted(xs)
+    return s[min(len(s) - 1, max(0, math.ceil(q / 100 * len(s)) - 1))]
+
+
+def _yaw(qz: float, qw: float) -> float:
+    return math.atan2(2.0 * qw * qz, 1.0 - 2.0 * qz * qz)
+
+
+# ---------------------------------------------------------------------------------------------
+# Ros2Base drives a real rclpy base
+# ---------------------------------------------------------------------------------------------
+
+N_COMMANDS = 40
+
+
+def test_ros2base_drives_a_real_rclpy_base_in_order_on_time_and_reads_its_odom_exactly(rclpy_peer, capsys):
+    peer = rclpy_peer("rclpy_base")
+    half = 0.35  # yaw 0.7 rad
+    pose = [1.25, -2.5, 0.0, 0.0, 0.0, math.sin(half), math.cos(half)]
+    peer.request("base", pose=pose, rate=50)
+    sent: list[tuple[float, float, float]] = []
+    with Ros2Base(connect_timeout=10) as base:
+        deadline = time.monotonic() + 5
+        odom = None
+        while time.monotonic() < deadline:
+            try:
+                odom = base.odometry()
+                break
+            except Exception:
+                time.sleep(0.02)
+        assert odom is not None, "no /odom from the rclpy base within 5 s"
+        # exact: the doubles rclpy wrote, and the yaw of its quaternion
+        assert (odom.pose.x, odom.pose.y) == (1.25, -2.5)
+        assert odom.pose.yaw == pytest.approx(_yaw(pose[5], pose[6]), abs=1e-12)
+        assert base.odom_rejected == 0
+        for i in range(N_COMMANDS):
+            v, w = round(0.005 * (i + 1), 6), round(-0.01 * i, 6)
+            t = time.time()
+            base.drive(v, w)
+            sent.append((t, v, w))
+            time.sleep(0.05)
+        cmds = peer.wait("cmd", lambda c: len(c) >= N_COMMANDS, 5)
+        silent_from = time.time()
+        stops = peer.wait("cmd", lambda c: len(c) >= N_COMMANDS + 1, 3)
+        assert base.watchdog_stops == 1 and not base.moving
+    cmds = peer.records("cmd")
+    # N of N, in order, exact values, nothing else moving
+    assert [(c["v"], c["omega"]) for c in cmds[:N_COMMANDS]] == [(v, w) for _, v, w in sent]
+    assert all(c["others"] == [0.0, 0.0, 0.0, 0.0] for c in cmds)
+    lat = [c["t"] - s[0] for c, s in zip(cmds, sent)]
+    p50, p99 = _percentile(lat, 50) * 1e3, _percentile(lat, 99) * 1e3
+    watchdog = stops[N_COMMANDS]["t"] - cmds[N_COMMANDS - 1]["t"]
+    assert (stops[N_COMMANDS]["v"], stops[N_COMMANDS]["omega"]) == (0.0, 0.0)
+    with capsys.disabled():
+        print(f"\n/cmd_vel gazesel Ros2Base -> rclpy (Fast DDS), {N_COMMANDS} commands at 20 Hz on loopback:\n"
+              f"| arrived | p50 ms | p99 ms | max ms | watchdog stop after silence s |\n"
+              f"| {len(lat)}/{N_COMMANDS} | {p50:.2f} | {p99:.2f} | {max(lat) * 1e3:.2f} | {watchdog:.3f} |")
+    assert p99 <= 100.0, f"p99 {p99:.1f} ms (target 10 ms; asserted generously on a shared machine)"
+    assert 0.45 <= watchdog <= 1.0, watchdog
+    assert silent_from - cmds[N_COMMANDS - 1]["t"] < 0.5  # the silence had begun before the stop
+    assert (cmds[-1]["v"], cmds[-1]["omega"]) == (0.0, 0.0)  # and close() sent its own stop last
