@@ -250,10 +250,10 @@ def _build_builtin(args: argparse.Namespace, driver: str, cls: Any, name: str, w
     if driver == "sim":
         pose = parse_pose_deg(args.start_pose, "--start-pose")
         return cls(pose, name=name, watchdog_timeout=watchdog)
-    return _build_ros2_base(args, watchdog)
+    return _build_ros2_base(args, watchdog, name)
 
 
-def _build_ros2_base(args: argparse.Namespace, watchdog: float | None) -> Any:
+def _build_ros2_base(args: argparse.Namespace, watchdog: float | None, name: str = "robot") -> Any:
     from ..ros2.dds import domain_id, require_cyclonedds
 
     try:
@@ -276,7 +276,17 @@ def _build_ros2_base(args: argparse.Namespace, watchdog: float | None) -> Any:
     if timeout is None or not (math.isfinite(timeout) and timeout >= 0):
         raise ValueError(f"--connect-timeout: expected a number of seconds >= 0, got {timeout!r}")
     return Ros2Base(args.cmd_vel, args.odom, stamped=args.twist_stamped, watchdog_timeout=watchdog,
-                    connect_timeout=timeout, domain_id=args.ros_domain)
+                    connect_timeout=timeout, domain_id=args.ros_domain, node_namespace=_ros2_node_namespace(args, name))
+
+
+def _ros2_node_namespace(args: argparse.Namespace, name: str) -> str:
+    """The namespace of the base's ROS 2 node: ``--ros-namespace`` if given, else ``/<ros_id(robot id)>``."""
+    from ..ros2.names import check_namespace, ros_id
+
+    ns = getattr(args, "ros_namespace", None)
+    if ns is not None:
+        return check_namespace(ns, "--ros-namespace")
+    return "/" + ros_id(name, "--id")
 
 
 def build_pose_source(args: argparse.Namespace, robot: Any = None, *, name: str = "robot",

@@ -25,12 +25,18 @@ installation (the ``ros2`` extra: ``cyclonedds``; the wire layer is :mod:`gazese
   that do not decode, or hold non-finite numbers or a zero quaternion, are counted in
   ``odom_rejected`` (the last reason in ``odom_last_error``) and never used.
 
+* in the ROS 2 graph the ``/cmd_vel`` writer and the ``/odom`` reader belong to the node
+  ``node_name`` (:data:`BASE_NODE`, ``gazesel_base``) in ``node_namespace`` (``gazesel robot``
+  puts it in the robot's namespace: ``/robot_0/gazesel_base``), added at :meth:`~Ros2Base.connect`
+  and taken away at :meth:`~Ros2Base.close`.
+
 A ROS 2 base reports its hazards on its own topics (a Create 3 on ``/hazard_detection``);
 :meth:`~Ros2Base.read_sensors` reports none and the base's own safety stays in charge.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -50,7 +56,10 @@ from .pose import (
     bounded_pose,
 )
 
-__all__ = ["Ros2Base", "Ros2BaseError", "OdomPoseSource", "ROS2_BASE_LIMITS", "yaw_of_quaternion"]
+__all__ = ["Ros2Base", "Ros2BaseError", "OdomPoseSource", "ROS2_BASE_LIMITS", "BASE_NODE", "yaw_of_quaternion"]
+
+BASE_NODE = "gazesel_base"
+"""The ROS 2 node name of a :class:`Ros2Base` (its ``/cmd_vel`` writer and ``/odom`` reader)."""
 
 ROS2_BASE_LIMITS = Limits(max_v=0.3, max_omega=1.5)
 """Conservative limits for an unknown base (the approach's own defaults: 0.3 m/s, 1.5 rad/s);
@@ -87,7 +96,8 @@ class Ros2Base(Robot):
     ``domain_id`` overrides ``ROS_DOMAIN_ID``. ``frame_id`` is the ``TwistStamped`` header's
     frame. ``participant`` shares an open :class:`~gazesel.ros2.Ros2Participant` (not closed here).
     ``odom_limit`` (m) bounds ``|x|`` and ``|y|`` of an ``/odom`` sample: one beyond it is
-    rejected and counted in ``odom_rejected``, as a non-finite one is.
+    rejected and counted in ``odom_rejected``, as a non-finite one is. ``node_name`` in
+    ``node_namespace`` is the ROS 2 node that owns the two endpoints.
     """
 
     def __init__(
@@ -105,9 +115,11 @@ class Ros2Base(Robot):
         participant: Any = None,
         clock: Callable[[], float] = time.monotonic,
         odom_limit: float = MAX_POSE_COORDINATE,
+        node_name: str = BASE_NODE,
+        node_namespace: str = "/",
     ) -> None:
         from ..ros2.dds import domain_id as _domain
-        from ..ros2.names import check_topic
+        from ..ros2.names import check_namespace, check_node_name, check_topic
 
         super().__init__(limits, watchdog_timeout=watchdog_timeout)
         self.cmd_vel = check_topic(cmd_vel, "cmd_vel")
@@ -122,7 +134,10 @@ class Ros2Base(Robot):
         self.ack_timeout = check_number(ack_timeout, "ack_timeout", allow_zero=True, unit="seconds")
         self.domain_id = _domain(domain_id)
         self.odom_limit = check_number(odom_limit, "odom_limit", unit="metres")
+        self.node_name = check_node_name(node_name, "node_name")
+        self.node_namespace = check_namespace(node_namespace, "node_namespace")
         self._given = participant
+        self._node: Any = None
         self._clock = clock
         self._dp: Any = None
         self._pub: Any = None
@@ -150,27 +165,28 @@ class Ros2Base(Robot):
             dp = self._given
             if dp is None:
                 dp = dds.Ros2Participant(self.domain_id)
+            node = None
             try:
                 dp.open()
+                node = dp.node(self.node_name, self.node_namespace)
                 cmd_type = msgs.TwistStamped if self.stamped else msgs.Twist
-                pub = dp.publisher(self.cmd_vel, cmd_type)
+                pub = node.publisher(self.cmd_vel, cmd_type)
                 if self.odom is not None:
                     from ..ros2.qos import SENSOR_DATA
 
-                    self._sub = dp.subscribe(self.odom, msgs.Odometry, self._on_odom, qos=SENSOR_DATA,
-                                             on_error=self._odom_error)
+                    self._sub = node.subscribe(self.odom, msgs.Odometry, self._on_odom, qos=SENSOR_DATA,
+                                               on_error=self._odom_error)
             except Exception:
-                if self._given is None:
-                    dp.close()
+                self._sub = None
+                self._drop(dp, node)
                 raise
-            self._dp = dp
+            self._dp, self._node = dp, node
             deadline = time.monotonic() + self.connect_timeout
             while pub.matched() == 0 and time.monotonic() < deadline:
                 time.sleep(0.01)
             if pub.matched() == 0:
-                self._dp = self._sub = None
-                if self._given is None:
-                    dp.close()
+                self._dp = self._sub = self._node = None
+                self._drop(dp, node)
                 raise Ros2BaseError(
                     f"Ros2Base: no ROS 2 base subscribes to {self.cmd_vel} on domain {self.domain_id} within "
                     f"{self.connect_timeout:g} s (is the base running, on the same ROS_DOMAIN_ID and network "
@@ -179,11 +195,11 @@ class Ros2Base(Robot):
             self._pub = pub
 
     def close_link(self) -> None:
-        """Publish a stop, wait up to ``ack_timeout`` s for the base to acknowledge it, close DDS;
-        idempotent (:meth:`close` calls it after stopping the watchdog)."""
+        """Publish a stop, wait up to ``ack_timeout`` s for the base to acknowledge it, close the
+        node and DDS; idempotent (:meth:`close` calls it after stopping the watchdog)."""
         with self._lock:
-            pub, dp = self._pub, self._dp
-            self._pub = self._dp = self._sub = None
+            pub, dp, node = self._pub, self._dp, self._node
+            self._pub = self._dp = self._sub = self._node = None
             if pub is None:
                 return
             try:
@@ -191,8 +207,15 @@ class Ros2Base(Robot):
                 pub.wait_for_acks(self.ack_timeout)
             except Exception:
                 pass  # closing anyway: the base's own command time-out is the last line
-            if dp is not None and self._given is None:
-                dp.close()
+            self._drop(dp, node)
+
+    def _drop(self, dp: Any, node: Any) -> None:
+        """Close the node, and the participant unless it was given."""
+        if node is not None:
+            with contextlib.suppress(Exception):
+                node.close()
+        if dp is not None and self._given is None:
+            dp.close()
 
     # -- commands -------------------------------------------------------------------------
     def _message(self, v: float, omega: float) -> Any:

@@ -29,6 +29,10 @@ Geometry: a face's position is its ground-plane ``(dx, dy)`` in the robot frame 
 camera's height (the pipeline measures no height), and its heading the face's world yaw
 minus the robot's; both are expressed in the camera frame given by ``camera_pose`` ``(x, y,
 z, yaw)`` (m, m, m, rad) of the camera in the base frame (REP-103 body axes, not optical).
+
+In the ROS 2 graph every writer belongs to the node ``<ns>/gazesel_robot`` (:data:`ROBOT_NODE`;
+``node_name`` chooses another), which :meth:`Rep155Publisher.open` adds to the participant and
+:meth:`Rep155Publisher.close` takes away.
 """
 
 from __future__ import annotations
@@ -42,10 +46,13 @@ from typing import Any
 
 from .._validate import check_count
 from ..geometry import wrap_angle
-from .names import check_namespace, join_topic, ros_id
+from .names import check_namespace, check_node_name, join_topic, ros_id
 from .qos import DEFAULT, LATCHED, SENSOR_DATA
 
-__all__ = ["Rep155Publisher", "frame_prefix", "yaw_quaternion", "OPTICAL_FROM_BODY"]
+__all__ = ["Rep155Publisher", "frame_prefix", "yaw_quaternion", "OPTICAL_FROM_BODY", "ROBOT_NODE"]
+
+ROBOT_NODE = "gazesel_robot"
+"""The ROS 2 node name of a robot's REP-155 publisher, in the robot's namespace (``/robot_0/gazesel_robot``)."""
 
 OPTICAL_FROM_BODY = (-0.5, 0.5, -0.5, 0.5)
 """The rotation ``(x, y, z, w)`` from a body frame (x forward, z up) to its optical frame
@@ -80,15 +87,17 @@ def _stamp(msgs: Any, now: float) -> Any:
 class Rep155Publisher:
     """Publishes one robot's REP-155 topics and frames (see the module docstring).
 
-    ``participant`` is an open :class:`~gazesel.ros2.Ros2Participant` (not closed here);
-    ``robot`` the gazesel robot id; ``image_size`` ``(width, height)`` pixels.
+    ``participant`` is an open :class:`~gazesel.ros2.Ros2Participant` (not closed here), on
+    which :meth:`open` makes the node ``node_name`` in the namespace; ``robot`` the gazesel
+    robot id; ``image_size`` ``(width, height)`` pixels.
     """
 
     def __init__(self, participant: Any, robot: str, image_size: tuple[int, int], *, namespace: str | None = None,
                  camera_frame: str = "camera", base_frame: str = "base_link",
                  camera_pose: Sequence[float] = (0.0, 0.0, 0.0, 0.0), session: str | None = None,
-                 clock: Any = time.time) -> None:
+                 clock: Any = time.time, node_name: str = ROBOT_NODE) -> None:
         self.robot = robot
+        self.node_name = check_node_name(node_name, "node_name")
         self.namespace = check_namespace("/" + ros_id(robot, "robot") if namespace is None else namespace, "namespace")
         self.prefix = frame_prefix(self.namespace)
         if not isinstance(image_size, (tuple, list)) or len(image_size) != 2:
@@ -109,7 +118,8 @@ class Rep155Publisher:
             raise ValueError(f"session: expected 4 lower-case hex digits, got {session!r}")
         self.session = session
         self._clock = clock
-        self._dp = participant
+        self._participant = participant
+        self._dp: Any = None  # the node, between open() and close()
         self._pubs: dict[str, Any] = {}
         self._roi: dict[str, Any] = {}
         self._face_of: dict[str, str] = {}  # person id -> current face id ("" once gone)
@@ -139,9 +149,11 @@ class Rep155Publisher:
         self.published += 1
 
     def open(self) -> None:
-        """Declare the fixed topics and publish base -> camera on ``/tf_static``."""
+        """Add the node, declare the fixed topics and publish base -> camera on ``/tf_static``."""
         from . import msgs
 
+        if self._dp is None:
+            self._dp = self._participant.node(self.node_name, self.namespace)
         self._pub("faces", self.topic("humans", "faces", "tracked"), msgs.IdsList)
         self._pub("persons", self.topic("humans", "persons", "tracked"), msgs.IdsList)
         self._pub("matches", self.topic("humans", "candidate_matches"), msgs.IdsMatch)
@@ -230,9 +242,13 @@ class Rep155Publisher:
             self._roi.pop(fid).close()
 
     def close(self) -> None:
-        """Delete this publisher's writers (the participant stays open); idempotent."""
+        """Delete this publisher's writers and its node (the participant stays open); idempotent."""
         for p in list(self._roi.values()) + list(self._pubs.values()):
             with contextlib.suppress(Exception):
                 p.close()
         self._roi.clear()
         self._pubs.clear()
+        node, self._dp = self._dp, None
+        if node is not None:
+            with contextlib.suppress(Exception):
+                node.close()

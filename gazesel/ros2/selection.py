@@ -9,6 +9,10 @@ that leaves the live set gets one last "not selected" assignment, so nothing sta
 that the server no longer says. The messages carry gazesel's ids unchanged; only the topic
 names use :func:`~gazesel.ros2.names.ros_id`. Nothing is read from ROS 2: the selection is the
 server's alone.
+
+In the ROS 2 graph the writers belong to the node ``/gazesel_server`` (:data:`SERVER_NODE` in
+``/``; ``node_name`` and ``node_namespace`` choose another), which :meth:`SelectionPublisher.open`
+adds to the participant and :meth:`SelectionPublisher.close` takes away.
 """
 
 from __future__ import annotations
@@ -17,10 +21,13 @@ import contextlib
 import math
 from typing import Any
 
-from .names import check_topic, join_topic, ros_id
+from .names import check_namespace, check_node_name, check_topic, join_topic, ros_id
 from .qos import LATCHED
 
-__all__ = ["SelectionPublisher", "SELECTION_TOPIC", "assignment_topic"]
+__all__ = ["SelectionPublisher", "SELECTION_TOPIC", "SERVER_NODE", "assignment_topic"]
+
+SERVER_NODE = "gazesel_server"
+"""The ROS 2 node name of the selection publisher (``/gazesel_server`` at the root)."""
 
 SELECTION_TOPIC = "/gazesel/selection"
 """The topic of the fleet's whole selection (``gazesel_msgs/msg/Selection``, latched)."""
@@ -39,23 +46,34 @@ def _time(msgs: Any, t: float) -> Any:
 
 
 class SelectionPublisher:
-    """Publishes selection updates (see the module docstring); ``frame_id`` names the world frame."""
+    """Publishes selection updates (see the module docstring); ``frame_id`` names the world frame.
 
-    def __init__(self, participant: Any, *, frame_id: str = "map", topic: str = SELECTION_TOPIC) -> None:
+    ``participant`` is an open :class:`~gazesel.ros2.Ros2Participant` (not closed here), on
+    which :meth:`open` makes the node ``node_name`` in ``node_namespace``.
+    """
+
+    def __init__(self, participant: Any, *, frame_id: str = "map", topic: str = SELECTION_TOPIC,
+                 node_name: str = SERVER_NODE, node_namespace: str = "/") -> None:
         if not isinstance(frame_id, str) or not frame_id or frame_id.startswith("/"):
             raise ValueError(f"frame_id: expected a tf frame name without a leading '/', got {frame_id!r}")
         self.frame_id = frame_id
         self.topic = check_topic(topic, "topic")
-        self._dp = participant
+        self.node_name = check_node_name(node_name, "node_name")
+        self.node_namespace = check_namespace(node_namespace, "node_namespace")
+        self._participant = participant
+        self._dp: Any = None  # the node, between open() and close()
         self._selection: Any = None
         self._robots: dict[str, Any] = {}
         self._live: set[str] = set()
         self.published = 0
 
     def open(self) -> None:
+        """Add the node to the participant and declare ``/gazesel/selection``; idempotent."""
         from . import msgs
 
         if self._selection is None:
+            if self._dp is None:
+                self._dp = self._participant.node(self.node_name, self.node_namespace)
             self._selection = self._dp.publisher(self.topic, msgs.Selection, LATCHED)
 
     @staticmethod
@@ -101,11 +119,15 @@ class SelectionPublisher:
         return p
 
     def close(self) -> None:
-        """Delete the writers (the participant stays open); idempotent."""
+        """Delete the writers and the node (the participant stays open); idempotent."""
         for p in [self._selection, *self._robots.values()]:
             if p is not None:
                 with contextlib.suppress(Exception):
                     p.close()
+        node, self._dp = self._dp, None
+        if node is not None:
+            with contextlib.suppress(Exception):
+                node.close()
         self._selection = None
         self._robots.clear()
         self._live = set()
