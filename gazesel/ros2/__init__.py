@@ -8,7 +8,10 @@ beyond the standard library; :mod:`gazesel.ros2.msgs` and :mod:`gazesel.ros2.dds
   and :func:`ros_id`, the one rule from gazesel ids to ROS names and REP-155 ids;
 * :mod:`gazesel.ros2.qos` - :data:`DEFAULT`, :data:`SENSOR_DATA`, :data:`LATCHED`;
 * :mod:`gazesel.ros2.msgs` - the message types, field for field (CDR little-endian);
-* :mod:`gazesel.ros2.dds` - :class:`Ros2Participant`, publishers, subscriptions, the domain id.
+* :mod:`gazesel.ros2.dds` - :class:`Ros2Participant`, its ROS 2 nodes (:class:`Ros2Node`),
+  publishers, subscriptions, the domain id;
+* :mod:`gazesel.ros2.graph` - the node graph on ``ros_discovery_info`` (``rmw_dds_common``);
+* :mod:`gazesel.ros2.typehash` - REP-2011 type hashes, written into every endpoint's user data.
 
 Layer: imports only the standard library (and ``cyclonedds`` lazily); :mod:`gazesel.hw`
 builds the ROS 2 base driver on it. See ``docs/ros2.md``.
@@ -26,6 +29,7 @@ __all__ = [
     "LATCHED",
     "SENSOR_DATA",
     "QosProfile",
+    "Ros2Node",
     "Ros2Participant",
     "check_topic",
     "dds_topic",
@@ -38,7 +42,7 @@ __all__ = [
     "ros_id",
 ]
 
-_LAZY = {"Ros2Participant", "domain_id", "loopback_config", "require_cyclonedds"}
+_LAZY = {"Ros2Node", "Ros2Participant", "domain_id", "loopback_config", "require_cyclonedds"}
 
 
 def __getattr__(name: str) -> Any:
