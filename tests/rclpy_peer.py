@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -221,7 +222,6 @@ def set_profile() -> None:
     """Point Fast DDS at the XML profile in ``GAZESEL_FASTDDS_PROFILE``, under the variable its
     version reads (Fast DDS 2, Jazzy: ``FASTRTPS_DEFAULT_PROFILES_FILE``; 3, Kilted: ``FASTDDS_...``)."""
     import importlib.metadata
-    import os
 
     profile = os.environ.get("GAZESEL_FASTDDS_PROFILE")
     if not profile:
@@ -251,7 +251,6 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     threading.Timer(args.duration, done.set).start()
-    import os
     import rclpy.utilities
 
     emit({"ready": True, "node": args.node, "pid": os.getpid(),

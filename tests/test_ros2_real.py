@@ -17,6 +17,7 @@ which the endpoints of that type never match; Fast DDS 2 (Jazzy) ignores the pro
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -71,7 +72,7 @@ if _PROBLEM is not None:
     pytest.skip(_PROBLEM, allow_module_level=True)
 
 from gazesel.hw import Ros2Base  # noqa: E402 - after the skips
-from gazesel.ros2 import msgs  # noqa: E402
+from gazesel.hw.pose import PoseUnavailableError  # noqa: E402
 
 
 class RclpyPeer:
@@ -183,10 +184,8 @@ class RclpyPeer:
                     self.popen.wait(5)
         for s in (self.popen.stdin, self.popen.stdout):
             if s is not None:
-                try:
+                with contextlib.suppress(OSError):
                     s.close()
-                except OSError:
-                    pass
         self._stderr.close()
         return self.popen.returncode
 
@@ -265,7 +264,7 @@ def test_ros2base_drives_a_real_rclpy_base_in_order_on_time_and_reads_its_odom_e
     # N of N, in order, exact values, nothing else moving
     assert [(c["v"], c["omega"]) for c in cmds[:N_COMMANDS]] == [(v, w) for _, v, w in sent]
     assert all(c["others"] == [0.0, 0.0, 0.0, 0.0] for c in cmds)
-    lat = [c["t"] - s[0] for c, s in zip(cmds, sent)]
+    lat = [c["t"] - s[0] for c, s in zip(cmds[:N_COMMANDS], sent, strict=True)]
     p50, p99 = _percentile(lat, 50) * 1e3, _percentile(lat, 99) * 1e3
     watchdog = stops[N_COMMANDS]["t"] - cmds[N_COMMANDS - 1]["t"]
     assert (stops[N_COMMANDS]["v"], stops[N_COMMANDS]["omega"]) == (0.0, 0.0)
@@ -277,3 +276,127 @@ def test_ros2base_drives_a_real_rclpy_base_in_order_on_time_and_reads_its_odom_e
     assert 0.45 <= watchdog <= 1.0, watchdog
     assert silent_from - cmds[N_COMMANDS - 1]["t"] < 0.5  # the silence had begun before the stop
     assert (cmds[-1]["v"], cmds[-1]["omega"]) == (0.0, 0.0)  # and close() sent its own stop last
+
+
+# ---------------------------------------------------------------------------------------------
+# bad input from the ROS side
+# ---------------------------------------------------------------------------------------------
+
+def _odom(x: Any = 0.0, y: Any = 0.0, qz: Any = 0.0, qw: Any = 1.0) -> dict[str, Any]:
+    return {"pose": {"pose": {"position": {"x": x, "y": y}, "orientation": {"z": qz, "w": qw}}}}
+
+
+def test_hostile_ros_input_non_finite_odometry_a_wrong_type_and_a_flood_never_reach_the_commands(rclpy_peer,
+                                                                                                  capsys):
+    base_peer = rclpy_peer("rclpy_base")
+    base_peer.request("base", odom="", depth=1000)  # the base subscribes /cmd_vel; /odom comes from the attacker
+    attacker = rclpy_peer("rclpy_attacker")
+    wrong = rclpy_peer("rclpy_wrong_type")  # Fast DDS keeps one type per topic name in a participant
+    with Ros2Base(connect_timeout=10) as base:
+        # non-finite odometry (NaN, inf, a zero quaternion), sent reliably: counted, never used
+        bad = [_odom(x="nan"), _odom(y="inf"), _odom(qz="nan"), _odom(qw=0.0), _odom(x="-inf", qz="inf")]
+        for data in bad:
+            attacker.request("publish", topic="/odom", type="nav_msgs/msg/Odometry", data=data, count=3,
+                             rate=100, min_matched=1)
+        deadline = time.monotonic() + 5
+        while base.odom_rejected < 5 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert base.odom_rejected >= 5, base.odom_last_error
+        with pytest.raises(PoseUnavailableError):
+            base.odometry()
+        # a wrong type on gazesel's topic names: no match, nothing delivered, nothing breaks
+        for topic in ("/odom", "/cmd_vel"):
+            wrong.request("publish", topic=topic, type="std_msgs/msg/String", data={"data": "not a twist"},
+                             count=20, rate=200)
+        assert base.subscribers() == 1  # the String reader on /cmd_vel matched nothing of gazesel's
+        # a flood on /odom while gazesel drives at 20 Hz
+        flood: dict[str, Any] = {}
+        flooder = threading.Thread(target=lambda: flood.update(attacker.request(
+            "publish", topic="/odom", type="nav_msgs/msg/Odometry", data=_odom(x=3.0, y=4.0), count=20000,
+            rate=0, best_effort=True, timeout=60)), daemon=True)
+        flooder.start()
+        sent = []
+        for i in range(30):
+            t = time.time()
+            base.drive(0.01 * (i + 1), 0.1)
+            sent.append(t)
+            time.sleep(0.05)
+        flooder.join(60)
+        assert flood.get("sent") == 20000, flood
+        cmds = base_peer.wait("cmd", lambda c: len(c) >= 30, 5)
+        base_peer.wait("cmd", lambda c: len(c) >= 31, 3)  # the watchdog's stop, during or after the flood
+        assert base.watchdog_stops == 1 and not base.moving and base.is_connected
+        pose = base.odometry()
+        assert (pose.pose.x, pose.pose.y, pose.pose.yaw) == (3.0, 4.0, 0.0)  # the flood's (valid) pose
+        rejected = base.odom_rejected
+    cmds = base_peer.records("cmd")
+    values = [v for c in cmds for v in (c["v"], c["omega"], *c["others"])]
+    assert all(math.isfinite(v) for v in values)  # no NaN command, ever
+    assert [c["v"] for c in cmds[:30]] == [round(0.01 * (i + 1), 10) for i in range(30)] or \
+        [c["v"] for c in cmds[:30]] == [0.01 * (i + 1) for i in range(30)]
+    assert [c["v"] for c in cmds[30:]] == [0.0] * len(cmds[30:])  # the watchdog's stop, then close()'s
+    lat = sorted((c["t"] - t) * 1e3 for c, t in zip(cmds[:30], sent, strict=True))
+    with capsys.disabled():
+        print(f"\nbad ROS input: odometry rejected {rejected}; {flood['sent']} /odom in {flood['seconds']:.2f} s "
+              f"during 30 commands: p99 {_percentile(lat, 99):.2f} ms, max {lat[-1]:.2f} ms")
+    assert _percentile(lat, 99) <= 250.0  # generous: the flood shares the two cores
+
+
+# ---------------------------------------------------------------------------------------------
+# the graph: nodes, endpoints, type hashes, QoS as rclpy sees them
+# ---------------------------------------------------------------------------------------------
+
+def _gazesel_nodes(graph: dict[str, Any]) -> set[tuple[str, str]]:
+    return {(n, ns) for n, ns in graph["nodes"] if n.startswith("gazesel")}
+
+
+def _wait_graph(peer: RclpyPeer, pred: Any, timeout: float, *topics: str) -> tuple[float, dict[str, Any]]:
+    t0 = time.monotonic()
+    while True:
+        g = peer.graph(*topics)
+        if pred(g):
+            return time.monotonic() - t0, g
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError(f"rclpy's graph did not show it within {timeout} s: nodes {g['nodes']}, "
+                                 f"endpoints {json.dumps(g['endpoints'])[:1500]}")
+        time.sleep(0.02)
+
+
+def _reference_hashes() -> dict[str, str]:
+    """rosidl's own hashes of the types PyPI lacks (tests/ros2_type_hashes.json, made with the reference)."""
+    path = REPO / "tests" / "ros2_type_hashes.json"
+    if not path.exists():
+        return {}
+    return {k: v["hash"] for k, v in json.loads(path.read_text()).get("types", {}).items()}
+
+
+def test_gazesel_nodes_join_and_leave_rclpys_graph_and_own_their_endpoints_with_rclpys_hashes(rclpy_peer, capsys):
+    probe = rclpy_peer("rclpy_probe")
+    probe.request("subscribe", topic="/cmd_vel", type="geometry_msgs/msg/Twist")
+    twist, odom = probe.own_hash("geometry_msgs/msg/Twist"), probe.own_hash("nav_msgs/msg/Odometry")
+    assert _gazesel_nodes(probe.graph()) == set()
+    t0 = time.monotonic()
+    base = Ros2Base(connect_timeout=10)
+    base.connect()
+    try:
+        _, g = _wait_graph(probe, lambda g: _gazesel_nodes(g), 5, "/cmd_vel", "/odom")
+        appeared = time.monotonic() - t0
+        nodes = _gazesel_nodes(g)
+        # every endpoint that is not rclpy's own belongs to a gazesel node that the graph lists
+        _, g = _wait_graph(probe, lambda g: g["endpoints"]["/cmd_vel"]["publishers"]
+                           and g["endpoints"]["/odom"]["subscriptions"], 5, "/cmd_vel", "/odom")
+        ends = [("/cmd_vel", "publishers", twist, "reliable"), ("/odom", "subscriptions", odom, "best_effort")]
+        for topic, kind, want_hash, reliability in ends:
+            (e,) = g["endpoints"][topic][kind]
+            assert (e["node_name"], e["node_namespace"]) in nodes, e
+            assert e["type_hash"] == want_hash != "INVALID", (topic, e["type_hash"], want_hash)
+            assert e["qos"]["reliability"] == reliability and e["qos"]["durability"] == "volatile", e
+    finally:
+        base.close()
+    t1 = time.monotonic()
+    left, g = _wait_graph(probe, lambda g: not _gazesel_nodes(g), 5)
+    with capsys.disabled():
+        print(f"\nrclpy's graph: gazesel node(s) {sorted(nodes)} listed {appeared:.2f} s after Ros2Base.connect() "
+              f"began, gone {left:.2f} s after close(); hashes {twist[:16]}... {odom[:16]}... equal rclpy's")
+    assert appeared <= 2.0  # the target: within 2 s of start
+    assert time.monotonic() - t1 <= 2.5 and left <= 2.0
