@@ -73,6 +73,7 @@ if _PROBLEM is not None:
 
 from gazesel.hw import Ros2Base  # noqa: E402 - after the skips
 from gazesel.hw.pose import PoseUnavailableError  # noqa: E402
+from gazesel.ros2 import Ros2Participant  # noqa: E402
 
 
 class RclpyPeer:
@@ -137,6 +138,11 @@ class RclpyPeer:
     def records(self, key: str) -> list[Any]:
         with self._cond:
             return [r[key] for r in self.lines if key in r]
+
+    def samples(self, topic: str) -> list[dict[str, Any]]:
+        """The messages received on *topic* by a ``subscribe`` request, as the peer decoded them."""
+        with self._cond:
+            return [r["data"] for r in self.lines if r.get("msg") == topic]
 
     def wait_line(self, pred: Any, timeout: float) -> dict[str, Any]:
         deadline = time.monotonic() + timeout
@@ -400,3 +406,79 @@ def test_gazesel_nodes_join_and_leave_rclpys_graph_and_own_their_endpoints_with_
               f"began, gone {left:.2f} s after close(); hashes {twist[:16]}... {odom[:16]}... equal rclpy's")
     assert appeared <= 2.0  # the target: within 2 s of start
     assert time.monotonic() - t1 <= 2.5 and left <= 2.0
+
+
+def test_rep155_and_selection_nodes_topics_types_hashes_and_qos_in_rclpys_graph_and_a_string_received(rclpy_peer,
+                                                                                                       capsys):
+    """Standard types are received by rclpy itself (here ``std_msgs/String``; ``/cmd_vel`` in the base
+    tests). tf2_msgs, hri_msgs and gazesel_msgs have no wheel on PyPI, so those topics are checked
+    through rclpy's graph: the node, the type, the hash (equal to rosidl's own, from
+    tests/ros2_type_hashes.json where it is present) and the QoS."""
+    import numpy as np
+
+    from gazesel.fleet.messages import Assignment, SelectionUpdate
+    from gazesel.ros2.rep155 import Rep155Publisher
+    from gazesel.ros2.selection import SelectionPublisher
+    from gazesel.vision.pipeline import TrackedFace
+
+    probe = rclpy_peer("rclpy_probe")
+    face_topic = "/robot_0/humans/persons/obama/face_id"
+    probe.request("subscribe", topic=face_topic, type="std_msgs/msg/String", durability="transient_local")
+    string_hash = probe.own_hash("std_msgs/msg/String")
+    step = type("Step", (), {"perception": type("P", (), {"faces": (TrackedFace(
+        3, "obama", 0.9, True, np.array([100.0, 50.0, 200.0, 170.0]), 1.5, 0.2, 0.0, np.array([1.5, 0.2, math.pi])),
+    )})(), "pose": np.zeros(3)})()
+    dp = Ros2Participant()
+    dp.open()
+    rep = Rep155Publisher(dp, "robot_0", (640, 480), session="a1b2")
+    sel = SelectionPublisher(dp, frame_id="map")
+    ns = "/robot_0/humans/"
+    expect = {  # topic: (node, namespace, type, reliability, durability)
+        ns + "faces/tracked": ("gazesel_robot", "/robot_0", "hri_msgs/msg/IdsList", "reliable", "volatile"),
+        ns + "persons/tracked": ("gazesel_robot", "/robot_0", "hri_msgs/msg/IdsList", "reliable", "volatile"),
+        ns + "candidate_matches": ("gazesel_robot", "/robot_0", "hri_msgs/msg/IdsMatch", "reliable", "volatile"),
+        ns + "faces/fa1b2_3/roi": ("gazesel_robot", "/robot_0", "hri_msgs/msg/NormalizedRegionOfInterest2D",
+                                   "best_effort", "volatile"),
+        face_topic: ("gazesel_robot", "/robot_0", "std_msgs/msg/String", "reliable", "transient_local"),
+        "/tf": ("gazesel_robot", "/robot_0", "tf2_msgs/msg/TFMessage", "reliable", "volatile"),
+        "/tf_static": ("gazesel_robot", "/robot_0", "tf2_msgs/msg/TFMessage", "reliable", "transient_local"),
+        "/gazesel/selection": ("gazesel_server", "/", "gazesel_msgs/msg/Selection", "reliable", "transient_local"),
+        "/robot_0/gazesel/assignment": ("gazesel_server", "/", "gazesel_msgs/msg/AssignmentStamped", "reliable",
+                                        "transient_local"),
+    }
+    ref = _reference_hashes()
+    ref["std_msgs/msg/String"] = string_hash  # rclpy's own
+    try:
+        t0 = time.monotonic()
+        rep.open()
+        sel.open()
+        sel.publish(SelectionUpdate("lab", 1, time.time(), (Assignment("robot_0", "obama", 91.5, (1.2, -0.3)),),
+                                    ("robot_0",), epoch=7))
+        deadline = time.monotonic() + 10
+        while not probe.samples(face_topic) and time.monotonic() < deadline:
+            rep.publish(step)
+            time.sleep(0.05)
+        assert probe.samples(face_topic)[:1] == [{"data": "fa1b2_3"}]  # received and decoded by rclpy
+        appeared, g = _wait_graph(probe, lambda g: {("gazesel_robot", "/robot_0"), ("gazesel_server", "/")}
+                                  <= _gazesel_nodes(g) and all(g["endpoints"][t]["publishers"] for t in expect),
+                                  5, *expect)
+        appeared = time.monotonic() - t0
+    finally:
+        sel.close()
+        rep.close()
+        t1 = time.monotonic()
+        dp.close()
+    rows = []
+    for topic, (node, namespace, rostype, reliability, durability) in expect.items():
+        (e,) = g["endpoints"][topic]["publishers"]
+        assert (e["node_name"], e["node_namespace"], e["topic_type"]) == (node, namespace, rostype), (topic, e)
+        assert (e["qos"]["reliability"], e["qos"]["durability"]) == (reliability, durability), (topic, e)
+        assert e["type_hash"].startswith("RIHS01_") and e["type_hash"] != "INVALID", (topic, e)
+        if rostype in ref:
+            assert e["type_hash"] == ref[rostype], (topic, e["type_hash"], ref[rostype])
+        rows.append(f"| `{topic}` | `{namespace.rstrip('/')}/{node}` | {rostype} | {e['type_hash'][:15]}... |")
+    left, _ = _wait_graph(probe, lambda g: not _gazesel_nodes(g), 5)
+    with capsys.disabled():
+        print(f"\nrclpy's graph: REP-155 and selection nodes listed {appeared:.2f} s after open, gone "
+              f"{time.monotonic() - t1:.2f} s after close\n" + "\n".join(rows))
+    assert left <= 2.0
