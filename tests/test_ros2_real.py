@@ -3,7 +3,7 @@
 The ROS side runs in its own interpreter (``GAZESEL_ROS_PYTHON``, default ``.venv-ros/bin/python``
 in the repo; ``.ci/run`` builds it) as ``tests/rclpy_peer.py``, one process per test, driven by
 JSON lines. Without that interpreter (or without rclpy in it) every test here is skipped with
-the reason; ``.ci/run`` builds it and fails loudly when it cannot.
+the reason, unless ``GAZESEL_REQUIRE_ROS=1`` (``.ci/run``), which makes a missing one an error.
 
 Discovery without multicast: gazesel's Cyclone DDS runs on ``lo`` with multicast off and
 ``localhost`` as its peer (:data:`ros2_helpers.LOOPBACK_URI`), so it sends its participant
@@ -68,6 +68,8 @@ def _ros_python_problem() -> str | None:
 
 
 _PROBLEM = _ros_python_problem()
+if _PROBLEM is not None and os.environ.get("GAZESEL_REQUIRE_ROS") == "1":
+    raise RuntimeError(f"GAZESEL_REQUIRE_ROS=1 (.ci/run) but {_PROBLEM}")
 if _PROBLEM is not None:
     pytest.skip(_PROBLEM, allow_module_level=True)
 
@@ -301,13 +303,13 @@ def test_hostile_ros_input_non_finite_odometry_a_wrong_type_and_a_flood_never_re
     with Ros2Base(connect_timeout=10) as base:
         # non-finite odometry (NaN, inf, a zero quaternion), sent reliably: counted, never used
         bad = [_odom(x="nan"), _odom(y="inf"), _odom(qz="nan"), _odom(qw=0.0), _odom(x="-inf", qz="inf")]
-        for data in bad:
-            attacker.request("publish", topic="/odom", type="nav_msgs/msg/Odometry", data=data, count=3,
-                             rate=100, min_matched=1)
-        deadline = time.monotonic() + 5
-        while base.odom_rejected < 5 and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert base.odom_rejected >= 5, base.odom_last_error
+        deadline = time.monotonic() + 10
+        while base.odom_rejected < 2 * len(bad) and time.monotonic() < deadline:  # until gazesel hears them
+            for data in bad:
+                attacker.request("publish", topic="/odom", type="nav_msgs/msg/Odometry", data=data, count=1,
+                                 min_matched=1)
+            time.sleep(0.05)
+        assert base.odom_rejected >= 2 * len(bad), base.odom_last_error
         with pytest.raises(PoseUnavailableError):
             base.odometry()
         # a wrong type on gazesel's topic names: no match, nothing delivered, nothing breaks
