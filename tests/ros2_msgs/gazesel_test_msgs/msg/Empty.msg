@@ -1,0 +1,1 @@
+# A test-only message without fields (rosidl gives it one uint8 member).
