@@ -76,14 +76,14 @@ def fill(msg: Any, data: dict[str, Any]) -> Any:
 
 
 def qos_of(req: dict[str, Any]) -> Any:
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy import qos  # type: ignore[import-not-found]  # the ROS venv's
 
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=int(req.get("depth", 10)),
-        reliability=ReliabilityPolicy.BEST_EFFORT if req.get("reliability") == "best_effort" or req.get("best_effort")
-        else ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if req.get("durability") == "transient_local"
-        else DurabilityPolicy.VOLATILE)
+    return qos.QoSProfile(
+        history=qos.HistoryPolicy.KEEP_LAST, depth=int(req.get("depth", 10)),
+        reliability=qos.ReliabilityPolicy.BEST_EFFORT
+        if req.get("reliability") == "best_effort" or req.get("best_effort") else qos.ReliabilityPolicy.RELIABLE,
+        durability=qos.DurabilityPolicy.TRANSIENT_LOCAL if req.get("durability") == "transient_local"
+        else qos.DurabilityPolicy.VOLATILE)
 
 
 def endpoint_info(info: Any) -> dict[str, Any]:
@@ -100,7 +100,7 @@ class PeerNode:
 
     def __init__(self, name: str) -> None:
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.executors import SingleThreadedExecutor  # type: ignore[import-not-found]  # the ROS venv's
 
         rclpy.init()
         self.rclpy = rclpy
@@ -125,8 +125,8 @@ class PeerNode:
 
     # -- requests ---------------------------------------------------------------------------
     def base(self, req: dict[str, Any]) -> dict[str, Any]:
-        from geometry_msgs.msg import Twist
-        from nav_msgs.msg import Odometry
+        from geometry_msgs.msg import Twist  # type: ignore[import-not-found]  # the ROS venv's
+        from nav_msgs.msg import Odometry  # type: ignore[import-not-found]  # the ROS venv's
 
         def on_cmd(m: Any) -> None:
             emit({"cmd": {"t": time.time(), "v": m.linear.x, "omega": m.angular.z,
@@ -251,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     threading.Timer(args.duration, done.set).start()
-    import rclpy.utilities
+    import rclpy.utilities  # type: ignore[import-not-found]  # the ROS venv's
 
     emit({"ready": True, "node": args.node, "pid": os.getpid(),
           "rmw": rclpy.utilities.get_rmw_implementation_identifier()})
