@@ -18,6 +18,14 @@ With ``--listen PREFIX`` it plays a ROS 2 tool instead: it discovers every publi
 DDS topic starts with PREFIX (the built-in publication topic gives the topic and type names and
 the writer's QoS, which it logs), subscribes with the writer's reliability and durability, and
 logs every sample as raw hex and as rosbags decoded it.
+
+With ``--graph`` it plays the graph side of an rmw layer: it logs every participant,
+publication and subscription that DDS discovery reports (GUID, owning participant, topic, type,
+user data, QoS) and every ``ros_discovery_info`` sample (``rmw_dds_common/msg/ParticipantEntitiesInfo``
+of ROS 2 Jazzy, decoded by rosbags from the raw bytes; invalid samples, a writer's dispose or
+unregistration, logged with their instance state). ``--graph-garbage N`` makes it write, once
+another participant's ``ros_discovery_info`` endpoint is there, N rounds of hostile samples
+(impersonating that participant, a name that is not UTF-8, 2000 nodes: ``_hostile_graph``).
 """
 
 from __future__ import annotations
@@ -74,6 +82,9 @@ def idl_class(ts: Any, rostype: str, _cache: dict | None = None) -> type:
     def conv(node: Any) -> Any:
         kind, spec = node
         if kind == Nodetype.BASE:
+            if spec[0] == "string" and spec[1]:  # string<=N: the bound is part of the DDS type
+                bounded: Any = t.bounded_str
+                return bounded[spec[1]]
             b = _BASE[spec[0]]
             return getattr(t, b) if isinstance(b, str) else b
         if kind == Nodetype.NAME:
@@ -96,7 +107,7 @@ class RawEndpoint:
     """A DDS reader or writer of one ROS 2 topic that moves raw CDR bytes."""
 
     def __init__(self, dp: Any, ts: Any, topic: str, rostype: str, *, reliable: bool = True,
-                 transient_local: bool = False, depth: int = 10) -> None:
+                 transient_local: bool = False, depth: int = 10, dds_topic: str | None = None) -> None:
         from cyclonedds.core import Policy, Qos
         from cyclonedds.topic import Topic
 
@@ -106,7 +117,8 @@ class RawEndpoint:
                   Policy.Durability.TransientLocal if transient_local else Policy.Durability.Volatile,
                   Policy.History.KeepLast(depth), Policy.DataRepresentation(use_cdrv0_representation=True))
         self.qos = qos
-        self.dds_topic: Topic[Any] = Topic(dp, "rt" + topic, idl_class(ts, rostype), qos=qos)
+        self.dds_topic: Topic[Any] = Topic(dp, "rt" + topic if dds_topic is None else dds_topic,
+                                           idl_class(ts, rostype), qos=qos)
         self.dp = dp
 
     def writer(self) -> RawEndpoint:
@@ -228,6 +240,131 @@ def listen(args: Any, stop: threading.Event) -> int:
     return 0
 
 
+def _user_data(qos: Any) -> str | None:
+    from cyclonedds.core import Policy
+
+    for p in qos:
+        if isinstance(p, Policy.Userdata):
+            return p.data.decode("utf-8", "replace")
+    return None
+
+
+def _endpoint(ep: Any) -> dict[str, Any]:
+    from cyclonedds.core import Policy
+
+    depth = None
+    for p in ep.qos:
+        if isinstance(p, Policy.History.KeepLast):
+            depth = p.depth
+    return {"guid": ep.key.bytes.hex(), "participant": ep.participant_key.bytes.hex(), "topic": ep.topic_name,
+            "type": ep.type_name, "user_data": _user_data(ep.qos),
+            "reliable": Policy.Reliability.BestEffort not in ep.qos,
+            "transient_local": Policy.Durability.TransientLocal in ep.qos, "depth": depth}
+
+
+GRAPH_TYPE = "rmw_dds_common/msg/ParticipantEntitiesInfo"
+
+
+def _gone(sample: Any) -> bool:
+    """A built-in topic sample that says the entity went away (disposed, or a notice without data)."""
+    info = getattr(sample, "sample_info", None)
+    if sample.qos is None or info is None:
+        return True
+    return not info.valid_data or int(info.instance_state) != 16  # 16: ALIVE
+
+
+def _hostile_graph(ts: Any, info: RawEndpoint, victim: bytes, n: int) -> int:
+    """Write *n* rounds of hostile ``ros_discovery_info`` samples; returns how many were written.
+
+    Each round: a sample that impersonates *victim* (its GID) and claims a node ``/intruder``
+    owning a made-up writer, one whose node name is not UTF-8, and one with 2000 nodes. (Bytes
+    that do not decode as CDR cannot be sent: Cyclone DDS checks them at the writer.)"""
+    T = ts.types
+    Gid, Node = T["rmw_dds_common/msg/Gid"], T["rmw_dds_common/msg/NodeEntitiesInfo"]
+    import numpy as np
+
+    def gid(raw: bytes) -> Any:
+        return Gid(data=np.frombuffer(raw, dtype=np.uint8))
+
+    sent = 0
+    for _ in range(n):
+        claim = T[GRAPH_TYPE](gid=gid(victim), node_entities_info_seq=[
+            Node(node_namespace="/", node_name="intruder", reader_gid_seq=[], writer_gid_seq=[gid(bytes(16))])])
+        info.write(claim)
+        raw = bytes(ts.serialize_cdr(T[GRAPH_TYPE](gid=gid(victim), node_entities_info_seq=[
+            Node(node_namespace="/", node_name="abcdef", reader_gid_seq=[], writer_gid_seq=[])]), GRAPH_TYPE))
+        info.write_raw(raw.replace(b"abcdef", b"\xff\xfe\xc0\x80ef", 1))  # node name not UTF-8
+        many = [Node(node_namespace="/", node_name=f"n{j}", reader_gid_seq=[gid(bytes(16))] * 4,
+                     writer_gid_seq=[]) for j in range(2000)]
+        info.write(T[GRAPH_TYPE](gid=gid(bytes(range(16))), node_entities_info_seq=many))
+        sent += 3
+    return sent
+
+
+def graph(args: Any, stop: threading.Event) -> int:
+    """Log discovery (participants, publications, subscriptions) and every ``ros_discovery_info`` sample."""
+    from cyclonedds._clayer import ddspy_take
+    from cyclonedds.builtin import (
+        BuiltinDataReader,
+        BuiltinTopicDcpsParticipant,
+        BuiltinTopicDcpsPublication,
+        BuiltinTopicDcpsSubscription,
+    )
+    from cyclonedds.core import InstanceState, SampleState, ViewState
+    from cyclonedds.domain import DomainParticipant
+
+    ts = make_typestore("ROS2_JAZZY")
+    dp = DomainParticipant(args.domain)
+    own = dp.guid.bytes.hex()
+    parts = BuiltinDataReader(dp, BuiltinTopicDcpsParticipant)
+    pubs = BuiltinDataReader(dp, BuiltinTopicDcpsPublication)
+    subs = BuiltinDataReader(dp, BuiltinTopicDcpsSubscription)
+    info = RawEndpoint(dp, ts, "", GRAPH_TYPE, transient_local=True, depth=100, dds_topic="ros_discovery_info")
+    info.reader()
+    garbage_left = args.graph_garbage
+    remote_info = False  # a reader or writer of ros_discovery_info of another participant is known
+    target: str | None = None  # the first other participant: the one the hostile samples impersonate
+    if garbage_left:
+        info.writer()
+    t_end = time.monotonic() + args.duration
+    print("ready", flush=True)
+    any_state = SampleState.Any | ViewState.Any | InstanceState.Any
+    with open(args.log, "a", buffering=1) as log:
+        while not stop.is_set() and time.monotonic() < t_end:
+            for p in parts.take(100):
+                if _gone(p):
+                    log.write(json.dumps({"participant_gone": p.key.bytes.hex(), "t": time.time()}) + "\n")
+                elif p.key.bytes.hex() != own:
+                    log.write(json.dumps({"participant": p.key.bytes.hex(), "user_data": _user_data(p.qos)}) + "\n")
+                    target = target or p.key.bytes.hex()
+            for kind, reader in (("publication", pubs), ("subscription", subs)):
+                for ep in reader.take(100):
+                    if _gone(ep):  # an endpoint that went away
+                        log.write(json.dumps({f"{kind}_gone": ep.key.bytes.hex(), "t": time.time()}) + "\n")
+                    elif ep.participant_key.bytes.hex() != own:
+                        log.write(json.dumps({kind: _endpoint(ep), "t": time.time()}) + "\n")
+                        remote_info = remote_info or ep.topic_name == "ros_discovery_info"
+            ret = ddspy_take(info.r._ref, any_state, 100)
+            for data, si in ([] if isinstance(ret, int) else ret):
+                if si.valid_data:
+                    raw = bytes(data)
+                    try:
+                        msg = to_plain(info.decode(raw))
+                    except Exception:  # this peer's own garbage, read back
+                        log.write(json.dumps({"undecodable": raw.hex()}) + "\n")
+                        continue
+                    log.write(json.dumps({"info": msg, "hex": raw.hex(), "t": time.time(),
+                                          "state": int(si.instance_state)}) + "\n")
+                else:
+                    log.write(json.dumps({"info_state": int(si.instance_state), "t": time.time()}) + "\n")
+            if garbage_left and remote_info and target is not None:
+                sent = _hostile_graph(ts, info, bytes.fromhex(target), garbage_left)
+                log.write(json.dumps({"garbage": sent, "target": target, "t": time.time()}) + "\n")
+                garbage_left = 0
+            stop.wait(0.01)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
@@ -248,6 +385,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--listen", action="append", default=[], metavar="PREFIX",
                     help="instead of playing a base: log every sample of the DDS topics starting with PREFIX "
                          "(e.g. rt/humans/), found by discovery")
+    ap.add_argument("--graph", action="store_true",
+                    help="instead of playing a base: log discovery and every ros_discovery_info sample")
+    ap.add_argument("--graph-garbage", type=int, default=0, metavar="N",
+                    help="with --graph: write N undecodable and N made-up ros_discovery_info samples first")
     args = ap.parse_args(argv)
 
     from cyclonedds.domain import DomainParticipant
@@ -257,6 +398,8 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     if args.listen:
         return listen(args, stop)
+    if args.graph:
+        return graph(args, stop)
     ts = make_typestore()
     dp = DomainParticipant(args.domain)
     cmd_type = "geometry_msgs/msg/TwistStamped" if args.stamped else "geometry_msgs/msg/Twist"
