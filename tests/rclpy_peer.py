@@ -91,6 +91,7 @@ def endpoint_info(info: Any) -> dict[str, Any]:
     h = info.topic_type_hash
     return {"node_name": info.node_name, "node_namespace": info.node_namespace, "topic_type": info.topic_type,
             "type_hash": str(h), "endpoint_type": str(info.endpoint_type.name),
+            "gid": bytes(info.endpoint_gid).hex(),
             "qos": {"reliability": q.reliability.name.lower(), "durability": q.durability.name.lower(),
                     "history": q.history.name.lower(), "depth": q.depth}}
 
@@ -233,6 +234,27 @@ def set_profile() -> None:
         os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = profile
 
 
+def versions() -> dict[str, str | None]:
+    """The ROS distribution (from the meta-package's name) and the Fast DDS version of these wheels."""
+    import importlib.metadata as md
+
+    out: dict[str, str | None] = {"distro": None, "fastdds": None}
+    for distro in ("jazzy", "kilted", "rolling", "humble"):
+        try:
+            md.version(f"ros-{distro}-rclpy")
+            out["distro"] = distro
+            break
+        except md.PackageNotFoundError:
+            continue
+    for dist in ("ros-fastrtps", "ros-fastdds"):
+        try:
+            out["fastdds"] = md.version(dist)
+            break
+        except md.PackageNotFoundError:
+            continue
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--node", default="rclpy_peer")
@@ -254,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy.utilities  # type: ignore[import-not-found]  # the ROS venv's
 
     emit({"ready": True, "node": args.node, "pid": os.getpid(),
-          "rmw": rclpy.utilities.get_rmw_implementation_identifier()})
+          "rmw": rclpy.utilities.get_rmw_implementation_identifier(), **versions()})
 
     def serve() -> None:
         for line in sys.stdin:

@@ -95,6 +95,7 @@ class RclpyPeer:
                                       env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr,
                                       text=True)
         self.lines: list[dict[str, Any]] = []
+        self.limits: set[str] = set()  # known limits of this distribution met by the test (xfail at the end)
         self._replies: queue.Queue[dict[str, Any]] = queue.Queue()
         self._cond = threading.Condition()
         self._ids = 0
@@ -370,6 +371,19 @@ def _wait_graph(peer: RclpyPeer, pred: Any, timeout: float, *topics: str) -> tup
         time.sleep(0.02)
 
 
+KILTED_LIMIT = ("Fast DDS 3 (Kilted) lists gazesel's nodes but attributes their endpoints to "
+                "_CREATED_BY_BARE_DDS_APP_ (docs/ros2.md, Tested against real ROS 2)")
+
+
+def _check_attributed(peer: RclpyPeer, owner: tuple[str, str], nodes: set[tuple[str, str]], what: Any) -> None:
+    """The endpoint belongs to one of *nodes*; on Fast DDS 3 the known limit is pinned instead."""
+    if str(peer.ready.get("fastdds") or "2").split(".")[0] >= "3" and owner not in nodes:
+        assert owner == ("_CREATED_BY_BARE_DDS_APP_", "_CREATED_BY_BARE_DDS_APP_"), what
+        peer.limits.add(KILTED_LIMIT)
+        return
+    assert owner in nodes, what
+
+
 def _reference_hashes() -> dict[str, str]:
     """rosidl's own hashes of the types PyPI lacks (tests/ros2_type_hashes.json, made with the reference)."""
     path = REPO / "tests" / "ros2_type_hashes.json"
@@ -396,7 +410,7 @@ def test_gazesel_nodes_join_and_leave_rclpys_graph_and_own_their_endpoints_with_
         ends = [("/cmd_vel", "publishers", twist, "reliable"), ("/odom", "subscriptions", odom, "best_effort")]
         for topic, kind, want_hash, reliability in ends:
             (e,) = g["endpoints"][topic][kind]
-            assert (e["node_name"], e["node_namespace"]) in nodes, e
+            _check_attributed(probe, (e["node_name"], e["node_namespace"]), nodes, e)
             assert e["type_hash"] == want_hash != "INVALID", (topic, e["type_hash"], want_hash)
             assert e["qos"]["reliability"] == reliability and e["qos"]["durability"] == "volatile", e
     finally:
@@ -408,6 +422,8 @@ def test_gazesel_nodes_join_and_leave_rclpys_graph_and_own_their_endpoints_with_
               f"began, gone {left:.2f} s after close(); hashes {twist[:16]}... {odom[:16]}... equal rclpy's")
     assert appeared <= 2.0  # the target: within 2 s of start
     assert time.monotonic() - t1 <= 2.5 and left <= 2.0
+    if probe.limits:  # everything else held: the distribution's known limit is the only failure
+        pytest.xfail("; ".join(sorted(probe.limits)))
 
 
 def test_rep155_and_selection_nodes_topics_types_hashes_and_qos_in_rclpys_graph_and_a_string_received(rclpy_peer,
@@ -473,7 +489,8 @@ def test_rep155_and_selection_nodes_topics_types_hashes_and_qos_in_rclpys_graph_
     rows = []
     for topic, (node, namespace, rostype, reliability, durability) in expect.items():
         (e,) = g["endpoints"][topic]["publishers"]
-        assert (e["node_name"], e["node_namespace"], e["topic_type"]) == (node, namespace, rostype), (topic, e)
+        _check_attributed(probe, (e["node_name"], e["node_namespace"]), {(node, namespace)}, (topic, e))
+        assert e["topic_type"] == rostype, (topic, e)
         assert (e["qos"]["reliability"], e["qos"]["durability"]) == (reliability, durability), (topic, e)
         assert e["type_hash"].startswith("RIHS01_") and e["type_hash"] != "INVALID", (topic, e)
         if rostype in ref:
@@ -484,3 +501,5 @@ def test_rep155_and_selection_nodes_topics_types_hashes_and_qos_in_rclpys_graph_
         print(f"\nrclpy's graph: REP-155 and selection nodes listed {appeared:.2f} s after open, gone "
               f"{time.monotonic() - t1:.2f} s after close\n" + "\n".join(rows))
     assert left <= 2.0
+    if probe.limits:  # everything else held: the distribution's known limit is the only failure
+        pytest.xfail("; ".join(sorted(probe.limits)))
