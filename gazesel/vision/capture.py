@@ -41,6 +41,9 @@ class CaptureFrames:
         self._first: NDArray[np.uint8] | None = None
 
     def open(self) -> None:
+        """Open the camera or the video and read its first frame (``size`` and ``fps`` are then
+        known); a no-op when open. ``FileNotFoundError`` for a missing file, ``OSError`` when
+        OpenCV cannot open it or it gives no frame."""
         if self._cap is not None:
             return
         if not isinstance(self.source, int) and not Path(self.source).is_file():
@@ -63,6 +66,7 @@ class CaptureFrames:
         self._cap, self._first = cap, frame
 
     def close(self) -> None:
+        """Release the capture (idempotent)."""
         if self._cap is not None:
             self._cap.release()
         self._cap, self._first = None, None
