@@ -154,6 +154,7 @@ def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm_and_p
     peer = Peer(tmp_path / "base.log", domain, "--rate", "20")
     tool = Peer(tmp_path / "tool.log", domain, "--listen", "rt/robot_0/humans/", "--listen", "rt/gazesel/",
                 "--listen", "rt/robot_0/gazesel/")
+    graph = Peer(tmp_path / "graph.log", domain, "--graph")
     procs = Procs()
     try:
         port = free_port()
@@ -167,16 +168,28 @@ def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm_and_p
         robot.wait_stderr("scoring robot_0", 60)
         robot.wait_line(lambda s: json.loads(s).get("identity") == "obama", 60)
         cmds = peer.wait_for(lambda c: sum(1 for x in c if x["v"] > 0) >= 3 and _watchdog_stops(c) >= 1, 60)
+        running = _graph(graph.records())
         t_sig = time.time()
         robot.signal(signal.SIGTERM)
         assert robot.popen.wait(15) == 0
         assert not any("Traceback" in e for e in robot.err), robot.err
         cmds = peer.commands()
         assert server.stop() == 0
+        time.sleep(0.5)
     finally:
         procs.close()
         peer.stop()
         tool.stop()
+        graph.stop()
+    # the ROS 2 graph: the three nodes a ROS user expects, every gazesel writer and reader in one
+    # of them, with a type hash; after the stop no gazesel participant lists a node
+    nodes, owned, endpoints = running
+    assert sorted(n for ns in nodes.values() for n in ns) == ["/gazesel_server", "/robot_0/gazesel_base",
+                                                              "/robot_0/gazesel_robot"]
+    assert endpoints and {g for g, e in endpoints.items() if e["topic"] != "ros_discovery_info"} <= owned
+    assert all(e["user_data"].startswith("typehash=RIHS01_") for e in endpoints.values())
+    after_stop, _, _ = _graph(graph.records())
+    assert set(after_stop) == set(nodes) and not any(after_stop.values())
     # a ROS 2 tool heard the REP-155 topics and the selection (decoded by rosbags)
     heard = tool.records()
     types = {r["discovered"]: r["type"] for r in heard if "discovered" in r}
@@ -212,6 +225,25 @@ def test_a_video_robot_drives_a_ros2_base_stops_when_silent_and_on_sigterm_and_p
     # the robot's pose came from the base's odometry, which followed the commands
     odom = [r["odom"] for r in peer.records() if "odom" in r]
     assert max(o[0] for o in odom) > 0.0 and all(math.isfinite(v) for o in odom for v in o)
+
+
+def _graph(records: list) -> tuple[dict[str, list[str]], set[str], dict[str, dict]]:
+    """From a ``ros2_peer.py --graph`` log: ``{participant gid: [node fqn]}`` of the gazesel
+    participants (user data ``enclave=/;``) by their last ``ros_discovery_info``, the GIDs their
+    nodes own, and their discovered endpoints by GUID."""
+    gazesel = {r["participant"] for r in records if "participant" in r and r.get("user_data") == "enclave=/;"}
+    nodes: dict[str, list[str]] = {}
+    owned: dict[str, set[str]] = {}
+    for r in records:
+        gid = bytes(r["info"]["gid"]["data"]).hex() if "info" in r else ""
+        if gid in gazesel:
+            seq = r["info"]["node_entities_info_seq"]
+            nodes[gid] = sorted(("" if n["node_namespace"] == "/" else n["node_namespace"]) + "/" + n["node_name"]
+                                for n in seq)
+            owned[gid] = {bytes(g["data"]).hex() for n in seq for g in n["reader_gid_seq"] + n["writer_gid_seq"]}
+    endpoints = {e["guid"]: e for r in records for k in ("publication", "subscription") if k in r
+                 for e in [r[k]] if e["participant"] in gazesel}
+    return nodes, set().union(*owned.values()) if owned else set(), endpoints
 
 
 @pytest.mark.network
