@@ -242,3 +242,13 @@ def test_the_odometry_bound_is_the_bases_setting():
     assert Ros2Base(odom_limit=10.0).odom_limit == 10.0
     with pytest.raises(ValueError, match="odom_limit"):
         Ros2Base(odom_limit=math.nan)
+
+
+def test_the_base_node_name_and_namespace_are_checked_ros2_names():
+    base = Ros2Base()
+    assert (base.node_name, base.node_namespace) == ("gazesel_base", "/")
+    assert Ros2Base(node_name="base_2", node_namespace="/robot_0").node_namespace == "/robot_0"
+    with pytest.raises(ValueError, match="^node_name"):
+        Ros2Base(node_name="2base")
+    with pytest.raises(ValueError, match="^node_namespace"):
+        Ros2Base(node_namespace="robot_0/")

@@ -71,6 +71,7 @@ def test_driver_ros2_without_the_extra_ends_with_one_line_naming_it(tmp_path):
     (["--ros-domain", "300"], "--ros-domain: expected an integer domain id in [0, 232], got 300"),
     (["--odom-origin", "1,2"], "--odom-origin: expected X,Y,YAW_DEG"),
     (["--connect-timeout", "-1"], "--connect-timeout: expected a number of seconds >= 0"),
+    (["--ros-namespace", "robot_0"], "--ros-namespace: expected an absolute ROS 2 topic name"),  # the base's node
 ])
 def test_ros2_options_are_checked_in_one_line(extra, words, tmp_path, capsys):
     pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
@@ -105,6 +106,11 @@ def test_the_odom_pose_source_needs_the_ros2_driver_and_is_its_odometry():
     source = build_pose_source(args, base, name="robot_0")  # auto = odom with --driver ros2
     assert source.name == "robot_0" and source.origin.yaw == pytest.approx(math.pi / 2)
     assert (source.origin.x, source.origin.y) == (1.0, 2.0)
+    # the base's ROS 2 node: in the robot's namespace, or --ros-namespace's
+    assert (base.node_namespace, base.node_name) == ("/robot", "gazesel_base")  # build_robot's default name
+    assert build_robot(args, name="robot-1").node_namespace == "/xrobot_2d1"
+    args.ros_namespace = "/"
+    assert build_robot(args, name="robot-1").node_namespace == "/"
 
 
 def _need(path: Path) -> Path:
