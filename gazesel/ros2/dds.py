@@ -377,14 +377,18 @@ class Ros2Participant:
         with self._lock:
             if self._nodes.get(node.fqn) is not node:
                 return
-            for p in [p for p in self._publishers if p.node == node.fqn]:
-                p.close()
-            for s in [s for s in self._subscriptions if s.node == node.fqn]:
-                s.close()
-            del self._nodes[node.fqn]
-            if self._graph is not None:
-                self._graph.remove_node(node.fqn)
-                self._publish_graph()
+            pubs = [p for p in self._publishers if p.node == node.fqn]
+            subs = [s for s in self._subscriptions if s.node == node.fqn]
+        for p in pubs:
+            p.close()
+        for s in subs:
+            s.close()
+        with self._lock:
+            if self._nodes.get(node.fqn) is node:
+                del self._nodes[node.fqn]
+                if self._graph is not None:
+                    self._graph.remove_node(node.fqn)
+                    self._publish_graph()
 
     # -- endpoints ----------------------------------------------------------------------------
     def publisher(self, topic: str, msg_type: type, qos: QosProfile = DEFAULT) -> Ros2Publisher:
@@ -471,8 +475,11 @@ class Ros2Participant:
             if sub in self._subscriptions:
                 self._subscriptions.remove(sub)
             reader = sub._reader
-            with contextlib.suppress(Exception):
-                reader.__del__()  # dds_delete of the reader, now (it waits for a running callback)
+        # dds_delete of the reader, now: it waits for a running callback, so not under the lock
+        # (a callback may make a publisher)
+        with contextlib.suppress(Exception):
+            reader.__del__()
+        with self._lock:
             self._drop_topic(sub.topic)
             if self._graph is not None and self._graph.remove_endpoint(sub.gid):
                 self._publish_graph()
@@ -500,10 +507,11 @@ class Ros2Participant:
             self._nodes.clear()
             self._default_node = None
             self._topics.clear()
-            self._keep.clear()
+            keep, self._keep = self._keep, []  # the listeners live until their readers are gone
             self._dp = self._graph = self._info_writer = self._info_topic = None
-            with contextlib.suppress(Exception):
-                dp.__del__()  # deletes the participant and its readers, writers and topics now
+        with contextlib.suppress(Exception):  # not under the lock: deleting readers waits for their callbacks
+            dp.__del__()  # deletes the participant and its readers, writers and topics now
+        keep.clear()
 
     def __enter__(self) -> Ros2Participant:
         self.open()
