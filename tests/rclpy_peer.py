@@ -23,6 +23,11 @@ Requests (``op``):
 * ``own_hash``: the type hash rclpy itself gives ``type`` (from its own publisher's info).
 * ``types``: which of ``types`` this interpreter can import (``pkg/msg/Name``).
 * ``quit``.
+
+With ``--build-msgs DIR`` it builds instead the interface packages PyPI lacks (tf2_msgs,
+hri_msgs, gazesel_msgs, from the ``.msg`` files in this repo) with the wheels' own rosidl
+generators and gcc (:func:`build_msgs`), and exits; a peer started with ``DIR/python`` on
+``PYTHONPATH`` and ``DIR/lib`` on ``LD_LIBRARY_PATH`` then subscribes to those types like any other.
 """
 
 from __future__ import annotations
@@ -234,6 +239,98 @@ def set_profile() -> None:
         os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = profile
 
 
+# -- interface packages that PyPI does not carry, built with the wheels' own rosidl tools ---------
+REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
+MSG_PACKAGES = (  # (package, folder of its msg/, packages it depends on), in build order
+    ("tf2_msgs", REPO / "tests" / "ros2_msgs" / "tf2_msgs", ("builtin_interfaces", "std_msgs", "geometry_msgs")),
+    ("hri_msgs", REPO / "tests" / "ros2_msgs" / "hri_msgs", ("builtin_interfaces", "std_msgs")),
+    ("gazesel_msgs", REPO / "ros2" / "gazesel_msgs", ("builtin_interfaces", "std_msgs")),
+)
+
+
+def build_msgs(out: Any) -> dict[str, Any]:
+    """Generate and compile :data:`MSG_PACKAGES` for this rclpy (C, Fast DDS and introspection
+    type supports, Python bindings) into *out*: ``out/python`` for ``PYTHONPATH`` and ``out/lib``
+    for ``LD_LIBRARY_PATH``. Needs gcc/g++ and ``catkin_pkg`` (rosidl's .msg translator) in this
+    venv; no ROS installation. Returns the seconds taken per package."""
+    import pathlib
+    import shutil
+    import subprocess
+    import sysconfig
+
+    import numpy  # type: ignore[import-not-found]  # the ROS venv's
+
+    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    from rosidl_generator_c.cli import GenerateC  # type: ignore[import-not-found]  # the ROS venv's
+    from rosidl_generator_py.cli import GeneratePython  # type: ignore[import-not-found]  # the ROS venv's
+    from rosidl_typesupport_c.cli import GenerateCTypesupport  # type: ignore[import-not-found]  # the ROS venv's
+    from rosidl_typesupport_fastrtps_c.cli import (  # type: ignore[import-not-found]  # the ROS venv's
+        GenerateFastRTPSCTypesupport,
+    )
+    from rosidl_typesupport_introspection_c.cli import (  # type: ignore[import-not-found]  # the ROS venv's
+        GenerateIntrospectionCTypesupport,
+    )
+
+    prefix, out = pathlib.Path(sys.prefix), pathlib.Path(out)
+    lib = out / "lib"
+    lib.mkdir(parents=True, exist_ok=True)
+    exts = {"c": GenerateC, "py": GeneratePython, "typesupport_c": GenerateCTypesupport,
+            "typesupport_fastrtps_c": GenerateFastRTPSCTypesupport,
+            "typesupport_introspection_c": GenerateIntrospectionCTypesupport}
+    took: dict[str, Any] = {}
+    for pkg, src, deps in MSG_PACKAGES:
+        t0 = time.monotonic()
+        gen = out / "gen" / pkg
+        files = [f"{src}:msg/{p.name}" for p in sorted((src / "msg").glob("*.msg"))]
+        for name, ext in exts.items():
+            ext(name).generate(pkg, files, [str(prefix / "share"), str(out / "share")], gen / name)
+        share = out / "share" / pkg / "msg"  # for the packages built after this one
+        share.mkdir(parents=True, exist_ok=True)
+        for p in [*(src / "msg").glob("*.msg"), *(gen / "c" / "msg").glob("*.json")]:
+            shutil.copy(p, share)
+        for name in ("c", "typesupport_fastrtps_c", "typesupport_introspection_c"):
+            for h in (gen / name / "msg").rglob("*.h"):
+                d = out / "include" / pkg / pkg / "msg" / h.relative_to(gen / name / "msg").parent
+                d.mkdir(parents=True, exist_ok=True)
+                shutil.copy(h, d)
+        incs = [f"-I{out / 'include' / pkg}", f"-I{prefix / 'include'}",
+                *(f"-I{p}" for p in sorted((prefix / "include").iterdir())),
+                *(f"-I{out / 'include' / d}" for d in deps if (out / "include" / d).exists()),
+                f"-I{sysconfig.get_paths()['include']}", f"-I{numpy.get_include()}"]
+
+        def so(target: Any, sources: list[Any], libs: list[str], cxx: bool = False, incs: list[str] = incs) -> None:
+            subprocess.run(["g++" if cxx else "gcc", "-shared", "-fPIC", "-O1", "-w", "-o", str(target),
+                            *map(str, sources), *incs, f"-L{prefix / 'lib'}", f"-L{lib}", *(f"-l{x}" for x in libs)],
+                           check=True, timeout=300)
+
+        c = [f"{pkg}__rosidl_generator_c"] + [f"{d}__rosidl_generator_c" for d in deps]
+        so(lib / f"lib{pkg}__rosidl_generator_c.so", sorted((gen / "c").rglob("*.c")), c[1:] + ["rosidl_runtime_c",
+                                                                                                 "rcutils"])
+        so(lib / f"lib{pkg}__rosidl_typesupport_fastrtps_c.so", sorted((gen / "typesupport_fastrtps_c").rglob("*.cpp")),
+           c + [f"{d}__rosidl_typesupport_fastrtps_c" for d in deps] +
+           ["rosidl_typesupport_fastrtps_c", "rosidl_runtime_c", "fastcdr", "rmw", "rcutils"], cxx=True)
+        so(lib / f"lib{pkg}__rosidl_typesupport_introspection_c.so",
+           sorted((gen / "typesupport_introspection_c").rglob("*.c")),
+           c + [f"{d}__rosidl_typesupport_introspection_c" for d in deps] + ["rosidl_runtime_c"])
+        so(lib / f"lib{pkg}__rosidl_typesupport_c.so", sorted((gen / "typesupport_c").rglob("*.cpp")),
+           c + [f"{d}__rosidl_typesupport_c" for d in deps] + ["rosidl_typesupport_c", "rosidl_runtime_c", "rcutils"],
+           cxx=True)
+        pydir = out / "python" / pkg
+        shutil.rmtree(pydir, ignore_errors=True)
+        (pydir / "msg").mkdir(parents=True)
+        for p in (gen / "py" / "msg").glob("*.py"):
+            shutil.copy(p, pydir / "msg")
+        (pydir / "__init__.py").write_text("")
+        so(lib / f"lib{pkg}__rosidl_generator_py.so", sorted((gen / "py" / "msg").glob("*_s.c")),
+           c + [f"{pkg}__rosidl_typesupport_c"] + [f"{d}__rosidl_generator_py" for d in deps] +
+           ["rosidl_runtime_c", "rcutils"])
+        so(pydir / f"{pkg}_s__rosidl_typesupport_c.so", [gen / "py" / f"_{pkg}_s.ep.rosidl_typesupport_c.c"],
+           [f"{pkg}__rosidl_generator_py", f"{pkg}__rosidl_typesupport_c", *c, "rmw", "rosidl_runtime_c", "rcutils"])
+        took[pkg] = round(time.monotonic() - t0, 2)
+    (out / "built.json").write_text(json.dumps(took))
+    return took
+
+
 def versions() -> dict[str, str | None]:
     """The ROS distribution (from the meta-package's name) and the Fast DDS version of these wheels."""
     import importlib.metadata as md
@@ -259,7 +356,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--node", default="rclpy_peer")
     ap.add_argument("--duration", type=float, default=120.0, help="stop after this many seconds whatever happens")
+    ap.add_argument("--build-msgs", metavar="DIR", help="build tf2_msgs, hri_msgs and gazesel_msgs into DIR and exit")
     args = ap.parse_args(argv)
+    if args.build_msgs:
+        emit({"built": build_msgs(args.build_msgs)})
+        return 0
 
     set_profile()
     import rclpy  # noqa: F401  fail here, before "ready", when the ROS venv is broken

@@ -81,7 +81,8 @@ from gazesel.ros2 import Ros2Participant  # noqa: E402
 class RclpyPeer:
     """``tests/rclpy_peer.py`` under the ROS python: requests in, JSON lines out (all waits bounded)."""
 
-    def __init__(self, tmp: Path, domain: int, node: str = "rclpy_peer", timeout: float = 30.0) -> None:
+    def __init__(self, tmp: Path, domain: int, node: str = "rclpy_peer", timeout: float = 30.0,
+                 msgs: Path | None = None) -> None:
         profile = tmp / "fastdds.xml"
         profile.write_text(FASTDDS_PROFILE)
         env = dds_env(domain)
@@ -89,6 +90,9 @@ class RclpyPeer:
         for k in ("ROS_STATIC_PEERS", "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
             env.pop(k, None)
         env["GAZESEL_FASTDDS_PROFILE"] = str(profile)
+        if msgs is not None:  # tf2_msgs, hri_msgs, gazesel_msgs built by rclpy_peer.py --build-msgs
+            for var, sub in (("PYTHONPATH", "python"), ("LD_LIBRARY_PATH", "lib")):
+                env[var] = os.pathsep.join([str(msgs / sub), *filter(None, [env.get(var)])])
         self.stderr_path = tmp / f"{node}.stderr"
         self._stderr = self.stderr_path.open("w")
         self.popen = subprocess.Popen([str(ROS_PYTHON), str(PEER), "--node", node, "--duration", "120"],
@@ -209,12 +213,27 @@ def domain(monkeypatch):
     return d
 
 
+@pytest.fixture(scope="session")
+def ros_msgs(tmp_path_factory) -> Path:
+    """tf2_msgs, hri_msgs and gazesel_msgs for rclpy, built once per session from this repo's .msg files
+    with the wheels' rosidl generators (``tests/rclpy_peer.py --build-msgs``; about 15 s)."""
+    out = tmp_path_factory.mktemp("ros_msgs")
+    run = subprocess.run([str(ROS_PYTHON), str(PEER), "--build-msgs", str(out)], capture_output=True, text=True,
+                         timeout=600)
+    if run.returncode != 0:
+        why = f"building tf2_msgs/hri_msgs/gazesel_msgs for rclpy failed: {run.stderr.strip()[-800:]}"
+        if os.environ.get("GAZESEL_REQUIRE_ROS") == "1":
+            pytest.fail(why)
+        pytest.skip(why)
+    return out
+
+
 @pytest.fixture
 def rclpy_peer(tmp_path, domain):
     peers: list[RclpyPeer] = []
 
-    def start(node: str = "rclpy_peer") -> RclpyPeer:
-        p = RclpyPeer(tmp_path, domain, node)
+    def start(node: str = "rclpy_peer", msgs: Path | None = None) -> RclpyPeer:
+        p = RclpyPeer(tmp_path, domain, node, msgs=msgs)
         peers.append(p)
         return p
 
@@ -426,12 +445,12 @@ def test_gazesel_nodes_join_and_leave_rclpys_graph_and_own_their_endpoints_with_
         pytest.xfail("; ".join(sorted(probe.limits)))
 
 
-def test_rep155_and_selection_nodes_topics_types_hashes_and_qos_in_rclpys_graph_and_a_string_received(rclpy_peer,
-                                                                                                       capsys):
-    """Standard types are received by rclpy itself (here ``std_msgs/String``; ``/cmd_vel`` in the base
-    tests). tf2_msgs, hri_msgs and gazesel_msgs have no wheel on PyPI, so those topics are checked
-    through rclpy's graph: the node, the type, the hash (equal to rosidl's own, from
-    tests/ros2_type_hashes.json where it is present) and the QoS."""
+def test_rclpy_receives_every_rep155_and_selection_topic_and_sees_their_nodes_types_hashes_and_qos(
+        rclpy_peer, ros_msgs, capsys):
+    """rclpy subscribes to every topic gazesel's REP-155 and selection publishers write: std_msgs with
+    the wheels' types, tf2_msgs/hri_msgs/gazesel_msgs with the types built from the .msg files by the
+    wheels' own rosidl (:func:`ros_msgs`); what it decodes is what gazesel sent. Its graph lists the
+    node, type, hash (rclpy's own for the same type) and QoS of every writer."""
     import numpy as np
 
     from gazesel.fleet.messages import Assignment, SelectionUpdate
@@ -439,18 +458,9 @@ def test_rep155_and_selection_nodes_topics_types_hashes_and_qos_in_rclpys_graph_
     from gazesel.ros2.selection import SelectionPublisher
     from gazesel.vision.pipeline import TrackedFace
 
-    probe = rclpy_peer("rclpy_probe")
-    face_topic = "/robot_0/humans/persons/obama/face_id"
-    probe.request("subscribe", topic=face_topic, type="std_msgs/msg/String", durability="transient_local")
-    string_hash = probe.own_hash("std_msgs/msg/String")
-    step = type("Step", (), {"perception": type("P", (), {"faces": (TrackedFace(
-        3, "obama", 0.9, True, np.array([100.0, 50.0, 200.0, 170.0]), 1.5, 0.2, 0.0, np.array([1.5, 0.2, math.pi])),
-    )})(), "pose": np.zeros(3)})()
-    dp = Ros2Participant()
-    dp.open()
-    rep = Rep155Publisher(dp, "robot_0", (640, 480), session="a1b2")
-    sel = SelectionPublisher(dp, frame_id="map")
+    probe = rclpy_peer("rclpy_probe", msgs=ros_msgs)
     ns = "/robot_0/humans/"
+    face_topic = ns + "persons/obama/face_id"
     expect = {  # topic: (node, namespace, type, reliability, durability)
         ns + "faces/tracked": ("gazesel_robot", "/robot_0", "hri_msgs/msg/IdsList", "reliable", "volatile"),
         ns + "persons/tracked": ("gazesel_robot", "/robot_0", "hri_msgs/msg/IdsList", "reliable", "volatile"),
@@ -464,42 +474,85 @@ def test_rep155_and_selection_nodes_topics_types_hashes_and_qos_in_rclpys_graph_
         "/robot_0/gazesel/assignment": ("gazesel_server", "/", "gazesel_msgs/msg/AssignmentStamped", "reliable",
                                         "transient_local"),
     }
+    have = probe.request("types", types=sorted({v[2] for v in expect.values()}))["types"]
+    assert all(have.values()), have
     ref = _reference_hashes()
-    ref["std_msgs/msg/String"] = string_hash  # rclpy's own
+    for rostype in sorted({v[2] for v in expect.values()}):
+        ref[rostype] = probe.own_hash(rostype)  # rclpy's own, for the wheels' and the built types alike
+    for topic, (_, _, rostype, reliability, durability) in expect.items():
+        probe.request("subscribe", topic=topic, type=rostype, reliability=reliability, durability=durability)
+    step = type("Step", (), {"perception": type("P", (), {"faces": (TrackedFace(
+        3, "obama", 0.9, True, np.array([100.0, 50.0, 200.0, 170.0]), 1.5, 0.2, 0.0, np.array([1.5, 0.2, math.pi])),
+    )})(), "pose": np.zeros(3)})()
+    dp = Ros2Participant()
+    dp.open()
+    rep = Rep155Publisher(dp, "robot_0", (640, 480), session="a1b2", camera_pose=(0.1, 0.0, 0.3, 0.0))
+    sel = SelectionPublisher(dp, frame_id="map")
     try:
         t0 = time.monotonic()
         rep.open()
         sel.open()
+        deadline = time.monotonic() + 10  # rclpy's readers matched: what follows reaches them (reliable)
+        while not all(n >= 1 for n in rep.subscribers().values()) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert all(n >= 1 for n in rep.subscribers().values()), rep.subscribers()
         sel.publish(SelectionUpdate("lab", 1, time.time(), (Assignment("robot_0", "obama", 91.5, (1.2, -0.3)),),
                                     ("robot_0",), epoch=7))
         deadline = time.monotonic() + 10
-        while not probe.samples(face_topic) and time.monotonic() < deadline:
+        while not all(probe.samples(t) for t in expect) and time.monotonic() < deadline:
             rep.publish(step)
             time.sleep(0.05)
-        assert probe.samples(face_topic)[:1] == [{"data": "fa1b2_3"}]  # received and decoded by rclpy
-        appeared, g = _wait_graph(probe, lambda g: {("gazesel_robot", "/robot_0"), ("gazesel_server", "/")}
-                                  <= _gazesel_nodes(g) and all(g["endpoints"][t]["publishers"] for t in expect),
-                                  5, *expect)
+        missing = [t for t in expect if not probe.samples(t)]
+        assert not missing, f"rclpy received nothing on {missing}"
+        _, g = _wait_graph(probe, lambda g: {("gazesel_robot", "/robot_0"), ("gazesel_server", "/")}
+                           <= _gazesel_nodes(g) and all(g["endpoints"][t]["publishers"] for t in expect), 5, *expect)
         appeared = time.monotonic() - t0
     finally:
         sel.close()
         rep.close()
         t1 = time.monotonic()
         dp.close()
+    # what rclpy decoded is what gazesel sent
+    assert probe.samples(face_topic)[0] == {"data": "fa1b2_3"}
+    tracked = probe.samples(ns + "faces/tracked")[0]
+    assert tracked["ids"] == ["fa1b2_3"] and tracked["header"]["frame_id"] == "robot_0/camera"
+    assert probe.samples(ns + "persons/tracked")[0]["ids"] == ["obama"]
+    match = probe.samples(ns + "candidate_matches")[0]
+    assert {k: match[k] for k in ("id1", "id1_type", "id2", "id2_type")} == \
+        {"id1": "fa1b2_3", "id1_type": 2, "id2": "obama", "id2_type": 1}
+    assert match["confidence"] == pytest.approx(0.9)
+    roi = probe.samples(ns + "faces/fa1b2_3/roi")[0]
+    assert [roi[k] for k in ("xmin", "ymin", "xmax", "ymax", "c")] == pytest.approx(
+        [100 / 640, 50 / 480, 200 / 640, 170 / 480, 0.9], abs=1e-6)
+    tf = [t for m in probe.samples("/tf") for t in m["transforms"]]
+    face = next(t for t in tf if t["child_frame_id"] == "robot_0/face_fa1b2_3")
+    assert face["header"]["frame_id"] == "robot_0/camera"
+    tr = face["transform"]["translation"]
+    assert (tr["x"], tr["y"], tr["z"]) == pytest.approx((1.4, 0.2, 0.0))
+    assert any(t["child_frame_id"] == "robot_0/gaze_fa1b2_3" for t in tf)
+    (static,) = probe.samples("/tf_static")[0]["transforms"]
+    assert (static["header"]["frame_id"], static["child_frame_id"]) == ("robot_0/base_link", "robot_0/camera")
+    assert static["transform"]["translation"] == {"x": 0.1, "y": 0.0, "z": 0.3}
+    selection = probe.samples("/gazesel/selection")[0]
+    assert (selection["fleet"], selection["epoch"], selection["seq"], selection["alive"]) == ("lab", 7, 1, ["robot_0"])
+    (entry,) = selection["entries"]
+    assert (entry["robot"], entry["selected"], entry["identity"], entry["has_position"]) == \
+        ("robot_0", True, "obama", True)
+    assert (entry["score"], entry["x"], entry["y"]) == pytest.approx((91.5, 1.2, -0.3))
+    mine = probe.samples("/robot_0/gazesel/assignment")[0]
+    assert mine["seq"] == 1 and mine["assignment"]["identity"] == "obama" and mine["assignment"]["selected"]
     rows = []
     for topic, (node, namespace, rostype, reliability, durability) in expect.items():
         (e,) = g["endpoints"][topic]["publishers"]
         _check_attributed(probe, (e["node_name"], e["node_namespace"]), {(node, namespace)}, (topic, e))
         assert e["topic_type"] == rostype, (topic, e)
         assert (e["qos"]["reliability"], e["qos"]["durability"]) == (reliability, durability), (topic, e)
-        assert e["type_hash"].startswith("RIHS01_") and e["type_hash"] != "INVALID", (topic, e)
-        if rostype in ref:
-            assert e["type_hash"] == ref[rostype], (topic, e["type_hash"], ref[rostype])
+        assert e["type_hash"] == ref[rostype] != "INVALID", (topic, e["type_hash"], ref[rostype])
         rows.append(f"| `{topic}` | `{namespace.rstrip('/')}/{node}` | {rostype} | {e['type_hash'][:15]}... |")
     left, _ = _wait_graph(probe, lambda g: not _gazesel_nodes(g), 5)
     with capsys.disabled():
-        print(f"\nrclpy's graph: REP-155 and selection nodes listed {appeared:.2f} s after open, gone "
-              f"{time.monotonic() - t1:.2f} s after close\n" + "\n".join(rows))
+        print(f"\nrclpy received all {len(expect)} topics; REP-155 and selection nodes listed {appeared:.2f} s "
+              f"after open, gone {time.monotonic() - t1:.2f} s after close\n" + "\n".join(rows))
     assert left <= 2.0
     if probe.limits:  # everything else held: the distribution's known limit is the only failure
         pytest.xfail("; ".join(sorted(probe.limits)))
