@@ -258,7 +258,7 @@ def build_msgs(out: Any) -> dict[str, Any]:
     import subprocess
     import sysconfig
 
-    import numpy  # type: ignore[import-not-found]  # the ROS venv's
+    import numpy  # the ROS venv's (its headers compile the Python bindings)
 
     os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     from rosidl_generator_c.cli import GenerateC  # type: ignore[import-not-found]  # the ROS venv's
