@@ -56,7 +56,7 @@ EXPORTS = {
     },
     "gazesel.ros2": {
         "check_topic", "dds_topic", "dds_type", "DEFAULT", "domain_id", "from_ros_id", "join_topic", "LATCHED",
-        "loopback_config", "QosProfile", "require_cyclonedds", "Ros2Participant", "ros_id", "SENSOR_DATA",
+        "loopback_config", "QosProfile", "require_cyclonedds", "Ros2Node", "Ros2Participant", "ros_id", "SENSOR_DATA",
     },
     "gazesel.robot": {
         "build_feedback", "build_robot_loop", "check_port", "ClockedRobot", "Feedback", "FleetPoses",
