@@ -13,6 +13,10 @@ is where Fast DDS listens (both use port 7400 + 250 domain + 10 + 2 index). rclp
 and a Fast DDS profile (:data:`FASTDDS_PROFILE`) that turns off type propagation: Fast DDS 3
 (Kilted) sends XTypes type objects that Cyclone DDS refuses ("invalid type object"), after
 which the endpoints of that type never match; Fast DDS 2 (Jazzy) ignores the property.
+
+tf2_msgs, hri_msgs and gazesel_msgs have no wheel on PyPI: :func:`ros_msgs` builds them for
+rclpy once per session with the wheels' own rosidl generators (``rclpy_peer.py --build-msgs``).
+On Fast DDS 3 the graph tests pin the known limit (endpoints attributed to no node) as xfail.
 """
 
 from __future__ import annotations
@@ -271,7 +275,7 @@ def test_ros2base_drives_a_real_rclpy_base_in_order_on_time_and_reads_its_odom_e
             try:
                 odom = base.odometry()
                 break
-            except Exception:
+            except PoseUnavailableError:
                 time.sleep(0.02)
         assert odom is not None, "no /odom from the rclpy base within 5 s"
         # exact: the doubles rclpy wrote, and the yaw of its quaternion
