@@ -239,6 +239,23 @@ def test_the_watchdog_on_a_clock_of_the_drivers_own():
     assert not off.check_watchdog() and off.moving
 
 
+def test_the_watchdog_thread_looks_again_at_the_deadline_not_a_period_late():
+    """It sleeps a period (50 ms) while nothing moves, and no longer than to a millisecond past
+    a moving robot's deadline, so the stop comes on time (never before: the check is strict)."""
+    clock = ManualClock()
+    r = RecordingRobot(watchdog_timeout=0.5, clock=clock, watchdog_thread=False)
+    r.connect()
+    assert r._watch_wait(0.5, 0.05) == 0.05  # not moving
+    r.drive(0.2, 0.0)  # at t = 0
+    clock.t = 0.3
+    assert r._watch_wait(0.5, 0.05) == 0.05
+    clock.t = 0.48
+    assert r._watch_wait(0.5, 0.05) == pytest.approx(0.021)
+    clock.t = 0.52
+    assert r._watch_wait(0.5, 0.05) == 1e-3  # overdue: at once
+    r.close()
+
+
 def _watchdog_threads():
     return [t for t in threading.enumerate() if t.name.startswith("gazesel-watchdog-")]
 

@@ -453,7 +453,7 @@ class Robot(ABC):
         assert timeout is not None
         wake = self._robot_wake
         period = min(0.05, timeout / 4.0)
-        while not wake.wait(period):
+        while not wake.wait(self._watch_wait(timeout, period)):
             if not self.is_connected:
                 return
             try:
@@ -465,6 +465,15 @@ class Robot(ABC):
             except Exception as exc:
                 _log.warning("%s: the watchdog's stop failed (%s); the watchdog ends", type(self).__name__, exc)
                 return
+
+    def _watch_wait(self, timeout: float, period: float) -> float:
+        """Seconds until the watchdog looks again: a moving robot's deadline (a millisecond after
+        its last command's ``timeout`` runs out, so the stop comes on time, not up to a period
+        late), at most ``period``."""
+        if not self._robot_moving:
+            return period
+        due = self._robot_last_command + timeout - self._robot_clock() + 1e-3
+        return min(period, max(1e-3, due))
 
     # -- sensors ----------------------------------------------------------------
     @abstractmethod
