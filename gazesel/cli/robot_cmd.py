@@ -1,10 +1,11 @@
 """``gazesel robot``: a robot node of the fleet.
 
 ``--replay REPORT.json`` re-sends a score report at a rate; ``--camera N`` / ``--video FILE``
-run the perception pipeline on every frame (:class:`gazesel.fleet.robot_loop.RobotLoop`): the node scores
-every robot of the fleet, reports the scores and the tracked people's world positions, and
-drives the feedback (speech, approach) from the selections it receives. The loop itself is
-the library's; this module only parses options, builds the parts and owns their life cycle.
+run the perception pipeline on every frame (:class:`gazesel.robot.RobotLoop`, composed by
+:meth:`gazesel.methods.Method.build_robot_loop`): the node scores every robot of the fleet,
+reports the scores and the tracked people's world positions, and drives the feedback (speech,
+approach) from the selections it receives. The loop itself is the library's; this module only
+parses options, builds the parts and owns their life cycle.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ A robot of the fleet (paper III, Fig. 1) scores, every frame, each confirmed tra
 holds an identity and a world face pose for every robot of the fleet (Eqs 4-6) and sends
 the world ``(x, y)`` of those identities with them. :class:`ScoreReporter` is that step,
 shared by the simulation (:func:`gazesel.sim.run`) and real robots
-(:class:`gazesel.fleet.robot_loop.RobotLoop`, behind ``gazesel robot --camera/--video``), so both run
+(:class:`gazesel.robot.RobotLoop`, behind ``gazesel robot --camera/--video``), so both run
 the same code. Between the tracker and the scores it can apply, per robot, three
 corrections (:class:`ReportingConfig`; its defaults are gazesel's,
 :data:`gazesel.methods.PAPER` has them all off, the paper's behaviour: each frame's track
