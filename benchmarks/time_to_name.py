@@ -230,6 +230,7 @@ def run_one(run: Any, camera: Any, gallery: Any, embedder: Any, imgs: list[np.nd
     with p:
         _, ms, dropped = live_outputs(rec, imgs, FPS)
     pframe_cam = {out.frame: cam for cam, _, _, out in rec.calls}
+    window = run.method.tracker.window
     faces = []
     for a in shown:
         ft = FaceTimes(a.identity)
@@ -268,8 +269,8 @@ def run_one(run: Any, camera: Any, gallery: Any, embedder: Any, imgs: list[np.nd
         "search_ms": search_ms or inproc_search,
         "search_period_ms": [1e3 * (b - a) for a, b in zip(submits, submits[1:], strict=False)],
         "embed_ms": _embed_latency(log),
-        "embedded": _embedded_kinds(log, {out.frame: out for *_, out in rec.calls}) if pooled else
-        _embedded_kinds_inproc(rec.calls),
+        "embedded": _embedded_kinds(log, {out.frame: out for *_, out in rec.calls}, window) if pooled else
+        _embedded_kinds_inproc(rec.calls, window),
     }
 
 
@@ -277,7 +278,7 @@ def _kind(track: Any, window: int) -> str:
     return "new" if track.identity is None else "filling" if track.observations < window else "reverify"
 
 
-def _embedded_kinds(log: _PoolLog, outs: dict[int, Any]) -> dict[str, int]:
+def _embedded_kinds(log: _PoolLog, outs: dict[int, Any], window: int) -> dict[str, int]:
     """How many faces the embedding jobs held, by the state of their track when sent: ``new``
     (no identity yet), ``filling`` (identity held, window not full), ``reverify`` (window full);
     and ``jobs``."""
@@ -289,11 +290,11 @@ def _embedded_kinds(log: _PoolLog, outs: dict[int, Any]) -> dict[str, int]:
         live = {t.id: t for t in out.update.tracks}
         for tid in job:
             if tid in live:
-                kinds[_kind(live[tid], 15)] += 1
+                kinds[_kind(live[tid], window)] += 1
     return kinds
 
 
-def _embedded_kinds_inproc(calls: list[Any]) -> dict[str, int]:
+def _embedded_kinds_inproc(calls: list[Any], window: int) -> dict[str, int]:
     """:func:`_embedded_kinds` in process: the faces embedded in each frame, by their track's state
     in the frame before."""
     kinds = {"new": 0, "filling": 0, "reverify": 0, "jobs": 0}
@@ -302,7 +303,7 @@ def _embedded_kinds_inproc(calls: list[Any]) -> dict[str, int]:
         for x in out.faces:
             if x.embedded:
                 prev = before.get(x.track)
-                kinds["new" if prev is None else _kind(prev, 15)] += 1
+                kinds["new" if prev is None else _kind(prev, window)] += 1
                 kinds["jobs"] += 1
         before = {t.id: t for t in out.update.tracks}
     return kinds
@@ -334,7 +335,7 @@ def _worker_parts(ft: FaceTimes, a: Appearance, log: _PoolLog, pframe_cam: dict[
         return
     for t, _, job in log.embeds:
         if tid in job:
-            ft.embed_queue = (t - t_found) * FPS
+            ft.embed_queue = max(t - t_found, 0.0) * FPS  # sent by the frame that made the track: 0
             ft.competing = sum(len([j for j in jb if j != tid]) for tt, _, jb in log.embeds if t_found <= tt < t)
             break
 
