@@ -321,13 +321,13 @@ def _worker_parts(ft: FaceTimes, a: Appearance, log: _PoolLog, pframe_cam: dict[
         cam = pframe_cam.get(f)
         if cam is None or not a.start <= cam < a.end or a.name not in truths[cam] or f not in log.searches:
             continue
-        if any(_inside(b, truths[cam][a.name]) for b in np.asarray(boxes).reshape(-1, 4)):
+        if any(_inside(b.tolist(), truths[cam][a.name]) for b in np.asarray(boxes).reshape(-1, 4)):
             ft.search_start = _frames_at(log.searches[f]) - a.start
             break
-    tid = None
-    for cam, _, te, out in calls:
-        if a.start <= cam < a.end and a.name in truths[cam]:
-            mine = [x for x in out.faces if _inside(x.box, truths[cam][a.name])]
+    tid, t_found = None, 0.0
+    for c, _, te, out in calls:
+        if a.start <= c < a.end and a.name in truths[c]:
+            mine = [x for x in out.faces if _inside(x.box, truths[c][a.name])]
             if mine:
                 tid, t_found = mine[0].track, te
                 break
