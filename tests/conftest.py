@@ -38,3 +38,15 @@ def procs():
         yield p
     finally:
         p.close()
+
+
+@pytest.fixture
+def domain(monkeypatch):
+    """A DDS domain of this test's own, on loopback without multicast (``CYCLONEDDS_URI`` and
+    ``ROS_DOMAIN_ID`` set for the test): the ROS 2 tests' one definition."""
+    from ros2_helpers import LOOPBACK_URI, fresh_domain
+
+    monkeypatch.setenv("CYCLONEDDS_URI", LOOPBACK_URI)
+    d = fresh_domain()
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(d))
+    return d

@@ -14,7 +14,7 @@ import pytest
 from gazesel.hw import Limits, Ros2Base, Ros2BaseError
 from gazesel.hw.pose import PoseUnavailableError, StalePoseError
 
-from ros2_helpers import LOOPBACK_URI, Peer, fresh_domain
+from ros2_helpers import Peer
 
 pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
 pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is not installed")
@@ -23,14 +23,6 @@ pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is 
 from gazesel.ros2 import msgs  # noqa: E402 - after the importorskip
 
 pytestmark = pytest.mark.network
-
-
-@pytest.fixture
-def domain(monkeypatch):
-    monkeypatch.setenv("CYCLONEDDS_URI", LOOPBACK_URI)
-    d = fresh_domain()
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(d))
-    return d
 
 
 @pytest.fixture

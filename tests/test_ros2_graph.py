@@ -20,7 +20,7 @@ import pytest
 
 from gazesel.ros2.names import check_node_name, node_fqn
 
-from ros2_helpers import LOOPBACK_URI, Peer, fresh_domain
+from ros2_helpers import Peer
 
 pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
 pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is not installed")
@@ -34,14 +34,6 @@ JAZZY_HASHES = {
     "nav_msgs::msg::dds_::Odometry_": "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0",
 }
 DISPOSED, NO_WRITERS = 32, 64  # DDS instance states
-
-
-@pytest.fixture
-def domain(monkeypatch):
-    monkeypatch.setenv("CYCLONEDDS_URI", LOOPBACK_URI)
-    d = fresh_domain()
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(d))
-    return d
 
 
 def _wait(pred, timeout, what="it"):

@@ -18,7 +18,7 @@ from gazesel.ros2.rep155 import OPTICAL_FROM_BODY, Rep155Publisher
 from gazesel.ros2.selection import SelectionPublisher
 from gazesel.vision.pipeline import TrackedFace
 
-from ros2_helpers import LOOPBACK_URI, Peer, fresh_domain
+from ros2_helpers import Peer
 from ros2_peer import make_typestore
 
 # the modules above import cyclonedds only when a participant opens: the module skips here
@@ -26,14 +26,6 @@ pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not i
 pytest.importorskip("rosbags", reason="rosbags (the independent CDR decoder) is not installed")
 
 pytestmark = pytest.mark.network
-
-
-@pytest.fixture
-def domain(monkeypatch):
-    monkeypatch.setenv("CYCLONEDDS_URI", LOOPBACK_URI)
-    d = fresh_domain()
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(d))
-    return d
 
 
 class _Step:
