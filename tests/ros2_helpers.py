@@ -80,13 +80,18 @@ class Peer:
 
     def stop(self) -> int:
         if self.popen.poll() is None:
-            self.popen.terminate()
-            try:
-                self.popen.wait(5)
-            except subprocess.TimeoutExpired:
-                self.popen.kill()
-                self.popen.wait(5)
+            terminate(self.popen)
         for s in (self.popen.stdout, self.popen.stderr):
             if s is not None:
                 s.close()
         return self.popen.returncode
+
+
+def terminate(popen: subprocess.Popen) -> None:
+    """Stop a test's process: SIGTERM, then SIGKILL if it has not ended within 5 s."""
+    popen.terminate()
+    try:
+        popen.wait(5)
+    except subprocess.TimeoutExpired:
+        popen.kill()
+        popen.wait(5)

@@ -34,7 +34,7 @@ from typing import Any
 
 import pytest
 
-from ros2_helpers import REPO, dds_env, fresh_domain
+from ros2_helpers import REPO, dds_env, fresh_domain, terminate
 
 pytest.importorskip("cyclonedds", reason="the 'ros2' extra (cyclonedds) is not installed")
 
@@ -193,12 +193,7 @@ class RclpyPeer:
                 self.popen.stdin.flush()
                 self.popen.wait(10)
             except (OSError, subprocess.TimeoutExpired):
-                self.popen.terminate()
-                try:
-                    self.popen.wait(5)
-                except subprocess.TimeoutExpired:
-                    self.popen.kill()
-                    self.popen.wait(5)
+                terminate(self.popen)
         for s in (self.popen.stdin, self.popen.stdout):
             if s is not None:
                 with contextlib.suppress(OSError):
