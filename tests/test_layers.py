@@ -23,7 +23,8 @@ LAYERS = {
     "robot": 5,
     "methods": 6,
     "sim": 7,
-    "cli": 8, "__main__": 8,
+    "viz": 8,
+    "cli": 9, "__main__": 9,
 }
 
 

@@ -75,6 +75,10 @@ EXPORTS = {
         "NoFilter", "NoFilterFactory", "PoseFilter", "search_area", "SmoothingConfig", "Track",
         "TrackerConfig", "TrackUpdate",
     },
+    "gazesel.viz": {
+        "DEFAULT_FOV_RAD", "DEFAULT_RANGE_M", "PersonView", "ROSTER_GAP", "RobotView", "Scene", "SelectionLine",
+        "WORLD_FRAME", "scene_from_server", "scores_json", "selection_json",
+    },
     "gazesel.vision": {
         "box_iou", "CaptureFrames", "CnnFaceDetector", "DEFAULT_MODEL", "Detections", "euler_from_rotation",
         "FaceDetector", "FaceEmbedder", "FaceInImage", "faces_in_image", "GAZR_MODEL", "HEAD_MODELS", "HeadModel",
