@@ -407,9 +407,9 @@ GAZESEL = Method("gazesel")
 PAPER = Method(
     "paper",
     perception=PerceptionConfig(detect_every=1, reverify_every=1, max_reverify_per_frame=10**9, reverify_jump=None,
-                                follow="detect"),
+                                follow="detect", search_first_pass=False, clear_match_margin=None),
     tracker=TrackerConfig(max_size_ratio=math.inf, window=5, remove_after=3, min_identity_confidence=0.0,
-                          identity_hysteresis=0.0, ego_motion=False),
+                          identity_hysteresis=0.0, ego_motion=False, confirm_on_identity=False),
     smoothing=None,
     reporting=ReportingConfig(hold_missed=False, max_jump=math.inf, pose_average=0.0),
     server=ServerConfig(decision="score", order="paper", hysteresis=0.0),

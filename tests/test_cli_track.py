@@ -99,8 +99,11 @@ def test_json_lines_and_annotated_video(synthetic, tmp_path, capsys):
             if x0 <= cx <= x1 and y0 <= cy <= y1:
                 got[name] = face["identity"]
     assert got == {name: name for name in truth}  # every face, its own identity
-    # the confirmation comes after exactly 5 frames (confirm_after 5: the paper's "effective", in both methods)
-    assert all(not face["confirmed"] for face in frames[3]["faces"])
+    # a face is confirmed once it is named (its first embedding, a clear match, joins the frame after it
+    # was sent) and at the latest after 5 frames (confirm_after 5, the paper's "effective")
+    # one face per embedding job, and a frame of a file waits for the embedding of a face without a name
+    assert [sum(x["identity"] is not None for x in f["faces"]) for f in frames[:4]] == [0, 1, 2, 3]
+    assert all(face["confirmed"] == (face["identity"] is not None) for f in frames[:4] for face in f["faces"])
     assert len(frames[4]["faces"]) == 3 and all(face["confirmed"] for face in frames[4]["faces"])
     import cv2
 

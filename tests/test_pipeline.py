@@ -504,7 +504,7 @@ class _LaggingPool:
     def embed_free_count(self):
         return int(not self.busy["embed"])
 
-    def submit_search(self, frame, image):
+    def submit_search(self, frame, image, first_pass=False):
         found = self.detector.detect(image)
         self.busy["search"] = True
         self.jobs.append(("search", self.calls + self.lag, frame, None, (found.xyxy, found.scores)))
@@ -546,10 +546,11 @@ def test_with_workers_searches_and_embeddings_join_the_frames_after_they_were_se
     assert p.workers is started
     # each search is back at the next look (the same frame): its faces join the frame it searched
     assert all(o.full_detection and len(o.faces) == 2 for o in outs) and p.searches == 8 == len(det.calls)
-    # the embeddings sent after a frame's update (one job, both faces) join the next frame; a track is
-    # sent while its identity window (5) is not full as the frame finds it: after frames 0-5
-    assert started.embedded_frames == [0, 1, 2, 3, 4, 5] and [o.embedded for o in outs] == [0, 2, 2, 2, 2, 2, 2, 0]
-    assert [f.embedded for f in outs[1].faces] == [True, True] and emb.faces == 2 * len(started.embedded_frames)
+    # the embedding sent after a frame's update (one face per job) joins the next frame; a face without
+    # a name goes first (Mary, then Bill), then the one whose window (5) holds fewer observations
+    assert started.embedded_frames == list(range(8)) and [o.embedded for o in outs] == [0] + [1] * 7
+    assert [[f.embedded for f in o.faces] for o in outs[1:4]] == [[True, False], [False, True], [True, False]]
+    assert [f.identity for f in outs[2].faces] == ["Mary", "Bill"] and emb.faces == len(started.embedded_frames)
     assert [(f.identity, f.confirmed) for f in outs[-1].faces] == [("Mary", True), ("Bill", True)]
     p.close()
     assert p.workers is None

@@ -60,8 +60,9 @@ def test_people_entering_crossing_and_leaving_keep_their_identities(world):
     assert score.frames == n
     assert score.switches == 0 and score.fragments == 0 and score.false_faces == 0
     assert score.settled_success / score.settled_frames >= 0.95  # the target
-    # confirmed with the right identity 5 frames after entering (0-based: frame 4)
-    assert score.confirm_frames == [4, 4, 4]
+    # confirmed with the right identity on the frame each enters: their first embedding is a clear match
+    # (counting three votes), and a track holding an identity is confirmed (confirm_on_identity)
+    assert score.confirm_frames == [0, 0, 0]
     # dropped after remove_after (gazesel's 10) missed frames; counted from when less than 80%
     # of the face is in view, so detection may stop a little earlier; at worst a full-detection
     # period (10 frames) later
@@ -80,7 +81,9 @@ def test_the_naive_paper_pipeline_agrees_on_a_short_sequence(world):
     fast = bench.evaluate(Perception(None, gallery, runtime=in_process(), embedder=embedder),
                           iter(frames))  # gazesel's
     naive = bench.evaluate(PAPER.build_perception(None, gallery, embedder=embedder), iter(frames))
-    assert fast.success == naive.success == 12 - 4  # everyone confirmed from frame 4 on
+    # the paper's: everyone confirmed from frame 4 on (confirm_after 5); gazesel's: named and so
+    # confirmed from frame 0, by a clear match
+    assert naive.success == 12 - 4 and fast.success == 12
     assert fast.switches == naive.switches == 0
 
 
@@ -115,5 +118,5 @@ def test_a_single_person_video_is_one_track_with_one_identity(world):
     assert frames >= 50
     assert tracks == {0}  # never fragmented
     assert with_face == frames
-    assert len(identities) == frames - 4 and set(identities) == {"obama"}  # no identity switch
+    assert len(identities) == frames and set(identities) == {"obama"}  # named from the first frame, no switch
     assert np.all([i == "obama" for i in identities])

@@ -127,12 +127,16 @@ def test_paper_method_reports_the_papers_scores_and_drives_the_unseeing_robot_by
     assert all(s1.spoken is None for _, s1 in steps[first + 1:])  # the name is said once
 
 
-def test_gazesel_method_reports_the_same_person_after_its_longer_confirmation():
+def test_gazesel_method_reports_the_same_person_once_her_track_is_named():
     steps = _run(GAZESEL, 60)
     yaw1 = _gaze_deg()
     expected = [ref.score(ref.theta_deg(*FACE, yaw1, *POSES[r][:2])) for r in ROBOTS]
     scored = [k for k, (s0, _) in enumerate(steps) if np.any(s0.report.scores >= 0)]
-    assert scored and scored[0] == GAZESEL.tracker.confirm_after - 1
+    # one right vote per frame: named at the vote that exceeds min_identity_confidence (the third),
+    # which confirms the track (confirm_on_identity) before confirm_after frames
+    votes = math.floor(GAZESEL.tracker.min_identity_confidence) + 1
+    assert GAZESEL.tracker.confirm_on_identity and votes < GAZESEL.tracker.confirm_after
+    assert scored and scored[0] == votes - 1
     # exact measurements of a still face: the filter and the mean stay on them
     for k in scored:
         assert steps[k][0].report.scores[:, 0] == pytest.approx(expected, abs=1e-6)

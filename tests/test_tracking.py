@@ -141,12 +141,13 @@ def test_the_default_tracker_is_gazesels():
     cfg = FaceTracker(NAMES).config
     assert cfg == TrackerConfig()
     assert (cfg.search_scale, cfg.max_size_ratio, cfg.window, cfg.confirm_after, cfg.remove_after,
-            cfg.min_identity_confidence, cfg.identity_hysteresis, cfg.ego_motion) == (
-        2.0, 2.0, 15, 5, 10, 2.0, 5.0, True)
+            cfg.min_identity_confidence, cfg.identity_hysteresis, cfg.ego_motion, cfg.confirm_on_identity) == (
+        2.0, 2.0, 15, 5, 10, 2.0, 5.0, True, True)
     assert isinstance(FaceTracker(NAMES).filter_factory, KalmanFilterFactory)  # smoothed by default
     assert isinstance(paper_tracker().filter_factory, NoFilterFactory)
     assert PAPER.tracker == TrackerConfig(max_size_ratio=float("inf"), window=5, remove_after=3,
-                                          min_identity_confidence=0.0, identity_hysteresis=0.0, ego_motion=False)
+                                          min_identity_confidence=0.0, identity_hysteresis=0.0, ego_motion=False,
+                                          confirm_on_identity=False)
 
 
 def test_the_default_tracker_keeps_a_track_ten_misses_and_smooths_its_pose():

@@ -234,12 +234,16 @@ def test_an_embedding_in_a_worker_equals_the_in_process_one(frame90):
     emb = FaceEmbedder()
     here = emb.embed(img, det.xyxy, lm)
     p = Perception(None, _gallery_of(here), runtime=PerceptionRuntime(workers=1), embedder=emb)
+    results = []
     with p:
-        assert p._scheduler._submit(3, img, det.xyxy, lm, [0, 1, 2], [10, 11, 12])  # type: ignore[attr-defined]
-        results = p.workers.drain(timeout=60.0)
-    assert [(r.kind, r.frame, r.job) for r in results] == [("embed", 3, [10, 11, 12])]
+        for d in range(3):  # one face per job: the job of the first face sent, the others wait
+            assert p._scheduler._submit(3, img, det.xyxy, lm, [d, *range(d + 1, 3)],  # type: ignore[attr-defined]
+                                        [10 + d, *range(11 + d, 13)])
+            results += p.workers.drain(timeout=60.0)
+    assert [(r.kind, r.frame, r.job) for r in results] == [("embed", 3, [10]), ("embed", 3, [11]),
+                                                           ("embed", 3, [12])]
     # the worker embeds a cut-out of each face with its margin: the same chips, the same vectors
-    np.testing.assert_allclose(results[0].value, here, atol=1e-6)
+    np.testing.assert_allclose(np.concatenate([r.value for r in results]), here, atol=1e-6)
 
 
 def _gallery_of(vectors):
@@ -365,9 +369,9 @@ def test_gazesel_track_with_workers_stops_them_on_sigterm(tmp_path, world):
 @pytest.mark.slow
 def test_on_a_file_the_first_faces_and_new_identities_come_as_in_process(world):
     """``for_file()`` (what ``gazesel track FILE`` runs): frames read as fast as they go wait for
-    the first search and for a new face's identity, so the first person is confirmed with their
-    identity on the same frame as in process, whatever the machine's speed; the people who enter
-    later are found a search later (a number of frames that depends on the machine)."""
+    the first search, for a search once it is ``detect_every`` frames old, and for a new face's
+    identity, so every person is confirmed with their identity within a bounded number of frames,
+    whatever the machine's speed."""
     from gazesel.methods import GAZESEL
 
     bench, people, bg, embedder, gallery = world
@@ -383,10 +387,16 @@ def test_on_a_file_the_first_faces_and_new_identities_come_as_in_process(world):
     for score in scores.values():
         assert score.switches == 0 and score.fragments == 0 and score.false_faces == 0
         assert len(score.confirm_frames) == 3  # everyone, with their own identity
-    assert scores["workers"].confirm_frames[0] == scores["in process"].confirm_frames[0] == 4
+    # in process a frame holds its own search and embeddings: a clear match names and confirms a face
+    # on the frame it appears; with workers, the embedding sent after that frame's update joins the next
+    assert scores["in process"].confirm_frames == [0, 0, 0]
+    assert scores["workers"].confirm_frames[0] == 1
+    # a later face is in the next search sent, which a frame awaits detect_every frames after it was sent
+    # (so at most 2 * detect_every frames after the face appeared); its first embedding names it
+    assert max(scores["workers"].confirm_frames) <= 2 * GAZESEL.perception.detect_every + 1
 
 
-def test_an_embedding_job_is_shared_out_among_the_free_embedding_workers(frame90):
+def test_the_first_faces_go_to_the_free_embedding_workers_one_face_each(frame90):
     from gazesel.vision import HogFaceDetector, LandmarkDetector
     from gazesel.vision.identity import FaceEmbedder
 
@@ -399,11 +409,13 @@ def test_an_embedding_job_is_shared_out_among_the_free_embedding_workers(frame90
     p = Perception(None, gallery, runtime=PerceptionRuntime(workers=3), embedder=embedder)
     with p:
         assert p.workers.embed_free_count() == 2
-        assert p._scheduler._submit(5, img, boxes, lms, [0, 1, 2], [10, 11, 12])  # type: ignore[attr-defined]
-        assert p.workers.embed_free_count() == 0  # two jobs: faces (0, 2) and (1,)
+        assert p._scheduler._submit(5, img, boxes, lms, [2, 0, 1], [12, 10, 11])  # type: ignore[attr-defined]
+        assert p.workers.embed_free_count() == 0  # two jobs: the first two faces given, one each
         results = p.workers.drain(timeout=60.0)
-    jobs = sorted((r.job, r.value.shape) for r in results if r.kind == "embed")
-    assert jobs == [([10, 12], (2, 128)), ([11], (1, 128))]
+        assert p._scheduler._submit(5, img, boxes, lms, [1], [11])  # type: ignore[attr-defined]
+        results += p.workers.drain(timeout=60.0)
+    jobs = [(r.job, r.value.shape) for r in results if r.kind == "embed"]
+    assert sorted(jobs[:2]) == [([10], (1, 128)), ([12], (1, 128))] and jobs[2] == ([11], (1, 128))
     here = embedder.embed(img, boxes, lms)
     got = {t: v for r in results if r.kind == "embed" for t, v in zip(r.job, r.value, strict=True)}
     np.testing.assert_allclose(np.stack([got[10], got[11], got[12]]), here, atol=1e-6)

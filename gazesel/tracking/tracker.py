@@ -13,9 +13,10 @@ Per update (one camera frame), in this order:
    tracker instance and are never reused.
 4. **Lifecycle.** A track detected this frame adds a hit; one not detected adds a miss. A
    track becomes *confirmed* (the paper's "effective") once it has been detected in
-   ``confirm_after`` (5) consecutive frames, and stays confirmed until removed; a miss resets
-   the run of consecutive detections. A track is removed when it has not been detected in
-   ``remove_after`` (3) consecutive frames.
+   ``confirm_after`` (5) consecutive frames, or (``confirm_on_identity``) once it holds an
+   identity, and stays confirmed until removed; a miss resets the run of consecutive
+   detections. A track is removed when it has not been detected in ``remove_after`` (3)
+   consecutive frames.
 5. **Identity.** A detection's identity observation (a vote or a confidence row) enters
    its track's window of the last ``window`` (5) observations; then all live tracks are
    matched to identities with the Hungarian algorithm on the summed windows (Table I ->
@@ -74,6 +75,10 @@ class TrackerConfig:
       robot's own turn since the previous frame (:func:`turn_boxes`; the perception that
       owns the tracker knows the camera and the robot's pose), so a robot turning fast keeps
       its tracks (the paper: off).
+    * ``confirm_on_identity`` — a detected track that holds an identity is confirmed at once,
+      before ``confirm_after`` frames: its face matched an enrolled person's face
+      (``min_identity_confidence`` of evidence in its window), which no false detection
+      does, so the frame count has nothing left to prove (the paper: off, only the count).
 
     Measured: docs/results.md (each choice's effect on the simulated experiments).
     """
@@ -86,12 +91,15 @@ class TrackerConfig:
     min_identity_confidence: float = ranged(2.0, Range(0.0, 1e6))
     identity_hysteresis: float = ranged(5.0, Range(0.0, 1e6))
     ego_motion: bool = True
+    confirm_on_identity: bool = True
 
     def __post_init__(self) -> None:
         check_ranges(self)
-        if not isinstance(self.ego_motion, (bool, np.bool_)):
-            raise TypeError(f"ego_motion: expected a bool, got {type(self.ego_motion).__name__} {self.ego_motion!r}")
-        object.__setattr__(self, "ego_motion", bool(self.ego_motion))
+        for name in ("ego_motion", "confirm_on_identity"):
+            value = getattr(self, name)
+            if not isinstance(value, (bool, np.bool_)):
+                raise TypeError(f"{name}: expected a bool, got {type(value).__name__} {value!r}")
+            object.__setattr__(self, name, bool(value))
 
 
 @dataclass(frozen=True, eq=False)
@@ -525,6 +533,8 @@ class FaceTracker:
         )
         for tr, k in zip(self._tracks, ident.tolist(), strict=True):
             tr.identity_index = int(k)
+            if k >= 0 and cfg.confirm_on_identity and tr.detection is not None:
+                tr.confirmed = True
         self._last_confidence = conf
         return conf
 

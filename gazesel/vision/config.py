@@ -79,6 +79,21 @@ class PerceptionConfig:
       the fit are the face's landmarks for head pose and identity, so a followed face costs
       one landmark fit and a small HOG pass. Without landmarks (no camera, gallery or
       landmarks component) there is nothing to refit and faces are followed by ``"detect"``.
+    * ``search_first_pass`` — with worker processes, each full-frame search with an upsampling
+      HOG detector first searches the frame as it is (faces from about 80 px, a quarter of the
+      cost) and hands those faces over at once, then searches the upsampled frame for the
+      small ones (:meth:`~gazesel.vision.detect.HogFaceDetector.first_pass`); so a near face
+      that steps into view is found in tens of milliseconds instead of a whole search. In
+      process (``workers=0``) a frame holds its own search and this is not used.
+    * ``clear_match_margin`` — with ``identity_mode="votes"``, an embedding whose nearest
+      identity is at least this much closer than the gallery's acceptance threshold, while
+      every other identity is beyond the threshold, is a *clear match* and counts as
+      ``clear_match_votes`` votes (``None``: every vote counts 1, the paper's). With the
+      default threshold 0.50 a clear match is a distance of at most 0.40: genuine faces are
+      there in most frames (median 0.35-0.37, native and 45 px), no stranger or other person
+      came closer than 0.52 on the held-out sets (docs/accuracy.md "Identity"). Three votes
+      is what the tracker's ``min_identity_confidence`` (2) needs, so a clear match names a
+      track with its first embedding, where three ordinary votes need three.
     """
 
     detect_every: int = ranged(10, _FRAMES)
@@ -96,11 +111,15 @@ class PerceptionConfig:
     follow: str = "refit"
     refit_check_scale: float = ranged(1.25, Range(1.0, 20.0))
     refit_check_threshold: float = ranged(0.0, Range(-100.0, 100.0))
+    search_first_pass: bool = True
+    clear_match_margin: float | None = ranged(0.10, Range(0.0, 10.0, none=True))
+    clear_match_votes: float = ranged(3.0, Range(1.0, 1e6))
 
     def __post_init__(self) -> None:
         check_ranges(self)
-        if not isinstance(self.reverify_disputed, (bool, np.bool_)):
-            raise TypeError(f"reverify_disputed: expected a bool, got {type(self.reverify_disputed).__name__}")
+        for name in ("reverify_disputed", "search_first_pass"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise TypeError(f"{name}: expected a bool, got {type(getattr(self, name)).__name__}")
         if self.identity_mode not in IDENTITY_MODES:
             raise ValueError(f"identity_mode: expected one of {IDENTITY_MODES}, got {show_value(self.identity_mode)}")
         if self.follow not in FOLLOW_MODES:

@@ -15,6 +15,7 @@ tracked face as in paper section III-A, and returns boxes in full-image coordina
 from __future__ import annotations
 
 import abc
+import copy
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -236,6 +237,16 @@ class HogFaceDetector(FaceDetector):
         if not rects:
             return Detections.empty()
         return Detections(np.array([_rect_xyxy(r) for r in rects]), np.asarray(scores, dtype=np.float64))
+
+    def first_pass(self) -> HogFaceDetector | None:
+        """This detector without upsampling (the same dlib model): the faces from about 80 px at a
+        quarter of the cost, which a search can hand over before its own result; ``None`` when this
+        detector does not upsample (nothing cheaper to run first)."""
+        if self.upsample == 0:
+            return None
+        quick = copy.copy(self)  # shares the dlib model
+        quick.upsample = 0
+        return quick
 
     def __repr__(self) -> str:
         return f"HogFaceDetector(upsample={self.upsample}, threshold={self.threshold})"

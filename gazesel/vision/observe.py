@@ -78,28 +78,56 @@ class IdentityObserver:
         return want
 
     def observe(self, embeddings: NDArray[np.float64]) -> list[Any]:
-        """One observation per embedding: the index of the gallery's top identity (-1: nobody) with
-        ``identity_mode="votes"``, else the row of its confidences (those at or below
-        ``min_confidence`` as 0)."""
+        """One observation per embedding. With ``identity_mode="votes"`` a vote ``(index, weight)``:
+        the index of the gallery's top identity (-1: nobody) and how many votes it counts, 1, or
+        ``clear_match_votes`` for a clear match (:meth:`clear`); else the row of its confidences
+        (those at or below ``min_confidence`` as 0)."""
         if self.config.identity_mode == "votes":
-            return [-1 if m.identity is None else self._index[m.identity] for m in self.gallery.identify(embeddings)]
+            matches = self.gallery.identify(embeddings)
+            clear = self.clear(embeddings, matches)
+            heavy = float(self.config.clear_match_votes)
+            return [(-1, 1.0) if m.identity is None else (self._index[m.identity], heavy if c else 1.0)
+                    for m, c in zip(matches, clear, strict=True)]
         rows = np.asarray(self.gallery.confidences(embeddings), dtype=np.float64)
         rows = rows.reshape(len(embeddings), len(self.identities))
         return list(np.where(rows > self.config.min_confidence, rows, 0.0))
 
+    def clear(self, embeddings: NDArray[np.float64], matches: list[Any]) -> list[bool]:
+        """Which of the accepted ``matches`` (of ``embeddings``) are clear matches: the nearest
+        identity at least ``clear_match_margin`` inside the gallery's threshold and every other
+        identity beyond it. All ``False`` when the margin is ``None`` or the gallery gives no
+        per-identity ``distances``."""
+        margin = self.config.clear_match_margin
+        distances = getattr(self.gallery, "distances", None)
+        if margin is None or distances is None or not any(m.identity is not None for m in matches):
+            return [False] * len(matches)
+        threshold = float(self.gallery.threshold)
+        d = np.sort(np.asarray(distances(embeddings), dtype=np.float64).reshape(len(matches), -1), axis=1)
+        rival = d[:, 1] if d.shape[1] > 1 else np.full(d.shape[0], np.inf)
+        return [m.identity is not None and bool(d[i, 0] <= threshold - margin and rival[i] > threshold)
+                for i, m in enumerate(matches)]
+
     def evidence(self, n: int, observations: dict[int, Any]
                  ) -> tuple[NDArray[np.int64] | None, NDArray[np.float64] | None, NDArray[np.bool_] | None]:
         """``(votes, confidences, observed)`` for the tracker's update of ``n`` detections from the
-        ``observations`` by detection (``None`` each when there are none)."""
+        ``observations`` by detection (``None`` each when there are none). Votes that all count 1
+        go to the tracker as votes; a clear match's weight needs its row (the vote times its
+        weight), so a frame with one sends every vote as a row."""
         if not observations:
             return None, None, None
         observed = np.zeros(n, dtype=bool)
         observed[list(observations)] = True
         if self.config.identity_mode == "votes":
-            votes = np.full(n, -1, dtype=np.int64)
-            for d, o in observations.items():
-                votes[d] = int(o)
-            return votes, None, observed
+            if all(w == 1.0 for _, w in observations.values()):
+                votes = np.full(n, -1, dtype=np.int64)
+                for d, (k, _) in observations.items():
+                    votes[d] = k
+                return votes, None, observed
+            rows = np.zeros((n, len(self.identities)))
+            for d, (k, w) in observations.items():
+                if k >= 0:
+                    rows[d, k] = w
+            return None, rows, observed
         confidences = np.zeros((n, len(self.identities)))
         for d, o in observations.items():
             confidences[d] = o
@@ -117,7 +145,7 @@ class IdentityObserver:
         for d, o in observations.items():
             tid = int(update.detection_track[d])
             if self.config.identity_mode == "votes":
-                top = int(o)
+                top = int(o[0])
             else:
                 top = int(np.argmax(o)) if o.size and o.max() > 0 else -1
             if top == held[tid] or not self.config.reverify_disputed:

@@ -53,9 +53,10 @@ class PerceptionRuntime:
     * ``worker_nice`` — the workers' niceness increment (5); the search worker runs 5 nicer still.
     * ``file_wait`` — for frames read from a file, faster than a camera gives them (0, default:
       a camera's frames, never wait; :meth:`for_file` sets 1): with workers, a frame waits (at
-      most this many seconds) for the search in flight while nobody is tracked, and for the
-      embeddings of tracks that hold no identity yet while their window fills, so a clip's first
-      faces and a new face's identity come about as many frames after they appear as in process.
+      most this many seconds) for the search in flight while nobody is tracked or once it was
+      sent the config's ``detect_every`` frames before, and for the embeddings of tracks that
+      hold no identity yet while their window fills, so a clip's faces and a new face's identity
+      come about as many frames after they appear as in process, whatever the machine's speed.
       The periodic re-verifications never wait.
     """
 

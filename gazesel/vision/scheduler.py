@@ -140,6 +140,7 @@ class InWorkers(Scheduler):
         self._arrived: dict[int, tuple[int, Any]] = {}  # track -> (frame embedded, observation)
         self._inflight: set[int] = set()  # tracks with an embedding job in a worker
         self._embed_waiting = False  # faces wanted an embedding and no worker was free
+        self._searching: int | None = None  # the frame of the search in flight
 
     @property
     def workers(self) -> Any:
@@ -159,6 +160,7 @@ class InWorkers(Scheduler):
         if pool is not None:
             pool.close()
         self._inflight.clear()
+        self._searching = None
         self.follower.new_faces.clear()
 
     def busy(self) -> set[int]:
@@ -171,8 +173,9 @@ class InWorkers(Scheduler):
         self.start()
         # one worker for both: embeddings that wait go first (else a search would always take it)
         if self._pool.search_free() and not (self.runtime.workers == 1 and self._embed_waiting):
-            self._pool.submit_search(frame, img)
-        searched = self._collect()
+            self._pool.submit_search(frame, img, first_pass=self.follower.config.search_first_pass)
+            self._searching = frame
+        searched = self._collect(frame)
         timings["detect"] += time.perf_counter() - t0
         return None, searched
 
@@ -195,8 +198,13 @@ class InWorkers(Scheduler):
                  landmarks: NDArray[np.float64] | None, want: NDArray[np.bool_], update: Any,
                  timings: dict[str, float]) -> None:
         t0 = time.perf_counter()
+        tracks = {t.id: t for t in update.tracks}
         dets = np.flatnonzero(want).tolist()
-        sent = self._submit(frame, img, xyxy, landmarks, dets, [int(update.detection_track[d]) for d in dets])
+        tids = [int(update.detection_track[d]) for d in dets]
+        # a face without a name first (the one that has waited longest), then the others as they came
+        order = sorted(range(len(dets)), key=lambda i: (tracks[tids[i]].identity is not None,
+                                                        tracks[tids[i]].observations, tids[i]))
+        sent = self._submit(frame, img, xyxy, landmarks, [dets[i] for i in order], [tids[i] for i in order])
         self._embed_waiting = bool(dets) and not sent
         self._history[frame] = {t.id: t.box.copy() for t in update.tracks if t.detection is not None}
         for f in [f for f in self._history if f < frame - _HISTORY_FRAMES]:
@@ -206,7 +214,7 @@ class InWorkers(Scheduler):
         timings["embed"] = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ results
-    def _collect(self) -> bool:
+    def _collect(self, frame: int) -> bool:
         """Take the workers' finished jobs; ``True`` when a search joined this frame.
 
         With ``file_wait`` > 0 this waits (at most that long in all) while :meth:`_late` says a
@@ -218,22 +226,29 @@ class InWorkers(Scheduler):
         while True:
             for r in results:
                 if r.kind == "search":
+                    self.follower.join_search(r.frame, self._history.get(r.frame, {}), *r.value)
+                    if r.partial:  # a search's first pass: the frame's boxes are still needed by the rest
+                        for f in [f for f in self._history if f < r.frame]:
+                            del self._history[f]
+                        continue
                     searched = True
                     self.searches += 1
-                    self.follower.join_search(r.frame, self._history.get(r.frame, {}), *r.value)
+                    self._searching = None
                     for f in [f for f in self._history if f <= r.frame]:
                         del self._history[f]
                 else:
                     self._join_embeddings(r.frame, r.job, r.value)
-            if wait <= 0 or time.perf_counter() >= deadline or not self._late():
+            if wait <= 0 or time.perf_counter() >= deadline or not self._late(frame):
                 return searched
             results = self._pool.results(wait=min(0.01, max(deadline - time.perf_counter(), 0.0)))
 
-    def _late(self) -> bool:
+    def _late(self, frame: int) -> bool:
         """Whether a result that this frame of a file should have is still in flight: the
-        search while nobody is tracked; an embedding of a track that holds no identity yet while
-        its window fills (as the in-process pipeline has them, but the search and the other
-        frames run meanwhile)."""
+        search while nobody is tracked, or once it was sent ``detect_every`` frames ago; an
+        embedding of a track that holds no identity yet while its window fills (as the
+        in-process pipeline has them, but the search and the other frames run meanwhile)."""
+        if self._searching is not None and frame - self._searching >= self.follower.config.detect_every:
+            return True
         if not self.tracker.track_ids and not self.follower.new_faces and not self._pool.search_free():
             return True
         if not self._inflight:
@@ -253,11 +268,14 @@ class InWorkers(Scheduler):
 
     def _submit(self, frame: int, img: NDArray[np.uint8], xyxy: NDArray[np.float64],
                 lm: NDArray[np.float64] | None, dets: list[int], tids: list[int]) -> bool:
-        """Send the faces ``dets`` (of tracks ``tids``) to the free embedding workers, each cut out
-        with a margin; the faces are shared out among the free workers, which embed them side by side."""
+        """Send the first faces of ``dets`` (of tracks ``tids``, in order of urgency) to the free
+        embedding workers, one face per worker, each cut out with a margin. One face per job keeps
+        a job short (about 100 ms), so a face that appears waits for at most one face's embedding
+        before its own; the faces not sent are wanted again by the next frame."""
         free = self._pool.embed_free_count()
         if not dets or not free:
             return False
+        dets, tids = dets[:free], tids[:free]
         h, w = img.shape[:2]
         crops, boxes, lms = [], [], []
         for d in dets:
@@ -268,12 +286,9 @@ class InWorkers(Scheduler):
             crops.append(img[oy:ey, ox:ex])
             boxes.append(xyxy[d] - np.array([ox, oy, ox, oy], dtype=np.float64))
             lms.append(None if lm is None else lm[d] - np.array([ox, oy], dtype=np.float64))
-        parts = min(free, len(dets))
-        for k in range(parts):
-            idx = list(range(k, len(dets), parts))
-            job = [tids[i] for i in idx]
-            if not self._pool.submit_embed(frame, job, [crops[i] for i in idx], [boxes[i] for i in idx],
-                                           [lms[i] for i in idx]):
+        for i in range(len(dets)):
+            job = [tids[i]]
+            if not self._pool.submit_embed(frame, job, [crops[i]], [boxes[i]], [lms[i]]):
                 return False
             self._inflight.update(job)
             for t in job:

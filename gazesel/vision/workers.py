@@ -67,12 +67,19 @@ class WorkerError(RuntimeError):
 class WorkerResult:
     """One finished job: ``kind`` (``"search"`` or ``"embed"``), the ``frame`` index and
     ``job`` id it was submitted with, and its ``value``: ``(xyxy (n, 4), scores (n,))`` for
-    a search, the embeddings ``(m, 128)`` of its ``m`` faces for an embedding job."""
+    a search, the embeddings ``(m, 128)`` of its ``m`` faces for an embedding job.
+    ``partial``: the first pass of a search submitted with ``first_pass=True`` (its large
+    faces; the search itself follows, with every face)."""
 
     kind: str
     frame: int
     job: Any
     value: Any
+    partial: bool = False
+
+
+def _boxes(det: Any) -> tuple[np.ndarray, np.ndarray]:
+    return (np.array(det.xyxy, dtype=np.float64).reshape(-1, 4), np.array(det.scores, dtype=np.float64).reshape(-1))
 
 
 def _spec(component: Any) -> Any:
@@ -141,9 +148,11 @@ def _worker_main(conn: Any, detector_spec: Any, embedder_spec: Any, nice: int) -
         try:
             value: Any
             if kind == "search":
-                det = detector.detect(payload)
-                value = (np.array(det.xyxy, dtype=np.float64).reshape(-1, 4),
-                         np.array(det.scores, dtype=np.float64).reshape(-1))
+                image, first_pass = payload
+                coarse = detector.first_pass() if first_pass and hasattr(detector, "first_pass") else None
+                if coarse is not None:
+                    conn.send(("partial", (kind, frame, job, _boxes(coarse.detect(image)))))
+                value = _boxes(detector.detect(image))
             else:
                 value = np.concatenate([np.asarray(embedder.embed(image, boxes, landmarks), dtype=np.float64)
                                         for image, boxes, landmarks in payload]).reshape(len(payload), -1)
@@ -340,12 +349,16 @@ class PerceptionWorkers:
         """How many embedding jobs can be submitted now (one per free embedding worker)."""
         return sum(not w.busy for w in self._pool("embed"))
 
-    def submit_search(self, frame: int, image: np.ndarray) -> bool:
-        """Search ``image`` (BGR, copied) for faces; ``False`` (nothing sent) when the search worker is busy."""
+    def submit_search(self, frame: int, image: np.ndarray, *, first_pass: bool = False) -> bool:
+        """Search ``image`` (BGR, copied) for faces; ``False`` (nothing sent) when the search worker is busy.
+
+        ``first_pass``: when the detector has a cheaper first pass (``detector.first_pass()``,
+        e.g. :meth:`~gazesel.vision.detect.HogFaceDetector.first_pass`), its faces come first, as a
+        ``partial`` result, and the search's own result after it."""
         w = self._free("search")
         if w is None:
             return False
-        w.submit(("search", int(frame), None, np.array(image, copy=True)))
+        w.submit(("search", int(frame), None, (np.array(image, copy=True), bool(first_pass))))
         return True
 
     def submit_embed(self, frame: int, job: Any, images: list[np.ndarray], boxes: list[np.ndarray],
@@ -385,11 +398,12 @@ class PerceptionWorkers:
                 status, detail = w.conn.recv()
             except (EOFError, OSError):
                 raise WorkerError(f"perception worker {w.index} died (exit code {w.process.exitcode})") from None
-            w.busy = False
-            if status != "done":
+            if status not in ("done", "partial"):
+                w.busy = False
                 raise WorkerError(f"perception worker {w.index} failed: {detail}")
+            w.busy = status == "partial"  # a search's first pass: the search goes on
             kind, frame, job, value = detail
-            out.append(WorkerResult(kind, frame, job, value))
+            out.append(WorkerResult(kind, frame, job, value, partial=status == "partial"))
         return out
 
     def drain(self, timeout: float) -> list[WorkerResult]:
