@@ -251,6 +251,45 @@ def genuine_impostor(faces: list[Face], gallery_emb: np.ndarray, query_emb: np.n
     return np.array(gen), np.array(imp)
 
 
+def _clear(gal: IdentityGallery, q: np.ndarray) -> list[bool]:
+    """Which queries are clear matches by gazesel's rule (IdentityObserver.clear, GAZESEL's margin)."""
+    from gazesel.methods import GAZESEL
+    from gazesel.vision.observe import IdentityObserver
+
+    obs = IdentityObserver(GAZESEL.perception, gal, None, tuple(gal.names), GAZESEL.tracker.window)
+    return obs.clear(q, gal.identify(q))
+
+
+def clear_matches(faces: list[Face], gallery_emb: np.ndarray, query_emb: np.ndarray) -> dict[str, int]:
+    """Clear matches (a vote counting ``clear_match_votes``): leave-one-out for the enrolled
+    people (clear and right, clear and wrong) and leave-one-person-out for strangers."""
+    out = {"known": 0, "clear_right": 0, "clear_wrong": 0, "strangers": 0, "clear_strangers": 0}
+    people = list(dict.fromkeys(f.person for f in faces))
+    for i, f in enumerate(faces):
+        if np.isnan(query_emb[i]).any():
+            continue
+        keep = [j for j, g in enumerate(faces) if j != i and g.digest != f.digest]
+        gal = IdentityGallery()
+        for person in dict.fromkeys(faces[j].person for j in keep):
+            gal.enroll(person, gallery_emb[[j for j in keep if faces[j].person == person]])
+        if f.person not in gal:
+            continue
+        out["known"] += 1
+        (m,), (c,) = gal.identify(query_emb[i]), _clear(gal, query_emb[i][None, :])
+        out["clear_right"] += c and m.identity == f.person
+        out["clear_wrong"] += c and m.identity != f.person
+    for p in people:
+        gal = IdentityGallery()
+        for q in people:
+            if q != p:
+                gal.enroll(q, gallery_emb[[j for j, f in enumerate(faces) if f.person == q]])
+        rows = [j for j, f in enumerate(faces) if f.person == p and not np.isnan(query_emb[j]).any()]
+        if rows and len(gal):
+            out["strangers"] += len(rows)
+            out["clear_strangers"] += sum(_clear(gal, query_emb[rows]))
+    return out
+
+
 def _pct(a: int, b: int) -> str:
     return f"{100.0 * a / b:5.1f}% ({a}/{b})" if b else "-"
 
@@ -346,6 +385,19 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append([f"{k} vs Johns gallery", label, _pct(int((d <= gal.threshold).sum()), len(d)),
                              f"{d.min():.3f}"])
     print(_table(["queries", "query size", "false accepts", "smallest distance"], rows))
+
+    print("\nClear matches (gazesel's rule: nearest identity at least clear_match_margin 0.10 inside the "
+          "threshold, no other identity inside it; such a vote counts 3): leave-one-out for the enrolled, "
+          "leave-one-person-out for strangers:")
+    rows = []
+    for k, faces in sets.items():
+        variants = [("native", emb[k])] + [(f"{int(px)} px, true box", scaled_emb[(k, px)]) for px in ROBOT_FACE_PX]
+        variants += [(f"{int(px)} px, HOG-detected", detected_emb[(k, px)][0]) for px in ROBOT_FACE_PX]
+        for label, q in variants:
+            r = clear_matches(faces, emb[k], q)
+            rows.append([k, label, _pct(r["clear_right"], r["known"]), str(r["clear_wrong"]),
+                         _pct(r["clear_strangers"], r["strangers"])])
+    print(_table(["set", "query", "clear and right", "clear and wrong", "strangers clear"], rows))
 
     if "deepface" in sets:
         calibrate(sets, emb, {k: v for k, v in scaled_emb.items()})
