@@ -150,13 +150,14 @@ def test_scores_json_table():
     s, _ = _table3_server()
     robots, ids, mean = s.aggregated()
     d = scores_json(robots, ids, mean, T0)
-    assert d["robots"] == list(ROBOTS) and d["identities"] == sorted(IDENTITIES)
+    assert d["robots"] == list(ROBOTS) and d["identities"] == sorted(IDENTITIES) and d["time"] == T0
     for i in range(len(robots)):
+        row = d["rows"][i]
+        assert row["robot"] == robots[i]
         for j, h in enumerate(ids):
-            v = d["scores"][i][j]
-            assert (v is None) == (mean[i, j] < 0) and d["rows"][i][h] == v
-            if v is not None:
-                assert v == pytest.approx(mean[i, j])
+            assert (h in row) == (mean[i, j] >= 0)
+            if h in row:
+                assert row[h] == pytest.approx(mean[i, j], abs=1e-3)
 
 
 _names = st.lists(st.sampled_from([f"h{k}" for k in range(6)]), min_size=1, max_size=6, unique=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import struct
 import sys
 from typing import Any
@@ -29,6 +30,7 @@ warning.
 
 def register(sub: Any) -> None:
     from ..fleet.server import DECISIONS
+    from .serve_cmd import add_foxglove_argument
 
     p = add_command(sub, "replay", SUMMARY, DESCRIPTION)
     p.add_argument("recording", metavar="RUN.mcap", help="a recording of gazesel serve --record")
@@ -39,17 +41,47 @@ def register(sub: Any) -> None:
     p.add_argument("--hysteresis", type=float, default=None, metavar="H", help="override the recorded hysteresis")
     p.add_argument("--ttl", type=float, default=None, metavar="S", help="override the recorded TTL")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_foxglove_argument(p)
+    p.add_argument("--speed", type=float, default=None, metavar="X",
+                   help="with --foxglove: play the recording at X times its recorded clock "
+                        "(default 1: wall-clock speed)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..fleet.recording import RecordingError, replay
+    from ..fleet.recording import replay
 
     overrides = {k: getattr(args, k) for k in ("decision", "level", "threshold", "order", "hysteresis", "ttl")
                  if getattr(args, k) is not None}
     _check_mcap(args.recording)
+    live = pacer = None
+    if args.speed is not None and args.foxglove is None:
+        raise CommandError("--speed: needs --foxglove (without a viewer the replay runs as fast as it can)")
+    if args.speed is not None and not (math.isfinite(args.speed) and args.speed > 0):
+        raise CommandError(f"--speed: expected a positive finite factor of the recorded clock, got {args.speed}")
+    from .serve_cmd import foxglove_sink, open_foxglove
+
+    live = foxglove_sink(args)
     try:
-        res = replay(args.recording, **overrides)
+        if live is not None:
+            from ..viz.foxglove import FoxgloveView, ReplayView
+
+            open_foxglove(live, "replay")
+            pacer = ReplayView(FoxgloveView([live]), speed=args.speed or 1.0)
+        res = _replay(args, overrides, replay, pacer)
+        if pacer is not None:
+            pacer.finish()
+    finally:
+        if live is not None:
+            live.close()
+    return _report(args, res)
+
+
+def _replay(args: argparse.Namespace, overrides: dict[str, Any], replay: Any, pacer: Any) -> Any:
+    from ..fleet.recording import RecordingError
+
+    try:
+        return replay(args.recording, observe=pacer, **overrides)
     except RecordingError as exc:
         raise CommandError(str(exc), 2) from None
     except (TypeError, ValueError) as exc:
@@ -60,6 +92,9 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, struct.error, EOFError) as exc:  # the MCAP reader on a damaged file
         raise CommandError(
             f"{args.recording}: not a readable MCAP recording ({type(exc).__name__}: {exc})", 2) from None
+
+
+def _report(args: argparse.Namespace, res: Any) -> int:
     truncated = bool(getattr(res, "truncated", False))
     note = str(getattr(res, "note", "") or "")
     damaged = list(getattr(res, "damaged", []))

@@ -112,8 +112,55 @@ def register(sub: Any) -> None:
                    help="DDS domain of --ros2 (default: ROS_DOMAIN_ID, else 0; the network from CYCLONEDDS_URI)")
     p.add_argument("--ros-frame", default="map", metavar="FRAME",
                    help="the world frame named in the --ros2 messages' headers (default %(default)s)")
+    add_foxglove_argument(p)
     add_zenoh_arguments(p)
     p.set_defaults(func=run)
+
+
+def add_foxglove_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--foxglove", metavar="[HOST:]PORT",
+                   help="also serve the fleet as a 3D scene to Foxglove over WebSocket (host default 127.0.0.1; "
+                        "port 0: any free port, printed on stderr; the 'viz' extra; see docs/visualisation.md)")
+
+
+def viz_module(flag: str | None) -> Any:
+    """:mod:`gazesel.viz.foxglove`, or ``None`` without the ``viz`` extra; with ``flag`` (the option that
+    needs it) its absence ends the command with one line naming the extra."""
+    try:
+        from ..viz import foxglove as fox
+    except ImportError:
+        if flag is None:
+            return None
+        raise CommandError(f"{flag}: needs the 'viz' extra (foxglove-sdk): pip install 'gazesel[viz]'") from None
+    return fox
+
+
+def foxglove_sink(args: argparse.Namespace) -> Any:
+    """The checked ``--foxglove`` live sink (not open yet), or ``None`` without the flag."""
+    text = getattr(args, "foxglove", None)
+    if text is None:
+        return None
+    from ..viz.endpoint import parse_endpoint
+
+    try:
+        host, port = parse_endpoint(text)
+    except ValueError as exc:
+        raise CommandError(f"--foxglove: {exc}") from None
+    fox = viz_module("--foxglove")
+    return fox.LiveSink(host, port)
+
+
+def open_foxglove(sink: Any, command: str) -> None:
+    """Start the live sink: a port in use or a host that cannot be bound is one line, exit 2."""
+    if sink is None:
+        return
+    from ..viz.foxglove import VizError
+
+    try:
+        sink.open()
+    except VizError as exc:
+        raise CommandError(f"--foxglove: {exc}") from None
+    print(f"gazesel {command}: foxglove on ws://{sink.host}:{sink.port}", file=sys.stderr, flush=True)
 
 
 def stats_json(server: Any, now: float) -> str:
@@ -148,11 +195,9 @@ def format_update(upd: Any) -> str:
 
 
 def update_json(upd: Any) -> str:
-    return json.dumps({
-        "seq": upd.seq,
-        "selection": [{"robot": e.robot, "identity": e.identity, "score": e.score} for e in upd.entries if e.identity],
-        "alive": list(upd.alive),
-    })
+    from ..viz.scene import selection_json
+
+    return json.dumps(selection_json(upd))
 
 
 def effective_method(args: argparse.Namespace) -> Any:
@@ -203,13 +248,17 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--duration: expected a positive number of seconds, got {args.duration}")
     if not (math.isfinite(args.stats) and args.stats >= 0.0):
         raise CommandError(f"--stats: expected a finite number of seconds >= 0 (0: only at exit), got {args.stats}")
+    live = foxglove_sink(args)
+    fox = viz_module("--foxglove" if live is not None else None) if live is not None or args.record else None
 
     ros_dp = sel_pub = None
     stop = threading.Event()
     restore = install_stop_handlers(stop)
     transport = ZenohTransport(config)
     recorder = Recorder(args.record, server) if args.record else None
+    sview = None
     try:
+        open_foxglove(live, "serve")
         try:
             transport.open(wait=5.0)
         except (NotConnected, ValueError) as exc:
@@ -219,6 +268,9 @@ def run(args: argparse.Namespace) -> int:
                 recorder.open()
             except RecordingError as exc:
                 raise CommandError(f"--record: {exc}", 1) from None
+        if fox is not None:  # the scene to the viewer and into the recording (the same messages)
+            sinks = ([live] if live is not None else []) + ([fox.RecorderSink(recorder)] if recorder else [])
+            sview = fox.ServerView(server, fox.FoxgloveView(sinks))
         if ros_domain is not None:
             from ..ros2 import Ros2Participant
             from ..ros2.selection import SelectionPublisher
@@ -246,6 +298,11 @@ def run(args: argparse.Namespace) -> int:
                 print(update_json(upd) if args.json else format_update(upd), flush=True)
                 if sel_pub is not None:
                     sel_pub.publish(upd)
+            if sview is not None:
+                try:
+                    sview.step()
+                except RecordingError as exc:
+                    raise CommandError(f"--record: {exc}", 1) from None
             if time.monotonic() >= next_stats:
                 next_stats = time.monotonic() + every
                 print(stats_json(server, time.time()), flush=True)
@@ -255,6 +312,8 @@ def run(args: argparse.Namespace) -> int:
         if ros_dp is not None:
             ros_dp.close()
         transport.close()
+        if live is not None:
+            live.close()
         if recorder is not None:
             recorder.close()
         restore()

@@ -8,6 +8,10 @@ selection update of a :class:`~gazesel.fleet.server.SelectionServer` to an MCAP 
     /gazesel/<fleet>/alive       {"robot", "alive", "t"}: a liveliness token appeared / went
     /gazesel/<fleet>/selection   one SelectionUpdate (as ``gazesel serve --json`` prints it)
 
+Other tools' channels can be added to the same file (:meth:`Recorder.add_channel`,
+:meth:`Recorder.write_message`: ``gazesel serve --record`` adds the Foxglove scene of
+:mod:`gazesel.viz`); the reader skips their messages unread.
+
 The server's settings (:meth:`SelectionServer.settings`: the :class:`ServerConfig` fields
 ``order``, ``threshold``, ``hysteresis`` beside ``ttl``, ``max_age``, the limits, ...) are in
 the metadata record ``gazesel.server``. The recorder ends its
@@ -34,7 +38,7 @@ import struct
 import threading
 import time
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -138,6 +142,7 @@ class Recorder:
         self._failed: BaseException | None = None
         self.written = 0
         self.flushes = 0
+        self._extra: set[int] = set()  # channels of add_channel
 
     def open(self) -> None:
         if self._writer is not None:
@@ -154,6 +159,7 @@ class Recorder:
         w.start(profile="", library=f"gazesel {__version__}")
         fleet = self.server.fleet
         self._ch = {}
+        self._extra = set()
         for topic, schema in (("reports", "gazesel.ScoreReport"), ("alive", "gazesel.Alive"),
                               ("selection", "gazesel.SelectionUpdate")):
             sid = w.register_schema(schema, "jsonschema", json.dumps(_schemas()[schema]).encode())
@@ -214,18 +220,54 @@ class Recorder:
             text = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
             raise RecordingError(f"{self.path}: cannot write: {text}")
 
+    def add_channel(self, topic: str, *, message_encoding: str, schema_name: str, schema_encoding: str,
+                    schema_data: bytes) -> int:
+        """Add a channel of another tool's messages to the open recording (e.g. the Foxglove scene of
+        :mod:`gazesel.viz`); returns its id for :meth:`write_message`. Its messages are flushed with
+        gazesel's (the same ``flush_interval``) and :func:`read_recording` skips them unread. A topic
+        that the reader would take for one of gazesel's (``/gazesel/.../reports``, ``.../alive``,
+        ``.../selection``) is refused (``ValueError``), and so is a call before :meth:`open`."""
+        for what, value in (("topic", topic), ("message_encoding", message_encoding), ("schema_name", schema_name)):
+            if not isinstance(value, str) or not value:
+                raise ValueError(f"{what}: expected a non-empty string, got {value!r}")
+        if not isinstance(schema_encoding, str):
+            raise TypeError(f"schema_encoding: expected a string, got {type(schema_encoding).__name__}")
+        if not isinstance(schema_data, (bytes, bytearray)):
+            raise TypeError(f"schema_data: expected bytes, got {type(schema_data).__name__}")
+        if topic.startswith("/gazesel/") and topic.rsplit("/", 1)[-1] in _KINDS:
+            raise ValueError(f"topic: expected a topic that is not one of gazesel's recorded channels "
+                             f"(/gazesel/.../{{{', '.join(_KINDS)}}}), got {topic!r}")
+        with self._lock:
+            if self._writer is None:
+                raise ValueError(f"{self.path}: the recorder is not open (add_channel needs open())")
+            sid = self._writer.register_schema(schema_name, schema_encoding, bytes(schema_data))
+            cid: int = self._writer.register_channel(topic, message_encoding, sid)
+        self._extra.add(cid)
+        return cid
+
+    def write_message(self, channel: int, t: float, data: bytes) -> None:
+        """Write ``data`` on a channel of :meth:`add_channel` at ``t`` (the server's clock, s);
+        nothing once closed. A write error is raised as :class:`RecordingError`, as for gazesel's own."""
+        if channel not in self._extra:
+            raise ValueError(f"channel: expected an id returned by add_channel, got {channel!r}")
+        self._add(channel, t, bytes(data))
+
     def _write(self, topic: str, t: float, obj: dict[str, Any]) -> None:
         if self._writer is None:
             return
+        self._add(self._ch[topic], t, json.dumps(obj).encode())
+
+    def _add(self, channel: int, t: float, data: bytes) -> None:
+        if self._writer is None:
+            return
         self._raise_failure()
-        data = json.dumps(obj).encode()
         ns = _ns(t)
         with self._lock:
             if self._writer is None:
                 return
             self._n += 1
             try:
-                self._writer.add_message(self._ch[topic], log_time=ns, data=data, publish_time=ns, sequence=self._n)
+                self._writer.add_message(channel, log_time=ns, data=data, publish_time=ns, sequence=self._n)
             except OSError as exc:  # a full chunk is written here
                 self._failed = exc
                 self._raise_failure()
@@ -983,9 +1025,14 @@ def _server(source: str, config: dict[str, Any], overrides: dict[str, Any], cloc
         raise RecordingError(f"{source}: {where}{_cut(text, 200)}") from None
 
 
-def replay(path: str | os.PathLike[str], **overrides: Any) -> ReplayResult:
+def replay(path: str | os.PathLike[str], *, observe: Callable[[Any, float], None] | None = None,
+           **overrides: Any) -> ReplayResult:
     """Recompute a recording's selections offline; ``overrides`` change server settings
     (by their recorded names, :meth:`SelectionServer.settings`).
+
+    ``observe(server, t)``, when given, is called before each recorded event is fed, with the
+    replaying server and the event's recorded time (a viewer paces the replay and draws the
+    server's state with it, e.g. ``gazesel replay --foxglove``); it must only read the server.
 
     The recording is streamed: its messages are fed to the server as they are read and
     compared as they come, none is kept, so the memory is the server's and the comparison's
@@ -1015,6 +1062,8 @@ def replay(path: str | os.PathLike[str], **overrides: Any) -> ReplayResult:
             if kind == "gap":  # the recorded updates of a damaged part are missing: line the seqs up again
                 realign = True
                 continue
+            if observe is not None:
+                observe(server, t)
             now[0] = t
             try:
                 if kind == "report":

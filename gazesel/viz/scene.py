@@ -34,6 +34,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from .._validate import check_real
 
 __all__ = ["DEFAULT_FOV_RAD", "DEFAULT_RANGE_M", "PersonView", "ROSTER_GAP", "RobotView", "Scene", "SelectionLine",
@@ -209,15 +211,19 @@ def selection_json(update: Any) -> dict[str, Any]:
 
 
 def scores_json(robots: list[str], identities: list[str], mean: Any, now: float) -> dict[str, Any]:
-    """The server's aggregated table (:meth:`SelectionServer.aggregated`) as JSON: ``robots``,
-    ``identities``, ``scores[robot][identity]`` (``null``: no live report tracks the pair) and the
-    same as ``rows`` (one object per robot, an identity's score under its name: what a table
-    panel shows), at ``time`` (the server's clock, s)."""
-    table = [[None if v < 0 else round(float(v), 3) for v in row] for row in mean.tolist()]
-    return {
-        "time": now, "robots": list(robots), "identities": list(identities), "scores": table,
-        "rows": [{"robot": r, **dict(zip(identities, row, strict=True))} for r, row in zip(robots, table, strict=True)],
-    }
+    """The server's aggregated table (:meth:`SelectionServer.aggregated`: ``mean[robot, identity]``,
+    negative where no live report tracks the pair) as JSON at ``time`` (the server's clock, s):
+    ``robots``, ``identities`` and ``rows``, one object per robot with the score (rounded to 0.001)
+    of each identity it is scored for, under the identity's name (what a table panel shows; a
+    pair no live report tracks is left out)."""
+    m = np.round(np.asarray(mean, dtype=float), 3)
+    rows = []
+    for i, r in enumerate(robots):
+        row: dict[str, Any] = {"robot": r}
+        (cols,) = np.nonzero(m[i] >= 0.0)
+        row.update(zip([identities[j] for j in cols.tolist()], m[i, cols].tolist(), strict=True))
+        rows.append(row)
+    return {"time": now, "robots": list(robots), "identities": list(identities), "rows": rows}
 
 
 def _roster(things: list[str], xs: list[float], ys: list[float], column: float) -> dict[str, tuple[float, float]]:
@@ -226,6 +232,13 @@ def _roster(things: list[str], xs: list[float], ys: list[float], column: float) 
     x0 = (min(xs) if xs else 0.0) - column
     y0 = min(ys) if ys else 0.0
     return {t: (x0, y0 + float(k)) for k, t in enumerate(things)}
+
+
+def _trusted(cls: type, **values: Any) -> Any:
+    """A view of values the server holds (already checked by it): built without checking again."""
+    obj: Any = object.__new__(cls)
+    obj.__dict__.update(values)
+    return obj
 
 
 def scene_from_server(server: Any, now: float | None = None, *, fov_rad: float = DEFAULT_FOV_RAD,
@@ -237,6 +250,7 @@ def scene_from_server(server: Any, now: float | None = None, *, fov_rad: float =
     is read). Every robot is drawn with the field of view ``fov_rad`` to ``range_m`` metres (the
     reports do not carry the cameras')."""
     t = server.now(now)
+    fov_rad, range_m = RobotView("fov", 0.0, 0.0, fov_rad=fov_rad, range_m=range_m).fov_rad, float(range_m)  # checked
     alive = server.alive(t)
     agg = server.aggregator
     live = set(alive)
@@ -262,8 +276,9 @@ def scene_from_server(server: Any, now: float | None = None, *, fov_rad: float =
     for r in names:
         x, y, yaw = poses.get(r, (*spots.get(r, (0.0, 0.0)), 0.0))
         e = by_robot.get(r)
-        robots.append(RobotView(r, x, y, yaw, alive=r in live, selected_by=e.identity if e else None,
-                                fov_rad=fov_rad, range_m=range_m, placed=r in poses))
+        robots.append(_trusted(RobotView, name=r, x=float(x), y=float(y), yaw=float(yaw), alive=r in live,
+                               selected_by=e.identity if e else None, fov_rad=fov_rad, range_m=range_m,
+                               placed=r in poses))
     best_robot: list[str] = []
     best_mean: list[float] = []
     if identities:  # the live robot with the highest mean score for each person
@@ -278,6 +293,7 @@ def scene_from_server(server: Any, now: float | None = None, *, fov_rad: float =
         if h in where and best is not None:  # toward the best robot, when both have a position
             bx, by_, byaw = best
             gaze = math.atan2(by_ - y, bx - x) if (bx, by_) != (x, y) else math.atan2(-math.sin(byaw), -math.cos(byaw))
-        people.append(PersonView(h, x, y, gaze, selected=selected.get(h), gaze_score=score, placed=h in where))
+        people.append(_trusted(PersonView, identity=h, x=float(x), y=float(y), gaze_yaw=gaze, selected=selected.get(h),
+                               gaze_score=score, placed=h in where))
     lines = [SelectionLine(r, e.identity, min(max(e.score or 0.0, 0.0), 100.0)) for r, e in sorted(by_robot.items())]
     return Scene(t, tuple(robots), tuple(people), tuple(lines))
