@@ -291,3 +291,16 @@ def test_without_the_extra_everything_else_works(tmp_path):
                              str(tmp_path / "b.mcap"))
     assert out.returncode == 0, out.stderr
     assert read_recording(tmp_path / "b.mcap").messages == 0
+
+
+def test_the_shipped_layout_is_the_one_the_code_makes():
+    import json
+
+    from gazesel.viz.foxglove import TOPICS, layout
+
+    shipped = (REPO / "docs" / "foxglove-layout.json").read_text()
+    assert shipped == layout(), "docs/foxglove-layout.json is stale: write gazesel.viz.foxglove.layout() to it"
+    text = json.dumps(json.loads(shipped))
+    for key in ("scene", "scores", "selection", "log"):
+        assert TOPICS[key] in text
+    assert '"followTf": "world"' in text and '"panelType": "ThreeDee"' in text and '"panelType": "Log"' in text

@@ -69,7 +69,7 @@ from .scene import Scene, scene_from_server, scores_json, selection_json
 
 __all__ = ["COLOURS", "DEFAULT_BACKLOG", "DEFAULT_BUDGET", "DEFAULT_RATE", "FoxgloveView", "LiveSink", "RecorderSink",
            "REPEAT", "ReplayView", "SCORES_PERIOD", "ServerView", "TOPICS", "VizError", "frame_transforms",
-           "scene_update", "score_colour"]
+           "layout", "scene_update", "score_colour"]
 
 TOPICS = {"scene": "/gazesel/scene", "tf": "/tf", "scores": "/gazesel/scores", "selection": "/gazesel/selection",
           "log": "/gazesel/log"}
@@ -580,3 +580,27 @@ class ReplayView:
     def finish(self) -> None:
         if self.server_view is not None:
             self.server_view.step(self._last, force=True)
+
+
+def layout() -> str:
+    """The Foxglove layout shipped as ``docs/foxglove-layout.json`` (JSON text, foxglove-sdk's
+    ``foxglove.layouts``): a 3D panel following ``world`` with ``/gazesel/scene`` shown, the
+    scores table (``/gazesel/scores.rows``), the selection (raw message ``/gazesel/selection``)
+    and the log (``/gazesel/log``)."""
+    import foxglove.layouts as fl
+
+    three_d = fl.ThreeDeePanel(title="fleet", config=fl.ThreeDeeConfig(
+        follow_tf="world", fixed_frame="world", follow_mode="follow-pose",
+        camera_state=fl.ThreeDeeCameraState(distance=14.0, perspective=True, phi=45.0, target_offset=(2.0, 2.0, 0.0)),
+        topics={TOPICS["scene"]: fl.BaseRendererSceneUpdateTopicSettings(visible=True)},
+        layers={"grid": fl.BaseRendererGridLayerSettings(frame_id="world", size=20.0, divisions=20.0)}))
+    table = fl.TablePanel(title="scores (robot x person)", config=fl.TableConfig(topic_path=f"{TOPICS['scores']}.rows"))
+    selection = fl.RawMessagesPanel(title="selection", config=fl.RawMessagesConfig(
+        topic_path=TOPICS["selection"], expansion="all"))
+    log = fl.LogPanel(title="log", config=fl.LogConfig(topic_to_render=TOPICS["log"], min_log_level=1))
+    right = fl.SplitContainer(direction="column", items=[
+        fl.SplitItem(proportion=2, content=table), fl.SplitItem(proportion=1, content=selection),
+        fl.SplitItem(proportion=2, content=log)])
+    root = fl.SplitContainer(direction="row", items=[fl.SplitItem(proportion=3, content=three_d),
+                                                      fl.SplitItem(proportion=2, content=right)])
+    return json.dumps(json.loads(fl.Layout(content=root).to_json()), indent=2) + "\n"
