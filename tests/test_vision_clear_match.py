@@ -183,3 +183,25 @@ def test_a_search_with_a_first_pass_hands_over_the_large_faces_first():
     assert [(r.kind, r.frame, r.partial) for r in got] == [("search", 7, True), ("search", 7, False)]
     np.testing.assert_allclose(got[0].value[0], large.xyxy)
     np.testing.assert_allclose(got[1].value[0], every.xyxy)
+
+
+# ------------------------------------------------------------------ which faces are embedded
+def test_a_face_without_a_name_is_embedded_every_frame_a_named_one_filling_its_window_every_fill_every():
+    from types import SimpleNamespace
+
+    obs = _observer(PerceptionConfig(fill_every=3, reverify_jump=None), _gallery())
+    box = np.array([[100.0, 100.0, 160.0, 160.0], [300.0, 100.0, 360.0, 160.0]])
+    wanted = []
+    for frame in range(7):
+        live = {0: SimpleNamespace(identity=None, observations=frame, box=box[0]),
+                1: SimpleNamespace(identity="bob", observations=frame, box=box[1])}
+        want = obs.wanted(frame, box, np.array([0, 1]), live, set())
+        for d in np.flatnonzero(want).tolist():
+            obs.embedded(d, frame)
+        wanted.append(want.tolist())
+    assert [w[0] for w in wanted] == [True] * 7
+    assert [w[1] for w in wanted] == [True, False, False, True, False, False, True]
+    # the paper's: every face every frame
+    paper = _observer(PAPER.perception, _gallery())
+    live = {0: SimpleNamespace(identity="ann", observations=2, box=box[0])}
+    assert all(paper.wanted(f, box[:1], np.array([0]), live, set()).tolist() == [True] for f in range(3))
