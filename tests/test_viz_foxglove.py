@@ -8,6 +8,7 @@ import math
 import socket
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -133,7 +134,7 @@ def test_the_server_view_logs_and_keeps_its_rate():
     now = [100.0]
     s = _server(now)
     cap = Capture()
-    sv = ServerView(s, FoxgloveView([cap]), rate=10.0)
+    sv = ServerView(s, FoxgloveView([cap]), rate=10.0, budget=1.0)  # the rate alone (the budget: below)
     for k in range(30):  # 3 s of reports at 10 Hz per robot, the view stepped at 100 Hz
         now[0] = 100.0 + k * 0.1
         for r in ROBOTS:
@@ -154,6 +155,32 @@ def test_the_server_view_logs_and_keeps_its_rate():
     sels = [m for m in cap.on("/gazesel/selection")]
     assert sels and all(isinstance(m, bytes) for m in sels)
     assert cap.on("/gazesel/scores") and cap.on("/tf")
+
+
+class Burning(Capture):
+    """A sink whose scenes cost 5 ms of CPU each (a huge fleet, in effect)."""
+
+    def write(self, topic, t, msg):
+        super().write(topic, t, msg)
+        if topic == "/gazesel/scene":
+            end = time.thread_time() + 0.005
+            while time.thread_time() < end:
+                pass
+
+
+def test_the_view_keeps_within_its_cpu_budget():
+    now = [100.0]
+    s = _server(now)
+    sink = Burning()
+    sv = ServerView(s, FoxgloveView([sink]), rate=10.0, budget=0.02)  # 5 ms / 0.02: a scene every 0.25 s at most
+    for r in ROBOTS:
+        s.submit(_report(r, 1, 100.0), now=100.0)
+    for k in range(300):  # 3 s of the server's clock
+        sv.step(100.0 + 0.01 * k)
+    n = len(sink.on("/gazesel/scene"))
+    assert 3 <= n <= 3.0 / 0.25 + 1, n
+    with pytest.raises(ValueError, match=r"budget: expected a share of one core in \(0, 1\]"):
+        ServerView(s, FoxgloveView([]), budget=0)
 
 
 def test_nothing_is_built_for_channels_nobody_wants():
@@ -304,3 +331,20 @@ def test_the_shipped_layout_is_the_one_the_code_makes():
     for key in ("scene", "scores", "selection", "log"):
         assert TOPICS[key] in text
     assert '"followTf": "world"' in text and '"panelType": "ThreeDee"' in text and '"panelType": "Log"' in text
+
+
+def test_the_primitives_of_what_did_not_change_are_reused():
+    cache: dict = {}
+    first, ids = scene_update(SCENE, (), cache)
+    assert len(cache) == len(ids)
+    again, _ = scene_update(Scene(6.0, SCENE.robots, SCENE.people, SCENE.selections), ids, cache)
+    a, b = _decode(first), _decode(again)
+    for e in list(a.entities) + list(b.entities):
+        e.ClearField("timestamp")
+    assert a == b  # the same scene drawn again: the same entities (a new time)
+    moved = Scene(7.0, (RobotView("a", 1.0, 0, 0.0, selected_by="Mary"),) + SCENE.robots[1:], SCENE.people,
+                  SCENE.selections)
+    up = {e.id: e for e in _decode(scene_update(moved, ids, cache)[0]).entities}
+    assert up["robot/a"].cubes[0].pose.position.x == 1.0
+    assert up["selection/a"].lines[0].points[0].x == 1.0  # the line follows its robot
+    assert len(cache) == len(ids)  # one scene's worth, never more

@@ -359,3 +359,36 @@ def test_serve_record_writes_the_scene_and_replays_identically(procs, tmp_path):
     assert {f"robot/{r}" for r in ROBOTS} <= set(_entities(got["/gazesel/scene"][-1]))
     assert view.popen.wait(60) == 0
     assert "identical" in " ".join(view.drain())
+
+
+def test_a_recording_server_with_the_view_killed_outright_still_reads_and_replays(procs, tmp_path):
+    """SIGKILL of `serve --record --foxglove`: the Recorder's flush guarantee holds with the scene
+    channels in the file (they are flushed with gazesel's), and the reader skips them."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    from gazesel.fleet.recording import read_recording, replay
+
+    run = tmp_path / "run.mcap"
+    server, port, _fport = _serve(procs, "--record", str(run))
+    robots = Robots(port).start()
+    try:
+        server.wait_line(lambda s: len(json.loads(s).get("alive", [])) == 3, 20)
+        time.sleep(2.0)
+        server.popen.kill()
+        assert server.popen.wait(10) == -9
+    finally:
+        robots.close()
+    rec = read_recording(run)
+    assert rec.truncated and not rec.damaged and sum(1 for k, _t, _v in rec.events if k == "report") > 20
+    assert replay(run).ok
+    scenes = 0
+    channels: dict[int, str] = {}
+    with open(run, "rb") as fh, contextlib.suppress(McapError, EOFError):  # the file ends where the kill cut it
+        for record in StreamReader(fh, skip_magic=False).records:
+            if isinstance(record, Channel):
+                channels[record.id] = record.topic
+            elif isinstance(record, Message) and channels.get(record.channel_id) == "/gazesel/scene":
+                scenes += 1
+    assert scenes >= 5  # flushed like the reports (every 0.5 s)

@@ -83,7 +83,7 @@ SCORES_PERIOD = 0.5
 """Seconds between two scores tables (a table is for reading, and a 100 x 100 one costs more than
 a scene)."""
 
-DEFAULT_BUDGET = 0.04
+DEFAULT_BUDGET = 0.02
 """The share of one core the server view may spend publishing: after a scene that took ``c`` s
 of CPU the next one waits at least ``c / budget`` s (so a huge fleet is drawn less often than
 :data:`DEFAULT_RATE`, never at the cost of its selections)."""
@@ -96,7 +96,7 @@ DEFAULT_BACKLOG = 64
 """Messages buffered per WebSocket client (foxglove-sdk's ``message_backlog_size``; its default
 is 1024): the oldest data message is dropped when a client reads slower than the view publishes,
 so a slow client, or one that never reads, costs at most this many messages of memory and never
-slows the server. About 2 s of every channel at :data:`DEFAULT_RATE`."""
+slows the server. A few seconds of every channel at :data:`DEFAULT_RATE`."""
 
 COLOURS: dict[str, tuple[float, float, float, float]] = {
     "robot_selected": (0.15, 0.75, 0.30, 1.0),
@@ -147,10 +147,6 @@ def _ns(t: float) -> int:
     return max(0, int(round(t * 1e9)))
 
 
-def _meta(**kv: Any) -> list[KeyValuePair]:
-    return [KeyValuePair(key=k, value="" if v is None else str(v)) for k, v in kv.items()]
-
-
 # ---------------------------------------------------------------------- the conversion
 _COLOUR_CACHE: dict[tuple[float, float, float, float], Color] = {}
 
@@ -163,7 +159,8 @@ def _cc(rgba: tuple[float, float, float, float]) -> Color:
     return c
 
 
-def _robot_entity(r: Any, ts: Timestamp, frame: str) -> SceneEntity:
+def _robot_parts(r: Any) -> dict[str, Any]:
+    """A robot's primitives (``SceneEntity`` keyword arguments)."""
     if not r.alive:
         colour = COLOURS["robot_not_counted"]
     elif r.selected_by is not None:
@@ -176,7 +173,7 @@ def _robot_entity(r: Any, ts: Timestamp, frame: str) -> SceneEntity:
     texts = [TextPrimitive(pose=_pose(r.x, r.y, 0.55), billboard=True, font_size=14.0, scale_invariant=True,
                            color=_cc(COLOURS["text"] if r.placed else COLOURS["unplaced"]), text=label)]
     if not r.placed:
-        return SceneEntity(timestamp=ts, frame_id=frame, id=f"robot/{r.name}", texts=texts)
+        return {"texts": texts}
     n = max(2, int(math.degrees(r.fov_rad) // 20))
     start, step, x, y, rng = r.yaw - r.fov_rad / 2.0, r.fov_rad / n, r.x, r.y, r.range_m
     pts = [Point3(x=x, y=y, z=0.05)] + [
@@ -184,62 +181,77 @@ def _robot_entity(r: Any, ts: Timestamp, frame: str) -> SceneEntity:
         for k in range(n + 1)]
     fov = LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=0.02, points=pts,
                         color=_cc(COLOURS["fov"] if r.alive else COLOURS["robot_not_counted"]))
-    return SceneEntity(
-        timestamp=ts, frame_id=frame, id=f"robot/{r.name}",
-        cubes=[CubePrimitive(pose=_pose(x, y, 0.15, r.yaw), size=_ROBOT_SIZE, color=_cc(colour))],
-        lines=[fov], texts=texts)
+    return {"cubes": [CubePrimitive(pose=_pose(x, y, 0.15, r.yaw), size=_ROBOT_SIZE, color=_cc(colour))],
+            "lines": [fov], "texts": texts}
 
 
 _ROBOT_SIZE = Vector3(x=0.4, y=0.3, z=0.3)
 _HEAD_SIZE = Vector3(x=0.25, y=0.25, z=0.25)
 
 
-def _person_entity(p: Any, ts: Timestamp, frame: str) -> SceneEntity:
+def _person_parts(p: Any) -> dict[str, Any]:
+    """A person's primitives (``SceneEntity`` keyword arguments)."""
     label = p.identity if p.placed else f"{p.identity} (position unknown)"
     if p.selected is not None:
         label += f" -> {p.selected}"
     texts = [TextPrimitive(pose=_pose(p.x, p.y, 1.95), billboard=True, font_size=14.0, scale_invariant=True,
                            color=_cc(COLOURS["text"] if p.placed else COLOURS["unplaced"]), text=label)]
     if not p.placed:
-        return SceneEntity(timestamp=ts, frame_id=frame, id=f"person/{p.identity}", texts=texts)
+        return {"texts": texts}
     arrows = []
     if p.gaze_yaw is not None:
         length = 0.3 + 0.7 * (p.gaze_score if p.gaze_score is not None else 50.0) / 100.0
         arrows.append(ArrowPrimitive(pose=_pose(p.x, p.y, 1.6, p.gaze_yaw), shaft_length=length, shaft_diameter=0.03,
                                      head_length=0.12, head_diameter=0.08, color=_cc(COLOURS["gaze"])))
-    return SceneEntity(
-        timestamp=ts, frame_id=frame, id=f"person/{p.identity}",
-        spheres=[SpherePrimitive(pose=_pose(p.x, p.y, 1.6), size=_HEAD_SIZE, color=_cc(COLOURS["person"]))],
-        arrows=arrows, texts=texts)
+    return {"spheres": [SpherePrimitive(pose=_pose(p.x, p.y, 1.6), size=_HEAD_SIZE, color=_cc(COLOURS["person"]))],
+            "arrows": arrows, "texts": texts}
 
 
-def _selection_entity(line: Any, scene: Scene, ts: Timestamp, frame: str) -> SceneEntity | None:
-    r, p = scene.robot(line.robot), scene.person(line.identity)
-    if r is None or p is None:
-        return None
-    colour = _cc(score_colour(line.score))
-    return SceneEntity(
-        timestamp=ts, frame_id=frame, id=f"selection/{line.robot}",
-        lines=[LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.05,
-                             points=[Point3(x=r.x, y=r.y, z=0.35), Point3(x=p.x, y=p.y, z=1.2)], color=colour)],
-        texts=[TextPrimitive(pose=_pose((r.x + p.x) / 2, (r.y + p.y) / 2, 0.9), billboard=True, font_size=12.0,
-                             scale_invariant=True, color=colour, text=f"{line.score:.0f}")],
-        metadata=_meta(kind="selection", robot=line.robot, identity=line.identity, score=f"{line.score:.3f}"))
+def _selection_parts(line: Any, r: Any, p: Any) -> dict[str, Any]:
+    """A selection line's primitives and metadata (``SceneEntity`` keyword arguments)."""
+    colour = _cc(score_colour(round(line.score)))  # whole points: a bounded set of colour objects
+    return {
+        "lines": [LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.05,
+                                points=[Point3(x=r.x, y=r.y, z=0.35), Point3(x=p.x, y=p.y, z=1.2)], color=colour)],
+        "texts": [TextPrimitive(pose=_pose((r.x + p.x) / 2, (r.y + p.y) / 2, 0.9), billboard=True, font_size=12.0,
+                                scale_invariant=True, color=colour, text=f"{line.score:.0f}")],
+        "metadata": [KeyValuePair(key="identity", value=line.identity)]}
 
 
-def scene_update(scene: Scene, previous: Iterable[str] = ()) -> tuple[SceneUpdate, list[str]]:
+def scene_update(scene: Scene, previous: Iterable[str] = (), cache: dict[Any, Any] | None = None
+                 ) -> tuple[SceneUpdate, list[str]]:
     """The scene as one ``SceneUpdate`` (every entity, and a deletion of each id of ``previous``
-    that is gone) and the ids it holds (the next call's ``previous``)."""
+    that is gone) and the ids it holds (the next call's ``previous``). ``cache``: the primitives of
+    the last call, by the view they drew (a robot that has not moved, a person who is where they
+    were, are not drawn again; only the entities, with this scene's time, are new); it is replaced
+    by this call's, so it never holds more than one scene."""
     ts = _stamp(scene.time)
     frame = scene.frame_id
-    entities = [_robot_entity(r, ts, frame) for r in scene.robots]
-    entities += [_person_entity(p, ts, frame) for p in scene.people]
+    old = cache if cache is not None else {}
+    new: dict[Any, Any] = {}
+    entities, ids = [], []
+    for r in scene.robots:
+        parts = old.get(r) or _robot_parts(r)
+        new[r] = parts
+        ids.append(f"robot/{r.name}")
+        entities.append(SceneEntity(timestamp=ts, frame_id=frame, id=ids[-1], **parts))
+    for p in scene.people:
+        parts = old.get(p) or _person_parts(p)
+        new[p] = parts
+        ids.append(f"person/{p.identity}")
+        entities.append(SceneEntity(timestamp=ts, frame_id=frame, id=ids[-1], **parts))
     for line in scene.selections:
-        e = _selection_entity(line, scene, ts, frame)
-        if e is not None:
-            entities.append(e)
-    ids = [f"robot/{r.name}" for r in scene.robots] + [f"person/{p.identity}" for p in scene.people]
-    ids += [f"selection/{s.robot}" for s in scene.selections if scene.robot(s.robot) and scene.person(s.identity)]
+        rv, pv = scene.robot(line.robot), scene.person(line.identity)
+        if rv is None or pv is None:
+            continue
+        key = (line, rv.x, rv.y, pv.x, pv.y)
+        parts = old.get(key) or _selection_parts(line, rv, pv)
+        new[key] = parts
+        ids.append(f"selection/{line.robot}")
+        entities.append(SceneEntity(timestamp=ts, frame_id=frame, id=ids[-1], **parts))
+    if cache is not None:
+        cache.clear()
+        cache.update(new)
     now = set(ids)
     gone = [i for i in previous if i not in now]
     deletions = [SceneEntityDeletion(timestamp=ts, type=SceneEntityDeletionType.MatchingId, id=i) for i in gone]
@@ -367,6 +379,7 @@ class FoxgloveView:
     def __init__(self, sinks: Iterable[Any] = ()) -> None:
         self.sinks = list(sinks)
         self._ids: dict[str, list[str]] = {}
+        self._cache: dict[str, dict[Any, Any]] = {}  # per scene topic: the last scene's primitives
         self.published = 0
 
     def _to(self, topic: str) -> list[Any]:
@@ -377,11 +390,13 @@ class FoxgloveView:
         topic = TOPICS["scene"] if scene.layer == "server" else f"/gazesel/{scene.layer}/scene"
         to = self._to(topic)
         if to:
-            update, self._ids[topic] = scene_update(scene, self._ids.get(topic, ()))
+            cache = self._cache.setdefault(topic, {})
+            update, self._ids[topic] = scene_update(scene, self._ids.get(topic, ()), cache)
             for s in to:
                 s.write(topic, scene.time, update)
         else:
             self._ids.pop(topic, None)  # a client that subscribes later gets the whole scene anyway
+            self._cache.pop(topic, None)
         if scene.layer == "server":
             tf = self._to(TOPICS["tf"])
             if tf:
@@ -470,12 +485,13 @@ class ServerView:
     def step(self, now: float | None = None, *, force: bool = False) -> bool:
         """Publish what is queued, and the scene if its period has passed (or ``force``); returns
         whether a scene was published."""
+        c0 = time.thread_time()
         t = self.server.now(now)
         self._drain(t)
         nxt, period = self._next, self.period
         if not force and nxt - 10 * period <= t < nxt:  # (a clock gone back by more: start again)
             return False
-        t0, c0 = time.perf_counter(), time.thread_time()
+        t0 = time.perf_counter()
         server = self.server
         self._log_rejections(t)
         if not t - REPEAT < self._selection_at <= t:  # for a viewer that came after the last change
