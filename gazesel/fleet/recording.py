@@ -24,7 +24,8 @@ named and skipped, the chunks after them read; docs/protocol.md gives the limits
 the recorded reports and liveliness changes, at their recorded server times, to a fresh
 server with the same settings (or with overrides, to ask "what if") and compares its
 selections with the recorded ones, update by update. Reports are admitted deferred and the
-selection is computed at each recorded update time: a live server that computes once per
+selection is computed at each recorded update time (liveliness changes too: a server that
+handles several tokens at once computes once for them): a live server that computes once per
 burst of reports and one that computes per report replay alike, because a computation that
 changes nothing leaves no trace in the server's state (hysteresis looks at identities only).
 """
@@ -1073,7 +1074,7 @@ def replay(path: str | os.PathLike[str], *, observe: Callable[[Any, float], None
                         res._differ(f"report {value.robot} seq {value.seq} was accepted, now {verdict}")
                     continue
                 if kind == "alive":
-                    server.set_alive(value[0], value[1], now=t)
+                    server.set_alive(value[0], value[1], now=t, defer=True)  # as reports
                     continue
                 res.recorded_updates += 1
                 server.tick(now=t)
