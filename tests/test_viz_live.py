@@ -320,13 +320,12 @@ def test_serve_record_writes_the_scene_and_replays_identically(procs, tmp_path):
     try:
         server.wait_line(lambda s: len(json.loads(s).get("alive", [])) == 3, 20)
         time.sleep(1.5)
-        # stopped while the robots report: a robot leaving a live server can make a recording whose
-        # replay differs at that moment, with or without the view (seen here 1 run in 6 without
-        # --foxglove; not this test's subject); the view's deletions are tested in process
-        server.signal(2)
-        assert server.stop() == 0
     finally:
-        robots.close()
+        robots.close()  # the robots leave together: their tokens go in one batch
+    server.wait_line(lambda s: json.loads(s).get("alive") == [], 10)
+    time.sleep(0.5)  # a scene after that
+    server.signal(2)
+    assert server.stop() == 0
     with open(run, "rb") as fh:
         reader = make_reader(fh)
         summary = reader.get_summary()
@@ -342,8 +341,11 @@ def test_serve_record_writes_the_scene_and_replays_identically(procs, tmp_path):
             scenes.append(SceneUpdate())
             scenes[-1].ParseFromString(message.data)
         whole = {f"robot/{r}" for r in ROBOTS} | {f"person/{h}" for h in WHERE}
-        assert len(scenes) >= 10 and whole <= set(_entities(scenes[-1]))
-        assert any(e.arrows for e in scenes[-1].entities if e.id.startswith("person/"))
+        full = [u for u in scenes if whole <= set(_entities(u))]
+        assert len(full) >= 10 and all(any(e.arrows for e in u.entities if e.id.startswith("person/")) for u in full)
+        # the robots left: a later scene deletes them, and the last one is empty
+        assert {f"robot/{r}" for r in ROBOTS} <= {d.id for u in scenes for d in u.deletions}
+        assert not _entities(scenes[-1])
     rec = read_recording(run)
     assert rec.messages == len(rec.events) and not rec.damaged and not rec.truncated
     assert any(k == "report" for k, _t, _v in rec.events)
