@@ -77,7 +77,7 @@ EXPORTS = {
     },
     "gazesel.viz": {
         "DEFAULT_FOV_RAD", "DEFAULT_RANGE_M", "PersonView", "ROSTER_GAP", "RobotView", "Scene", "SelectionLine",
-        "WORLD_FRAME", "scene_from_server", "scores_json", "selection_json",
+        "TRUTH_LAYER", "WORLD_FRAME", "scene_from_frame", "scene_from_server", "scores_json", "selection_json",
     },
     "gazesel.vision": {
         "box_iou", "CaptureFrames", "CnnFaceDetector", "DEFAULT_MODEL", "Detections", "euler_from_rotation",

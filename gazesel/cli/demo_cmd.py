@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
 import os
 import sys
 import time
+from collections.abc import Iterator
 from typing import Any
 
 from ._common import CommandError, add_command, format_table
@@ -47,8 +50,19 @@ def register(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.add_argument("--out", metavar="DIR", help="write a top-down PNG per scenario and a summary plot here")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
-                   help="worker processes (default: 2 or the number of CPUs if fewer; 1 with --transport zenoh)")
+                   help="worker processes (default: 2 or the number of CPUs if fewer; 1 with --transport zenoh, "
+                        "--foxglove or --record, which take no other)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--foxglove", metavar="[HOST:]PORT",
+                   help="play the trials live, one after another (one job), to Foxglove over WebSocket: the "
+                        "server's belief on /gazesel/scene (as gazesel serve --foxglove draws it) and the true "
+                        "world on /gazesel/truth/scene (host default 127.0.0.1; port 0: any free port, printed "
+                        "on stderr; the 'viz' extra; see docs/visualisation.md)")
+    p.add_argument("--speed", type=float, default=None, metavar="X",
+                   help="with --foxglove: play at X times wall-clock speed (default 1)")
+    p.add_argument("--record", metavar="RUN.mcap",
+                   help="record each trial (one job) to RUN-<scenario>-<method>-<seed>.mcap: the server's "
+                        "channels, which gazesel replay reads, and with the 'viz' extra both scene layers")
     p.set_defaults(func=run)
 
 
@@ -65,7 +79,11 @@ def run(args: argparse.Namespace) -> int:
         return 0
     methods = list(resolved)
     out_dir = _out_dir(args)
-    results, elapsed = _run_trials(args, resolved, keys, record_first=out_dir is not None)
+    recordings: list[str] = []
+    with _viewer(args, resolved, keys) as viewer:
+        results, elapsed = _run_trials(args, resolved, keys, record_first=out_dir is not None, viewer=viewer)
+        if viewer is not None:
+            recordings = viewer.recordings
     pictures = [] if out_dir is None else _plot(args, results, keys, methods, out_dir)
     summary = _summary(results, keys)
     comparisons = _comparisons(results, keys, methods)
@@ -81,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
             "paper": {"success": {k: PAPER_SUCCESS[k] for k in keys}, "times": {k: PAPER_TIMES[k] for k in keys}},
             "runs": [o.to_dict() for m in methods for k in keys for o in results[m][k]],
             "pictures": pictures,
+            **({"recordings": recordings} if args.record else {}),
         }))
         return 0
     print(f"gazesel demo: scenarios {''.join(keys)} x {args.trials} trial(s), {args.noise} noise, "
@@ -92,7 +111,48 @@ def run(args: argparse.Namespace) -> int:
     if pictures:
         print()
         print(f"wrote {len(pictures)} PNG file(s) to {out_dir}")
+    if recordings:
+        print()
+        print(f"recorded {len(recordings)} trial(s), one MCAP file each (gazesel replay FILE; Foxglove opens them):")
+        for path in recordings:
+            print(f"  {path}")
     return 0
+
+
+@contextlib.contextmanager
+def _viewer(args: argparse.Namespace, resolved: dict[str, Any], keys: list[str]) -> Iterator[Any]:
+    """The :class:`~gazesel.cli.demo_view.DemoViewer` of ``--foxglove`` / ``--record`` (its live
+    viewer open, stopped on the way out), or ``None`` without either; every option checked first."""
+    speed = args.speed
+    if speed is not None and args.foxglove is None:
+        raise CommandError("--speed: needs --foxglove (without a viewer the demo runs as fast as it can)")
+    if speed is not None and not (math.isfinite(speed) and speed > 0):
+        raise CommandError(f"--speed: expected a positive finite factor of wall-clock time, got {speed}")
+    if args.foxglove is None and not args.record:
+        yield None
+        return
+    flag = "--foxglove" if args.foxglove is not None else "--record"
+    if args.jobs is not None and args.jobs != 1:
+        raise CommandError(f"--jobs: {flag} plays the trials one after another in this process (one job), "
+                           f"got {args.jobs}")
+    from .demo_view import DemoViewer, interrupted_by_sigterm, trial_path
+    from .serve_cmd import foxglove_sink, open_foxglove, viz_module
+
+    if args.record:
+        paths = [trial_path(args.record, k, m, args.seed + t)
+                 for k in keys for t in range(args.trials) for m in resolved]
+        dup = next((p for i, p in enumerate(paths) if p in paths[:i]), None)
+        if dup is not None:
+            raise CommandError(f"--record: two methods' names give the same file name, {dup}; rename one")
+    live = foxglove_sink(args)
+    fox = viz_module("--foxglove" if live is not None else None)
+    try:
+        open_foxglove(live, "demo")
+        with interrupted_by_sigterm():
+            yield DemoViewer(fox, live, args.record, speed or 1.0)
+    finally:
+        if live is not None:
+            live.close()
 
 
 def _checked(args: argparse.Namespace) -> tuple[list[str], dict[str, Any]]:
@@ -140,11 +200,14 @@ def _out_dir(args: argparse.Namespace) -> str | None:
 
 
 def _run_trials(args: argparse.Namespace, resolved: dict[str, Any], keys: list[str],
-                record_first: bool) -> tuple[dict[str, dict[str, list[Any]]], float]:
-    """Every (method, scenario, trial), in one process or a pool; the outcomes by method and
-    scenario in trial order, and the wall-clock seconds taken."""
+                record_first: bool, viewer: Any = None) -> tuple[dict[str, dict[str, list[Any]]], float]:
+    """Every (method, scenario, trial), in one process or a pool (``viewer``: in this process, one
+    after another, drawn and recorded by it); the outcomes by method and scenario in trial order,
+    and the wall-clock seconds taken."""
     methods = list(resolved)
     jobs_n = args.jobs if args.jobs is not None else (1 if args.transport == "zenoh" else min(2, os.cpu_count() or 1))
+    if viewer is not None:
+        jobs_n = 1
     if jobs_n < 1 or jobs_n > 64:
         raise CommandError(f"--jobs: expected a number of processes in [1, 64], got {jobs_n}")
     jobs = [(m, k, t) for k in keys for t in range(args.trials) for m in methods]
@@ -161,8 +224,14 @@ def _run_trials(args: argparse.Namespace, resolved: dict[str, Any], keys: list[s
     specs = [(resolved[m], k, args.seed + t, args.noise, args.transport, record_first and t == 0)
              for m, k, t in jobs]
     try:
-        if jobs_n == 1:
+        if viewer is not None:
+            from ..sim import paper_scenarios
+
+            scenarios = paper_scenarios()
+            done = (viewer.run(spec, scenarios, len(specs)) for spec in specs)
+        else:
             done = (_one(spec) for spec in specs)
+        if jobs_n == 1:
             for (spec_m, k, *_), o in zip(specs, done, strict=True):
                 results[spec_m.name][k].append(o)
                 if bar is not None:
