@@ -406,8 +406,8 @@ GAZESEL = Method("gazesel")
 
 PAPER = Method(
     "paper",
-    perception=PerceptionConfig(detect_every=1, fill_every=1, reverify_every=1, max_reverify_per_frame=10**9,
-                                reverify_jump=None, follow="detect", search_first_pass=False, clear_match_margin=None),
+    perception=PerceptionConfig(detect_every=1, reverify_every=1, max_reverify_per_frame=10**9, reverify_jump=None,
+                                follow="detect", search_first_pass=False, clear_match_margin=None),
     tracker=TrackerConfig(max_size_ratio=math.inf, window=5, remove_after=3, min_identity_confidence=0.0,
                           identity_hysteresis=0.0, ego_motion=False, confirm_on_identity=False),
     smoothing=None,

@@ -147,18 +147,19 @@ def test_the_paper_configuration_detects_and_embeds_every_face_every_frame():
         (0, "Mary", True), (1, "Andy", True), (2, "Bill", True)]
 
 
-@pytest.mark.parametrize("tracking, window", [({}, 15), (PAPER_TRACKING, 5)], ids=["default", "paper-tracker"])
-def test_default_redetects_in_regions_and_embeds_only_while_windows_fill(tracking, window):
+@pytest.mark.parametrize("tracking, votes", [({}, 3), (PAPER_TRACKING, 1)], ids=["default", "paper-tracker"])
+def test_default_redetects_in_regions_and_embeds_only_until_a_face_is_named(tracking, votes):
     cfg = in_process(detect_every=10, reverify_every=0)
     p, det, roi, emb = make(cfg, **tracking)
-    assert p.tracker.config.window == window
+    # a name takes the votes that exceed min_identity_confidence (2 by default: 3; the paper's 0: 1)
+    assert math.floor(p.tracker.config.min_identity_confidence) + 1 == votes
     embedded = []
     for f in range(25):
         out = p.process(frame_with(*[(n, x + 2 * f, y, s) for n, x, y, s in THREE]))
         assert out.full_detection == (f % 10 == 0)
         embedded.append(out.embedded)
         assert len(out.faces) == 3
-    assert embedded == [3] * window + [0] * (25 - window)  # until the identity window is full
+    assert embedded == [3] * votes + [0] * (25 - votes)  # until named; re-verification is off here
     assert len(det.calls) == 3  # frames 0, 10 and 20
     assert len(roi.calls) == 22 * 3  # one region per track on the other frames
     # regions are resized so the face is about roi_face_px wide
@@ -173,10 +174,10 @@ def test_periodic_reverification_is_spread_one_face_per_frame():
     cfg = in_process(detect_every=1000, reverify_every=10, reverify_jump=None)
     p, det, roi, emb = make(cfg, **PAPER_TRACKING)
     embedded = [p.process(frame_with(*THREE)).embedded for _ in range(30)]
-    assert embedded[:5] == [3] * 5
-    # windows full after frame 4; each track is due 10 frames after its last embedding
-    assert embedded[5:14] == [0] * 9
-    assert embedded[14:17] == [1, 1, 1] and embedded[17:24] == [0] * 7 and embedded[24:27] == [1, 1, 1]
+    assert embedded[0] == 3  # one vote names each track (the paper's tracker)
+    # each named track is due 10 frames after its last embedding, and one is re-verified per frame
+    assert embedded[1:10] == [0] * 9
+    assert embedded[10:13] == [1, 1, 1] and embedded[13:20] == [0] * 7 and embedded[20:23] == [1, 1, 1]
 
 
 def test_a_jump_triggers_an_embedding_at_once():
@@ -220,7 +221,8 @@ def test_confidences_mode_and_unknown_faces():
     p2, *_ = make()
     for _ in range(5):
         out = p2.process(frame_with(("Mary", 150, 200, 60), ("Stranger", 450, 200, 60)))
-    np.testing.assert_array_equal(out.update.confidence, [[5, 0, 0], [0, 0, 0]])
+    # gazesel's: Mary is embedded until named (3 votes), the stranger every frame (unknown: nothing)
+    np.testing.assert_array_equal(out.update.confidence, [[3, 0, 0], [0, 0, 0]])
     assert [x.identity for x in out.faces] == ["Mary", None]
 
 
@@ -446,15 +448,17 @@ def _swap_run(cfg, n):
 
 def test_a_disputed_identity_is_reverified_until_it_is_corrected():
     cfg = in_process(detect_every=1000, reverify_every=10, reverify_jump=None)
-    held = _swap_run(cfg, 22)
-    assert held[6] == ("Mary", "Bill") and held[13] == ("Mary", "Bill")  # nothing checked yet
-    # frame 14 re-verifies track 0 (both overdue, one per frame), frame 15 track 1; the
-    # disagreeing tracks are then embedded every frame until their windows outvote the past
-    fixed = next(f for f in range(14, 22) if held[f] == ("Bill", "Mary"))
-    assert fixed <= 14 + 5 and all(h == ("Bill", "Mary") for h in held[fixed:])
+    held = _swap_run(cfg, 24)
+    assert held[2] == ("Mary", "Bill")  # named by their third votes (frames 0-2)
+    assert held[11] == ("Mary", "Bill")  # swapped at frame 7, nothing checked yet
+    # frame 12 re-verifies track 0 (both due 10 frames after their last embedding, one per frame),
+    # frame 13 track 1; the disagreeing tracks are then embedded every frame until their windows
+    # outvote the past: 3 votes and the hysteresis of 5, so 9 votes
+    fixed = next(f for f in range(12, 24) if held[f] == ("Bill", "Mary"))
+    assert fixed <= 12 + 9 and all(h == ("Bill", "Mary") for h in held[fixed:])
     slow = _swap_run(in_process(detect_every=1000, reverify_every=10, reverify_jump=None,
-                                      reverify_disputed=False), 22)
-    assert slow[21] == ("Mary", "Bill")  # one vote per 10 frames cannot outvote a full window
+                                      reverify_disputed=False), 24)
+    assert slow[23] == ("Mary", "Bill")  # one vote per 10 frames cannot outvote the window so soon
 
 
 def _occlusion_run(cfg):
@@ -547,9 +551,10 @@ def test_with_workers_searches_and_embeddings_join_the_frames_after_they_were_se
     # each search is back at the next look (the same frame): its faces join the frame it searched
     assert all(o.full_detection and len(o.faces) == 2 for o in outs) and p.searches == 8 == len(det.calls)
     # the embedding sent after a frame's update (one face per job) joins the next frame; a face without
-    # a name goes first (Mary, then Bill), then the one whose window (5) holds fewer observations
-    assert started.embedded_frames == list(range(8)) and [o.embedded for o in outs] == [0] + [1] * 7
-    assert [[f.embedded for f in o.faces] for o in outs[1:4]] == [[True, False], [False, True], [True, False]]
+    # a name goes first (Mary, then Bill); named (one vote, the paper's tracker), they are re-verified
+    # only after reverify_every (30) frames
+    assert started.embedded_frames == [0, 1] and [o.embedded for o in outs] == [0, 1, 1] + [0] * 5
+    assert [[f.embedded for f in o.faces] for o in outs[1:3]] == [[True, False], [False, True]]
     assert [f.identity for f in outs[2].faces] == ["Mary", "Bill"] and emb.faces == len(started.embedded_frames)
     assert [(f.identity, f.confirmed) for f in outs[-1].faces] == [("Mary", True), ("Bill", True)]
     p.close()

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -163,9 +164,8 @@ def test_a_search_with_a_first_pass_hands_over_the_large_faces_first():
 
     from gazesel.vision import HogFaceDetector
     from gazesel.vision.workers import PerceptionWorkers
-    from tests.conftest import DATA
-
-    path = DATA / "dlib" / "examples" / "faces" / "2008_002470.jpg"
+    path = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "dlib" / "examples" / "faces" / (
+        "2008_002470.jpg")
     if not path.is_file():
         pytest.skip(f"real data not found at {path}")
     img = cv2.resize(cv2.imread(str(path)), (640, 480))
@@ -186,10 +186,10 @@ def test_a_search_with_a_first_pass_hands_over_the_large_faces_first():
 
 
 # ------------------------------------------------------------------ which faces are embedded
-def test_a_face_without_a_name_is_embedded_every_frame_a_named_one_filling_its_window_every_fill_every():
+def test_a_face_without_a_name_is_embedded_every_frame_a_named_one_every_reverify_every():
     from types import SimpleNamespace
 
-    obs = _observer(PerceptionConfig(fill_every=3, reverify_jump=None), _gallery())
+    obs = _observer(PerceptionConfig(reverify_every=3, reverify_jump=None), _gallery())
     box = np.array([[100.0, 100.0, 160.0, 160.0], [300.0, 100.0, 360.0, 160.0]])
     wanted = []
     for frame in range(7):

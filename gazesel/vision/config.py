@@ -29,7 +29,7 @@ class PerceptionConfig:
 
     Each number has one valid range, declared on its field and checked by the constructor (so
     also for a method file and the command line's flags): counts of frames in [1, 1,000,000]
-    (``detect_every``, ``fill_every``; ``occluder_frames`` and ``reverify_every`` from 0), region scales in
+    (``detect_every``; ``occluder_frames`` and ``reverify_every`` from 0), region scales in
     (0, 20], ``roi_face_px`` in [16, 1024] pixels, ``reverify_jump`` in (0, 1000] box widths,
     ``refit_check_scale`` in [1, 20], ``refit_check_threshold`` in [-100, 100].
 
@@ -51,13 +51,12 @@ class PerceptionConfig:
       next ``occluder_frames`` (60) frames, resized so a face 20% smaller than it is still
       found, so the hidden face is found again as it comes
       out, without waiting for the next full-frame detection (``None``: off).
-    * ``fill_every`` — a track that holds an identity while its window is not yet full is
-      embedded every this many frames (3; 1: every frame, the paper's); a track without an
-      identity is embedded every frame until it has one. Filling a named face's window is the
-      least urgent embedding, and at one face per job it would otherwise keep an embedding
-      worker busy, making a new face's first embedding wait and the search share its core.
-    * ``reverify_every`` — once a track's identity window is full, embed it again every
-      this many frames (1: every face every frame, the paper; 0: never again).
+    * ``reverify_every`` — once a track holds an identity, embed it again every this many
+      frames (1: every face every frame, the paper; 0: never again); until then it is embedded
+      every frame. Its window fills with these re-verifications: a name needs no more
+      (``min_identity_confidence``, a clear match), and embedding named faces at camera rate
+      would keep an embedding worker busy, making a new face's first embedding wait and the
+      search share its core.
     * ``max_reverify_per_frame`` — at most this many periodic re-verifications per frame
       (the most overdue first), so they spread over frames instead of piling up; embeddings
       of tracks still filling their window and of jumps are not limited.
@@ -107,7 +106,6 @@ class PerceptionConfig:
     roi_nms_iou: float = ranged(0.3, Range(0.0, 1.0, low_open=True))
     occluder_roi_scale: float | None = ranged(3.0, Range(0.0, 20.0, low_open=True, none=True))
     occluder_frames: int = ranged(60, Range(0, 1_000_000, integer=True))
-    fill_every: int = ranged(3, _FRAMES)
     reverify_every: int = ranged(30, Range(0, 1_000_000, integer=True))
     max_reverify_per_frame: int = ranged(1, Range(0, 10**9, integer=True))
     reverify_jump: float | None = ranged(0.5, Range(0.0, 1000.0, low_open=True, none=True))

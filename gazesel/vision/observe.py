@@ -1,8 +1,8 @@
 """Identity observations: which faces are embedded in a frame, and what an embedding says.
 
 :class:`IdentityObserver` decides which detections of a frame need an embedding (tracks without
-an identity, disputed ones, named tracks still filling their window every ``fill_every``
-frames, jumps, then the most overdue periodic re-verifications), turns embeddings into the
+an identity, disputed ones, jumps, then the most overdue periodic re-verifications of named
+tracks), turns embeddings into the
 tracker's evidence (the gallery's top identity, or its confidences) and keeps the bookkeeping of
 disputed identities. It is the same whether the
 embeddings run in process or in worker processes (:mod:`gazesel.vision.scheduler`).
@@ -59,8 +59,7 @@ class IdentityObserver:
             if tid in busy:
                 continue
             tr = live[tid]
-            if tid in self._disputed or (tr.observations < self.window and (
-                    tr.identity is None or frame - self._last_embedded.get(tid, -(10**9)) >= cfg.fill_every)):
+            if tid in self._disputed or (tr.identity is None and tr.observations < self.window):
                 want[d] = True
                 continue
             if cfg.reverify_jump is not None:
@@ -70,8 +69,6 @@ class IdentityObserver:
                 if np.hypot(*(c_now - c_prev)) > cfg.reverify_jump * w_prev:
                     want[d] = True
                     continue
-            if tr.observations < self.window:  # named, filling its window: its turn has not come
-                continue
             if cfg.reverify_every:
                 age = frame - self._last_embedded.get(tid, -(10**9))
                 if age >= cfg.reverify_every:

@@ -25,10 +25,10 @@ A frame goes through the same order whatever runs the heavy stages (:meth:`Perce
   detector finds cheaply), with a full-frame detection every ``detect_every`` frames (and
   whenever nobody is tracked) to find new people;
 * the 128-D identity embedding (about 125 ms per face) is computed every frame until a track
-  holds an identity (a clear match, ``clear_match_margin``, names it at once), every
-  ``fill_every`` frames while it fills its identity window, then re-verified every
-  ``reverify_every`` frames, or at once when the track's box jumps by more than
-  ``reverify_jump`` of its width in a frame; not for every face every frame;
+  holds an identity (a clear match, ``clear_match_margin``, names it at once), then re-verified
+  every ``reverify_every`` frames, or at once when the track's box jumps by more than
+  ``reverify_jump`` of its width in a frame or an embedding disputes its identity; not for
+  every face every frame;
 * landmarks and head pose run for every detected face every frame (they are cheap and
   give θ).
 

@@ -164,7 +164,7 @@ class InWorkers(Scheduler):
         self.follower.new_faces.clear()
 
     def busy(self) -> set[int]:
-        return self._inflight
+        return self._inflight | set(self._arrived)  # in a worker, or back and about to join this frame
 
     # ------------------------------------------------------------------ the frame's three points
     def search(self, frame: int, img: NDArray[np.uint8], rgb: NDArray[np.uint8], timings: dict[str, float]
