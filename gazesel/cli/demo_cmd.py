@@ -25,6 +25,9 @@ DESCRIPTION = """\
 Run the paper's scenarios a-f (section IV-E) with a simulated camera and gazesel's real tracker,
 scoring, fleet transport, selection server and approach controller; compare the paper's method with
 gazesel's settings in the same run and print Table IX/X analogues beside the paper's numbers.
+With --foxglove the trials play one after another, live in Foxglove (the server's belief and the
+true world as two layers); with --record each trial is written to its own MCAP file, which
+gazesel replay reads.
 """
 """``gazesel demo --help``: what the command does."""
 
