@@ -55,7 +55,7 @@ def test_a_clear_match_counts_three_votes_an_ordinary_one_one_and_a_stranger_non
     assert obs.observe(queries) == [(0, 3.0), (1, 1.0), (-1, 1.0)]
     # the tracker gets rows: the vote times its weight; an unknown adds nothing
     votes, rows, observed = obs.evidence(3, dict(enumerate(obs.observe(queries))))
-    assert votes is None and observed.tolist() == [True, True, True]
+    assert votes is None and observed is not None and observed.tolist() == [True, True, True]
     np.testing.assert_array_equal(rows, [[3, 0, 0], [0, 1, 0], [0, 0, 0]])
 
 
@@ -87,7 +87,8 @@ def test_the_papers_method_has_no_clear_matches_and_gives_the_tracker_plain_vote
     got = obs.observe(np.stack([_query({0: 0.1}), _query({2: 0.7})]))
     assert got == [(0, 1.0), (-1, 1.0)]
     votes, rows, observed = obs.evidence(2, dict(enumerate(got)))
-    assert rows is None and votes.tolist() == [0, -1] and observed.all()
+    assert rows is None and votes is not None and observed is not None
+    assert votes.tolist() == [0, -1] and observed.all()
 
 
 def test_a_gallery_without_distances_gives_ordinary_votes():
@@ -168,7 +169,9 @@ def test_a_search_with_a_first_pass_hands_over_the_large_faces_first():
         "2008_002470.jpg")
     if not path.is_file():
         pytest.skip(f"real data not found at {path}")
-    img = cv2.resize(cv2.imread(str(path)), (640, 480))
+    raw = cv2.imread(str(path))
+    assert raw is not None
+    img = cv2.resize(raw, (640, 480))
     detector = HogFaceDetector(upsample=1)
     large = detector.first_pass().detect(img)  # type: ignore[union-attr]
     every = detector.detect(img)
