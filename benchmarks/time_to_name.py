@@ -26,12 +26,18 @@ All times are on the camera's clock: an output finished at ``t`` s is known from
 ``ceil(t * 30)``. Worker jobs are timed from the outside (the pool's ``submit_*`` and
 ``results`` calls are wrapped on the instance).
 
-    nice -n 5 .venv/bin/python benchmarks/time_to_name.py [--quick] [--faces 1 3 6] [--sizes 90 52]
+    nice -n 5 .venv/bin/python benchmarks/time_to_name.py [--quick] [--faces 1 3 6] [--sizes 90 52] [--json OUT]
+
+``--json OUT`` also writes the per-face samples (frames of the 30 fps clock from the face's
+appearance; ``null``: not before it left) per configuration: ``found``, ``first_embedding``
+(first identity observation), ``identity``, ``confirmed``, ``named``. The simulation's delay
+presets are made from them: ``benchmarks/sim_delay.py --table OUT`` prints the new table.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import statistics
@@ -165,8 +171,8 @@ def _wrap_pool(pool: Any, log: _PoolLog, start: list[float]) -> None:
     def now() -> float:
         return time.perf_counter() - start[0] if start else 0.0
 
-    def submit_search(frame: int, image: Any) -> bool:
-        ok = bool(sub_s(frame, image))
+    def submit_search(frame: int, image: Any, **kw: Any) -> bool:
+        ok = bool(sub_s(frame, image, **kw))
         if ok:
             log.searches[frame] = now()
         return ok
@@ -182,7 +188,8 @@ def _wrap_pool(pool: Any, log: _PoolLog, start: list[float]) -> None:
         t = now()
         for r in out:
             if r.kind == "search":
-                log.search_done.append((t, r.frame, r.value[0]))
+                if not getattr(r, "partial", False):  # a search's first pass: the search goes on
+                    log.search_done.append((t, r.frame, r.value[0]))
             else:
                 log.embed_done.append((t, r.frame, list(r.job)))
         return out
@@ -443,6 +450,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="idle: both cores; busy: a busy loop pinned to CPU 1")
     ap.add_argument("--quick", action="store_true", help="3 faces at 90 px, idle, 150 frames")
     ap.add_argument("--data", type=Path, default=DATA)
+    ap.add_argument("--json", type=Path, default=None, metavar="OUT",
+                    help="also write the per-face samples (frames) per configuration to OUT")
     args = ap.parse_args(argv)
     if args.quick:
         args.faces, args.sizes, args.loads, args.frames = [3], [90], ["idle"], 150
@@ -460,6 +469,7 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"configuration; {os.cpu_count()} cores; gallery: {len(people)} people (crops 0-5); faces: crops 6-10, "
           f"appearing 15 frames apart{'; 6 faces: 5 people and a stranger' if stranger is not None else ''}")
     results: list[tuple[str, dict[str, Any]]] = []
+    samples: list[dict[str, Any]] = []
     for load in args.loads:
         for n in args.faces:
             for px in args.sizes:
@@ -479,6 +489,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     label = f"{m}"
                     print(_row(label, res, (l0, os.getloadavg()[0])), flush=True)
                     results.append((f"{load} {n}x{px} {m}", res))
+                    samples.append({"load": load, "faces": n, "px": px, "method": m, "per_face": [
+                        _face_json(f) for f in res["faces"]]})
     print("\nWhere the time goes, per face (median/p90; frames of the 30 fps clock; search wait: appearance -> the "
           "finding search starts; search: -> the track's first output; 1st embed: -> first identity observation "
           "in an output; emb queue: track's first output -> its first embedding job sent (workers); votes: first "
@@ -488,7 +500,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     for label, res in results:
         for line in _parts(label, res):
             print(line)
+    if args.json is not None:
+        doc = {"fps": FPS, "frames": args.frames, "units": "frames of the camera clock from the face's appearance; "
+               "null: not before it left", "command": "benchmarks/time_to_name.py " + " ".join(
+                   sys.argv[1:] if argv is None else argv), "configs": samples}
+        args.json.write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"\nper-face samples: {args.json}")
     return 0
+
+
+def _face_json(f: FaceTimes) -> dict[str, Any]:
+    """One face's events for ``--json`` (frames; ``None`` for never)."""
+    def v(x: float) -> float | None:
+        return None if math.isinf(x) else float(x)
+    return {"identity": f.identity, "found": v(f.found), "first_embedding": v(f.first_obs),
+            "identity_at": v(f.identity_at), "confirmed": v(f.confirmed), "named": v(f.named)}
 
 
 if __name__ == "__main__":

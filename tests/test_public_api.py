@@ -68,6 +68,7 @@ EXPORTS = {
         "count_flicker", "GazeChange", "get_noise", "MEASURED_NOISE", "NOISE_PRESETS", "NoiseModel", "Observation",
         "Outcome", "PAPER_NOISE", "paper_scenarios", "Person", "run", "Scenario", "SensorModel", "SensorPerception",
         "switch_latency", "Trace", "visible",
+        "DELAY_PRESETS", "delay_for", "GAZESEL_DELAY", "get_delay", "NamingDelay", "NO_DELAY", "PAPER_DELAY",
     },
     "gazesel.tracking": {
         "as_boxes", "associate", "association_cost", "box_centres", "check_confidence_matrix", "FaceTracker",

@@ -118,10 +118,13 @@ def test_turn_boxes_moves_a_face_where_the_camera_sees_it_after_the_turn(dyaw, u
     assert (out[0, 1] + out[0, 3]) / 2 == pytest.approx(200.0 + w / 2, abs=1e-9)  # rows: the centre stays
 
 
+@pytest.mark.parametrize("delay", ["none", None], ids=["instant", "method's delay"])
 @pytest.mark.parametrize("key", ["a", "f"])
-def test_with_a_perfect_camera_every_option_still_succeeds_without_flicker(key):
+def test_with_a_perfect_camera_every_option_still_succeeds_without_flicker(key, delay):
+    """An instant camera (``delay="none"``) decides in one change; with the method's delay the
+    robots see their people at different times, so the selection may grow in steps, never flicker."""
     sc = paper_scenarios()[key]
     m = GAZESEL.replace(name="all", reporting=dataclasses.replace(GAZESEL.reporting, pose_average=5.0))
-    o = run(sc, seed=0, noise=NOISE_FREE, method=m)
-    assert o.success and o.flicker == 0 and o.selection_changes == 1
+    o = run(sc, seed=0, noise=NOISE_FREE, method=m, delay=delay)
+    assert o.success and o.flicker == 0 and o.selection_changes <= (1 if delay == "none" else sc.n_robots)
     assert o.time_to_first_correct is not None and o.time_to_first_correct <= 8.0  # the belief's time to be sure

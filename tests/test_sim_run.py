@@ -33,13 +33,16 @@ def test_with_a_perfect_camera_gazesel_succeeds_in_every_scenario(scenarios, key
     # the belief decision does not take a camera to be perfect (it assumes the paper's 12 deg mean
     # error), so even perfect observations of robots 16 deg apart take it 2-7 s to be sure of
     assert o.time_to_first_correct is not None and o.time_to_first_correct <= 8.0
-    assert o.flicker == 0 and o.selection_changes == 1
+    # the camera's delay (the method's, gazesel.sim.delay) shows each robot its people at another
+    # time, so the selection may grow pair by pair; it never holds a wrong pair
+    tr = o.trace
+    assert tr is not None and tr.intent is not None
+    assert o.flicker == 0 and 1 <= o.selection_changes <= scenarios[key].n_robots
+    assert np.all((tr.selection == -1) | (tr.selection == tr.intent))
     for d in o.final_distances:
         if d is not None:  # selected robots end at the stopping distance (0.35 m + a frame's travel)
             assert 0.30 <= d <= 0.40
     # robots nobody looks at did not move
-    tr = o.trace
-    assert tr is not None
     for i, name in enumerate(scenarios[key].robot_names):
         if o.expected[name] is None:
             assert np.allclose(tr.robots[-1, i], scenarios[key].robots[i])

@@ -130,9 +130,11 @@ def test_false_positives_do_not_shift_the_true_detections_noise():
     assert n_fp > 10
 
 
-def _observations(sc: Scenario, seed: int, method, noise="paper") -> list[list]:
+def _observations(sc: Scenario, seed: int, method, noise="paper", delay="none") -> list[list]:
+    """Every frame's observations of every robot; by default with the instant camera (the
+    methods' delays differ: gazesel.sim.delay)."""
     frames: list[list] = []
-    run(sc, seed=seed, noise=noise, method=method, record=False,
+    run(sc, seed=seed, noise=noise, method=method, record=False, delay=delay,
         on_frame=lambda info: frames.append(info["observations"]))
     return frames
 
@@ -143,8 +145,9 @@ def _same(a, b) -> bool:
 
 def test_both_methods_see_the_same_noise_in_a_trial(scenarios):
     """Common random numbers: the method is not part of the key. While no robot has moved,
-    the two methods' cameras report exactly the same detections, and they are the draws of
-    a SensorModel built from trial_seed(scenario, seed)."""
+    the two methods' cameras report exactly the same detections (with the instant camera;
+    with each method's own delay, a subset of them), and they are the draws of a SensorModel
+    built from trial_seed(scenario, seed)."""
     sc = scenarios["b"]
     paper, gazesel = _observations(sc, 4, PAPER_METHOD), _observations(sc, 4, GAZESEL_METHOD)
     ref = SensorModel("paper", sc.n_robots, len(sc.people), fov=sc.fov, detection_range=sc.detection_range,
@@ -153,6 +156,12 @@ def test_both_methods_see_the_same_noise_in_a_trial(scenarios):
     for i in range(sc.n_robots):
         expected = ref.observe(i, sc.robots[i], faces, 0.0)
         assert _same(paper[0][i], expected) and _same(gazesel[0][i], expected)
+    for method in (PAPER_METHOD, GAZESEL_METHOD):  # the delay hides detections, it changes none
+        own = _observations(sc, 4, method, delay=None)
+        for i in range(sc.n_robots):
+            o, full = own[0][i], paper[0][i]
+            keep = np.isin(full.truth, o.truth)
+            assert np.array_equal(full.boxes[keep], o.boxes) and np.array_equal(full.dx[keep], o.dx)
     # a different scenario with the same seed and the same geometry sees other noise
     other = _observations(scenarios["a"], 4, PAPER_METHOD)
     assert not all(_same(x, y) for x, y in zip(other[0], paper[0], strict=True))

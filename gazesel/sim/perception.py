@@ -64,7 +64,8 @@ class SensorPerception:
         world = None
         if own is not None:
             world = face_world_pose(own, obs.dx, obs.dy, obs.theta) if len(obs) else np.zeros((0, 3))
-        update = self.tracker.update(obs.boxes, votes=obs.votes, poses=world, thetas=obs.theta, timestamp=timestamp)
+        update = self.tracker.update(obs.boxes, votes=obs.votes, observed=obs.observed, poses=world, thetas=obs.theta,
+                                     timestamp=timestamp)
         faces = []
         for t in update.tracks:
             if t.detection is None:

@@ -50,6 +50,7 @@ from numpy.typing import NDArray
 
 from ..geometry import bearing
 from ..methods import GAZESEL, Method, resolve_method
+from .delay import NamingDelay, get_delay
 from .perception import SensorPerception
 from .sensor import NoiseModel, SensorModel, get_noise
 from .streams import trial_seed
@@ -107,6 +108,8 @@ class Outcome:
       for robots nobody looks at); ``idle_moved`` — the farthest a robot nobody looks at
       ended from its start (m), and ``strict_success`` — ``success`` with every such robot
       within ``success_tolerance`` of its start (no twitching toward anyone).
+    * ``delay`` — the name of the sensor's :class:`~gazesel.sim.delay.NamingDelay`
+      (``"none"``: instant).
     """
 
     scenario: str
@@ -127,6 +130,7 @@ class Outcome:
     idle_moved: float = 0.0
     strict_success: bool = False
     switch_latency: float | None = None
+    delay: str = "none"
     trace: Trace | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
@@ -138,7 +142,7 @@ class Outcome:
             "time_to_approach": self.time_to_approach, "selection_changes": self.selection_changes,
             "flicker": self.flicker, "duration": self.duration, "frames": self.frames,
             "final_distances": list(self.final_distances), "idle_moved": self.idle_moved,
-            "strict_success": self.strict_success, "switch_latency": self.switch_latency,
+            "strict_success": self.strict_success, "switch_latency": self.switch_latency, "delay": self.delay,
         }
 
 
@@ -411,6 +415,7 @@ def run(
     timeout: float = 5.0,
     on_frame: Callable[[dict[str, Any]], None] | None = None,
     robot_collisions: bool = False,
+    delay: str | NamingDelay | None = None,
 ) -> Outcome:
     """Run one experiment of ``scenario`` and return its :class:`Outcome`.
 
@@ -437,6 +442,12 @@ def run(
     controllers' ``commands``, the robots' ``poses``, the true ``faces``, each robot's sensor
     ``observations`` and its :class:`~gazesel.robot.loop.RobotStep` (``steps``), for
     studies and debugging; it must not change them.
+    ``delay`` is the simulated camera's time to report a face that came into view
+    (:mod:`gazesel.sim.delay`): ``None`` (default) or ``"method"`` the method's
+    (:func:`~gazesel.sim.delay.delay_for`: the paper's perception gets the paper's measured
+    delay, every other method gazesel's), ``"none"`` the instant sensor, ``"gazesel"`` /
+    ``"paper"`` a preset, or a :class:`~gazesel.sim.delay.NamingDelay`. It is drawn from the
+    trial's own streams, so it does not change the seeding rules.
     """
     if not isinstance(scenario, Scenario):
         raise TypeError(f"scenario: expected a gazesel.sim.Scenario, got {type(scenario).__name__}")
@@ -451,9 +462,10 @@ def run(
         raise ValueError(f"duration: expected a positive number of seconds, got {duration!r}")
     if transport not in ("inproc", "zenoh"):
         raise ValueError(f"transport: expected 'inproc' or 'zenoh', got {transport!r}")
+    dl = get_delay(delay, m)
     trial = _Trial(scenario, int(seed), nz, m, fps=float(fps), total=total, fleet=fleet,
                    success_tolerance=success_tolerance, facing_tolerance=facing_tolerance, record=record,
-                   robot_collisions=robot_collisions)
+                   robot_collisions=robot_collisions, delay=dl)
     net = _Fleet(transport, fleet, trial.names, trial.server, trial.clock, timeout)
     try:
         loops = trial.robot_loops(net.nodes)
@@ -472,7 +484,8 @@ class _Trial:
     frame by frame (the ground truth is used only to evaluate, never fed back)."""
 
     def __init__(self, sc: Scenario, seed: int, nz: NoiseModel, m: Method, *, fps: float, total: float, fleet: str,
-                 success_tolerance: float, facing_tolerance: float, record: bool, robot_collisions: bool) -> None:
+                 success_tolerance: float, facing_tolerance: float, record: bool, robot_collisions: bool,
+                 delay: NamingDelay) -> None:
         from ..hw.pose import SimPoseSource
         from ..hw.twin import SimRobot
 
@@ -482,8 +495,9 @@ class _Trial:
         self.ids = list(sc.identities)
         self.dt = 1.0 / fps
         # the noise depends on the trial (seed and scenario), never on the method: see streams.py
+        # the delay is the method's perception's, and a sighting ends when its tracker drops the track
         self.sensor = SensorModel(nz, self.n_r, self.n_p, fov=sc.fov, detection_range=sc.detection_range,
-                                  seed=trial_seed(sc, seed))
+                                  seed=trial_seed(sc, seed), delay=delay, forget_after=m.tracker.remove_after)
         self.obstacles = [(p.position[0], p.position[1], p.radius) for p in sc.people]
         self.bots = [SimRobot(sc.robots[i], name=self.names[i], obstacles=self.obstacles,
                               max_substep=min(0.02, self.dt)) for i in range(self.n_r)]
@@ -635,5 +649,5 @@ class _Trial:
             flicker=count_flicker(sel_frames, intents_at), duration=(frames - 1) * dt, frames=frames,
             final_distances=dists, idle_moved=idle_moved,
             strict_success=success and idle_moved <= self.success_tolerance,
-            switch_latency=switch_latency(sel_frames, intents_at), trace=trace,
+            switch_latency=switch_latency(sel_frames, intents_at), delay=self.sensor.delay.name, trace=trace,
         )

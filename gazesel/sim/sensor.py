@@ -31,6 +31,13 @@ are the presets):
   that the real :class:`~gazesel.tracking.FaceTracker` matches all three faces of the
   paper's IV-D set-up correctly in ``identity_success`` of the frames (the paper: 83%), see
   :func:`identity_frame_success`.
+* **Delay.** A face that comes into view is not reported at once: per sighting the sensor
+  draws, from its :class:`~gazesel.sim.delay.NamingDelay` (measured on a live camera), the
+  time until the face is first reported (until then it is missed) and the time from then
+  until its first identity observation (until then its detection carries no observation:
+  ``Observation.observed`` false). See :mod:`gazesel.sim.delay` for the rule and the presets;
+  the default :data:`~gazesel.sim.delay.NO_DELAY` reports every face with a vote at once, and
+  :func:`gazesel.sim.run` gives each run its method's delay.
 
 Averaging white noise over frames would make the simulation too easy; the AR(1) biases
 are what a real head-pose estimator does (a person's face shape, lighting and pose give a
@@ -48,6 +55,7 @@ from numpy.typing import NDArray
 
 from .._validate import check_count, check_fraction, check_int, check_number, check_pose, check_real
 from ..geometry import wrap_angle
+from .delay import NO_DELAY, NamingDelay, get_delay
 from .streams import as_seed_sequence, child
 
 __all__ = [
@@ -197,6 +205,10 @@ class Observation:
     ``theta`` ``(n,)`` radians (Fig. 7); ``votes`` ``(n,)`` identity indices, ``-1`` unknown.
     ``truth`` ``(n,)`` is the index of the person each detection really is (``-1`` for a
     false positive): for evaluation only, the pipeline must not read it.
+    ``observed`` ``(n,)`` bool marks the detections that carry an identity observation this
+    frame (``None``: all do); a detection without one (a face found whose first embedding has
+    not come yet, :mod:`gazesel.sim.delay`) has vote ``-1`` but is *no observation*, not an
+    "unknown" vote: pass ``observed`` to the tracker (``FaceTracker.update(observed=...)``).
     """
 
     boxes: NDArray[np.float64]
@@ -205,14 +217,18 @@ class Observation:
     theta: NDArray[np.float64]
     votes: NDArray[np.int64]
     truth: NDArray[np.int64]
+    observed: NDArray[np.bool_] | None = None
 
     def __len__(self) -> int:
         return int(self.boxes.shape[0])
 
     def confidences(self, n_identities: int) -> NDArray[np.float64]:
-        """The votes as one-hot confidence rows ``(n, K)`` (unknown: a zero row)."""
+        """The votes as one-hot confidence rows ``(n, K)`` (unknown or not observed: a zero row)."""
         out = np.zeros((len(self), n_identities))
-        has = np.flatnonzero(self.votes >= 0)
+        ok = self.votes >= 0
+        if self.observed is not None:
+            ok &= self.observed
+        has = np.flatnonzero(ok)
         out[has, self.votes[has]] = 1.0
         return out
 
@@ -234,10 +250,10 @@ class _AR1:
 class _Streams:
     """One robot's random streams, one per noise component (see :class:`SensorModel`)."""
 
-    COMPONENTS = ("bias", "detection", "white", "identity", "false_positives")
+    COMPONENTS = ("bias", "detection", "white", "identity", "false_positives", "delay")
 
     def __init__(self, root: np.random.SeedSequence, robot: int) -> None:
-        self.bias, self.detection, self.white, self.identity, self.false_positives = (
+        self.bias, self.detection, self.white, self.identity, self.false_positives, self.delay = (
             np.random.Generator(np.random.PCG64(child(root, robot, c))) for c in range(len(self.COMPONENTS))
         )
 
@@ -256,6 +272,14 @@ class SensorModel:
     biases, detection, white noise, identity votes, false positives), so robot ``i``'s
     noise does not depend on how many robots there are, and a false positive (a random
     number of draws) shifts no other component. :attr:`seed_sequence` is the root.
+
+    ``delay`` (a :class:`~gazesel.sim.delay.NamingDelay` or a preset name, ``"none"``,
+    ``"gazesel"``, ``"paper"``; default :data:`~gazesel.sim.delay.NO_DELAY`, instant) is drawn
+    per sighting from the robot's own ``delay`` stream (component 5): a sighting starts at a
+    person's first detection after ``forget_after`` (frames of that robot; the tracker's
+    ``remove_after``, default the :class:`~gazesel.tracking.TrackerConfig` default) or more
+    consecutive frames without one. The delay only hides detections or their identity
+    observations: every other draw is the same with and without it.
     """
 
     def __init__(
@@ -269,8 +293,17 @@ class SensorModel:
         seed: int | np.random.SeedSequence | np.random.Generator | None = 0,
         image_size: tuple[int, int] = (640, 480),
         face_width: float = 0.16,
+        delay: str | NamingDelay = NO_DELAY,
+        forget_after: int | None = None,
     ) -> None:
+        from ..tracking import TrackerConfig
+
         self.noise = get_noise(noise)
+        if not isinstance(delay, (str, NamingDelay)):
+            raise TypeError(f"delay: expected a NamingDelay or a preset name, got {type(delay).__name__}")
+        self.delay = get_delay(delay)
+        self.forget_after = check_int(TrackerConfig().remove_after if forget_after is None else forget_after,
+                                      "forget_after", 1, 1_000_000)
         self.n_robots, self.n_people = check_count(n_robots, "n_robots"), check_count(n_people, "n_people")
         self.fov = check_number(fov, "fov")
         if self.fov >= math.pi:
@@ -297,6 +330,11 @@ class SensorModel:
         else:
             self._lookalike = np.full((self.n_robots, n_p), -1)
         self._last_t = np.full(self.n_robots, np.nan)
+        # per robot and person: consecutive frames undetected, the sighting's start and its delays (s)
+        self._gap = np.full((self.n_robots, n_p), self.forget_after, dtype=np.int64)
+        self._sighted = np.zeros((self.n_robots, n_p))
+        self._found = np.zeros((self.n_robots, n_p))
+        self._embedded = np.zeros((self.n_robots, n_p))
         self._fps: list[list[list[float]]] = [[] for _ in range(self.n_robots)]  # [u, w, dy/dx, theta, frames left]
 
     # ------------------------------------------------------------------ one frame
@@ -340,6 +378,9 @@ class SensorModel:
             frontal = (facing <= nz.frontal_angle).astype(float)
         p_det = (1.0 - nz.p_miss) * frontal
         detected = in_view & (st.detection.random(self.n_people) < p_det)
+        observed = None
+        if not self.delay.is_zero:
+            detected, observed = self._delayed(robot, detected, t)
         # the draws below happen for every person each frame so that the stream of random
         # numbers does not depend on who was detected
         white = st.white.standard_normal((self.n_people, 3))
@@ -375,6 +416,9 @@ class SensorModel:
         boxes = [np.column_stack([u - w / 2, v - w / 2, u + w / 2, v + w / 2])]
         dxs, dys, ths = [mx[idx]], [my[idx]], [theta_m[idx]]
         vs, truth = [votes[idx]], [idx.astype(np.int64)]
+        obs_mask = None if observed is None else [observed[idx]]
+        if obs_mask is not None:
+            vs = [np.where(obs_mask[0], vs[0], -1).astype(np.int64)]
 
         fp = self._false_positives(robot)
         if fp:
@@ -389,6 +433,8 @@ class SensorModel:
             fv = st.false_positives.integers(-1, self.n_people, size=len(fp))
             vs.append(fv.astype(np.int64))
             truth.append(np.full(len(fp), -1, dtype=np.int64))
+            if obs_mask is not None:  # a false positive is embedded like any face the search returns
+                obs_mask.append(np.ones(len(fp), dtype=bool))
         return Observation(
             boxes=np.concatenate(boxes).reshape(-1, 4),
             dx=np.concatenate(dxs),
@@ -396,7 +442,23 @@ class SensorModel:
             theta=np.concatenate(ths),
             votes=np.concatenate(vs),
             truth=np.concatenate(truth),
+            observed=None if obs_mask is None else np.concatenate(obs_mask),
         )
+
+    def _delayed(self, robot: int, detected: NDArray[np.bool_], t: float
+                 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """The delay (module doc, :mod:`gazesel.sim.delay`): which detected people are reported
+        this frame, and which of those carry an identity observation."""
+        gap, start = self._gap[robot], self._sighted[robot]
+        found, embedded = self._found[robot], self._embedded[robot]
+        rng = self._streams[robot].delay
+        for j in np.flatnonzero(detected & (gap >= self.forget_after)).tolist():  # new sightings
+            start[j] = t
+            found[j], embedded[j] = self.delay.draw(rng)
+        gap[:] = np.where(detected, 0, np.minimum(gap + 1, self.forget_after))
+        since = t - start + 1e-9  # (frame times are sums of 1 / fps)
+        shown = detected & (since >= found)
+        return shown, shown & (since >= found + embedded)
 
     def rotate_boxes(self, boxes: Any, dyaw: float) -> NDArray[np.float64]:
         """Where faces boxed in ``boxes`` ``(n, 4)`` appear after the camera turns by ``dyaw`` rad:
@@ -444,6 +506,8 @@ def identity_frame_success(
     paper's frame rate (151 ms a frame, Table VI). A frame
     counts as a success when every person has a confirmed track on their detection this
     frame holding their identity. Returns the fraction over ``rounds`` rounds of ``seconds``.
+    The camera has no delay (:data:`~gazesel.sim.delay.NO_DELAY`): this is the steady state
+    the votes are calibrated on (a delay would cost each round its first second or so).
     """
     from ..methods import PAPER as PAPER_METHOD
     from ..tracking import FaceTracker
@@ -457,7 +521,7 @@ def identity_frame_success(
     n_frames = int(round(seconds * fps))
     ok = total = 0
     for _ in range(rounds):
-        sensor = SensorModel(nz, 1, 3, fov=math.radians(60.0), detection_range=2.0, seed=rng)
+        sensor = SensorModel(nz, 1, 3, fov=math.radians(60.0), detection_range=2.0, seed=rng, delay=NO_DELAY)
         tracker = FaceTracker(list(PEOPLE_NAMES), PAPER_METHOD.tracker, smoothing=None)
         phase = rng.uniform(0, 2 * math.pi, size=3)
         freq = rng.uniform(0.05, 0.2, size=3)
@@ -465,7 +529,7 @@ def identity_frame_success(
             t = k / fps
             gaze = to_cam + math.radians(40.0) * np.sin(2 * math.pi * freq * t + phase)
             obs = sensor.observe(0, robot, np.column_stack([people, gaze]), t)
-            upd = tracker.update(obs.boxes, votes=obs.votes)
+            upd = tracker.update(obs.boxes, votes=obs.votes, observed=obs.observed)
             good = 0
             for tr in upd.tracks:
                 if tr.detection is None or not tr.confirmed:
