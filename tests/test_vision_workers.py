@@ -369,10 +369,11 @@ def test_gazesel_track_with_workers_stops_them_on_sigterm(tmp_path, world):
 @pytest.mark.slow
 def test_on_a_file_the_first_faces_and_new_identities_come_as_in_process(world):
     """``for_file()`` (what ``gazesel track FILE`` runs): frames read as fast as they go wait for
-    the first search, for a search once it is ``detect_every`` frames old, and for a new face's
+    the first search, for a search once it is FILE_SEARCH_AGE * ``detect_every`` frames old, and for a new face's
     identity, so every person is confirmed with their identity within a bounded number of frames,
     whatever the machine's speed."""
     from gazesel.methods import GAZESEL
+    from gazesel.vision.scheduler import FILE_SEARCH_AGE
 
     bench, people, bg, embedder, gallery = world
     runtime = PerceptionRuntime().for_file()
@@ -391,9 +392,9 @@ def test_on_a_file_the_first_faces_and_new_identities_come_as_in_process(world):
     # on the frame it appears; with workers, the embedding sent after that frame's update joins the next
     assert scores["in process"].confirm_frames == [0, 0, 0]
     assert scores["workers"].confirm_frames[0] == 1
-    # a later face is in the next search sent, which a frame awaits detect_every frames after it was sent
-    # (so at most 2 * detect_every frames after the face appeared); its first embedding names it
-    assert max(scores["workers"].confirm_frames) <= 2 * GAZESEL.perception.detect_every + 1
+    # a later face is in the next search sent, which a frame awaits FILE_SEARCH_AGE * detect_every frames
+    # after it was sent (so at most twice that after the face appeared); its first embedding names it
+    assert max(scores["workers"].confirm_frames) <= 2 * FILE_SEARCH_AGE * GAZESEL.perception.detect_every + 1
 
 
 def test_the_first_faces_go_to_the_free_embedding_workers_one_face_each(frame90):

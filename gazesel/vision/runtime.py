@@ -54,7 +54,8 @@ class PerceptionRuntime:
     * ``file_wait`` — for frames read from a file, faster than a camera gives them (0, default:
       a camera's frames, never wait; :meth:`for_file` sets 1): with workers, a frame waits (at
       most this many seconds) for the search in flight while nobody is tracked or once it was
-      sent the config's ``detect_every`` frames before, and for the embeddings of tracks that
+      sent 10 times the config's ``detect_every`` frames before
+      (:data:`~gazesel.vision.scheduler.FILE_SEARCH_AGE`), and for the embeddings of tracks that
       hold no identity yet while their window fills, so a clip's faces and a new face's identity
       come about as many frames after they appear as in process, whatever the machine's speed.
       The periodic re-verifications never wait.

@@ -37,6 +37,12 @@ __all__ = ["Scheduler", "InProcess", "InWorkers", "scheduler_for"]
 
 _HISTORY_FRAMES = 300  # the tracks' boxes are kept this many frames back, for a search that joins late
 
+FILE_SEARCH_AGE = 10
+"""With ``file_wait``, a frame waits for the search in flight once it was sent this many times
+``detect_every`` frames before (100 by default: about a second of a file read at 100 fps), so a
+new face in a file is found within a bounded number of frames however slow the search is beside
+a frame loop that runs flat out, and a file read at 100-200 fps rarely waits for it."""
+
 
 class Scheduler(ABC):
     """Runs a perception's full-frame search and embeddings (see the module).
@@ -244,10 +250,12 @@ class InWorkers(Scheduler):
 
     def _late(self, frame: int) -> bool:
         """Whether a result that this frame of a file should have is still in flight: the
-        search while nobody is tracked, or once it was sent ``detect_every`` frames ago; an
-        embedding of a track that holds no identity yet while its window fills (as the
-        in-process pipeline has them, but the search and the other frames run meanwhile)."""
-        if self._searching is not None and frame - self._searching >= self.follower.config.detect_every:
+        search while nobody is tracked, or once it was sent :data:`FILE_SEARCH_AGE` times
+        ``detect_every`` frames ago; an embedding of a track that holds no identity yet while its
+        window fills (as the in-process pipeline has them, but the search and the other frames
+        run meanwhile)."""
+        if self._searching is not None and (
+                frame - self._searching >= FILE_SEARCH_AGE * self.follower.config.detect_every):
             return True
         if not self.tracker.track_ids and not self.follower.new_faces and not self._pool.search_free():
             return True
