@@ -190,7 +190,7 @@ def _wrap_pool(pool: Any, log: _PoolLog, start: list[float]) -> None:
             if r.kind == "search":
                 if not getattr(r, "partial", False):  # a search's first pass: the search goes on
                     log.search_done.append((t, r.frame, r.value[0]))
-            else:
+            elif r.kind == "embed":  # (a quick search on an embedding worker is not an embedding)
                 log.embed_done.append((t, r.frame, list(r.job)))
         return out
 

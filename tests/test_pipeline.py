@@ -508,6 +508,9 @@ class _LaggingPool:
     def embed_free_count(self):
         return int(not self.busy["embed"])
 
+    def submit_quick(self, frame, image):
+        return False  # no quick searches here: the searches come back at the next look anyway
+
     def submit_search(self, frame, image, first_pass=False):
         found = self.detector.detect(image)
         self.busy["search"] = True

@@ -37,6 +37,12 @@ __all__ = ["Scheduler", "InProcess", "InWorkers", "scheduler_for"]
 
 _HISTORY_FRAMES = 300  # the tracks' boxes are kept this many frames back, for a search that joins late
 
+QUICK_EVERY = 3
+"""With workers and ``search_first_pass``, a free embedding worker runs a quick search (the
+detector's first pass: faces from about 80 px, about 20 ms) of the current frame at most every
+this many frames while no embedding waits, so a near face that steps into view is found within a
+few frames, not half a full search's period later."""
+
 FILE_SEARCH_AGE = 10
 """With ``file_wait``, a frame waits for the search in flight once it was sent this many times
 ``detect_every`` frames before (100 by default: about a second of a file read at 100 fps), so a
@@ -147,6 +153,8 @@ class InWorkers(Scheduler):
         self._inflight: set[int] = set()  # tracks with an embedding job in a worker
         self._embed_waiting = False  # faces wanted an embedding and no worker was free
         self._searching: int | None = None  # the frame of the search in flight
+        self._quick = -(10**9)  # the frame of the last quick search sent
+        self._quick_pending: int | None = None  # the frame of the quick search in flight
 
     @property
     def workers(self) -> Any:
@@ -166,7 +174,7 @@ class InWorkers(Scheduler):
         if pool is not None:
             pool.close()
         self._inflight.clear()
-        self._searching = None
+        self._searching = self._quick_pending = None
         self.follower.new_faces.clear()
 
     def busy(self) -> set[int]:
@@ -213,6 +221,9 @@ class InWorkers(Scheduler):
         sent = self._submit(frame, img, xyxy, landmarks, [dets[i] for i in order], [tids[i] for i in order])
         self._embed_waiting = bool(dets) and not sent
         self._history[frame] = {t.id: t.box.copy() for t in update.tracks if t.detection is not None}
+        if (not dets and self.follower.config.search_first_pass and frame - self._quick >= QUICK_EVERY
+                and self._pool.submit_quick(frame, img)):
+            self._quick = self._quick_pending = frame
         for f in [f for f in self._history if f < frame - _HISTORY_FRAMES]:
             del self._history[f]
         for t in update.removed:
@@ -231,22 +242,27 @@ class InWorkers(Scheduler):
         results = self._pool.results()
         while True:
             for r in results:
-                if r.kind == "search":
+                if r.kind == "quick":  # its large faces join as a search's first pass does
                     self.follower.join_search(r.frame, self._history.get(r.frame, {}), *r.value)
-                    if r.partial:  # a search's first pass: the frame's boxes are still needed by the rest
-                        for f in [f for f in self._history if f < r.frame]:
-                            del self._history[f]
-                        continue
-                    searched = True
-                    self.searches += 1
-                    self._searching = None
-                    for f in [f for f in self._history if f <= r.frame]:
-                        del self._history[f]
+                    self._quick_pending = None
+                elif r.kind == "search":
+                    self.follower.join_search(r.frame, self._history.get(r.frame, {}), *r.value)
+                    if not r.partial:  # a search's first pass: the rest of it follows
+                        searched = True
+                        self.searches += 1
+                        self._searching = None
                 else:
                     self._join_embeddings(r.frame, r.job, r.value)
+            self._prune()
             if wait <= 0 or time.perf_counter() >= deadline or not self._late(frame):
                 return searched
             results = self._pool.results(wait=min(0.01, max(deadline - time.perf_counter(), 0.0)))
+
+    def _prune(self) -> None:
+        """Forget the tracks' boxes of frames that no search in flight was sent with."""
+        pending = [f for f in (self._searching, self._quick_pending) if f is not None]
+        for f in [f for f in self._history if not pending or f < min(pending)]:
+            del self._history[f]
 
     def _late(self, frame: int) -> bool:
         """Whether a result that this frame of a file should have is still in flight: the

@@ -153,6 +153,9 @@ def _worker_main(conn: Any, detector_spec: Any, embedder_spec: Any, nice: int) -
                 if coarse is not None:
                     conn.send(("partial", (kind, frame, job, _boxes(coarse.detect(image)))))
                 value = _boxes(detector.detect(image))
+            elif kind == "quick":
+                coarse = detector.first_pass() if hasattr(detector, "first_pass") else None
+                value = _boxes((coarse or detector).detect(payload))
             else:
                 value = np.concatenate([np.asarray(embedder.embed(image, boxes, landmarks), dtype=np.float64)
                                         for image, boxes, landmarks in payload]).reshape(len(payload), -1)
@@ -272,7 +275,7 @@ class PerceptionWorkers:
         try:
             for i in range(self.n):
                 embedder = self._embedder_spec if (i > 0 or self.n == 1) else None
-                detector = self._detector_spec if i == 0 else None
+                detector = self._detector_spec  # the embedding workers run quick searches (submit_quick)
                 nice = min(self.nice + SEARCH_NICE_OFFSET, 19) if (i == 0 and self.n > 1) else self.nice
                 self._workers.append(_Worker(ctx, i, detector, embedder, nice))
             deadline = time.monotonic() + self.ready_timeout
@@ -359,6 +362,19 @@ class PerceptionWorkers:
         if w is None:
             return False
         w.submit(("search", int(frame), None, (np.array(image, copy=True), bool(first_pass))))
+        return True
+
+    def submit_quick(self, frame: int, image: np.ndarray) -> bool:
+        """Search ``image`` (BGR, copied) with the detector's first pass only (its large faces; the
+        whole detector when it has none) on a free embedding worker (with two or more workers);
+        ``False`` (nothing sent) when none is free or there is no embedding worker. The result's
+        kind is ``"quick"``."""
+        if self.n < 2:
+            return False
+        w = self._free("embed")
+        if w is None:
+            return False
+        w.submit(("quick", int(frame), None, np.array(image, copy=True)))
         return True
 
     def submit_embed(self, frame: int, job: Any, images: list[np.ndarray], boxes: list[np.ndarray],
