@@ -11,6 +11,7 @@ import pytest
 from gazesel.methods import GAZESEL as GAZESEL_METHOD
 from gazesel.methods import PAPER as PAPER_METHOD
 from gazesel.sim import PAPER_NOISE, Person, Scenario, paper_scenarios, run
+from gazesel.sim.delay import PAPER_DELAY
 
 from fleet_helpers import zenoh_loopback_problem
 
@@ -233,7 +234,9 @@ def test_a_selection_is_lost_when_the_only_robot_that_sees_the_person_turns_away
     assert sc.visibility()[:, 0].tolist() == [True, False, False, False, False, False]
     o = run(sc, seed=0, noise=NOISE_FREE, method=PAPER_METHOD)  # the paper's server: selected at once
     assert not o.success
-    assert o.time_to_first_correct is not None and o.time_to_first_correct <= 1.0  # it was selected at first
+    # it was selected at first: once found (the paper's camera delay) and confirmed (5 frames at 10 fps)
+    first = max(PAPER_DELAY.found_s) + PAPER_METHOD.tracker.confirm_after / 10.0 + 0.2
+    assert o.delay == "paper" and o.time_to_first_correct is not None and o.time_to_first_correct <= first
     assert o.selection["robot_5"] is None and o.expected["robot_5"] == "p0"
     assert [ok for ok in o.robot_ok] == [True, True, True, True, True, False]
     assert o.trace is not None

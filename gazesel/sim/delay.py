@@ -151,32 +151,31 @@ frame it becomes visible). Tests that pin instant observation use it explicitly.
 #       --methods workers paper --frames 1500 --json /tmp/ttn.json
 # found: appearance -> first output with the face's track; first_embedding: found -> first output
 # whose track has an identity observation; confirmed / named: appearance -> (kept for comparison).
-# This table: 2026-12-25 06:04 UTC, commit 6ce202a, the shared 2-core VM at load 1.7-3.4
-# (docs/experiments/sim-delay.md).
+# This table: 2026-12-25 07:13 UTC, commit 3e545ef plus the quick searches on a free embedding
+# worker (scheduler.QUICK_EVERY), the shared 2-core VM at load 1.6-2.4 (docs/experiments/sim-delay.md:
+# the a-f runs there used the table of 6ce202a, found 0.27 s and first embedding 0.50 s median).
 MEASURED: dict[str, dict[str, Any]] = {
     "gazesel": {
         "fps": 30.0,
         "source": 'time_to_name.py workers, idle, 3 faces 90 px: 30 faces (0 never found or embedded)',
-        "found": (9, 3, 10, 5, 8, 14, 6, 11, 5, 7, 9, 13, 5, 9, 8, 3, 7, 8, 9, 9, 8, 9, 7, 9, 2, 22, 7, 4, 15,
+        "found": (4, 3, 4, 3, 4, 3, 4, 5, 3, 3, 4, 10, 4, 5, 4, 3, 4, 3, 3, 3, 4, 4, 2, 5, 3, 2, 4, 3, 3, 3),
+        "first_embedding": (5, 6, 7, 5, 5, 5, 5, 5, 6, 5, 5, 6, 5, 6, 7, 5, 6, 5, 4, 5, 4, 3, 4, 4, 4, 4, 10,
+            5, 5, 5),
+        "confirmed": (8, 7, 8, 7, 8, 7, 8, 9, 7, 7, 8, 14, 8, 9, 8, 7, 8, 7, 7, 7, 8, 7, 6, 9, 7, 6, 8, 7, 7, 7),
+        "named": (9, 9, 11, 8, 9, 8, 9, 10, 9, 8, 9, 16, 9, 11, 11, 8, 10, 8, 7, 8, 8, 7, 6, 9, 7, 6, 14, 8, 8,
             8),
-        "first_embedding": (8, 11, 6, 6, 10, 6, 6, 6, 8, 5, 13, 12, 6, 7, 7, 4, 8, 7, 5, 12, 10, 4, 5, 8, 4,
-            10, 5, 6, 4, 9),
-        "confirmed": (13, 7, 14, 9, 12, 17, 10, 15, 9, 11, 13, 16, 9, 13, 12, 7, 11, 12, 13, 13, 12, 13, 11,
-            13, 6, 27, 12, 8, 19, 12),
-        "named": (17, 14, 16, 11, 18, 20, 12, 17, 13, 12, 22, 25, 11, 16, 15, 7, 15, 15, 14, 21, 18, 13, 12,
-            17, 6, 32, 12, 10, 19, 17),
     },
     "paper": {
         "fps": 30.0,
         "source": 'time_to_name.py paper, idle, 3 faces 90 px: 30 faces (0 never found or embedded)',
-        "found": (13, 18, 18, 7, 13, 16, 8, 11, 14, 8, 13, 16, 8, 16, 16, 7, 10, 14, 7, 11, 14, 9, 13, 17, 9,
-            12, 22, 13, 17, 16),
+        "found": (14, 20, 21, 11, 17, 18, 8, 12, 17, 8, 14, 18, 7, 16, 12, 12, 16, 15, 12, 17, 18, 11, 18, 19,
+            11, 19, 21, 13, 20, 22),
         "first_embedding": (0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
             0, 0),
-        "confirmed": (61, 67, 62, 36, 52, 58, 34, 50, 55, 36, 51, 56, 46, 73, 71, 33, 49, 54, 33, 49, 54, 36,
-            53, 59, 52, 65, 78, 61, 75, 75),
-        "named": (61, 67, 62, 36, 52, 58, 34, 50, 55, 36, 51, 56, 46, 73, 71, 33, 49, 54, 33, 49, 54, 36, 53,
-            59, 52, 65, 78, 61, 75, 75),
+        "confirmed": (68, 85, 86, 65, 82, 82, 37, 53, 60, 37, 55, 62, 42, 60, 56, 60, 75, 76, 63, 78, 75, 64,
+            83, 84, 67, 86, 87, 68, 87, 89),
+        "named": (68, 85, 86, 65, 82, 82, 37, 53, 60, 37, 55, 62, 42, 60, 56, 60, 75, 76, 63, 78, 75, 64, 83,
+            84, 67, 86, 87, 68, 87, 89),
     },
 }
 """Per method family (``"gazesel"``: the default method's workers; ``"paper"``), the live camera's
