@@ -85,6 +85,22 @@ def test_the_scene_as_a_scene_update():
     assert [(t.parent_frame_id, t.child_frame_id) for t in tf.transforms] == [("world", "a"), ("world", "b")]
 
 
+def test_another_layer_is_drawn_in_the_same_colours_translucent():
+    import dataclasses
+
+    from gazesel.viz.foxglove import LAYER_ALPHA
+
+    truth = _decode(scene_update(dataclasses.replace(SCENE, layer="truth"))[0])
+    belief = _decode(scene_update(SCENE)[0])
+    for t, b in zip(truth.entities, belief.entities, strict=True):
+        assert t.id == b.id
+        for kind in ("cubes", "spheres", "arrows", "lines"):
+            for pt, pb in zip(getattr(t, kind), getattr(b, kind), strict=True):
+                r, g, bl, a = _rgba(pb.color)
+                assert _rgba(pt.color) == pytest.approx((r, g, bl, a * LAYER_ALPHA), abs=1e-3)
+    assert 0 < LAYER_ALPHA < 1
+
+
 def test_what_goes_away_is_deleted():
     _msg, ids = scene_update(SCENE)
     later = Scene(6.0, (RobotView("a", 0, 0),))

@@ -67,9 +67,9 @@ except ImportError as _exc:  # pragma: no cover - exercised by a subprocess test
 
 from .scene import Scene, scene_from_server, scores_json, selection_json
 
-__all__ = ["COLOURS", "DEFAULT_BACKLOG", "DEFAULT_BUDGET", "DEFAULT_RATE", "FoxgloveView", "LiveSink", "RecorderSink",
-           "REPEAT", "ReplayView", "SCORES_PERIOD", "ServerView", "TOPICS", "VizError", "frame_transforms",
-           "layout", "scene_update", "score_colour"]
+__all__ = ["COLOURS", "LAYER_ALPHA", "DEFAULT_BACKLOG", "DEFAULT_BUDGET", "DEFAULT_RATE", "FoxgloveView", "LiveSink",
+           "RecorderSink", "REPEAT", "ReplayView", "SCORES_PERIOD", "ServerView", "TOPICS", "VizError",
+           "frame_transforms", "layout", "scene_update", "score_colour"]
 
 TOPICS = {"scene": "/gazesel/scene", "tf": "/tf", "scores": "/gazesel/scores", "selection": "/gazesel/selection",
           "log": "/gazesel/log"}
@@ -151,16 +151,22 @@ def _ns(t: float) -> int:
 _COLOUR_CACHE: dict[tuple[float, float, float, float], Color] = {}
 
 
-def _cc(rgba: tuple[float, float, float, float]) -> Color:
-    """A colour object per RGBA, made once (the messages copy it)."""
+LAYER_ALPHA = 0.45
+"""Every layer but the server's (e.g. ``gazesel demo``'s true world) is drawn this much as opaque,
+as translucent ghosts, so that it and the server's belief can be shown together and told apart."""
+
+
+def _cc(rgba: tuple[float, float, float, float], alpha: float = 1.0) -> Color:
+    """A colour object per RGBA (its opacity times ``alpha``), made once (the messages copy it)."""
+    rgba = (rgba[0], rgba[1], rgba[2], rgba[3] * alpha)
     c = _COLOUR_CACHE.get(rgba)
     if c is None:
         c = _COLOUR_CACHE[rgba] = _c(rgba)
     return c
 
 
-def _robot_parts(r: Any) -> dict[str, Any]:
-    """A robot's primitives (``SceneEntity`` keyword arguments)."""
+def _robot_parts(r: Any, alpha: float = 1.0) -> dict[str, Any]:
+    """A robot's primitives (``SceneEntity`` keyword arguments); ``alpha`` scales every opacity."""
     if not r.alive:
         colour = COLOURS["robot_not_counted"]
     elif r.selected_by is not None:
@@ -171,7 +177,7 @@ def _robot_parts(r: Any) -> dict[str, Any]:
     if r.selected_by is not None:
         label += f" <- {r.selected_by}"
     texts = [TextPrimitive(pose=_pose(r.x, r.y, 0.55), billboard=True, font_size=14.0, scale_invariant=True,
-                           color=_cc(COLOURS["text"] if r.placed else COLOURS["unplaced"]), text=label)]
+                           color=_cc(COLOURS["text"] if r.placed else COLOURS["unplaced"], alpha), text=label)]
     if not r.placed:
         return {"texts": texts}
     n = max(2, int(math.degrees(r.fov_rad) // 20))
@@ -180,8 +186,8 @@ def _robot_parts(r: Any) -> dict[str, Any]:
         Point3(x=x + rng * math.cos(start + step * k), y=y + rng * math.sin(start + step * k), z=0.05)
         for k in range(n + 1)]
     fov = LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=0.02, points=pts,
-                        color=_cc(COLOURS["fov"] if r.alive else COLOURS["robot_not_counted"]))
-    return {"cubes": [CubePrimitive(pose=_pose(x, y, 0.15, r.yaw), size=_ROBOT_SIZE, color=_cc(colour))],
+                        color=_cc(COLOURS["fov"] if r.alive else COLOURS["robot_not_counted"], alpha))
+    return {"cubes": [CubePrimitive(pose=_pose(x, y, 0.15, r.yaw), size=_ROBOT_SIZE, color=_cc(colour, alpha))],
             "lines": [fov], "texts": texts}
 
 
@@ -189,27 +195,28 @@ _ROBOT_SIZE = Vector3(x=0.4, y=0.3, z=0.3)
 _HEAD_SIZE = Vector3(x=0.25, y=0.25, z=0.25)
 
 
-def _person_parts(p: Any) -> dict[str, Any]:
-    """A person's primitives (``SceneEntity`` keyword arguments)."""
+def _person_parts(p: Any, alpha: float = 1.0) -> dict[str, Any]:
+    """A person's primitives (``SceneEntity`` keyword arguments); ``alpha`` scales every opacity."""
     label = p.identity if p.placed else f"{p.identity} (position unknown)"
     if p.selected is not None:
         label += f" -> {p.selected}"
     texts = [TextPrimitive(pose=_pose(p.x, p.y, 1.95), billboard=True, font_size=14.0, scale_invariant=True,
-                           color=_cc(COLOURS["text"] if p.placed else COLOURS["unplaced"]), text=label)]
+                           color=_cc(COLOURS["text"] if p.placed else COLOURS["unplaced"], alpha), text=label)]
     if not p.placed:
         return {"texts": texts}
     arrows = []
     if p.gaze_yaw is not None:
         length = 0.3 + 0.7 * (p.gaze_score if p.gaze_score is not None else 50.0) / 100.0
         arrows.append(ArrowPrimitive(pose=_pose(p.x, p.y, 1.6, p.gaze_yaw), shaft_length=length, shaft_diameter=0.03,
-                                     head_length=0.12, head_diameter=0.08, color=_cc(COLOURS["gaze"])))
-    return {"spheres": [SpherePrimitive(pose=_pose(p.x, p.y, 1.6), size=_HEAD_SIZE, color=_cc(COLOURS["person"]))],
+                                     head_length=0.12, head_diameter=0.08, color=_cc(COLOURS["gaze"], alpha)))
+    return {"spheres": [SpherePrimitive(pose=_pose(p.x, p.y, 1.6), size=_HEAD_SIZE,
+                                        color=_cc(COLOURS["person"], alpha))],
             "arrows": arrows, "texts": texts}
 
 
-def _selection_parts(line: Any, r: Any, p: Any) -> dict[str, Any]:
+def _selection_parts(line: Any, r: Any, p: Any, alpha: float = 1.0) -> dict[str, Any]:
     """A selection line's primitives and metadata (``SceneEntity`` keyword arguments)."""
-    colour = _cc(score_colour(round(line.score)))  # whole points: a bounded set of colour objects
+    colour = _cc(score_colour(round(line.score)), alpha)  # whole points: a bounded set of colour objects
     return {
         "lines": [LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.05,
                                 points=[Point3(x=r.x, y=r.y, z=0.35), Point3(x=p.x, y=p.y, z=1.2)], color=colour)],
@@ -227,16 +234,17 @@ def scene_update(scene: Scene, previous: Iterable[str] = (), cache: dict[Any, An
     by this call's, so it never holds more than one scene."""
     ts = _stamp(scene.time)
     frame = scene.frame_id
+    alpha = 1.0 if scene.layer == "server" else LAYER_ALPHA
     old = cache if cache is not None else {}
     new: dict[Any, Any] = {}
     entities, ids = [], []
     for r in scene.robots:
-        parts = old.get(r) or _robot_parts(r)
+        parts = old.get(r) or _robot_parts(r, alpha)
         new[r] = parts
         ids.append(f"robot/{r.name}")
         entities.append(SceneEntity(timestamp=ts, frame_id=frame, id=ids[-1], **parts))
     for p in scene.people:
-        parts = old.get(p) or _person_parts(p)
+        parts = old.get(p) or _person_parts(p, alpha)
         new[p] = parts
         ids.append(f"person/{p.identity}")
         entities.append(SceneEntity(timestamp=ts, frame_id=frame, id=ids[-1], **parts))
@@ -245,7 +253,7 @@ def scene_update(scene: Scene, previous: Iterable[str] = (), cache: dict[Any, An
         if rv is None or pv is None:
             continue
         key = (line, rv.x, rv.y, pv.x, pv.y)
-        parts = old.get(key) or _selection_parts(line, rv, pv)
+        parts = old.get(key) or _selection_parts(line, rv, pv, alpha)
         new[key] = parts
         ids.append(f"selection/{line.robot}")
         entities.append(SceneEntity(timestamp=ts, frame_id=frame, id=ids[-1], **parts))
