@@ -208,3 +208,14 @@ def test_a_face_without_a_name_is_embedded_every_frame_a_named_one_every_reverif
     paper = _observer(PAPER.perception, _gallery())
     live = {0: SimpleNamespace(identity="ann", observations=2, box=box[0])}
     assert all(paper.wanted(f, box[:1], np.array([0]), live, set()).tolist() == [True] for f in range(3))
+
+
+def test_the_identity_share_counts_a_clear_match_by_its_weight_and_stays_in_the_unit_interval():
+    t = FaceTracker(NAMES, TrackerConfig(min_identity_confidence=2.0))
+    box = np.array([[100.0, 100.0, 160.0, 160.0]])
+    shares = []
+    for row in ([3.0, 0, 0], [0, 1.0, 0], [0, 1.0, 0], [0, 0, 0]):  # a clear match, two votes for bob, unknown
+        u = t.update(box, confidences=np.array([row]))
+        shares.append(u.tracks[0].identity_share)
+    assert shares == pytest.approx([1.0, 0.75, 0.6, 0.6])  # 3 / max(observations, summed evidence)
+    assert FaceTracker(NAMES).update(box, votes=[-1]).tracks[0].identity_share == 0.0  # no identity

@@ -71,10 +71,9 @@ class SensorPerception:
             if t.detection is None:
                 continue
             d = t.detection
-            named = t.identity is not None and t.observations
-            conf = float(t.identity_confidence) / float(t.observations) if named else 0.0
-            faces.append(TrackedFace(track=t.id, identity=t.identity, confidence=conf, confirmed=t.confirmed, box=t.box,
-                                     dx=float(obs.dx[d]), dy=float(obs.dy[d]), theta=t.theta,
+            faces.append(TrackedFace(track=t.id, identity=t.identity, confidence=t.identity_share,
+                                     confirmed=t.confirmed, box=t.box, dx=float(obs.dx[d]), dy=float(obs.dy[d]),
+                                     theta=t.theta,
                                      world_pose=t.pose if own is not None else None))
         frame = self._frame
         self._frame += 1

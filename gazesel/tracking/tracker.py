@@ -146,6 +146,15 @@ class Track:
     last_frame: int
 
     @property
+    def identity_share(self) -> float:
+        """How much of its window's evidence is for the identity it holds, in [0, 1] (0 without
+        one): its confidence over the window's observations, or over the window's summed
+        confidences where observations count more than one vote (a clear match)."""
+        if self.identity is None or not self.observations:
+            return 0.0
+        return float(self.identity_confidence) / max(float(self.observations), float(np.sum(self.confidences)))
+
+    @property
     def detected(self) -> bool:
         """Whether the track used a detection in this update."""
         return self.detection is not None

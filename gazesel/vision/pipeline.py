@@ -330,11 +330,8 @@ class Perception:
             if t.detection is None:
                 continue
             hp = head[t.detection]
-            frac = 0.0
-            if t.identity is not None and t.observations:  # a clear match counts several votes
-                frac = float(t.identity_confidence) / max(float(t.observations), float(np.sum(t.confidences)))
             faces.append(TrackedFace(
-                track=t.id, identity=t.identity, confidence=frac, confirmed=t.confirmed, box=t.box,
+                track=t.id, identity=t.identity, confidence=t.identity_share, confirmed=t.confirmed, box=t.box,
                 dx=float(hp.dx) if hp else None, dy=float(hp.dy) if hp else None,
                 theta=t.theta if hp else None, world_pose=t.pose if (hp and own is not None) else None,
                 head_pose=hp, embedded=t.detection in observations,
