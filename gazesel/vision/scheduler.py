@@ -40,8 +40,9 @@ _HISTORY_FRAMES = 300  # the tracks' boxes are kept this many frames back, for a
 QUICK_EVERY = 3
 """With workers and ``search_first_pass``, a free embedding worker runs a quick search (the
 detector's first pass: faces from about 80 px, about 20 ms) of the current frame at most every
-this many frames while no embedding waits, so a near face that steps into view is found within a
-few frames, not half a full search's period later."""
+this many frames while no embedding waits and no face is being named (a track without an identity
+is embedded every frame until its window is full: the worker is its), so a near face that steps
+into view is found within a few frames, not half a full search's period later."""
 
 FILE_SEARCH_AGE = 10
 """With ``file_wait``, a frame waits for the search in flight once it was sent this many times
@@ -213,6 +214,7 @@ class InWorkers(Scheduler):
                  timings: dict[str, float]) -> None:
         t0 = time.perf_counter()
         tracks = {t.id: t for t in update.tracks}
+        window = self.tracker.config.window
         dets = np.flatnonzero(want).tolist()
         tids = [int(update.detection_track[d]) for d in dets]
         # a face without a name first (the one that has waited longest), then the others as they came
@@ -221,7 +223,8 @@ class InWorkers(Scheduler):
         sent = self._submit(frame, img, xyxy, landmarks, [dets[i] for i in order], [tids[i] for i in order])
         self._embed_waiting = bool(dets) and not sent
         self._history[frame] = {t.id: t.box.copy() for t in update.tracks if t.detection is not None}
-        if (not dets and self.follower.config.search_first_pass and frame - self._quick >= QUICK_EVERY
+        naming = any(t.identity is None and t.observations < window for t in update.tracks)  # embedded each frame
+        if (not dets and not naming and self.follower.config.search_first_pass and frame - self._quick >= QUICK_EVERY
                 and self._pool.submit_quick(frame, img)):
             self._quick = self._quick_pending = frame
         for f in [f for f in self._history if f < frame - _HISTORY_FRAMES]:
