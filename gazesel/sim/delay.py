@@ -151,31 +151,30 @@ frame it becomes visible). Tests that pin instant observation use it explicitly.
 #       --methods workers paper --frames 1500 --json /tmp/ttn.json
 # found: appearance -> first output with the face's track; first_embedding: found -> first output
 # whose track has an identity observation; confirmed / named: appearance -> (kept for comparison).
-# This table: 2026-12-25 07:13 UTC, commit 3e545ef plus the quick searches on a free embedding
-# worker (scheduler.QUICK_EVERY), the shared 2-core VM at load 1.6-2.4 (docs/experiments/sim-delay.md:
+# This table: 2026-12-25 07:32 UTC, commit 2e439a6 (the quick searches on a free embedding
+# worker, scheduler.QUICK_EVERY), the shared 2-core VM at load 1.4-2.1 (docs/experiments/sim-delay.md:
 # the a-f runs there used the table of 6ce202a, found 0.27 s and first embedding 0.50 s median).
 MEASURED: dict[str, dict[str, Any]] = {
     "gazesel": {
         "fps": 30.0,
         "source": 'time_to_name.py workers, idle, 3 faces 90 px: 30 faces (0 never found or embedded)',
-        "found": (4, 3, 4, 3, 4, 3, 4, 5, 3, 3, 4, 10, 4, 5, 4, 3, 4, 3, 3, 3, 4, 4, 2, 5, 3, 2, 4, 3, 3, 3),
-        "first_embedding": (5, 6, 7, 5, 5, 5, 5, 5, 6, 5, 5, 6, 5, 6, 7, 5, 6, 5, 4, 5, 4, 3, 4, 4, 4, 4, 10,
-            5, 5, 5),
-        "confirmed": (8, 7, 8, 7, 8, 7, 8, 9, 7, 7, 8, 14, 8, 9, 8, 7, 8, 7, 7, 7, 8, 7, 6, 9, 7, 6, 8, 7, 7, 7),
-        "named": (9, 9, 11, 8, 9, 8, 9, 10, 9, 8, 9, 16, 9, 11, 11, 8, 10, 8, 7, 8, 8, 7, 6, 9, 7, 6, 14, 8, 8,
-            8),
+        "found": (5, 5, 5, 3, 3, 4, 5, 2, 2, 2, 3, 4, 5, 5, 5, 4, 5, 4, 3, 5, 5, 4, 3, 3, 5, 5, 5, 3, 4, 3),
+        "first_embedding": (4, 4, 4, 4, 5, 5, 5, 4, 6, 5, 5, 3, 4, 4, 3, 5, 6, 5, 6, 4, 6, 4, 4, 6, 4, 4, 4, 3,
+            4, 4),
+        "confirmed": (9, 9, 9, 7, 7, 8, 9, 6, 6, 6, 7, 7, 9, 9, 8, 8, 9, 8, 7, 9, 9, 8, 7, 7, 9, 9, 9, 6, 8, 7),
+        "named": (9, 9, 9, 7, 8, 9, 10, 6, 8, 7, 8, 7, 9, 9, 8, 9, 11, 9, 9, 9, 11, 8, 7, 9, 9, 9, 9, 6, 8, 7),
     },
     "paper": {
         "fps": 30.0,
         "source": 'time_to_name.py paper, idle, 3 faces 90 px: 30 faces (0 never found or embedded)',
-        "found": (14, 20, 21, 11, 17, 18, 8, 12, 17, 8, 14, 18, 7, 16, 12, 12, 16, 15, 12, 17, 18, 11, 18, 19,
-            11, 19, 21, 13, 20, 22),
+        "found": (12, 15, 21, 7, 10, 13, 8, 11, 17, 9, 15, 18, 12, 13, 21, 9, 12, 21, 11, 13, 20, 7, 11, 17, 8,
+            16, 12, 10, 14, 26),
         "first_embedding": (0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
             0, 0),
-        "confirmed": (68, 85, 86, 65, 82, 82, 37, 53, 60, 37, 55, 62, 42, 60, 56, 60, 75, 76, 63, 78, 75, 64,
-            83, 84, 67, 86, 87, 68, 87, 89),
-        "named": (68, 85, 86, 65, 82, 82, 37, 53, 60, 37, 55, 62, 42, 60, 56, 60, 75, 76, 63, 78, 75, 64, 83,
-            84, 67, 86, 87, 68, 87, 89),
+        "confirmed": (51, 56, 61, 33, 49, 55, 34, 52, 60, 38, 54, 60, 51, 64, 78, 51, 63, 75, 50, 55, 60, 34,
+            63, 80, 42, 58, 54, 56, 73, 80),
+        "named": (51, 56, 61, 33, 49, 55, 34, 52, 60, 38, 54, 60, 51, 64, 78, 51, 63, 75, 50, 55, 60, 34, 63,
+            80, 42, 58, 54, 56, 73, 80),
     },
 }
 """Per method family (``"gazesel"``: the default method's workers; ``"paper"``), the live camera's
