@@ -6,8 +6,10 @@ so the frame loop tracks every frame meanwhile. dlib holds the GIL, so threads w
 help; the workers are processes started with ``spawn`` (or ``forkserver``), never ``fork``,
 since the parent may run Zenoh or other threads.
 
-* Worker 0 runs the searches; with two or more workers the others run the embeddings, with
-  one worker it runs both (the caller decides the order by what it submits).
+* Worker 0 runs the searches; with two or more workers the others run the embeddings and,
+  when free, quick searches (:meth:`PerceptionWorkers.submit_quick`: the detector's first pass);
+  with one worker it runs both (the caller decides the order by what it submits). Every worker
+  builds the detector; the embedding workers build the embedder.
 * Each worker has at most one job in flight: :meth:`PerceptionWorkers.submit_search` and
   :meth:`~PerceptionWorkers.submit_embed` return ``False`` at once when no worker of that
   kind is free, so nothing queues and no frame waits. The jobs go out through one sender
