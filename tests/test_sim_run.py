@@ -242,3 +242,16 @@ def test_a_selection_is_lost_when_the_only_robot_that_sees_the_person_turns_away
     assert o.trace is not None
     final = o.trace.robots[-1]
     assert not sc.visibility(final)[:, 0].any()  # nobody sees p0 at the end
+
+
+def test_on_server_gets_the_trials_server_once_before_any_report():
+    seen = []
+
+    def on_server(server):
+        seen.append((server, server.counters.received))
+
+    o = run(paper_scenarios()["a"], seed=1, method=GAZESEL_METHOD, duration=1.0, on_server=on_server,
+            on_frame=lambda info: seen.append(info["server"]))
+    assert o.frames > 0
+    (server, received), *frames = seen
+    assert received == 0 and frames and all(s is server for s in frames)

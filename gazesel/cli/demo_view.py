@@ -3,8 +3,8 @@
 :class:`DemoViewer` runs each trial (:func:`gazesel.sim.run`) in this process and, through the
 run's two hooks, draws it:
 
-* the method's ``build_server`` (:func:`_with_server_hook`: the method, unchanged, whose server
-  is handed over as soon as it is built, before any robot reports): the trial's recording
+* ``on_server`` (the trial's server, as soon as it is built, before any robot reports): the
+  trial's recording
   (a :class:`~gazesel.fleet.recording.Recorder` on the server, one MCAP file per trial, so that
   ``gazesel replay`` reads each) and the server's view (a
   :class:`~gazesel.viz.foxglove.ServerView`: exactly what ``gazesel serve --foxglove`` draws);
@@ -43,21 +43,6 @@ def trial_path(record: str, key: str, method: str, seed: int) -> str:
         root, ext = record, ".mcap"
     safe = re.sub(r"[^A-Za-z0-9._-]+", "_", method)
     return f"{root}-{key}-{safe}-{seed}{ext}"
-
-
-def _with_server_hook(method: Any, hook: Callable[[Any], None]) -> Any:
-    """``method`` with the same parts and name, whose ``build_server`` also calls ``hook(server)``."""
-    import dataclasses
-
-    from ..methods import Method
-
-    class _Hooked(Method):
-        def build_server(self, fleet: str = "default", **options: Any) -> Any:
-            server = super().build_server(fleet, **options)
-            hook(server)
-            return server
-
-    return _Hooked(**{f.name: getattr(method, f.name) for f in dataclasses.fields(Method)})
 
 
 class _Shifted:
@@ -122,8 +107,8 @@ class DemoViewer:
         trial = _Trial(self, scenarios[key], what,
                        trial_path(self.record, key, method.name, seed) if self.record else None)
         try:
-            outcome = run_sim(scenarios[key], seed=seed, noise=noise, method=_with_server_hook(method, trial.attach),
-                              transport=transport, record=keep_trace, on_frame=trial.on_frame)
+            outcome = run_sim(scenarios[key], seed=seed, noise=noise, method=method, transport=transport,
+                              record=keep_trace, on_frame=trial.on_frame, on_server=trial.attach)
             trial.finish(outcome)
         except RecordingError as exc:  # e.g. the disk is full: what is recorded stays readable
             raise CommandError(f"--record: {exc}", 1) from None

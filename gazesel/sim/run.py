@@ -414,6 +414,7 @@ def run(
     fleet: str = "sim",
     timeout: float = 5.0,
     on_frame: Callable[[dict[str, Any]], None] | None = None,
+    on_server: Callable[[Any], None] | None = None,
     robot_collisions: bool = False,
     delay: str | NamingDelay | None = None,
 ) -> Outcome:
@@ -441,7 +442,9 @@ def run(
     ``server``, the ``trackers``, the ``robots`` (``SimRobot``), the ``selection``, the
     controllers' ``commands``, the robots' ``poses``, the true ``faces``, each robot's sensor
     ``observations`` and its :class:`~gazesel.robot.loop.RobotStep` (``steps``), for
-    studies and debugging; it must not change them.
+    studies and debugging; it must not change them. ``on_server(server)`` is called once with
+    the trial's :class:`~gazesel.fleet.server.SelectionServer` as soon as it is built, before any
+    robot reports (to attach a recorder or a view to it: ``gazesel demo --record``, ``--foxglove``).
     ``delay`` is the simulated camera's time to report a face that came into view
     (:mod:`gazesel.sim.delay`): ``None`` (default) or ``"method"`` the method's
     (:func:`~gazesel.sim.delay.delay_for`: the paper's perception gets the paper's measured
@@ -466,6 +469,8 @@ def run(
     trial = _Trial(scenario, int(seed), nz, m, fps=float(fps), total=total, fleet=fleet,
                    success_tolerance=success_tolerance, facing_tolerance=facing_tolerance, record=record,
                    robot_collisions=robot_collisions, delay=dl)
+    if on_server is not None:
+        on_server(trial.server)
     net = _Fleet(transport, fleet, trial.names, trial.server, trial.clock, timeout)
     try:
         loops = trial.robot_loops(net.nodes)
