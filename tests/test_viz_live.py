@@ -172,15 +172,6 @@ def _complete(got: dict[str, Any]) -> bool:
         1 for i in ents if i.startswith("selection/")) == len(last_sel["selection"])
 
 
-@pytest.fixture
-def procs():
-    p = Procs()
-    try:
-        yield p
-    finally:
-        p.close()
-
-
 def _serve(procs: Procs, *extra: str) -> tuple[Any, int, int]:
     port = free_port()
     server = procs.start("serve", "--listen", endpoint(port), "--json", "--decision", "score",
