@@ -59,9 +59,14 @@ class Peer:
             raise RuntimeError(f"ros2 peer did not start within {timeout} s: {self.popen.stderr.read()[-2000:]}")
 
     def records(self) -> list[dict[str, Any]]:
+        """Every complete line the peer has logged (a last line it is still writing is left for later)."""
         if not self.log.exists():
             return []
-        return [json.loads(line) for line in self.log.read_text().splitlines() if line.strip()]
+        text = self.log.read_text()
+        lines = text.splitlines()
+        if lines and not text.endswith("\n"):
+            lines = lines[:-1]
+        return [json.loads(line) for line in lines if line.strip()]
 
     def commands(self) -> list[dict[str, Any]]:
         return [r for r in self.records() if "v" in r]

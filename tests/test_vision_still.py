@@ -73,8 +73,9 @@ def test_each_face_has_its_box_landmarks_and_head_pose_as_gazesel_faces_prints(p
 
 @pytest.mark.data
 @pytest.mark.slow
-def test_one_photo_names_its_face_where_one_perception_frame_cannot(johns):
-    from gazesel.vision import HogFaceDetector, Perception, PerceptionRuntime
+def test_one_photo_names_its_face_where_one_frame_of_the_papers_perception_cannot(johns):
+    from gazesel.methods import PAPER
+    from gazesel.vision import HogFaceDetector
     from gazesel.vision.identity import FaceEmbedder, IdentityGallery
 
     embedder, gallery, det = FaceEmbedder(), IdentityGallery(), HogFaceDetector(1)
@@ -86,7 +87,8 @@ def test_one_photo_names_its_face_where_one_perception_frame_cannot(johns):
         (face,) = faces_in_image(images[0], gallery=gallery, embedder=embedder)
         assert face.identity == person and face.match.identity == person and 0.5 < face.confidence <= 1.0
         assert face.to_json()["identity"] == person
-    # a perception's tracker needs a window of frames to confirm and name a face: one frame names nobody
-    p = Perception(None, gallery, runtime=PerceptionRuntime(workers=0), embedder=embedder)
+    # the paper's tracker confirms a face after 5 frames: one frame confirms nobody (gazesel's confirms
+    # a face once a clear match names it, tests/test_vision_clear_match.py)
+    p = PAPER.build_perception(None, gallery, embedder=embedder)
     (tracked,) = p.process(johns["John_Simm"][0]).faces
-    assert tracked.identity is None and not tracked.confirmed
+    assert tracked.identity == "John_Simm" and not tracked.confirmed
