@@ -116,6 +116,9 @@ def test_random_commands_agree_with_the_emulators_reading_of_the_bytes(emu, comm
     # no watchdog: a loaded machine can take longer than its 0.5 s between a command and its reading,
     # and its stop would then be what the emulator reads (the watchdog has its own tests)
     with robot_for(emu, command=command, watchdog_timeout=None) as r:
+        # the open's Start and Safe stop the wheels when the emulator reads them: wait for those first,
+        # or the first command's "a drive arrived" could be one of their stops
+        assert wait_for(lambda: emu.mode == 2 and len(emu.drives) >= 2)  # Start's stop, then Safe's
         for _ in range(25):
             v, omega = rng.uniform(-0.6, 0.6), rng.uniform(-4.0, 4.0) * rng.integers(0, 2)
             n = len(emu.drives)
