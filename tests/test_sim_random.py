@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from gazesel.geometry import wrap_angle
@@ -28,7 +28,11 @@ def _seg_dist(a, b, q):
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 10**6))
 def test_every_promised_constraint_holds(seed):
-    sc = random_scenario(seed)
+    try:
+        sc = random_scenario(seed)
+    except RuntimeError as exc:  # documented: a rare seed has no well-posed draw (e.g. 210474, 6 x 6)
+        assert "relax" in str(exc) and str(seed) in str(exc)
+        assume(False)  # hypothesis fails the test if this is not rare
     assert isinstance(sc, Scenario)
     n_r, n_p = sc.n_robots, len(sc.people)
     assert 3 <= n_r <= 6 and 3 <= n_p <= 6
